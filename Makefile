@@ -1,0 +1,26 @@
+# Quick start: `make run` and `make test`. Both create .venv on first use.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+JOBS   ?= 2
+
+.PHONY: run test test-slow validate validate-quick bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/stickslip run couette-2006 --set V=0.001,0.01,0.1 --out out/couette-2006
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -n $(JOBS) tests
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -n $(JOBS) --runslow tests
+
+clean:
+	rm -rf out $(VENV) .pytest_cache

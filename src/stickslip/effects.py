@@ -1,0 +1,189 @@
+"""Effects: small objects that say what they add to the equation of motion.
+
+Each effect turns its parameters into a compiled piece (a numba function made by a ``make_*``
+factory). :func:`stickslip.kernels.make_kernel` assembles the pieces of a scene's effects into one
+kernel, so an absent effect costs nothing and the hot loop never branches on flags.
+
+Parameter values are not baked into the compiled pieces: they are read from the parameter vector
+``p`` (indices below), so a sweep over V reuses one compiled kernel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from .scene import Scene
+
+# indices into the parameter vector p (float64)
+P_I, P_K, P_V, P_F0, P_GAMMA, P_V0, P_A, P_D, P_DT, P_C_INST, P_C_THETA = range(11)
+N_PARAMS = 11
+
+#: Largest fraction of the local instability time I/|dF/dv| one step may span where the friction
+#: weakens (v < v0): the growth of the slip must be resolved, it cannot be stepped over.
+C_INSTABILITY = 0.1
+#: Largest angle one step may advance, in units of the correlation angle 1/a: the random force is
+#: frozen during the mechanical part of a step, so it must not decorrelate within one.
+C_THETA = 0.1
+
+
+@dataclass(frozen=True)
+class Inertia:
+    """The plate's inertia I (kg m^2): selects the inertial integrator (velocity is a state)."""
+
+    I: float
+
+
+@dataclass(frozen=True)
+class MeanFriction:
+    """Rate-dependent mean friction F(v) = F0 + gamma (v - 2 v0 ln(1 + v/v0)), in N m.
+
+    ``v0 = 0`` is linear friction F0 + gamma v, compiled without the logarithm.
+    """
+
+    F0: float
+    gamma: float
+    v0: float = 0.0
+
+    @property
+    def linear(self) -> bool:
+        return self.v0 == 0.0
+
+    def make_mean_friction(self):
+        """Compiled ``(v, p) -> (F(v), dF/dv)``; v >= 0 physically, continued linearly below 0.
+
+        The continuation below 0 (slope dF/dv at 0) only serves intermediate Runge-Kutta stages.
+        """
+        if self.linear:
+
+            @nb.njit(inline="always")
+            def mean_friction(v, p):
+                return p[P_F0] + p[P_GAMMA] * v, p[P_GAMMA]
+
+        else:
+
+            @nb.njit(inline="always")
+            def mean_friction(v, p):
+                g, v0 = p[P_GAMMA], p[P_V0]
+                if v < 0.0:  # C1 continuation: F0 - gamma v
+                    return p[P_F0] - g * v, -g
+                return p[P_F0] + g * (v - 2.0 * v0 * math.log1p(v / v0)), g * (v - v0) / (v + v0)
+
+        return mean_friction
+
+
+@dataclass(frozen=True)
+class RandomFriction:
+    """Brownian random friction along the angle, dF_f/dtheta = eta - a F_f (D in N^2 m^2/rad).
+
+    ``a = 0`` (no confinement) is a Brownian motion in theta. The transition over an angular
+    step is sampled exactly: f' = f e^{-a dθ} + sqrt(D/(2a) (1 - e^{-2a dθ})) ξ.
+    """
+
+    D: float
+    a: float = 0.0
+
+    @property
+    def variance(self) -> float:
+        """Stationary variance D/(2a) (N^2 m^2); infinite when a = 0."""
+        return self.D / (2 * self.a) if self.a > 0 else math.inf
+
+    def make_force_step(self):
+        """Compiled ``(f, dtheta, p, rng) -> f'``: the exact transition over dtheta >= 0."""
+        if self.a > 0.0:
+
+            @nb.njit(inline="always")
+            def force_step(f, dtheta, p, rng):
+                a, D = p[P_A], p[P_D]
+                var = D * (-math.expm1(-2.0 * a * dtheta)) / (2.0 * a)
+                return f * math.exp(-a * dtheta) + math.sqrt(var) * rng.standard_normal()
+
+        else:
+
+            @nb.njit(inline="always")
+            def force_step(f, dtheta, p, rng):
+                return f + math.sqrt(p[P_D] * dtheta) * rng.standard_normal()
+
+        return force_step
+
+
+@dataclass(frozen=True)
+class NoRandomFriction:
+    """Absent random friction: F_f stays 0 and no random number is drawn."""
+
+    def make_force_step(self):
+        @nb.njit(inline="always")
+        def force_step(f, dtheta, p, rng):
+            return f
+
+        return force_step
+
+
+@dataclass(frozen=True)
+class StickRule:
+    """The plate never moves backwards: at v = 0 it stays while k x - f < F0.
+
+    While stuck, theta and F_f are frozen and x grows at V, so the stick is skipped in one event:
+    t_release = (F0 + f - k x)/(k V). Every scene includes it.
+    """
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """A position sensor sampling theta at ``rate`` (Hz) with Gaussian error ``angle_noise``
+    (rad); velocity by a finite difference over ``window`` samples, slips detected where it
+    exceeds ``velocity_threshold`` (rad/s). See :class:`stickslip.observers.SensorObserver`."""
+
+    rate: float
+    angle_noise: float
+    velocity_threshold: float
+    window: int
+    record: float
+
+
+def effects_of(scene: Scene) -> dict[str, object]:
+    """The effect objects of a scene, keyed by role."""
+    p = scene.parameters
+    out: dict[str, object] = {
+        "friction": MeanFriction(p["F0"], p["gamma"], p.get("v0", 0.0)),
+        "stick": StickRule(),
+        "random": (
+            RandomFriction(p["D"], p.get("a", 0.0)) if scene.has("brownian") else NoRandomFriction()
+        ),
+    }
+    if scene.inertial:
+        out["inertia"] = Inertia(p["I"])
+    if scene.sensor is not None:
+        s = scene.sensor
+        out["sensor"] = Sensor(s["rate"], s["angle_noise"], s["velocity_threshold"], s["window"],
+                               s["record"])
+    return out
+
+
+def automatic_dt(scene: Scene, V: float) -> float:
+    """The default base time step (s), from the scene's time scales.
+
+    Inertial scenes: 1/100 of the slower of the oscillation time sqrt(I/k) and the relaxation time
+    gamma/k. The damping is treated implicitly (L-stable Rosenbrock step), so I/gamma does not
+    limit the step; the instability time I/|dF/dv| on the weakening branch and the correlation
+    angle limit it locally (:data:`C_INSTABILITY`, :data:`C_THETA`). Overdamped scenes: gamma/k
+    / 1000 (the transition is exact for ABBM; the step sets the time resolution of slips).
+    """
+    v = scene.values(V)
+    relax = v["gamma"] / v["k"]
+    if scene.inertial:
+        return 0.01 * max(math.sqrt(v["I"] / v["k"]), relax)
+    return 1e-3 * relax
+
+
+def parameter_vector(scene: Scene, V: float, dt: float) -> np.ndarray:
+    """The float64 parameter vector p read by the compiled pieces."""
+    v = scene.values(V)
+    p = np.zeros(N_PARAMS)
+    p[P_I], p[P_K], p[P_V], p[P_F0], p[P_GAMMA] = v["I"], v["k"], V, v["F0"], v["gamma"]
+    p[P_V0], p[P_A], p[P_D], p[P_DT] = v["v0"], v["a"], v["D"], dt
+    p[P_C_INST], p[P_C_THETA] = C_INSTABILITY, C_THETA
+    return p

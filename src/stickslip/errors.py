@@ -1,0 +1,30 @@
+"""Typed exceptions of the package.
+
+Every problem with user input raises :class:`SceneError`, whose message is one line naming the
+offending key or value and what is allowed; the command line turns it into exit status 2.
+"""
+
+from __future__ import annotations
+
+
+class SceneError(ValueError):
+    """A scene (preset, TOML file or ``--set`` override) is invalid.
+
+    Parameters
+    ----------
+    message : str
+        One line naming the offending key or value and the allowed range.
+    key : str, optional
+        The offending key, when there is one.
+    """
+
+    def __init__(self, message: str, key: str | None = None):
+        super().__init__(message)
+        self.key = key
+
+
+class ResolutionError(RuntimeError):
+    """A numerical method cannot resolve the scene at the requested settings.
+
+    The message says what to change (for example a finer grid or a smaller time step).
+    """

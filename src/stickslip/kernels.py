@@ -1,0 +1,260 @@
+"""Compiled Monte-Carlo kernels, assembled from a scene's effects and observers.
+
+``make_kernel(scene, observers)`` returns ``advance(state, t_end, p, rng, orng, accs, stats)``,
+a numba function (``nogil``) that advances one trajectory until ``t_end`` or until an observer's
+record buffer is full (return value 1; 0 when ``t_end`` was reached).
+
+``state`` = [t (s), v (rad/s), x (rad), f (N m), theta (rad), stuck_time (s)];
+``stats`` = int64 [moving steps, stick events, located stops, grazes].
+
+Inertial kernel (the ``inertia`` effect)
+    Moving steps: the mechanics (v, x) with F_f frozen are advanced by the two-stage L-stable
+    Rosenbrock method ROS2 (Verwer et al. 1999), whose linear solve treats the damping
+    dF/dv and the spring implicitly: stiff damping (I/gamma far below the step) neither blows up
+    nor forces small steps. Then F_f moves by its exact transition over the step's angle
+    dtheta = V h - (x1 - x0). The step is the base step ``dt``, shortened only where the friction
+    weakens (h <= 0.1 I/|dF/dv|: the slip instability must be resolved) and where the plate would
+    pass more than 0.1/a of the correlation angle. A step that would end at v < 0 is cut at the
+    exact zero of the scheme's own v(h) (Illinois root finding, to 1e-13 of the step); there the
+    stick rule decides: stuck if k x - f < F0, else the plate moves on. A stick is skipped in one
+    event: release after (F0 + f - k x)/(k V), at k x - f = F0, with v = 0 and zero acceleration.
+
+Overdamped kernel (no inertia; linear friction)
+    gamma v = k x - F0 - f. With a = 0 (ABBM) the velocity is a CIR process and each step samples
+    its exact transition (scaled non-central chi-squared). With a > 0 the extra drift a f v / gamma
+    is linear in v, so the step samples the CIR transition with the rate frozen at
+    (k - a f)/gamma: positivity-preserving, exact as a -> 0. Without random friction the
+    relaxation is exponential and exact.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from .effects import (
+    P_A, P_C_INST, P_C_THETA, P_D, P_DT, P_F0, P_GAMMA, P_I, P_K, P_V, RandomFriction,
+    effects_of,
+)
+from .observers import chain_hooks
+
+#: gamma of the ROS2 scheme, 1 + 1/sqrt(2): L-stable, second order.
+ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+
+_KERNEL_CACHE: dict[tuple, object] = {}
+
+
+def kernel_structure(scene, observers) -> tuple:
+    """What the compiled kernel depends on: effect kinds and observer structure, not values."""
+    eff = effects_of(scene)
+    random = eff["random"]
+    return (
+        "inertial" if scene.inertial else "overdamped",
+        "linear" if eff["friction"].linear else "weakening",
+        type(random).__name__,
+        isinstance(random, RandomFriction) and random.a > 0,
+        tuple(o.structure() for o in observers),
+    )
+
+
+def make_kernel(scene, observers):
+    """The compiled kernel for a scene and its observers (cached by structure)."""
+    key = kernel_structure(scene, observers)
+    if key in _KERNEL_CACHE:
+        return _KERNEL_CACHE[key]
+    eff = effects_of(scene)
+    on_step, on_stick = chain_hooks([o.make_hooks(i) for i, o in enumerate(observers)])
+    if scene.inertial:
+        kernel = make_inertial_kernel(eff["friction"].make_mean_friction(),
+                                      eff["random"].make_force_step(), on_step, on_stick)
+    else:
+        kernel = make_overdamped_kernel(make_overdamped_velocity_step(eff["random"]), on_step)
+    _KERNEL_CACHE[key] = kernel
+    return kernel
+
+
+# ---------------------------------------------------------------------------------------------
+# inertial
+# ---------------------------------------------------------------------------------------------
+
+
+def make_ros2_step(mean_friction):
+    """Compiled ROS2 step ``(v, x, f, h, p) -> (v1, x1)`` of I v' = k x - F(v) - f, x' = V - v."""
+    G = ROS2_GAMMA
+
+    @nb.njit(inline="always")
+    def ros2_step(v, x, f, h, p):
+        I, k, V = p[P_I], p[P_K], p[P_V]
+        F, dF = mean_friction(v, p)
+        av, ax = (k * x - F - f) / I, V - v
+        # (Id - G h J) with J = [[-dF/I, k/I], [-1, 0]]
+        m11, m12, m21 = 1.0 + G * h * dF / I, -G * h * k / I, G * h
+        det = m11 - m12 * m21
+        k1v, k1x = (av - m12 * ax) / det, (m11 * ax - m21 * av) / det
+        F2, _ = mean_friction(v + h * k1v, p)
+        rv = (k * (x + h * k1x) - F2 - f) / I - 2.0 * k1v
+        rx = V - (v + h * k1v) - 2.0 * k1x
+        k2v, k2x = (rv - m12 * rx) / det, (m11 * rx - m21 * rv) / det
+        return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
+
+    return ros2_step
+
+
+def make_inertial_kernel(mean_friction, force_step, on_step, on_stick):
+    """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
+    ros2_step = make_ros2_step(mean_friction)
+
+    @nb.njit(inline="always")
+    def step_size(v, t, t_end, p):
+        h = p[P_DT]
+        _, dF = mean_friction(v, p)
+        if dF < 0.0:
+            h = min(h, p[P_C_INST] * p[P_I] / -dF)
+        av = p[P_A] * v
+        if av > 0.0:
+            h = min(h, p[P_C_THETA] / av)
+        return min(h, t_end - t)
+
+    @nb.njit
+    def locate_stop(v, x, f, h, v_end, p):
+        """Zero of the scheme's v(tau) on (0, h), v(0) = v > 0 > v(h) = v_end (Illinois)."""
+        a, b, ga, gb = 0.0, h, v, v_end
+        side = 0
+        c, xc = h, x
+        for _ in range(100):
+            c = (a * gb - b * ga) / (gb - ga)
+            vc, xc = ros2_step(v, x, f, c, p)
+            if vc < 0.0:
+                b, gb = c, vc
+                if side == -1:
+                    ga *= 0.5
+                side = -1
+            elif vc > 0.0:
+                a, ga = c, vc
+                if side == 1:
+                    gb *= 0.5
+                side = 1
+            else:
+                break
+            if b - a <= 1e-13 * h:
+                break
+        return c, xc
+
+    @nb.njit(nogil=True)
+    def advance(state, t_end, p, rng, orng, accs, stats):
+        t, v, x, f, th, stuck = state[0], state[1], state[2], state[3], state[4], state[5]
+        k, V, F0 = p[P_K], p[P_V], p[P_F0]
+        status = 0
+        while t < t_end:
+            if v == 0.0 and k * x - f < F0:  # stuck: skip to the release in one event
+                wait = (F0 + f - k * x) / (k * V)
+                if t + wait >= t_end:
+                    dur = t_end - t
+                    full = on_stick(accs, t, dur, x, f, th, p, orng)
+                    x += V * dur
+                    stuck += dur
+                    t = t_end
+                    if full:
+                        status = 1
+                    break
+                full = on_stick(accs, t, wait, x, f, th, p, orng)
+                t += wait
+                stuck += wait
+                x = (F0 + f) / k  # release exactly on k x - f = F0
+                stats[1] += 1
+                if full:
+                    status = 1
+                    break
+                continue
+            h = step_size(v, t, t_end, p)
+            v1, x1 = ros2_step(v, x, f, h, p)
+            if v1 < 0.0:
+                if v == 0.0:  # at rest with k x - f >= F0: cannot move back, waits one step
+                    v1, x1 = 0.0, x + V * h
+                    stats[3] += 1
+                else:
+                    h, x1 = locate_stop(v, x, f, h, v1, p)
+                    v1 = 0.0
+                    stats[2] += 1
+            dth = max(V * h - (x1 - x), 0.0)
+            f1 = force_step(f, dth, p, rng)
+            full = on_step(accs, t, h, v, v1, x, x1, f, f1, th, dth, p, orng)
+            t += h
+            v, x, f, th = v1, x1, f1, th + dth
+            stats[0] += 1
+            if full:
+                status = 1
+                break
+        state[0], state[1], state[2], state[3], state[4], state[5] = t, v, x, f, th, stuck
+        return status
+
+    return advance
+
+
+# ---------------------------------------------------------------------------------------------
+# overdamped
+# ---------------------------------------------------------------------------------------------
+
+
+def make_overdamped_velocity_step(random):
+    """Compiled ``(v, x, f, h, p, rng) -> (v1, x1, f1, dtheta)`` for gamma v = k x - F0 - f."""
+    if isinstance(random, RandomFriction):
+
+        @nb.njit(inline="always")
+        def velocity_step(v, x, f, h, p, rng):
+            k, V, F0, g, D = p[P_K], p[P_V], p[P_F0], p[P_GAMMA], p[P_D]
+            kappa = (k - p[P_A] * f) / g  # = k/gamma when a = 0
+            sig2 = D / (g * g)
+            kh = kappa * h
+            if abs(kh) > 1e-10:
+                ct = sig2 * (-math.expm1(-kh)) / (4.0 * kappa)
+            else:
+                ct = sig2 * h * (1.0 - 0.5 * kh) / 4.0
+            dof = 4.0 * k * V * g / D
+            lam = v * math.exp(-kh) / ct
+            v1 = ct * rng.noncentral_chisquare(dof, lam)
+            dth = 0.5 * h * (v + v1)
+            x1 = x + V * h - dth
+            return v1, x1, k * x1 - F0 - g * v1, dth
+
+    else:
+
+        @nb.njit(inline="always")
+        def velocity_step(v, x, f, h, p, rng):
+            k, V, F0, g = p[P_K], p[P_V], p[P_F0], p[P_GAMMA]
+            v1 = V + (v - V) * math.exp(-k * h / g)
+            x1 = (F0 + g * v1) / k
+            return v1, x1, 0.0, V * h - (x1 - x)
+
+    return velocity_step
+
+
+def make_overdamped_kernel(velocity_step, on_step):
+    """Assemble the overdamped kernel (fixed step ``dt``; no finite stick phase exists)."""
+
+    @nb.njit(nogil=True)
+    def advance(state, t_end, p, rng, orng, accs, stats):
+        t, v, x, f, th = state[0], state[1], state[2], state[3], state[4]
+        dt = p[P_DT]
+        status = 0
+        while t < t_end:
+            h = min(dt, t_end - t)
+            v1, x1, f1, dth = velocity_step(v, x, f, h, p, rng)
+            full = on_step(accs, t, h, v, v1, x, x1, f, f1, th, dth, p, orng)
+            t += h
+            v, x, f, th = v1, x1, f1, th + dth
+            stats[0] += 1
+            if full:
+                status = 1
+                break
+        state[0], state[1], state[2], state[3], state[4] = t, v, x, f, th
+        return status
+
+    return advance
+
+
+def dummy_accumulators() -> tuple[np.ndarray]:
+    """A one-element accumulator tuple for kernels without observers (numba needs a type)."""
+    return (np.zeros(1),)

@@ -1,0 +1,550 @@
+"""Observers: what the scene asks to measure, compiled into the kernel only when asked for.
+
+An observer owns a float64 accumulator array (its configuration in a header, then its sums or
+records) and provides two compiled hooks, made by ``make_hooks(slot)``:
+
+``on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng) -> bool``
+    called after each moving step [t, t + h] (velocity v0 -> v1, extension x0 -> x1, force
+    f0 -> f1, angle th0 -> th0 + dth);
+``on_stick(accs, t, dur, x, f, th, p, orng) -> bool``
+    called for each stick interval [t, t + dur] (x grows at V, theta and f are frozen).
+
+``accs`` is the tuple of all accumulators and ``slot`` this observer's index in it. A hook returns
+True when its record buffer is full: the kernel then returns so that Python can :meth:`flush` it.
+``orng`` is a random stream of its own for measurement noise and bridge sampling, so observing
+never changes the simulated trajectory.
+
+Histograms (velocity, friction curve) are accumulated in place: memory does not grow with the run.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from .effects import P_A, P_D, P_I, P_K, P_V
+
+# ---------------------------------------------------------------------------------------------
+# helpers shared by the compiled hooks
+# ---------------------------------------------------------------------------------------------
+
+
+def log_edges(v_min: float, v_max: float, bins_per_decade: int) -> np.ndarray:
+    """Logarithmic bin edges from v_min to (at least) v_max, ``bins_per_decade`` per decade."""
+    n = int(math.ceil(round(math.log10(v_max / v_min) * bins_per_decade, 9)))
+    return v_min * 10.0 ** (np.arange(n + 1) / bins_per_decade)
+
+
+@nb.njit(inline="always")
+def _bin_index(v, lmin, bpd):
+    return int(math.floor((math.log10(v) - lmin) * bpd))
+
+
+@nb.njit(inline="always")
+def _edge(j, lmin, bpd):
+    return 10.0 ** (lmin + j / bpd)
+
+
+@nb.njit
+def _deposit_uniform(acc, base, nbins, lmin, bpd, lo, hi, h, below_slot, above_slot):
+    """Spread time h uniformly over velocities [lo, hi] into log bins acc[base:base+nbins]."""
+    vmin = 10.0**lmin
+    vmax = _edge(nbins, lmin, bpd)
+    width = hi - lo
+    if width <= 1e-300 * hi or width == 0.0:
+        if lo < vmin:
+            acc[below_slot] += h
+        elif lo >= vmax:
+            acc[above_slot] += h
+        else:
+            j = min(_bin_index(lo, lmin, bpd), nbins - 1)
+            acc[base + max(j, 0)] += h
+        return
+    rate = h / width
+    if lo < vmin:
+        acc[below_slot] += (min(hi, vmin) - lo) * rate
+        lo = vmin
+        if hi <= lo:
+            return
+    if hi > vmax:
+        acc[above_slot] += (hi - max(lo, vmax)) * rate
+        hi = vmax
+        if hi <= lo:
+            return
+    j0 = max(min(_bin_index(lo, lmin, bpd), nbins - 1), 0)
+    j1 = max(min(_bin_index(hi, lmin, bpd), nbins - 1), 0)
+    if j0 == j1:
+        acc[base + j0] += (hi - lo) * rate
+        return
+    for j in range(j0, j1 + 1):
+        a = max(lo, _edge(j, lmin, bpd))
+        b = min(hi, _edge(j + 1, lmin, bpd))
+        if b > a:
+            acc[base + j] += (b - a) * rate
+
+
+@nb.njit
+def _deposit_point(acc, base, nbins, lmin, bpd, v, h, below_slot, above_slot):
+    vmin = 10.0**lmin
+    if v < vmin:
+        acc[below_slot] += h
+        return
+    j = _bin_index(v, lmin, bpd)
+    if j >= nbins:
+        acc[above_slot] += h
+    else:
+        acc[base + max(j, 0)] += h
+
+
+@nb.njit
+def _no_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
+    return False
+
+
+@nb.njit
+def _no_stick(accs, t, dur, x, f, th, p, orng):
+    return False
+
+
+def chain_hooks(hooks: list[tuple]) -> tuple:
+    """Combine a list of (on_step, on_stick) pairs into one pair, called in order."""
+    step, stick = _no_step, _no_stick
+    for s2, k2 in hooks:
+        step, stick = _chain2(step, s2), _chain2_stick(stick, k2)
+    return step, stick
+
+
+def _chain2(a, b):
+    @nb.njit
+    def step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
+        ra = a(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng)
+        rb = b(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng)
+        return ra or rb
+
+    return step
+
+
+def _chain2_stick(a, b):
+    @nb.njit
+    def stick(accs, t, dur, x, f, th, p, orng):
+        ra = a(accs, t, dur, x, f, th, p, orng)
+        rb = b(accs, t, dur, x, f, th, p, orng)
+        return ra or rb
+
+    return stick
+
+
+class Observer:
+    """Base class: an accumulator, compiled hooks and a finaliser.
+
+    Subclasses define :meth:`allocate` (a fresh accumulator), :meth:`make_hooks` (compiled
+    hooks for a slot, structure only: configuration is read from the accumulator header),
+    :meth:`start` (prepare the accumulator for the state at the start of measurement),
+    :meth:`flush` (take the records out) and :meth:`combine` (merge the accumulators of all
+    trajectories into a result).
+    """
+
+    name = "observer"
+
+    def structure(self) -> tuple:
+        """What the compiled hooks depend on (for the kernel cache)."""
+        return (type(self).__name__,)
+
+    def allocate(self) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def make_hooks(self, slot: int):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def start(self, acc: np.ndarray, state: np.ndarray) -> None:
+        """Prepare ``acc`` for measurement starting at ``state`` (t, v, x, f, theta, ...)."""
+
+    def flush(self, acc: np.ndarray):
+        """Records taken out of a full buffer (None for observers without records)."""
+        return None
+
+
+# ---------------------------------------------------------------------------------------------
+# velocity PDF
+# ---------------------------------------------------------------------------------------------
+
+
+class VelocityHistogram(Observer):
+    """Time spent in logarithmic velocity bins while moving (s).
+
+    Inertial kernels: the velocity is taken linear within a step and the step's time is spread
+    over the bins it crosses. Overdamped kernels sample the exact transition at fixed steps, so
+    each sample counts for one step (``point=True``), which keeps the estimate unbiased.
+    """
+
+    name = "velocity_pdf"
+    HEADER = 8  # lmin, bpd, nbins, below, above, moving_time, -, -
+
+    def __init__(self, edges: np.ndarray, bins_per_decade: int, point: bool):
+        self.edges = edges
+        self.bpd = bins_per_decade
+        self.point = point
+
+    def structure(self):
+        return (type(self).__name__, self.point)
+
+    def allocate(self):
+        n = len(self.edges) - 1
+        acc = np.zeros(self.HEADER + n)
+        acc[0], acc[1], acc[2] = math.log10(self.edges[0]), self.bpd, n
+        return acc
+
+    def make_hooks(self, slot):
+        H = self.HEADER
+        if self.point:
+
+            @nb.njit
+            def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
+                acc = accs[slot]
+                _deposit_point(acc, H, int(acc[2]), acc[0], acc[1], v1, h, 3, 4)
+                acc[5] += h
+                return False
+
+        else:
+
+            @nb.njit
+            def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
+                acc = accs[slot]
+                _deposit_uniform(acc, H, int(acc[2]), acc[0], acc[1], min(v0, v1), max(v0, v1),
+                                 h, 3, 4)
+                acc[5] += h
+                return False
+
+        return on_step, _no_stick
+
+    @staticmethod
+    def times(acc):
+        """(time per bin, time below, time above, moving time), seconds."""
+        return acc[VelocityHistogram.HEADER:], acc[3], acc[4], acc[5]
+
+
+# ---------------------------------------------------------------------------------------------
+# slips
+# ---------------------------------------------------------------------------------------------
+
+
+class SlipRecorder(Observer):
+    """Records each slip: a maximal interval with v above ``threshold`` (0 = v > 0 exactly).
+
+    Records are (start time s, duration T s, size S rad, peak velocity rad/s). The velocity is
+    taken linear within a step to place threshold crossings; with threshold 0 and the stick rule
+    the ends are exact (the kernel locates v = 0 inside the step). A slip already under way when
+    measurement starts is not recorded (its start is unknown).
+    """
+
+    name = "slips"
+    HEADER = 10  # thr, in_slip, valid, t_start, S, vmax, count, capacity, -, -
+    FIELDS = ("start", "duration", "size", "peak_velocity")
+
+    def __init__(self, threshold: float, capacity: int = 8192):
+        self.threshold = threshold
+        self.capacity = capacity
+
+    def allocate(self):
+        acc = np.zeros(self.HEADER + 4 * self.capacity)
+        acc[0], acc[7] = self.threshold, self.capacity
+        return acc
+
+    def start(self, acc, state):
+        acc[1] = 1.0 if state[1] > acc[0] else 0.0
+        acc[2] = 0.0
+
+    def flush(self, acc):
+        n = int(acc[6])
+        rec = acc[self.HEADER: self.HEADER + 4 * n].reshape(n, 4).copy()
+        acc[6] = 0
+        return rec
+
+    def make_hooks(self, slot):
+        H = self.HEADER
+
+        @nb.njit
+        def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
+            acc = accs[slot]
+            thr = acc[0]
+            if acc[1] != 0.0:
+                if v1 > thr:
+                    acc[4] += dth
+                    acc[5] = max(acc[5], v1)
+                    return False
+                s = (v0 - thr) / (v0 - v1) if v0 > v1 else 1.0  # fraction of the step in the slip
+                acc[4] += dth * s
+                acc[1] = 0.0
+                if acc[2] != 0.0:
+                    n = int(acc[6])
+                    base = H + 4 * n
+                    acc[base] = acc[3]
+                    acc[base + 1] = t + s * h - acc[3]
+                    acc[base + 2] = acc[4]
+                    acc[base + 3] = acc[5]
+                    acc[6] = n + 1
+                    return n + 1 >= acc[7]
+                return False
+            if v1 > thr:
+                s = (thr - v0) / (v1 - v0) if v0 < thr else 0.0
+                acc[1], acc[2] = 1.0, 1.0
+                acc[3] = t + s * h
+                acc[4] = dth * (1.0 - s)
+                acc[5] = v1
+            return False
+
+        return on_step, _no_stick
+
+
+# ---------------------------------------------------------------------------------------------
+# friction against velocity (the paper's Fig. 4a)
+# ---------------------------------------------------------------------------------------------
+
+
+class FrictionCurve(Observer):
+    """Time-weighted mean of the measured friction k x - I dv/dt in logarithmic velocity bins.
+
+    Measured from the simulated signal as an experimentalist would: per step, the spring torque
+    at the mid-step extension minus inertia times the step's mean acceleration, binned by the
+    mid-step velocity. Its mean is F(v) + <F_f | v>.
+    """
+
+    name = "friction_curve"
+    HEADER = 4  # lmin, bpd, nbins, -
+
+    def __init__(self, edges: np.ndarray, bins_per_decade: int):
+        self.edges = edges
+        self.bpd = bins_per_decade
+
+    def allocate(self):
+        n = len(self.edges) - 1
+        acc = np.zeros(self.HEADER + 2 * n)
+        acc[0], acc[1], acc[2] = math.log10(self.edges[0]), self.bpd, n
+        return acc
+
+    def make_hooks(self, slot):
+        H = self.HEADER
+
+        @nb.njit
+        def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
+            acc = accs[slot]
+            vm = 0.5 * (v0 + v1)
+            if vm <= 0.0:
+                return False
+            n = int(acc[2])
+            j = _bin_index(vm, acc[0], acc[1])
+            if j < 0 or j >= n:
+                return False
+            force = p[P_K] * 0.5 * (x0 + x1) - p[P_I] * (v1 - v0) / h
+            acc[H + j] += force * h
+            acc[H + n + j] += h
+            return False
+
+        return on_step, _no_stick
+
+
+# ---------------------------------------------------------------------------------------------
+# F_f on a uniform angle grid (for its spectrum)
+# ---------------------------------------------------------------------------------------------
+
+
+class ForceSampler(Observer):
+    """F_f sampled on a uniform angle grid of spacing ``dtheta`` (rad), ``points`` samples.
+
+    Within a step the force is known at both ends; the values at grid angles inside are drawn
+    from the exact Ornstein-Uhlenbeck (a > 0) or Brownian (a = 0) bridge, with the observer's own
+    random stream. Sampling along theta, not time, is what the Lorentzian D/(a^2 + q^2) describes.
+    """
+
+    name = "spectrum"
+    HEADER = 4  # dtheta, next_theta, count, capacity
+
+    def __init__(self, dtheta: float, points: int, confined: bool):
+        self.dtheta = dtheta
+        self.points = points
+        self.confined = confined
+
+    def structure(self):
+        return (type(self).__name__, self.confined)
+
+    def allocate(self):
+        acc = np.zeros(self.HEADER + self.points)
+        acc[0], acc[3] = self.dtheta, self.points
+        return acc
+
+    def start(self, acc, state):
+        acc[1] = state[4]
+        acc[2] = 0.0
+
+    def make_hooks(self, slot):
+        H = self.HEADER
+        if self.confined:
+
+            @nb.njit(inline="always")
+            def var_rho(tau, p):
+                a = p[P_A]
+                return p[P_D] * (-math.expm1(-2.0 * a * tau)) / (2.0 * a), math.exp(-a * tau)
+
+        else:
+
+            @nb.njit(inline="always")
+            def var_rho(tau, p):
+                return p[P_D] * tau, 1.0
+
+        @nb.njit
+        def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
+            acc = accs[slot]
+            end = th0 + dth
+            th_prev, f_prev = th0, f0
+            while acc[2] < acc[3] and acc[1] <= end:
+                tau1 = acc[1] - th_prev
+                tau2 = end - acc[1]
+                s1, r1 = var_rho(tau1, p)
+                s2, r2 = var_rho(tau2, p)
+                if s1 <= 0.0:
+                    val = f_prev
+                elif s2 <= 0.0:
+                    val = f1
+                else:  # Gaussian posterior of f(grid) given f_prev and f1
+                    prec = 1.0 / s1 + r2 * r2 / s2
+                    mean = (r1 * f_prev / s1 + r2 * f1 / s2) / prec
+                    val = mean + orng.standard_normal() / math.sqrt(prec)
+                acc[H + int(acc[2])] = val
+                acc[2] += 1.0
+                th_prev, f_prev = acc[1], val
+                acc[1] += acc[0]
+            return False
+
+        return on_step, _no_stick
+
+
+# ---------------------------------------------------------------------------------------------
+# the sensor
+# ---------------------------------------------------------------------------------------------
+
+
+class SensorObserver(Observer):
+    """The experiment's sensor: theta sampled at ``rate`` with Gaussian error, a finite-difference
+    velocity over ``window`` samples, and slips detected where it exceeds the threshold.
+
+    Within a step theta is the cubic Hermite interpolant of the step's end values and velocities.
+    Keeps the first ``record`` seconds of the sampled trace (t, measured theta, measured v) and
+    the detected slips (start s, duration s, measured size rad, peak measured velocity rad/s).
+    """
+
+    name = "sensor"
+    # header: rate, noise, thr, window, trace_cap, next_t, k, in_slip, t_start, th_start, vmax,
+    #         det_count, det_cap, trace_count, dropped, -
+    HEADER = 16
+
+    def __init__(self, rate, angle_noise, threshold, window, record, capacity: int = 8192):
+        self.rate, self.noise, self.thr = rate, angle_noise, threshold
+        self.window = int(window)
+        self.trace_cap = int(min(record * rate, 2_000_000))
+        self.capacity = capacity
+
+    def _layout(self):
+        ring = self.HEADER
+        det = ring + self.window + 1
+        trace = det + 4 * self.capacity
+        return ring, det, trace
+
+    def allocate(self):
+        ring, det, trace = self._layout()
+        acc = np.zeros(trace + 3 * self.trace_cap)
+        acc[0], acc[1], acc[2], acc[3], acc[4] = self.rate, self.noise, self.thr, self.window, self.trace_cap
+        acc[12] = self.capacity
+        return acc
+
+    def start(self, acc, state):
+        acc[5] = state[0]
+        acc[6] = 0.0
+        acc[7] = 0.0
+        acc[11] = 0.0
+        acc[13] = 0.0
+
+    def flush(self, acc):
+        ring, det, trace = self._layout()
+        n = int(acc[11])
+        rec = acc[det: det + 4 * n].reshape(n, 4).copy()
+        acc[11] = 0
+        return rec
+
+    def trace(self, acc):
+        ring, det, trace = self._layout()
+        n = int(acc[13])
+        return acc[trace: trace + 3 * n].reshape(n, 3).copy()
+
+    def make_hooks(self, slot):
+        ring, det, trace = self._layout()
+
+        @nb.njit
+        def sample(acc, ts, theta, orng):
+            """One sensor sample at time ts of the true angle theta. Returns True if full."""
+            rate, w = acc[0], int(acc[3])
+            k = int(acc[6])
+            measured = theta + acc[1] * orng.standard_normal()
+            acc[ring + k % (w + 1)] = measured
+            acc[6] = k + 1
+            full = False
+            if k >= w:
+                vm = (measured - acc[ring + (k - w) % (w + 1)]) * rate / w
+                if acc[7] != 0.0:
+                    if vm > acc[2]:
+                        acc[10] = max(acc[10], vm)
+                    else:
+                        n = int(acc[11])
+                        acc[7] = 0.0
+                        if n < acc[12]:
+                            base = det + 4 * n
+                            acc[base] = acc[8]
+                            acc[base + 1] = ts - acc[8]
+                            acc[base + 2] = measured - acc[9]
+                            acc[base + 3] = acc[10]
+                            acc[11] = n + 1
+                        else:  # buffer full within one long event: counted, not stored
+                            acc[14] += 1.0
+                        full = n + 1 >= acc[12]
+                elif vm > acc[2] and k > w:
+                    acc[7], acc[8], acc[9], acc[10] = 1.0, ts, measured, vm
+            else:
+                vm = 0.0
+            nt = int(acc[13])
+            if nt < acc[4]:
+                acc[trace + 3 * nt] = ts
+                acc[trace + 3 * nt + 1] = measured
+                acc[trace + 3 * nt + 2] = vm
+                acc[13] = nt + 1
+            acc[5] = ts + 1.0 / rate
+            return full
+
+        @nb.njit
+        def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
+            acc = accs[slot]
+            full = False
+            th1 = th0 + dth
+            while acc[5] < t + h:
+                s = (acc[5] - t) / h
+                s2, s3 = s * s, s * s * s
+                theta = ((2 * s3 - 3 * s2 + 1) * th0 + (s3 - 2 * s2 + s) * h * v0
+                         + (-2 * s3 + 3 * s2) * th1 + (s3 - s2) * h * v1)
+                full = sample(acc, acc[5], theta, orng) or full
+            return full
+
+        @nb.njit
+        def on_stick(accs, t, dur, x, f, th, p, orng):
+            acc = accs[slot]
+            full = False
+            while acc[5] < t + dur:
+                full = sample(acc, acc[5], th, orng) or full
+            return full
+
+        return on_step, on_stick
+
+
+__all__ = [
+    "Observer", "VelocityHistogram", "SlipRecorder", "FrictionCurve", "ForceSampler",
+    "SensorObserver", "chain_hooks", "log_edges", "P_V",
+]

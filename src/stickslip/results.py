@@ -1,0 +1,201 @@
+"""Result objects of the Monte Carlo and the ``summary.json`` schema.
+
+Conventions
+-----------
+- ``velocity_pdf["density"]``: density per unit velocity (s/rad) as a fraction of *all* time, so
+  ``sum(density * width) + stuck_fraction + mass_below + mass_above == 1``.
+- Slip PDFs (``duration_pdf``, ``size_pdf``): densities normalised over all slips, on
+  logarithmic bins.
+- Force spectrum: the *two-sided* density S(q) = ∫ C(r) e^{-iqr} dr along the angle, whose
+  Lorentzian is D/(a^2 + q^2) (the paper's Eq. 4 is the one-sided 2D/(a^2 + q^2)).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .scene import Scene
+
+QUANTILES = (0.1, 0.25, 0.5, 0.75, 0.9)
+DURATION_EDGES = 10.0 ** np.arange(-5, 4.0001, 0.1)  # s
+SIZE_EDGES = 10.0 ** np.arange(-10, 3.0001, 0.1)  # rad
+SLIP_FIELDS = ("start", "duration", "size", "peak_velocity")
+
+
+def log_density(values: np.ndarray, edges: np.ndarray) -> dict:
+    """Histogram density normalised over all values (including those outside the edges)."""
+    counts, _ = np.histogram(values, bins=edges)
+    n = max(len(values), 1)
+    return {"edges": edges, "density": counts / (n * np.diff(edges)), "counts": counts}
+
+
+def slip_statistics(records: np.ndarray, threshold: float) -> dict:
+    """Count, PDFs and quantiles of slips; ``records`` rows are (start, T, S, peak velocity)."""
+    T, S = records[:, 1], records[:, 2]
+    out = {
+        "count": int(len(records)),
+        "threshold": float(threshold),
+        "records": records,
+        "duration_pdf": log_density(T, DURATION_EDGES),
+        "size_pdf": log_density(S, SIZE_EDGES),
+    }
+    if len(records):
+        out["duration_quantiles"] = {str(q): float(np.quantile(T, q)) for q in QUANTILES}
+        out["size_quantiles"] = {str(q): float(np.quantile(S, q)) for q in QUANTILES}
+        out["mean_duration"] = float(T.mean())
+        out["mean_size"] = float(S.mean())
+    else:
+        out["duration_quantiles"] = {str(q): None for q in QUANTILES}
+        out["size_quantiles"] = {str(q): None for q in QUANTILES}
+    return out
+
+
+def force_spectrum(samples: list[np.ndarray], dtheta: float, nperseg: int | None = None):
+    """Two-sided spectral density of F_f along the angle, averaged over trajectories.
+
+    Parameters
+    ----------
+    samples : list of ndarray
+        F_f on a uniform angle grid (N m), one array per trajectory.
+    dtheta : float
+        Grid spacing, rad.
+
+    Returns
+    -------
+    q : ndarray
+        Angular wavenumber, 1/rad (q = 2 pi nu).
+    S : ndarray
+        Two-sided density (N^2 m^2 rad): Var F_f = ∫ S dq / 2 pi over all q. Welch's one-sided
+        density per cycle equals 2 S(2 pi nu).
+    n_segments : int
+    """
+    from scipy.signal import welch
+
+    usable = [s for s in samples if len(s) >= 64]
+    if not usable:
+        return np.zeros(0), np.zeros(0), 0
+    n = min(len(s) for s in usable)
+    nperseg = nperseg or min(4096, n)
+    dens = []
+    for s in usable:
+        nu, p = welch(s, fs=1.0 / dtheta, nperseg=nperseg, detrend="constant")
+        dens.append(p)
+    segments = sum((len(s) - nperseg // 2) // (nperseg // 2) for s in usable)
+    return 2 * np.pi * nu, 0.5 * np.mean(dens, axis=0), segments
+
+
+@dataclass
+class DriveResult:
+    """The Monte-Carlo result for one drive V. Units SI (s, rad, N m).
+
+    Attributes
+    ----------
+    V, dt, simulated_time, wall_time : float
+        Drive (rad/s), base step (s), measured simulated time (s), wall-clock time (s).
+    stuck_fraction : float
+        Fraction of time at rest.
+    mean_velocity : float
+        Angle slipped over simulated time, rad/s (equals V in the stationary state).
+    counters : dict
+        Moving steps, stick events, located stops, rest steps, CPU time.
+    velocity_pdf, slips, friction_curve, force_samples, sensor : dict or None
+        Present when the scene observes them (see module docstring for conventions).
+    """
+
+    V: float
+    dt: float
+    simulated_time: float
+    wall_time: float
+    stuck_fraction: float
+    mean_velocity: float
+    trajectories: int
+    counters: dict
+    velocity_pdf: dict | None = None
+    slips: dict | None = None
+    friction_curve: dict | None = None
+    force_samples: dict | None = None
+    sensor: dict | None = None
+    status: int = 0
+    message: str = "completed"
+
+    @property
+    def ns_per_step(self) -> float:
+        """CPU nanoseconds per moving step (all work of the kernel included)."""
+        steps = max(self.counters["moving_steps"], 1)
+        return 1e9 * self.counters["cpu_time"] / steps
+
+    def force_spectrum(self):
+        """(q, two-sided S(q), segments) of F_f along theta; see :func:`force_spectrum`."""
+        if self.force_samples is None:
+            raise ValueError("the scene does not observe 'spectrum'")
+        return force_spectrum(self.force_samples["samples"], self.force_samples["dtheta"])
+
+    def to_summary(self) -> dict:
+        """This run as a JSON-ready dict (the ``runs`` entries of ``summary.json``)."""
+        out = {
+            "V": self.V,
+            "dt": self.dt,
+            "simulated_time": self.simulated_time,
+            "wall_time": self.wall_time,
+            "trajectories": self.trajectories,
+            "stuck_fraction": self.stuck_fraction,
+            "mean_velocity": self.mean_velocity,
+            "status": self.status,
+            "message": self.message,
+            "counters": dict(self.counters, ns_per_step=self.ns_per_step),
+        }
+        if self.velocity_pdf is not None:
+            vp = self.velocity_pdf
+            out["velocity_pdf"] = {
+                "edges": vp["edges"].tolist(), "density": vp["density"].tolist(),
+                "mass_below": vp["mass_below"], "mass_above": vp["mass_above"],
+                "convention": "density per unit v (s/rad) as a fraction of all time; "
+                              "sum(density*width) + stuck_fraction + mass outside edges = 1",
+            }
+        if self.slips is not None:
+            out["slips"] = _slips_summary(self.slips)
+        if self.friction_curve is not None:
+            fc = self.friction_curve
+            out["friction_curve"] = {
+                "edges": fc["edges"].tolist(),
+                "mean_friction": [None if np.isnan(m) else float(m) for m in fc["mean_friction"]],
+                "time": fc["time"].tolist(),
+            }
+        if self.force_samples is not None:
+            q, S, nseg = self.force_spectrum()
+            out["force_spectrum"] = {
+                "q": q.tolist(), "density": S.tolist(), "segments": nseg,
+                "convention": "two-sided along theta: D/(a^2+q^2); one-sided (paper Eq. 4) is twice",
+                "variance": float(np.mean([np.var(s) for s in self.force_samples["samples"]])),
+            }
+        if self.sensor is not None:
+            out["sensor"] = {"slips": _slips_summary(self.sensor["slips"]),
+                             "dropped_slips": self.sensor["dropped"]}
+        return out
+
+
+def _slips_summary(s: dict) -> dict:
+    return {
+        "count": s["count"],
+        "threshold": s["threshold"],
+        "duration_pdf": {"edges": s["duration_pdf"]["edges"].tolist(),
+                         "density": s["duration_pdf"]["density"].tolist()},
+        "size_pdf": {"edges": s["size_pdf"]["edges"].tolist(),
+                     "density": s["size_pdf"]["density"].tolist()},
+        "duration_quantiles": s["duration_quantiles"],
+        "size_quantiles": s["size_quantiles"],
+    }
+
+
+@dataclass
+class SimulationResult:
+    """All drives of one scene: ``runs[i]`` is the :class:`DriveResult` of ``scene.drives[i]``."""
+
+    scene: Scene
+    runs: list = field(default_factory=list)
+
+    def to_summary(self) -> dict:
+        """The ``summary.json`` object: ``{"scene": {...}, "runs": [...]}``."""
+        return {"scene": self.scene.to_dict(), "runs": [r.to_summary() for r in self.runs]}

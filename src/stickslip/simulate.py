@@ -1,0 +1,277 @@
+"""The Monte-Carlo solve function: scene -> problem -> kernel -> result.
+
+:func:`simulate` runs every drive V of a scene. For each, ``trajectories`` independent
+trajectories share the simulated ``duration``; each has its own random streams, spawned from
+``SeedSequence(seed, spawn_key=(index of V,))``: one for the dynamics and one for the
+observation (sensor noise, bridge samples), so observing does not change the dynamics.
+Trajectories run in parallel threads (the kernels release the GIL) and are combined in index
+order, so the numbers do not depend on the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .effects import automatic_dt, parameter_vector
+from .kernels import dummy_accumulators, make_kernel
+from .observers import (
+    ForceSampler, FrictionCurve, SensorObserver, SlipRecorder, VelocityHistogram, log_edges,
+)
+from .results import DriveResult, SimulationResult, slip_statistics
+from .scene import Scene
+
+#: Simulated-time chunks per trajectory (progress bar granularity).
+CHUNKS = 50
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One drive of a scene, resolved to numbers: what the kernel runs.
+
+    Attributes
+    ----------
+    scene : Scene
+    V : float
+        Drive velocity, rad/s.
+    dt : float
+        Base time step, s.
+    per_trajectory : float
+        Measured simulated time per trajectory, s.
+    burn_in : float
+        Discarded simulated time at the start of each trajectory, s.
+    slip_threshold : float
+        Velocity above which the plate is in a slip, rad/s.
+    p : ndarray
+        The parameter vector of :mod:`stickslip.effects`.
+    """
+
+    scene: Scene
+    V: float
+    index: int
+    dt: float
+    per_trajectory: float
+    burn_in: float
+    slip_threshold: float
+    p: np.ndarray = field(repr=False)
+
+    @classmethod
+    def from_scene(cls, scene: Scene, V: float, index: int = 0) -> "Problem":
+        run = scene.run
+        dt = run["dt"] if run["dt"] is not None else automatic_dt(scene, V)
+        per = run["duration"] / run["trajectories"]
+        burn = run["burn_in"] if run["burn_in"] is not None else 0.02 * per
+        thr = run["slip_threshold"]
+        if thr is None:
+            # overdamped: the velocity must rise well above what one step resolves; see docs
+            thr = 0.0 if scene.inertial else 10.0 * dt * scene.values(V)["D"] / scene.values(V)["gamma"] ** 2
+        return cls(scene, float(V), index, float(dt), per, burn, float(thr),
+                   parameter_vector(scene, V, dt))
+
+    def observers(self) -> list:
+        """The observers the scene asks for, in a fixed order."""
+        s, run = self.scene, self.scene.run
+        edges = log_edges(run["v_min"], run["v_max"], run["bins_per_decade"])
+        obs = []
+        if s.observes("velocity_pdf"):
+            obs.append(VelocityHistogram(edges, run["bins_per_decade"], point=not s.inertial))
+        if s.observes("slips"):
+            obs.append(SlipRecorder(self.slip_threshold))
+        if s.observes("friction_curve"):
+            obs.append(FrictionCurve(edges, run["bins_per_decade"]))
+        if s.observes("spectrum"):
+            a = s.confinement
+            dtheta = run["spectrum_dtheta"] or (0.05 / a if a > 0 else 1e-3)
+            obs.append(ForceSampler(dtheta, run["spectrum_points"], confined=a > 0))
+        if s.sensor is not None:
+            sn = s.sensor
+            obs.append(SensorObserver(sn["rate"], sn["angle_noise"], sn["velocity_threshold"],
+                                      sn["window"], sn["record"]))
+        return obs
+
+    def initial_state(self, rng: np.random.Generator) -> np.ndarray:
+        """Start: at release (inertial) or at v = V (overdamped), F_f from its stationary law."""
+        v = self.scene.values(self.V)
+        f = 0.0
+        if v["D"] > 0 and v["a"] > 0:
+            f = rng.normal(0.0, math.sqrt(v["D"] / (2 * v["a"])))
+        if self.scene.inertial:
+            return np.array([0.0, 0.0, (v["F0"] + f) / v["k"], f, 0.0, 0.0])
+        return np.array([0.0, self.V, (v["F0"] + f + v["gamma"] * self.V) / v["k"], f, 0.0, 0.0])
+
+
+@dataclass
+class Trajectory:
+    """Everything one trajectory produced."""
+
+    accs: list
+    records: dict
+    state0: np.ndarray
+    state: np.ndarray
+    stats: np.ndarray
+    wall_time: float
+
+
+def run_trajectory(problem: Problem, observers: list, seed: np.random.SeedSequence,
+                   progress=None) -> Trajectory:
+    """Burn in, then measure one trajectory; records are flushed whenever a buffer fills."""
+    kernel = make_kernel(problem.scene, observers)
+    dyn_seed, obs_seed = seed.spawn(2)
+    rng, orng = np.random.default_rng(dyn_seed), np.random.default_rng(obs_seed)
+    state = problem.initial_state(rng)
+    stats = np.zeros(4, dtype=np.int64)
+    start = time.perf_counter()
+    # burn-in: into scratch accumulators, records discarded
+    scratch = tuple(o.allocate() for o in observers) or dummy_accumulators()
+    while kernel(state, problem.burn_in, problem.p, rng, orng, scratch, stats) == 1:
+        for o, acc in zip(observers, scratch):
+            o.flush(acc)
+    del scratch
+    stats[:] = 0
+    state0 = state.copy()
+    accs = tuple(o.allocate() for o in observers) or dummy_accumulators()
+    for o, acc in zip(observers, accs):
+        o.start(acc, state)
+    records: dict = {o.name: [] for o in observers}
+    t_end_all = state0[0] + problem.per_trajectory
+    chunk = problem.per_trajectory / CHUNKS
+    for i in range(1, CHUNKS + 1):
+        t_stop = t_end_all if i == CHUNKS else state0[0] + i * chunk
+        t_before = state[0]
+        while kernel(state, t_stop, problem.p, rng, orng, accs, stats) == 1:
+            for o, acc in zip(observers, accs):
+                rec = o.flush(acc)
+                if rec is not None and len(rec):
+                    records[o.name].append(rec)
+        if progress is not None:
+            progress.update(state[0] - t_before)
+    for o, acc in zip(observers, accs):
+        rec = o.flush(acc)
+        if rec is not None and len(rec):
+            records[o.name].append(rec)
+    return Trajectory(list(accs), records, state0, state, stats, time.perf_counter() - start)
+
+
+def simulate(scene: Scene, threads: int | None = None, progress: bool = False) -> SimulationResult:
+    """Run the Monte Carlo for every drive V of ``scene``.
+
+    Parameters
+    ----------
+    scene : Scene
+    threads : int, optional
+        Worker threads (default: all cores). The result does not depend on it.
+    progress : bool
+        Show a progress bar on stderr (only for runs longer than a second).
+
+    Returns
+    -------
+    SimulationResult
+    """
+    threads = threads or os.cpu_count() or 1
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        total = scene.run["duration"] * len(scene.drives)
+        bar = tqdm(total=total, unit="sim s", delay=1.0, leave=False, dynamic_ncols=True,
+                   bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} simulated s [{elapsed}<{remaining}]")
+    runs = []
+    try:
+        for index, V in enumerate(scene.drives):
+            runs.append(simulate_drive(scene, V, index, threads, bar))
+    finally:
+        if bar is not None:
+            bar.close()
+    return SimulationResult(scene, runs)
+
+
+def compile_kernel(problem: Problem, observers: list) -> float:
+    """Compile the kernel for this problem by a zero-length call; returns the seconds spent."""
+    kernel = make_kernel(problem.scene, observers)
+    start = time.perf_counter()
+    state = problem.initial_state(np.random.default_rng(0))
+    accs = tuple(o.allocate() for o in observers) or dummy_accumulators()
+    rng = np.random.default_rng(0)
+    kernel(state, state[0], problem.p, rng, rng, accs, np.zeros(4, dtype=np.int64))
+    return time.perf_counter() - start
+
+
+def simulate_drive(scene: Scene, V: float, index: int = 0, threads: int | None = None,
+                   progress=None) -> DriveResult:
+    """Run all trajectories of one drive and combine them (see :func:`simulate`)."""
+    problem = Problem.from_scene(scene, V, index)
+    observers = problem.observers()
+    compile_kernel(problem, observers)  # compile once, outside the timed threads
+    seeds = np.random.SeedSequence(scene.run["seed"], spawn_key=(index,)).spawn(
+        scene.run["trajectories"])
+    start = time.perf_counter()
+    threads = threads or os.cpu_count() or 1
+    if threads == 1:
+        trajs = [run_trajectory(problem, observers, s, progress) for s in seeds]
+    else:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            trajs = list(pool.map(lambda s: run_trajectory(problem, observers, s, progress), seeds))
+    wall = time.perf_counter() - start
+    return combine(problem, observers, trajs, wall)
+
+
+def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: float) -> DriveResult:
+    """Merge trajectories, in index order, into one :class:`DriveResult`."""
+    sim_time = sum(tr.state[0] - tr.state0[0] for tr in trajs)
+    stuck = sum(tr.state[5] - tr.state0[5] for tr in trajs)
+    angle = sum(tr.state[4] - tr.state0[4] for tr in trajs)
+    stats = np.sum([tr.stats for tr in trajs], axis=0)
+    run = problem.scene.run
+    edges = log_edges(run["v_min"], run["v_max"], run["bins_per_decade"])
+    result = DriveResult(
+        V=problem.V,
+        dt=problem.dt,
+        simulated_time=sim_time,
+        wall_time=wall,
+        stuck_fraction=stuck / sim_time,
+        mean_velocity=angle / sim_time,
+        trajectories=len(trajs),
+        counters={
+            "moving_steps": int(stats[0]), "sticks": int(stats[1]),
+            "located_stops": int(stats[2]), "rest_steps": int(stats[3]),
+            "cpu_time": sum(tr.wall_time for tr in trajs),
+        },
+    )
+    for i, o in enumerate(observers):
+        accs = [tr.accs[i] for tr in trajs]
+        if isinstance(o, VelocityHistogram):
+            times = np.sum([VelocityHistogram.times(a)[0] for a in accs], axis=0)
+            below = sum(VelocityHistogram.times(a)[1] for a in accs)
+            above = sum(VelocityHistogram.times(a)[2] for a in accs)
+            result.velocity_pdf = {
+                "edges": edges, "density": times / (np.diff(edges) * sim_time),
+                "mass_below": below / sim_time, "mass_above": above / sim_time,
+            }
+        elif isinstance(o, SlipRecorder):
+            recs = [r for tr in trajs for r in tr.records[o.name]]
+            records = np.concatenate(recs) if recs else np.zeros((0, 4))
+            result.slips = slip_statistics(records, problem.slip_threshold)
+        elif isinstance(o, FrictionCurve):
+            n = len(edges) - 1
+            sums = np.sum([a[FrictionCurve.HEADER:FrictionCurve.HEADER + n] for a in accs], axis=0)
+            weights = np.sum([a[FrictionCurve.HEADER + n:] for a in accs], axis=0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                mean = np.where(weights > 0, sums / np.where(weights > 0, weights, 1.0), np.nan)
+            result.friction_curve = {"edges": edges, "mean_friction": mean, "time": weights}
+        elif isinstance(o, ForceSampler):
+            samples = [a[ForceSampler.HEADER:ForceSampler.HEADER + int(a[2])] for a in accs]
+            result.force_samples = {"dtheta": o.dtheta, "samples": samples}
+        elif isinstance(o, SensorObserver):
+            recs = [r for tr in trajs for r in tr.records[o.name]]
+            records = np.concatenate(recs) if recs else np.zeros((0, 4))
+            result.sensor = {
+                "slips": slip_statistics(records, o.thr),
+                "trace": o.trace(accs[0]),
+                "dropped": int(sum(a[14] for a in accs)),
+            }
+    return result

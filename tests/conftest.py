@@ -1,0 +1,31 @@
+"""Test configuration: slow tests are opt-in, floating-point errors are failures."""
+
+import os
+
+import numpy as np
+import pytest
+
+# headless plotting in tests
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def pytest_addoption(parser):
+    parser.addoption("--runslow", action="store_true", default=False,
+                     help="also run tests marked slow (long statistical runs)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--runslow"):
+        return
+    skip = pytest.mark.skip(reason="slow: run with --runslow")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
+
+
+@pytest.fixture(autouse=True)
+def _floating_point_errors_raise():
+    """Overflow, division by zero and invalid operations raise instead of warning."""
+    old = np.seterr(all="raise", under="ignore")
+    yield
+    np.seterr(**old)
