@@ -85,6 +85,61 @@ def _deposit_uniform(acc, base, nbins, lmin, bpd, lo, hi, h, below_slot, above_s
             acc[base + j] += (b - a) * rate
 
 
+@nb.njit(inline="always")
+def _time_to_reach(c, A, B):
+    """Smallest tau >= 0 with A tau + B tau^2 = c, for c >= 0 on an increasing branch."""
+    disc = A * A + 4.0 * B * c
+    if disc < 0.0:
+        disc = 0.0
+    den = A + math.sqrt(disc)
+    return 2.0 * c / den if den > 0.0 else 0.0
+
+
+@nb.njit
+def _deposit_quadratic(acc, base, nbins, lmin, bpd, v0, v1, a0, h, below_slot, above_slot):
+    """Spread time h over the bins crossed by v(tau) = v0 + a0 tau + B tau^2, v(h) = v1.
+
+    The quadratic uses the acceleration a0 at the start of the step: at a release a0 = 0 and
+    v grows as tau^2, whose time density in v is ~ v^(-1/2), which a linear interpolation
+    would flatten into a plateau below the first step's velocity. Non-monotone steps fall
+    back to the linear rule.
+    """
+    B = (v1 - v0 - a0 * h) / (h * h)
+    sgn = 1.0 if v1 >= v0 else -1.0
+    A, Bs = sgn * a0, sgn * B
+    tol = 1e-9 * abs(v1 - v0) / h  # rounding: a release has a0 = 0 only up to round-off
+    if v1 == v0 or A < -tol or A + 2.0 * Bs * h < -tol:
+        _deposit_uniform(acc, base, nbins, lmin, bpd, min(v0, v1), max(v0, v1), h,
+                         below_slot, above_slot)
+        return
+    A = max(A, 0.0)
+    Bs = (abs(v1 - v0) - A * h) / (h * h)
+    lo, hi = min(v0, v1), max(v0, v1)
+    vmin = 10.0**lmin
+    vmax = _edge(nbins, lmin, bpd)
+    # walk the bin edges between lo and hi; time of reaching v from v0 along the branch
+    prev_v, prev_t = lo, (0.0 if sgn > 0 else h)
+    if lo < vmin:
+        b = min(hi, vmin)
+        tb = _time_to_reach(b - v0, A, Bs) if sgn > 0 else _time_to_reach(v0 - b, A, Bs)
+        acc[below_slot] += abs(tb - prev_t)
+        prev_v, prev_t = b, tb
+    j = 0 if prev_v < vmin else max(min(_bin_index(prev_v, lmin, bpd), nbins - 1), 0)
+    while prev_v < hi:
+        if j >= nbins:
+            end_t = h if sgn > 0 else 0.0
+            acc[above_slot] += abs(end_t - prev_t)
+            return
+        b = min(hi, _edge(j + 1, lmin, bpd))
+        if b > prev_v:
+            tb = _time_to_reach(b - v0, A, Bs) if sgn > 0 else _time_to_reach(v0 - b, A, Bs)
+            if b == hi:
+                tb = h if sgn > 0 else 0.0
+            acc[base + j] += abs(tb - prev_t)
+            prev_v, prev_t = b, tb
+        j += 1
+
+
 @nb.njit
 def _deposit_point(acc, base, nbins, lmin, bpd, v, h, below_slot, above_slot):
     vmin = 10.0**lmin
@@ -174,21 +229,22 @@ class Observer:
 class VelocityHistogram(Observer):
     """Time spent in logarithmic velocity bins while moving (s).
 
-    Inertial kernels: the velocity is taken linear within a step and the step's time is spread
-    over the bins it crosses. Overdamped kernels sample the exact transition at fixed steps, so
+    Inertial kernels: within a step the velocity is the quadratic through its end values with
+    the start acceleration, and the step's time is spread over the bins it crosses. Overdamped kernels sample the exact transition at fixed steps, so
     each sample counts for one step (``point=True``), which keeps the estimate unbiased.
     """
 
     name = "velocity_pdf"
     HEADER = 8  # lmin, bpd, nbins, below, above, moving_time, -, -
 
-    def __init__(self, edges: np.ndarray, bins_per_decade: int, point: bool):
+    def __init__(self, edges: np.ndarray, bins_per_decade: int, point: bool, friction=None):
         self.edges = edges
         self.bpd = bins_per_decade
         self.point = point
+        self.friction = friction  # MeanFriction effect: the start acceleration of a step
 
     def structure(self):
-        return (type(self).__name__, self.point)
+        return (type(self).__name__, self.point, None if self.friction is None else self.friction.linear)
 
     def allocate(self):
         n = len(self.edges) - 1
@@ -208,12 +264,14 @@ class VelocityHistogram(Observer):
                 return False
 
         else:
+            mean_friction = self.friction.make_mean_friction()
 
             @nb.njit
             def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
                 acc = accs[slot]
-                _deposit_uniform(acc, H, int(acc[2]), acc[0], acc[1], min(v0, v1), max(v0, v1),
-                                 h, 3, 4)
+                F, _ = mean_friction(v0, p)
+                a0 = (p[P_K] * x0 - F - f0) / p[P_I]
+                _deposit_quadratic(acc, H, int(acc[2]), acc[0], acc[1], v0, v1, a0, h, 3, 4)
                 acc[5] += h
                 return False
 

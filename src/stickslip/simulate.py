@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .effects import automatic_dt, parameter_vector
+from .effects import automatic_dt, effects_of, parameter_vector
 from .kernels import dummy_accumulators, make_kernel
 from .observers import (
     ForceSampler, FrictionCurve, SensorObserver, SlipRecorder, VelocityHistogram, log_edges,
@@ -79,7 +79,8 @@ class Problem:
         edges = log_edges(run["v_min"], run["v_max"], run["bins_per_decade"])
         obs = []
         if s.observes("velocity_pdf"):
-            obs.append(VelocityHistogram(edges, run["bins_per_decade"], point=not s.inertial))
+            obs.append(VelocityHistogram(edges, run["bins_per_decade"], point=not s.inertial,
+                                         friction=effects_of(s)["friction"]))
         if s.observes("slips"):
             obs.append(SlipRecorder(self.slip_threshold))
         if s.observes("friction_curve"):
@@ -178,7 +179,7 @@ def simulate(scene: Scene, threads: int | None = None, progress: bool = False) -
         from tqdm import tqdm
 
         total = scene.run["duration"] * len(scene.drives)
-        bar = tqdm(total=total, unit="sim s", delay=1.0, leave=False, dynamic_ncols=True,
+        bar = tqdm(total=total, disable=None, unit="sim s", delay=1.0, leave=False, dynamic_ncols=True,
                    bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} simulated s [{elapsed}<{remaining}]")
     runs = []
     try:
