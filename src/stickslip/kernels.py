@@ -1,8 +1,11 @@
 """Compiled Monte-Carlo kernels, assembled from a scene's effects and observers.
 
-``make_kernel(scene, observers)`` returns ``advance(state, t_end, p, rng, orng, accs, stats)``,
-a numba function (``nogil``) that advances one trajectory until ``t_end`` or until an observer's
-record buffer is full (return value 1; 0 when ``t_end`` was reached).
+``make_kernel(scene, observers)`` returns
+``advance(state, t_end, p, rng, orng, accs, stats, max_events)``, a numba function (``nogil``)
+that advances one trajectory until ``t_end`` (returns 0), until an observer's record buffer is
+full (returns 1), or after ``max_events`` moving steps and stick events (returns 2). Returning
+early never cuts a step: only ``t_end`` does, so how a run is split into calls (progress,
+cancellation) does not change the trajectory.
 
 ``state`` = [t (s), v (rad/s), x (rad), f (N m), theta (rad), stuck_time (s)];
 ``stats`` = int64 [moving steps, stick events, located stops, grazes].
@@ -143,11 +146,16 @@ def make_inertial_kernel(mean_friction, force_step, on_step, on_stick):
         return c, xc
 
     @nb.njit(nogil=True)
-    def advance(state, t_end, p, rng, orng, accs, stats):
+    def advance(state, t_end, p, rng, orng, accs, stats, max_events):
         t, v, x, f, th, stuck = state[0], state[1], state[2], state[3], state[4], state[5]
         k, V, F0 = p[P_K], p[P_V], p[P_F0]
         status = 0
+        events = 0
         while t < t_end:
+            if events >= max_events:
+                status = 2
+                break
+            events += 1
             if v == 0.0 and k * x - f < F0:  # stuck: skip to the release in one event
                 wait = (F0 + f - k * x) / (k * V)
                 if t + wait >= t_end:
@@ -167,7 +175,9 @@ def make_inertial_kernel(mean_friction, force_step, on_step, on_stick):
                 if full:
                     status = 1
                     break
-                continue
+                # no `continue`: (F0 + f)/k can round to k x - f < F0 by one ulp, and re-testing
+                # the stick condition would then release again forever; the released plate
+                # takes its first moving step now
             h = step_size(v, t, t_end, p)
             v1, x1 = ros2_step(v, x, f, h, p)
             if v1 < 0.0:
@@ -235,11 +245,16 @@ def make_overdamped_kernel(velocity_step, on_step):
     """Assemble the overdamped kernel (fixed step ``dt``; no finite stick phase exists)."""
 
     @nb.njit(nogil=True)
-    def advance(state, t_end, p, rng, orng, accs, stats):
+    def advance(state, t_end, p, rng, orng, accs, stats, max_events):
         t, v, x, f, th = state[0], state[1], state[2], state[3], state[4]
         dt = p[P_DT]
         status = 0
+        events = 0
         while t < t_end:
+            if events >= max_events:
+                status = 2
+                break
+            events += 1
             h = min(dt, t_end - t)
             v1, x1, f1, dth = velocity_step(v, x, f, h, p, rng)
             full = on_step(accs, t, h, v, v1, x, x1, f, f1, th, dth, p, orng)

@@ -418,6 +418,9 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]) -> dict
                     params.pop(p, None)
             if eff == "sensor":
                 data.pop("sensor", None)
+        if "observe" not in overrides and isinstance(data.get("observe"), list):
+            data["observe"] = [o for o in data["observe"]
+                               if OBSERVABLE_REQUIRES.get(o) not in removed]
     for key, value in overrides.items():
         if isinstance(value, str):
             value = _parse_text_value(key, value)

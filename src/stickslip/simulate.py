@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -25,10 +26,6 @@ from .observers import (
 )
 from .results import DriveResult, SimulationResult, slip_statistics
 from .scene import Scene
-
-#: Simulated-time chunks per trajectory (progress bar granularity).
-CHUNKS = 50
-
 
 @dataclass(frozen=True)
 class Problem:
@@ -118,8 +115,43 @@ class Trajectory:
     wall_time: float
 
 
+#: Target wall time of one kernel call (s): how often progress is shown and a cancel is seen.
+CALL_SECONDS = 0.25
+
+
+def _drive(kernel, state, t_end, problem, rng, orng, accs, stats, observers, records,
+           progress, cancel):
+    """Call the kernel until ``t_end``; flush full buffers; budget events per call by wall time.
+
+    The event budget only decides when the kernel returns (it never cuts a step), so the
+    trajectory does not depend on it.
+    """
+    budget = 4096
+    while True:
+        t_before = state[0]
+        start = time.perf_counter()
+        status = kernel(state, t_end, problem.p, rng, orng, accs, stats, budget)
+        elapsed = time.perf_counter() - start
+        if status == 1 and records is not None:
+            for o, acc in zip(observers, accs):
+                rec = o.flush(acc)
+                if rec is not None and len(rec):
+                    records[o.name].append(rec)
+        elif status == 1:
+            for o, acc in zip(observers, accs):
+                o.flush(acc)
+        if status == 2:
+            budget = int(min(max(budget * CALL_SECONDS / max(elapsed, 1e-6), 1024), 1 << 40))
+        if progress is not None and records is not None:
+            progress.update(state[0] - t_before)
+        if cancel is not None and cancel.is_set():
+            raise KeyboardInterrupt
+        if status == 0:
+            return
+
+
 def run_trajectory(problem: Problem, observers: list, seed: np.random.SeedSequence,
-                   progress=None) -> Trajectory:
+                   progress=None, cancel=None) -> Trajectory:
     """Burn in, then measure one trajectory; records are flushed whenever a buffer fills."""
     kernel = make_kernel(problem.scene, observers)
     dyn_seed, obs_seed = seed.spawn(2)
@@ -129,9 +161,8 @@ def run_trajectory(problem: Problem, observers: list, seed: np.random.SeedSequen
     start = time.perf_counter()
     # burn-in: into scratch accumulators, records discarded
     scratch = tuple(o.allocate() for o in observers) or dummy_accumulators()
-    while kernel(state, problem.burn_in, problem.p, rng, orng, scratch, stats) == 1:
-        for o, acc in zip(observers, scratch):
-            o.flush(acc)
+    _drive(kernel, state, problem.burn_in, problem, rng, orng, scratch, stats, observers, None,
+           None, cancel)
     del scratch
     stats[:] = 0
     state0 = state.copy()
@@ -139,18 +170,8 @@ def run_trajectory(problem: Problem, observers: list, seed: np.random.SeedSequen
     for o, acc in zip(observers, accs):
         o.start(acc, state)
     records: dict = {o.name: [] for o in observers}
-    t_end_all = state0[0] + problem.per_trajectory
-    chunk = problem.per_trajectory / CHUNKS
-    for i in range(1, CHUNKS + 1):
-        t_stop = t_end_all if i == CHUNKS else state0[0] + i * chunk
-        t_before = state[0]
-        while kernel(state, t_stop, problem.p, rng, orng, accs, stats) == 1:
-            for o, acc in zip(observers, accs):
-                rec = o.flush(acc)
-                if rec is not None and len(rec):
-                    records[o.name].append(rec)
-        if progress is not None:
-            progress.update(state[0] - t_before)
+    _drive(kernel, state, state0[0] + problem.per_trajectory, problem, rng, orng, accs, stats,
+           observers, records, progress, cancel)
     for o, acc in zip(observers, accs):
         rec = o.flush(acc)
         if rec is not None and len(rec):
@@ -198,7 +219,7 @@ def compile_kernel(problem: Problem, observers: list) -> float:
     state = problem.initial_state(np.random.default_rng(0))
     accs = tuple(o.allocate() for o in observers) or dummy_accumulators()
     rng = np.random.default_rng(0)
-    kernel(state, state[0], problem.p, rng, rng, accs, np.zeros(4, dtype=np.int64))
+    kernel(state, state[0], problem.p, rng, rng, accs, np.zeros(4, dtype=np.int64), 1)
     return time.perf_counter() - start
 
 
@@ -215,8 +236,17 @@ def simulate_drive(scene: Scene, V: float, index: int = 0, threads: int | None =
     if threads == 1:
         trajs = [run_trajectory(problem, observers, s, progress) for s in seeds]
     else:
+        cancel = threading.Event()
         with ThreadPoolExecutor(max_workers=threads) as pool:
-            trajs = list(pool.map(lambda s: run_trajectory(problem, observers, s, progress), seeds))
+            futures = [pool.submit(run_trajectory, problem, observers, s, progress, cancel)
+                       for s in seeds]
+            try:
+                trajs = [f.result() for f in futures]
+            except BaseException:
+                cancel.set()  # workers stop within one kernel call
+                for f in futures:
+                    f.cancel()
+                raise
     wall = time.perf_counter() - start
     return combine(problem, observers, trajs, wall)
 
