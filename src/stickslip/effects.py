@@ -19,8 +19,8 @@ import numpy as np
 from .scene import Scene
 
 # indices into the parameter vector p (float64)
-P_I, P_K, P_V, P_F0, P_GAMMA, P_V0, P_A, P_D, P_DT, P_C_INST, P_C_THETA = range(11)
-N_PARAMS = 11
+P_I, P_K, P_V, P_F0, P_GAMMA, P_V0, P_A, P_D, P_DT, P_C_INST, P_C_THETA, P_C_NOISE = range(12)
+N_PARAMS = 12
 
 #: Largest fraction of the local instability time I/|dF/dv| one step may span where the friction
 #: weakens (v < v0): the growth of the slip must be resolved, it cannot be stepped over.
@@ -28,6 +28,13 @@ C_INSTABILITY = 0.1
 #: Largest angle one step may advance, in units of the correlation angle 1/a: the random force is
 #: frozen during the mechanical part of a step, so it must not decorrelate within one.
 C_THETA = 0.1
+#: Relative velocity error allowed from freezing the random force over a step. Over a step h
+#: at velocity v the force moves by sqrt(D v h); the velocity answers with h/I of it when
+#: h < I/gamma (inertial) and 1/gamma of it beyond (overdamped), so the step is limited to
+#: (eps I)^{2/3} (v/D)^{1/3}, or eps^2 gamma^2 v/D in the overdamped regime. Just after a
+#: release v -> 0, where noise overtakes the drive k V t after ~ I k V/D: the limit never goes
+#: below eps min(I k V/D, I/gamma). Creep and re-sticks at small velocity are then resolved.
+C_NOISE = 0.2
 
 
 @dataclass(frozen=True)
@@ -109,6 +116,20 @@ class RandomFriction:
 
         return force_step
 
+    def make_noise_step_limit(self):
+        """Compiled ``(v, p) -> h_max`` (s): the noise time scale limit, see :data:`C_NOISE`."""
+
+        @nb.njit(inline="always")
+        def noise_step_limit(v, p):
+            I, D, g, eps = p[P_I], p[P_D], p[P_GAMMA], p[P_C_NOISE]
+            relax = I / g
+            h = (eps * I) ** (2.0 / 3.0) * (v / D) ** (1.0 / 3.0)  # inertial response
+            if h > relax:  # overdamped response: the velocity follows the force, dv = df/gamma
+                h = eps * eps * g * g * v / D
+            return max(h, eps * min(I * p[P_K] * p[P_V] / D, relax))
+
+        return noise_step_limit
+
 
 @dataclass(frozen=True)
 class NoRandomFriction:
@@ -120,6 +141,13 @@ class NoRandomFriction:
             return f
 
         return force_step
+
+    def make_noise_step_limit(self):
+        @nb.njit(inline="always")
+        def noise_step_limit(v, p):
+            return np.inf
+
+        return noise_step_limit
 
 
 @dataclass(frozen=True)
@@ -168,8 +196,9 @@ def automatic_dt(scene: Scene, V: float) -> float:
 
     Inertial scenes: 1/100 of the slower of the oscillation time sqrt(I/k) and the relaxation time
     gamma/k. The damping is treated implicitly (L-stable Rosenbrock step), so I/gamma does not
-    limit the step; the instability time I/|dF/dv| on the weakening branch and the correlation
-    angle limit it locally (:data:`C_INSTABILITY`, :data:`C_THETA`). Overdamped scenes: gamma/k
+    limit the step; the instability time I/|dF/dv| on the weakening branch, the correlation
+    angle and the noise time at small velocity limit it locally (:data:`C_INSTABILITY`,
+    :data:`C_THETA`, :data:`C_NOISE`). Overdamped scenes: gamma/k
     / 1000 (the transition is exact for ABBM; the step sets the time resolution of slips).
     """
     v = scene.values(V)
@@ -185,5 +214,5 @@ def parameter_vector(scene: Scene, V: float, dt: float) -> np.ndarray:
     p = np.zeros(N_PARAMS)
     p[P_I], p[P_K], p[P_V], p[P_F0], p[P_GAMMA] = v["I"], v["k"], V, v["F0"], v["gamma"]
     p[P_V0], p[P_A], p[P_D], p[P_DT] = v["v0"], v["a"], v["D"], dt
-    p[P_C_INST], p[P_C_THETA] = C_INSTABILITY, C_THETA
+    p[P_C_INST], p[P_C_THETA], p[P_C_NOISE] = C_INSTABILITY, C_THETA, C_NOISE
     return p

@@ -17,7 +17,8 @@ Inertial kernel (the ``inertia`` effect)
     nor forces small steps. Then F_f moves by its exact transition over the step's angle
     dtheta = V h - (x1 - x0). The step is the base step ``dt``, shortened only where the friction
     weakens (h <= 0.1 I/|dF/dv|: the slip instability must be resolved) and where the plate would
-    pass more than 0.1/a of the correlation angle. A step that would end at v < 0 is cut at the
+    pass more than 0.1/a of the correlation angle, and at small velocity to the noise time
+    (:data:`stickslip.effects.C_NOISE`), so that creep and re-sticks after a release are resolved. A step that would end at v < 0 is cut at the
     exact zero of the scheme's own v(h) (Illinois root finding, to 1e-13 of the step); there the
     stick rule decides: stuck if k x - f < F0, else the plate moves on. A stick is skipped in one
     event: release after (F0 + f - k x)/(k V), at k x - f = F0, with v = 0 and zero acceleration.
@@ -71,7 +72,8 @@ def make_kernel(scene, observers):
     on_step, on_stick = chain_hooks([o.make_hooks(i) for i, o in enumerate(observers)])
     if scene.inertial:
         kernel = make_inertial_kernel(eff["friction"].make_mean_friction(),
-                                      eff["random"].make_force_step(), on_step, on_stick)
+                                      eff["random"].make_force_step(),
+                                      eff["random"].make_noise_step_limit(), on_step, on_stick)
     else:
         kernel = make_overdamped_kernel(make_overdamped_velocity_step(eff["random"]), on_step)
     _KERNEL_CACHE[key] = kernel
@@ -105,7 +107,7 @@ def make_ros2_step(mean_friction):
     return ros2_step
 
 
-def make_inertial_kernel(mean_friction, force_step, on_step, on_stick):
+def make_inertial_kernel(mean_friction, force_step, noise_step_limit, on_step, on_stick):
     """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
     ros2_step = make_ros2_step(mean_friction)
 
@@ -118,6 +120,7 @@ def make_inertial_kernel(mean_friction, force_step, on_step, on_stick):
         av = p[P_A] * v
         if av > 0.0:
             h = min(h, p[P_C_THETA] / av)
+        h = min(h, noise_step_limit(v, p))
         return min(h, t_end - t)
 
     @nb.njit
@@ -188,8 +191,10 @@ def make_inertial_kernel(mean_friction, force_step, on_step, on_stick):
                     h, x1 = locate_stop(v, x, f, h, v1, p)
                     v1 = 0.0
                     stats[2] += 1
-            dth = max(V * h - (x1 - x), 0.0)
-            f1 = force_step(f, dth, p, rng)
+            # theta = V t - x holds exactly; only the force transition needs dtheta >= 0 (a
+            # located stop can leave the scheme's angle increment negative by round-off)
+            dth = V * h - (x1 - x)
+            f1 = force_step(f, max(dth, 0.0), p, rng)
             full = on_step(accs, t, h, v, v1, x, x1, f, f1, th, dth, p, orng)
             t += h
             v, x, f, th = v1, x1, f1, th + dth

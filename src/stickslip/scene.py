@@ -129,7 +129,7 @@ RUN_SPECS: Mapping[str, KeySpec] = MappingProxyType(
         "slip_threshold": KeySpec(
             "float", 0.0, False, unit="rad/s",
             doc="a slip is an interval with v above this (0 = v > 0 exactly; overdamped "
-                "scenes need > 0; absent = 0 with inertia, 1e-3 V without)",
+                "scenes need > 0; absent = 0 with inertia, 1e-4 D/(2 k gamma) without)",
             optional=True,
         ),
         "spectrum_points": KeySpec("int", 64, False, high=2**26,

@@ -65,8 +65,11 @@ class Problem:
         burn = run["burn_in"] if run["burn_in"] is not None else 0.02 * per
         thr = run["slip_threshold"]
         if thr is None:
-            # overdamped: the velocity must rise well above what one step resolves; see docs
-            thr = 0.0 if scene.inertial else 10.0 * dt * scene.values(V)["D"] / scene.values(V)["gamma"] ** 2
+            # overdamped: v touches 0 on a fractal set, so slips are excursions above a small
+            # threshold; 1e-4 of the velocity scale v* = D/(2 k gamma) keeps the power-law
+            # range of P(T) and P(S) clean (the exact transition resolves it at any step)
+            vals = scene.values(V)
+            thr = 0.0 if scene.inertial else 1e-4 * vals["D"] / (2 * vals["k"] * vals["gamma"])
         return cls(scene, float(V), index, float(dt), per, burn, float(thr),
                    parameter_vector(scene, V, dt))
 

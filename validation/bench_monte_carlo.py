@@ -1,0 +1,581 @@
+"""Benchmark of the inertial Monte-Carlo kernel on couette-2006: speed, dt convergence, baseline.
+
+Run:  /tmp/venv/bin/python validation/bench_monte_carlo.py [--quick]
+
+Prints figures, never asserts on time. Writes validation/report/bench_monte_carlo.json.
+
+1. Speed: CPU ns per moving step and CPU cost per stick event of the kernel at V = 1e-3, 1e-2,
+   1e-1 (observe = velocity_pdf + slips, no sensor), via ``simulate(scene, threads=2)``; compile
+   time (excluded from the timings) reported separately; the 1e5-simulated-second target at
+   V = 1e-3 timed end to end (best of a few repeats: the machine may be shared).
+2. dt convergence at V = 1e-3: dt = automatic_dt x {4, 2, 1, 1/2, 1/4}, same seeds (paired),
+   against the finest: L1 distance of the moving part of P(v) (sum |d density| x width), the stuck
+   fraction, the median slip duration (slips at threshold 0, and "resolved" slips of size
+   >= S_RESOLVED), with statistical errors from the trajectory-to-trajectory scatter, and the
+   observed order from a weighted fit Q(dt) = Q* + C dt^p.
+3. The plain fixed-step baseline (:mod:`stickslip.fixed_step`, semi-implicit Euler through the
+   stick phases) on the same problem and observers, its accuracy against the same reference, and
+   the wall-time ratio ours/plain at comparable accuracy.
+4. A compact table, and the numbers as JSON.
+
+Timing convention: ``wall`` is the elapsed time of the parallel run (what a user waits for);
+``thread wall`` the sum over trajectories of their thread wall times (burn-in included, as in
+``DriveResult.counters['cpu_time']`` and ``DriveResult.ns_per_step``); ``cpu`` is CPU time
+(``time.thread_time`` per trajectory thread, or ``time.process_time`` around ``simulate``),
+which other processes on a shared machine do not inflate. The load average is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from stickslip.effects import automatic_dt
+from stickslip.fixed_step import make_fixed_step_kernel
+from stickslip.kernels import dummy_accumulators, make_kernel
+from stickslip.observers import VelocityHistogram, log_edges
+from stickslip.scene import load_scene
+from stickslip.simulate import Problem, Trajectory, combine, compile_kernel, run_trajectory, simulate
+
+PRESET = "couette-2006"
+EFFECTS = "inertia,friction,brownian,confinement,stick"
+OBSERVE = "velocity_pdf,slips"
+THREADS = 2
+DT_FACTORS = (4.0, 2.0, 1.0, 0.5, 0.25)
+#: slips smaller than this (rad) are below the experiment's angle resolution (1e-4 rad)
+S_RESOLVED = 1e-4
+TARGET = 0.01  # the 1 % accuracy target
+BUDGET = 1 << 40  # steps per baseline kernel call (no early return)
+REPORT = Path(__file__).resolve().parent / "report" / "bench_monte_carlo.json"
+
+
+def scene_for(V, duration, **run):
+    over = {"V": V, "duration": duration, "effects": EFFECTS, "observe": OBSERVE}
+    over.update(run)
+    return load_scene(PRESET, over)
+
+
+def load() -> str:
+    try:
+        return "load average %.2f %.2f %.2f on %d cores" % (*os.getloadavg(), os.cpu_count())
+    except OSError:  # pragma: no cover
+        return "load average unknown"
+
+
+# ---------------------------------------------------------------------------------------------
+# running trajectories of either kernel, keeping them apart for the scatter
+# ---------------------------------------------------------------------------------------------
+
+
+def _run_fixed(kernel, problem, observers, seed) -> Trajectory:
+    """``simulate.run_trajectory`` for the baseline kernel: same seeds, burn-in and flushing."""
+    dyn_seed, obs_seed = seed.spawn(2)
+    rng, orng = np.random.default_rng(dyn_seed), np.random.default_rng(obs_seed)
+    state = problem.initial_state(rng)
+    stats = np.zeros(4, dtype=np.int64)
+    start = time.perf_counter()
+    scratch = tuple(o.allocate() for o in observers) or dummy_accumulators()
+    while kernel(state, problem.burn_in, problem.p, rng, orng, scratch, stats, BUDGET) != 0:
+        for o, acc in zip(observers, scratch):
+            o.flush(acc)
+    stats[:] = 0
+    state0 = state.copy()
+    accs = tuple(o.allocate() for o in observers) or dummy_accumulators()
+    for o, acc in zip(observers, accs):
+        o.start(acc, state)
+    records: dict = {o.name: [] for o in observers}
+    t_end = state0[0] + problem.per_trajectory
+    while True:
+        status = kernel(state, t_end, problem.p, rng, orng, accs, stats, BUDGET)
+        for o, acc in zip(observers, accs):
+            rec = o.flush(acc)
+            if rec is not None and len(rec):
+                records[o.name].append(rec)
+        if status == 0:
+            break
+    return Trajectory(list(accs), records, state0, state, stats, time.perf_counter() - start)
+
+
+def compile_fixed(problem, observers) -> float:
+    kernel = make_fixed_step_kernel(problem.scene, observers)
+    start = time.perf_counter()
+    state = problem.initial_state(np.random.default_rng(0))
+    accs = tuple(o.allocate() for o in observers)
+    rng = np.random.default_rng(0)
+    kernel(state, state[0], problem.p, rng, rng, accs, np.zeros(4, dtype=np.int64), 1)
+    return time.perf_counter() - start
+
+
+def run(kind, V, dt, duration, trajectories, seed=2006):
+    """Run ``trajectories`` trajectories with ``kind`` in ("ours", "plain"); returns a dict of
+    the combined result and per-trajectory metrics."""
+    scene = scene_for(V, duration, dt=dt, trajectories=trajectories, seed=seed)
+    problem = Problem.from_scene(scene, V, 0)
+    observers = problem.observers()
+    if kind == "ours":
+        compile_kernel(problem, observers)
+        one_ = lambda s: run_trajectory(problem, observers, s)  # noqa: E731
+    else:
+        compile_fixed(problem, observers)
+        kernel = make_fixed_step_kernel(scene, observers)
+        one_ = lambda s: _run_fixed(kernel, problem, observers, s)  # noqa: E731
+
+    def one(s):  # thread CPU time: insensitive to other processes on the machine
+        c0 = time.thread_time()
+        tr = one_(s)
+        return tr, time.thread_time() - c0
+
+    seeds = np.random.SeedSequence(seed, spawn_key=(0,)).spawn(trajectories)
+    start = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=THREADS) as pool:
+        out = list(pool.map(one, seeds))
+    wall = time.perf_counter() - start
+    trajs = [tr for tr, _ in out]
+    res = combine(problem, observers, trajs, wall)
+    res.counters["thread_cpu"] = sum(c for _, c in out)
+    return {"kind": kind, "dt": dt, "result": res, "per_traj": per_trajectory(problem, trajs),
+            "total": metrics_of(res)}
+
+
+def _slip_metrics(records):
+    T, S = records[:, 1], records[:, 2]
+    big = S >= S_RESOLVED
+    return {
+        "slips": float(len(T)),
+        "median_T": float(np.median(T)) if len(T) else math.nan,
+        "resolved_slips": float(big.sum()),
+        "median_T_resolved": float(np.median(T[big])) if big.any() else math.nan,
+        "median_S_resolved": float(np.median(S[big])) if big.any() else math.nan,
+    }
+
+
+def metrics_of(res):
+    """Scalar observables of a combined DriveResult, per 1e5 s for counts."""
+    recs = res.slips["records"]
+    m = _slip_metrics(recs)
+    scale = 1e5 / res.simulated_time
+    m["slips"] *= scale
+    m["resolved_slips"] *= scale
+    m["stuck_fraction"] = res.stuck_fraction
+    m["mean_velocity"] = res.mean_velocity
+    m["density"] = res.velocity_pdf["density"]
+    return m
+
+
+def per_trajectory(problem, trajs):
+    """Per-trajectory densities and scalars (for the trajectory-to-trajectory scatter)."""
+    run_ = problem.scene.run
+    e = log_edges(run_["v_min"], run_["v_max"], run_["bins_per_decade"])
+    w = np.diff(e)
+    out = {"density": [], "stuck_fraction": [], "median_T": [], "median_T_resolved": [],
+           "slips": [], "resolved_slips": [], "median_S_resolved": []}
+    for tr in trajs:
+        T = tr.state[0] - tr.state0[0]
+        bins = VelocityHistogram.times(tr.accs[0])[0]
+        out["density"].append(bins / (w * T))
+        out["stuck_fraction"].append((tr.state[5] - tr.state0[5]) / T)
+        recs = tr.records["slips"]
+        recs = np.concatenate(recs) if recs else np.zeros((0, 4))
+        sm = _slip_metrics(recs)
+        for key in ("median_T", "median_T_resolved", "median_S_resolved"):
+            out[key].append(sm[key])
+        out["slips"].append(sm["slips"] * 1e5 / T)
+        out["resolved_slips"].append(sm["resolved_slips"] * 1e5 / T)
+    return {k: np.array(v) for k, v in out.items()}, w
+
+
+SCALARS = ("stuck_fraction", "median_T", "median_T_resolved", "slips", "resolved_slips")
+
+
+def compare(a, ref):
+    """Errors of run ``a`` against run ``ref`` (same seeds -> paired), with statistical errors.
+
+    Returns relative differences and their standard errors (from the scatter of the paired
+    per-trajectory differences), and the L1 distance of the moving P(v) with its noise floor
+    (the L1 that pure sampling noise of that size would give).
+    """
+    (pa, w), (pr, _) = a["per_traj"], ref["per_traj"]
+    n = len(pa["stuck_fraction"])
+    out = {}
+    for key in SCALARS:
+        q, q0 = a["total"][key], ref["total"][key]
+        d = pa[key] - pr[key]
+        se = float(np.std(d, ddof=1) / math.sqrt(n)) if n > 1 else math.nan
+        out[key] = {"value": q, "ref": q0, "rel": (q - q0) / q0, "rel_se": se / abs(q0)}
+    dd = a["total"]["density"] - ref["total"]["density"]
+    l1 = float(np.sum(np.abs(dd) * w))
+    sig = np.std(pa["density"] - pr["density"], axis=0, ddof=1) / math.sqrt(n)
+    floor = float(np.sum(sig * w) * math.sqrt(2 / math.pi))
+    # bias part of the L1: per bin, sqrt(max(d^2 - sigma^2, 0))
+    l1_bias = float(np.sum(np.sqrt(np.maximum(dd * dd - sig * sig, 0.0)) * w))
+    out["L1"] = {"value": l1, "noise_floor": floor, "bias_estimate": l1_bias}
+    # statistical error of the reference P(v) itself (L1 of its own sampling noise)
+    sig_r = np.std(pr["density"], axis=0, ddof=1) / math.sqrt(n)
+    out["L1_ref_noise"] = float(np.sum(sig_r * w) * math.sqrt(2 / math.pi))
+    return out
+
+
+def fit_order(h, q, se):
+    """Weighted fit q = q* + C h^p; returns (p, p_se, q*) or Nones when not determined."""
+    from scipy.optimize import curve_fit
+
+    h, q, se = map(np.asarray, (h, q, se))
+    ok = np.isfinite(q) & np.isfinite(se)
+    h, q, se = h[ok], q[ok], np.maximum(se[ok], 1e-12 * np.max(np.abs(q)))
+    if len(h) < 4:
+        return None, None, None
+    try:
+        c0 = (q[0] - q[-1]) / (h[0] - h[-1])
+        popt, pcov = curve_fit(lambda x, q0, c, p: q0 + c * x**p, h / h.max(), q,
+                               p0=(q[-1], c0 * h.max(), 1.0), sigma=se, absolute_sigma=True,
+                               bounds=([-np.inf, -np.inf, 0.2], [np.inf, np.inf, 6.0]),
+                               maxfev=20000)
+        return float(popt[2]), float(math.sqrt(pcov[2, 2])), float(popt[0])
+    except Exception:  # noqa: BLE001 - a fit failing is a figure, not an error
+        return None, None, None
+
+
+def fit_l1_order(h, l1, h_ref):
+    """Slope of L1(h) ~ C (h^p - h_ref^p) on the coarser levels."""
+    import warnings
+
+    from scipy.optimize import OptimizeWarning, curve_fit
+
+    warnings.simplefilter("ignore", OptimizeWarning)
+    h, l1 = np.asarray(h), np.asarray(l1)
+    try:
+        popt, pcov = curve_fit(lambda x, c, p: c * (x**p - (h_ref / h.max()) ** p), h / h.max(),
+                               l1, p0=(l1[0], 1.0), bounds=([0, 0.2], [np.inf, 6.0]))
+        pse = float(math.sqrt(pcov[1, 1])) if np.isfinite(pcov[1, 1]) else None
+        return float(popt[1]), pse
+    except Exception:  # noqa: BLE001
+        return None, None
+
+
+def breakdown(quick):
+    """Thread-CPU ns per step of each kernel with and without each observer (one thread)."""
+    print("  cost breakdown, one thread, thread cpu (ns per moving step | plain: per step incl. "
+          "stuck steps):")
+    out = []
+    for V in (1e-3, 1e-1):
+        T = (2e4 if quick else 1e5) if V < 0.01 else (2e3 if quick else 1e4)
+        for observe in ("velocity_pdf,slips", "velocity_pdf", "slips", None):
+            over = {} if observe is None else {"observe": observe}
+            scene = scene_for(V, T, **over) if observe else scene_for(V, T, observe="slips")
+            problem = Problem.from_scene(scene, V, 0)
+            obs = problem.observers() if observe else []
+            row = {"V": V, "observe": observe or "none"}
+            for kind, factory in (("ours", make_kernel), ("plain", make_fixed_step_kernel)):
+                kernel = factory(scene, obs)
+                rng = np.random.default_rng(1)
+                state = problem.initial_state(rng)
+                accs = tuple(o.allocate() for o in obs) or dummy_accumulators()
+                kernel(state, state[0], problem.p, rng, rng, accs, np.zeros(4, np.int64), 1)
+                stats = np.zeros(4, np.int64)
+                c0 = time.thread_time()
+                while kernel(state, T, problem.p, rng, rng, accs, stats, BUDGET) != 0:
+                    for o, a in zip(obs, accs):
+                        o.flush(a)
+                cpu = time.thread_time() - c0
+                n = stats[0] + (stats[1] if kind == "plain" else 0)
+                row[kind] = {"ns_per_step": 1e9 * cpu / n, "steps": int(n),
+                             "moving_steps": int(stats[0]), "events": int(stats[1])}
+            out.append(row)
+            print(f"    V={V:g} observe={row['observe']:<19} ours {row['ours']['ns_per_step']:6.0f}"
+                  f"   plain {row['plain']['ns_per_step']:6.0f}"
+                  f" ({row['plain']['moving_steps']} moving of {row['plain']['steps']})")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the benchmark
+# ---------------------------------------------------------------------------------------------
+
+
+def jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    return x
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="short runs (< ~2 min)")
+    args = ap.parse_args(argv)
+    quick = args.quick
+    t_all = time.perf_counter()
+    # simulated seconds and trajectories of the convergence runs (per dt level)
+    conv_T, conv_N = (2e5, 8) if quick else (2e6, 16)
+    plain_factors = (1.0, 0.25) if quick else (1.0, 0.25, 1 / 16)
+    plain_T = 2e5 if quick else 1e6
+    repeats = 2 if quick else 3
+    report: dict = {"quick": quick, "preset": PRESET, "effects": EFFECTS, "observe": OBSERVE,
+                    "threads": THREADS, "load_start": load()}
+    print(f"bench_monte_carlo ({'quick' if quick else 'full'}): {PRESET}, effects {EFFECTS}, "
+          f"observe {OBSERVE}, {THREADS} threads; {load()}")
+
+    # -- 1. speed --------------------------------------------------------------------------
+    print("\n[1] speed (simulate(scene, threads=2), 1e5 simulated s, default dt and trajectories)")
+    speed = []
+    for V in (1e-3, 1e-2, 1e-1):
+        scene = scene_for(V, 1e5)
+        problem = Problem.from_scene(scene, V, 0)
+        compile_s = compile_kernel(problem, problem.observers())  # first call compiles
+        best, best_pcpu = None, None
+        for _ in range(repeats):
+            c0 = time.process_time()
+            r = simulate(scene, threads=THREADS).runs[0]
+            pcpu = time.process_time() - c0
+            if best is None or r.wall_time < best.wall_time:
+                best = r
+            best_pcpu = pcpu if best_pcpu is None else min(best_pcpu, pcpu)
+        c = best.counters
+        row = {
+            "V": V, "dt": best.dt, "compile_s": compile_s, "wall_s": best.wall_time,
+            "cpu_s": c["cpu_time"], "moving_steps": c["moving_steps"], "sticks": c["sticks"],
+            "located_stops": c["located_stops"], "rest_steps": c["rest_steps"],
+            "process_cpu_s": best_pcpu,
+            "ns_per_step": best.ns_per_step, "ns_per_step_process_cpu": 1e9 * best_pcpu / c["moving_steps"],
+            "us_per_stick_all_in": 1e6 * best_pcpu / max(c["sticks"], 1),
+            "steps_per_stick": c["moving_steps"] / max(c["sticks"], 1),
+            "stuck_fraction": best.stuck_fraction, "mean_velocity_over_V": best.mean_velocity / V,
+        }
+        speed.append(row)
+        print(f"  V={V:g}: wall {row['wall_s']:.3f} s, thread wall {row['cpu_s']:.3f} s, process "
+              f"cpu {best_pcpu:.3f} s, {c['moving_steps']} steps, {c['sticks']} sticks "
+              f"({row['steps_per_stick']:.1f} steps/stick), {row['ns_per_step']:.0f} ns/step "
+              f"(DriveResult.ns_per_step), {row['ns_per_step_process_cpu']:.0f} ns/step (process "
+              f"cpu), {row['us_per_stick_all_in']:.1f} "
+              f"us cpu per stick (all in), compile {compile_s:.2f} s (excluded), <v>/V = "
+              f"{row['mean_velocity_over_V']:.4f}")
+    report["speed"] = speed
+    pr0 = Problem.from_scene(scene_for(1e-3, 1e5), 1e-3, 0)
+    plain_compile = compile_fixed(pr0, pr0.observers())  # before anything else compiles it
+    print(f"  compile time (excluded from all timings): ours {speed[0]['compile_s']:.2f} s, "
+          f"plain fixed-step {plain_compile:.2f} s")
+    report["breakdown"] = breakdown(quick)
+    target = speed[0]
+    report["target"] = {"V": 1e-3, "simulated_s": 1e5, "threads": THREADS,
+                        "wall_s": target["wall_s"], "cpu_s": target["cpu_s"]}
+    print(f"  target (V=1e-3, 1e5 s, 2 cores, default dt): {target['wall_s']:.3f} s wall "
+          f"(best of {repeats}; compile {target['compile_s']:.2f} s extra)")
+
+    # -- 2. dt convergence -----------------------------------------------------------------
+    V = 1e-3
+    auto = automatic_dt(scene_for(V, 1e5), V)
+    print(f"\n[2] dt convergence at V={V:g}: auto dt = {auto:.4g} s; {conv_T:g} simulated s, "
+          f"{conv_N} trajectories per level, same seeds")
+    runs = {}
+    for m in DT_FACTORS:
+        runs[m] = run("ours", V, auto * m, conv_T, conv_N)
+        r = runs[m]["result"]
+        print(f"  dt = auto x {m:<5g} wall {r.wall_time:6.2f} s  cpu {r.counters['thread_cpu']:6.2f} s"
+              f"  steps {r.counters['moving_steps']:>10d}  sticks {r.counters['sticks']:>7d}", flush=True)
+    ref = runs[DT_FACTORS[-1]]
+    conv = []
+    for m in DT_FACTORS:
+        cmp_ = compare(runs[m], ref) if m != DT_FACTORS[-1] else None
+        r = runs[m]["result"]
+        conv.append({"factor": m, "dt": auto * m, "wall_s": r.wall_time,
+                     "cpu_s": r.counters["thread_cpu"], "counters": dict(r.counters),
+                     "metrics": {k: runs[m]["total"][k] for k in SCALARS + ("mean_velocity",)},
+                     "vs_finest": cmp_})
+    # statistical errors of the finest itself, from its trajectory scatter
+    (pf, w) = ref["per_traj"]
+    n = conv_N
+    ref_se = {k: float(np.std(pf[k], ddof=1) / math.sqrt(n)) for k in SCALARS}
+    ref_l1_noise = float(np.sum(np.std(pf["density"], axis=0, ddof=1) / math.sqrt(n) * w)
+                         * math.sqrt(2 / math.pi))
+    orders = {}
+    hs = [auto * m for m in DT_FACTORS]
+    for key in SCALARS:
+        q = [runs[m]["total"][key] for m in DT_FACTORS]
+        se = [float(np.std(runs[m]["per_traj"][0][key], ddof=1) / math.sqrt(n)) for m in DT_FACTORS]
+        signif = max(abs(c["vs_finest"][key]["rel"]) / max(c["vs_finest"][key]["rel_se"], 1e-300)
+                     for c in conv[:-1])
+        if signif < 2.0:  # no level differs from the finest by more than 2 sigma
+            orders[key] = {"p": None, "p_se": None, "extrapolated": None,
+                           "note": "differences within 2 sigma of the noise"}
+            continue
+        p, pse, q0 = fit_order(hs, q, se)
+        orders[key] = {"p": p, "p_se": pse, "extrapolated": q0,
+                       "extrapolated_rel_to_finest": None if q0 is None else q0 / q[-1] - 1}
+    sel = [i for i, c in enumerate(conv[:-1])
+           if c["vs_finest"]["L1"]["value"] > 2 * c["vs_finest"]["L1"]["noise_floor"]]
+    if len(sel) >= 2:
+        p, pse = fit_l1_order([hs[i] for i in sel],
+                              [conv[i]["vs_finest"]["L1"]["bias_estimate"] for i in sel], hs[-1])
+    else:
+        p, pse = None, None
+    orders["L1_pdf"] = {"p": p, "p_se": pse, "levels_used": [DT_FACTORS[i] for i in sel],
+                        "note": "fit of the bias part of L1 ~ C (dt^p - dt_finest^p)"}
+    report["convergence"] = {"V": V, "auto_dt": auto, "simulated_s_per_level": conv_T,
+                             "trajectories": conv_N, "levels": conv, "finest_stat_error": ref_se,
+                             "finest_L1_noise": ref_l1_noise, "observed_order": orders}
+    print(f"  vs finest (dt = auto x {DT_FACTORS[-1]:g}); +- = 1 sigma from the paired "
+          "trajectory-to-trajectory scatter")
+    hdr = (f"  {'factor':>6} {'L1 P(v)':>8} {'noise':>7} {'bias~':>7} {'d stuck':>15} "
+           f"{'d median T':>17} {'d med T(S>1e-4)':>17} {'d slips/1e5s':>15}")
+    print(hdr)
+    for c in conv[:-1]:
+        v = c["vs_finest"]
+        f = lambda k: f"{100 * v[k]['rel']:+6.2f}+-{100 * v[k]['rel_se']:.2f}%"  # noqa: E731
+        print(f"  {c['factor']:>6g} {v['L1']['value']:8.4f} {v['L1']['noise_floor']:7.4f} "
+              f"{v['L1']['bias_estimate']:7.4f} {f('stuck_fraction'):>15} {f('median_T'):>17} "
+              f"{f('median_T_resolved'):>17} {f('slips'):>15}")
+    fm = ref["total"]
+    print(f"  finest: stuck {fm['stuck_fraction']:.5f}+-{ref_se['stuck_fraction']:.5f}, median T "
+          f"{fm['median_T']:.4g}+-{ref_se['median_T']:.2g} s, median T(S>=1e-4) "
+          f"{fm['median_T_resolved']:.4g}+-{ref_se['median_T_resolved']:.2g} s, slips/1e5 s "
+          f"{fm['slips']:.0f} (resolved {fm['resolved_slips']:.0f}), L1 noise of P(v) "
+          f"{ref_l1_noise:.4f}, <v>/V {fm['mean_velocity'] / V:.5f}")
+    print("  observed order (fit Q = Q* + C dt^p, weighted by the scatter): " + ", ".join(
+        (f"{k} p={o['p']:.2f}" + (f"+-{o['p_se']:.2f}" if o["p_se"] is not None else ""))
+        if o["p"] is not None else f"{k} p=n/a"
+        for k, o in orders.items()))
+    for k in ("slips", "median_T", "median_T_resolved"):
+        o = orders[k]
+        if o.get("extrapolated_rel_to_finest") is not None:
+            print(f"    {k}: dt -> 0 extrapolation differs from the finest by "
+                  f"{100 * o['extrapolated_rel_to_finest']:+.1f} %")
+    if not quick:  # is the finest level itself converged? one more level, same seeds
+        deep = run("ours", V, auto / 16, conv_T / 2, conv_N)
+        # the paired comparison needs the same simulated time: the finest level at that length
+        fin2 = run("ours", V, auto * DT_FACTORS[-1], conv_T / 2, conv_N)
+        cd = compare(fin2, deep)
+        report["convergence"]["finest_vs_auto_over_16"] = cd
+        f = lambda k: f"{100 * cd[k]['rel']:+6.2f}+-{100 * cd[k]['rel_se']:.2f}%"  # noqa: E731
+        print(f"  check, auto x {DT_FACTORS[-1]:g} vs auto x 1/16 ({conv_T / 2:g} s): L1 "
+              f"{cd['L1']['value']:.4f} (noise {cd['L1']['noise_floor']:.4f}), stuck "
+              f"{f('stuck_fraction')}, median T {f('median_T')}, median T(S>1e-4) "
+              f"{f('median_T_resolved')}, slips {f('slips')}, resolved slips "
+              f"{f('resolved_slips')}", flush=True)
+
+    # -- 3. plain fixed-step baseline ------------------------------------------------------
+    print(f"\n[3] plain fixed-step semi-implicit Euler (stickslip.fixed_step), same problem, "
+          f"{plain_T:g} simulated s, {conv_N} trajectories, reference = ours at auto x "
+          f"{DT_FACTORS[-1]:g}")
+    scene = scene_for(V, 1e5)
+    plain = []
+    for m in plain_factors:
+        pr = run("plain", V, auto * m, plain_T, conv_N)
+        cmp_ = compare(pr, ref)
+        r = pr["result"]
+        plain.append({"factor": m, "dt": auto * m, "wall_s": r.wall_time,
+                      "cpu_s": r.counters["thread_cpu"], "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / r.simulated_time,
+                      "counters": {"moving_steps": r.counters["moving_steps"],
+                                   "stuck_steps": r.counters["sticks"],
+                                   "stops": r.counters["located_stops"]},
+                      "ns_per_step": 1e9 * r.counters["thread_cpu"] / (r.counters["moving_steps"] + r.counters["sticks"]),
+                      "metrics": {k: pr["total"][k] for k in SCALARS + ("mean_velocity",)},
+                      "vs_ref": cmp_})
+        v = cmp_
+        f = lambda k: f"{100 * v[k]['rel']:+6.2f}+-{100 * v[k]['rel_se']:.2f}%"  # noqa: E731
+        print(f"  plain dt = auto x {m:<6g} cpu/1e5 s {plain[-1]['cpu_per_1e5s']:6.2f} s "
+              f"({plain[-1]['ns_per_step']:.0f} ns/step incl. stuck steps)  L1 {v['L1']['value']:.4f}"
+              f" (noise {v['L1']['noise_floor']:.4f})  stuck {f('stuck_fraction')}  median T "
+              f"{f('median_T')}  med T(S>1e-4) {f('median_T_resolved')}  slips {f('slips')}",
+              flush=True)
+    # ours at the same reference, the same way (paired against the same finest run)
+    ours_at = {}
+    for c in conv[:-1]:
+        ours_at[c["factor"]] = c
+    # accuracy figure of merit: the worst of L1 bias, |stuck|, |median T (resolved)| (relative)
+
+    def worst(v):
+        return max(v["L1"]["bias_estimate"], abs(v["stuck_fraction"]["rel"]),
+                   abs(v["median_T_resolved"]["rel"]))
+
+    ours_err = worst(ours_at[1.0]["vs_finest"])
+    ok = [p_ for p_ in plain if worst(p_["vs_ref"]) <= max(ours_err, TARGET)]
+    choice = ok[0] if ok else plain[-1]
+    ours_cpu = ours_at[1.0]["cpu_s"] * 1e5 / conv_T
+    ratio_cpu = ours_cpu / choice["cpu_per_1e5s"]
+    # time the chosen baseline on the 1e5-s target exactly as ours (4 trajectories, 2 threads)
+    best_plain = None
+    for _ in range(repeats):
+        tr = run("plain", V, choice["dt"], 1e5, scene.run["trajectories"], seed=scene.run["seed"])
+        if best_plain is None or tr["result"].wall_time < best_plain:
+            best_plain = tr["result"].wall_time
+    ratio_wall = target["wall_s"] / best_plain
+    report["baseline"] = {"compile_s": plain_compile, "simulated_s": plain_T, "levels": plain,
+                          "ours_worst_error_at_auto": ours_err, "chosen_factor": choice["factor"],
+                          "chosen_worst_error": worst(choice["vs_ref"]),
+                          "chosen_meets": bool(ok),
+                          "ours_cpu_per_1e5s_at_auto": ours_cpu,
+                          "ratio_cpu_ours_over_plain": ratio_cpu,
+                          "plain_target_wall_s": best_plain,
+                          "ratio_wall_ours_over_plain": ratio_wall}
+    print(f"  ours at auto dt: worst error {100 * ours_err:.2f} % (max of L1 bias, |d stuck|, "
+          f"|d median T(S>1e-4)|); plain at auto x {choice['factor']:g}: "
+          f"{100 * worst(choice['vs_ref']):.2f} %{'' if ok else ' (none of the plain levels reaches it)'}")
+    print(f"  wall, 1e5 s target: ours {target['wall_s']:.3f} s, plain {best_plain:.3f} s -> "
+          f"ours/plain = {ratio_wall:.3f}; cpu per 1e5 s from the sweep: ours {ours_cpu:.2f} s, "
+          f"plain {choice['cpu_per_1e5s']:.2f} s -> {ratio_cpu:.3f}; plain compile "
+          f"{plain_compile:.2f} s")
+
+    # -- cost model: cpu = a * moving steps + b * sticks (from the dt sweep) -------------
+    A = np.array([[c["counters"]["moving_steps"], c["counters"]["sticks"]] for c in conv], float)
+    y = np.array([c["cpu_s"] for c in conv])
+    (a_ns, b_us), *_ = np.linalg.lstsq(A, y, rcond=None)
+    report["cost_model"] = {"ns_per_moving_step": a_ns * 1e9, "us_per_stick_event": b_us * 1e6,
+                            "note": "least squares cpu = a steps + b sticks over the dt sweep"}
+    print(f"\n  cost model over the dt sweep: {a_ns * 1e9:.0f} ns per moving step + "
+          f"{b_us * 1e6:.1f} us per stick event (stop location + release + hooks)")
+
+    # -- 4. table and JSON -----------------------------------------------------------------
+    print("\n[4] summary")
+    print(f"  {'what':<44} {'value':>14}")
+    rows = [
+        ("compile time, our kernel (s)", f"{speed[0]['compile_s']:.2f}"),
+        ("compile time, plain kernel (s)", f"{plain_compile:.2f}"),
+    ]
+    for s in speed:
+        rows.append((f"ns/moving step, V={s['V']:g}", f"{s['ns_per_step']:.0f}"))
+        rows.append((f"us cpu/stick (all in), V={s['V']:g}", f"{s['us_per_stick_all_in']:.1f}"))
+    rows += [
+        ("marginal ns/step | us/stick (fit)", f"{a_ns * 1e9:.0f} | {b_us * 1e6:.1f}"),
+        ("target wall, V=1e-3, 1e5 s, 2 cores (s)", f"{target['wall_s']:.3f}"),
+        ("L1 P(v) at auto vs finest (noise)",
+         f"{ours_at[1.0]['vs_finest']['L1']['value']:.4f} ({ours_at[1.0]['vs_finest']['L1']['noise_floor']:.4f})"),
+        ("d stuck fraction at auto (%)",
+         f"{100 * ours_at[1.0]['vs_finest']['stuck_fraction']['rel']:+.3f}"),
+        ("d median T(S>1e-4) at auto (%)",
+         f"{100 * ours_at[1.0]['vs_finest']['median_T_resolved']['rel']:+.2f}"),
+        ("d median T (all slips) at auto (%)",
+         f"{100 * ours_at[1.0]['vs_finest']['median_T']['rel']:+.2f}"),
+        ("observed order L1 | stuck | med T(S>1e-4)",
+         " | ".join("n/a" if orders[k]["p"] is None else f"{orders[k]['p']:.2f}"
+                    for k in ("L1_pdf", "stuck_fraction", "median_T_resolved"))),
+        (f"plain dt chosen (auto x)", f"{choice['factor']:g}"),
+        ("wall ratio ours/plain (1e5 s target)", f"{ratio_wall:.3f}"),
+        ("cpu ratio ours/plain (sweep)", f"{ratio_cpu:.3f}"),
+    ]
+    for a, b in rows:
+        print(f"  {a:<44} {b:>14}")
+    report["load_end"] = load()
+    report["total_wall_s"] = time.perf_counter() - t_all
+    REPORT.parent.mkdir(parents=True, exist_ok=True)
+    REPORT.write_text(json.dumps(jsonable(report), indent=1))
+    print(f"\n  wrote {REPORT} ({report['total_wall_s']:.0f} s total; {load()})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
