@@ -17,10 +17,19 @@ run: $(STAMP)
 	$(BIN)/stickslip run couette-2006 --set V=0.001,0.01,0.1 --out out/couette-2006
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n $(JOBS) tests
+	$(BIN)/python -m pytest -n $(JOBS) --nbmake tests notebooks
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -n $(JOBS) --runslow tests
+	$(BIN)/python -m pytest -n $(JOBS) --runslow --nbmake tests notebooks
+
+validate: $(STAMP)
+	$(BIN)/python validation/suite.py --out validation/report
+
+validate-quick: $(STAMP)
+	$(BIN)/python validation/suite.py --quick --out validation/report
+
+bench: $(STAMP)
+	$(BIN)/python validation/bench.py
 
 clean:
 	rm -rf out $(VENV) .pytest_cache

@@ -35,6 +35,10 @@ C_THETA = 0.1
 #: release v -> 0, where noise overtakes the drive k V t after ~ I k V/D: the limit never goes
 #: below eps min(I k V/D, I/gamma). Creep and re-sticks at small velocity are then resolved.
 C_NOISE = 0.2
+#: ... and never below NOISE_FLOOR times the base step: where noise dominates at every scale
+#: (c = 2 gamma k V/D -> 0) the limit would shrink with v towards 0; the floor bounds the cost
+#: at 1/NOISE_FLOOR times the base step count (accuracy there is then set by ``dt``).
+NOISE_FLOOR = 0.01
 
 
 @dataclass(frozen=True)
@@ -126,7 +130,7 @@ class RandomFriction:
             h = (eps * I) ** (2.0 / 3.0) * (v / D) ** (1.0 / 3.0)  # inertial response
             if h > relax:  # overdamped response: the velocity follows the force, dv = df/gamma
                 h = eps * eps * g * g * v / D
-            return max(h, eps * min(I * p[P_K] * p[P_V] / D, relax))
+            return max(h, eps * min(I * p[P_K] * p[P_V] / D, relax), NOISE_FLOOR * p[P_DT])
 
         return noise_step_limit
 

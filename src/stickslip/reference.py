@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import effects as E
 from .observers import ForceSampler, SensorObserver, SlipRecorder, VelocityHistogram
 from .simulate import Problem
 
@@ -132,7 +133,8 @@ class Model:
             hn = (eps * self.I) ** (2.0 / 3.0) * (v / self.D) ** (1.0 / 3.0)
             if hn > relax:
                 hn = eps * eps * self.gamma**2 * v / self.D
-            h = min(h, max(hn, eps * min(self.I * self.k * self.V / self.D, relax)))
+            h = min(h, max(hn, eps * min(self.I * self.k * self.V / self.D, relax),
+                           E.NOISE_FLOOR * self.dt))
         return min(h, t_end - t)
 
     def locate_stop(self, v: float, x: float, f: float, h: float, v_end: float):

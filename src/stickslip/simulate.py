@@ -115,7 +115,7 @@ class Trajectory:
     state0: np.ndarray
     state: np.ndarray
     stats: np.ndarray
-    wall_time: float
+    cpu_time: float  # CPU seconds of the thread that ran it
 
 
 #: Target wall time of one kernel call (s): how often progress is shown and a cancel is seen.
@@ -161,7 +161,7 @@ def run_trajectory(problem: Problem, observers: list, seed: np.random.SeedSequen
     rng, orng = np.random.default_rng(dyn_seed), np.random.default_rng(obs_seed)
     state = problem.initial_state(rng)
     stats = np.zeros(4, dtype=np.int64)
-    start = time.perf_counter()
+    start = time.thread_time()  # CPU time of this thread: not inflated by a loaded machine
     # burn-in: into scratch accumulators, records discarded
     scratch = tuple(o.allocate() for o in observers) or dummy_accumulators()
     _drive(kernel, state, problem.burn_in, problem, rng, orng, scratch, stats, observers, None,
@@ -179,7 +179,7 @@ def run_trajectory(problem: Problem, observers: list, seed: np.random.SeedSequen
         rec = o.flush(acc)
         if rec is not None and len(rec):
             records[o.name].append(rec)
-    return Trajectory(list(accs), records, state0, state, stats, time.perf_counter() - start)
+    return Trajectory(list(accs), records, state0, state, stats, time.thread_time() - start)
 
 
 def simulate(scene: Scene, threads: int | None = None, progress: bool = False) -> SimulationResult:
@@ -273,7 +273,7 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
         counters={
             "moving_steps": int(stats[0]), "sticks": int(stats[1]),
             "located_stops": int(stats[2]), "rest_steps": int(stats[3]),
-            "cpu_time": sum(tr.wall_time for tr in trajs),
+            "cpu_time": sum(tr.cpu_time for tr in trajs),
         },
     )
     for i, o in enumerate(observers):
