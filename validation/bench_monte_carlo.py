@@ -1,6 +1,6 @@
 """Benchmark of the inertial Monte-Carlo kernel on couette-2006: speed, dt convergence, baseline.
 
-Run:  /tmp/venv/bin/python validation/bench_monte_carlo.py [--quick]
+Run:  python validation/bench_monte_carlo.py [--quick]
 
 Prints figures, never asserts on time. Writes validation/report/bench_monte_carlo.json.
 
@@ -53,7 +53,6 @@ DT_FACTORS = (4.0, 2.0, 1.0, 0.5, 0.25)
 #: slips smaller than this (rad) are below the experiment's angle resolution (1e-4 rad)
 S_RESOLVED = 1e-4
 TARGET = 0.01  # the 1 % accuracy target
-BUDGET = 1 << 40  # steps per baseline kernel call (no early return)
 REPORT = Path(__file__).resolve().parent / "report" / "bench_monte_carlo.json"
 
 
@@ -76,42 +75,12 @@ def load() -> str:
 
 
 def _run_fixed(kernel, problem, observers, seed) -> Trajectory:
-    """``simulate.run_trajectory`` for the baseline kernel: same seeds, burn-in and flushing."""
-    dyn_seed, obs_seed = seed.spawn(2)
-    rng, orng = np.random.default_rng(dyn_seed), np.random.default_rng(obs_seed)
-    state = problem.initial_state(rng)
-    stats = np.zeros(4, dtype=np.int64)
-    start = time.perf_counter()
-    scratch = tuple(o.allocate() for o in observers) or dummy_accumulators()
-    while kernel(state, problem.burn_in, problem.p, rng, orng, scratch, stats, BUDGET) != 0:
-        for o, acc in zip(observers, scratch):
-            o.flush(acc)
-    stats[:] = 0
-    state0 = state.copy()
-    accs = tuple(o.allocate() for o in observers) or dummy_accumulators()
-    for o, acc in zip(observers, accs):
-        o.start(acc, state)
-    records: dict = {o.name: [] for o in observers}
-    t_end = state0[0] + problem.per_trajectory
-    while True:
-        status = kernel(state, t_end, problem.p, rng, orng, accs, stats, BUDGET)
-        for o, acc in zip(observers, accs):
-            rec = o.flush(acc)
-            if rec is not None and len(rec):
-                records[o.name].append(rec)
-        if status == 0:
-            break
-    return Trajectory(list(accs), records, state0, state, stats, time.perf_counter() - start)
+    """``simulate.run_trajectory`` with the baseline kernel: same seeds, burn-in and flushing."""
+    return run_trajectory(problem, observers, seed, kernel=kernel)
 
 
 def compile_fixed(problem, observers) -> float:
-    kernel = make_fixed_step_kernel(problem.scene, observers)
-    start = time.perf_counter()
-    state = problem.initial_state(np.random.default_rng(0))
-    accs = tuple(o.allocate() for o in observers)
-    rng = np.random.default_rng(0)
-    kernel(state, state[0], problem.p, rng, rng, accs, np.zeros(4, dtype=np.int64), 1)
-    return time.perf_counter() - start
+    return compile_kernel(problem, observers, make_fixed_step_kernel(problem.scene, observers))
 
 
 def run(kind, V, dt, duration, trajectories, seed=2006):
@@ -281,7 +250,7 @@ def breakdown(quick):
                 kernel(state, state[0], problem.p, rng, rng, accs, np.zeros(4, np.int64), 1)
                 stats = np.zeros(4, np.int64)
                 c0 = time.thread_time()
-                while kernel(state, T, problem.p, rng, rng, accs, stats, BUDGET) != 0:
+                while kernel(state, T, problem.p, rng, rng, accs, stats, 1 << 40) != 0:
                     for o, a in zip(obs, accs):
                         o.flush(a)
                 cpu = time.thread_time() - c0

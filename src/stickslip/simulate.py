@@ -154,9 +154,13 @@ def _drive(kernel, state, t_end, problem, rng, orng, accs, stats, observers, rec
 
 
 def run_trajectory(problem: Problem, observers: list, seed: np.random.SeedSequence,
-                   progress=None, cancel=None) -> Trajectory:
-    """Burn in, then measure one trajectory; records are flushed whenever a buffer fills."""
-    kernel = make_kernel(problem.scene, observers)
+                   progress=None, cancel=None, kernel=None) -> Trajectory:
+    """Burn in, then measure one trajectory; records are flushed whenever a buffer fills.
+
+    ``kernel`` defaults to the scene's compiled kernel; any function with its calling convention
+    (e.g. the baseline of :mod:`stickslip.fixed_step`) runs with the same seeds and observers.
+    """
+    kernel = kernel or make_kernel(problem.scene, observers)
     dyn_seed, obs_seed = seed.spawn(2)
     rng, orng = np.random.default_rng(dyn_seed), np.random.default_rng(obs_seed)
     state = problem.initial_state(rng)
@@ -215,9 +219,9 @@ def simulate(scene: Scene, threads: int | None = None, progress: bool = False) -
     return SimulationResult(scene, runs)
 
 
-def compile_kernel(problem: Problem, observers: list) -> float:
+def compile_kernel(problem: Problem, observers: list, kernel=None) -> float:
     """Compile the kernel for this problem by a zero-length call; returns the seconds spent."""
-    kernel = make_kernel(problem.scene, observers)
+    kernel = kernel or make_kernel(problem.scene, observers)
     start = time.perf_counter()
     state = problem.initial_state(np.random.default_rng(0))
     accs = tuple(o.allocate() for o in observers) or dummy_accumulators()
