@@ -1,0 +1,29 @@
+"""Fokker-Planck solver of the stick-slip model: stationary density and time evolution.
+
+The form follows the scene (recorded as ``stats["dimension"]``):
+
+* 1-D CIR in v for overdamped scenes (no inertia; linear friction; a = 0).  Overdamped scenes
+  with a > 0 are refused with :class:`~stickslip.errors.ResolutionError` (their state is
+  (v, f); not implemented).
+* 2-D (v, u = k x - f) for inertial scenes with a = 0, including the deterministic scene
+  (D = 0): then the u fluxes are pure upwind and the stationary density is the limit cycle
+  smeared by the scheme's numerical diffusion (first order).
+* 3-D (v, f, u = k x - f) for the full model (legacy (v, f, x) with ``grid={'coords': 'fx'}``).
+
+See :mod:`.discretisation` for the scheme and :mod:`.evolution` for the py-pde evolution.
+
+Public API: :func:`solve_stationary`, :class:`FokkerPlanckSolution`, :func:`evolve`,
+:class:`EvolutionResult`, :class:`FokkerPlanckPDE`, :func:`fp_summary`, :func:`plot_fp`,
+:func:`log_edges`, :func:`discretise`, :func:`choose_dimension`.
+"""
+
+from .discretisation import Discretisation, choose_dimension, discretise
+from .evolution import EvolutionResult, FokkerPlanckPDE, evolve
+from .stationary import FokkerPlanckSolution, log_edges, solve_stationary
+from .summary import fp_summary, plot_fp
+
+__all__ = [
+    "Discretisation", "EvolutionResult", "FokkerPlanckPDE", "FokkerPlanckSolution",
+    "choose_dimension", "discretise", "evolve", "fp_summary", "log_edges", "plot_fp",
+    "solve_stationary",
+]

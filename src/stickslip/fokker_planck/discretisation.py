@@ -1,0 +1,812 @@
+"""Finite-volume discretisation of the Fokker-Planck equation as a sparse Markov generator.
+
+Unknowns are cell *masses* (probability in a cell, dimensionless), so the generator ``G`` of
+``dm/dt = G m`` is the rate matrix of a continuous-time Markov chain on the cells: every flux is a
+transition ``a -> b`` with a rate ``r >= 0`` (1/s) per unit mass of ``a``.  Off-diagonals are the
+rates, the diagonal is minus the total rate out of each cell, so columns sum to zero (mass is
+conserved to round-off) and ``exp(tG)`` maps non-negative masses to non-negative masses.
+
+Forms (chosen by the scene, recorded as ``dimension``):
+
+* **1-D (v)**, overdamped with linear friction and a = 0: the CIR equation
+  ``dt P = -dv[(k/gamma)(V - v) P] + dv^2[(D v / (2 gamma^2)) P]``.  Scharfetter-Gummel
+  (exponentially fitted) fluxes on a geometric v grid; the first cell ``[0, v_lo]`` uses the
+  local power law ``P ~ v^(c-1)`` of the degenerate boundary to relate its mass to its nodal
+  density.
+* **2-D (v, u = k x - f)**, inertial with a = 0: upwind transport in v, Scharfetter-Gummel in u
+  (drift ``k (V - v)``, diffusion ``D v / 2``), stuck density ``q(u)`` on ``u < F0``.
+* **3-D (v, f, u = k x - f)**, inertial with a > 0 (default, see :func:`_build_fu`): upwind
+  in v and u, the random friction (drift ``-a f v``, diffusion ``D v / 2``) as a grid-aligned
+  Scharfetter-Gummel chain along ``(df, du) = (h_f, -h_f)`` (f changes at fixed x), with
+  ``h_f = m h_u``; stuck density ``q(f, u)`` on ``u < F0``, released on the grid line
+  ``u = F0``.  Optional limited second-order v/u transport (``grid["order"] = 2``), solved by
+  defect correction.
+* **3-D (v, f, x)** (legacy, ``grid["coords"] = "fx"``): upwind in v and x, Scharfetter-Gummel
+  in f, stuck density ``q(f, x)`` on ``k x - f < F0`` (an oblique release line: not
+  grid-converged, kept for comparison).
+
+The stuck state: on the v = 0 face the acceleration is ``A0 = (k x - f - F0)/I``.  Where
+``A0 < 0`` the outflow ``|A0| p / w_v0`` of the first v cell enters ``q`` of the same (f, x)
+cell.  ``q`` is carried in x (or u) at speed V (k V) with an upwind flux; a transfer into a
+cell outside the stuck region (the release line ``k x - f = F0`` crossed) goes into the first v
+cell instead.  With uniform x (u) cells and first-order upwind x fluxes, the stationary solution
+satisfies ``sum_cells v_i m_i = V`` exactly, up to the mass in the outermost x (u) cells (see
+:func:`mean_velocity_identity_defect`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import ResolutionError, SceneError
+
+__all__ = ["Axis", "Discretisation", "bernoulli", "discretise"]
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------------------------
+
+
+def bernoulli(z: np.ndarray) -> np.ndarray:
+    """The Bernoulli function ``B(z) = z / (exp(z) - 1)``, stable for all z (B(0) = 1).
+
+    Uses the exact asymptotes beyond |z| = 700 (``B(z) = -z`` for z -> -inf, ``0`` for
+    z -> +inf to double precision), so ``B(-z) - B(z) = z`` holds to round-off for all z: the
+    identity the discrete mean-drift (and the <v> = V check) relies on.
+    """
+    z = np.asarray(z, dtype=float)
+    out = np.empty_like(z)
+    small = np.abs(z) < 1e-6
+    big_neg = z <= -700.0
+    big_pos = z >= 700.0
+    mid = ~(small | big_neg | big_pos)
+    zs = z[small]
+    out[small] = 1.0 - zs / 2.0 + zs * zs / 12.0
+    out[big_neg] = -z[big_neg]
+    out[big_pos] = 0.0
+    zm = z[mid]
+    out[mid] = zm / np.expm1(zm)
+    return out
+
+
+def sg_coefficients(b: np.ndarray, d: np.ndarray, h: np.ndarray | float):
+    """Scharfetter-Gummel face coefficients.
+
+    The flux from node j to node j+1 is ``J = fwd * P_j - bwd * P_{j+1}`` (P densities), with
+    drift ``b`` (units/s) and diffusion ``d`` (units^2/s) at the face and node spacing ``h``.
+    Both coefficients are >= 0; for ``d = 0`` they reduce to the upwind flux.
+    """
+    b, d = np.broadcast_arrays(np.asarray(b, float), np.asarray(d, float))
+    h = np.broadcast_to(np.asarray(h, float), b.shape)
+    fwd = np.maximum(b, 0.0).copy()
+    bwd = np.maximum(-b, 0.0).copy()
+    pos = d > 0.0
+    if np.any(pos):
+        pe = b[pos] * h[pos] / d[pos]
+        g = d[pos] / h[pos]
+        fwd[pos] = g * bernoulli(-pe)
+        bwd[pos] = g * bernoulli(pe)
+    return fwd, bwd
+
+
+def mean_friction(v: np.ndarray, F0: float, gamma: float, v0: float) -> np.ndarray:
+    """``F(v) = F0 + gamma (v - 2 v0 ln(1 + v/v0))`` in N m; linear when v0 = 0."""
+    v = np.asarray(v, float)
+    if v0 > 0.0:
+        return F0 + gamma * (v - 2.0 * v0 * np.log1p(v / v0))
+    return F0 + gamma * v
+
+
+@dataclass(frozen=True)
+class Axis:
+    """A 1-D finite-volume axis: cell edges (ascending) in the axis unit."""
+
+    name: str
+    edges: np.ndarray
+    unit: str = ""
+
+    @property
+    def n(self) -> int:
+        return self.edges.size - 1
+
+    @property
+    def centers(self) -> np.ndarray:
+        return 0.5 * (self.edges[1:] + self.edges[:-1])
+
+    @property
+    def widths(self) -> np.ndarray:
+        return np.diff(self.edges)
+
+
+@dataclass
+class Discretisation:
+    """The discrete generator and the layout of its unknowns.
+
+    Attributes
+    ----------
+    dimension : int
+        1, 2 or 3 (the form used, see the module docstring).
+    coords : tuple of str
+        Axis names of the moving density, e.g. ``("v", "f", "x")``.
+    axes : dict
+        ``name -> Axis``.
+    shape : tuple of int
+        Shape of the moving-density block (cells per axis).
+    stuck_mask : ndarray of bool or None
+        Which transverse cells (shape ``shape[1:]``) carry a stuck unknown.
+    generator : scipy.sparse.csc_matrix
+        ``G`` with ``dm/dt = G m``, 1/s.
+    n_moving, n_stuck : int
+        Number of moving and stuck unknowns; stuck unknowns follow the moving ones.
+    v_mean : ndarray
+        Velocity assigned to each moving v cell for means (rad/s).
+    pin : int
+        Index of the unknown fixed in the pinned solve (a recurrent cell).
+    boundary : dict
+        ``side -> index array`` of unknowns in the outermost cells (for the boundary-mass check).
+    params : dict
+        The physical parameters used.
+    """
+
+    dimension: int
+    coords: tuple[str, ...]
+    axes: dict[str, Axis]
+    shape: tuple[int, ...]
+    stuck_mask: np.ndarray | None
+    generator: sp.csc_matrix
+    n_moving: int
+    n_stuck: int
+    v_mean: np.ndarray
+    pin: int
+    boundary: dict[str, np.ndarray]
+    params: dict[str, float]
+    info: dict[str, Any] = field(default_factory=dict)
+    leak: np.ndarray | None = None
+
+    @property
+    def n_unknowns(self) -> int:
+        return self.n_moving + self.n_stuck
+
+    def split(self, m: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Moving masses (array of ``shape``) and stuck masses (array of ``shape[1:]``, 0
+        outside the stuck region; ``None`` in 1-D)."""
+        p = m[: self.n_moving].reshape(self.shape)
+        if self.stuck_mask is None:
+            return p, None
+        q = np.zeros(self.stuck_mask.shape)
+        q[self.stuck_mask] = m[self.n_moving :]
+        return p, q
+
+
+class _Transitions:
+    """Collects transitions (src, dst, rate) and assembles the generator."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.src: list[np.ndarray] = []
+        self.dst: list[np.ndarray] = []
+        self.rate: list[np.ndarray] = []
+
+    def add(self, src, dst, rate) -> None:
+        src, dst, rate = (np.ravel(np.asarray(a)) for a in np.broadcast_arrays(src, dst, rate))
+        keep = rate > 0.0
+        if np.any(rate < 0.0) or not np.all(np.isfinite(rate)):
+            raise AssertionError("negative or non-finite transition rate")  # a bug, not input
+        self.src.append(src[keep].astype(np.int64))
+        self.dst.append(dst[keep].astype(np.int64))
+        self.rate.append(rate[keep].astype(float))
+
+    def matrix(self) -> sp.csc_matrix:
+        src = np.concatenate(self.src) if self.src else np.zeros(0, np.int64)
+        dst = np.concatenate(self.dst) if self.dst else np.zeros(0, np.int64)
+        rate = np.concatenate(self.rate) if self.rate else np.zeros(0)
+        out = np.bincount(src, weights=rate, minlength=self.n)
+        rows = np.concatenate([dst, np.arange(self.n)])
+        cols = np.concatenate([src, np.arange(self.n)])
+        vals = np.concatenate([rate, -out])
+        G = sp.csc_matrix((vals, (rows, cols)), shape=(self.n, self.n))
+        G.sum_duplicates()
+        # re-impose exact zero column sums after duplicate summation (round-off only)
+        G = G.tocsc()
+        diag = G.diagonal()
+        colsum = np.asarray(G.sum(axis=0)).ravel()
+        G.setdiag(diag - colsum)
+        return G
+
+
+# ---------------------------------------------------------------------------------------------
+# grids
+# ---------------------------------------------------------------------------------------------
+
+
+def mapped_v_edges(n: int, v_lo: float, v_hi: float, linear_share: float = 0.4) -> np.ndarray:
+    """Velocity edges: ``0``, then cells uniform in ``s(v) = asinh(v/(2 v_lo)) + beta v/v_hi``,
+    i.e. geometric from ~v_lo up and uniform near v_hi (rad/s)."""
+    s_log = math.asinh(v_hi / (2.0 * v_lo))
+    beta = linear_share / (1.0 - linear_share) * s_log
+    s = lambda v: np.arcsinh(v / (2.0 * v_lo)) + beta * v / v_hi  # noqa: E731
+    # invert on a fine table (s is smooth and increasing)
+    table_v = np.concatenate([[0.0], np.geomspace(v_lo * 1e-3, v_hi, 20000)])
+    table_s = s(table_v)
+    targets = np.linspace(0.0, table_s[-1], n + 1)
+    lv = np.interp(targets, table_s[1:], np.log(table_v[1:]))
+    edges = np.exp(lv)
+    edges[0] = 0.0
+    edges[-1] = v_hi
+    return edges
+
+
+def _deterministic_cycle(p: dict[str, float], F_shift: float = 0.0) -> dict[str, float]:
+    """Integrate one deterministic slip from release; returns its x range and max velocity.
+
+    ``F_shift`` offsets the static threshold (a frozen random friction f).  If the plate does
+    not stop (steady sliding) the range of the settled trajectory is returned.
+    """
+    from scipy.integrate import solve_ivp
+
+    I, k, V, F0, g, v0 = p["I"], p["k"], p["V"], p["F0"] + F_shift, p["gamma"], p["v0"]
+    x_rel = F0 / k
+    t_slip = math.sqrt(I / k)
+
+    def rhs(t, y):
+        v, x = y
+        return [(k * x - float(mean_friction(max(v, 0.0), F0, g, v0))) / I, V - v]
+
+    t0 = 1e-3 * t_slip
+    y0 = [0.5 * k * V / I * t0 * t0, x_rel + V * t0]
+
+    def stop(t, y):
+        return y[0]
+
+    stop.terminal = True
+    stop.direction = -1
+    sol = solve_ivp(rhs, (0.0, 200.0 * t_slip + 50.0 / max(k, 1e-12)), y0, events=stop,
+                    max_step=t_slip / 20.0, rtol=1e-8, atol=1e-12)
+    v, x = sol.y
+    return {"x_min": float(x.min()), "x_max": float(max(x.max(), x_rel)),
+            "v_max": float(v.max()), "stops": bool(sol.status == 1)}
+
+
+# ---------------------------------------------------------------------------------------------
+# building
+# ---------------------------------------------------------------------------------------------
+
+#: Automatic grid sizes per dimension: (nv, nf, nx).
+DEFAULT_GRID = {1: (400, 1, 1), 2: (160, 1, 160), 3: (64, 24, 64)}
+
+
+def choose_dimension(scene) -> int:
+    """1, 2 or 3: the smallest Fokker-Planck form the scene's effects allow.
+
+    Raises
+    ------
+    ResolutionError
+        For an overdamped scene with confinement (a > 0), whose velocity is not a 1-D Markov
+        process (the (v, f) form is not implemented).
+    """
+    if not scene.inertial:
+        if "brownian" not in scene.effects:
+            raise ResolutionError(
+                "Fokker-Planck: an overdamped scene without the 'brownian' effect is "
+                "deterministic steady sliding v = V; there is no density to solve for"
+            )
+        if scene.confinement > 0.0:
+            raise ResolutionError(
+                "Fokker-Planck: overdamped scenes with confinement a > 0 are not 1-D in v "
+                "(the state is (v, f)); this form is not implemented. Set a = 0 (drop the "
+                "'confinement' effect) or include 'inertia' for the 3-D (v, f, x) solver"
+            )
+        return 1
+    if scene.confinement > 0.0:
+        return 3
+    return 2
+
+
+def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None) -> Discretisation:
+    """Build the discrete generator for one drive of a scene.
+
+    Parameters
+    ----------
+    scene : stickslip.scene.Scene
+        The scene.
+    V : float, optional
+        Drive velocity (rad/s); default the scene's first drive.
+    grid : dict, optional
+        Overrides: ``nv``, ``nf``, ``nx`` (cells; 0 = automatic) and domain bounds ``v_max``
+        (rad/s), ``v_lo`` (upper edge of the first v cell, rad/s), ``f_max`` (N m),
+        ``x_range`` (rad, 3-D) / ``u_range`` (N m, 2-D).  Defaults come from ``scene.fp``.
+
+    Returns
+    -------
+    Discretisation
+    """
+    V = float(scene.drives[0] if V is None else V)
+    p = scene.values(V)
+    dim = choose_dimension(scene)
+    g = {k: scene.fp.get(k, 0) for k in ("nv", "nf", "nx")}
+    g.update({k: v for k, v in (grid or {}).items() if v is not None})
+    dn = DEFAULT_GRID[dim]
+    nv = int(g.get("nv") or dn[0])
+    nf = int(g.get("nf") or dn[1])
+    nx = int(g.get("nx") or dn[2])
+    v_min_obs = float(scene.run.get("v_min", 1e-6))
+    if dim == 1:
+        return _build_cir(p, nv, g, v_min_obs)
+    if dim == 3 and g.get("coords", "fu") == "fu":
+        if g.get("nu"):
+            nx = int(g["nu"])
+        elif not (g.get("nx")):
+            nx = DEFAULT_FU[2]
+        if not g.get("nv"):
+            nv = DEFAULT_FU[0]
+        if not g.get("nf"):
+            nf = DEFAULT_FU[1]
+        return _build_fu(p, nv, nf, nx, g, v_min_obs)
+    return _build_inertial(p, dim, nv, nf, nx, g, v_min_obs)
+
+
+def _build_cir(p, nv, g, v_min_obs) -> Discretisation:
+    k, V, gam, D = p["k"], p["V"], p["gamma"], p["D"]
+    c = 2.0 * gam * k * V / D
+    vstar = D / (2.0 * k * gam)
+    if nv < 8:
+        raise ResolutionError(f"fp.nv = {nv}: the 1-D solver needs at least 8 cells")
+    v_lo = float(g.get("v_lo") or min(1e-10, v_min_obs * 1e-4))
+    v_hi = float(g.get("v_max") or vstar * (c + 40.0 + 10.0 * math.sqrt(c)))
+    edges = np.concatenate([[0.0], np.geomspace(v_lo, v_hi, nv)])
+    ax = Axis("v", edges, "rad/s")
+    # nodes: geometric centres; node 0 continues the geometric progression below v_lo
+    nodes = np.empty(nv)
+    nodes[1:] = np.sqrt(edges[1:-1] * edges[2:])
+    r = edges[2] / edges[1]
+    nodes[0] = nodes[1] / r
+    widths = ax.widths.copy()
+    # effective width of cell 0 under the local power law P ~ v^(c-1): m0 = P(node0) * w_eff
+    w_eff = widths.copy()
+    w_eff[0] = edges[1] * (edges[1] / nodes[0]) ** (c - 1.0) / c
+    # flux J = btil P - d P' with btil = b - d', b = (k/gamma)(V - v), d = D v / (2 gamma^2)
+    e = edges[1:-1]  # faces between node i and i+1
+    btil = (k / gam) * (V - e) - D / (2.0 * gam * gam)
+    dif = D * e / (2.0 * gam * gam)
+    h = np.diff(nodes)
+    fwd, bwd = sg_coefficients(btil, dif, h)
+    T = _Transitions(nv)
+    i = np.arange(nv - 1)
+    T.add(i, i + 1, fwd / w_eff[:-1])
+    T.add(i + 1, i, bwd / w_eff[1:])
+    G = T.matrix()
+    v_mean = ax.centers.copy()
+    v_mean[0] = edges[1] * c / (c + 1.0)  # mean of v^(c-1) on [0, v_lo]
+    pin = int(np.argmin(np.abs(nodes - V)))
+    return Discretisation(
+        dimension=1, coords=("v",), axes={"v": ax}, shape=(nv,), stuck_mask=None, generator=G,
+        n_moving=nv, n_stuck=0, v_mean=v_mean, pin=pin,
+        boundary={"v_max": np.array([nv - 1])}, params=dict(p),
+        info={"form": "CIR (v)", "c": c, "v_star": vstar, "nodes": nodes, "w_eff": w_eff},
+    )
+
+
+def _auto_bounds(p, dim) -> dict[str, float]:
+    """Automatic domain bounds from one deterministic slip and the noise amplitude."""
+    k, V, D, a, gam = p["k"], p["V"], p["D"], p["a"], p["gamma"]
+    cyc = _deterministic_cycle(p)
+    span = max(cyc["x_max"] - cyc["x_min"], 1e-6)  # rad
+    if dim == 3:
+        sig_f = math.sqrt(D / (2.0 * a))  # N m, stationary std of f along theta
+    else:
+        sig_f = math.sqrt(D * max(span, V * math.sqrt(p["I"] / k)))  # noise over one slip
+    out = {"f_max": 6.0 * sig_f if dim == 3 else 0.0}
+    lo = cyc["x_min"] - 0.15 * span - (5.0 if dim == 3 else 8.0) * sig_f / k
+    hi = cyc["x_max"] + 0.05 * span + 5.0 * sig_f / k
+    if dim == 3:  # every stuck row must reach its release line k x - f = F0 inside the domain
+        hi = max(hi, (p["F0"] + out["f_max"]) / k + 0.05 * span)
+    hi += 0.02 * (hi - lo)
+    if dim == 3:
+        out["x_range"] = (lo, hi)
+    else:
+        out["u_range"] = (k * lo, k * hi)
+    out["v_max"] = 1.4 * max(cyc["v_max"], V) + 4.0 * sig_f / gam
+    if D == 0.0:  # deterministic: only the upwind scheme's numerical diffusion spreads the cycle
+        out["v_max"] = 2.5 * max(cyc["v_max"], V)
+        lo, hi = cyc["x_min"] - 0.5 * span, cyc["x_max"] + 0.3 * span
+        out["u_range"] = (k * lo, k * hi)
+    out["cycle"] = cyc
+    return out
+
+
+def _build_inertial(p, dim, nv, nf, nx, g, v_min_obs) -> Discretisation:
+    I, k, V, F0, gam, v0, D, a = (p[s] for s in ("I", "k", "V", "F0", "gamma", "v0", "D", "a"))
+    if nv < 8 or nx < 8 or (dim == 3 and nf < 4):
+        raise ResolutionError(
+            f"Fokker-Planck grid nv={nv}, nf={nf}, nx={nx} too coarse: need nv >= 8, nx >= 8"
+            + (", nf >= 4" if dim == 3 else "")
+        )
+    auto = _auto_bounds(p, dim)
+    v_hi = float(g.get("v_max") or auto["v_max"])
+    v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
+    vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi), "rad/s")
+    vc, wv = vax.centers, vax.widths
+    if dim == 3:
+        fm = float(g.get("f_max") or auto["f_max"])
+        fax = Axis("f", np.linspace(-fm, fm, nf + 1), "N m")
+        xr = g.get("x_range") or auto["x_range"]
+        if not g.get("x_range") or g.get("_auto_x"):  # automatic: reach every release line
+            lo_, hi_ = xr
+            need = (F0 + fm) / k + 3.0 * (hi_ - lo_) / nx
+            xr = (lo_, max(hi_, need))
+        xax = Axis("x", np.linspace(xr[0], xr[1], nx + 1), "rad")
+        coords = ("v", "f", "x")
+        shape = (nv, nf, nx)
+        # net spring-minus-random torque on the (f, x) cells, N m
+        S0 = k * xax.centers[None, :] - fax.centers[:, None]
+        speed_q = V  # q moves in x at V
+    else:
+        ur = g.get("u_range") or auto["u_range"]
+        xax = Axis("u", np.linspace(ur[0], ur[1], nx + 1), "N m")
+        fax = None
+        coords = ("v", "u")
+        shape = (nv, nx)
+        S0 = xax.centers[None, :]  # shape (1, nu): u itself
+        speed_q = k * V
+        nf = 1
+    hx = xax.widths[0]
+    n_mov = nv * nf * nx
+    idx = np.arange(n_mov).reshape(nv, nf, nx)
+    stuck = S0 < F0  # (nf, nx)
+    # a stuck cell whose downstream neighbour is outside the domain would trap mass
+    n_st = int(stuck.sum())
+    qidx = np.full(stuck.shape, -1, np.int64)
+    qidx[stuck] = n_mov + np.arange(n_st)
+    T = _Transitions(n_mov + n_st)
+
+    # --- v transport (upwind), interior faces e_1 .. e_{nv-1}
+    Fb = mean_friction(vax.edges[1:-1], F0, gam, v0)  # (nv-1,)
+    A = (S0[None, :, :] - Fb[:, None, None]) / I  # rad/s^2, (nv-1, nf, nx)
+    T.add(idx[:-1], idx[1:], np.maximum(A, 0.0) / wv[:-1, None, None])
+    T.add(idx[1:], idx[:-1], np.maximum(-A, 0.0) / wv[1:, None, None])
+    # --- the v = 0 face: sticking where A0 < 0
+    A0 = (S0 - F0) / I  # (nf, nx)
+    T.add(idx[0][stuck], qidx[stuck], (-A0[stuck]) / wv[0])
+    # --- transverse transport
+    if dim == 3:
+        # x: upwind at V - v_i
+        c = (V - vc)[:, None, None] * np.ones((1, nf, nx - 1))
+        T.add(idx[:, :, :-1], idx[:, :, 1:], np.maximum(c, 0.0) / hx)
+        T.add(idx[:, :, 1:], idx[:, :, :-1], np.maximum(-c, 0.0) / hx)
+        # f: Scharfetter-Gummel, drift -a f v, diffusion D v / 2
+        hf = fax.widths[0]
+        ff = fax.edges[1:-1]  # interior f faces
+        fwd1, bwd1 = sg_coefficients(-a * ff, np.full_like(ff, D / 2.0), hf)  # per unit v
+        fw = vc[:, None, None] * fwd1[None, :, None] / hf * np.ones((1, 1, nx))
+        bw = vc[:, None, None] * bwd1[None, :, None] / hf * np.ones((1, 1, nx))
+        T.add(idx[:, :-1, :], idx[:, 1:, :], fw)
+        T.add(idx[:, 1:, :], idx[:, :-1, :], bw)
+    else:
+        # u: Scharfetter-Gummel, drift k (V - v_i), diffusion D v_i / 2
+        fwd1, bwd1 = sg_coefficients(k * (V - vc), D * vc / 2.0, hx)  # (nv,)
+        T.add(idx[:, :, :-1], idx[:, :, 1:], (fwd1 / hx)[:, None, None] * np.ones((1, 1, nx - 1)))
+        T.add(idx[:, :, 1:], idx[:, :, :-1], (bwd1 / hx)[:, None, None] * np.ones((1, 1, nx - 1)))
+    # --- stuck transport and release
+    src = qidx[:, :-1][stuck[:, :-1]]
+    down_stuck = stuck[:, 1:][stuck[:, :-1]]
+    dst_q = qidx[:, 1:][stuck[:, :-1]]
+    dst_p = idx[0][:, 1:][stuck[:, :-1]]
+    dst = np.where(down_stuck, dst_q, dst_p)
+    T.add(src, dst, np.full(src.shape, speed_q / hx))
+    trapped = stuck[:, -1]
+    if np.any(trapped):
+        raise ResolutionError(
+            f"Fokker-Planck: the {coords[-1]} range ends before the release line k x - f = F0 "
+            f"for {int(trapped.sum())} rows; extend {coords[-1]}_range above "
+            f"{(F0 + (fax.edges[-1] if fax is not None else 0.0)) / (k if dim == 3 else 1.0):.4g}"
+        )
+    G = T.matrix()
+    # boundary leakage: with G m = 0, V - <v> = leak . m exactly (module docstring)
+    leak = np.zeros(n_mov + n_st)
+    if dim == 3:
+        cv = (V - vc)[:, None] * np.ones((1, nf))
+        leak[idx[:, :, -1].ravel()] = np.maximum(cv, 0.0).ravel()
+        leak[idx[:, :, 0].ravel()] = -np.maximum(-cv, 0.0).ravel()
+        leak[qidx[:, -1][stuck[:, -1]]] = V
+    else:
+        leak[idx[:, 0, -1]] = fwd1 / k
+        leak[idx[:, 0, 0]] = -bwd1 / k
+        leak[qidx[:, -1][stuck[:, -1]]] = V
+
+    # pin: the stuck cell just before the release line at the central f row
+    jc = nf // 2
+    cols = np.nonzero(stuck[jc])[0]
+    if cols.size == 0:
+        raise ResolutionError("Fokker-Planck: the domain has no stuck cells; widen x/u range")
+    pin = int(qidx[jc, cols[-1]])
+    bnd = {
+        "v_max": idx[-2:].ravel(),
+        f"{coords[-1]}_min": np.concatenate([idx[:, :, :2].ravel(), qidx[:, :2][stuck[:, :2]]]),
+        f"{coords[-1]}_max": np.concatenate([idx[:, :, -2:].ravel(), qidx[:, -2:][stuck[:, -2:]]]),
+    }
+    if dim == 3:
+        bnd["f_min"] = np.concatenate([idx[:, :2, :].ravel(), qidx[:2][stuck[:2]]])
+        bnd["f_max"] = np.concatenate([idx[:, -2:, :].ravel(), qidx[-2:][stuck[-2:]]])
+    axes = {"v": vax, coords[-1]: xax}
+    if fax is not None:
+        axes["f"] = fax
+    info = {
+        "form": "inertial (v, f, x)" if dim == 3 else "inertial, a = 0 (v, u = k x - f)",
+        "auto_bounds": {kk: vv for kk, vv in auto.items() if kk != "cycle"},
+        "cycle": auto["cycle"],
+        "trapped_stuck_rows": int(trapped.sum()),
+    }
+    return Discretisation(
+        dimension=dim, coords=coords, axes=axes,
+        shape=shape if dim == 3 else (nv, nx),
+        stuck_mask=stuck if dim == 3 else stuck[0],
+        generator=G, n_moving=n_mov, n_stuck=n_st, v_mean=vc.copy(), pin=pin,
+        boundary=bnd, params=dict(p), info=info, leak=leak,
+    )
+
+
+def mean_velocity_identity_defect(disc: Discretisation, m: np.ndarray) -> float:
+    """The boundary term of the discrete identity ``V - <v> = leak . m`` (rad/s).
+
+    For the stationary masses of the 2-D and 3-D generators ``V - <v>`` equals this term to
+    round-off: it is the x (u) flux that the closed outer cells would have passed on.  NaN in
+    1-D (no such identity: there ``<v> = V`` holds to the discretisation error only).
+    """
+    if disc.leak is None:
+        return float("nan")
+    return float(disc.leak @ m)
+
+
+# ---------------------------------------------------------------------------------------------
+# 3-D in (v, f, u = k x - f)
+# ---------------------------------------------------------------------------------------------
+
+#: Automatic 3-D (v, f, u) grid: (nv, nf, nu).
+DEFAULT_FU = (48, 24, 120)
+
+
+def _auto_bounds_fu(p) -> dict[str, float]:
+    """Automatic (v, f, u) bounds: f within 6 stationary standard deviations, u from below the
+    largest stress drop up to a little above the release line u = F0."""
+    k, D, a, gam, F0 = p["k"], p["D"], p["a"], p["gamma"], p["F0"]
+    cyc = _deterministic_cycle(p)
+    span = max(cyc["x_max"] - cyc["x_min"], 1e-6)  # rad slipped in one deterministic slip
+    sig_f = math.sqrt(D / (2.0 * a))
+    # noise on u over one slip, plus the confinement drift a f dtheta at 3 sigma_f
+    drop = k * span + 3.0 * a * sig_f * span
+    # measured (couette-2006, V = 1e-3 .. 0.1): the u marginal has 1e-6 tails at F0 - 0.10 and
+    # F0 + 0.09 N m (about 5.5 sigma_f), P(v) a 1e-7 tail at 0.54 rad/s
+    out = {
+        "f_max": 6.0 * sig_f,
+        "u_range": (F0 - 1.5 * drop - 6.5 * sig_f, F0 + drop + 5.5 * sig_f),
+        "v_max": 1.4 * max(cyc["v_max"], p["V"]) + 5.0 * sig_f / gam,
+        "cycle": cyc,
+    }
+    return out
+
+
+def _build_fu(p, nv, nf, nu, g, v_min_obs) -> Discretisation:
+    """3-D generator in (v, f, u = k x - f).
+
+    Moving density p(v, f, u) on uniform (f, u) cells with ``h_f = m h_u`` (integer m >= 1),
+    stuck density q(f, u) on ``u < F0`` (F0 is a u edge).  Transitions:
+
+    * v: upwind at the acceleration ``(u - F(v))/I`` (independent of f);
+    * u: upwind at ``k (V - v)`` (x moves at V - v, f fixed);
+    * the random friction (drift ``-a f v``, diffusion ``D v / 2``) changes f at fixed x, i.e.
+      along ``(df, du) = (+1, -1)``: a 1-D Scharfetter-Gummel chain linking cell (i, j) to
+      (i + 1, j - m), grid aligned, no cross terms;
+    * v = 0 face: sticking where ``u < F0`` (rate ``(F0 - u)/(I w_v0)``) into q(f, u);
+    * q: upwind in u at ``k V``, released from the last cell below F0 into the first v cell of
+      the cell just above F0 (the release line is a grid line).
+    """
+    I, k, V, F0, gam, v0, D, a = (p[s] for s in ("I", "k", "V", "F0", "gamma", "v0", "D", "a"))
+    if nv < 8 or nu < 8 or nf < 4:
+        raise ResolutionError(
+            f"Fokker-Planck grid nv={nv}, nf={nf}, nu={nu} too coarse: need nv >= 8, nu >= 8, "
+            "nf >= 4")
+    auto = _auto_bounds_fu(p)
+    v_hi = float(g.get("v_max") or auto["v_max"])
+    v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
+    vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi, float(g.get("linear_share", 0.25))),
+               "rad/s")
+    vc, wv = vax.centers, vax.widths
+    fm = float(g.get("f_max") or auto["f_max"])
+    hf = 2.0 * fm / nf
+    ur = g.get("u_range") or auto["u_range"]
+    u_lo, u_hi = float(ur[0]), float(ur[1])
+    if not (u_lo < F0 < u_hi):
+        raise ResolutionError(f"Fokker-Planck: u_range {ur} must contain F0 = {F0}")
+    hu_req = (u_hi - u_lo) / nu
+    ratio = int(g.get("ratio") or max(1, round(hf / hu_req)))
+    hu = hf / ratio
+    n_below = max(2, int(math.ceil((F0 - u_lo) / hu - 1e-9)))
+    n_above = max(2, int(math.ceil((u_hi - F0) / hu - 1e-9)))
+    nu = n_below + n_above
+    uedges = F0 + hu * np.arange(-n_below, n_above + 1)
+    fax = Axis("f", np.linspace(-fm, fm, nf + 1), "N m")
+    uax = Axis("u", uedges, "N m")
+    uc = uax.centers
+    n_mov = nv * nf * nu
+    idx = np.arange(n_mov).reshape(nv, nf, nu)
+    stuck = np.zeros((nf, nu), bool)
+    stuck[:, :n_below] = True
+    n_st = nf * n_below
+    qidx = np.full((nf, nu), -1, np.int64)
+    qidx[stuck] = n_mov + np.arange(n_st)
+    T = _Transitions(n_mov + n_st)
+    ones_f = np.ones((1, nf, 1))
+
+    # --- v transport (upwind) on interior faces; the acceleration does not depend on f
+    Fb = mean_friction(vax.edges[1:-1], F0, gam, v0)
+    Au = (uc[None, :] - Fb[:, None]) / I  # (nv-1, nu)
+    if g.get("release_layer", True):
+        # sub-cell release layer: in the first u cell above F0 the moving mass at small v is
+        # the just-released mass on the path u = F0 + k (V t - theta(t)), far closer to F0
+        # than the cell centre (its noise spread sqrt(D theta) << h_u); the cell-centre
+        # acceleration h_u / (2 I) would replace P(v) ~ v^(-1/2) by a constant there
+        u_rel = _release_path_u(p, vax.edges[1:-1])
+        Au[:, n_below] = (np.minimum(u_rel, uc[n_below]) - Fb) / I
+    A = Au[:, None, :] * ones_f  # (nv-1, nf, nu)
+    T.add(idx[:-1], idx[1:], np.maximum(A, 0.0) / wv[:-1, None, None])
+    T.add(idx[1:], idx[:-1], np.maximum(-A, 0.0) / wv[1:, None, None])
+    # --- sticking through the v = 0 face where u < F0
+    A0 = (uc - F0) / I
+    rate0 = np.broadcast_to((-A0[None, :n_below]) / wv[0], (nf, n_below))
+    T.add(idx[0][:, :n_below], qidx[:, :n_below], rate0)
+    # --- u transport (upwind) at k (V - v)
+    c = (k * (V - vc))[:, None, None] * np.ones((1, nf, nu - 1))
+    T.add(idx[:, :, :-1], idx[:, :, 1:], np.maximum(c, 0.0) / hu)
+    T.add(idx[:, :, 1:], idx[:, :, :-1], np.maximum(-c, 0.0) / hu)
+    # --- random friction along (df, du) = (+h_f, -h_f): SG chain (i, j) <-> (i+1, j-ratio)
+    ff = fax.edges[1:-1]  # f at the faces between rows i and i+1
+    fwd1, bwd1 = sg_coefficients(-a * ff, np.full_like(ff, D / 2.0), hf)  # per unit v
+    src = idx[:, :-1, ratio:]
+    dst = idx[:, 1:, :-ratio]
+    shp = src.shape
+    T.add(src, dst, np.broadcast_to(vc[:, None, None] * fwd1[None, :, None] / hf, shp))
+    T.add(dst, src, np.broadcast_to(vc[:, None, None] * bwd1[None, :, None] / hf, shp))
+    # --- stuck transport at k V and release on the grid line u = F0
+    T.add(qidx[:, : n_below - 1], qidx[:, 1:n_below], np.full((nf, n_below - 1), k * V / hu))
+    T.add(qidx[:, n_below - 1], idx[0][:, n_below], np.full(nf, k * V / hu))
+    G = T.matrix()
+    # --- second-order (limited) transport corrections in v and u, for defect correction
+    ho = _high_order_faces(idx, A, wv, c, hu) if int(g.get("order", 1)) >= 2 else None
+    # boundary leakage: V - <v> = leak . m for a stationary m (closed u ends, upwind flux)
+    leak = np.zeros(n_mov + n_st)
+    cv = (V - vc)[:, None] * np.ones((1, nf))
+    leak[idx[:, :, -1].ravel()] = np.maximum(cv, 0.0).ravel()
+    leak[idx[:, :, 0].ravel()] = -np.maximum(-cv, 0.0).ravel()
+    jc = nf // 2
+    pin = int(qidx[jc, n_below - 1])
+    bnd = {
+        "v_max": idx[-2:].ravel(),
+        "u_min": np.concatenate([idx[:, :, :2].ravel(), qidx[:, :2].ravel()]),
+        "u_max": idx[:, :, -2:].ravel(),
+        "f_min": np.concatenate([idx[:, :2, :].ravel(), qidx[:2][stuck[:2]]]),
+        "f_max": np.concatenate([idx[:, -2:, :].ravel(), qidx[-2:][stuck[-2:]]]),
+    }
+    info = {
+        "form": "inertial (v, f, u = k x - f)",
+        "auto_bounds": {kk: vv for kk, vv in auto.items() if kk != "cycle"},
+        "cycle": auto["cycle"], "ratio": ratio, "h_f": hf, "h_u": hu, "n_below": n_below,
+        "trapped_stuck_rows": 0, "order": 2 if ho is not None else 1,
+    }
+    if ho is not None:
+        info["high_order"] = ho
+    return Discretisation(
+        dimension=3, coords=("v", "f", "u"), axes={"v": vax, "f": fax, "u": uax},
+        shape=(nv, nf, nu), stuck_mask=stuck, generator=G, n_moving=n_mov, n_stuck=n_st,
+        v_mean=vc.copy(), pin=pin, boundary=bnd, params=dict(p), info=info, leak=leak,
+    )
+
+
+def _high_order_faces(idx, A, wv, c, hu) -> dict[str, np.ndarray]:
+    """Upwind-oriented face lists for the limited second-order transport correction.
+
+    For each interior face with a far-upstream neighbour: cells ``uu, up, dn`` (flow from
+    ``up`` to ``dn``), the first-order coefficient ``c1`` (flux ``c1 * m_up``) and the
+    high-order one ``c2`` (flux ``c2 * (m_up + psi(r)/2 (m_dn - m_up))``), 1/s.
+    v faces use the mapped (nearly geometric) grid in index space with the face width
+    ``sqrt(w_up w_dn)``; faces whose neighbouring widths differ by more than 50 % stay first
+    order.  The stuck transport, the sticking/release and the random-friction chain are not
+    corrected.
+    """
+    uu, up, dn, c1, c2 = [], [], [], [], []
+    nv = idx.shape[0]
+    # v faces e_1 .. e_{nv-1}: face i+1/2 between cells i and i+1 (A has shape (nv-1, nf, nu))
+    for sgn in (1, -1):
+        for i in range(nv - 1):
+            a_f = A[i]
+            if sgn > 0:
+                iu, iuu, idn = i, i - 1, i + 1
+                mask = a_f > 0.0
+            else:
+                iu, iuu, idn = i + 1, i + 2, i
+                mask = a_f < 0.0
+            if iuu < 0 or iuu >= nv or not np.any(mask):
+                continue
+            wu, wd, wuu = wv[iu], wv[idn], wv[iuu]
+            if max(wu, wd, wuu) > 1.5 * min(wu, wd, wuu):
+                continue
+            wf = math.sqrt(wu * wd)
+            sp_ = np.abs(a_f[mask])
+            uu.append(idx[iuu][mask]); up.append(idx[iu][mask]); dn.append(idx[idn][mask])
+            c1.append(sp_ / wu); c2.append(sp_ / wf)
+    # u faces j+1/2 between j and j+1, speed c (nv, nf, nu-1)
+    nu = idx.shape[2]
+    pos = c > 0.0
+    neg = c < 0.0
+    j = np.arange(nu - 1)[None, None, :] * np.ones(c.shape, np.int64)
+    base = idx[:, :, :1] * np.ones(c.shape, np.int64)  # index of (v, f, 0)
+    m1 = pos & (j >= 1)
+    uu.append((base + j - 1)[m1]); up.append((base + j)[m1]); dn.append((base + j + 1)[m1])
+    c1.append(c[m1] / hu); c2.append(c[m1] / hu)
+    m2 = neg & (j + 2 <= nu - 1)
+    uu.append((base + j + 2)[m2]); up.append((base + j + 1)[m2]); dn.append((base + j)[m2])
+    c1.append(-c[m2] / hu); c2.append(-c[m2] / hu)
+    cat = lambda xs, t: np.concatenate([np.ravel(x) for x in xs]).astype(t)  # noqa: E731
+    return {"uu": cat(uu, np.int64), "up": cat(up, np.int64), "dn": cat(dn, np.int64),
+            "c1": cat(c1, float), "c2": cat(c2, float)}
+
+
+def limiter(r: np.ndarray) -> np.ndarray:
+    """van Albada limiter ``psi(r) = (r^2 + r)/(r^2 + 1)`` for r > 0, else 0 (smooth, so the
+    defect-correction iteration settles; second order where the solution is smooth)."""
+    r = np.asarray(r, float)
+    return np.where(r > 0.0, (r * r + r) / (r * r + 1.0), 0.0)
+
+
+def high_order_defect(ho: dict[str, np.ndarray], m: np.ndarray) -> np.ndarray:
+    """``(G2(m) - G1) m``: divergence of the limited second-order flux corrections (sums to
+    zero: it only moves mass across faces)."""
+    mu, md, muu = m[ho["up"]], m[ho["dn"]], m[ho["uu"]]
+    dd = md - mu
+    du = mu - muu
+    tiny = 1e-300
+    r = np.where(np.abs(dd) > tiny, du / np.where(np.abs(dd) > tiny, dd, 1.0), 0.0)
+    corr = ho["c2"] * (mu + 0.5 * limiter(r) * dd) - ho["c1"] * mu
+    n = m.size
+    return (np.bincount(ho["dn"], weights=corr, minlength=n)
+            - np.bincount(ho["up"], weights=corr, minlength=n))
+
+
+def _release_path_u(p, v_faces: np.ndarray) -> np.ndarray:
+    """u = k x - f on the deterministic path from release (v = 0, u = F0, frozen f) at the
+    velocities ``v_faces`` of its accelerating branch; ``+inf`` beyond the branch."""
+    from scipy.integrate import solve_ivp
+
+    I, k, V, F0, g, v0 = p["I"], p["k"], p["V"], p["F0"], p["gamma"], p["v0"]
+
+    def rhs(t, y):
+        v, th = y
+        return [(F0 + k * (V * t - th) - float(mean_friction(max(v, 0.0), F0, g, v0))) / I, v]
+
+    def top(t, y):
+        return rhs(t, y)[0]
+
+    top.terminal = True
+    top.direction = -1
+    t0 = 1e-6 * math.sqrt(I / k)
+    y0 = [0.5 * k * V / I * t0 * t0, k * V / (6.0 * I) * t0 ** 3]
+    t_end = 50.0 * (I / g + math.sqrt(I / k)) + 10.0 * math.sqrt(2.0 * I * v_faces.max() / (k * V))
+    sol = solve_ivp(rhs, (t0, t_end), y0, events=top, rtol=1e-10, atol=1e-16, dense_output=True,
+                    method="LSODA")
+    tt = np.geomspace(t0, sol.t[-1], 4000)
+    v, th = sol.sol(tt)
+    u = F0 + k * (V * tt - th)
+    mono = np.concatenate([[True], np.diff(v) > 0])
+    keep = np.cumprod(mono).astype(bool)
+    v, u = v[keep], u[keep]
+    out = np.full(v_faces.shape, np.inf)
+    ok = v_faces <= v[-1]
+    lo = v_faces < v[0]
+    out[ok] = np.interp(np.log(v_faces[ok]), np.log(v), u)
+    out[lo] = F0 + k * V * np.sqrt(2.0 * I * v_faces[lo] / (k * V))  # u - F0 = k V t, v = kV t^2/2I
+    return out

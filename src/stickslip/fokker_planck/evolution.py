@@ -1,0 +1,263 @@
+"""Time evolution of the Fokker-Planck density with py-pde.
+
+The state is one :class:`pde.ScalarField` on a :class:`pde.CartesianGrid` in *cell-index*
+coordinates (py-pde grids are uniform; the physical v grid is graded, so the grid carries the
+layout and the physics lives in the generator).  Its data are cell masses with the layout
+
+* 1-D: ``(nv,)`` — the moving cells;
+* 2-D: ``(nv + 1, nu)`` — plane 0 is the stuck density q(u) (zero where u >= F0), planes
+  1..nv the moving cells;
+* 3-D: ``(nv + 1, nf, nx)`` — plane 0 is q(f, x), planes 1..nv the moving cells.
+
+The evolution rate is the same sparse generator as the stationary solve, applied by a numba
+CSR mat-vec in :meth:`FokkerPlanckPDE.make_evolution_rate` (the py-pde 0.59 hook; the older
+``_make_pde_rhs_numba`` is only a deprecated alias there).  The problem is stiff (cells of 1e-8
+rad/s near v = 0), so the default solver is py-pde's ``scipy`` solver with an implicit method
+(BDF) and the sparse generator passed as its Jacobian; py-pde's own implicit and
+Crank-Nicolson solvers are fixed-point iterations and do not cope with this stiffness.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numba
+import numpy as np
+import scipy.sparse as sp
+
+from .discretisation import Discretisation, discretise
+from .stationary import FokkerPlanckSolution
+
+__all__ = ["FokkerPlanckPDE", "EvolutionResult", "evolve", "field_layout"]
+
+
+def field_layout(disc: Discretisation) -> tuple[tuple[int, ...], np.ndarray]:
+    """Field shape and, for each unknown, its flat index in the field data."""
+    if disc.dimension == 1:
+        return disc.shape, np.arange(disc.n_unknowns)
+    plane = int(np.prod(disc.shape[1:]))
+    shape = (disc.shape[0] + 1, *disc.shape[1:])
+    pos = np.empty(disc.n_unknowns, np.int64)
+    pos[: disc.n_moving] = plane + np.arange(disc.n_moving)
+    pos[disc.n_moving :] = np.flatnonzero(disc.stuck_mask.ravel())
+    return shape, pos
+
+
+def _embed(disc: Discretisation) -> tuple[tuple[int, ...], np.ndarray, sp.csr_matrix]:
+    shape, pos = field_layout(disc)
+    n = int(np.prod(shape))
+    P = sp.csr_matrix((np.ones(pos.size), (pos, np.arange(pos.size))), shape=(n, pos.size))
+    G = (P @ disc.generator @ P.T).tocsr()
+    G.sort_indices()
+    return shape, pos, G
+
+
+def _make_csr_matvec(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, shape):
+    """A numba-compiled ``y = G x`` on field data of ``shape`` (arrays frozen in the closure)."""
+    n = indptr.size - 1
+
+    @numba.njit(cache=False)
+    def rate(state_data, t):
+        x = state_data.ravel()
+        out = np.empty(n)
+        for r in range(n):
+            s = 0.0
+            for k in range(indptr[r], indptr[r + 1]):
+                s += data[k] * x[indices[k]]
+            out[r] = s
+        return out.reshape(shape)
+
+    return rate
+
+
+try:
+    import pde  # noqa: F401
+    from pde import PDEBase as _PDEBase
+except ImportError:  # pragma: no cover - py-pde is a dependency
+    _PDEBase = object
+
+
+class FokkerPlanckPDE(_PDEBase):
+    """py-pde equation ``dm/dt = G m`` for the discrete Fokker-Planck generator.
+
+    Parameters
+    ----------
+    disc : Discretisation
+        The discretisation (see :func:`~stickslip.fokker_planck.discretisation.discretise`).
+    """
+
+    check_implementation = True  # py-pde compares the numba rate with evolution_rate once
+
+    def __init__(self, disc: Discretisation):
+        super().__init__()
+        self.disc = disc
+        self.field_shape, self.positions, self.G = _embed(disc)
+
+    @property
+    def jacobian(self) -> sp.csc_matrix:
+        """The generator in the field layout (the exact Jacobian of the linear rate), 1/s."""
+        return self.G.tocsc()
+
+    def evolution_rate(self, state, t: float = 0):
+        """numpy evolution rate (used by py-pde's consistency check)."""
+        out = state.copy()
+        out.data[...] = (self.G @ state.data.ravel()).reshape(self.field_shape)
+        return out
+
+    def make_evolution_rate(self, state, backend):
+        """numba rate for py-pde's numba backend: a CSR mat-vec with the generator."""
+        return _make_csr_matvec(self.G.indptr.astype(np.int64), self.G.indices.astype(np.int64),
+                                self.G.data.astype(float), self.field_shape)
+
+    # --- conversions ----------------------------------------------------------------------
+    def make_grid(self):
+        """A CartesianGrid in cell-index coordinates with the field shape."""
+        import pde
+
+        return pde.CartesianGrid([(0.0, float(n)) for n in self.field_shape], list(self.field_shape))
+
+    def to_field(self, masses: np.ndarray):
+        """ScalarField holding the unknowns ``masses`` in the field layout."""
+        import pde
+
+        data = np.zeros(int(np.prod(self.field_shape)))
+        data[self.positions] = masses
+        return pde.ScalarField(self.make_grid(), data.reshape(self.field_shape), label="mass")
+
+    def from_field(self, fld) -> np.ndarray:
+        """Unknown vector from a field (masses)."""
+        return np.asarray(fld.data).ravel()[self.positions].copy()
+
+
+@dataclass
+class EvolutionResult:
+    """Result of :func:`evolve`.
+
+    Attributes
+    ----------
+    final : FokkerPlanckSolution
+        The density at the end (``stats`` has ``t_end``, ``wall_time``, py-pde ``info``).
+    storage : pde.MemoryStorage or None
+        Stored fields (masses in the field layout) at the tracker times.
+    times : ndarray
+        Stored times, s.
+    stuck_fraction, mean_velocity : ndarray
+        Time series at the stored times (fraction; rad/s).
+    info : dict
+        py-pde solver diagnostics.
+    """
+
+    final: FokkerPlanckSolution
+    storage: Any
+    times: np.ndarray
+    stuck_fraction: np.ndarray
+    mean_velocity: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, *,
+           initial: str | np.ndarray | FokkerPlanckSolution = "stuck",
+           grid: dict[str, Any] | None = None, interval: float | None = None,
+           tracker: Any = None, steady_tol: float | None = None, method: str = "BDF",
+           rtol: float = 1e-6, atol: float = 1e-10,
+           disc: Discretisation | None = None) -> EvolutionResult:
+    """Evolve the Fokker-Planck density from a start with py-pde.
+
+    Parameters
+    ----------
+    scene : stickslip.scene.Scene
+        The scene (form and grid as in :func:`solve_stationary`).
+    t_range : float or (float, float)
+        End time, or (start, end), in s.
+    V : float, optional
+        Drive (rad/s), default the scene's first.
+    initial : {"stuck", "uniform"}, ndarray or FokkerPlanckSolution
+        ``"stuck"``: all mass stuck just before the release line (1-D: at the cell nearest V);
+        ``"uniform"``: equal mass in every unknown; an array of unknown masses; or a solution
+        on the same grid.
+    grid : dict, optional
+        Grid overrides (ignored when ``disc`` is given).
+    interval : float, optional
+        Storage/tracker interval, s (default: 1/50 of the time span).
+    tracker : py-pde tracker or list, optional
+        Extra trackers (e.g. ``"progress"``).
+    steady_tol : float, optional
+        If given, a ``pde.SteadyStateTracker`` checked every ``interval`` stops the run once
+        ``max |G m| <= steady_tol`` (mass per second, using the exact rate of the generator).
+    method : str
+        ``solve_ivp`` method of py-pde's ``scipy`` solver (``"BDF"``, ``"Radau"``); the sparse
+        generator is given as the Jacobian.  ``"explicit"`` uses py-pde's adaptive explicit
+        solver (only for tiny, non-stiff grids).
+    rtol, atol : float
+        Tolerances of the ODE solver (atol in mass units).
+    disc : Discretisation, optional
+        Reuse a discretisation (e.g. the one of a stationary solution).
+
+    Returns
+    -------
+    EvolutionResult
+    """
+    import pde
+
+    if disc is None:
+        disc = discretise(scene, V, grid)
+    eq = FokkerPlanckPDE(disc)
+    if isinstance(initial, FokkerPlanckSolution):
+        m0 = initial.masses.copy()
+    elif isinstance(initial, str):
+        m0 = np.zeros(disc.n_unknowns)
+        if initial == "stuck":
+            m0[disc.pin] = 1.0
+        elif initial == "uniform":
+            m0[:] = 1.0 / disc.n_unknowns
+        else:
+            raise ValueError(f"initial = {initial!r}: use 'stuck', 'uniform' or an array")
+    else:
+        m0 = np.asarray(initial, float).copy()
+        if m0.shape != (disc.n_unknowns,):
+            raise ValueError(f"initial has shape {m0.shape}, expected ({disc.n_unknowns},)")
+    m0 /= m0.sum()
+    state = eq.to_field(m0)
+    t0, t1 = (0.0, float(t_range)) if np.isscalar(t_range) else map(float, t_range)
+    interval = (t1 - t0) / 50.0 if interval is None else float(interval)
+    storage = pde.MemoryStorage()
+    trackers = [storage.tracker(interval)]
+    if tracker is not None:
+        trackers += list(tracker) if isinstance(tracker, (list, tuple)) else [tracker]
+    if steady_tol is not None:
+        Gf = eq.G
+
+        def exact_rate(data, t):
+            return (Gf @ np.ravel(data)).reshape(np.shape(data))
+
+        trackers.append(pde.SteadyStateTracker(interval, atol=float(steady_tol), rtol=0.0,
+                                               evolution_rate=exact_rate))
+    wall = time.perf_counter()
+    if method == "explicit":
+        final, info = eq.solve(state, t_range=(t0, t1), tracker=trackers, backend="numba",
+                               solver="explicit", adaptive=True, tolerance=rtol, ret_info=True)
+    else:
+        final, info = eq.solve(state, t_range=(t0, t1), tracker=trackers, backend="numba",
+                               solver="scipy", method=method, jac=eq.jacobian, rtol=rtol,
+                               atol=atol, ret_info=True)
+    wall = time.perf_counter() - wall
+    times = np.asarray(storage.times, float)
+    sf, mv = [], []
+    for fld in storage:
+        s = FokkerPlanckSolution(disc, eq.from_field(fld))
+        sf.append(s.stuck_fraction)
+        mv.append(s.mean_velocity)
+    m = eq.from_field(final)
+    out = FokkerPlanckSolution(disc, m)
+    out.stats = {
+        "dimension": disc.dimension, "unknowns": disc.n_unknowns, "t_end": float(t1),
+        "wall_time": wall, "mass_error": float(abs(m.sum() - 1.0)),
+        "min_density": float(m.min()),
+        "t_reached": float(times[-1]) if times.size else t0, "solver": "py-pde scipy/" + method
+        if method != "explicit" else "py-pde explicit",
+    }
+    return EvolutionResult(final=out, storage=storage, times=times,
+                           stuck_fraction=np.asarray(sf), mean_velocity=np.asarray(mv),
+                           info=info)

@@ -1,0 +1,467 @@
+"""Stationary solve: the null vector of the discrete generator, and the observables from it."""
+
+from __future__ import annotations
+
+import time
+import tracemalloc
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import ResolutionError
+from .discretisation import Discretisation, discretise, mean_velocity_identity_defect
+
+__all__ = ["FokkerPlanckSolution", "solve_stationary", "stationary_masses", "log_edges",
+           "BOUNDARY_MASS_TOL"]
+
+#: Largest mass allowed in the outermost two cells of any side before the domain is widened
+#: (automatic bounds) or a warning is issued (bounds given): the truncation error it measures.
+BOUNDARY_MASS_TOL = 1e-5
+
+#: Above this many unknowns the automatic method is Krylov (GMRES + ILU) instead of SuperLU
+#: (SuperLU fill-in grows fast in 3-D: 16 s at 4.7e4 unknowns against 1.5 s for GMRES + ILU).
+DIRECT_LIMIT = 30_000
+
+
+def log_edges(v_min: float, v_max: float, bins_per_decade: int) -> np.ndarray:
+    """Logarithmic velocity-histogram edges from v_min to v_max (rad/s).
+
+    ``round(bins_per_decade * log10(v_max / v_min))`` bins (at least 1), the same convention
+    as the Monte Carlo histograms.
+    """
+    nb = max(1, int(round(bins_per_decade * np.log10(v_max / v_min))))
+    return np.geomspace(v_min, v_max, nb + 1)
+
+
+def _pinned_system(G: sp.csc_matrix, pin: int) -> tuple[sp.csc_matrix, np.ndarray]:
+    """Replace equation ``pin`` of ``G m = 0`` by ``m[pin] = 1``."""
+    n = G.shape[0]
+    A = G.tolil(copy=True) if n < 2000 else None
+    if A is not None:
+        A[pin, :] = 0.0
+        A[pin, pin] = 1.0
+        A = A.tocsc()
+    else:
+        Gr = G.tocsr(copy=True)
+        start, end = Gr.indptr[pin], Gr.indptr[pin + 1]
+        Gr.data[start:end] = 0.0
+        Gr = Gr + sp.csr_matrix(([1.0], ([pin], [pin])), shape=(n, n))
+        Gr.eliminate_zeros()
+        A = Gr.tocsc()
+    b = np.zeros(n)
+    b[pin] = 1.0
+    return A, b
+
+
+def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
+    """A solver ``x = solve(b)`` of the pinned system (equation ``pin`` replaced by
+    ``m[pin] = b[pin]``), factorised once and reused (defect correction)."""
+    A, _ = _pinned_system(G.tocsc(), pin)
+    info: dict[str, Any] = {"method": method, "iterations": 0}
+    if method == "direct":
+        lu = spla.splu(A, permc_spec="COLAMD")
+        info["lu_nnz"] = int(lu.L.nnz + lu.U.nnz)
+        return lu.solve, info
+    if method != "krylov":
+        raise ValueError(f"unknown method {method!r}")
+    ilu = spla.spilu(A, drop_tol=1e-5, fill_factor=20)
+    M = spla.LinearOperator(A.shape, ilu.solve)
+    info["ilu_nnz"] = int(ilu.L.nnz + ilu.U.nnz)
+
+    def solve(b, x0=None):
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        x, flag = spla.gmres(A, b, x0=x0, M=M, rtol=tol, atol=0.0, restart=100, maxiter=50,
+                             callback=cb, callback_type="pr_norm")
+        info["iterations"] += count[0]
+        if flag != 0:
+            raise ResolutionError(
+                f"Fokker-Planck: GMRES did not converge (flag {flag}); use fp.method = 1 "
+                f"(direct) or a coarser grid"
+            )
+        return x
+
+    return solve, info
+
+
+def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
+                      tol: float = 1e-12, high_order: dict | None = None,
+                      dc_tol: float = 1e-9, dc_maxiter: int = 200
+                      ) -> tuple[np.ndarray, dict[str, Any]]:
+    """Null vector of the generator, normalised to unit mass.
+
+    Parameters
+    ----------
+    G : sparse matrix
+        Generator (columns summing to zero).
+    pin : int
+        Unknown fixed to 1 in place of its equation (must be recurrent, i.e. carry mass).
+    method : {"direct", "krylov"}
+        SuperLU (``splu``) or GMRES preconditioned by an incomplete LU.
+    tol : float
+        Relative residual target of the Krylov method.
+    high_order : dict, optional
+        Face lists of the limited second-order transport correction (see
+        :func:`~stickslip.fokker_planck.discretisation.high_order_defect`).  Then the
+        nonlinear stationary equation ``G m + C(m) = 0`` is solved by defect correction
+        ``G m_{k+1} = -C(m_k)`` from the first-order null vector, with the factorisation of
+        ``G`` reused, until ``|m_{k+1} - m_k|_1 <= dc_tol``.
+
+    Returns
+    -------
+    m : ndarray
+        Masses summing to one (before clipping of round-off negatives).
+    info : dict
+        ``method``, ``iterations`` (Krylov), ``dc_iterations``, ``dc_change``, ``min_raw``.
+    """
+    solve, info = _factorise(G, pin, method, tol)
+    n = G.shape[0]
+    b = np.zeros(n)
+    b[pin] = 1.0
+    m = solve(b)
+    if not np.all(np.isfinite(m)):
+        raise ResolutionError("Fokker-Planck: the pinned system is singular (no recurrent "
+                              "pinned cell); try a different grid")
+    m0 = m / m.sum()
+    m = m0
+    if high_order is not None:
+        from .discretisation import high_order_defect
+
+        change = np.inf
+        it = 0
+        for it in range(1, dc_maxiter + 1):
+            rhs = -high_order_defect(high_order, m)
+            rhs[pin] = 0.0
+            x = solve(rhs)
+            x = x + (1.0 - x.sum()) * m0  # the null direction fixed by unit mass
+            change = float(np.abs(x - m).sum())
+            m = x
+            if change <= dc_tol:
+                break
+        info["dc_iterations"] = it
+        info["dc_change"] = change
+        if change > 1e3 * dc_tol:
+            warnings.warn(f"Fokker-Planck: defect correction stopped at a change {change:.2g} "
+                          f"after {it} iterations", RuntimeWarning, stacklevel=3)
+    info["min_raw"] = float(m.min())
+    return m, info
+
+
+@dataclass
+class FokkerPlanckSolution:
+    """Stationary (or evolved) Fokker-Planck density of one scene at one drive.
+
+    Attributes
+    ----------
+    disc : Discretisation
+        Grid, generator and layout.
+    masses : ndarray
+        Probability in each unknown (moving cells, then stuck cells); sums to 1.
+    stats : dict
+        Solver information: ``dimension``, ``form``, ``grid`` (cells per axis), ``unknowns``,
+        ``nnz``, ``method``, ``wall_time`` (s), ``residual`` (``|G m|_1 / |diag(G) m|_1``),
+        ``mass_error`` (``|sum m - 1|``), ``min_density`` (smallest mass before clipping),
+        ``boundary_mass`` (per side), ``mean_velocity_defect``.
+    """
+
+    disc: Discretisation
+    masses: np.ndarray
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    # --- basic quantities ---------------------------------------------------------------
+    @property
+    def V(self) -> float:
+        """Drive velocity (rad/s)."""
+        return float(self.disc.params["V"])
+
+    @property
+    def dimension(self) -> int:
+        return self.disc.dimension
+
+    @property
+    def coords(self) -> tuple[str, ...]:
+        """Axis names of the moving density (``("v",)``, ``("v", "u")`` or ``("v", "f", "x")``)."""
+        return self.disc.coords
+
+    def edges(self, name: str) -> np.ndarray:
+        """Cell edges of axis ``name`` (v in rad/s, f and u in N m, x in rad)."""
+        return self.disc.axes[name].edges
+
+    def centers(self, name: str) -> np.ndarray:
+        """Cell centres of axis ``name``."""
+        return self.disc.axes[name].centers
+
+    @property
+    def moving(self) -> np.ndarray:
+        """Moving masses, array over the axes ``coords`` (dimensionless, time fraction)."""
+        return self.disc.split(self.masses)[0]
+
+    @property
+    def stuck(self) -> np.ndarray | None:
+        """Stuck masses over the transverse axes (``coords[1:]``); None in 1-D."""
+        return self.disc.split(self.masses)[1]
+
+    @property
+    def joint_density(self) -> np.ndarray:
+        """Moving density per unit cell volume (units 1/(rad/s * [f] * [x]))."""
+        vol = np.ones(self.moving.shape)
+        for i, name in enumerate(self.coords):
+            w = self.disc.axes[name].widths
+            shape = [1] * vol.ndim
+            shape[i] = w.size
+            vol = vol * w.reshape(shape)
+        return self.moving / vol
+
+    @property
+    def stuck_fraction(self) -> float:
+        """Fraction of time at v = 0 (the atom of the velocity distribution); 0 in 1-D,
+        where the overdamped plate has no finite stick phase."""
+        q = self.stuck
+        return 0.0 if q is None else float(q.sum())
+
+    @property
+    def mean_velocity(self) -> float:
+        """Time-averaged velocity, rad/s (stuck time counts as v = 0)."""
+        p = self.moving
+        pv = p.reshape(p.shape[0], -1).sum(axis=1)
+        return float(np.dot(self.disc.v_mean, pv))
+
+    # --- distributions ------------------------------------------------------------------
+    def velocity_cdf_moving(self, v: np.ndarray) -> np.ndarray:
+        """Moving mass below v (piecewise-uniform density in each v cell)."""
+        p = self.moving
+        pv = p.reshape(p.shape[0], -1).sum(axis=1)
+        e = self.disc.axes["v"].edges
+        cum = np.concatenate([[0.0], np.cumsum(pv)])
+        return np.interp(np.asarray(v, float), e, cum)
+
+    def velocity_pdf(self, edges: np.ndarray) -> np.ndarray:
+        """Continuous part of the velocity distribution averaged over bins.
+
+        Parameters
+        ----------
+        edges : array_like
+            Bin edges in rad/s (ascending, > 0 for logarithmic bins).
+
+        Returns
+        -------
+        ndarray
+            Density per unit v (s/rad) as a fraction of *all* time, so that
+            ``sum(density * diff(edges)) + stuck_fraction = 1`` up to the moving mass outside
+            the edges.
+        """
+        edges = np.asarray(edges, float)
+        return np.diff(self.velocity_cdf_moving(edges)) / np.diff(edges)
+
+    def marginal(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Marginal density of one coordinate, moving plus stuck mass.
+
+        Parameters
+        ----------
+        name : str
+            ``"v"`` (moving part only; the stuck atom is :attr:`stuck_fraction`), ``"f"``,
+            ``"x"`` (3-D) or ``"u"`` (2-D).
+
+        Returns
+        -------
+        edges, density : ndarray
+            Cell edges and density per unit of the coordinate, total integral 1 (v: 1 minus
+            the stuck fraction).
+        """
+        if name not in self.coords:
+            raise KeyError(f"no coordinate {name!r}; this {self.dimension}-D solution has "
+                           f"{', '.join(self.coords)}")
+        i = self.coords.index(name)
+        p = self.moving
+        axes = tuple(j for j in range(p.ndim) if j != i)
+        mass = p.sum(axis=axes) if axes else p.copy()
+        if name != "v" and self.stuck is not None:
+            q = self.stuck
+            qaxes = tuple(j for j in range(q.ndim) if j != i - 1)
+            mass = mass + (q.sum(axis=qaxes) if qaxes else q)
+        ax = self.disc.axes[name]
+        return ax.edges.copy(), mass / ax.widths
+
+    def stuck_marginal(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Density of the stuck mass along one transverse coordinate."""
+        if self.stuck is None or name == "v":
+            raise KeyError(f"no stuck density along {name!r}")
+        i = self.coords.index(name) - 1
+        q = self.stuck
+        qaxes = tuple(j for j in range(q.ndim) if j != i)
+        mass = q.sum(axis=qaxes) if qaxes else q
+        ax = self.disc.axes[name]
+        return ax.edges.copy(), mass / ax.widths
+
+    def boundary_mass(self) -> dict[str, float]:
+        """Mass in the two outermost cells of each truncated side."""
+        return {side: float(self.masses[ix].sum()) for side, ix in self.disc.boundary.items()}
+
+
+def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
+    G = disc.generator
+    n = G.shape[0]
+    if method == "auto":
+        method = "direct" if n <= DIRECT_LIMIT else "krylov"
+    t0 = time.perf_counter()
+    ho = disc.info.get("high_order")
+    m, info = stationary_masses(G, disc.pin, method, high_order=ho)
+    # a pinned cell with almost no mass makes the system ill-conditioned: re-pin at the maximum
+    if m[disc.pin] < 1e-8 * m.max():
+        disc.pin = int(np.argmax(m))
+        m, info = stationary_masses(G, disc.pin, method, high_order=ho)
+        info["repinned"] = True
+    wall = time.perf_counter() - t0
+    Gm = G @ m
+    if ho is not None:
+        from .discretisation import high_order_defect
+
+        Gm = Gm + high_order_defect(ho, m)
+    resid = float(np.abs(Gm).sum() / max(np.abs(G.diagonal() * m).sum(), 1e-300))
+    min_raw = info.pop("min_raw")
+    scale = float(m.max())
+    if min_raw < -1e-10 * scale:
+        raise ResolutionError(
+            f"Fokker-Planck: stationary solve gave a negative mass {min_raw:.3g} (max {scale:.3g}); "
+            f"the linear solve is inaccurate (try fp.method = 1)"
+        )
+    m = np.maximum(m, 0.0)  # round-off negatives of the exact non-negative null vector
+    m /= m.sum()
+    sol = FokkerPlanckSolution(disc, m)
+    grid = {name: ax.n for name, ax in disc.axes.items()}
+    sol.stats = {
+        "dimension": disc.dimension,
+        "form": disc.info.get("form"),
+        "grid": grid,
+        "unknowns": int(n),
+        "moving_unknowns": int(disc.n_moving),
+        "stuck_unknowns": int(disc.n_stuck),
+        "nnz": int(G.nnz),
+        "method": method,
+        "wall_time": wall,
+        "residual": resid,
+        "mass_error": float(abs(m.sum() - 1.0)),
+        "min_density": min_raw,
+        "boundary_mass": sol.boundary_mass(),
+        "mean_velocity_defect": mean_velocity_identity_defect(disc, m),
+        **{k: v for k, v in info.items() if k != "method"},
+    }
+    return sol
+
+
+def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None = None,
+                     method: str | None = None, check: str = "auto") -> FokkerPlanckSolution:
+    """Stationary Fokker-Planck density of a scene at one drive.
+
+    Parameters
+    ----------
+    scene : stickslip.scene.Scene
+        The scene; its effects choose the form (1-D CIR, 2-D (v, u), 3-D (v, f, x)) and
+        ``scene.fp`` the grid (0 = automatic).
+    V : float, optional
+        Drive velocity in rad/s (default: the scene's first drive).
+    grid : dict, optional
+        Grid overrides, see :func:`~stickslip.fokker_planck.discretisation.discretise`.
+    method : {"auto", "direct", "krylov"}, optional
+        Linear solver; default from ``scene.fp["method"]`` (0 auto, 1 direct, 2 Krylov).
+    check : {"auto", "warn", "off"}
+        Boundary-mass check.  ``"auto"``: with automatic bounds, widen any side holding more
+        than :data:`BOUNDARY_MASS_TOL` of the mass (up to 4 times), then warn; with given
+        bounds, warn.
+
+    Returns
+    -------
+    FokkerPlanckSolution
+
+    Raises
+    ------
+    ResolutionError
+        If the scene has no Fokker-Planck form here, or the grid is unusable.
+    """
+    if method is None:
+        method = {0: "auto", 1: "direct", 2: "krylov"}[int(scene.fp.get("method", 0) or 0)]
+    grid = dict(grid or {})
+    t0 = time.perf_counter()
+    disc = discretise(scene, V, grid)
+    sol = _run(disc, method)
+    if check != "off":
+        for attempt in range(4):
+            bm = sol.boundary_mass()
+            bad = {s: m for s, m in bm.items() if m > BOUNDARY_MASS_TOL}
+            bad.update(_leaky_sides(sol))
+            if not bad:
+                break
+            given = _widen(disc, grid, bad)
+            if check != "auto" or not given:
+                break
+            disc = discretise(scene, V, grid)
+            sol = _run(disc, method)
+        bm = sol.boundary_mass()
+        bad = {s: m for s, m in bm.items() if m > BOUNDARY_MASS_TOL}
+        if bad:
+            warnings.warn(
+                "Fokker-Planck: mass near the domain boundary exceeds "
+                f"{BOUNDARY_MASS_TOL:g}: " + ", ".join(f"{s} {m:.2g}" for s, m in bad.items())
+                + "; widen the domain (grid v_max / f_max / x_range / u_range)",
+                RuntimeWarning, stacklevel=2,
+            )
+    sol.stats["total_time"] = time.perf_counter() - t0
+    return sol
+
+
+#: Largest relative mean-velocity defect |V - <v>| / V due to the closed x (u) boundary.
+LEAK_TOL = 1e-4
+
+
+def _leaky_sides(sol: FokkerPlanckSolution) -> dict[str, float]:
+    disc = sol.disc
+    if disc.leak is None:
+        return {}
+    out = {}
+    for side in (f"{disc.coords[-1]}_min", f"{disc.coords[-1]}_max"):
+        ix = disc.boundary[side]
+        d = abs(float(disc.leak[ix] @ sol.masses[ix])) / sol.V
+        if d > LEAK_TOL:
+            out[side] = d
+    return out
+
+
+def _widen(disc: Discretisation, grid: dict[str, Any], bad: dict[str, float]) -> bool:
+    """Widen the automatic bounds on the offending sides in ``grid`` (in place)."""
+    changed = False
+    ab = disc.info.get("auto_bounds", {})
+    for side in bad:
+        if side == "v_max":
+            if "v_max" in grid and not grid.get("_auto_v"):
+                continue
+            grid["v_max"] = 1.5 * disc.axes["v"].edges[-1]
+            grid["_auto_v"] = True
+            changed = True
+        elif side.startswith("f_"):
+            if "f_max" in grid and not grid.get("_auto_f"):
+                continue
+            grid["f_max"] = 1.3 * disc.axes["f"].edges[-1]
+            grid["_auto_f"] = True
+            changed = True
+        else:
+            key = "x_range" if side.startswith("x_") else "u_range"
+            if key in grid and not grid.get("_auto_x"):
+                continue
+            e = disc.axes[disc.coords[-1]].edges
+            lo, hi = e[0], e[-1]
+            span = hi - lo
+            if side.endswith("_min"):
+                lo -= 0.3 * span
+            else:
+                hi += 0.3 * span
+            grid[key] = (lo, hi)
+            grid["_auto_x"] = True
+            changed = True
+    return changed

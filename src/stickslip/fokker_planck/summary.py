@@ -1,0 +1,139 @@
+"""Per-drive summaries for the command line, and figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .stationary import FokkerPlanckSolution, log_edges, solve_stationary
+
+__all__ = ["fp_summary", "plot_fp"]
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    return x
+
+
+def fp_summary(scene, grid: dict[str, Any] | None = None, keep: bool = False) -> dict[str, Any]:
+    """Stationary Fokker-Planck results for every drive of a scene (JSON-ready).
+
+    Parameters
+    ----------
+    scene : stickslip.scene.Scene
+        The scene; one stationary solve per ``scene.drives``.
+    grid : dict, optional
+        Grid overrides (default ``scene.fp``).
+    keep : bool
+        Also return the :class:`FokkerPlanckSolution` objects under ``"solutions"`` (not
+        JSON-serialisable).
+
+    Returns
+    -------
+    dict
+        ``{"scene": name, "runs": [per-V dict, ...]}`` with per-V dicts
+        ``{"V" (rad/s), "stuck_fraction", "mean_velocity" (rad/s),
+        "velocity_pdf": {"edges" (rad/s), "density" (s/rad, fraction of all time)},
+        "solver": stats}``.  The edges are logarithmic from ``run.v_min`` to ``run.v_max``
+        with ``run.bins_per_decade`` bins per decade, as in the Monte Carlo.
+    """
+    edges = log_edges(scene.run["v_min"], scene.run["v_max"], scene.run["bins_per_decade"])
+    runs, sols = [], []
+    for V in scene.drives:
+        sol = solve_stationary(scene, V, grid)
+        runs.append({
+            "V": float(V),
+            "stuck_fraction": sol.stuck_fraction,
+            "mean_velocity": sol.mean_velocity,
+            "velocity_pdf": {"edges": edges.tolist(), "density": sol.velocity_pdf(edges).tolist()},
+            "solver": _jsonable(sol.stats),
+        })
+        sols.append(sol)
+    out: dict[str, Any] = {"scene": scene.name, "runs": runs}
+    if keep:
+        out["solutions"] = sols
+    return out
+
+
+def plot_fp(result: FokkerPlanckSolution | Sequence[FokkerPlanckSolution] | dict[str, Any],
+            path: str | Path | None = None, edges: np.ndarray | None = None):
+    """Figure of P(v) on log axes and, for solutions, projections of the joint density.
+
+    Parameters
+    ----------
+    result : FokkerPlanckSolution, list of them, or an :func:`fp_summary` dict
+        What to plot.  A summary dict gives the P(v) panel only.
+    path : str or Path, optional
+        Where to save (format from the suffix); the figure is returned either way.
+    edges : array_like, optional
+        Velocity bins for solutions (rad/s); default 10 per decade from 1e-6 to the grid end.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    if isinstance(result, dict):
+        curves = [(r["V"], np.asarray(r["velocity_pdf"]["edges"]),
+                   np.asarray(r["velocity_pdf"]["density"]), r["stuck_fraction"])
+                  for r in result["runs"]]
+        sols: list[FokkerPlanckSolution] = []
+    else:
+        sols = [result] if isinstance(result, FokkerPlanckSolution) else list(result)
+        curves = []
+        for s in sols:
+            e = edges if edges is not None else log_edges(1e-6, s.edges("v")[-1], 10)
+            curves.append((s.V, np.asarray(e), s.velocity_pdf(e), s.stuck_fraction))
+    ncol = 1 + (2 if sols and sols[0].dimension > 1 else 0)
+    fig, axs = plt.subplots(1, ncol, figsize=(4.5 * ncol, 3.8), squeeze=False)
+    ax = axs[0, 0]
+    for V, e, d, sf in curves:
+        c = np.sqrt(e[1:] * e[:-1])
+        ok = d > 0
+        ax.loglog(c[ok], d[ok], "o-", ms=3, label=f"V = {V:g} rad/s, stuck {sf:.3f}")
+    ax.set_xlabel("v (rad/s)")
+    ax.set_ylabel("P(v) (s/rad, fraction of all time)")
+    ax.set_title("Fokker-Planck velocity PDF")
+    ax.legend(fontsize=7)
+    if ncol > 1:
+        s = sols[0]
+        dens = s.moving
+        other = s.coords[-1]
+        vm = np.concatenate([[s.edges("v")[1] * 0.5], s.edges("v")[1:]])
+        pvx = dens.sum(axis=1) if dens.ndim == 3 else dens
+        wv, wx = np.diff(s.edges("v")), np.diff(s.edges(other))
+        img = pvx / wv[:, None] / wx[None, :]
+        ax = axs[0, 1]
+        pc = ax.pcolormesh(s.edges(other), vm, np.log10(np.maximum(img, 1e-12)),
+                           shading="flat", cmap="viridis")
+        ax.set_yscale("log")
+        ax.set_xlabel(f"{other} ({s.disc.axes[other].unit})")
+        ax.set_ylabel("v (rad/s)")
+        ax.set_title(f"log10 density, (v, {other}), V = {s.V:g}")
+        fig.colorbar(pc, ax=ax)
+        ax = axs[0, 2]
+        for name in s.coords[1:]:
+            e, d = s.marginal(name)
+            ax.plot(0.5 * (e[1:] + e[:-1]), d, label=f"{name} (all)")
+            e, d = s.stuck_marginal(name)
+            ax.plot(0.5 * (e[1:] + e[:-1]), d, "--", label=f"{name} (stuck)")
+        ax.set_xlabel("coordinate")
+        ax.set_ylabel("marginal density")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig

@@ -1,0 +1,302 @@
+"""Tests of the Fokker-Planck solver (stickslip.fokker_planck)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.special import gammainc
+
+from stickslip.errors import ResolutionError
+from stickslip.fokker_planck import (
+    discretise, evolve, fp_summary, log_edges, plot_fp, solve_stationary,
+)
+from stickslip.scene import load_scene
+
+
+@pytest.fixture(autouse=True)
+def _fp_errors():
+    # numpy floating-point errors are failures (underflow to 0 is the intended behaviour)
+    with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+        yield
+
+
+def _abbm():
+    return load_scene("abbm")
+
+
+def _two_d(**over):
+    return load_scene("couette-2006", {"effects": ["inertia", "friction", "brownian", "stick"],
+                                       **over})
+
+
+def _three_d(**over):
+    return load_scene("couette-2006", over)
+
+
+SMALL = {1: {"nv": 200}, 2: {"nv": 40, "nx": 40}, 3: {"nv": 24, "nf": 8, "nx": 24}}
+SCENES = {1: _abbm, 2: _two_d, 3: _three_d}
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_generator_is_a_rate_matrix(dim):
+    disc = discretise(SCENES[dim](), grid=SMALL[dim])
+    assert disc.dimension == dim
+    G = disc.generator.tocoo()
+    off = G.row != G.col
+    assert np.all(G.data[off] >= 0.0)
+    colsum = np.asarray(disc.generator.sum(axis=0)).ravel()
+    scale = np.abs(disc.generator.diagonal()).max()
+    # column sums vanish to round-off of the largest rate (exact mass conservation)
+    assert np.abs(colsum).max() <= 1e-14 * scale
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_stationary_solution_is_a_probability(dim):
+    sol = solve_stationary(SCENES[dim](), grid=SMALL[dim])
+    st = sol.stats
+    assert st["dimension"] == dim
+    assert st["mass_error"] <= 1e-12  # normalised once: only summation round-off remains
+    assert np.all(sol.masses >= 0.0)
+    assert st["min_density"] >= -1e-12  # raw solve: round-off negatives only
+    assert st["residual"] <= 1e-10  # direct / GMRES(1e-12) solve of the pinned system
+    assert 0.0 <= sol.stuck_fraction <= 1.0
+    edges = log_edges(1e-12, sol.edges("v")[-1], 10)
+    total = np.sum(sol.velocity_pdf(edges) * np.diff(edges)) + sol.stuck_fraction
+    # mass below 1e-12 rad/s (the CIR's v^(c-1) singularity holds ~2% there) is left out
+    below = sol.velocity_cdf_moving(1e-12)
+    assert total + below == pytest.approx(1.0, abs=1e-12)  # partition of the unit mass
+    for name in sol.coords[1:]:
+        e, d = sol.marginal(name)
+        assert np.sum(d * np.diff(e)) == pytest.approx(1.0, abs=1e-12)  # moving + stuck
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_mean_velocity_identity(dim):
+    sol = solve_stationary(SCENES[dim](), grid=SMALL[dim])
+    V = sol.V
+    # discrete identity V - <v> = boundary leakage, exact up to the solve's round-off
+    assert V - sol.mean_velocity == pytest.approx(sol.stats["mean_velocity_defect"],
+                                                  abs=1e-11 * V)
+    # the automatic domain keeps the leakage below LEAK_TOL = 1e-4 per side
+    assert abs(sol.mean_velocity / V - 1.0) <= 2e-4
+
+
+def test_cir_matches_gamma_law_with_second_order():
+    scene = _abbm()
+    errs, hs = [], []
+    for nv in (100, 200, 400):
+        sol = solve_stationary(scene, grid={"nv": nv, "v_max": 3.0})
+        c, vs = sol.disc.info["c"], sol.disc.info["v_star"]
+        assert c == pytest.approx(2 * 0.2 * 0.36 * 0.01 / 0.01)
+        e = sol.edges("v")
+        exact = np.diff(gammainc(c, e / vs))  # exact Gamma cell masses
+        errs.append(np.abs(exact - sol.moving).sum())
+        hs.append(np.log(e[2] / e[1]))
+        # <v> = V holds to the O(h^2) discretisation error only in 1-D
+        assert abs(sol.mean_velocity / sol.V - 1.0) <= 0.3 * hs[-1] ** 2
+        assert sol.stuck_fraction == 0.0
+    order = np.polyfit(np.log(hs), np.log(errs), 1)[0]
+    assert 1.8 <= order <= 2.2  # measured 2.01 (SG fluxes + geometric cells, O(h^2))
+    assert errs[-1] <= 1e-3  # L1 error at 400 cells (measured 6.0e-4)
+    # the velocity pdf on logarithmic bins against the exact law
+    sol = solve_stationary(scene, grid={"nv": 800, "v_max": 3.0})
+    edges = log_edges(1e-6, 1.0, 10)
+    exact = np.diff(gammainc(c, edges / vs)) / np.diff(edges)
+    # 1e-2: piecewise-uniform reconstruction in cells 0.43 v* wide at v = 1 rad/s (max 7.4e-3)
+    assert np.allclose(sol.velocity_pdf(edges), exact, rtol=1e-2, atol=0.0)
+
+
+def test_overdamped_confined_is_refused():
+    scene = load_scene("abbm", {"effects": ["friction", "brownian", "confinement", "stick"],
+                                "a": 15.0})
+    with pytest.raises(ResolutionError, match="not 1-D"):
+        solve_stationary(scene)
+
+
+def test_evolution_reaches_the_stationary_density():
+    scene = _two_d()
+    sol = solve_stationary(scene, grid=SMALL[2])
+    res = evolve(scene, 400.0, disc=sol.disc, initial="stuck", interval=20.0)
+    fin = res.final
+    assert fin.stats["mass_error"] <= 1e-8  # BDF keeps the linear invariant to its tolerance
+    assert np.all(fin.masses >= -1e-12)  # BDF is not positivity-preserving beyond round-off
+    # after ~100 slip cycles the evolved density equals the null vector to BDF accuracy
+    assert np.abs(fin.masses - sol.masses).sum() <= 1e-6
+    assert res.stuck_fraction[-1] == pytest.approx(sol.stuck_fraction, abs=1e-7)
+    assert res.times[-1] == pytest.approx(400.0)
+
+
+def test_evolution_1d_cir():
+    scene = _abbm()
+    sol = solve_stationary(scene, grid={"nv": 60})
+    res = evolve(scene, 10.0, disc=sol.disc, initial="uniform", interval=5.0)
+    # relaxation time gamma/k = 0.56 s: after 18 of them the transient is below BDF tolerance
+    assert np.abs(res.final.masses - sol.masses).sum() <= 1e-4
+
+
+def test_direct_and_krylov_agree():
+    scene = _three_d()
+    a = solve_stationary(scene, grid=SMALL[3], method="direct")
+    b = solve_stationary(scene, grid=SMALL[3], method="krylov")
+    assert np.abs(a.masses - b.masses).sum() <= 1e-9  # GMRES relative residual 1e-12
+
+
+def test_fp_summary_and_plot(tmp_path):
+    scene = _two_d(V=[0.01, 0.1], **{"fp.nv": 40, "fp.nx": 40})
+    out = fp_summary(scene)
+    json.dumps(out)
+    assert [r["V"] for r in out["runs"]] == [0.01, 0.1]
+    edges = np.asarray(out["runs"][0]["velocity_pdf"]["edges"])
+    assert edges[0] == pytest.approx(scene.run["v_min"]) and edges[-1] == pytest.approx(
+        scene.run["v_max"])
+    assert len(edges) - 1 == 80  # 8 decades x 10 bins per decade
+    for r in out["runs"]:
+        assert 0.0 <= r["stuck_fraction"] <= 1.0
+        assert r["solver"]["dimension"] == 2
+    fig = plot_fp(out, tmp_path / "pv.png")
+    assert (tmp_path / "pv.png").exists()
+    sol = solve_stationary(scene, grid=SMALL[2])
+    plot_fp(sol, tmp_path / "joint.png")
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
+    del fig
+
+
+def test_deterministic_scene_is_handled_as_2d():
+    scene = load_scene("deterministic", {"fp.nv": 40, "fp.nx": 40})
+    sol = solve_stationary(scene)
+    assert sol.dimension == 2
+    assert 0.0 < sol.stuck_fraction < 1.0
+    assert sol.V - sol.mean_velocity == pytest.approx(sol.stats["mean_velocity_defect"],
+                                                      abs=1e-11 * sol.V)  # exact identity
+
+
+def test_3d_is_v_f_u_with_release_on_a_grid_line():
+    disc = discretise(_three_d(), grid=SMALL[3])
+    assert disc.coords == ("v", "f", "u")
+    F0 = disc.params["F0"]
+    ue = disc.axes["u"].edges
+    j0 = disc.info["n_below"]
+    assert ue[j0] == pytest.approx(F0, abs=1e-15)  # the release line u = F0 is a cell edge
+    # stuck cells: exactly the u cells below F0, every f row
+    assert np.array_equal(disc.stuck_mask, np.broadcast_to(disc.axes["u"].centers < F0,
+                                                           disc.stuck_mask.shape))
+    # equal (integer-ratio) spacing: the random-friction chain is grid aligned
+    hf, hu = disc.info["h_f"], disc.info["h_u"]
+    assert hf / hu == pytest.approx(disc.info["ratio"], rel=1e-12)
+    assert np.allclose(np.diff(disc.axes["f"].edges), hf)
+    assert np.allclose(np.diff(ue), hu)
+
+
+def test_3d_second_order_defect_correction():
+    scene = _three_d()
+    g = {"nv": 24, "nf": 8, "nx": 24}
+    s1 = solve_stationary(scene, grid=g)
+    s2 = solve_stationary(scene, grid={**g, "order": 2})
+    assert s2.stats["dc_iterations"] >= 1
+    assert s2.stats["dc_change"] <= 1e-9  # defect correction converged
+    assert s2.stats["mass_error"] <= 1e-12
+    assert s2.stats["residual"] <= 1e-8  # of the nonlinear (limited) equation
+    assert s2.stats["min_density"] >= -1e-10
+    assert 0.0 < s2.stuck_fraction < 1.0
+    # the limited correction changes the first-order answer by less than its own error
+    assert abs(s2.stuck_fraction - s1.stuck_fraction) < 0.1
+
+
+def test_3d_grid_convergence_in_u():
+    """Successive differences of the stuck fraction shrink under u refinement (nf, nv fixed).
+
+    Measured (nv=32, nf=12, u range fixed, release layer on): 0.8248, 0.8031, 0.7884, 0.7751
+    for nu = 32..256: differences 0.022, 0.015, 0.013, an observed order of only ~0.1-0.6
+    (pre-asymptotic; the f and v errors are frozen at this nf, nv).
+    """
+    scene = _three_d()
+    B = {"v_max": 0.6, "u_range": (0.43, 0.64), "f_max": 0.11, "nv": 32, "nf": 12}
+    sf = [solve_stationary(scene, grid={**B, "nx": nu}, check="off").stuck_fraction
+          for nu in (32, 64, 128, 256)]
+    d = np.abs(np.diff(sf))
+    assert np.all(np.diff(sf) < 0.0)  # monotone in h_u
+    assert d[2] < d[1] < d[0]  # successive differences decrease
+    order = np.log2(d[1] / d[2])
+    assert 0.0 < order <= 2.5
+
+
+@pytest.mark.slow
+def test_3d_default_grid():
+    sol = solve_stationary(_three_d())
+    assert sol.stats["unknowns"] > 9e4
+    assert 0.5 < sol.stuck_fraction < 1.0
+    assert abs(sol.mean_velocity / sol.V - 1.0) <= 2e-4
+
+
+# --- Fokker-Planck against the Monte Carlo ---------------------------------------------------
+
+_MC_EFFECTS = "inertia,friction,brownian,confinement,stick"
+
+
+def _mc(preset, V, duration, seeds=(1000,)):
+    import stickslip as ss
+
+    sf, dens = [], []
+    for s in seeds:
+        sc = ss.load_scene(preset, {"V": V, "duration": duration, "seed": s,
+                                    "effects": _MC_EFFECTS, "observe": "velocity_pdf,slips"})
+        r = ss.simulate(sc, threads=2).runs[0]
+        sf.append(r.stuck_fraction)
+        dens.append(r.velocity_pdf["density"])
+        edges = np.asarray(r.velocity_pdf["edges"])
+    sf, dens = np.asarray(sf), np.asarray(dens)
+    n = len(seeds)
+    sem = sf.std(ddof=1) / np.sqrt(n) if n > 1 else np.nan
+    psem = dens.std(0, ddof=1) / np.sqrt(n) if n > 1 else np.full(dens.shape[1], np.nan)
+    return edges, sf.mean(), sem, dens.mean(0), psem
+
+
+def test_fp_against_monte_carlo_quick():
+    """couette-2006 at V = 0.1: FP (moderate grid, ~2e4 unknowns) against a 2e4 s MC run.
+
+    The MC standard error of the stuck fraction at this length is ~1e-3 (8 runs of 4e4 s:
+    0.1618 +- 0.0002).  The FP at this grid is NOT within that error: its first-order
+    discretisation error dominates (it overestimates the stuck fraction; see the report in
+    validation/bench_fokker_planck.py).  This test pins that measured bias band, so a
+    regression (or an improvement) shows up, and checks P(v) in its bulk.
+    """
+    edges, sf_mc, _, pdf_mc, _ = _mc("couette-2006", 0.1, 2e4)
+    sol = solve_stationary(load_scene("couette-2006", {"V": 0.1, "effects": _MC_EFFECTS}),
+                           grid={"nv": 32, "nf": 12, "nx": 46, "ratio": 4})
+    bias = sol.stuck_fraction - sf_mc
+    assert BIAS_V01[0] <= bias <= BIAS_V01[1]
+    pdf = sol.velocity_pdf(edges)
+    bulk = pdf_mc > 0.1 * pdf_mc.max()  # bins holding the bulk of the moving time
+    assert np.all(np.abs(np.log(pdf[bulk] / pdf_mc[bulk])) < np.log(PDF_FACTOR_V01))
+
+
+#: measured FP - MC stuck fraction at the quick grid, with margin for the MC's ~1e-3 noise
+BIAS_V01 = (0.0, 0.1)
+#: largest factor between FP and MC P(v) in the bulk at the quick grid (measured, + margin)
+PDF_FACTOR_V01 = 2.0
+
+
+SLOW_CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
+              ("couette-2006", 1e-1, 4e4), ("couette-2006-k0.12", 1e-2, 2e5),
+              ("couette-2006-k0.9", 1e-2, 2e5)]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason="3-D FP not yet grid-converged at affordable grids: first-order error "
+                          "of the release layer at u = F0 (stuck fraction high by 0.02-0.07 at "
+                          "~5e5 unknowns); see the validation report", strict=False)
+@pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
+def test_fp_against_monte_carlo(preset, V, duration):
+    """Target: stuck fraction within 0.01 and P(v) within 3 MC standard errors (plus 10 %
+    for the MC's own dt bias) on the resolved bins, at a ~5e5-unknown grid."""
+    edges, sf_mc, _, pdf_mc, psem = _mc(preset, V, duration, seeds=range(1000, 1004))
+    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}),
+                           grid={"nv": 96, "nf": 36, "nx": 138, "ratio": 4})
+    assert sol.stuck_fraction == pytest.approx(sf_mc, abs=0.01)
+    pdf = sol.velocity_pdf(edges)
+    ok = (pdf_mc > 0) & (psem < 0.3 * pdf_mc) & (edges[:-1] >= 1e-6)
+    assert np.all(np.abs(pdf[ok] - pdf_mc[ok]) <= 3 * psem[ok] + 0.1 * pdf_mc[ok])

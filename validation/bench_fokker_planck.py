@@ -1,0 +1,120 @@
+"""Benchmark: the 3-D (v, f, u = k x - f) stationary Fokker-Planck solve of the couette-2006
+scenes against the Monte Carlo: wall time and peak memory against unknowns, and the error each
+grid buys (stuck fraction, P(v) on the Monte Carlo's logarithmic bins).
+
+Each solve runs in a fresh subprocess so that the peak resident set size (ru_maxrss) belongs to
+that solve alone.  The Monte Carlo reference (``--mc-seeds`` independent runs of 4
+trajectories) gives the mean and its standard error; P(v) is compared on the bins from 1e-6
+rad/s up to the last bin holding at least 100 Monte Carlo samples' worth of density (the
+"resolved range").  Usage::
+
+    python validation/bench_fokker_planck.py [--cases c36:0.01,c36:0.1] \
+        [--sizes 32x12x46,48x18x69,64x24x92] [--order 1] [--ratio 4] [--mc-seeds 4]
+
+Sizes are nv x nf x nu (nu is rounded so that h_f = ratio * h_u).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+PRESETS = {"c36": "couette-2006", "k012": "couette-2006-k0.12", "k09": "couette-2006-k0.9"}
+MC_DURATION = {1e-3: 1.5e6, 1e-2: 2e5, 1e-1: 4e4}
+EFFECTS = "inertia,friction,brownian,confinement,stick"
+
+CHILD = r"""
+import json, resource, sys, time, warnings
+import numpy as np
+warnings.simplefilter("ignore")
+from stickslip.scene import load_scene
+from stickslip.fokker_planck import solve_stationary
+preset, V, nv, nf, nx, order, ratio = sys.argv[1], float(sys.argv[2]), *map(int, sys.argv[3:8])
+edges = np.asarray(json.loads(sys.argv[8]))
+scene = load_scene(preset, {"V": V, "effects": %r})
+t = time.perf_counter()
+g = {"nv": nv, "nf": nf, "nx": nx, "order": order}
+if ratio:
+    g["ratio"] = ratio
+sol = solve_stationary(scene, grid=g, check="auto")
+total = time.perf_counter() - t
+st = sol.stats
+print(json.dumps({"grid": list(st["grid"].values()), "unknowns": st["unknowns"],
+                  "nnz": st["nnz"], "method": st["method"], "solve_s": st["wall_time"],
+                  "total_s": total,
+                  "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "residual": st["residual"], "stuck_fraction": sol.stuck_fraction,
+                  "mean_velocity_rel": sol.mean_velocity / sol.V - 1.0,
+                  "pdf": sol.velocity_pdf(edges).tolist()}))
+""" % EFFECTS
+
+
+def monte_carlo(preset: str, V: float, seeds: int) -> dict:
+    import stickslip as ss
+
+    sf, dens = [], []
+    for s in range(seeds):
+        sc = ss.load_scene(preset, {"V": V, "duration": MC_DURATION.get(V, 2e5),
+                                    "seed": 1000 + s, "effects": EFFECTS,
+                                    "observe": "velocity_pdf,slips"})
+        r = ss.simulate(sc, threads=2).runs[0]
+        sf.append(r.stuck_fraction)
+        dens.append(r.velocity_pdf["density"])
+        edges = np.asarray(r.velocity_pdf["edges"])
+    sf, dens = np.asarray(sf), np.asarray(dens)
+    return {"edges": edges, "stuck": sf.mean(), "stuck_sem": sf.std(ddof=1) / np.sqrt(seeds),
+            "pdf": dens.mean(0), "pdf_sem": dens.std(0, ddof=1) / np.sqrt(seeds)}
+
+
+def compare(mc: dict, pdf: np.ndarray) -> dict:
+    """Errors of an FP P(v) against the MC on the resolved bins (sem > 0, relative sem < 0.3)."""
+    ok = (mc["pdf"] > 0) & (mc["pdf_sem"] > 0) & (mc["pdf_sem"] < 0.3 * mc["pdf"])
+    z = np.abs(pdf[ok] - mc["pdf"][ok]) / mc["pdf_sem"][ok]
+    w = np.diff(mc["edges"])[ok]
+    l1 = np.sum(np.abs(pdf[ok] - mc["pdf"][ok]) * w)
+    return {"max_z": float(z.max()), "frac_z_gt3": float(np.mean(z > 3)), "l1": float(l1),
+            "max_rel": float(np.max(np.abs(pdf[ok] / mc["pdf"][ok] - 1.0)))}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", default="c36:0.01")
+    ap.add_argument("--sizes", default="32x12x46,48x18x69,64x24x92")
+    ap.add_argument("--order", type=int, default=1)
+    ap.add_argument("--ratio", type=int, default=4)
+    ap.add_argument("--mc-seeds", type=int, default=4)
+    args = ap.parse_args()
+    for case in args.cases.split(","):
+        key, V = case.split(":")
+        preset, V = PRESETS[key], float(V)
+        mc = monte_carlo(preset, V, args.mc_seeds)
+        print(f"\n{preset} V = {V:g}: MC stuck fraction {mc['stuck']:.4f} +- "
+              f"{mc['stuck_sem']:.4f} (standard error, {args.mc_seeds} seeds x 4 trajectories)")
+        print(f"{'grid':>14} {'unknowns':>9} {'method':>7} {'solve s':>8} {'total s':>8} "
+              f"{'RSS MB':>7} {'stuck':>7} {'d stuck':>8} {'P max z':>8} {'P max rel':>9} "
+              f"{'P L1':>7} {'<v>/V-1':>9}")
+        for size in args.sizes.split(","):
+            nv, nf, nx = size.split("x")
+            out = subprocess.run([sys.executable, "-c", CHILD, preset, str(V), nv, nf, nx,
+                                  str(args.order), str(args.ratio),
+                                  json.dumps(mc["edges"].tolist())],
+                                 capture_output=True, text=True)
+            if out.returncode != 0:
+                print(f"{size:>14} failed: {out.stderr.strip().splitlines()[-1]}")
+                continue
+            r = json.loads(out.stdout.strip().splitlines()[-1])
+            e = compare(mc, np.asarray(r["pdf"]))
+            g = "x".join(map(str, r["grid"]))
+            print(f"{g:>14} {r['unknowns']:>9d} {r['method']:>7} {r['solve_s']:>8.2f} "
+                  f"{r['total_s']:>8.2f} {r['peak_rss_MB']:>7.0f} {r['stuck_fraction']:>7.4f} "
+                  f"{r['stuck_fraction'] - mc['stuck']:>+8.4f} {e['max_z']:>8.1f} "
+                  f"{e['max_rel']:>9.2f} {e['l1']:>7.4f} {r['mean_velocity_rel']:>9.1e}",
+                  flush=True)
+
+
+if __name__ == "__main__":
+    main()
