@@ -15,6 +15,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -144,16 +145,24 @@ def cmd_run(args) -> int:
 
 def cmd_fp(args) -> int:
     from .fokker_planck import fp_summary, plot_fp
+    from .plotting import plot_velocity_comparison
 
     scene = _load(args)
     out = Path(args.out or f"out/{scene.name}-fp")
     check_out_dir(out)
-    summary = fp_summary(scene)
+    mc = _existing_mc_summary(args.mc)
+    start = time.perf_counter()
+    summary = fp_summary(scene, keep=not args.no_figures)
+    solutions = summary.pop("solutions", [])
+    for run in summary["runs"]:
+        run.setdefault("wall_time", run.get("solver", {}).get("wall_time", time.perf_counter() - start))
     with staged_output(out) as tmp:
         (tmp / "summary.json").write_text(
             json.dumps(_clean(summary), indent=1, default=_json_default) + "\n")
         if not args.no_figures:
-            plot_fp(summary, tmp, mc_summary=_existing_mc_summary(args.mc))
+            plot_velocity_comparison(summary, mc, tmp / "velocity_pdf.png")
+            if solutions:
+                plot_fp(solutions, tmp / "fp_projections.png")
     _print_table(summary["runs"])
     print(f"wrote {out}/")
     return 0

@@ -112,3 +112,29 @@ def plot_trace(trace: np.ndarray, threshold: float, path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def plot_velocity_comparison(fp_summary: dict, mc_summary: dict | None, path: Path) -> Path:
+    """P(v) from the Fokker-Planck solution (lines) with the Monte-Carlo histogram over it
+    (points) where a Monte-Carlo summary with the same V is given; shifted per V."""
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    mc_runs = {r["V"]: r for r in (mc_summary or {}).get("runs", []) if "velocity_pdf" in r}
+    for i, r in enumerate(fp_summary["runs"]):
+        e, d = np.asarray(r["velocity_pdf"]["edges"]), np.asarray(r["velocity_pdf"]["density"])
+        keep = d > 0
+        line, = ax.loglog(_centers(e)[keep], d[keep] * SHIFT**i, "-",
+                          label=f"FP V = {r['V']:g} (stuck {r['stuck_fraction']:.3f})")
+        if r["V"] in mc_runs:
+            m = mc_runs[r["V"]]
+            me, md = np.asarray(m["velocity_pdf"]["edges"]), np.asarray(m["velocity_pdf"]["density"])
+            k = md > 0
+            ax.loglog(_centers(me)[k], md[k] * SHIFT**i, "o", ms=3, color=line.get_color(),
+                      label=f"MC (stuck {m['stuck_fraction']:.3f})")
+    ax.set_xlabel("v (rad/s)")
+    ax.set_ylabel("P(v) (s/rad), moving part, shifted ×10 per V")
+    ax.set_title("Velocity distribution: Fokker–Planck and Monte Carlo")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)

@@ -40,7 +40,7 @@ def fp_summary(scene, grid: dict[str, Any] | None = None, keep: bool = False) ->
     Returns
     -------
     dict
-        ``{"scene": name, "runs": [per-V dict, ...]}`` with per-V dicts
+        ``{"scene": {...resolved...}, "runs": [per-V dict, ...]}`` with per-V dicts
         ``{"V" (rad/s), "stuck_fraction", "mean_velocity" (rad/s),
         "velocity_pdf": {"edges" (rad/s), "density" (s/rad, fraction of all time)},
         "solver": stats}``.  The edges are logarithmic from ``run.v_min`` to ``run.v_max``
@@ -58,7 +58,7 @@ def fp_summary(scene, grid: dict[str, Any] | None = None, keep: bool = False) ->
             "solver": _jsonable(sol.stats),
         })
         sols.append(sol)
-    out: dict[str, Any] = {"scene": scene.name, "runs": runs}
+    out: dict[str, Any] = {"scene": scene.to_dict(), "runs": runs}
     if keep:
         out["solutions"] = sols
     return out
