@@ -132,3 +132,18 @@ def test_sigterm_leaves_no_output(tmp_path):
     assert proc.returncode in (130, -signal.SIGTERM), err
     assert not out_dir.exists()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_fp_writes_the_contract(tmp_path, capsys):
+    out_dir = tmp_path / "fp"
+    code, out, _ = _run_cli(["fp", "abbm", "--set", "V=0.01,0.02", "--out", str(out_dir)], capsys)
+    assert code == 0, out
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["scene"]["name"] == "abbm"
+    for r in summary["runs"]:
+        for key in ("V", "stuck_fraction", "mean_velocity", "velocity_pdf", "solver"):
+            assert key in r
+        assert r["solver"]["dimension"] == 1
+        e, d = np.array(r["velocity_pdf"]["edges"]), np.array(r["velocity_pdf"]["density"])
+        assert np.all(d >= 0) and len(e) == len(d) + 1
+    assert (out_dir / "velocity_pdf.png").stat().st_size > 1000
