@@ -23,12 +23,15 @@ test-slow: $(STAMP)
 	$(BIN)/python -m pytest -n $(JOBS) --runslow --nbmake tests notebooks
 
 validate: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
 	$(BIN)/python validation/suite.py --out validation/report
 
 validate-quick: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
 	$(BIN)/python validation/suite.py --quick --out validation/report
 
 bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
 	$(BIN)/python validation/bench.py
 
 clean:

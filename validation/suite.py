@@ -34,7 +34,7 @@ sys.path.insert(0, str(HERE))
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 CHECK_MODULES = ("checks_spectrum", "checks_abbm", "checks_fokker", "checks_duration_peak",
-                 "checks_paper", "checks_stability", "checks_work_precision")
+                 "checks_paper", "checks_stability", "checks_work_precision", "peers")
 
 _REGISTRY: list = []
 

@@ -1,0 +1,660 @@
+"""Work-precision: what accuracy costs in time (issue 5), for the Monte Carlo and the Fokker-Planck.
+
+Checks ``work_precision_abbm`` and ``work_precision_couette`` (and, by importing
+:mod:`peers`, the ``peer_*`` checks). Section ``work_precision`` of ``results.json``::
+
+    {"monte_carlo":   [{"scene", "quantity", "sweep", "error", "sampling_error", "wall_time",
+                        "cpu_time", "dt", "samples", "simulated_s", ...}],
+     "fokker_planck": [{"scene", "quantity", "error", "wall_time", "cpu_time", "memory",
+                        "unknowns", "grid", ...}],
+     "orders":  [{"scene", "method", "quantity", "sweep", "slope", "band", ...}],
+     "targets": [{"scene", "quantity", "target", "mc_wall", "fp_wall", "first"}],
+     "references": {scene: what the errors are measured against}}
+
+Quantities: ``pdf_L1`` = sum over the logarithmic velocity bins of |density - reference| x width,
+plus the two atoms below v_min and above v_max (the stuck atom is the separate quantity
+``stuck_fraction``, absolute error); ``median_T`` = relative error of the median slip duration
+(couette: slips of size >= 1e-4 rad, the experiment's angle resolution, as in
+bench_monte_carlo.py).
+
+Monte Carlo errors are split in two sweeps: ``dt`` (large fixed simulated time, the time-step
+bias) and ``samples`` (fixed dt, simulated time x 4 per level, several independent seeds per
+level: the sampling error, whose scatter over the seeds gives ``sampling_error``). ``samples`` is
+the simulated time in units of the velocity correlation time (gamma/k for abbm, the mean
+stick-slip period for couette): the number of roughly independent samples.
+
+Timing: ``wall_time`` is elapsed (perf_counter) around the solve, compile time excluded (each
+kernel is compiled by a warm-up run first); ``cpu_time`` is ``time.process_time`` of the process
+around the same call (2 threads for the Monte Carlo: cpu may exceed wall). The machine is
+shared, so CPU time is the figure that other processes do not inflate. Fokker-Planck solves run
+in a fresh subprocess each, so that ``memory`` (peak resident set minus the resident set after
+the imports, MB) belongs to that solve alone.
+
+References: abbm, the exact Gamma law (stuck fraction exactly 0; the median slip duration has no
+converged reference -- at the automatic threshold it is set by the step, ~ dt^1, shown as such);
+couette-2006 at V = 0.01, a long fine-dt Monte Carlo run, because the 3-D Fokker-Planck is not
+converged on grids this machine solves in minutes (its stuck fraction moves by several per cent
+between the two finest grids, see the ``fokker_planck`` rows).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+from suite import CheckResult, check  # noqa: E402
+
+
+THREADS = 2
+COUETTE = "couette-2006"
+COUETTE_OVER = {"effects": "inertia,friction,brownian,confinement,stick",
+                "observe": "velocity_pdf,slips", "V": 0.01}
+ABBM = "abbm"
+#: slips smaller than this (rad) are below the experiment's angle resolution
+S_RESOLVED = 1e-4
+#: observed-order bands (see the reasons in the checks)
+SAMPLING_BAND = (-0.65, -0.35)
+DT_BAND = (0.5, 2.5)
+TARGETS = (0.3, 0.1, 0.03, 0.01, 0.003, 0.001)
+
+SECTION: dict = {"monte_carlo": [], "fokker_planck": [], "orders": [], "targets": [],
+                 "references": {}, "figures": []}
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------------------------
+
+
+def load_avg() -> str:
+    try:
+        return "load %.2f %.2f %.2f on %d cores" % (*os.getloadavg(), os.cpu_count())
+    except OSError:  # pragma: no cover
+        return "load unknown"
+
+
+def scene(name, duration, dt_factor=1.0, seed=1, **over):
+    from stickslip.effects import automatic_dt
+    from stickslip.scene import load_scene
+
+    base = dict(COUETTE_OVER) if name == COUETTE else {}
+    base.update(over)
+    s = load_scene(name, dict(base, duration=10.0))
+    auto = automatic_dt(s, s.drives[0])
+    return load_scene(name, dict(base, duration=float(duration), dt=auto * dt_factor,
+                                 seed=int(seed))), auto
+
+
+_WARM: set = set()
+
+
+def mc_run(name, duration, dt_factor=1.0, seed=1, trajectories=None, **over) -> dict:
+    """One Monte-Carlo run (threads=2), timed; returns the observables and the costs."""
+    import stickslip as ss
+
+    if trajectories is not None:
+        over["trajectories"] = int(trajectories)
+    sc, auto = scene(name, duration, dt_factor, seed, **over)
+    if name not in _WARM:  # compile outside the timings
+        ss.simulate(scene(name, 1.0, dt_factor, seed)[0], threads=THREADS)
+        _WARM.add(name)
+    w0, c0 = time.perf_counter(), time.process_time()
+    r = ss.simulate(sc, threads=THREADS).runs[0]
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    rec = r.slips["records"]
+    T, S = rec[:, 1], rec[:, 2]
+    big = S >= S_RESOLVED
+    pdf = r.velocity_pdf
+    return {
+        "edges": np.asarray(pdf["edges"]), "density": np.asarray(pdf["density"]),
+        "below": float(pdf["mass_below"]), "above": float(pdf["mass_above"]),
+        "stuck": float(r.stuck_fraction), "median_T_all": float(np.median(T)) if len(T) else math.nan,
+        "median_T": float(np.median(T[big] if name == COUETTE else T)) if len(T) else math.nan,
+        "slips": int(len(T)), "wall": wall, "cpu": cpu, "dt": r.dt, "auto_dt": auto,
+        "dt_factor": dt_factor, "simulated_s": float(r.simulated_time), "seed": seed,
+        "steps": int(r.counters["moving_steps"]),
+    }
+
+
+def pdf_l1(a: dict, ref: dict) -> float:
+    """L1 distance of two velocity distributions on the same bins, atoms below/above included."""
+    w = np.diff(a["edges"])
+    return float(np.sum(np.abs(a["density"] - ref["density"]) * w)
+                 + abs(a["below"] - ref["below"]) + abs(a["above"] - ref["above"]))
+
+
+def gamma_reference(edges, V=None) -> dict:
+    """The exact stationary law of the abbm scene on ``edges``: Gamma(c, v*)."""
+    from scipy import stats
+    from stickslip.scene import load_scene
+
+    sc = load_scene(ABBM)
+    p = sc.values(V or sc.drives[0])
+    c = 2 * p["gamma"] * p["k"] * p["V"] / p["D"]
+    vstar = p["D"] / (2 * p["k"] * p["gamma"])
+    g = stats.gamma(c, scale=vstar)
+    e = np.asarray(edges, float)
+    return {"edges": e, "density": np.diff(g.cdf(e)) / np.diff(e), "below": float(g.cdf(e[0])),
+            "above": float(g.sf(e[-1])), "stuck": 0.0, "c": c, "v_star": vstar}
+
+
+def slope(x, y):
+    """Least-squares slope of log y against log x, and its standard error."""
+    x, y = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    if len(x) < 2:
+        return None, None
+    A = np.vstack([x, np.ones_like(x)]).T
+    coef, res, *_ = np.linalg.lstsq(A, y, rcond=None)
+    if len(x) > 2:
+        s2 = float(np.sum((y - A @ coef) ** 2) / (len(x) - 2))
+        se = math.sqrt(s2 / np.sum((x - x.mean()) ** 2))
+    else:
+        se = None
+    return float(coef[0]), se
+
+
+def errors_of(run: dict, ref: dict, ref_median=None) -> dict:
+    out = {"pdf_L1": pdf_l1(run, ref), "stuck_fraction": abs(run["stuck"] - ref["stuck"])}
+    if ref_median is not None and math.isfinite(ref_median):
+        out["median_T"] = abs(run["median_T"] / ref_median - 1.0)
+    return out
+
+
+def sampling_scatter(runs: list[dict]) -> dict:
+    """The sampling error of one run, from the scatter of independent runs of the same size."""
+    R = len(runs)
+    dens = np.array([r["density"] for r in runs])
+    mean = {"edges": runs[0]["edges"], "density": dens.mean(axis=0),
+            "below": np.mean([r["below"] for r in runs]),
+            "above": np.mean([r["above"] for r in runs])}
+    corr = math.sqrt(R / (R - 1))
+    out = {"pdf_L1": corr * float(np.mean([pdf_l1(r, mean) for r in runs])),
+           "stuck_fraction": float(np.std([r["stuck"] for r in runs], ddof=1))}
+    med = np.array([r["median_T"] for r in runs])
+    out["median_T"] = float(np.std(med, ddof=1) / np.mean(med))
+    return out
+
+
+def mc_row(scene_name, quantity, sweep, run, error, sampling=None, samples_per_s=1.0, **extra):
+    row = {"scene": scene_name, "quantity": quantity, "sweep": sweep, "error": error,
+           "sampling_error": sampling, "wall_time": run["wall"], "cpu_time": run["cpu"],
+           "dt": run["dt"], "dt_factor": run["dt_factor"], "simulated_s": run["simulated_s"],
+           "samples": run["simulated_s"] * samples_per_s, "slips": run["slips"],
+           "steps": run["steps"]}
+    row.update(extra)
+    return row
+
+
+def sample_sweep(name, ref, ref_median, durations, replicates, dt_factor, samples_per_s):
+    """Sampling sweep: per duration, ``replicates`` independent seeds; rows per quantity."""
+    rows, levels = [], []
+    for T in durations:
+        runs = [mc_run(name, T, dt_factor, seed=1000 + 17 * j) for j in range(replicates)]
+        errs = [errors_of(r, ref, ref_median) for r in runs]
+        scat = sampling_scatter(runs)
+        lvl = {"T": T, "wall": float(np.mean([r["wall"] for r in runs])),
+               "cpu": float(np.mean([r["cpu"] for r in runs])), "errors": {}, "scatter": scat}
+        for q in errs[0]:
+            e = float(np.sqrt(np.mean([x[q] ** 2 for x in errs])))  # RMS over the seeds
+            lvl["errors"][q] = e
+            rows.append(mc_row(name, q, "samples", {**runs[0], "wall": lvl["wall"],
+                                                    "cpu": lvl["cpu"]}, e, scat.get(q),
+                               samples_per_s, replicates=replicates))
+        levels.append(lvl)
+    return rows, levels
+
+
+def dt_sweep(name, ref, ref_median, duration, factors, samples_per_s):
+    rows, levels = [], []
+    for f in factors:
+        r = mc_run(name, duration, f, seed=7)
+        e = errors_of(r, ref, ref_median)
+        levels.append({"factor": f, "dt": r["dt"], "run": r, "errors": e})
+        for q, v in e.items():
+            rows.append(mc_row(name, q, "dt", r, v, None, samples_per_s))
+    return rows, levels
+
+
+# ---------------------------------------------------------------------------------------------
+# Fokker-Planck solves in subprocesses (peak memory per solve)
+# ---------------------------------------------------------------------------------------------
+
+FP_CHILD = r"""
+import json, resource, sys, time, warnings
+import numpy as np
+from stickslip.scene import load_scene
+from stickslip.fokker_planck import solve_stationary
+args = json.loads(sys.argv[1])
+sc = load_scene(args["scene"], args["over"])
+edges = np.asarray(args["edges"], float)
+base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+w0, c0 = time.perf_counter(), time.process_time()
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    sol = solve_stationary(sc, grid=args["grid"])
+wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+dens = np.asarray(sol.velocity_pdf(edges), float)
+stuck = float(sol.stuck_fraction)
+try:
+    cdf = sol.velocity_cdf_moving(np.array([edges[0], edges[-1]]))
+    below, above = float(cdf[0]), float(1.0 - stuck - cdf[1])
+except AttributeError:  # API without the moving CDF: the atoms from the mass balance
+    below = float("nan"); above = float("nan")
+st = {k: v for k, v in sol.stats.items() if isinstance(v, (int, float, str))}
+print(json.dumps({"density": dens.tolist(), "stuck": stuck, "below": below, "above": above,
+                  "wall": wall, "cpu": cpu, "memory": peak - base, "peak_rss": peak,
+                  "stats": st, "grid": {k: int(v) for k, v in sol.stats.get("grid", {}).items()},
+                  "mean_velocity_rel": float(sol.mean_velocity / sol.V - 1.0),
+                  "warnings": [str(w.message)[:200] for w in caught]}))
+"""
+
+
+def fp_solve(name, grid, edges, over=None, timeout=900) -> dict:
+    over = dict(COUETTE_OVER if name == COUETTE else {}, **(over or {}))
+    over.setdefault("duration", 10.0)
+    arg = json.dumps({"scene": name, "over": over, "grid": grid, "edges": list(map(float, edges))})
+    out = subprocess.run([sys.executable, "-c", FP_CHILD, arg], capture_output=True, text=True,
+                         timeout=timeout)
+    if out.returncode != 0:
+        raise RuntimeError(f"FP solve {name} {grid} failed: "
+                           f"{(out.stderr.strip().splitlines() or ['?'])[-1]}")
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    r["density"] = np.asarray(r["density"])
+    r["edges"] = np.asarray(edges, float)
+    if not math.isfinite(r["below"]):
+        r["below"], r["above"] = 0.0, 0.0
+    return r
+
+
+def fp_sweep(name, grids, ref, ref_median=None):
+    rows, levels = [], []
+    for g in grids:
+        r = fp_solve(name, g, ref["edges"])
+        e = errors_of(r, ref, None)
+        lvl = {"grid": g, "run": r, "errors": e}
+        levels.append(lvl)
+        for q, v in e.items():
+            rows.append({"scene": name, "quantity": q, "error": v, "wall_time": r["wall"],
+                         "cpu_time": r["cpu"], "memory": r["memory"], "peak_rss": r["peak_rss"],
+                         "unknowns": r["stats"].get("unknowns"), "grid": r["grid"] or g,
+                         "stuck_fraction": r["stuck"], "mean_velocity_rel": r["mean_velocity_rel"],
+                         "method": r["stats"].get("method"), "warnings": r["warnings"][:2]})
+    return rows, levels
+
+
+# ---------------------------------------------------------------------------------------------
+# targets and the combined figure
+# ---------------------------------------------------------------------------------------------
+
+
+def cost_to_reach(points, target):
+    """Least wall time among measured (error, wall) points with error <= target, else None."""
+    ok = [w for e, w in points if e is not None and math.isfinite(e) and e <= target]
+    return min(ok) if ok else None
+
+
+def targets_table(scene_name, quantity, mc_pts, fp_pts, mc_fit=None):
+    """For each target accuracy: which method reaches it first (measured points), and at what
+    wall time; an MC cost extrapolated by the fitted sampling law wall ~ error^(1/slope) is
+    given separately (when the bias floor is below the target)."""
+    rows = []
+    for t in TARGETS:
+        mc, fp = cost_to_reach(mc_pts, t), cost_to_reach(fp_pts, t)
+        ext = None
+        if mc_fit is not None and t > mc_fit.get("floor", 0.0):
+            a, s = mc_fit["a"], mc_fit["slope"]  # error = a * wall^s
+            if s < 0:
+                ext = (t / a) ** (1.0 / s)
+        if mc is None and fp is None:
+            first = None
+        elif fp is None or (mc is not None and mc < fp):
+            first = "monte_carlo"
+        else:
+            first = "fokker_planck"
+        rows.append({"scene": scene_name, "quantity": quantity, "target": t, "mc_wall": mc,
+                     "fp_wall": fp, "mc_wall_extrapolated": ext, "first": first})
+    return rows
+
+
+def figure(path, scene_name, panels):
+    """panels: list of (title, {label: [(error, wall), ...]}) -> one log-log PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.2), squeeze=False)
+    styles = {"MC": ("o-", "C0"), "MC dt": ("s--", "C2"), "FP": ("^-", "C3")}
+    for ax, (title, series) in zip(axes[0], panels):
+        for label, pts in series.items():
+            pts = [(e, w) for e, w in pts if e and w and math.isfinite(e) and e > 0]
+            if not pts:
+                continue
+            key = next((k for k in styles if label.startswith(k)), "MC")
+            mk, col = styles[key]
+            if label.startswith("MC dt"):
+                mk, col = styles["MC dt"]
+            e, w = zip(*pts)
+            ax.loglog(w, e, mk, color=col, label=label, ms=5)
+        for t in TARGETS:
+            ax.axhline(t, color="0.85", lw=0.6, zorder=0)
+        ax.set_xlabel("wall time (s, 2 cores, shared)")
+        ax.set_ylabel("error")
+        ax.set_title(title, fontsize=10)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"work-precision, {scene_name}: error against wall time (log-log)", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
+def order_row(scene_name, method, quantity, sweep, s, se, band, assert_it, note=""):
+    row = {"scene": scene_name, "method": method, "quantity": quantity, "sweep": sweep,
+           "slope": s, "slope_se": se, "band": list(band) if band else None,
+           "asserted": bool(assert_it), "note": note}
+    row["passed"] = (not assert_it) or (s is not None and band[0] <= s <= band[1])
+    SECTION["orders"].append(row)
+    return row
+
+
+# ---------------------------------------------------------------------------------------------
+# abbm
+# ---------------------------------------------------------------------------------------------
+
+_CACHE: dict = {}
+
+
+def abbm_study(size) -> dict:
+    """MC and FP work-precision for abbm against the exact Gamma law (cached per process)."""
+    key = ("abbm", size.quick)
+    if key in _CACHE:
+        return _CACHE[key]
+    from stickslip.scene import load_scene
+
+    sc = load_scene(ABBM)
+    p = sc.values(sc.drives[0])
+    tcorr = p["gamma"] / p["k"]  # velocity correlation time of the CIR process (s)
+    probe = mc_run(ABBM, 10.0, 16.0, seed=3)
+    ref = gamma_reference(probe["edges"])
+    # dt sweep at a fixed, large simulated time: P(v) is sampled at step ends from the exact
+    # CIR transition, so it has no dt bias; the median slip duration is resolution-limited
+    factors = size.pick((16.0, 4.0, 1.0), (64.0, 16.0, 4.0, 1.0, 0.25))
+    T_dt = size.pick(4000.0, 16000.0)
+    dt_rows, dt_lvls = dt_sweep(ABBM, ref, None, T_dt, factors, 1 / tcorr)
+    med = [lv["run"]["median_T"] for lv in dt_lvls]
+    dts = [lv["dt"] for lv in dt_lvls]
+    for lv in dt_lvls:
+        dt_rows.append(mc_row(ABBM, "median_T", "dt", lv["run"], None, None, 1 / tcorr,
+                              value=lv["run"]["median_T"],
+                              note="no converged reference: median ~ dt"))
+    # sampling sweep at dt = 16 x auto (unbiased for P(v), see the dt sweep)
+    durations = size.pick((500.0, 2000.0, 8000.0, 32000.0), (500.0, 2000.0, 8000.0, 32000.0, 128000.0))
+    R = size.pick(4, 6)
+    s_rows, s_lvls = sample_sweep(ABBM, ref, None, durations, R, 16.0, 1 / tcorr)
+    # FP grid refinement
+    nvs = size.pick((25, 50, 100, 200, 400), (25, 50, 100, 200, 400, 800, 1600))
+    fp_rows, fp_lvls = fp_sweep(ABBM, [{"nv": n} for n in nvs], ref)
+    out = {"ref": ref, "dt_rows": dt_rows, "dt_levels": dt_lvls, "s_rows": s_rows,
+           "s_levels": s_lvls, "fp_rows": fp_rows, "fp_levels": fp_lvls, "median_T": med,
+           "dts": dts, "tcorr": tcorr, "T_dt": T_dt, "durations": durations, "R": R, "nvs": nvs}
+    _CACHE[key] = out
+    return out
+
+
+@check
+def work_precision_abbm(size):
+    t0 = time.perf_counter()
+    st = abbm_study(size)
+    SECTION["references"][ABBM] = (
+        f"exact Gamma law, c = {st['ref']['c']:.4g}, v* = {st['ref']['v_star']:.4g} rad/s, on the "
+        "MC's logarithmic bins (atoms below 1e-6 and above 100 rad/s included); stuck fraction 0; "
+        "median slip duration: no converged reference (it scales with dt)")
+    SECTION["monte_carlo"] += st["dt_rows"] + st["s_rows"]
+    SECTION["fokker_planck"] += st["fp_rows"]
+    results = []
+    # sampling error: slope of the RMS error (vs the exact law) against simulated time
+    T = [lv["T"] for lv in st["s_levels"]]
+    e = [lv["errors"]["pdf_L1"] for lv in st["s_levels"]]
+    s, se = slope(T, e)
+    o = order_row(ABBM, "monte_carlo", "pdf_L1", "samples", s, se, SAMPLING_BAND, True)
+    results.append(CheckResult(
+        "work_precision_abbm_mc_sampling_order", o["passed"], s, -0.5, list(SAMPLING_BAND),
+        f"slope of log(RMS L1 error of P(v) vs the exact Gamma law) against log(simulated time), "
+        f"{st['R']} seeds per level, T = {T} s, dt = 16 x auto",
+        "the sampling error of a time average of an ergodic process falls as N^-1/2; the band "
+        "allows for the scatter of an RMS over a few seeds", details={"errors": e, "slope_se": se}))
+    # dt: P(v) shows no bias -- every level within 3 sigma of the sampling noise at that length
+    noise = np.interp(math.log(st["T_dt"]), np.log(T), np.log(e))
+    noise = math.exp(noise)
+    e_dt = [lv["errors"]["pdf_L1"] for lv in st["dt_levels"]]
+    s_dt, _ = slope(st["dts"], e_dt)
+    ok = max(e_dt) <= 3 * noise
+    order_row(ABBM, "monte_carlo", "pdf_L1", "dt", s_dt, None, None, False,
+              "no dt bias: the CIR transition is sampled exactly; the L1 is the sampling noise")
+    results.append(CheckResult(
+        "work_precision_abbm_mc_dt_bias", ok, max(e_dt), 3 * noise, "<= 3 x sampling noise",
+        f"L1 error of P(v) vs the exact law at dt = auto x {list(st['dt_levels'][i]['factor'] for i in range(len(e_dt)))}"
+        f", {st['T_dt']:g} simulated s each",
+        "the overdamped abbm kernel samples the exact CIR transition (scaled non-central chi^2), "
+        "so P(v) has no time-step bias: the error at any dt is the sampling noise of that "
+        f"simulated time ({noise:.3g}, from the sampling sweep)",
+        details={"errors": e_dt, "dts": st["dts"], "slope": s_dt}))
+    s_med, se_med = slope(st["dts"], st["median_T"])
+    om = order_row(ABBM, "monte_carlo", "median_T", "dt", s_med, se_med, (0.7, 1.3), True,
+                   "median slip duration ~ dt^p: not convergent (resolution-limited)")
+    results.append(CheckResult(
+        "work_precision_abbm_mc_median_T_resolution", om["passed"], s_med, 1.0, [0.7, 1.3],
+        "slope of log(median slip duration) against log(dt) (threshold 1e-4 v*)",
+        "slips of the overdamped CIR velocity are excursions above a threshold far below what any "
+        "practical step resolves (P(T) ~ T^-(2-c) down to the threshold's time scale ~3e-5 s): "
+        "the median is set by the sampling step, ~ dt^1; there is no converged reference, so its "
+        "error is not part of the work-precision diagram", details={"median_T": st["median_T"]}))
+    # FP order
+    nvs = [lv["run"]["stats"].get("unknowns", n) for lv, n in zip(st["fp_levels"], st["nvs"])]
+    efp = [lv["errors"]["pdf_L1"] for lv in st["fp_levels"]]
+    sf, sfe = slope(nvs, efp)
+    of = order_row(ABBM, "fokker_planck", "pdf_L1", "grid", sf, sfe, (-3.0, -1.0), True,
+                   "slope of the L1 error against the number of cells nv")
+    results.append(CheckResult(
+        "work_precision_abbm_fp_order", of["passed"], sf, -2.0, [-3.0, -1.0],
+        f"slope of log(L1 error of P(v), FP vs exact Gamma law) against log(nv), nv = {nvs}",
+        "Scharfetter-Gummel fluxes on a geometric grid are second order in the log-cell size; "
+        "the band allows first order from the power-law first cell",
+        details={"errors": efp, "wall": [lv["run"]["wall"] for lv in st["fp_levels"]]}))
+    # combined figure and targets
+    mc_pts = [(lv["errors"]["pdf_L1"], lv["wall"]) for lv in st["s_levels"]]
+    fp_pts = [(lv["errors"]["pdf_L1"], lv["run"]["wall"]) for lv in st["fp_levels"]]
+    dt_pts = [(lv["errors"]["pdf_L1"], lv["run"]["wall"]) for lv in st["dt_levels"]]
+    sw, _ = slope([w for _, w in mc_pts], [e for e, _ in mc_pts])
+    a = math.exp(np.mean([math.log(e_) - sw * math.log(w_) for e_, w_ in mc_pts]))
+    SECTION["targets"] += targets_table(ABBM, "pdf_L1", mc_pts, fp_pts,
+                                        {"a": a, "slope": sw, "floor": 0.0})
+    fig = figure(Path(size.out) / "work_precision_abbm.png", "abbm (V = 0.01, c = 0.144)", [
+        ("P(v): L1 error vs exact Gamma law", {"MC (samples sweep, dt = 16 auto)": mc_pts,
+                                               "MC dt sweep (%g s)" % st["T_dt"]: dt_pts,
+                                               "FP (nv sweep)": fp_pts}),
+        ("median slip duration (value, s) vs wall: no convergence in dt",
+         {"MC dt sweep": [(m, lv["run"]["wall"]) for m, lv in zip(st["median_T"], st["dt_levels"])]}),
+    ])
+    SECTION["figures"].append(fig)
+    results[0].figures.append(fig)
+    for r in results:
+        r.wall_time = (time.perf_counter() - t0) / len(results)
+    return results, {"work_precision": SECTION}
+
+
+# ---------------------------------------------------------------------------------------------
+# couette-2006 at V = 0.01
+# ---------------------------------------------------------------------------------------------
+
+
+def couette_reference(size) -> dict:
+    """A long fine-dt Monte Carlo run of couette-2006 at V = 0.01 (cached per process)."""
+    key = ("couette_ref", size.quick)
+    if key not in _CACHE:
+        T, f, traj = size.pick((4e5, 0.5, 8), (4e6, 0.25, 16))
+        r = mc_run(COUETTE, T, f, seed=20060, trajectories=traj)
+        r["what"] = (f"Monte Carlo, dt = auto x {f:g} = {r['dt']:.3g} s, {T:g} simulated s, "
+                     f"{traj} trajectories (seed 20060)")
+        _CACHE[key] = r
+    return _CACHE[key]
+
+
+def couette_study(size) -> dict:
+    key = ("couette", size.quick)
+    if key in _CACHE:
+        return _CACHE[key]
+    ref = couette_reference(size)
+    ref_med = ref["median_T"]
+    # the mean stick-slip period: simulated time per slip of the reference
+    period = ref["simulated_s"] / max(ref["slips"], 1)
+    factors = size.pick((4.0, 2.0, 1.0), (8.0, 4.0, 2.0, 1.0, 0.5))
+    T_dt = size.pick(1e5, 1e6)
+    dt_rows, dt_lvls = dt_sweep(COUETTE, ref, ref_med, T_dt, factors, 1 / period)
+    durations = size.pick((5e3, 2e4, 8e4), (5e3, 2e4, 8e4, 3.2e5))
+    R = size.pick(4, 8)
+    s_rows, s_lvls = sample_sweep(COUETTE, ref, ref_med, durations, R, 1.0, 1 / period)
+    grids = size.pick([{"nv": 12, "nf": 6, "nx": 30}, {"nv": 16, "nf": 8, "nx": 40},
+                       {"nv": 24, "nf": 12, "nx": 60}, {"nv": 32, "nf": 16, "nx": 80}],
+                      [{"nv": 12, "nf": 6, "nx": 30}, {"nv": 16, "nf": 8, "nx": 40},
+                       {"nv": 24, "nf": 12, "nx": 60}, {"nv": 32, "nf": 16, "nx": 80},
+                       {"nv": 48, "nf": 24, "nx": 120}, {"nv": 64, "nf": 32, "nx": 160}])
+    fp_rows, fp_lvls = fp_sweep(COUETTE, grids, ref)
+    out = {"ref": ref, "period": period, "dt_rows": dt_rows, "dt_levels": dt_lvls,
+           "s_rows": s_rows, "s_levels": s_lvls, "fp_rows": fp_rows, "fp_levels": fp_lvls,
+           "T_dt": T_dt, "durations": durations, "R": R, "grids": grids}
+    _CACHE[key] = out
+    return out
+
+
+@check
+def work_precision_couette(size):
+    t0 = time.perf_counter()
+    st = couette_study(size)
+    ref = st["ref"]
+    SECTION["references"][COUETTE] = (
+        ref["what"] + f": stuck fraction {ref['stuck']:.5f}, median slip duration (S >= 1e-4 rad) "
+        f"{ref['median_T']:.4g} s. Not the Fokker-Planck: its stuck fraction still moves by "
+        "several per cent between the two finest grids solved here (see fokker_planck rows).")
+    SECTION["monte_carlo"] += st["dt_rows"] + st["s_rows"]
+    SECTION["fokker_planck"] += st["fp_rows"]
+    results = []
+    T = [lv["T"] for lv in st["s_levels"]]
+    # sampling: slope of the seed-to-seed scatter against the simulated time
+    for q, name in (("pdf_L1", "pdf"), ("stuck_fraction", "stuck"), ("median_T", "median_T")):
+        sc_ = [lv["scatter"][q] for lv in st["s_levels"]]
+        s, se = slope(T, sc_)
+        # P(v)'s L1 averages over the bins and is asserted in both modes; a scalar's scatter
+        # from a few seeds is itself uncertain by ~1/sqrt(2(R-1)) (35 % for R = 4): asserted in
+        # the full mode only (R = 8, 4 levels)
+        assert_it = q == "pdf_L1" or not size.quick
+        o = order_row(COUETTE, "monte_carlo", q, "samples", s, se, SAMPLING_BAND, assert_it,
+                      "slope of the seed-to-seed scatter (the sampling error) vs simulated time"
+                      + ("" if assert_it else " (reported, not asserted in quick mode)"))
+        results.append(CheckResult(
+            f"work_precision_couette_mc_sampling_order_{name}", o["passed"], s, -0.5,
+            list(SAMPLING_BAND),
+            f"slope of log(sampling error of {q}) against log(simulated time), {st['R']} seeds "
+            f"per level, T = {T} s, dt = auto",
+            "time averages over an ergodic process: error ~ N^-1/2; the scatter of a standard "
+            "deviation from a few seeds and the L1's small-count bins widen the band",
+            details={"scatter": sc_, "error_vs_ref": [lv["errors"][q] for lv in st["s_levels"]],
+                     "slope_se": se}))
+    # dt bias: the error against the reference beyond the sampling noise of the level and of
+    # the reference; fit the order on the levels where it is significant (> 2 sigma)
+    dts = [lv["dt"] for lv in st["dt_levels"]]
+    for q in ("pdf_L1", "stuck_fraction", "median_T"):
+        sc_ = [lv["scatter"][q] for lv in st["s_levels"]]
+        s_s, _ = slope(T, sc_)
+        a = math.exp(np.mean([math.log(v) - s_s * math.log(t) for v, t in zip(sc_, T)]))
+        sig = lambda t: a * t ** s_s  # noqa: E731
+        noise = math.hypot(sig(st["T_dt"]), sig(ref["simulated_s"]))
+        if q == "median_T":
+            noise = noise  # relative, like the error
+        err = [lv["errors"][q] for lv in st["dt_levels"]]
+        bias = [math.sqrt(max(e * e - noise * noise, 0.0)) for e in err]
+        sel = [i for i, e in enumerate(err) if e > 2 * noise]
+        if len(sel) >= 2:
+            p, pse = slope([dts[i] for i in sel], [bias[i] for i in sel])
+        else:
+            p, pse = None, None
+        asserted = p is not None and not size.quick
+        o = order_row(COUETTE, "monte_carlo", q, "dt", p, pse, DT_BAND, asserted,
+                      f"levels above 2 sigma noise ({noise:.3g}): {[st['dt_levels'][i]['factor'] for i in sel]}")
+        for lv, b in zip(st["dt_levels"], bias):
+            for row in st["dt_rows"]:
+                if row["quantity"] == q and row["dt"] == lv["dt"]:
+                    row["bias_estimate"] = b
+                    row["noise"] = noise
+        results.append(CheckResult(
+            f"work_precision_couette_mc_dt_order_{'pdf' if q == 'pdf_L1' else q}", o["passed"], p,
+            1.0, list(DT_BAND),
+            f"observed order of the dt bias of {q} (error vs the reference minus the noise "
+            f"{noise:.3g}, in quadrature), dt = auto x {[lv['factor'] for lv in st['dt_levels']]}, "
+            f"{st['T_dt']:g} s each" + ("" if asserted else " (reported, not asserted: "
+                                        + ("quick mode" if p is not None else
+                                           "fewer than 2 levels above the noise") + ")"),
+            "ROS2 is second order for the mechanics, but the random force is frozen over a step "
+            "(a splitting of weak order 1) and the stick/release events are located exactly: "
+            "the band [0.5, 2.5] spans weak order 1 with the second-order deterministic part",
+            details={"errors": err, "bias": bias, "dts": dts, "noise": noise}))
+    # FP: order against the grid, vs the MC reference
+    nv = [g["nv"] for g in st["grids"]]
+    for q in ("pdf_L1", "stuck_fraction"):
+        e = [lv["errors"][q] for lv in st["fp_levels"]]
+        s, se = slope(nv, e)
+        o = order_row(COUETTE, "fokker_planck", q, "grid", s, se, (-3.0, -0.3), True,
+                      "slope of the error vs the MC reference against nv (nf = nv/2, nx = 2.5 nv)")
+        results.append(CheckResult(
+            f"work_precision_couette_fp_order_{'pdf' if q == 'pdf_L1' else 'stuck'}", o["passed"], s,
+            -1.0, [-3.0, -0.3],
+            f"slope of log(FP error of {q} vs the long MC run) against log(nv), grids {nv}",
+            "upwind transport in v and u (first order) with a limited second-order correction: "
+            "the error must fall with the grid at an order between ~0.3 and 3; it is measured "
+            "against a Monte Carlo whose own error (sampling) is far below the FP's",
+            details={"errors": e, "wall": [lv["run"]["wall"] for lv in st["fp_levels"]],
+                     "memory_MB": [lv["run"]["memory"] for lv in st["fp_levels"]],
+                     "stuck": [lv["run"]["stuck"] for lv in st["fp_levels"]],
+                     "unknowns": [lv["run"]["stats"].get("unknowns") for lv in st["fp_levels"]]}))
+    # combined figure and targets
+    panels = []
+    for q, title in (("pdf_L1", "P(v) (moving): L1 error"), ("stuck_fraction", "stuck fraction: abs. error"),
+                     ("median_T", "median slip duration (S >= 1e-4 rad): rel. error")):
+        mc_pts = [(lv["errors"][q], lv["wall"]) for lv in st["s_levels"]]
+        dt_pts = [(lv["errors"][q], lv["run"]["wall"]) for lv in st["dt_levels"]]
+        fp_pts = ([(lv["errors"][q], lv["run"]["wall"]) for lv in st["fp_levels"]]
+                  if q != "median_T" else [])
+        series = {"MC (samples sweep, dt = auto)": mc_pts, f"MC dt sweep ({st['T_dt']:g} s)": dt_pts}
+        if fp_pts:
+            series["FP (grid sweep)"] = fp_pts
+        panels.append((title, series))
+        allmc = mc_pts + dt_pts
+        sw, _ = slope([w for _, w in mc_pts], [lv["scatter"][q] for lv in st["s_levels"]])
+        a = math.exp(np.mean([math.log(lv["scatter"][q]) - sw * math.log(lv["wall"])
+                              for lv in st["s_levels"]]))
+        floor = min(e for e, _ in allmc)
+        SECTION["targets"] += targets_table(COUETTE, q, allmc, fp_pts,
+                                            {"a": a, "slope": sw, "floor": floor})
+    fig = figure(Path(size.out) / "work_precision_couette-2006.png",
+                 "couette-2006, V = 0.01 (reference: long fine-dt MC)", panels)
+    SECTION["figures"].append(fig)
+    results[0].figures.append(fig)
+    for r in results:
+        r.wall_time = (time.perf_counter() - t0) / len(results)
+    return results, {"work_precision": SECTION}
+
