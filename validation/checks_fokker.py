@@ -1,0 +1,86 @@
+"""Check 3: the Monte Carlo against the Fokker-Planck solver for the full model.
+
+For couette-2006 at V = 1e-4 ... 1e-1 and k = 0.12, 0.36, 0.9: the stuck fraction and P(v)
+(moving part) of the stationary Fokker-Planck solution against the Monte Carlo's, with
+tolerances derived from the Monte Carlo's statistical error (run-to-run scatter of independent
+runs). The Fokker-Planck grid is the solver's automatic one (``fp`` scene keys at 0).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy import stats
+
+import stickslip as ss
+from stickslip.observers import log_edges
+from suite import CheckResult, check
+
+FULL = "inertia,friction,brownian,confinement,stick"
+ALPHA = 1e-3  # false-alarm rate of each comparison
+STUCK_TOL = 0.01  # the target agreement of the stuck fraction (absolute), beyond MC noise
+
+
+def _mc(scene, V, runs, duration):
+    sc = ss.load_scene(scene, {"effects": FULL, "observe": "velocity_pdf", "trajectories": 1,
+                               "V": ",".join([repr(V)] * runs), "duration": duration})
+    return ss.simulate(sc, threads=2).runs
+
+
+@check
+def check_fokker_vs_monte_carlo(size):
+    cases = [("couette-2006", 1e-3), ("couette-2006", 1e-2), ("couette-2006", 1e-1),
+             ("couette-2006-k0.12", 1e-2), ("couette-2006-k0.9", 1e-2)]
+    if not size.quick:
+        cases.insert(0, ("couette-2006", 1e-4))
+    runs = size.pick(8, 16)
+    out = []
+    for name, V in cases:
+        t0 = time.perf_counter()
+        # long enough for a few hundred slips of size >= 1e-4 rad per run
+        duration = size.pick(2000.0, 10000.0) * max(1.0, (1e-2 / V) ** 0.5)
+        mc = _mc(name, V, runs, duration)
+        scene = ss.load_scene(name, {"effects": FULL, "V": V})
+        tag = f"{name.replace('couette-2006', 'couette').replace('-k', '_k')}_V{V:g}"
+        try:
+            sol = ss.solve_stationary(scene, V)
+        except ss.ResolutionError as exc:
+            out.append(CheckResult(f"fokker_{tag}", False, None, None, None,
+                                   "Fokker-Planck stationary solve", f"ResolutionError: {exc}"))
+            continue
+        stuck_mc = np.array([r.stuck_fraction for r in mc])
+        se = stuck_mc.std(ddof=1) / np.sqrt(runs)
+        zq = float(stats.t.ppf(1 - ALPHA / 2, runs - 1))
+        tol = STUCK_TOL + zq * se
+        diff = sol.stuck_fraction - stuck_mc.mean()
+        wall = time.perf_counter() - t0
+        out.append(CheckResult(
+            f"fokker_stuck_fraction_{tag}", bool(abs(diff) <= tol), float(sol.stuck_fraction),
+            float(stuck_mc.mean()), float(tol),
+            f"stuck fraction, Fokker-Planck ({sol.stats.get('dimension')}-D, "
+            f"{sol.stats.get('unknowns')} unknowns, {sol.stats.get('wall_time', 0):.1f} s) against "
+            f"the Monte Carlo ({runs} runs of {duration:g} s)",
+            f"the target 0.01 plus the Student-t ({runs - 1} dof, alpha {ALPHA:g}) multiple of the "
+            f"Monte Carlo's standard error {se:.2g}", wall_time=wall / 2))
+
+        edges = log_edges(scene.run["v_min"], scene.run["v_max"], scene.run["bins_per_decade"])
+        dens_mc = np.array([r.velocity_pdf["density"] for r in mc])
+        m, s = dens_mc.mean(0), dens_mc.std(0, ddof=1) / np.sqrt(runs)
+        fp = sol.velocity_pdf(edges)
+        resolved = (m > 0) & (s > 0) & (s < 0.2 * m)  # bins the MC resolves to 20 %
+        z = np.abs(fp[resolved] - m[resolved]) / s[resolved]
+        nb = int(resolved.sum())
+        zmax = float(stats.t.ppf(1 - ALPHA / (2 * max(nb, 1)), runs - 1))
+        rel = np.abs(fp[resolved] / m[resolved] - 1)
+        out.append(CheckResult(
+            f"fokker_velocity_pdf_{tag}", bool(nb > 0 and z.max() <= zmax),
+            float(z.max()) if nb else None, 0.0, zmax,
+            f"P(v) moving part, Fokker-Planck against Monte Carlo in the {nb} log bins the MC "
+            f"resolves to 20 %: largest |difference| in MC standard errors (largest relative "
+            f"difference {rel.max() if nb else float('nan'):.2f})",
+            f"Student-t quantile, {runs - 1} dof, Bonferroni over {nb} bins: family-wise false "
+            f"alarm {ALPHA:g} (the Fokker-Planck discretisation error is not included)",
+            wall_time=wall / 2,
+            details={"edges": edges, "fp": fp, "mc_mean": m, "mc_se": s}))
+    return out
