@@ -74,7 +74,8 @@ class CheckResult:
 
 def check(func):
     """Register a check function (called with a :class:`Size`, returns a list of results)."""
-    _REGISTRY.append(func)
+    if func not in _REGISTRY:
+        _REGISTRY.append(func)
     return func
 
 
@@ -104,8 +105,7 @@ def _fmt(value) -> str:
 
 def run_checks(size: Size, only: list[str] | None = None, modules=CHECK_MODULES) -> dict:
     """Run the registered checks (optionally those whose function name contains a substring)."""
-    _REGISTRY.clear()
-    for name in modules:
+    for name in modules:  # importing registers; a module imported before stays registered
         try:
             importlib.import_module(name)
         except ModuleNotFoundError as exc:
