@@ -174,6 +174,45 @@ def test_deterministic_scene_is_handled_as_2d():
                                                       abs=1e-11 * sol.V)  # exact identity
 
 
+def test_2d_graded_u_grid_and_exact_node_drift():
+    disc = discretise(_two_d(), grid=SMALL[2])
+    p = disc.params
+    e = disc.axes["u"].edges
+    nb = disc.info["n_below"]
+    assert e[nb] == pytest.approx(p["F0"], abs=1e-15)  # the release line is a u edge
+    w = np.diff(e)
+    assert w[nb] == pytest.approx(disc.info["u_fine"], rel=1e-6)  # finest cells at F0
+    assert w[nb - 1] == pytest.approx(disc.info["u_fine"], rel=1e-6)
+    assert w.max() <= 1.0 + 1e-9 and w.max() == pytest.approx(disc.info["h_u"], rel=1e-9)
+    # G^T xi = k (V - v) on every interior moving cell and k V on every stuck cell: the
+    # generator drifts the node coordinate exactly (the <v> = V identity on a graded grid)
+    nv, nu = disc.shape
+    xi = np.concatenate([np.tile(disc.axes["u"].centers, nv), disc.axes["u"].centers[:nb]])
+    G = disc.generator.tocoo()
+    off = G.row != G.col  # drift of cell c: sum over its transitions of rate * (xi_dst - xi_c)
+    drift = np.bincount(G.col[off], weights=G.data[off] * (xi[G.row[off]] - xi[G.col[off]]),
+                        minlength=xi.size)
+    want = np.concatenate([np.repeat(p["k"] * (p["V"] - disc.v_mean), nu),
+                           np.full(nb, p["k"] * p["V"])])
+    inner = np.ones((nv, nu), bool)
+    inner[:, [0, -1]] = False
+    ok = np.concatenate([inner.ravel(), np.ones(nb, bool)])
+    # (u spacings of 1e-7 N m at u ~ 0.55 N m carry relative round-off ~1e-9)
+    assert np.abs(drift - want)[ok].max() <= 1e-7 * p["k"] * p["V"]
+
+
+def test_2d_graded_release_layer_against_monte_carlo():
+    # a = 0 couette-2006 at V = 0.01; Monte Carlo (duration 2e5, 4 trajectories): stuck fraction
+    # 0.7670, P(v) = 635 / 225 (rad/s)^-1 at v = 1.1e-6 / 1.1e-5 (the ridge u - F0 ~ sqrt(2 I k V v)
+    # after a release gives P ~ v^-1/2).  A uniform u grid gave 0.816 and P(1e-6) 60x too low.
+    sol = solve_stationary(_two_d(V=0.01), check="off")
+    assert abs(sol.stuck_fraction - 0.7670) < 0.01
+    edges = log_edges(1e-6, 1e-4, 10)
+    pdf = sol.velocity_pdf(edges)
+    assert pdf[0] == pytest.approx(635.0, rel=0.15)
+    assert pdf[10] == pytest.approx(225.0, rel=0.15)
+
+
 def test_3d_is_v_f_u_with_release_on_a_grid_line():
     disc = discretise(_three_d(), grid=SMALL[3])
     assert disc.coords == ("v", "f", "u")

@@ -13,8 +13,14 @@ Forms (chosen by the scene, recorded as ``dimension``):
   (exponentially fitted) fluxes on a geometric v grid; the first cell ``[0, v_lo]`` uses the
   local power law ``P ~ v^(c-1)`` of the degenerate boundary to relate its mass to its nodal
   density.
-* **2-D (v, u = k x - f)**, inertial with a = 0: upwind transport in v, Scharfetter-Gummel in u
-  (drift ``k (V - v)``, diffusion ``D v / 2``), stuck density ``q(u)`` on ``u < F0``.
+* **2-D (v, u = k x - f)**, inertial with a = 0 (default, see :func:`_build_vu`): u cells graded
+  geometrically towards the release line ``u = F0`` (an edge; finest cells ``grid["u_fine"]``,
+  default 1e-7 N m, growing by ``grid["u_growth"]``), so the post-release ridge
+  ``u - F0 ~ sqrt(2 I k V v)`` is resolved at small v; upwind transport in v, a fitted
+  Scharfetter-Gummel chain in u (drift ``k (V - v)``, diffusion ``D v / 2``) with exact node
+  drift, stuck density ``q(u)`` on ``u < F0``.  ``grid["u_fine"] = 0`` gives the legacy uniform
+  u grid (:func:`_build_inertial`), which underestimates P(v) at small v by orders of magnitude
+  and overestimates the stuck fraction (0.816 against 0.767 Monte Carlo at V = 0.01).
 * **3-D (v, f, u = k x - f)**, inertial with a > 0 (default, see :func:`_build_fu`): upwind
   in v and u, the random friction (drift ``-a f v``, diffusion ``D v / 2``) as a grid-aligned
   Scharfetter-Gummel chain along ``(df, du) = (h_f, -h_f)`` (f changes at fixed x), with
@@ -320,7 +326,10 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
     grid : dict, optional
         Overrides: ``nv``, ``nf``, ``nx`` (cells; 0 = automatic) and domain bounds ``v_max``
         (rad/s), ``v_lo`` (upper edge of the first v cell, rad/s), ``f_max`` (N m),
-        ``x_range`` (rad, 3-D) / ``u_range`` (N m, 2-D).  Defaults come from ``scene.fp``.
+        ``x_range`` (rad, 3-D) / ``u_range`` (N m, 2-D).  2-D only: ``u_fine`` (smallest u cell at
+        F0, N m; 0 = uniform legacy grid) and ``u_growth`` (cell growth factor), with ``nx`` the
+        number of cells of the uniform spacing over ``u_range``.  Defaults come from
+        ``scene.fp``.
 
     Returns
     -------
@@ -348,6 +357,8 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
         if not g.get("nf"):
             nf = DEFAULT_FU[1]
         return _build_fu(p, nv, nf, nx, g, v_min_obs)
+    if dim == 2 and float(g.get("u_fine", U_FINE)) > 0.0:
+        return _build_vu(p, nv, nx, g, v_min_obs)
     return _build_inertial(p, dim, nv, nf, nx, g, v_min_obs)
 
 
@@ -810,3 +821,162 @@ def _release_path_u(p, v_faces: np.ndarray) -> np.ndarray:
     out[ok] = np.interp(np.log(v_faces[ok]), np.log(v), u)
     out[lo] = F0 + k * V * np.sqrt(2.0 * I * v_faces[lo] / (k * V))  # u - F0 = k V t, v = kV t^2/2I
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# 2-D in (v, u = k x - f) on a u grid graded towards the release line u = F0
+# ---------------------------------------------------------------------------------------------
+
+#: Smallest u cell (N m) on each side of the release line u = F0 in the graded 2-D form, and
+#: the growth factor of the cell widths away from it.
+U_FINE = 1e-7
+U_GROWTH = 1.25
+
+
+def graded_u_edges(u_lo: float, u_hi: float, F0: float, h: float, h_min: float,
+                   growth: float) -> np.ndarray:
+    """u edges with F0 an edge: geometric widths ``h_min, h_min g, ...`` on both sides of F0
+    up to the uniform spacing ``h``, then uniform ``h`` out to (at least) ``[u_lo, u_hi]``."""
+    if not (u_lo < F0 < u_hi) or h <= 0.0:
+        raise ResolutionError(f"Fokker-Planck: u range ({u_lo}, {u_hi}) must contain F0 = {F0}")
+    w = []
+    if 0.0 < h_min < h:
+        s = h_min
+        while s < h / growth:
+            w.append(s)
+            s *= growth
+    w = np.asarray(w, float)
+    sides = []
+    for span in (F0 - u_lo, u_hi - F0):
+        fine = w[np.cumsum(w) < 0.5 * span] if w.size else w
+        rest = max(span - fine.sum(), 0.0)
+        n_uni = max(2, int(math.ceil(rest / h - 1e-9)))
+        sides.append(np.concatenate([[0.0], np.cumsum(np.concatenate([fine, np.full(n_uni, h)]))]))
+    below, above = sides
+    return np.concatenate([F0 - below[::-1], F0 + above[1:]])
+
+
+def _fitted_sg_u(b: np.ndarray, d: np.ndarray, xi: np.ndarray):
+    """Exponentially fitted (Scharfetter-Gummel) chain in u on a non-uniform grid.
+
+    ``b`` (nv,), ``d`` (nv,) drift and diffusion per v row; ``xi`` (nu,) the u nodes.  Returns
+    rates ``up`` (nv, nu-1) for j -> j+1 and ``dn`` (nv, nu-1) for j+1 -> j, 1/s.  The face flux
+    is the SG flux ``(d/D_j)[B(-pe_j) P_j - B(pe_j) P_{j+1}]`` (D_j = xi_{j+1} - xi_j,
+    pe_j = b D_j / d); the density of an interior cell is ``P_j = m_j / w_j`` with the fitted
+    control width ``w_j = d [B(-pe_j) - B(pe_{j-1})] / b`` (between D_{j-1} and D_j: their mean
+    for |pe| -> 0, the upwind spacing for |pe| -> inf), which makes the drift of the node
+    coordinate exact, ``up_j D_j - dn_{j-1} D_{j-1} = b``: on a uniform grid ``w_j = h`` and this
+    is the standard scheme.  The two end cells use ``w = D`` of their only face.
+    """
+    nv, nu = b.size, xi.size
+    Dj = np.diff(xi)  # (nu-1,)
+    bb = b[:, None] * np.ones((1, nu - 1))
+    dd = d[:, None] * np.ones((1, nu - 1))
+    fwd, bwd = sg_coefficients(bb, dd, Dj[None, :] * np.ones((nv, 1)))  # N m / s
+    # fitted widths of the interior cells 1 .. nu-2 (faces j-1 = 0..nu-3, j = 1..nu-2)
+    Dl, Dr = Dj[:-1][None, :], Dj[1:][None, :]
+    bI = bb[:, 1:]
+    dI = dd[:, 1:]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        direct = (fwd[:, 1:] * Dr - bwd[:, :-1] * Dl) / bI
+        pr = bI * Dr / dI
+        pl = bI * Dl / dI
+    small = (dI > 0.0) & (np.abs(pr) < 1e-3) & (np.abs(pl) < 1e-3)
+    pr, pl = np.where(small, pr, 0.0), np.where(small, pl, 0.0)
+    s = pr + pl
+    # divided difference of B on [pl, pr] to O(pe^5): B(z) = 1 - z/2 + z^2/12 - z^4/720 + ...
+    series = Dr - (Dr - Dl) * (0.5 - s / 12.0 + s * (pr * pr + pl * pl) / 720.0)
+    wfit = np.where(small, series, direct)
+    zero = (bI == 0.0)
+    wfit = np.where(zero & (dI > 0.0), 0.5 * (Dl + Dr), wfit)
+    wfit = np.where(zero & (dI <= 0.0), Dr, wfit)  # no transport: any width
+    wfit = np.where((dI <= 0.0) & (bI > 0.0), Dr, wfit)
+    wfit = np.where((dI <= 0.0) & (bI < 0.0), Dl, wfit)
+    if not np.all(np.isfinite(wfit)) or np.any(wfit <= 0.0):
+        raise AssertionError("non-positive fitted u width")  # a bug, not input
+    wcell = np.empty((nv, nu))
+    wcell[:, 1:-1] = wfit
+    wcell[:, 0] = Dj[0]
+    wcell[:, -1] = Dj[-1]
+    return fwd / wcell[:, :-1], bwd / wcell[:, 1:], wcell
+
+
+def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
+    """2-D generator in (v, u = k x - f), a = 0, on a u grid graded towards u = F0.
+
+    * u edges: F0 is an edge; geometric widths from ``grid["u_fine"]`` (default
+      :data:`U_FINE`) growing by ``grid["u_growth"]`` up to the uniform spacing
+      ``h = (u_hi - u_lo) / nu``, so that the release ridge ``u - F0 ~ sqrt(2 I k V v)`` is
+      resolved down to small v.  The u nodes ``xi`` are the cell centres.
+    * v: upwind at ``(xi_j - F(v))/I``; v = 0 face: sticking below F0 into q.
+    * u: fitted Scharfetter-Gummel chain (drift ``k (V - v)``, diffusion ``D v / 2``), see
+      :func:`_fitted_sg_u`; exact node drift, so ``sum v m = V`` holds up to the closed u ends.
+    * q: upwind chain at ``k V`` on the nodes (rate ``k V / (xi_{j+1} - xi_j)``), released from
+      the last cell below F0 into the first v cell just above F0.
+    """
+    I, k, V, F0, gam, v0, D = (p[s] for s in ("I", "k", "V", "F0", "gamma", "v0", "D"))
+    if nv < 8 or nu < 8:
+        raise ResolutionError(
+            f"Fokker-Planck grid nv={nv}, nx={nu} too coarse: need nv >= 8, nx >= 8")
+    auto = _auto_bounds(p, 2)
+    v_hi = float(g.get("v_max") or auto["v_max"])
+    v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
+    vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi), "rad/s")
+    vc, wv = vax.centers, vax.widths
+    ur = g.get("u_range") or auto["u_range"]
+    u_lo, u_hi = float(ur[0]), float(ur[1])
+    h = (u_hi - u_lo) / nu
+    h_min = float(g.get("u_fine", U_FINE))
+    growth = float(g.get("u_growth") or U_GROWTH)
+    if growth <= 1.0:
+        raise ResolutionError(f"Fokker-Planck: u_growth = {growth} must exceed 1")
+    uax = Axis("u", graded_u_edges(u_lo, u_hi, F0, h, h_min, growth), "N m")
+    nu = uax.n
+    xi = uax.centers
+    n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
+    n_mov = nv * nu
+    idx = np.arange(n_mov).reshape(nv, nu)
+    stuck = np.zeros(nu, bool)
+    stuck[:n_below] = True
+    n_st = n_below
+    qidx = np.full(nu, -1, np.int64)
+    qidx[:n_below] = n_mov + np.arange(n_st)
+    T = _Transitions(n_mov + n_st)
+    # --- v transport (upwind) on interior v faces
+    Fb = mean_friction(vax.edges[1:-1], F0, gam, v0)
+    A = (xi[None, :] - Fb[:, None]) / I  # (nv-1, nu)
+    T.add(idx[:-1], idx[1:], np.maximum(A, 0.0) / wv[:-1, None])
+    T.add(idx[1:], idx[:-1], np.maximum(-A, 0.0) / wv[1:, None])
+    # --- sticking through v = 0 below F0
+    T.add(idx[0, :n_below], qidx[:n_below], (F0 - xi[:n_below]) / I / wv[0])
+    # --- u: fitted SG chain
+    bu = k * (V - vc)
+    up, dn, wcell = _fitted_sg_u(bu, D * vc / 2.0, xi)
+    T.add(idx[:, :-1], idx[:, 1:], up)
+    T.add(idx[:, 1:], idx[:, :-1], dn)
+    # --- stuck transport on the nodes and release into the first v cell above F0
+    Dj = np.diff(xi)
+    T.add(qidx[: n_below - 1], qidx[1:n_below], k * V / Dj[: n_below - 1])
+    T.add(qidx[n_below - 1], idx[0, n_below], k * V / Dj[n_below - 1])
+    G = T.matrix()
+    # boundary leakage: (b - drift of xi)/k in the two end columns, exactly V - <v> = leak . m
+    leak = np.zeros(n_mov + n_st)
+    leak[idx[:, 0]] = (bu - up[:, 0] * Dj[0]) / k
+    leak[idx[:, -1]] = (bu + dn[:, -1] * Dj[-1]) / k
+    pin = int(qidx[n_below - 1])
+    bnd = {
+        "v_max": idx[-2:].ravel(),
+        "u_min": np.concatenate([idx[:, :2].ravel(), qidx[:2]]),
+        "u_max": idx[:, -2:].ravel(),
+    }
+    info = {
+        "form": "inertial, a = 0 (v, u = k x - f), u graded at F0",
+        "auto_bounds": {kk: vv for kk, vv in auto.items() if kk != "cycle"},
+        "cycle": auto["cycle"], "h_u": h, "u_fine": h_min, "u_growth": growth,
+        "n_below": n_below, "trapped_stuck_rows": 0, "u_fitted_width": wcell,
+    }
+    return Discretisation(
+        dimension=2, coords=("v", "u"), axes={"v": vax, "u": uax}, shape=(nv, nu),
+        stuck_mask=stuck, generator=G, n_moving=n_mov, n_stuck=n_st, v_mean=vc.copy(),
+        pin=pin, boundary=bnd, params=dict(p), info=info, leak=leak,
+    )

@@ -25,6 +25,9 @@ BOUNDARY_MASS_TOL = 1e-5
 #: Above this many unknowns the automatic method is Krylov (GMRES + ILU) instead of SuperLU
 #: (SuperLU fill-in grows fast in 3-D: 16 s at 4.7e4 unknowns against 1.5 s for GMRES + ILU).
 DIRECT_LIMIT = 30_000
+#: The same for the 1-D and 2-D forms, whose sparse LU stays cheap (band-like fill) while the
+#: graded u grid of the 2-D form makes ILU-GMRES slow.
+DIRECT_LIMIT_2D = 400_000
 
 
 def log_edges(v_min: float, v_max: float, bins_per_decade: int) -> np.ndarray:
@@ -309,7 +312,8 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
     G = disc.generator
     n = G.shape[0]
     if method == "auto":
-        method = "direct" if n <= DIRECT_LIMIT else "krylov"
+        limit = DIRECT_LIMIT_2D if disc.dimension <= 2 else DIRECT_LIMIT
+        method = "direct" if n <= limit else "krylov"
     t0 = time.perf_counter()
     ho = disc.info.get("high_order")
     m, info = stationary_masses(G, disc.pin, method, high_order=ho)
