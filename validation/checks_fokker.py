@@ -18,31 +18,45 @@ from stickslip.observers import log_edges
 from suite import CheckResult, check
 
 FULL = "inertia,friction,brownian,confinement,stick"
+UNCONFINED = "inertia,friction,brownian,stick"  # a = 0: the 2-D (v, u) form
 ALPHA = 1e-3  # false-alarm rate of each comparison
 STUCK_TOL = 0.01  # the target agreement of the stuck fraction (absolute), beyond MC noise
 
 
-def _mc(scene, V, runs, duration):
-    sc = ss.load_scene(scene, {"effects": FULL, "observe": "velocity_pdf", "trajectories": 1,
+def _mc(scene, V, runs, duration, effects):
+    sc = ss.load_scene(scene, {"effects": effects, "observe": "velocity_pdf", "trajectories": 1,
                                "V": ",".join([repr(V)] * runs), "duration": duration})
     return ss.simulate(sc, threads=2).runs
 
 
 @check
 def check_fokker_vs_monte_carlo(size):
+    """The full model (3-D form)."""
     cases = [("couette-2006", 1e-3), ("couette-2006", 1e-2), ("couette-2006", 1e-1),
              ("couette-2006-k0.12", 1e-2), ("couette-2006-k0.9", 1e-2)]
     if not size.quick:
         cases.insert(0, ("couette-2006", 1e-4))
+    return _compare(size, cases, FULL, "")
+
+
+@check
+def check_fokker_vs_monte_carlo_unconfined(size):
+    """The model with a = 0 (2-D (v, u) form)."""
+    cases = [("couette-2006", 1e-3), ("couette-2006", 1e-2), ("couette-2006", 1e-1),
+             ("couette-2006-k0.12", 1e-2), ("couette-2006-k0.9", 1e-2)]
+    return _compare(size, cases, UNCONFINED, "a0_")
+
+
+def _compare(size, cases, effects, prefix):
     runs = size.pick(8, 16)
     out = []
     for name, V in cases:
         t0 = time.perf_counter()
         # long enough for a few hundred slips of size >= 1e-4 rad per run
         duration = size.pick(2000.0, 10000.0) * max(1.0, (1e-2 / V) ** 0.5)
-        mc = _mc(name, V, runs, duration)
-        scene = ss.load_scene(name, {"effects": FULL, "V": V})
-        tag = f"{name.replace('couette-2006', 'couette').replace('-k', '_k')}_V{V:g}"
+        mc = _mc(name, V, runs, duration, effects)
+        scene = ss.load_scene(name, {"effects": effects, "V": V})
+        tag = prefix + f"{name.replace('couette-2006', 'couette').replace('-k', '_k')}_V{V:g}"
         try:
             sol = ss.solve_stationary(scene, V)
         except ss.ResolutionError as exc:
