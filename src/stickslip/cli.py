@@ -163,7 +163,12 @@ def cmd_fp(args) -> int:
             plot_velocity_comparison(summary, mc, tmp / "velocity_pdf.png")
             if solutions:
                 plot_fp(solutions, tmp / "fp_projections.png")
-    _print_table(summary["runs"])
+    print(f"{'V (rad/s)':>10} {'stuck':>7} {'<v>/V':>9} {'form':>5} {'unknowns':>9} {'wall (s)':>9} {'residual':>9}")
+    for r in summary["runs"]:
+        sv = r.get("solver", {})
+        print(f"{r['V']:10.3g} {r['stuck_fraction']:7.4f} {r['mean_velocity'] / r['V']:9.6f} "
+              f"{str(sv.get('dimension', '?')) + '-D':>5} {sv.get('unknowns', 0):9d} "
+              f"{r['wall_time']:9.3f} {sv.get('residual', float('nan')):9.2g}")
     print(f"wrote {out}/")
     return 0
 
