@@ -339,3 +339,93 @@ def test_fp_against_monte_carlo(preset, V, duration):
     pdf = sol.velocity_pdf(edges)
     ok = (pdf_mc > 0) & (psem < 0.3 * pdf_mc) & (edges[:-1] >= 1e-6)
     assert np.all(np.abs(pdf[ok] - pdf_mc[ok]) <= 3 * psem[ok] + 0.1 * pdf_mc[ok])
+
+
+# --- 3-D in (v, x, u = k x - f), graded u (grid={"coords": "xu"}) ------------------------------
+
+XU_SMALL = {"coords": "xu", "nv": 16, "nx": 16, "nu": 12, "u_growth": 1.5}
+
+
+def _full(**over):
+    return load_scene("couette-2006", {"effects": _MC_EFFECTS, **over})
+
+
+def test_xu_generator_is_a_rate_matrix_with_exact_x_drift():
+    disc = discretise(_full(), grid=XU_SMALL)
+    assert disc.dimension == 3 and disc.coords == ("v", "x", "u")
+    G = disc.generator.tocoo()
+    off = G.row != G.col
+    assert np.all(G.data[off] >= 0.0)
+    colsum = np.asarray(disc.generator.sum(axis=0)).ravel()
+    assert np.abs(colsum).max() <= 1e-14 * np.abs(disc.generator.diagonal()).max()
+    e = disc.axes["u"].edges
+    nb = disc.info["n_below"]
+    assert e[nb] == pytest.approx(disc.params["F0"], abs=1e-15)  # release line is a u edge
+    assert np.diff(e)[nb] == pytest.approx(disc.info["u_fine"], rel=1e-6)
+    # the x drift is exactly V - v (moving) / V (stuck) away from the x ends and band edges:
+    # leak = intended - generator drift, nonzero only in the boundary cells
+    bset = np.zeros(disc.n_unknowns, bool)
+    for side in ("x_min", "x_max", "f_min", "f_max"):
+        bset[disc.boundary[side]] = True
+    # (round-off: sticking rates ~1e8 /s times x ~ 1.5 rad, differenced)
+    tol = 1e-15 * np.abs(disc.generator.diagonal()).max() * np.abs(disc.axes["x"].edges).max()
+    assert np.abs(disc.leak[~bset]).max() <= tol
+    assert np.abs(disc.leak[~bset]).max() <= 1e-5 * disc.params["V"]  # measured 1.8e-6 V
+    # out-of-band (masked) cells are transient: no transition leads into them
+    band = np.broadcast_to(disc.info["band"], disc.shape).ravel()
+    masked = np.flatnonzero(~band)
+    into = np.isin(G.row[off], masked)
+    assert not np.any(into & ~np.isin(G.col[off], masked))
+
+
+def test_xu_stationary_solution_and_mean_velocity_identity():
+    sol = solve_stationary(_full(), grid=XU_SMALL, check="off")
+    st = sol.stats
+    assert st["method"] == "direct"  # ILU-GMRES stalls on the graded 3-D grid
+    assert st["mass_error"] <= 1e-12
+    assert np.all(sol.masses >= 0.0) and st["min_density"] >= -1e-12
+    assert st["residual"] <= 1e-10
+    band = np.broadcast_to(sol.disc.info["band"], sol.disc.shape)
+    assert sol.moving[~band].sum() == 0.0  # masked cells hold no stationary mass
+    assert 0.0 < sol.stuck_fraction < 1.0
+    for name in ("x", "u"):
+        e, d = sol.marginal(name)
+        assert np.sum(d * np.diff(e)) == pytest.approx(1.0, abs=1e-12)
+    V = sol.V
+    assert V - sol.mean_velocity == pytest.approx(st["mean_velocity_defect"], abs=1e-11 * V)
+    with pytest.raises(ResolutionError, match="evolve is not implemented"):
+        evolve(_full(), 1.0, disc=sol.disc)
+
+
+def test_xu_against_monte_carlo_quick():
+    """couette-2006 full model at V = 0.01 (MC, 16 runs: 0.7648 +- 1e-4).
+
+    Measured (v, x, u): nv = 32, nx = 32, nu = 24 (growth 1.5) -> see XU_QUICK; nv = 64,
+    nx = 40 -> 0.776.  The remaining bias is the first-order upwind error in v (as in the 2-D
+    form: 0.788 / 0.777 / 0.771 at nv = 32 / 64 / 160) plus the x upwind error.  The (v, f, u)
+    form gives 0.81 at its default grid.
+    """
+    sol = solve_stationary(_full(V=0.01), grid={"coords": "xu", "nv": 32, "nx": 32, "nu": 24,
+                                                "u_growth": 1.5}, check="off")
+    bias = sol.stuck_fraction - 0.7648
+    assert XU_QUICK[0] <= bias <= XU_QUICK[1]
+    assert abs(sol.mean_velocity / sol.V - 1.0) <= 1e-3
+
+
+#: measured FP - MC stuck-fraction bias of the quick (v, x, u) grid, with margin
+XU_QUICK = (0.0, 0.04)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset,V,sf_mc", [
+    ("couette-2006", 1e-3, 0.9588), ("couette-2006", 1e-2, 0.7648), ("couette-2006", 1e-1, 0.161),
+    ("couette-2006-k0.12", 1e-2, 0.865), ("couette-2006-k0.9", 1e-2, 0.6283)])
+def test_xu_against_monte_carlo(preset, V, sf_mc):
+    """(v, x, u) at ~2e5 unknowns (nv = 64, nx = 40, nu = 24, growth 1.5; 35-55 s) against the
+    MC stuck fractions (8-16 runs, +- 1e-4).  Measured biases +0.011 (V = 0.01), +0.020
+    (V = 0.1), +0.008 (k = 0.12), +0.022 (k = 0.9): better than the (v, f, u) form
+    (+0.045, +0.03, -, +0.07) but not yet the 0.01 target."""
+    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}),
+                           grid={"coords": "xu", "nv": 64, "nx": 40, "nu": 24, "u_growth": 1.5},
+                           check="off")
+    assert 0.0 <= sol.stuck_fraction - sf_mc <= 0.03

@@ -8,7 +8,8 @@ The form follows the scene (recorded as ``stats["dimension"]``):
 * 2-D (v, u = k x - f) for inertial scenes with a = 0, including the deterministic scene
   (D = 0): then the u fluxes are pure upwind and the stationary density is the limit cycle
   smeared by the scheme's numerical diffusion (first order).
-* 3-D (v, f, u = k x - f) for the full model (legacy (v, f, x) with ``grid={'coords': 'fx'}``).
+* 3-D (v, f, u = k x - f) for the full model (legacy (v, f, x) with ``grid={'coords': 'fx'}``;
+  the graded (v, x, u) form, less biased against the Monte Carlo, with ``grid={'coords': 'xu'}``).
 
 See :mod:`.discretisation` for the scheme and :mod:`.evolution` for the py-pde evolution.
 

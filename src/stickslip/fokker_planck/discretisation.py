@@ -27,6 +27,15 @@ Forms (chosen by the scene, recorded as ``dimension``):
   ``h_f = m h_u``; stuck density ``q(f, u)`` on ``u < F0``, released on the grid line
   ``u = F0``.  Optional limited second-order v/u transport (``grid["order"] = 2``), solved by
   defect correction.
+* **3-D (v, x, u = k x - f)**, inertial with a > 0, opt-in ``grid["coords"] = "xu"`` (see
+  :func:`_build_xu`): the random friction changes u at fixed x, so the noise acts along u
+  only and the graded u grid of the 2-D form is used (fitted SG chain in u with drift
+  ``k (V - v) + a f v``); upwind in v and x; the band ``|k x - u| <= f_max`` is kept, cells
+  outside it are transient; stuck density on its own (f, u) grid, moving along u at k V and
+  released at u = F0 (split linearly between the two x cells at ``x = (f + F0)/k``).  The x
+  drift is exact, so ``V - <v> = leak . m``.  Against the Monte Carlo (couette-2006, nv = 64,
+  nx = 40, nu = 24, u_growth 1.5, ~2e5 unknowns) the stuck fraction is high by 0.004-0.022
+  (first-order upwind error in v and x), against 0.03-0.07 for the (v, f, u) form.
 * **3-D (v, f, x)** (legacy, ``grid["coords"] = "fx"``): upwind in v and x, Scharfetter-Gummel
   in f, stuck density ``q(f, x)`` on ``k x - f < F0`` (an oblique release line: not
   grid-converged, kept for comparison).
@@ -174,6 +183,9 @@ class Discretisation:
     params: dict[str, float]
     info: dict[str, Any] = field(default_factory=dict)
     leak: np.ndarray | None = None
+    #: optional sparse map from the stuck unknowns to the cells of ``stuck_mask`` (the (v, x, u)
+    #: form keeps its stuck density on a separate (f, u) grid)
+    stuck_map: sp.spmatrix | None = None
 
     @property
     def n_unknowns(self) -> int:
@@ -185,6 +197,9 @@ class Discretisation:
         p = m[: self.n_moving].reshape(self.shape)
         if self.stuck_mask is None:
             return p, None
+        if self.stuck_map is not None:
+            return p, np.asarray(self.stuck_map @ m[self.n_moving :]).reshape(
+                self.stuck_mask.shape)
         q = np.zeros(self.stuck_mask.shape)
         q[self.stuck_mask] = m[self.n_moving :]
         return p, q
@@ -328,8 +343,10 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
         (rad/s), ``v_lo`` (upper edge of the first v cell, rad/s), ``f_max`` (N m),
         ``x_range`` (rad, 3-D) / ``u_range`` (N m, 2-D).  2-D only: ``u_fine`` (smallest u cell at
         F0, N m; 0 = uniform legacy grid) and ``u_growth`` (cell growth factor), with ``nx`` the
-        number of cells of the uniform spacing over ``u_range``.  Defaults come from
-        ``scene.fp``.
+        number of cells of the uniform spacing over ``u_range``.  3-D: ``coords`` ``"fu"``
+        (default), ``"xu"`` (graded (v, x, u) form: ``nv``, ``nx``, ``nu``, ``u_fine``,
+        ``u_growth``, ``f_max``, ``u_range``, ``x_range``, ``q_ratio``, ``order``) or ``"fx"``.
+        Defaults come from ``scene.fp``.
 
     Returns
     -------
@@ -347,6 +364,11 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
     v_min_obs = float(scene.run.get("v_min", 1e-6))
     if dim == 1:
         return _build_cir(p, nv, g, v_min_obs)
+    if dim == 3 and g.get("coords", "fu") == "xu":
+        nu_ = int(g.get("nu") or DEFAULT_XU[2])
+        nx_ = int(g.get("nx") or DEFAULT_XU[1])
+        nv_ = int(g.get("nv") or DEFAULT_XU[0])
+        return _build_xu(p, nv_, nx_, nu_, g, v_min_obs)
     if dim == 3 and g.get("coords", "fu") == "fu":
         if g.get("nu"):
             nx = int(g["nu"])
@@ -979,4 +1001,275 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
         dimension=2, coords=("v", "u"), axes={"v": vax, "u": uax}, shape=(nv, nu),
         stuck_mask=stuck, generator=G, n_moving=n_mov, n_stuck=n_st, v_mean=vc.copy(),
         pin=pin, boundary=bnd, params=dict(p), info=info, leak=leak,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# 3-D in (v, x, u = k x - f) on a u grid graded towards the release line u = F0
+# ---------------------------------------------------------------------------------------------
+
+#: Automatic 3-D (v, x, u) grid: (nv, nx, nu), nu the cells of the uniform u spacing over the
+#: u range (the graded cells at F0 come on top).
+DEFAULT_XU = (40, 48, 80)
+
+
+def _fitted_widths(b: np.ndarray, d: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """Fitted control widths ``w_j = d [B(-b D_j/d) - B(b D_{j-1}/d)] / b`` of the u nodes.
+
+    ``b`` (..., nu) the node drift, ``d`` broadcastable to it (diffusion), ``xi`` (nu,) the
+    nodes.  The width of the 2-D form (:func:`_fitted_sg_u`) with the drift of each node:
+    between the two neighbouring spacings, their mean for |pe| -> 0, the upwind one for
+    |pe| -> inf, always positive.  The end nodes get the spacing of their only face.
+    """
+    Dj = np.diff(xi)
+    Dl, Dr = Dj[:-1], Dj[1:]
+    bI = b[..., 1:-1]
+    dI = np.broadcast_to(d, b.shape)[..., 1:-1]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        pr = np.where(dI > 0.0, bI * Dr / np.where(dI > 0.0, dI, 1.0), np.inf * np.sign(bI))
+        pl = np.where(dI > 0.0, bI * Dl / np.where(dI > 0.0, dI, 1.0), np.inf * np.sign(bI))
+        small = (np.abs(pr) < 1e-3) & (np.abs(pl) < 1e-3)
+        prs, pls = np.where(small, pr, 0.0), np.where(small, pl, 0.0)
+        s = prs + pls
+        series = Dr - (Dr - Dl) * (0.5 - s / 12.0 + s * (prs * prs + pls * pls) / 720.0)
+        bsafe = np.where(small | (bI == 0.0), 1.0, bI)
+        prf = np.where(np.isfinite(pr), pr, 0.0)
+        plf = np.where(np.isfinite(pl), pl, 0.0)
+        direct = dI * (bernoulli(-prf) - bernoulli(plf)) / bsafe
+    w = np.where(small, series, direct)
+    w = np.where(~np.isfinite(pr) & (bI > 0.0), Dr, w)
+    w = np.where(~np.isfinite(pr) & (bI < 0.0), Dl, w)
+    w = np.where(bI == 0.0, 0.5 * (Dl + Dr), w)
+    if not np.all(np.isfinite(w)) or np.any(w <= 0.0):
+        raise AssertionError("non-positive fitted u width")  # a bug, not input
+    out = np.empty(b.shape)
+    out[..., 1:-1] = w
+    out[..., 0] = Dj[0]
+    out[..., -1] = Dj[-1]
+    return out
+
+
+def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
+    """3-D generator in (v, x, u = k x - f), a > 0, u graded towards u = F0.
+
+    In these coordinates the random friction changes u at fixed x (``du = -df``), so the noise
+    acts along u only and the graded-u machinery of the 2-D form carries over:
+
+    * u edges: :func:`graded_u_edges` (F0 an edge; finest ``grid["u_fine"]``, growth
+      ``grid["u_growth"]``, uniform spacing ``(u_hi - u_lo) / nu``); x edges uniform, ``nx``
+      cells over ``[(u_lo - f_max)/k, (u_hi + f_max)/k]`` (``grid["x_range"]`` overrides).
+    * the band ``|f| = |k x - u| <= f_max``: cells whose centre lies outside are *masked*: no
+      transition leads into them (reflecting band edge) and each sends its (zero) mass on
+      towards the band in x, so they are transient and hold no stationary mass.
+    * v: upwind at ``(u - F(v))/I``; v = 0 face: sticking where ``u < F0`` into q(x, u).
+    * x: upwind at ``V - v`` on the uniform x grid.
+    * u: Scharfetter-Gummel chain with face drift ``k (V - v) + a f v`` (f = k x - u at the
+      face) and diffusion ``D v / 2``, rates divided by the fitted node widths
+      (:func:`_fitted_widths`) so the u drift of a node is ``k (V - v) + a f v`` up to the
+      variation of ``a f v`` over the cell.
+    * q(x, u), u < F0: while stuck f is frozen and (x, u) move along (V, k V); split into an
+      upwind x chain (rate ``V / h_x``) and a node chain in u (rate ``k V / (xi_{j+1} -
+      xi_j)``), each with the exact mean speed; release from the last u cell below F0 into the
+      first v cell of the cell just above F0 at the same x.
+
+    The x drift of every cell is exactly ``V - v`` (moving) or ``V`` (stuck) except at the x
+    ends and the band edges, so ``V - <v> = leak . m`` with ``leak`` the drift deficit there.
+    """
+    I, k, V, F0, gam, v0, D, a = (p[s] for s in ("I", "k", "V", "F0", "gamma", "v0", "D", "a"))
+    if nv < 8 or nu < 8 or nx < 8:
+        raise ResolutionError(
+            f"Fokker-Planck grid nv={nv}, nx={nx}, nu={nu} too coarse: need nv, nx, nu >= 8")
+    if D <= 0.0:
+        raise ResolutionError("Fokker-Planck: the (v, x, u) form needs D > 0")
+    auto = _auto_bounds_fu(p)
+    v_hi = float(g.get("v_max") or auto["v_max"])
+    v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
+    vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi, float(g.get("linear_share", 0.25))),
+               "rad/s")
+    vc, wv = vax.centers, vax.widths
+    fm = float(g.get("f_max") or auto["f_max"])
+    ur = g.get("u_range") or auto["u_range"]
+    u_lo, u_hi = float(ur[0]), float(ur[1])
+    h = (u_hi - u_lo) / nu
+    h_min = float(g.get("u_fine", U_FINE))
+    growth = float(g.get("u_growth") or U_GROWTH)
+    if growth <= 1.0:
+        raise ResolutionError(f"Fokker-Planck: u_growth = {growth} must exceed 1")
+    uax = Axis("u", graded_u_edges(u_lo, u_hi, F0, h, h_min, growth), "N m")
+    nu = uax.n
+    xi = uax.centers
+    n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
+    xr = g.get("x_range") or ((uax.edges[0] - fm) / k, (uax.edges[-1] + fm) / k)
+    if g.get("_auto_f") or g.get("_auto_x"):
+        # a widened domain keeps the x spacing of the automatic one (nx counts its cells)
+        span0 = (u_hi - u_lo + 2.0 * float(auto["f_max"])) / k
+        nx = max(nx, int(math.ceil(nx * (float(xr[1]) - float(xr[0])) / span0 - 1e-9)))
+    xax = Axis("x", np.linspace(float(xr[0]), float(xr[1]), nx + 1), "rad")
+    xc = xax.centers
+    hx = xax.widths[0]
+    fc = k * xc[:, None] - xi[None, :]  # f at the (x, u) cell centres, (nx, nu)
+    band = np.abs(fc) <= fm
+    n_mov = nv * nx * nu
+    idx = np.arange(n_mov).reshape(nv, nx, nu)
+    stuck = band.copy()
+    stuck[:, n_below:] = False  # where the stuck density can be (x, u cells)
+    # stuck unknowns on their own (f, u) grid: f is frozen while stuck, so q moves along u only
+    q_ratio = float(g.get("q_ratio") or 2.0)
+    nq = max(4, int(math.ceil(2.0 * fm / (k * hx / q_ratio))))
+    fq = np.linspace(-fm, fm, nq + 1)  # stuck f nodes
+    hq = fq[1] - fq[0]
+    nq = fq.size
+    n_st = nq * n_below
+    qidx = n_mov + np.arange(n_st).reshape(nq, n_below)
+    T = _Transitions(n_mov + n_st)
+    inb = band[None, :, :]
+
+    def add(src, dst, rate, ok):
+        ok = np.broadcast_to(ok, np.shape(rate))
+        T.add(np.broadcast_to(src, ok.shape)[ok], np.broadcast_to(dst, ok.shape)[ok],
+              np.asarray(rate)[ok])
+
+    # --- v transport (upwind), independent of x
+    Fb = mean_friction(vax.edges[1:-1], F0, gam, v0)
+    A = ((xi[None, :] - Fb[:, None]) / I)[:, None, :] * np.ones((1, nx, 1))  # (nv-1, nx, nu)
+    okv = np.broadcast_to(inb, A.shape)
+    add(idx[:-1], idx[1:], np.maximum(A, 0.0) / wv[:-1, None, None], okv)
+    add(idx[1:], idx[:-1], np.maximum(-A, 0.0) / wv[1:, None, None], okv)
+    # --- sticking through v = 0 where u < F0, into the two stuck f nodes around f (mean kept)
+    r0 = np.broadcast_to(((F0 - xi) / I / wv[0])[None, :], (nx, nu))
+    ii, jj = np.nonzero(stuck)
+    tpos = np.clip((fc[ii, jj] - fq[0]) / hq, 0.0, nq - 1.0)
+    lo = np.minimum(np.floor(tpos).astype(np.int64), nq - 2)
+    wt = tpos - lo
+    T.add(idx[0][ii, jj], qidx[lo, jj], r0[ii, jj] * (1.0 - wt))
+    T.add(idx[0][ii, jj], qidx[lo + 1, jj], r0[ii, jj] * wt)
+    # --- x transport (upwind) at V - v
+    cx = (V - vc)[:, None, None] * np.ones((1, nx - 1, nu))
+    okx = np.broadcast_to(band[None, :-1, :] & band[None, 1:, :], cx.shape)
+    add(idx[:, :-1], idx[:, 1:], np.maximum(cx, 0.0) / hx, okx)
+    add(idx[:, 1:], idx[:, :-1], np.maximum(-cx, 0.0) / hx, okx)
+    # --- u: SG chain with face drift k (V - v) + a f v, fitted node widths
+    Dj = np.diff(xi)
+    ue = uax.edges[1:-1]
+    d3 = (D * vc / 2.0)[:, None, None]
+    bface = (k * (V - vc))[:, None, None] + a * (k * xc[None, :, None] - ue[None, None, :]) \
+        * vc[:, None, None]  # (nv, nx, nu-1)
+    bnode = (k * (V - vc))[:, None, None] + a * fc[None, :, :] * vc[:, None, None]
+    wcell = _fitted_widths(bnode, d3, xi)
+    fwd, bwd = sg_coefficients(bface, np.broadcast_to(d3, bface.shape),
+                               np.broadcast_to(Dj, bface.shape))
+    oku = np.broadcast_to(band[None, :, :-1] & band[None, :, 1:], bface.shape)
+    add(idx[:, :, :-1], idx[:, :, 1:], fwd / wcell[:, :, :-1], oku)
+    add(idx[:, :, 1:], idx[:, :, :-1], bwd / wcell[:, :, 1:], oku)
+    # --- masked (out-of-band) cells: transient, sent towards the band in x
+    out_hi = (~band) & (fc > 0.0)  # f too large: x too large -> move to x - 1
+    out_lo = (~band) & (fc < 0.0)
+    rmask = V / hx
+    sel = out_hi[None, 1:, :] * np.ones((nv, 1, 1), bool)
+    T.add(idx[:, 1:][sel], idx[:, :-1][sel], np.full(int(sel.sum()), rmask))
+    sel = out_lo[None, :-1, :] * np.ones((nv, 1, 1), bool)
+    T.add(idx[:, :-1][sel], idx[:, 1:][sel], np.full(int(sel.sum()), rmask))
+    # --- stuck: along u at k V on the nodes (f frozen); release at u = F0 into the first v
+    # cell just above F0 at x = (f + xi_{n_below}) / k, split between the two x cells around it
+    ru = np.broadcast_to(k * V / Dj[: n_below - 1], (nq, n_below - 1))
+    T.add(qidx[:, :-1], qidx[:, 1:], ru)
+    xs = (fq + xi[n_below]) / k
+    tx = np.clip((xs - xc[0]) / hx, 0.0, nx - 1.0)
+    il = np.minimum(np.floor(tx).astype(np.int64), nx - 2)
+    wx = tx - il
+    okl, okr = band[il, n_below], band[il + 1, n_below]
+    wx = np.where(okl & ~okr, 0.0, np.where(okr & ~okl, 1.0, wx))
+    if np.any(~okl & ~okr):
+        raise ResolutionError("Fokker-Planck: (v, x, u) release outside the f band")
+    rr = k * V / Dj[n_below - 1]
+    T.add(qidx[:, -1], idx[0][il, n_below], rr * (1.0 - wx))
+    T.add(qidx[:, -1], idx[0][il + 1, n_below], rr * wx)
+    G = T.matrix()
+    # optional limited second-order v transport (defect correction), in-band faces only
+    ho = None
+    if int(g.get("order", 1)) >= 2:
+        ho = _high_order_faces(idx, np.where(okv, A, 0.0), wv,
+                               np.zeros((nv, nx, nu - 1)), 1.0)
+        # x faces (uniform h_x, speed V - v), all three cells of the stencil in the band
+        hx_uu, hx_up, hx_dn, hx_c = [], [], [], []
+        for i in range(nx - 1):
+            for sgn, iu, iuu, idn in ((1, i, i - 1, i + 1), (-1, i + 1, i + 2, i)):
+                if iuu < 0 or iuu >= nx:
+                    continue
+                vsel = (sgn * (V - vc)) > 0.0
+                usel = band[iu] & band[iuu] & band[idn]
+                sel = vsel[:, None] & usel[None, :]
+                if not np.any(sel):
+                    continue
+                hx_uu.append(idx[:, iuu][sel]); hx_up.append(idx[:, iu][sel])
+                hx_dn.append(idx[:, idn][sel])
+                hx_c.append((np.abs(V - vc)[:, None] * np.ones((1, nu)))[sel] / hx)
+        if hx_c:
+            cc = np.concatenate(hx_c)
+            ho = {"uu": np.concatenate([ho["uu"], *hx_uu]),
+                  "up": np.concatenate([ho["up"], *hx_up]),
+                  "dn": np.concatenate([ho["dn"], *hx_dn]),
+                  "c1": np.concatenate([ho["c1"], cc]), "c2": np.concatenate([ho["c2"], cc])}
+    # masked cells without a neighbour towards the band (user x range): send them to the pin
+    pin = int(qidx[nq // 2, n_below - 1])
+    dead = np.nonzero(G.diagonal()[:n_mov] == 0.0)[0]
+    if dead.size:
+        if np.any(np.broadcast_to(inb, (nv, nx, nu)).ravel()[dead]):
+            raise AssertionError("in-band cell without transitions")  # a bug, not input
+        T.add(dead, np.full(dead.size, pin), np.full(dead.size, rmask))
+        G = T.matrix()
+    # a stuck cell with no way out would trap mass
+    out_rate = -G.diagonal()[n_mov:]
+    if np.any(out_rate <= 0.0):
+        raise ResolutionError("Fokker-Planck: (v, x, u) grid has trapped stuck cells; widen "
+                              "x_range / f_max")
+    # leak: intended x drift minus the generator's x drift (nonzero only at x ends, band edges)
+    xq = (fq[:, None] + xi[None, :n_below]) / k  # x of the stuck nodes
+    xnode = np.concatenate([np.broadcast_to(xc[None, :, None], (nv, nx, nu)).ravel(),
+                            xq.ravel()])
+    Gc = G.tocoo()
+    off = Gc.row != Gc.col
+    drift = np.bincount(Gc.col[off], minlength=n_mov + n_st,
+                        weights=Gc.data[off] * (xnode[Gc.row[off]] - xnode[Gc.col[off]]))
+    want = np.concatenate([np.broadcast_to((V - vc)[:, None, None], (nv, nx, nu)).ravel(),
+                           np.full(n_st, V)])
+    leak = want - drift
+    leak[:n_mov][~np.broadcast_to(inb, (nv, nx, nu)).ravel()] = 0.0  # transient: no mass
+    hb = 2.0 * max(k * hx, h)
+    fb = np.broadcast_to(band & (fc > fm - hb), (nv, nx, nu))
+    fa = np.broadcast_to(band & (fc < -fm + hb), (nv, nx, nu))
+    bnd = {
+        "v_max": idx[-2:].ravel(),
+        "x_min": idx[:, :2].ravel(),
+        "x_max": idx[:, -2:].ravel(),
+        "u_min": np.concatenate([idx[:, :, :2].ravel(), qidx[:, :2].ravel()]),
+        "u_max": idx[:, :, -2:].ravel(),
+        "f_min": np.concatenate([idx[fa], qidx[fq < -fm + hb].ravel()]),
+        "f_max": np.concatenate([idx[fb], qidx[fq > fm - hb].ravel()]),
+    }
+    # stuck (f, u) nodes -> (x, u) cells for the reported stuck density (linear in x)
+    tq = np.clip((xq - xc[0]) / hx, 0.0, nx - 1.0)
+    lq = np.minimum(np.floor(tq).astype(np.int64), nx - 2)
+    wq = tq - lq
+    jq = np.broadcast_to(np.arange(n_below)[None, :], xq.shape)
+    col = np.arange(n_st).reshape(nq, n_below)
+    smap = sp.csr_matrix((np.concatenate([(1.0 - wq).ravel(), wq.ravel()]),
+                          (np.concatenate([(lq * nu + jq).ravel(), ((lq + 1) * nu + jq).ravel()]),
+                           np.concatenate([col.ravel(), col.ravel()]))), shape=(nx * nu, n_st))
+    region = np.zeros((nx, nu), bool)
+    region[:, :n_below] = True
+    info = {
+        "form": "inertial (v, x, u = k x - f), u graded at F0",
+        "auto_bounds": {kk: vv for kk, vv in auto.items() if kk != "cycle"},
+        "cycle": auto["cycle"], "h_u": h, "h_x": hx, "u_fine": h_min, "u_growth": growth,
+        "n_below": n_below, "f_max": fm, "stuck_f": fq, "band": band, "band_cells": int(band.sum()),
+        "trapped_stuck_rows": 0, "direct_limit": 2_000_000, "order": 2 if ho is not None else 1,
+    }
+    if ho is not None:
+        info["high_order"] = ho
+    return Discretisation(
+        dimension=3, coords=("v", "x", "u"), axes={"v": vax, "x": xax, "u": uax},
+        shape=(nv, nx, nu), stuck_mask=region, generator=G, n_moving=n_mov, n_stuck=n_st,
+        v_mean=vc.copy(), pin=pin, boundary=bnd, params=dict(p), info=info, leak=leak,
+        stuck_map=smap,
     )

@@ -37,6 +37,12 @@ def field_layout(disc: Discretisation) -> tuple[tuple[int, ...], np.ndarray]:
     """Field shape and, for each unknown, its flat index in the field data."""
     if disc.dimension == 1:
         return disc.shape, np.arange(disc.n_unknowns)
+    if disc.stuck_map is not None:
+        from ..errors import ResolutionError
+
+        raise ResolutionError("Fokker-Planck evolution: the (v, x, u) form keeps its stuck "
+                              "density on a separate (f, u) grid; evolve is not implemented "
+                              "for it (use the default 3-D form)")
     plane = int(np.prod(disc.shape[1:]))
     shape = (disc.shape[0] + 1, *disc.shape[1:])
     pos = np.empty(disc.n_unknowns, np.int64)

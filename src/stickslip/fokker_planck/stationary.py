@@ -312,7 +312,8 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
     G = disc.generator
     n = G.shape[0]
     if method == "auto":
-        limit = DIRECT_LIMIT_2D if disc.dimension <= 2 else DIRECT_LIMIT
+        limit = disc.info.get("direct_limit") or (
+            DIRECT_LIMIT_2D if disc.dimension <= 2 else DIRECT_LIMIT)
         method = "direct" if n <= limit else "krylov"
     t0 = time.perf_counter()
     ho = disc.info.get("high_order")
@@ -429,7 +430,9 @@ def _leaky_sides(sol: FokkerPlanckSolution) -> dict[str, float]:
     if disc.leak is None:
         return {}
     out = {}
-    for side in (f"{disc.coords[-1]}_min", f"{disc.coords[-1]}_max"):
+    sides = [s for s in disc.boundary if s != "v_max"] if disc.coords == ("v", "x", "u") \
+        else (f"{disc.coords[-1]}_min", f"{disc.coords[-1]}_max")
+    for side in sides:
         ix = disc.boundary[side]
         d = abs(float(disc.leak[ix] @ sol.masses[ix])) / sol.V
         if d > LEAK_TOL:
@@ -451,14 +454,15 @@ def _widen(disc: Discretisation, grid: dict[str, Any], bad: dict[str, float]) ->
         elif side.startswith("f_"):
             if "f_max" in grid and not grid.get("_auto_f"):
                 continue
-            grid["f_max"] = 1.3 * disc.axes["f"].edges[-1]
+            fm = disc.axes["f"].edges[-1] if "f" in disc.axes else disc.info["f_max"]
+            grid["f_max"] = 1.3 * fm
             grid["_auto_f"] = True
             changed = True
         else:
             key = "x_range" if side.startswith("x_") else "u_range"
             if key in grid and not grid.get("_auto_x"):
                 continue
-            e = disc.axes[disc.coords[-1]].edges
+            e = disc.axes[side[0] if side[0] in disc.axes else disc.coords[-1]].edges
             lo, hi = e[0], e[-1]
             span = hi - lo
             if side.endswith("_min"):
