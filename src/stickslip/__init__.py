@@ -7,12 +7,24 @@ Scenes: :func:`load_scene`, :func:`preset_names`.
 """
 
 from .errors import ResolutionError, SceneError
-from .fokker_planck import EvolutionResult, FokkerPlanckSolution, evolve, fp_summary, solve_stationary
 from .results import DriveResult, SimulationResult, force_spectrum
 from .scene import Scene, load_scene, preset_names
 from .simulate import Problem, simulate, simulate_drive
 
 __version__ = "0.1.0"
+
+# The Fokker-Planck names load on first use: py-pde and its numba set-up cost ~1 s at import,
+# which the Monte Carlo and the command line's other commands do not need.
+_FOKKER_PLANCK = ("EvolutionResult", "FokkerPlanckSolution", "evolve", "fp_summary",
+                  "solve_stationary")
+
+
+def __getattr__(name):
+    if name in _FOKKER_PLANCK:
+        from . import fokker_planck
+
+        return getattr(fokker_planck, name)
+    raise AttributeError(f"module 'stickslip' has no attribute {name!r}")
 
 __all__ = [
     "DriveResult", "EvolutionResult", "FokkerPlanckSolution", "Problem", "ResolutionError", "Scene", "SceneError", "SimulationResult",
