@@ -287,8 +287,11 @@ def _deterministic_cycle(p: dict[str, float], F_shift: float = 0.0) -> dict[str,
 
     stop.terminal = True
     stop.direction = -1
+    # the slow time scale bounds the step (as the Monte Carlo's automatic dt does); LSODA
+    # switches to an implicit method where the damping I/gamma is stiff (tiny I)
+    t_scale = max(t_slip, g / k)
     sol = solve_ivp(rhs, (0.0, 200.0 * t_slip + 50.0 / max(k, 1e-12)), y0, events=stop,
-                    max_step=t_slip / 20.0, rtol=1e-8, atol=1e-12)
+                    method="LSODA", max_step=t_scale / 20.0, rtol=1e-8, atol=1e-12)
     v, x = sol.y
     return {"x_min": float(x.min()), "x_max": float(max(x.max(), x_rel)),
             "v_max": float(v.max()), "stops": bool(sol.status == 1)}

@@ -81,7 +81,7 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
         def cb(_):
             count[0] += 1
 
-        x, flag = spla.gmres(A, b, x0=x0, M=M, rtol=tol, atol=0.0, restart=100, maxiter=50,
+        x, flag = spla.gmres(A, b, x0=x0, M=M, rtol=tol, atol=0.0, restart=100, maxiter=10,
                              callback=cb, callback_type="pr_norm")
         info["iterations"] += count[0]
         if flag != 0:
