@@ -926,6 +926,22 @@ def _fitted_sg_u(b: np.ndarray, d: np.ndarray, xi: np.ndarray):
     return fwd / wcell[:, :-1], bwd / wcell[:, 1:], wcell
 
 
+def _graded_u_axis(g: dict, auto: dict, F0: float, nu: int):
+    """The u axis graded towards the release line F0 (a cell edge) of the 2-D and (v, x, u)
+    forms: ``nu`` cells at the uniform spacing h = (u_hi - u_lo)/nu, widths shrinking by
+    ``u_growth`` towards F0 down to ``u_fine`` (N m). Returns (axis, u_lo, u_hi, h, u_fine,
+    u_growth)."""
+    ur = g.get("u_range") or auto["u_range"]
+    u_lo, u_hi = float(ur[0]), float(ur[1])
+    h = (u_hi - u_lo) / nu
+    h_min = float(g.get("u_fine", U_FINE))
+    growth = float(g.get("u_growth") or U_GROWTH)
+    if growth <= 1.0:
+        raise ResolutionError(f"Fokker-Planck: u_growth = {growth} must exceed 1")
+    uax = Axis("u", graded_u_edges(u_lo, u_hi, F0, h, h_min, growth), "N m")
+    return uax, u_lo, u_hi, h, h_min, growth
+
+
 def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
     """2-D generator in (v, u = k x - f), a = 0, on a u grid graded towards u = F0.
 
@@ -948,14 +964,7 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
     v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
     vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi), "rad/s")
     vc, wv = vax.centers, vax.widths
-    ur = g.get("u_range") or auto["u_range"]
-    u_lo, u_hi = float(ur[0]), float(ur[1])
-    h = (u_hi - u_lo) / nu
-    h_min = float(g.get("u_fine", U_FINE))
-    growth = float(g.get("u_growth") or U_GROWTH)
-    if growth <= 1.0:
-        raise ResolutionError(f"Fokker-Planck: u_growth = {growth} must exceed 1")
-    uax = Axis("u", graded_u_edges(u_lo, u_hi, F0, h, h_min, growth), "N m")
+    uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(g, auto, F0, nu)
     nu = uax.n
     xi = uax.centers
     n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
@@ -1091,14 +1100,7 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
                "rad/s")
     vc, wv = vax.centers, vax.widths
     fm = float(g.get("f_max") or auto["f_max"])
-    ur = g.get("u_range") or auto["u_range"]
-    u_lo, u_hi = float(ur[0]), float(ur[1])
-    h = (u_hi - u_lo) / nu
-    h_min = float(g.get("u_fine", U_FINE))
-    growth = float(g.get("u_growth") or U_GROWTH)
-    if growth <= 1.0:
-        raise ResolutionError(f"Fokker-Planck: u_growth = {growth} must exceed 1")
-    uax = Axis("u", graded_u_edges(u_lo, u_hi, F0, h, h_min, growth), "N m")
+    uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(g, auto, F0, nu)
     nu = uax.n
     xi = uax.centers
     n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
