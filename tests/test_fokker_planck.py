@@ -35,8 +35,13 @@ def _three_d(**over):
     return load_scene("couette-2006", over)
 
 
-SMALL = {1: {"nv": 200}, 2: {"nv": 40, "nx": 40}, 3: {"nv": 24, "nf": 8, "nx": 24}}
+SMALL = {1: {"nv": 200}, 2: {"nv": 40, "nx": 40}, 3: {"nv": 16, "nx": 16, "nu": 12}}
+#: the (v, f, u) form (opt-in since the (v, x, u) form became the 3-D default)
+FU_SMALL = {"coords": "fu", "nv": 24, "nf": 8, "nx": 24}
 SCENES = {1: _abbm, 2: _two_d, 3: _three_d}
+#: the tiny 3-D test grid smears f at the band edge (nx = 16): that warning is expected there,
+#: these tests check the solver's invariants
+SMEARED_F_OK = pytest.mark.filterwarnings("ignore:.*mass at the f band edge:RuntimeWarning")
 
 
 @pytest.mark.parametrize("dim", [1, 2, 3])
@@ -53,6 +58,7 @@ def test_generator_is_a_rate_matrix(dim):
 
 
 @pytest.mark.parametrize("dim", [1, 2, 3])
+@SMEARED_F_OK
 def test_stationary_solution_is_a_probability(dim):
     sol = solve_stationary(SCENES[dim](), grid=SMALL[dim])
     st = sol.stats
@@ -73,14 +79,19 @@ def test_stationary_solution_is_a_probability(dim):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
+@SMEARED_F_OK
 def test_mean_velocity_identity(dim):
     sol = solve_stationary(SCENES[dim](), grid=SMALL[dim])
     V = sol.V
     # discrete identity V - <v> = boundary leakage, exact up to the solve's round-off
     assert V - sol.mean_velocity == pytest.approx(sol.stats["mean_velocity_defect"],
                                                   abs=1e-11 * V)
-    # the automatic domain keeps the leakage below LEAK_TOL = 1e-4 per side
-    assert abs(sol.mean_velocity / V - 1.0) <= 2e-4
+    # the automatic domain keeps the leakage below LEAK_TOL = 1e-4 per leaking side (2-D:
+    # u_min, u_max; (v, x, u): x, u and f band ends)
+    from stickslip.fokker_planck.stationary import LEAK_TOL
+
+    sides = 2 if dim == 2 else 6
+    assert abs(sol.mean_velocity / V - 1.0) <= sides * LEAK_TOL
 
 
 def test_cir_matches_gamma_law_with_second_order():
@@ -115,9 +126,11 @@ def test_overdamped_confined_is_refused():
         solve_stationary(scene)
 
 
-def test_evolution_reaches_the_stationary_density():
+@pytest.mark.parametrize("order", [1, pytest.param(2, marks=pytest.mark.slow)])
+def test_evolution_reaches_the_stationary_density(order):
+    # order 1: 28 s; order 2 (rate G m + C(m), exact Jacobian callable): 70 s with BDF
     scene = _two_d()
-    sol = solve_stationary(scene, grid=SMALL[2])
+    sol = solve_stationary(scene, grid={**SMALL[2], "order": order})
     res = evolve(scene, 400.0, disc=sol.disc, initial="stuck", interval=20.0)
     fin = res.final
     assert fin.stats["mass_error"] <= 1e-8  # BDF keeps the linear invariant to its tolerance
@@ -136,6 +149,7 @@ def test_evolution_1d_cir():
     assert np.abs(res.final.masses - sol.masses).sum() <= 1e-4
 
 
+@SMEARED_F_OK
 def test_direct_and_krylov_agree():
     scene = _three_d()
     a = solve_stationary(scene, grid=SMALL[3], method="direct")
@@ -213,8 +227,8 @@ def test_2d_graded_release_layer_against_monte_carlo():
     assert pdf[10] == pytest.approx(225.0, rel=0.15)
 
 
-def test_3d_is_v_f_u_with_release_on_a_grid_line():
-    disc = discretise(_three_d(), grid=SMALL[3])
+def test_fu_is_v_f_u_with_release_on_a_grid_line():
+    disc = discretise(_three_d(), grid=FU_SMALL)
     assert disc.coords == ("v", "f", "u")
     F0 = disc.params["F0"]
     ue = disc.axes["u"].edges
@@ -230,11 +244,18 @@ def test_3d_is_v_f_u_with_release_on_a_grid_line():
     assert np.allclose(np.diff(ue), hu)
 
 
-def test_3d_second_order_defect_correction():
-    scene = _three_d()
-    g = {"nv": 24, "nf": 8, "nx": 24}
-    s1 = solve_stationary(scene, grid=g)
-    s2 = solve_stationary(scene, grid={**g, "order": 2})
+def test_3d_default_form_is_v_x_u_second_order_in_v():
+    disc = discretise(_three_d(), grid=SMALL[3])
+    assert disc.coords == ("v", "x", "u")
+    assert disc.info["order"] == 2 and disc.info["order_x"] == 1
+
+
+@pytest.mark.parametrize("grid", [SMALL[3], {**FU_SMALL, "order": 2}], ids=["xu", "fu"])
+def test_3d_second_order_defect_correction(grid):
+    scene = _full()
+    s1 = solve_stationary(scene, grid={**grid, "order": 1}, check="off")
+    s2 = solve_stationary(scene, grid=grid, check="off")
+    assert s1.stats.get("dc_iterations", 0) == 0
     assert s2.stats["dc_iterations"] >= 1
     assert s2.stats["dc_change"] <= 1e-9  # defect correction converged
     assert s2.stats["mass_error"] <= 1e-12
@@ -245,6 +266,23 @@ def test_3d_second_order_defect_correction():
     assert abs(s2.stuck_fraction - s1.stuck_fraction) < 0.1
 
 
+def test_numba_defect_matches_numpy_reference():
+    from stickslip.fokker_planck.discretisation import high_order_defect
+    from stickslip.fokker_planck.evolution import _make_defect
+
+    disc = discretise(_full(), grid=SMALL[3])
+    ho = disc.info["high_order"]
+    n = disc.n_unknowns
+    rng = np.random.default_rng(7)
+    defect = _make_defect(ho, np.arange(n), n)
+    for m in (rng.random(n), rng.random(n) ** 8, np.where(rng.random(n) < 0.5, 0.0, 1e-200)):
+        want = high_order_defect(ho, m)
+        got = defect(m)
+        # the same arithmetic, summed in a different order
+        assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max() + 1e-300
+        assert abs(got.sum()) <= 1e-12 * np.abs(got).max() + 1e-300  # moves mass only
+
+
 def test_3d_grid_convergence_in_u():
     """Successive differences of the stuck fraction shrink under u refinement (nf, nv fixed).
 
@@ -253,7 +291,8 @@ def test_3d_grid_convergence_in_u():
     (pre-asymptotic; the f and v errors are frozen at this nf, nv).
     """
     scene = _three_d()
-    B = {"v_max": 0.6, "u_range": (0.43, 0.64), "f_max": 0.11, "nv": 32, "nf": 12}
+    B = {"coords": "fu", "v_max": 0.6, "u_range": (0.43, 0.64), "f_max": 0.11, "nv": 32,
+         "nf": 12}
     sf = [solve_stationary(scene, grid={**B, "nx": nu}, check="off").stuck_fraction
           for nu in (32, 64, 128, 256)]
     d = np.abs(np.diff(sf))
@@ -295,17 +334,19 @@ def _mc(preset, V, duration, seeds=(1000,)):
 
 
 def test_fp_against_monte_carlo_quick():
-    """couette-2006 at V = 0.1: FP (moderate grid, ~2e4 unknowns) against a 2e4 s MC run.
+    """couette-2006 full model at V = 0.1: the 3-D (v, x, u) form at a coarse grid (nv = 32,
+    nx = 32, nu = 16, ~3e4 unknowns, 1-2 s) against a 2e4 s Monte-Carlo run (1 trajectory).
 
     The MC standard error of the stuck fraction at this length is ~1e-3 (8 runs of 4e4 s:
-    0.1618 +- 0.0002).  The FP at this grid is NOT within that error: its first-order
-    discretisation error dominates (it overestimates the stuck fraction; see the report in
-    validation/bench_fokker_planck.py).  This test pins that measured bias band, so a
-    regression (or an improvement) shows up, and checks P(v) in its bulk.
+    0.1618 +- 0.0002).  At this grid the FP is not within that error: upwind x transport
+    smears f (numerical diffusion k^2 |V - v| h_x / 2 against the physical D v / 2) and raises
+    the stuck fraction (measured +0.0185 here, +0.014 at nx = 48, +0.009 at the automatic
+    grid nv = 48, nx = 64, nu = 24, +0.004 at nv = 64, nx = 64, +0.002 at nv = 96, nx = 80).  The test pins that band, so a regression (or an improvement) shows up, and
+    checks P(v) in its bulk.
     """
     edges, sf_mc, _, pdf_mc, _ = _mc("couette-2006", 0.1, 2e4)
     sol = solve_stationary(load_scene("couette-2006", {"V": 0.1, "effects": _MC_EFFECTS}),
-                           grid={"nv": 32, "nf": 12, "nx": 46, "ratio": 4})
+                           grid={"nv": 32, "nx": 32, "nu": 16}, check="off")
     bias = sol.stuck_fraction - sf_mc
     assert BIAS_V01[0] <= bias <= BIAS_V01[1]
     pdf = sol.velocity_pdf(edges)
@@ -313,10 +354,11 @@ def test_fp_against_monte_carlo_quick():
     assert np.all(np.abs(np.log(pdf[bulk] / pdf_mc[bulk])) < np.log(PDF_FACTOR_V01))
 
 
-#: measured FP - MC stuck fraction at the quick grid, with margin for the MC's ~1e-3 noise
-BIAS_V01 = (0.0, 0.1)
-#: largest factor between FP and MC P(v) in the bulk at the quick grid (measured, + margin)
-PDF_FACTOR_V01 = 2.0
+#: measured FP - MC stuck fraction at the quick grid (0.0185), +- 6 MC standard errors (1e-3)
+BIAS_V01 = (0.0125, 0.0245)
+#: largest factor between FP and MC P(v) in the bulk at the quick grid (measured 1.36; the
+#: margin covers the MC's bin noise, ~5 % in the bulk bins at this length)
+PDF_FACTOR_V01 = 1.5
 
 
 SLOW_CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
@@ -325,17 +367,14 @@ SLOW_CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="3-D FP not yet grid-converged at affordable grids: first-order error "
-                          "of the release layer at u = F0 (stuck fraction high by 0.02-0.07 at "
-                          "~5e5 unknowns); see the validation report", strict=False)
 @pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
 def test_fp_against_monte_carlo(preset, V, duration):
-    """Target: stuck fraction within 0.01 and P(v) within 3 MC standard errors (plus 10 %
-    for the MC's own dt bias) on the resolved bins, at a ~5e5-unknown grid."""
-    edges, sf_mc, _, pdf_mc, psem = _mc(preset, V, duration, seeds=range(1000, 1004))
-    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}),
-                           grid={"nv": 96, "nf": 36, "nx": 138, "ratio": 4})
-    assert sol.stuck_fraction == pytest.approx(sf_mc, abs=0.01)
+    """The issue's target at the automatic grid: stuck fraction within 0.01 of the Monte
+    Carlo's (4 runs) and P(v) within 3 MC standard errors plus 10 % (the MC's own dt bias and
+    the FP discretisation error) on the bins the MC resolves to 30 % from 1e-6 rad/s."""
+    edges, sf_mc, sem, pdf_mc, psem = _mc(preset, V, duration, seeds=range(1000, 1004))
+    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}))
+    assert sol.stuck_fraction == pytest.approx(sf_mc, abs=0.01 + 4 * sem)  # 4 sem: MC noise
     pdf = sol.velocity_pdf(edges)
     ok = (pdf_mc > 0) & (psem < 0.3 * pdf_mc) & (edges[:-1] >= 1e-6)
     assert np.all(np.abs(pdf[ok] - pdf_mc[ok]) <= 3 * psem[ok] + 0.1 * pdf_mc[ok])
@@ -381,7 +420,6 @@ def test_xu_generator_is_a_rate_matrix_with_exact_x_drift():
 def test_xu_stationary_solution_and_mean_velocity_identity():
     sol = solve_stationary(_full(), grid=XU_SMALL, check="off")
     st = sol.stats
-    assert st["method"] == "direct"  # ILU-GMRES stalls on the graded 3-D grid
     assert st["mass_error"] <= 1e-12
     assert np.all(sol.masses >= 0.0) and st["min_density"] >= -1e-12
     assert st["residual"] <= 1e-10
@@ -393,39 +431,21 @@ def test_xu_stationary_solution_and_mean_velocity_identity():
         assert np.sum(d * np.diff(e)) == pytest.approx(1.0, abs=1e-12)
     V = sol.V
     assert V - sol.mean_velocity == pytest.approx(st["mean_velocity_defect"], abs=1e-11 * V)
-    with pytest.raises(ResolutionError, match="evolve is not implemented"):
-        evolve(_full(), 1.0, disc=sol.disc)
 
 
-def test_xu_against_monte_carlo_quick():
-    """couette-2006 full model at V = 0.01 (MC, 16 runs: 0.7648 +- 1e-4).
+def test_xu_evolution_layout_and_invariants():
+    from stickslip.fokker_planck.evolution import FokkerPlanckPDE
 
-    Measured (v, x, u): nv = 32, nx = 32, nu = 24 (growth 1.5) -> see XU_QUICK; nv = 64,
-    nx = 40 -> 0.776.  The remaining bias is the first-order upwind error in v (as in the 2-D
-    form: 0.788 / 0.777 / 0.771 at nv = 32 / 64 / 160) plus the x upwind error.  The (v, f, u)
-    form gives 0.81 at its default grid.
-    """
-    sol = solve_stationary(_full(V=0.01), grid={"coords": "xu", "nv": 32, "nx": 32, "nu": 24,
-                                                "u_growth": 1.5}, check="off")
-    bias = sol.stuck_fraction - 0.7648
-    assert XU_QUICK[0] <= bias <= XU_QUICK[1]
-    assert abs(sol.mean_velocity / sol.V - 1.0) <= 1e-3
-
-
-#: measured FP - MC stuck-fraction bias of the quick (v, x, u) grid, with margin
-XU_QUICK = (0.0, 0.04)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("preset,V,sf_mc", [
-    ("couette-2006", 1e-3, 0.9588), ("couette-2006", 1e-2, 0.7648), ("couette-2006", 1e-1, 0.161),
-    ("couette-2006-k0.12", 1e-2, 0.865), ("couette-2006-k0.9", 1e-2, 0.6283)])
-def test_xu_against_monte_carlo(preset, V, sf_mc):
-    """(v, x, u) at ~2e5 unknowns (nv = 64, nx = 40, nu = 24, growth 1.5; 35-55 s) against the
-    MC stuck fractions (8-16 runs, +- 1e-4).  Measured biases +0.011 (V = 0.01), +0.020
-    (V = 0.1), +0.008 (k = 0.12), +0.022 (k = 0.9): better than the (v, f, u) form
-    (+0.045, +0.03, -, +0.07) but not yet the 0.01 target."""
-    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}),
-                           grid={"coords": "xu", "nv": 64, "nx": 40, "nu": 24, "u_growth": 1.5},
-                           check="off")
-    assert 0.0 <= sol.stuck_fraction - sf_mc <= 0.03
+    sol = solve_stationary(_full(), grid={**XU_SMALL, "order": 1}, check="off")
+    eq = FokkerPlanckPDE(sol.disc)
+    # the stuck (f, u) unknowns are packed into leading planes: the layout is a bijection
+    assert np.array_equal(eq.from_field(eq.to_field(sol.masses)), sol.masses)
+    assert np.unique(eq.positions).size == sol.disc.n_unknowns
+    # the stationary density is a fixed point of the py-pde rate (same generator)
+    rate = eq.rate_data(eq.to_field(sol.masses).data)
+    assert np.abs(rate).sum() <= 1e-9 * np.abs(sol.disc.generator.diagonal() @ sol.masses)
+    res = evolve(_full(), 2.0, disc=sol.disc, initial="stuck", interval=1.0)
+    fin = res.final
+    assert fin.stats["mass_error"] <= 1e-8  # BDF keeps the linear invariant to its tolerance
+    assert np.all(fin.masses >= -1e-12)
+    assert 0.0 < res.stuck_fraction[-1] <= 1.0

@@ -1,4 +1,4 @@
-"""Benchmark: the 3-D (v, f, u = k x - f) stationary Fokker-Planck solve of the couette-2006
+"""Benchmark: the 3-D (v, x, u = k x - f) stationary Fokker-Planck solve of the couette-2006
 scenes against the Monte Carlo: wall time and peak memory against unknowns, and the error each
 grid buys (stuck fraction, P(v) on the Monte Carlo's logarithmic bins).
 
@@ -9,9 +9,12 @@ rad/s up to the last bin holding at least 100 Monte Carlo samples' worth of dens
 "resolved range").  Usage::
 
     python validation/bench_fokker_planck.py [--cases c36:0.01,c36:0.1] \
-        [--sizes 32x12x46,48x18x69,64x24x92] [--order 1] [--ratio 4] [--mc-seeds 4]
+        [--sizes 32x32x16,48x48x24,64x64x24] [--method auto] [--order 2] [--mc-seeds 4]
 
-Sizes are nv x nf x nu (nu is rounded so that h_f = ratio * h_u).
+Sizes are nv x nx x nu (nu: cells of the uniform u spacing; the graded cells at the release
+line come on top).  "unknowns" counts the cells that can carry mass (the band |f| <= f_max);
+the boundary-mass check is on (check = "auto"), so a size may be widened and "total s"
+includes those re-solves.
 """
 
 from __future__ import annotations
@@ -33,17 +36,16 @@ import numpy as np
 warnings.simplefilter("ignore")
 from stickslip.scene import load_scene
 from stickslip.fokker_planck import solve_stationary
-preset, V, nv, nf, nx, order, ratio = sys.argv[1], float(sys.argv[2]), *map(int, sys.argv[3:8])
+preset, V, nv, nx, nu, order = sys.argv[1], float(sys.argv[2]), *map(int, sys.argv[3:7])
+method = sys.argv[7]
 edges = np.asarray(json.loads(sys.argv[8]))
 scene = load_scene(preset, {"V": V, "effects": %r})
 t = time.perf_counter()
-g = {"nv": nv, "nf": nf, "nx": nx, "order": order}
-if ratio:
-    g["ratio"] = ratio
-sol = solve_stationary(scene, grid=g, check="auto")
+g = {"nv": nv, "nx": nx, "nu": nu, "order": order}
+sol = solve_stationary(scene, grid=g, check="auto", method=method)
 total = time.perf_counter() - t
 st = sol.stats
-print(json.dumps({"grid": list(st["grid"].values()), "unknowns": st["unknowns"],
+print(json.dumps({"grid": [nv, st["grid"]["x"], nu], "unknowns": st["active_unknowns"],
                   "nnz": st["nnz"], "method": st["method"], "solve_s": st["wall_time"],
                   "total_s": total,
                   "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -83,9 +85,9 @@ def compare(mc: dict, pdf: np.ndarray) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default="c36:0.01")
-    ap.add_argument("--sizes", default="32x12x46,48x18x69,64x24x92")
-    ap.add_argument("--order", type=int, default=1)
-    ap.add_argument("--ratio", type=int, default=4)
+    ap.add_argument("--sizes", default="32x32x16,48x48x24,48x64x24,64x80x24,96x96x32")
+    ap.add_argument("--order", type=int, default=2)
+    ap.add_argument("--method", default="auto", choices=("auto", "direct", "krylov"))
     ap.add_argument("--mc-seeds", type=int, default=4)
     args = ap.parse_args()
     for case in args.cases.split(","):
@@ -98,9 +100,9 @@ def main() -> None:
               f"{'RSS MB':>7} {'stuck':>7} {'d stuck':>8} {'P max z':>8} {'P max rel':>9} "
               f"{'P L1':>7} {'<v>/V-1':>9}")
         for size in args.sizes.split(","):
-            nv, nf, nx = size.split("x")
-            out = subprocess.run([sys.executable, "-c", CHILD, preset, str(V), nv, nf, nx,
-                                  str(args.order), str(args.ratio),
+            nv, nx, nu = size.split("x")
+            out = subprocess.run([sys.executable, "-c", CHILD, preset, str(V), nv, nx, nu,
+                                  str(args.order), args.method,
                                   json.dumps(mc["edges"].tolist())],
                                  capture_output=True, text=True)
             if out.returncode != 0:

@@ -165,9 +165,14 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
     {
         "nv": KeySpec("int", 0, False, high=100000, doc="cells in v (0 = auto)", optional=True,
                       default=0),
-        "nf": KeySpec("int", 0, False, high=100000, doc="cells in F_f (0 = auto)", optional=True,
-                      default=0),
-        "nx": KeySpec("int", 0, False, high=100000, doc="cells in x or u (0 = auto)",
+        "nf": KeySpec("int", 0, False, high=100000,
+                      doc="cells in F_f, 3-D (v, f, u) / (v, f, x) forms only (0 = auto)",
+                      optional=True, default=0),
+        "nx": KeySpec("int", 0, False, high=100000,
+                      doc="cells in x (3-D) or in u (2-D) (0 = auto)", optional=True, default=0),
+        "nu": KeySpec("int", 0, False, high=100000,
+                      doc="cells of the uniform u spacing of the 3-D (v, x, u) form; graded "
+                          "cells at the release line come on top (0 = auto)",
                       optional=True, default=0),
         "method": KeySpec("int", 0, False, high=2, doc="0 auto, 1 direct, 2 Krylov",
                           optional=True, default=0),

@@ -21,21 +21,24 @@ Forms (chosen by the scene, recorded as ``dimension``):
   drift, stuck density ``q(u)`` on ``u < F0``.  ``grid["u_fine"] = 0`` gives the legacy uniform
   u grid (:func:`_build_inertial`), which underestimates P(v) at small v by orders of magnitude
   and overestimates the stuck fraction (0.816 against 0.767 Monte Carlo at V = 0.01).
-* **3-D (v, f, u = k x - f)**, inertial with a > 0 (default, see :func:`_build_fu`): upwind
-  in v and u, the random friction (drift ``-a f v``, diffusion ``D v / 2``) as a grid-aligned
-  Scharfetter-Gummel chain along ``(df, du) = (h_f, -h_f)`` (f changes at fixed x), with
-  ``h_f = m h_u``; stuck density ``q(f, u)`` on ``u < F0``, released on the grid line
-  ``u = F0``.  Optional limited second-order v/u transport (``grid["order"] = 2``), solved by
-  defect correction.
-* **3-D (v, x, u = k x - f)**, inertial with a > 0, opt-in ``grid["coords"] = "xu"`` (see
-  :func:`_build_xu`): the random friction changes u at fixed x, so the noise acts along u
-  only and the graded u grid of the 2-D form is used (fitted SG chain in u with drift
-  ``k (V - v) + a f v``); upwind in v and x; the band ``|k x - u| <= f_max`` is kept, cells
-  outside it are transient; stuck density on its own (f, u) grid, moving along u at k V and
-  released at u = F0 (split linearly between the two x cells at ``x = (f + F0)/k``).  The x
-  drift is exact, so ``V - <v> = leak . m``.  Against the Monte Carlo (couette-2006, nv = 64,
-  nx = 40, nu = 24, u_growth 1.5, ~2e5 unknowns) the stuck fraction is high by 0.004-0.022
-  (first-order upwind error in v and x), against 0.03-0.07 for the (v, f, u) form.
+* **3-D (v, x, u = k x - f)**, inertial with a > 0 (default, see :func:`_build_xu`): the
+  random friction changes u at fixed x, so the noise acts along u only and the graded u grid of
+  the 2-D form is used (fitted SG chain in u with drift ``k (V - v) + a f v``); upwind in v and
+  x, with a limited second-order correction in v (``grid["order"]``, default 2, solved by
+  defect correction; ``grid["order_x"] = True`` adds one in x, which costs the exact discrete
+  identity ``<v> = V``); the band ``|k x - u| <= f_max`` is kept, cells outside it are
+  transient; stuck density on its own (f, u) grid, moving along u at k V and released at
+  u = F0 (split linearly between the two x cells at ``x = (f + F0)/k``).  The x drift is
+  exact, so ``V - <v> = leak . m``.  The leading error is the upwind x flux: it smears f with
+  a numerical diffusion ``k^2 |V - v| h_x / 2`` against the physical ``D v / 2``, which raises
+  the stuck fraction at large V (couette-2006, V = 0.1: +0.011 at nx = 48, see
+  validation/bench_fokker_planck.py).
+* **3-D (v, f, u = k x - f)**, opt-in ``grid["coords"] = "fu"`` (see :func:`_build_fu`):
+  upwind in v and u, the random friction (drift ``-a f v``, diffusion ``D v / 2``) as a
+  grid-aligned Scharfetter-Gummel chain along ``(df, du) = (h_f, -h_f)`` (f changes at fixed
+  x), with ``h_f = m h_u``; stuck density ``q(f, u)`` on ``u < F0``, released on the grid line
+  ``u = F0``; uniform u cells, so the release layer is under-resolved (stuck fraction high by
+  0.03-0.07 at 5e5 unknowns).
 * **3-D (v, f, x)** (legacy, ``grid["coords"] = "fx"``): upwind in v and x, Scharfetter-Gummel
   in f, stuck density ``q(f, x)`` on ``k x - f < F0`` (an oblique release line: not
   grid-converged, kept for comparison).
@@ -186,6 +189,9 @@ class Discretisation:
     #: optional sparse map from the stuck unknowns to the cells of ``stuck_mask`` (the (v, x, u)
     #: form keeps its stuck density on a separate (f, u) grid)
     stuck_map: sp.spmatrix | None = None
+    #: optional indices of the unknowns that can carry mass; the others are transient (no
+    #: transition leads into them from these) and the stationary solve leaves them out
+    active: np.ndarray | None = None
 
     @property
     def n_unknowns(self) -> int:
@@ -346,9 +352,10 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
         (rad/s), ``v_lo`` (upper edge of the first v cell, rad/s), ``f_max`` (N m),
         ``x_range`` (rad, 3-D) / ``u_range`` (N m, 2-D).  2-D only: ``u_fine`` (smallest u cell at
         F0, N m; 0 = uniform legacy grid) and ``u_growth`` (cell growth factor), with ``nx`` the
-        number of cells of the uniform spacing over ``u_range``.  3-D: ``coords`` ``"fu"``
-        (default), ``"xu"`` (graded (v, x, u) form: ``nv``, ``nx``, ``nu``, ``u_fine``,
-        ``u_growth``, ``f_max``, ``u_range``, ``x_range``, ``q_ratio``, ``order``) or ``"fx"``.
+        number of cells of the uniform spacing over ``u_range``.  3-D: ``coords`` ``"xu"``
+        (default; graded (v, x, u) form: ``nv``, ``nx``, ``nu``, ``u_fine``, ``u_growth``,
+        ``f_max``, ``u_range``, ``x_range``, ``q_ratio``, ``order``, ``order_x``), ``"fu"``
+        or ``"fx"``.
         Defaults come from ``scene.fp``.
 
     Returns
@@ -358,7 +365,7 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
     V = float(scene.drives[0] if V is None else V)
     p = scene.values(V)
     dim = choose_dimension(scene)
-    g = {k: scene.fp.get(k, 0) for k in ("nv", "nf", "nx")}
+    g = {k: scene.fp.get(k, 0) for k in ("nv", "nf", "nx", "nu")}
     g.update({k: v for k, v in (grid or {}).items() if v is not None})
     dn = DEFAULT_GRID[dim]
     nv = int(g.get("nv") or dn[0])
@@ -367,12 +374,12 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
     v_min_obs = float(scene.run.get("v_min", 1e-6))
     if dim == 1:
         return _build_cir(p, nv, g, v_min_obs)
-    if dim == 3 and g.get("coords", "fu") == "xu":
+    if dim == 3 and g.get("coords", "xu") == "xu":
         nu_ = int(g.get("nu") or DEFAULT_XU[2])
         nx_ = int(g.get("nx") or DEFAULT_XU[1])
         nv_ = int(g.get("nv") or DEFAULT_XU[0])
         return _build_xu(p, nv_, nx_, nu_, g, v_min_obs)
-    if dim == 3 and g.get("coords", "fu") == "fu":
+    if dim == 3 and g.get("coords") == "fu":
         if g.get("nu"):
             nx = int(g["nu"])
         elif not (g.get("nx")):
@@ -743,7 +750,7 @@ def _build_fu(p, nv, nf, nu, g, v_min_obs) -> Discretisation:
     )
 
 
-def _high_order_faces(idx, A, wv, c, hu) -> dict[str, np.ndarray]:
+def _high_order_faces(idx, A, wv, c, hu, max_ratio: float = 1.5) -> dict[str, np.ndarray]:
     """Upwind-oriented face lists for the limited second-order transport correction.
 
     For each interior face with a far-upstream neighbour: cells ``uu, up, dn`` (flow from
@@ -769,7 +776,7 @@ def _high_order_faces(idx, A, wv, c, hu) -> dict[str, np.ndarray]:
             if iuu < 0 or iuu >= nv or not np.any(mask):
                 continue
             wu, wd, wuu = wv[iu], wv[idn], wv[iuu]
-            if max(wu, wd, wuu) > 1.5 * min(wu, wd, wuu):
+            if max(wu, wd, wuu) > max_ratio * min(wu, wd, wuu):
                 continue
             wf = math.sqrt(wu * wd)
             sp_ = np.abs(a_f[mask])
@@ -792,11 +799,15 @@ def _high_order_faces(idx, A, wv, c, hu) -> dict[str, np.ndarray]:
             "c1": cat(c1, float), "c2": cat(c2, float)}
 
 
-def limiter(r: np.ndarray) -> np.ndarray:
-    """van Albada limiter ``psi(r) = (r^2 + r)/(r^2 + 1)`` for r > 0, else 0 (smooth, so the
-    defect-correction iteration settles; second order where the solution is smooth)."""
-    r = np.asarray(r, float)
-    return np.where(r > 0.0, (r * r + r) / (r * r + 1.0), 0.0)
+def limited_slope(du: np.ndarray, dd: np.ndarray) -> np.ndarray:
+    """van Albada limited slope ``psi(r) dd`` with ``r = du/dd``, ``psi(r) = (r^2 + r)/(r^2 + 1)``
+    for r > 0, else 0 (smooth, so the defect-correction iteration settles; second order where
+    the solution is smooth).  Written as ``du dd (du + dd)/(du^2 + dd^2)`` so no ratio is
+    formed: r overflows when dd underflows, and psi(inf) would be inf/inf."""
+    du, dd = np.asarray(du, float), np.asarray(dd, float)
+    same = du * dd > 0.0
+    den = np.where(same, du * du + dd * dd, 1.0)
+    return np.where(same, du * dd * (du + dd) / den, 0.0)
 
 
 def high_order_defect(ho: dict[str, np.ndarray], m: np.ndarray) -> np.ndarray:
@@ -805,12 +816,43 @@ def high_order_defect(ho: dict[str, np.ndarray], m: np.ndarray) -> np.ndarray:
     mu, md, muu = m[ho["up"]], m[ho["dn"]], m[ho["uu"]]
     dd = md - mu
     du = mu - muu
-    tiny = 1e-300
-    r = np.where(np.abs(dd) > tiny, du / np.where(np.abs(dd) > tiny, dd, 1.0), 0.0)
-    corr = ho["c2"] * (mu + 0.5 * limiter(r) * dd) - ho["c1"] * mu
+    corr = ho["c2"] * (mu + 0.5 * limited_slope(du, dd)) - ho["c1"] * mu
     n = m.size
     return (np.bincount(ho["dn"], weights=corr, minlength=n)
             - np.bincount(ho["up"], weights=corr, minlength=n))
+
+
+def high_order_jacobian(ho: dict[str, np.ndarray], m: np.ndarray) -> sp.csr_matrix:
+    """Exact Jacobian ``d C / d m`` of :func:`high_order_defect` at ``m`` (1/s, sparse).
+
+    With ``s(du, dd)`` the limited slope, ``corr = c2 (m_u + s/2) - c1 m_u`` depends on the
+    three masses of its stencil; each face adds ``(e_dn - e_up) grad(corr)``.  Lets an
+    implicit time stepper's Newton iteration see the correction instead of treating it as a
+    perturbation of the first-order generator (which made BDF crawl).
+    """
+    mu, md, muu = m[ho["up"]], m[ho["dn"]], m[ho["uu"]]
+    dd = md - mu
+    du = mu - muu
+    same = du * dd > 0.0
+    # the partial derivatives of s = du dd (du + dd)/(du^2 + dd^2) are homogeneous of degree
+    # 0: evaluate them on (du, dd) scaled to O(1) so nothing underflows; zero where s = 0
+    sc = np.where(same, np.maximum(np.abs(du), np.abs(dd)), 1.0)
+    a, b = np.where(same, du / sc, 0.0), np.where(same, dd / sc, 0.0)
+    q2 = np.where(same, (a * a + b * b) ** 2, 1.0)
+    s_du = b * (b * b * (2.0 * a + b) - a * a * b) / q2
+    s_dd = a * (a * a * (2.0 * b + a) - b * b * a) / q2
+    c1, c2 = ho["c1"], ho["c2"]
+    g_up = c2 * (1.0 + 0.5 * (s_du - s_dd)) - c1
+    g_dn = 0.5 * c2 * s_dd
+    g_uu = -0.5 * c2 * s_du
+    cols = np.concatenate([ho["up"], ho["dn"], ho["uu"]])
+    grads = np.concatenate([g_up, g_dn, g_uu])
+    rows_dn = np.concatenate([ho["dn"]] * 3)
+    rows_up = np.concatenate([ho["up"]] * 3)
+    n = m.size
+    return sp.csr_matrix((np.concatenate([grads, -grads]),
+                          (np.concatenate([rows_dn, rows_up]), np.concatenate([cols, cols]))),
+                         shape=(n, n))
 
 
 def _release_path_u(p, v_faces: np.ndarray) -> np.ndarray:
@@ -926,7 +968,7 @@ def _fitted_sg_u(b: np.ndarray, d: np.ndarray, xi: np.ndarray):
     return fwd / wcell[:, :-1], bwd / wcell[:, 1:], wcell
 
 
-def _graded_u_axis(g: dict, auto: dict, F0: float, nu: int):
+def _graded_u_axis(g: dict, auto: dict, F0: float, nu: int, default_growth: float = U_GROWTH):
     """The u axis graded towards the release line F0 (a cell edge) of the 2-D and (v, x, u)
     forms: ``nu`` cells at the uniform spacing h = (u_hi - u_lo)/nu, widths shrinking by
     ``u_growth`` towards F0 down to ``u_fine`` (N m). Returns (axis, u_lo, u_hi, h, u_fine,
@@ -935,7 +977,7 @@ def _graded_u_axis(g: dict, auto: dict, F0: float, nu: int):
     u_lo, u_hi = float(ur[0]), float(ur[1])
     h = (u_hi - u_lo) / nu
     h_min = float(g.get("u_fine", U_FINE))
-    growth = float(g.get("u_growth") or U_GROWTH)
+    growth = float(g.get("u_growth") or default_growth)
     if growth <= 1.0:
         raise ResolutionError(f"Fokker-Planck: u_growth = {growth} must exceed 1")
     uax = Axis("u", graded_u_edges(u_lo, u_hi, F0, h, h_min, growth), "N m")
@@ -993,6 +1035,12 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
     T.add(qidx[: n_below - 1], qidx[1:n_below], k * V / Dj[: n_below - 1])
     T.add(qidx[n_below - 1], idx[0, n_below], k * V / Dj[n_below - 1])
     G = T.matrix()
+    # limited second-order v transport (defect correction) in the mapped v coordinate; the
+    # u drift stays exact, so the identity below is kept
+    ho = None
+    if int(g.get("order", 2)) >= 2:
+        ho = _high_order_faces(idx[:, None, :], A[:, None, :], wv, np.zeros((nv, 1, nu - 1)),
+                               1.0, max_ratio=math.inf)
     # boundary leakage: (b - drift of xi)/k in the two end columns, exactly V - <v> = leak . m
     leak = np.zeros(n_mov + n_st)
     leak[idx[:, 0]] = (bu - up[:, 0] * Dj[0]) / k
@@ -1008,7 +1056,10 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
         "auto_bounds": {kk: vv for kk, vv in auto.items() if kk != "cycle"},
         "cycle": auto["cycle"], "h_u": h, "u_fine": h_min, "u_growth": growth,
         "n_below": n_below, "trapped_stuck_rows": 0, "u_fitted_width": wcell,
+        "order": 2 if ho is not None else 1,
     }
+    if ho is not None:
+        info["high_order"] = ho
     return Discretisation(
         dimension=2, coords=("v", "u"), axes={"v": vax, "u": uax}, shape=(nv, nu),
         stuck_mask=stuck, generator=G, n_moving=n_mov, n_stuck=n_st, v_mean=vc.copy(),
@@ -1022,7 +1073,9 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
 
 #: Automatic 3-D (v, x, u) grid: (nv, nx, nu), nu the cells of the uniform u spacing over the
 #: u range (the graded cells at F0 come on top).
-DEFAULT_XU = (40, 48, 80)
+DEFAULT_XU = (48, 64, 24)
+#: Default growth factor of the graded u cells of the (v, x, u) form.
+U_GROWTH_XU = 1.5
 
 
 def _fitted_widths(b: np.ndarray, d: np.ndarray, xi: np.ndarray) -> np.ndarray:
@@ -1100,7 +1153,7 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
                "rad/s")
     vc, wv = vax.centers, vax.widths
     fm = float(g.get("f_max") or auto["f_max"])
-    uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(g, auto, F0, nu)
+    uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(g, auto, F0, nu, U_GROWTH_XU)
     nu = uax.n
     xi = uax.centers
     n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
@@ -1190,11 +1243,15 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
     T.add(qidx[:, -1], idx[0][il, n_below], rr * (1.0 - wx))
     T.add(qidx[:, -1], idx[0][il + 1, n_below], rr * wx)
     G = T.matrix()
-    # optional limited second-order v transport (defect correction), in-band faces only
+    # limited second-order v transport (defect correction), in-band faces only; in the
+    # mapped coordinate of the v grid (reconstruction of the cell masses in index space), so
+    # on every face.  Optional (order_x) also in x: it moves the stuck fraction towards the
+    # Monte Carlo but breaks the exact x drift (<v>/V - 1 ~ 2e-3), so it is off by default.
     ho = None
-    if int(g.get("order", 1)) >= 2:
+    if int(g.get("order", 2)) >= 2:
         ho = _high_order_faces(idx, np.where(okv, A, 0.0), wv,
-                               np.zeros((nv, nx, nu - 1)), 1.0)
+                               np.zeros((nv, nx, nu - 1)), 1.0, max_ratio=math.inf)
+    if ho is not None and g.get("order_x", False):
         # x faces (uniform h_x, speed V - v), all three cells of the stencil in the band
         hx_uu, hx_up, hx_dn, hx_c = [], [], [], []
         for i in range(nx - 1):
@@ -1269,6 +1326,7 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
         "cycle": auto["cycle"], "h_u": h, "h_x": hx, "u_fine": h_min, "u_growth": growth,
         "n_below": n_below, "f_max": fm, "stuck_f": fq, "band": band, "band_cells": int(band.sum()),
         "trapped_stuck_rows": 0, "direct_limit": 2_000_000, "order": 2 if ho is not None else 1,
+        "order_x": 2 if (ho is not None and g.get("order_x", False)) else 1,
     }
     if ho is not None:
         info["high_order"] = ho
@@ -1276,5 +1334,7 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
         dimension=3, coords=("v", "x", "u"), axes={"v": vax, "x": xax, "u": uax},
         shape=(nv, nx, nu), stuck_mask=region, generator=G, n_moving=n_mov, n_stuck=n_st,
         v_mean=vc.copy(), pin=pin, boundary=bnd, params=dict(p), info=info, leak=leak,
-        stuck_map=smap,
+        stuck_map=smap, active=np.concatenate([
+            np.flatnonzero(np.broadcast_to(inb, (nv, nx, nu)).ravel()),
+            np.arange(n_mov, n_mov + n_st)]),
     )

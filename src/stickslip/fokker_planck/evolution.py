@@ -7,7 +7,9 @@ layout and the physics lives in the generator).  Its data are cell masses with t
 * 1-D: ``(nv,)`` — the moving cells;
 * 2-D: ``(nv + 1, nu)`` — plane 0 is the stuck density q(u) (zero where u >= F0), planes
   1..nv the moving cells;
-* 3-D: ``(nv + 1, nf, nx)`` — plane 0 is q(f, x), planes 1..nv the moving cells.
+* 3-D: ``(nv + 1, nf, nx)`` — plane 0 is q(f, x), planes 1..nv the moving cells; in the
+  (v, x, u) form ``(nv + n_q, nx, nu)``, the stuck unknowns of its (f, u) grid packed flat
+  into the first ``n_q`` planes.
 
 The evolution rate is the same sparse generator as the stationary solve, applied by a numba
 CSR mat-vec in :meth:`FokkerPlanckPDE.make_evolution_rate` (the py-pde 0.59 hook; the older
@@ -37,13 +39,16 @@ def field_layout(disc: Discretisation) -> tuple[tuple[int, ...], np.ndarray]:
     """Field shape and, for each unknown, its flat index in the field data."""
     if disc.dimension == 1:
         return disc.shape, np.arange(disc.n_unknowns)
-    if disc.stuck_map is not None:
-        from ..errors import ResolutionError
-
-        raise ResolutionError("Fokker-Planck evolution: the (v, x, u) form keeps its stuck "
-                              "density on a separate (f, u) grid; evolve is not implemented "
-                              "for it (use the default 3-D form)")
     plane = int(np.prod(disc.shape[1:]))
+    if disc.stuck_map is not None:
+        # the (v, x, u) form keeps its stuck density on its own (f, u) grid: packed flat into
+        # as many leading planes as it needs
+        n_planes = -(-disc.n_stuck // plane)
+        shape = (disc.shape[0] + n_planes, *disc.shape[1:])
+        pos = np.empty(disc.n_unknowns, np.int64)
+        pos[: disc.n_moving] = n_planes * plane + np.arange(disc.n_moving)
+        pos[disc.n_moving :] = np.arange(disc.n_stuck)
+        return shape, pos
     shape = (disc.shape[0] + 1, *disc.shape[1:])
     pos = np.empty(disc.n_unknowns, np.int64)
     pos[: disc.n_moving] = plane + np.arange(disc.n_moving)
@@ -78,6 +83,30 @@ def _make_csr_matvec(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, 
     return rate
 
 
+def _make_defect(ho: dict[str, np.ndarray], pos: np.ndarray, n: int):
+    """numba twin of :func:`~stickslip.fokker_planck.discretisation.high_order_defect` on
+    field data (face lists mapped to field positions): the limited second-order flux
+    corrections, van Albada limiter."""
+    up, dn, uu = pos[ho["up"]], pos[ho["dn"]], pos[ho["uu"]]
+    c1, c2 = ho["c1"].astype(float), ho["c2"].astype(float)
+    nf = up.size
+
+    @numba.njit(cache=False)
+    def defect(x):
+        out = np.zeros(n)
+        for i in range(nf):
+            mu, md, muu = x[up[i]], x[dn[i]], x[uu[i]]
+            dd = md - mu
+            du = mu - muu
+            slope = du * dd * (du + dd) / (du * du + dd * dd) if du * dd > 0.0 else 0.0
+            corr = c2[i] * (mu + 0.5 * slope) - c1[i] * mu
+            out[dn[i]] += corr
+            out[up[i]] -= corr
+        return out
+
+    return defect
+
+
 try:
     import pde  # noqa: F401
     from pde import PDEBase as _PDEBase
@@ -86,7 +115,11 @@ except ImportError:  # pragma: no cover - py-pde is a dependency
 
 
 class FokkerPlanckPDE(_PDEBase):
-    """py-pde equation ``dm/dt = G m`` for the discrete Fokker-Planck generator.
+    """py-pde equation ``dm/dt = G m + C(m)`` for the discrete Fokker-Planck generator.
+
+    ``G`` is the first-order (monotone) generator and ``C`` the limited second-order transport
+    correction of the discretisation, when it has one (``disc.info["high_order"]``): the same
+    fluxes whose stationary point :func:`~stickslip.fokker_planck.solve_stationary` finds.
 
     Parameters
     ----------
@@ -100,22 +133,59 @@ class FokkerPlanckPDE(_PDEBase):
         super().__init__()
         self.disc = disc
         self.field_shape, self.positions, self.G = _embed(disc)
+        ho = disc.info.get("high_order")
+        self._ho = None if ho is None else {
+            **{k: self.positions[ho[k]] for k in ("up", "dn", "uu")},
+            "c1": ho["c1"], "c2": ho["c2"]}
 
     @property
-    def jacobian(self) -> sp.csc_matrix:
-        """The generator in the field layout (the exact Jacobian of the linear rate), 1/s."""
-        return self.G.tocsc()
+    def jacobian(self):
+        """Jacobian of the rate in the field layout, 1/s: the generator (a constant sparse
+        matrix) for the first-order rate; with the limited correction, a callable
+        ``jac(t, y) = G + dC/dm(y)`` (exact, :func:`~.discretisation.high_order_jacobian`)."""
+        if self._ho is None:
+            return self.G.tocsc()
+        from .discretisation import high_order_jacobian
+
+        G, ho = self.G, self._ho
+
+        def jac(t, y):
+            return (G + high_order_jacobian(ho, np.ravel(y))).tocsc()
+
+        return jac
+
+    def rate_data(self, data: np.ndarray) -> np.ndarray:
+        """numpy rate ``G m + C(m)`` on flat field data."""
+        from .discretisation import high_order_defect
+
+        x = np.ravel(data)
+        y = self.G @ x
+        if self._ho is not None:
+            y = y + high_order_defect(self._ho, x)
+        return y.reshape(np.shape(data))
 
     def evolution_rate(self, state, t: float = 0):
         """numpy evolution rate (used by py-pde's consistency check)."""
         out = state.copy()
-        out.data[...] = (self.G @ state.data.ravel()).reshape(self.field_shape)
+        out.data[...] = self.rate_data(state.data)
         return out
 
     def make_evolution_rate(self, state, backend):
-        """numba rate for py-pde's numba backend: a CSR mat-vec with the generator."""
-        return _make_csr_matvec(self.G.indptr.astype(np.int64), self.G.indices.astype(np.int64),
-                                self.G.data.astype(float), self.field_shape)
+        """numba rate for py-pde's numba backend: a CSR mat-vec with the generator, plus the
+        limited correction when the discretisation has one."""
+        matvec = _make_csr_matvec(self.G.indptr.astype(np.int64),
+                                  self.G.indices.astype(np.int64),
+                                  self.G.data.astype(float), self.field_shape)
+        if self._ho is None:
+            return matvec
+        defect = _make_defect(self._ho, np.arange(self.G.shape[0]), self.G.shape[0])
+        shape = self.field_shape
+
+        @numba.njit(cache=False)
+        def rate(state_data, t):
+            return matvec(state_data, t) + defect(state_data.ravel()).reshape(shape)
+
+        return rate
 
     # --- conversions ----------------------------------------------------------------------
     def make_grid(self):
@@ -233,10 +303,8 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
     if tracker is not None:
         trackers += list(tracker) if isinstance(tracker, (list, tuple)) else [tracker]
     if steady_tol is not None:
-        Gf = eq.G
-
         def exact_rate(data, t):
-            return (Gf @ np.ravel(data)).reshape(np.shape(data))
+            return eq.rate_data(data)
 
         trackers.append(pde.SteadyStateTracker(interval, atol=float(steady_tol), rtol=0.0,
                                                evolution_rate=exact_rate))

@@ -60,20 +60,72 @@ def _pinned_system(G: sp.csc_matrix, pin: int) -> tuple[sp.csc_matrix, np.ndarra
     return A, b
 
 
+#: Drop tolerance of the incomplete LU preconditioner of the Krylov method.
+KRYLOV_DROP_TOL = 1e-6
+#: Largest rate-scaled residual ``|A x - b|_1 / (|diag A| |x|)_1`` accepted from GMRES.
+KRYLOV_ACCEPT = 1e-10
+
+#: Below this many unknowns SuperLU's own COLAMD ordering is used (nested dissection pays
+#: from a few thousand unknowns up).
+ND_MIN = 4000
+
+
+def fill_reducing_order(A: sp.spmatrix) -> np.ndarray:
+    """Nested-dissection order (METIS, via pymetis) of the symmetrised pattern of ``A``.
+
+    SuperLU's column orderings (COLAMD, minimum degree) are local; on the 3-D generators
+    nested dissection gives 2-3x less fill and 3-5x faster factorisations (measured:
+    3.6e4 unknowns 3.2 s COLAMD, 1.7 s MMD(A'+A), 0.6 s nested dissection).
+    """
+    import pymetis
+
+    S = (abs(A) + abs(A.T)).tocsr()
+    S.setdiag(0.0)
+    S.eliminate_zeros()
+    S.sort_indices()
+    perm, _ = pymetis.nested_dissection(pymetis.CSRAdjacency(S.indptr, S.indices))
+    return np.asarray(perm, np.int64)
+
+
+def _direct(A: sp.csc_matrix, info: dict[str, Any]):
+    """SuperLU of ``A`` with a nested-dissection ordering applied symmetrically (so the
+    diagonal, where the generator's pivots sit, stays on the diagonal)."""
+    n = A.shape[0]
+    if n < ND_MIN:
+        lu = spla.splu(A, permc_spec="COLAMD")
+        info["lu_nnz"] = int(lu.L.nnz + lu.U.nnz)
+        info["ordering"] = "COLAMD"
+        return lu.solve, info
+    perm = fill_reducing_order(A)
+    lu = spla.splu(A[perm][:, perm].tocsc(), permc_spec="NATURAL")
+    info["lu_nnz"] = int(lu.L.nnz + lu.U.nnz)
+    info["ordering"] = "nested dissection"
+
+    def solve(b, x0=None):
+        x = np.empty(n)
+        x[perm] = lu.solve(np.asarray(b, float)[perm])
+        return x
+
+    return solve, info
+
+
 def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
     """A solver ``x = solve(b)`` of the pinned system (equation ``pin`` replaced by
     ``m[pin] = b[pin]``), factorised once and reused (defect correction)."""
     A, _ = _pinned_system(G.tocsc(), pin)
     info: dict[str, Any] = {"method": method, "iterations": 0}
     if method == "direct":
-        lu = spla.splu(A, permc_spec="COLAMD")
-        info["lu_nnz"] = int(lu.L.nnz + lu.U.nnz)
-        return lu.solve, info
+        return _direct(A, info)
     if method != "krylov":
         raise ValueError(f"unknown method {method!r}")
-    ilu = spla.spilu(A, drop_tol=1e-5, fill_factor=20)
+    # ILU with a nested-dissection order: fill a quarter of the full LU's, ~20 GMRES steps
+    n = A.shape[0]
+    perm = fill_reducing_order(A) if n >= ND_MIN else np.arange(n)
+    Ap = A[perm][:, perm].tocsc()
+    ilu = spla.spilu(Ap, drop_tol=KRYLOV_DROP_TOL, fill_factor=20, permc_spec="NATURAL")
     M = spla.LinearOperator(A.shape, ilu.solve)
     info["ilu_nnz"] = int(ilu.L.nnz + ilu.U.nnz)
+    adiag = np.abs(Ap.diagonal())
 
     def solve(b, x0=None):
         count = [0]
@@ -81,14 +133,47 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
         def cb(_):
             count[0] += 1
 
-        x, flag = spla.gmres(A, b, x0=x0, M=M, rtol=tol, atol=0.0, restart=100, maxiter=10,
-                             callback=cb, callback_type="pr_norm")
+        bp = np.asarray(b, float)[perm]
+        y, flag = spla.gmres(Ap, bp, x0=None if x0 is None else x0[perm], M=M, rtol=tol,
+                             atol=0.0, restart=100, maxiter=5, callback=cb,
+                             callback_type="pr_norm")
         info["iterations"] += count[0]
         if flag != 0:
-            raise ResolutionError(
-                f"Fokker-Planck: GMRES did not converge (flag {flag}); use fp.method = 1 "
-                f"(direct) or a coarser grid"
-            )
+            # the rates span ~1e10 (cells of 1e-8 rad/s next to 1 rad/s), so GMRES's
+            # unscaled residual stalls near 1e-6 while the solution is converged: accept by
+            # the residual scaled with the rates, the measure reported as `residual`
+            scaled = np.abs(Ap @ y - bp).sum() / max((adiag * np.abs(y)).sum(), 1e-300)
+            if not scaled <= KRYLOV_ACCEPT:
+                raise ResolutionError(
+                    f"Fokker-Planck: GMRES did not converge (flag {flag}, scaled residual "
+                    f"{scaled:.2g}); use fp.method = 1 (direct) or a coarser grid")
+        x = np.empty(n)
+        x[perm] = y
+        return x
+
+    return solve, info
+
+
+def _restricted(G: sp.spmatrix, pin: int, method: str, tol: float, active: np.ndarray):
+    """:func:`_factorise` of the closed sub-generator on ``active``; the solver maps full
+    vectors to full vectors (zero outside ``active``)."""
+    n = G.shape[0]
+    sub = G.tocsc()[:, active]
+    inside = np.zeros(n, bool)
+    inside[active] = True
+    outflow = sub[~inside]
+    if outflow.nnz and np.abs(outflow.data).max() > 0.0:
+        raise AssertionError("active set is not closed")  # a bug, not input
+    where = np.full(n, -1, np.int64)
+    where[active] = np.arange(active.size)
+    if where[pin] < 0:
+        raise AssertionError("pinned unknown is not active")
+    solve_a, info = _factorise(sub[active], int(where[pin]), method, tol)
+    info["active_unknowns"] = int(active.size)
+
+    def solve(b, x0=None):
+        x = np.zeros(n)
+        x[active] = solve_a(np.asarray(b, float)[active])
         return x
 
     return solve, info
@@ -96,7 +181,8 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
 
 def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
                       tol: float = 1e-12, high_order: dict | None = None,
-                      dc_tol: float = 1e-9, dc_maxiter: int = 200
+                      dc_tol: float = 1e-9, dc_maxiter: int = 200,
+                      active: np.ndarray | None = None
                       ) -> tuple[np.ndarray, dict[str, Any]]:
     """Null vector of the generator, normalised to unit mass.
 
@@ -115,7 +201,10 @@ def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
         :func:`~stickslip.fokker_planck.discretisation.high_order_defect`).  Then the
         nonlinear stationary equation ``G m + C(m) = 0`` is solved by defect correction
         ``G m_{k+1} = -C(m_k)`` from the first-order null vector, with the factorisation of
-        ``G`` reused, until ``|m_{k+1} - m_k|_1 <= dc_tol``.
+        ``G`` reused and Anderson acceleration, until ``|m_{k+1} - m_k|_1 <= dc_tol``.
+    active : ndarray of int, optional
+        The unknowns that can carry mass (the rest are transient: no transition leads from
+        these into them); the solve is restricted to them and the rest get zero mass.
 
     Returns
     -------
@@ -124,8 +213,11 @@ def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
     info : dict
         ``method``, ``iterations`` (Krylov), ``dc_iterations``, ``dc_change``, ``min_raw``.
     """
-    solve, info = _factorise(G, pin, method, tol)
     n = G.shape[0]
+    if active is not None and active.size < n:
+        solve, info = _restricted(G, pin, method, tol, np.asarray(active, np.int64))
+    else:
+        solve, info = _factorise(G, pin, method, tol)
     b = np.zeros(n)
     b[pin] = 1.0
     m = solve(b)
@@ -135,26 +227,72 @@ def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
     m0 = m / m.sum()
     m = m0
     if high_order is not None:
-        from .discretisation import high_order_defect
-
-        change = np.inf
-        it = 0
-        for it in range(1, dc_maxiter + 1):
-            rhs = -high_order_defect(high_order, m)
-            rhs[pin] = 0.0
-            x = solve(rhs)
-            x = x + (1.0 - x.sum()) * m0  # the null direction fixed by unit mass
-            change = float(np.abs(x - m).sum())
-            m = x
-            if change <= dc_tol:
-                break
-        info["dc_iterations"] = it
-        info["dc_change"] = change
-        if change > 1e3 * dc_tol:
-            warnings.warn(f"Fokker-Planck: defect correction stopped at a change {change:.2g} "
-                          f"after {it} iterations", RuntimeWarning, stacklevel=3)
+        m, info["dc_iterations"], info["dc_change"] = _defect_correction(
+            solve, high_order, m0, pin, dc_tol, dc_maxiter)
+        if info["dc_change"] > 1e3 * dc_tol:
+            warnings.warn(f"Fokker-Planck: defect correction stopped at a change "
+                          f"{info['dc_change']:.2g} after {info['dc_iterations']} iterations",
+                          RuntimeWarning, stacklevel=3)
     info["min_raw"] = float(m.min())
     return m, info
+
+
+#: Depth of the Anderson acceleration of the defect correction (previous iterates kept).
+ANDERSON_DEPTH = 8
+
+
+def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, maxiter: int):
+    """Solve ``G m + C(m) = 0``, sum m = 1, by the fixed point ``m = Phi(m)``,
+    ``G Phi(m) = -C(m)`` (factorisation of G reused), with Anderson acceleration.
+
+    The limited correction ``C`` makes the plain iteration a slow contraction (80-200
+    iterations on the 3-D grids); Anderson mixing of the last :data:`ANDERSON_DEPTH` iterates
+    (Walker & Ni 2011, type II) cuts that to a few tens.  A mixed step whose residual grows
+    by more than 2x is dropped for the plain one and the history restarted, so the
+    iteration never does worse than plain defect correction.  Returns (m, iterations,
+    last change |Phi(m) - m|_1).
+    """
+    from .discretisation import high_order_defect
+
+    def phi(m):
+        rhs = -high_order_defect(ho, m)
+        rhs[pin] = 0.0
+        x = solve(rhs)
+        return x + (1.0 - x.sum()) * m0  # the null direction fixed by unit mass
+
+    m = m0
+    dF, dG = [], []
+    f_old = g_old = None
+    change = np.inf
+    best = np.inf
+    it = 0
+    for it in range(1, maxiter + 1):
+        g = phi(m)
+        f = g - m
+        change = float(np.abs(f).sum())
+        if change <= tol:
+            m = g
+            break
+        if f_old is not None:
+            dF.append(f - f_old)
+            dG.append(g - g_old)
+            if len(dF) > ANDERSON_DEPTH:
+                dF.pop(0)
+                dG.pop(0)
+        f_old, g_old = f, g
+        if change > 2.0 * best:  # mixing diverging: plain step, fresh history
+            dF.clear()
+            dG.clear()
+            m = g
+            continue
+        best = min(best, change)
+        if dF:
+            Fm = np.stack(dF, axis=1)
+            gam, *_ = np.linalg.lstsq(Fm, f, rcond=None)
+            m = g - np.stack(dG, axis=1) @ gam
+        else:
+            m = g
+    return m, it, change
 
 
 @dataclass
@@ -317,11 +455,11 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
         method = "direct" if n <= limit else "krylov"
     t0 = time.perf_counter()
     ho = disc.info.get("high_order")
-    m, info = stationary_masses(G, disc.pin, method, high_order=ho)
+    m, info = stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
     # a pinned cell with almost no mass makes the system ill-conditioned: re-pin at the maximum
     if m[disc.pin] < 1e-8 * m.max():
         disc.pin = int(np.argmax(m))
-        m, info = stationary_masses(G, disc.pin, method, high_order=ho)
+        m, info = stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
         info["repinned"] = True
     wall = time.perf_counter() - t0
     Gm = G @ m
@@ -346,6 +484,8 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
         "form": disc.info.get("form"),
         "grid": grid,
         "unknowns": int(n),
+        # cells that can carry stationary mass (the (v, x, u) band; all cells otherwise)
+        "active_unknowns": int(n if disc.active is None else len(disc.active)),
         "moving_unknowns": int(disc.n_moving),
         "stuck_unknowns": int(disc.n_stuck),
         "nnz": int(G.nnz),
@@ -379,7 +519,8 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
     check : {"auto", "warn", "off"}
         Boundary-mass check.  ``"auto"``: with automatic bounds, widen any side holding more
         than :data:`BOUNDARY_MASS_TOL` of the mass (up to 4 times), then warn; with given
-        bounds, warn.
+        bounds, warn.  The f band edges of the (v, x, u) form warn above
+        :data:`F_EDGE_TOL` (x resolution, not truncation).
 
     Returns
     -------
@@ -398,8 +539,7 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
     sol = _run(disc, method)
     if check != "off":
         for attempt in range(4):
-            bm = sol.boundary_mass()
-            bad = {s: m for s, m in bm.items() if m > BOUNDARY_MASS_TOL}
+            bad, _ = _boundary_excess(sol)
             bad.update(_leaky_sides(sol))
             if not bad:
                 break
@@ -408,8 +548,7 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                 break
             disc = discretise(scene, V, grid)
             sol = _run(disc, method)
-        bm = sol.boundary_mass()
-        bad = {s: m for s, m in bm.items() if m > BOUNDARY_MASS_TOL}
+        bad, smeared = _boundary_excess(sol)
         if bad:
             warnings.warn(
                 "Fokker-Planck: mass near the domain boundary exceeds "
@@ -417,8 +556,37 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                 + "; widen the domain (grid v_max / f_max / x_range / u_range)",
                 RuntimeWarning, stacklevel=2,
             )
+        if smeared:
+            warnings.warn(
+                "Fokker-Planck: mass at the f band edge exceeds "
+                f"{F_EDGE_TOL:g}: " + ", ".join(f"{s} {m:.2g}" for s, m in smeared.items())
+                + "; the x grid smears f (numerical diffusion k^2 |V - v| h_x / 2): "
+                "raise fp.nx", RuntimeWarning, stacklevel=2,
+            )
     sol.stats["total_time"] = time.perf_counter() - t0
     return sol
+
+
+#: Largest mass in the band-edge cells ``|f| > f_max - 2 max(k h_x, h_u)`` of the (v, x, u) form
+#: before a warning.  Not truncation: f_max is 6 standard deviations of the exact law of f per
+#: unit slip, N(0, D / 2a), so that law puts ~1e-6 there; the excess is f smeared by the
+#: upwind x flux, and at 1e-3 it moved the stuck fraction by < 0.003 in the couette-2006 cases.
+F_EDGE_TOL = 1e-3
+
+
+def _boundary_excess(sol: FokkerPlanckSolution) -> tuple[dict[str, float], dict[str, float]]:
+    """Sides whose boundary mass exceeds its tolerance: (truncated sides, smeared f edges).
+
+    The f band edges of the (v, x, u) form are not widened (see :data:`F_EDGE_TOL`)."""
+    xu = sol.disc.coords == ("v", "x", "u")
+    bad, smeared = {}, {}
+    for side, m in sol.boundary_mass().items():
+        if xu and side.startswith("f_"):
+            if m > F_EDGE_TOL:
+                smeared[side] = m
+        elif m > BOUNDARY_MASS_TOL:
+            bad[side] = m
+    return bad, smeared
 
 
 #: Largest relative mean-velocity defect |V - <v>| / V due to the closed x (u) boundary.
