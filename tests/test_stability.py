@@ -91,12 +91,15 @@ def test_stiff_plate_and_spring_corner():
     assert r["sticks"] > 100
 
 
-@pytest.mark.parametrize("over", [{"I": 3e-7}, {"V": 1e-5}, {"k": 100.0}],
-                         ids=lambda o: cs.row_name(o))
+@pytest.mark.parametrize("over", [
+    {"I": 3e-7}, {"k": 100.0},
+    # (v, x, u) form: the f band edge leaks (<v>/V - 1 = 1.7 % at this grid), the automatic
+    # domain is widened 4 times (to 0.6 %): 44 s, so opt-in
+    pytest.param({"V": 1e-5}, marks=pytest.mark.slow)], ids=lambda o: cs.row_name(o))
 def test_fokker_planck_hard_rows(over):
     # coarse grid: the solver must either give a positive, normalised null vector with a small
     # residual or refuse with a ResolutionError that says what to change
-    out = cs.finish_fp(cs.start_fp(over, {"nv": 24, "nf": 12, "nx": 48}), 60.0)
+    out = cs.finish_fp(cs.start_fp(over, {"nv": 24, "nx": 48}), 60.0)
     assert out["status"] in ("solved", "resolution_error"), out
     assert not cs.judge_fp(out), cs.judge_fp(out)
     if out["status"] == "solved":

@@ -290,7 +290,8 @@ def fp_sweep(name, grids, ref, ref_median=None):
         for q, v in e.items():
             rows.append({"scene": name, "quantity": q, "error": v, "wall_time": r["wall"],
                          "cpu_time": r["cpu"], "memory": r["memory"], "peak_rss": r["peak_rss"],
-                         "unknowns": r["stats"].get("unknowns"), "grid": r["grid"] or g,
+                         "unknowns": r["stats"].get("active_unknowns", r["stats"].get("unknowns")),
+                         "grid": r["grid"] or g,
                          "stuck_fraction": r["stuck"], "mean_velocity_rel": r["mean_velocity_rel"],
                          "method": r["stats"].get("method"), "warnings": r["warnings"][:2]})
     return rows, levels
@@ -529,11 +530,9 @@ def couette_study(size) -> dict:
     durations = size.pick((5e3, 2e4, 8e4), (5e3, 2e4, 8e4, 3.2e5))
     R = size.pick(4, 8)
     s_rows, s_lvls = sample_sweep(COUETTE, ref, ref_med, durations, R, 1.0, 1 / period)
-    grids = size.pick([{"nv": 12, "nf": 6, "nx": 30}, {"nv": 16, "nf": 8, "nx": 40},
-                       {"nv": 24, "nf": 12, "nx": 60}, {"nv": 32, "nf": 16, "nx": 80}],
-                      [{"nv": 12, "nf": 6, "nx": 30}, {"nv": 16, "nf": 8, "nx": 40},
-                       {"nv": 24, "nf": 12, "nx": 60}, {"nv": 32, "nf": 16, "nx": 80},
-                       {"nv": 48, "nf": 24, "nx": 120}, {"nv": 64, "nf": 32, "nx": 160}])
+    # (v, x, u) grids nv x nx x nu, refined together up to (and past) the automatic 48 x 64 x 24
+    xu = [(16, 16, 12), (24, 32, 16), (32, 48, 16), (48, 64, 24), (64, 80, 24), (96, 96, 32)]
+    grids = [{"nv": a, "nx": b, "nu": c} for a, b, c in xu[: size.pick(4, 6)]]
     fp_rows, fp_lvls = fp_sweep(COUETTE, grids, ref)
     out = {"ref": ref, "period": period, "dt_rows": dt_rows, "dt_levels": dt_lvls,
            "s_rows": s_rows, "s_levels": s_lvls, "fp_rows": fp_rows, "fp_levels": fp_lvls,

@@ -1036,9 +1036,11 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
     T.add(qidx[n_below - 1], idx[0, n_below], k * V / Dj[n_below - 1])
     G = T.matrix()
     # limited second-order v transport (defect correction) in the mapped v coordinate; the
-    # u drift stays exact, so the identity below is kept
+    # u drift stays exact, so the identity below is kept.  Opt-in here: against the Monte
+    # Carlo (V = 0.01) it brings the stuck fraction from +0.007 to -0.0002 but raises P(v) at
+    # 1e-6 - 2e-5 rad/s from +6 % to +12 % (the MC's own small-v bias is not known to 5 %)
     ho = None
-    if int(g.get("order", 2)) >= 2:
+    if int(g.get("order", 1)) >= 2:
         ho = _high_order_faces(idx[:, None, :], A[:, None, :], wv, np.zeros((nv, 1, nu - 1)),
                                1.0, max_ratio=math.inf)
     # boundary leakage: (b - drift of xi)/k in the two end columns, exactly V - <v> = leak . m
