@@ -147,3 +147,18 @@ def test_fp_writes_the_contract(tmp_path, capsys):
         e, d = np.array(r["velocity_pdf"]["edges"]), np.array(r["velocity_pdf"]["density"])
         assert np.all(d >= 0) and len(e) == len(d) + 1
     assert (out_dir / "velocity_pdf.png").stat().st_size > 1000
+
+
+def test_stop_flag_ends_a_run_at_the_next_kernel_call():
+    # the SIGTERM handler's KeyboardInterrupt can be swallowed inside numba's compiler
+    # (a ctypes callback); the flag it also sets must still stop the run
+    import stickslip as ss
+    from stickslip.simulate import STOP
+
+    scene = ss.load_scene("abbm", {"duration": 1e9})
+    STOP.set()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            ss.simulate(scene, threads=1)
+    finally:
+        STOP.clear()

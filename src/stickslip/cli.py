@@ -79,6 +79,9 @@ def staged_output(out: Path):
 
 
 def _raise_interrupt(signum, frame):
+    from .simulate import STOP
+
+    STOP.set()  # seen at the next kernel call even if this raise is swallowed
     raise KeyboardInterrupt
 
 
@@ -219,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"stickslip: error: --threads = {args.threads}: must be an integer >= 1",
               file=sys.stderr)
         return 2
+    from .simulate import STOP
+
+    STOP.clear()
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         return args.func(args)
@@ -230,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         signal.signal(signal.SIGTERM, previous)
+        STOP.clear()
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -121,6 +121,11 @@ class Trajectory:
 #: Target wall time of one kernel call (s): how often progress is shown and a cancel is seen.
 CALL_SECONDS = 0.25
 
+#: Set by the CLI's SIGTERM handler.  Every kernel loop stops at its next call boundary: the
+#: handler's KeyboardInterrupt is lost when the signal lands inside a ctypes callback (numba's
+#: compiler calls back into Python), and the run would go on to its end.
+STOP = threading.Event()
+
 
 def _drive(kernel, state, t_end, problem, rng, orng, accs, stats, observers, records,
            progress, cancel):
@@ -147,7 +152,7 @@ def _drive(kernel, state, t_end, problem, rng, orng, accs, stats, observers, rec
             budget = int(min(max(budget * CALL_SECONDS / max(elapsed, 1e-6), 1024), 1 << 40))
         if progress is not None and records is not None:
             progress.update(state[0] - t_before)
-        if cancel is not None and cancel.is_set():
+        if STOP.is_set() or (cancel is not None and cancel.is_set()):
             raise KeyboardInterrupt
         if status == 0:
             return
