@@ -461,3 +461,22 @@ def test_xu_evolution_layout_and_invariants():
     assert fin.stats["mass_error"] <= 1e-8  # BDF keeps the linear invariant to its tolerance
     assert np.all(fin.masses >= -1e-12)
     assert 0.0 < res.stuck_fraction[-1] <= 1.0
+
+
+def test_sliding_f_law_is_exact_up_to_first_order_x_smearing():
+    """Per unit slip f is an OU process, N(0, D/2a) exactly; the (v, x, u) form's upwind x flux
+    smears it at first order in h_x.  Measured variance errors (V = 0.1, nv = 32, nu = 16):
+    0.393, 0.258, 0.194 at nx = 32, 48, 64 (orders 1.04, 0.99); the (v, f, u) form, whose f
+    chain is grid aligned, 0.005."""
+    scene = _full(V=0.1)
+    nxs = np.array([32, 48, 64])
+    err = np.array([solve_stationary(scene, grid={"nv": 32, "nx": int(n), "nu": 16},
+                                     check="off").stats["f_variance_error"] for n in nxs])
+    assert np.all(err > 0.0)  # numerical diffusion only adds variance
+    order = np.polyfit(np.log(1.0 / nxs), np.log(err), 1)[0]  # slope of log err vs log h_x
+    assert 0.8 <= order <= 1.2  # first-order upwind in x
+    fu = solve_stationary(scene, grid=FU_SMALL, check="off")
+    mean, var, rel = fu.sliding_f_moments()
+    assert abs(rel) <= 0.02  # grid-aligned SG chain in f: only the f cell width is left
+    assert abs(mean) <= 0.01 * np.sqrt(var)  # symmetric law
+

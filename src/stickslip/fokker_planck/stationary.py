@@ -441,6 +441,38 @@ class FokkerPlanckSolution:
         ax = self.disc.axes[name]
         return ax.edges.copy(), mass / ax.widths
 
+    def sliding_f_moments(self) -> tuple[float, float, float]:
+        """Mean and variance of the random friction per unit slip, and the variance's relative
+        error against the exact law (3-D forms).
+
+        In the slip angle theta (d theta = v dt) the random friction is an Ornstein-Uhlenbeck
+        process, ``df = -a f d theta + sqrt(D) dW_theta``, whatever v does; so f weighted by
+        the velocity, ``sum v m g(f) / sum v m``, is exactly N(0, D / 2a).  The excess variance
+        measures how much the grid smears f (the upwind x flux of the (v, x, u) form).
+
+        Returns
+        -------
+        mean : float
+            N m.
+        variance : float
+            (N m)^2.
+        variance_error : float
+            ``variance / (D / 2a) - 1``.
+        """
+        d = self.disc
+        if d.dimension != 3 or d.coords[1:] not in (("x", "u"), ("f", "u")):
+            raise ValueError(f"sliding_f_moments needs a 3-D (v, x, u) or (v, f, u) solution, "
+                             f"not {d.coords}")
+        k, D, a = d.params["k"], d.params["D"], d.params["a"]
+        c1, c2 = d.axes[d.coords[1]].centers, d.axes["u"].centers
+        f = k * c1[:, None] - c2[None, :] if d.coords[1] == "x" else \
+            np.broadcast_to(c1[:, None], (c1.size, c2.size))
+        w = np.tensordot(d.axes["v"].centers, self.moving, axes=(0, 0))  # v-weighted, (n1, n2)
+        W = w.sum()
+        mean = float((w * f).sum() / W)
+        var = float((w * (f - mean) ** 2).sum() / W)
+        return mean, var, var / (D / (2.0 * a)) - 1.0
+
     def boundary_mass(self) -> dict[str, float]:
         """Mass in the two outermost cells of each truncated side."""
         return {side: float(self.masses[ix].sum()) for side, ix in self.disc.boundary.items()}
@@ -498,6 +530,9 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
         "mean_velocity_defect": mean_velocity_identity_defect(disc, m),
         **{k: v for k, v in info.items() if k != "method"},
     }
+    if disc.dimension == 3 and disc.coords[1:] in (("x", "u"), ("f", "u")):
+        # exact-law check of f per unit slip: the grid's smearing of f (see sliding_f_moments)
+        sol.stats["f_variance_error"] = sol.sliding_f_moments()[2]
     return sol
 
 
