@@ -379,8 +379,9 @@ def test_fp_stuck_fraction_against_monte_carlo(preset, V, duration):
 
 @pytest.mark.slow
 @pytest.mark.xfail(reason="3-D P(v) at 1e-6 - 1e-5 rad/s is 20-25 % above the Monte Carlo's at "
-                          "the automatic grid (order 2 in v; the 2-D form shows +12 % with order "
-                          "2, +6 % with order 1): open, see the README status", strict=False)
+                          "the automatic grid; the MC's own P(v) there rises 8-11 % as dt -> "
+                          "dt/16, more than the 10 % allowed for it: open, see the README status",
+                   strict=False)
 @pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
 def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration):
     """P(v) within 3 MC standard errors plus 10 % (the MC's own dt bias and the FP
