@@ -39,9 +39,9 @@ SMALL = {1: {"nv": 200}, 2: {"nv": 40, "nx": 40}, 3: {"nv": 16, "nx": 16, "nu": 
 #: the (v, f, u) form (opt-in since the (v, x, u) form became the 3-D default)
 FU_SMALL = {"coords": "fu", "nv": 24, "nf": 8, "nx": 24}
 SCENES = {1: _abbm, 2: _two_d, 3: _three_d}
-#: the tiny 3-D test grid smears f at the band edge (nx = 16): that warning is expected there,
+#: the tiny 3-D test grid smears f (nx = 16): those warnings are expected there,
 #: these tests check the solver's invariants
-SMEARED_F_OK = pytest.mark.filterwarnings("ignore:.*mass at the f band edge:RuntimeWarning")
+SMEARED_F_OK = pytest.mark.filterwarnings("ignore:.*the x grid smears f:RuntimeWarning")
 
 
 @pytest.mark.parametrize("dim", [1, 2, 3])
@@ -481,3 +481,14 @@ def test_sliding_f_law_is_exact_up_to_first_order_x_smearing():
     assert abs(rel) <= 0.02  # grid-aligned SG chain in f: only the f cell width is left
     assert abs(mean) <= 0.01 * np.sqrt(var)  # symmetric law
 
+
+
+def test_unresolvable_scene_warns_what_to_change():
+    # V = 1e-5 on a coarse (v, x, u) grid: f per unit slip has 3.4x its exact variance
+    # (measured 2.35) and <v>/V - 1 = 0.46, where nx = 48 gives 0.98 and 0.017
+    scene = _full(V=1e-5)
+    with pytest.warns(RuntimeWarning) as record:
+        sol = solve_stationary(scene, grid={"nv": 24, "nx": 32, "nu": 16}, check="warn")
+    messages = [str(w.message) for w in record]
+    assert any("cannot resolve the scene: raise fp.nx" in m for m in messages), messages
+    assert sol.stats["f_variance_error"] > 1.0

@@ -591,6 +591,13 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                 + "; widen the domain (grid v_max / f_max / x_range / u_range)",
                 RuntimeWarning, stacklevel=2,
             )
+        fvar = sol.stats.get("f_variance_error")
+        if fvar is not None and fvar > F_VARIANCE_TOL:
+            warnings.warn(
+                f"Fokker-Planck: the random friction per unit slip has {1.0 + fvar:.3g} times "
+                f"its exact variance D/2a (limit {1.0 + F_VARIANCE_TOL:g}): the x grid smears f "
+                "(numerical diffusion k^2 |V - v| h_x / 2, first order in h_x); this grid "
+                "cannot resolve the scene: raise fp.nx", RuntimeWarning, stacklevel=2)
         if smeared:
             warnings.warn(
                 "Fokker-Planck: mass at the f band edge exceeds "
@@ -607,6 +614,13 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
 #: unit slip, N(0, D / 2a), so that law puts ~1e-6 there; the excess is f smeared by the
 #: upwind x flux, and at 1e-3 it moved the stuck fraction by < 0.003 in the couette-2006 cases.
 F_EDGE_TOL = 1e-3
+
+
+#: Largest relative excess of the velocity-weighted variance of f over its exact value D/2a
+#: (:meth:`FokkerPlanckSolution.sliding_f_moments`) before a warning: up to 1 (twice the
+#: variance) the couette-2006 stuck fractions stayed within 0.004 of the Monte Carlo's (V = 1e-3
+#: at nx = 48: 0.69); V = 1e-5 on a 24 x 48 grid gave 1.0-3.3 and a 1.7-15 % <v> defect.
+F_VARIANCE_TOL = 1.0
 
 
 def _boundary_excess(sol: FokkerPlanckSolution) -> tuple[dict[str, float], dict[str, float]]:
