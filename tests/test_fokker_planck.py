@@ -274,7 +274,7 @@ def test_numba_defect_matches_numpy_reference():
     ho = disc.info["high_order"]
     n = disc.n_unknowns
     rng = np.random.default_rng(7)
-    defect = _make_defect(ho, np.arange(n), n)
+    defect = _make_defect(ho, n)
     for m in (rng.random(n), rng.random(n) ** 8, np.where(rng.random(n) < 0.5, 0.0, 1e-200)):
         want = high_order_defect(ho, m)
         got = defect(m)

@@ -23,6 +23,7 @@ import numpy as np
 
 from .errors import ResolutionError, SceneError
 from .scene import load_scene, preset_names, scene_to_toml
+from .simulate import STOP
 
 
 class _Parser(argparse.ArgumentParser):
@@ -79,8 +80,6 @@ def staged_output(out: Path):
 
 
 def _raise_interrupt(signum, frame):
-    from .simulate import STOP
-
     STOP.set()  # seen at the next kernel call even if this raise is swallowed
     raise KeyboardInterrupt
 
@@ -222,8 +221,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"stickslip: error: --threads = {args.threads}: must be an integer >= 1",
               file=sys.stderr)
         return 2
-    from .simulate import STOP
-
     STOP.clear()
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:

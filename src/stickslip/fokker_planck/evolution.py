@@ -83,11 +83,11 @@ def _make_csr_matvec(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, 
     return rate
 
 
-def _make_defect(ho: dict[str, np.ndarray], pos: np.ndarray, n: int):
+def _make_defect(ho: dict[str, np.ndarray], n: int):
     """numba twin of :func:`~stickslip.fokker_planck.discretisation.high_order_defect` on
-    field data (face lists mapped to field positions): the limited second-order flux
+    vectors of length ``n`` (the face lists index them): the limited second-order flux
     corrections, van Albada limiter."""
-    up, dn, uu = pos[ho["up"]], pos[ho["dn"]], pos[ho["uu"]]
+    up, dn, uu = ho["up"], ho["dn"], ho["uu"]
     c1, c2 = ho["c1"].astype(float), ho["c2"].astype(float)
     nf = up.size
 
@@ -178,7 +178,7 @@ class FokkerPlanckPDE(_PDEBase):
                                   self.G.data.astype(float), self.field_shape)
         if self._ho is None:
             return matvec
-        defect = _make_defect(self._ho, np.arange(self.G.shape[0]), self.G.shape[0])
+        defect = _make_defect(self._ho, self.G.shape[0])  # faces already in field positions
         shape = self.field_shape
 
         @numba.njit(cache=False)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 import tracemalloc
 import warnings
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -169,7 +170,6 @@ def _restricted(G: sp.spmatrix, pin: int, method: str, tol: float, active: np.nd
     if where[pin] < 0:
         raise AssertionError("pinned unknown is not active")
     solve_a, info = _factorise(sub[active], int(where[pin]), method, tol)
-    info["active_unknowns"] = int(active.size)
 
     def solve(b, x0=None):
         x = np.zeros(n)
@@ -261,7 +261,7 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
         return x + (1.0 - x.sum()) * m0  # the null direction fixed by unit mass
 
     m = m0
-    dF, dG = [], []
+    dF, dG = deque(maxlen=ANDERSON_DEPTH), deque(maxlen=ANDERSON_DEPTH)
     f_old = g_old = None
     change = np.inf
     best = np.inf
@@ -276,9 +276,6 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
         if f_old is not None:
             dF.append(f - f_old)
             dG.append(g - g_old)
-            if len(dF) > ANDERSON_DEPTH:
-                dF.pop(0)
-                dG.pop(0)
         f_old, g_old = f, g
         if change > 2.0 * best:  # mixing diverging: plain step, fresh history
             dF.clear()
@@ -293,6 +290,11 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
         else:
             m = g
     return m, it, change
+
+
+def _has_sliding_f_law(disc: Discretisation) -> bool:
+    """Whether f can be read off the cells (3-D (v, x, u) and (v, f, u) forms)."""
+    return disc.dimension == 3 and disc.coords[1:] in (("x", "u"), ("f", "u"))
 
 
 @dataclass
@@ -460,7 +462,7 @@ class FokkerPlanckSolution:
             ``variance / (D / 2a) - 1``.
         """
         d = self.disc
-        if d.dimension != 3 or d.coords[1:] not in (("x", "u"), ("f", "u")):
+        if not _has_sliding_f_law(d):
             raise ValueError(f"sliding_f_moments needs a 3-D (v, x, u) or (v, f, u) solution, "
                              f"not {d.coords}")
         k, D, a = d.params["k"], d.params["D"], d.params["a"]
@@ -530,7 +532,7 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
         "mean_velocity_defect": mean_velocity_identity_defect(disc, m),
         **{k: v for k, v in info.items() if k != "method"},
     }
-    if disc.dimension == 3 and disc.coords[1:] in (("x", "u"), ("f", "u")):
+    if _has_sliding_f_law(disc):
         # exact-law check of f per unit slip: the grid's smearing of f (see sliding_f_moments)
         sol.stats["f_variance_error"] = sol.sliding_f_moments()[2]
     return sol
