@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 
 import numpy as np
@@ -10,7 +11,7 @@ from scipy.special import gammainc
 
 from stickslip.errors import ResolutionError
 from stickslip.fokker_planck import (
-    discretise, evolve, fp_summary, log_edges, plot_fp, solve_stationary,
+    discretise, evolve, fp_summary, log_edges, monte_carlo_reference, plot_fp, solve_stationary,
 )
 from stickslip.scene import load_scene
 
@@ -81,7 +82,10 @@ def test_stationary_solution_is_a_probability(dim):
 @pytest.mark.parametrize("dim", [2, 3])
 @SMEARED_F_OK
 def test_mean_velocity_identity(dim):
-    sol = solve_stationary(SCENES[dim](), grid=SMALL[dim])
+    # 3-D: with first-order x fluxes (the limited x correction gives the identity up, see
+    # test_3d_limited_x_flux_trades_the_identity_for_less_f_smearing)
+    grid = {**SMALL[dim], "order_x": False} if dim == 3 else SMALL[dim]
+    sol = solve_stationary(SCENES[dim](), grid=grid)
     V = sol.V
     # discrete identity V - <v> = boundary leakage, exact up to the solve's round-off
     assert V - sol.mean_velocity == pytest.approx(sol.stats["mean_velocity_defect"],
@@ -247,7 +251,7 @@ def test_fu_is_v_f_u_with_release_on_a_grid_line():
 def test_3d_default_form_is_v_x_u_second_order_in_v():
     disc = discretise(_three_d(), grid=SMALL[3])
     assert disc.coords == ("v", "x", "u")
-    assert disc.info["order"] == 2 and disc.info["order_x"] == 1
+    assert disc.info["order"] == 2 and disc.info["order_x"] == 2
 
 
 @pytest.mark.parametrize("grid", [SMALL[3], {**FU_SMALL, "order": 2}], ids=["xu", "fu"])
@@ -307,7 +311,8 @@ def test_3d_default_grid():
     sol = solve_stationary(_three_d())
     assert sol.stats["unknowns"] > 9e4
     assert 0.5 < sol.stuck_fraction < 1.0
-    assert abs(sol.mean_velocity / sol.V - 1.0) <= 2e-4
+    # the limited x flux's O(h_x^1.5) error in <v> (measured -6.2e-4 at V = 0.01 here)
+    assert abs(sol.mean_velocity / sol.V - 1.0) <= 2e-3
 
 
 # --- Fokker-Planck against the Monte Carlo ---------------------------------------------------
@@ -315,82 +320,114 @@ def test_3d_default_grid():
 _MC_EFFECTS = "inertia,friction,brownian,confinement,stick"
 
 
-def _mc(preset, V, duration, seeds=(1000,)):
-    import stickslip as ss
-
-    sf, dens = [], []
-    for s in seeds:
-        sc = ss.load_scene(preset, {"V": V, "duration": duration, "seed": s,
-                                    "effects": _MC_EFFECTS, "observe": "velocity_pdf,slips"})
-        r = ss.simulate(sc, threads=2).runs[0]
-        sf.append(r.stuck_fraction)
-        dens.append(r.velocity_pdf["density"])
-        edges = np.asarray(r.velocity_pdf["edges"])
-    sf, dens = np.asarray(sf), np.asarray(dens)
-    n = len(seeds)
-    sem = sf.std(ddof=1) / np.sqrt(n) if n > 1 else np.nan
-    psem = dens.std(0, ddof=1) / np.sqrt(n) if n > 1 else np.full(dens.shape[1], np.nan)
-    return edges, sf.mean(), sem, dens.mean(0), psem
-
-
 def test_fp_against_monte_carlo_quick():
-    """couette-2006 full model at V = 0.1: the 3-D (v, x, u) form at a coarse grid (nv = 32,
-    nx = 32, nu = 16, ~3e4 unknowns, 1-2 s) against a 2e4 s Monte-Carlo run (1 trajectory).
+    """The issue's stuck-fraction target in CI: couette-2006 full model at V = 0.1, the 3-D
+    (v, x, u) form at the automatic grid (48 x 64 x 24, ~1e5 unknowns, ~8 s) against 4
+    Monte-Carlo runs of 5e3 s (4 trajectories each, ~5 s).
 
-    The MC standard error of the stuck fraction at this length is ~1e-3 (8 runs of 4e4 s:
-    0.1618 +- 0.0002).  At this grid the FP is not within that error: upwind x transport
-    smears f (numerical diffusion k^2 |V - v| h_x / 2 against the physical D v / 2) and raises
-    the stuck fraction (measured +0.0185 here, +0.014 at nx = 48, +0.009 at the automatic
-    grid nv = 48, nx = 64, nu = 24, +0.004 at nv = 64, nx = 64, +0.002 at nv = 96, nx = 80).  The test pins that band, so a regression (or an improvement) shows up, and
-    checks P(v) in its bulk.
+    Stuck fraction within the target 0.01 plus the Student-t (3 dof) multiple of the MC's
+    standard error for a false-alarm rate of 1e-3 (sem measured 1.2e-3; FP - MC measured
+    -3e-6 here, +0.0018 against a 4 x 4e4 s dt/16 reference).  P(v) in its bulk (bins above
+    a tenth of the maximum, MC relative standard error <= 0.7 %) within 15 %: the FP grid
+    error there, measured at most 11 % here (and <= 12.6 % over the range holding 99 % of the
+    moving time against the dt/16 reference, see the slow test below).
     """
-    edges, sf_mc, _, pdf_mc, _ = _mc("couette-2006", 0.1, 2e4)
-    sol = solve_stationary(load_scene("couette-2006", {"V": 0.1, "effects": _MC_EFFECTS}),
-                           grid={"nv": 32, "nx": 32, "nu": 16}, check="off")
-    bias = sol.stuck_fraction - sf_mc
-    assert BIAS_V01[0] <= bias <= BIAS_V01[1]
-    pdf = sol.velocity_pdf(edges)
+    from scipy import stats
+
+    mc = monte_carlo_reference("couette-2006", 0.1, runs=4, duration=5e3, effects=_MC_EFFECTS)
+    sol = solve_stationary(load_scene("couette-2006", {"V": 0.1, "effects": _MC_EFFECTS}))
+    assert sol.stats["grid"]["v"] == 48 and sol.stats["active_unknowns"] > 9e4
+    tq = stats.t.ppf(1 - 1e-3 / 2, mc.runs - 1)
+    assert abs(sol.stuck_fraction - mc.stuck_fraction) <= 0.01 + tq * mc.stuck_fraction_sem
+    pdf, pdf_mc = sol.velocity_pdf(mc.edges), mc.velocity_pdf
     bulk = pdf_mc > 0.1 * pdf_mc.max()  # bins holding the bulk of the moving time
-    assert np.all(np.abs(np.log(pdf[bulk] / pdf_mc[bulk])) < np.log(PDF_FACTOR_V01))
-
-
-#: measured FP - MC stuck fraction at the quick grid (0.0185), +- 6 MC standard errors (1e-3)
-BIAS_V01 = (0.0125, 0.0245)
-#: largest factor between FP and MC P(v) in the bulk at the quick grid (measured 1.36; the
-#: margin covers the MC's bin noise, ~5 % in the bulk bins at this length)
-PDF_FACTOR_V01 = 1.5
+    assert np.all(np.abs(pdf[bulk] / pdf_mc[bulk] - 1.0) <= 0.15)
 
 
 SLOW_CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
               ("couette-2006", 1e-1, 4e4), ("couette-2006-k0.12", 1e-2, 2e5),
               ("couette-2006-k0.9", 1e-2, 2e5)]
+#: the slow tests' Monte Carlo runs at dt/16: at the automatic dt its P(v) below ~3e-5 rad/s
+#: is ~10 % low and its stuck fraction at V = 1e-3 0.0008 high (time-step error, measured)
+MC_DT_DIVISOR = 16
+#: false-alarm rate of each statistical bound of the slow tests (Student-t, 3 dof)
+SLOW_ALPHA = 1e-3
+
+
+@functools.lru_cache(maxsize=None)
+def _slow_reference(preset, V, duration):
+    """4 runs x 4 trajectories at dt/16, shared by the two slow tests (3-8 min per case)."""
+    return monte_carlo_reference(preset, V, runs=4, duration=duration, effects=_MC_EFFECTS,
+                                 dt_divisor=MC_DT_DIVISOR)
+
+
+@functools.lru_cache(maxsize=None)
+def _slow_solution(preset, V):
+    return solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}))
+
+
+def _tq(mc):
+    from scipy import stats
+
+    return stats.t.ppf(1 - SLOW_ALPHA / 2, mc.runs - 1)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
 def test_fp_stuck_fraction_against_monte_carlo(preset, V, duration):
     """The issue's target at the automatic grid: stuck fraction within 0.01 of the Monte
-    Carlo's (4 runs; plus 4 of its standard errors for the MC noise).  Passed for all five
-    cases at 48 x 64 x 24."""
-    _, sf_mc, sem, _, _ = _mc(preset, V, duration, seeds=range(1000, 1004))
-    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}))
-    assert sol.stuck_fraction == pytest.approx(sf_mc, abs=0.01 + 4 * sem)
+    Carlo's, plus the Student-t multiple of its standard error (false alarm 1e-3).  Measured
+    FP - MC: -0.0010, -0.0015, +0.0018, -0.0011, +0.0011 (the five cases in order)."""
+    mc = _slow_reference(preset, V, duration)
+    sol = _slow_solution(preset, V)
+    assert abs(sol.stuck_fraction - mc.stuck_fraction) <= 0.01 + _tq(mc) * mc.stuck_fraction_sem
+
+
+def _bulk_range(mc, moving_share):
+    """Bins from 1e-6 rad/s that the runs resolve to 30 %, up to where the MC's moving time
+    above the bin falls below ``1 - moving_share`` of all moving time."""
+    w = np.diff(mc.edges)
+    above = np.cumsum((mc.velocity_pdf * w)[::-1])[::-1]
+    return (mc.resolved(0.3) & (mc.edges[:-1] >= 1e-6)
+            & (above >= (1.0 - moving_share) * above[0]))
+
+
+#: P(v) tolerance of the slow test: the FP grid error at the automatic grid, measured at most
+#: 6.8 % (V = 1e-3), 9.4 % (1e-2), 12.6 % (0.1), 10.1 % (k = 0.9) over the range holding 99 %
+#: of the moving time (a smooth +4..+12 % excess below 1e-3 rad/s, -3..-7 % near the cut-off)
+PDF_TOL = 0.15
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="3-D P(v) at 1e-6 - 1e-5 rad/s is 20-25 % above the Monte Carlo's at "
-                          "the automatic grid; the MC's own P(v) there rises 8-11 % as dt -> "
-                          "dt/16, more than the 10 % allowed for it: open, see the README status",
-                   strict=False)
-@pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
+@pytest.mark.parametrize("preset,V,duration", [
+    pytest.param(*c, marks=pytest.mark.xfail(
+        reason="k = 0.12: +28 % in the last bin of the 99 % range (0.35 rad/s), from f smeared "
+               "by the x grid (f_variance_error 0.06; nx = 128 gives +13 %)", strict=False))
+    if c[0].endswith("k0.12") else c for c in SLOW_CASES])
 def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration):
-    """P(v) within 3 MC standard errors plus 10 % (the MC's own dt bias and the FP
-    discretisation error) on the bins the MC resolves to 30 % from 1e-6 rad/s."""
-    edges, _, _, pdf_mc, psem = _mc(preset, V, duration, seeds=range(1000, 1004))
-    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}))
-    pdf = sol.velocity_pdf(edges)
-    ok = (pdf_mc > 0) & (psem < 0.3 * pdf_mc) & (edges[:-1] >= 1e-6)
-    assert np.all(np.abs(pdf[ok] - pdf_mc[ok]) <= 3 * psem[ok] + 0.1 * pdf_mc[ok])
+    """P(v) against the dt/16 Monte Carlo on the bins from 1e-6 rad/s up to the velocity below
+    which 99 % of the moving time lies: within PDF_TOL plus the Student-t multiple of the MC's
+    standard error (false alarm 1e-3 per bin; relative standard errors there ~0.2 %)."""
+    mc = _slow_reference(preset, V, duration)
+    pdf = _slow_solution(preset, V).velocity_pdf(mc.edges)
+    ok = _bulk_range(mc, 0.99)
+    m, s = mc.velocity_pdf[ok], mc.velocity_pdf_sem[ok]
+    assert ok.sum() >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
+    assert np.all(np.abs(pdf[ok] - m) <= PDF_TOL * m + _tq(mc) * s)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason="the far tail of P(v) (the last 1 % of the moving time, 0.3-0.5 rad/s) "
+                          "is 1.5-7x the Monte Carlo's: f's law is widened by the x grid, and "
+                          "a Gaussian tail amplifies that (see f_variance_error)", strict=True)
+def test_fp_velocity_pdf_tail_against_monte_carlo():
+    preset, V, duration = SLOW_CASES[1]
+    mc = _slow_reference(preset, V, duration)
+    pdf = _slow_solution(preset, V).velocity_pdf(mc.edges)
+    tail = mc.resolved(0.3) & ~_bulk_range(mc, 0.99) & (mc.edges[:-1] > 1e-2)
+    assert tail.sum() >= 2
+    m, s = mc.velocity_pdf[tail], mc.velocity_pdf_sem[tail]
+    assert np.all(np.abs(pdf[tail] - m) <= PDF_TOL * m + _tq(mc) * s)
 
 
 # --- 3-D in (v, x, u = k x - f), graded u (grid={"coords": "xu"}) ------------------------------
@@ -431,7 +468,7 @@ def test_xu_generator_is_a_rate_matrix_with_exact_x_drift():
 
 
 def test_xu_stationary_solution_and_mean_velocity_identity():
-    sol = solve_stationary(_full(), grid=XU_SMALL, check="off")
+    sol = solve_stationary(_full(), grid={**XU_SMALL, "order_x": False}, check="off")
     st = sol.stats
     assert st["mass_error"] <= 1e-12
     assert np.all(sol.masses >= 0.0) and st["min_density"] >= -1e-12
@@ -467,11 +504,12 @@ def test_xu_evolution_layout_and_invariants():
 def test_sliding_f_law_is_exact_up_to_first_order_x_smearing():
     """Per unit slip f is an OU process, N(0, D/2a) exactly; the (v, x, u) form's upwind x flux
     smears it at first order in h_x.  Measured variance errors (V = 0.1, nv = 32, nu = 16):
-    0.393, 0.258, 0.194 at nx = 32, 48, 64 (orders 1.04, 0.99); the (v, f, u) form, whose f
+    0.388, 0.255, 0.191 at nx = 32, 48, 64 (orders 1.04, 1.00); the (v, f, u) form, whose f
     chain is grid aligned, 0.005."""
     scene = _full(V=0.1)
     nxs = np.array([32, 48, 64])
-    err = np.array([solve_stationary(scene, grid={"nv": 32, "nx": int(n), "nu": 16},
+    err = np.array([solve_stationary(scene, grid={"nv": 32, "nx": int(n), "nu": 16,
+                                                  "order_x": False},
                                      check="off").stats["f_variance_error"] for n in nxs])
     assert np.all(err > 0.0)  # numerical diffusion only adds variance
     order = np.polyfit(np.log(1.0 / nxs), np.log(err), 1)[0]  # slope of log err vs log h_x
@@ -481,6 +519,24 @@ def test_sliding_f_law_is_exact_up_to_first_order_x_smearing():
     assert abs(rel) <= 0.02  # grid-aligned SG chain in f: only the f cell width is left
     assert abs(mean) <= 0.01 * np.sqrt(var)  # symmetric law
 
+
+
+def test_3d_limited_x_flux_trades_the_identity_for_less_f_smearing():
+    """The default limited x correction: f's variance error falls at order ~1.5 in h_x
+    (measured 0.170, 0.085, 0.052 at nx = 32, 48, 64; V = 0.1, nv = 32, nu = 16; orders 1.7,
+    1.7), 2-4x below first order's, and <v> = V is no longer a discrete identity: its error
+    is a discretisation error that falls with h_x (measured -1.86e-3, -1.85e-3, -1.31e-3)."""
+    scene = _full(V=0.1)
+    nxs = np.array([32, 48, 64])
+    sols = [solve_stationary(scene, grid={"nv": 32, "nx": int(n), "nu": 16}, check="off")
+            for n in nxs]
+    assert all(s.disc.info["order_x"] == 2 for s in sols)
+    err = np.array([s.stats["f_variance_error"] for s in sols])
+    assert np.all(err > 0.0)
+    order = np.polyfit(np.log(1.0 / nxs), np.log(err), 1)[0]
+    assert 1.3 <= order <= 2.1  # limited second order: between 1 (clipped) and 2
+    dv = np.array([abs(s.mean_velocity / s.V - 1.0) for s in sols])
+    assert dv[-1] < dv[0] <= 3e-3  # the <v> error shrinks with h_x (order ~1)
 
 
 def test_unresolvable_scene_warns_what_to_change():

@@ -4,12 +4,14 @@ grid buys (stuck fraction, P(v) on the Monte Carlo's logarithmic bins).
 
 Each solve runs in a fresh subprocess so that the peak resident set size (ru_maxrss) belongs to
 that solve alone.  The Monte Carlo reference (``--mc-seeds`` independent runs of 4
-trajectories) gives the mean and its standard error; P(v) is compared on the bins from 1e-6
-rad/s up to the last bin holding at least 100 Monte Carlo samples' worth of density (the
-"resolved range").  Usage::
+trajectories, :func:`stickslip.monte_carlo_reference`) gives the mean and its standard error;
+P(v) is compared on the bins whose mean the runs resolve to 30 % (the "resolved range").  At
+the automatic time step the Monte Carlo's P(v) below ~3e-5 rad/s is ~10 % low (its own
+time-step error); ``--mc-dt-divisor 16`` removes that at ~5x the cost.  Usage::
 
     python validation/bench_fokker_planck.py [--cases c36:0.01,c36:0.1] \
-        [--sizes 32x32x16,48x48x24,64x64x24] [--method auto] [--order 2] [--mc-seeds 4]
+        [--sizes 32x32x16,48x48x24,64x64x24] [--method auto] [--order 2] [--mc-seeds 4] \
+        [--mc-dt-divisor 16]
 
 Sizes are nv x nx x nu (nu: cells of the uniform u spacing; the graded cells at the release
 line come on top).  "unknowns" counts the cells that can carry mass (the band |f| <= f_max);
@@ -25,6 +27,8 @@ import subprocess
 import sys
 
 import numpy as np
+
+import stickslip as ss
 
 PRESETS = {"c36": "couette-2006", "k012": "couette-2006-k0.12", "k09": "couette-2006-k0.9"}
 MC_DURATION = {1e-3: 1.5e6, 1e-2: 2e5, 1e-1: 4e4}
@@ -55,31 +59,10 @@ print(json.dumps({"grid": [nv, st["grid"]["x"], nu], "unknowns": st["active_unkn
 """ % EFFECTS
 
 
-def monte_carlo(preset: str, V: float, seeds: int) -> dict:
-    import stickslip as ss
-
-    sf, dens = [], []
-    for s in range(seeds):
-        sc = ss.load_scene(preset, {"V": V, "duration": MC_DURATION.get(V, 2e5),
-                                    "seed": 1000 + s, "effects": EFFECTS,
-                                    "observe": "velocity_pdf,slips"})
-        r = ss.simulate(sc, threads=2).runs[0]
-        sf.append(r.stuck_fraction)
-        dens.append(r.velocity_pdf["density"])
-        edges = np.asarray(r.velocity_pdf["edges"])
-    sf, dens = np.asarray(sf), np.asarray(dens)
-    return {"edges": edges, "stuck": sf.mean(), "stuck_sem": sf.std(ddof=1) / np.sqrt(seeds),
-            "pdf": dens.mean(0), "pdf_sem": dens.std(0, ddof=1) / np.sqrt(seeds)}
-
-
-def compare(mc: dict, pdf: np.ndarray) -> dict:
-    """Errors of an FP P(v) against the MC on the resolved bins (sem > 0, relative sem < 0.3)."""
-    ok = (mc["pdf"] > 0) & (mc["pdf_sem"] > 0) & (mc["pdf_sem"] < 0.3 * mc["pdf"])
-    z = np.abs(pdf[ok] - mc["pdf"][ok]) / mc["pdf_sem"][ok]
-    w = np.diff(mc["edges"])[ok]
-    l1 = np.sum(np.abs(pdf[ok] - mc["pdf"][ok]) * w)
-    return {"max_z": float(z.max()), "frac_z_gt3": float(np.mean(z > 3)), "l1": float(l1),
-            "max_rel": float(np.max(np.abs(pdf[ok] / mc["pdf"][ok] - 1.0)))}
+def compare(mc, pdf: np.ndarray) -> dict:
+    """Errors of an FP P(v) against the MC on the bins it resolves to 30 %."""
+    c = mc.compare_pdf(pdf, max_rel_sem=0.3)
+    return {"max_z": float(c["z"].max()), "l1": c["l1"], "max_rel": float(np.abs(c["rel"]).max())}
 
 
 def main() -> None:
@@ -89,13 +72,18 @@ def main() -> None:
     ap.add_argument("--order", type=int, default=2)
     ap.add_argument("--method", default="auto", choices=("auto", "direct", "krylov"))
     ap.add_argument("--mc-seeds", type=int, default=4)
+    ap.add_argument("--mc-dt-divisor", type=float, default=1.0,
+                    help="MC base step = automatic / this (16 removes its small-v bias)")
     args = ap.parse_args()
     for case in args.cases.split(","):
         key, V = case.split(":")
         preset, V = PRESETS[key], float(V)
-        mc = monte_carlo(preset, V, args.mc_seeds)
-        print(f"\n{preset} V = {V:g}: MC stuck fraction {mc['stuck']:.4f} +- "
-              f"{mc['stuck_sem']:.4f} (standard error, {args.mc_seeds} seeds x 4 trajectories)")
+        mc = ss.monte_carlo_reference(preset, V, runs=args.mc_seeds, effects=EFFECTS,
+                                      duration=MC_DURATION.get(V, 2e5),
+                                      dt_divisor=args.mc_dt_divisor)
+        print(f"\n{preset} V = {V:g}: MC stuck fraction {mc.stuck_fraction:.4f} +- "
+              f"{mc.stuck_fraction_sem:.4f} (standard error, {mc.runs} runs x 4 trajectories, "
+              f"dt {mc.dt:.3g} s)")
         print(f"{'grid':>14} {'unknowns':>9} {'method':>7} {'solve s':>8} {'total s':>8} "
               f"{'RSS MB':>7} {'stuck':>7} {'d stuck':>8} {'P max z':>8} {'P max rel':>9} "
               f"{'P L1':>7} {'<v>/V-1':>9}")
@@ -103,7 +91,7 @@ def main() -> None:
             nv, nx, nu = size.split("x")
             out = subprocess.run([sys.executable, "-c", CHILD, preset, str(V), nv, nx, nu,
                                   str(args.order), args.method,
-                                  json.dumps(mc["edges"].tolist())],
+                                  json.dumps(mc.edges.tolist())],
                                  capture_output=True, text=True)
             if out.returncode != 0:
                 print(f"{size:>14} failed: {out.stderr.strip().splitlines()[-1]}")
@@ -113,7 +101,7 @@ def main() -> None:
             g = "x".join(map(str, r["grid"]))
             print(f"{g:>14} {r['unknowns']:>9d} {r['method']:>7} {r['solve_s']:>8.2f} "
                   f"{r['total_s']:>8.2f} {r['peak_rss_MB']:>7.0f} {r['stuck_fraction']:>7.4f} "
-                  f"{r['stuck_fraction'] - mc['stuck']:>+8.4f} {e['max_z']:>8.1f} "
+                  f"{r['stuck_fraction'] - mc.stuck_fraction:>+8.4f} {e['max_z']:>8.1f} "
                   f"{e['max_rel']:>9.2f} {e['l1']:>7.4f} {r['mean_velocity_rel']:>9.1e}",
                   flush=True)
 

@@ -14,19 +14,12 @@ import numpy as np
 from scipy import stats
 
 import stickslip as ss
-from stickslip.observers import log_edges
 from suite import CheckResult, check
 
 FULL = "inertia,friction,brownian,confinement,stick"
 UNCONFINED = "inertia,friction,brownian,stick"  # a = 0: the 2-D (v, u) form
 ALPHA = 1e-3  # false-alarm rate of each comparison
 STUCK_TOL = 0.01  # the target agreement of the stuck fraction (absolute), beyond MC noise
-
-
-def _mc(scene, V, runs, duration, effects):
-    sc = ss.load_scene(scene, {"effects": effects, "observe": "velocity_pdf", "trajectories": 1,
-                               "V": ",".join([repr(V)] * runs), "duration": duration})
-    return ss.simulate(sc, threads=2).runs
 
 
 @check
@@ -54,7 +47,8 @@ def _compare(size, cases, effects, prefix):
         t0 = time.perf_counter()
         # long enough for a few hundred slips of size >= 1e-4 rad per run
         duration = size.pick(2000.0, 10000.0) * max(1.0, (1e-2 / V) ** 0.5)
-        mc = _mc(name, V, runs, duration, effects)
+        mc = ss.monte_carlo_reference(name, V, runs=runs, duration=duration, effects=effects,
+                                      trajectories=1)
         scene = ss.load_scene(name, {"effects": effects, "V": V})
         tag = prefix + f"{name.replace('couette-2006', 'couette').replace('-k', '_k')}_V{V:g}"
         try:
@@ -63,30 +57,27 @@ def _compare(size, cases, effects, prefix):
             out.append(CheckResult(f"fokker_{tag}", False, None, None, None,
                                    "Fokker-Planck stationary solve", f"ResolutionError: {exc}"))
             continue
-        stuck_mc = np.array([r.stuck_fraction for r in mc])
-        se = stuck_mc.std(ddof=1) / np.sqrt(runs)
+        se = mc.stuck_fraction_sem
         zq = float(stats.t.ppf(1 - ALPHA / 2, runs - 1))
         tol = STUCK_TOL + zq * se
-        diff = sol.stuck_fraction - stuck_mc.mean()
+        diff = sol.stuck_fraction - mc.stuck_fraction
         wall = time.perf_counter() - t0
         out.append(CheckResult(
             f"fokker_stuck_fraction_{tag}", bool(abs(diff) <= tol), float(sol.stuck_fraction),
-            float(stuck_mc.mean()), float(tol),
+            mc.stuck_fraction, float(tol),
             f"stuck fraction, Fokker-Planck ({sol.stats.get('dimension')}-D, "
             f"{sol.stats.get('unknowns')} unknowns, {sol.stats.get('wall_time', 0):.1f} s) against "
             f"the Monte Carlo ({runs} runs of {duration:g} s)",
             f"the target 0.01 plus the Student-t ({runs - 1} dof, alpha {ALPHA:g}) multiple of the "
             f"Monte Carlo's standard error {se:.2g}", wall_time=wall / 2))
 
-        edges = log_edges(scene.run["v_min"], scene.run["v_max"], scene.run["bins_per_decade"])
-        dens_mc = np.array([r.velocity_pdf["density"] for r in mc])
-        m, s = dens_mc.mean(0), dens_mc.std(0, ddof=1) / np.sqrt(runs)
+        edges = mc.edges
+        m, s = mc.velocity_pdf, mc.velocity_pdf_sem
         fp = sol.velocity_pdf(edges)
-        resolved = (m > 0) & (s > 0) & (s < 0.2 * m)  # bins the MC resolves to 20 %
-        z = np.abs(fp[resolved] - m[resolved]) / s[resolved]
-        nb = int(resolved.sum())
+        cmp = mc.compare_pdf(fp, max_rel_sem=0.2)  # bins the MC resolves to 20 %
+        z, rel = cmp["z"], np.abs(cmp["rel"])
+        nb = int(cmp["mask"].sum())
         zmax = float(stats.t.ppf(1 - ALPHA / (2 * max(nb, 1)), runs - 1))
-        rel = np.abs(fp[resolved] / m[resolved] - 1)
         out.append(CheckResult(
             f"fokker_velocity_pdf_{tag}", bool(nb > 0 and z.max() <= zmax),
             float(z.max()) if nb else None, 0.0, zmax,

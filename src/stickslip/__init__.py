@@ -15,8 +15,8 @@ __version__ = "0.1.0"
 
 # The Fokker-Planck names load on first use: py-pde and its numba set-up cost ~1 s at import,
 # which the Monte Carlo and the command line's other commands do not need.
-_FOKKER_PLANCK = ("EvolutionResult", "FokkerPlanckSolution", "evolve", "fp_summary",
-                  "solve_stationary")
+_FOKKER_PLANCK = ("EvolutionResult", "FokkerPlanckSolution", "MonteCarloReference", "evolve",
+                  "fp_summary", "monte_carlo_reference", "solve_stationary")
 
 
 def __getattr__(name):
@@ -27,7 +27,7 @@ def __getattr__(name):
     raise AttributeError(f"module 'stickslip' has no attribute {name!r}")
 
 __all__ = [
-    "DriveResult", "EvolutionResult", "FokkerPlanckSolution", "Problem", "ResolutionError", "Scene", "SceneError", "SimulationResult",
-    "evolve", "force_spectrum", "fp_summary", "load_scene", "preset_names", "simulate", "simulate_drive",
+    "DriveResult", "EvolutionResult", "FokkerPlanckSolution", "MonteCarloReference", "Problem", "ResolutionError", "Scene", "SceneError", "SimulationResult",
+    "evolve", "force_spectrum", "fp_summary", "load_scene", "monte_carlo_reference", "preset_names", "simulate", "simulate_drive",
     "solve_stationary",
 ]

@@ -8,16 +8,18 @@ The form follows the scene (recorded as ``stats["dimension"]``):
 * 2-D (v, u = k x - f) for inertial scenes with a = 0, including the deterministic scene
   (D = 0): then the u fluxes are pure upwind and the stationary density is the limit cycle
   smeared by the scheme's numerical diffusion (first order).
-* 3-D (v, f, u = k x - f) for the full model (legacy (v, f, x) with ``grid={'coords': 'fx'}``;
-  the graded (v, x, u) form, less biased against the Monte Carlo, with ``grid={'coords': 'xu'}``).
+* 3-D (v, x, u = k x - f) for the full model, u graded at the release line (the (v, f, u)
+  and legacy (v, f, x) forms with ``grid={'coords': 'fu'}`` / ``'fx'``).
 
 See :mod:`.discretisation` for the scheme and :mod:`.evolution` for the py-pde evolution.
 
 Public API: :func:`solve_stationary`, :class:`FokkerPlanckSolution`, :func:`evolve`,
 :class:`EvolutionResult`, :class:`FokkerPlanckPDE`, :func:`fp_summary`, :func:`plot_fp`,
-:func:`log_edges`, :func:`discretise`, :func:`choose_dimension`.
+:func:`log_edges`, :func:`discretise`, :func:`choose_dimension`; the Monte-Carlo reference
+the solutions are checked against, :func:`monte_carlo_reference`.
 """
 
+from .compare import MonteCarloReference, monte_carlo_reference
 from .discretisation import Discretisation, choose_dimension, discretise
 from .evolution import EvolutionResult, FokkerPlanckPDE, evolve
 from .stationary import FokkerPlanckSolution, log_edges, solve_stationary
@@ -25,6 +27,6 @@ from .summary import fp_summary, plot_fp
 
 __all__ = [
     "Discretisation", "EvolutionResult", "FokkerPlanckPDE", "FokkerPlanckSolution",
-    "choose_dimension", "discretise", "evolve", "fp_summary", "log_edges", "plot_fp",
-    "solve_stationary",
+    "MonteCarloReference", "choose_dimension", "discretise", "evolve", "fp_summary", "log_edges",
+    "monte_carlo_reference", "plot_fp", "solve_stationary",
 ]

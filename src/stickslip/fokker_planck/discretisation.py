@@ -24,15 +24,18 @@ Forms (chosen by the scene, recorded as ``dimension``):
 * **3-D (v, x, u = k x - f)**, inertial with a > 0 (default, see :func:`_build_xu`): the
   random friction changes u at fixed x, so the noise acts along u only and the graded u grid of
   the 2-D form is used (fitted SG chain in u with drift ``k (V - v) + a f v``); upwind in v and
-  x, with a limited second-order correction in v (``grid["order"]``, default 2, solved by
-  defect correction; ``grid["order_x"] = True`` adds one in x, which costs the exact discrete
-  identity ``<v> = V``); the band ``|k x - u| <= f_max`` is kept, cells outside it are
-  transient; stuck density on its own (f, u) grid, moving along u at k V and released at
-  u = F0 (split linearly between the two x cells at ``x = (f + F0)/k``).  The x drift is
-  exact, so ``V - <v> = leak . m``.  The leading error is the upwind x flux: it smears f with
-  a numerical diffusion ``k^2 |V - v| h_x / 2`` against the physical ``D v / 2``, which raises
-  the stuck fraction at large V (couette-2006, V = 0.1: +0.011 at nx = 48, see
-  validation/bench_fokker_planck.py).
+  x, with limited second-order corrections in v and in x (``grid["order"]``, default 2, and
+  ``grid["order_x"]``, default True; solved by defect correction); the band
+  ``|k x - u| <= f_max`` is kept, cells outside it are transient; stuck density on its own
+  (f, u) grid, moving along u at k V and released at u = F0 (split linearly between the two x
+  cells at ``x = (f + F0)/k``).  The leading error is the x transport: moving at fixed f means
+  moving along (x, u) together, and the x flux smears f with a numerical diffusion (first-order
+  upwind: ``k^2 |V - v| h_x / 2``, against the physical ``D v / 2``), which widens f's law and
+  the tails of P(v).  The limited x correction makes that error of order ~1.5 in h_x (f's
+  variance per slip 5 % too large instead of 19 % at V = 0.1 on the default grid; P(v) at
+  0.3-0.45 rad/s off by 1.5x instead of 4x).  With ``order_x = False`` the x drift is exact,
+  so ``V - <v> = leak . m`` (a discrete identity); the limited x flux gives that up for an
+  O(h_x^1.5) error in <v> (-6e-4 V at V = 0.01 on the default grid).
 * **3-D (v, f, u = k x - f)**, opt-in ``grid["coords"] = "fu"`` (see :func:`_build_fu`):
   upwind in v and u, the random friction (drift ``-a f v``, diffusion ``D v / 2``) as a
   grid-aligned Scharfetter-Gummel chain along ``(df, du) = (h_f, -h_f)`` (f changes at fixed
@@ -624,11 +627,13 @@ def _auto_bounds_fu(p) -> dict[str, float]:
     # noise on u over one slip, plus the confinement drift a f dtheta at 3 sigma_f
     drop = k * span + 3.0 * a * sig_f * span
     # measured (couette-2006, V = 1e-3 .. 0.1): the u marginal has 1e-6 tails at F0 - 0.10 and
-    # F0 + 0.09 N m (about 5.5 sigma_f), P(v) a 1e-7 tail at 0.54 rad/s
+    # F0 + 0.09 N m (about 5.5 sigma_f); P(v) puts 4e-7 of its mass in the last two v cells
+    # at V = 0.1 with 6 sigma_f / gamma (1e-5 with 5, which made the boundary check widen and
+    # re-solve; a wider v range is also less accurate: stuck fraction +0.0015 at 1.3x v_max)
     out = {
         "f_max": 6.0 * sig_f,
         "u_range": (F0 - 1.5 * drop - 6.5 * sig_f, F0 + drop + 5.5 * sig_f),
-        "v_max": 1.4 * max(cyc["v_max"], p["V"]) + 5.0 * sig_f / gam,
+        "v_max": 1.4 * max(cyc["v_max"], p["V"]) + 6.0 * sig_f / gam,
         "cycle": cyc,
     }
     return out
@@ -1247,13 +1252,14 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
     G = T.matrix()
     # limited second-order v transport (defect correction), in-band faces only; in the
     # mapped coordinate of the v grid (reconstruction of the cell masses in index space), so
-    # on every face.  Optional (order_x) also in x: it moves the stuck fraction towards the
-    # Monte Carlo but breaks the exact x drift (<v>/V - 1 ~ 2e-3), so it is off by default.
+    # on every face.  Also in x (order_x, default): it cuts f's smearing (the leading error)
+    # 4x on the default grid at the cost of the exact x drift (<v>/V - 1 ~ 1e-3 instead of 0)
     ho = None
+    order_x = bool(g.get("order_x", True))
     if int(g.get("order", 2)) >= 2:
         ho = _high_order_faces(idx, np.where(okv, A, 0.0), wv,
                                np.zeros((nv, nx, nu - 1)), 1.0, max_ratio=math.inf)
-    if ho is not None and g.get("order_x", False):
+    if ho is not None and order_x:
         # x faces (uniform h_x, speed V - v), all three cells of the stencil in the band
         hx_uu, hx_up, hx_dn, hx_c = [], [], [], []
         for i in range(nx - 1):
@@ -1328,7 +1334,7 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
         "cycle": auto["cycle"], "h_u": h, "h_x": hx, "u_fine": h_min, "u_growth": growth,
         "n_below": n_below, "f_max": fm, "stuck_f": fq, "band": band, "band_cells": int(band.sum()),
         "trapped_stuck_rows": 0, "direct_limit": 2_000_000, "order": 2 if ho is not None else 1,
-        "order_x": 2 if (ho is not None and g.get("order_x", False)) else 1,
+        "order_x": 2 if (ho is not None and order_x) else 1,
     }
     if ho is not None:
         info["high_order"] = ho

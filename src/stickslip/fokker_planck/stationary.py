@@ -5,7 +5,6 @@ from __future__ import annotations
 import time
 import tracemalloc
 import warnings
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -155,9 +154,9 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
     return solve, info
 
 
-def _restricted(G: sp.spmatrix, pin: int, method: str, tol: float, active: np.ndarray):
-    """:func:`_factorise` of the closed sub-generator on ``active``; the solver maps full
-    vectors to full vectors (zero outside ``active``)."""
+def _restrict(G: sp.spmatrix, pin: int, high_order: dict | None, active: np.ndarray):
+    """The closed sub-generator on ``active``, with the pinned unknown and the high-order face
+    lists renumbered into it (all three cells of every face stencil are active)."""
     n = G.shape[0]
     sub = G.tocsc()[:, active]
     inside = np.zeros(n, bool)
@@ -169,14 +168,14 @@ def _restricted(G: sp.spmatrix, pin: int, method: str, tol: float, active: np.nd
     where[active] = np.arange(active.size)
     if where[pin] < 0:
         raise AssertionError("pinned unknown is not active")
-    solve_a, info = _factorise(sub[active], int(where[pin]), method, tol)
-
-    def solve(b, x0=None):
-        x = np.zeros(n)
-        x[active] = solve_a(np.asarray(b, float)[active])
-        return x
-
-    return solve, info
+    ho = None
+    if high_order is not None:
+        ho = dict(high_order)
+        for key in ("uu", "up", "dn"):
+            ho[key] = where[high_order[key]]
+            if ho[key].size and ho[key].min() < 0:
+                raise AssertionError("high-order stencil leaves the active set")
+    return sub[active].tocsc(), int(where[pin]), ho
 
 
 def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
@@ -215,9 +214,14 @@ def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
     """
     n = G.shape[0]
     if active is not None and active.size < n:
-        solve, info = _restricted(G, pin, method, tol, np.asarray(active, np.int64))
-    else:
-        solve, info = _factorise(G, pin, method, tol)
+        # solve (factorisation, defect correction, Anderson history) on the active cells only
+        active = np.asarray(active, np.int64)
+        Ga, pin_a, ho_a = _restrict(G, pin, high_order, active)
+        m_a, info = stationary_masses(Ga, pin_a, method, tol, ho_a, dc_tol, dc_maxiter)
+        m = np.zeros(n)
+        m[active] = m_a
+        return m, info
+    solve, info = _factorise(G, pin, method, tol)
     b = np.zeros(n)
     b[pin] = 1.0
     m = solve(b)
@@ -261,7 +265,13 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
         return x + (1.0 - x.sum()) * m0  # the null direction fixed by unit mass
 
     m = m0
-    dF, dG = deque(maxlen=ANDERSON_DEPTH), deque(maxlen=ANDERSON_DEPTH)
+    n = m0.size
+    # history of differences in ring buffers (rows), with their Gram matrix kept up to date:
+    # each step costs O(depth n) instead of an O(depth^2 n) least-squares solve of n x depth
+    dF = np.zeros((ANDERSON_DEPTH, n))
+    dG = np.zeros((ANDERSON_DEPTH, n))
+    gram = np.zeros((ANDERSON_DEPTH, ANDERSON_DEPTH))
+    stored = head = 0
     f_old = g_old = None
     change = np.inf
     best = np.inf
@@ -274,19 +284,22 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
             m = g
             break
         if f_old is not None:
-            dF.append(f - f_old)
-            dG.append(g - g_old)
+            np.subtract(f, f_old, out=dF[head])
+            np.subtract(g, g_old, out=dG[head])
+            gram[head, :] = gram[:, head] = dF @ dF[head]
+            head = (head + 1) % ANDERSON_DEPTH
+            stored = min(stored + 1, ANDERSON_DEPTH)
         f_old, g_old = f, g
         if change > 2.0 * best:  # mixing diverging: plain step, fresh history
-            dF.clear()
-            dG.clear()
+            stored = head = 0
             m = g
             continue
         best = min(best, change)
-        if dF:
-            Fm = np.stack(dF, axis=1)
-            gam, *_ = np.linalg.lstsq(Fm, f, rcond=None)
-            m = g - np.stack(dG, axis=1) @ gam
+        if stored:
+            # min |f - dF^T gam|: normal equations, solved by least squares so that nearly
+            # dependent history columns (late iterations) do not blow up gam
+            gam, *_ = np.linalg.lstsq(gram[:stored, :stored], dF[:stored] @ f, rcond=1e-12)
+            m = g - gam @ dG[:stored]
         else:
             m = g
     return m, it, change
@@ -378,12 +391,29 @@ class FokkerPlanckSolution:
 
     # --- distributions ------------------------------------------------------------------
     def velocity_cdf_moving(self, v: np.ndarray) -> np.ndarray:
-        """Moving mass below v (piecewise-uniform density in each v cell)."""
+        """Moving mass below v, s/s (fraction of all time).
+
+        Exact at the v cell edges (the cell masses); in between, the monotone cubic (PCHIP)
+        through those values in log v, so the density it implies is non-negative and smooth
+        across cells.  A piecewise-uniform density instead makes P(v) on bins finer than the
+        cells alternate by +-10 % from bin to bin (the mapped v cells near 1e-3 rad/s span
+        about two of the Monte Carlo's 10-per-decade bins).  The first cell [0, v_lo] is
+        uniform.
+        """
+        from scipy.interpolate import PchipInterpolator
+
         p = self.moving
         pv = p.reshape(p.shape[0], -1).sum(axis=1)
         e = self.disc.axes["v"].edges
         cum = np.concatenate([[0.0], np.cumsum(pv)])
-        return np.interp(np.asarray(v, float), e, cum)
+        shape = np.shape(v)
+        v = np.atleast_1d(np.asarray(v, float))
+        out = np.interp(v, e[:2], cum[:2])
+        hi = v > e[1]
+        if np.any(hi):
+            cdf = PchipInterpolator(np.log(e[1:]), cum[1:], extrapolate=False)
+            out[hi] = cdf(np.log(np.minimum(v[hi], e[-1])))
+        return float(out[0]) if shape == () else out.reshape(shape)
 
     def velocity_pdf(self, edges: np.ndarray) -> np.ndarray:
         """Continuous part of the velocity distribution averaged over bins.

@@ -1,0 +1,137 @@
+"""The Monte-Carlo reference a Fokker-Planck solution is compared with.
+
+One function builds it for the tests, the validation checks and the benchmark, so that all
+three compare against the same thing: ``runs`` independent Monte-Carlo runs of a scene at one
+drive (each with its own random streams), their mean stuck fraction and P(v) and the standard
+errors of those means over the runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["MonteCarloReference", "monte_carlo_reference"]
+
+
+@dataclass(frozen=True)
+class MonteCarloReference:
+    """Mean and standard error over independent Monte-Carlo runs at one drive.
+
+    Attributes
+    ----------
+    V : float
+        Drive velocity, rad/s.
+    dt : float
+        Base time step of the runs, s.
+    duration : float
+        Simulated time per run, s.
+    stuck_fractions : ndarray
+        Stuck fraction of each run.
+    densities : ndarray, shape (runs, bins)
+        P(v) of each run on ``edges``, (rad/s)^-1 (moving part; integrates to 1 - stuck).
+    edges : ndarray
+        Logarithmic velocity-bin edges, rad/s.
+    """
+
+    V: float
+    dt: float
+    duration: float
+    stuck_fractions: np.ndarray
+    densities: np.ndarray
+    edges: np.ndarray
+
+    @property
+    def runs(self) -> int:
+        return int(self.stuck_fractions.size)
+
+    @property
+    def stuck_fraction(self) -> float:
+        return float(self.stuck_fractions.mean())
+
+    @property
+    def stuck_fraction_sem(self) -> float:
+        """Standard error of :attr:`stuck_fraction` (NaN for a single run)."""
+        if self.runs < 2:
+            return float("nan")
+        return float(self.stuck_fractions.std(ddof=1) / np.sqrt(self.runs))
+
+    @property
+    def velocity_pdf(self) -> np.ndarray:
+        return self.densities.mean(axis=0)
+
+    @property
+    def velocity_pdf_sem(self) -> np.ndarray:
+        """Standard error of :attr:`velocity_pdf` per bin (NaN for a single run)."""
+        if self.runs < 2:
+            return np.full(self.densities.shape[1], np.nan)
+        return self.densities.std(axis=0, ddof=1) / np.sqrt(self.runs)
+
+    def resolved(self, max_rel_sem: float = 0.2) -> np.ndarray:
+        """Bins whose mean P(v) the runs resolve: positive, with relative standard error
+        below ``max_rel_sem``."""
+        m, s = self.velocity_pdf, self.velocity_pdf_sem
+        return (m > 0) & (s > 0) & (s < max_rel_sem * m)
+
+    def compare_pdf(self, pdf: np.ndarray, max_rel_sem: float = 0.2) -> dict:
+        """Differences of a P(v) on :attr:`edges` from the reference, on the resolved bins.
+
+        Returns ``mask`` (resolved bins), ``z`` (|difference| in standard errors), ``rel``
+        (pdf / reference - 1) and ``l1`` (integrated |difference| over the resolved bins).
+        """
+        pdf = np.asarray(pdf, float)
+        ok = self.resolved(max_rel_sem)
+        m, s = self.velocity_pdf[ok], self.velocity_pdf_sem[ok]
+        w = np.diff(self.edges)[ok]
+        return {"mask": ok, "z": np.abs(pdf[ok] - m) / s, "rel": pdf[ok] / m - 1.0,
+                "l1": float(np.sum(np.abs(pdf[ok] - m) * w))}
+
+
+def monte_carlo_reference(scene: str, V: float, *, runs: int, duration: float,
+                          effects: str | None = None, seed: int = 1000,
+                          dt_divisor: float = 1.0, trajectories: int | None = None,
+                          threads: int = 2) -> MonteCarloReference:
+    """Run ``runs`` independent Monte-Carlo runs of a scene at drive ``V``.
+
+    Parameters
+    ----------
+    scene : str
+        Preset name or scene file.
+    V : float
+        Drive velocity, rad/s.
+    runs : int
+        Independent runs (each its own random streams), >= 1; the standard errors need >= 2.
+    duration : float
+        Simulated time per run, s.
+    effects : str, optional
+        Comma-separated effects, replacing the scene's.
+    seed : int
+        Root seed.
+    dt_divisor : float
+        The base step is the automatic one divided by this (>= 1): a reference with the
+        integrator's time-step error reduced, e.g. at small velocities where it is largest.
+    trajectories : int, optional
+        Trajectories per run (pooled within a run); default the scene's.
+    threads : int
+        Worker threads.
+    """
+    import stickslip as ss
+    from ..effects import automatic_dt
+
+    if runs < 1:
+        raise ValueError(f"runs = {runs}: need >= 1")
+    if not dt_divisor >= 1.0:
+        raise ValueError(f"dt_divisor = {dt_divisor}: need >= 1")
+    over = {"V": V} if effects is None else {"V": V, "effects": effects}
+    dt = automatic_dt(ss.load_scene(scene, over), V) / dt_divisor
+    over.update({"V": ",".join([repr(float(V))] * runs), "duration": duration, "seed": seed,
+                 "dt": dt, "observe": "velocity_pdf"})
+    if trajectories is not None:
+        over["trajectories"] = trajectories
+    res = ss.simulate(ss.load_scene(scene, over), threads=threads)
+    return MonteCarloReference(
+        V=float(V), dt=float(dt), duration=float(duration),
+        stuck_fractions=np.array([r.stuck_fraction for r in res.runs]),
+        densities=np.array([r.velocity_pdf["density"] for r in res.runs]),
+        edges=np.asarray(res.runs[0].velocity_pdf["edges"], float))
