@@ -42,7 +42,7 @@ FU_SMALL = {"coords": "fu", "nv": 24, "nf": 8, "nx": 24}
 SCENES = {1: _abbm, 2: _two_d, 3: _three_d}
 #: the tiny 3-D test grid smears f (nx = 16): those warnings are expected there,
 #: these tests check the solver's invariants
-SMEARED_F_OK = pytest.mark.filterwarnings("ignore:.*the x grid smears f:RuntimeWarning")
+SMEARED_F_OK = pytest.mark.filterwarnings("ignore:.*f is smeared by:RuntimeWarning")
 
 
 @pytest.mark.parametrize("dim", [1, 2, 3])
@@ -537,6 +537,28 @@ def test_3d_limited_x_flux_trades_the_identity_for_less_f_smearing():
     assert 1.3 <= order <= 2.1  # limited second order: between 1 (clipped) and 2
     dv = np.array([abs(s.mean_velocity / s.V - 1.0) for s in sols])
     assert dv[-1] < dv[0] <= 3e-3  # the <v> error shrinks with h_x (order ~1)
+
+
+def test_automatic_nx_resolves_f_whatever_its_width():
+    """a = 1e3: sigma_f = 2.2e-3 N m, 8x narrower than couette-2006's.  The automatic nx keeps
+    2.2 x cells per sigma_f along the band (nx = 355), and the band keeps the active unknowns
+    at ~1e5; f's law per slip is then right (measured variance error -0.0015; at nx = 64 the
+    band would hold 0.4 cells per sigma_f)."""
+    sol = solve_stationary(_full(a=1e3), check="off")
+    assert sol.stats["grid"]["x"] >= 300
+    assert sol.stats["active_unknowns"] <= 1.2e5
+    assert abs(sol.stats["f_variance_error"]) <= 0.05
+
+
+def test_unresolved_u_grid_is_named():
+    """a = 1e3 at V = 1 on a coarse grid: f is smeared by the u chain (drift a f v ~ 2 N m/s
+    at Peclet number ~3), not by the x flux, and the warning says to raise fp.nu (nu = 96 at
+    the automatic nx gives a variance error of 1e-4)."""
+    sc = _full(a=1e3, V=1.0)
+    with pytest.warns(RuntimeWarning) as record:
+        solve_stationary(sc, grid={"nv": 24, "nx": 48}, check="warn")
+    messages = [str(w.message) for w in record]
+    assert any("cannot resolve the scene: raise fp.nu" in m for m in messages), messages
 
 
 def test_unresolvable_scene_warns_what_to_change():

@@ -379,7 +379,7 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
         return _build_cir(p, nv, g, v_min_obs)
     if dim == 3 and g.get("coords", "xu") == "xu":
         nu_ = int(g.get("nu") or DEFAULT_XU[2])
-        nx_ = int(g.get("nx") or DEFAULT_XU[1])
+        nx_ = int(g.get("nx") or 0)  # 0: from the resolution of f (see _build_xu)
         nv_ = int(g.get("nv") or DEFAULT_XU[0])
         return _build_xu(p, nv_, nx_, nu_, g, v_min_obs)
     if dim == 3 and g.get("coords") == "fu":
@@ -630,9 +630,17 @@ def _auto_bounds_fu(p) -> dict[str, float]:
     # F0 + 0.09 N m (about 5.5 sigma_f); P(v) puts 4e-7 of its mass in the last two v cells
     # at V = 0.1 with 6 sigma_f / gamma (1e-5 with 5, which made the boundary check widen and
     # re-solve; a wider v range is also less accurate: stuck fraction +0.0015 at 1.3x v_max)
+    u_range = (F0 - 1.5 * drop - 6.5 * sig_f, F0 + drop + 5.5 * sig_f)
+    if not cyc["stops"] and p["V"] > 6.0 * sig_f / gam:
+        # steady sliding that the noise cannot stop (velocity fluctuations ~ sigma_f / gamma):
+        # u = k x - f stays near the friction at V, and the deterministic transient from the
+        # release point would set a u range 4x too wide (V = 1); the release line F0 stays
+        # inside, with the stuck region below it
+        u_star = float(mean_friction(p["V"], F0, gam, p["v0"]))
+        u_range = (min(F0, u_star) - 6.5 * sig_f, max(F0, u_star) + 6.5 * sig_f)
     out = {
         "f_max": 6.0 * sig_f,
-        "u_range": (F0 - 1.5 * drop - 6.5 * sig_f, F0 + drop + 5.5 * sig_f),
+        "u_range": u_range,
         "v_max": 1.4 * max(cyc["v_max"], p["V"]) + 6.0 * sig_f / gam,
         "cycle": cyc,
     }
@@ -1081,6 +1089,14 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
 #: Automatic 3-D (v, x, u) grid: (nv, nx, nu), nu the cells of the uniform u spacing over the
 #: u range (the graded cells at F0 come on top).
 DEFAULT_XU = (48, 64, 24)
+#: The automatic nx of the (v, x, u) form is DEFAULT_XU[1] or more, so that the x cells resolve
+#: f's per-slip law N(0, D/2a) along the band: k h_x <= sigma_f / X_CELLS_PER_SIGMA_F.  2.2 is
+#: the resolution of the couette-2006 cases at nx = 64 (2.2-2.6), where the errors of the
+#: README's table were measured; the band holds ~26 x cells per u row whatever sigma_f, so the
+#: active unknowns stay ~1e5 while nx grows (a = 1e3: nx ~ 340).
+X_CELLS_PER_SIGMA_F = 2.2
+#: Upper bound of the automatic nx (the full (x, u) grid is built before the band is cut out).
+NX_AUTO_MAX = 2000
 #: Default growth factor of the graded u cells of the (v, x, u) form.
 U_GROWTH_XU = 1.5
 
@@ -1148,7 +1164,7 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
     ends and the band edges, so ``V - <v> = leak . m`` with ``leak`` the drift deficit there.
     """
     I, k, V, F0, gam, v0, D, a = (p[s] for s in ("I", "k", "V", "F0", "gamma", "v0", "D", "a"))
-    if nv < 8 or nu < 8 or nx < 8:
+    if nv < 8 or nu < 8 or 0 < nx < 8:
         raise ResolutionError(
             f"Fokker-Planck grid nv={nv}, nx={nx}, nu={nu} too coarse: need nv, nx, nu >= 8")
     if D <= 0.0:
@@ -1165,6 +1181,11 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
     xi = uax.centers
     n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
     xr = g.get("x_range") or ((uax.edges[0] - fm) / k, (uax.edges[-1] + fm) / k)
+    if nx <= 0:  # automatic: resolve f's law along the band (X_CELLS_PER_SIGMA_F)
+        sig_f = math.sqrt(D / (2.0 * a))
+        span0 = uax.edges[-1] - uax.edges[0] + 2.0 * float(auto["f_max"])  # k x span, N m
+        nx = max(DEFAULT_XU[1], min(NX_AUTO_MAX,
+                                    int(math.ceil(X_CELLS_PER_SIGMA_F * span0 / sig_f))))
     if g.get("_auto_f") or g.get("_auto_x"):
         # a widened domain keeps the x spacing of the automatic one (nx counts its cells)
         span0 = (u_hi - u_lo + 2.0 * float(auto["f_max"])) / k
