@@ -377,7 +377,7 @@ def _tq(mc):
 def test_fp_stuck_fraction_against_monte_carlo(preset, V, duration):
     """The issue's target at the automatic grid: stuck fraction within 0.01 of the Monte
     Carlo's, plus the Student-t multiple of its standard error (false alarm 1e-3).  Measured
-    FP - MC: -0.0010, -0.0015, +0.0018, -0.0011, +0.0011 (the five cases in order)."""
+    FP - MC: -0.0009, -0.0015, +0.0018, -0.0012, +0.0011 (the five cases in order)."""
     mc = _slow_reference(preset, V, duration)
     sol = _slow_solution(preset, V)
     assert abs(sol.stuck_fraction - mc.stuck_fraction) <= 0.01 + _tq(mc) * mc.stuck_fraction_sem
@@ -401,8 +401,9 @@ PDF_TOL = 0.15
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,V,duration", [
     pytest.param(*c, marks=pytest.mark.xfail(
-        reason="k = 0.12: +28 % in the last bin of the 99 % range (0.35 rad/s), from f smeared "
-               "by the x grid (f_variance_error 0.06; nx = 128 gives +13 %)", strict=False))
+        reason="k = 0.12: +26 % in the last bin of the 99 % range (0.35 rad/s), from f smeared "
+               "by the x grid (f_variance_error 0.057 at nx = 66; nx = 128 gives +13 %)",
+        strict=False))
     if c[0].endswith("k0.12") else c for c in SLOW_CASES])
 def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration):
     """P(v) against the dt/16 Monte Carlo on the bins from 1e-6 rad/s up to the velocity below
