@@ -338,7 +338,11 @@ def test_fp_against_monte_carlo_quick():
     sol = solve_stationary(load_scene("couette-2006", {"V": 0.1, "effects": _MC_EFFECTS}))
     assert sol.stats["grid"]["v"] == 48 and sol.stats["active_unknowns"] > 9e4
     tq = stats.t.ppf(1 - 1e-3 / 2, mc.runs - 1)
-    assert abs(sol.stuck_fraction - mc.stuck_fraction) <= 0.01 + tq * mc.stuck_fraction_sem
+    bias = sol.stuck_fraction - mc.stuck_fraction
+    assert abs(bias) <= 0.01 + tq * mc.stuck_fraction_sem  # the issue's target
+    # regression detector: 4 of the measured standard errors (1.2e-3) around the measured
+    # -3e-6 (first-order x fluxes gave +0.0105 here, the coarse grid of before +0.0185)
+    assert abs(bias) <= 0.005
     pdf, pdf_mc = sol.velocity_pdf(mc.edges), mc.velocity_pdf
     bulk = pdf_mc > 0.1 * pdf_mc.max()  # bins holding the bulk of the moving time
     assert np.all(np.abs(pdf[bulk] / pdf_mc[bulk] - 1.0) <= 0.15)
@@ -420,13 +424,15 @@ def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration):
 @pytest.mark.slow
 @pytest.mark.xfail(reason="the far tail of P(v) (the last 1 % of the moving time, 0.3-0.5 rad/s) "
                           "is 1.5-7x the Monte Carlo's: f's law is widened by the x grid, and "
-                          "a Gaussian tail amplifies that (see f_variance_error)", strict=True)
+                          "a Gaussian tail amplifies that (see f_variance_error)", strict=True,
+                   raises=AssertionError)
 def test_fp_velocity_pdf_tail_against_monte_carlo():
     preset, V, duration = SLOW_CASES[1]
     mc = _slow_reference(preset, V, duration)
     pdf = _slow_solution(preset, V).velocity_pdf(mc.edges)
     tail = mc.resolved(0.3) & ~_bulk_range(mc, 0.99) & (mc.edges[:-1] > 1e-2)
-    assert tail.sum() >= 2
+    if tail.sum() < 2:  # a broken precondition must not pass as the expected failure
+        pytest.fail(f"only {tail.sum()} resolved tail bins")
     m, s = mc.velocity_pdf[tail], mc.velocity_pdf_sem[tail]
     assert np.all(np.abs(pdf[tail] - m) <= PDF_TOL * m + _tq(mc) * s)
 
@@ -523,10 +529,11 @@ def test_sliding_f_law_is_exact_up_to_first_order_x_smearing():
 
 
 def test_3d_limited_x_flux_trades_the_identity_for_less_f_smearing():
-    """The default limited x correction: f's variance error falls at order ~1.5 in h_x
+    """The default limited x correction: f's variance error falls at order ~1.7 in h_x
     (measured 0.170, 0.085, 0.052 at nx = 32, 48, 64; V = 0.1, nv = 32, nu = 16; orders 1.7,
     1.7), 2-4x below first order's, and <v> = V is no longer a discrete identity: its error
-    is a discretisation error that falls with h_x (measured -1.86e-3, -1.85e-3, -1.31e-3)."""
+    is a discretisation error that falls with h_x, slowly on these coarse grids (measured
+    -1.86e-3, -1.85e-3, -1.31e-3; -6.7e-4 at nx = 96)."""
     scene = _full(V=0.1)
     nxs = np.array([32, 48, 64])
     sols = [solve_stationary(scene, grid={"nv": 32, "nx": int(n), "nu": 16}, check="off")
@@ -537,7 +544,7 @@ def test_3d_limited_x_flux_trades_the_identity_for_less_f_smearing():
     order = np.polyfit(np.log(1.0 / nxs), np.log(err), 1)[0]
     assert 1.3 <= order <= 2.1  # limited second order: between 1 (clipped) and 2
     dv = np.array([abs(s.mean_velocity / s.V - 1.0) for s in sols])
-    assert dv[-1] < dv[0] <= 3e-3  # the <v> error shrinks with h_x (order ~1)
+    assert dv[-1] < 0.8 * dv[0] <= 3e-3  # the <v> error shrinks with h_x (measured 0.70x)
 
 
 def test_automatic_nx_resolves_f_whatever_its_width():
@@ -571,3 +578,22 @@ def test_unresolvable_scene_warns_what_to_change():
     messages = [str(w.message) for w in record]
     assert any("cannot resolve the scene: raise fp.nx" in m for m in messages), messages
     assert sol.stats["f_variance_error"] > 1.0
+
+
+def test_monte_carlo_reference_is_reproducible_and_checks_its_input():
+    mc = monte_carlo_reference("couette-2006", 0.1, runs=2, duration=200.0, effects=_MC_EFFECTS,
+                               trajectories=1)
+    again = monte_carlo_reference("couette-2006", 0.1, runs=2, duration=200.0,
+                                  effects=_MC_EFFECTS, trajectories=1, threads=1)
+    assert np.array_equal(mc.stuck_fractions, again.stuck_fractions)  # seeded, any threads
+    assert np.array_equal(mc.densities, again.densities)
+    assert mc.stuck_fractions[0] != mc.stuck_fractions[1]  # independent streams per run
+    assert mc.densities.shape == (2, mc.edges.size - 1)
+    cmp = mc.compare_pdf(mc.velocity_pdf, max_rel_sem=1.0)
+    assert cmp["l1"] == 0.0 and np.all(cmp["z"] == 0.0)
+    with pytest.raises(ValueError, match="bins"):
+        mc.compare_pdf(mc.velocity_pdf[1:])
+    for bad in ({"runs": 0}, {"duration": -1.0}, {"dt_divisor": 0.5}):
+        kw = {"runs": 2, "duration": 200.0, **bad}
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            monte_carlo_reference("couette-2006", 0.1, **kw)

@@ -16,7 +16,8 @@ See :mod:`.discretisation` for the scheme and :mod:`.evolution` for the py-pde e
 Public API: :func:`solve_stationary`, :class:`FokkerPlanckSolution`, :func:`evolve`,
 :class:`EvolutionResult`, :class:`FokkerPlanckPDE`, :func:`fp_summary`, :func:`plot_fp`,
 :func:`log_edges`, :func:`discretise`, :func:`choose_dimension`; the Monte-Carlo reference
-the solutions are checked against, :func:`monte_carlo_reference`.
+the solutions are checked against, :func:`monte_carlo_reference` (a
+:class:`MonteCarloReference`).
 """
 
 from .compare import MonteCarloReference, monte_carlo_reference

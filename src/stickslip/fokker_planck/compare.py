@@ -44,10 +44,12 @@ class MonteCarloReference:
 
     @property
     def runs(self) -> int:
+        """Number of independent runs."""
         return int(self.stuck_fractions.size)
 
     @property
     def stuck_fraction(self) -> float:
+        """Mean stuck fraction over the runs (fraction of time)."""
         return float(self.stuck_fractions.mean())
 
     @property
@@ -59,6 +61,7 @@ class MonteCarloReference:
 
     @property
     def velocity_pdf(self) -> np.ndarray:
+        """Mean P(v) over the runs on :attr:`edges`, (rad/s)^-1."""
         return self.densities.mean(axis=0)
 
     @property
@@ -77,11 +80,36 @@ class MonteCarloReference:
     def compare_pdf(self, pdf: np.ndarray, max_rel_sem: float = 0.2) -> dict:
         """Differences of a P(v) on :attr:`edges` from the reference, on the resolved bins.
 
-        Returns ``mask`` (resolved bins), ``z`` (|difference| in standard errors), ``rel``
-        (pdf / reference - 1) and ``l1`` (integrated |difference| over the resolved bins).
+        Parameters
+        ----------
+        pdf : ndarray, shape (bins,)
+            The density to compare, (rad/s)^-1, averaged over the bins :attr:`edges`.
+        max_rel_sem : float
+            Largest relative standard error of a bin that counts as resolved.
+
+        Returns
+        -------
+        dict
+            ``mask`` (resolved bins), ``z`` (|difference| in standard errors), ``rel``
+            (pdf / reference - 1) and ``l1`` (integrated |difference| over the resolved bins,
+            a fraction of all time).
+
+        Raises
+        ------
+        ValueError
+            With fewer than 2 runs (no standard errors), a pdf of the wrong length, or no
+            resolved bin.
         """
         pdf = np.asarray(pdf, float)
+        if self.runs < 2:
+            raise ValueError(f"compare_pdf needs >= 2 runs for standard errors, not {self.runs}")
+        if pdf.shape != (self.edges.size - 1,):
+            raise ValueError(f"pdf has shape {pdf.shape}; the reference has "
+                             f"{self.edges.size - 1} bins")
         ok = self.resolved(max_rel_sem)
+        if not ok.any():
+            raise ValueError(f"no bin is resolved to a relative standard error "
+                             f"{max_rel_sem:g}: run the reference longer")
         m, s = self.velocity_pdf[ok], self.velocity_pdf_sem[ok]
         w = np.diff(self.edges)[ok]
         return {"mask": ok, "z": np.abs(pdf[ok] - m) / s, "rel": pdf[ok] / m - 1.0,
@@ -114,15 +142,31 @@ def monte_carlo_reference(scene: str, V: float, *, runs: int, duration: float,
     trajectories : int, optional
         Trajectories per run (pooled within a run); default the scene's.
     threads : int
-        Worker threads.
+        Worker threads (the results do not depend on it).
+
+    Returns
+    -------
+    MonteCarloReference
+
+    Notes
+    -----
+    The base step is always the automatic one divided by ``dt_divisor`` (a ``dt`` set in the
+    scene is replaced), and the root seed is ``seed`` (not the scene's), so that references
+    for different scenes are built alike.
     """
     import stickslip as ss
     from ..effects import automatic_dt
 
-    if runs < 1:
-        raise ValueError(f"runs = {runs}: need >= 1")
+    if int(runs) != runs or runs < 1:
+        raise ValueError(f"runs = {runs}: need an integer >= 1")
     if not dt_divisor >= 1.0:
         raise ValueError(f"dt_divisor = {dt_divisor}: need >= 1")
+    if not (V > 0.0 and np.isfinite(V)):
+        raise ValueError(f"V = {V}: need a finite drive > 0 rad/s")
+    if not (duration > 0.0 and np.isfinite(duration)):
+        raise ValueError(f"duration = {duration}: need a finite time > 0 s")
+    if trajectories is not None and (int(trajectories) != trajectories or trajectories < 1):
+        raise ValueError(f"trajectories = {trajectories}: need an integer >= 1")
     over = {"V": V} if effects is None else {"V": V, "effects": effects}
     dt = automatic_dt(ss.load_scene(scene, over), V) / dt_divisor
     over.update({"V": ",".join([repr(float(V))] * runs), "duration": duration, "seed": seed,
@@ -130,8 +174,11 @@ def monte_carlo_reference(scene: str, V: float, *, runs: int, duration: float,
     if trajectories is not None:
         over["trajectories"] = trajectories
     res = ss.simulate(ss.load_scene(scene, over), threads=threads)
+    edges = [np.asarray(r.velocity_pdf["edges"], float) for r in res.runs]
+    if any(not np.array_equal(e, edges[0]) for e in edges):
+        raise AssertionError("runs of one scene with different velocity bins")  # a bug
     return MonteCarloReference(
         V=float(V), dt=float(dt), duration=float(duration),
         stuck_fractions=np.array([r.stuck_fraction for r in res.runs]),
         densities=np.array([r.velocity_pdf["density"] for r in res.runs]),
-        edges=np.asarray(res.runs[0].velocity_pdf["edges"], float))
+        edges=edges[0])

@@ -31,11 +31,12 @@ Forms (chosen by the scene, recorded as ``dimension``):
   cells at ``x = (f + F0)/k``).  The leading error is the x transport: moving at fixed f means
   moving along (x, u) together, and the x flux smears f with a numerical diffusion (first-order
   upwind: ``k^2 |V - v| h_x / 2``, against the physical ``D v / 2``), which widens f's law and
-  the tails of P(v).  The limited x correction makes that error of order ~1.5 in h_x (f's
+  the tails of P(v).  The limited x correction cuts that error (f's
   variance per slip 5 % too large instead of 19 % at V = 0.1 on the default grid; P(v) at
-  0.3-0.45 rad/s off by 1.5x instead of 4x).  With ``order_x = False`` the x drift is exact,
-  so ``V - <v> = leak . m`` (a discrete identity); the limited x flux gives that up for an
-  O(h_x^1.5) error in <v> (-6e-4 V at V = 0.01 on the default grid).
+  0.3-0.45 rad/s off by 1.5x instead of 4x; order ~1.7 in h_x).  With ``order_x = False``
+  the x drift is exact, so ``V - <v> = leak . m`` (a discrete identity); the limited x flux
+  gives that up for a discretisation error in <v> (-6e-4 V at V = 0.01 on the default grid;
+  falling slowly with h_x).
 * **3-D (v, f, u = k x - f)**, opt-in ``grid["coords"] = "fu"`` (see :func:`_build_fu`):
   upwind in v and u, the random friction (drift ``-a f v``, diffusion ``D v / 2``) as a
   grid-aligned Scharfetter-Gummel chain along ``(df, du) = (h_f, -h_f)`` (f changes at fixed
@@ -631,8 +632,10 @@ def _auto_bounds_fu(p) -> dict[str, float]:
     # at V = 0.1 with 6 sigma_f / gamma (1e-5 with 5, which made the boundary check widen and
     # re-solve; a wider v range is also less accurate: stuck fraction +0.0015 at 1.3x v_max)
     u_range = (F0 - 1.5 * drop - 6.5 * sig_f, F0 + drop + 5.5 * sig_f)
-    if not cyc["stops"] and p["V"] > 6.0 * sig_f / gam:
-        # steady sliding that the noise cannot stop (velocity fluctuations ~ sigma_f / gamma):
+    V, v0 = p["V"], p["v0"]
+    slope = gam * (V - v0) / (V + v0) if v0 > 0.0 else gam  # dF/dv at V
+    if not cyc["stops"] and slope > 0.0 and V > 8.0 * sig_f / slope:
+        # steady sliding that the noise cannot stop (velocity fluctuations ~ sigma_f / F'(V)):
         # u = k x - f stays near the friction at V, and the deterministic transient from the
         # release point would set a u range 4x too wide (V = 1); the release line F0 stays
         # inside, with the stuck region below it
@@ -1093,7 +1096,7 @@ DEFAULT_XU = (48, 64, 24)
 #: f's per-slip law N(0, D/2a) along the band: k h_x <= sigma_f / X_CELLS_PER_SIGMA_F.  2.2 is
 #: the resolution of the couette-2006 cases at nx = 64 (2.2-2.6), where the errors of the
 #: README's table were measured; the band holds ~26 x cells per u row whatever sigma_f, so the
-#: active unknowns stay ~1e5 while nx grows (a = 1e3: nx ~ 340).
+#: active unknowns stay ~1e5 while nx grows (a = 1e3: nx = 355).
 X_CELLS_PER_SIGMA_F = 2.2
 #: Upper bound of the automatic nx (the full (x, u) grid is built before the band is cut out).
 NX_AUTO_MAX = 2000
@@ -1145,12 +1148,14 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
 
     * u edges: :func:`graded_u_edges` (F0 an edge; finest ``grid["u_fine"]``, growth
       ``grid["u_growth"]``, uniform spacing ``(u_hi - u_lo) / nu``); x edges uniform, ``nx``
-      cells over ``[(u_lo - f_max)/k, (u_hi + f_max)/k]`` (``grid["x_range"]`` overrides).
+      cells over ``[(u_lo - f_max)/k, (u_hi + f_max)/k]`` (``grid["x_range"]`` overrides);
+      ``nx = 0``: automatic, at least :data:`X_CELLS_PER_SIGMA_F` cells per sigma_f along f.
     * the band ``|f| = |k x - u| <= f_max``: cells whose centre lies outside are *masked*: no
       transition leads into them (reflecting band edge) and each sends its (zero) mass on
       towards the band in x, so they are transient and hold no stationary mass.
     * v: upwind at ``(u - F(v))/I``; v = 0 face: sticking where ``u < F0`` into q(x, u).
-    * x: upwind at ``V - v`` on the uniform x grid.
+    * x: upwind at ``V - v`` on the uniform x grid, plus (``order_x``, default) a limited
+      second-order correction solved by defect correction.
     * u: Scharfetter-Gummel chain with face drift ``k (V - v) + a f v`` (f = k x - u at the
       face) and diffusion ``D v / 2``, rates divided by the fitted node widths
       (:func:`_fitted_widths`) so the u drift of a node is ``k (V - v) + a f v`` up to the
@@ -1160,8 +1165,9 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
       xi_j)``), each with the exact mean speed; release from the last u cell below F0 into the
       first v cell of the cell just above F0 at the same x.
 
-    The x drift of every cell is exactly ``V - v`` (moving) or ``V`` (stuck) except at the x
-    ends and the band edges, so ``V - <v> = leak . m`` with ``leak`` the drift deficit there.
+    With first-order x fluxes (``order_x = False``) the x drift of every cell is exactly
+    ``V - v`` (moving) or ``V`` (stuck) except at the x ends and the band edges, so
+    ``V - <v> = leak . m`` with ``leak`` the drift deficit there.
     """
     I, k, V, F0, gam, v0, D, a = (p[s] for s in ("I", "k", "V", "F0", "gamma", "v0", "D", "a"))
     if nv < 8 or nu < 8 or 0 < nx < 8:
@@ -1181,12 +1187,13 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
     xi = uax.centers
     n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
     xr = g.get("x_range") or ((uax.edges[0] - fm) / k, (uax.edges[-1] + fm) / k)
-    if nx <= 0:  # automatic: resolve f's law along the band (X_CELLS_PER_SIGMA_F)
+    if nx <= 0:  # automatic: resolve f's law along the band (X_CELLS_PER_SIGMA_F), whatever
+        # the x range (given, automatic or widened)
         sig_f = math.sqrt(D / (2.0 * a))
-        span0 = uax.edges[-1] - uax.edges[0] + 2.0 * float(auto["f_max"])  # k x span, N m
+        span = k * (float(xr[1]) - float(xr[0]))  # N m
         nx = max(DEFAULT_XU[1], min(NX_AUTO_MAX,
-                                    int(math.ceil(X_CELLS_PER_SIGMA_F * span0 / sig_f))))
-    if g.get("_auto_f") or g.get("_auto_x"):
+                                    int(math.ceil(X_CELLS_PER_SIGMA_F * span / sig_f))))
+    elif g.get("_auto_f") or g.get("_auto_x"):
         # a widened domain keeps the x spacing of the automatic one (nx counts its cells)
         span0 = (u_hi - u_lo + 2.0 * float(auto["f_max"])) / k
         nx = max(nx, int(math.ceil(nx * (float(xr[1]) - float(xr[0])) / span0 - 1e-9)))

@@ -297,7 +297,8 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
         best = min(best, change)
         if stored:
             # min |f - dF^T gam|: normal equations, solved by least squares so that nearly
-            # dependent history columns (late iterations) do not blow up gam
+            # dependent history columns (late iterations) do not blow up gam; rcond 1e-12 on
+            # the Gram matrix drops directions below 1e-6 of dF's largest singular value
             gam, *_ = np.linalg.lstsq(gram[:stored, :stored], dF[:stored] @ f, rcond=1e-12)
             m = g - gam @ dG[:stored]
         else:
@@ -390,8 +391,8 @@ class FokkerPlanckSolution:
         return float(np.dot(self.disc.v_mean, pv))
 
     # --- distributions ------------------------------------------------------------------
-    def velocity_cdf_moving(self, v: np.ndarray) -> np.ndarray:
-        """Moving mass below v, s/s (fraction of all time).
+    def velocity_cdf_moving(self, v: float | np.ndarray) -> float | np.ndarray:
+        """Moving mass below v (rad/s): the fraction of all time spent moving slower than v.
 
         Exact at the v cell edges (the cell masses); in between, the monotone cubic (PCHIP)
         through those values in log v, so the density it implies is non-negative and smooth
@@ -480,7 +481,7 @@ class FokkerPlanckSolution:
         In the slip angle theta (d theta = v dt) the random friction is an Ornstein-Uhlenbeck
         process, ``df = -a f d theta + sqrt(D) dW_theta``, whatever v does; so f weighted by
         the velocity, ``sum v m g(f) / sum v m``, is exactly N(0, D / 2a).  The excess variance
-        measures how much the grid smears f (the upwind x flux of the (v, x, u) form).
+        measures how much the grid smears f (the x flux and u chain of the (v, x, u) form).
 
         Returns
         -------
@@ -575,7 +576,7 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
     Parameters
     ----------
     scene : stickslip.scene.Scene
-        The scene; its effects choose the form (1-D CIR, 2-D (v, u), 3-D (v, f, x)) and
+        The scene; its effects choose the form (1-D CIR, 2-D (v, u), 3-D (v, x, u)) and
         ``scene.fp`` the grid (0 = automatic).
     V : float, optional
         Drive velocity in rad/s (default: the scene's first drive).
@@ -650,12 +651,14 @@ def _smearing(sol: FokkerPlanckSolution, knob: bool = False) -> str:
     raise (``fp.nx`` and/or ``fp.nu``; ``fp.nx`` for the other forms)."""
     d = sol.disc
     if d.coords[1:] != ("x", "u"):
-        return "fp.nx" if knob else "the x grid"
+        return "fp.nx" if knob else "the grid"
     p = d.params
     k, V, D, a = p["k"], p["V"], p["D"], p["a"]
     w = sol.moving.reshape(d.shape[0], -1).sum(axis=1)
     vc = d.axes["v"].centers
     vs = float((vc * vc * w).sum() / max((vc * w).sum(), 1e-300))
+    # (first-order estimate: the default limited x flux removes part of it, so x is named
+    # only where it dominates by 2x or more)
     diff_x = k * k * abs(V - vs) * d.info["h_x"] / 2.0
     b = k * abs(V - vs) + a * np.sqrt(D / (2.0 * a)) * vs
     dd = D * vs / 2.0
@@ -671,7 +674,7 @@ def _smearing(sol: FokkerPlanckSolution, knob: bool = False) -> str:
 #: Largest mass in the band-edge cells ``|f| > f_max - 2 max(k h_x, h_u)`` of the (v, x, u) form
 #: before a warning.  Not truncation: f_max is 6 standard deviations of the exact law of f per
 #: unit slip, N(0, D / 2a), so that law puts ~1e-6 there; the excess is f smeared by the
-#: upwind x flux, and at 1e-3 it moved the stuck fraction by < 0.003 in the couette-2006 cases.
+#: x grid, and at 1e-3 it moved the stuck fraction by < 0.003 in the couette-2006 cases.
 F_EDGE_TOL = 1e-3
 
 
