@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.special import gammainc
 
-from stickslip.errors import ResolutionError
+from stickslip.errors import ResolutionError, SceneError
 from stickslip.fokker_planck import (
     discretise, evolve, fp_summary, log_edges, monte_carlo_reference, plot_fp, solve_stationary,
 )
@@ -597,3 +597,17 @@ def test_monte_carlo_reference_is_reproducible_and_checks_its_input():
         kw = {"runs": 2, "duration": 200.0, **bad}
         with pytest.raises(ValueError, match=next(iter(bad))):
             monte_carlo_reference("couette-2006", 0.1, **kw)
+
+
+def test_scene_key_x_order_selects_the_x_flux():
+    """``fp.x_order = 1``: first-order x fluxes and the exact discrete <v> = V; the default
+    (0 = 2) the limited correction; the grid argument overrides the scene."""
+    scene = load_scene("couette-2006", {"effects": _MC_EFFECTS, "fp.x_order": 1})
+    assert discretise(scene, grid=SMALL[3]).info["order_x"] == 1
+    assert discretise(_full(), grid=SMALL[3]).info["order_x"] == 2
+    assert discretise(scene, grid={**SMALL[3], "order_x": True}).info["order_x"] == 2
+    sol = solve_stationary(scene, grid=SMALL[3], check="off")
+    assert sol.V - sol.mean_velocity == pytest.approx(sol.stats["mean_velocity_defect"],
+                                                      abs=1e-11 * sol.V)  # exact identity
+    with pytest.raises(SceneError, match="x_order"):
+        load_scene("couette-2006", {"fp.x_order": 3})

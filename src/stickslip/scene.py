@@ -176,6 +176,10 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                       optional=True, default=0),
         "method": KeySpec("int", 0, False, high=2, doc="0 auto, 1 direct, 2 Krylov",
                           optional=True, default=0),
+        "x_order": KeySpec("int", 0, False, high=2,
+                           doc="x flux of the 3-D (v, x, u) form: 0 auto (= 2), 1 first-order "
+                               "upwind (exact discrete <v> = V), 2 limited second order "
+                               "(less smearing of f)", optional=True, default=0),
     }
 )
 

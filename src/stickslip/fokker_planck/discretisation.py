@@ -370,6 +370,8 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
     p = scene.values(V)
     dim = choose_dimension(scene)
     g = {k: scene.fp.get(k, 0) for k in ("nv", "nf", "nx", "nu")}
+    if int(scene.fp.get("x_order", 0) or 0):
+        g["order_x"] = int(scene.fp["x_order"]) == 2
     g.update({k: v for k, v in (grid or {}).items() if v is not None})
     dn = DEFAULT_GRID[dim]
     nv = int(g.get("nv") or dn[0])
