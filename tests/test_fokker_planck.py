@@ -332,14 +332,11 @@ def test_fp_against_monte_carlo_quick():
     error there, measured at most 11 % here (and <= 12.6 % over the range holding 99 % of the
     moving time against the dt/16 reference, see the slow test below).
     """
-    from scipy import stats
-
     mc = monte_carlo_reference("couette-2006", 0.1, runs=4, duration=5e3, effects=_MC_EFFECTS)
     sol = solve_stationary(load_scene("couette-2006", {"V": 0.1, "effects": _MC_EFFECTS}))
     assert sol.stats["grid"]["v"] == 48 and sol.stats["active_unknowns"] > 9e4
-    tq = stats.t.ppf(1 - 1e-3 / 2, mc.runs - 1)
     bias = sol.stuck_fraction - mc.stuck_fraction
-    assert abs(bias) <= 0.01 + tq * mc.stuck_fraction_sem  # the issue's target
+    assert abs(bias) <= 0.01 + _tq(mc) * mc.stuck_fraction_sem  # the issue's target
     # regression detector: 4 of the measured standard errors (1.2e-3) around the measured
     # -3e-6 (first-order x fluxes gave +0.0105 here, the coarse grid of before +0.0185)
     assert abs(bias) <= 0.005
@@ -354,7 +351,7 @@ SLOW_CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
 #: the slow tests' Monte Carlo runs at dt/16: at the automatic dt its P(v) below ~3e-5 rad/s
 #: is ~10 % low and its stuck fraction at V = 1e-3 0.0008 high (time-step error, measured)
 MC_DT_DIVISOR = 16
-#: false-alarm rate of each statistical bound of the slow tests (Student-t, 3 dof)
+#: false-alarm rate of each statistical bound of the Monte-Carlo comparisons (Student-t, 3 dof)
 SLOW_ALPHA = 1e-3
 
 

@@ -74,16 +74,21 @@ def _compare(size, cases, effects, prefix):
         edges = mc.edges
         m, s = mc.velocity_pdf, mc.velocity_pdf_sem
         fp = sol.velocity_pdf(edges)
-        cmp = mc.compare_pdf(fp, max_rel_sem=0.2)  # bins the MC resolves to 20 %
+        try:
+            cmp = mc.compare_pdf(fp, max_rel_sem=0.2)  # bins the MC resolves to 20 %
+        except ValueError as exc:  # no resolved bin: the check cannot pass
+            out.append(CheckResult(f"fokker_velocity_pdf_{tag}", False, None, 0.0, None,
+                                   "P(v) moving part, Fokker-Planck against Monte Carlo",
+                                   str(exc), wall_time=wall / 2))
+            continue
         z, rel = cmp["z"], np.abs(cmp["rel"])
         nb = int(cmp["mask"].sum())
-        zmax = float(stats.t.ppf(1 - ALPHA / (2 * max(nb, 1)), runs - 1))
+        zmax = float(stats.t.ppf(1 - ALPHA / (2 * nb), runs - 1))
         out.append(CheckResult(
-            f"fokker_velocity_pdf_{tag}", bool(nb > 0 and z.max() <= zmax),
-            float(z.max()) if nb else None, 0.0, zmax,
+            f"fokker_velocity_pdf_{tag}", bool(z.max() <= zmax), float(z.max()), 0.0, zmax,
             f"P(v) moving part, Fokker-Planck against Monte Carlo in the {nb} log bins the MC "
             f"resolves to 20 %: largest |difference| in MC standard errors (largest relative "
-            f"difference {rel.max() if nb else float('nan'):.2f})",
+            f"difference {rel.max():.2f})",
             f"Student-t quantile, {runs - 1} dof, Bonferroni over {nb} bins: family-wise false "
             f"alarm {ALPHA:g} (the Fokker-Planck discretisation error is not included)",
             wall_time=wall / 2,

@@ -1189,16 +1189,20 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
     xi = uax.centers
     n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
     xr = g.get("x_range") or ((uax.edges[0] - fm) / k, (uax.edges[-1] + fm) / k)
-    if nx <= 0:  # automatic: resolve f's law along the band (X_CELLS_PER_SIGMA_F), whatever
-        # the x range (given, automatic or widened)
-        sig_f = math.sqrt(D / (2.0 * a))
-        span = k * (float(xr[1]) - float(xr[0]))  # N m
-        nx = max(DEFAULT_XU[1], min(NX_AUTO_MAX,
-                                    int(math.ceil(X_CELLS_PER_SIGMA_F * span / sig_f))))
-    elif g.get("_auto_f") or g.get("_auto_x"):
-        # a widened domain keeps the x spacing of the automatic one (nx counts its cells)
-        span0 = (u_hi - u_lo + 2.0 * float(auto["f_max"])) / k
-        nx = max(nx, int(math.ceil(nx * (float(xr[1]) - float(xr[0])) / span0 - 1e-9)))
+    span = float(xr[1]) - float(xr[0])
+    span0 = (u_hi - u_lo + 2.0 * float(auto["f_max"])) / k  # x range at the automatic f band
+    widened = bool(g.get("_auto_f") or g.get("_auto_x"))
+
+    def keep_spacing(n):  # a widened domain keeps the x spacing of n cells over span0
+        return max(n, int(math.ceil(n * span / span0 - 1e-9))) if widened else n
+
+    if nx <= 0:
+        # automatic: DEFAULT_XU[1] cells over span0 (spacing kept when widened), or more
+        # where that would not resolve f's law along the band (X_CELLS_PER_SIGMA_F)
+        resolve = int(math.ceil(X_CELLS_PER_SIGMA_F * k * span / math.sqrt(D / (2.0 * a))))
+        nx = min(NX_AUTO_MAX, max(keep_spacing(DEFAULT_XU[1]), resolve))
+    else:
+        nx = keep_spacing(nx)
     xax = Axis("x", np.linspace(float(xr[0]), float(xr[1]), nx + 1), "rad")
     xc = xax.centers
     hx = xax.widths[0]

@@ -625,33 +625,35 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                 RuntimeWarning, stacklevel=2,
             )
         fvar = sol.stats.get("f_variance_error")
-        if fvar is not None and fvar > F_VARIANCE_TOL:
+        unresolved = fvar is not None and fvar > F_VARIANCE_TOL
+        if unresolved or smeared:
+            by, knob = _smearing(sol)
+        if unresolved:
             warnings.warn(
                 f"Fokker-Planck: the random friction per unit slip has {1.0 + fvar:.3g} times "
                 f"its exact variance D/2a (limit {1.0 + F_VARIANCE_TOL:g}): f is smeared by "
-                f"{_smearing(sol)}; this grid cannot resolve the scene: raise "
-                f"{_smearing(sol, knob=True)}", RuntimeWarning, stacklevel=2)
+                f"{by}; this grid cannot resolve the scene: raise {knob}",
+                RuntimeWarning, stacklevel=2)
         if smeared:
             warnings.warn(
                 "Fokker-Planck: mass at the f band edge exceeds "
                 f"{F_EDGE_TOL:g}: " + ", ".join(f"{s} {m:.2g}" for s, m in smeared.items())
-                + f"; f is smeared by {_smearing(sol)}: raise {_smearing(sol, knob=True)}",
-                RuntimeWarning, stacklevel=2,
+                + f"; f is smeared by {by}: raise {knob}", RuntimeWarning, stacklevel=2,
             )
     sol.stats["total_time"] = time.perf_counter() - t0
     return sol
 
 
-def _smearing(sol: FokkerPlanckSolution, knob: bool = False) -> str:
+def _smearing(sol: FokkerPlanckSolution) -> tuple[str, str]:
     """Which grid direction smears f in the (v, x, u) form, from first-order estimates of the
     numerical diffusion along f at the slip-weighted velocity v_s = <v^2>/<v>: the upwind x
     flux, ``k^2 |V - v_s| h_x / 2``, and the Scharfetter-Gummel u chain at Peclet number
     ``Pe = b h_u / d`` (drift ``b = k |V - v_s| + a sigma_f v_s``, diffusion ``d = D v_s / 2``),
-    ``d (Pe/2 coth(Pe/2) - 1)``.  Returns a description, or with ``knob`` the scene key(s) to
-    raise (``fp.nx`` and/or ``fp.nu``; ``fp.nx`` for the other forms)."""
+    ``d (Pe/2 coth(Pe/2) - 1)``.  Returns (a description, the scene key(s) to raise:
+    ``fp.nx`` and/or ``fp.nu``; ``fp.nx`` for the other forms)."""
     d = sol.disc
     if d.coords[1:] != ("x", "u"):
-        return "fp.nx" if knob else "the grid"
+        return "the grid", "fp.nx"
     p = d.params
     k, V, D, a = p["k"], p["V"], p["D"], p["a"]
     w = sol.moving.reshape(d.shape[0], -1).sum(axis=1)
@@ -665,10 +667,10 @@ def _smearing(sol: FokkerPlanckSolution, knob: bool = False) -> str:
     pe = b * d.info["h_u"] / max(dd, 1e-300)
     diff_u = dd * (0.5 * pe / np.tanh(0.5 * pe) - 1.0) if pe > 1e-6 else 0.0
     if diff_u > 2.0 * diff_x:
-        return "fp.nu" if knob else "the u grid (numerical diffusion of the u chain)"
+        return "the u grid (numerical diffusion of the u chain)", "fp.nu"
     if diff_x > 2.0 * diff_u:
-        return "fp.nx" if knob else "the x grid (numerical diffusion of the x flux)"
-    return "fp.nx and fp.nu" if knob else "the x and u grids (numerical diffusion)"
+        return "the x grid (numerical diffusion of the x flux)", "fp.nx"
+    return "the x and u grids (numerical diffusion)", "fp.nx and fp.nu"
 
 
 #: Largest mass in the band-edge cells ``|f| > f_max - 2 max(k h_x, h_u)`` of the (v, x, u) form
