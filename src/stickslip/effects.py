@@ -127,7 +127,7 @@ class RandomFriction:
         def noise_step_limit(v, p):
             I, D, g, eps = p[P_I], p[P_D], p[P_GAMMA], p[P_C_NOISE]
             relax = I / g
-            h = (eps * I) ** (2.0 / 3.0) * (v / D) ** (1.0 / 3.0)  # inertial response
+            h = np.cbrt(eps * eps * I * I * v / D)  # inertial response, (eps I)^2/3 (v/D)^1/3
             if h > relax:  # overdamped response: the velocity follows the force, dv = df/gamma
                 h = eps * eps * g * g * v / D
             return max(h, eps * min(I * p[P_K] * p[P_V] / D, relax), NOISE_FLOOR * p[P_DT])

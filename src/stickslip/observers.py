@@ -48,10 +48,9 @@ def _edge(j, lmin, bpd):
 
 
 @nb.njit
-def _deposit_uniform(acc, base, nbins, lmin, bpd, lo, hi, h, below_slot, above_slot):
-    """Spread time h uniformly over velocities [lo, hi] into log bins acc[base:base+nbins]."""
-    vmin = 10.0**lmin
-    vmax = _edge(nbins, lmin, bpd)
+def _deposit_uniform(acc, base, nbins, lmin, bpd, vmin, vmax, lo, hi, h, below_slot, above_slot):
+    """Spread time h uniformly over velocities [lo, hi] into log bins acc[base:base+nbins]
+    (edges ``10**(lmin + j/bpd)``, ``vmin`` and ``vmax`` the first and last)."""
     width = hi - lo
     if width <= 1e-300 * hi or width == 0.0:
         if lo < vmin:
@@ -95,8 +94,29 @@ def _time_to_reach(c, A, B):
     return 2.0 * c / den if den > 0.0 else 0.0
 
 
+@nb.njit(inline="always")
+def _deposit_in_one_bin(acc, base, nbins, lmin, bpd, vmin, vmax, v0, v1, h, below_slot,
+                        above_slot):
+    """Deposit h if the step's velocities [min, max](v0, v1) lie in one bin or outside the
+    range (most steps): True if done, False if the step crosses an edge."""
+    lo, hi = min(v0, v1), max(v0, v1)
+    if hi < vmin:
+        acc[below_slot] += h
+        return True
+    if lo >= vmax:
+        acc[above_slot] += h
+        return True
+    if lo >= vmin and hi < vmax:
+        j = _bin_index(lo, lmin, bpd)
+        if j == _bin_index(hi, lmin, bpd):
+            acc[base + max(min(j, nbins - 1), 0)] += h
+            return True
+    return False
+
+
 @nb.njit
-def _deposit_quadratic(acc, base, nbins, lmin, bpd, v0, v1, a0, h, below_slot, above_slot):
+def _deposit_quadratic(acc, base, nbins, lmin, bpd, vmin, vmax, v0, v1, a0, h, below_slot,
+                       above_slot):
     """Spread time h over the bins crossed by v(tau) = v0 + a0 tau + B tau^2, v(h) = v1.
 
     The quadratic uses the acceleration a0 at the start of the step: at a release a0 = 0 and
@@ -104,19 +124,17 @@ def _deposit_quadratic(acc, base, nbins, lmin, bpd, v0, v1, a0, h, below_slot, a
     would flatten into a plateau below the first step's velocity. Non-monotone steps fall
     back to the linear rule.
     """
+    lo, hi = min(v0, v1), max(v0, v1)
     B = (v1 - v0 - a0 * h) / (h * h)
     sgn = 1.0 if v1 >= v0 else -1.0
     A, Bs = sgn * a0, sgn * B
     tol = 1e-9 * abs(v1 - v0) / h  # rounding: a release has a0 = 0 only up to round-off
     if v1 == v0 or A < -tol or A + 2.0 * Bs * h < -tol:
-        _deposit_uniform(acc, base, nbins, lmin, bpd, min(v0, v1), max(v0, v1), h,
-                         below_slot, above_slot)
+        _deposit_uniform(acc, base, nbins, lmin, bpd, vmin, vmax, lo, hi, h, below_slot,
+                         above_slot)
         return
     A = max(A, 0.0)
     Bs = (abs(v1 - v0) - A * h) / (h * h)
-    lo, hi = min(v0, v1), max(v0, v1)
-    vmin = 10.0**lmin
-    vmax = _edge(nbins, lmin, bpd)
     # walk the bin edges between lo and hi; time of reaching v from v0 along the branch
     prev_v, prev_t = lo, (0.0 if sgn > 0 else h)
     if lo < vmin:
@@ -141,8 +159,7 @@ def _deposit_quadratic(acc, base, nbins, lmin, bpd, v0, v1, a0, h, below_slot, a
 
 
 @nb.njit
-def _deposit_point(acc, base, nbins, lmin, bpd, v, h, below_slot, above_slot):
-    vmin = 10.0**lmin
+def _deposit_point(acc, base, nbins, lmin, bpd, vmin, v, h, below_slot, above_slot):
     if v < vmin:
         acc[below_slot] += h
         return
@@ -235,7 +252,7 @@ class VelocityHistogram(Observer):
     """
 
     name = "velocity_pdf"
-    HEADER = 8  # lmin, bpd, nbins, below, above, moving_time, -, -
+    HEADER = 8  # lmin, bpd, nbins, below, above, moving_time, first edge, last edge
 
     def __init__(self, edges: np.ndarray, bins_per_decade: int, point: bool, friction=None):
         self.edges = edges
@@ -250,6 +267,9 @@ class VelocityHistogram(Observer):
         n = len(self.edges) - 1
         acc = np.zeros(self.HEADER + n)
         acc[0], acc[1], acc[2] = math.log10(self.edges[0]), self.bpd, n
+        # the end edges as the hooks compute edges (10**(lmin + j/bpd)), stored because a
+        # power per step costs as much as the rest of the deposit
+        acc[6], acc[7] = 10.0 ** acc[0], 10.0 ** (acc[0] + n / self.bpd)
         return acc
 
     def make_hooks(self, slot):
@@ -259,7 +279,7 @@ class VelocityHistogram(Observer):
             @nb.njit
             def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
                 acc = accs[slot]
-                _deposit_point(acc, H, int(acc[2]), acc[0], acc[1], v1, h, 3, 4)
+                _deposit_point(acc, H, int(acc[2]), acc[0], acc[1], acc[6], v1, h, 3, 4)
                 acc[5] += h
                 return False
 
@@ -269,10 +289,16 @@ class VelocityHistogram(Observer):
             @nb.njit
             def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
                 acc = accs[slot]
+                acc[5] += h
+                # the start acceleration only for steps that cross a bin edge (measured: the
+                # hook costs ~100 ns/step less when most steps skip it)
+                if _deposit_in_one_bin(acc, H, int(acc[2]), acc[0], acc[1], acc[6], acc[7],
+                                       v0, v1, h, 3, 4):
+                    return False
                 F, _ = mean_friction(v0, p)
                 a0 = (p[P_K] * x0 - F - f0) / p[P_I]
-                _deposit_quadratic(acc, H, int(acc[2]), acc[0], acc[1], v0, v1, a0, h, 3, 4)
-                acc[5] += h
+                _deposit_quadratic(acc, H, int(acc[2]), acc[0], acc[1], acc[6], acc[7], v0, v1, a0,
+                                   h, 3, 4)
                 return False
 
         return on_step, _no_stick
@@ -380,6 +406,9 @@ class FrictionCurve(Observer):
         n = len(self.edges) - 1
         acc = np.zeros(self.HEADER + 2 * n)
         acc[0], acc[1], acc[2] = math.log10(self.edges[0]), self.bpd, n
+        # the end edges as the hooks compute edges (10**(lmin + j/bpd)), stored because a
+        # power per step costs as much as the rest of the deposit
+        acc[6], acc[7] = 10.0 ** acc[0], 10.0 ** (acc[0] + n / self.bpd)
         return acc
 
     def make_hooks(self, slot):

@@ -130,7 +130,7 @@ class Model:
             h = min(h, self.c_theta / (self.a * v))
         if self.brownian:  # the noise time at small velocity (see effects.C_NOISE)
             eps, relax = self.c_noise, self.I / self.gamma
-            hn = (eps * self.I) ** (2.0 / 3.0) * (v / self.D) ** (1.0 / 3.0)
+            hn = math.cbrt(eps * eps * self.I * self.I * v / self.D)  # as the kernel: one root
             if hn > relax:
                 hn = eps * eps * self.gamma**2 * v / self.D
             h = min(h, max(hn, eps * min(self.I * self.k * self.V / self.D, relax),
