@@ -13,6 +13,7 @@ from stickslip.errors import ResolutionError, SceneError
 from stickslip.fokker_planck import (
     discretise, evolve, fp_summary, log_edges, monte_carlo_reference, plot_fp, solve_stationary,
 )
+from stickslip.fokker_planck.compare import PDF_GRID_TOL
 from stickslip.scene import load_scene
 
 
@@ -384,19 +385,7 @@ def test_fp_stuck_fraction_against_monte_carlo(preset, V, duration):
     assert abs(sol.stuck_fraction - mc.stuck_fraction) <= 0.01 + _tq(mc) * mc.stuck_fraction_sem
 
 
-def _bulk_range(mc, moving_share):
-    """Bins from 1e-6 rad/s that the runs resolve to 30 %, up to where the MC's moving time
-    above the bin falls below ``1 - moving_share`` of all moving time."""
-    w = np.diff(mc.edges)
-    above = np.cumsum((mc.velocity_pdf * w)[::-1])[::-1]
-    return (mc.resolved(0.3) & (mc.edges[:-1] >= 1e-6)
-            & (above >= (1.0 - moving_share) * above[0]))
-
-
-#: P(v) tolerance of the slow test: the FP grid error at the automatic grid, measured at most
-#: 6.8 % (V = 1e-3), 9.4 % (1e-2), 12.6 % (0.1), 10.1 % (k = 0.9) over the range holding 99 %
-#: of the moving time (a smooth +4..+12 % excess below 1e-3 rad/s, -3..-7 % near the cut-off)
-PDF_TOL = 0.15
+PDF_TOL = PDF_GRID_TOL  # the FP grid error at the automatic grid (measured, see there)
 
 
 @pytest.mark.slow
@@ -412,7 +401,7 @@ def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration):
     standard error (false alarm 1e-3 per bin; relative standard errors there ~0.2 %)."""
     mc = _slow_reference(preset, V, duration)
     pdf = _slow_solution(preset, V).velocity_pdf(mc.edges)
-    ok = _bulk_range(mc, 0.99)
+    ok = mc.bulk(0.99)
     m, s = mc.velocity_pdf[ok], mc.velocity_pdf_sem[ok]
     assert ok.sum() >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
     assert np.all(np.abs(pdf[ok] - m) <= PDF_TOL * m + _tq(mc) * s)
@@ -427,7 +416,7 @@ def test_fp_velocity_pdf_tail_against_monte_carlo():
     preset, V, duration = SLOW_CASES[1]
     mc = _slow_reference(preset, V, duration)
     pdf = _slow_solution(preset, V).velocity_pdf(mc.edges)
-    tail = mc.resolved(0.3) & ~_bulk_range(mc, 0.99) & (mc.edges[:-1] > 1e-2)
+    tail = mc.resolved(0.3) & ~mc.bulk(0.99) & (mc.edges[:-1] > 1e-2)
     if tail.sum() < 2:  # a broken precondition must not pass as the expected failure
         pytest.fail(f"only {tail.sum()} resolved tail bins")
     m, s = mc.velocity_pdf[tail], mc.velocity_pdf_sem[tail]
@@ -575,6 +564,29 @@ def test_unresolvable_scene_warns_what_to_change():
     messages = [str(w.message) for w in record]
     assert any("cannot resolve the scene: raise fp.nx" in m for m in messages), messages
     assert sol.stats["f_variance_error"] > 1.0
+
+
+def test_f_smeared_from_the_start_is_not_widened_and_is_reported():
+    """k = 100, I = 3e-7 on the stability grid: f's variance error is ~9.5 at the first solve
+    (above F_WIDEN_FUTILE = 4), so the mass at the f band edges is smearing, not truncation.
+    The band is not widened (four widenings cost 22x and changed the stuck fraction by 1e-4),
+    and the warnings say that the grid cannot resolve the scene, including the mean-velocity
+    defect the band edges leave (measured 2.9 % and 2.8 % of V)."""
+    from stickslip.fokker_planck.stationary import F_WIDEN_FUTILE
+
+    sc = _full(k=100.0, I=3e-7)
+    with pytest.warns(RuntimeWarning) as record:
+        sol = solve_stationary(sc, grid={"nv": 24, "nu": 12, "nx": 48})
+    messages = [str(w.message) for w in record]
+    assert sol.stats["f_variance_error"] > F_WIDEN_FUTILE
+    assert sol.disc.info["f_max"] == sol.disc.info["auto_bounds"]["f_max"]  # not widened
+    assert any("cannot resolve the scene: raise fp.nx" in m for m in messages), messages
+    leak = [m for m in messages if "hold back more than" in m]
+    assert leak and "f_min" in leak[0] and "raise fp.nx" in leak[0], messages
+    assert abs(sol.mean_velocity / sol.V - 1.0) < 0.5  # finite and bounded (measured 3e-4)
+    # the stability matrix's bounds (checks_stability.judge_fp); measured residual 3e-10, the
+    # exit rates of the active cells span 53 .. 1.8e13 /s
+    assert sol.stats["residual"] <= 1e-8 and sol.stats["min_density"] >= -1e-10
 
 
 def test_monte_carlo_reference_is_reproducible_and_checks_its_input():

@@ -1,9 +1,12 @@
 """Check 3: the Monte Carlo against the Fokker-Planck solver for the full model.
 
 For couette-2006 at V = 1e-4 ... 1e-1 and k = 0.12, 0.36, 0.9: the stuck fraction and P(v)
-(moving part) of the stationary Fokker-Planck solution against the Monte Carlo's, with
-tolerances derived from the Monte Carlo's statistical error (run-to-run scatter of independent
-runs). The Fokker-Planck grid is the solver's automatic one (``fp`` scene keys at 0).
+(moving part) of the stationary Fokker-Planck solution against the Monte Carlo's. Tolerances:
+the target (stuck fraction 0.01) or the Fokker-Planck grid allowance (P(v): PDF_GRID_TOL, its
+measured error at the automatic grid, over the range holding 99 % of the moving time; the far
+tail beyond is reported, not judged) plus the Monte Carlo's statistical error (run-to-run
+scatter of independent runs). The Fokker-Planck grid is the solver's automatic one (``fp``
+scene keys at 0).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import numpy as np
 from scipy import stats
 
 import stickslip as ss
+from stickslip.fokker_planck.compare import PDF_GRID_TOL
 from suite import CheckResult, check
 
 FULL = "inertia,friction,brownian,confinement,stick"
@@ -72,25 +76,41 @@ def _compare(size, cases, effects, prefix):
             f"Monte Carlo's standard error {se:.2g}", wall_time=wall / 2))
 
         edges = mc.edges
-        m, s = mc.velocity_pdf, mc.velocity_pdf_sem
         fp = sol.velocity_pdf(edges)
-        try:
-            cmp = mc.compare_pdf(fp, max_rel_sem=0.2)  # bins the MC resolves to 20 %
-        except ValueError as exc:  # no resolved bin: the check cannot pass
+        if sol.stats.get("dimension") == 3:
+            # 1e-6 rad/s to the velocity holding 99 % of the moving time, with the grid
+            # allowance measured for the (v, x, u) form; the far tail beyond is reported
+            ok, grid_tol, where = mc.bulk(0.99), PDF_GRID_TOL, "from 1e-6 rad/s to the " \
+                "velocity holding 99 % of the moving time"
+        else:  # the 2-D form: every resolved bin, no grid allowance (MC error only)
+            ok, grid_tol, where = mc.resolved(0.2), 0.0, "the MC resolves to 20 %"
+        nb = int(ok.sum())
+        if nb == 0:  # no resolved bin: the check cannot pass
             out.append(CheckResult(f"fokker_velocity_pdf_{tag}", False, None, 0.0, None,
                                    "P(v) moving part, Fokker-Planck against Monte Carlo",
-                                   str(exc), wall_time=wall / 2))
+                                   "no bin resolved by the Monte Carlo: run it longer",
+                                   wall_time=wall / 2))
             continue
-        z, rel = cmp["z"], np.abs(cmp["rel"])
-        nb = int(cmp["mask"].sum())
-        zmax = float(stats.t.ppf(1 - ALPHA / (2 * nb), runs - 1))
+        m, s = mc.velocity_pdf[ok], mc.velocity_pdf_sem[ok]
+        zq_bin = float(stats.t.ppf(1 - ALPHA / (2 * nb), runs - 1))
+        # excess over the grid allowance, in units of the bin's allowance + MC error
+        allow = grid_tol * m + zq_bin * s
+        ratio = np.abs(fp[ok] - m) / allow
+        rel = np.abs(fp[ok] / m - 1.0)
+        tail = mc.resolved(0.3) & ~ok & (edges[:-1] >= 1e-6)
+        tail_rel = float(np.abs(fp[tail] / mc.velocity_pdf[tail] - 1.0).max()) if tail.any() \
+            else None
         out.append(CheckResult(
-            f"fokker_velocity_pdf_{tag}", bool(z.max() <= zmax), float(z.max()), 0.0, zmax,
-            f"P(v) moving part, Fokker-Planck against Monte Carlo in the {nb} log bins the MC "
-            f"resolves to 20 %: largest |difference| in MC standard errors (largest relative "
-            f"difference {rel.max():.2f})",
-            f"Student-t quantile, {runs - 1} dof, Bonferroni over {nb} bins: family-wise false "
-            f"alarm {ALPHA:g} (the Fokker-Planck discretisation error is not included)",
+            f"fokker_velocity_pdf_{tag}", bool(ratio.max() <= 1.0), float(rel.max()), 0.0,
+            grid_tol,
+            f"P(v) moving part, Fokker-Planck against Monte Carlo on the {nb} log bins {where}: "
+            f"largest relative difference (largest |difference| / allowance "
+            f"{ratio.max():.2f}; beyond the range, resolved to 30 %: "
+            + (f"{tail_rel:.2f})" if tail_rel is not None else "no bin)"),
+            f"the Fokker-Planck grid allowance {grid_tol:g} (its measured error at the "
+            f"automatic grid) plus the Student-t ({runs - 1} dof, Bonferroni over {nb} bins, "
+            f"family-wise false alarm {ALPHA:g}) multiple of the Monte Carlo's standard error",
             wall_time=wall / 2,
-            details={"edges": edges, "fp": fp, "mc_mean": m, "mc_se": s}))
+            details={"edges": edges, "fp": fp, "mc_mean": mc.velocity_pdf,
+                     "mc_se": mc.velocity_pdf_sem, "bulk": ok, "far_tail_max_rel": tail_rel}))
     return out

@@ -48,11 +48,12 @@ X (rad, below) satisfies X/(V T) <= 1/N_X, and T >= N_BASE base steps):
 
 Fokker-Planck (``solve_stationary`` on the same scene, in a child process with a timeout; quick
 mode on a coarser grid): either a solution with min density >= -1e-10 (positivity), mass error
-<= 1e-9, residual <= 1e-8 and 0 <= stuck fraction <= 1 — or a :class:`ResolutionError` whose
-message says what to change (recorded as ``resolution_error``, not a failure). Any other
-exception or a timeout is a failure of the row. The FP <v>/V and stuck fraction are recorded
-next to the MC values (not compared: the short quick runs and coarse grids are not accuracy
-checks; see checks_fokker).
+<= 1e-9, residual <= 1e-8, 0 <= stuck fraction <= 1 and |<v>/V - 1| <= FP_MEAN_V_TOL unless
+the solver warned that the grid cannot resolve the scene (its warnings say what to raise) — or
+a :class:`ResolutionError` whose message says what to change (recorded as
+``resolution_error``, not a failure). Any other exception or a timeout is a failure of the
+row. The FP <v>/V and stuck fraction are recorded next to the MC values (not compared with
+them: the short quick runs and coarse grids are not accuracy checks; see checks_fokker).
 
 Results: one CheckResult per row, ``measured`` = MC <v>/V, and a ``stability_matrix`` section.
 """
@@ -456,6 +457,11 @@ def finish_fp(handle, timeout: float) -> dict:
     return out
 
 
+#: Largest |<v>/V - 1| of a Fokker-Planck row without a resolution warning: the quick grid's
+#: silent rows measured <= 4.1 % (D = 1e-6 before its f band was kept; k = 0.01: 3.3 %).
+FP_MEAN_V_TOL = 0.05
+
+
 def judge_fp(fp: dict) -> list[str]:
     if fp["status"] == "resolution_error":
         return [] if len(fp.get("message", "")) > 20 else ["ResolutionError without a message"]
@@ -470,6 +476,13 @@ def judge_fp(fp: dict) -> list[str]:
         fails.append(f"FP residual {fp['residual']:.3g}")
     if not (0.0 <= fp["stuck_fraction"] <= 1.0) or not math.isfinite(fp["mean_v_over_V"]):
         fails.append(f"FP stuck fraction {fp['stuck_fraction']} / <v>/V {fp['mean_v_over_V']}")
+    # <v> = V holds for the exact stationary density, so a larger defect must come with the
+    # solver's own message that the grid cannot resolve the scene (and what to raise)
+    told = any("cannot resolve" in m or "hold back more than" in m
+               for m in fp.get("warnings", []))
+    if abs(fp["mean_v_over_V"] - 1.0) > FP_MEAN_V_TOL and not told:
+        fails.append(f"FP <v>/V = {fp['mean_v_over_V']:.4g} off by more than {FP_MEAN_V_TOL:g} "
+                     "without a resolution warning")
     return fails
 
 
@@ -575,6 +588,8 @@ if __name__ == "__main__":  # probe: python checks_stability.py [quick|full] [ro
               f"hmin/dt={e['min_step_over_dt']:.3g} v/V={e['mean_v_over_V']:.6f}"
               f"±{e['mean_v_tol']:.2g} sf={e['stuck_fraction']:.3f} | FP {e['fp_status']} "
               f"sf={e['fp_stuck_fraction']} v/V={e['fp_mean_v_over_V']} "
-              f"{(e['fp_message'] or '')[:150]} {e['fp_wall_time']}", flush=True)
+              f"{(e['fp_message'] or '')[:150]} {e['fp_wall_time']} "
+              f"warnings={len(w) if isinstance(w := e['fp_warnings'], list) else 0}",
+              flush=True)
         for f in e["mc_failures"] + e["fp_failures"]:
             print("    FAIL", f, flush=True)

@@ -15,6 +15,14 @@ import numpy as np
 __all__ = ["MonteCarloReference", "monte_carlo_reference"]
 
 
+#: Allowance for the Fokker-Planck grid error in P(v) (relative) at the automatic (v, x, u)
+#: grid, over the range holding 99 % of the moving time (:meth:`MonteCarloReference.bulk`):
+#: measured at most 6.8 % (couette-2006, V = 1e-3), 9.4 % (1e-2), 12.6 % (0.1), 10.1 %
+#: (k = 0.9) against dt/16 references; a smooth +4..+12 % excess below 1e-3 rad/s and
+#: -3..-7 % near the cut-off.  k = 0.12 exceeds it (+26 % at 0.35 rad/s).
+PDF_GRID_TOL = 0.15
+
+
 @dataclass(frozen=True)
 class MonteCarloReference:
     """Mean and standard error over independent Monte-Carlo runs at one drive.
@@ -76,6 +84,16 @@ class MonteCarloReference:
         below ``max_rel_sem``."""
         m, s = self.velocity_pdf, self.velocity_pdf_sem
         return (m > 0) & (s > 0) & (s < max_rel_sem * m)
+
+    def bulk(self, moving_share: float = 0.99, v_min: float = 1e-6,
+             max_rel_sem: float = 0.3) -> np.ndarray:
+        """Bins from ``v_min`` (rad/s) that the runs resolve to ``max_rel_sem``, up to the bin
+        above which less than ``1 - moving_share`` of the moving time lies (the far tail
+        beyond holds the rest)."""
+        w = np.diff(self.edges)
+        above = np.cumsum((self.velocity_pdf * w)[::-1])[::-1]
+        return (self.resolved(max_rel_sem) & (self.edges[:-1] >= v_min)
+                & (above >= (1.0 - moving_share) * above[0]))
 
     def compare_pdf(self, pdf: np.ndarray, max_rel_sem: float = 0.2) -> dict:
         """Differences of a P(v) on :attr:`edges` from the reference, on the resolved bins.

@@ -217,10 +217,16 @@ def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
         # solve (factorisation, defect correction, Anderson history) on the active cells only
         active = np.asarray(active, np.int64)
         Ga, pin_a, ho_a = _restrict(G, pin, high_order, active)
-        m_a, info = stationary_masses(Ga, pin_a, method, tol, ho_a, dc_tol, dc_maxiter)
+        m_a, info = _null_vector(Ga, pin_a, method, tol, ho_a, dc_tol, dc_maxiter)
         m = np.zeros(n)
         m[active] = m_a
         return m, info
+    return _null_vector(G, pin, method, tol, high_order, dc_tol, dc_maxiter)
+
+
+def _null_vector(G, pin, method, tol, high_order, dc_tol, dc_maxiter):
+    """:func:`stationary_masses` on a closed generator (warnings point at its caller)."""
+    n = G.shape[0]
     solve, info = _factorise(G, pin, method, tol)
     b = np.zeros(n)
     b[pin] = 1.0
@@ -606,9 +612,14 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
     disc = discretise(scene, V, grid)
     sol = _run(disc, method)
     if check != "off":
+        # an f law smeared past F_WIDEN_FUTILE from the start: see there
+        fvar0 = sol.stats.get("f_variance_error")
+        keep_f = fvar0 is not None and fvar0 > F_WIDEN_FUTILE
         for attempt in range(4):
             bad, _ = _boundary_excess(sol)
             bad.update(_leaky_sides(sol))
+            if keep_f:
+                bad = {s: m for s, m in bad.items() if not s.startswith("f_")}
             if not bad:
                 break
             given = _widen(disc, grid, bad)
@@ -624,10 +635,19 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                 + "; widen the domain (grid v_max / f_max / x_range / u_range)",
                 RuntimeWarning, stacklevel=2,
             )
+        leaky = _leaky_sides(sol)
         fvar = sol.stats.get("f_variance_error")
         unresolved = fvar is not None and fvar > F_VARIANCE_TOL
-        if unresolved or smeared:
+        f_leak = any(s.startswith("f_") for s in leaky)
+        if unresolved or smeared or f_leak:
             by, knob = _smearing(sol)
+        if leaky:
+            warnings.warn(
+                f"Fokker-Planck: the closed domain edges hold back more than {LEAK_TOL:g} of "
+                "the mean velocity V: " + ", ".join(f"{s} {m:.2g}" for s, m in leaky.items())
+                + ("; f is smeared by " + by + " onto its band edge: raise " + knob
+                   if f_leak else "; widen the domain (grid x_range / u_range)"),
+                RuntimeWarning, stacklevel=2)
         if unresolved:
             warnings.warn(
                 f"Fokker-Planck: the random friction per unit slip has {1.0 + fvar:.3g} times "
@@ -685,6 +705,16 @@ F_EDGE_TOL = 1e-3
 #: variance) the couette-2006 stuck fractions stayed within 0.004 of the Monte Carlo's (V = 1e-3
 #: at nx = 48: 0.69); V = 1e-5 on a 24 x 48 grid gave 1.0-3.3 and a 1.7-15 % <v> defect.
 F_VARIANCE_TOL = 1.0
+
+
+#: Relative variance excess of f (as F_VARIANCE_TOL) of the first solve above which the f band
+#: is not widened: the law of f is then mostly the grid's numerical diffusion, so the mass at
+#: the band edges is smearing, not truncation, and widening only costs.  Measured: k = 100,
+#: I = 3e-7 on the stability grid starts at 9.5; four widenings took 2 s -> 44 s and left the
+#: stuck fraction and <v> as they were (0.8231 -> 0.8230, 0.9997 -> 1.0000) while the variance
+#: error grew to 48.  Below it widening pays: the small 3-D test grid starts at 2.0 and its
+#: widenings bring |<v>/V - 1| from 4.6 % to < 6e-4.
+F_WIDEN_FUTILE = 4.0
 
 
 def _boundary_excess(sol: FokkerPlanckSolution) -> tuple[dict[str, float], dict[str, float]]:
