@@ -93,12 +93,14 @@ def test_stiff_plate_and_spring_corner():
 
 @pytest.mark.parametrize("over", [
     {"I": 3e-7}, {"k": 100.0},
-    # (v, x, u) form: the f band edge leaks (<v>/V - 1 = 1.7 % at this grid), the automatic
-    # domain is widened 4 times (to 0.6 %): 44 s, so opt-in
-    pytest.param({"V": 1e-5}, marks=pytest.mark.slow)], ids=lambda o: cs.row_name(o))
+    # (v, x, u) form: f is smeared onto the band edge at this grid; one widening of the band
+    # raises the edge's leak (3.3 % -> 5.8 % of V), so the solver stops widening f there and
+    # warns (measured 7-12 s; four widenings took 47 s before)
+    {"V": 1e-5}], ids=lambda o: cs.row_name(o))
 def test_fokker_planck_hard_rows(over):
     # coarse grid: the solver must either give a positive, normalised null vector with a small
-    # residual or refuse with a ResolutionError that says what to change
+    # residual (and <v> = V within FP_MEAN_V_TOL unless it warned that it cannot resolve the
+    # scene) or refuse with a ResolutionError that says what to change
     out = cs.finish_fp(cs.start_fp(over, {"nv": 24, "nx": 48}), 60.0)
     assert out["status"] in ("solved", "resolution_error"), out
     assert not cs.judge_fp(out), cs.judge_fp(out)

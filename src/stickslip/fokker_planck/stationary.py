@@ -592,9 +592,12 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
         Linear solver; default from ``scene.fp["method"]`` (0 auto, 1 direct, 2 Krylov).
     check : {"auto", "warn", "off"}
         Boundary-mass check.  ``"auto"``: with automatic bounds, widen any side holding more
-        than :data:`BOUNDARY_MASS_TOL` of the mass (up to 4 times), then warn; with given
-        bounds, warn.  The f band edges of the (v, x, u) form warn above
-        :data:`F_EDGE_TOL` (x resolution, not truncation).
+        than :data:`BOUNDARY_MASS_TOL` of the mass or holding back more than
+        :data:`LEAK_TOL` of V (up to 4 times), then warn; with given bounds, warn.  The f
+        band of the (v, x, u) form is not widened when f is smeared from the start
+        (:data:`F_WIDEN_FUTILE`) or once a widening failed to cut an f side's excess
+        :data:`F_WIDEN_GAIN`-fold (smearing, not truncation); its edges warn above
+        :data:`F_EDGE_TOL` and name the grid to refine.
 
     Returns
     -------
@@ -615,11 +618,18 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
         # an f law smeared past F_WIDEN_FUTILE from the start: see there
         fvar0 = sol.stats.get("f_variance_error")
         keep_f = fvar0 is not None and fvar0 > F_WIDEN_FUTILE
+        f_before: dict[str, float] = {}
         for attempt in range(4):
             bad, _ = _boundary_excess(sol)
             bad.update(_leaky_sides(sol))
+            f_now = {s: m for s, m in bad.items() if s.startswith("f_")}
+            # a widening of the f band that did not cut an f side's excess F_WIDEN_GAIN-fold
+            # met smearing, not truncation: stop widening f (see F_WIDEN_GAIN)
+            if any(m > f_before[s] / F_WIDEN_GAIN for s, m in f_now.items() if s in f_before):
+                keep_f = True
             if keep_f:
                 bad = {s: m for s, m in bad.items() if not s.startswith("f_")}
+            f_before = {s: m for s, m in bad.items() if s.startswith("f_")}
             if not bad:
                 break
             given = _widen(disc, grid, bad)
@@ -715,6 +725,14 @@ F_VARIANCE_TOL = 1.0
 #: error grew to 48.  Below it widening pays: the small 3-D test grid starts at 2.0 and its
 #: widenings bring |<v>/V - 1| from 4.6 % to < 6e-4.
 F_WIDEN_FUTILE = 4.0
+
+
+#: Factor by which one widening of the f band (1.3x) must cut the excess (boundary mass or
+#: leak) of a widened f side for the next: a law truncated near 6 sigma loses ~1e-5 of its tail
+#: mass per 1.3x.  Measured: D = 1 on the stability grid cut its f_min leak 1.7x per widening
+#: (4.0 % -> 0.55 % of V in four, 2.6 s -> 34 s) and V = 1e-5 raised it (3.3 % -> 5.8 %): f
+#: smeared by the grid onto the band edge, which a wider band only follows.
+F_WIDEN_GAIN = 10.0
 
 
 def _boundary_excess(sol: FokkerPlanckSolution) -> tuple[dict[str, float], dict[str, float]]:
