@@ -79,13 +79,17 @@ BAD_ARGS = [
     (["run", "abbm", "--set", "novalue"], "expected name=value"),
     (["run", "abbm", "--threads", "0"], "--threads"),
     (["show", "couette-2006", "--set", "sensor.rate=-5"], "sensor.rate"),
+    # a grid key the scene's Fokker-Planck form would ignore
+    (["fp", "couette-2006", "--set", "fp.nf=12"],
+     "fp.nf = 12 is not used by the 3-D (v, x, u) form"),
+    (["fp", "abbm", "--set", "fp.nx=40"], "fp.nx = 40 is not used by the 1-D (v) form"),
 ]
 
 
 @pytest.mark.parametrize("args,words", BAD_ARGS, ids=[" ".join(a[0]) for a in BAD_ARGS])
 def test_bad_input_exit_2_one_line(args, words, capsys, tmp_path):
-    code, out, err = _run_cli(args + (["--out", str(tmp_path / "o")] if args[0] == "run" else []),
-                              capsys)
+    code, out, err = _run_cli(
+        args + (["--out", str(tmp_path / "o")] if args[0] in ("run", "fp") else []), capsys)
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and words in lines[0], err

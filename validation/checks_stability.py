@@ -494,7 +494,7 @@ def judge_fp(fp: dict) -> list[str]:
 def run_row(over: dict, quick: bool) -> dict:
     n_base, n_x = (2e5, 10.0) if quick else (2e6, 100.0)
     cpu_budget = 12.0 if quick else 60.0
-    fp_grid = {"nv": 24, "nf": 12, "nx": 48} if quick else {}
+    fp_grid = {"nv": 24, "nx": 48} if quick else {}
     fp_timeout = 30.0 if quick else 150.0
     handle = start_fp(over, fp_grid)  # runs on the other core while the MC runs here
     scene0 = make_scene(over)

@@ -342,6 +342,13 @@ def choose_dimension(scene) -> int:
     return 2
 
 
+#: The scene's fp grid keys each form uses (the rest would be ignored, so they are refused).
+_FP_KEYS_USED = {1: ("nv",), 2: ("nv", "nx"), "xu": ("nv", "nx", "nu", "x_order"),
+                 "fu": ("nv", "nf", "nx", "nu"), "fx": ("nv", "nf", "nx")}
+_FORM_NAMES = {1: "1-D (v)", 2: "2-D (v, u)", "xu": "3-D (v, x, u)", "fu": "3-D (v, f, u)",
+               "fx": "3-D (v, f, x)"}
+
+
 def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None) -> Discretisation:
     """Build the discrete generator for one drive of a scene.
 
@@ -373,6 +380,14 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
     if int(scene.fp.get("x_order", 0) or 0):
         g["order_x"] = int(scene.fp["x_order"]) == 2
     g.update({k: v for k, v in (grid or {}).items() if v is not None})
+    form = dim if dim < 3 else str(g.get("coords", "xu"))
+    used = _FP_KEYS_USED.get(form, ())
+    for key in ("nv", "nf", "nx", "nu", "x_order"):
+        if scene.fp.get(key) and key not in used:  # a key the chosen form would ignore
+            raise SceneError(
+                f"fp.{key} = {scene.fp[key]} is not used by the {_FORM_NAMES.get(form, form)} "
+                f"form of this scene; its grid keys are "
+                + ", ".join(f"fp.{k}" for k in used), key=f"fp.{key}")
     dn = DEFAULT_GRID[dim]
     nv = int(g.get("nv") or dn[0])
     nf = int(g.get("nf") or dn[1])
