@@ -555,6 +555,20 @@ def test_automatic_nx_resolves_f_whatever_its_width():
     assert abs(sol.stats["f_variance_error"]) <= 0.05
 
 
+def test_given_x_range_keeps_the_automatic_x_spacing():
+    """A given x range with automatic nx gets the automatic spacing (twice the range: about
+    twice the cells); a given nx stays the count it says."""
+    sc = _full()
+    auto = discretise(sc, grid={})
+    e = auto.axes["x"].edges
+    span = e[-1] - e[0]
+    wide = discretise(sc, grid={"x_range": (e[0] - span / 2, e[-1] + span / 2)})
+    assert wide.info["h_x"] == pytest.approx(auto.info["h_x"], rel=0.05)
+    assert wide.shape[1] >= 2 * auto.shape[1]
+    literal = discretise(sc, grid={"x_range": (e[0] - span / 2, e[-1] + span / 2), "nx": 64})
+    assert literal.shape[1] == 64
+
+
 def test_unresolved_u_grid_is_named():
     """a = 1e3 at V = 1 on a coarse grid: f is smeared by the u chain (drift a f v ~ 2 N m/s
     at Peclet number ~3), not by the x flux, and the warning says to raise fp.nu (nu = 96 at

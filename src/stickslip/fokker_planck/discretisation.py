@@ -1208,15 +1208,18 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
     span0 = (u_hi - u_lo + 2.0 * float(auto["f_max"])) / k  # x range at the automatic f band
     widened = bool(g.get("_auto_f") or g.get("_auto_x"))
 
-    def keep_spacing(n):  # a widened domain keeps the x spacing of n cells over span0
-        return max(n, int(math.ceil(n * span / span0 - 1e-9))) if widened else n
+    ranged = widened or g.get("x_range") is not None  # not the automatic range
+
+    def keep_spacing(n):  # the x spacing of n cells over span0, over the actual range
+        return max(n, int(math.ceil(n * span / span0 - 1e-9))) if ranged else n
 
     if nx <= 0:
-        # automatic: DEFAULT_XU[1] cells over span0 (spacing kept when widened), or more
-        # where that would not resolve f's law along the band (X_CELLS_PER_SIGMA_F)
+        # automatic: the spacing of DEFAULT_XU[1] cells over span0 (whatever the range:
+        # widened or given), or finer where that would not resolve f's law along the band
+        # (X_CELLS_PER_SIGMA_F)
         resolve = int(math.ceil(X_CELLS_PER_SIGMA_F * k * span / math.sqrt(D / (2.0 * a))))
         nx = min(NX_AUTO_MAX, max(keep_spacing(DEFAULT_XU[1]), resolve))
-    else:
+    elif widened:  # a given nx is the count over the automatic range; widening keeps spacing
         nx = keep_spacing(nx)
     xax = Axis("x", np.linspace(float(xr[0]), float(xr[1]), nx + 1), "rad")
     xc = xax.centers
