@@ -362,6 +362,49 @@ def test_sensor_does_not_change_trajectory():
     np.testing.assert_array_equal(a.sensor["trace"], a2.sensor["trace"])  # threads: same trace
 
 
+def test_friction_curve_is_the_mean_friction_law_without_noise(deterministic):
+    """D = 0: the measured friction k x - I dv/dt in each velocity bin is F(v) of Eq. (2).
+    Tolerance 1e-4 N m (F0 = 0.55): F varies by up to 1e-4 across one log bin and the in-step
+    estimate of I dv/dt is second order; measured 2.4e-5."""
+    fc = deterministic.friction_curve
+    e, mean, t = fc["edges"], fc["mean_friction"], fc["time"]
+    p = load_scene("deterministic").values(load_scene("deterministic").drives[0])
+    vc = np.sqrt(e[:-1] * e[1:])
+    F = p["F0"] + p["gamma"] * (vc - 2.0 * p["v0"] * np.log1p(vc / p["v0"]))
+    seen = t > 0
+    assert seen.sum() >= 20
+    assert np.all(np.abs(mean[seen] - F[seen]) <= 1e-4)
+    assert np.all(np.isnan(mean[~seen]))
+
+
+def test_friction_curve_with_noise_stays_within_the_random_friction():
+    """couette-2006: the measured friction is F(v) + <F_f | v>, so in every visited bin it lies
+    within 6 sigma_f of F(v) (measured: 1.9 sigma_f over 57 bins, from 1e-6 rad/s)."""
+    sc = _scene("couette-2006", duration=4000.0, trajectories=2,
+                observe=["velocity_pdf", "friction_curve"])
+    fc = simulate(sc, threads=2).runs[0].friction_curve
+    e, mean, t = fc["edges"], fc["mean_friction"], fc["time"]
+    p = sc.values(sc.drives[0])
+    vc = np.sqrt(e[:-1] * e[1:])
+    F = p["F0"] + p["gamma"] * (vc - 2.0 * p["v0"] * np.log1p(vc / p["v0"]))
+    seen = t > 0
+    assert seen[:4].all()  # the lowest bins are visited (slips start from rest)
+    assert np.all(np.abs(mean[seen] - F[seen]) <= 6.0 * math.sqrt(p["D"] / (2.0 * p["a"])))
+
+
+def test_fresh_accumulators_hold_no_data():
+    """Only the header of a new accumulator may be non-zero (a value written past it would be
+    added to every trajectory's data)."""
+    from stickslip.observers import FrictionCurve, SlipRecorder, VelocityHistogram
+    from stickslip.simulate import Problem
+
+    sc = load_scene("couette-2006", {"observe": "velocity_pdf,slips,friction_curve,spectrum"})
+    for obs in Problem.from_scene(sc, sc.drives[0]).observers():
+        if isinstance(obs, (FrictionCurve, SlipRecorder, VelocityHistogram)):
+            acc = obs.allocate()
+            assert not np.any(acc[type(obs).HEADER:]), type(obs).__name__
+
+
 @pytest.mark.parametrize("which", ["couette", "deterministic", "abbm_short"])
 def test_velocity_pdf_mass(which, request):
     r = request.getfixturevalue(which)

@@ -96,12 +96,17 @@ def _time_to_reach(c, A, B):
 
 @nb.njit(inline="always")
 def _deposit_in_one_bin(acc, base, nbins, lmin, bpd, vmin, vmax, v0, v1, h, below_slot,
-                        above_slot):
+                        above_slot, cache_slot):
     """Deposit h if the step's velocities [min, max](v0, v1) lie in one bin or outside the
-    range (most steps): True if done, False if the step crosses an edge."""
+    range (most steps): True if done, False if the step crosses an edge.  The last bin found
+    is cached in ``acc[cache_slot:cache_slot + 3]`` (its edges and index): consecutive steps
+    mostly stay in it, and the test against its edges saves two logarithms."""
     lo, hi = min(v0, v1), max(v0, v1)
     if hi < vmin:
         acc[below_slot] += h
+        return True
+    if lo >= acc[cache_slot] and hi < acc[cache_slot + 1]:
+        acc[base + int(acc[cache_slot + 2])] += h
         return True
     if lo >= vmax:
         acc[above_slot] += h
@@ -109,7 +114,14 @@ def _deposit_in_one_bin(acc, base, nbins, lmin, bpd, vmin, vmax, v0, v1, h, belo
     if lo >= vmin and hi < vmax:
         j = _bin_index(lo, lmin, bpd)
         if j == _bin_index(hi, lmin, bpd):
-            acc[base + max(min(j, nbins - 1), 0)] += h
+            j = max(min(j, nbins - 1), 0)
+            acc[base + j] += h
+            # (the powers may place an edge an ulp off the logarithms' floor: a velocity
+            # within an ulp of an edge can then count in the neighbouring bin, as in the walk
+            # of _deposit_quadratic)
+            acc[cache_slot] = _edge(j, lmin, bpd)
+            acc[cache_slot + 1] = _edge(j + 1, lmin, bpd)
+            acc[cache_slot + 2] = j
             return True
     return False
 
@@ -252,7 +264,9 @@ class VelocityHistogram(Observer):
     """
 
     name = "velocity_pdf"
-    HEADER = 8  # lmin, bpd, nbins, below, above, moving_time, first edge, last edge
+    #: lmin, bpd, nbins, below, above, moving_time, first edge, last edge, and the last bin
+    #: a step fell in (its low and high edge, its index)
+    HEADER = 11
 
     def __init__(self, edges: np.ndarray, bins_per_decade: int, point: bool, friction=None):
         self.edges = edges
@@ -293,7 +307,7 @@ class VelocityHistogram(Observer):
                 # the start acceleration only for steps that cross a bin edge (measured: the
                 # hook costs ~100 ns/step less when most steps skip it)
                 if _deposit_in_one_bin(acc, H, int(acc[2]), acc[0], acc[1], acc[6], acc[7],
-                                       v0, v1, h, 3, 4):
+                                       v0, v1, h, 3, 4, 8):
                     return False
                 F, _ = mean_friction(v0, p)
                 a0 = (p[P_K] * x0 - F - f0) / p[P_I]
@@ -406,9 +420,6 @@ class FrictionCurve(Observer):
         n = len(self.edges) - 1
         acc = np.zeros(self.HEADER + 2 * n)
         acc[0], acc[1], acc[2] = math.log10(self.edges[0]), self.bpd, n
-        # the end edges as the hooks compute edges (10**(lmin + j/bpd)), stored because a
-        # power per step costs as much as the rest of the deposit
-        acc[6], acc[7] = 10.0 ** acc[0], 10.0 ** (acc[0] + n / self.bpd)
         return acc
 
     def make_hooks(self, slot):
