@@ -97,16 +97,18 @@ def _compare(size, cases, effects, prefix):
         allow = grid_tol * m + zq_bin * s
         ratio = np.abs(fp[ok] - m) / allow
         rel = np.abs(fp[ok] / m - 1.0)
-        tail = mc.resolved(0.3) & ~ok & (edges[:-1] >= 1e-6)
+        tail = (mc.resolved(0.3) & ~ok & (edges[:-1] >= 1e-6)) if grid_tol > 0 \
+            else np.zeros_like(ok)
         tail_rel = float(np.abs(fp[tail] / mc.velocity_pdf[tail] - 1.0).max()) if tail.any() \
             else None
         out.append(CheckResult(
-            f"fokker_velocity_pdf_{tag}", bool(ratio.max() <= 1.0), float(rel.max()), 0.0,
-            grid_tol,
+            f"fokker_velocity_pdf_{tag}", bool(ratio.max() <= 1.0), float(ratio.max()), 0.0,
+            1.0,
             f"P(v) moving part, Fokker-Planck against Monte Carlo on the {nb} log bins {where}: "
-            f"largest relative difference (largest |difference| / allowance "
-            f"{ratio.max():.2f}; beyond the range, resolved to 30 %: "
-            + (f"{tail_rel:.2f})" if tail_rel is not None else "no bin)"),
+            f"largest |difference| over its allowance (largest relative difference "
+            f"{rel.max():.2f}"
+            + (f"; the far tail beyond the range, resolved to 30 %: {tail_rel:.2f})"
+               if tail_rel is not None else ")"),
             f"the Fokker-Planck grid allowance {grid_tol:g} (its measured error at the "
             f"automatic grid) plus the Student-t ({runs - 1} dof, Bonferroni over {nb} bins, "
             f"family-wise false alarm {ALPHA:g}) multiple of the Monte Carlo's standard error",

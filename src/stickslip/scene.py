@@ -171,8 +171,9 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
         "nx": KeySpec("int", 0, False, high=100000,
                       doc="cells in x (3-D) or in u (2-D) (0 = auto)", optional=True, default=0),
         "nu": KeySpec("int", 0, False, high=100000,
-                      doc="cells of the uniform u spacing of the 3-D (v, x, u) form; graded "
-                          "cells at the release line come on top (0 = auto)",
+                      doc="cells of the uniform u spacing of the 3-D (v, x, u) form, graded "
+                          "cells at the release line on top (0 = auto); u cells of the "
+                          "(v, f, u) form",
                       optional=True, default=0),
         "method": KeySpec("int", 0, False, high=2, doc="0 auto, 1 direct, 2 Krylov",
                           optional=True, default=0),

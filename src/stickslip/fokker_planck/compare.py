@@ -19,7 +19,9 @@ __all__ = ["MonteCarloReference", "monte_carlo_reference"]
 #: grid, over the range holding 99 % of the moving time (:meth:`MonteCarloReference.bulk`):
 #: measured at most 6.8 % (couette-2006, V = 1e-3), 9.4 % (1e-2), 12.6 % (0.1), 10.1 %
 #: (k = 0.9) against dt/16 references; a smooth +4..+12 % excess below 1e-3 rad/s and
-#: -3..-7 % near the cut-off.  k = 0.12 exceeds it (+26 % at 0.35 rad/s).
+#: -3..-7 % near the cut-off.  k = 0.12 exceeds it (+26 % at 0.35 rad/s): a known finding
+#: (xfail in the slow test; the validation check reports it, failing where the Monte Carlo's
+#: error is small enough to show it).
 PDF_GRID_TOL = 0.15
 
 

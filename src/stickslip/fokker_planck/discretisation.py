@@ -381,7 +381,7 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
         g["order_x"] = int(scene.fp["x_order"]) == 2
     g.update({k: v for k, v in (grid or {}).items() if v is not None})
     form = dim if dim < 3 else str(g.get("coords", "xu"))
-    used = _FP_KEYS_USED.get(form, ())
+    used = _FP_KEYS_USED.get(form, ("nv", "nf", "nx", "nu", "x_order"))  # unknown: builder
     for key in ("nv", "nf", "nx", "nu", "x_order"):
         if scene.fp.get(key) and key not in used:  # a key the chosen form would ignore
             raise SceneError(

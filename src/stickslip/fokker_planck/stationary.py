@@ -615,25 +615,32 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
     disc = discretise(scene, V, grid)
     sol = _run(disc, method)
     if check != "off":
-        # an f law smeared past F_WIDEN_FUTILE from the start: see there
+        # the f band of the (v, x, u) form: not widened for an f law smeared from the start
+        # (F_WIDEN_FUTILE), nor once a widening of it did not cut the f sides' excess
+        # F_WIDEN_GAIN-fold (smearing, not truncation); a widening of it that raised that
+        # excess is undone (V = 1e-5 on the stability grid: f_min leak 3.3 % -> 5.8 % of V)
+        band = disc.coords == ("v", "x", "u")
         fvar0 = sol.stats.get("f_variance_error")
-        keep_f = fvar0 is not None and fvar0 > F_WIDEN_FUTILE
-        f_before: dict[str, float] = {}
+        keep_f = band and fvar0 is not None and fvar0 > F_WIDEN_FUTILE
+        f_widened = 0.0  # the f excess before a widening of the f band (0: none)
+        before = None
         for attempt in range(4):
             bad, _ = _boundary_excess(sol)
             bad.update(_leaky_sides(sol))
-            f_now = {s: m for s, m in bad.items() if s.startswith("f_")}
-            # a widening of the f band that did not cut an f side's excess F_WIDEN_GAIN-fold
-            # met smearing, not truncation: stop widening f (see F_WIDEN_GAIN)
-            if any(m > f_before[s] / F_WIDEN_GAIN for s, m in f_now.items() if s in f_before):
+            f_now = sum(m for s, m in bad.items() if s.startswith("f_"))
+            if band and f_widened > 0.0 and f_now > f_widened / F_WIDEN_GAIN:
                 keep_f = True
+                if f_now > f_widened:  # worse: back to the solve before that widening
+                    disc, sol, grid = before
+                    bad, _ = _boundary_excess(sol)
+                    bad.update(_leaky_sides(sol))
             if keep_f:
                 bad = {s: m for s, m in bad.items() if not s.startswith("f_")}
-            f_before = {s: m for s, m in bad.items() if s.startswith("f_")}
             if not bad:
                 break
-            given = _widen(disc, grid, bad)
-            if check != "auto" or not given:
+            f_widened = sum(m for s, m in bad.items() if s.startswith("f_"))
+            before = (disc, sol, dict(grid))
+            if check != "auto" or not _widen(disc, grid, bad):
                 break
             disc = discretise(scene, V, grid)
             sol = _run(disc, method)
@@ -656,7 +663,9 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                 f"Fokker-Planck: the closed domain edges hold back more than {LEAK_TOL:g} of "
                 "the mean velocity V: " + ", ".join(f"{s} {m:.2g}" for s, m in leaky.items())
                 + ("; f is smeared by " + by + " onto its band edge: raise " + knob
-                   if f_leak else "; widen the domain (grid x_range / u_range)"),
+                   if f_leak else "")
+                + ("; widen the domain (grid x_range / u_range)"
+                   if any(not s.startswith("f_") for s in leaky) else ""),
                 RuntimeWarning, stacklevel=2)
         if unresolved:
             warnings.warn(
