@@ -192,16 +192,23 @@ def _no_stick(accs, t, dur, x, f, th, p, orng):
     return False
 
 
+def _inline(hook):
+    """The hook recompiled to be inlined where it is called (numba IR inlining): a hook left
+    as a separate function costs ~100 ns per step and hook in the kernel's loop."""
+    py = getattr(hook, "py_func", None)
+    return nb.njit(inline="always")(py) if py is not None else hook
+
+
 def chain_hooks(hooks: list[tuple]) -> tuple:
     """Combine a list of (on_step, on_stick) pairs into one pair, called in order."""
     step, stick = _no_step, _no_stick
     for s2, k2 in hooks:
-        step, stick = _chain2(step, s2), _chain2_stick(stick, k2)
+        step, stick = _chain2(step, _inline(s2)), _chain2_stick(stick, _inline(k2))
     return step, stick
 
 
 def _chain2(a, b):
-    @nb.njit
+    @nb.njit(inline="always")
     def step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
         ra = a(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng)
         rb = b(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng)
@@ -211,7 +218,7 @@ def _chain2(a, b):
 
 
 def _chain2_stick(a, b):
-    @nb.njit
+    @nb.njit(inline="always")
     def stick(accs, t, dur, x, f, th, p, orng):
         ra = a(accs, t, dur, x, f, th, p, orng)
         rb = b(accs, t, dur, x, f, th, p, orng)
