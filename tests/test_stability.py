@@ -5,8 +5,9 @@ with one or two parameters changed) through the inertial kernel with the probe o
 watches every step, and asserts the matrix's invariants (``judge_mc``):
 
 * finite state, v >= 0 after every step;
-* <v> = V - Δx/T exactly (1e-9 relative), and |<v>/V - 1| <= (x_max - x_min)/(V T), with the
-  measured extension range below its a-priori bound;
+* <v> = V - Δx/T exactly (to the rounding of the running sums, max(1e-9, 2 n eps) relative),
+  and |<v>/V - 1| <= (x_max - x_min)/(V T), with the measured extension range below its
+  a-priori bound;
 * stuck fraction in [0, 1]; the velocity histogram holds all the moving time;
 * no step collapse: no full step below the smallest step the design admits
   (min(dt, 0.1 I/gamma, 0.1/(a v_peak), NOISE_FLOOR dt)), moving steps <= moving time/h_floor

@@ -32,7 +32,8 @@ X (rad, below) satisfies X/(V T) <= 1/N_X, and T >= N_BASE base steps):
 
 * finite state and output; v >= 0 after every step (the probe counts steps ending at v < 0 and
   non-finite values);
-* the exact angle identity <v> = V - Δx/T (to round-off), and |<v>/V - 1| = |Δx|/(V T) within
+* the exact angle identity <v> = V - Δx/T (to the rounding of the running sums over the run's
+  n events, max(1e-9, 2 n eps) relative), and |<v>/V - 1| = |Δx|/(V T) within
   (x_max - x_min)/(V T), the measured range of the extension, which must itself be below the
   a-priori bound X = (3 F0 + 2 gamma max(V, v0, v_peak) + 16 sigma_f)/k (a > 0,
   sigma_f = sqrt(D/2a)) or with 16 sigma_f replaced by 10 sqrt(D V T) (a = 0: F_f is a Brownian
@@ -347,7 +348,13 @@ def judge_mc(scene, r: dict) -> tuple[list[str], dict]:
         return fails, d
     mean_v, dx = r["mean_v"], r["dx"]
     ident = abs(mean_v - (V - dx / T))
-    ident_tol = 1e-9 * (V + abs(dx) / T) + 1e-15 * (abs(r["state"][4]) + abs(r["state"][2])) / T
+    # t, theta, x and the stuck time are running sums over the run's n events: recursive
+    # summation is exact to (n - 1) eps of the summed magnitudes, so the identities hold to
+    # max(1e-9, 2 n eps) relative (1e-9 covered <= 4.5e6 events; the full matrix's V = 1e-5
+    # row has ~1.4e8 steps and broke the identity by 1.9e-9 of V)
+    rel_sum = max(1e-9, 2.0 * (r["moving_steps"] + r["sticks"] + 1) * np.finfo(float).eps)
+    d["summation_tol"] = rel_sum
+    ident_tol = rel_sum * (V + abs(dx) / T) + 1e-15 * (abs(r["state"][4]) + abs(r["state"][2])) / T
     d["identity_defect"] = ident
     if not ident <= ident_tol:
         fails.append(f"<v> = V - dx/T broken by {ident:.3g} (tol {ident_tol:.3g})")
@@ -368,10 +375,12 @@ def judge_mc(scene, r: dict) -> tuple[list[str], dict]:
     if not (-1e-12 <= sf <= 1 + 1e-12):
         fails.append(f"stuck fraction {sf} outside [0, 1]")
     moving = r["moving_time"]
-    if not math.isclose(r["hist_sum"], moving, rel_tol=1e-9, abs_tol=1e-12 * T) or r["hist_min"] < 0:
+    if not math.isclose(r["hist_sum"], moving, rel_tol=rel_sum, abs_tol=1e-12 * T) \
+            or r["hist_min"] < 0:
         fails.append(f"velocity histogram holds {r['hist_sum']:.6g} s of {moving:.6g} s moving")
-    if not math.isclose(moving + (r["state"][5] - r["state0"][5]), T, rel_tol=1e-9):
-        fails.append("moving + stuck time != T")
+    if not math.isclose(moving + (r["state"][5] - r["state0"][5]), T, rel_tol=rel_sum):
+        fails.append(f"moving + stuck time = {moving + (r['state'][5] - r['state0'][5]):.12g} "
+                     f"!= T = {T:.12g} (rel tol {rel_sum:.2g})")
     # step collapse
     hf = h_floor(vals, r["dt"], max(r["v_peak"], V))
     d["h_floor"] = hf
