@@ -555,6 +555,11 @@ def test_automatic_nx_resolves_f_whatever_its_width():
     assert abs(sol.stats["f_variance_error"]) <= 0.05
 
 
+def test_fu_form_refuses_two_counts_of_its_u_cells():
+    with pytest.raises(SceneError, match="both give the u cells"):
+        discretise(_three_d(), grid={"coords": "fu", "nv": 16, "nf": 8, "nx": 24, "nu": 32})
+
+
 def test_given_x_range_keeps_the_automatic_x_spacing():
     """A given x range with automatic nx gets the automatic spacing (twice the range: about
     twice the cells); a given nx stays the count it says."""

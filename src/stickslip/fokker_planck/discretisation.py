@@ -401,6 +401,9 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
         nv_ = int(g.get("nv") or DEFAULT_XU[0])
         return _build_xu(p, nv_, nx_, nu_, g, v_min_obs)
     if dim == 3 and g.get("coords") == "fu":
+        if g.get("nu") and g.get("nx") and int(g["nu"]) != int(g["nx"]):
+            raise SceneError(f"nu = {g['nu']} and nx = {g['nx']} both give the u cells of the "
+                             "3-D (v, f, u) form: give one", key="fp.nu")
         if g.get("nu"):
             nx = int(g["nu"])
         elif not (g.get("nx")):
