@@ -15,6 +15,7 @@ from scipy import stats
 from scipy.integrate import solve_ivp
 
 from stickslip import load_scene, preset_names, simulate
+from stickslip.fokker_planck.discretisation import mean_friction
 
 NO_SENSOR = {"effects": ["inertia", "friction", "brownian", "confinement", "stick"],
              "observe": ["velocity_pdf", "slips", "spectrum"]}
@@ -368,9 +369,9 @@ def test_friction_curve_is_the_mean_friction_law_without_noise(deterministic):
     estimate of I dv/dt is second order; measured 2.4e-5."""
     fc = deterministic.friction_curve
     e, mean, t = fc["edges"], fc["mean_friction"], fc["time"]
-    p = load_scene("deterministic").values(load_scene("deterministic").drives[0])
-    vc = np.sqrt(e[:-1] * e[1:])
-    F = p["F0"] + p["gamma"] * (vc - 2.0 * p["v0"] * np.log1p(vc / p["v0"]))
+    sc = load_scene("deterministic")
+    p = sc.values(sc.drives[0])
+    F = mean_friction(np.sqrt(e[:-1] * e[1:]), p["F0"], p["gamma"], p["v0"])
     seen = t > 0
     assert seen.sum() >= 20
     assert np.all(np.abs(mean[seen] - F[seen]) <= 1e-4)
@@ -385,8 +386,7 @@ def test_friction_curve_with_noise_stays_within_the_random_friction():
     fc = simulate(sc, threads=2).runs[0].friction_curve
     e, mean, t = fc["edges"], fc["mean_friction"], fc["time"]
     p = sc.values(sc.drives[0])
-    vc = np.sqrt(e[:-1] * e[1:])
-    F = p["F0"] + p["gamma"] * (vc - 2.0 * p["v0"] * np.log1p(vc / p["v0"]))
+    F = mean_friction(np.sqrt(e[:-1] * e[1:]), p["F0"], p["gamma"], p["v0"])
     seen = t > 0
     assert seen[:4].all()  # the lowest bins are visited (slips start from rest)
     assert np.all(np.abs(mean[seen] - F[seen]) <= 6.0 * math.sqrt(p["D"] / (2.0 * p["a"])))

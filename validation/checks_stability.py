@@ -467,7 +467,7 @@ def finish_fp(handle, timeout: float) -> dict:
 
 
 #: Largest |<v>/V - 1| of a Fokker-Planck row without a resolution warning: the quick grid's
-#: silent rows measured <= 4.1 % (D = 1e-6 before its f band was kept; k = 0.01: 3.3 %).
+#: rows without warnings measured <= 3.1 % (v0 = 1; the others <= 0.2 %).
 FP_MEAN_V_TOL = 0.05
 
 

@@ -342,7 +342,9 @@ def choose_dimension(scene) -> int:
     return 2
 
 
-#: The scene's fp grid keys each form uses (the rest would be ignored, so they are refused).
+#: The scene's fp grid keys, and those each form uses (the rest would be ignored, so they are
+#: refused).
+_FP_GRID_KEYS = ("nv", "nf", "nx", "nu", "x_order")
 _FP_KEYS_USED = {1: ("nv",), 2: ("nv", "nx"), "xu": ("nv", "nx", "nu", "x_order"),
                  "fu": ("nv", "nf", "nx", "nu"), "fx": ("nv", "nf", "nx")}
 _FORM_NAMES = {1: "1-D (v)", 2: "2-D (v, u)", "xu": "3-D (v, x, u)", "fu": "3-D (v, f, u)",
@@ -381,8 +383,8 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
         g["order_x"] = int(scene.fp["x_order"]) == 2
     g.update({k: v for k, v in (grid or {}).items() if v is not None})
     form = dim if dim < 3 else str(g.get("coords", "xu"))
-    used = _FP_KEYS_USED.get(form, ("nv", "nf", "nx", "nu", "x_order"))  # unknown: builder
-    for key in ("nv", "nf", "nx", "nu", "x_order"):
+    used = _FP_KEYS_USED.get(form, _FP_GRID_KEYS)  # an unknown form: its builder decides
+    for key in _FP_GRID_KEYS:
         if scene.fp.get(key) and key not in used:  # a key the chosen form would ignore
             raise SceneError(
                 f"fp.{key} = {scene.fp[key]} is not used by the {_FORM_NAMES.get(form, form)} "
@@ -1210,7 +1212,6 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
     span = float(xr[1]) - float(xr[0])
     span0 = (u_hi - u_lo + 2.0 * float(auto["f_max"])) / k  # x range at the automatic f band
     widened = bool(g.get("_auto_f") or g.get("_auto_x"))
-
     ranged = widened or g.get("x_range") is not None  # not the automatic range
 
     def keep_spacing(n):  # the x spacing of n cells over span0, over the actual range

@@ -625,20 +625,18 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
         f_widened = 0.0  # the f excess before a widening of the f band (0: none)
         before = None
         for attempt in range(4):
-            bad, _ = _boundary_excess(sol)
-            bad.update(_leaky_sides(sol))
-            f_now = sum(m for s, m in bad.items() if s.startswith("f_"))
+            bad = _edge_excess(sol)
+            f_now = _f_sum(bad)
             if band and f_widened > 0.0 and f_now > f_widened / F_WIDEN_GAIN:
                 keep_f = True
                 if f_now > f_widened:  # worse: back to the solve before that widening
                     disc, sol, grid = before
-                    bad, _ = _boundary_excess(sol)
-                    bad.update(_leaky_sides(sol))
+                    bad = _edge_excess(sol)
             if keep_f:
                 bad = {s: m for s, m in bad.items() if not s.startswith("f_")}
             if not bad:
                 break
-            f_widened = sum(m for s, m in bad.items() if s.startswith("f_"))
+            f_widened = _f_sum(bad)
             before = (disc, sol, dict(grid))
             if check != "auto" or not _widen(disc, grid, bad):
                 break
@@ -742,6 +740,18 @@ F_WIDEN_FUTILE = 4.0
 #: (4.0 % -> 0.55 % of V in four, 2.6 s -> 34 s) and V = 1e-5 raised it (3.3 % -> 5.8 %): f
 #: smeared by the grid onto the band edge, which a wider band only follows.
 F_WIDEN_GAIN = 10.0
+
+
+def _edge_excess(sol: FokkerPlanckSolution) -> dict[str, float]:
+    """The sides to widen: truncated (boundary mass) and leaky (held-back x drift) ones."""
+    bad, _ = _boundary_excess(sol)
+    bad.update(_leaky_sides(sol))
+    return bad
+
+
+def _f_sum(excess: dict[str, float]) -> float:
+    """Total excess of the f band's sides."""
+    return sum(m for s, m in excess.items() if s.startswith("f_"))
 
 
 def _boundary_excess(sol: FokkerPlanckSolution) -> tuple[dict[str, float], dict[str, float]]:
