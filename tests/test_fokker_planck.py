@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.special import gammainc
 
-from stickslip.errors import ResolutionError, SceneError
+from stickslip.errors import ResolutionError, ResolutionWarning, SceneError
 from stickslip.fokker_planck import (
     discretise, evolve, fp_summary, log_edges, monte_carlo_reference, plot_fp, solve_stationary,
 )
@@ -44,7 +44,8 @@ FU_SMALL = {"coords": "fu", "nv": 24, "nf": 8, "nx": 24}
 SCENES = {1: _abbm, 2: _two_d, 3: _three_d}
 #: the tiny 3-D test grid smears f (nx = 16): those warnings are expected there,
 #: these tests check the solver's invariants
-SMEARED_F_OK = pytest.mark.filterwarnings("ignore:.*f is smeared by:RuntimeWarning")
+SMEARED_F_OK = pytest.mark.filterwarnings(
+    "ignore:.*f is smeared by:stickslip.errors.ResolutionWarning")
 
 
 @pytest.mark.parametrize("dim", [1, 2, 3])
@@ -166,11 +167,79 @@ def test_evolution_1d_cir():
 
 
 @SMEARED_F_OK
-def test_direct_and_krylov_agree():
+@pytest.mark.parametrize("grid", [SMALL[3], FU_SMALL], ids=["xu", "fu"])
+def test_direct_and_krylov_agree(grid):
+    """GMRES (incomplete LU in the layout's order, warm-started defect correction) and
+    SuperLU give the same stationary density: the Krylov solves stop at a rate-scaled
+    residual of 1e-12 and the defect correction at a change of 1e-9 (measured L1 3e-11 on
+    4e4 and 7e-11 on 6e4 (v, x, u) unknowns)."""
     scene = _three_d()
-    a = solve_stationary(scene, grid=SMALL[3], method="direct")
-    b = solve_stationary(scene, grid=SMALL[3], method="krylov")
-    assert np.abs(a.masses - b.masses).sum() <= 1e-9  # GMRES relative residual 1e-12
+    a = solve_stationary(scene, grid=grid, method="direct", check="off")
+    b = solve_stationary(scene, grid=grid, method="krylov", check="off")
+    assert b.stats["method"] == "krylov" and b.stats["iterations"] > 0
+    assert np.abs(a.masses - b.masses).sum() <= 1e-9
+    assert b.stats["residual"] <= 1e-10
+
+
+@SMEARED_F_OK
+@pytest.mark.parametrize("method", ["direct", "krylov"])
+def test_stationary_solve_is_the_same_for_any_blas_thread_count(method):
+    """Same scene, same numbers, to the last bit, with 1 or 2 BLAS threads (OpenBLAS splits
+    dot products by thread count; without the solver's own limit the Krylov path differed by
+    2e-14 in the stuck fraction on this grid, 5.2e4 unknowns)."""
+    from threadpoolctl import threadpool_limits
+
+    scene = _three_d(V=0.01)
+    grid = {"nv": 32, "nx": 48, "nu": 20}
+    runs = []
+    for threads in (1, 2):
+        with threadpool_limits(limits=threads, user_api="blas"):
+            runs.append(solve_stationary(scene, grid=grid, method=method, check="off"))
+    assert np.array_equal(runs[0].masses, runs[1].masses)
+
+
+@SMEARED_F_OK
+def test_automatic_method_falls_back_on_the_direct_solve(monkeypatch):
+    """Above the direct limit the automatic method is GMRES; if that fails, the automatic
+    choice solves directly and records why, while an explicit Krylov request raises."""
+    from stickslip.fokker_planck import discretisation, stationary
+
+    scene = _three_d()
+    monkeypatch.setattr(discretisation, "XU_DIRECT_LIMIT", 0)  # every grid is "large"
+    ok = solve_stationary(scene, grid=SMALL[3], check="off")
+    assert ok.stats["method"] == "krylov" and "krylov_failure" not in ok.stats
+    monkeypatch.setattr(stationary, "KRYLOV_MAX_CYCLES", 0)  # GMRES can no longer converge
+    sol = solve_stationary(scene, grid=SMALL[3], check="off")
+    assert sol.stats["method"] == "direct"
+    assert "GMRES did not converge" in sol.stats["krylov_failure"]
+    assert np.abs(sol.masses - ok.masses).sum() <= 1e-9
+    with pytest.raises(ResolutionError, match="fp.method = 1"):
+        solve_stationary(scene, grid=SMALL[3], method="krylov", check="off")
+
+
+@SMEARED_F_OK
+def test_singular_incomplete_factor_keeps_more_fill(monkeypatch):
+    """A zero pivot of the incomplete LU (SuperLU: "Factor is exactly singular") is retried
+    with a 10x smaller drop tolerance; the answer is the direct solve's."""
+    import scipy.sparse.linalg as spla
+
+    from stickslip.fokker_planck import stationary
+
+    real, calls = spla.spilu, []
+
+    def spilu_once_singular(A, **kw):
+        calls.append(kw["drop_tol"])
+        if len(calls) == 1:
+            raise RuntimeError("Factor is exactly singular")
+        return real(A, **kw)
+
+    monkeypatch.setattr(stationary.spla, "spilu", spilu_once_singular)
+    scene = _three_d()
+    b = solve_stationary(scene, grid=SMALL[3], method="krylov", check="off")
+    assert calls[:2] == [stationary.KRYLOV_DROP_TOL, stationary.KRYLOV_DROP_TOL * 0.1]
+    assert b.stats["ilu_drop_tol"] == calls[1]
+    a = solve_stationary(scene, grid=SMALL[3], method="direct", check="off")
+    assert np.abs(a.masses - b.masses).sum() <= 1e-9
 
 
 def test_fp_summary_and_plot(tmp_path):
@@ -347,6 +416,7 @@ def test_fp_against_monte_carlo_quick():
     mc = monte_carlo_reference("couette-2006", 0.1, runs=4, duration=5e3, effects=_MC_EFFECTS)
     sol = solve_stationary(load_scene("couette-2006", {"V": 0.1, "effects": _MC_EFFECTS}))
     assert sol.stats["grid"]["v"] == 48 and sol.stats["active_unknowns"] > 9e4
+    assert sol.stats["method"] == "krylov"  # the automatic choice at this size
     bias = sol.stuck_fraction - mc.stuck_fraction
     assert abs(bias) <= 0.01 + _tq(mc) * mc.stuck_fraction_sem  # the issue's target
     # regression detector: 4 of the measured standard errors (1.2e-3) around the measured
@@ -402,8 +472,10 @@ PDF_TOL = PDF_GRID_TOL  # the FP grid error at the automatic grid (measured, see
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,V,duration", [
     pytest.param(*c, marks=pytest.mark.xfail(
-        reason="k = 0.12: +26 % in the last bin of the 99 % range (0.35 rad/s), from f smeared "
-               "by the x grid (f_variance_error 0.057 at nx = 66; nx = 128 gives +13 %)",
+        reason="k = 0.12: +25.5 % in the last bin of the 99 % range (0.32-0.40 rad/s), from f "
+               "smeared by the x grid (f_variance_error 0.057 at nx = 66; nx = 128 gives "
+               "+13 %); it passes only through the Student-t multiple (12.9) of that bin's "
+               "0.9 % MC standard error, at 0.95 of its allowance (re-measured at nx = 66)",
         strict=False))
     if c[0].endswith("k0.12") else c for c in SLOW_CASES])
 def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration):
@@ -579,7 +651,7 @@ def test_unresolved_u_grid_is_named():
     at Peclet number ~3), not by the x flux, and the warning says to raise fp.nu (nu = 96 at
     the automatic nx gives a variance error of 1e-4)."""
     sc = _full(a=1e3, V=1.0)
-    with pytest.warns(RuntimeWarning) as record:
+    with pytest.warns(ResolutionWarning) as record:
         solve_stationary(sc, grid={"nv": 24, "nx": 48}, check="warn")
     messages = [str(w.message) for w in record]
     assert any("cannot resolve the scene: raise fp.nu" in m for m in messages), messages
@@ -589,7 +661,7 @@ def test_unresolvable_scene_warns_what_to_change():
     # V = 1e-5 on a coarse (v, x, u) grid: f per unit slip has 3.4x its exact variance
     # (measured 2.35) and <v>/V - 1 = 0.46, where nx = 48 gives 0.98 and 0.017
     scene = _full(V=1e-5)
-    with pytest.warns(RuntimeWarning) as record:
+    with pytest.warns(ResolutionWarning) as record:
         sol = solve_stationary(scene, grid={"nv": 24, "nx": 32, "nu": 16}, check="warn")
     messages = [str(w.message) for w in record]
     assert any("cannot resolve the scene: raise fp.nx" in m for m in messages), messages
@@ -605,7 +677,7 @@ def test_f_smeared_from_the_start_is_not_widened_and_is_reported():
     from stickslip.fokker_planck.stationary import F_WIDEN_FUTILE
 
     sc = _full(k=100.0, I=3e-7)
-    with pytest.warns(RuntimeWarning) as record:
+    with pytest.warns(ResolutionWarning) as record:
         sol = solve_stationary(sc, grid={"nv": 24, "nu": 12, "nx": 48})
     messages = [str(w.message) for w in record]
     assert sol.stats["f_variance_error"] > F_WIDEN_FUTILE

@@ -10,8 +10,8 @@ the automatic time step the Monte Carlo's P(v) below ~3e-5 rad/s is ~10 % low (i
 time-step error); ``--mc-dt-divisor 16`` removes that at ~5x the cost.  Usage::
 
     python validation/bench_fokker_planck.py [--cases c36:0.01,c36:0.1] \
-        [--sizes 32x32x16,48x48x24,64x64x24] [--method auto] [--order 2] [--mc-seeds 4] \
-        [--mc-dt-divisor 16]
+        [--sizes 32x32x16,48x48x24,64x64x24] [--method direct,krylov] [--order 2] \
+        [--mc-seeds 4] [--mc-dt-divisor 16]
 
 Sizes are nv x nx x nu (nu: cells of the uniform u spacing; the graded cells at the release
 line come on top).  "unknowns" counts the cells that can carry mass (the band |f| <= f_max);
@@ -51,6 +51,7 @@ total = time.perf_counter() - t
 st = sol.stats
 print(json.dumps({"grid": [nv, st["grid"]["x"], nu], "unknowns": st["active_unknowns"],
                   "nnz": st["nnz"], "method": st["method"], "solve_s": st["wall_time"],
+                  "factor_s": st.get("factor_time", float("nan")),
                   "total_s": total,
                   "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   "residual": st["residual"], "stuck_fraction": sol.stuck_fraction,
@@ -70,11 +71,17 @@ def main() -> None:
     ap.add_argument("--cases", default="c36:0.01")
     ap.add_argument("--sizes", default="32x32x16,48x48x24,48x64x24,64x80x24,96x96x32")
     ap.add_argument("--order", type=int, default=2)
-    ap.add_argument("--method", default="auto", choices=("auto", "direct", "krylov"))
+    ap.add_argument("--method", default="auto",
+                    help="auto, direct or krylov, or several comma-separated: each size is "
+                         "solved by each, and 'x first' is the total time over the first's")
     ap.add_argument("--mc-seeds", type=int, default=4)
     ap.add_argument("--mc-dt-divisor", type=float, default=1.0,
                     help="MC base step = automatic / this (16 removes its small-v bias)")
     args = ap.parse_args()
+    methods = args.method.split(",")
+    bad = [m for m in methods if m not in ("auto", "direct", "krylov")]
+    if bad:
+        ap.error(f"--method {bad[0]!r}: allowed auto, direct, krylov")
     for case in args.cases.split(","):
         key, V = case.split(":")
         preset, V = PRESETS[key], float(V)
@@ -84,26 +91,29 @@ def main() -> None:
         print(f"\n{preset} V = {V:g}: MC stuck fraction {mc.stuck_fraction:.4f} +- "
               f"{mc.stuck_fraction_sem:.4f} (standard error, {mc.runs} runs x 4 trajectories, "
               f"dt {mc.dt:.3g} s)")
-        print(f"{'grid':>14} {'unknowns':>9} {'method':>7} {'solve s':>8} {'total s':>8} "
-              f"{'RSS MB':>7} {'stuck':>7} {'d stuck':>8} {'P max z':>8} {'P max rel':>9} "
-              f"{'P L1':>7} {'<v>/V-1':>9}")
+        print(f"{'grid':>14} {'unknowns':>9} {'method':>7} {'factor s':>8} {'solve s':>8} "
+              f"{'total s':>8} {'x first':>7} {'RSS MB':>7} {'stuck':>7} {'d stuck':>8} "
+              f"{'P max z':>8} {'P max rel':>9} {'P L1':>7} {'<v>/V-1':>9}")
         for size in args.sizes.split(","):
             nv, nx, nu = size.split("x")
-            out = subprocess.run([sys.executable, "-c", CHILD, preset, str(V), nv, nx, nu,
-                                  str(args.order), args.method,
-                                  json.dumps(mc.edges.tolist())],
-                                 capture_output=True, text=True)
-            if out.returncode != 0:
-                print(f"{size:>14} failed: {out.stderr.strip().splitlines()[-1]}")
-                continue
-            r = json.loads(out.stdout.strip().splitlines()[-1])
-            e = compare(mc, np.asarray(r["pdf"]))
-            g = "x".join(map(str, r["grid"]))
-            print(f"{g:>14} {r['unknowns']:>9d} {r['method']:>7} {r['solve_s']:>8.2f} "
-                  f"{r['total_s']:>8.2f} {r['peak_rss_MB']:>7.0f} {r['stuck_fraction']:>7.4f} "
-                  f"{r['stuck_fraction'] - mc.stuck_fraction:>+8.4f} {e['max_z']:>8.1f} "
-                  f"{e['max_rel']:>9.2f} {e['l1']:>7.4f} {r['mean_velocity_rel']:>9.1e}",
-                  flush=True)
+            first = None
+            for method in methods:
+                out = subprocess.run([sys.executable, "-c", CHILD, preset, str(V), nv, nx, nu,
+                                      str(args.order), method, json.dumps(mc.edges.tolist())],
+                                     capture_output=True, text=True)
+                if out.returncode != 0:
+                    print(f"{size:>14} {method} failed: {out.stderr.strip().splitlines()[-1]}")
+                    continue
+                r = json.loads(out.stdout.strip().splitlines()[-1])
+                first = first or r["total_s"]
+                e = compare(mc, np.asarray(r["pdf"]))
+                g = "x".join(map(str, r["grid"]))
+                print(f"{g:>14} {r['unknowns']:>9d} {r['method']:>7} {r['factor_s']:>8.2f} "
+                      f"{r['solve_s']:>8.2f} {r['total_s']:>8.2f} {r['total_s'] / first:>7.2f} "
+                      f"{r['peak_rss_MB']:>7.0f} {r['stuck_fraction']:>7.4f} "
+                      f"{r['stuck_fraction'] - mc.stuck_fraction:>+8.4f} {e['max_z']:>8.1f} "
+                      f"{e['max_rel']:>9.2f} {e['l1']:>7.4f} {r['mean_velocity_rel']:>9.1e}",
+                      flush=True)
 
 
 if __name__ == "__main__":

@@ -45,7 +45,8 @@ X (rad, below) satisfies X/(V T) <= 1/N_X, and T >= N_BASE base steps):
 * no stepping through long sticks: every stick is one event (rest steps, i.e. steps spent at
   v = 0 that could not move, are reported), stick events = slips +- 2, and the most moving steps in
   one slip is reported (bounded by the slip duration over h_floor);
-* bounded wall time: the run must finish its simulated time within a CPU budget.
+* bounded wall time: the run must finish its simulated time within a CPU budget
+  (:data:`MC_CPU_BUDGET_QUICK`, scaled with the run length in full mode).
 
 Fokker-Planck (``solve_stationary`` on the same scene, in a child process with a timeout; quick
 mode on a coarser grid): either a solution with min density >= -1e-10 (positivity), mass error
@@ -72,7 +73,7 @@ import numpy as np
 
 import stickslip as ss
 from stickslip import effects as E
-from stickslip.errors import ResolutionError
+from stickslip.errors import ResolutionError, ResolutionWarning
 from stickslip.fokker_planck import solve_stationary
 from stickslip.kernels import make_kernel
 from stickslip.observers import Observer, VelocityHistogram
@@ -430,6 +431,8 @@ def _fp_child(over, fp, conn):
             "grid": {k: int(v) for k, v in st["grid"].items()}, "dimension": st["dimension"],
             "boundary_mass": {k: float(v) for k, v in st["boundary_mass"].items()},
             "warnings": [str(x.message) for x in w],
+            "resolution_warnings": sum(issubclass(x.category, ResolutionWarning) for x in w),
+            "method": st["method"], "krylov_failure": st.get("krylov_failure"),
         })
     except ResolutionError as exc:
         conn.send({"status": "resolution_error", "message": str(exc)})
@@ -487,8 +490,7 @@ def judge_fp(fp: dict) -> list[str]:
         fails.append(f"FP stuck fraction {fp['stuck_fraction']} / <v>/V {fp['mean_v_over_V']}")
     # <v> = V holds for the exact stationary density, so a larger defect must come with the
     # solver's own message that the grid cannot resolve the scene (and what to raise)
-    told = any("cannot resolve" in m or "hold back more than" in m
-               for m in fp.get("warnings", []))
+    told = fp.get("resolution_warnings", 0) > 0
     if abs(fp["mean_v_over_V"] - 1.0) > FP_MEAN_V_TOL and not told:
         fails.append(f"FP <v>/V = {fp['mean_v_over_V']:.4g} off by more than {FP_MEAN_V_TOL:g} "
                      "without a resolution warning")
@@ -500,9 +502,19 @@ def judge_fp(fp: dict) -> list[str]:
 # ---------------------------------------------------------------------------------------------
 
 
+#: MC CPU budget of a quick row (s).  The slowest quick row (gamma = 1e-3, V = 1e-5: 2.6e7
+#: legitimate steps at ~320 ns with the probe) takes 8.6 s of it.
+MC_CPU_BUDGET_QUICK = 12.0
+#: Full rows simulate FULL_LENGTH_FACTOR x the quick rows' time (both terms of run_length
+#: scale by it), so their budget scales by it too: the cost per simulated second is what is
+#: bounded, not the total (the same row in full mode needs ~2.6e8 steps, ~85 s).
+FULL_LENGTH_FACTOR = 10.0
+
+
 def run_row(over: dict, quick: bool) -> dict:
-    n_base, n_x = (2e5, 10.0) if quick else (2e6, 100.0)
-    cpu_budget = 12.0 if quick else 60.0
+    scale = 1.0 if quick else FULL_LENGTH_FACTOR
+    n_base, n_x = 2e5 * scale, 10.0 * scale
+    cpu_budget = MC_CPU_BUDGET_QUICK * scale
     fp_grid = {"nv": 24, "nx": 48} if quick else {}
     fp_timeout = 30.0 if quick else 150.0
     handle = start_fp(over, fp_grid)  # runs on the other core while the MC runs here
@@ -544,6 +556,7 @@ def matrix_entry(name: str, row: dict) -> dict:
         "fp_residual": fp.get("residual"), "fp_stuck_fraction": fp.get("stuck_fraction"),
         "fp_mean_v_over_V": fp.get("mean_v_over_V"), "fp_wall_time": fp.get("wall"),
         "fp_grid": fp.get("grid"), "fp_warnings": fp.get("warnings"),
+        "fp_method": fp.get("method"), "fp_krylov_failure": fp.get("krylov_failure"),
         "mc_failures": row["mc_failures"], "fp_failures": row["fp_failures"],
     }
 
@@ -589,7 +602,8 @@ if __name__ == "__main__":  # probe: python checks_stability.py [quick|full] [ro
         t0 = time.perf_counter()
         row = run_row(over, quick)
         e = matrix_entry(name, row)
-        e = {k: (math.nan if v is None and k != 'fp_message' else v) for k, v in e.items()}
+        e = {k: (math.nan if v is None and k not in ('fp_message', 'fp_krylov_failure') else v)
+             for k, v in e.items()}
         print(f"{name:36s} {time.perf_counter() - t0:6.1f}s T={e['simulated_time']:.3g} "
               f"cpu={e['mc_cpu_time']:.2f} steps={e['moving_steps']} sticks={e['sticks']} "
               f"slips={e['slips']} zero={e['zero_length_stops']} rest={e['rest_steps']} maxslip={e['max_steps_in_one_slip']} "
@@ -597,7 +611,8 @@ if __name__ == "__main__":  # probe: python checks_stability.py [quick|full] [ro
               f"hmin/dt={e['min_step_over_dt']:.3g} v/V={e['mean_v_over_V']:.6f}"
               f"±{e['mean_v_tol']:.2g} sf={e['stuck_fraction']:.3f} | FP {e['fp_status']} "
               f"sf={e['fp_stuck_fraction']} v/V={e['fp_mean_v_over_V']} "
-              f"{(e['fp_message'] or '')[:150]} {e['fp_wall_time']} "
+              f"{(e['fp_message'] or '')[:150]} {e['fp_wall_time']} {e['fp_method']} "
+              f"{'krylov failed ' if e['fp_krylov_failure'] else ''}"
               f"warnings={len(w) if isinstance(w := e['fp_warnings'], list) else 0}",
               flush=True)
         for f in e["mc_failures"] + e["fp_failures"]:

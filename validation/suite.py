@@ -142,6 +142,24 @@ def run_checks(size: Size, only: list[str] | None = None, modules=CHECK_MODULES)
     return report
 
 
+def stability_table(matrix: list[dict]) -> list[str]:
+    """The stability matrix as a Markdown table (the full rows are in results.json)."""
+    lines = ["## stability matrix", "",
+             "| row | MC CPU s | finished | steps/dt of moving time (bound) | MC <v>/V (tol) "
+             "| MC stuck | FP | FP method | FP s | FP stuck | FP <v>/V | FP warnings | failures |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for e in matrix:
+        fails = "; ".join(e.get("mc_failures", []) + e.get("fp_failures", [])) or "none"
+        lines.append(
+            f"| {e['name']} | {_fmt(e.get('mc_cpu_time'))} | {e.get('finished')} "
+            f"| {_fmt(e.get('steps_per_moving_second_x_dt'))} ({_fmt(e.get('steps_bound_x_dt'))}) "
+            f"| {_fmt(e.get('mean_v_over_V'))} ({_fmt(e.get('mean_v_tol'))}) "
+            f"| {_fmt(e.get('stuck_fraction'))} | {e.get('fp_status')} | {e.get('fp_method')} "
+            f"| {_fmt(e.get('fp_wall_time'))} | {_fmt(e.get('fp_stuck_fraction'))} "
+            f"| {_fmt(e.get('fp_mean_v_over_V'))} | {len(e.get('fp_warnings') or [])} | {fails} |")
+    return lines + [""]
+
+
 def write_report(report: dict, out: Path) -> None:
     """``results.json`` and ``report.md`` into ``out``."""
     (out / "results.json").write_text(json.dumps(report, indent=1) + "\n")
@@ -167,8 +185,10 @@ def write_report(report: dict, out: Path) -> None:
         for fig in c.get("figures") or []:
             lines.append(f"\n![{c['name']}]({Path(fig).name})")
         lines.append("")
+    if report.get("stability_matrix"):
+        lines += stability_table(report["stability_matrix"])
     for key in report:
-        if key not in ("checks", "quick"):
+        if key not in ("checks", "quick", "stability_matrix"):
             lines += [f"## {key}", "", "```json", json.dumps(report[key], indent=1)[:20000], "```", ""]
     (out / "report.md").write_text("\n".join(lines) + "\n")
 

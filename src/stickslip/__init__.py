@@ -6,7 +6,7 @@ Fokker-Planck: :func:`solve_stationary`, :func:`evolve` (py-pde), :func:`fp_summ
 Scenes: :func:`load_scene`, :func:`preset_names`.
 """
 
-from .errors import ResolutionError, SceneError
+from .errors import ResolutionError, ResolutionWarning, SceneError
 from .results import DriveResult, SimulationResult, force_spectrum
 from .scene import Scene, load_scene, preset_names
 from .simulate import Problem, simulate, simulate_drive
@@ -27,7 +27,7 @@ def __getattr__(name):
     raise AttributeError(f"module 'stickslip' has no attribute {name!r}")
 
 __all__ = [
-    "DriveResult", "EvolutionResult", "FokkerPlanckSolution", "MonteCarloReference", "Problem", "ResolutionError", "Scene", "SceneError", "SimulationResult",
+    "DriveResult", "EvolutionResult", "FokkerPlanckSolution", "MonteCarloReference", "Problem", "ResolutionError", "ResolutionWarning", "Scene", "SceneError", "SimulationResult",
     "evolve", "force_spectrum", "fp_summary", "load_scene", "monte_carlo_reference", "preset_names", "simulate", "simulate_drive",
     "solve_stationary",
 ]

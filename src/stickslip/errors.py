@@ -28,3 +28,12 @@ class ResolutionError(RuntimeError):
 
     The message says what to change (for example a finer grid or a smaller time step).
     """
+
+
+class ResolutionWarning(RuntimeWarning):
+    """A solution was computed, but the grid does not resolve the scene to the solver's
+    tolerances (mass near a domain edge, drift held back by a closed edge, or f smeared by the
+    grid).  The message names what is off and the scene key to raise or widen.
+
+    A subclass of :class:`RuntimeWarning`, so filters on that still catch it.
+    """

@@ -1120,6 +1120,11 @@ DEFAULT_XU = (48, 64, 24)
 #: README's table were measured; the band holds ~26 x cells per u row whatever sigma_f, so the
 #: active unknowns stay ~1e5 while nx grows (a = 1e3: nx = 355).
 X_CELLS_PER_SIGMA_F = 2.2
+#: Active unknowns of the (v, x, u) form up to which the automatic method is the direct solve
+#: (SuperLU, nested dissection); above it, GMRES with an incomplete LU.  Break-even measured on
+#: couette-2006: 4.1e4 / 6.0e4 unknowns 2.1 / 6.9 s both ways; 1.07e5 11-14 s direct, 6.4 s
+#: iterative; 9.7e5 ~2 min iterative (direct: ~15 min and ~15 GB, extrapolated).
+XU_DIRECT_LIMIT = 60_000
 #: Upper bound of the automatic nx (the full (x, u) grid is built before the band is cut out).
 NX_AUTO_MAX = 2000
 #: Default growth factor of the graded u cells of the (v, x, u) form.
@@ -1389,7 +1394,7 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
         "auto_bounds": {kk: vv for kk, vv in auto.items() if kk != "cycle"},
         "cycle": auto["cycle"], "h_u": h, "h_x": hx, "u_fine": h_min, "u_growth": growth,
         "n_below": n_below, "f_max": fm, "stuck_f": fq, "band": band, "band_cells": int(band.sum()),
-        "trapped_stuck_rows": 0, "direct_limit": 2_000_000, "order": 2 if ho is not None else 1,
+        "trapped_stuck_rows": 0, "direct_limit": XU_DIRECT_LIMIT, "order": 2 if ho is not None else 1,
         "order_x": 2 if (ho is not None and order_x) else 1,
     }
     if ho is not None:

@@ -12,7 +12,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..errors import ResolutionError
+from ..errors import ResolutionError, ResolutionWarning
 from .discretisation import Discretisation, discretise, mean_velocity_identity_defect
 
 __all__ = ["FokkerPlanckSolution", "solve_stationary", "stationary_masses", "log_edges",
@@ -60,10 +60,23 @@ def _pinned_system(G: sp.csc_matrix, pin: int) -> tuple[sp.csc_matrix, np.ndarra
     return A, b
 
 
-#: Drop tolerance of the incomplete LU preconditioner of the Krylov method.
-KRYLOV_DROP_TOL = 1e-6
-#: Largest rate-scaled residual ``|A x - b|_1 / (|diag A| |x|)_1`` accepted from GMRES.
-KRYLOV_ACCEPT = 1e-10
+#: Drop tolerance of the incomplete LU preconditioner of the Krylov method (divided by 10 while
+#: the factor comes out singular, down to KRYLOV_DROP_MIN).  Measured, whole solve of
+#: couette-2006 at V = 0.01 (25 defect-correction sweeps): 1.07e5 (v, x, u) unknowns, drop
+#: 1e-2 / 3e-3 / 1e-3: 8.9 / 7.0 / 6.4 s (669 / 421 / 277 GMRES steps; SuperLU 11-14 s);
+#: 9.7e5 unknowns, 3e-3 / 1e-3: 129 / 134 s (629 / 394 steps).  The smaller tolerance keeps
+#: the iteration counts lower, for harder scenes.
+KRYLOV_DROP_TOL = 1e-3
+KRYLOV_DROP_MIN = 1e-8
+#: Fill allowed in the incomplete factor, in multiples of the matrix's non-zeros (1e-3 uses
+#: ~3.6).
+KRYLOV_FILL_FACTOR = 10
+#: Rate-scaled residual ``|A x - b|_1 / (|diag A| |x|)_1`` at which GMRES stops: 1e4 x the
+#: rounding floor (~1e-16 measured), 1e3 x below the defect correction's target change.
+KRYLOV_ACCEPT = 1e-12
+#: GMRES restart length and the most restart cycles of one solve.
+KRYLOV_RESTART = 60
+KRYLOV_MAX_CYCLES = 10
 
 #: Below this many unknowns SuperLU's own COLAMD ordering is used (nested dissection pays
 #: from a few thousand unknowns up).
@@ -91,17 +104,20 @@ def _direct(A: sp.csc_matrix, info: dict[str, Any]):
     """SuperLU of ``A`` with a nested-dissection ordering applied symmetrically (so the
     diagonal, where the generator's pivots sit, stays on the diagonal)."""
     n = A.shape[0]
+    t0 = time.perf_counter()
     if n < ND_MIN:
         lu = spla.splu(A, permc_spec="COLAMD")
+        info["factor_time"] = time.perf_counter() - t0
         info["lu_nnz"] = int(lu.L.nnz + lu.U.nnz)
         info["ordering"] = "COLAMD"
-        return lu.solve, info
+        return (lambda b, x0=None, accept=None: lu.solve(np.asarray(b, float))), info
     perm = fill_reducing_order(A)
     lu = spla.splu(A[perm][:, perm].tocsc(), permc_spec="NATURAL")
+    info["factor_time"] = time.perf_counter() - t0
     info["lu_nnz"] = int(lu.L.nnz + lu.U.nnz)
     info["ordering"] = "nested dissection"
 
-    def solve(b, x0=None):
+    def solve(b, x0=None, accept=None):  # (a start and an accuracy are for iterative solves)
         x = np.empty(n)
         x[perm] = lu.solve(np.asarray(b, float)[perm])
         return x
@@ -118,37 +134,61 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
         return _direct(A, info)
     if method != "krylov":
         raise ValueError(f"unknown method {method!r}")
-    # ILU with a nested-dissection order: fill a quarter of the full LU's, ~20 GMRES steps
+    # ILU in the layout's own order (v outermost, u innermost), not a fill-reducing one: the
+    # generator is transport along v and x plus a u chain, and in this order the dropped fill
+    # is small, so the incomplete factor is nearly exact (measured, 1.07e5 (v, x, u) unknowns:
+    # 33 GMRES steps to rtol 1e-12 against 600+ with the nested-dissection order of the LU)
     n = A.shape[0]
-    perm = fill_reducing_order(A) if n >= ND_MIN else np.arange(n)
-    Ap = A[perm][:, perm].tocsc()
-    ilu = spla.spilu(Ap, drop_tol=KRYLOV_DROP_TOL, fill_factor=20, permc_spec="NATURAL")
-    M = spla.LinearOperator(A.shape, ilu.solve)
+    ilu = None
+    drop = KRYLOV_DROP_TOL
+    t0 = time.perf_counter()
+    while ilu is None:
+        try:
+            # no pivoting: -A is an M-matrix (the generator's off-diagonal rates >= 0, column
+            # sums 0, one row pinned), whose incomplete factors exist for any dropping
+            # (Meijerink & van der Vorst 1977); SuperLU's threshold pivoting instead met exact
+            # zero pivots after dropping
+            ilu = spla.spilu(A, drop_tol=drop, fill_factor=KRYLOV_FILL_FACTOR,
+                             permc_spec="NATURAL", diag_pivot_thresh=0.0)
+        except RuntimeError as exc:  # a zero pivot after dropping: keep more of the fill
+            drop *= 0.1
+            if drop < KRYLOV_DROP_MIN:
+                raise ResolutionError(
+                    f"Fokker-Planck: the incomplete LU is singular down to drop tolerance "
+                    f"{drop * 10:g} ({exc}); use fp.method = 1 (direct)") from None
+    info["factor_time"] = time.perf_counter() - t0
     info["ilu_nnz"] = int(ilu.L.nnz + ilu.U.nnz)
-    adiag = np.abs(Ap.diagonal())
+    info["ilu_drop_tol"] = drop
+    info["ordering"] = "natural"
+    M = spla.LinearOperator(A.shape, ilu.solve)
+    adiag = np.abs(A.diagonal())
 
-    def solve(b, x0=None):
+    def solve(b, x0=None, accept=KRYLOV_ACCEPT):
         count = [0]
 
         def cb(_):
             count[0] += 1
 
-        bp = np.asarray(b, float)[perm]
-        y, flag = spla.gmres(Ap, bp, x0=None if x0 is None else x0[perm], M=M, rtol=tol,
-                             atol=0.0, restart=100, maxiter=5, callback=cb,
-                             callback_type="pr_norm")
+        accept = max(accept, KRYLOV_ACCEPT)
+        b = np.asarray(b, float)
+        x, scaled = x0, np.inf
+        # GMRES cycles until the residual scaled with the rates is small: the rates span
+        # ~1e10 (cells of 1e-8 rad/s next to 1 rad/s), so |A x - b| / |b| stalls near
+        # 1e-12 .. 1e-6 by rounding while the solution is converged (and scipy would restart
+        # on it in vain); the scaled residual is the measure reported as `residual`
+        for _ in range(KRYLOV_MAX_CYCLES):
+            x, _flag = spla.gmres(A, b, x0=x, M=M, rtol=max(tol, accept), atol=0.0,
+                                  restart=KRYLOV_RESTART, maxiter=1, callback=cb,
+                                  callback_type="pr_norm")
+            scaled = np.abs(A @ x - b).sum() / max((adiag * np.abs(x)).sum(), 1e-300)
+            if scaled <= accept:
+                break
         info["iterations"] += count[0]
-        if flag != 0:
-            # the rates span ~1e10 (cells of 1e-8 rad/s next to 1 rad/s), so GMRES's
-            # unscaled residual stalls near 1e-6 while the solution is converged: accept by
-            # the residual scaled with the rates, the measure reported as `residual`
-            scaled = np.abs(Ap @ y - bp).sum() / max((adiag * np.abs(y)).sum(), 1e-300)
-            if not scaled <= KRYLOV_ACCEPT:
-                raise ResolutionError(
-                    f"Fokker-Planck: GMRES did not converge (flag {flag}, scaled residual "
-                    f"{scaled:.2g}); use fp.method = 1 (direct) or a coarser grid")
-        x = np.empty(n)
-        x[perm] = y
+        info["solves"] = info.get("solves", 0) + 1
+        if not scaled <= accept:
+            raise ResolutionError(
+                f"Fokker-Planck: GMRES did not converge (scaled residual {scaled:.2g} after "
+                f"{count[0]} steps); use fp.method = 1 (direct) or a coarser grid")
         return x
 
     return solve, info
@@ -192,9 +232,12 @@ def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
     pin : int
         Unknown fixed to 1 in place of its equation (must be recurrent, i.e. carry mass).
     method : {"direct", "krylov"}
-        SuperLU (``splu``) or GMRES preconditioned by an incomplete LU.
+        SuperLU (``splu``, nested-dissection order) or GMRES preconditioned by an incomplete
+        LU in the layout's order (drop tolerance :data:`KRYLOV_DROP_TOL`).
     tol : float
-        Relative residual target of the Krylov method.
+        Smallest relative residual a GMRES cycle aims at; a Krylov solve stops once its
+        rate-scaled residual is below :data:`KRYLOV_ACCEPT` (or, inside the defect
+        correction, :data:`DC_FORCING` times the last change).
     high_order : dict, optional
         Face lists of the limited second-order transport correction (see
         :func:`~stickslip.fokker_planck.discretisation.high_order_defect`).  Then the
@@ -226,6 +269,18 @@ def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
 
 def _null_vector(G, pin, method, tol, high_order, dc_tol, dc_maxiter):
     """:func:`stationary_masses` on a closed generator (warnings point at its caller)."""
+    if method == "krylov":
+        # the same numbers whatever the number of BLAS threads: OpenBLAS splits a dot
+        # product's sum by thread count (measured: 1 and 2 threads gave stuck fractions 2e-14
+        # apart); the vector operations are a small part of the cost next to the ILU solves
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            return _null_vector_of(G, pin, method, tol, high_order, dc_tol, dc_maxiter)
+    return _null_vector_of(G, pin, method, tol, high_order, dc_tol, dc_maxiter)
+
+
+def _null_vector_of(G, pin, method, tol, high_order, dc_tol, dc_maxiter):
     n = G.shape[0]
     solve, info = _factorise(G, pin, method, tol)
     b = np.zeros(n)
@@ -242,13 +297,17 @@ def _null_vector(G, pin, method, tol, high_order, dc_tol, dc_maxiter):
         if info["dc_change"] > 1e3 * dc_tol:
             warnings.warn(f"Fokker-Planck: defect correction stopped at a change "
                           f"{info['dc_change']:.2g} after {info['dc_iterations']} iterations",
-                          RuntimeWarning, stacklevel=3)
+                          RuntimeWarning, stacklevel=4)
     info["min_raw"] = float(m.min())
     return m, info
 
 
 #: Depth of the Anderson acceleration of the defect correction (previous iterates kept).
 ANDERSON_DEPTH = 8
+#: Accuracy of an iterative inner solve of the defect correction, as a rate-scaled residual
+#: per unit of the last change |Phi(m) - m|_1 (floored at KRYLOV_ACCEPT): early sweeps, whose
+#: change is far above the target, need no 1e-12 solves.
+DC_FORCING = 1e-4
 
 
 def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, maxiter: int):
@@ -264,10 +323,15 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
     """
     from .discretisation import high_order_defect
 
-    def phi(m):
+    last = [None]
+
+    def phi(m, accept):
         rhs = -high_order_defect(ho, m)
         rhs[pin] = 0.0
-        x = solve(rhs)
+        # for an iterative solve: the previous sweep's solution as the start (consecutive
+        # right-hand sides differ little) and an accuracy that follows the iteration's change
+        # (a direct solve ignores both)
+        x = last[0] = solve(rhs, last[0], accept)
         return x + (1.0 - x.sum()) * m0  # the null direction fixed by unit mass
 
     m = m0
@@ -283,7 +347,7 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
     best = np.inf
     it = 0
     for it in range(1, maxiter + 1):
-        g = phi(m)
+        g = phi(m, DC_FORCING * min(change, 1.0))
         f = g - m
         change = float(np.abs(f).sum())
         if change <= tol:
@@ -520,13 +584,24 @@ class FokkerPlanckSolution:
 def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
     G = disc.generator
     n = G.shape[0]
-    if method == "auto":
-        limit = disc.info.get("direct_limit") or (
-            DIRECT_LIMIT_2D if disc.dimension <= 2 else DIRECT_LIMIT)
-        method = "direct" if n <= limit else "krylov"
+    auto = method == "auto"
+    if auto:
+        limit = disc.info.get("direct_limit")
+        if limit is None:
+            limit = DIRECT_LIMIT_2D if disc.dimension <= 2 else DIRECT_LIMIT
+        n_solved = n if disc.active is None else len(disc.active)
+        method = "direct" if n_solved <= limit else "krylov"
     t0 = time.perf_counter()
     ho = disc.info.get("high_order")
-    m, info = stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
+    try:
+        m, info = stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
+    except ResolutionError as exc:
+        if not (auto and method == "krylov"):
+            raise
+        # the automatic choice falls back on the direct solve, which cannot fail this way
+        method, fallback = "direct", str(exc)
+        m, info = stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
+        info["krylov_failure"] = fallback
     # a pinned cell with almost no mass makes the system ill-conditioned: re-pin at the maximum
     if m[disc.pin] < 1e-8 * m.max():
         disc.pin = int(np.argmax(m))
@@ -648,7 +723,7 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                 "Fokker-Planck: mass near the domain boundary exceeds "
                 f"{BOUNDARY_MASS_TOL:g}: " + ", ".join(f"{s} {m:.2g}" for s, m in bad.items())
                 + "; widen the domain (grid v_max / f_max / x_range / u_range)",
-                RuntimeWarning, stacklevel=2,
+                ResolutionWarning, stacklevel=2,
             )
         leaky = _leaky_sides(sol)
         fvar = sol.stats.get("f_variance_error")
@@ -664,18 +739,18 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                    if f_leak else "")
                 + ("; widen the domain (grid x_range / u_range)"
                    if any(not s.startswith("f_") for s in leaky) else ""),
-                RuntimeWarning, stacklevel=2)
+                ResolutionWarning, stacklevel=2)
         if unresolved:
             warnings.warn(
                 f"Fokker-Planck: the random friction per unit slip has {1.0 + fvar:.3g} times "
                 f"its exact variance D/2a (limit {1.0 + F_VARIANCE_TOL:g}): f is smeared by "
                 f"{by}; this grid cannot resolve the scene: raise {knob}",
-                RuntimeWarning, stacklevel=2)
+                ResolutionWarning, stacklevel=2)
         if smeared:
             warnings.warn(
                 "Fokker-Planck: mass at the f band edge exceeds "
                 f"{F_EDGE_TOL:g}: " + ", ".join(f"{s} {m:.2g}" for s, m in smeared.items())
-                + f"; f is smeared by {by}: raise {knob}", RuntimeWarning, stacklevel=2,
+                + f"; f is smeared by {by}: raise {knob}", ResolutionWarning, stacklevel=2,
             )
     sol.stats["total_time"] = time.perf_counter() - t0
     return sol
