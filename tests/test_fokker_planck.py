@@ -170,9 +170,9 @@ def test_evolution_1d_cir():
 @pytest.mark.parametrize("grid", [SMALL[3], FU_SMALL], ids=["xu", "fu"])
 def test_direct_and_krylov_agree(grid):
     """GMRES (incomplete LU in the layout's order, warm-started defect correction) and
-    SuperLU give the same stationary density: the Krylov solves stop at a rate-scaled
-    residual of 1e-12 and the defect correction at a change of 1e-9 (measured L1 3e-11 on
-    4e4 and 7e-11 on 6e4 (v, x, u) unknowns)."""
+    SuperLU give the same stationary density: the last Krylov solves run to a relative
+    residual of 1e-12 and the defect correction stops at a change of 1e-9 (measured L1 3e-11
+    on 4e4 and 7e-11 on 6e4 (v, x, u) unknowns)."""
     scene = _three_d()
     a = solve_stationary(scene, grid=grid, method="direct", check="off")
     b = solve_stationary(scene, grid=grid, method="krylov", check="off")
@@ -187,8 +187,10 @@ def test_stationary_solve_is_the_same_for_any_blas_thread_count(method):
     """Same scene, same numbers, to the last bit, with 1 or 2 BLAS threads (OpenBLAS splits
     dot products by thread count; without the solver's own limit the Krylov path differed by
     2e-14 in the stuck fraction on this grid, 5.2e4 unknowns)."""
-    from threadpoolctl import threadpool_limits
+    from threadpoolctl import threadpool_info, threadpool_limits
 
+    if not any(p["user_api"] == "blas" for p in threadpool_info()):
+        pytest.skip("no BLAS library that threadpoolctl can limit")
     scene = _three_d(V=0.01)
     grid = {"nv": 32, "nx": 48, "nu": 20}
     runs = []
@@ -209,7 +211,8 @@ def test_automatic_method_falls_back_on_the_direct_solve(monkeypatch):
     ok = solve_stationary(scene, grid=SMALL[3], check="off")
     assert ok.stats["method"] == "krylov" and "krylov_failure" not in ok.stats
     monkeypatch.setattr(stationary, "KRYLOV_MAX_CYCLES", 0)  # GMRES can no longer converge
-    sol = solve_stationary(scene, grid=SMALL[3], check="off")
+    with pytest.warns(RuntimeWarning, match="solving directly instead"):
+        sol = solve_stationary(scene, grid=SMALL[3], check="off")
     assert sol.stats["method"] == "direct"
     assert "GMRES did not converge" in sol.stats["krylov_failure"]
     assert np.abs(sol.masses - ok.masses).sum() <= 1e-9

@@ -73,7 +73,8 @@ def main() -> None:
     ap.add_argument("--order", type=int, default=2)
     ap.add_argument("--method", default="auto",
                     help="auto, direct or krylov, or several comma-separated: each size is "
-                         "solved by each, and 'x first' is the total time over the first's")
+                         "solved by each, and 'x first' is the total time over that of the "
+                         "first method that solved it")
     ap.add_argument("--mc-seeds", type=int, default=4)
     ap.add_argument("--mc-dt-divisor", type=float, default=1.0,
                     help="MC base step = automatic / this (16 removes its small-v bias)")
@@ -101,8 +102,9 @@ def main() -> None:
                 out = subprocess.run([sys.executable, "-c", CHILD, preset, str(V), nv, nx, nu,
                                       str(args.order), method, json.dumps(mc.edges.tolist())],
                                      capture_output=True, text=True)
-                if out.returncode != 0:
-                    print(f"{size:>14} {method} failed: {out.stderr.strip().splitlines()[-1]}")
+                if out.returncode != 0:  # (no stderr: killed, e.g. out of memory)
+                    why = (out.stderr.strip().splitlines() or [f"exit {out.returncode}"])[-1]
+                    print(f"{size:>14} {method} failed: {why}")
                     continue
                 r = json.loads(out.stdout.strip().splitlines()[-1])
                 first = first or r["total_s"]

@@ -489,7 +489,8 @@ def judge_fp(fp: dict) -> list[str]:
     if not (0.0 <= fp["stuck_fraction"] <= 1.0) or not math.isfinite(fp["mean_v_over_V"]):
         fails.append(f"FP stuck fraction {fp['stuck_fraction']} / <v>/V {fp['mean_v_over_V']}")
     # <v> = V holds for the exact stationary density, so a larger defect must come with the
-    # solver's own message that the grid cannot resolve the scene (and what to raise)
+    # solver's own message that its grid does not resolve the scene and what to raise or
+    # widen: any ResolutionWarning (f smeared, drift held back at an edge, or mass at an edge)
     told = fp.get("resolution_warnings", 0) > 0
     if abs(fp["mean_v_over_V"] - 1.0) > FP_MEAN_V_TOL and not told:
         fails.append(f"FP <v>/V = {fp['mean_v_over_V']:.4g} off by more than {FP_MEAN_V_TOL:g} "

@@ -150,6 +150,7 @@ def stability_table(matrix: list[dict]) -> list[str]:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in matrix:
         fails = "; ".join(e.get("mc_failures", []) + e.get("fp_failures", [])) or "none"
+        fails = fails.replace("|", "\\|").replace("\n", " ")  # (a cell of the table)
         lines.append(
             f"| {e['name']} | {_fmt(e.get('mc_cpu_time'))} | {e.get('finished')} "
             f"| {_fmt(e.get('steps_per_moving_second_x_dt'))} ({_fmt(e.get('steps_bound_x_dt'))}) "

@@ -22,8 +22,9 @@ __all__ = ["FokkerPlanckSolution", "solve_stationary", "stationary_masses", "log
 #: (automatic bounds) or a warning is issued (bounds given): the truncation error it measures.
 BOUNDARY_MASS_TOL = 1e-5
 
-#: Above this many unknowns the automatic method is Krylov (GMRES + ILU) instead of SuperLU
-#: (SuperLU fill-in grows fast in 3-D: 16 s at 4.7e4 unknowns against 1.5 s for GMRES + ILU).
+#: Above this many unknowns the automatic method is Krylov (GMRES + ILU) instead of SuperLU, for
+#: the (v, f, u) form (measured there: 4.7e4 unknowns, 1.75 s direct, 0.5 s GMRES); the (v, x, u)
+#: form sets its own limit (``disc.info["direct_limit"]``).
 DIRECT_LIMIT = 30_000
 #: The same for the 1-D and 2-D forms, whose sparse LU stays cheap (band-like fill) while the
 #: graded u grid of the 2-D form makes ILU-GMRES slow.
@@ -71,8 +72,10 @@ KRYLOV_DROP_MIN = 1e-8
 #: Fill allowed in the incomplete factor, in multiples of the matrix's non-zeros (1e-3 uses
 #: ~3.6).
 KRYLOV_FILL_FACTOR = 10
-#: Rate-scaled residual ``|A x - b|_1 / (|diag A| |x|)_1`` at which GMRES stops: 1e4 x the
-#: rounding floor (~1e-16 measured), 1e3 x below the defect correction's target change.
+#: Accuracy of a Krylov solve: GMRES's own relative residual tolerance, and the bound on the
+#: rate-scaled residual ``|A x - b|_1 / (|diag A| |x|)_1`` checked after each of its cycles
+#: (measured 1e-16 .. 3e-9 at relative tolerances 1e-12 .. 1e-4, so the bound has held after
+#: the first cycle); 1e3 x below the defect correction's target change.
 KRYLOV_ACCEPT = 1e-12
 #: GMRES restart length and the most restart cycles of one solve.
 KRYLOV_RESTART = 60
@@ -144,7 +147,8 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
     t0 = time.perf_counter()
     while ilu is None:
         try:
-            # no pivoting: -A is an M-matrix (the generator's off-diagonal rates >= 0, column
+            # no pivoting: -A, its pinned row's sign flipped (a row scaling, which does not
+            # change whether factors exist), is an M-matrix (off-diagonal rates >= 0, column
             # sums 0, one row pinned), whose incomplete factors exist for any dropping
             # (Meijerink & van der Vorst 1977); SuperLU's threshold pivoting instead met exact
             # zero pivots after dropping
@@ -170,19 +174,24 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
             count[0] += 1
 
         accept = max(accept, KRYLOV_ACCEPT)
+        rtol = max(tol, accept)
         b = np.asarray(b, float)
         x, scaled = x0, np.inf
-        # GMRES cycles until the residual scaled with the rates is small: the rates span
-        # ~1e10 (cells of 1e-8 rad/s next to 1 rad/s), so |A x - b| / |b| stalls near
-        # 1e-12 .. 1e-6 by rounding while the solution is converged (and scipy would restart
-        # on it in vain); the scaled residual is the measure reported as `residual`
+        # one GMRES cycle at a time (it ends at its relative residual rtol), then the residual
+        # scaled with the rates decides: the rates span ~1e10 (cells of 1e-8 rad/s next to
+        # 1 rad/s), so GMRES's true |A x - b| / |b| stalls at 1e-12 .. 1e-6 by rounding while
+        # the solution is converged, and scipy would restart on that in vain.  The scaled
+        # residual is the measure reported as `residual`.
         for _ in range(KRYLOV_MAX_CYCLES):
-            x, _flag = spla.gmres(A, b, x0=x, M=M, rtol=max(tol, accept), atol=0.0,
+            before = count[0]
+            x, _flag = spla.gmres(A, b, x0=x, M=M, rtol=rtol, atol=0.0,
                                   restart=KRYLOV_RESTART, maxiter=1, callback=cb,
                                   callback_type="pr_norm")
             scaled = np.abs(A @ x - b).sum() / max((adiag * np.abs(x)).sum(), 1e-300)
             if scaled <= accept:
                 break
+            if count[0] == before:  # GMRES's own test passed, the scaled one did not
+                rtol *= 1e-3
         info["iterations"] += count[0]
         info["solves"] = info.get("solves", 0) + 1
         if not scaled <= accept:
@@ -191,6 +200,7 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
                 f"{count[0]} steps); use fp.method = 1 (direct) or a coarser grid")
         return x
 
+    solve.iterative = True
     return solve, info
 
 
@@ -346,10 +356,18 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
     change = np.inf
     best = np.inf
     it = 0
+    iterative = getattr(solve, "iterative", False)
     for it in range(1, maxiter + 1):
-        g = phi(m, DC_FORCING * min(change, 1.0))
+        accept = DC_FORCING * min(change, 1.0)
+        g = phi(m, accept)
         f = g - m
         change = float(np.abs(f).sum())
+        if change <= tol and iterative and accept > KRYLOV_ACCEPT:
+            # the stop is judged on a solve at full accuracy (Anderson can cut the change
+            # 100-fold in one sweep, so the last solve's looser tolerance may not do)
+            g = phi(m, KRYLOV_ACCEPT)
+            f = g - m
+            change = float(np.abs(f).sum())
         if change <= tol:
             m = g
             break
@@ -593,20 +611,30 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
         method = "direct" if n_solved <= limit else "krylov"
     t0 = time.perf_counter()
     ho = disc.info.get("high_order")
-    try:
-        m, info = stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
-    except ResolutionError as exc:
-        if not (auto and method == "krylov"):
-            raise
-        # the automatic choice falls back on the direct solve, which cannot fail this way
-        method, fallback = "direct", str(exc)
-        m, info = stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
-        info["krylov_failure"] = fallback
+    failure = None
+
+    def masses():
+        nonlocal method, failure
+        try:
+            return stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
+        except ResolutionError as exc:
+            if not (auto and method == "krylov"):
+                raise
+            # the automatic choice falls back on the direct solve, which cannot fail this way
+            # (but needs far more memory on large grids, hence the warning)
+            method, failure = "direct", str(exc)
+            warnings.warn(f"{exc}; solving directly instead (SuperLU)", RuntimeWarning,
+                          stacklevel=4)
+            return stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
+
+    m, info = masses()
     # a pinned cell with almost no mass makes the system ill-conditioned: re-pin at the maximum
     if m[disc.pin] < 1e-8 * m.max():
         disc.pin = int(np.argmax(m))
-        m, info = stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
+        m, info = masses()
         info["repinned"] = True
+    if failure is not None:
+        info["krylov_failure"] = failure
     wall = time.perf_counter() - t0
     Gm = G @ m
     if ho is not None:
