@@ -251,7 +251,7 @@ class GeneratorEulerSolver(_SolverBase):
         dt = float(dt)
         n = self.pde.G.shape[0]
         t0 = time.perf_counter()
-        A = (sp.identity(n, format="csc") - dt * self.pde.G.tocsc()).tocsc()
+        A = (sp.identity(n, format="csc") - dt * self.pde.G).tocsc()
         solve, lu_info = _direct(A, {})
         self.info.update(dt=dt, steps=0, dt_adaptive=False, stochastic=False,
                          factor_time=time.perf_counter() - t0, lu_nnz=lu_info["lu_nnz"])

@@ -141,7 +141,6 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
     # generator is transport along v and x plus a u chain, and in this order the dropped fill
     # is small, so the incomplete factor is nearly exact (measured, 1.07e5 (v, x, u) unknowns:
     # 33 GMRES steps to rtol 1e-12 against 600+ with the nested-dissection order of the LU)
-    n = A.shape[0]
     ilu = None
     drop = KRYLOV_DROP_TOL
     t0 = time.perf_counter()
