@@ -14,7 +14,7 @@ from stickslip.errors import ResolutionError, ResolutionWarning, SceneError
 from stickslip.fokker_planck import (
     discretise, evolve, fp_summary, log_edges, monte_carlo_reference, plot_fp, solve_stationary,
 )
-from stickslip.fokker_planck.compare import PDF_GRID_TOL
+from stickslip.fokker_planck.compare import PDF_GRID_TOL, PDF_GRID_TOL_REFINED
 from stickslip.scene import load_scene
 
 
@@ -539,6 +539,35 @@ def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration):
     assert np.all(np.abs(pdf[ok] - m) <= PDF_TOL * m + _tq(mc) * s)
 
 
+@functools.lru_cache(maxsize=None)
+def _refined_solution(preset, V):
+    return solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS,
+                                                "fp.refine": 2.0}))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
+def test_fp_velocity_pdf_converges_to_monte_carlo_under_refinement(preset, V, duration):
+    """At ``fp.refine = 2`` (8x the unknowns, 1.5-3 min a case) P(v) over the same range is
+    within PDF_GRID_TOL_REFINED (8 %) plus the Student-t multiple of the MC's standard error
+    (false alarm 1e-3 per bin), and its largest error is below half the automatic grid's:
+    the FP converges towards the Monte Carlo, not to something else.  Measured: 6.8 -> 2.8,
+    9.4 -> 2.6, 12.6 -> 4.9, 26 -> 5.8, 10.1 -> 3.7 % (the five cases in order); stuck
+    fraction FP - MC -0.0002, -0.0005, +0.0005, -0.0006, +0.0002."""
+    mc = _slow_reference(preset, V, duration)
+    ok = mc.bulk(0.99)
+    m, s = mc.velocity_pdf[ok], mc.velocity_pdf_sem[ok]
+    fine = _refined_solution(preset, V)
+    assert fine.stats["refine"] == 2.0
+    pdf = fine.velocity_pdf(mc.edges)[ok]
+    assert np.all(np.abs(pdf - m) <= PDF_GRID_TOL_REFINED * m + _tq(mc) * s)
+    coarse = _slow_solution(preset, V).velocity_pdf(mc.edges)[ok]
+    assert np.abs(pdf / m - 1.0).max() <= 0.5 * np.abs(coarse / m - 1.0).max()
+    # the stuck fraction converges too: within 0.002 (measured <= 0.0006; the automatic grid
+    # is within 0.0009-0.0018) plus the Student-t multiple of its standard error
+    assert abs(fine.stuck_fraction - mc.stuck_fraction) <= 0.002 + _tq(mc) * mc.stuck_fraction_sem
+
+
 @pytest.mark.slow
 @pytest.mark.xfail(reason="the far tail of P(v) (the last 1 % of the moving time, 0.3-0.5 rad/s) "
                           "is 1.5-7x the Monte Carlo's: f's law is widened by the x grid, and "
@@ -771,3 +800,32 @@ def test_scene_key_x_order_selects_the_x_flux():
                                                       abs=1e-11 * sol.V)  # exact identity
     with pytest.raises(SceneError, match="x_order"):
         load_scene("couette-2006", {"fp.x_order": 3})
+
+
+def test_scene_key_refine_scales_every_form():
+    """``fp.refine``: every cell count (automatic or given) times the factor, the graded u
+    cells' growth to its root; 1 is the automatic grid itself (same generator, bit for bit);
+    the grid argument overrides the scene; out of range is a SceneError naming the key."""
+    full = _full(V=0.01)
+    base, fine = discretise(full), discretise(full, grid={"refine": 2})
+    assert np.array_equal(discretise(full, grid={"refine": 1}).generator.data,
+                          base.generator.data)
+    assert fine.axes["v"].n == 2 * base.axes["v"].n
+    assert fine.axes["x"].n == 2 * base.axes["x"].n
+    assert fine.info["u_growth"] == pytest.approx(base.info["u_growth"] ** 0.5, rel=1e-12)
+    assert fine.info["refine"] == 2.0 and base.info["refine"] == 1.0
+    # a given count is scaled too, and the scene key acts like the grid key
+    scene = load_scene("couette-2006", {"effects": _MC_EFFECTS, "V": 0.01, "fp.refine": 0.5})
+    assert discretise(scene, grid={"nv": 40}).axes["v"].n == 20
+    assert discretise(scene, grid={"refine": 1.0}).axes["v"].n == base.axes["v"].n
+    # the 1-D and 2-D forms
+    abbm = load_scene("abbm")
+    assert discretise(abbm, grid={"refine": 1.5}).axes["v"].n == \
+        round(1.5 * discretise(abbm).axes["v"].n)
+    two = _two_d(V=0.01)
+    assert discretise(two, grid={"refine": 2}).axes["v"].n == 2 * discretise(two).axes["v"].n
+    for bad in (0.1, 9.0):
+        with pytest.raises(SceneError, match=r"fp\.refine"):
+            load_scene("couette-2006", {"fp.refine": bad})
+        with pytest.raises(SceneError, match=r"fp\.refine"):
+            discretise(full, grid={"refine": bad})

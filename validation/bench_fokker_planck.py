@@ -10,11 +10,14 @@ the automatic time step the Monte Carlo's P(v) below ~3e-5 rad/s is ~10 % low (i
 time-step error); ``--mc-dt-divisor 16`` removes that at ~5x the cost.  Usage::
 
     python validation/bench_fokker_planck.py [--cases c36:0.01,c36:0.1] \
-        [--sizes 32x32x16,48x48x24,64x64x24] [--method direct,krylov] [--order 2] \
-        [--mc-seeds 4] [--mc-dt-divisor 16]
+        [--sizes 32x32x16,48x48x24,64x64x24 | --refine 1,1.26,1.59,2] \
+        [--method direct,krylov] [--order 2] [--mc-seeds 4] [--mc-dt-divisor 16]
 
-Sizes are nv x nx x nu (nu: cells of the uniform u spacing; the graded cells at the release
-line come on top).  "unknowns" counts the cells that can carry mass (the band |f| <= f_max);
+``--refine`` solves the automatic grid refined by each factor (scene key ``fp.refine``: every
+cell count times it, the graded u cells' growth to its root) instead of the given sizes: the
+one knob's cost and accuracy.  Sizes are nv x nx x nu (nu: cells of the uniform u spacing;
+the graded cells at the release line come on top); the "grid" column prints the cells of each
+axis, graded u cells included.  "unknowns" counts the cells that can carry mass (the band |f| <= f_max);
 the boundary-mass check is on (check = "auto"), so a size may be widened and "total s"
 includes those re-solves.
 """
@@ -40,16 +43,14 @@ import numpy as np
 warnings.simplefilter("ignore")
 from stickslip.scene import load_scene
 from stickslip.fokker_planck import solve_stationary
-preset, V, nv, nx, nu, order = sys.argv[1], float(sys.argv[2]), *map(int, sys.argv[3:7])
-method = sys.argv[7]
-edges = np.asarray(json.loads(sys.argv[8]))
+preset, V, g, method = sys.argv[1], float(sys.argv[2]), json.loads(sys.argv[3]), sys.argv[4]
+edges = np.asarray(json.loads(sys.argv[5]))
 scene = load_scene(preset, {"V": V, "effects": %r})
 t = time.perf_counter()
-g = {"nv": nv, "nx": nx, "nu": nu, "order": order}
 sol = solve_stationary(scene, grid=g, check="auto", method=method)
 total = time.perf_counter() - t
 st = sol.stats
-print(json.dumps({"grid": [nv, st["grid"]["x"], nu], "unknowns": st["active_unknowns"],
+print(json.dumps({"grid": [st["grid"][c] for c in ("v", "x", "u")], "unknowns": st["active_unknowns"],
                   "nnz": st["nnz"], "method": st["method"], "solve_s": st["wall_time"],
                   "factor_s": st.get("factor_time", float("nan")),
                   "total_s": total,
@@ -61,15 +62,23 @@ print(json.dumps({"grid": [nv, st["grid"]["x"], nu], "unknowns": st["active_unkn
 
 
 def compare(mc, pdf: np.ndarray) -> dict:
-    """Errors of an FP P(v) against the MC on the bins it resolves to 30 %."""
+    """Errors of an FP P(v) against the MC on the bins it resolves to 30 % (max z, L1, max
+    relative error) and on the bins holding 99 % of the moving time from 1e-6 rad/s (max
+    relative error: the slow tests' measure)."""
     c = mc.compare_pdf(pdf, max_rel_sem=0.3)
-    return {"max_z": float(c["z"].max()), "l1": c["l1"], "max_rel": float(np.abs(c["rel"]).max())}
+    ok = mc.bulk(0.99)
+    rel99 = pdf[ok] / mc.velocity_pdf[ok] - 1.0
+    return {"max_z": float(c["z"].max()), "l1": c["l1"], "max_rel": float(np.abs(c["rel"]).max()),
+            "max_rel_99": float(np.abs(rel99).max())}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default="c36:0.01")
     ap.add_argument("--sizes", default="32x32x16,48x48x24,48x64x24,64x80x24,96x96x32")
+    ap.add_argument("--refine", default=None,
+                    help="comma-separated refinement factors of the automatic grid (replaces "
+                         "--sizes)")
     ap.add_argument("--order", type=int, default=2)
     ap.add_argument("--method", default="auto",
                     help="auto, direct or krylov, or several comma-separated: each size is "
@@ -83,6 +92,20 @@ def main() -> None:
     bad = [m for m in methods if m not in ("auto", "direct", "krylov")]
     if bad:
         ap.error(f"--method {bad[0]!r}: allowed auto, direct, krylov")
+    if args.refine is not None:
+        try:
+            grids = [(f"refine {r}", {"refine": float(r), "order": args.order})
+                     for r in args.refine.split(",")]
+        except ValueError as err:
+            ap.error(f"--refine {args.refine!r}: {err}")
+    else:
+        grids = []
+        for size in args.sizes.split(","):
+            try:
+                nv, nx, nu = map(int, size.split("x"))
+            except ValueError:
+                ap.error(f"--sizes {size!r}: need nv x nx x nu, e.g. 48x64x24")
+            grids.append((size, {"nv": nv, "nx": nx, "nu": nu, "order": args.order}))
     for case in args.cases.split(","):
         key, V = case.split(":")
         preset, V = PRESETS[key], float(V)
@@ -94,13 +117,12 @@ def main() -> None:
               f"dt {mc.dt:.3g} s)")
         print(f"{'grid':>14} {'unknowns':>9} {'method':>7} {'factor s':>8} {'solve s':>8} "
               f"{'total s':>8} {'x first':>7} {'RSS MB':>7} {'stuck':>7} {'d stuck':>8} "
-              f"{'P max z':>8} {'P max rel':>9} {'P L1':>7} {'<v>/V-1':>9}")
-        for size in args.sizes.split(","):
-            nv, nx, nu = size.split("x")
+              f"{'P max z':>8} {'P max rel':>9} {'P99 rel':>7} {'P L1':>7} {'<v>/V-1':>9}")
+        for size, grid in grids:
             first = None
             for method in methods:
-                out = subprocess.run([sys.executable, "-c", CHILD, preset, str(V), nv, nx, nu,
-                                      str(args.order), method, json.dumps(mc.edges.tolist())],
+                out = subprocess.run([sys.executable, "-c", CHILD, preset, str(V),
+                                      json.dumps(grid), method, json.dumps(mc.edges.tolist())],
                                      capture_output=True, text=True)
                 if out.returncode != 0:  # (no stderr: killed, e.g. out of memory)
                     why = (out.stderr.strip().splitlines() or [f"exit {out.returncode}"])[-1]
@@ -114,7 +136,8 @@ def main() -> None:
                       f"{r['solve_s']:>8.2f} {r['total_s']:>8.2f} {r['total_s'] / first:>7.2f} "
                       f"{r['peak_rss_MB']:>7.0f} {r['stuck_fraction']:>7.4f} "
                       f"{r['stuck_fraction'] - mc.stuck_fraction:>+8.4f} {e['max_z']:>8.1f} "
-                      f"{e['max_rel']:>9.2f} {e['l1']:>7.4f} {r['mean_velocity_rel']:>9.1e}",
+                      f"{e['max_rel']:>9.2f} {e['max_rel_99']:>7.3f} {e['l1']:>7.4f} "
+                      f"{r['mean_velocity_rel']:>9.1e}",
                       flush=True)
 
 

@@ -33,8 +33,8 @@ the imports, MB) belongs to that solve alone.
 References: abbm, the exact Gamma law (stuck fraction exactly 0; the median slip duration has no
 converged reference -- at the automatic threshold it is set by the step, ~ dt^1, shown as such);
 couette-2006 at V = 0.01, a long fine-dt Monte Carlo run, because the 3-D Fokker-Planck is not
-converged on grids this machine solves in minutes (its stuck fraction moves by several per cent
-between the two finest grids, see the ``fokker_planck`` rows).
+converged on grids this machine solves in minutes (its P(v) below 1e-4 rad/s still moves by a
+few per cent between the two finest grids, see the ``fokker_planck`` rows).
 """
 
 from __future__ import annotations
@@ -530,9 +530,10 @@ def couette_study(size) -> dict:
     durations = size.pick((5e3, 2e4, 8e4), (5e3, 2e4, 8e4, 3.2e5))
     R = size.pick(4, 8)
     s_rows, s_lvls = sample_sweep(COUETTE, ref, ref_med, durations, R, 1.0, 1 / period)
-    # (v, x, u) grids nv x nx x nu, refined together up to (and past) the automatic 48 x 64 x 24
-    xu = [(16, 16, 12), (24, 32, 16), (32, 48, 16), (48, 64, 24), (64, 80, 24), (96, 96, 32)]
-    grids = [{"nv": a, "nx": b, "nu": c} for a, b, c in xu[: size.pick(4, 6)]]
+    # the automatic (v, x, u) grid refined by the scene key fp.refine (every cell count times
+    # r, the graded u cells' growth to its root): up to it (quick), past it to 8x its unknowns
+    refine = (0.33, 0.5, 0.71, 1.0, 1.41, 2.0)
+    grids = [{"refine": r} for r in refine[: size.pick(4, 6)]]
     fp_rows, fp_lvls = fp_sweep(COUETTE, grids, ref)
     out = {"ref": ref, "period": period, "dt_rows": dt_rows, "dt_levels": dt_lvls,
            "s_rows": s_rows, "s_levels": s_lvls, "fp_rows": fp_rows, "fp_levels": fp_lvls,
@@ -548,8 +549,8 @@ def work_precision_couette(size):
     ref = st["ref"]
     SECTION["references"][COUETTE] = (
         ref["what"] + f": stuck fraction {ref['stuck']:.5f}, median slip duration (S >= 1e-4 rad) "
-        f"{ref['median_T']:.4g} s. Not the Fokker-Planck: its stuck fraction still moves by "
-        "several per cent between the two finest grids solved here (see fokker_planck rows).")
+        f"{ref['median_T']:.4g} s. Not the Fokker-Planck: its P(v) below 1e-4 rad/s still moves "
+        "by a few per cent between the two finest grids solved here (see fokker_planck rows).")
     SECTION["monte_carlo"] += st["dt_rows"] + st["s_rows"]
     SECTION["fokker_planck"] += st["fp_rows"]
     results = []
@@ -613,16 +614,18 @@ def work_precision_couette(size):
             "the band [0.5, 2.5] spans weak order 1 with the second-order deterministic part",
             details={"errors": err, "bias": bias, "dts": dts, "noise": noise}))
     # FP: order against the grid, vs the MC reference
-    nv = [g["nv"] for g in st["grids"]]
+    nv = [g["refine"] for g in st["grids"]]
     for q in ("pdf_L1", "stuck_fraction"):
         e = [lv["errors"][q] for lv in st["fp_levels"]]
         s, se = slope(nv, e)
         o = order_row(COUETTE, "fokker_planck", q, "grid", s, se, (-3.0, -0.3), True,
-                      "slope of the error vs the MC reference against nv (nf = nv/2, nx = 2.5 nv)")
+                      "slope of the error vs the MC reference against the refinement factor "
+                      "fp.refine (every cell count times it)")
         results.append(CheckResult(
             f"work_precision_couette_fp_order_{'pdf' if q == 'pdf_L1' else 'stuck'}", o["passed"], s,
             -1.0, [-3.0, -0.3],
-            f"slope of log(FP error of {q} vs the long MC run) against log(nv), grids {nv}",
+            f"slope of log(FP error of {q} vs the long MC run) against log(fp.refine), "
+            f"refine = {nv}",
             "upwind transport in v and u (first order) with a limited second-order correction: "
             "the error must fall with the grid at an order between ~0.3 and 3; it is measured "
             "against a Monte Carlo whose own error (sampling) is far below the FP's",

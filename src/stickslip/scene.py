@@ -175,6 +175,11 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                           "cells at the release line on top (0 = auto); u cells of the "
                           "(v, f, u) form",
                       optional=True, default=0),
+        "refine": KeySpec("float", 0.25, False, high=8.0,
+                          doc="grid refinement: every cell count (automatic or given) times "
+                              "this, the growth of the graded u cells to its root (1 = the "
+                              "automatic grid; 2 ~ 8x the unknowns)",
+                          optional=True, default=1.0),
         "method": KeySpec("int", 0, False, high=2, doc="0 auto, 1 direct, 2 Krylov",
                           optional=True, default=0),
         "x_order": KeySpec("int", 0, False, high=2,

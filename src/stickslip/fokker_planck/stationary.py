@@ -656,6 +656,7 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
         "dimension": disc.dimension,
         "form": disc.info.get("form"),
         "grid": grid,
+        "refine": float(disc.info.get("refine", 1.0)),
         "unknowns": int(n),
         # cells that can carry stationary mass (the (v, x, u) band; all cells otherwise)
         "active_unknowns": int(n if disc.active is None else len(disc.active)),
