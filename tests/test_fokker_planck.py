@@ -198,10 +198,59 @@ def test_implicit_euler_evolution_reaches_the_stationary_3d_density():
 
 def test_implicit_euler_refuses_what_it_cannot_do():
     scene = _two_d()
-    with pytest.raises(ValueError, match="order = 1"):
-        evolve(scene, 1.0, grid={**SMALL[2], "order": 2}, method="implicit-euler", dt=0.1)
     with pytest.raises(ValueError, match="dt = None"):
         evolve(scene, 1.0, grid={**SMALL[2], "order": 1}, method="implicit-euler")
+
+
+def test_implicit_euler_with_the_limited_correction_is_first_order_and_keeps_mass():
+    """Order-2 grid (limited correction): each step is a fixed point on the one
+    factorisation; the successive differences over dt = 0.04 .. 0.005 s still fall at order
+    1 (slope in [0.9, 1.1]: implicit Euler in time whatever the space discretisation;
+    measured 0.93, pre-asymptotic: 0.94 with dt down to 0.0025 s at twice the cost); mass
+    kept to 1e-10 (C only moves mass across faces); negative masses at most round-off
+    (1e-14 of the unit mass: the limited correction is not an M-matrix term)."""
+    scene = _two_d()
+    sol = solve_stationary(scene, grid={**SMALL[2], "order": 2})
+    assert sol.disc.info.get("high_order") is not None
+    dts = [0.04, 0.02, 0.01, 0.005]
+    runs = [evolve(scene, 2.0, disc=sol.disc, method="implicit-euler", dt=dt, interval=2.0)
+            for dt in dts]
+    for r in runs:
+        assert r.final.masses.min() >= -1e-14
+        assert r.final.stats["mass_error"] <= 1e-10
+        assert r.info["solver"]["dc_sweeps"] >= r.info["solver"]["steps"]
+    diffs = [np.abs(a.final.masses - b.final.masses).sum() for a, b in zip(runs, runs[1:])]
+    slope = np.polyfit(np.log(dts[:-1]), np.log(diffs), 1)[0]
+    assert 0.9 <= slope <= 1.1, (slope, diffs)
+
+
+@SMEARED_F_OK
+def test_implicit_euler_keeps_the_second_order_3d_stationary_density():
+    """3-D (v, x, u) at the default order 2: the stationary density (defect correction to a
+    change of 1e-9) is a fixed point of the implicit-Euler step with the correction: 20 steps
+    of 0.5 s move it by at most 1e-8 in L1 (the two fixed-point tolerances; measured 6.5e-10)."""
+    scene = _three_d(V=0.01)
+    sol = solve_stationary(scene, grid=SMALL[3], check="off")
+    assert sol.disc.info["order"] == 2
+    res = evolve(scene, 10.0, disc=sol.disc, initial=sol, method="implicit-euler", dt=0.5,
+                 interval=10.0)
+    assert np.abs(res.final.masses - sol.masses).sum() <= 1e-8
+    assert res.final.stats["mass_error"] <= 1e-10 and res.final.masses.min() >= -1e-14
+
+
+@pytest.mark.slow
+def test_implicit_euler_reaches_the_second_order_3d_stationary_density():
+    """As the first-order test above, on the default order-2 grid: from all mass stuck, 200 s
+    (400 steps of 0.5 s, 73 s on a busy 2-core machine) end on the stationary density of
+    the defect correction (measured L1 2.2e-9 on 2.4e4 unknowns)."""
+    scene = _three_d(V=0.01)
+    sol = solve_stationary(scene, grid={"nv": 24, "nx": 32, "nu": 12}, check="off")
+    assert sol.disc.info["order"] == 2
+    res = evolve(scene, 200.0, disc=sol.disc, method="implicit-euler", dt=0.5, interval=20.0)
+    fin = res.final
+    assert fin.masses.min() >= -1e-14 and fin.stats["mass_error"] <= 1e-9
+    assert np.abs(fin.masses - sol.masses).sum() <= 1e-6
+    assert res.stuck_fraction[-1] == pytest.approx(sol.stuck_fraction, abs=1e-8)
 
 
 def test_evolution_1d_cir():

@@ -214,6 +214,13 @@ except ImportError:  # pragma: no cover - py-pde is a dependency
     _SolverBase = object
 
 
+#: Stop of each implicit-Euler step's fixed point on a grid with the limited correction:
+#: |change|_1 <= this times the mass (the stationary defect correction stops at 1e-9 of it).
+EULER_DC_TOL = 1e-11
+#: Sweeps allowed per step before the step is refused (RuntimeError naming dt).
+EULER_DC_MAXITER = 200
+
+
 class GeneratorEulerSolver(_SolverBase):
     """py-pde solver: implicit Euler steps of fixed size ``dt`` for the linear rate ``G m``.
 
@@ -224,8 +231,15 @@ class GeneratorEulerSolver(_SolverBase):
     the rounding of G's column sums, which are zero to ~3e-16 of rates up to ~1e11 /s
     (measured drift 2e-10 over 400 steps on 5.4e4 (v, x, u) unknowns).  BDF through the
     ``scipy`` solver refactorises as its step changes (COLAMD order, slow in 3-D) and keeps
-    neither property exactly.  Only for discretisations without the limited second-order
-    correction (``order = 1``), whose rate is linear.
+    neither property exactly.
+
+    With the limited second-order correction ``C`` (``order = 2``, the default of the 3-D
+    form) each step solves ``(I - dt G) m_{n+1} - dt C(m_{n+1}) = m_n`` by the fixed point
+    ``m = (I - dt G)^{-1} (m_n + dt C(m))`` on the same factorisation, Anderson-accelerated
+    (:func:`~.stationary.anderson_fixed_point`) to a change of :data:`EULER_DC_TOL` of the
+    mass; ``C`` only moves mass across faces, so the mass is kept as before, but the limited
+    correction may leave round-off-sized negative masses, which ``min_density`` reports.
+    ``info`` counts the sweeps (``dc_sweeps``, ``dc_sweeps_max`` per step).
 
     Parameters
     ----------
@@ -239,9 +253,6 @@ class GeneratorEulerSolver(_SolverBase):
 
     def __init__(self, pde, *, backend="auto"):
         super().__init__(pde, backend=backend)
-        if getattr(pde, "_ho", None) is not None:
-            raise ValueError("method = 'implicit-euler' needs a linear rate: use a grid with "
-                             "order = 1 (no limited correction), or method = 'BDF'")
 
     def make_stepper(self, state, dt: float | None = None):
         from .stationary import _direct
@@ -256,12 +267,37 @@ class GeneratorEulerSolver(_SolverBase):
         self.info.update(dt=dt, steps=0, dt_adaptive=False, stochastic=False,
                          factor_time=time.perf_counter() - t0, lu_nnz=lu_info["lu_nnz"])
         shape = state.data.shape
+        ho = getattr(self.pde, "_ho", None)
+        if ho is None:
+            step = solve
+        else:
+            from .discretisation import high_order_defect
+            from .stationary import anderson_fixed_point
+
+            self.info.update(dc_sweeps=0, dc_sweeps_max=0, dc_change_max=0.0)
+
+            def step(x):
+                # start from the correction at m_n (one semi-implicit step: its error is
+                # O(dt^2), the first-order step's O(dt)); m = S (m_n + dt C(m)) from there
+                tol = EULER_DC_TOL * float(np.abs(x).sum())
+                m, sweeps, change = anderson_fixed_point(
+                    lambda m, _accept: solve(x + dt * high_order_defect(ho, m)),
+                    solve(x + dt * high_order_defect(ho, x)), tol, EULER_DC_MAXITER)
+                if not change <= tol:
+                    raise RuntimeError(
+                        f"implicit Euler with the limited correction: the step's fixed point "
+                        f"stopped at a change {change:.2g} > {tol:.2g} after {sweeps} sweeps; "
+                        f"use a smaller dt (now {dt:g} s) or a grid with order = 1")
+                self.info["dc_sweeps"] += sweeps
+                self.info["dc_sweeps_max"] = max(self.info["dc_sweeps_max"], sweeps)
+                self.info["dc_change_max"] = max(self.info["dc_change_max"], change)
+                return m
 
         def stepper(state, t_start: float, t_end: float) -> float:
             steps = max(1, round((t_end - t_start) / dt))
             x = np.ravel(state.data)
             for _ in range(steps):
-                x = solve(x)
+                x = step(x)
             state.data[...] = x.reshape(shape)
             self.info["steps"] += steps
             return t_start + steps * dt
@@ -327,8 +363,9 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
     method : str
         ``solve_ivp`` method of py-pde's ``scipy`` solver (``"BDF"``, ``"Radau"``); the sparse
         generator is given as the Jacobian.  ``"implicit-euler"``: :class:`GeneratorEulerSolver`
-        (fixed ``dt``, one factorisation, exact mass and positivity; first order; grids with
-        ``order = 1`` only), the practical choice for 3-D grids.  ``"explicit"`` uses
+        (fixed ``dt``, one factorisation, exact mass; first order; on a grid with the limited
+        correction each step is a fixed point on that factorisation), the practical choice
+        for 3-D grids.  ``"explicit"`` uses
         py-pde's adaptive explicit solver (only for tiny, non-stiff grids).
     rtol, atol : float
         Tolerances of the adaptive ODE solvers (atol in mass units).

@@ -321,14 +321,10 @@ DC_FORCING = 1e-4
 
 def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, maxiter: int):
     """Solve ``G m + C(m) = 0``, sum m = 1, by the fixed point ``m = Phi(m)``,
-    ``G Phi(m) = -C(m)`` (factorisation of G reused), with Anderson acceleration.
-
-    The limited correction ``C`` makes the plain iteration a slow contraction (80-200
-    iterations on the 3-D grids); Anderson mixing of the last :data:`ANDERSON_DEPTH` iterates
-    (Walker & Ni 2011, type II) cuts that to a few tens.  A mixed step whose residual grows
-    by more than 2x is dropped for the plain one and the history restarted, so the
-    iteration never does worse than plain defect correction.  Returns (m, iterations,
-    last change |Phi(m) - m|_1).
+    ``G Phi(m) = -C(m)`` (factorisation of G reused), with Anderson acceleration
+    (:func:`anderson_fixed_point`).  The limited correction ``C`` makes the plain iteration a
+    slow contraction (80-200 iterations on the 3-D grids); Anderson mixing cuts that to a few
+    tens.  Returns (m, iterations, last change |Phi(m) - m|_1).
     """
     from .discretisation import high_order_defect
 
@@ -343,6 +339,21 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
         x = last[0] = solve(rhs, last[0], accept)
         return x + (1.0 - x.sum()) * m0  # the null direction fixed by unit mass
 
+    return anderson_fixed_point(phi, m0, tol, maxiter, getattr(solve, "iterative", False))
+
+
+def anderson_fixed_point(phi, m0: np.ndarray, tol: float, maxiter: int,
+                         iterative: bool = False):
+    """Fixed point ``m = phi(m)`` by Anderson mixing (Walker & Ni 2011, type II) of the last
+    :data:`ANDERSON_DEPTH` iterates, stopped at ``|phi(m) - m|_1 <= tol``.
+
+    ``phi(m, accept)`` evaluates the map; ``accept`` is the accuracy an iterative inner solve
+    may stop at (:data:`DC_FORCING` times the last change, floored at
+    :data:`KRYLOV_ACCEPT`; ``iterative = True`` re-judges the stop on a full-accuracy
+    evaluation).  A mixed step whose change grows by more than 2x is dropped for the plain
+    one and the history restarted, so the iteration never does worse than the plain fixed
+    point.  Returns (m, iterations, last change).
+    """
     m = m0
     n = m0.size
     # history of differences in ring buffers (rows), with their Gram matrix kept up to date:
@@ -355,9 +366,8 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
     change = np.inf
     best = np.inf
     it = 0
-    iterative = getattr(solve, "iterative", False)
     for it in range(1, maxiter + 1):
-        accept = DC_FORCING * min(change, 1.0)
+        accept = max(DC_FORCING * min(change, 1.0), KRYLOV_ACCEPT)
         g = phi(m, accept)
         f = g - m
         change = float(np.abs(f).sum())
