@@ -14,7 +14,7 @@ from stickslip.errors import ResolutionError, ResolutionWarning, SceneError
 from stickslip.fokker_planck import (
     discretise, evolve, fp_summary, log_edges, monte_carlo_reference, plot_fp, solve_stationary,
 )
-from stickslip.fokker_planck.compare import PDF_GRID_TOL, PDF_GRID_TOL_REFINED
+from stickslip.fokker_planck.compare import MC_DT_DIVISOR, PDF_GRID_TOL, PDF_GRID_TOL_REFINED
 from stickslip.scene import load_scene
 
 
@@ -528,9 +528,7 @@ def test_fp_against_monte_carlo_quick():
 SLOW_CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
               ("couette-2006", 1e-1, 4e4), ("couette-2006-k0.12", 1e-2, 2e5),
               ("couette-2006-k0.9", 1e-2, 2e5)]
-#: the slow tests' Monte Carlo runs at dt/16: at the automatic dt its P(v) below ~3e-5 rad/s
-#: is ~10 % low and its stuck fraction at V = 1e-3 0.0008 high (time-step error, measured)
-MC_DT_DIVISOR = 16
+#: the slow tests' Monte Carlo runs at dt / MC_DT_DIVISOR (16, see compare.py)
 #: false-alarm rate of each statistical bound of the Monte-Carlo comparisons (Student-t, 3 dof)
 SLOW_ALPHA = 1e-3
 

@@ -81,7 +81,8 @@ def main(argv=None) -> int:
     fp_bench = HERE / "bench_fokker_planck.py"
     if "fp" not in skip and fp_bench.exists():
         print("\n== [2] Fokker-Planck benchmark (bench_fokker_planck.py)", flush=True)
-        sizes = ["--sizes", "24x24x12,32x32x16"] if args.quick else []
+        # quick: small grids against a Monte Carlo at the automatic dt (its small-v bias shows)
+        sizes = ["--sizes", "24x24x12,32x32x16", "--mc-dt-divisor", "1"] if args.quick else []
         rc, wall, _ = _sub([str(fp_bench), *sizes], out / "bench_fokker_planck.log")
         parts.append(("bench_fokker_planck", rc, wall))
 

@@ -7,11 +7,12 @@ that solve alone.  The Monte Carlo reference (``--mc-seeds`` independent runs of
 trajectories, :func:`stickslip.monte_carlo_reference`) gives the mean and its standard error;
 P(v) is compared on the bins whose mean the runs resolve to 30 % (the "resolved range").  At
 the automatic time step the Monte Carlo's P(v) below ~3e-5 rad/s is ~10 % low (its own
-time-step error); ``--mc-dt-divisor 16`` removes that at ~5x the cost.  Usage::
+time-step error); the default ``--mc-dt-divisor 16`` (MC_DT_DIVISOR) removes that at ~5-15x
+the cost (``--mc-dt-divisor 1`` for a quick look).  Usage::
 
     python validation/bench_fokker_planck.py [--cases c36:0.01,c36:0.1] \
         [--sizes 32x32x16,48x48x24,64x64x24 | --refine 1,1.26,1.59,2] \
-        [--method direct,krylov] [--order 2] [--mc-seeds 4] [--mc-dt-divisor 16]
+        [--method direct,krylov] [--order 2] [--mc-seeds 4] [--mc-dt-divisor 1]
 
 ``--refine`` solves the automatic grid refined by each factor (scene key ``fp.refine``: every
 cell count times it, the graded u cells' growth to its root) instead of the given sizes: the
@@ -32,6 +33,7 @@ import sys
 import numpy as np
 
 import stickslip as ss
+from stickslip.fokker_planck.compare import MC_DT_DIVISOR
 
 PRESETS = {"c36": "couette-2006", "k012": "couette-2006-k0.12", "k09": "couette-2006-k0.9"}
 MC_DURATION = {1e-3: 1.5e6, 1e-2: 2e5, 1e-1: 4e4}
@@ -85,7 +87,7 @@ def main() -> None:
                          "solved by each, and 'x first' is the total time over that of the "
                          "first method that solved it")
     ap.add_argument("--mc-seeds", type=int, default=4)
-    ap.add_argument("--mc-dt-divisor", type=float, default=1.0,
+    ap.add_argument("--mc-dt-divisor", type=float, default=MC_DT_DIVISOR,
                     help="MC base step = automatic / this (16 removes its small-v bias)")
     args = ap.parse_args()
     methods = args.method.split(",")

@@ -5,8 +5,8 @@ For couette-2006 at V = 1e-4 ... 1e-1 and k = 0.12, 0.36, 0.9: the stuck fractio
 the target (stuck fraction 0.01) or the Fokker-Planck grid allowance (P(v): PDF_GRID_TOL, its
 measured error at the automatic grid, over the range holding 99 % of the moving time; the far
 tail beyond is reported, not judged) plus the Monte Carlo's statistical error (run-to-run
-scatter of independent runs). The Fokker-Planck grid is the solver's automatic one (``fp``
-scene keys at 0).
+scatter of independent runs, at dt/16 so that its own time-step bias stays out). The
+Fokker-Planck grid is the solver's automatic one (``fp`` scene keys at 0).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 from scipy import stats
 
 import stickslip as ss
-from stickslip.fokker_planck.compare import PDF_GRID_TOL
+from stickslip.fokker_planck.compare import MC_DT_DIVISOR, PDF_GRID_TOL
 from suite import CheckResult, check
 
 FULL = "inertia,friction,brownian,confinement,stick"
@@ -51,8 +51,9 @@ def _compare(size, cases, effects, prefix):
         t0 = time.perf_counter()
         # long enough for a few hundred slips of size >= 1e-4 rad per run
         duration = size.pick(2000.0, 10000.0) * max(1.0, (1e-2 / V) ** 0.5)
+        # at dt/16: the automatic step's own small-v bias (~10 %) is not the FP's error
         mc = ss.monte_carlo_reference(name, V, runs=runs, duration=duration, effects=effects,
-                                      trajectories=1)
+                                      trajectories=1, dt_divisor=MC_DT_DIVISOR)
         scene = ss.load_scene(name, {"effects": effects, "V": V})
         tag = prefix + f"{name.replace('couette-2006', 'couette').replace('-k', '_k')}_V{V:g}"
         try:
@@ -71,7 +72,7 @@ def _compare(size, cases, effects, prefix):
             mc.stuck_fraction, float(tol),
             f"stuck fraction, Fokker-Planck ({sol.stats.get('dimension')}-D, "
             f"{sol.stats.get('unknowns')} unknowns, {sol.stats.get('wall_time', 0):.1f} s) against "
-            f"the Monte Carlo ({runs} runs of {duration:g} s)",
+            f"the Monte Carlo ({runs} runs of {duration:g} s at dt/{MC_DT_DIVISOR:g})",
             f"the target 0.01 plus the Student-t ({runs - 1} dof, alpha {ALPHA:g}) multiple of the "
             f"Monte Carlo's standard error {se:.2g}", wall_time=wall / 2))
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MonteCarloReference", "monte_carlo_reference"]
+__all__ = ["MonteCarloReference", "monte_carlo_reference", "MC_DT_DIVISOR"]
 
 
 #: Allowance for the Fokker-Planck grid error in P(v) (relative) at the automatic (v, x, u)
@@ -23,6 +23,11 @@ __all__ = ["MonteCarloReference", "monte_carlo_reference"]
 #: (xfail in the slow test; the validation check reports it, failing where the Monte Carlo's
 #: error is small enough to show it).
 PDF_GRID_TOL = 0.15
+#: Time-step divisor of the Monte-Carlo references the Fokker-Planck is compared with (tests,
+#: validation, benchmark): at the automatic dt the Monte Carlo's own P(v) below ~3e-5 rad/s
+#: is ~8-10 % low and its stuck fraction at V = 1e-3 0.0008 high; dt/16 and dt/64 differ by
+#: <= 1 % at 1e-6 rad/s (measured, V = 1e-2).  Cheap: most steps are stuck steps.
+MC_DT_DIVISOR = 16
 #: The same allowance at the grid refined twofold (``fp.refine = 2``, 7.7e5-8.4e5 unknowns,
 #: 1.5-3 min per solve): measured at most 2.8 % (V = 1e-3), 2.6 % (1e-2), 4.9 % (0.1), 5.8 %
 #: (k = 0.12, its last bin; was +26 %), 3.7 % (k = 0.9) against the same dt/16 references;
