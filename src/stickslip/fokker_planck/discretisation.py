@@ -1096,9 +1096,12 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
     T.add(qidx[n_below - 1], idx[0, n_below], k * V / Dj[n_below - 1])
     G = T.matrix()
     # limited second-order v transport (defect correction) in the mapped v coordinate; the
-    # u drift stays exact, so the identity below is kept.  Opt-in here: against the Monte
-    # Carlo (V = 0.01) it brings the stuck fraction from +0.007 to -0.0002 but raises P(v) at
-    # 1e-6 - 2e-5 rad/s from +6 % to +12 % (the MC's own small-v bias is not known to 5 %)
+    # u drift stays exact, so the identity below is kept.  Opt-in here, though against the
+    # dt/16 Monte Carlo (V = 0.01, 4 x 1e5 s) it cuts the stuck fraction error +0.0065 ->
+    # -0.0003 and the largest P(v) error over the 99 % range 6.8 % -> 2.9 % (first order:
+    # -3 .. -6 % from 1e-6 to 1e-3 rad/s): its +1.5 .. +2.5 % below 1e-5 rad/s fails the
+    # validation's zero-allowance 2-D check at k = 0.9 (2.25x), which first order passes
+    # there; the default waits for a measured 2-D grid allowance.
     ho = None
     if int(g.get("order", 1)) >= 2:
         ho = _high_order_faces(idx[:, None, :], A[:, None, :], wv, np.zeros((nv, 1, nu - 1)),
