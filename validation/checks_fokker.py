@@ -2,8 +2,8 @@
 
 For couette-2006 at V = 1e-4 ... 1e-1 and k = 0.12, 0.36, 0.9: the stuck fraction and P(v)
 (moving part) of the stationary Fokker-Planck solution against the Monte Carlo's. Tolerances:
-the target (stuck fraction 0.01) or the Fokker-Planck grid allowance (P(v): PDF_GRID_TOL, its
-measured error at the automatic grid, over the range holding 99 % of the moving time; the far
+the target (stuck fraction 0.01) or the Fokker-Planck grid allowance (P(v): PDF_GRID_TOL for
+the 3-D form, PDF_GRID_TOL_2D for the 2-D one, their measured errors at the automatic grid, over the range holding 99 % of the moving time; the far
 tail beyond is reported, not judged) plus the Monte Carlo's statistical error (run-to-run
 scatter of independent runs, at dt/16 so that its own time-step bias stays out). The
 Fokker-Planck grid is the solver's automatic one (``fp`` scene keys at 0).
@@ -17,7 +17,7 @@ import numpy as np
 from scipy import stats
 
 import stickslip as ss
-from stickslip.fokker_planck.compare import MC_DT_DIVISOR, PDF_GRID_TOL
+from stickslip.fokker_planck.compare import MC_DT_DIVISOR, PDF_GRID_TOL, PDF_GRID_TOL_2D
 from suite import CheckResult, check
 
 FULL = "inertia,friction,brownian,confinement,stick"
@@ -78,13 +78,11 @@ def _compare(size, cases, effects, prefix):
 
         edges = mc.edges
         fp = sol.velocity_pdf(edges)
-        if sol.stats.get("dimension") == 3:
-            # 1e-6 rad/s to the velocity holding 99 % of the moving time, with the grid
-            # allowance measured for the (v, x, u) form; the far tail beyond is reported
-            ok, grid_tol, where = mc.bulk(0.99), PDF_GRID_TOL, "from 1e-6 rad/s to the " \
-                "velocity holding 99 % of the moving time"
-        else:  # the 2-D form: every resolved bin, no grid allowance (MC error only)
-            ok, grid_tol, where = mc.resolved(0.2), 0.0, "the MC resolves to 20 %"
+        # 1e-6 rad/s to the velocity holding 99 % of the moving time, with the grid allowance
+        # measured for the form ((v, x, u) or (v, u)); the far tail beyond is reported
+        dim = sol.stats.get("dimension")
+        ok, grid_tol, where = mc.bulk(0.99), PDF_GRID_TOL if dim == 3 else PDF_GRID_TOL_2D, \
+            "from 1e-6 rad/s to the velocity holding 99 % of the moving time"
         nb = int(ok.sum())
         if nb == 0:  # no resolved bin: the check cannot pass
             out.append(CheckResult(f"fokker_velocity_pdf_{tag}", False, None, 0.0, None,

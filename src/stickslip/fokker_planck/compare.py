@@ -23,6 +23,11 @@ __all__ = ["MonteCarloReference", "monte_carlo_reference", "MC_DT_DIVISOR"]
 #: (xfail in the slow test; the validation check reports it, failing where the Monte Carlo's
 #: error is small enough to show it).
 PDF_GRID_TOL = 0.15
+#: The allowance of the 2-D (v, u) form (a = 0) at its automatic grid, limited v correction on
+#: (the default): measured at most 2.9 % (couette-2006, V = 1e-3), 2.9 % (1e-2), 3.7 % (0.1),
+#: 7.4 % (k = 0.12, at 0.5 rad/s), 2.4 % (k = 0.9) over the same range against dt/16
+#: references of 4 runs (first order, the former default: 10.3, 6.8, 4.6, 9.5, 5.0 %).
+PDF_GRID_TOL_2D = 0.10
 #: Time-step divisor of the Monte-Carlo references the Fokker-Planck is compared with (tests,
 #: validation, benchmark): at the automatic dt the Monte Carlo's own P(v) below ~3e-5 rad/s
 #: is ~8-10 % low and its stuck fraction at V = 1e-3 0.0008 high; dt/16 and dt/64 differ by

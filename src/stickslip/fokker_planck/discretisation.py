@@ -16,7 +16,8 @@ Forms (chosen by the scene, recorded as ``dimension``):
 * **2-D (v, u = k x - f)**, inertial with a = 0 (default, see :func:`_build_vu`): u cells graded
   geometrically towards the release line ``u = F0`` (an edge; finest cells ``grid["u_fine"]``,
   default 1e-7 N m, growing by ``grid["u_growth"]``), so the post-release ridge
-  ``u - F0 ~ sqrt(2 I k V v)`` is resolved at small v; upwind transport in v, a fitted
+  ``u - F0 ~ sqrt(2 I k V v)`` is resolved at small v; upwind transport in v (with a limited
+  second-order correction, ``grid["order"]``, default 2), a fitted
   Scharfetter-Gummel chain in u (drift ``k (V - v)``, diffusion ``D v / 2``) with exact node
   drift, stuck density ``q(u)`` on ``u < F0``.  ``grid["u_fine"] = 0`` gives the legacy uniform
   u grid (:func:`_build_inertial`), which underestimates P(v) at small v by orders of magnitude
@@ -1051,7 +1052,8 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
       :data:`U_FINE`) growing by ``grid["u_growth"]`` up to the uniform spacing
       ``h = (u_hi - u_lo) / nu``, so that the release ridge ``u - F0 ~ sqrt(2 I k V v)`` is
       resolved down to small v.  The u nodes ``xi`` are the cell centres.
-    * v: upwind at ``(xi_j - F(v))/I``; v = 0 face: sticking below F0 into q.
+    * v: upwind at ``(xi_j - F(v))/I``, plus (``order``, default 2) a limited second-order
+      correction solved by defect correction; v = 0 face: sticking below F0 into q.
     * u: fitted Scharfetter-Gummel chain (drift ``k (V - v)``, diffusion ``D v / 2``), see
       :func:`_fitted_sg_u`; exact node drift, so ``sum v m = V`` holds up to the closed u ends.
     * q: upwind chain at ``k V`` on the nodes (rate ``k V / (xi_{j+1} - xi_j)``), released from
@@ -1096,14 +1098,13 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
     T.add(qidx[n_below - 1], idx[0, n_below], k * V / Dj[n_below - 1])
     G = T.matrix()
     # limited second-order v transport (defect correction) in the mapped v coordinate; the
-    # u drift stays exact, so the identity below is kept.  Opt-in here, though against the
-    # dt/16 Monte Carlo (V = 0.01, 4 x 1e5 s) it cuts the stuck fraction error +0.0065 ->
-    # -0.0003 and the largest P(v) error over the 99 % range 6.8 % -> 2.9 % (first order:
-    # -3 .. -6 % from 1e-6 to 1e-3 rad/s): its +1.5 .. +2.5 % below 1e-5 rad/s fails the
-    # validation's zero-allowance 2-D check at k = 0.9 (2.25x), which first order passes
-    # there; the default waits for a measured 2-D grid allowance.
+    # u drift stays exact, so the identity below is kept.  The default: against dt/16 Monte
+    # Carlo references it cuts the stuck fraction error from +0.0022 .. +0.0074 to
+    # -0.0007 .. +0.0001 and the largest P(v) error over the 99 % range from 4.6-10.3 % to
+    # 2.4-7.4 % in the five couette cases (compare.PDF_GRID_TOL_2D).  It had been opt-in on a
+    # comparison with the automatic-dt Monte Carlo, whose own P(v) there is 8-10 % low.
     ho = None
-    if int(g.get("order", 1)) >= 2:
+    if int(g.get("order", 2)) >= 2:
         ho = _high_order_faces(idx[:, None, :], A[:, None, :], wv, np.zeros((nv, 1, nu - 1)),
                                1.0, max_ratio=math.inf)
     # boundary leakage: (b - drift of xi)/k in the two end columns, exactly V - <v> = leak . m
