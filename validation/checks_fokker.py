@@ -3,7 +3,8 @@
 For couette-2006 at V = 1e-4 ... 1e-1 and k = 0.12, 0.36, 0.9: the stuck fraction and P(v)
 (moving part) of the stationary Fokker-Planck solution against the Monte Carlo's. Tolerances:
 the target (stuck fraction 0.01) or the Fokker-Planck grid allowance (P(v): PDF_GRID_TOL for
-the 3-D form, PDF_GRID_TOL_2D for the 2-D one, their measured errors at the automatic grid, over the range holding 99 % of the moving time; the far
+the 3-D form, PDF_GRID_TOL_2D for the 2-D one, their measured errors at the automatic grid,
+over the range holding 99 % of the moving time; the far
 tail beyond is reported, not judged) plus the Monte Carlo's statistical error (run-to-run
 scatter of independent runs, at dt/16 so that its own time-step bias stays out). The
 Fokker-Planck grid is the solver's automatic one (``fp`` scene keys at 0).
@@ -96,8 +97,7 @@ def _compare(size, cases, effects, prefix):
         allow = grid_tol * m + zq_bin * s
         ratio = np.abs(fp[ok] - m) / allow
         rel = np.abs(fp[ok] / m - 1.0)
-        tail = (mc.resolved(0.3) & ~ok & (edges[:-1] >= 1e-6)) if grid_tol > 0 \
-            else np.zeros_like(ok)
+        tail = mc.resolved(0.3) & ~ok & (edges[:-1] >= 1e-6)
         tail_rel = float(np.abs(fp[tail] / mc.velocity_pdf[tail] - 1.0).max()) if tail.any() \
             else None
         out.append(CheckResult(

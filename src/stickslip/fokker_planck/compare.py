@@ -23,6 +23,12 @@ __all__ = ["MonteCarloReference", "monte_carlo_reference", "MC_DT_DIVISOR"]
 #: (xfail in the slow test; the validation check reports it, failing where the Monte Carlo's
 #: error is small enough to show it).
 PDF_GRID_TOL = 0.15
+#: The same allowance at the grid refined twofold (``fp.refine = 2``, 7.7e5-8.4e5 unknowns,
+#: 1.5-3 min per solve): measured at most 2.8 % (V = 1e-3), 2.6 % (1e-2), 4.9 % (0.1), 5.8 %
+#: (k = 0.12, its last bin; was +26 %), 3.7 % (k = 0.9) against the same dt/16 references;
+#: 8 % leaves room for the references' own time-step error (dt/16 vs dt/64: <= 1 % at
+#: 1e-6 rad/s, measured) without admitting the automatic grid's errors.
+PDF_GRID_TOL_REFINED = 0.08
 #: The allowance of the 2-D (v, u) form (a = 0) at its automatic grid, limited v correction on
 #: (the default): measured at most 2.9 % (couette-2006, V = 1e-3), 2.9 % (1e-2), 3.7 % (0.1),
 #: 7.4 % (k = 0.12, at 0.5 rad/s), 2.4 % (k = 0.9) over the same range against dt/16
@@ -33,12 +39,6 @@ PDF_GRID_TOL_2D = 0.10
 #: is ~8-10 % low and its stuck fraction at V = 1e-3 0.0008 high; dt/16 and dt/64 differ by
 #: <= 1 % at 1e-6 rad/s (measured, V = 1e-2).  Cheap: most steps are stuck steps.
 MC_DT_DIVISOR = 16
-#: The same allowance at the grid refined twofold (``fp.refine = 2``, 7.7e5-8.4e5 unknowns,
-#: 1.5-3 min per solve): measured at most 2.8 % (V = 1e-3), 2.6 % (1e-2), 4.9 % (0.1), 5.8 %
-#: (k = 0.12, its last bin; was +26 %), 3.7 % (k = 0.9) against the same dt/16 references;
-#: 8 % leaves room for the references' own time-step error (dt/16 vs dt/64: <= 1 % at
-#: 1e-6 rad/s, measured) without admitting the automatic grid's errors.
-PDF_GRID_TOL_REFINED = 0.08
 
 
 @dataclass(frozen=True)

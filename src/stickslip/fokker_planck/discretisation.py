@@ -67,6 +67,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ResolutionError, SceneError
+from ..scene import FP_SPECS
 
 __all__ = ["Axis", "Discretisation", "bernoulli", "discretise"]
 
@@ -314,10 +315,10 @@ def _deterministic_cycle(p: dict[str, float], F_shift: float = 0.0) -> dict[str,
 
 #: Automatic grid sizes per dimension: (nv, nf, nx).
 DEFAULT_GRID = {1: (400, 1, 1), 2: (160, 1, 160), 3: (64, 24, 64)}
-#: Allowed grid refinement factors (scene key fp.refine).  The refined grids of couette-2006
-#: at V = 0.01 (x 1, 1.26, 1.59, 2: 1.1e5 .. 8.1e5 unknowns) converge towards the dt/16
-#: Monte Carlo, the largest P(v) error over the 99 % range falling 9.4 -> 2.6 %.
-REFINE_RANGE = (0.25, 8.0)
+#: Allowed grid refinement factors: the bounds of the scene key fp.refine.  The refined grids
+#: of couette-2006 at V = 0.01 (x 1, 1.26, 1.59, 2: 1.1e5 .. 8.1e5 unknowns) converge towards
+#: the dt/16 Monte Carlo, the largest P(v) error over the 99 % range falling 9.4 -> 2.6 %.
+REFINE_RANGE = (FP_SPECS["refine"].low, FP_SPECS["refine"].high)
 
 
 def choose_dimension(scene) -> int:
@@ -391,8 +392,8 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
     g.update({k: v for k, v in (grid or {}).items() if v is not None})
     s = float(g.get("refine") or scene.fp.get("refine") or 1.0)
     if not REFINE_RANGE[0] <= s <= REFINE_RANGE[1]:
-        raise SceneError(f"fp.refine = {s}: need a factor in [{REFINE_RANGE[0]:g}, "
-                         f"{REFINE_RANGE[1]:g}]", key="fp.refine")
+        raise SceneError(f"fp.refine = {s:g}: must be {FP_SPECS['refine'].allowed()}",
+                         key="fp.refine")
     g["_refine"] = s
 
     def scaled(n):  # a cell count after refinement (0 stays automatic)

@@ -251,9 +251,6 @@ class GeneratorEulerSolver(_SolverBase):
 
     name = "generator_euler"
 
-    def __init__(self, pde, *, backend="auto"):
-        super().__init__(pde, backend=backend)
-
     def make_stepper(self, state, dt: float | None = None):
         from .stationary import _direct
 
