@@ -14,7 +14,9 @@ from stickslip.errors import ResolutionError, ResolutionWarning, SceneError
 from stickslip.fokker_planck import (
     discretise, evolve, fp_summary, log_edges, monte_carlo_reference, plot_fp, solve_stationary,
 )
-from stickslip.fokker_planck.compare import MC_DT_DIVISOR, PDF_GRID_TOL, PDF_GRID_TOL_REFINED
+from stickslip.fokker_planck.compare import (
+    MC_DT_DIVISOR, MC_DT_DIVISOR_STRICT, PDF_GRID_TOL, PDF_GRID_TOL_REFINED, MonteCarloReference,
+)
 from stickslip.scene import load_scene
 
 
@@ -613,6 +615,95 @@ def test_fp_velocity_pdf_converges_to_monte_carlo_under_refinement(preset, V, du
     # the stuck fraction converges too: within 0.002 (measured <= 0.0006; the automatic grid
     # is within 0.0009-0.0018) plus the Student-t multiple of its standard error
     assert abs(fine.stuck_fraction - mc.stuck_fraction) <= 0.002 + _tq(mc) * mc.stuck_fraction_sem
+
+
+#: the 2-D (a = 0) versions of the five cases: no allowance for the FP grid at all
+_MC_EFFECTS_2D = "inertia,friction,brownian,stick"
+#: the strict references: 16 independent runs (15 degrees of freedom for the t law, so the
+#: Bonferroni bound over ~55 bins is ~6.2 standard errors instead of ~60 with 4 runs), each an
+#: eighth of SLOW_CASES' duration (half their total time), at dt/64 (MC_DT_DIVISOR_STRICT)
+STRICT_RUNS = 16
+#: the FP refinement at which all five 2-D cases are within the Monte Carlo's statistical error
+#: (measured at r = 2: V = 0.1 and k = 0.9 fail, their small-v P(v) +1.3 % / +1.0 % against
+#: 0.2 % standard errors; it falls as r^-1.3 from r = 1 to 4)
+STRICT_REFINE = 4.0
+
+
+@functools.lru_cache(maxsize=None)
+def _strict_reference(preset, V, duration):
+    return monte_carlo_reference(preset, V, runs=STRICT_RUNS, duration=duration / 8.0,
+                                 effects=_MC_EFFECTS_2D, dt_divisor=MC_DT_DIVISOR_STRICT)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
+def test_fp_2d_within_the_monte_carlo_statistical_error(preset, V, duration):
+    """The issue's target in the 2-D form (the five cases without confinement, a = 0): at
+    ``fp.refine = 4`` P(v) on every bin from 1e-6 rad/s to the 99 % point, and the stuck
+    fraction, agree with 16 dt/64 Monte-Carlo runs within their statistical error alone
+    (Student-t bound, Bonferroni over the bins, false alarm 1e-3 per test; relative standard
+    errors 0.2-0.7 % per bin).  2-4 min of FP and 1-8 min of Monte Carlo a case."""
+    mc = _strict_reference(preset, V, duration)
+    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D,
+                                               "fp.refine": STRICT_REFINE}))
+    assert sol.dimension == 2
+    res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
+    assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
+    assert res["passed"], {k: v for k, v in res.items() if k != "z"}
+
+
+@pytest.mark.slow
+def test_fp_2d_statistical_agreement_rejects_first_order():
+    """Negative control of the test above: the first-order 2-D grid (the former default,
+    P(v) off by 6.5 % and the stuck fraction by 20 standard errors at V = 1e-2, measured)
+    must fail the same criterion against the same reference."""
+    preset, V, duration = SLOW_CASES[1]
+    mc = _strict_reference(preset, V, duration)
+    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D}),
+                           grid={"order": 1})
+    res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
+    assert not res["passed"]
+    assert res["max_z"] > 2.0 * res["critical"]  # by far, not by a hair (measured 24 vs 6.2)
+
+
+def test_statistical_agreement_has_its_false_alarm_rate_and_power():
+    """The strict comparison on synthetic references with a known mean: a density equal to
+    it fails at the stated rate, one shifted by 5 % (10 standard errors) always fails.
+
+    2000 references of 16 runs x 50 bins with independent Gaussian run-to-run scatter (2 % per
+    run, so 0.5 % standard errors), alpha = 0.05.  With independent bins the Bonferroni bound
+    is nearly exact (rate 1 - (1 - alpha/n)^n = 0.049), so both tests (bins, stuck fraction)
+    must fail 2000 x ~0.05 times: within the binomial 1e-4 quantiles on each side (this test's
+    own false alarm <= 4e-4).  Measured: 102 and 111.  A bound that were too loose (e.g. the
+    4-run t quantile) would fail the lower limit, one too tight the upper.
+    """
+    from scipy import stats
+
+    rng = np.random.default_rng(20261215)
+    edges = log_edges(1e-6, 1e-1, 10)
+    mu = np.full(edges.size - 1, 0.5) / (edges[-1] - edges[0])  # flat, moving share 0.5
+    n, alpha = 2000, 0.05
+    bins_failed = stuck_failed = 0
+    for _ in range(n):
+        dens = mu * (1.0 + 0.02 * rng.standard_normal((16, mu.size)))
+        sf = 0.5 + 0.01 * rng.standard_normal(16)
+        ref = MonteCarloReference(V=0.01, dt=1e-3, duration=1.0, stuck_fractions=sf,
+                                  densities=dens, edges=edges)
+        res = ref.statistical_agreement(mu, 0.5, alpha=alpha, moving_share=1.0)
+        assert res["bins"] == mu.size
+        assert res["passed"] == (res["max_z"] <= res["critical"]
+                                 and abs(res["stuck_z"]) <= res["stuck_critical"])
+        bins_failed += res["max_z"] > res["critical"]
+        stuck_failed += abs(res["stuck_z"]) > res["stuck_critical"]
+        shifted = ref.statistical_agreement(1.05 * mu, 0.5, alpha=alpha, moving_share=1.0)
+        assert not shifted["passed"]
+    lo, hi = stats.binom.ppf(1e-4, n, alpha), stats.binom.ppf(1.0 - 1e-4, n, alpha)
+    assert lo <= bins_failed <= hi and lo <= stuck_failed <= hi, (bins_failed, stuck_failed)
+    with pytest.raises(ValueError, match="runs"):
+        MonteCarloReference(V=0.01, dt=1e-3, duration=1.0, stuck_fractions=sf[:3],
+                            densities=dens[:3], edges=edges).statistical_agreement(mu, 0.5)
+    with pytest.raises(ValueError, match="alpha"):
+        ref.statistical_agreement(mu, 0.5, alpha=0.0)
 
 
 @pytest.mark.slow

@@ -18,7 +18,9 @@ import numpy as np
 from scipy import stats
 
 import stickslip as ss
-from stickslip.fokker_planck.compare import MC_DT_DIVISOR, PDF_GRID_TOL, PDF_GRID_TOL_2D
+from stickslip.fokker_planck.compare import (
+    MC_DT_DIVISOR, MC_DT_DIVISOR_STRICT, PDF_GRID_TOL, PDF_GRID_TOL_2D,
+)
 from suite import CheckResult, check
 
 FULL = "inertia,friction,brownian,confinement,stick"
@@ -43,6 +45,41 @@ def check_fokker_vs_monte_carlo_unconfined(size):
     cases = [("couette-2006", 1e-3), ("couette-2006", 1e-2), ("couette-2006", 1e-1),
              ("couette-2006-k0.12", 1e-2), ("couette-2006-k0.9", 1e-2)]
     return _compare(size, cases, UNCONFINED, "a0_")
+
+
+@check
+def check_fokker_2d_within_statistical_error(size):
+    """The 2-D form refined until nothing but the Monte Carlo's own noise is left: P(v) on every
+    bin of the 99 % range and the stuck fraction within the Student-t bound of 16 independent
+    dt/64 runs (MonteCarloReference.statistical_agreement), no grid allowance."""
+    # full: the slow test's sizes (fp.refine 4, 2e5 / 4e4 s in total per run set); quick: one
+    # case at a tenth of the Monte Carlo and refine 2 (measured: max z 1.8 of 6.2, 26 s)
+    cases = [("couette-2006", 1e-2, 2.5e4)] if size.quick else \
+        [("couette-2006", 1e-2, 2.5e4), ("couette-2006", 1e-1, 5e3)]
+    refine = size.pick(2.0, 4.0)
+    runs = 16
+    out = []
+    for name, V, duration in cases:
+        duration = size.pick(duration / 10.0, duration)
+        t0 = time.perf_counter()
+        mc = ss.monte_carlo_reference(name, V, runs=runs, duration=duration, effects=UNCONFINED,
+                                      dt_divisor=MC_DT_DIVISOR_STRICT)
+        sol = ss.solve_stationary(ss.load_scene(name, {"effects": UNCONFINED, "V": V,
+                                                       "fp.refine": refine}), V)
+        res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction, ALPHA)
+        out.append(CheckResult(
+            f"fokker_a0_strict_V{V:g}", res["passed"],
+            {"max_z": round(res["max_z"], 2), "stuck_z": round(res["stuck_z"], 2),
+             "chi2_per_bin": round(res["chi2_per_bin"], 2), "max_rel": round(res["max_rel"], 4)},
+            0.0, {"bins": round(res["critical"], 2), "stuck": round(res["stuck_critical"], 2)},
+            f"P(v) on {res['bins']} bins (1e-6 rad/s to the 99 % point) and the stuck fraction, "
+            f"2-D Fokker-Planck at fp.refine = {refine:g} ({sol.stats['unknowns']} unknowns) "
+            f"against {runs} Monte-Carlo runs of {duration:g} s at dt/{MC_DT_DIVISOR_STRICT}, in "
+            f"standard errors",
+            f"the Student-t ({runs - 1} dof) quantile, Bonferroni over the bins, false alarm "
+            f"{ALPHA:g} per test: the Monte Carlo's statistical error and nothing else",
+            wall_time=time.perf_counter() - t0))
+    return out
 
 
 def _compare(size, cases, effects, prefix):

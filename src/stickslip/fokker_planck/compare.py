@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MonteCarloReference", "monte_carlo_reference", "MC_DT_DIVISOR"]
+__all__ = ["MonteCarloReference", "monte_carlo_reference", "MC_DT_DIVISOR",
+           "MC_DT_DIVISOR_STRICT"]
 
 
 #: Allowance for the Fokker-Planck grid error in P(v) (relative) at the automatic (v, x, u)
@@ -39,6 +40,12 @@ PDF_GRID_TOL_2D = 0.10
 #: is ~8-10 % low and its stuck fraction at V = 1e-3 0.0008 high; dt/16 and dt/64 differ by
 #: <= 1 % at 1e-6 rad/s (measured, V = 1e-2).  Cheap: most steps are stuck steps.
 MC_DT_DIVISOR = 16
+#: Time-step divisor of a reference the Fokker-Planck must match to within the Monte Carlo's
+#: *statistical* error (:meth:`MonteCarloReference.statistical_agreement`): at dt/16 the
+#: Monte Carlo's P(v) still carries a time-step bias of up to 1.3 % per bin (dt/64 - dt/16 in
+#: the 2-D couette-2006 case at V = 1e-2, up to 4 standard errors of 4 runs), several times its
+#: 0.2-0.4 % statistical error; at V = 0.1 the two differ by 0.1 %.
+MC_DT_DIVISOR_STRICT = 64
 
 
 @dataclass(frozen=True)
@@ -150,6 +157,68 @@ class MonteCarloReference:
         w = np.diff(self.edges)[ok]
         return {"mask": ok, "z": np.abs(pdf[ok] - m) / s, "rel": pdf[ok] / m - 1.0,
                 "l1": float(np.sum(np.abs(pdf[ok] - m) * w))}
+
+    def statistical_agreement(self, pdf: np.ndarray, stuck_fraction: float,
+                              alpha: float = 1e-3, moving_share: float = 0.99) -> dict:
+        """Whether a P(v) and a stuck fraction agree with the reference *within its
+        statistical error*, with no allowance for anything else.
+
+        The test: on the :meth:`bulk` bins (from 1e-6 rad/s up to ``moving_share`` of the
+        moving time), every ``|pdf - mean| / sem`` is at most the Student-t quantile with
+        ``runs - 1`` degrees of freedom at the two-sided level ``alpha / bins`` (Bonferroni:
+        the chance that a density equal to the expected one fails on *any* bin is at most
+        ``alpha``), and the stuck fraction's ``|difference| / sem`` is at most the quantile
+        at ``alpha``.  The runs must be independent (they are: one random stream each).
+
+        Parameters
+        ----------
+        pdf : ndarray, shape (bins,)
+            The density to test on :attr:`edges`, (rad/s)^-1, as a fraction of all time.
+        stuck_fraction : float
+            Its stuck fraction (fraction of time).
+        alpha : float
+            False-alarm rate of each of the two tests, in (0, 1).
+        moving_share : float
+            Share of the moving time the tested bins cover, see :meth:`bulk`.
+
+        Returns
+        -------
+        dict
+            ``passed`` (bool), ``z`` (per tested bin), ``max_z``, ``critical`` (the bins'
+            bound), ``chi2_per_bin`` (mean z^2: ~ (runs-1)/(runs-3) for an exact density),
+            ``bins``, ``stuck_z``, ``stuck_critical``, ``max_rel`` (largest |pdf/mean - 1|).
+
+        Raises
+        ------
+        ValueError
+            With fewer than 4 runs (the t law needs >= 3 degrees of freedom for a finite
+            chi2_per_bin), alpha outside (0, 1), a pdf of the wrong length or no tested bin.
+        """
+        from scipy import stats
+
+        if self.runs < 4:
+            raise ValueError(f"statistical_agreement needs >= 4 runs, not {self.runs}")
+        if not 0.0 < alpha < 1.0:
+            raise ValueError(f"alpha = {alpha}: need 0 < alpha < 1")
+        pdf = np.asarray(pdf, float)
+        if pdf.shape != (self.edges.size - 1,):
+            raise ValueError(f"pdf has shape {pdf.shape}; the reference has "
+                             f"{self.edges.size - 1} bins")
+        ok = self.bulk(moving_share)
+        n = int(ok.sum())
+        if n == 0:
+            raise ValueError("no bin is resolved: run the reference longer")
+        m, s = self.velocity_pdf[ok], self.velocity_pdf_sem[ok]
+        z = (pdf[ok] - m) / s
+        dof = self.runs - 1
+        crit = float(stats.t.ppf(1.0 - alpha / (2.0 * n), dof))
+        crit1 = float(stats.t.ppf(1.0 - alpha / 2.0, dof))
+        zs = float((stuck_fraction - self.stuck_fraction) / self.stuck_fraction_sem)
+        max_z = float(np.abs(z).max())
+        return {"passed": bool(max_z <= crit and abs(zs) <= crit1), "z": z, "max_z": max_z,
+                "critical": crit, "chi2_per_bin": float(np.mean(z * z)), "bins": n,
+                "stuck_z": zs, "stuck_critical": crit1,
+                "max_rel": float(np.abs(pdf[ok] / m - 1.0).max())}
 
 
 def monte_carlo_reference(scene: str, V: float, *, runs: int, duration: float,
