@@ -11,7 +11,8 @@ sys.path.insert(0, str(VALIDATION))
 suite = pytest.importorskip("suite")
 
 
-@pytest.mark.parametrize("only", [["lorentzian"], ["abbm_pdf_fp"], ["abbm_exponents"], ["abbm_cutoff"], ["unconfined"]])
+@pytest.mark.parametrize("only", [["lorentzian"], ["abbm_pdf_fp"], ["abbm_exponents"], ["abbm_cutoff"], ["unconfined"],
+                                  ["within_statistical_error"]])
 def test_quick_checks_pass(only, tmp_path):
     report = suite.run_checks(suite.Size(quick=True, out=tmp_path), only)
     assert report["checks"], f"no check matched {only}"
