@@ -192,7 +192,8 @@ class MonteCarloReference:
         ------
         ValueError
             With fewer than 4 runs (the t law needs >= 3 degrees of freedom for a finite
-            chi2_per_bin), alpha outside (0, 1), a pdf of the wrong length or no tested bin.
+            chi2_per_bin), alpha outside (0, 1), a pdf of the wrong length, no tested bin or
+            no scatter of the stuck fraction.
         """
         from scipy import stats
 
@@ -213,6 +214,9 @@ class MonteCarloReference:
         dof = self.runs - 1
         crit = float(stats.t.ppf(1.0 - alpha / (2.0 * n), dof))
         crit1 = float(stats.t.ppf(1.0 - alpha / 2.0, dof))
+        if not self.stuck_fraction_sem > 0.0:
+            raise ValueError("the runs' stuck fractions are all equal: no standard error to "
+                             "test against")
         zs = float((stuck_fraction - self.stuck_fraction) / self.stuck_fraction_sem)
         max_z = float(np.abs(z).max())
         return {"passed": bool(max_z <= crit and abs(zs) <= crit1), "z": z, "max_z": max_z,
