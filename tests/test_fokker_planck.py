@@ -623,10 +623,14 @@ _MC_EFFECTS_2D = "inertia,friction,brownian,stick"
 #: Bonferroni bound over ~55 bins is ~6.2 standard errors instead of ~60 with 4 runs), each an
 #: eighth of SLOW_CASES' duration (half their total time), at dt/64 (MC_DT_DIVISOR_STRICT)
 STRICT_RUNS = 16
-#: the FP refinement at which all five 2-D cases are within the Monte Carlo's statistical error
-#: (measured at r = 2: V = 0.1 and k = 0.9 fail, their small-v P(v) +1.3 % / +1.0 % against
-#: 0.2 % standard errors; it falls as r^-1.3 from r = 1 to 4)
-STRICT_REFINE = 4.0
+#: the FP grids at which all five 2-D cases are within the Monte Carlo's statistical error:
+#: ``fp.refine = 4`` (measured at r = 2: V = 0.1 and k = 0.9 fail, their small-v P(v) +1.3 % /
+#: +1.0 % against 0.2 % standard errors; it falls as r^-1.3 from r = 1 to 4), and only what
+#: carries that error refined as much: nv x 4 and the graded u cells' growth 1.25^(1/4), the
+#: uniform u spacing left as is (11-22 s a solve instead of 98-217 s, the same |z| within 0.1;
+#: nv alone saturates at +2.1 %, the growth alone at +1.7 %, at V = 0.1)
+STRICT_GRIDS = {"refine4": {"refine": 4.0},
+                "nv640_growth": {"nv": 640, "u_growth": round(1.25 ** 0.25, 4)}}
 
 
 @functools.lru_cache(maxsize=None)
@@ -636,16 +640,17 @@ def _strict_reference(preset, V, duration):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("grid", sorted(STRICT_GRIDS))
 @pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
-def test_fp_2d_within_the_monte_carlo_statistical_error(preset, V, duration):
-    """The issue's target in the 2-D form (the five cases without confinement, a = 0): at
-    ``fp.refine = 4`` P(v) on every bin from 1e-6 rad/s to the 99 % point, and the stuck
+def test_fp_2d_within_the_monte_carlo_statistical_error(preset, V, duration, grid):
+    """The issue's target in the 2-D form (the five cases without confinement, a = 0): on
+    either of STRICT_GRIDS P(v) on every bin from 1e-6 rad/s to the 99 % point, and the stuck
     fraction, agree with 16 dt/64 Monte-Carlo runs within their statistical error alone
     (Student-t bound, Bonferroni over the bins, false alarm 1e-3 per test; relative standard
-    errors 0.2-0.7 % per bin).  2-4 min of FP and 1-8 min of Monte Carlo a case."""
+    errors 0.2-0.7 % per bin).  1-8 min of Monte Carlo a case (shared), 0.2-4 min of FP."""
     mc = _strict_reference(preset, V, duration)
-    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D,
-                                               "fp.refine": STRICT_REFINE}))
+    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D}),
+                           grid=STRICT_GRIDS[grid])
     assert sol.dimension == 2
     res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
     assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
