@@ -530,8 +530,8 @@ def test_fp_against_monte_carlo_quick():
 SLOW_CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
               ("couette-2006", 1e-1, 4e4), ("couette-2006-k0.12", 1e-2, 2e5),
               ("couette-2006-k0.9", 1e-2, 2e5)]
-#: the slow tests' Monte Carlo runs at dt / MC_DT_DIVISOR (16, see compare.py)
-#: false-alarm rate of each statistical bound of the Monte-Carlo comparisons (Student-t, 3 dof)
+#: false-alarm rate of each statistical bound of the Monte-Carlo comparisons (Student-t, 3 dof;
+#: the slow tests' Monte Carlo runs at dt / MC_DT_DIVISOR, 16, see compare.py)
 SLOW_ALPHA = 1e-3
 
 
@@ -548,9 +548,7 @@ def _slow_solution(preset, V):
 
 
 def _tq(mc):
-    from scipy import stats
-
-    return stats.t.ppf(1 - SLOW_ALPHA / 2, mc.runs - 1)
+    return mc.t_bound(SLOW_ALPHA)
 
 
 @pytest.mark.slow

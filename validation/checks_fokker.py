@@ -15,7 +15,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy import stats
 
 import stickslip as ss
 from stickslip.fokker_planck.compare import (
@@ -52,8 +51,8 @@ def check_fokker_2d_within_statistical_error(size):
     """The 2-D form refined until nothing but the Monte Carlo's own noise is left: P(v) on every
     bin of the 99 % range and the stuck fraction within the Student-t bound of 16 independent
     dt/64 runs (MonteCarloReference.statistical_agreement), no grid allowance."""
-    # full: the slow test's sizes (fp.refine 4, 2e5 / 4e4 s in total per run set); quick: one
-    # case at a tenth of the Monte Carlo and refine 2 (measured: max z 1.8 of 6.2, 26 s)
+    # full: the slow test's sizes (fp.refine 4; 16 runs of SLOW_CASES' duration / 8, 2.5e4 /
+    # 5e3 s); quick: one case at a tenth of that and refine 2 (measured: max z 1.8 of 6.2, 26 s)
     cases = [("couette-2006", 1e-2, 2.5e4)] if size.quick else \
         [("couette-2006", 1e-2, 2.5e4), ("couette-2006", 1e-1, 5e3)]
     refine = size.pick(2.0, 4.0)
@@ -101,7 +100,7 @@ def _compare(size, cases, effects, prefix):
                                    "Fokker-Planck stationary solve", f"ResolutionError: {exc}"))
             continue
         se = mc.stuck_fraction_sem
-        zq = float(stats.t.ppf(1 - ALPHA / 2, runs - 1))
+        zq = mc.t_bound(ALPHA)
         tol = STUCK_TOL + zq * se
         diff = sol.stuck_fraction - mc.stuck_fraction
         wall = time.perf_counter() - t0
@@ -129,7 +128,7 @@ def _compare(size, cases, effects, prefix):
                                    wall_time=wall / 2))
             continue
         m, s = mc.velocity_pdf[ok], mc.velocity_pdf_sem[ok]
-        zq_bin = float(stats.t.ppf(1 - ALPHA / (2 * nb), runs - 1))
+        zq_bin = mc.t_bound(ALPHA, nb)
         # excess over the grid allowance, in units of the bin's allowance + MC error
         allow = grid_tol * m + zq_bin * s
         ratio = np.abs(fp[ok] - m) / allow

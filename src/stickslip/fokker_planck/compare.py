@@ -120,6 +120,31 @@ class MonteCarloReference:
         return (self.resolved(max_rel_sem) & (self.edges[:-1] >= v_min)
                 & (above >= (1.0 - moving_share) * above[0]))
 
+    def t_bound(self, alpha: float, tests: int = 1) -> float:
+        """Bound on ``|estimate - mean| / sem`` that an exact value exceeds with probability at
+        most ``alpha`` over ``tests`` comparisons: the two-sided Student-t quantile with
+        ``runs - 1`` degrees of freedom at level ``alpha / tests`` (Bonferroni).
+
+        Raises
+        ------
+        ValueError
+            With fewer than 2 runs or alpha outside (0, 1).
+        """
+        from scipy import stats
+
+        if self.runs < 2:
+            raise ValueError(f"a Student-t bound needs >= 2 runs, not {self.runs}")
+        if not 0.0 < alpha < 1.0:
+            raise ValueError(f"alpha = {alpha}: need 0 < alpha < 1")
+        return float(stats.t.ppf(1.0 - alpha / (2.0 * tests), self.runs - 1))
+
+    def _check_pdf(self, pdf) -> np.ndarray:
+        pdf = np.asarray(pdf, float)
+        if pdf.shape != (self.edges.size - 1,):
+            raise ValueError(f"pdf has shape {pdf.shape}; the reference has "
+                             f"{self.edges.size - 1} bins")
+        return pdf
+
     def compare_pdf(self, pdf: np.ndarray, max_rel_sem: float = 0.2) -> dict:
         """Differences of a P(v) on :attr:`edges` from the reference, on the resolved bins.
 
@@ -143,12 +168,9 @@ class MonteCarloReference:
             With fewer than 2 runs (no standard errors), a pdf of the wrong length, or no
             resolved bin.
         """
-        pdf = np.asarray(pdf, float)
         if self.runs < 2:
             raise ValueError(f"compare_pdf needs >= 2 runs for standard errors, not {self.runs}")
-        if pdf.shape != (self.edges.size - 1,):
-            raise ValueError(f"pdf has shape {pdf.shape}; the reference has "
-                             f"{self.edges.size - 1} bins")
+        pdf = self._check_pdf(pdf)
         ok = self.resolved(max_rel_sem)
         if not ok.any():
             raise ValueError(f"no bin is resolved to a relative standard error "
@@ -195,28 +217,19 @@ class MonteCarloReference:
             chi2_per_bin), alpha outside (0, 1), a pdf of the wrong length, no tested bin or
             no scatter of the stuck fraction.
         """
-        from scipy import stats
-
         if self.runs < 4:
             raise ValueError(f"statistical_agreement needs >= 4 runs, not {self.runs}")
-        if not 0.0 < alpha < 1.0:
-            raise ValueError(f"alpha = {alpha}: need 0 < alpha < 1")
-        pdf = np.asarray(pdf, float)
-        if pdf.shape != (self.edges.size - 1,):
-            raise ValueError(f"pdf has shape {pdf.shape}; the reference has "
-                             f"{self.edges.size - 1} bins")
+        pdf = self._check_pdf(pdf)
+        if not self.stuck_fraction_sem > 0.0:
+            raise ValueError("the runs' stuck fractions are all equal: no standard error to "
+                             "test against")
         ok = self.bulk(moving_share)
         n = int(ok.sum())
         if n == 0:
             raise ValueError("no bin is resolved: run the reference longer")
         m, s = self.velocity_pdf[ok], self.velocity_pdf_sem[ok]
         z = (pdf[ok] - m) / s
-        dof = self.runs - 1
-        crit = float(stats.t.ppf(1.0 - alpha / (2.0 * n), dof))
-        crit1 = float(stats.t.ppf(1.0 - alpha / 2.0, dof))
-        if not self.stuck_fraction_sem > 0.0:
-            raise ValueError("the runs' stuck fractions are all equal: no standard error to "
-                             "test against")
+        crit, crit1 = self.t_bound(alpha, n), self.t_bound(alpha)
         zs = float((stuck_fraction - self.stuck_fraction) / self.stuck_fraction_sem)
         max_z = float(np.abs(z).max())
         return {"passed": bool(max_z <= crit and abs(zs) <= crit1), "z": z, "max_z": max_z,
