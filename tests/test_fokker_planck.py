@@ -670,13 +670,14 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
 
 
 #: the 3-D (full-model) cases that reach the strict target, with the ``fp.refine`` at which
-#: they do (measured against the strict references below; largest |z| / bound):
-#: V = 1e-2: 42.9 (r = 1), 12.2 (r = 2), 6.4 (r = 3, 2.7e6 unknowns), 5.7 (r = 3.2; 3.2e6
-#: unknowns, 4.8 GB).  The
-#: other cases at r = 2: V = 1e-3 6.6/6.1, V = 0.1 18.5/6.2, k = 0.12 7.1/6.2, k = 0.9 43.1/6.1
-#: (their small-v P(v) +1.4 / +3 / +3 / +3 % against 0.2-0.5 % standard errors): they would need
-#: r ~ 2.5-4.5, 1.6e6-1.2e7 unknowns and up to an hour a solve, so they are not run here
-STRICT_REFINE_3D = {("couette-2006", 1e-2): 3.2}
+#: they do, measured against the strict references (largest |z| / bound):
+#: V = 1e-2: 42.9 (r = 1), 12.2 (r = 2), 6.4 (r = 3, 2.7e6 unknowns), 5.7 / 6.2 (r = 3.2,
+#: 3.2e6 unknowns, 4.8 GB, 29 min); V = 1e-3: 16.3 (r = 1), 6.6 (r = 2), 5.1 / 6.1 (r = 2.5,
+#: 1.6e6 unknowns, ~17 min).  k = 0.12 passes at r = 2.5 by 0.1 (6.1 / 6.2, mean z^2 8.8): no
+#: margin for a test, so it is left out.  Not reached at r = 2 and not run finer (too costly here):
+#: V = 0.1 18.5 / 6.2, k = 0.9 43.1 / 6.1 (small-v P(v) +3 % against 0.1-0.3 % standard
+#: errors; by their r = 1 -> 2 slopes they need r ~ 4.7 and 7-9, 1e7 unknowns and more)
+STRICT_REFINE_3D = {("couette-2006", 1e-3): 2.5, ("couette-2006", 1e-2): 3.2}
 
 
 @pytest.mark.slow
@@ -687,14 +688,15 @@ def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
     STRICT_REFINE_3D, P(v) on every bin from 1e-6 rad/s to the 99 % point and the stuck fraction
     agree with 16 dt/64 Monte-Carlo runs within their statistical error alone (Student-t bound,
     Bonferroni over the bins, false alarm 1e-3 per test).  The automatic grid must fail the
-    same test by far (the negative control: the test can tell).  Measured at V = 1e-2: largest
-    |z| 5.7 of 6.2, mean z^2 4.3, stuck z -0.1 at r = 3.2; 42.9 at the automatic grid.  Cost:
-    3 min of Monte Carlo, 29 min and 4.8 GB for the r = 3.2 solve."""
+    same test by far (the negative control: the test can tell).  Measured: largest |z| 5.1 of
+    6.1, mean z^2 2.3, stuck z +0.1 (V = 1e-3, r = 2.5); 5.7 of 6.2, 4.3, -0.1 (V = 1e-2,
+    r = 3.2); 16.3 and 42.9 at the automatic grid.  Cost: 3-6 min of Monte Carlo, 17 and 29
+    min (1.6e6 and 3.2e6 unknowns, ~2.4 and 4.8 GB) for the refined solves."""
     mc = _strict_reference(preset, V, duration, _MC_EFFECTS)
     scene = load_scene(preset, {"V": V, "effects": _MC_EFFECTS})
     coarse = solve_stationary(scene)
     res = mc.statistical_agreement(coarse.velocity_pdf(mc.edges), coarse.stuck_fraction)
-    assert res["max_z"] > 2.0 * res["critical"]  # measured 42.9 against 6.2 at V = 1e-2
+    assert res["max_z"] > 2.0 * res["critical"]  # measured 16.3 / 42.9 against 6.1 / 6.2
     sol = solve_stationary(scene, grid={"refine": STRICT_REFINE_3D[(preset, V)]})
     assert sol.dimension == 3
     res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
