@@ -693,11 +693,11 @@ def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
     r = 3.2); 16.3 and 42.9 at the automatic grid.  Cost: 3-6 min of Monte Carlo, 17 and 29
     min (1.6e6 and 3.2e6 unknowns, ~2.4 and 4.8 GB) for the refined solves."""
     mc = _strict_reference(preset, V, duration, _MC_EFFECTS)
-    scene = load_scene(preset, {"V": V, "effects": _MC_EFFECTS})
-    coarse = solve_stationary(scene)
+    coarse = _slow_solution(preset, V)  # the automatic grid, shared with the other slow tests
     res = mc.statistical_agreement(coarse.velocity_pdf(mc.edges), coarse.stuck_fraction)
     assert res["max_z"] > 2.0 * res["critical"]  # measured 16.3 / 42.9 against 6.1 / 6.2
-    sol = solve_stationary(scene, grid={"refine": STRICT_REFINE_3D[(preset, V)]})
+    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}),
+                           grid={"refine": STRICT_REFINE_3D[(preset, V)]})
     assert sol.dimension == 3
     res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
     assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
