@@ -669,7 +669,7 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
     assert res["max_z"] > 2.0 * res["critical"]  # by far, not by a hair (measured 24 vs 6.2)
 
 
-#: the 3-D (full-model) cases that reach the strict target, with the ``fp.refine`` at which
+#: the 3-D (full-model) cases that reach the strict target, with the grid at which
 #: they do, measured against the strict references (largest |z| / bound):
 #: V = 1e-2: 42.9 (r = 1), 12.2 (r = 2), 6.4 (r = 3, 2.7e6 unknowns), 5.7 / 6.2 (r = 3.2,
 #: 3.2e6 unknowns, 4.8 GB, 29 min); V = 1e-3: 16.3 (r = 1), 6.6 (r = 2), 5.1 / 6.1 (r = 2.5,
@@ -678,28 +678,33 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
 #: V = 0.1 18.5 / 6.2, k = 0.9 43.1 / 6.1 (small-v P(v) +3 % against 0.1-0.3 % standard
 #: errors; by their r = 1 -> 2 slopes they need r ~ 4.7 and 7-9, 1e7 unknowns and more).
 #: V = 0.1 at nv 384, u growth 1.0574, nx 64 (4.1e6 unknowns, 35 min, 6.1 GB): 6.5 / 6.2, the
-#: x transport's +1.0 .. 1.4 % across the range left (README, "Which cells to add first")
-STRICT_REFINE_3D = {("couette-2006", 1e-3): 2.5, ("couette-2006", 1e-2): 3.2}
+#: x transport's +1.0 .. 1.4 % across the range left; with nx 96 instead (nv 320, u growth
+#: 1.0746: the same 4.1e6 unknowns, 28 min, ~6 GB) it passes: 5.1 / 6.2, mean z^2 9.1, stuck
+#: z +2.0, f_variance_error 0.013 (README, "Which cells to add first")
+STRICT_GRIDS_3D = {("couette-2006", 1e-3): {"refine": 2.5},
+                   ("couette-2006", 1e-2): {"refine": 3.2},
+                   ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.0746, "nx": 96}}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,V,duration",
-                         [c for c in SLOW_CASES if (c[0], c[1]) in STRICT_REFINE_3D])
+                         [c for c in SLOW_CASES if (c[0], c[1]) in STRICT_GRIDS_3D])
 def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
-    """The issue's target in the full model (3-D (v, x, u) form): at the ``fp.refine`` of
-    STRICT_REFINE_3D, P(v) on every bin from 1e-6 rad/s to the 99 % point and the stuck fraction
+    """The issue's target in the full model (3-D (v, x, u) form): on the grid of
+    STRICT_GRIDS_3D, P(v) on every bin from 1e-6 rad/s to the 99 % point and the stuck fraction
     agree with 16 dt/64 Monte-Carlo runs within their statistical error alone (Student-t bound,
     Bonferroni over the bins, false alarm 1e-3 per test).  The automatic grid must fail the
     same test by far (the negative control: the test can tell).  Measured: largest |z| 5.1 of
     6.1, mean z^2 2.3, stuck z +0.1 (V = 1e-3, r = 2.5); 5.7 of 6.2, 4.3, -0.1 (V = 1e-2,
-    r = 3.2); 16.3 and 42.9 at the automatic grid.  Cost: 3-6 min of Monte Carlo, 17 and 29
-    min (1.6e6 and 3.2e6 unknowns, ~2.4 and 4.8 GB) for the refined solves."""
+    r = 3.2); 5.1 of 6.2, 9.1, +2.0 (V = 0.1, nv 320, u growth 1.0746, nx 96); 16.3, 42.9
+    and 45.1 at the automatic grid.  Cost: 3-6 min of Monte Carlo, 17, 29 and 28 min (1.6e6,
+    3.2e6 and 4.1e6 unknowns, ~2.4, 4.8 and 6 GB) for the fine solves."""
     mc = _strict_reference(preset, V, duration, _MC_EFFECTS)
     coarse = _slow_solution(preset, V)  # the automatic grid, shared with the other slow tests
     res = mc.statistical_agreement(coarse.velocity_pdf(mc.edges), coarse.stuck_fraction)
-    assert res["max_z"] > 2.0 * res["critical"]  # measured 16.3 / 42.9 against 6.1 / 6.2
+    assert res["max_z"] > 2.0 * res["critical"]  # measured 16.3 / 42.9 / 45.1 against 6.1-6.2
     sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}),
-                           grid={"refine": STRICT_REFINE_3D[(preset, V)]})
+                           grid=STRICT_GRIDS_3D[(preset, V)])
     assert sol.dimension == 3
     res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
     assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
