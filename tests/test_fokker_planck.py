@@ -674,7 +674,7 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
 #: V = 1e-2: 42.9 (r = 1), 12.2 (r = 2), 6.4 (r = 3, 2.7e6 unknowns), 5.7 / 6.2 (r = 3.2,
 #: 3.2e6 unknowns, 4.8 GB, 29 min); V = 1e-3: 16.3 (r = 1), 6.6 (r = 2), 5.1 / 6.1 (r = 2.5,
 #: 1.6e6 unknowns, ~17 min).  k = 0.12 passes at r = 2.5 by 0.1 (6.1 / 6.2, mean z^2 8.8): no
-#: margin for a test, so it is left out.  Not reached at r = 2 and not run finer (too costly here):
+#: margin for a test, so it is left out.  Not reached at r = 2 (refine not run finer):
 #: V = 0.1 18.5 / 6.2, k = 0.9 43.1 / 6.1 (small-v P(v) +3 % against 0.1-0.3 % standard
 #: errors; by their r = 1 -> 2 slopes they need r ~ 4.7 and 7-9, 1e7 unknowns and more).
 #: V = 0.1 at nv 384, u growth 1.0574, nx 64 (4.1e6 unknowns, 35 min, 6.1 GB): 6.5 / 6.2, the
