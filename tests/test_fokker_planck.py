@@ -637,6 +637,14 @@ def _strict_reference(preset, V, duration, effects=_MC_EFFECTS_2D):
                                  effects=effects, dt_divisor=MC_DT_DIVISOR_STRICT)
 
 
+def _assert_strict_pass(mc, sol):
+    """P(v) on every bin from 1e-6 rad/s to the 99 % point and the stuck fraction of ``sol``
+    within the strict reference ``mc``'s statistical error (its Student-t Bonferroni bound)."""
+    res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
+    assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
+    assert res["passed"], {k: v for k, v in res.items() if k != "z"}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("grid", sorted(STRICT_GRIDS))
 @pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
@@ -650,9 +658,7 @@ def test_fp_2d_within_the_monte_carlo_statistical_error(preset, V, duration, gri
     sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D}),
                            grid=STRICT_GRIDS[grid])
     assert sol.dimension == 2
-    res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
-    assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
-    assert res["passed"], {k: v for k, v in res.items() if k != "z"}
+    _assert_strict_pass(mc, sol)
 
 
 @pytest.mark.slow
@@ -706,9 +712,7 @@ def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
     sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}),
                            grid=STRICT_GRIDS_3D[(preset, V)])
     assert sol.dimension == 3
-    res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
-    assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
-    assert res["passed"], {k: v for k, v in res.items() if k != "z"}
+    _assert_strict_pass(mc, sol)
 
 
 def test_statistical_agreement_has_its_false_alarm_rate_and_power():
