@@ -679,8 +679,10 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
 #: they do, measured against the strict references (largest |z| / bound):
 #: V = 1e-2: 42.9 (r = 1), 12.2 (r = 2), 6.4 (r = 3, 2.7e6 unknowns), 5.7 / 6.2 (r = 3.2,
 #: 3.2e6 unknowns, 4.8 GB, 29 min); V = 1e-3: 16.3 (r = 1), 6.6 (r = 2), 5.1 / 6.1 (r = 2.5,
-#: 1.6e6 unknowns, ~17 min).  k = 0.12 passes at r = 2.5 by 0.1 (6.1 / 6.2, mean z^2 8.8): no
-#: margin for a test, so it is left out.  Not reached at r = 2 (refine not run finer):
+#: 1.6e6 unknowns, ~17 min).  k = 0.12 passes at r = 2.5 by 0.1 only (6.1 / 6.2, mean z^2
+#: 8.8); on V = 0.1's grid with nx 128 (its x cells decide the tail: 5.3e6 unknowns, 62 min
+#: sharing the machine, 8.1 GB) by 1.4: 4.8 / 6.2, mean z^2 5.6, stuck z -1.6, f_variance_error
+#: 0.010.  Not reached at r = 2 (refine not run finer):
 #: V = 0.1 18.5 / 6.2, k = 0.9 43.1 / 6.1 (small-v P(v) +3 % against 0.1-0.3 % standard
 #: errors; by their r = 1 -> 2 slopes they need r ~ 4.7 and 7-9, 1e7 unknowns and more).
 #: V = 0.1 at nv 384, u growth 1.0574, nx 64 (4.1e6 unknowns, 35 min, 6.1 GB): 6.5 / 6.2, the
@@ -689,7 +691,8 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
 #: z +2.0, f_variance_error 0.013 (README, "Which cells to add first")
 STRICT_GRIDS_3D = {("couette-2006", 1e-3): {"refine": 2.5},
                    ("couette-2006", 1e-2): {"refine": 3.2},
-                   ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.0746, "nx": 96}}
+                   ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.0746, "nx": 96},
+                   ("couette-2006-k0.12", 1e-2): {"nv": 320, "u_growth": 1.0746, "nx": 128}}
 
 
 @pytest.mark.slow
@@ -702,13 +705,14 @@ def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
     Bonferroni over the bins, false alarm 1e-3 per test).  The automatic grid must fail the
     same test by far (the negative control: the test can tell).  Measured: largest |z| 5.1 of
     6.1, mean z^2 2.3, stuck z +0.1 (V = 1e-3, r = 2.5); 5.7 of 6.2, 4.3, -0.1 (V = 1e-2,
-    r = 3.2); 5.1 of 6.2, 9.1, +2.0 (V = 0.1, nv 320, u growth 1.0746, nx 96); 16.3, 42.9
-    and 45.1 at the automatic grid.  Cost: 3-6 min of Monte Carlo, 17, 29 and 28 min (1.6e6,
-    3.2e6 and 4.1e6 unknowns, ~2.4, 4.8 and 6 GB) for the fine solves."""
+    r = 3.2); 5.1 of 6.2, 9.1, +2.0 (V = 0.1, nv 320, u growth 1.0746, nx 96); 4.8 of 6.2,
+    5.6, -1.6 (k = 0.12, the same with nx 128); 16.3, 42.9, 45.1 and 19.0 at the automatic
+    grid.  Cost: 3-6 min of Monte Carlo, 17, 29, 28 and 62 min (1.6e6, 3.2e6, 4.1e6 and 5.3e6
+    unknowns, ~2.4, 4.8, 6 and 8.1 GB) for the fine solves."""
     mc = _strict_reference(preset, V, duration, _MC_EFFECTS)
     coarse = _slow_solution(preset, V)  # the automatic grid, shared with the other slow tests
     res = mc.statistical_agreement(coarse.velocity_pdf(mc.edges), coarse.stuck_fraction)
-    assert res["max_z"] > 2.0 * res["critical"]  # measured 16.3 / 42.9 / 45.1 against 6.1-6.2
+    assert res["max_z"] > 2.0 * res["critical"]  # measured 16.3, 42.9, 45.1, 19.0 (bound ~6.2)
     sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}),
                            grid=STRICT_GRIDS_3D[(preset, V)])
     assert sol.dimension == 3
