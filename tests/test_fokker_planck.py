@@ -688,7 +688,9 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
 #: V = 0.1 at nv 384, u growth 1.0574, nx 64 (4.1e6 unknowns, 35 min, 6.1 GB): 6.5 / 6.2, the
 #: x transport's +1.0 .. 1.4 % across the range left; with nx 96 instead (nv 320, u growth
 #: 1.0746: the same 4.1e6 unknowns, 28 min, ~6 GB) it passes: 5.1 / 6.2, mean z^2 9.1, stuck
-#: z +2.0, f_variance_error 0.013 (README, "Which cells to add first")
+#: z +2.0, f_variance_error 0.013 (README, "Which cells to add first").  k = 0.9 on V = 0.1's
+#: (v, u) cells with nx 128 (5.8e6 unknowns, 68 min, 8.7 GB): 6.6 / 6.1, the bins below
+#: 3e-6 rad/s +0.5 .. 0.6 % against 0.09 % standard errors, so it is not a case yet
 STRICT_GRIDS_3D = {("couette-2006", 1e-3): {"refine": 2.5},
                    ("couette-2006", 1e-2): {"refine": 3.2},
                    ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.0746, "nx": 96},
