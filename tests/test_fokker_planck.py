@@ -637,10 +637,16 @@ def _strict_reference(preset, V, duration, effects=_MC_EFFECTS_2D):
                                  effects=effects, dt_divisor=MC_DT_DIVISOR_STRICT)
 
 
+def _strict_agreement(mc, sol):
+    """The strict comparison of the FP solution ``sol`` (P(v) on the reference's bins and the
+    stuck fraction) with the strict reference ``mc``: its ``statistical_agreement`` dict."""
+    return mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
+
+
 def _assert_strict_pass(mc, sol):
     """P(v) on every bin from 1e-6 rad/s to the 99 % point and the stuck fraction of ``sol``
     within the strict reference ``mc``'s statistical error (its Student-t Bonferroni bound)."""
-    res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
+    res = _strict_agreement(mc, sol)
     assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
     assert res["passed"], {k: v for k, v in res.items() if k != "z"}
 
@@ -670,7 +676,7 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
     mc = _strict_reference(preset, V, duration)
     sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D}),
                            grid={"order": 1})
-    res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
+    res = _strict_agreement(mc, sol)
     assert not res["passed"]
     assert res["max_z"] > 2.0 * res["critical"]  # by far, not by a hair (measured 24 vs 6.2)
 
@@ -679,18 +685,16 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
 #: they do, measured against the strict references (largest |z| / bound):
 #: V = 1e-2: 42.9 (r = 1), 12.2 (r = 2), 6.4 (r = 3, 2.7e6 unknowns), 5.7 / 6.2 (r = 3.2,
 #: 3.2e6 unknowns, 4.8 GB, 29 min); V = 1e-3: 16.3 (r = 1), 6.6 (r = 2), 5.1 / 6.1 (r = 2.5,
-#: 1.6e6 unknowns, ~17 min).  k = 0.12 passes at r = 2.5 by 0.1 only (6.1 / 6.2, mean z^2
-#: 8.8); on V = 0.1's grid with nx 128 (its x cells decide the tail: 5.3e6 unknowns, 62 min
-#: sharing the machine, 8.1 GB) by 1.4: 4.8 / 6.2, mean z^2 5.6, stuck z -1.6, f_variance_error
-#: 0.010.  Not reached at r = 2 (refine not run finer):
-#: V = 0.1 18.5 / 6.2, k = 0.9 43.1 / 6.1 (small-v P(v) +3 % against 0.1-0.3 % standard
-#: errors; by their r = 1 -> 2 slopes they need r ~ 4.7 and 7-9, 1e7 unknowns and more).
-#: V = 0.1 at nv 384, u growth 1.0574, nx 64 (4.1e6 unknowns, 35 min, 6.1 GB): 6.5 / 6.2, the
-#: x transport's +1.0 .. 1.4 % across the range left; with nx 96 instead (nv 320, u growth
-#: 1.0746: the same 4.1e6 unknowns, 28 min, ~6 GB) it passes: 5.1 / 6.2, mean z^2 9.1, stuck
-#: z +2.0, f_variance_error 0.013 (README, "Which cells to add first").  k = 0.9 on V = 0.1's
-#: (v, u) cells with nx 128 (5.8e6 unknowns, 68 min, 8.7 GB): 6.6 / 6.1, the bins below
-#: 3e-6 rad/s +0.5 .. 0.6 % against 0.09 % standard errors, so it is not a case yet
+#: 1.6e6 unknowns, ~17 min).  V = 0.1: 45.1 (r = 1), 18.5 (r = 2); nv 384, u growth 1.0574,
+#: nx 64 (4.1e6 unknowns, 35 min, 6.1 GB) 6.5 / 6.2, the x transport's +1.0 .. 1.4 % across
+#: the range left; nv 320, u growth 1.0746, nx 96 (the same 4.1e6 unknowns, 28 min, ~6 GB)
+#: 5.1 / 6.2, mean z^2 9.1, stuck z +2.0, f_variance_error 0.013.  k = 0.12: 19.0 (r = 1),
+#: 7.1 (r = 2), 6.1 / 6.2 (r = 2.5, mean z^2 8.8: no margin); V = 0.1's grid with nx 128
+#: (its x cells decide the tail: 5.3e6 unknowns, 62 min sharing the machine, 8.1 GB) 4.8 / 6.2,
+#: mean z^2 5.6, stuck z -1.6, f_variance_error 0.010.  Not a case yet, k = 0.9: 105 (r = 1),
+#: 43.1 (r = 2), 14.5 (nv 192, u growth 1.107), 6.6 / 6.1 (nv 320, u growth 1.0746, nx 128:
+#: 5.8e6 unknowns, 68 min, 8.7 GB; the bins below 3e-6 rad/s +0.5 .. 0.6 % against 0.09 %
+#: standard errors).  README, "Which cells to add first (3-D)"
 STRICT_GRIDS_3D = {("couette-2006", 1e-3): {"refine": 2.5},
                    ("couette-2006", 1e-2): {"refine": 3.2},
                    ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.0746, "nx": 96},
@@ -713,7 +717,7 @@ def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
     unknowns, ~2.4, 4.8, 6 and 8.1 GB) for the fine solves."""
     mc = _strict_reference(preset, V, duration, _MC_EFFECTS)
     coarse = _slow_solution(preset, V)  # the automatic grid, shared with the other slow tests
-    res = mc.statistical_agreement(coarse.velocity_pdf(mc.edges), coarse.stuck_fraction)
+    res = _strict_agreement(mc, coarse)
     assert res["max_z"] > 2.0 * res["critical"]  # measured 16.3, 42.9, 45.1, 19.0 (bound ~6.2)
     sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}),
                            grid=STRICT_GRIDS_3D[(preset, V)])
