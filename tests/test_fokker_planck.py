@@ -63,6 +63,27 @@ def test_generator_is_a_rate_matrix(dim):
     assert np.abs(colsum).max() <= 1e-14 * scale
 
 
+def test_negative_masses_are_clipped_within_the_solve_accuracy_only():
+    """The first-order null vector may carry round-off negatives (1e-10 of the largest mass);
+    the limited fixed point, converged to DC_TOL in l1, negatives up to that total.  The
+    measured case the first-order bound wrongly rejected: one cell at -2.6e-13 against a
+    largest mass of 6.8e-4 (k = 0.9, 8.6e6 unknowns)."""
+    from stickslip.fokker_planck.stationary import DC_TOL, clip_negative_masses
+
+    m = np.full(1000, 1e-3)
+    m[0], m[1] = 6.8e-4, -2.6e-13
+    clipped, negative = clip_negative_masses(m, limited=True)
+    assert clipped.min() == 0.0 and negative == 2.6e-13
+    assert np.array_equal(clipped[2:], m[2:])  # nothing else touched
+    with pytest.raises(ResolutionError, match="negative mass"):
+        clip_negative_masses(m, limited=False)  # -2.6e-13 < -1e-10 x 1e-3
+    m[1:4] = -0.5 * DC_TOL  # 1.5 DC_TOL in total: beyond what the solve promises
+    with pytest.raises(ResolutionError, match=r"1\.5e-09 in total, above .* 1e-09"):
+        clip_negative_masses(m, limited=True)
+    m[1:4] = -1e-14  # round-off of a linear solve: accepted at first order too
+    assert clip_negative_masses(m, limited=False)[1] == pytest.approx(3e-14, rel=1e-12)
+
+
 @pytest.mark.parametrize("dim", [1, 2, 3])
 @SMEARED_F_OK
 def test_stationary_solution_is_a_probability(dim):
@@ -694,7 +715,9 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
 #: mean z^2 5.6, stuck z -1.6, f_variance_error 0.010.  Not a case yet, k = 0.9: 105 (r = 1),
 #: 43.1 (r = 2), 14.5 (nv 192, u growth 1.107), 6.6 / 6.1 (nv 320, u growth 1.0746, nx 128:
 #: 5.8e6 unknowns, 68 min, 8.7 GB; the bins below 3e-6 rad/s +0.5 .. 0.6 % against 0.09 %
-#: standard errors).  README, "Which cells to add first (3-D)"
+#: standard errors); nv 384, u growth 1.0574, nx 128 gave no density (the negativity check's
+#: first-order bound stopped it after 91 min, see test_negative_masses_are_clipped_...).
+#: README, "Which cells to add first (3-D)"
 STRICT_GRIDS_3D = {("couette-2006", 1e-3): {"refine": 2.5},
                    ("couette-2006", 1e-2): {"refine": 3.2},
                    ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.0746, "nx": 96},

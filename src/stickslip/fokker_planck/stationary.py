@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-import tracemalloc
 import warnings
 from dataclasses import dataclass, field
 from typing import Any
@@ -77,6 +76,9 @@ KRYLOV_FILL_FACTOR = 10
 #: (measured 1e-16 .. 3e-9 at relative tolerances 1e-12 .. 1e-4, so the bound has held after
 #: the first cycle); 1e3 x below the defect correction's target change.
 KRYLOV_ACCEPT = 1e-12
+#: The defect correction's stopping change |Phi(m) - m|_1 (masses summing to one): the
+#: accuracy a limited second-order stationary solution is converged to.
+DC_TOL = 1e-9
 #: GMRES restart length and the most restart cycles of one solve.
 KRYLOV_RESTART = 60
 KRYLOV_MAX_CYCLES = 10
@@ -229,7 +231,7 @@ def _restrict(G: sp.spmatrix, pin: int, high_order: dict | None, active: np.ndar
 
 def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
                       tol: float = 1e-12, high_order: dict | None = None,
-                      dc_tol: float = 1e-9, dc_maxiter: int = 200,
+                      dc_tol: float = DC_TOL, dc_maxiter: int = 200,
                       active: np.ndarray | None = None
                       ) -> tuple[np.ndarray, dict[str, Any]]:
     """Null vector of the generator, normalised to unit mass.
@@ -309,6 +311,49 @@ def _null_vector_of(G, pin, method, tol, high_order, dc_tol, dc_maxiter):
                           RuntimeWarning, stacklevel=4)
     info["min_raw"] = float(m.min())
     return m, info
+
+
+def clip_negative_masses(m: np.ndarray, limited: bool) -> tuple[np.ndarray, float]:
+    """The masses of a stationary solve with their negative entries set to zero, or an error.
+
+    Parameters
+    ----------
+    m : ndarray
+        Raw masses (summing to one).
+    limited : bool
+        Whether ``m`` is the fixed point of the limited second-order scheme (defect
+        correction) rather than the null vector of the first-order generator.
+
+    Returns
+    -------
+    m : ndarray
+        The masses with negatives clipped (not renormalised).
+    negative_mass : float
+        The total clipped, i.e. the sum of the negative entries' magnitudes.
+
+    Raises
+    ------
+    ResolutionError
+        First order: an entry below -1e-10 times the largest mass (the generator's null vector
+        is non-negative exactly, so only round-off of the linear solve may be negative).
+        Limited: a clipped total above :data:`DC_TOL`.  That fixed point need not be
+        non-negative exactly and is converged only to DC_TOL in l1, so negatives within that
+        accuracy are the method's, not a failed solve (measured: -2.6e-13 in one cell against
+        a largest mass of 6.8e-4, k = 0.9 on an 8.6e6-unknown 3-D grid, which the per-entry
+        first-order bound rejected after 91 min of solving).
+    """
+    negative_mass = float(-m[m < 0.0].sum())
+    if limited:
+        if negative_mass > DC_TOL:
+            raise ResolutionError(
+                f"Fokker-Planck: the limited (second-order) stationary solution has a negative "
+                f"mass {negative_mass:.3g} in total, above its convergence tolerance {DC_TOL:.0e} "
+                f"(the first-order grid, grid['order'] = 1, is non-negative exactly)")
+    elif m.min() < -1e-10 * m.max():
+        raise ResolutionError(
+            f"Fokker-Planck: stationary solve gave a negative mass {m.min():.3g} (max "
+            f"{m.max():.3g}); the linear solve is inaccurate (try fp.method = 1)")
+    return np.maximum(m, 0.0), negative_mass
 
 
 #: Depth of the Anderson acceleration of the defect correction (previous iterates kept).
@@ -422,6 +467,7 @@ class FokkerPlanckSolution:
         Solver information: ``dimension``, ``form``, ``grid`` (cells per axis), ``unknowns``,
         ``nnz``, ``method``, ``wall_time`` (s), ``residual`` (``|G m|_1 / |diag(G) m|_1``),
         ``mass_error`` (``|sum m - 1|``), ``min_density`` (smallest mass before clipping),
+        ``negative_mass`` (total clipped, see :func:`clip_negative_masses`),
         ``boundary_mass`` (per side), ``mean_velocity_defect``.
     """
 
@@ -652,13 +698,7 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
         Gm = Gm + high_order_defect(ho, m)
     resid = float(np.abs(Gm).sum() / max(np.abs(G.diagonal() * m).sum(), 1e-300))
     min_raw = info.pop("min_raw")
-    scale = float(m.max())
-    if min_raw < -1e-10 * scale:
-        raise ResolutionError(
-            f"Fokker-Planck: stationary solve gave a negative mass {min_raw:.3g} (max {scale:.3g}); "
-            f"the linear solve is inaccurate (try fp.method = 1)"
-        )
-    m = np.maximum(m, 0.0)  # round-off negatives of the exact non-negative null vector
+    m, negative_mass = clip_negative_masses(m, limited=ho is not None)
     m /= m.sum()
     sol = FokkerPlanckSolution(disc, m)
     grid = {name: ax.n for name, ax in disc.axes.items()}
@@ -678,6 +718,7 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
         "residual": resid,
         "mass_error": float(abs(m.sum() - 1.0)),
         "min_density": min_raw,
+        "negative_mass": negative_mass,
         "boundary_mass": sol.boundary_mass(),
         "mean_velocity_defect": mean_velocity_identity_defect(disc, m),
         **{k: v for k, v in info.items() if k != "method"},
@@ -904,7 +945,6 @@ def _leaky_sides(sol: FokkerPlanckSolution) -> dict[str, float]:
 def _widen(disc: Discretisation, grid: dict[str, Any], bad: dict[str, float]) -> bool:
     """Widen the automatic bounds on the offending sides in ``grid`` (in place)."""
     changed = False
-    ab = disc.info.get("auto_bounds", {})
     for side in bad:
         if side == "v_max":
             if "v_max" in grid and not grid.get("_auto_v"):
