@@ -67,7 +67,7 @@ def test_negative_masses_are_clipped_within_the_solve_accuracy_only():
     """The first-order null vector may carry round-off negatives (1e-10 of the largest mass);
     the limited fixed point, converged to DC_TOL in l1, negatives up to that total.  The
     measured case the first-order bound wrongly rejected: one cell at -2.6e-13 against a
-    largest mass of 6.8e-4 (k = 0.9, 8.6e6 unknowns)."""
+    largest mass of 6.8e-4 (k = 0.9, a 3-D grid of 1.9e7 cells)."""
     from stickslip.fokker_planck.stationary import DC_TOL, clip_negative_masses
 
     m = np.full(1000, 1e-3)

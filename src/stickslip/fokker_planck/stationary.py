@@ -339,7 +339,7 @@ def clip_negative_masses(m: np.ndarray, limited: bool) -> tuple[np.ndarray, floa
         Limited: a clipped total above :data:`DC_TOL`.  That fixed point need not be
         non-negative exactly and is converged only to DC_TOL in l1, so negatives within that
         accuracy are the method's, not a failed solve (measured: -2.6e-13 in one cell against
-        a largest mass of 6.8e-4, k = 0.9 on an 8.6e6-unknown 3-D grid, which the per-entry
+        a largest mass of 6.8e-4, k = 0.9 on a 3-D grid of 1.9e7 cells, which the per-entry
         first-order bound rejected after 91 min of solving).
     """
     negative_mass = float(-m[m < 0.0].sum())
