@@ -532,7 +532,7 @@ def main(argv=None) -> int:
         ("observed order L1 | stuck | med T(S>1e-4)",
          " | ".join("n/a" if orders[k]["p"] is None else f"{orders[k]['p']:.2f}"
                     for k in ("L1_pdf", "stuck_fraction", "median_T_resolved"))),
-        (f"plain dt chosen (auto x)", f"{choice['factor']:g}"),
+        ("plain dt chosen (auto x)", f"{choice['factor']:g}"),
         ("wall ratio ours/plain (1e5 s target)", f"{ratio_wall:.3f}"),
         ("cpu ratio ours/plain (sweep)", f"{ratio_cpu:.3f}"),
     ]

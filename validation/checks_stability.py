@@ -591,7 +591,6 @@ def stability_matrix(size):
 
 
 if __name__ == "__main__":  # probe: python checks_stability.py [quick|full] [row names...]
-    import json
     import sys
 
     quick = len(sys.argv) < 2 or sys.argv[1] != "full"

@@ -109,7 +109,6 @@ def _make_defect(ho: dict[str, np.ndarray], n: int):
 
 
 try:
-    import pde  # noqa: F401
     from pde import PDEBase as _PDEBase
 except ImportError:  # pragma: no cover - py-pde is a dependency
     _PDEBase = object
