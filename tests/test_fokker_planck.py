@@ -712,16 +712,18 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
 #: 5.1 / 6.2, mean z^2 9.1, stuck z +2.0, f_variance_error 0.013.  k = 0.12: 19.0 (r = 1),
 #: 7.1 (r = 2), 6.1 / 6.2 (r = 2.5, mean z^2 8.8: no margin); V = 0.1's grid with nx 128
 #: (its x cells decide the tail: 5.3e6 unknowns, 62 min sharing the machine, 8.1 GB) 4.8 / 6.2,
-#: mean z^2 5.6, stuck z -1.6, f_variance_error 0.010.  Not a case yet, k = 0.9: 105 (r = 1),
-#: 43.1 (r = 2), 14.5 (nv 192, u growth 1.107), 6.6 / 6.1 (nv 320, u growth 1.0746, nx 128:
-#: 5.8e6 unknowns, 68 min, 8.7 GB; the bins below 3e-6 rad/s +0.5 .. 0.6 % against 0.09 %
-#: standard errors); nv 384, u growth 1.0574, nx 128 gave no density (the negativity check's
-#: first-order bound stopped it after 91 min, see test_negative_masses_are_clipped_...).
-#: README, "Which cells to add first (3-D)"
+#: mean z^2 5.6, stuck z -1.6, f_variance_error 0.010.  k = 0.9: 105 (r = 1), 43.1 (r = 2),
+#: 14.5 (nv 192, u growth 1.107), 6.6 / 6.1 (nv 320, u growth 1.0746, nx 128: 5.8e6
+#: unknowns, 68 min, 8.7 GB; the bins below 3e-6 rad/s +0.5 .. 0.6 % against 0.09 % standard
+#: errors); nv 384, u growth 1.0574, nx 128 (1.9e7 cells, 8.7e6 active unknowns, 89 min,
+#: 12.9 GB): 4.8 / 6.1, mean z^2 5.0, stuck z +0.7, every bin within 0.63 %, f_variance_error
+#: 0.029, clipped negative mass 6.2e-11 (see test_negative_masses_are_clipped_...; before that
+#: fix the first-order bound stopped this solve).  README, "Which cells to add first (3-D)"
 STRICT_GRIDS_3D = {("couette-2006", 1e-3): {"refine": 2.5},
                    ("couette-2006", 1e-2): {"refine": 3.2},
                    ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.0746, "nx": 96},
-                   ("couette-2006-k0.12", 1e-2): {"nv": 320, "u_growth": 1.0746, "nx": 128}}
+                   ("couette-2006-k0.12", 1e-2): {"nv": 320, "u_growth": 1.0746, "nx": 128},
+                   ("couette-2006-k0.9", 1e-2): {"nv": 384, "u_growth": 1.0574, "nx": 128}}
 
 
 @pytest.mark.slow
@@ -735,13 +737,15 @@ def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
     same test by far (the negative control: the test can tell).  Measured: largest |z| 5.1 of
     6.1, mean z^2 2.3, stuck z +0.1 (V = 1e-3, r = 2.5); 5.7 of 6.2, 4.3, -0.1 (V = 1e-2,
     r = 3.2); 5.1 of 6.2, 9.1, +2.0 (V = 0.1, nv 320, u growth 1.0746, nx 96); 4.8 of 6.2,
-    5.6, -1.6 (k = 0.12, the same with nx 128); 16.3, 42.9, 45.1 and 19.0 at the automatic
-    grid.  Cost: 3-6 min of Monte Carlo, 17, 29, 28 and 62 min (1.6e6, 3.2e6, 4.1e6 and 5.3e6
-    unknowns, ~2.4, 4.8, 6 and 8.1 GB) for the fine solves."""
+    5.6, -1.6 (k = 0.12, the same with nx 128); 4.8 of 6.1, 5.0, +0.7 (k = 0.9, nv 384, u
+    growth 1.0574, nx 128); 16.3, 42.9, 45.1, 19.0 and 105 at the automatic grid.  Cost: 3-6
+    min of Monte Carlo (16 for k = 0.9 with its automatic grid), 17, 29, 28, 62 and 89 min
+    (1.6e6, 3.2e6, 4.1e6, 5.3e6 and 8.7e6 unknowns, ~2.4, 4.8, 6, 8.1 and 12.9 GB) for the
+    fine solves: the k = 0.9 case needs ~13 GB and should run alone."""
     mc = _strict_reference(preset, V, duration, _MC_EFFECTS)
     coarse = _slow_solution(preset, V)  # the automatic grid, shared with the other slow tests
     res = _strict_agreement(mc, coarse)
-    assert res["max_z"] > 2.0 * res["critical"]  # measured 16.3, 42.9, 45.1, 19.0 (bound ~6.2)
+    assert res["max_z"] > 2.0 * res["critical"]  # measured 16.3, 42.9, 45.1, 19.0, 105 (~6.2)
     sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}),
                            grid=STRICT_GRIDS_3D[(preset, V)])
     assert sol.dimension == 3
