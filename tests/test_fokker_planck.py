@@ -302,9 +302,10 @@ def test_direct_and_krylov_agree(grid):
 @SMEARED_F_OK
 @pytest.mark.parametrize("method", ["direct", "krylov"])
 def test_stationary_solve_is_the_same_for_any_blas_thread_count(method):
-    """Same scene, same numbers, to the last bit, with 1 or 2 BLAS threads (OpenBLAS splits
-    dot products by thread count; without the solver's own limit the Krylov path differed by
-    2e-14 in the stuck fraction on this grid, 5.2e4 unknowns)."""
+    """Same scene, same numbers, to the last bit, with 1 or 2 BLAS threads: OpenBLAS splits
+    dot products, matrix-vector products and SuperLU's supernode kernels by thread count, so
+    the whole solve (factorisation, defect correction, Anderson's least squares) runs on one
+    BLAS thread (:func:`stickslip.blas.single_blas_thread`)."""
     from threadpoolctl import threadpool_info, threadpool_limits
 
     if not any(p["user_api"] == "blas" for p in threadpool_info()):

@@ -29,6 +29,7 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
+from ..blas import single_blas_thread
 from .discretisation import Discretisation, discretise
 from .stationary import FokkerPlanckSolution
 
@@ -327,6 +328,7 @@ class EvolutionResult:
     info: dict[str, Any] = field(default_factory=dict)
 
 
+@single_blas_thread
 def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, *,
            initial: str | np.ndarray | FokkerPlanckSolution = "stuck",
            grid: dict[str, Any] | None = None, interval: float | None = None,

@@ -11,6 +11,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ..blas import single_blas_thread
 from ..errors import ResolutionError, ResolutionWarning
 from .discretisation import Discretisation, discretise, mean_velocity_identity_defect
 
@@ -229,6 +230,7 @@ def _restrict(G: sp.spmatrix, pin: int, high_order: dict | None, active: np.ndar
     return sub[active].tocsc(), int(where[pin]), ho
 
 
+@single_blas_thread
 def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
                       tol: float = 1e-12, high_order: dict | None = None,
                       dc_tol: float = DC_TOL, dc_maxiter: int = 200,
@@ -279,19 +281,6 @@ def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
 
 
 def _null_vector(G, pin, method, tol, high_order, dc_tol, dc_maxiter):
-    """:func:`stationary_masses` on a closed generator (warnings point at its caller)."""
-    if method == "krylov":
-        # the same numbers whatever the number of BLAS threads: OpenBLAS splits a dot
-        # product's sum by thread count (measured: 1 and 2 threads gave stuck fractions 2e-14
-        # apart); the vector operations are a small part of the cost next to the ILU solves
-        from threadpoolctl import threadpool_limits
-
-        with threadpool_limits(limits=1, user_api="blas"):
-            return _null_vector_of(G, pin, method, tol, high_order, dc_tol, dc_maxiter)
-    return _null_vector_of(G, pin, method, tol, high_order, dc_tol, dc_maxiter)
-
-
-def _null_vector_of(G, pin, method, tol, high_order, dc_tol, dc_maxiter):
     n = G.shape[0]
     solve, info = _factorise(G, pin, method, tol)
     b = np.zeros(n)
@@ -679,7 +668,7 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
             # (but needs far more memory on large grids, hence the warning)
             method, failure = "direct", str(exc)
             warnings.warn(f"{exc}; solving directly instead (SuperLU)", RuntimeWarning,
-                          stacklevel=4)
+                          stacklevel=5)
             return stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
 
     m, info = masses()
@@ -729,6 +718,7 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
     return sol
 
 
+@single_blas_thread
 def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None = None,
                      method: str | None = None, check: str = "auto") -> FokkerPlanckSolution:
     """Stationary Fokker-Planck density of a scene at one drive.
@@ -802,7 +792,7 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                 "Fokker-Planck: mass near the domain boundary exceeds "
                 f"{BOUNDARY_MASS_TOL:g}: " + ", ".join(f"{s} {m:.2g}" for s, m in bad.items())
                 + "; widen the domain (grid v_max / f_max / x_range / u_range)",
-                ResolutionWarning, stacklevel=2,
+                ResolutionWarning, stacklevel=3,
             )
         leaky = _leaky_sides(sol)
         fvar = sol.stats.get("f_variance_error")
@@ -818,18 +808,18 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                    if f_leak else "")
                 + ("; widen the domain (grid x_range / u_range)"
                    if any(not s.startswith("f_") for s in leaky) else ""),
-                ResolutionWarning, stacklevel=2)
+                ResolutionWarning, stacklevel=3)
         if unresolved:
             warnings.warn(
                 f"Fokker-Planck: the random friction per unit slip has {1.0 + fvar:.3g} times "
                 f"its exact variance D/2a (limit {1.0 + F_VARIANCE_TOL:g}): f is smeared by "
                 f"{by}; this grid cannot resolve the scene: raise {knob}",
-                ResolutionWarning, stacklevel=2)
+                ResolutionWarning, stacklevel=3)
         if smeared:
             warnings.warn(
                 "Fokker-Planck: mass at the f band edge exceeds "
                 f"{F_EDGE_TOL:g}: " + ", ".join(f"{s} {m:.2g}" for s, m in smeared.items())
-                + f"; f is smeared by {by}: raise {knob}", ResolutionWarning, stacklevel=2,
+                + f"; f is smeared by {by}: raise {knob}", ResolutionWarning, stacklevel=3,
             )
     sol.stats["total_time"] = time.perf_counter() - t0
     return sol
