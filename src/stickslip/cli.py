@@ -211,6 +211,9 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument("--mc", help="a Monte-Carlo summary.json (or its folder) to overlay")
     fp.add_argument("--no-figures", action="store_true", help="write no figures")
     fp.set_defaults(func=cmd_fp)
+    from .sweep import add_sweep_parser  # dask is imported only when a sweep runs
+
+    add_sweep_parser(sub, scene_args)
     return parser
 
 
