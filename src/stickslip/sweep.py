@@ -333,6 +333,10 @@ def run_point(payload: Mapping[str, Any]) -> dict:
 # ---------------------------------------------------------------------------------------------
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
     """Create or replace ``path`` whole: ``write(tmp)`` fills a temporary file beside it."""
     path = Path(path)
@@ -343,6 +347,7 @@ def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
         write(Path(tmp))
         with open(tmp, "rb+") as fh:  # on disk before the name points at it
             os.fsync(fh.fileno())
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp's 0600 -> what open() would have given
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -587,11 +592,40 @@ def _connect(scheduler: str | None, workers: int | None, timeout: float):
                                dashboard_address=":0")
         return Client(cluster), cluster
     try:
-        return Client(scheduler, timeout=timeout), None
+        client = Client(scheduler, timeout=timeout)
     except (OSError, TimeoutError, ValueError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise SceneError(f"--scheduler {scheduler!r}: cannot reach the scheduler within "
                          f"{timeout:g} s ({reason})", "scheduler") from None
+    try:
+        _check_workers(client, scheduler)
+    except BaseException:
+        client.close()
+        raise
+    return client, None
+
+
+def _stickslip_version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def _check_workers(client, scheduler: str) -> None:
+    """Refuse workers that cannot import stickslip or run another version of it."""
+    from . import __version__
+
+    try:
+        versions = client.run(_stickslip_version)
+    except Exception as exc:
+        raise SceneError(f"--scheduler {scheduler!r}: a worker cannot run stickslip "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
+                         "install stickslip[distributed] on every worker", "scheduler") from None
+    other = {w: v for w, v in versions.items() if v != __version__}
+    if other:
+        w, v = next(iter(other.items()))
+        raise SceneError(f"--scheduler {scheduler!r}: worker {w} runs stickslip {v}, this is "
+                         f"{__version__}: install the same version on every worker", "scheduler")
 
 
 def _dispatch_local(todo, plan, task, on_record):
@@ -604,10 +638,9 @@ def _dispatch_local(todo, plan, task, on_record):
         on_record(record)
 
 
-def _dispatch_dask(todo, plan, task, on_record, scheduler, workers, timeout):
+def _dispatch_dask(todo, plan, task, on_record, client):
     from distributed import as_completed
 
-    client, cluster = _connect(scheduler, workers, timeout)
     futures = {}
     try:
         token = f"{time.time_ns():x}"
@@ -628,9 +661,6 @@ def _dispatch_dask(todo, plan, task, on_record, scheduler, workers, timeout):
     finally:
         for fut in futures:
             fut.cancel()
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def run_sweep(scene: str | Path | Mapping[str, Any] | Scene,
@@ -687,10 +717,18 @@ def run_sweep(scene: str | Path | Mapping[str, Any] | Scene,
     plan = plan_sweep(scene, grid, solver)
     _require_table_libraries()
     out = Path(out)
-    if scheduler not in (None, "local", "sequential"):
-        _connect(scheduler, None, timeout)[0].close()  # reachable, before a file is written
+    remote = scheduler not in (None, "local", "sequential")
+    connection = _connect(scheduler, None, timeout) if remote else None  # before any file
+    try:
+        return _run(plan, out, task or run_point, scheduler, workers, timeout, figures, progress,
+                    connection)
+    finally:
+        if connection is not None:
+            connection[0].close()
+
+
+def _run(plan, out, task, scheduler, workers, timeout, figures, progress, connection):
     _prepare_out(out, plan)
-    task = task or run_point
     done = [i for i in range(len(plan.points))
             if (_read_point(out, i) or {}).get("point", {}).get("status") == "ok"]
     finished = set(done)
@@ -707,16 +745,22 @@ def run_sweep(scene: str | Path | Mapping[str, Any] | Scene,
         if counts["failed"]:
             bar.set_postfix_str(f"{counts['failed']} failed", refresh=False)
 
-    interrupted = False
+    interrupted, local = False, None
     try:
         if todo and scheduler == "sequential":
             _dispatch_local(todo, plan, task, on_record)
         elif todo:
-            _dispatch_dask(todo, plan, task, on_record, scheduler, workers, timeout)
+            if connection is None:  # the local cluster starts only when there is work
+                connection = _connect(scheduler, workers, timeout)
+                local = connection
+            _dispatch_dask(todo, plan, task, on_record, connection[0])
     except KeyboardInterrupt:
         interrupted = True
     finally:
         bar.close()
+        if local is not None:
+            local[0].close()
+            local[1].close()
         table = build_table(out, plan)  # every finished point, also after an interrupt
         write_table(out, table)
         if figures:
