@@ -131,6 +131,27 @@ def test_a_second_run_resumes_without_recomputing(cluster, tmp_path):
     assert (out / "table.csv").read_text() == before
 
 
+def _interrupted_task(payload, log):
+    """As a Ctrl-C (or SIGTERM, which the CLI turns into one) during point 2."""
+    if payload["index"] == 2:
+        raise KeyboardInterrupt
+    return _counting_task(payload, log)
+
+
+def test_an_interrupted_sweep_keeps_its_finished_points(sequential_mc, tmp_path):
+    out, log = tmp_path / "int", tmp_path / "starts.log"
+    cut = run_sweep("abbm", MC_GRID, scheduler="sequential", out=out, progress=False,
+                    task=functools.partial(_interrupted_task, log=str(log)))
+    assert cut.interrupted and cut.computed == 2
+    assert list(cut.table["status"]) == ["ok", "ok", "pending", "pending"]
+    assert sorted(p.name for p in (out / "points").iterdir()) == ["0", "1"]
+    assert not [p for p in out.rglob(".*")]  # no temporary file left
+    resumed = run_sweep("abbm", MC_GRID, scheduler="sequential", out=out, progress=False,
+                        task=functools.partial(_counting_task, log=str(log)))
+    assert (resumed.computed, resumed.skipped) == (2, 2) and _starts(log) == [0, 1, 2, 3]
+    pd.testing.assert_frame_equal(numbers(resumed.table), numbers(sequential_mc.table))
+
+
 def _killing_task(payload, marker_dir):
     """Kill the worker process the first time point 1 starts; run it normally afterwards."""
     marker = Path(marker_dir) / f"killed-{payload['index']}"

@@ -14,7 +14,10 @@ cost, reported separately).  Measured:
 - ``in-task``: the sum of the points' own wall times (``run_point``, on the workers);
 - overhead per task = (workers x (wall - fixed) - in-task) / M: worker time not spent inside a
   point, per point (scheduling, transfer of the summary, the client's writing it, idle tails);
-- efficiency = in-task / (workers x wall).
+- efficiency = in-task / (workers x wall);
+- gap: from the scheduler's task stream, the median (and mean) time a worker waits between the
+  end of one point's computation and the start of its next (the dispatch cost alone, without the idle
+  tail at the end of a sweep, which the overhead above includes).
 
 The same sizes with ``time.sleep`` tasks submitted by plain ``client.map`` give dask's own share.
 Prints a table, never asserts on time; the machine may be shared (the load average is printed).
@@ -25,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -32,7 +36,7 @@ from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-SIZES = ((0.1, 60), (1.0, 16), (10.0, 4))  # (target seconds per task, tasks)
+SIZES = ((0.1, 60), (1.0, 16), (10.0, 6))  # (target seconds per task, tasks)
 SCENE = "abbm"
 CALIBRATION_DURATION = 400.0  # simulated s of the calibration point
 
@@ -54,6 +58,24 @@ def _warm(duration: float) -> float:
     start = time.perf_counter()
     run_point(_payload(duration))
     return time.perf_counter() - start
+
+
+def _gaps(stream: list[dict]) -> tuple[float, float]:
+    """Median and mean idle time of a worker between two consecutive point computations, s."""
+    by_worker: dict[str, list[tuple[float, float]]] = {}
+    for rec in stream:
+        if not str(rec.get("key", "")).startswith("stickslip-point-"):
+            continue
+        for ss in rec["startstops"]:
+            if ss["action"] == "compute":
+                by_worker.setdefault(rec["worker"], []).append((ss["start"], ss["stop"]))
+    gaps = []
+    for spans in by_worker.values():
+        spans.sort()
+        gaps += [b[0] - a[1] for a, b in zip(spans, spans[1:])]
+    if not gaps:
+        return float("nan"), float("nan")
+    return statistics.median(gaps), statistics.fmean(gaps)
 
 
 def main() -> int:
@@ -81,15 +103,18 @@ def main() -> int:
           f"{', '.join(f'{v:.1f}' for v in compile_s.values())} s; "
           f"{per_second * 1e3:.3f} ms of wall per simulated second ({SCENE})")
 
+    client.get_task_stream()  # installs the scheduler's task-stream plugin, which records from now on
     rows = []
     for target, m in SIZES:
         duration = max(target / per_second, 1.0)
         grid = [f"duration={duration:.6g}", "seed=" + ",".join(str(s) for s in range(1, m + 1))]
         with tempfile.TemporaryDirectory() as tmp:
+            stream_start = time.time()
             t0 = time.perf_counter()
             first = run_sweep(SCENE, grid, scheduler=cluster.scheduler_address, out=tmp,
                               figures=False, progress=False)
             t_wall = time.perf_counter() - t0
+            gap, gap_mean = _gaps(client.get_task_stream(start=stream_start))
             t0 = time.perf_counter()
             run_sweep(SCENE, grid, scheduler=cluster.scheduler_address, out=tmp, figures=False,
                       progress=False)
@@ -107,18 +132,20 @@ def main() -> int:
             "overhead_per_task_s": over, "overhead_fraction": over / (in_task / m),
             "efficiency": in_task / (args.workers * t_wall),
             "sleep_wall_s": t_sleep, "sleep_overhead_per_task_s": over_sleep,
+            "gap_s": gap, "gap_mean_s": gap_mean,
         })
         print(f"  {target:g} s tasks done ({load()})", flush=True)
 
     client.close()
     cluster.close()
     print(f"\n{'target':>7} {'tasks':>6} {'task s':>8} {'wall s':>8} {'fixed s':>8} "
-          f"{'overhead/task s':>16} {'of task':>8} {'efficiency':>10} {'dask alone/task s':>18}")
+          f"{'overhead/task s':>16} {'of task':>8} {'efficiency':>10} {'gap s':>7} "
+          f"{'mean gap s':>10} {'dask alone/task s':>18}")
     for r in rows:
         print(f"{r['target_s']:7g} {r['tasks']:6d} {r['mean_task_s']:8.3f} {r['wall_s']:8.2f} "
               f"{r['fixed_s']:8.2f} {r['overhead_per_task_s']:16.3f} "
               f"{100 * r['overhead_fraction']:7.1f}% {100 * r['efficiency']:9.1f}% "
-              f"{r['sleep_overhead_per_task_s']:18.4f}")
+              f"{r['gap_s']:7.3f} {r['gap_mean_s']:10.3f} {r['sleep_overhead_per_task_s']:18.4f}")
     print(load())
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -478,6 +478,16 @@ FIGURE_SCALARS = (("stuck_fraction", "stuck fraction"), ("mean_velocity_over_V",
                   ("slip_count", "slips"), ("slip_duration_q0.5", "median slip duration (s)"))
 
 
+def _label(key: str) -> str:
+    """An axis label: the key and its unit (``V (rad/s)``)."""
+    from .scene import TABLES
+
+    table, _, sub = key.rpartition(".")
+    specs = [TABLES[table]] if table in TABLES else [TABLES["parameters"], TABLES["run"]]
+    unit = next((sp[sub].unit for sp in specs if sub in sp), "")
+    return f"{key} ({unit})" if unit else key
+
+
 def plot_sweep(table, keys: Sequence[str], path: str | Path | None = None):
     """The main scalars against the first swept key, one line per value of the others.
 
@@ -506,7 +516,7 @@ def plot_sweep(table, keys: Sequence[str], path: str | Path | None = None):
     fig, axs = plt.subplots(1, len(scalars), figsize=(3.6 * len(scalars), 3.3), squeeze=False)
     groups = list(table.groupby(others, sort=False)) if others else [((), table)]
     x_all = table[xkey].astype(float)
-    logx = bool((x_all > 0).all() and x_all.max() > 20 * x_all.min())
+    logx = bool((x_all > 0).all() and x_all.max() >= 10 * x_all.min())  # a decade or more
     for ax, (col, label) in zip(axs[0], scalars):
         for name, group in groups:
             name = name if isinstance(name, tuple) else (name,)
@@ -517,10 +527,9 @@ def plot_sweep(table, keys: Sequence[str], path: str | Path | None = None):
                     label=lab or None)
         if logx:
             ax.set_xscale("log")
-        positive = table[col].astype(float)
-        if col.startswith("slip_") and (positive > 0).any():
+        if col.startswith("slip_duration") and (table[col].astype(float) > 0).any():
             ax.set_yscale("log")
-        ax.set_xlabel(xkey)
+        ax.set_xlabel(_label(xkey))
         ax.set_ylabel(label)
     if others and len(groups) <= 12:
         axs[0, -1].legend(fontsize=7)
@@ -563,9 +572,11 @@ class SweepOutcome:
 
 
 def _require_table_libraries() -> None:
+    import importlib
+
     try:
-        import pandas  # noqa: F401
-        import pyarrow  # noqa: F401
+        for name in ("pandas", "pyarrow"):
+            importlib.import_module(name)
     except ImportError:
         raise SceneError(_NEEDS) from None
 
@@ -593,16 +604,23 @@ def _connect(scheduler: str | None, workers: int | None, timeout: float):
         return Client(cluster), cluster
     try:
         client = Client(scheduler, timeout=timeout)
-    except (OSError, TimeoutError, ValueError) as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    except ValueError as exc:
+        raise SceneError(f"--scheduler {scheduler!r}: not an address ({_first_line(exc)}): "
+                         "allowed are tcp://HOST:PORT (or another dask address), local and "
+                         "sequential", "scheduler") from None
+    except (OSError, TimeoutError) as exc:
         raise SceneError(f"--scheduler {scheduler!r}: cannot reach the scheduler within "
-                         f"{timeout:g} s ({reason})", "scheduler") from None
+                         f"{timeout:g} s ({_first_line(exc)})", "scheduler") from None
     try:
         _check_workers(client, scheduler)
     except BaseException:
         client.close()
         raise
     return client, None
+
+
+def _first_line(exc: BaseException) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
 def _stickslip_version() -> str:
@@ -619,7 +637,7 @@ def _check_workers(client, scheduler: str) -> None:
         versions = client.run(_stickslip_version)
     except Exception as exc:
         raise SceneError(f"--scheduler {scheduler!r}: a worker cannot run stickslip "
-                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
+                         f"({type(exc).__name__}: {_first_line(exc)}); "
                          "install stickslip[distributed] on every worker", "scheduler") from None
     other = {w: v for w, v in versions.items() if v != __version__}
     if other:
