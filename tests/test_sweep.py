@@ -42,13 +42,21 @@ def numbers(table):
     return table.drop(columns=TIMING)
 
 
+#: Deaths of a worker running a task that the fixture's scheduler tolerates (dask's default is
+#: 3): one, so a task killed once is retried and one killed every time gives up at the second.
+ALLOWED_FAILURES = 1
+
+
 @pytest.fixture(scope="module")
 def cluster():
     """A 2-process local cluster for the module; its address is passed as --scheduler."""
+    import dask
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=":0") as c:
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+        c = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                         dashboard_address=":0")
+    with c:
         yield c
 
 
@@ -175,6 +183,25 @@ def test_a_killed_workers_task_is_retried(cluster, tmp_path):
     assert (tmp_path / "killed-1").exists()  # the worker did die once, running point 1
     assert list(got.table["status"]) == ["ok"] * 3 and got.failed == 0
     pd.testing.assert_frame_equal(numbers(got.table), numbers(seq.table))
+
+
+def _always_killing_task(payload, log):
+    """Point 0 kills its worker at every attempt; the others run normally."""
+    with open(log, "a") as fh:
+        fh.write(f"{payload['index']}\n")
+    if payload["index"] == 0:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return run_point(payload)
+
+
+def test_a_point_that_kills_every_worker_is_recorded_as_failed(cluster, tmp_path):
+    log = tmp_path / "starts.log"
+    got = run_sweep("abbm", FP_GRID, solver="fp", scheduler=cluster.scheduler_address,
+                    out=tmp_path / "out", progress=False, figures=False,
+                    task=functools.partial(_always_killing_task, log=str(log)))
+    assert list(got.table["status"]) == ["error", "ok", "ok"]
+    assert got.table["error"][0].startswith("KilledWorker")
+    assert _starts(log).count(0) == ALLOWED_FAILURES + 1  # the first try and each retry
 
 
 def _failing_task(payload):
