@@ -287,6 +287,10 @@ def test_bad_input_is_refused_before_any_task(tmp_path, capsys, sets, message):
 def test_bad_workers_and_a_foreign_out_folder(tmp_path, capsys):
     assert main(["sweep", "abbm", "--workers", "0", "--out", str(tmp_path / "w")]) == 2
     assert "--workers = 0: must be an integer >= 1" in capsys.readouterr().err
+    assert main(["sweep", "abbm", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1",
+                 "--out", str(tmp_path / "w")]) == 2
+    assert "--workers applies to the local cluster only" in capsys.readouterr().err
+    assert not (tmp_path / "w").exists()
     user = tmp_path / "user"
     user.mkdir()
     (user / "notes.txt").write_text("mine")

@@ -819,8 +819,10 @@ def sweep_command(args) -> int:
                         timeout=args.timeout, figures=not args.no_figures)
     table = outcome.table
     if len(table) <= 40:
+        scalars = (["slip_count"] if args.solver == "mc" else
+                   ["solver_unknowns", "solver_residual"])
         cols = ["index", *[c for c in table.columns[1:table.columns.get_loc("status")]],
-                "status", "stuck_fraction", "mean_velocity_over_V", "slip_count", "wall_time"]
+                "status", "stuck_fraction", "mean_velocity_over_V", *scalars, "wall_time"]
         print(table[cols].to_string(index=False, float_format=lambda x: f"{x:.4g}"))
     ok = int((table["status"] == "ok").sum())
     print(f"{len(table)} points: {outcome.computed} run now, {outcome.skipped} finished before, "
