@@ -657,18 +657,35 @@ def _dispatch_local(todo, plan, task, on_record):
 
 
 def _dispatch_dask(todo, plan, task, on_record, client):
+    """Submit the points, never more at once than the cluster has threads, and record each.
+
+    A worker then holds only the point it runs, so a worker that dies (a point that kills it,
+    memory) takes no other point's retry budget (the scheduler's allowed-failures) with it.
+    """
     from distributed import as_completed
 
-    futures = {}
-    try:
-        token = f"{time.time_ns():x}"
-        for index in todo:
+    pending = iter(todo)
+    running: dict = {}
+    done = as_completed()
+    token = f"{time.time_ns():x}"
+
+    def top_up() -> None:
+        capacity = max(1, sum(client.nthreads().values()))  # workers may join or leave
+        while len(running) < capacity:
+            index = next(pending, None)
+            if index is None:
+                return
             # pure=False: every submission runs; the key names the point on the dashboard
             fut = client.submit(task, plan.payload(index), key=f"stickslip-point-{index}-{token}",
                                 pure=False)
-            futures[fut] = index
-        for fut in as_completed(list(futures)):
-            index = futures.pop(fut)
+            running[fut] = index
+            done.add(fut)
+
+    try:
+        top_up()
+        for fut in done:
+            index = running.pop(fut)
+            top_up()  # before writing this one: no worker waits for the client's disk
             try:
                 record = fut.result()
             except Exception as exc:  # raised outside run_point, or the task's worker died
@@ -677,7 +694,7 @@ def _dispatch_dask(todo, plan, task, on_record, client):
             fut.release()
             on_record(record)
     finally:
-        for fut in futures:
+        for fut in running:
             fut.cancel()
 
 
