@@ -668,10 +668,13 @@ def _dispatch_dask(todo, plan, task, on_record, client):
     running: dict = {}
     done = as_completed()
     token = f"{time.time_ns():x}"
+    threads = {"count": 1, "asked": -math.inf}
 
     def top_up() -> None:
-        capacity = max(1, sum(client.nthreads().values()))  # workers may join or leave
-        while len(running) < capacity:
+        now = time.monotonic()
+        if now - threads["asked"] > 1.0:  # workers may join or leave; a round trip, so 1/s
+            threads.update(count=max(1, sum(client.nthreads().values())), asked=now)
+        while len(running) < threads["count"]:
             index = next(pending, None)
             if index is None:
                 return
