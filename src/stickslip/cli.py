@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ResolutionError, SceneError
+from .results import sensor_signal_name
 from .scene import load_scene, preset_names, scene_to_toml
 from .simulate import STOP
 
@@ -79,6 +80,15 @@ def staged_output(out: Path):
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def write_signal(path: Path, trace: np.ndarray) -> None:
+    """The sensor's signal as CSV: a header line ``t,theta``, then one sample per line (t in s,
+    theta in rad, shortest exact decimal); ``numpy.loadtxt(path, delimiter=",", skiprows=1)``
+    and ``pandas.read_csv(path)`` read it."""
+    with open(path, "w", newline="") as fh:
+        fh.write("t,theta\n")
+        fh.writelines(f"{t!r},{th!r}\n" for t, th in np.asarray(trace)[:, :2].tolist())
+
+
 def _raise_interrupt(signum, frame):
     STOP.set()  # seen at the next kernel call even if this raise is swallowed
     raise KeyboardInterrupt
@@ -134,11 +144,14 @@ def cmd_run(args) -> int:
                     continue
                 for row in run.slips["records"]:
                     writer.writerow([repr(run.V)] + [repr(float(x)) for x in row])
+        for run in result.runs:
+            if run.sensor is not None:
+                write_signal(tmp / sensor_signal_name(run.V), run.sensor["trace"])
         if not args.no_figures:
             plot_summary(summary, tmp)
             for run in result.runs:
                 if run.sensor is not None and len(run.sensor["trace"]) > 1:
-                    plot_trace(run.sensor["trace"], scene.sensor["velocity_threshold"],
+                    plot_trace(run.sensor["trace"], run.sensor["slips"]["definition"],
                                tmp / f"sensor_trace_V{run.V:g}.png")
     _print_table(summary["runs"])
     print(f"wrote {out}/")

@@ -529,100 +529,269 @@ class ForceSampler(Observer):
 # the sensor
 # ---------------------------------------------------------------------------------------------
 
+#: Detector state (a float64 array): rate, window, high and low thresholds, min duration,
+#: samples pushed, phase, the open run's start, size, peak and end, the last event (4 values)
+DET_N = 16
+_IDLE, _ARMED, _TRIGGERED, _CENSORED = 0.0, 1.0, 2.0, 3.0
+
+
+def detector_state(rate: float, window: int, threshold: float, low_threshold: float,
+                   min_duration: float) -> np.ndarray:
+    """A fresh detector state for :func:`detect_slips` (see :data:`DET_N`)."""
+    st = np.zeros(DET_N)
+    st[0], st[1], st[2], st[3], st[4] = rate, window, threshold, low_threshold, min_duration
+    return st
+
+
+@nb.njit(inline="always")
+def _detector_push(st, ring, t, theta):
+    """Push one sample (time t s, measured angle theta rad); True when a slip has ended, its
+    (start s, duration s, size rad, peak velocity rad/s) then in st[11:15].
+
+    The velocity is the finite difference over ``window`` samples, (theta_k - theta_{k-w}) rate
+    / w, placed at the window's centre: it is the derivative of the ``window``-sample moving
+    mean of theta, so a slip's size, the sum of velocity / rate over its samples, is the rise of
+    that mean and never negative. A run of samples with velocity >= the low threshold is a slip
+    if it reaches the high threshold and lasts at least the minimum duration (hysteresis: noise
+    around one threshold neither starts nor splits a slip). A run under way at the first
+    velocity sample is skipped (its start is unknown), as is one open at the end.
+    """
+    rate, w = st[0], int(st[1])
+    k = int(st[5])
+    ring[k % (w + 1)] = theta
+    st[5] = k + 1
+    if k < w:
+        return False
+    v = (theta - ring[(k - w) % (w + 1)]) * rate / w
+    tm = t - 0.5 * w / rate  # the window's centre
+    phase = st[6]
+    if v >= st[3]:
+        if k == w:
+            st[6] = _CENSORED
+            return False
+        if phase == _CENSORED:
+            return False
+        if phase == _IDLE:
+            st[6], st[7], st[8], st[9] = _ARMED, tm - 0.5 / rate, 0.0, v
+        st[8] += v / rate
+        st[9] = max(st[9], v)
+        st[10] = tm + 0.5 / rate
+        if v >= st[2]:
+            st[6] = _TRIGGERED
+        return False
+    st[6] = _IDLE
+    if phase == _TRIGGERED and st[10] - st[7] >= st[4]:
+        st[11], st[12], st[13], st[14] = st[7], st[10] - st[7], st[8], st[9]
+        return True
+    return False
+
+
+@nb.njit
+def _detect_chunk(st, ring, t, theta, i0, out):
+    """Push samples i0, i0 + 1, ... until ``out`` is full or the signal ends: (next i, events)."""
+    n = 0
+    i = i0
+    while i < len(t) and n < out.shape[0]:
+        if _detector_push(st, ring, t[i], theta[i]):
+            out[n, 0], out[n, 1], out[n, 2], out[n, 3] = st[11], st[12], st[13], st[14]
+            n += 1
+        i += 1
+    return i, n
+
+
+def _uniform_rate(t: np.ndarray) -> float:
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    if not step > 0 or np.max(np.abs(dt - step)) > 1e-6 * step + 1e-9 * np.max(np.abs(t)):
+        raise ValueError("t must be uniformly spaced and increasing (one sample per 1/rate s)")
+    return 1.0 / step
+
+
+def detect_slips(t, theta, window: int = 100, threshold: float = 0.01,
+                 low_threshold: float | None = None, min_duration: float = 0.05,
+                 rate: float | None = None) -> np.ndarray:
+    """Slips in a sampled angle signal, detected as the sensor of the ``sensor`` effect does.
+
+    The same code runs inside the Monte-Carlo kernel, sample by sample, and on any measured
+    (t, theta) array, e.g. the ``sensor_V*.csv`` files of ``stickslip run``.
+
+    Parameters
+    ----------
+    t : array_like
+        Sample times, s, uniformly spaced (the rate is 1 / their spacing).
+    theta : array_like
+        Measured angle, rad (noise included).
+    window : int
+        Samples spanned by the finite-difference velocity (the derivative of the
+        ``window``-sample moving mean of theta).
+    threshold : float
+        A slip must reach this velocity, rad/s (the high threshold).
+    low_threshold : float, optional
+        A slip lasts while the velocity stays at or above this, rad/s (default threshold / 2).
+    min_duration : float
+        Shorter slips are rejected, s.
+    rate : float, optional
+        Sampling rate, Hz (default: 1 / the spacing of t; give it to reproduce the kernel's
+        detections to the last bit).
+
+    Returns
+    -------
+    ndarray, shape (n, 4)
+        Start (s), duration (s), size (rad, the rise of the moving mean of theta over the slip:
+        never negative) and peak velocity (rad/s) of each slip.
+
+    See Also
+    --------
+    sensor_resolution : what these settings can resolve.
+    """
+    t = np.ascontiguousarray(t, dtype=float)
+    theta = np.ascontiguousarray(theta, dtype=float)
+    low = threshold / 2 if low_threshold is None else low_threshold
+    if t.ndim != 1 or theta.shape != t.shape:
+        raise ValueError(f"t and theta must be 1-D of equal length (got {t.shape}, {theta.shape})")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(theta))):
+        raise ValueError("t and theta must be finite")
+    if int(window) != window or window < 1:
+        raise ValueError(f"window = {window!r}: must be an integer >= 1")
+    if not 0 < low <= threshold:
+        raise ValueError(f"low_threshold = {low!r}: must be > 0 and <= threshold = {threshold!r}")
+    if not min_duration >= 0:
+        raise ValueError(f"min_duration = {min_duration!r}: must be >= 0")
+    if len(t) <= window:
+        return np.zeros((0, 4))
+    if rate is None:
+        rate = _uniform_rate(t)
+    elif not rate > 0:
+        raise ValueError(f"rate = {rate!r}: must be > 0 (Hz)")
+    st = detector_state(rate, int(window), threshold, low, min_duration)
+    ring = np.zeros(int(window) + 1)
+    out, parts, i = np.zeros((4096, 4)), [], 0
+    while i < len(t):
+        i, n = _detect_chunk(st, ring, t, theta, i, out)
+        parts.append(out[:n].copy())
+    return np.concatenate(parts)
+
+
+def sensor_velocity(t, theta, window: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """The detector's velocity: (times of the window centres s, velocity rad/s)."""
+    t, theta = np.asarray(t, dtype=float), np.asarray(theta, dtype=float)
+    if len(t) <= window:
+        return np.zeros(0), np.zeros(0)
+    rate = _uniform_rate(t)
+    return 0.5 * (t[window:] + t[:-window]), (theta[window:] - theta[:-window]) * rate / window
+
+
+def sensor_resolution(rate: float, angle_noise: float, window: int, threshold: float,
+                      low_threshold: float, min_duration: float) -> dict:
+    """What a sensor with these settings resolves (SI units).
+
+    Returns
+    -------
+    dict
+        ``time`` (s): the window, below which rests between slips merge and durations blur;
+        ``size`` (rad): threshold x window, the smallest slip shorter than the window that
+        reaches the threshold; ``velocity`` (rad/s): the low threshold, below which motion is
+        not seen; ``velocity_noise`` (rad/s): the standard deviation of the velocity from the
+        angle error alone, sqrt(2) angle_noise rate / window; ``min_duration`` (s).
+    """
+    span = window / rate
+    return {"time": span, "size": threshold * span, "velocity": low_threshold,
+            "velocity_noise": math.sqrt(2.0) * angle_noise / span, "min_duration": min_duration,
+            "threshold": threshold, "low_threshold": low_threshold}
+
 
 class SensorObserver(Observer):
-    """The experiment's sensor: theta sampled at ``rate`` with Gaussian error, a finite-difference
-    velocity over ``window`` samples, and slips detected where it exceeds the threshold.
+    """The experiment's sensor: theta sampled at ``rate`` with Gaussian error, and the slips of
+    that signal found by :func:`detect_slips` (two thresholds on the velocity over ``window``
+    samples, a minimum duration, the size from the angle).
 
     Within a step theta is the cubic Hermite interpolant of the step's end values and velocities.
-    Keeps the first ``record`` seconds of the sampled trace (t, measured theta, measured v) and
-    the detected slips (start s, duration s, measured size rad, peak measured velocity rad/s).
+    Keeps the first ``record`` seconds of the sampled signal (t, measured theta) and the detected
+    slips (start s, duration s, size rad, peak velocity rad/s).
     """
 
     name = "sensor"
-    # header: rate, noise, thr, window, trace_cap, next_t, k, in_slip, t_start, th_start, vmax,
-    #         det_count, det_cap, trace_count, dropped, -
+    # header: rate, noise, t0, next sample index, trace capacity, trace count, detected count,
+    # detected capacity, dropped, offsets of the ring, records and trace, -, -, -, -;
+    # then the detector state (DET_N), the ring (window + 1), records, trace
     HEADER = 16
 
-    def __init__(self, rate, angle_noise, threshold, window, record, capacity: int = 8192):
+    def __init__(self, rate, angle_noise, threshold, window, record, low_threshold=None,
+                 min_duration=0.0, capacity: int = 8192):
         self.rate, self.noise, self.thr = rate, angle_noise, threshold
+        self.low = threshold / 2 if low_threshold is None else low_threshold
+        self.min_duration = min_duration
         self.window = int(window)
         self.trace_cap = int(min(record * rate, 2_000_000))
         self.capacity = capacity
 
+    def resolution(self) -> dict:
+        """:func:`sensor_resolution` of this sensor."""
+        return sensor_resolution(self.rate, self.noise, self.window, self.thr, self.low,
+                                 self.min_duration)
+
     def _layout(self):
-        ring = self.HEADER
+        ring = self.HEADER + DET_N
         det = ring + self.window + 1
         trace = det + 4 * self.capacity
         return ring, det, trace
 
     def allocate(self):
         ring, det, trace = self._layout()
-        acc = np.zeros(trace + 3 * self.trace_cap)
-        acc[0], acc[1], acc[2], acc[3], acc[4] = self.rate, self.noise, self.thr, self.window, self.trace_cap
-        acc[12] = self.capacity
+        acc = np.zeros(trace + 2 * self.trace_cap)
+        acc[0], acc[1], acc[4], acc[7] = self.rate, self.noise, self.trace_cap, self.capacity
+        acc[9], acc[10], acc[11] = ring, det, trace
+        H = self.HEADER
+        acc[H:H + DET_N] = detector_state(self.rate, self.window, self.thr, self.low,
+                                          self.min_duration)
         return acc
 
     def start(self, acc, state):
-        acc[5] = state[0]
-        acc[6] = 0.0
-        acc[7] = 0.0
-        acc[11] = 0.0
-        acc[13] = 0.0
+        H = self.HEADER
+        acc[2], acc[3] = state[0], 0.0
+        acc[5] = acc[6] = acc[8] = 0.0
+        acc[H:H + DET_N] = detector_state(self.rate, self.window, self.thr, self.low,
+                                          self.min_duration)
 
     def flush(self, acc):
         ring, det, trace = self._layout()
-        n = int(acc[11])
+        n = int(acc[6])
         rec = acc[det: det + 4 * n].reshape(n, 4).copy()
-        acc[11] = 0
+        acc[6] = 0
         return rec
 
     def trace(self, acc):
+        """The recorded signal: columns t (s), measured theta (rad)."""
         ring, det, trace = self._layout()
-        n = int(acc[13])
-        return acc[trace: trace + 3 * n].reshape(n, 3).copy()
+        n = int(acc[5])
+        return acc[trace: trace + 2 * n].reshape(n, 2).copy()
 
     def make_hooks(self, slot):
-        ring, det, trace = self._layout()
+        H = self.HEADER
 
         @nb.njit
         def sample(acc, ts, theta, orng):
             """One sensor sample at time ts of the true angle theta. Returns True if full."""
-            rate, w = acc[0], int(acc[3])
-            k = int(acc[6])
+            ring, det, trace = int(acc[9]), int(acc[10]), int(acc[11])
+            w = int(acc[H + 1])
             measured = theta + acc[1] * orng.standard_normal()
-            acc[ring + k % (w + 1)] = measured
-            acc[6] = k + 1
             full = False
-            if k >= w:
-                vm = (measured - acc[ring + (k - w) % (w + 1)]) * rate / w
-                if acc[7] != 0.0:
-                    if vm > acc[2]:
-                        acc[10] = max(acc[10], vm)
-                    else:
-                        n = int(acc[11])
-                        acc[7] = 0.0
-                        if n < acc[12]:
-                            base = det + 4 * n
-                            acc[base] = acc[8]
-                            acc[base + 1] = ts - acc[8]
-                            acc[base + 2] = measured - acc[9]
-                            acc[base + 3] = acc[10]
-                            acc[11] = n + 1
-                        else:  # buffer full within one long event: counted, not stored
-                            acc[14] += 1.0
-                        full = n + 1 >= acc[12]
-                elif vm > acc[2] and k > w:
-                    acc[7], acc[8], acc[9], acc[10] = 1.0, ts, measured, vm
-            else:
-                vm = 0.0
-            nt = int(acc[13])
+            if _detector_push(acc[H:H + DET_N], acc[ring:ring + w + 1], ts, measured):
+                n = int(acc[6])
+                if n < acc[7]:
+                    base = det + 4 * n
+                    for c in range(4):
+                        acc[base + c] = acc[H + 11 + c]
+                    acc[6] = n + 1
+                    full = n + 1 >= acc[7]
+                else:  # cannot happen while the kernel returns on a full buffer
+                    acc[8] += 1.0
+            nt = int(acc[5])
             if nt < acc[4]:
-                acc[trace + 3 * nt] = ts
-                acc[trace + 3 * nt + 1] = measured
-                acc[trace + 3 * nt + 2] = vm
-                acc[13] = nt + 1
-            acc[5] = ts + 1.0 / rate
+                acc[trace + 2 * nt] = ts
+                acc[trace + 2 * nt + 1] = measured
+                acc[5] = nt + 1
+            acc[3] += 1.0
             return full
 
         @nb.njit
@@ -630,20 +799,24 @@ class SensorObserver(Observer):
             acc = accs[slot]
             full = False
             th1 = th0 + dth
-            while acc[5] < t + h:
-                s = (acc[5] - t) / h
+            ts = acc[2] + acc[3] / acc[0]
+            while ts < t + h:
+                s = (ts - t) / h
                 s2, s3 = s * s, s * s * s
                 theta = ((2 * s3 - 3 * s2 + 1) * th0 + (s3 - 2 * s2 + s) * h * v0
                          + (-2 * s3 + 3 * s2) * th1 + (s3 - s2) * h * v1)
-                full = sample(acc, acc[5], theta, orng) or full
+                full = sample(acc, ts, theta, orng) or full
+                ts = acc[2] + acc[3] / acc[0]
             return full
 
         @nb.njit
         def on_stick(accs, t, dur, x, f, th, p, orng):
             acc = accs[slot]
             full = False
-            while acc[5] < t + dur:
-                full = sample(acc, acc[5], th, orng) or full
+            ts = acc[2] + acc[3] / acc[0]
+            while ts < t + dur:
+                full = sample(acc, ts, th, orng) or full
+                ts = acc[2] + acc[3] / acc[0]
             return full
 
         return on_step, on_stick
@@ -651,5 +824,6 @@ class SensorObserver(Observer):
 
 __all__ = [
     "Observer", "VelocityHistogram", "SlipRecorder", "FrictionCurve", "ForceSampler",
-    "SensorObserver", "chain_hooks", "log_edges", "P_V",
+    "SensorObserver", "chain_hooks", "detect_slips", "log_edges", "sensor_resolution",
+    "sensor_velocity", "P_V",
 ]

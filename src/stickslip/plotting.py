@@ -100,11 +100,16 @@ def plot_summary(summary: dict, out_dir: Path) -> list[Path]:
     return written
 
 
-def plot_trace(trace: np.ndarray, threshold: float, path: Path) -> Path:
-    """The sensor's sampled velocity against time, with the slip threshold."""
+def plot_trace(trace: np.ndarray, definition: dict, path: Path) -> Path:
+    """The sensor's velocity (finite difference over its window) against time, with its two
+    thresholds; ``trace`` columns are t (s) and measured theta (rad)."""
+    from .observers import sensor_velocity
+
+    t, v = sensor_velocity(trace[:, 0], trace[:, 1], definition["window"])
     fig, ax = plt.subplots(figsize=(7, 3))
-    ax.plot(trace[:, 0] - trace[0, 0], trace[:, 2], lw=0.5)
-    ax.axhline(threshold, color="r", lw=0.8, ls="--", label="threshold")
+    ax.plot(t - trace[0, 0], v, lw=0.5)
+    ax.axhline(definition["threshold"], color="r", lw=0.8, ls="--", label="threshold")
+    ax.axhline(definition["low_threshold"], color="r", lw=0.8, ls=":", label="low threshold")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("measured v (rad/s)")
     ax.legend(fontsize=8)

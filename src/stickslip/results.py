@@ -24,6 +24,11 @@ SIZE_EDGES = 10.0 ** np.arange(-10, 3.0001, 0.1)  # rad
 SLIP_FIELDS = ("start", "duration", "size", "peak_velocity")
 
 
+def sensor_signal_name(V: float) -> str:
+    """File name of the sensor's sampled signal for drive V (CSV, header ``t,theta``)."""
+    return f"sensor_V{V:g}.csv"
+
+
 def log_density(values: np.ndarray, edges: np.ndarray) -> dict:
     """Histogram density normalised over all values (including those outside the edges)."""
     counts, _ = np.histogram(values, bins=edges)
@@ -31,17 +36,91 @@ def log_density(values: np.ndarray, edges: np.ndarray) -> dict:
     return {"edges": edges, "density": counts / (n * np.diff(edges)), "counts": counts}
 
 
-def slip_statistics(records: np.ndarray, threshold: float) -> dict:
-    """Count, PDFs and quantiles of slips; ``records`` rows are (start, T, S, peak velocity)."""
-    T, S = records[:, 1], records[:, 2]
+#: Default slip definition of inertial scenes (stick rule, threshold 0): re-sticks shorter than
+#: this are merged into one slip (s), the time resolution of the 1 kHz sensor's 100-sample window
+SLIP_MERGE_TIME = 0.1
+#: ... and slips smaller than this (rad) are micro-slips, that sensor's size resolution
+#: (0.01 rad/s over 0.1 s): the re-sticks of a noisy start from rest multiply as dt shrinks
+SLIP_MIN_SIZE = 1e-3
+
+SLIP_DEFINITION = ("a slip is a maximal interval with v > threshold, re-sticks shorter than "
+                   "merge_time (s) inside it merged (its duration spans them, its size sums "
+                   "the parts); slips smaller than min_size (rad) are counted as micro-slips")
+
+
+def resolve_slips(records: np.ndarray, merge_time: float = 0.0,
+                  min_size: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Merge re-sticks shorter than ``merge_time`` and split off slips below ``min_size``.
+
+    Parameters
+    ----------
+    records : ndarray, shape (n, 4)
+        One trajectory's excursions above the threshold in time order: start (s), duration
+        (s), size (rad), peak velocity (rad/s).
+    merge_time : float
+        Consecutive excursions separated by a rest shorter than this (s) are one slip, from
+        the first start to the last end; sizes add, the peak is the largest.
+    min_size : float
+        Merged slips smaller than this (rad) are micro-slips.
+
+    Returns
+    -------
+    slips, micro : ndarray, shape (m, 4)
+        The slips (size >= ``min_size``) and the micro-slips, same columns.
+    """
+    records = np.asarray(records, dtype=float).reshape(-1, 4)
+    if len(records) and merge_time > 0.0:
+        start, end = records[:, 0], records[:, 0] + records[:, 1]
+        new = np.r_[True, start[1:] - end[:-1] >= merge_time]
+        first = np.flatnonzero(new)
+        last = np.r_[first[1:], len(records)] - 1
+        records = np.column_stack([
+            start[first], end[last] - start[first],
+            np.add.reduceat(records[:, 2], first), np.maximum.reduceat(records[:, 3], first),
+        ])
+    keep = records[:, 2] >= min_size
+    return records[keep], records[~keep]
+
+
+def slip_statistics(records, threshold: float, merge_time: float = 0.0,
+                    min_size: float = 0.0) -> dict:
+    """Count, PDFs and quantiles of slips under the definition :data:`SLIP_DEFINITION`.
+
+    Parameters
+    ----------
+    records : ndarray (n, 4) or list of them
+        Excursions above ``threshold`` (start s, duration s, size rad, peak velocity rad/s),
+        one array per trajectory in time order (merging never crosses trajectories).
+    threshold : float
+        Velocity above which the plate moves, rad/s.
+    merge_time, min_size : float
+        The definition's parameters (s, rad); 0 and 0 count every excursion.
+
+    Returns
+    -------
+    dict
+        ``count``, ``records`` (the slips), ``duration_pdf``, ``size_pdf``, quantiles, means,
+        ``definition`` (text and parameters), ``micro_slips`` (their count and records) and
+        ``excursions`` (the number of intervals above the threshold before merging).
+    """
+    parts = [records] if isinstance(records, np.ndarray) else list(records)
+    resolved = [resolve_slips(r, merge_time, min_size) for r in parts]
+    slips = np.concatenate([s for s, _ in resolved]) if resolved else np.zeros((0, 4))
+    micro = np.concatenate([m for _, m in resolved]) if resolved else np.zeros((0, 4))
+    T, S = slips[:, 1], slips[:, 2]
     out = {
-        "count": int(len(records)),
+        "count": int(len(slips)),
         "threshold": float(threshold),
-        "records": records,
+        "definition": {"text": SLIP_DEFINITION, "threshold": float(threshold),
+                       "merge_time": float(merge_time), "min_size": float(min_size)},
+        "excursions": int(sum(len(np.reshape(r, (-1, 4))) for r in parts)),
+        "micro_slips": {"count": int(len(micro)), "records": micro,
+                        "total_size": float(micro[:, 2].sum())},
+        "records": slips,
         "duration_pdf": log_density(T, DURATION_EDGES),
         "size_pdf": log_density(S, SIZE_EDGES),
     }
-    if len(records):
+    if len(slips):
         out["duration_quantiles"] = {str(q): float(np.quantile(T, q)) for q in QUANTILES}
         out["size_quantiles"] = {str(q): float(np.quantile(S, q)) for q in QUANTILES}
         out["mean_duration"] = float(T.mean())
@@ -171,13 +250,21 @@ class DriveResult:
                 "variance": float(np.mean([np.var(s) for s in self.force_samples["samples"]])),
             }
         if self.sensor is not None:
-            out["sensor"] = {"slips": _slips_summary(self.sensor["slips"]),
-                             "dropped_slips": self.sensor["dropped"]}
+            sn = self.sensor
+            out["sensor"] = {
+                "slips": _slips_summary(sn["slips"]), "dropped_slips": sn["dropped"],
+                "rate": sn["rate"], "angle_noise": sn["angle_noise"],
+                "signal": {"file": sensor_signal_name(self.V), "columns": ["t", "theta"],
+                           "samples": int(len(sn["trace"])),
+                           "note": "the first trajectory's measured signal (noise included), "
+                                   "CSV with header t,theta; stickslip.observers.detect_slips "
+                                   "finds these slips in it"},
+            }
         return out
 
 
 def _slips_summary(s: dict) -> dict:
-    return {
+    out = {
         "count": s["count"],
         "threshold": s["threshold"],
         "duration_pdf": {"edges": s["duration_pdf"]["edges"].tolist(),
@@ -187,6 +274,18 @@ def _slips_summary(s: dict) -> dict:
         "duration_quantiles": s["duration_quantiles"],
         "size_quantiles": s["size_quantiles"],
     }
+    for key in ("definition", "excursions", "resolution"):
+        if key in s:
+            out[key] = s[key]
+    if "micro_slips" in s:
+        m = s["micro_slips"]
+        out["micro_slips"] = {
+            "count": m["count"], "total_size": m["total_size"],
+            "depends_on": "the time step dt (the re-sticks of a noisy start from rest are "
+                          "resolved more finely as dt shrinks: not converged), threshold, "
+                          "merge_time and min_size",
+        }
+    return out
 
 
 @dataclass

@@ -132,6 +132,18 @@ RUN_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                 "scenes need > 0; absent = 0 with inertia, 1e-4 D/(2 k gamma) without)",
             optional=True,
         ),
+        "slip_merge_time": KeySpec(
+            "float", 0.0, False, unit="s",
+            doc="re-sticks shorter than this inside a slip are merged into it (absent = 0.1 "
+                "with inertia, 0 without)",
+            optional=True,
+        ),
+        "slip_min_size": KeySpec(
+            "float", 0.0, False, unit="rad",
+            doc="slips smaller than this are micro-slips, counted apart (absent = 1e-3 with "
+                "inertia, 0 without)",
+            optional=True,
+        ),
         "spectrum_points": KeySpec("int", 64, False, high=2**26,
                                    doc="F_f samples on the uniform angle grid per trajectory",
                                    optional=True, default=2**16),
@@ -149,8 +161,16 @@ SENSOR_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                                doc="standard deviation of the angle error", optional=True,
                                default=1e-4),
         "velocity_threshold": KeySpec("float", 0.0, True, unit="rad/s",
-                                      doc="slip detection threshold on the measured velocity",
+                                      doc="a detected slip reaches this measured velocity "
+                                          "(the high threshold)",
                                       optional=True, default=0.01),
+        "velocity_threshold_low": KeySpec(
+            "float", 0.0, True, unit="rad/s",
+            doc="a detected slip lasts while the measured velocity stays at or above this "
+                "(<= velocity_threshold; absent = velocity_threshold / 2)", optional=True),
+        "min_duration": KeySpec("float", 0.0, False, unit="s",
+                                doc="detected slips shorter than this are rejected",
+                                optional=True, default=0.05),
         "window": KeySpec("int", 1, False, high=10**6,
                           doc="samples spanned by the finite-difference velocity",
                           optional=True, default=10),
@@ -584,6 +604,13 @@ def _from_mapping(data: Mapping[str, Any], name: str, overrides: Mapping[str, An
     sensor = None
     if "sensor" in effects:
         sensor = _check_table("sensor", sensor_given, SENSOR_SPECS, True)
+        low = sensor["velocity_threshold_low"]
+        if low is None:
+            low = sensor["velocity_threshold_low"] = sensor["velocity_threshold"] / 2
+        if low > sensor["velocity_threshold"]:
+            raise SceneError(
+                f"sensor.velocity_threshold_low = {low!r}: must be <= sensor.velocity_threshold "
+                f"= {sensor['velocity_threshold']!r}", "sensor.velocity_threshold_low")
         span = sensor["window"] / sensor["rate"]
         per_traj = run["duration"] / run["trajectories"]
         if span >= per_traj:

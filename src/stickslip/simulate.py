@@ -24,7 +24,9 @@ from .kernels import dummy_accumulators, make_kernel
 from .observers import (
     ForceSampler, FrictionCurve, SensorObserver, SlipRecorder, VelocityHistogram, log_edges,
 )
-from .results import DriveResult, SimulationResult, slip_statistics
+from .results import (
+    SLIP_MERGE_TIME, SLIP_MIN_SIZE, DriveResult, SimulationResult, slip_statistics,
+)
 from .scene import Scene
 
 @dataclass(frozen=True)
@@ -44,6 +46,9 @@ class Problem:
         Discarded simulated time at the start of each trajectory, s.
     slip_threshold : float
         Velocity above which the plate is in a slip, rad/s.
+    slip_merge_time, slip_min_size : float
+        The slip definition's merge time (s) and minimum size (rad), see
+        :func:`stickslip.results.slip_statistics`.
     p : ndarray
         The parameter vector of :mod:`stickslip.effects`.
     """
@@ -55,6 +60,8 @@ class Problem:
     per_trajectory: float
     burn_in: float
     slip_threshold: float
+    slip_merge_time: float
+    slip_min_size: float
     p: np.ndarray = field(repr=False)
 
     @classmethod
@@ -70,8 +77,15 @@ class Problem:
             # range of P(T) and P(S) clean (the exact transition resolves it at any step)
             vals = scene.values(V)
             thr = 0.0 if scene.inertial else 1e-4 * vals["D"] / (2 * vals["k"] * vals["gamma"])
-        return cls(scene, float(V), index, float(dt), per, burn, float(thr),
-                   parameter_vector(scene, V, dt))
+        # inertial scenes: threshold 0 counts every re-stick of a noisy start from rest,
+        # whose number grows as dt shrinks; merged and cut at the sensor's resolution
+        merge, smin = run["slip_merge_time"], run["slip_min_size"]
+        if merge is None:
+            merge = SLIP_MERGE_TIME if scene.inertial else 0.0
+        if smin is None:
+            smin = SLIP_MIN_SIZE if scene.inertial else 0.0
+        return cls(scene, float(V), index, float(dt), per, burn, float(thr), float(merge),
+                   float(smin), parameter_vector(scene, V, dt))
 
     def observers(self) -> list:
         """The observers the scene asks for, in a fixed order."""
@@ -92,7 +106,8 @@ class Problem:
         if s.sensor is not None:
             sn = s.sensor
             obs.append(SensorObserver(sn["rate"], sn["angle_noise"], sn["velocity_threshold"],
-                                      sn["window"], sn["record"]))
+                                      sn["window"], sn["record"], sn["velocity_threshold_low"],
+                                      sn["min_duration"]))
         return obs
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:
@@ -296,9 +311,10 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
                 "mass_below": below / sim_time, "mass_above": above / sim_time,
             }
         elif isinstance(o, SlipRecorder):
-            recs = [r for tr in trajs for r in tr.records[o.name]]
-            records = np.concatenate(recs) if recs else np.zeros((0, 4))
-            result.slips = slip_statistics(records, problem.slip_threshold)
+            per_traj = [np.concatenate(tr.records[o.name]) if tr.records[o.name]
+                        else np.zeros((0, 4)) for tr in trajs]
+            result.slips = slip_statistics(per_traj, problem.slip_threshold,
+                                           problem.slip_merge_time, problem.slip_min_size)
         elif isinstance(o, FrictionCurve):
             n = len(edges) - 1
             sums = np.sum([a[FrictionCurve.HEADER:FrictionCurve.HEADER + n] for a in accs], axis=0)
@@ -312,9 +328,19 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
         elif isinstance(o, SensorObserver):
             recs = [r for tr in trajs for r in tr.records[o.name]]
             records = np.concatenate(recs) if recs else np.zeros((0, 4))
+            slips = slip_statistics(records, o.low)
+            slips.pop("micro_slips")  # the detector's own definition: no merging, no cut
+            slips["definition"] = {
+                "text": "detect_slips: runs of the measured velocity (finite difference over "
+                        "window samples) at or above low_threshold that reach threshold and "
+                        "last min_duration; size = rise of the window's moving mean of theta",
+                "window": o.window, "threshold": o.thr, "low_threshold": o.low,
+                "min_duration": o.min_duration}
+            slips["resolution"] = o.resolution()
             result.sensor = {
-                "slips": slip_statistics(records, o.thr),
+                "slips": slips,
                 "trace": o.trace(accs[0]),
-                "dropped": int(sum(a[14] for a in accs)),
+                "rate": o.rate, "angle_noise": o.noise,
+                "dropped": int(sum(a[8] for a in accs)),
             }
     return result

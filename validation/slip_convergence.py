@@ -1,0 +1,156 @@
+"""Convergence in the time step of the slip statistics (couette-2006 without its sensor).
+
+Run:  python validation/slip_convergence.py [--V 1e-3] [--duration 2e6] [--trajectories 16]
+
+For dt = automatic_dt x {1, 1/4, 1/16}, each with its own seed (independent samples), it
+simulates ``duration`` seconds in ``trajectories`` trajectories and reports, under the default
+slip definition (:data:`stickslip.results.SLIP_DEFINITION`, merge time and minimum size of the
+scene) and under threshold 0 alone (every excursion):
+
+- the number of slips, micro-slips and excursions per 1e5 s;
+- the duration and size quantiles (0.1 ... 0.9) and their relative difference from dt/16,
+  ln(q(dt) / q(dt/16)), with its standard error from a bootstrap over trajectories (the
+  trajectories are independent, the slips within one are not quite).
+
+Prints a table, never asserts; writes validation/report/slip_convergence.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from stickslip.effects import automatic_dt
+from stickslip.results import QUANTILES, slip_statistics
+from stickslip.scene import load_scene
+from stickslip.simulate import Problem, compile_kernel, run_trajectory
+
+EFFECTS = "inertia,friction,brownian,confinement,stick"
+DIVISORS = (1, 4, 16)
+REPORT = Path(__file__).resolve().parent / "report" / "slip_convergence.json"
+
+
+def slip_samples(V, dt, duration, trajectories, seed, threads=2, **run):
+    """Per-trajectory raw excursions (start, T, S, peak) of couette-2006 without sensor.
+
+    Returns
+    -------
+    list of ndarray, Problem
+    """
+    scene = load_scene("couette-2006", {"V": V, "duration": duration, "effects": EFFECTS,
+                                        "observe": "slips", "dt": dt, "seed": seed,
+                                        "trajectories": trajectories, **run})
+    problem = Problem.from_scene(scene, V, 0)
+    observers = problem.observers()
+    compile_kernel(problem, observers)
+    seeds = np.random.SeedSequence(seed, spawn_key=(0,)).spawn(trajectories)
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        trajs = list(pool.map(lambda s: run_trajectory(problem, observers, s), seeds))
+    raw = [np.concatenate(t.records["slips"]) if t.records["slips"] else np.zeros((0, 4))
+           for t in trajs]
+    return raw, problem
+
+
+def resolved_groups(raw, merge_time, min_size):
+    """The slips of each trajectory under the definition (list of (n_i, 4) arrays)."""
+    return [slip_statistics([r], 0.0, merge_time, min_size)["records"] for r in raw]
+
+
+def log_quantiles(groups, quantiles=QUANTILES):
+    """ln of the duration and size quantiles of the pooled groups (T then S)."""
+    a = np.concatenate(groups)
+    return np.log(np.r_[np.quantile(a[:, 1], quantiles), np.quantile(a[:, 2], quantiles)])
+
+
+def quantile_difference(groups_a, groups_b, quantiles=QUANTILES, n_boot=200, seed=0):
+    """ln(q_a / q_b) for the duration and size quantiles, and its bootstrap standard error.
+
+    The groups (trajectories) of each sample are resampled with replacement, each sample on
+    its own (independent samples); the standard error is the bootstrap spread of the
+    difference.
+
+    Returns
+    -------
+    d, se : ndarray
+        Length 2 len(quantiles): durations first, then sizes.
+    """
+    rng = np.random.default_rng(seed)
+    d = log_quantiles(groups_a, quantiles) - log_quantiles(groups_b, quantiles)
+    boot = []
+    for _ in range(n_boot):
+        ia = rng.integers(0, len(groups_a), len(groups_a))
+        ib = rng.integers(0, len(groups_b), len(groups_b))
+        boot.append(log_quantiles([groups_a[i] for i in ia], quantiles)
+                    - log_quantiles([groups_b[i] for i in ib], quantiles))
+    return d, np.std(boot, axis=0, ddof=1)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--V", type=float, default=1e-3)
+    ap.add_argument("--duration", type=float, default=2e6, help="simulated s per time step")
+    ap.add_argument("--trajectories", type=int, default=16)
+    ap.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--out", type=Path, default=REPORT)
+    args = ap.parse_args(argv)
+    V = args.V
+    dt0 = automatic_dt(load_scene("couette-2006", {"V": V, "effects": EFFECTS,
+                                                   "observe": "slips"}), V)
+    per_1e5 = 1e5 / args.duration
+    out = {"V": V, "dt": dt0, "duration": args.duration, "trajectories": args.trajectories,
+           "load_average": os.getloadavg()[0], "runs": {}}
+    samples = {}
+    for j, div in enumerate(DIVISORS):
+        start = time.perf_counter()
+        raw, problem = slip_samples(V, dt0 / div, args.duration, args.trajectories,
+                                    seed=1000 + j, threads=args.threads)
+        st = slip_statistics(raw, problem.slip_threshold, problem.slip_merge_time,
+                             problem.slip_min_size)
+        samples[div] = (raw, problem)
+        out["runs"][str(div)] = {
+            "dt": dt0 / div, "wall": time.perf_counter() - start,
+            "definition": st["definition"],
+            "slips_per_1e5s": st["count"] * per_1e5,
+            "micro_slips_per_1e5s": st["micro_slips"]["count"] * per_1e5,
+            "excursions_per_1e5s": st["excursions"] * per_1e5,
+            "duration_quantiles": st["duration_quantiles"], "size_quantiles": st["size_quantiles"],
+        }
+        print(f"dt/{div}: {out['runs'][str(div)]['slips_per_1e5s']:.0f} slips, "
+              f"{out['runs'][str(div)]['micro_slips_per_1e5s']:.0f} micro-slips, "
+              f"{out['runs'][str(div)]['excursions_per_1e5s']:.0f} excursions per 1e5 s "
+              f"({out['runs'][str(div)]['wall']:.0f} s wall)", flush=True)
+    ref_raw, ref_problem = samples[DIVISORS[-1]]
+    names = [f"T{q}" for q in QUANTILES] + [f"S{q}" for q in QUANTILES]
+    for label, merge, smin in (("default", ref_problem.slip_merge_time, ref_problem.slip_min_size),
+                               ("threshold_only", 0.0, 0.0)):
+        ref = resolved_groups(ref_raw, merge, smin)
+        n_ref = sum(map(len, ref))
+        for div in DIVISORS[:-1]:
+            groups = resolved_groups(samples[div][0], merge, smin)
+            d, se = quantile_difference(groups, ref)
+            n = sum(map(len, groups))
+            dn = n / n_ref - 1
+            dn_se = np.sqrt(1 / max(n, 1) + 1 / max(n_ref, 1))  # Poisson counts
+            key = f"{label}_dt/{div}_vs_dt/{DIVISORS[-1]}"
+            out[key] = {"quantile_log_ratio": dict(zip(names, d.tolist())),
+                        "standard_error": dict(zip(names, se.tolist())),
+                        "count_ratio_minus_1": dn, "count_ratio_se": dn_se,
+                        "slips": [n, n_ref]}
+            print(f"\n{key}: slips {n} / {n_ref} ({100 * dn:+.1f} +- {100 * dn_se:.1f} %)")
+            print("   " + "  ".join(f"{nm} {100 * a:+.1f}+-{100 * b:.1f}%"
+                                    for nm, a, b in zip(names, d, se)))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
