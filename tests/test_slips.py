@@ -207,8 +207,8 @@ def test_slip_quantiles_at_the_default_dt_are_within_2_percent_of_dt_over_16():
     d = ln(q(dt)/q(dt/16)) with its bootstrap standard error over trajectories; the test fails
     if |d| > 0.02 + z se with z = 3.48 (two-sided 5e-4 per quantile, Bonferroni: false alarm
     <= 5e-3 over the ten when every |d| <= 2 %), and if the count differs by more than 2 % + z
-    Poisson sd. The size quantiles' errors are 1-2 % here (P(S) is broad): the slow-run
-    measurement (validation/slip_convergence.py, 4x the data) is the precise one."""
+    Poisson sd. The size quantiles' errors are 0.7-2 % here (P(S) is broad), so this guards
+    against gross departures; docs/slips_and_sensor.md gives the measurement on 6x the data."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "validation"))
     from slip_convergence import quantile_difference, resolved_groups, slip_samples
     from stickslip.effects import automatic_dt

@@ -336,9 +336,11 @@ class VelocityHistogram(Observer):
 
 
 class SlipRecorder(Observer):
-    """Records each slip: a maximal interval with v above ``threshold`` (0 = v > 0 exactly).
+    """Records each excursion: a maximal interval with v above ``threshold`` (0 = v > 0 exactly).
 
-    Records are (start time s, duration T s, size S rad, peak velocity rad/s). The velocity is
+    Records are (start time s, duration T s, size S rad, peak velocity rad/s); the slip
+    definition (re-sticks merged, micro-slips split off) is applied to them afterwards by
+    :func:`stickslip.results.slip_statistics`. The velocity is
     taken linear within a step to place threshold crossings; with threshold 0 and the stick rule
     the ends are exact (the kernel locates v = 0 inside the step). A slip already under way when
     measurement starts is not recorded (its start is unknown).
@@ -784,7 +786,7 @@ class SensorObserver(Observer):
                         acc[base + c] = acc[H + 11 + c]
                     acc[6] = n + 1
                     full = n + 1 >= acc[7]
-                else:  # cannot happen while the kernel returns on a full buffer
+                else:  # more slips within one step or stick than the buffer holds
                     acc[8] += 1.0
             nt = int(acc[5])
             if nt < acc[4]:

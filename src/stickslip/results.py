@@ -36,11 +36,12 @@ def log_density(values: np.ndarray, edges: np.ndarray) -> dict:
     return {"edges": edges, "density": counts / (n * np.diff(edges)), "counts": counts}
 
 
-#: Default slip definition of inertial scenes (stick rule, threshold 0): re-sticks shorter than
-#: this are merged into one slip (s), the time resolution of the 1 kHz sensor's 100-sample window
+#: Default slip definition of inertial scenes (threshold 0, where the re-sticks of a noisy start
+#: from rest multiply as dt shrinks): rests shorter than this (s) inside a slip are merged, the
+#: time resolution of couette-2006's sensor (100 samples at 1 kHz)
 SLIP_MERGE_TIME = 0.1
-#: ... and slips smaller than this (rad) are micro-slips, that sensor's size resolution
-#: (0.01 rad/s over 0.1 s): the re-sticks of a noisy start from rest multiply as dt shrinks
+#: ... and slips smaller than this (rad) are micro-slips: that sensor's size resolution
+#: (0.01 rad/s over 0.1 s), ten times the experiment's angle error
 SLIP_MIN_SIZE = 1e-3
 
 SLIP_DEFINITION = ("a slip is a maximal interval with v > threshold, re-sticks shorter than "
@@ -281,9 +282,10 @@ def _slips_summary(s: dict) -> dict:
         m = s["micro_slips"]
         out["micro_slips"] = {
             "count": m["count"], "total_size": m["total_size"],
-            "depends_on": "the time step dt (the re-sticks of a noisy start from rest are "
-                          "resolved more finely as dt shrinks: not converged), threshold, "
-                          "merge_time and min_size",
+            "depends_on": "min_size (their number grows with it), merge_time (unmerged, the "
+                          "re-sticks of a noisy start from rest multiply as dt shrinks), the "
+                          "threshold and, less, dt (the smallest are not all resolved at the "
+                          "default step)",
         }
     return out
 

@@ -173,7 +173,7 @@ SENSOR_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                                 optional=True, default=0.05),
         "window": KeySpec("int", 1, False, high=10**6,
                           doc="samples spanned by the finite-difference velocity",
-                          optional=True, default=10),
+                          optional=True, default=100),
         "record": KeySpec("float", 0.0, False, unit="s",
                           doc="length of the sampled trace kept for figures", optional=True,
                           default=60.0),
