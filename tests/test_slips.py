@@ -136,11 +136,11 @@ def test_detected_sizes_are_never_negative():
 
 def test_detector_input_errors():
     t, theta = _signal([], 1.0)
-    with pytest.raises(ValueError, match="low_threshold"):
+    with pytest.raises(SceneError, match="low_threshold"):
         detect_slips(t, theta, WINDOW, HIGH, 2 * HIGH)
-    with pytest.raises(ValueError, match="uniformly"):
+    with pytest.raises(SceneError, match="uniformly"):
         detect_slips(np.r_[t[:10], t[10:] + 0.5], theta, WINDOW, HIGH)
-    with pytest.raises(ValueError, match="equal length"):
+    with pytest.raises(SceneError, match="equal length"):
         detect_slips(t, theta[:-1], WINDOW, HIGH)
     with pytest.raises(SceneError, match="sensor.velocity_threshold_low"):
         load_scene("couette-2006", {"sensor.velocity_threshold_low": 0.02})

@@ -25,6 +25,7 @@ import numba as nb
 import numpy as np
 
 from .effects import P_A, P_D, P_I, P_K, P_V
+from .errors import SceneError
 
 # ---------------------------------------------------------------------------------------------
 # helpers shared by the compiled hooks
@@ -605,7 +606,8 @@ def _uniform_rate(t: np.ndarray) -> float:
     dt = np.diff(t)
     step = float(np.median(dt))
     if not step > 0 or np.max(np.abs(dt - step)) > 1e-6 * step + 1e-9 * np.max(np.abs(t)):
-        raise ValueError("t must be uniformly spaced and increasing (one sample per 1/rate s)")
+        raise SceneError("t must be uniformly spaced and increasing (one sample per "
+                         "1/rate s)", "t")
     return 1.0 / step
 
 
@@ -642,6 +644,11 @@ def detect_slips(t, theta, window: int = 100, threshold: float = 0.01,
         Start (s), duration (s), size (rad, the rise of the moving mean of theta over the slip:
         never negative) and peak velocity (rad/s) of each slip.
 
+    Raises
+    ------
+    SceneError
+        (a ValueError) naming the argument that is out of range.
+
     See Also
     --------
     sensor_resolution : what these settings can resolve.
@@ -650,21 +657,23 @@ def detect_slips(t, theta, window: int = 100, threshold: float = 0.01,
     theta = np.ascontiguousarray(theta, dtype=float)
     low = threshold / 2 if low_threshold is None else low_threshold
     if t.ndim != 1 or theta.shape != t.shape:
-        raise ValueError(f"t and theta must be 1-D of equal length (got {t.shape}, {theta.shape})")
+        raise SceneError(f"t and theta must be 1-D of equal length (got {t.shape}, "
+                         f"{theta.shape})", "theta")
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(theta))):
-        raise ValueError("t and theta must be finite")
+        raise SceneError("t and theta must be finite (no NaN or infinity)", "theta")
     if int(window) != window or window < 1:
-        raise ValueError(f"window = {window!r}: must be an integer >= 1")
+        raise SceneError(f"window = {window!r}: must be an integer >= 1", "window")
     if not 0 < low <= threshold:
-        raise ValueError(f"low_threshold = {low!r}: must be > 0 and <= threshold = {threshold!r}")
+        raise SceneError(f"low_threshold = {low!r}: must be > 0 and <= threshold = "
+                         f"{threshold!r} (rad/s)", "low_threshold")
     if not min_duration >= 0:
-        raise ValueError(f"min_duration = {min_duration!r}: must be >= 0")
+        raise SceneError(f"min_duration = {min_duration!r}: must be >= 0 (s)", "min_duration")
     if len(t) <= window:
         return np.zeros((0, 4))
     if rate is None:
         rate = _uniform_rate(t)
     elif not rate > 0:
-        raise ValueError(f"rate = {rate!r}: must be > 0 (Hz)")
+        raise SceneError(f"rate = {rate!r}: must be > 0 (Hz)", "rate")
     st = detector_state(rate, int(window), threshold, low, min_duration)
     ring = np.zeros(int(window) + 1)
     out, parts, i = np.zeros((4096, 4)), [], 0

@@ -175,7 +175,8 @@ SENSOR_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                           doc="samples spanned by the finite-difference velocity",
                           optional=True, default=100),
         "record": KeySpec("float", 0.0, False, unit="s",
-                          doc="length of the sampled trace kept for figures", optional=True,
+                          doc="length of the sampled signal kept (first trajectory, at most 2e6 "
+                              "samples) for the figure and sensor_V*.csv", optional=True,
                           default=60.0),
     }
 )

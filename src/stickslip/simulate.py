@@ -328,8 +328,8 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
         elif isinstance(o, SensorObserver):
             recs = [r for tr in trajs for r in tr.records[o.name]]
             records = np.concatenate(recs) if recs else np.zeros((0, 4))
-            slips = slip_statistics(records, o.low)
-            slips.pop("micro_slips")  # the detector's own definition: no merging, no cut
+            slips = slip_statistics(records, o.thr)
+            del slips["micro_slips"], slips["excursions"]  # the detector defines its slips
             slips["definition"] = {
                 "text": "detect_slips: runs of the measured velocity (finite difference over "
                         "window samples) at or above low_threshold that reach threshold and "
