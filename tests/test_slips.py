@@ -176,6 +176,26 @@ def test_kernel_detector_is_the_plain_function(sensor_run):
     np.testing.assert_allclose(inferred, offline, rtol=1e-9)  # the rate from t: round-off
 
 
+def test_sensor_settings_are_data_not_kernel_structure(sensor_run):
+    """Another window and thresholds reuse the compiled kernel (cached by structure) and still
+    detect as the plain function with those settings does."""
+    from stickslip.kernels import kernel_structure
+
+    scene = load_scene("couette-2006", {
+        "V": 0.1, "duration": 200.0, "trajectories": 1, "observe": "slips",
+        "sensor.record": 200.0, "sensor.window": 40, "sensor.velocity_threshold": 0.03,
+        "sensor.velocity_threshold_low": 0.01, "sensor.min_duration": 0.02})
+    first = load_scene("couette-2006", {"V": 0.1, "duration": 1000.0, "trajectories": 1,
+                                        "observe": "slips"})
+    obs = [Problem.from_scene(sc, 0.1).observers() for sc in (scene, first)]
+    assert kernel_structure(scene, obs[0]) == kernel_structure(first, obs[1])  # one kernel
+    run = simulate(scene, threads=1).runs[0]
+    trace = run.sensor["trace"]
+    offline = detect_slips(trace[:, 0], trace[:, 1], 40, 0.03, 0.01, 0.02, rate=RATE)
+    assert len(offline) > 20
+    np.testing.assert_array_equal(offline, run.sensor["slips"]["records"])
+
+
 def test_sensor_agrees_with_the_true_slips_above_its_resolution(sensor_run):
     """Count, median duration and median size within 10 % (the issue's target) of the true
     slips the sensor can resolve: above its low threshold, rests under its window merged, size
