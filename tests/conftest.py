@@ -1,12 +1,24 @@
 """Test configuration: slow tests are opt-in, floating-point errors are failures."""
 
 import os
+import shutil
+import tempfile
 
 import numpy as np
 import pytest
 
 # headless plotting in tests
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+# compiled kernels go to a cache folder of this session (inherited by subprocesses and
+# notebooks), never to the user's; removed when the session ends
+_KERNEL_CACHE = tempfile.mkdtemp(prefix="stickslip-test-kernels-")
+os.environ["STICKSLIP_CACHE_DIR"] = _KERNEL_CACHE
+os.environ.pop("STICKSLIP_NO_CACHE", None)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    shutil.rmtree(_KERNEL_CACHE, ignore_errors=True)
 
 
 def pytest_addoption(parser):

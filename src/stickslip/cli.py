@@ -1,4 +1,4 @@
-"""Command line: ``stickslip scenes | show | run | fp``.
+"""Command line: ``stickslip scenes | show | run | fp | cache``.
 
 Exit status: 0 success, 2 bad input (one line on stderr naming the key or value and what is
 allowed), 130 interrupted. Output goes to a temporary folder beside ``--out`` and is moved into
@@ -11,6 +11,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import shutil
 import signal
 import sys
@@ -114,15 +115,25 @@ def _print_table(runs: list[dict]) -> None:
               f"{s50 if s50 is not None else float('nan'):10.3g}")
 
 
+def _compile_notice(reason, folder):
+    why = "its cached copy did not load" if reason == "unreadable" else "first run of this scene structure"
+    print(f"stickslip: compiling the kernel ({why}); it is kept in {folder} for the next runs",
+          file=sys.stderr)
+
+
 def cmd_run(args) -> int:
-    from .plotting import plot_summary, plot_trace
+    from . import cache
     from .simulate import simulate
 
     scene = _load(args)
     out = Path(args.out or f"out/{scene.name}")
     check_out_dir(out)
-    result = simulate(scene, threads=args.threads, progress=True)
+    with cache.notify_compiles(_compile_notice):
+        result = simulate(scene, threads=args.threads, progress=True)
     summary = result.to_summary()
+    # matplotlib loads after the simulation: the run starts ~0.3 s sooner
+    from .plotting import plot_summary, plot_trace
+
     with staged_output(out) as tmp:
         (tmp / "summary.json").write_text(
             json.dumps(_clean(summary), indent=1, default=_json_default) + "\n")
@@ -175,6 +186,36 @@ def cmd_fp(args) -> int:
     return 0
 
 
+def cmd_cache(args) -> int:
+    from . import cache
+
+    folder = cache.cache_dir()
+    if folder is None:
+        print(f"kernel cache: off ({cache.ENV_OFF} is set)")
+        return 0
+    if args.action == "clear":
+        n, size = cache.clear(folder)
+        print(f"removed {n} cached kernel file(s), {size / 1e6:.1f} MB, from {folder}")
+        return 0
+    where = f"${cache.ENV_DIR}" if os.environ.get(cache.ENV_DIR) else "the default"
+    print(f"kernel cache: {folder} ({where}; {cache.ENV_DIR}=DIR moves it, "
+          f"{cache.ENV_OFF}=1 turns it off)")
+    entries = cache.entries(folder)
+    now = cache.versions()
+    current = sum(e["current"] for e in entries)
+    print(f"{len(entries)} kernel(s), {sum(e['bytes'] for e in entries) / 1e6:.1f} MB; "
+          f"{current} for stickslip {now['stickslip']} with numba {now['numba']}, the others "
+          f"are never loaded (`stickslip cache clear` removes all)")
+    for e in entries:
+        state = ("current" if e["current"] else
+                 f"other versions (stickslip {e.get('stickslip')}, numba {e.get('numba')})"
+                 if e["valid"] else "unreadable (compiled again when needed)")
+        print(f"  {e['path'].name}  {e['bytes'] / 1e3:6.0f} kB  {e.get('created', '?')}  {state}")
+        if e.get("structure"):
+            print(f"    {e['structure']}")
+    return 0
+
+
 def _existing_mc_summary(path):
     if not path:
         return None
@@ -211,6 +252,10 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument("--mc", help="a Monte-Carlo summary.json (or its folder) to overlay")
     fp.add_argument("--no-figures", action="store_true", help="write no figures")
     fp.set_defaults(func=cmd_fp)
+    cache = sub.add_parser("cache", help="the cache of compiled kernels: where it is, what it "
+                           "holds (info), or empty it (clear)")
+    cache.add_argument("action", choices=["info", "clear"])
+    cache.set_defaults(func=cmd_cache)
     return parser
 
 

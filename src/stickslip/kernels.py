@@ -34,6 +34,7 @@ Overdamped kernel (no inertia; linear friction)
 from __future__ import annotations
 
 import math
+import threading
 
 import numba as nb
 import numpy as np
@@ -42,12 +43,14 @@ from .effects import (
     P_A, P_C_INST, P_C_THETA, P_D, P_DT, P_F0, P_GAMMA, P_I, P_K, P_V, RandomFriction,
     effects_of,
 )
+from . import cache as kernel_cache
 from .observers import chain_hooks
 
 #: gamma of the ROS2 scheme, 1 + 1/sqrt(2): L-stable, second order.
 ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 _KERNEL_CACHE: dict[tuple, object] = {}
+_KERNEL_LOCK = threading.Lock()
 
 
 def kernel_structure(scene, observers) -> tuple:
@@ -64,10 +67,12 @@ def kernel_structure(scene, observers) -> tuple:
 
 
 def make_kernel(scene, observers):
-    """The compiled kernel for a scene and its observers (cached by structure)."""
-    key = kernel_structure(scene, observers)
-    if key in _KERNEL_CACHE:
-        return _KERNEL_CACHE[key]
+    """The compiled kernel for a scene and its observers.
+
+    Kept per process, and on disk across processes (:mod:`stickslip.cache`), under the
+    fingerprint of the assembled code: everything the closures bake in (observer slots, buffer
+    layouts) is in the key, not only :func:`kernel_structure`.
+    """
     eff = effects_of(scene)
     on_step, on_stick = chain_hooks([o.make_hooks(i) for i, o in enumerate(observers)])
     if scene.inertial:
@@ -76,7 +81,15 @@ def make_kernel(scene, observers):
                                       eff["random"].make_noise_step_limit(), on_step, on_stick)
     else:
         kernel = make_overdamped_kernel(make_overdamped_velocity_step(eff["random"]), on_step)
-    _KERNEL_CACHE[key] = kernel
+    structure = kernel_structure(scene, observers)
+    code = kernel_cache.fingerprint(kernel)
+    key = ("code", code) if code is not None else ("structure", structure)
+    with _KERNEL_LOCK:
+        if key in _KERNEL_CACHE:
+            return _KERNEL_CACHE[key]
+        if code is not None:
+            kernel_cache.attach(kernel, code, repr(structure))
+        _KERNEL_CACHE[key] = kernel
     return kernel
 
 

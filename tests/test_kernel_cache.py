@@ -1,0 +1,188 @@
+"""The on-disk kernel cache (:mod:`stickslip.cache`): a second process loads what the first
+compiled, a version change or a corrupted entry compiles again, two processes filling the cache
+at once both succeed, and the numbers are the same with and without the cache.
+
+Each process is a fresh interpreter (a subprocess) with ``STICKSLIP_CACHE_DIR`` pointing at a
+temporary folder; what it did is read from the cache's own counts, not from timings.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from stickslip import cache
+from stickslip.cli import main
+from stickslip.kernels import make_kernel
+from stickslip.scene import load_scene
+from stickslip.simulate import Problem
+
+# a small kernel (inertial, no random friction, one observer) to keep each compilation short
+SCENE = ["deterministic", "duration=20", "trajectories=2", "observe=slips"]
+
+CHILD = r"""
+import json, sys
+import numpy as np
+import stickslip, numba
+from stickslip import cache, load_scene, simulate
+args = json.loads(sys.argv[1])
+if args.get("stickslip_version"):
+    stickslip.__version__ = args["stickslip_version"]
+if args.get("numba_version"):
+    numba.__version__ = args["numba_version"]
+run = simulate(load_scene(args["scene"][0], args["scene"][1:]), threads=1).runs[0]
+print(json.dumps({
+    "stats": cache.stats(),
+    "numbers": [run.simulated_time, run.stuck_fraction, run.mean_velocity,
+                {k: v for k, v in run.counters.items() if k != "cpu_time"}],
+    "slips": np.asarray(run.slips["records"]).tolist(),
+}))
+"""
+
+
+def _child(folder, env=None, wait=True, **args):
+    extra = env or {}
+    env = dict(os.environ, STICKSLIP_CACHE_DIR=str(folder))
+    env.pop("STICKSLIP_NO_CACHE", None)
+    env.update(extra)
+    cmd = [sys.executable, "-c", CHILD, json.dumps(dict(args, scene=SCENE))]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                            text=True)
+    return proc if not wait else _result(proc)
+
+
+def _result(proc):
+    out, err = proc.communicate(timeout=240)
+    assert proc.returncode == 0, err
+    return json.loads(out.strip().splitlines()[-1]), err
+
+
+def _entries(folder):
+    return sorted(folder.glob("kernel-*.nbk"))
+
+
+@pytest.fixture(scope="module")
+def filled(tmp_path_factory):
+    """A cache folder filled by one process, and what that process computed."""
+    folder = tmp_path_factory.mktemp("kernels")
+    first, _ = _child(folder)
+    return folder, first
+
+
+def test_first_process_compiles_and_saves(filled):
+    folder, first = filled
+    assert first["stats"]["misses"] == 1 and first["stats"]["saved"] == 1
+    assert first["stats"]["hits"] == 0
+    assert len(_entries(folder)) == 1
+
+
+def test_second_process_loads_instead_of_compiling(filled):
+    folder, first = filled
+    second, _ = _child(folder)
+    assert second["stats"]["hits"] == 1
+    assert second["stats"]["misses"] == 0 and second["stats"]["saved"] == 0
+    assert second["numbers"] == first["numbers"] and second["slips"] == first["slips"]
+    assert len(_entries(folder)) == 1  # no new entry (numba's own cache adds one per process)
+
+
+def test_numbers_are_the_same_without_the_cache(filled, tmp_path):
+    folder, first = filled
+    off, _ = _child(tmp_path / "unused", env={"STICKSLIP_NO_CACHE": "1"})
+    assert off["stats"] == dict.fromkeys(off["stats"], 0)
+    assert not (tmp_path / "unused").exists()
+    assert off["numbers"] == first["numbers"] and off["slips"] == first["slips"]
+
+
+@pytest.mark.parametrize("which", ["stickslip_version", "numba_version"])
+def test_a_version_change_compiles_again(filled, which):
+    folder, first = filled
+    before = set(_entries(folder))
+    other, _ = _child(folder, **{which: "0.0.0+test"})
+    assert other["stats"]["hits"] == 0 and other["stats"]["misses"] == 1
+    assert other["stats"]["saved"] == 1
+    assert other["numbers"] == first["numbers"]
+    new = set(_entries(folder)) - before
+    assert len(new) == 1
+    # the entry of the other version is listed as such and never loaded by this one
+    listed = {e["path"]: e for e in cache.entries(folder)}
+    assert not listed[new.pop()]["current"]
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "garbage"])
+def test_a_corrupted_entry_compiles_again_and_is_replaced(tmp_path, damage):
+    folder = tmp_path / "kernels"
+    first, _ = _child(folder)
+    (entry,) = _entries(folder)
+    data = bytearray(entry.read_bytes())
+    if damage == "truncate":
+        data = data[: len(data) // 2]
+    elif damage == "flip":  # one byte of the compiled code: caught by the checksum
+        data[-1000] ^= 0xFF
+    else:
+        data = bytearray(b"not a cache entry at all")
+    entry.write_bytes(bytes(data))
+    again, _ = _child(folder)
+    assert again["stats"]["corrupt"] == 1 and again["stats"]["hits"] == 0
+    assert again["stats"]["saved"] == 1
+    assert again["numbers"] == first["numbers"] and again["slips"] == first["slips"]
+    third, _ = _child(folder)
+    assert third["stats"]["hits"] == 1 and third["stats"]["corrupt"] == 0
+
+
+def test_two_processes_filling_at_once_both_succeed(tmp_path):
+    folder = tmp_path / "kernels"
+    procs = [_child(folder, wait=False) for _ in range(2)]
+    (a, _), (b, _) = [_result(p) for p in procs]
+    assert a["numbers"] == b["numbers"] and a["slips"] == b["slips"]
+    assert len(_entries(folder)) == 1
+    assert not list(folder.glob(".*.tmp"))  # no temporary file left behind
+    c, _ = _child(folder)
+    assert c["stats"]["hits"] == 1 and c["numbers"] == a["numbers"]
+
+
+def test_an_unwritable_cache_warns_once_and_the_run_goes_on(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    res, err = _child(blocker / "kernels")
+    assert res["stats"]["save_errors"] == 1 and res["stats"]["saved"] == 0
+    assert err.count("CacheWarning") == 1 and "STICKSLIP_CACHE_DIR" in err
+    assert blocker.read_text() == "not a folder"
+
+
+def _problem(*sets):
+    scene = load_scene("couette-2006", ["V=0.01", *sets])
+    problem = Problem.from_scene(scene, 0.01)
+    return scene, problem.observers()
+
+
+def test_fingerprint_covers_what_the_closures_bake_in():
+    """A sensor window is baked into the kernel's buffer layout, though the scene structure
+    (``kernel_structure``) does not name it: the two must get different kernels."""
+    scene, obs = _problem()
+    again = cache.fingerprint(make_kernel(*_problem()))
+    assert cache.fingerprint(make_kernel(scene, obs)) == again
+    other = cache.fingerprint(make_kernel(*_problem("sensor.window=50")))
+    assert other is not None and other != again
+    assert make_kernel(*_problem("sensor.window=50")) is not make_kernel(scene, obs)
+
+
+def test_cache_info_and_clear(filled, tmp_path, monkeypatch, capsys):
+    folder, _ = filled
+    monkeypatch.setenv("STICKSLIP_CACHE_DIR", str(folder))
+    assert main(["cache", "info"]) == 0
+    out = capsys.readouterr().out
+    assert str(folder) in out and "kernel-" in out and "current" in out
+    # clear removes the cache's own files only
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("a user's file")
+    (mine / "kernel-0.nbk").write_bytes(b"x")
+    monkeypatch.setenv("STICKSLIP_CACHE_DIR", str(mine))
+    assert main(["cache", "clear"]) == 0
+    assert "removed 1 " in capsys.readouterr().out
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+    monkeypatch.setenv("STICKSLIP_NO_CACHE", "1")
+    assert main(["cache", "info"]) == 0
+    assert "off" in capsys.readouterr().out
