@@ -186,3 +186,20 @@ def test_cache_info_and_clear(filled, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("STICKSLIP_NO_CACHE", "1")
     assert main(["cache", "info"]) == 0
     assert "off" in capsys.readouterr().out
+
+
+def test_the_command_line_says_when_it_compiles(tmp_path):
+    """The first ``stickslip run`` of a structure says on stderr that it compiles and where
+    the kernel is kept; the next one, which loads it, says nothing of it."""
+    env = dict(os.environ, STICKSLIP_CACHE_DIR=str(tmp_path / "kernels"))
+    env.pop("STICKSLIP_NO_CACHE", None)
+    cmd = [sys.executable, "-m", "stickslip.cli", "run", SCENE[0], *[
+        a for s in SCENE[1:] for a in ("--set", s)], "--no-figures"]
+    errs = []
+    for i in range(2):
+        proc = subprocess.run([*cmd, "--out", str(tmp_path / f"out{i}")], capture_output=True,
+                              text=True, env=env, timeout=240)
+        assert proc.returncode == 0, proc.stderr
+        errs.append(proc.stderr)
+    assert "compiling the kernel" in errs[0] and str(tmp_path / "kernels") in errs[0]
+    assert "compiling" not in errs[1]
