@@ -32,13 +32,20 @@ if args.get("stickslip_version"):
     stickslip.__version__ = args["stickslip_version"]
 if args.get("numba_version"):
     numba.__version__ = args["numba_version"]
+def numbers(scene):
+    run = simulate(load_scene(scene[0], scene[1:]), threads=1).runs[0]
+    return [run.simulated_time, run.stuck_fraction, run.mean_velocity,
+            {k: v for k, v in run.counters.items() if k != "cpu_time"}]
 run = simulate(load_scene(args["scene"][0], args["scene"][1:]), threads=1).runs[0]
-print(json.dumps({
-    "stats": cache.stats(),
+out = {
     "numbers": [run.simulated_time, run.stuck_fraction, run.mean_velocity,
                 {k: v for k, v in run.counters.items() if k != "cpu_time"}],
     "slips": np.asarray(run.slips["records"]).tolist(),
-}))
+}
+if args.get("then"):  # another scene structure after the first kernel
+    out["then"] = numbers(args["then"])
+out["stats"] = cache.stats()
+print(json.dumps(out))
 """
 
 
@@ -149,6 +156,18 @@ def test_an_unwritable_cache_warns_once_and_the_run_goes_on(tmp_path):
     assert res["stats"]["save_errors"] == 1 and res["stats"]["saved"] == 0
     assert err.count("CacheWarning") == 1 and "STICKSLIP_CACHE_DIR" in err
     assert blocker.read_text() == "not a folder"
+
+
+def test_a_process_that_loaded_a_kernel_still_compiles_others(filled, tmp_path):
+    """Loading skips numba's full target refresh; a compilation after it in the same process
+    must still work and give the numbers a process without the cache gives."""
+    folder, first = filled
+    then = ["abbm", "duration=5", "trajectories=1", "observe=velocity_pdf"]
+    both, _ = _child(folder, then=then)
+    assert both["stats"]["hits"] == 1 and both["stats"]["misses"] == 1
+    assert both["numbers"] == first["numbers"]
+    off, _ = _child(tmp_path / "unused", env={"STICKSLIP_NO_CACHE": "1"}, then=then)
+    assert both["then"] == off["then"]
 
 
 def _problem(*sets):
