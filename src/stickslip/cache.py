@@ -7,7 +7,8 @@ process, so every process misses (and adds one more file to the same index). Her
 keyed instead by a fingerprint of its whole code graph, the same in every process: the byte code,
 constants and closure values of the kernel and of every function it reaches through its closure
 cells and globals, with the versions of stickslip, numba, llvmlite, numpy and Python, the call
-signature and the CPU numba compiles for (``codegen.magic_tuple()``). A different scene
+signature, the CPU numba compiles for (``codegen.magic_tuple()``) and the numba settings that
+change the generated code (``NUMBA_OPT``, ``NUMBA_BOUNDSCHECK``, ...). A different scene
 structure, a changed function or another version gives another key, hence a new compilation.
 
 One entry is one file ``kernel-<key>.nbk``: a header line, a JSON line (versions, the scene
@@ -260,8 +261,15 @@ def _prepare(target_context) -> None:
 
 
 def _entry_name(key: str, sig, magic_tuple) -> str:
+    from numba.core import config
+
     h = hashlib.sha256()
-    _token(h, key, str(sig), repr(magic_tuple), json.dumps(versions(), sort_keys=True))
+    # numba settings that change the generated code (NUMBA_OPT, NUMBA_BOUNDSCHECK, ...)
+    settings = [getattr(config, name, None) for name in
+                ("OPT", "BOUNDSCHECK", "DEBUGINFO_DEFAULT", "ENABLE_AVX", "CPU_NAME",
+                 "CPU_FEATURES")]
+    _token(h, key, str(sig), repr(magic_tuple), json.dumps(versions(), sort_keys=True),
+           repr(settings))
     return f"kernel-{h.hexdigest()[:40]}{SUFFIX}"
 
 
