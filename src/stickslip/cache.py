@@ -349,7 +349,8 @@ class KernelCache:
             _count("uncachable")
             return
         payload = dumps(cres._reduce())
-        header = dict(versions(), fingerprint=self._key, created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        header = dict(versions(), fingerprint=self._key,
+                      created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                       structure=self._description, signature=str(sig),
                       size=len(payload), sha256=hashlib.sha256(payload).hexdigest())
         path = self._folder / _entry_name(self._key, sig, cres.codegen.magic_tuple())
@@ -411,7 +412,8 @@ def clear(folder: Path | None = None) -> tuple[int, int]:
     if folder is None or not folder.is_dir():
         return 0, 0
     n = size = 0
-    for path in list(folder.glob(f"kernel-*{SUFFIX}")) + list(folder.glob(f".kernel-*{SUFFIX}.*.tmp")):
+    paths = [*folder.glob(f"kernel-*{SUFFIX}"), *folder.glob(f".kernel-*{SUFFIX}.*.tmp")]
+    for path in paths:
         try:
             s = path.stat().st_size
             path.unlink()

@@ -116,7 +116,8 @@ def _print_table(runs: list[dict]) -> None:
 
 
 def _compile_notice(reason, folder):
-    why = "its cached copy did not load" if reason == "unreadable" else "first run of this scene structure"
+    why = ("its cached copy did not load" if reason == "unreadable"
+           else "first run of this scene structure")
     print(f"stickslip: compiling the kernel ({why}); it is kept in {folder} for the next runs",
           file=sys.stderr)
 
@@ -131,7 +132,7 @@ def cmd_run(args) -> int:
     with cache.notify_compiles(_compile_notice):
         result = simulate(scene, threads=args.threads, progress=True)
     summary = result.to_summary()
-    # matplotlib loads after the simulation: the run starts ~0.3 s sooner
+    # matplotlib (~0.5 s of CPU to import) loads after the simulation, which starts sooner
     from .plotting import plot_summary, plot_trace
 
     with staged_output(out) as tmp:
@@ -204,8 +205,9 @@ def cmd_cache(args) -> int:
     now = cache.versions()
     current = sum(e["current"] for e in entries)
     print(f"{len(entries)} kernel(s), {sum(e['bytes'] for e in entries) / 1e6:.1f} MB; "
-          f"{current} for stickslip {now['stickslip']} with numba {now['numba']}, the others "
-          f"are never loaded (`stickslip cache clear` removes all)")
+          f"{current} written by the installed versions (stickslip {now['stickslip']}, numba "
+          f"{now['numba']}); entries of other versions are never loaded "
+          f"(`stickslip cache clear` removes all)")
     for e in entries:
         state = ("current" if e["current"] else
                  f"other versions (stickslip {e.get('stickslip')}, numba {e.get('numba')})"
