@@ -176,15 +176,29 @@ def _problem(*sets):
     return scene, problem.observers()
 
 
+def _closure_over(value):
+    import numba as nb
+
+    @nb.njit
+    def inner(x):
+        return x * value
+
+    @nb.njit
+    def outer(x):
+        return inner(x) + 1.0
+
+    return outer
+
+
 def test_fingerprint_covers_what_the_closures_bake_in():
-    """A sensor window is baked into the kernel's buffer layout, though the scene structure
-    (``kernel_structure``) does not name it: the two must get different kernels."""
+    """A value baked into a closure reached through another (a constant of the compiled code
+    that no scene structure names) changes the fingerprint; the same value does not, and the
+    scene's kernel gets the same fingerprint however often it is built."""
+    assert cache.fingerprint(_closure_over(2.0)) == cache.fingerprint(_closure_over(2.0))
+    assert cache.fingerprint(_closure_over(2.0)) != cache.fingerprint(_closure_over(3.0))
     scene, obs = _problem()
     again = cache.fingerprint(make_kernel(*_problem()))
-    assert cache.fingerprint(make_kernel(scene, obs)) == again
-    other = cache.fingerprint(make_kernel(*_problem("sensor.window=50")))
-    assert other is not None and other != again
-    assert make_kernel(*_problem("sensor.window=50")) is not make_kernel(scene, obs)
+    assert again is not None and cache.fingerprint(make_kernel(scene, obs)) == again
 
 
 def test_cache_info_and_clear(filled, tmp_path, monkeypatch, capsys):
