@@ -22,6 +22,15 @@ def _run_cli(args, capsys):
     return code, out, err
 
 
+def test_version(capsys):
+    import stickslip
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"stickslip {stickslip.__version__}"
+
+
 def test_scenes_and_show(capsys):
     code, out, _ = _run_cli(["scenes"], capsys)
     assert code == 0 and "couette-2006" in out and "abbm" in out
@@ -61,15 +70,6 @@ def test_run_writes_the_contract(tmp_path, capsys):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging left
 
 
-def test_rerun_replaces_output_whole(tmp_path, capsys):
-    out_dir = tmp_path / "res"
-    out_dir.mkdir()
-    (out_dir / "stale.txt").write_text("old")
-    code, _, _ = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)], capsys)
-    assert code == 0
-    assert not (out_dir / "stale.txt").exists() and (out_dir / "summary.json").exists()
-
-
 BAD_ARGS = [
     (["run", "nope"], "unknown scene 'nope'"),
     (["run", "abbm", "--set", "k=-1"], "k = -1.0: must be a finite float > 0"),
@@ -83,6 +83,14 @@ BAD_ARGS = [
     (["fp", "couette-2006", "--set", "fp.nf=12"],
      "fp.nf = 12 is not used by the 3-D (v, x, u) form"),
     (["fp", "abbm", "--set", "fp.nx=40"], "fp.nx = 40 is not used by the 1-D (v) form"),
+    (["run", "abbm", "--set", "V=0.01,,0.1"], "V = '0.01,,0.1': an empty item"),
+    (["run", "abbm", "--set", "V=0.01,"], "V = '0.01,': an empty item"),
+    (["run", "abbm", "--set", "V=0.01", "--set", "V=0.1"], "'V' is already set by --set 'V=0.01'"),
+    (["run", "abbm", "--set", "duration=5", "--set", "run.duration=6"],
+     "'run.duration' is already set by --set 'duration=5'"),
+    (["fp", "abbm", "--set", "fp.method=fast"],
+     "fp.method = 'fast': must be one of auto, direct, krylov (or 0, 1, 2)"),
+    (["fp", "abbm", "--set", "fp.method=3"], "fp.method = 3: must be one of auto, direct"),
 ]
 
 
@@ -118,26 +126,6 @@ def test_unknown_option_exit_2(capsys):
     assert exc.value.code == 2
 
 
-def test_sigterm_leaves_no_output(tmp_path):
-    """An interrupted run leaves neither the output folder nor a staging folder."""
-    out_dir = tmp_path / "res"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "stickslip.cli", "run", "abbm", "--set", "duration=1e9",
-         "--out", str(out_dir)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
-    time.sleep(6.0)  # past start-up and compilation, inside the simulation
-    proc.send_signal(signal.SIGTERM)
-    try:
-        _, err = proc.communicate(timeout=60)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        raise
-    assert proc.returncode in (130, -signal.SIGTERM), err
-    assert not out_dir.exists()
-    assert list(tmp_path.iterdir()) == []
-
-
 def test_fp_writes_the_contract(tmp_path, capsys):
     out_dir = tmp_path / "fp"
     code, out, _ = _run_cli(["fp", "abbm", "--set", "V=0.01,0.02", "--out", str(out_dir)], capsys)
@@ -166,3 +154,302 @@ def test_stop_flag_ends_a_run_at_the_next_kernel_call():
             ss.simulate(scene, threads=1)
     finally:
         STOP.clear()
+
+
+# -- the --out contract: only the command's own files, each replaced whole, nothing removed ------
+
+def _tree(folder):
+    """Every file under ``folder`` with its bytes (hidden ones included)."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def _user_files(folder):
+    (folder / "mydata").mkdir(parents=True)
+    (folder / "NOTES.txt").write_text("my notes\n")
+    (folder / "mydata" / "keep.csv").write_text("a,b\n1,2\n")
+
+
+def test_out_keeps_user_files_and_replaces_its_own(tmp_path, capsys):
+    out_dir = tmp_path / "res"
+    _user_files(out_dir)
+    (out_dir / "summary.json").write_text("an earlier summary")
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
+                            capsys)
+    assert code == 0, err
+    assert (out_dir / "NOTES.txt").read_text() == "my notes\n"
+    assert (out_dir / "mydata" / "keep.csv").read_text() == "a,b\n1,2\n"
+    assert json.loads((out_dir / "summary.json").read_text())["scene"]["name"] == "abbm"
+    assert sorted(_tree(out_dir)) == ["NOTES.txt", "mydata/keep.csv", "slips.csv",
+                                      "summary.json"]  # no temporary file left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]  # nothing beside it
+    assert (out_dir / "summary.json").stat().st_mode & 0o077 != 0  # not mkstemp's 0600
+
+
+def test_out_dot_is_the_current_folder(tmp_path, capsys, monkeypatch):
+    _user_files(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    code, out, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", "."], capsys)
+    assert code == 0 and "Traceback" not in err, err
+    assert sorted(_tree(tmp_path)) == ["NOTES.txt", "mydata/keep.csv", "slips.csv",
+                                       "summary.json"]
+    assert (tmp_path / "NOTES.txt").read_text() == "my notes\n"
+    assert json.loads((tmp_path / "summary.json").read_text())["runs"]
+
+
+def test_out_nested_new_folders(tmp_path, capsys):
+    out_dir = tmp_path / "a" / "b" / "c"
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
+                            capsys)
+    assert code == 0, err
+    assert sorted(_tree(tmp_path)) == ["a/b/c/slips.csv", "a/b/c/summary.json"]
+
+
+def test_out_below_a_file_is_refused(tmp_path, capsys):
+    (tmp_path / "file.txt").write_text("keep me")
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--out", str(tmp_path / "file.txt" / "x")],
+                            capsys)
+    assert code == 2 and "is a file, not a folder" in err and len(err.strip().splitlines()) == 1
+    assert _tree(tmp_path) == {"file.txt": b"keep me"}
+
+
+def _interrupt(*args, **kwargs):
+    raise KeyboardInterrupt
+
+
+def test_interrupt_while_writing_keeps_earlier_outputs(tmp_path, capsys, monkeypatch):
+    """An interrupt after summary.json and slips.csv are written, in the figures: the earlier
+    run's files stay byte for byte, the user's too, and no temporary file is left."""
+    import stickslip.plotting
+
+    out_dir = tmp_path / "res"
+    _user_files(out_dir)
+    code, _, _ = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
+                          capsys)
+    assert code == 0
+    before = _tree(out_dir)
+    monkeypatch.setattr(stickslip.plotting, "plot_summary", _interrupt)
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--set", "seed=7", "--out", str(out_dir)],
+                            capsys)
+    assert code == 130 and "nothing written" in err, err
+    assert _tree(out_dir) == before
+
+
+def test_interrupt_while_writing_into_a_new_folder_leaves_nothing(tmp_path, capsys,
+                                                                  monkeypatch):
+    import stickslip.plotting
+
+    monkeypatch.setattr(stickslip.plotting, "plot_summary", _interrupt)
+    code, _, _ = _run_cli(["run", "abbm", *QUICK, "--out", str(tmp_path / "new" / "res")],
+                          capsys)
+    assert code == 130
+    assert list(tmp_path.iterdir()) == []  # the folders it made are gone too
+
+
+def test_failed_write_leaves_nothing(tmp_path, capsys, monkeypatch):
+    import stickslip.plotting
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    out_dir = tmp_path / "res"
+    _user_files(out_dir)
+    before = _tree(out_dir)
+    monkeypatch.setattr(stickslip.plotting, "plot_summary", full_disk)
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--out", str(out_dir)], capsys)
+    assert code == 1 and "No space left" in err and len(err.strip().splitlines()) == 1
+    assert _tree(out_dir) == before
+
+
+def test_an_output_name_that_is_a_folder(tmp_path, capsys):
+    out_dir = tmp_path / "res"
+    (out_dir / "summary.json").mkdir(parents=True)
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
+                            capsys)
+    assert code == 2 and "'summary.json' there is a folder" in err
+    assert sorted(p.name for p in out_dir.iterdir()) == ["summary.json"]  # nothing renamed
+
+
+def test_signal_during_the_renames_is_held_until_all_are_done(tmp_path, capsys, monkeypatch):
+    """A SIGTERM arriving between two renames is delivered after the last: every output is the
+    new run's (none the earlier run's), and the exit status is still 143."""
+    import stickslip.cli as cli
+
+    out_dir = tmp_path / "res"
+    code, _, _ = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
+                          capsys)
+    assert code == 0
+    before = _tree(out_dir)
+    real_replace, calls = os.replace, []
+
+    def replace_then_signal(src, dst):
+        real_replace(src, dst)
+        calls.append(dst)
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(cli.os, "replace", replace_then_signal)
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--set", "seed=7", "--no-figures",
+                             "--out", str(out_dir)], capsys)
+    assert code == 143 and "were complete before it" in err, err
+    assert len(calls) == 2
+    after = _tree(out_dir)
+    assert sorted(after) == sorted(before)
+    assert all(after[name] != before[name] for name in before)  # both files are the new run's
+    assert json.loads(after["summary.json"])["scene"]["run"]["seed"] == 7
+
+
+def _caught_signals(pid):
+    with open(f"/proc/{pid}/status") as fh:
+        for line in fh:
+            if line.startswith("SigCgt:"):
+                return int(line.split()[1], 16)
+    return 0
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs Linux /proc")
+@pytest.mark.parametrize("signum,status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)],
+                         ids=["SIGTERM", "SIGINT"])
+def test_signal_mid_run_exit_status_and_folder_unchanged(tmp_path, signum, status):
+    """A signal in the middle of a run: exit 128 + signal, the folder as it was."""
+    out_dir = tmp_path / "res"
+    _user_files(out_dir)
+    (out_dir / "summary.json").write_text("an earlier summary")
+    before = _tree(out_dir)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stickslip.cli", "run", "abbm", "--set", "duration=1e9",
+         "--out", str(out_dir)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    try:
+        # the command's handlers are in place once SIGTERM is caught; a second more puts the
+        # signal inside the compilation or the simulation
+        deadline = time.monotonic() + 120
+        while not _caught_signals(proc.pid) & (1 << (signal.SIGTERM - 1)):
+            assert proc.poll() is None and time.monotonic() < deadline, "no handler installed"
+            time.sleep(0.05)
+        time.sleep(1.0)
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    err = err.decode()
+    assert proc.returncode == status, err
+    assert err.strip().splitlines()[-1].startswith(
+        f"stickslip: interrupted ({signal.Signals(signum).name}); nothing written"), err
+    assert "Traceback" not in err
+    assert _tree(out_dir) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+
+
+# -- the command line's messages -------------------------------------------------------------
+
+def test_show_and_help_explain_every_fp_key(capsys):
+    from stickslip.scene import FP_SPECS
+
+    code, out, _ = _run_cli(["show", "couette-2006", "--set", "fp.method=2"], capsys)
+    assert code == 0
+    lines = {ln.split("=")[0].strip(): ln for ln in out.split("[fp]")[1].strip().splitlines()}
+    assert set(lines) == set(FP_SPECS)
+    for key, spec in FP_SPECS.items():
+        assert f"# {spec.doc}" in lines[key], lines[key]
+    assert lines["method"].startswith('method = "krylov"')  # an integer is read as its name
+    with pytest.raises(SystemExit):
+        main(["fp", "--help"])
+    help_text = capsys.readouterr().out
+    for key, spec in FP_SPECS.items():
+        assert f"fp.{key}" in help_text and spec.doc in help_text
+
+
+def test_fp_method_by_name(tmp_path, capsys):
+    code, _, err = _run_cli(["fp", "abbm", "--set", "fp.method=krylov", "--no-figures",
+                             "--out", str(tmp_path / "o")], capsys)
+    assert code == 0, err
+    run = json.loads((tmp_path / "o" / "summary.json").read_text())["runs"][0]
+    assert run["solver"]["method"] == "krylov"
+
+
+def test_warning_is_one_line(capsys):
+    import warnings
+
+    from stickslip.cli import _one_line_warning
+
+    _one_line_warning(UserWarning("first line\n  second line"), UserWarning, "x.py", 1)
+    assert capsys.readouterr().err == "stickslip: warning: first line second line\n"
+    assert warnings.showwarning is not _one_line_warning  # installed by main only
+
+
+# -- fp --mc: the same scene and drives, or a clear error; the comparison numbers -------------
+
+#: the 2-D (v, u) form of couette-2006 (a = 0): a Fokker-Planck solve of ~2 s
+COUETTE_2D = ["--set", "effects=inertia,friction,brownian,stick"]
+
+
+@pytest.fixture(scope="module")
+def mc_summary(tmp_path_factory):
+    """Four independent Monte-Carlo runs at V = 0.01 (one drive repeated: its own streams)."""
+    out_dir = tmp_path_factory.mktemp("mc") / "mc"
+    code = main(["run", "couette-2006", *COUETTE_2D, "--set", "V=0.01,0.01,0.01,0.01",
+                 "--set", "duration=200", "--set", "trajectories=2", "--no-figures",
+                 "--out", str(out_dir)])
+    assert code == 0
+    return out_dir
+
+
+MC_MISMATCH = [
+    (["--set", "V=0.01", "--set", "k=0.5"], "the Monte Carlo is of another scene: k = 0.36 "
+                                            "there, 0.5 here"),
+    (["--set", "V=0.01", "--set", "effects=inertia,friction,stick"],
+     "the Monte Carlo is of another scene: effects"),
+    (["--set", "V=0.02,0.1"], "the Monte Carlo has no run at the drives here (V = 0.02,0.1); "
+                              "its drives are V = 0.01"),
+    (["--set", "V=0.01", "--set", "bins_per_decade=5"], "other velocity bins: bins_per_decade"),
+]
+
+
+@pytest.mark.parametrize("extra,words", MC_MISMATCH, ids=["parameter", "effects", "drives", "bins"])
+def test_fp_mc_of_another_scene_or_drives_is_an_error(mc_summary, tmp_path, capsys, extra, words):
+    extra = extra if "effects=" in " ".join(extra) else COUETTE_2D + extra
+    code, _, err = _run_cli(["fp", "couette-2006", *extra, "--mc", str(mc_summary),
+                             "--out", str(tmp_path / "o")], capsys)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0], err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.filterwarnings("always::UserWarning")
+def test_fp_mc_comparison_numbers(mc_summary, tmp_path, capsys):
+    """A subset of the drives: one warning line naming the key; the matched drive carries the
+    comparison in summary.json and the table."""
+    out_dir = tmp_path / "o"
+    code, out, err = _run_cli(["fp", "couette-2006", *COUETTE_2D, "--set", "V=0.01,0.1",
+                               "--mc", str(mc_summary), "--no-figures", "--out", str(out_dir)],
+                              capsys)
+    assert code == 0, err
+    warns = [ln for ln in err.splitlines() if ln.startswith("stickslip: warning:")]
+    assert len(warns) == 1 and "no run at V = 0.1" in warns[0] and "--set V=0.01,0.1" in warns[0]
+    assert "UserWarning" not in err and "warnings.warn" not in err
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["monte_carlo"]["missing_drives"] == [0.1]
+    fp01, fp1 = summary["runs"]
+    assert "monte_carlo" not in fp1
+    c = fp01["monte_carlo"]
+    mc = json.loads((mc_summary / "summary.json").read_text())["runs"]
+    sf = np.array([r["stuck_fraction"] for r in mc])
+    assert c["runs"] == 4 and c["stuck_fraction"] == pytest.approx(sf.mean(), rel=1e-12)
+    assert c["stuck_fraction_difference"] == pytest.approx(fp01["stuck_fraction"] - sf.mean(),
+                                                           abs=1e-12)
+    assert c["stuck_z"] == pytest.approx(
+        c["stuck_fraction_difference"] / (sf.std(ddof=1) / 2), rel=1e-9)
+    dens = np.array([r["velocity_pdf"]["density"] for r in mc])
+    w = np.diff(fp01["velocity_pdf"]["edges"])
+    l1 = np.sum(np.abs(np.array(fp01["velocity_pdf"]["density"]) - dens.mean(axis=0)) * w)
+    assert c["pdf_l1"] == pytest.approx(l1, rel=1e-9)
+    assert c["pdf_bins"] > 0 and np.isfinite(c["pdf_max_z"]) and c["z_bound"] > 3
+    row = [ln for ln in out.splitlines() if ln.split() and ln.split()[0] == "0.01"][0]
+    assert f"{c['stuck_fraction_difference']:+.4f}" in row and f"{c['pdf_l1']:.4f}" in row
+    assert "no Monte-Carlo run at this V" in [ln for ln in out.splitlines()
+                                              if ln.split() and ln.split()[0] == "0.1"][0]

@@ -1,8 +1,13 @@
 """Command line: ``stickslip scenes | show | run | fp``.
 
-Exit status: 0 success, 2 bad input (one line on stderr naming the key or value and what is
-allowed), 130 interrupted. Output goes to a temporary folder beside ``--out`` and is moved into
-place only when complete, so a failed or interrupted run leaves no half-written output.
+Exit status: 0 success, 1 a failure to write the outputs, 2 bad input (one line on stderr naming the key or value and what is
+allowed), 130 interrupted by SIGINT, 143 by SIGTERM.  Warnings are one line each,
+``stickslip: warning: ...``.
+
+Output: a command writes only its own files into ``--out`` (made if missing; ``.`` works),
+each first to a hidden temporary file in that folder, all renamed onto their names at the end
+(:class:`StagedOutput`).  It removes nothing else; a failed or interrupted command leaves the
+folder as it was, earlier outputs of the same names intact.
 """
 
 from __future__ import annotations
@@ -11,18 +16,20 @@ import argparse
 import csv
 import json
 import math
-import shutil
+import os
 import signal
 import sys
 import tempfile
 import time
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from .errors import ResolutionError, SceneError
-from .scene import load_scene, preset_names, scene_to_toml
+from .inputs import check_count
+from .scene import FP_SPECS, key_help, load_scene, preset_names, scene_to_toml
 from .simulate import STOP
 
 
@@ -51,37 +58,142 @@ def _clean(obj):
 
 
 def check_out_dir(out: Path) -> None:
-    """Refuse an output path that is a file, or whose parent is not a writable folder."""
+    """Refuse, before any work, an output path that cannot become a writable folder.
+
+    ``out`` may exist (a folder) or not (its missing folders are made when the outputs are
+    written); the nearest existing folder on its path must be writable.
+    """
     if out.exists() and not out.is_dir():
-        raise SceneError(f"--out {str(out)!r} is a file: it must be a folder (new or existing)")
-    parent = out.resolve().parent
-    if parent.exists() and not parent.is_dir():
-        raise SceneError(f"--out {str(out)!r}: its parent is not a folder")
+        raise SceneError(f"--out {str(out)!r} is a file: it must be a folder (new or existing)",
+                         "--out")
+    here = out.absolute()
+    while not here.exists():
+        here = here.parent
+    if not here.is_dir():
+        raise SceneError(f"--out {str(out)!r}: {str(here)!r} on its path is a file, not a folder",
+                         "--out")
+    if not os.access(here, os.W_OK | os.X_OK):
+        raise SceneError(f"--out {str(out)!r}: the folder {str(here)!r} is not writable",
+                         "--out")
+
+
+class _Hold:
+    """While ``active``, the command line's signal handler records SIGINT/SIGTERM in
+    ``pending`` instead of raising (see :func:`_signals_held`)."""
+
+    active = False
+    pending: list[int] = []
+
+
+@contextmanager
+def _signals_held():
+    """Hold SIGINT and SIGTERM until the end of the block, then raise KeyboardInterrupt for
+    them: the renames of one command's outputs are not split by an interrupt.  (A Python-level
+    hold: blocking the signal in this thread would not stop another thread receiving it.)"""
+    _Hold.active = True
+    try:
+        yield
+    finally:
+        _Hold.active = False
+    if _Hold.pending:
+        _Hold.pending.clear()
+        raise KeyboardInterrupt
+
+
+def _file_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+class StagedOutput:
+    """The files one command writes into its output folder.
+
+    Every output is first written to a hidden temporary file in the folder itself
+    (:meth:`path`); :meth:`commit` renames them all onto their names (``os.replace``: each
+    file is the old one or the new one, never a mix) with SIGINT/SIGTERM held.  Nothing else in
+    the folder is touched; until :meth:`commit`, earlier outputs of the same names are intact.
+    """
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self._temps: dict[str, Path] = {}
+        self.committed = False
+
+    def path(self, name: str) -> Path:
+        """The temporary file to write the output ``name`` to (its suffix kept, so writers
+        that choose a format from it, such as matplotlib, work)."""
+        if name in self._temps or Path(name).name != name or name.startswith("."):
+            raise ValueError(f"output name {name!r}: must be a new plain file name")
+        stem, suffix = os.path.splitext(name)
+        fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".partial{suffix}",
+                                   dir=self.folder)
+        os.close(fd)
+        self._temps[name] = Path(tmp)
+        return Path(tmp)
+
+    def commit(self) -> list[Path]:
+        """Rename every temporary file onto its output name; returns the output paths.
+
+        Raises
+        ------
+        SceneError
+            An output name is an existing folder (nothing is renamed then).
+        """
+        for name in self._temps:
+            target = self.folder / name
+            if target.is_dir() and not target.is_symlink():
+                raise SceneError(f"--out {str(self.folder)!r}: {name!r} there is a folder; "
+                                 "move it away or choose another --out", "--out")
+        mode = _file_mode()
+        for tmp in self._temps.values():
+            os.chmod(tmp, mode)  # mkstemp makes 0600; an output gets the usual permissions
+            with open(tmp, "rb+") as fh:
+                os.fsync(fh.fileno())
+        with _signals_held():
+            written = []
+            for name, tmp in list(self._temps.items()):
+                os.replace(tmp, self.folder / name)
+                del self._temps[name]
+                written.append(self.folder / name)
+            self.committed = True
+        return written
+
+    def discard(self) -> None:
+        """Remove the temporary files not yet renamed."""
+        for tmp in self._temps.values():
+            tmp.unlink(missing_ok=True)
+        self._temps.clear()
 
 
 @contextmanager
 def staged_output(out: Path):
-    """Yield a temporary folder beside ``out``; on success it replaces ``out`` as a whole."""
+    """Yield a :class:`StagedOutput` for the folder ``out``, committed when the block ends
+    without an error.
+
+    Missing folders of ``out`` are made; on an error or an interrupt the temporary files are
+    removed, and so are the folders this made (when still empty), so a failed command leaves
+    the file system as it was.
+    """
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    made = []
+    here = out
+    while not here.exists():
+        made.append(here)
+        here = here.parent
+    out.mkdir(parents=True, exist_ok=True)
+    staged = StagedOutput(out)
     try:
-        yield tmp
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
-            out.rename(old / out.name)
-            tmp.rename(out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(out)
+        yield staged
+        staged.commit()
     finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _raise_interrupt(signum, frame):
-    STOP.set()  # seen at the next kernel call even if this raise is swallowed
-    raise KeyboardInterrupt
+        staged.discard()
+        if not staged.committed:
+            for folder in made:  # deepest first
+                try:
+                    folder.rmdir()
+                except OSError:
+                    break
 
 
 def _load(args) -> object:
@@ -96,7 +208,7 @@ def cmd_scenes(args) -> int:
 
 
 def cmd_show(args) -> int:
-    sys.stdout.write(scene_to_toml(_load(args)))
+    sys.stdout.write(scene_to_toml(_load(args), comments=True))
     return 0
 
 
@@ -114,6 +226,10 @@ def _print_table(runs: list[dict]) -> None:
               f"{s50 if s50 is not None else float('nan'):10.3g}")
 
 
+def _write_json(path: Path, obj) -> None:
+    path.write_text(json.dumps(_clean(obj), indent=1, default=_json_default) + "\n")
+
+
 def cmd_run(args) -> int:
     from .plotting import plot_summary, plot_trace
     from .simulate import simulate
@@ -123,10 +239,10 @@ def cmd_run(args) -> int:
     check_out_dir(out)
     result = simulate(scene, threads=args.threads, progress=True)
     summary = result.to_summary()
-    with staged_output(out) as tmp:
-        (tmp / "summary.json").write_text(
-            json.dumps(_clean(summary), indent=1, default=_json_default) + "\n")
-        with open(tmp / "slips.csv", "w", newline="") as fh:
+    with staged_output(out) as staged:
+        args.staged = staged
+        _write_json(staged.path("summary.json"), summary)
+        with open(staged.path("slips.csv"), "w", newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(["V", "start", "duration", "size", "peak_velocity"])
             for run in result.runs:
@@ -135,42 +251,77 @@ def cmd_run(args) -> int:
                 for row in run.slips["records"]:
                     writer.writerow([repr(run.V)] + [repr(float(x)) for x in row])
         if not args.no_figures:
-            plot_summary(summary, tmp)
+            plot_summary(summary, None, path_for=staged.path)
             for run in result.runs:
                 if run.sensor is not None and len(run.sensor["trace"]) > 1:
                     plot_trace(run.sensor["trace"], scene.sensor["velocity_threshold"],
-                               tmp / f"sensor_trace_V{run.V:g}.png")
+                               staged.path(f"sensor_trace_V{run.V:g}.png"))
     _print_table(summary["runs"])
     print(f"wrote {out}/")
     return 0
 
 
+def _fmt(x, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _mc_columns(c: dict | None) -> str:
+    if c is None:
+        return "  (no Monte-Carlo run at this V)"
+    return (f" {c['stuck_fraction']:8.4f} {c['stuck_fraction_difference']:+8.4f} "
+            f"{_fmt(c['stuck_z'], '+6.1f'):>6} {c['pdf_l1']:8.4f} "
+            f"{_fmt(c['pdf_max_z'], '6.1f'):>6} {_fmt(c['z_bound'], '7.1f'):>7}")
+
+
 def cmd_fp(args) -> int:
     from .fokker_planck import fp_summary, plot_fp
+    from .fokker_planck.mc_summary import compare_runs, match_monte_carlo
     from .plotting import plot_velocity_comparison
 
     scene = _load(args)
     out = Path(args.out or f"out/{scene.name}-fp")
     check_out_dir(out)
     mc = _existing_mc_summary(args.mc)
+    matched, missing = None, []
+    if mc is not None:  # checked before the solves: a mismatch is known at once
+        matched, missing = match_monte_carlo(scene, mc, f"--mc {args.mc!r}")
+        if missing:
+            warnings.warn(
+                f"--mc {args.mc!r}: the Monte Carlo has no run at V = "
+                f"{','.join(f'{V:g}' for V in missing)}; compared at V = "
+                f"{','.join(f'{V:g}' for V in matched)} only (to compare all, run the Monte "
+                f"Carlo with --set V={','.join(f'{V:g}' for V in scene.drives)})",
+                UserWarning, stacklevel=2)
     start = time.perf_counter()
     summary = fp_summary(scene, keep=not args.no_figures)
     solutions = summary.pop("solutions", [])
     for run in summary["runs"]:
         run.setdefault("wall_time", run.get("solver", {}).get("wall_time", time.perf_counter() - start))
-    with staged_output(out) as tmp:
-        (tmp / "summary.json").write_text(
-            json.dumps(_clean(summary), indent=1, default=_json_default) + "\n")
+    if matched is not None:
+        compare_runs(summary, matched)
+        summary["monte_carlo"] = {"source": str(args.mc), "scene": mc["scene"].get("name"),
+                                  "missing_drives": missing}
+    with staged_output(out) as staged:
+        args.staged = staged
+        _write_json(staged.path("summary.json"), summary)
         if not args.no_figures:
-            plot_velocity_comparison(summary, mc, tmp / "velocity_pdf.png")
+            plot_velocity_comparison(summary, mc, staged.path("velocity_pdf.png"))
             if solutions:
-                plot_fp(solutions, tmp / "fp_projections.png")
-    print(f"{'V (rad/s)':>10} {'stuck':>7} {'<v>/V':>9} {'form':>5} {'unknowns':>9} {'wall (s)':>9} {'residual':>9}")
+                plot_fp(solutions, staged.path("fp_projections.png"))
+    head = f"{'V (rad/s)':>10} {'stuck':>7} {'<v>/V':>9} {'form':>5} {'unknowns':>9} {'wall (s)':>9} {'residual':>9}"
+    if matched is not None:
+        head += f" {'MC stuck':>8} {'d stuck':>8} {'z':>6} {'L1 P(v)':>8} {'max z':>6} {'z bound':>7}"
+    print(head)
     for r in summary["runs"]:
         sv = r.get("solver", {})
-        print(f"{r['V']:10.3g} {r['stuck_fraction']:7.4f} {r['mean_velocity'] / r['V']:9.6f} "
-              f"{str(sv.get('dimension', '?')) + '-D':>5} {sv.get('unknowns', 0):9d} "
-              f"{r['wall_time']:9.3f} {sv.get('residual', float('nan')):9.2g}")
+        line = (f"{r['V']:10.3g} {r['stuck_fraction']:7.4f} {r['mean_velocity'] / r['V']:9.6f} "
+                f"{str(sv.get('dimension', '?')) + '-D':>5} {sv.get('unknowns', 0):9d} "
+                f"{r['wall_time']:9.3f} {sv.get('residual', float('nan')):9.2g}")
+        print(line + (_mc_columns(r.get("monte_carlo")) if matched is not None else ""))
+    if matched is not None:
+        print("d stuck: Fokker-Planck minus Monte Carlo, z: in its standard errors (needs >= 2 "
+              "Monte-Carlo runs per V); L1 P(v): integral of |P_FP - P_MC|; max z over the "
+              "resolved bins; z bound: what an exact P(v) exceeds with probability 1e-3")
     print(f"wrote {out}/")
     return 0
 
@@ -183,56 +334,117 @@ def _existing_mc_summary(path):
     try:
         return json.loads(p.read_text())
     except (OSError, ValueError) as exc:
-        raise SceneError(f"--mc {str(path)!r}: cannot read a Monte-Carlo summary.json ({exc})")
+        raise SceneError(f"--mc {str(path)!r}: cannot read a Monte-Carlo summary.json ({exc})",
+                         "--mc")
+
+
+def _fp_keys_help() -> str:
+    lines = ["Fokker-Planck keys (--set fp.KEY=VALUE; `stickslip show` prints them with their "
+             "values):"]
+    for key, spec in FP_SPECS.items():
+        lines.append(f"  fp.{key:<8} {key_help(spec)}; default {spec.default!r}")
+    return "\n".join(lines)
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     parser = _Parser(prog="stickslip", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     sub.add_parser("scenes", help="list the built-in scenes").set_defaults(func=cmd_scenes)
 
     def scene_args(p):
         p.add_argument("scene", help="a preset name (see `stickslip scenes`) or a TOML path")
         p.add_argument("--set", action="append", metavar="NAME=VALUE",
-                       help="override a key; a comma list is a sweep (V=0.001,0.01)")
+                       help="override a key, each key once; a comma list is a sweep "
+                            "(V=0.001,0.01)")
 
-    show = sub.add_parser("show", help="print a scene resolved, as TOML")
+    raw = argparse.RawDescriptionHelpFormatter
+    show = sub.add_parser("show", help="print a scene resolved, as TOML, every key explained",
+                          epilog=_fp_keys_help(), formatter_class=raw)
     scene_args(show)
     show.set_defaults(func=cmd_show)
+    out_help = ("output folder (default %s, made if missing); the command writes only its own "
+                "files there, each replaced whole at the end, and removes nothing")
     run = sub.add_parser("run", help="Monte-Carlo simulation of a scene")
     scene_args(run)
-    run.add_argument("--out", help="output folder (default out/SCENE)")
+    run.add_argument("--out", help=out_help % "out/SCENE")
     run.add_argument("--threads", type=int, default=None, help="worker threads (default: all)")
     run.add_argument("--no-figures", action="store_true", help="write no figures")
     run.set_defaults(func=cmd_run)
-    fp = sub.add_parser("fp", help="Fokker-Planck stationary solution of a scene")
+    fp = sub.add_parser("fp", help="Fokker-Planck stationary solution of a scene",
+                        epilog=_fp_keys_help(), formatter_class=raw)
     scene_args(fp)
-    fp.add_argument("--out", help="output folder (default out/SCENE-fp)")
-    fp.add_argument("--mc", help="a Monte-Carlo summary.json (or its folder) to overlay")
+    fp.add_argument("--out", help=out_help % "out/SCENE-fp")
+    fp.add_argument("--mc", help="a Monte-Carlo summary.json (or its folder) of the same scene "
+                                 "to compare with and overlay; its runs at one V count as "
+                                 "independent runs for the standard errors")
     fp.add_argument("--no-figures", action="store_true", help="write no figures")
     fp.set_defaults(func=cmd_fp)
     return parser
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    """``warnings.showwarning`` of the command line: ``stickslip: warning: ...``, one line."""
+    text = " ".join(str(message).split())
+    print(f"stickslip: warning: {text}", file=sys.stderr if file is None else file)
+
+
+def _outcome(args) -> str:
+    """What an interrupted or failed command left in its output folder."""
+    staged = getattr(args, "staged", None)
+    if staged is not None and staged.committed:
+        return f"its outputs in {staged.folder}/ were complete before it"
+    return "nothing written, the output folder as it was"
+
+
+#: Exit status of an interrupt, 128 + the signal's number.
+INTERRUPT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "threads", None) is not None and args.threads < 1:
-        print(f"stickslip: error: --threads = {args.threads}: must be an integer >= 1",
-              file=sys.stderr)
+    try:
+        if getattr(args, "threads", None) is not None:
+            check_count("--threads", args.threads)
+    except SceneError as exc:
+        print(f"stickslip: error: {exc}", file=sys.stderr)
         return 2
+    received: list[int] = []
+
+    def on_signal(signum, frame):
+        received.append(signum)
+        STOP.set()  # seen at the next kernel call even if this raise is swallowed
+        if _Hold.active:
+            _Hold.pending.append(signum)
+            return
+        raise KeyboardInterrupt
+
     STOP.clear()
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    _Hold.pending.clear()
+    previous = {s: signal.signal(s, on_signal) for s in INTERRUPT_STATUS}
+    shown = warnings.showwarning
+    warnings.showwarning = _one_line_warning
     try:
         return args.func(args)
     except (SceneError, ResolutionError) as exc:
-        print(f"stickslip: error: {exc}", file=sys.stderr)
+        print(f"stickslip: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    except OSError as exc:  # e.g. a full disk while writing: the folder is left as it was
+        print(f"stickslip: error: {' '.join(str(exc).split())}; {_outcome(args)}",
+              file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
-        print("stickslip: interrupted; no output written", file=sys.stderr)
-        return 130
+        signum = received[0] if received else signal.SIGINT
+        print(f"stickslip: interrupted ({signal.Signals(signum).name}); {_outcome(args)}",
+              file=sys.stderr)
+        return INTERRUPT_STATUS.get(signum, 128 + int(signum))
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        warnings.showwarning = shown
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         STOP.clear()
 
 

@@ -1,7 +1,10 @@
 """Typed exceptions of the package.
 
 Every problem with user input raises :class:`SceneError`, whose message is one line naming the
-offending key or value and what is allowed; the command line turns it into exit status 2.
+offending key or value and what is allowed; the command line turns it into exit status 2.  An
+argument of the wrong kind (a string where a :class:`~stickslip.scene.Scene` belongs, an array
+where one drive belongs) raises :class:`InputTypeError`, a :class:`SceneError` that is also a
+:class:`TypeError`.
 """
 
 from __future__ import annotations
@@ -21,6 +24,13 @@ class SceneError(ValueError):
     def __init__(self, message: str, key: str | None = None):
         super().__init__(message)
         self.key = key
+
+
+class InputTypeError(SceneError, TypeError):
+    """An argument of the wrong kind: the message names the argument, what was given and what
+    is allowed.  Both a :class:`SceneError` (exit status 2 on the command line) and a
+    :class:`TypeError`.
+    """
 
 
 class ResolutionError(RuntimeError):

@@ -37,14 +37,17 @@ def _shifted_pdf(ax, curves, xlabel, ylabel, title):
     ax.legend(fontsize=8)
 
 
-def plot_summary(summary: dict, out_dir: Path) -> list[Path]:
-    """Write the figures of a ``summary.json``-like dict into ``out_dir``; returns the paths."""
-    out_dir = Path(out_dir)
+def plot_summary(summary: dict, out_dir: Path | None, path_for=None) -> list[Path]:
+    """Write the figures of a ``summary.json``-like dict; returns the paths.
+
+    Each figure ``name`` (``velocity_pdf.png``, ...) goes to ``out_dir / name``, or to
+    ``path_for(name)`` when that callable is given (the command line's temporary files).
+    """
     runs = summary["runs"]
     written = []
 
     def save(fig, name):
-        path = out_dir / name
+        path = path_for(name) if path_for is not None else Path(out_dir) / name
         fig.tight_layout()
         fig.savefig(path, dpi=120)
         plt.close(fig)

@@ -70,7 +70,7 @@ OBSERVABLE_REQUIRES = MappingProxyType({"spectrum": "brownian"})
 class KeySpec:
     """Type, range, unit and meaning of one scene key."""
 
-    kind: str  # "float", "int"
+    kind: str  # "float", "int", "name" (one of ``choices``)
     low: float | None = None
     low_open: bool = False  # True: value must be > low, False: >= low
     high: float | None = None
@@ -78,8 +78,14 @@ class KeySpec:
     doc: str = ""
     optional: bool = False  # may be absent even when its owner is present
     default: Any = None
+    choices: tuple[str, ...] = ()  # the names a "name" key takes
+    aliases: Mapping[int, str] = field(default_factory=dict)  # integers standing for names
 
     def allowed(self) -> str:
+        if self.kind == "name":
+            alias = (f" (or {', '.join(str(i) for i in self.aliases)})" if self.aliases
+                     else "")
+            return f"one of {', '.join(self.choices)}{alias}"
         if self.low is None and self.high is None:
             return f"a finite {self.kind}"
         lo = "" if self.low is None else f"{'>' if self.low_open else '>='} {self.low:g}"
@@ -180,14 +186,25 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                               "this, the growth of the graded u cells to its root (1 = the "
                               "automatic grid; 2 ~ 8x the unknowns)",
                           optional=True, default=1.0),
-        "method": KeySpec("int", 0, False, high=2, doc="0 auto, 1 direct, 2 Krylov",
-                          optional=True, default=0),
+        "method": KeySpec("name", doc="linear solver of the stationary solve: auto (SuperLU on "
+                              "small grids, GMRES + ILU on large ones, SuperLU if GMRES fails), "
+                              "direct (SuperLU), krylov (GMRES + ILU); 0, 1, 2 stand for these",
+                          optional=True, default="auto", choices=("auto", "direct", "krylov"),
+                          aliases=MappingProxyType({0: "auto", 1: "direct", 2: "krylov"})),
         "x_order": KeySpec("int", 0, False, high=2,
                            doc="x flux of the 3-D (v, x, u) form: 0 auto (= 2), 1 first-order "
                                "upwind (exact discrete <v> = V), 2 limited second order "
                                "(less smearing of f)", optional=True, default=0),
     }
 )
+
+def key_help(spec: KeySpec) -> str:
+    """One line saying what a key means and what it takes (``stickslip show`` and ``--help``)."""
+    text = spec.doc
+    if spec.kind != "name":
+        text += f"; {spec.allowed()}"
+    return text
+
 
 TABLES = {"parameters": PARAMETER_SPECS, "run": RUN_SPECS, "sensor": SENSOR_SPECS, "fp": FP_SPECS}
 TOP_KEYS = ("name", "description", "effects", "observe", *TABLES)
@@ -373,13 +390,24 @@ def load_scene(scene: str | Path | Mapping[str, Any], overrides: Mapping[str, An
 
 
 def parse_assignments(items: list[str]) -> dict[str, Any]:
-    """Parse ``["name=value", ...]`` into a dict; values stay strings until validation."""
+    """Parse ``["name=value", ...]`` into a dict; values stay strings until validation.
+
+    A key given twice (also under two spellings, ``duration`` and ``run.duration``) is an
+    error: which one was meant is not knowable.
+    """
     out: dict[str, Any] = {}
+    given: dict[tuple[str, str | None], str] = {}
     for item in items:
         name, sep, value = item.partition("=")
         name = name.strip()
         if not sep or not name:
             raise SceneError(f"--set {item!r}: expected name=value, e.g. V=0.01")
+        where = _resolve_override_key(name)
+        if where in given:
+            raise SceneError(f"--set {item!r}: {name!r} is already set by --set "
+                             f"{given[where]!r}; give each key once (a sweep is one comma "
+                             f"list, e.g. V=0.001,0.01)", name)
+        given[where] = item
         out[name] = value.strip()
     return out
 
@@ -387,7 +415,11 @@ def parse_assignments(items: list[str]) -> dict[str, Any]:
 def _parse_text_value(key: str, text: str) -> Any:
     """A command-line value: a TOML scalar, or a comma-separated list of them."""
     if "," in text and not text.lstrip().startswith("["):
-        return [_parse_text_value(key, part) for part in text.split(",") if part.strip()]
+        parts = text.split(",")
+        if any(not part.strip() for part in parts):
+            raise SceneError(f"{key} = {text!r}: an empty item in the comma list; write the "
+                             f"values between single commas, e.g. {key}=0.001,0.01", key)
+        return [_parse_text_value(key, part) for part in parts]
     lowered = text.strip().lower()
     if lowered in {"nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity"}:
         return float(lowered.replace("infinity", "inf"))
@@ -457,7 +489,13 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]) -> dict
 # ---------------------------------------------------------------------------------------------
 
 
-def _check_number(key: str, value: Any, spec: KeySpec) -> float | int:
+def _check_number(key: str, value: Any, spec: KeySpec) -> float | int | str:
+    if spec.kind == "name":  # canonical: the name (an integer alias is replaced by it)
+        if isinstance(value, int) and not isinstance(value, bool) and value in spec.aliases:
+            return spec.aliases[value]
+        if isinstance(value, str) and value in spec.choices:
+            return value
+        raise SceneError(f"{key} = {value!r}: must be {spec.allowed()}", key)
     if spec.kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
@@ -623,8 +661,15 @@ def _from_mapping(data: Mapping[str, Any], name: str, overrides: Mapping[str, An
     )
 
 
-def scene_to_toml(scene: Scene) -> str:
-    """Render a scene as TOML text (used by ``stickslip show``)."""
+def scene_to_toml(scene: Scene, comments: bool = False) -> str:
+    """Render a scene as TOML text (used by ``stickslip show``).
+
+    Parameters
+    ----------
+    scene : Scene
+    comments : bool
+        Follow every table key by a comment saying what it means, its unit and range.
+    """
     d = scene.to_dict()
 
     def fmt(v: Any) -> str:
@@ -642,5 +687,10 @@ def scene_to_toml(scene: Scene) -> str:
     for table in ("parameters", "run", "sensor", "fp"):
         if table in d:
             lines.append(f"\n[{table}]")
-            lines += [f"{k} = {fmt(v)}" for k, v in d[table].items()]
+            for k, v in d[table].items():
+                line = f"{k} = {fmt(v)}"
+                spec = TABLES[table].get(k)
+                if comments and spec is not None:
+                    line = f"{line:<28} # {key_help(spec)}"
+                lines.append(line)
     return "\n".join(lines) + "\n"

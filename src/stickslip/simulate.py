@@ -25,6 +25,7 @@ from .observers import (
     ForceSampler, FrictionCurve, SensorObserver, SlipRecorder, VelocityHistogram, log_edges,
 )
 from .results import DriveResult, SimulationResult, slip_statistics
+from .inputs import drive_arguments, simulate_arguments
 from .scene import Scene
 
 @dataclass(frozen=True)
@@ -196,16 +197,24 @@ def simulate(scene: Scene, threads: int | None = None, progress: bool = False) -
 
     Parameters
     ----------
-    scene : Scene
+    scene : Scene, str or Path
+        The scene, or a preset name (``"couette-2006"``) / TOML path loaded with
+        :func:`~stickslip.load_scene`.
     threads : int, optional
-        Worker threads (default: all cores). The result does not depend on it.
+        Worker threads, >= 1 (default: all cores). The result does not depend on it.
     progress : bool
         Show a progress bar on stderr (only for runs longer than a second).
 
     Returns
     -------
     SimulationResult
+
+    Raises
+    ------
+    SceneError
+        A bad argument (:class:`~stickslip.errors.InputTypeError` for one of the wrong kind).
     """
+    scene, threads = simulate_arguments(scene, threads, progress)
     threads = threads or os.cpu_count() or 1
     bar = None
     if progress:
@@ -237,7 +246,12 @@ def compile_kernel(problem: Problem, observers: list, kernel=None) -> float:
 
 def simulate_drive(scene: Scene, V: float, index: int = 0, threads: int | None = None,
                    progress=None) -> DriveResult:
-    """Run all trajectories of one drive and combine them (see :func:`simulate`)."""
+    """Run all trajectories of one drive and combine them (see :func:`simulate`).
+
+    ``V`` is one drive (rad/s, finite, > 0), ``index`` (>= 0) picks the drive's random
+    streams; the other arguments are those of :func:`simulate`.
+    """
+    scene, V, index, threads = drive_arguments(scene, V, index, threads)
     problem = Problem.from_scene(scene, V, index)
     observers = problem.observers()
     compile_kernel(problem, observers)  # compile once, outside the timed threads

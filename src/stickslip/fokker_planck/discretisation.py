@@ -67,6 +67,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ResolutionError, SceneError
+from ..inputs import discretise_arguments
 from ..scene import FP_SPECS
 
 __all__ = ["Axis", "Discretisation", "bernoulli", "discretise"]
@@ -383,7 +384,7 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
     -------
     Discretisation
     """
-    V = float(scene.drives[0] if V is None else V)
+    scene, V, grid = discretise_arguments(scene, V, grid)
     p = scene.values(V)
     dim = choose_dimension(scene)
     g = {k: scene.fp.get(k, 0) for k in ("nv", "nf", "nx", "nu")}

@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..blas import single_blas_thread
+from ..inputs import evolve_arguments
 from .discretisation import Discretisation, discretise
 from .stationary import FokkerPlanckSolution
 
@@ -339,8 +340,8 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
 
     Parameters
     ----------
-    scene : stickslip.scene.Scene
-        The scene (form and grid as in :func:`solve_stationary`).
+    scene : stickslip.scene.Scene, str or Path
+        The scene, or a preset name / TOML path (form and grid as in :func:`solve_stationary`).
     t_range : float or (float, float)
         End time, or (start, end), in s.
     V : float, optional
@@ -358,7 +359,7 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
     steady_tol : float, optional
         If given, a ``pde.SteadyStateTracker`` checked every ``interval`` stops the run once
         ``max |G m| <= steady_tol`` (mass per second, using the exact rate of the generator).
-    method : str
+    method : {"BDF", "Radau", "LSODA", "implicit-euler", "explicit"}
         ``solve_ivp`` method of py-pde's ``scipy`` solver (``"BDF"``, ``"Radau"``); the sparse
         generator is given as the Jacobian.  ``"implicit-euler"``: :class:`GeneratorEulerSolver`
         (fixed ``dt``, one factorisation, exact mass; first order; on a grid with the limited
@@ -375,7 +376,16 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
     Returns
     -------
     EvolutionResult
+
+    Raises
+    ------
+    SceneError
+        A bad argument (:class:`~stickslip.errors.InputTypeError` for one of the wrong kind),
+        see :mod:`stickslip.inputs`; ``method`` must be one of
+        :data:`stickslip.inputs.EVOLVE_METHODS`.
     """
+    scene, t_range, V, grid = evolve_arguments(scene, t_range, V, grid, interval, steady_tol,
+                                               method, rtol, atol, dt, disc)
     import pde
 
     if disc is None:

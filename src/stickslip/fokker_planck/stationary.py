@@ -13,6 +13,7 @@ import scipy.sparse.linalg as spla
 
 from ..blas import single_blas_thread
 from ..errors import ResolutionError, ResolutionWarning
+from ..inputs import stationary_arguments
 from .discretisation import Discretisation, discretise, mean_velocity_identity_defect
 
 __all__ = ["FokkerPlanckSolution", "solve_stationary", "stationary_masses", "log_edges",
@@ -725,15 +726,16 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
 
     Parameters
     ----------
-    scene : stickslip.scene.Scene
-        The scene; its effects choose the form (1-D CIR, 2-D (v, u), 3-D (v, x, u)) and
-        ``scene.fp`` the grid (0 = automatic).
+    scene : stickslip.scene.Scene, str or Path
+        The scene (or a preset name / TOML path, loaded with :func:`~stickslip.load_scene`);
+        its effects choose the form (1-D CIR, 2-D (v, u), 3-D (v, x, u)) and ``scene.fp`` the
+        grid (0 = automatic).
     V : float, optional
-        Drive velocity in rad/s (default: the scene's first drive).
+        Drive velocity in rad/s, finite and > 0 (default: the scene's first drive).
     grid : dict, optional
         Grid overrides, see :func:`~stickslip.fokker_planck.discretisation.discretise`.
     method : {"auto", "direct", "krylov"}, optional
-        Linear solver; default from ``scene.fp["method"]`` (0 auto, 1 direct, 2 Krylov).
+        Linear solver; default the scene's ``fp.method``.
     check : {"auto", "warn", "off"}
         Boundary-mass check.  ``"auto"``: with automatic bounds, widen any side holding more
         than :data:`BOUNDARY_MASS_TOL` of the mass or holding back more than
@@ -749,12 +751,13 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
 
     Raises
     ------
+    SceneError
+        A bad argument (:class:`~stickslip.errors.InputTypeError` for one of the wrong kind),
+        see :mod:`stickslip.inputs`.
     ResolutionError
         If the scene has no Fokker-Planck form here, or the grid is unusable.
     """
-    if method is None:
-        method = {0: "auto", 1: "direct", 2: "krylov"}[int(scene.fp.get("method", 0) or 0)]
-    grid = dict(grid or {})
+    scene, V, grid, method = stationary_arguments(scene, V, grid, method, check)
     t0 = time.perf_counter()
     disc = discretise(scene, V, grid)
     sol = _run(disc, method)

@@ -7,6 +7,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..inputs import summary_arguments
 from .stationary import FokkerPlanckSolution, log_edges, solve_stationary
 
 __all__ = ["fp_summary", "plot_fp"]
@@ -29,8 +30,8 @@ def fp_summary(scene, grid: dict[str, Any] | None = None, keep: bool = False) ->
 
     Parameters
     ----------
-    scene : stickslip.scene.Scene
-        The scene; one stationary solve per ``scene.drives``.
+    scene : stickslip.scene.Scene, str or Path
+        The scene (or a preset name / TOML path); one stationary solve per ``scene.drives``.
     grid : dict, optional
         Grid overrides (default ``scene.fp``).
     keep : bool
@@ -46,6 +47,7 @@ def fp_summary(scene, grid: dict[str, Any] | None = None, keep: bool = False) ->
         "solver": stats}``.  The edges are logarithmic from ``run.v_min`` to ``run.v_max``
         with ``run.bins_per_decade`` bins per decade, as in the Monte Carlo.
     """
+    scene, grid = summary_arguments(scene, grid, keep)
     edges = log_edges(scene.run["v_min"], scene.run["v_max"], scene.run["bins_per_decade"])
     runs, sols = [], []
     for V in scene.drives:
