@@ -189,3 +189,26 @@ def test_fp_method_refused(bad):
     with pytest.raises(SceneError) as exc:
         ss.load_scene("abbm", {"fp.method": bad})
     _one_line(exc, "fp.method = ", "must be one of auto, direct, krylov (or 0, 1, 2)")
+
+
+def test_monte_carlo_reference_arguments():
+    from stickslip.fokker_planck import monte_carlo_reference
+
+    good = dict(V=0.01, runs=2, duration=10.0)
+    for bad, words in [({"V": 0.0}, "V = 0.0: must be a finite float > 0 (rad/s)"),
+                       ({"runs": 0}, "runs = 0: must be an integer >= 1"),
+                       ({"duration": math.nan}, "duration = nan: must be a finite float > 0 (s)"),
+                       ({"dt_divisor": 0.5}, "dt_divisor = 0.5: must be a finite float >= 1"),
+                       ({"trajectories": 0}, "trajectories = 0"),
+                       ({"threads": 0}, "threads = 0")]:
+        with pytest.raises(SceneError) as exc:
+            monte_carlo_reference("abbm", **{**good, **bad})
+        _one_line(exc, words)
+    with pytest.raises(InputTypeError, match="scene = 3"):
+        monte_carlo_reference(3, **good)
+
+
+def test_evolve_start_by_name(abbm):
+    with pytest.raises(SceneError) as exc:
+        evolve(abbm, 1.0, initial="moving")
+    _one_line(exc, "initial = 'moving'", "stuck, uniform")

@@ -1,8 +1,8 @@
 """Command line: ``stickslip scenes | show | run | fp``.
 
-Exit status: 0 success, 1 a failure to write the outputs, 2 bad input (one line on stderr naming the key or value and what is
-allowed), 130 interrupted by SIGINT, 143 by SIGTERM.  Warnings are one line each,
-``stickslip: warning: ...``.
+Exit status: 0 success, 1 a failure to write the outputs, 2 bad input (one line on stderr
+naming the key or value and what is allowed), 130 interrupted by SIGINT, 143 by SIGTERM.
+Warnings are one line each, ``stickslip: warning: ...``.
 
 Output: a command writes only its own files into ``--out`` (made if missing; ``.`` works),
 each first to a hidden temporary file in that folder, all renamed onto their names at the end

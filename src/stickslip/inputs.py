@@ -227,11 +227,13 @@ def summary_arguments(scene, grid, keep) -> tuple[Scene, dict[str, Any]]:
     return scene, check_grid(grid)
 
 
-def evolve_arguments(scene, t_range, V, grid, interval, steady_tol, method, rtol, atol, dt,
-                     disc):
+def evolve_arguments(scene, t_range, V, initial, grid, interval, steady_tol, method, rtol, atol,
+                     dt, disc):
     """Arguments of :func:`~stickslip.fokker_planck.evolve`: (scene, (t0, t1), V, grid) with
     V resolved from the scene (or from ``disc``) where not given."""
     t0, t1 = check_time_span(t_range)
+    if isinstance(initial, str):  # an array or a solution is checked against the grid later
+        check_choice("initial", initial, EVOLVE_STARTS)
     check_positive("interval", interval, "s", optional=True)
     check_positive("steady_tol", steady_tol, "mass/s", optional=True)
     check_choice("method", method, EVOLVE_METHODS)
@@ -250,3 +252,18 @@ def evolve_arguments(scene, t_range, V, grid, interval, steady_tol, method, rtol
         return check_scene(scene), (t0, t1), disc_V, check_grid(grid)
     scene, V, grid = discretise_arguments(scene, V, grid)
     return scene, (t0, t1), V, grid
+
+
+def reference_arguments(scene, V, runs, duration, dt_divisor, trajectories, threads) -> float:
+    """Arguments of :func:`~stickslip.fokker_planck.monte_carlo_reference`; returns V."""
+    if not isinstance(scene, (str, os.PathLike)):
+        raise InputTypeError(f"scene = {show(scene)}: must be a preset name "
+                             f"({', '.join(preset_names())}) or a .toml path", "scene")
+    check_count("runs", runs)
+    check_positive("duration", duration, "s")
+    if not check_positive("dt_divisor", dt_divisor) >= 1.0:
+        raise SceneError(f"dt_divisor = {show(dt_divisor)}: must be a finite float >= 1",
+                         "dt_divisor")
+    check_count("trajectories", trajectories, optional=True)
+    check_count("threads", threads)
+    return check_drive(V)

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..inputs import reference_arguments
+
 __all__ = ["MonteCarloReference", "monte_carlo_reference", "MC_DT_DIVISOR",
            "MC_DT_DIVISOR_STRICT"]
 
@@ -270,6 +272,11 @@ def monte_carlo_reference(scene: str, V: float, *, runs: int, duration: float,
     -------
     MonteCarloReference
 
+    Raises
+    ------
+    SceneError
+        A bad argument (a :class:`ValueError`; see :mod:`stickslip.inputs`).
+
     Notes
     -----
     The base step is always the automatic one divided by ``dt_divisor`` (a ``dt`` set in the
@@ -279,16 +286,7 @@ def monte_carlo_reference(scene: str, V: float, *, runs: int, duration: float,
     import stickslip as ss
     from ..effects import automatic_dt
 
-    if int(runs) != runs or runs < 1:
-        raise ValueError(f"runs = {runs}: need an integer >= 1")
-    if not dt_divisor >= 1.0:
-        raise ValueError(f"dt_divisor = {dt_divisor}: need >= 1")
-    if not (V > 0.0 and np.isfinite(V)):
-        raise ValueError(f"V = {V}: need a finite drive > 0 rad/s")
-    if not (duration > 0.0 and np.isfinite(duration)):
-        raise ValueError(f"duration = {duration}: need a finite time > 0 s")
-    if trajectories is not None and (int(trajectories) != trajectories or trajectories < 1):
-        raise ValueError(f"trajectories = {trajectories}: need an integer >= 1")
+    V = reference_arguments(scene, V, runs, duration, dt_divisor, trajectories, threads)
     over = {"V": V} if effects is None else {"V": V, "effects": effects}
     dt = automatic_dt(ss.load_scene(scene, over), V) / dt_divisor
     over.update({"V": ",".join([repr(float(V))] * runs), "duration": duration, "seed": seed,

@@ -384,8 +384,8 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
         see :mod:`stickslip.inputs`; ``method`` must be one of
         :data:`stickslip.inputs.EVOLVE_METHODS`.
     """
-    scene, t_range, V, grid = evolve_arguments(scene, t_range, V, grid, interval, steady_tol,
-                                               method, rtol, atol, dt, disc)
+    scene, t_range, V, grid = evolve_arguments(scene, t_range, V, initial, grid, interval,
+                                               steady_tol, method, rtol, atol, dt, disc)
     import pde
 
     if disc is None:
