@@ -82,10 +82,13 @@ def match_monte_carlo(scene, mc: dict, source: str) -> tuple[dict[float, list[di
     for run in mc["runs"]:
         if isinstance(run, dict) and "velocity_pdf" in run and "V" in run:
             by_V.setdefault(float(run["V"]), []).append(run)
+    if mc["runs"] and not by_V:
+        raise SceneError(f"{source}: the Monte Carlo has no velocity_pdf (run it with "
+                         "velocity_pdf in observe)", "--mc")
     matched = {float(V): by_V[float(V)] for V in scene.drives if float(V) in by_V}
     missing = [float(V) for V in scene.drives if float(V) not in by_V]
     if not matched:
-        have = ",".join(f"{V:g}" for V in by_V) or "none"
+        have = ",".join(f"{V:g}" for V in by_V) or "none (no runs)"
         raise SceneError(
             f"{source}: the Monte Carlo has no run at the drives here "
             f"(V = {','.join(f'{V:g}' for V in scene.drives)}); its drives are V = {have}",
