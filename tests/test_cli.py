@@ -371,14 +371,29 @@ def test_fp_method_by_name(tmp_path, capsys):
     assert run["solver"]["method"] == "krylov"
 
 
-def test_warning_is_one_line(capsys):
+@pytest.mark.filterwarnings("always::stickslip.errors.ResolutionWarning")
+def test_a_solver_warning_is_one_line(tmp_path, capsys, monkeypatch):
+    """A package warning with a line break reaches the command line's stderr as one line, with
+    neither its category nor its source line; main puts the usual display back afterwards."""
     import warnings
 
-    from stickslip.cli import _one_line_warning
+    import stickslip.fokker_planck as fpk
+    from stickslip.errors import ResolutionWarning
 
-    _one_line_warning(UserWarning("first line\n  second line"), UserWarning, "x.py", 1)
-    assert capsys.readouterr().err == "stickslip: warning: first line second line\n"
-    assert warnings.showwarning is not _one_line_warning  # installed by main only
+    real = fpk.fp_summary
+
+    def warning_summary(*args, **kwargs):
+        warnings.warn("Fokker-Planck: mass near the domain boundary\n   exceeds 1e-05: "
+                      "v_max 2e-05; raise fp.refine", ResolutionWarning, stacklevel=2)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(fpk, "fp_summary", warning_summary)
+    before = warnings.showwarning
+    code, _, err = _run_cli(["fp", "abbm", "--no-figures", "--out", str(tmp_path / "o")], capsys)
+    assert code == 0
+    assert err.splitlines() == ["stickslip: warning: Fokker-Planck: mass near the domain "
+                                "boundary exceeds 1e-05: v_max 2e-05; raise fp.refine"]
+    assert warnings.showwarning is before
 
 
 # -- fp --mc: the same scene and drives, or a clear error; the comparison numbers -------------
