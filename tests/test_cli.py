@@ -468,3 +468,10 @@ def test_fp_mc_comparison_numbers(mc_summary, tmp_path, capsys):
     assert f"{c['stuck_fraction_difference']:+.4f}" in row and f"{c['pdf_l1']:.4f}" in row
     assert "no Monte-Carlo run at this V" in [ln for ln in out.splitlines()
                                               if ln.split() and ln.split()[0] == "0.1"][0]
+
+
+def test_fp_mc_figure(mc_summary, tmp_path, capsys):
+    code, _, err = _run_cli(["fp", "couette-2006", *COUETTE_2D, "--set", "V=0.01",
+                             "--mc", str(mc_summary), "--out", str(tmp_path / "o")], capsys)
+    assert code == 0, err
+    assert (tmp_path / "o" / "velocity_pdf.png").stat().st_size > 1000

@@ -273,6 +273,17 @@ def _mc_columns(c: dict | None) -> str:
             f"{_fmt(c['pdf_max_z'], '6.1f'):>6} {_fmt(c['z_bound'], '7.1f'):>7}")
 
 
+def _mean_mc_runs(matched: dict | None) -> dict | None:
+    """A Monte-Carlo summary with one run per drive: the mean over its runs at that drive."""
+    if matched is None:
+        return None
+    return {"runs": [{"V": V, "stuck_fraction": float(np.mean([r["stuck_fraction"] for r in runs])),
+                      "velocity_pdf": {"edges": runs[0]["velocity_pdf"]["edges"],
+                                       "density": np.mean([r["velocity_pdf"]["density"]
+                                                           for r in runs], axis=0)}}
+                     for V, runs in matched.items()]}
+
+
 def cmd_fp(args) -> int:
     from .fokker_planck import fp_summary, plot_fp
     from .fokker_planck.mc_summary import compare_runs, match_monte_carlo
@@ -305,7 +316,8 @@ def cmd_fp(args) -> int:
         args.staged = staged
         _write_json(staged.path("summary.json"), summary)
         if not args.no_figures:
-            plot_velocity_comparison(summary, mc, staged.path("velocity_pdf.png"))
+            plot_velocity_comparison(summary, _mean_mc_runs(matched),
+                                     staged.path("velocity_pdf.png"))
             if solutions:
                 plot_fp(solutions, staged.path("fp_projections.png"))
     head = f"{'V (rad/s)':>10} {'stuck':>7} {'<v>/V':>9} {'form':>5} {'unknowns':>9} {'wall (s)':>9} {'residual':>9}"
