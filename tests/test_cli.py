@@ -101,7 +101,7 @@ def test_bad_input_exit_2_one_line(args, words, capsys, tmp_path):
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and words in lines[0], err
-    assert "Traceback" not in err
+    assert "Traceback" not in err, err
     assert not (tmp_path / "o").exists()
 
 
@@ -339,7 +339,7 @@ def test_signal_mid_run_exit_status_and_folder_unchanged(tmp_path, signum, statu
     assert proc.returncode == status, err
     assert err.strip().splitlines()[-1].startswith(
         f"stickslip: interrupted ({signal.Signals(signum).name}); nothing written"), err
-    assert "Traceback" not in err
+    assert "Traceback" not in err, err
     assert _tree(out_dir) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
 
@@ -475,3 +475,28 @@ def test_fp_mc_figure(mc_summary, tmp_path, capsys):
                              "--mc", str(mc_summary), "--out", str(tmp_path / "o")], capsys)
     assert code == 0, err
     assert (tmp_path / "o" / "velocity_pdf.png").stat().st_size > 1000
+
+
+def test_a_signal_lost_in_a_callback_still_ends_the_command(tmp_path, capsys, monkeypatch):
+    """SIGTERM delivered while Python runs inside a ctypes callback (as in numba's compiler):
+    its KeyboardInterrupt cannot leave the callback; the command still ends with 143 before
+    writing anything, and stderr holds the one interrupt line, no 'Exception ignored' report."""
+    import ctypes
+
+    import stickslip.fokker_planck as fpk
+
+    real = fpk.fp_summary
+
+    def signal_in_a_callback():
+        os.kill(os.getpid(), signal.SIGTERM)  # the handler runs here, inside the callback
+
+    def summary_with_a_lost_signal(*args, **kwargs):
+        ctypes.CFUNCTYPE(None)(signal_in_a_callback)()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(fpk, "fp_summary", summary_with_a_lost_signal)
+    code, _, err = _run_cli(["fp", "abbm", "--no-figures", "--out", str(tmp_path / "o")], capsys)
+    assert code == 143
+    assert err.splitlines() == ["stickslip: interrupted (SIGTERM); nothing written, the output "
+                                "folder as it was"]
+    assert list(tmp_path.iterdir()) == []

@@ -175,6 +175,8 @@ def staged_output(out: Path):
     removed, and so are the folders this made (when still empty), so a failed command leaves
     the file system as it was.
     """
+    if STOP.is_set():  # a signal whose KeyboardInterrupt was lost in a callback
+        raise KeyboardInterrupt
     out = Path(out)
     made = []
     here = out
@@ -411,6 +413,17 @@ def _outcome(args) -> str:
     return "nothing written, the output folder as it was"
 
 
+def _quiet_lost_interrupts(previous):
+    """A ``sys.unraisablehook`` that drops the KeyboardInterrupt of our signal handler when it
+    is raised inside a callback that cannot pass it on (numba's compiler calls Python through
+    ctypes): ``STOP`` was set with it and ends the command; other reports go to ``previous``."""
+    def hook(unraisable):
+        if issubclass(unraisable.exc_type, KeyboardInterrupt) and STOP.is_set():
+            return
+        previous(unraisable)
+    return hook
+
+
 #: Exit status of an interrupt, 128 + the signal's number.
 INTERRUPT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
@@ -437,8 +450,9 @@ def main(argv: list[str] | None = None) -> int:
     STOP.clear()
     _Hold.pending.clear()
     previous = {s: signal.signal(s, on_signal) for s in INTERRUPT_STATUS}
-    shown = warnings.showwarning
+    shown, unraisable = warnings.showwarning, sys.unraisablehook
     warnings.showwarning = _one_line_warning
+    sys.unraisablehook = _quiet_lost_interrupts(unraisable)
     try:
         return args.func(args)
     except (SceneError, ResolutionError) as exc:
@@ -454,7 +468,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return INTERRUPT_STATUS.get(signum, 128 + int(signum))
     finally:
-        warnings.showwarning = shown
+        warnings.showwarning, sys.unraisablehook = shown, unraisable
         for s, handler in previous.items():
             signal.signal(s, handler)
         STOP.clear()
