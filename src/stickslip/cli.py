@@ -466,7 +466,16 @@ def main(argv: list[str] | None = None) -> int:
         signum = received[0] if received else signal.SIGINT
         print(f"stickslip: interrupted ({signal.Signals(signum).name}); {_outcome(args)}",
               file=sys.stderr)
-        return INTERRUPT_STATUS.get(signum, 128 + int(signum))
+        status = INTERRUPT_STATUS.get(signum, 128 + int(signum))
+        if argv is None:
+            # the process's own command line: end here, so that the interpreter's shutdown
+            # cannot change the status (seen: -SIGINT, CPython killing itself as after an
+            # unhandled KeyboardInterrupt, with this message already printed); the outputs
+            # were settled before this point
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(status)
+        return status
     finally:
         warnings.showwarning, sys.unraisablehook = shown, unraisable
         for s, handler in previous.items():
