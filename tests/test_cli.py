@@ -500,3 +500,25 @@ def test_a_signal_lost_in_a_callback_still_ends_the_command(tmp_path, capsys, mo
     assert err.splitlines() == ["stickslip: interrupted (SIGTERM); nothing written, the output "
                                 "folder as it was"]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_rename_failing_part_way_is_reported(tmp_path, capsys, monkeypatch):
+    """If the second rename fails (e.g. permissions), exit 1 names the output already replaced
+    and leaves no temporary file."""
+    import stickslip.cli as cli
+
+    real_replace, calls = os.replace, []
+
+    def replace_once(src, dst):
+        calls.append(dst)
+        if len(calls) == 2:
+            raise PermissionError(13, "Permission denied", str(dst))
+        real_replace(src, dst)
+
+    monkeypatch.setattr(cli.os, "replace", replace_once)
+    out_dir = tmp_path / "res"
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
+                            capsys)
+    assert code == 1 and len(err.strip().splitlines()) == 1
+    assert "1 outputs in" in err and "replaced before it: summary.json" in err, err
+    assert sorted(_tree(out_dir)) == ["summary.json"]

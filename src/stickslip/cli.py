@@ -118,6 +118,7 @@ class StagedOutput:
     def __init__(self, folder: Path):
         self.folder = Path(folder)
         self._temps: dict[str, Path] = {}
+        self.replaced: list[Path] = []  # outputs renamed into place so far
         self.committed = False
 
     def path(self, name: str) -> Path:
@@ -151,13 +152,12 @@ class StagedOutput:
             with open(tmp, "rb+") as fh:
                 os.fsync(fh.fileno())
         with _signals_held():
-            written = []
             for name, tmp in list(self._temps.items()):
                 os.replace(tmp, self.folder / name)
                 del self._temps[name]
-                written.append(self.folder / name)
+                self.replaced.append(self.folder / name)
             self.committed = True
-        return written
+        return list(self.replaced)
 
     def discard(self) -> None:
         """Remove the temporary files not yet renamed."""
@@ -410,6 +410,9 @@ def _outcome(args) -> str:
     staged = getattr(args, "staged", None)
     if staged is not None and staged.committed:
         return f"its outputs in {staged.folder}/ were complete before it"
+    if staged is not None and staged.replaced:  # a rename failed part way (e.g. permissions)
+        return (f"{len(staged.replaced)} outputs in {staged.folder}/ were replaced before it: "
+                + ", ".join(p.name for p in staged.replaced))
     return "nothing written, the output folder as it was"
 
 
