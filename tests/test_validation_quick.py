@@ -1,8 +1,11 @@
-"""A quick subset of the validation suite (validation/suite.py) runs in CI through pytest."""
+"""A quick subset of the validation suite (validation/suite.py) runs in CI through pytest, with
+the suite's record kinds and the ABBM histogram test's own statistics."""
 
+import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 VALIDATION = Path(__file__).resolve().parents[1] / "validation"
@@ -21,3 +24,78 @@ def test_quick_checks_pass(only, tmp_path):
     assert not failed, failed
     suite.write_report(report, tmp_path)
     assert (tmp_path / "report.md").exists() and (tmp_path / "results.json").exists()
+
+
+def _fake_module(passed_check):
+    """A check function reporting one record of each kind."""
+    def check_fake_kinds(size):
+        return [
+            suite.CheckResult("fake_check", passed_check, 1.0, 1.0, 0.1, "a check", "why"),
+            suite.finding("fake_claim", False, 0.28, -0.5, 0.44, "an exponent", "band",
+                          "T_p ~ sqrt(I/k)"),
+            suite.skipped("fake_peer", "a peer", "not installed: No module named 'fake'",
+                          "pip install fake"),
+        ]
+    return check_fake_kinds
+
+
+@pytest.mark.parametrize("passed_check", [True, False])
+def test_checks_alone_decide_the_exit_status(passed_check, tmp_path, monkeypatch):
+    monkeypatch.setattr(suite, "_REGISTRY", [_fake_module(passed_check)])
+    report = suite.run_checks(suite.Size(quick=True, out=tmp_path), modules=())
+    assert [c["name"] for c in report["checks"]] == ["fake_check"]
+    (f,) = report["findings"]
+    assert (f["name"], f["claim"], f["reproduced"], f["measured"]) == \
+        ("fake_claim", "T_p ~ sqrt(I/k)", False, 0.28)
+    assert report["skipped"] == [{"name": "fake_peer", "what": "a peer",
+                                  "missing": "not installed: No module named 'fake'",
+                                  "install": "pip install fake"}]
+    # a finding that is not reproduced and a skipped peer never fail the suite
+    assert suite.exit_status(report) == (0 if passed_check else 1)
+    suite.write_report(report, tmp_path)
+    on_disk = json.loads((tmp_path / "results.json").read_text())
+    assert set(on_disk) >= {"checks", "findings", "skipped"}
+    md = (tmp_path / "report.md").read_text()
+    assert "## findings" in md and "NOT reproduced" in md and "`pip install fake`" in md
+
+
+def _correlated_replicas(rng, n_sets, R=12, B=30, rho=0.9, shift=0.0):
+    """``n_sets`` data sets of R replicas x B bins, neighbouring bins correlated by rho**|i-j|
+    (a trajectory dwelling at some v fills neighbouring bins together), sd 10 % of the mass."""
+    th = np.full(B, 1.0 / B)
+    i = np.arange(B)
+    L = np.linalg.cholesky(rho ** np.abs(np.subtract.outer(i, i)) * (0.1 * th[0]) ** 2)
+    direction = np.linspace(-1.0, 1.0, B) * th  # a change of shape, as a wrong exponent makes
+    mean = th + shift * 0.1 * direction
+    return th, direction, [mean + rng.standard_normal((R, B)) @ L.T for _ in range(n_sets)]
+
+
+def test_abbm_replica_test_keeps_its_false_alarm_rate_with_correlated_bins():
+    from scipy import stats
+
+    import checks_abbm
+
+    n = 1500
+    th, direction, sets = _correlated_replicas(np.random.default_rng(20), n)
+    res = [checks_abbm.replica_law_test(m, th, 0.0, 6.0, direction=direction) for m in sets]
+    alpha = res[0]["alpha"]  # stated bound, 0.37 % for 30 bins and 12 replicas
+    assert 0.0 < alpha < 0.01
+    # 1500 null data sets: more rejections than the binomial's 1e-4 upper quantile at the stated
+    # rate would refute the bound (a false alarm of this test itself at most 1e-4)
+    limit = stats.binom.isf(1e-4, n, alpha)
+    assert sum(r["rejected"] for r in res) <= limit
+    # the criterion it replaces, mean z^2 < 2.5, rejects far more often than that under the
+    # same correlated null (measured ~9 %): its null law depends on the bin correlations
+    assert sum(r["mean_t2"] > 2.5 for r in res) > limit
+
+
+def test_abbm_replica_test_rejects_a_shifted_law():
+    import checks_abbm
+
+    n = 200
+    th, direction, sets = _correlated_replicas(np.random.default_rng(21), n, shift=2.0)
+    res = [checks_abbm.replica_law_test(m, th, 0.0, 6.0, direction=direction) for m in sets]
+    # a shape change of 2 replica sd at the end bins (0 in the middle): measured 100 % rejected,
+    # by the projection alone in nearly all sets (the per-bin max |t| alone: 96 %)
+    assert sum(r["rejected"] for r in res) >= 0.95 * n
+    assert sum(abs(r["t_proj"]) >= r["t_proj_lim"] for r in res) >= 0.9 * n

@@ -64,11 +64,68 @@ def gamma_masses(edges, c, vs):
 # 1. P(v): Monte Carlo against the Gamma law
 # -------------------------------------------------------------------------------------------
 
+#: relative error of the exponent c in the negative control's wrong law Gamma((1 + 5 %) c, v*)
+WRONG_C = 0.05
+#: false-alarm rate of the projection test (two-sided)
+ALPHA_PROJ = 1e-3
+
+
+def replica_law_test(m, th, min_mass, zlim, alpha_proj=ALPHA_PROJ, direction=None):
+    """Test that R independent replicas' bin masses have the expectation ``th`` (a given law).
+
+    ``m`` (R, B): per-replica mass per bin; ``th`` (B,): the law's masses; bins with
+    ``th > min_mass`` (and non-zero scatter) are tested.  Two statistics, each over the R
+    independent replicas, so the correlation between the bins of a replica (a trajectory that
+    dwells at some v fills neighbouring bins together) never enters their null laws:
+
+    - per bin, Student's ``t = (mean - th) / (s / sqrt(R))`` ~ t_{R-1}; reject if
+      ``max |t| >= zlim``. Bonferroni over the B' tested bins bounds its false-alarm rate by
+      ``B' P(|t_{R-1}| >= zlim)`` whatever the correlation;
+    - the projection ``y_r = w . (m_r - th)`` of each replica on a direction ``w`` fixed by the
+      law alone (default: the change of the masses with the Gamma exponent, in the chi-square
+      metric 1/th), whose replicas are independent scalars: ``t = mean(y) / (s_y / sqrt(R))``
+      ~ t_{R-1}, reject at two-sided level ``alpha_proj``.  This collects a small deviation
+      spread over many bins, which the mean of z^2 over bins was meant to see (but whose null
+      law depends on the unknown bin correlations).
+
+    The t laws hold for Gaussian replicas: each replica's masses are time averages over many
+    relaxation times (min_mass keeps bins visited for >= 2 of them per run), so the central
+    limit applies.  Returns a dict with the statistics, thresholds, the false-alarm bound
+    ``alpha`` (the sum of the two) and ``rejected``.
+    """
+    from scipy import stats
+
+    m = np.asarray(m, float)
+    R = m.shape[0]
+    mean, sem = m.mean(0), m.std(0, ddof=1) / math.sqrt(R)
+    use = (th > min_mass) & (sem > 0)
+    t_bins = (mean - th)[use] / sem[use]
+    max_t = float(np.abs(t_bins).max())
+    alpha_bins = float(use.sum() * 2 * stats.t.sf(zlim, R - 1))
+    w = np.zeros_like(th) if direction is None else np.asarray(direction, float)
+    w = np.where(use, w / np.where(th > 0, th, 1.0), 0.0)
+    y = (m - th) @ w
+    t_proj = float(y.mean() / (y.std(ddof=1) / math.sqrt(R))) if np.any(w) else 0.0
+    t_proj_lim = float(stats.t.isf(alpha_proj / 2, R - 1))
+    return {"replicas": R, "bins": int(use.sum()), "max_t": max_t, "t_lim": zlim,
+            "t_proj": t_proj, "t_proj_lim": t_proj_lim, "alpha_bins": alpha_bins,
+            "alpha_proj": alpha_proj, "alpha": alpha_bins + alpha_proj,
+            "rejected": bool(max_t >= zlim or abs(t_proj) >= t_proj_lim),
+            "t": t_bins.round(3).tolist(),
+            # the criterion this test replaces, for the record (its null law is unknown)
+            "mean_t2": float(np.mean(t_bins ** 2))}
+
+
+def gamma_exponent_direction(edges, c, vs, rel=1e-6):
+    """d(masses)/dc of Gamma(c, v*) on the bins of :func:`bin_masses` (central difference)."""
+    return (gamma_masses(edges, c * (1 + rel), vs) - gamma_masses(edges, c * (1 - rel), vs)) / (2 * rel * c)
+
+
 @check
 def check_abbm_pdf_mc(size):
     Vs = size.pick((0.003, 0.01, 0.03), (0.003, 0.01, 0.03))
     ks = (0.36, 1.0)
-    nrun = size.pick(8, 16)
+    nrun = size.pick(12, 16)
     out = []
     for k in ks:
         for V in Vs:
@@ -79,35 +136,44 @@ def check_abbm_pdf_mc(size):
             runs = abbm_runs(V, k, nrun, dur, observe="velocity_pdf")
             edges = runs[0].velocity_pdf["edges"]
             m = np.array([bin_masses(r) for r in runs])
-            th = gamma_masses(edges, c, vs)
-            mean, sem = m.mean(0), m.std(0, ddof=1) / math.sqrt(nrun)
             # bins whose expected time per run is >= 2 relaxation times gamma/k: below that most
             # runs never visit the bin, the per-run fraction is far from Gaussian and the t-test
             # does not apply (the sem underestimates); and never below 1e-4 of the time
             mth = max(1e-4, 2.0 * (GAMMA / k) / dur)
-            use = (th > mth) & (sem > 0)
-            z = (mean - th)[use] / sem[use]
-            maxz, mz2 = float(np.abs(z).max()), float(np.mean(z ** 2))
-            # t_{n-1} deviates: P(|t_7|>6) ~ 5e-4, P(|t_15|>5) ~ 1.6e-4 per bin; ~30 bins
+            # max |t| over ~30 bins: Bonferroni bound 30 P(|t_11| >= 6) = 0.28 % (quick),
+            # 30 P(|t_15| >= 5) = 0.47 % (full); the projection adds 0.1 %
             zlim = size.pick(6.0, 5.0)
-            # mean z^2 of t_{n-1} deviates is (n-1)/(n-3) (1.4 for n=8, 1.15 for n=16);
-            # neighbouring bins are correlated (the variance of the mean is inflated): factor ~1.8
-            z2lim = size.pick(2.5, 2.0)
+            direction = gamma_exponent_direction(edges, c, vs)
+            res = replica_law_test(m, gamma_masses(edges, c, vs), mth, zlim, direction=direction)
+            # negative control: the same replicas against a 5 % wrong exponent must be rejected
+            cw = c * (1 + WRONG_C)
+            wrong = replica_law_test(m, gamma_masses(edges, cw, vs), mth, zlim,
+                                     direction=gamma_exponent_direction(edges, cw, vs))
             mv = np.array([r.mean_velocity for r in runs])
-            passed = maxz < zlim and mz2 < z2lim
+            passed = not res["rejected"] and wrong["rejected"]
             out.append(CheckResult(
-                f"abbm_pdf_mc_V{V:g}_k{k:g}", passed, [round(maxz, 3), round(mz2, 3)],
-                [0.0, 1.0], [zlim, z2lim],
+                f"abbm_pdf_mc_V{V:g}_k{k:g}", passed,
+                [round(res["max_t"], 3), round(abs(res["t_proj"]), 3)], [0.0, 0.0],
+                [zlim, round(res["t_proj_lim"], 3)],
                 f"time fraction per log bin (5/decade, lowest bin [0, 1e-6) incl. stuck time) of the "
-                f"abbm MC vs Gamma(c={c:.3f}, v*={vs:.4f}); measured [max|z|, mean z^2] over {int(use.sum())} "
-                f"bins holding > {mth:.1e} of the time (>= 2 relaxation times per run), z from the scatter of {nrun} independent runs",
-                f"z per bin is a t_{nrun - 1} deviate: max|z| < {zlim} has < 1 % false alarms over ~30 bins; "
-                f"mean z^2 expected (n-1)/(n-3) ~ {(nrun - 1) / (nrun - 3):.2f}, margin for bin correlations",
+                f"abbm MC vs Gamma(c={c:.3f}, v*={vs:.4f}), {nrun} independent runs of {dur:g} s "
+                f"({dur * k / GAMMA:g} relaxation times) each: measured [max|t| over {res['bins']} bins "
+                f"holding > {mth:.1e} of the time, |t| of the projection on dP/dc]; negative control "
+                f"Gamma({cw:.4f}, v*) (exponent {100 * WRONG_C:g} % off): max|t| {wrong['max_t']:.2f}, "
+                f"|t_proj| {abs(wrong['t_proj']):.2f}, {'rejected' if wrong['rejected'] else 'NOT rejected'}",
+                f"both statistics are over the {nrun} independent runs, so the correlation between bins "
+                f"does not enter their t_{nrun - 1} null laws: false-alarm rate <= {res['alpha']:.2%} "
+                f"(Bonferroni over {res['bins']} bins {res['alpha_bins']:.2%} + projection "
+                f"{res['alpha_proj']:.1%}); passes if the Gamma law is accepted and the wrong "
+                f"exponent rejected",
                 wall_time=time.perf_counter() - t0,
                 details={"c": c, "vstar": vs, "runs": nrun, "duration_per_run": dur,
+                         "sample_size": {"runs": nrun, "duration_per_run_s": dur,
+                                         "relaxation_times_per_run": dur * k / GAMMA},
+                         "false_alarm_rate": res["alpha"], "test": res,
+                         "negative_control": {"c": cw, **wrong},
                          "mean_velocity": float(mv.mean()), "mean_velocity_sem": float(mv.std(ddof=1) / math.sqrt(nrun)),
-                         "stuck_fraction_max": float(max(r.stuck_fraction for r in runs)),
-                         "z": z.round(3).tolist()}))
+                         "stuck_fraction_max": float(max(r.stuck_fraction for r in runs))}))
     return out
 
 

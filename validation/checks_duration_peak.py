@@ -10,6 +10,9 @@ slip duration.
 Peak: mode of a Gaussian KDE of log T over slips of size S > S_MIN = 1e-4 rad (the experiment's
 angle resolution: smaller slips are invisible to the sensor, and the model's micro-slips of
 S ~ 1e-8 rad would otherwise dominate the count), bootstrap error over slips.
+
+These are findings (suite.finding): they test the paper's claim on the model, and the model
+need not bear it out.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from scipy.integrate import solve_ivp
 from scipy.stats import gaussian_kde
 
 import stickslip as ss
-from suite import CheckResult, check
+from suite import check, finding
 
 PAR = dict(F0=0.55, gamma=0.20, v0=0.03)
 I_P, K_P, V_LOW = 0.03, 0.36, 1e-3
@@ -75,6 +78,11 @@ def _fit_exponent(x, lnT, err):
 
 _CACHE: dict = {}
 
+CLAIM_SCALING = {
+    "I": "the peak T_p of the slip-duration distribution scales as sqrt(I/k): exponent +1/2 in I",
+    "k": "the peak T_p of the slip-duration distribution scales as sqrt(I/k): exponent -1/2 in k",
+}
+
 
 def _measure(size):
     key = size.quick
@@ -114,11 +122,12 @@ def _scaling(size, which):
                    deterministic_slip(I_P, x, V_LOW)[0] for x in xs])
     det_exp = float(np.polyfit(np.log(xs), np.log(Td), 1)[0])
     if not np.all(np.isfinite(Tp)) or not np.all(err > 0):
-        return CheckResult(f"t_p_scaling_{which}", False, None, ref, None, "T_p exponent",
-                           f"too few slips above {S_MIN} rad at some point: {[p['n'] for p in pts]}")
+        return finding(f"t_p_scaling_{which}", False, None, ref, None, "T_p exponent",
+                       f"too few slips above {S_MIN} rad at some point: {[p['n'] for p in pts]}",
+                       CLAIM_SCALING[which])
     expo, eexp = _fit_exponent(xs, np.log(Tp), err)
     tol = abs(det_exp - ref) + 3 * eexp
-    return CheckResult(
+    return finding(
         f"t_p_scaling_{which}", abs(expo - ref) <= tol, round(expo, 4), ref, round(tol, 4),
         f"exponent of the noisy model's P(T) peak T_p (couette-2006 effects without sensor, V = {V_LOW}, "
         f"{dur:g} s per point, slips S > {S_MIN} rad) against {which} = {[round(x, 4) for x in xs]}; "
@@ -126,7 +135,7 @@ def _scaling(size, which):
         f"band = |deterministic exponent - {ref}| (T = sqrt(I/k) Phi(beta, eps): beta = gamma/sqrt(Ik) "
         f"varies along the family, so even the noise-free slip deviates from {ref} by that much) + 3 "
         f"standard errors of the weighted fit (bootstrap errors of ln T_p, {eexp:.3f})",
-        wall_time=time.perf_counter() - t0,
+        CLAIM_SCALING[which], wall_time=time.perf_counter() - t0,
         details={"x": xs, "T_p": Tp.tolist(), "ln_T_p_err": err.tolist(), "T_det": Td.tolist(),
                  "deterministic_exponent": det_exp, "slips": [p["n"] for p in pts],
                  "median_T": [p["median_T"] for p in pts]})
@@ -157,7 +166,7 @@ def check_t_p_vs_deterministic(size):
                          ln_ratio=r, tol=tol, n=p["n"]))
     ratios = [round(r["ratio"], 3) for r in rows]
     worst = max(rows, key=lambda r: abs(r["ln_ratio"]) - r["tol"]) if rows else None
-    return [CheckResult(
+    return [finding(
         "t_p_vs_deterministic", bool(ok and rows), ratios, 1.0,
         round(worst["tol"], 3) if worst else None,
         f"T_p / T_det for (I, k) = {[(round(r['I'], 3), r['k']) for r in rows]} at V = {V_LOW}; T_det from "
@@ -165,4 +174,6 @@ def check_t_p_vs_deterministic(size):
         "tol = ln 2 + 3 bootstrap errors of ln T_p: the random friction's change over a slip "
         "(sqrt(D S_det) ~ 0.01 N m) is comparable to the weakening force gamma v0 = 0.006 N m, so only "
         "order-unity agreement with the noise-free slip can be claimed",
+        "the peak of P(T) is the duration of the inertial slip with velocity weakening (the "
+        "deterministic slip from release to arrest)",
         wall_time=time.perf_counter() - t0, details={"rows": rows})]

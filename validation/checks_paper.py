@@ -3,19 +3,23 @@
 All runs: couette-2006 (k = 0.36, I = 1.5 I0 = 0.03, a = 15), effects without the sensor,
 V = 1e-4 ... 1e-1; each V as NRUN independent runs (a sweep of equal V entries, one trajectory
 each) so that every curve has a run-to-run error.
+
+The claims are findings (suite.finding: reproduced or not, with the evidence); the figures are a
+check (every curve finite and non-empty).
 """
 
 from __future__ import annotations
 
 import math
 import time
+import warnings
 
 import numpy as np
 from scipy.optimize import curve_fit
 
 import stickslip as ss
 from checks_duration_peak import S_MIN, log_kde_mode
-from suite import CheckResult, check
+from suite import CheckResult, check, finding
 
 EFFECTS = "inertia,friction,brownian,confinement,stick"
 OBSERVE = "velocity_pdf,slips,friction_curve,spectrum"
@@ -59,7 +63,10 @@ def _pooled_friction(runs):
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = np.nansum(np.where(w > 0, m * w, 0.0), 0) / np.where(tot > 0, tot, np.nan)
         ok = (w > 0).sum(0)
-        sem = np.where(ok >= 3, np.nanstd(np.where(w > 0, m, np.nan), 0, ddof=1) / np.sqrt(ok), np.nan)
+        with warnings.catch_warnings():  # bins with < 2 visiting runs: their sem is masked next
+            warnings.simplefilter("ignore", RuntimeWarning)
+            sd = np.nanstd(np.where(w > 0, m, np.nan), 0, ddof=1)
+        sem = np.where(ok >= 3, sd / np.sqrt(ok), np.nan)
     return e, mean, sem, tot
 
 
@@ -94,7 +101,7 @@ def check_paper_claims(size):
     above = res & (c >= 1e-3)  # a 1 kHz sensor with 1e-4 rad noise and a 100-sample window resolves ~1e-3 rad/s
     span_sensor = float(np.log10(e[np.flatnonzero(above).max() + 1] / max(e[np.flatnonzero(above).min()], 1e-3))) \
         if above.any() else 0.0
-    out.append(CheckResult(
+    out.append(finding(
         "pv_spans_two_decades", span > 2.0, round(span, 3), 2.0, "> 2 decades",
         f"decades of v covered by the longest contiguous range of resolved log bins (relative run-to-run "
         f"error < 30 %, {nrun} runs of {dur[V]:g} s) of P(v), couette-2006, V = {V}; range "
@@ -102,6 +109,7 @@ def check_paper_claims(size):
         f"{span_sensor:.2f} decades",
         "claim of the paper (the measured P(v) spans more than two decades); resolved = error < 30 %, "
         "so a bin counted in the span is a measured value, not noise",
+        "at low drive the velocity distribution spans more than two decades of v",
         wall_time=time.perf_counter() - t1 + sim_wall / 4,
         details={"resolved_range": [float(e[best[0]]), float(e[best[1] + 1])], "span_above_1e-3": span_sensor}))
 
@@ -125,12 +133,13 @@ def check_paper_claims(size):
         (m1, e1, _), (m2, e2, _) = peaks[1e-4][lab], peaks[1e-3][lab]
         zs[lab] = math.log(m1 / m2) / math.hypot(e1, e2)
     zmax = max(abs(z) for z in zs.values())
-    out.append(CheckResult(
+    out.append(finding(
         "peaks_fixed_at_low_drive", zmax < 3.0, [round(zs["T"], 3), round(zs["S"], 3)], 0.0, 3.0,
         f"z of ln(peak at V=1e-4 / peak at V=1e-3) for P(T) and P(S) (log-KDE modes over slips S > {S_MIN} rad): "
         f"T_p = {peaks[1e-4]['T'][0]:.4g} / {peaks[1e-3]['T'][0]:.4g} s, "
         f"S_p = {peaks[1e-4]['S'][0]:.4g} / {peaks[1e-3]['S'][0]:.4g} rad",
         "agreement within 3 combined bootstrap errors (over slips) of the log-peak positions",
+        "the peaks of P(T) and P(S) do not move with the drive at low V",
         wall_time=time.perf_counter() - t1 + sim_wall / 4,
         details={str(V): {k: list(v) for k, v in pk.items()} for V, pk in peaks.items()}))
 
@@ -156,13 +165,14 @@ def check_paper_claims(size):
     rise_hi = float(np.max((Fv[hi] - Fv[jmin]) / np.hypot(Ev[hi], Ev[jmin]))) if hi.any() else float("nan")
     near = abs(math.log(vmin / TRUE["v0"])) <= math.log(3.0)
     passed = bool(near and rise_lo > 3 and rise_hi > 3)
-    out.append(CheckResult(
+    out.append(finding(
         "friction_weakening_then_strengthening", passed, [round(vmin, 5), round(rise_lo, 2), round(rise_hi, 2)],
         [TRUE["v0"], "> 3", "> 3"], ["factor 3", 3.0, 3.0],
         "mean of k x - I dv/dt in log velocity bins, pooled (time-weighted) over V = 1e-4..1e-1: [velocity of "
         "the minimum, max z of the rise below v_min/3, max z of the rise above 3 v_min]",
         "minimum within a factor 3 of v0 (the curve is F̄(v) + <F_f | v>, whose bias can move the shallow "
         "minimum, depth gamma v0 (2 ln 2 - 1) = 2.3 mN m); rises significant at 3 sigma of the run scatter",
+        "the measured mean friction weakens with v, has its minimum near v0, then strengthens",
         wall_time=time.perf_counter() - t1,
         details={"v": cv.tolist(), "F": Fv.tolist(), "err": Ev.tolist()}))
 
@@ -191,7 +201,7 @@ def check_paper_claims(size):
     okF0 = abs(p[0] - TRUE["F0"]) <= tolF0 + 3 * perr[0]
     okg = abs(p[1] - TRUE["gamma"]) <= tolg + 3 * perr[1]
     okv0 = bool(np.isfinite(p[2]) and abs(math.log(p[2] / TRUE["v0"])) <= math.log(2) + 3 * perr[2] / p[2])
-    out.append(CheckResult(
+    out.append(finding(
         "friction_fit_recovers_parameters", bool(okF0 and okg and okv0),
         [round(float(x), 5) for x in p], [TRUE["F0"], TRUE["gamma"], TRUE["v0"]],
         [round(tolF0, 4), round(tolg, 4), "factor 2"],
@@ -201,8 +211,11 @@ def check_paper_claims(size):
         f"the measured curve is F̄(v) + <F_f | v>, biased by up to ~2 sigma_f = {2 * SIGMA_F:.3f} N m: F0 within "
         f"2 sigma_f, gamma within 2 sigma_f / Δv (Δv = {dv:.3f} rad/s), v0 within a factor 2 (its dip, 2.3 mN m, "
         f"is below sigma_f), each plus 3 fit errors {fit_err}",
+        "Eq. 2 fitted to the measured mean friction curve gives the friction law's parameters "
+        "(F0, gamma, v0)",
         wall_time=time.perf_counter() - t1,
-        details={"fit": list(map(float, p)), "fit_errors": list(map(float, perr)), "reduced_chi2": chi2}))
+        details={"fit": list(map(float, p)), "fit_errors": list(map(float, perr)), "reduced_chi2": chi2,
+                 "recovered": {"F0": bool(okF0), "gamma": bool(okg), "v0": bool(okv0)}}))
     return out
 
 

@@ -36,6 +36,15 @@ from checks_work_precision import (  # noqa: F401
     ABBM, COUETTE, SECTION as WP, CheckResult, abbm_study, check, cost_to_reach,
     couette_reference, couette_study, errors_of, gamma_reference, mc_run, pdf_l1,
 )
+from suite import skipped
+
+#: how to install each optional peer (the bench extra holds sdeint and fplanck; torchsde is a
+#: large download and stays out of it)
+INSTALL = {
+    "sdeint": "pip install -e '.[bench]'  (or: pip install 'sdeint>=0.3')",
+    "torchsde": "pip install torch==2.13.0 torchsde",
+    "fplanck": "pip install -e '.[bench]'  (or: pip install 'fplanck<0.3')",
+}
 
 PEERS: list = []
 
@@ -220,8 +229,8 @@ def peer_sdeint(size):
     try:
         import sdeint
     except ImportError as exc:
-        return [CheckResult("peer_sdeint", False, None, None, None, "sdeint not installed",
-                            f"skipped: {exc}")], _section()
+        return [skipped("peer_sdeint", "abbm (CIR) vs sdeint.itoEuler", f"not installed: {exc}",
+                        INSTALL["sdeint"])], _section()
     from scipy import stats
 
     k, V, g, D = _cir_params()
@@ -247,8 +256,8 @@ def peer_torchsde(size):
         import torch
         import torchsde
     except ImportError as exc:
-        return [CheckResult("peer_torchsde", False, None, None, None, "torchsde not installed",
-                            f"skipped: {exc}")], _section()
+        return [skipped("peer_torchsde", "abbm (CIR) vs torchsde (euler)", f"not installed: {exc}",
+                        INSTALL["torchsde"])], _section()
     from scipy import stats
 
     torch.set_num_threads(2)
@@ -370,8 +379,8 @@ def peer_fplanck(size):
     try:
         import fplanck
     except ImportError as exc:
-        return [CheckResult("peer_fplanck", False, None, None, None, "fplanck not installed",
-                            f"skipped: {exc}")], _section()
+        return [skipped("peer_fplanck", "abbm (CIR) Fokker-Planck vs fplanck", f"not installed: {exc}",
+                        INSTALL["fplanck"])], _section()
     from scipy import constants
 
     k, V, g, D = _cir_params()

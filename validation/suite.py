@@ -1,18 +1,29 @@
 """The validation suite: every check of the Monte Carlo, the Fokker-Planck solver and the analytic
-results against each other, with a report.
+results against each other, the paper's claims tested on the model, with a report.
 
 Run::
 
     python validation/suite.py [--quick] [--only SUBSTRING ...] [--out validation/report]
 
-Writes ``report.md`` (for each check: what is compared, the reference, the measured value, the
-tolerance and why, pass or fail, wall time), its figures, and ``results.json`` =
-``{"checks": [{"name", "passed", "measured", "reference", "tolerance", "wall_time", ...}], ...}``.
-``--quick`` runs every check at reduced size (the whole suite in under 10 minutes on 2 cores).
+Three kinds of record, kept apart in ``results.json`` and ``report.md``:
 
-A check module (``validation/checks_*.py``) defines functions decorated with :func:`check`; each
-takes a :class:`Size` and returns a list of :class:`CheckResult` (one check function may report
-several named checks, e.g. one per drive).
+- **checks** -- correctness: the code against exact results, limits and each other. They must
+  pass; they alone decide the exit status (1 if any check failed or crashed, else 0).
+- **findings** -- a claim of the paper, tested on the model: reproduced or not, with the
+  evidence (the measured numbers, the reference and the band). A claim the model does not
+  reproduce is a result about the physics, not a failure of the code.
+- **skipped** -- what could not run because something is missing, and the command that
+  installs it.
+
+``results.json`` = ``{"quick", "checks": [{"name", "passed", "measured", "reference",
+"tolerance", "what", "reason", "wall_time", ...}], "findings": [{"name", "claim",
+"reproduced", "measured", "reference", "tolerance", "what", "reason", ...}], "skipped":
+[{"name", "what", "missing", "install"}], ...}``. ``--quick`` runs everything at reduced size
+(the whole suite in under 10 minutes on 2 cores).
+
+A module (``validation/checks_*.py``) defines functions decorated with :func:`check`; each takes
+a :class:`Size` and returns a list of :class:`CheckResult` (one function may report several
+records, e.g. one per drive); :func:`finding` and :func:`skipped` make the other two kinds.
 """
 
 from __future__ import annotations
@@ -70,6 +81,32 @@ class CheckResult:
     wall_time: float = 0.0
     figures: list = field(default_factory=list)
     details: dict = field(default_factory=dict)
+    #: "check" (must pass), "finding" (a claim of the paper; ``passed`` = reproduced) or
+    #: "skipped" (could not run; ``install`` says how to get what is missing)
+    kind: str = "check"
+    claim: str = ""
+    install: str = ""
+
+
+KINDS = ("check", "finding", "skipped")
+
+
+def finding(name: str, reproduced: bool, measured, reference, tolerance, what: str, reason: str,
+            claim: str, **kw) -> CheckResult:
+    """A claim of the paper tested on the model: ``reproduced`` or not, with the evidence.
+
+    ``claim`` states the paper's claim in a line; ``measured``, ``reference``, ``tolerance``
+    and ``details`` are the evidence; ``reason`` says why the band is what it is.
+    """
+    return CheckResult(name, bool(reproduced), measured, reference, tolerance, what, reason,
+                       kind="finding", claim=claim, **kw)
+
+
+def skipped(name: str, what: str, missing: str, install: str) -> CheckResult:
+    """A record that could not run: ``missing`` (e.g. the ImportError) and the ``install``
+    command that provides it."""
+    return CheckResult(name, False, None, None, None, what, missing, kind="skipped",
+                       install=install)
 
 
 def check(func):
@@ -130,16 +167,43 @@ def run_checks(size: Size, only: list[str] | None = None, modules=CHECK_MODULES)
             out, more = out
             extra.update(more)
         for r in out:
+            if r.kind not in KINDS:
+                raise ValueError(f"{r.name}: kind = {r.kind!r}; allowed: {', '.join(KINDS)}")
             if not r.wall_time:
                 r.wall_time = elapsed / max(len(out), 1)
         results.extend(out)
         for r in out:
-            print(f"{'PASS' if r.passed else 'FAIL'} {r.name:48s} measured {_fmt(r.measured):>14s}"
-                  f"  reference {_fmt(r.reference):>12s}  tol {_fmt(r.tolerance):>10s}"
-                  f"  {r.wall_time:6.1f} s", flush=True)
-    report = {"quick": size.quick, "checks": [_jsonable(asdict(r)) for r in results]}
+            print(_line(r), flush=True)
+    report = {"quick": size.quick, "checks": [], "findings": [], "skipped": []}
+    for r in results:
+        report[_SECTION[r.kind]].append(_record(r))
     report.update(_jsonable(extra))
     return report
+
+
+_SECTION = {"check": "checks", "finding": "findings", "skipped": "skipped"}
+
+
+def _record(r: CheckResult) -> dict:
+    """The results.json entry of one record (its kind's fields only)."""
+    d = _jsonable(asdict(r))
+    kind = d.pop("kind")
+    claim, install = d.pop("claim"), d.pop("install")
+    if kind == "finding":
+        d = {"name": d.pop("name"), "claim": claim, "reproduced": d.pop("passed"), **d}
+    elif kind == "skipped":
+        d = {"name": r.name, "what": r.what, "missing": r.reason, "install": install}
+    return d
+
+
+def _line(r: CheckResult) -> str:
+    """One console line: PASS / FAIL (checks), REPRODUCED / NOT REPRODUCED (findings), SKIP."""
+    if r.kind == "skipped":
+        return f"SKIP {r.name:48s} {r.reason}; install: {r.install}"
+    tag = ("PASS" if r.passed else "FAIL") if r.kind == "check" else \
+        ("FINDING reproduced" if r.passed else "FINDING not reproduced")
+    return (f"{tag} {r.name:48s} measured {_fmt(r.measured):>14s}  reference "
+            f"{_fmt(r.reference):>12s}  tol {_fmt(r.tolerance):>10s}  {r.wall_time:6.1f} s")
 
 
 def stability_table(matrix: list[dict]) -> list[str]:
@@ -162,14 +226,21 @@ def stability_table(matrix: list[dict]) -> list[str]:
 
 
 def write_report(report: dict, out: Path) -> None:
-    """``results.json`` and ``report.md`` into ``out``."""
+    """``results.json`` and ``report.md`` into ``out``: checks, findings and skipped apart."""
     (out / "results.json").write_text(json.dumps(report, indent=1) + "\n")
     checks = report["checks"]
+    findings = report.get("findings", [])
+    skips = report.get("skipped", [])
     passed = sum(c["passed"] for c in checks)
+    reproduced = sum(f["reproduced"] for f in findings)
     lines = [
         "# stickslip validation report",
         "",
-        f"Mode: {'quick' if report['quick'] else 'full'}. {passed} of {len(checks)} checks passed.",
+        f"Mode: {'quick' if report['quick'] else 'full'}. Checks: {passed} of {len(checks)} passed "
+        f"(the exit status). Findings (claims of the paper tested on the model): {reproduced} of "
+        f"{len(findings)} reproduced. Skipped: {len(skips)}.",
+        "",
+        "## checks",
         "",
         "| check | passed | measured | reference | tolerance | wall (s) |",
         "|---|---|---|---|---|---|",
@@ -178,20 +249,48 @@ def write_report(report: dict, out: Path) -> None:
         lines.append(f"| {c['name']} | {'yes' if c['passed'] else '**no**'} | {_fmt(c['measured'])} "
                      f"| {_fmt(c['reference'])} | {_fmt(c['tolerance'])} | {c['wall_time']:.1f} |")
     lines.append("")
+    if findings:
+        lines += ["## findings", "",
+                  "| finding | claim of the paper | reproduced | measured | reference | band |",
+                  "|---|---|---|---|---|---|"]
+        for f in findings:
+            claim = f["claim"].replace("|", "\\|")
+            lines.append(f"| {f['name']} | {claim} | {'yes' if f['reproduced'] else '**no**'} "
+                         f"| {_fmt(f['measured'])} | {_fmt(f['reference'])} | {_fmt(f['tolerance'])} |")
+        lines.append("")
+    if skips:
+        lines += ["## skipped", "", "| record | what | missing | install with |", "|---|---|---|---|"]
+        for k in skips:
+            lines.append(f"| {k['name']} | {k['what']} | {k['missing']} | `{k['install']}` |")
+        lines.append("")
     for c in checks:
-        lines += [f"## {c['name']}", "", f"- compared: {c['what']}",
+        lines += [f"### check {c['name']}", "", f"- compared: {c['what']}",
                   f"- measured: {_fmt(c['measured'])}; reference: {_fmt(c['reference'])}",
                   f"- tolerance: {_fmt(c['tolerance'])} — {c['reason']}",
                   f"- result: {'pass' if c['passed'] else 'FAIL'} ({c['wall_time']:.1f} s)"]
         for fig in c.get("figures") or []:
             lines.append(f"\n![{c['name']}]({Path(fig).name})")
         lines.append("")
+    for f in findings:
+        lines += [f"### finding {f['name']}", "", f"- claim: {f['claim']}",
+                  f"- tested: {f['what']}",
+                  f"- measured: {_fmt(f['measured'])}; reference: {_fmt(f['reference'])}",
+                  f"- band: {_fmt(f['tolerance'])} — {f['reason']}",
+                  f"- {'reproduced' if f['reproduced'] else 'NOT reproduced'} ({f['wall_time']:.1f} s)"]
+        for fig in f.get("figures") or []:
+            lines.append(f"\n![{f['name']}]({Path(fig).name})")
+        lines.append("")
     if report.get("stability_matrix"):
         lines += stability_table(report["stability_matrix"])
     for key in report:
-        if key not in ("checks", "quick", "stability_matrix"):
+        if key not in ("checks", "findings", "skipped", "quick", "stability_matrix"):
             lines += [f"## {key}", "", "```json", json.dumps(report[key], indent=1)[:20000], "```", ""]
     (out / "report.md").write_text("\n".join(lines) + "\n")
+
+
+def exit_status(report: dict) -> int:
+    """1 if a check failed (findings and skipped records never fail the suite), else 0."""
+    return 1 if any(not c["passed"] for c in report["checks"]) else 0
 
 
 def main(argv=None) -> int:
@@ -206,9 +305,16 @@ def main(argv=None) -> int:
     report["wall_time"] = time.perf_counter() - start
     write_report(report, size.out)
     failed = [c["name"] for c in report["checks"] if not c["passed"]]
-    print(f"{len(report['checks']) - len(failed)} passed, {len(failed)} failed "
-          f"in {report['wall_time']:.0f} s; report in {size.out}/report.md")
-    return 1 if failed else 0
+    findings = report["findings"]
+    print(f"checks: {len(report['checks']) - len(failed)} passed, {len(failed)} failed"
+          + (f" ({', '.join(failed)})" if failed else ""))
+    print(f"findings: {sum(f['reproduced'] for f in findings)} of {len(findings)} claims of the "
+          "paper reproduced" + "".join(f"\n  {'reproduced' if f['reproduced'] else 'NOT reproduced'}: "
+                                        f"{f['name']} -- {f['claim']}" for f in findings))
+    print(f"skipped: {len(report['skipped'])}" + "".join(
+        f"\n  {k['name']}: {k['missing']}; install: {k['install']}" for k in report["skipped"]))
+    print(f"{report['wall_time']:.0f} s; report in {size.out}/report.md")
+    return exit_status(report)
 
 
 if __name__ == "__main__":
