@@ -145,8 +145,9 @@ def test_cir_matches_gamma_law_with_second_order():
         exact = np.diff(gammainc(c, e / vs))  # exact Gamma cell masses
         errs.append(np.abs(exact - sol.moving).sum())
         hs.append(np.log(e[2] / e[1]))
-        # <v> = V holds to the O(h^2) discretisation error only in 1-D
-        assert abs(sol.mean_velocity / sol.V - 1.0) <= 0.3 * hs[-1] ** 2
+        # <v> = V: a discrete identity (tests/test_fokker_planck_cir_mean_velocity.py), up to
+        # the solve's residual
+        assert abs(sol.mean_velocity / sol.V - 1.0) <= 1e-7
         assert sol.stuck_fraction == 0.0
     order = np.polyfit(np.log(hs), np.log(errs), 1)[0]
     assert 1.8 <= order <= 2.2  # measured 2.01 (SG fluxes + geometric cells, O(h^2))

@@ -473,8 +473,15 @@ def _build_cir(p, nv, g, v_min_obs) -> Discretisation:
     T.add(i, i + 1, fwd / w_eff[:-1])
     T.add(i + 1, i, bwd / w_eff[1:])
     G = T.matrix()
-    v_mean = ax.centers.copy()
-    v_mean[0] = edges[1] * c / (c + 1.0)  # mean of v^(c-1) on [0, v_lo]
+    # the velocity of each cell for means: the one the chain drifts the spring with.  Overdamped,
+    # gamma v = u - F0 with u = k x - f moving at k (V - v); the chain moves the node coordinate
+    # of cell i at drift_i = sum_j G_ji (node_j - node_i), so u = gamma v moves at k (V - v_i)
+    # with v_i = V - (gamma/k) drift_i, and G m = 0 gives sum_i v_i m_i = V exactly (as the u
+    # drift k (V - v_i) of the 2-D form does).  v_i = node_i + O(h^2) (V - node_i).
+    drift = np.zeros(nv)
+    drift[:-1] += fwd / w_eff[:-1] * h
+    drift[1:] -= bwd / w_eff[1:] * h
+    v_mean = V - (gam / k) * drift
     pin = int(np.argmin(np.abs(nodes - V)))
     return Discretisation(
         dimension=1, coords=("v",), axes={"v": ax}, shape=(nv,), stuck_mask=None, generator=G,
@@ -647,9 +654,13 @@ def mean_velocity_identity_defect(disc: Discretisation, m: np.ndarray) -> float:
     """The boundary term of the discrete identity ``V - <v> = leak . m`` (rad/s).
 
     For the stationary masses of the 2-D and 3-D generators ``V - <v>`` equals this term to
-    round-off: it is the x (u) flux that the closed outer cells would have passed on.  NaN in
-    1-D (no such identity: there ``<v> = V`` holds to the discretisation error only).
+    round-off: it is the x (u) flux that the closed outer cells would have passed on.  0 in
+    1-D: the chain's velocities are those its drift moves the spring with (:func:`_build_cir`)
+    and both v ends are closed, so ``<v> = V`` holds with no boundary term.  NaN for a form
+    without the identity.
     """
+    if disc.dimension == 1:
+        return 0.0
     if disc.leak is None:
         return float("nan")
     return float(disc.leak @ m)
