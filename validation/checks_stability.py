@@ -48,13 +48,14 @@ X (rad, below) satisfies X/(V T) <= 1/N_X, and T >= N_BASE base steps):
 * bounded wall time: the run must finish its simulated time within a CPU budget
   (:data:`MC_CPU_BUDGET_QUICK`, scaled with the run length in full mode).
 
-Fokker-Planck (``solve_stationary`` on the same scene, in a child process with a timeout; quick
-mode on a coarser grid): either a solution with min density >= -1e-10 (positivity), mass error
+Fokker-Planck (``solve_stationary`` on the same scene, in a child process within a CPU budget,
+:data:`FP_CPU_BUDGET`, with a wall-clock guard of :data:`FP_WALL_GUARD` times it against a hang;
+quick mode on a coarser grid): either a solution with min density >= -1e-10 (positivity), mass error
 <= 1e-9, residual <= 1e-8, 0 <= stuck fraction <= 1 and |<v>/V - 1| <= FP_MEAN_V_TOL unless
 the solver warned that the grid cannot resolve the scene (its warnings say what to raise) — or
 a :class:`ResolutionError` whose message says what to change (recorded as
-``resolution_error``, not a failure). Any other exception or a timeout is a failure of the
-row. The FP <v>/V and stuck fraction are recorded next to the MC values (not compared with
+``resolution_error``, not a failure). Any other exception, a solve over its CPU budget or a
+hang is a failure of the row. The FP <v>/V and stuck fraction are recorded next to the MC values (not compared with
 them: the short quick runs and coarse grids are not accuracy checks; see checks_fokker).
 
 Results: one CheckResult per row, ``measured`` = MC <v>/V, and a ``stability_matrix`` section.
@@ -417,13 +418,14 @@ def judge_mc(scene, r: dict) -> tuple[list[str], dict]:
 def _fp_child(over, fp, conn):
     try:
         scene = make_scene(over, fp=fp)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always")
             sol = solve_stationary(scene)
         st = sol.stats
         conn.send({
             "status": "solved", "wall": time.perf_counter() - t0,
+            "cpu": time.process_time() - c0,
             "stuck_fraction": float(sol.stuck_fraction),
             "mean_v_over_V": float(sol.mean_velocity / scene.drives[0]),
             "mass_error": float(st["mass_error"]), "residual": float(st["residual"]),
@@ -452,16 +454,29 @@ def start_fp(over: dict, fp: dict | None):
     return proc, parent, time.perf_counter()
 
 
-def finish_fp(handle, timeout: float) -> dict:
+#: CPU budget (s) of a row's Fokker-Planck solve, quick / full: its cost is bounded in CPU
+#: seconds, which a loaded machine does not change (the wall time of the quick rows measured
+#: up to 10x their CPU time with the machine shared)
+FP_CPU_BUDGET = (30.0, 150.0)
+#: a child without an answer after this many times its CPU budget in wall time is hung
+FP_WALL_GUARD = 10.0
+
+
+def finish_fp(handle, cpu_budget: float) -> dict:
     proc, conn, t0 = handle
-    left = max(timeout - (time.perf_counter() - t0), 0.0)
+    guard = FP_WALL_GUARD * cpu_budget
+    left = max(guard - (time.perf_counter() - t0), 0.0)
     if conn.poll(left):
         try:
             out = conn.recv()
         except EOFError:
             out = {"status": "crash", "message": f"child died (exit code {proc.exitcode})"}
+        if out.get("status") == "solved" and not out["cpu"] <= cpu_budget:
+            out = {**out, "status": "over budget",
+                   "message": f"{out['cpu']:.1f} CPU s, budget {cpu_budget:g} s"}
     else:
-        out = {"status": "timeout", "message": f"no answer within {timeout:g} s"}
+        out = {"status": "timeout", "message": f"no answer within {guard:g} s of wall time "
+               f"({FP_WALL_GUARD:g} x the CPU budget {cpu_budget:g} s): hung"}
     if proc.is_alive():
         proc.terminate()
     proc.join(5)
@@ -517,7 +532,7 @@ def run_row(over: dict, quick: bool) -> dict:
     n_base, n_x = 2e5 * scale, 10.0 * scale
     cpu_budget = MC_CPU_BUDGET_QUICK * scale
     fp_grid = {"nv": 24, "nx": 48} if quick else {}
-    fp_timeout = 30.0 if quick else 150.0
+    fp_budget = FP_CPU_BUDGET[0] if quick else FP_CPU_BUDGET[1]
     handle = start_fp(over, fp_grid)  # runs on the other core while the MC runs here
     scene0 = make_scene(over)
     T = run_length(scene0, n_base, n_x)
@@ -528,7 +543,7 @@ def run_row(over: dict, quick: bool) -> dict:
     except Exception as exc:  # noqa: BLE001
         mc, derived = {"error": f"{type(exc).__name__}: {exc}"}, {}
         fails = [f"MC raised {type(exc).__name__}: {exc}"]
-    fp = finish_fp(handle, fp_timeout)
+    fp = finish_fp(handle, fp_budget)
     fp_fails = judge_fp(fp)
     return {"overrides": over, "mc": mc, "derived": derived, "fp": fp,
             "mc_failures": fails, "fp_failures": fp_fails}
@@ -555,6 +570,7 @@ def matrix_entry(name: str, row: dict) -> dict:
         "fp_status": fp["status"], "fp_message": fp.get("message"),
         "fp_mass_error": fp.get("mass_error"), "fp_min_density": fp.get("min_density"),
         "fp_residual": fp.get("residual"), "fp_stuck_fraction": fp.get("stuck_fraction"),
+        "fp_cpu_time": fp.get("cpu"),
         "fp_mean_v_over_V": fp.get("mean_v_over_V"), "fp_wall_time": fp.get("wall"),
         "fp_grid": fp.get("grid"), "fp_warnings": fp.get("warnings"),
         "fp_method": fp.get("method"), "fp_krylov_failure": fp.get("krylov_failure"),
