@@ -1,6 +1,6 @@
 """ABBM (domain-wall) limit: Monte Carlo and 1-D Fokker-Planck against the CIR / Gamma law.
 
-MODEL.md §5: with I -> 0, v0 -> 0, a -> 0 the velocity is a CIR process,
+docs/model.md §8: with I -> 0, v0 -> 0, a -> 0 the velocity is a CIR process,
 gamma dv = k (V - v) dt - sqrt(D v) dW, with stationary law Gamma(c, v*), c = 2 gamma k V / D,
 v* = D / (2 k gamma); slips (excursions of v above a small threshold) have
 P(T) ~ T^-(2-c), P(S) ~ S^-(3-c)/2 at small scales (notebook 03).

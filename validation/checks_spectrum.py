@@ -1,6 +1,6 @@
 """Check 1: the spectrum of F_f along theta from the Monte Carlo against the Lorentzian.
 
-Convention: two-sided S(q) = D/(a^2 + q^2) (MODEL.md §4; the paper's Eq. 4 is the one-sided
+Convention: two-sided S(q) = D/(a^2 + q^2) (docs/model.md §7; the paper's Eq. 4 is the one-sided
 2D/(a^2 + q^2)). F_f is sampled on a uniform angle grid of spacing 0.05/a, whose aliasing makes
 the sampled spectrum exceed the Lorentzian by < 0.4 % below q = 60 rad^-1 (derived in
 notebooks/02_lorentzian_spectrum.ipynb), so the comparison and the fit stop there.
