@@ -4,8 +4,9 @@ The paper attributes the peak of P(T) to inertia with velocity weakening, T_p ~ 
 Notebook 04: the deterministic slip obeys exactly T = sqrt(I/k) Phi(gamma/sqrt(I k), V/v0); at the
 paper's parameters (beta = gamma/sqrt(Ik) ~ 1-3) the local exponents are not +-1/2 but ~0.55 (I)
 and ~-0.45 (k).  Here: the noisy model's T_p over I and k at low drive, its exponents against
-+-1/2 with a band set by the deterministic exponents (solve_ivp), and T_p against the deterministic
-slip duration.
++-1/2 with a band set by the deterministic exponents (solve_ivp), T_p against the deterministic
+slip duration, and (needing no peak finding) the k exponents of the duration quantiles at
+V = 0.01.
 
 Peak: mode of a Gaussian KDE of log T over slips of size S > S_MIN = 1e-4 rad (the experiment's
 angle resolution: smaller slips are invisible to the sensor, and the model's micro-slips of
@@ -177,3 +178,60 @@ def check_t_p_vs_deterministic(size):
         "the peak of P(T) is the duration of the inertial slip with velocity weakening (the "
         "deterministic slip from release to arrest)",
         wall_time=time.perf_counter() - t0, details={"rows": rows})]
+
+
+# -------------------------------------------------------------------------------------------
+# independent evidence: slip-duration quantiles against k at V = 0.01
+# -------------------------------------------------------------------------------------------
+
+V_MID = 0.01
+QUANTILES = (0.25, 0.5, 0.75)
+
+
+@check
+def check_duration_quantiles_k(size):
+    """Quantiles of T (slips S > S_MIN) over k = 0.12, 0.36, 0.9 at V = 0.01: their exponents in k
+    against -1/2, a second test of T ~ sqrt(I/k) that needs no peak finding (no KDE bandwidth).
+    Errors from the scatter of independent runs (a sweep of equal V entries)."""
+    t0 = time.perf_counter()
+    ks = (0.12, 0.36, 0.9)
+    nrun = size.pick(4, 8)
+    dur = size.pick(3000.0, 10000.0)  # s per run
+    per_k = {}
+    for j, k in enumerate(ks):
+        scene = ss.load_scene("couette-2006", {
+            "effects": EFFECTS, "observe": "slips", "k": k, "V": ",".join([repr(V_MID)] * nrun),
+            "trajectories": 1, "duration": dur * nrun, "seed": 300 + j})
+        qs, counts = [], []
+        for r in ss.simulate(scene, threads=2).runs:
+            rec = r.slips["records"]
+            T = rec[rec[:, 2] > S_MIN, 1]
+            counts.append(int(len(T)))
+            qs.append(np.quantile(T, QUANTILES))
+        qs = np.log(np.array(qs))
+        per_k[k] = (qs.mean(0), qs.std(0, ddof=1) / math.sqrt(nrun), counts)
+    Td = np.array([deterministic_slip(I_P, k, V_MID)[0] for k in ks])
+    det_exp = float(np.polyfit(np.log(ks), np.log(Td), 1)[0])
+    expo, errs = [], []
+    for i in range(len(QUANTILES)):
+        e, s = _fit_exponent(ks, [per_k[k][0][i] for k in ks], [per_k[k][1][i] for k in ks])
+        expo.append(e)
+        errs.append(s)
+    band = [abs(det_exp + 0.5) + 3 * s for s in errs]
+    ok = all(abs(e + 0.5) <= b for e, b in zip(expo, band))
+    return [finding(
+        "duration_quantiles_k", ok, [round(e, 4) for e in expo], -0.5, [round(b, 4) for b in band],
+        f"exponents in k of the slip-duration quantiles {list(QUANTILES)} (slips S > {S_MIN} rad, "
+        f"couette-2006 effects without sensor, I = {I_P}, V = {V_MID}) over k = {list(ks)}; quantiles "
+        f"(s) {[np.exp(per_k[k][0]).round(4).tolist() for k in ks]}; {nrun} runs of {dur:g} s per k; "
+        f"deterministic slip exponent {det_exp:.4f}",
+        "band per quantile = |deterministic exponent + 1/2| (the noise-free slip's own departure at "
+        "beta = gamma/sqrt(I k) ~ 1-3) + 3 standard errors of the weighted fit (run scatter of ln q)",
+        "slip durations scale as sqrt(I/k) (the paper's T_p ~ sqrt(I/k)): the quantiles of T fall "
+        "as k^-1/2", wall_time=time.perf_counter() - t0,
+        details={"k": list(ks), "quantiles": list(QUANTILES),
+                 "ln_quantiles": {str(k): v[0].tolist() for k, v in per_k.items()},
+                 "ln_quantile_errors": {str(k): v[1].tolist() for k, v in per_k.items()},
+                 "slips_per_run": {str(k): v[2] for k, v in per_k.items()},
+                 "exponent_errors": errs, "deterministic_exponent": det_exp,
+                 "T_det": Td.tolist()})]
