@@ -99,3 +99,29 @@ def test_abbm_replica_test_rejects_a_shifted_law():
     # by the projection alone in nearly all sets (the per-bin max |t| alone: 96 %)
     assert sum(r["rejected"] for r in res) >= 0.95 * n
     assert sum(abs(r["t_proj"]) >= r["t_proj_lim"] for r in res) >= 0.9 * n
+
+
+class _DoneProcess:
+    exitcode = 0
+
+    def is_alive(self):
+        return False
+
+    def join(self, timeout=None):
+        return None
+
+
+@pytest.mark.parametrize("cpu, status", [(29.0, "solved"), (31.0, "over budget")])
+def test_stability_fp_solve_is_judged_on_cpu_seconds(cpu, status):
+    import multiprocessing as mp
+    import time
+
+    import checks_stability
+
+    parent, child = mp.Pipe(duplex=False)
+    child.send({"status": "solved", "cpu": cpu, "wall": 10 * cpu})  # a loaded machine: wall >> cpu
+    out = checks_stability.finish_fp((_DoneProcess(), parent, time.perf_counter()), 30.0)
+    # judged on its CPU seconds, whatever the wall time
+    assert out["status"] == status
+    if status != "solved":
+        assert checks_stability.judge_fp(out) == [f"FP over budget: {cpu:.1f} CPU s, budget 30 s"]

@@ -143,6 +143,8 @@ def main(argv=None) -> int:
         failed = [c["name"] for c in report["checks"] if not c["passed"]]
         print(f"\n  checks: {len(report['checks']) - len(failed)} passed, {len(failed)} failed"
               + (f" ({', '.join(failed)})" if failed else ""))
+        for k in report.get("skipped", []):
+            print(f"  skipped {k['name']}: {k['missing']}; install: {k['install']}")
     print(f"\n  total {time.perf_counter() - t_all:.0f} s; {load()}; report in {out}/report.md")
     return 0 if all(rc == 0 for _, rc, _ in parts) else 1
 

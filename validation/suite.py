@@ -238,7 +238,8 @@ def write_report(report: dict, out: Path) -> None:
         "",
         f"Mode: {'quick' if report['quick'] else 'full'}. Checks: {passed} of {len(checks)} passed "
         f"(the exit status). Findings (claims of the paper tested on the model): {reproduced} of "
-        f"{len(findings)} reproduced. Skipped: {len(skips)}.",
+        f"{len(findings)} reproduced. Skipped: {len(skips)}."
+        + (f" Wall time {report['wall_time']:.0f} s." if "wall_time" in report else ""),
         "",
         "## checks",
         "",
@@ -283,7 +284,7 @@ def write_report(report: dict, out: Path) -> None:
     if report.get("stability_matrix"):
         lines += stability_table(report["stability_matrix"])
     for key in report:
-        if key not in ("checks", "findings", "skipped", "quick", "stability_matrix"):
+        if key not in ("checks", "findings", "skipped", "quick", "stability_matrix", "wall_time"):
             lines += [f"## {key}", "", "```json", json.dumps(report[key], indent=1)[:20000], "```", ""]
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
