@@ -1,4 +1,4 @@
-"""Command line: ``stickslip scenes | show | run | fp``.
+"""Command line: ``stickslip scenes | show | run | fp | cache``.
 
 Exit status: 0 success, 2 bad input (one line on stderr naming the key or value and what is
 allowed), 130 interrupted. Output goes to a temporary folder beside ``--out`` and is moved into
@@ -11,6 +11,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import shutil
 import signal
 import sys
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ResolutionError, SceneError
+from .results import sensor_signal_name
 from .scene import load_scene, preset_names, scene_to_toml
 from .simulate import STOP
 
@@ -79,6 +81,15 @@ def staged_output(out: Path):
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def write_signal(path: Path, trace: np.ndarray) -> None:
+    """The sensor's signal as CSV: a header line ``t,theta``, then one sample per line (t in s,
+    theta in rad, shortest exact decimal); ``numpy.loadtxt(path, delimiter=",", skiprows=1)``
+    and ``pandas.read_csv(path)`` read it."""
+    with open(path, "w", newline="") as fh:
+        fh.write("t,theta\n")
+        fh.writelines(f"{t!r},{th!r}\n" for t, th in np.asarray(trace)[:, :2].tolist())
+
+
 def _raise_interrupt(signum, frame):
     STOP.set()  # seen at the next kernel call even if this raise is swallowed
     raise KeyboardInterrupt
@@ -114,15 +125,26 @@ def _print_table(runs: list[dict]) -> None:
               f"{s50 if s50 is not None else float('nan'):10.3g}")
 
 
+def _compile_notice(reason, folder):
+    why = ("its cached copy did not load" if reason == "unreadable"
+           else "first run of this scene structure")
+    print(f"stickslip: compiling the kernel ({why}); it is kept in {folder} for the next runs",
+          file=sys.stderr)
+
+
 def cmd_run(args) -> int:
-    from .plotting import plot_summary, plot_trace
+    from . import cache
     from .simulate import simulate
 
     scene = _load(args)
     out = Path(args.out or f"out/{scene.name}")
     check_out_dir(out)
-    result = simulate(scene, threads=args.threads, progress=True)
+    with cache.notify_compiles(_compile_notice):
+        result = simulate(scene, threads=args.threads, progress=True)
     summary = result.to_summary()
+    # matplotlib (~0.5 s of CPU to import) loads after the simulation, which starts sooner
+    from .plotting import plot_summary, plot_trace
+
     with staged_output(out) as tmp:
         (tmp / "summary.json").write_text(
             json.dumps(_clean(summary), indent=1, default=_json_default) + "\n")
@@ -134,11 +156,14 @@ def cmd_run(args) -> int:
                     continue
                 for row in run.slips["records"]:
                     writer.writerow([repr(run.V)] + [repr(float(x)) for x in row])
+        for run in result.runs:
+            if run.sensor is not None:
+                write_signal(tmp / sensor_signal_name(run.V), run.sensor["trace"])
         if not args.no_figures:
             plot_summary(summary, tmp)
             for run in result.runs:
                 if run.sensor is not None and len(run.sensor["trace"]) > 1:
-                    plot_trace(run.sensor["trace"], scene.sensor["velocity_threshold"],
+                    plot_trace(run.sensor["trace"], run.sensor["slips"]["definition"],
                                tmp / f"sensor_trace_V{run.V:g}.png")
     _print_table(summary["runs"])
     print(f"wrote {out}/")
@@ -172,6 +197,37 @@ def cmd_fp(args) -> int:
               f"{str(sv.get('dimension', '?')) + '-D':>5} {sv.get('unknowns', 0):9d} "
               f"{r['wall_time']:9.3f} {sv.get('residual', float('nan')):9.2g}")
     print(f"wrote {out}/")
+    return 0
+
+
+def cmd_cache(args) -> int:
+    from . import cache
+
+    folder = cache.cache_dir()
+    if folder is None:
+        print(f"kernel cache: off ({cache.ENV_OFF} is set)")
+        return 0
+    if args.action == "clear":
+        n, size = cache.clear(folder)
+        print(f"removed {n} cached kernel file(s), {size / 1e6:.1f} MB, from {folder}")
+        return 0
+    where = f"${cache.ENV_DIR}" if os.environ.get(cache.ENV_DIR) else "the default"
+    print(f"kernel cache: {folder} ({where}; {cache.ENV_DIR}=DIR moves it, "
+          f"{cache.ENV_OFF}=1 turns it off)")
+    entries = cache.entries(folder)
+    now = cache.versions()
+    current = sum(e["current"] for e in entries)
+    print(f"{len(entries)} kernel(s), {sum(e['bytes'] for e in entries) / 1e6:.1f} MB; "
+          f"{current} written by the installed versions (stickslip {now['stickslip']}, numba "
+          f"{now['numba']}); entries of other versions are never loaded "
+          f"(`stickslip cache clear` removes all)")
+    for e in entries:
+        state = ("current" if e["current"] else
+                 f"other versions (stickslip {e.get('stickslip')}, numba {e.get('numba')})"
+                 if e["valid"] else "unreadable (compiled again when needed)")
+        print(f"  {e['path'].name}  {e['bytes'] / 1e3:6.0f} kB  {e.get('created', '?')}  {state}")
+        if e.get("structure"):
+            print(f"    {e['structure']}")
     return 0
 
 
@@ -211,6 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument("--mc", help="a Monte-Carlo summary.json (or its folder) to overlay")
     fp.add_argument("--no-figures", action="store_true", help="write no figures")
     fp.set_defaults(func=cmd_fp)
+    cache = sub.add_parser("cache", help="the cache of compiled kernels: where it is, what it "
+                           "holds (info), or empty it (clear)")
+    cache.add_argument("action", choices=["info", "clear"])
+    cache.set_defaults(func=cmd_cache)
     return parser
 
 
