@@ -4,12 +4,16 @@ The paper attributes the peak of P(T) to inertia with velocity weakening, T_p ~ 
 Notebook 04: the deterministic slip obeys exactly T = sqrt(I/k) Phi(gamma/sqrt(I k), V/v0); at the
 paper's parameters (beta = gamma/sqrt(Ik) ~ 1-3) the local exponents are not +-1/2 but ~0.55 (I)
 and ~-0.45 (k).  Here: the noisy model's T_p over I and k at low drive, its exponents against
-+-1/2 with a band set by the deterministic exponents (solve_ivp), and T_p against the deterministic
-slip duration.
++-1/2 with a band set by the deterministic exponents (solve_ivp), T_p against the deterministic
+slip duration, and (needing no peak finding) the k exponents of the duration quantiles at
+V = 0.01.
 
 Peak: mode of a Gaussian KDE of log T over slips of size S > S_MIN = 1e-4 rad (the experiment's
 angle resolution: smaller slips are invisible to the sensor, and the model's micro-slips of
 S ~ 1e-8 rad would otherwise dominate the count), bootstrap error over slips.
+
+These are findings (suite.finding): they test the paper's claim on the model, and the model
+need not bear it out.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from scipy.integrate import solve_ivp
 from scipy.stats import gaussian_kde
 
 import stickslip as ss
-from suite import CheckResult, check
+from suite import check, finding
 
 PAR = dict(F0=0.55, gamma=0.20, v0=0.03)
 I_P, K_P, V_LOW = 0.03, 0.36, 1e-3
@@ -75,6 +79,11 @@ def _fit_exponent(x, lnT, err):
 
 _CACHE: dict = {}
 
+CLAIM_SCALING = {
+    "I": "the peak T_p of the slip-duration distribution scales as sqrt(I/k): exponent +1/2 in I",
+    "k": "the peak T_p of the slip-duration distribution scales as sqrt(I/k): exponent -1/2 in k",
+}
+
 
 def _measure(size):
     key = size.quick
@@ -114,11 +123,12 @@ def _scaling(size, which):
                    deterministic_slip(I_P, x, V_LOW)[0] for x in xs])
     det_exp = float(np.polyfit(np.log(xs), np.log(Td), 1)[0])
     if not np.all(np.isfinite(Tp)) or not np.all(err > 0):
-        return CheckResult(f"t_p_scaling_{which}", False, None, ref, None, "T_p exponent",
-                           f"too few slips above {S_MIN} rad at some point: {[p['n'] for p in pts]}")
+        return finding(f"t_p_scaling_{which}", False, None, ref, None, "T_p exponent",
+                       f"too few slips above {S_MIN} rad at some point: {[p['n'] for p in pts]}",
+                       CLAIM_SCALING[which])
     expo, eexp = _fit_exponent(xs, np.log(Tp), err)
     tol = abs(det_exp - ref) + 3 * eexp
-    return CheckResult(
+    return finding(
         f"t_p_scaling_{which}", abs(expo - ref) <= tol, round(expo, 4), ref, round(tol, 4),
         f"exponent of the noisy model's P(T) peak T_p (couette-2006 effects without sensor, V = {V_LOW}, "
         f"{dur:g} s per point, slips S > {S_MIN} rad) against {which} = {[round(x, 4) for x in xs]}; "
@@ -126,7 +136,7 @@ def _scaling(size, which):
         f"band = |deterministic exponent - {ref}| (T = sqrt(I/k) Phi(beta, eps): beta = gamma/sqrt(Ik) "
         f"varies along the family, so even the noise-free slip deviates from {ref} by that much) + 3 "
         f"standard errors of the weighted fit (bootstrap errors of ln T_p, {eexp:.3f})",
-        wall_time=time.perf_counter() - t0,
+        CLAIM_SCALING[which], wall_time=time.perf_counter() - t0,
         details={"x": xs, "T_p": Tp.tolist(), "ln_T_p_err": err.tolist(), "T_det": Td.tolist(),
                  "deterministic_exponent": det_exp, "slips": [p["n"] for p in pts],
                  "median_T": [p["median_T"] for p in pts]})
@@ -157,7 +167,7 @@ def check_t_p_vs_deterministic(size):
                          ln_ratio=r, tol=tol, n=p["n"]))
     ratios = [round(r["ratio"], 3) for r in rows]
     worst = max(rows, key=lambda r: abs(r["ln_ratio"]) - r["tol"]) if rows else None
-    return [CheckResult(
+    return [finding(
         "t_p_vs_deterministic", bool(ok and rows), ratios, 1.0,
         round(worst["tol"], 3) if worst else None,
         f"T_p / T_det for (I, k) = {[(round(r['I'], 3), r['k']) for r in rows]} at V = {V_LOW}; T_det from "
@@ -165,4 +175,63 @@ def check_t_p_vs_deterministic(size):
         "tol = ln 2 + 3 bootstrap errors of ln T_p: the random friction's change over a slip "
         "(sqrt(D S_det) ~ 0.01 N m) is comparable to the weakening force gamma v0 = 0.006 N m, so only "
         "order-unity agreement with the noise-free slip can be claimed",
+        "the peak of P(T) is the duration of the inertial slip with velocity weakening (the "
+        "deterministic slip from release to arrest)",
         wall_time=time.perf_counter() - t0, details={"rows": rows})]
+
+
+# -------------------------------------------------------------------------------------------
+# independent evidence: slip-duration quantiles against k at V = 0.01
+# -------------------------------------------------------------------------------------------
+
+V_MID = 0.01
+QUANTILES = (0.25, 0.5, 0.75)
+
+
+@check
+def check_duration_quantiles_k(size):
+    """Quantiles of T (slips S > S_MIN) over k = 0.12, 0.36, 0.9 at V = 0.01: their exponents in k
+    against -1/2, a second test of T ~ sqrt(I/k) that needs no peak finding (no KDE bandwidth).
+    Errors from the scatter of independent runs (a sweep of equal V entries)."""
+    t0 = time.perf_counter()
+    ks = (0.12, 0.36, 0.9)
+    nrun = size.pick(4, 8)
+    dur = size.pick(3000.0, 10000.0)  # s per run
+    per_k = {}
+    for j, k in enumerate(ks):
+        scene = ss.load_scene("couette-2006", {
+            "effects": EFFECTS, "observe": "slips", "k": k, "V": ",".join([repr(V_MID)] * nrun),
+            "trajectories": 1, "duration": dur * nrun, "seed": 300 + j})
+        qs, counts = [], []
+        for r in ss.simulate(scene, threads=2).runs:
+            rec = r.slips["records"]
+            T = rec[rec[:, 2] > S_MIN, 1]
+            counts.append(int(len(T)))
+            qs.append(np.quantile(T, QUANTILES))
+        qs = np.log(np.array(qs))
+        per_k[k] = (qs.mean(0), qs.std(0, ddof=1) / math.sqrt(nrun), counts)
+    Td = np.array([deterministic_slip(I_P, k, V_MID)[0] for k in ks])
+    det_exp = float(np.polyfit(np.log(ks), np.log(Td), 1)[0])
+    expo, errs = [], []
+    for i in range(len(QUANTILES)):
+        e, s = _fit_exponent(ks, [per_k[k][0][i] for k in ks], [per_k[k][1][i] for k in ks])
+        expo.append(e)
+        errs.append(s)
+    band = [abs(det_exp + 0.5) + 3 * s for s in errs]
+    ok = all(abs(e + 0.5) <= b for e, b in zip(expo, band))
+    return [finding(
+        "duration_quantiles_k", ok, [round(e, 4) for e in expo], -0.5, [round(b, 4) for b in band],
+        f"exponents in k of the slip-duration quantiles {list(QUANTILES)} (slips S > {S_MIN} rad, "
+        f"couette-2006 effects without sensor, I = {I_P}, V = {V_MID}) over k = {list(ks)}; quantiles "
+        f"(s) {[np.exp(per_k[k][0]).round(4).tolist() for k in ks]}; {nrun} runs of {dur:g} s per k; "
+        f"deterministic slip exponent {det_exp:.4f}",
+        "band per quantile = |deterministic exponent + 1/2| (the noise-free slip's own departure at "
+        "beta = gamma/sqrt(I k) ~ 1-3) + 3 standard errors of the weighted fit (run scatter of ln q)",
+        "slip durations scale as sqrt(I/k) (the paper's T_p ~ sqrt(I/k)): the quantiles of T fall "
+        "as k^-1/2", wall_time=time.perf_counter() - t0,
+        details={"k": list(ks), "quantiles": list(QUANTILES),
+                 "ln_quantiles": {str(k): v[0].tolist() for k, v in per_k.items()},
+                 "ln_quantile_errors": {str(k): v[1].tolist() for k, v in per_k.items()},
+                 "slips_per_run": {str(k): v[2] for k, v in per_k.items()},
+                 "exponent_errors": errs, "deterministic_exponent": det_exp,
+                 "T_det": Td.tolist()})]
