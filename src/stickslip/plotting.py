@@ -37,14 +37,17 @@ def _shifted_pdf(ax, curves, xlabel, ylabel, title):
     ax.legend(fontsize=8)
 
 
-def plot_summary(summary: dict, out_dir: Path) -> list[Path]:
-    """Write the figures of a ``summary.json``-like dict into ``out_dir``; returns the paths."""
-    out_dir = Path(out_dir)
+def plot_summary(summary: dict, out_dir: Path | None, path_for=None) -> list[Path]:
+    """Write the figures of a ``summary.json``-like dict; returns the paths.
+
+    Each figure ``name`` (``velocity_pdf.png``, ...) goes to ``out_dir / name``, or to
+    ``path_for(name)`` when that callable is given (the command line's temporary files).
+    """
     runs = summary["runs"]
     written = []
 
     def save(fig, name):
-        path = out_dir / name
+        path = path_for(name) if path_for is not None else Path(out_dir) / name
         fig.tight_layout()
         fig.savefig(path, dpi=120)
         plt.close(fig)
@@ -100,11 +103,16 @@ def plot_summary(summary: dict, out_dir: Path) -> list[Path]:
     return written
 
 
-def plot_trace(trace: np.ndarray, threshold: float, path: Path) -> Path:
-    """The sensor's sampled velocity against time, with the slip threshold."""
+def plot_trace(trace: np.ndarray, definition: dict, path: Path) -> Path:
+    """The sensor's velocity (finite difference over its window) against time, with its two
+    thresholds; ``trace`` columns are t (s) and measured theta (rad)."""
+    from .observers import sensor_velocity
+
+    t, v = sensor_velocity(trace[:, 0], trace[:, 1], definition["window"])
     fig, ax = plt.subplots(figsize=(7, 3))
-    ax.plot(trace[:, 0] - trace[0, 0], trace[:, 2], lw=0.5)
-    ax.axhline(threshold, color="r", lw=0.8, ls="--", label="threshold")
+    ax.plot(t - trace[0, 0], v, lw=0.5)
+    ax.axhline(definition["threshold"], color="r", lw=0.8, ls="--", label="threshold")
+    ax.axhline(definition["low_threshold"], color="r", lw=0.8, ls=":", label="low threshold")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("measured v (rad/s)")
     ax.legend(fontsize=8)

@@ -24,7 +24,10 @@ from .kernels import dummy_accumulators, make_kernel
 from .observers import (
     ForceSampler, FrictionCurve, SensorObserver, SlipRecorder, VelocityHistogram, log_edges,
 )
-from .results import DriveResult, SimulationResult, slip_statistics
+from .inputs import drive_arguments, simulate_arguments
+from .results import (
+    SLIP_MERGE_TIME, SLIP_MIN_SIZE, DriveResult, SimulationResult, slip_statistics,
+)
 from .scene import Scene
 
 @dataclass(frozen=True)
@@ -44,6 +47,9 @@ class Problem:
         Discarded simulated time at the start of each trajectory, s.
     slip_threshold : float
         Velocity above which the plate is in a slip, rad/s.
+    slip_merge_time, slip_min_size : float
+        The slip definition's merge time (s) and minimum size (rad), see
+        :func:`stickslip.results.slip_statistics`.
     p : ndarray
         The parameter vector of :mod:`stickslip.effects`.
     """
@@ -55,6 +61,8 @@ class Problem:
     per_trajectory: float
     burn_in: float
     slip_threshold: float
+    slip_merge_time: float
+    slip_min_size: float
     p: np.ndarray = field(repr=False)
 
     @classmethod
@@ -70,8 +78,15 @@ class Problem:
             # range of P(T) and P(S) clean (the exact transition resolves it at any step)
             vals = scene.values(V)
             thr = 0.0 if scene.inertial else 1e-4 * vals["D"] / (2 * vals["k"] * vals["gamma"])
-        return cls(scene, float(V), index, float(dt), per, burn, float(thr),
-                   parameter_vector(scene, V, dt))
+        # inertial scenes: threshold 0 counts every re-stick of a noisy start from rest,
+        # whose number grows as dt shrinks; merged and cut at the sensor's resolution
+        merge, smin = run["slip_merge_time"], run["slip_min_size"]
+        if merge is None:
+            merge = SLIP_MERGE_TIME if scene.inertial else 0.0
+        if smin is None:
+            smin = SLIP_MIN_SIZE if scene.inertial else 0.0
+        return cls(scene, float(V), index, float(dt), per, burn, float(thr), float(merge),
+                   float(smin), parameter_vector(scene, V, dt))
 
     def observers(self) -> list:
         """The observers the scene asks for, in a fixed order."""
@@ -92,7 +107,8 @@ class Problem:
         if s.sensor is not None:
             sn = s.sensor
             obs.append(SensorObserver(sn["rate"], sn["angle_noise"], sn["velocity_threshold"],
-                                      sn["window"], sn["record"]))
+                                      sn["window"], sn["record"], sn["velocity_threshold_low"],
+                                      sn["min_duration"]))
         return obs
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:
@@ -196,16 +212,24 @@ def simulate(scene: Scene, threads: int | None = None, progress: bool = False) -
 
     Parameters
     ----------
-    scene : Scene
+    scene : Scene, str or Path
+        The scene, or a preset name (``"couette-2006"``) / TOML path loaded with
+        :func:`~stickslip.load_scene`.
     threads : int, optional
-        Worker threads (default: all cores). The result does not depend on it.
+        Worker threads, >= 1 (default: all cores). The result does not depend on it.
     progress : bool
         Show a progress bar on stderr (only for runs longer than a second).
 
     Returns
     -------
     SimulationResult
+
+    Raises
+    ------
+    SceneError
+        A bad argument (:class:`~stickslip.errors.InputTypeError` for one of the wrong kind).
     """
+    scene, threads = simulate_arguments(scene, threads, progress)
     threads = threads or os.cpu_count() or 1
     bar = None
     if progress:
@@ -237,7 +261,12 @@ def compile_kernel(problem: Problem, observers: list, kernel=None) -> float:
 
 def simulate_drive(scene: Scene, V: float, index: int = 0, threads: int | None = None,
                    progress=None) -> DriveResult:
-    """Run all trajectories of one drive and combine them (see :func:`simulate`)."""
+    """Run all trajectories of one drive and combine them (see :func:`simulate`).
+
+    ``V`` is one drive (rad/s, finite, > 0), ``index`` (>= 0) picks the drive's random
+    streams; the other arguments are those of :func:`simulate`.
+    """
+    scene, V, index, threads = drive_arguments(scene, V, index, threads)
     problem = Problem.from_scene(scene, V, index)
     observers = problem.observers()
     compile_kernel(problem, observers)  # compile once, outside the timed threads
@@ -296,9 +325,10 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
                 "mass_below": below / sim_time, "mass_above": above / sim_time,
             }
         elif isinstance(o, SlipRecorder):
-            recs = [r for tr in trajs for r in tr.records[o.name]]
-            records = np.concatenate(recs) if recs else np.zeros((0, 4))
-            result.slips = slip_statistics(records, problem.slip_threshold)
+            per_traj = [np.concatenate(tr.records[o.name]) if tr.records[o.name]
+                        else np.zeros((0, 4)) for tr in trajs]
+            result.slips = slip_statistics(per_traj, problem.slip_threshold,
+                                           problem.slip_merge_time, problem.slip_min_size)
         elif isinstance(o, FrictionCurve):
             n = len(edges) - 1
             sums = np.sum([a[FrictionCurve.HEADER:FrictionCurve.HEADER + n] for a in accs], axis=0)
@@ -312,9 +342,19 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
         elif isinstance(o, SensorObserver):
             recs = [r for tr in trajs for r in tr.records[o.name]]
             records = np.concatenate(recs) if recs else np.zeros((0, 4))
+            slips = slip_statistics(records, o.thr)
+            del slips["micro_slips"], slips["excursions"]  # the detector defines its slips
+            slips["definition"] = {
+                "text": "detect_slips: runs of the measured velocity (finite difference over "
+                        "window samples) at or above low_threshold that reach threshold and "
+                        "last min_duration; size = rise of the window's moving mean of theta",
+                "window": o.window, "threshold": o.thr, "low_threshold": o.low,
+                "min_duration": o.min_duration}
+            slips["resolution"] = o.resolution()
             result.sensor = {
-                "slips": slip_statistics(records, o.thr),
+                "slips": slips,
                 "trace": o.trace(accs[0]),
-                "dropped": int(sum(a[14] for a in accs)),
+                "rate": o.rate, "angle_noise": o.noise,
+                "dropped": int(sum(a[8] for a in accs)),
             }
     return result

@@ -831,12 +831,32 @@ def add_sweep_parser(sub, scene_args) -> None:
 
 
 def sweep_command(args) -> int:
-    """``stickslip sweep``: run, print a short report, exit 0 (130 when interrupted)."""
+    """``stickslip sweep``: run, print a short report; exit 0, or the CLI's status of the
+    signal that interrupted it (130 SIGINT, 143 SIGTERM) once the finished points are kept."""
+    import signal
     import sys
 
-    outcome = run_sweep(args.scene, list(args.set or []), solver=args.solver,
-                        scheduler=args.scheduler, workers=args.workers, out=args.out,
-                        timeout=args.timeout, figures=not args.no_figures)
+    from .cli import INTERRUPT_STATUS
+
+    received: list[int] = []
+
+    def noting(previous):
+        def handler(signum, frame):
+            received.append(signum)
+            return previous(signum, frame)
+        return handler
+
+    previous = {s: signal.getsignal(s) for s in INTERRUPT_STATUS}
+    for s, handler in previous.items():
+        if callable(handler):  # the CLI's handler, which raises KeyboardInterrupt
+            signal.signal(s, noting(handler))
+    try:
+        outcome = run_sweep(args.scene, list(args.set or []), solver=args.solver,
+                            scheduler=args.scheduler, workers=args.workers, out=args.out,
+                            timeout=args.timeout, figures=not args.no_figures)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     table = outcome.table
     if len(table) <= 40:
         scalars = (["slip_count"] if args.solver == "mc" else
@@ -848,8 +868,9 @@ def sweep_command(args) -> int:
     print(f"{len(table)} points: {outcome.computed} run now, {outcome.skipped} finished before, "
           f"{outcome.failed} failed now; {ok} ok in total")
     if outcome.interrupted:
-        print(f"stickslip: interrupted; the finished points are kept in {outcome.out}/ "
-              "(run the same command to resume)", file=sys.stderr)
-        return 130
+        signum = received[0] if received else signal.SIGINT
+        print(f"stickslip: interrupted ({signal.Signals(signum).name}); the finished points "
+              f"are kept in {outcome.out}/ (run the same command to resume)", file=sys.stderr)
+        return INTERRUPT_STATUS.get(signum, 128 + int(signum))
     print(f"wrote {outcome.out}/")
     return 0
