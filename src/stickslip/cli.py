@@ -455,6 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
                            "holds (info), or empty it (clear)")
     cache.add_argument("action", choices=["info", "clear"])
     cache.set_defaults(func=cmd_cache)
+    from .sweep import add_sweep_parser  # dask is imported only when a sweep runs
+
+    add_sweep_parser(sub, scene_args)
     return parser
 
 
