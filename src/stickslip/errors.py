@@ -23,6 +23,11 @@ class SceneError(ValueError):
         self.key = key
 
 
+class SignalError(SceneError):
+    """A measured signal (a file or arrays) is unusable: its message is one line naming the
+    file, the line or sample, and what is wrong."""
+
+
 class ResolutionError(RuntimeError):
     """A numerical method cannot resolve the scene at the requested settings.
 
