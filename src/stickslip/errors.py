@@ -1,7 +1,10 @@
 """Typed exceptions of the package.
 
 Every problem with user input raises :class:`SceneError`, whose message is one line naming the
-offending key or value and what is allowed; the command line turns it into exit status 2.
+offending key or value and what is allowed; the command line turns it into exit status 2.  An
+argument of the wrong kind (a string where a :class:`~stickslip.scene.Scene` belongs, an array
+where one drive belongs) raises :class:`InputTypeError`, a :class:`SceneError` that is also a
+:class:`TypeError`.
 """
 
 from __future__ import annotations
@@ -23,9 +26,16 @@ class SceneError(ValueError):
         self.key = key
 
 
+class InputTypeError(SceneError, TypeError):
+    """An argument of the wrong kind: the message names the argument, what was given and what
+    is allowed.  Both a :class:`SceneError` (exit status 2 on the command line) and a
+    :class:`TypeError`.
+    """
+
+
 class SignalError(SceneError):
     """A measured signal (a file or arrays) is unusable: its message is one line naming the
-    file, the line or sample, and what is wrong."""
+    file, the line or sample, and what is wrong (exit status 2 on the command line)."""
 
 
 class ResolutionError(RuntimeError):
