@@ -121,3 +121,123 @@ def test_angle_noise_is_recovered_under_a_smooth_motion():
     smooth = 0.01 * t + 0.02 * np.sin(0.5 * t) ** 2
     est = angle_noise(smooth + 1e-4 * rng.standard_normal(t.size))
     assert est == pytest.approx(1e-4, rel=0.03)  # 6 standard errors
+
+
+# ---------------------------------------------------------------------------------------------
+# analysis of a signal the sensor model wrote: a round trip through the file
+# ---------------------------------------------------------------------------------------------
+
+RUN_SECONDS = 400.0
+
+
+@pytest.fixture(scope="module")
+def sensed(tmp_path_factory):
+    """couette-2006 at V = 0.1 for 400 s (about 140 slips), its sensor's signal written by the
+    command line's writer and read back, with the true run."""
+    import stickslip as ss
+    from stickslip.cli import write_signal
+
+    scene = ss.load_scene("couette-2006", {"V": 0.1, "duration": RUN_SECONDS, "trajectories": 1,
+                                           "sensor.record": RUN_SECONDS})
+    run = ss.simulate(scene, threads=1).runs[0]
+    path = tmp_path_factory.mktemp("signal") / "sensor.csv"
+    write_signal(path, run.sensor["trace"])
+    return scene, run, read_signal(path)
+
+
+def _analyse(scene, signal):
+    from stickslip.measured import analyse_signal
+    from stickslip.observers import log_edges
+
+    s, r = scene.sensor, scene.run
+    return analyse_signal(signal, scene.parameters["I"], scene.parameters["k"], 0.1,
+                          window=s["window"], threshold=s["velocity_threshold"],
+                          low_threshold=s.get("velocity_threshold_low"),
+                          min_duration=s["min_duration"],
+                          edges=log_edges(r["v_min"], r["v_max"], r["bins_per_decade"]))
+
+
+def test_the_file_holds_the_sensor_signal_exactly(sensed):
+    _, run, signal = sensed
+    assert np.array_equal(signal.t, run.sensor["trace"][:, 0])
+    assert np.array_equal(signal.theta, run.sensor["trace"][:, 1])
+
+
+def test_analysis_finds_the_sensors_slips(sensed):
+    """The analysis runs the sensor's own detector on the file: the same slips as the kernel
+    found while it simulated, to the last bit (the file's decimals read back exactly)."""
+    scene, run, signal = sensed
+    out = _analyse(scene, signal)
+    kernel = run.sensor["slips"]
+    assert out["slips"]["count"] == kernel["count"] > 50
+    assert out["slips"]["duration_quantiles"] == kernel["duration_quantiles"]
+    assert out["slips"]["size_quantiles"] == kernel["size_quantiles"]
+
+
+def test_analysis_agrees_with_the_true_run(sensed):
+    """What the analysis measures against the same trajectory's exact values, so differences
+    are the measurement's, not sampling noise: the angle noise within 3 % (5e5 second
+    differences, ~0.2 % standard error, the plate's own acceleration adds < 1 %); the time
+    outside detected slips is the true stuck time plus the time slower than the low threshold,
+    within 0.01 (each of ~140 slips blurs its ends by about the 0.1 s window, ~3 % of the
+    time); P(v) over 0.02-0.3 rad/s, far above the thresholds, within 5 % in total (the window
+    averages v over 0.1 s, a few % of a 2 s slip)."""
+    scene, run, signal = sensed
+    out = _analyse(scene, signal)
+    assert out["signal"]["angle_noise"] == pytest.approx(scene.sensor["angle_noise"], rel=0.03)
+    low = out["signal"]["resolution"]["low_threshold"]
+    e = np.asarray(run.velocity_pdf["edges"])
+    d_true = np.asarray(run.velocity_pdf["density"])
+    below = np.sum(d_true * np.diff(e) * (e[1:] <= low)) + run.velocity_pdf["mass_below"]
+    assert out["stuck_fraction"] == pytest.approx(run.stuck_fraction + below, abs=0.01)
+    band = (e[:-1] >= 0.02) & (e[1:] <= 0.3)
+    d = np.asarray(out["velocity_pdf"]["density"])
+    w = np.diff(e)
+    assert np.sum(d[band] * w[band]) == pytest.approx(np.sum(d_true[band] * w[band]), rel=0.05)
+    assert out["mean_velocity"] == pytest.approx(run.mean_velocity, rel=1e-3)
+
+
+def test_lorentzian_fit_recovers_an_exact_ornstein_uhlenbeck_law():
+    """An exact OU sequence along theta (a = 15 1/rad, D = 0.01 N^2 m^2/rad, 2^18 steps of
+    0.005 rad: ~2600 correlation angles), fitted as the analysis fits: a and D within 5 %
+    (their standard errors from the Welch average of ~500 segments are ~1-2 %)."""
+    from stickslip.measured import fit_lorentzian
+    from stickslip.results import force_spectrum
+
+    a, D, h, n = 15.0, 0.01, 0.005, 2**18
+    rng = np.random.default_rng(7)
+    rho = np.exp(-a * h)
+    noise = np.sqrt(D / (2 * a) * (1 - rho**2)) * rng.standard_normal(n)
+    f = np.empty(n)
+    f[0] = np.sqrt(D / (2 * a)) * rng.standard_normal()
+    for i in range(1, n):
+        f[i] = rho * f[i - 1] + noise[i]
+    q, S, _ = force_spectrum([f], h, nperseg=1024)
+    sel = (q > 0) & (q <= 0.2 * np.pi / h)
+    D_fit, a_fit = fit_lorentzian(q[sel], S[sel], (2 * D, 2 * a))
+    assert a_fit == pytest.approx(a, rel=0.05) and D_fit == pytest.approx(D, rel=0.05)
+
+
+def test_cli_analyse_writes_a_run_summary_and_refuses_bad_input(sensed, tmp_path, capsys):
+    import json
+
+    from stickslip.cli import main
+
+    _, _, signal = sensed
+    src = tmp_path / "signal.csv"
+    _write(src, zip(signal.t.tolist(), signal.theta.tolist()))
+    out = tmp_path / "out"
+    assert main(["analyse", str(src), "--set", "I=0.03", "--set", "k=0.36", "--set", "V=0.1",
+                 "--out", str(out), "--no-figures"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    (r,) = summary["runs"]
+    assert {"velocity_pdf", "slips", "friction_curve", "stuck_fraction", "signal"} <= set(r)
+    capsys.readouterr()
+    bad = tmp_path / "bad"
+    assert main(["analyse", str(src), "--set", "I=0.03", "--set", "V=0.1",
+                 "--out", str(bad)]) == 2
+    assert "k not given" in capsys.readouterr().err
+    assert main(["analyse", str(src), "--set", "I=0.03", "--set", "k=0.36", "--set", "V=1",
+                 "--out", str(bad)]) == 2
+    assert "mean slope is 0.1" in capsys.readouterr().err
+    assert not bad.exists()

@@ -395,6 +395,60 @@ def cmd_cache(args) -> int:
     return 0
 
 
+#: The apparatus constants ``analyse`` needs, from ``--set`` or a scene file.
+APPARATUS_KEYS = ("I", "k", "V")
+
+
+def cmd_analyse(args) -> int:
+    from .measured import analyse_signal, read_signal
+    from .observers import log_edges
+    from .scene import SENSOR_SPECS, parse_assignments
+
+    given = parse_assignments(list(args.set or []))
+    if args.scene is None:
+        missing = [key for key in APPARATUS_KEYS if key not in given]
+        if missing:
+            raise SceneError(
+                f"analyse needs the apparatus constants {', '.join(APPARATUS_KEYS)}: "
+                f"{', '.join(missing)} not given; use --set I=... --set k=... --set V=... or "
+                "--scene FILE", missing[0])
+    scene = load_scene(args.scene or "couette-2006", list(args.set or []))
+    if len(scene.drives) != 1:
+        raise SceneError(f"V = {list(scene.drives)}: analyse takes the one drive of the "
+                         "signal", "V")
+    p, run = scene.parameters, scene.run
+    if "I" not in p:
+        raise SceneError("I: analyse needs the inertia (the scene has no 'inertia' effect)",
+                         "I")
+    sensor = dict(scene.sensor) if scene.sensor is not None else {
+        key: spec.default for key, spec in SENSOR_SPECS.items()}
+    out = Path(args.out or f"out/{Path(args.file).stem}-analysis")
+    check_out_dir(out)
+    signal_ = read_signal(args.file)
+    edges = log_edges(run["v_min"], run["v_max"], run["bins_per_decade"])
+    analysis = analyse_signal(
+        signal_, p["I"], p["k"], scene.drives[0], window=sensor["window"],
+        threshold=sensor["velocity_threshold"],
+        low_threshold=sensor.get("velocity_threshold_low"),
+        min_duration=sensor["min_duration"], edges=edges)
+    summary = {"scene": scene.to_dict(), "runs": [analysis]}
+    from .plotting import plot_summary
+
+    with staged_output(out) as staged:
+        args.staged = staged
+        _write_json(staged.path("summary.json"), summary)
+        if not args.no_figures:
+            plot_summary(summary, None, path_for=staged.path)
+    _print_table(summary["runs"])
+    fit = analysis.get("force_spectrum", {}).get("lorentzian_fit")
+    if fit is not None:
+        print(f"fluctuation spectrum: a = {fit['a']['value']:.4g} +- {fit['a']['stderr']:.2g} "
+              f"1/rad, D = {fit['D']['value']:.4g} +- {fit['D']['stderr']:.2g} N^2 m^2/rad "
+              "(of the friction less its mean at the same velocity)")
+    print(f"wrote {out}/")
+    return 0
+
+
 def _existing_mc_summary(path):
     if not path:
         return None
@@ -451,6 +505,21 @@ def build_parser() -> argparse.ArgumentParser:
                                  "independent runs for the standard errors")
     fp.add_argument("--no-figures", action="store_true", help="write no figures")
     fp.set_defaults(func=cmd_fp)
+    analyse = sub.add_parser(
+        "analyse", help="a measured signal (CSV t,theta[,torque]) analysed as a run",
+        description="Read a sampled plate angle (CSV with a header line: t in s, theta in rad, "
+                    "optional torque in N m) and write what `run` writes for one drive: P(v), "
+                    "the stuck fraction, slips by the sensor's detector, the friction curve "
+                    "and the friction's fluctuation spectrum with a Lorentzian fit.")
+    analyse.add_argument("file", help="the signal file")
+    analyse.add_argument("--scene", help="a preset or TOML path giving I, k, V and the "
+                                         "sensor's settings (default: --set I, k, V are "
+                                         "required, the rest as in couette-2006)")
+    analyse.add_argument("--set", action="append", metavar="NAME=VALUE",
+                         help="I (kg m^2), k (N m/rad), V (rad/s), sensor.* detector keys")
+    analyse.add_argument("--out", help=out_help % "out/FILE-analysis")
+    analyse.add_argument("--no-figures", action="store_true", help="write no figures")
+    analyse.set_defaults(func=cmd_analyse)
     cache = sub.add_parser("cache", help="the cache of compiled kernels: where it is, what it "
                            "holds (info), or empty it (clear)")
     cache.add_argument("action", choices=["info", "clear"])

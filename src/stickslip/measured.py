@@ -275,17 +275,19 @@ def analyse_signal(signal: MeasuredSignal, I: float, k: float, V: float, *, wind
     """
     from scipy.signal import savgol_filter
 
-    from .observers import detect_slips
-    from .results import slip_statistics
+    from .observers import detect_slips, sensor_resolution
+    from .results import slip_statistics, slips_summary
 
     check_drive(signal, V)
     rate = signal.rate
     w = int(window)
     sigma = angle_noise(signal.theta)
-    resolution = float(np.sqrt(2.0) * sigma * rate / w)
+    low = threshold / 2 if low_threshold is None else low_threshold
+    resolved = sensor_resolution(rate, sigma, w, threshold, low, min_duration)
+    resolution = resolved["velocity_noise"]
     tc, v = window_velocity(signal, w)
     slips = detect_slips(signal.t, signal.theta, window=w, threshold=threshold,
-                         low_threshold=low_threshold, min_duration=min_duration, rate=rate)
+                         low_threshold=low, min_duration=min_duration, rate=rate)
     inside = _inside(tc, slips)
     n = len(v)
     edges = np.asarray(edges, float)
@@ -332,13 +334,14 @@ def analyse_signal(signal: MeasuredSignal, I: float, k: float, V: float, *, wind
     out = {
         "V": float(V),
         "simulated_time": signal.duration,
+        # time outside detected slips: at rest, or slower than the detector's low threshold
         "stuck_fraction": float(1.0 - inside.sum() / n),
         "mean_velocity": signal.mean_slope,
         "trajectories": 1,
         "status": 0,
         "message": "analysed",
         "velocity_pdf": velocity_pdf,
-        "slips": slip_statistics(slips, threshold),
+        "slips": dict(slips_summary(slip_statistics(slips, low)), resolution=resolved),
         "friction_curve": friction_curve,
         "signal": {
             "source": signal.source, "samples": len(signal.t), "rate": rate,
@@ -346,10 +349,8 @@ def analyse_signal(signal: MeasuredSignal, I: float, k: float, V: float, *, wind
             "angle_noise": sigma,
             "velocity": f"derivative of the {w}-sample moving mean of theta "
                         f"({w / rate:g} s window)",
-            "velocity_resolution": resolution,
-            "detector": {"window": w, "threshold": threshold,
-                         "low_threshold": threshold / 2 if low_threshold is None
-                         else low_threshold, "min_duration": min_duration},
+            "velocity_noise": resolution,
+            "resolution": resolved,
         },
     }
     if spectrum is not None:

@@ -235,7 +235,7 @@ class DriveResult:
                               "sum(density*width) + stuck_fraction + mass outside edges = 1",
             }
         if self.slips is not None:
-            out["slips"] = _slips_summary(self.slips)
+            out["slips"] = slips_summary(self.slips)
         if self.friction_curve is not None:
             fc = self.friction_curve
             out["friction_curve"] = {
@@ -253,7 +253,7 @@ class DriveResult:
         if self.sensor is not None:
             sn = self.sensor
             out["sensor"] = {
-                "slips": _slips_summary(sn["slips"]), "dropped_slips": sn["dropped"],
+                "slips": slips_summary(sn["slips"]), "dropped_slips": sn["dropped"],
                 "rate": sn["rate"], "angle_noise": sn["angle_noise"],
                 "signal": {"file": sensor_signal_name(self.V), "columns": ["t", "theta"],
                            "samples": int(len(sn["trace"])),
@@ -264,7 +264,8 @@ class DriveResult:
         return out
 
 
-def _slips_summary(s: dict) -> dict:
+def slips_summary(s: dict) -> dict:
+    """The JSON-ready part of :func:`slip_statistics`' result (no per-slip records)."""
     out = {
         "count": s["count"],
         "threshold": s["threshold"],
