@@ -9,26 +9,13 @@ notebooks/02_lorentzian_spectrum.ipynb), so the comparison and the fit stop ther
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import curve_fit
 
 import stickslip as ss
+from stickslip.measured import fit_lorentzian, lorentzian
 from suite import CheckResult, check
 
 Q_MIN, Q_MAX = 0.9, 60.0
 ALPHA = 1e-3  # family-wise false-alarm rate of the 7 band comparisons
-
-
-def lorentzian(q, D, a):
-    return D / (a**2 + q**2)
-
-
-def _fit(q, S, p0):
-    """Lorentzian least squares with relative weights, iterated (IRLS) so that the weights
-    follow the fitted curve: a periodogram's scatter is proportional to its mean."""
-    p = np.array(p0, dtype=float)
-    for _ in range(4):
-        p, _ = curve_fit(lorentzian, q, S, p0=p, sigma=lorentzian(q, *p))
-    return p
 
 
 @check
@@ -69,7 +56,7 @@ def check_lorentzian_spectrum(size):
         details={"band_edges": edges, "band_ratios": ratios}))
 
     fit = (q >= Q_MIN) & (q <= Q_MAX)
-    est = np.array([_fit(q[fit], s[fit], (D, a)) for s in S_runs])
+    est = np.array([fit_lorentzian(q[fit], s[fit], (D, a)) for s in S_runs])
     mean, err = est.mean(0), est.std(0, ddof=1) / np.sqrt(runs)
     for i, (name, true) in enumerate((("D", D), ("a", a))):
         dev = abs(mean[i] - true)

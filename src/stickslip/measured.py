@@ -230,9 +230,8 @@ def fit_lorentzian(q: np.ndarray, S: np.ndarray, p0: tuple[float, float]) -> np.
 
     p = np.array(p0, dtype=float)
     for _ in range(4):
-        p, _ = curve_fit(lorentzian, q, S, p0=p, sigma=lorentzian(q, *p),
-                         bounds=([0.0, 0.0], [np.inf, np.inf]))
-    return p
+        p, _ = curve_fit(lorentzian, q, S, p0=p, sigma=lorentzian(q, *p))
+    return np.abs(p)  # the law depends on a^2 only
 
 
 #: Independent blocks of the angle axis whose Lorentzian fits give the standard errors.
