@@ -33,6 +33,11 @@ class InputTypeError(SceneError, TypeError):
     """
 
 
+class SignalError(SceneError):
+    """A measured signal (a file or arrays) is unusable: its message is one line naming the
+    file, the line or sample, and what is wrong (exit status 2 on the command line)."""
+
+
 class ResolutionError(RuntimeError):
     """A numerical method cannot resolve the scene at the requested settings.
 
