@@ -96,16 +96,17 @@ class MeasuredSignal:
         lengths = {len(c) for c in cols.values()}
         if len(lengths) != 1 or any(c.ndim != 1 for c in cols.values()):
             raise SignalError(f"{source}: t, theta (and torque) must be 1-D arrays of one length")
-        for name, col in cols.items():
-            bad = np.flatnonzero(~np.isfinite(col))
-            if bad.size:
-                raise SignalError(f"{source}: sample {bad[0]}: {name} = {float(col[bad[0]])!r} is not a "
-                                  f"finite number")
         return _checked(cols, source, first_line=0, unit="sample")
 
 
 def _checked(cols: dict[str, np.ndarray], source: str, first_line: int, unit: str):
-    """The signal, after the checks on its sampling (``first_line``: line or index of row 0)."""
+    """The signal, after the checks of its entries and sampling (``first_line``: the line or
+    index of row 0, named ``unit`` in messages)."""
+    for name, col in cols.items():
+        bad = np.flatnonzero(~np.isfinite(col))
+        if bad.size:
+            raise SignalError(f"{source}: {unit} {bad[0] + first_line}: {name} = "
+                              f"{float(col[bad[0]])!r} is not a finite number")
     t = cols["t"]
     n = len(t)
     if n < MIN_SAMPLES:
@@ -159,11 +160,6 @@ def read_signal(path: str | Path) -> MeasuredSignal:
     except ValueError:
         raise SignalError(_first_bad_line(path, usecols, wanted, len(names))) from None
     cols = {name: data[:, j].copy() for j, name in enumerate(wanted)}
-    for name, col in cols.items():
-        bad = np.flatnonzero(~np.isfinite(col))
-        if bad.size:
-            raise SignalError(f"{src}: line {bad[0] + 2}: {name} = {float(col[bad[0]])!r} is not a "
-                              f"finite number")
     return _checked(cols, src, first_line=2, unit="line")
 
 
