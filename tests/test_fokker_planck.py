@@ -37,7 +37,9 @@ def _two_d(**over):
 
 
 def _three_d(**over):
-    return load_scene("couette-2006", over)
+    # the (v, x, u) finite-volume form (fp.form = 2), which these tests check; the Hermite
+    # form, the full model's default, has its own tests (tests/test_hermite.py)
+    return load_scene("couette-2006", {"fp.form": 2, **over})
 
 
 SMALL = {1: {"nv": 200}, 2: {"nv": 40, "nx": 40}, 3: {"nv": 16, "nx": 16, "nu": 12}}
@@ -536,7 +538,8 @@ def test_fp_against_monte_carlo_quick():
     moving time against the dt/16 reference, see the slow test below).
     """
     mc = monte_carlo_reference("couette-2006", 0.1, runs=4, duration=5e3, effects=_MC_EFFECTS)
-    sol = solve_stationary(load_scene("couette-2006", {"V": 0.1, "effects": _MC_EFFECTS}))
+    sol = solve_stationary(load_scene("couette-2006", {"V": 0.1, "effects": _MC_EFFECTS,
+                                                       "fp.form": 2}))
     assert sol.stats["grid"]["v"] == 48 and sol.stats["active_unknowns"] > 9e4
     assert sol.stats["method"] == "krylov"  # the automatic choice at this size
     bias = sol.stuck_fraction - mc.stuck_fraction
@@ -566,7 +569,7 @@ def _slow_reference(preset, V, duration):
 
 @functools.lru_cache(maxsize=None)
 def _slow_solution(preset, V):
-    return solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}))
+    return solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS, "fp.form": 2}))
 
 
 def _tq(mc):
@@ -611,7 +614,7 @@ def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration):
 @functools.lru_cache(maxsize=None)
 def _refined_solution(preset, V):
     return solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS,
-                                                "fp.refine": 2.0}))
+                                                "fp.refine": 2.0, "fp.form": 2}))
 
 
 @pytest.mark.slow
@@ -747,7 +750,7 @@ def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
     coarse = _slow_solution(preset, V)  # the automatic grid, shared with the other slow tests
     res = _strict_agreement(mc, coarse)
     assert res["max_z"] > 2.0 * res["critical"]  # measured 16.3, 42.9, 45.1, 19.0, 105 (~6.2)
-    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS}),
+    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS, "fp.form": 2}),
                            grid=STRICT_GRIDS_3D[(preset, V)])
     assert sol.dimension == 3
     _assert_strict_pass(mc, sol)
@@ -815,7 +818,7 @@ XU_SMALL = {"coords": "xu", "nv": 16, "nx": 16, "nu": 12, "u_growth": 1.5}
 
 
 def _full(**over):
-    return load_scene("couette-2006", {"effects": _MC_EFFECTS, **over})
+    return load_scene("couette-2006", {"effects": _MC_EFFECTS, "fp.form": 2, **over})
 
 
 def test_xu_generator_is_a_rate_matrix_with_exact_x_drift():
@@ -1016,7 +1019,7 @@ def test_monte_carlo_reference_is_reproducible_and_checks_its_input():
 def test_scene_key_x_order_selects_the_x_flux():
     """``fp.x_order = 1``: first-order x fluxes and the exact discrete <v> = V; the default
     (0 = 2) the limited correction; the grid argument overrides the scene."""
-    scene = load_scene("couette-2006", {"effects": _MC_EFFECTS, "fp.x_order": 1})
+    scene = load_scene("couette-2006", {"effects": _MC_EFFECTS, "fp.x_order": 1, "fp.form": 2})
     assert discretise(scene, grid=SMALL[3]).info["order_x"] == 1
     assert discretise(_full(), grid=SMALL[3]).info["order_x"] == 2
     assert discretise(scene, grid={**SMALL[3], "order_x": True}).info["order_x"] == 2
@@ -1040,7 +1043,7 @@ def test_scene_key_refine_scales_every_form():
     assert fine.info["u_growth"] == pytest.approx(base.info["u_growth"] ** 0.5, rel=1e-12)
     assert fine.info["refine"] == 2.0 and base.info["refine"] == 1.0
     # a given count is scaled too, and the scene key acts like the grid key
-    scene = load_scene("couette-2006", {"effects": _MC_EFFECTS, "V": 0.01, "fp.refine": 0.5})
+    scene = load_scene("couette-2006", {"effects": _MC_EFFECTS, "V": 0.01, "fp.refine": 0.5, "fp.form": 2})
     assert discretise(scene, grid={"nv": 40}).axes["v"].n == 20
     assert discretise(scene, grid={"refine": 1.0}).axes["v"].n == base.axes["v"].n
     # the 1-D and 2-D forms

@@ -182,6 +182,13 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                           optional=True, default=1.0),
         "method": KeySpec("int", 0, False, high=2, doc="0 auto, 1 direct, 2 Krylov",
                           optional=True, default=0),
+        "form": KeySpec("int", 0, False, high=2,
+                        doc="form of the full model (a > 0): 0 auto (= 1), 1 Hermite modes in "
+                            "f on 2-D (v, u) blocks, 2 the (v, x, u) finite volumes",
+                        optional=True, default=0),
+        "modes": KeySpec("int", 0, False, high=64,
+                         doc="highest Hermite mode in f of the Hermite form (absent = auto)",
+                         optional=True),
         "x_order": KeySpec("int", 0, False, high=2,
                            doc="x flux of the 3-D (v, x, u) form: 0 auto (= 2), 1 first-order "
                                "upwind (exact discrete <v> = V), 2 limited second order "

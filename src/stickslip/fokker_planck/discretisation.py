@@ -350,11 +350,24 @@ def choose_dimension(scene) -> int:
 
 #: The scene's fp grid keys, and those each form uses (the rest would be ignored, so they are
 #: refused).
-_FP_GRID_KEYS = ("nv", "nf", "nx", "nu", "x_order")
+_FP_GRID_KEYS = ("nv", "nf", "nx", "nu", "x_order", "modes")
 _FP_KEYS_USED = {1: ("nv",), 2: ("nv", "nx"), "xu": ("nv", "nx", "nu", "x_order"),
-                 "fu": ("nv", "nf", "nx", "nu"), "fx": ("nv", "nf", "nx")}
+                 "fu": ("nv", "nf", "nx", "nu"), "fx": ("nv", "nf", "nx"),
+                 "hermite": ("nv", "nu", "modes")}
 _FORM_NAMES = {1: "1-D (v)", 2: "2-D (v, u)", "xu": "3-D (v, x, u)", "fu": "3-D (v, f, u)",
-               "fx": "3-D (v, f, x)"}
+               "fx": "3-D (v, f, x)", "hermite": "Hermite-in-f (v, u)"}
+#: The full model's forms by the scene key fp.form: 0 automatic (the Hermite form), 1 the
+#: Hermite form, 2 the (v, x, u) finite-volume form.
+_FORM_BY_KEY = {0: "hermite", 1: "hermite", 2: "xu"}
+
+
+def full_model_form(scene, grid: dict[str, Any] | None = None) -> str:
+    """The form of a full-model (3-D) scene: ``grid["coords"]`` if given (``"hermite"``,
+    ``"xu"``, ``"fu"``, ``"fx"``), else by ``scene.fp["form"]`` (0 or 1: ``"hermite"``, 2:
+    ``"xu"``)."""
+    if grid and grid.get("coords"):
+        return str(grid["coords"])
+    return _FORM_BY_KEY[int(scene.fp.get("form", 0) or 0)]
 
 
 def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None) -> Discretisation:
@@ -387,6 +400,8 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
     p = scene.values(V)
     dim = choose_dimension(scene)
     g = {k: scene.fp.get(k, 0) for k in ("nv", "nf", "nx", "nu")}
+    if scene.fp.get("modes") is not None:
+        g["modes"] = int(scene.fp["modes"])
     if int(scene.fp.get("x_order", 0) or 0):
         g["order_x"] = int(scene.fp["x_order"]) == 2
     g.update({k: v for k, v in (grid or {}).items() if v is not None})
@@ -399,7 +414,11 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
     def scaled(n):  # a cell count after refinement (0 stays automatic)
         return int(round(int(n) * s)) if n else 0
 
-    form = dim if dim < 3 else str(g.get("coords", "xu"))
+    if dim == 3:
+        form = full_model_form(scene, g)
+    else:  # the a = 0 model as the Hermite form's mode 0 (a check of that form), on request
+        form = "hermite" if dim == 2 and g.get("coords") == "hermite" else dim
+    g["coords"] = form if isinstance(form, str) else None
     used = _FP_KEYS_USED.get(form, _FP_GRID_KEYS)  # an unknown form: its builder decides
     for key in _FP_GRID_KEYS:
         if scene.fp.get(key) and key not in used:  # a key the chosen form would ignore
@@ -420,6 +439,13 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
 def _build_form(dim, p, g, nv, nf, nx, scaled, v_min_obs) -> Discretisation:
     if dim == 1:
         return _build_cir(p, nv, g, v_min_obs)
+    if g.get("coords") == "hermite":
+        from .hermite import DEFAULT_HERMITE, build_hermite
+
+        modes = g.get("modes")
+        modes = (DEFAULT_HERMITE[2] if dim == 3 else 0) if modes is None else modes
+        return build_hermite(p, scaled(g.get("nv") or DEFAULT_HERMITE[0]),
+                             scaled(g.get("nu") or DEFAULT_HERMITE[1]), modes, g, v_min_obs)
     if dim == 3 and g.get("coords", "xu") == "xu":
         nu_ = scaled(g.get("nu") or DEFAULT_XU[2])
         nx_ = scaled(g.get("nx") or 0)  # 0: from the resolution of f (see _build_xu)

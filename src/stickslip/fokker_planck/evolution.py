@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..blas import single_blas_thread
-from .discretisation import Discretisation, discretise
+from .discretisation import Discretisation, choose_dimension, discretise, full_model_form
 from .stationary import FokkerPlanckSolution
 
 __all__ = ["FokkerPlanckPDE", "EvolutionResult", "GeneratorEulerSolver", "evolve",
@@ -350,7 +350,9 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
         ``"uniform"``: equal mass in every unknown; an array of unknown masses; or a solution
         on the same grid.
     grid : dict, optional
-        Grid overrides (ignored when ``disc`` is given).
+        Grid overrides (ignored when ``disc`` is given).  The full model (a > 0) evolves in
+        the (v, x, u) finite-volume form (``coords = "xu"``): the Hermite form, its
+        stationary default, has no time stepper.
     interval : float, optional
         Storage/tracker interval, s (default: 1/50 of the time span).
     tracker : py-pde tracker or list, optional
@@ -379,6 +381,10 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
     import pde
 
     if disc is None:
+        grid = dict(grid or {})
+        if choose_dimension(scene) == 3 and full_model_form(scene, grid) == "hermite":
+            # the Hermite form is a stationary solver only: evolve the (v, x, u) finite volumes
+            grid["coords"] = "xu"
         disc = discretise(scene, V, grid)
     eq = FokkerPlanckPDE(disc)
     if isinstance(initial, FokkerPlanckSolution):

@@ -644,6 +644,10 @@ class FokkerPlanckSolution:
 
 
 def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
+    from .hermite import HermiteDiscretisation, solve_hermite
+
+    if isinstance(disc, HermiteDiscretisation):
+        return solve_hermite(disc, method)
     G = disc.generator
     n = G.shape[0]
     auto = method == "auto"

@@ -1,0 +1,428 @@
+"""The full model (confinement a > 0) as a Hermite (spectral) expansion in the random friction.
+
+In the coordinates (v, u = k x - f, f) the f-only part of the generator is ``v`` times the
+Ornstein-Uhlenbeck operator ``d_f(a f .) + (D/2) d_f^2`` (f per unit slip is an OU process),
+whose eigenfunctions are the Hermite functions ``phi_n(f) = He_n(f/sigma) N(f; 0, sigma^2)``,
+``sigma^2 = D / (2a)``, with eigenvalues ``-n a``.  The stick rule, the release line u = F0 and
+the stuck transport do not depend on f.  Writing the moving and the stuck densities as
+``sum_n p_n(v, u) phi_n(f)`` turns the stationary equation into a block-tridiagonal system of
+2-D (v, u) problems, one per mode n = 0 .. N:
+
+    A_0 p_m - m a v p_m - c T p_{m-1} + c (m + 1) T p_{m+1} = 0,      c = a sigma,
+
+where ``A_0`` is the generator of the a = 0 form (:func:`~.discretisation._build_vu`: v
+transport, u drift k (V - v), u diffusion D v / 2, sticking and release, with its limited
+second-order v correction applied to every block), and ``T = -d_u(v .)`` (``v d_u p = -T p``)
+carries the restoring drift ``a f v`` in u and the f-u cross-diffusion of the shared noise.
+``T`` is the central difference on the u nodes with the node control widths
+``(xi_{j+1} - xi_{j-1}) / 2``, conservative and with the exact node drift ``v``; so
+
+* the mode-0 masses are the (v, u) marginal of the density, the total mass is theirs
+  (``int phi_n df = delta_n0``), and the stuck fraction is the mode-0 stuck mass;
+* ``sum v m_n = 0`` for every n >= 1 (the mode's mass balance), so the velocity-weighted law
+  of f is exactly N(0, sigma^2) and ``V - <v>`` is the closed u ends' leak only (discrete
+  identity, ``stats["mean_velocity_defect"]``);
+* f is never discretised, so no transport smears it.
+
+The unknowns are interleaved, cell-major with the mode innermost (index ``cell (N + 1) + n``):
+in that order an incomplete LU without pivoting keeps the coupled modes of a cell together and
+preconditions GMRES well.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import ResolutionError
+from .stationary import FokkerPlanckSolution
+
+__all__ = ["HermiteDiscretisation", "HermiteSolution", "build_hermite", "hermite_functions",
+           "DEFAULT_HERMITE"]
+
+#: Automatic grid of the Hermite form: (nv, nu, modes N); the blocks are the 2-D (v, u) grid
+#: of the a = 0 form at (nv, nu), the f expansion has modes 0 .. N.
+DEFAULT_HERMITE = (160, 160, 6)
+#: Largest mode count accepted (fp.modes).
+MAX_MODES = 64
+#: Active unknowns up to which the automatic method is SuperLU (small test grids); above it,
+#: GMRES with an incomplete LU in the interleaved order.
+HERMITE_DIRECT_LIMIT = 30_000
+#: f nodes per standard deviation (over +-6 sigma) on which the reconstructed joint density
+#: is checked for negative values (``stats["joint_density_min"]``).
+F_CHECK_POINTS = 97
+
+
+def hermite_functions(f: np.ndarray, sigma: float, N: int) -> np.ndarray:
+    """``phi_n(f) = He_n(f / sigma) N(f; 0, sigma^2)`` for n = 0 .. N (1/(N m)).
+
+    Probabilists' Hermite polynomials by their recurrence ``He_{n+1} = x He_n - n He_{n-1}``.
+
+    Returns
+    -------
+    ndarray, shape (N + 1, f.size)
+    """
+    x = np.asarray(f, float) / sigma
+    g = np.exp(-0.5 * x * x) / (sigma * math.sqrt(2.0 * math.pi))
+    out = np.empty((N + 1, x.size))
+    he_prev, he = np.zeros_like(x), np.ones_like(x)
+    for n in range(N + 1):
+        out[n] = he * g
+        he_prev, he = he, x * he - n * he_prev
+    return out
+
+
+def node_coupling(base) -> tuple[sp.csr_matrix, np.ndarray]:
+    """``T = -d_u(v .)`` on the masses of the 2-D block ``base`` (1/s, moving cells only).
+
+    The flux through the face between u nodes j and j+1 of v row i is
+    ``v_i (m_j / W_j + m_{j+1} / W_{j+1}) / 2`` with the node control widths
+    ``W_j = (xi_{j+1} - xi_{j-1}) / 2`` (the end cells: their own width), zero through the u
+    ends.  Columns sum to zero and the drift of the node coordinate is ``sum_i xi_i T_ij = v``
+    except in the two end cells; returns (T, that drift's deficit per unknown).
+    """
+    nv, nu = base.shape
+    n = base.n_unknowns
+    vc = base.axes["v"].centers
+    xi = base.axes["u"].centers
+    Dj = np.diff(xi)
+    W = base.axes["u"].widths.copy()
+    W[1:-1] = 0.5 * (Dj[:-1] + Dj[1:])
+    idx = np.arange(nv * nu).reshape(nv, nu)
+    lo, hi = idx[:, :-1].ravel(), idx[:, 1:].ravel()
+    v = np.repeat(vc, nu - 1)
+    a_lo = v / (2.0 * np.tile(W[:-1], nv))  # flux per unit mass of the left cell
+    a_hi = v / (2.0 * np.tile(W[1:], nv))  # ... of the right cell
+    rows = np.concatenate([hi, lo, hi, lo])
+    cols = np.concatenate([lo, lo, hi, hi])
+    vals = np.concatenate([a_lo, -a_lo, a_hi, -a_hi])
+    T = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+    xnode = np.concatenate([np.tile(xi, nv), np.zeros(base.n_stuck)])
+    drift = np.asarray(T.T @ xnode).ravel()
+    want = np.concatenate([np.repeat(vc, nu), np.zeros(base.n_stuck)])
+    return T, want - drift
+
+
+@dataclass
+class HermiteDiscretisation:
+    """The Hermite form: the 2-D block, the coupled operator and the layout of its unknowns.
+
+    Attributes
+    ----------
+    base : Discretisation
+        The 2-D (v, u) block of the a = 0 form (axes, stuck layout, v correction); the
+        mode-0 masses are laid out as its unknowns.
+    modes : int
+        Highest Hermite mode N (N + 1 modes).
+    generator : scipy.sparse.csc_matrix
+        The coupled stationary operator on the interleaved unknowns (1/s).
+    sigma : float
+        Standard deviation of f's stationary law, ``sqrt(D / 2a)`` (N m).
+    c : float
+        Coupling ``a sigma`` (N m / rad).
+    pin : int
+        Pinned unknown (mode 0 of the block's pinned cell).
+    high_order : dict or None
+        Limited second-order v faces of every block, in the interleaved numbering.
+    leak_modes : ndarray
+        Per interleaved unknown: ``V - <v> = leak_modes . m`` for a stationary m of unit
+        mode-0 mass (rad/s per unit mass): the block's u-end leak on mode 0 and the coupling's
+        u-end drift deficit on mode 1.
+    """
+
+    base: Any
+    modes: int
+    generator: sp.csc_matrix
+    sigma: float
+    c: float
+    pin: int
+    high_order: dict | None
+    leak_modes: np.ndarray
+    info: dict
+
+    # the attributes of a Discretisation that the rest of the solver reads, from the block
+    dimension = 3
+    coords = ("v", "u")
+
+    @property
+    def axes(self):
+        return self.base.axes
+
+    @property
+    def shape(self):
+        return self.base.shape
+
+    @property
+    def params(self):
+        return self.base.params
+
+    @property
+    def boundary(self):
+        return self.base.boundary
+
+    @property
+    def stuck_mask(self):
+        return self.base.stuck_mask
+
+    @property
+    def v_mean(self):
+        return self.base.v_mean
+
+    @property
+    def n_moving(self) -> int:
+        return self.base.n_moving
+
+    @property
+    def n_stuck(self) -> int:
+        return self.base.n_stuck
+
+    @property
+    def n_block(self) -> int:
+        """Unknowns per mode."""
+        return self.base.n_unknowns
+
+    @property
+    def n_unknowns(self) -> int:
+        """Unknowns of the coupled system, (N + 1) per block unknown."""
+        return self.n_block * (self.modes + 1)
+
+    @property
+    def leak(self):
+        """The block's u-end leak on the mode-0 masses (the per-side check of the solver)."""
+        return self.base.leak
+
+    @property
+    def stuck_map(self):
+        return None
+
+    @property
+    def active(self):
+        return None
+
+    def split(self, m: np.ndarray):
+        """Moving and stuck masses of the mode-0 masses ``m`` (as the block's split)."""
+        return self.base.split(m)
+
+    def mode_masses(self, x: np.ndarray) -> np.ndarray:
+        """The interleaved unknowns ``x`` as an (N + 1, n_block) array of mode masses."""
+        return np.asarray(x).reshape(self.n_block, self.modes + 1).T
+
+
+def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: float
+                  ) -> HermiteDiscretisation:
+    """The Hermite form of the full model on (nv, nu) blocks with modes 0 .. ``modes``.
+
+    ``g`` as for the 2-D form (``v_max``, ``v_lo``, ``u_range``, ``u_fine``, ``u_growth``,
+    ``order``); the automatic v and u ranges are those of the full model (the (v, x, u) form's
+    :func:`~.discretisation._auto_bounds_fu`), which hold f's spread, not the a = 0 ones.
+    """
+    from .discretisation import _auto_bounds_fu, _build_vu
+
+    a, D, k = p["a"], p["D"], p["k"]
+    if D <= 0.0:
+        raise ResolutionError("Fokker-Planck: the Hermite form needs D > 0")
+    if int(modes) != modes or not 0 <= modes <= MAX_MODES:
+        raise ResolutionError(f"Fokker-Planck: fp.modes = {modes}: need an integer 0 .. "
+                              f"{MAX_MODES}")
+    modes = int(modes)
+    if a <= 0.0 and modes > 0:  # f is a Brownian motion in theta: no stationary law to expand
+        raise ResolutionError(f"Fokker-Planck: fp.modes = {modes} needs confinement a > 0; "
+                              "with a = 0 only modes = 0 (the 2-D (v, u) form) exists")
+    gb = dict(g)
+    if a > 0.0:  # else the a = 0 bounds of the 2-D block
+        auto = _auto_bounds_fu(p)
+        if not gb.get("u_range"):
+            gb["u_range"] = auto["u_range"]
+        if not gb.get("v_max"):
+            gb["v_max"] = auto["v_max"]
+    base = _build_vu(p, nv, nu, gb, v_min_obs)
+    sigma = math.sqrt(D / (2.0 * a)) if a > 0.0 else math.inf
+    c = math.sqrt(a * D / 2.0)  # a sigma
+    n, M = base.n_unknowns, modes + 1
+    T, t_deficit = node_coupling(base)
+    vdiag = np.concatenate([np.repeat(base.axes["v"].centers, base.shape[1]),
+                            np.zeros(base.n_stuck)])
+    lower = sp.diags([np.ones(modes)], [-1], shape=(M, M))  # (m, m-1): -c T
+    upper = sp.diags([np.arange(1.0, M)], [1], shape=(M, M))  # (m, m+1): +c (m+1) T
+    # interleaved order: kron(cell operator, mode operator), index cell * M + mode
+    G = (sp.kron(base.generator, sp.identity(M)) - a * sp.kron(sp.diags(vdiag),
+                                                                sp.diags(np.arange(M, dtype=float)))
+         + c * sp.kron(T, upper - lower)).tocsc()
+    G.eliminate_zeros()
+    ho = None
+    bho = base.info.get("high_order")
+    if bho is not None:
+        ho = {key: np.concatenate([bho[key] * M + m for m in range(M)])
+              for key in ("uu", "up", "dn")}
+        ho.update({key: np.tile(bho[key], M) for key in ("c1", "c2")})
+    leak = np.zeros(n * M)
+    leak[0::M] = base.leak
+    if modes >= 1:
+        leak[1::M] = c / k * t_deficit
+    info = {"form": "full model, Hermite modes in f x 2-D (v, u = k x - f) blocks, u graded "
+                    "at F0",
+            "modes": modes, "block": base.info, "sigma_f": sigma, "coupling": c,
+            "order": base.info.get("order", 1), "direct_limit": HERMITE_DIRECT_LIMIT}
+    return HermiteDiscretisation(base=base, modes=modes, generator=G, sigma=sigma, c=c,
+                                 pin=int(base.pin * M), high_order=ho, leak_modes=leak, info=info)
+
+
+@dataclass
+class HermiteSolution(FokkerPlanckSolution):
+    """Stationary solution of the Hermite form.
+
+    ``masses`` are the mode-0 masses (the (v, u) marginal, on the 2-D block's layout), so
+    every observable of :class:`~.stationary.FokkerPlanckSolution` reads as for a 2-D
+    solution; ``modes`` holds all (N + 1, n_block) mode masses (mode-0 mass 1), and
+    :meth:`joint_density_f` and :meth:`marginal` ("f") reconstruct the dependence on f.
+    """
+
+    modes: np.ndarray | None = None
+
+    def joint_density_f(self, f: np.ndarray) -> np.ndarray:
+        """Moving density ``p(v, u, f)`` on the block cells at the f values ``f`` (N m),
+        1/((rad/s) (N m) (N m)), shape (nv, nu, f.size)."""
+        d = self.disc
+        phi = hermite_functions(np.asarray(f, float), d.sigma, d.modes)
+        wv, wu = d.axes["v"].widths, d.axes["u"].widths
+        rho = self.modes[:, : d.n_moving].reshape(d.modes + 1, *d.shape)
+        rho = rho / (wv[:, None] * wu[None, :])
+        return np.tensordot(rho, phi, axes=(0, 0))
+
+    def marginal(self, name: str):
+        """As :meth:`FokkerPlanckSolution.marginal`, and ``"f"`` (moving plus stuck, on
+        +-6 sigma in 240 cells, the mode masses' Hermite series)."""
+        if name != "f":
+            return super().marginal(name)
+        d = self.disc
+        e = np.linspace(-6.0 * d.sigma, 6.0 * d.sigma, 241)
+        fc = 0.5 * (e[1:] + e[:-1])
+        return e, self.modes.sum(axis=1) @ hermite_functions(fc, d.sigma, d.modes)
+
+    @property
+    def coords_f(self) -> tuple[str, ...]:
+        """Coordinates of the reconstructed joint density."""
+        return ("v", "u", "f")
+
+
+
+def joint_density_minimum(sol, points: int = F_CHECK_POINTS) -> tuple[float, float]:
+    """Most negative value of the reconstructed moving density p(v, u, f) over the block
+    cells and ``points`` f values on +-6 sigma: (value, value / the largest one)."""
+    d = sol.disc
+    f = np.linspace(-6.0 * d.sigma, 6.0 * d.sigma, points)
+    lo, hi = np.inf, 0.0
+    for part in np.array_split(np.arange(d.shape[0]), max(1, d.shape[0] // 32)):
+        phi = hermite_functions(f, d.sigma, d.modes)
+        wv, wu = d.axes["v"].widths[part], d.axes["u"].widths
+        rho = sol.modes[:, : d.n_moving].reshape(d.modes + 1, *d.shape)[:, part]
+        dens = np.tensordot(rho / (wv[:, None] * wu[None, :]), phi, axes=(0, 0))
+        lo, hi = min(lo, float(dens.min())), max(hi, float(dens.max()))
+    return lo, lo / hi if hi > 0.0 else float("nan")
+
+
+def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndarray | None = None):
+    """Stationary solution of the Hermite form: the null vector of the coupled operator
+    (mode-0 mass 1), then the limited v correction of every block by defect correction.
+
+    Parameters
+    ----------
+    disc : HermiteDiscretisation
+    method : {"auto", "direct", "krylov"}
+        SuperLU (nested dissection) or GMRES preconditioned by an incomplete LU without
+        pivoting in the interleaved order, stopped on the rate-scaled residual (the solver of
+        :func:`~.stationary._factorise`); ``"auto"``: direct up to
+        :data:`HERMITE_DIRECT_LIMIT` unknowns.
+    x0 : ndarray, optional
+        Start of the first Krylov solve (interleaved unknowns, e.g. a coarser grid's or
+        fewer modes' solution); default zero.
+
+    Returns
+    -------
+    HermiteSolution
+    """
+    from .discretisation import high_order_defect
+    from .stationary import DC_TOL, _factorise, anderson_fixed_point
+
+    G = disc.generator
+    n = G.shape[0]
+    M = disc.modes + 1
+    if method == "auto":
+        method = "direct" if n <= HERMITE_DIRECT_LIMIT else "krylov"
+    t0 = time.perf_counter()
+    solve, info = _factorise(G, disc.pin, method)
+    b = np.zeros(n)
+    b[disc.pin] = 1.0
+    x = solve(b, x0) if x0 is not None else solve(b)
+    if not np.all(np.isfinite(x)):
+        raise ResolutionError("Fokker-Planck: the pinned Hermite system is singular")
+    mass0 = lambda y: float(y[0::M].sum())  # noqa: E731  (total mass: mode 0's)
+    m0 = x / mass0(x)
+    m = m0
+    ho = disc.high_order
+    if ho is not None:
+        last = [None]
+        pin = disc.pin
+
+        def phi(y, accept):
+            rhs = -high_order_defect(ho, y)
+            rhs[pin] = 0.0
+            z = last[0] = solve(rhs, last[0], accept)
+            return z + (1.0 - mass0(z)) * m0  # the null direction fixed by unit mode-0 mass
+
+        m, info["dc_iterations"], info["dc_change"] = anderson_fixed_point(
+            phi, m0, DC_TOL, 200, getattr(solve, "iterative", False))
+        if info["dc_change"] > 1e3 * DC_TOL:
+            warnings.warn(f"Fokker-Planck: defect correction stopped at a change "
+                          f"{info['dc_change']:.2g} after {info['dc_iterations']} iterations",
+                          RuntimeWarning, stacklevel=3)
+    wall = time.perf_counter() - t0
+    Gm = G @ m
+    if ho is not None:
+        Gm = Gm + high_order_defect(ho, m)
+    resid = float(np.abs(Gm).sum() / max(np.abs(G.diagonal() * m).sum(), 1e-300))
+    modes = disc.mode_masses(m).copy()
+    modes /= modes[0].sum()
+    m_phys = modes[0].copy()
+    sol = HermiteSolution(disc, m_phys, modes=modes)
+    negative = float(-m_phys[m_phys < 0.0].sum())
+    vc = disc.axes["v"].centers
+    nm = disc.n_moving
+    vrow = np.repeat(vc, disc.shape[1])
+    vw = modes[:, :nm] @ vrow  # sum v m_n per mode: 0 for n >= 1 (f's law per slip exact)
+    pv = m_phys[:nm].reshape(disc.shape).sum(axis=1)
+    jmin, jrel = joint_density_minimum(sol) if math.isfinite(disc.sigma) \
+        else (float("nan"), float("nan"))
+    sol.stats = {
+        "dimension": 3,
+        "form": disc.info["form"],
+        "grid": {"v": disc.shape[0], "u": disc.shape[1], "modes": disc.modes},
+        "refine": float(disc.base.info.get("refine", 1.0)),
+        "unknowns": int(n),
+        "active_unknowns": int(n),
+        "moving_unknowns": int(nm * M),
+        "stuck_unknowns": int(disc.n_stuck * M),
+        "nnz": int(G.nnz),
+        "method": method,
+        "wall_time": wall,
+        "residual": resid,
+        "mass_error": float(abs(m_phys.sum() - 1.0)),
+        "min_density": float(m_phys.min()),
+        "negative_mass": negative,
+        "velocity_pdf_min": float(pv.min()),
+        "joint_density_min": jmin,
+        "joint_density_min_relative": jrel,
+        "boundary_mass": sol.boundary_mass(),
+        "mean_velocity_defect": float(disc.leak_modes @ m / m[0::M].sum()),
+        "f_variance_error": float(2.0 * vw[2] / vw[0]) if disc.modes >= 2 else 0.0,
+        "mode_velocity_moments": (vw[1:] / vw[0]).tolist(),
+        "mode_masses": modes.sum(axis=1).tolist(),
+        **{key: v for key, v in info.items() if key != "method"},
+    }
+    return sol

@@ -1,0 +1,194 @@
+"""Tests of the Hermite-in-f form of the full model (stickslip.fokker_planck.hermite)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stickslip.errors import ResolutionError, SceneError
+from stickslip.fokker_planck import discretise, log_edges, solve_stationary
+from stickslip.fokker_planck.hermite import (
+    DEFAULT_HERMITE, HermiteDiscretisation, hermite_functions,
+)
+from stickslip.scene import load_scene
+
+_FULL = "inertia,friction,brownian,confinement,stick"
+_A0 = "inertia,friction,brownian,stick"
+#: a small block grid: 40 x 40 (v, u) cells (~1.9e3 unknowns a mode), solved directly
+SMALL = {"nv": 40, "nu": 40}
+
+
+@pytest.fixture(autouse=True)
+def _fp_errors():
+    # numpy floating-point errors are failures (underflow to 0 is the intended behaviour)
+    with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+        yield
+
+
+def _scene(effects=_FULL, **over):
+    return load_scene("couette-2006", {"effects": effects, "V": 0.01, **over})
+
+
+def test_hermite_is_the_default_form_of_the_full_model():
+    disc = discretise(_scene())
+    assert isinstance(disc, HermiteDiscretisation)
+    assert disc.shape[0] == DEFAULT_HERMITE[0] and disc.modes == DEFAULT_HERMITE[2]
+    assert disc.n_unknowns == disc.n_block * (DEFAULT_HERMITE[2] + 1)
+    # the (v, x, u) finite volumes stay selectable, by the scene key or the grid
+    assert discretise(_scene(**{"fp.form": 2}), grid={"nv": 16, "nx": 16, "nu": 12}).coords \
+        == ("v", "x", "u")
+    assert discretise(_scene(), grid={"coords": "xu", "nv": 16, "nx": 16, "nu": 12}).coords \
+        == ("v", "x", "u")
+    assert discretise(_scene(**{"fp.modes": 3}), grid=SMALL).modes == 3
+
+
+def test_hermite_functions_are_orthogonal_with_norm_n_factorial():
+    """int He_k(f/s) phi_n(f) df = n! delta_kn (Gauss-Hermite quadrature, exact here)."""
+    x, w = np.polynomial.hermite_e.hermegauss(40)
+    s = 0.3
+    phi = hermite_functions(s * x, s, 6)  # phi_n = He_n N(f; 0, s^2)
+    he = phi / (np.exp(-0.5 * x * x) / (s * np.sqrt(2.0 * np.pi)))  # He_n(x)
+    gram = (he * w) @ he.T / np.sqrt(2.0 * np.pi)
+    fact = np.array([1, 1, 2, 6, 24, 120, 720], float)
+    assert np.allclose(gram, np.diag(fact), rtol=0.0, atol=1e-9)  # quadrature round-off
+
+
+def test_a0_at_n0_reproduces_the_2d_form_exactly():
+    """With a = 0 and modes = 0 the Hermite system is the 2-D (v, u) generator itself: the
+    same masses to round-off (first order, and with the limited v correction)."""
+    scene = _scene(_A0)
+    for order in (1, 2):
+        two = solve_stationary(scene, grid={"nv": 40, "nx": 40, "order": order},
+                               method="direct", check="off")
+        her = solve_stationary(scene, grid={"coords": "hermite", "nu": 40, "nv": 40,
+                                            "modes": 0, "order": order},
+                               method="direct", check="off")
+        assert two.dimension == 2 and her.stats["grid"]["modes"] == 0
+        assert her.masses.shape == two.masses.shape
+        # the same linear algebra on the same matrix: differences are round-off only
+        assert np.abs(her.masses - two.masses).sum() <= 1e-12
+        assert her.stuck_fraction == pytest.approx(two.stuck_fraction, abs=1e-13)
+    with pytest.raises(ResolutionError, match="fp.modes = 2 needs confinement"):
+        discretise(scene, grid={"coords": "hermite", "modes": 2, **SMALL})
+
+
+@pytest.fixture(scope="module")
+def mode_sequence():
+    """Stuck fractions at modes 0 .. 7 on the small grid (couette-2006, V = 0.01)."""
+    scene = _scene()
+    sols = {N: solve_stationary(scene, grid={**SMALL, "modes": N}, method="direct",
+                                check="off") for N in range(8)}
+    return sols
+
+
+def test_stuck_fraction_converges_geometrically_in_the_modes(mode_sequence):
+    """The changes of the stuck fraction from N - 1 to N shrink geometrically: a least-squares
+    fit of log |change| against N has a rate below 0.5 per mode, and every change lies within
+    a factor 10 of the fit (the sequence is not monotone mode by mode: odd and even modes
+    alternate in how they correct the stuck density)."""
+    sf = np.array([mode_sequence[N].stuck_fraction for N in sorted(mode_sequence)])
+    d = np.abs(np.diff(sf))[1:]  # changes N = 1 -> 2 .. 6 -> 7 (0 -> 1 is the a > 0 effect)
+    N = np.arange(2, 2 + d.size)
+    slope, icpt = np.polyfit(N, np.log(d), 1)
+    assert np.exp(slope) < 0.5, (sf, d)
+    assert np.all(np.abs(np.log(d) - (icpt + slope * N)) <= np.log(10.0)), (sf, d)
+    assert d[-1] < 1e-5  # the last mode moves the stuck fraction by less than 1e-5
+
+
+def test_mass_and_mean_velocity_identities(mode_sequence):
+    """Unit mode-0 mass; V - <v> equals the discrete u-end leak (exact identity: the coupling
+    has the exact node drift, and sum v m_n = 0 for every n >= 1, the modes' mass balance),
+    so the velocity-weighted law of f is exactly N(0, D/2a)."""
+    for N, sol in mode_sequence.items():
+        st = sol.stats
+        assert st["mass_error"] <= 1e-12
+        # to the round-off of the coupled solve (measured up to 1.2e-11 V at N = 3)
+        assert sol.V - sol.mean_velocity == pytest.approx(st["mean_velocity_defect"],
+                                                          abs=1e-10 * sol.V)
+        assert abs(sol.mean_velocity / sol.V - 1.0) <= 1e-3  # the leak itself is small
+        if N >= 1:
+            assert np.max(np.abs(st["mode_velocity_moments"])) <= 1e-10  # round-off
+        assert abs(st["f_variance_error"]) <= 1e-10
+        # the v and u marginals carry the unit mass (stuck part included in u)
+        e, d = sol.marginal("u")
+        assert np.sum(d * np.diff(e)) == pytest.approx(1.0, abs=1e-12)
+        e, d = sol.marginal("f")
+        if N >= 1:  # f's law over all time (moving and stuck) from the mode masses
+            assert np.sum(d * np.diff(e)) == pytest.approx(1.0, abs=1e-6)  # 6 sigma cut
+
+
+def test_velocity_pdf_is_non_negative_and_the_joint_minimum_is_reported(mode_sequence):
+    """P(v) is the mode-0 marginal: non-negative on the bins but for a far-tail dip (v above
+    ~0.35 rad/s) of the truncation and the grid, whose mass falls with N to the grid's part
+    (measured on this 40 x 40 grid: 7.7e-5, 2.3e-6, 5.3e-6, 5.0e-6 at N = 2, 4, 6, 8; first
+    order on 80 x 80: 2.8e-5, 3.0e-6, 1.4e-7, 2.2e-8); the joint density's most negative
+    value is reported."""
+    neg = []
+    for N in (2, 4, 6):
+        sol = mode_sequence[N]
+        pv = sol.moving.sum(axis=1)
+        neg.append(float(-pv[pv < 0.0].sum()))
+        st = sol.stats
+        assert st["velocity_pdf_min"] == pytest.approx(pv.min(), rel=1e-12)
+        assert st["joint_density_min"] <= 0.0 and np.isfinite(st["joint_density_min"])
+        f = np.linspace(-3, 3, 7) * sol.disc.sigma
+        jd = sol.joint_density_f(f)
+        assert jd.shape == (*sol.disc.shape, f.size)
+        assert st["joint_density_min"] <= jd.min() + 1e-12 * abs(jd.min())
+    assert neg[-1] <= 1e-5  # at the default N: 1e-5 of the time or less (measured 5.3e-6)
+    assert neg[-1] < 0.2 * neg[0]
+    sol = mode_sequence[6]
+    edges = log_edges(1e-6, sol.edges("v")[-1], 10)
+    pdf = sol.velocity_pdf(edges)
+    bulk = np.cumsum((pdf * np.diff(edges))[::-1])[::-1] >= 1e-4 * (1 - sol.stuck_fraction)
+    assert np.all(pdf[bulk] > 0.0)  # positive wherever more than 1e-4 of the moving time lies
+
+
+def test_scene_keys_of_the_hermite_form():
+    with pytest.raises(SceneError, match="fp.modes"):
+        load_scene("couette-2006", {"fp.modes": 65})
+    with pytest.raises(SceneError, match="fp.form"):
+        load_scene("couette-2006", {"fp.form": 3})
+    # a key the Hermite form does not use is refused, naming the form's keys
+    with pytest.raises(SceneError, match="fp.nx .* Hermite"):
+        discretise(_scene(**{"fp.nx": 32}))
+
+
+# --- against the Monte Carlo, within its statistical error ---------------------------------
+
+#: the five couette cases (preset, V in rad/s, the slow tests' MC duration in s)
+CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
+         ("couette-2006", 1e-1, 4e4), ("couette-2006-k0.12", 1e-2, 2e5),
+         ("couette-2006-k0.9", 1e-2, 2e5)]
+#: the refined grid of the strict test: nv doubled (320 v cells), the rest automatic;
+#: measured at V = 1e-2: largest |z| 3.9 of 6.2, mean z^2 1.7, stuck z -0.06 (with N = 4;
+#: the automatic grid: 9.8, 6.5, -0.25)
+STRICT_GRID = {"nv": 320}
+
+
+def _strict_reference(preset, V, duration):
+    """16 independent runs of an eighth of ``duration`` each at dt/64 (as the strict tests of
+    tests/test_fokker_planck.py), 3-20 min of Monte Carlo a case."""
+    from stickslip.fokker_planck import monte_carlo_reference
+    from stickslip.fokker_planck.compare import MC_DT_DIVISOR_STRICT
+
+    return monte_carlo_reference(preset, V, runs=16, duration=duration / 8.0, effects=_FULL,
+                                 dt_divisor=MC_DT_DIVISOR_STRICT)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset,V,duration", CASES)
+def test_hermite_within_the_monte_carlo_statistical_error(preset, V, duration):
+    """The issue's strict target for the full model: on STRICT_GRID, P(v) on every bin from
+    1e-6 rad/s to the 99 % point and the stuck fraction agree with 16 dt/64 Monte-Carlo runs
+    within their statistical error alone (Student-t bound, Bonferroni over the bins, false
+    alarm 1e-3 per test); the automatic grid is within 0.001 in the stuck fraction."""
+    mc = _strict_reference(preset, V, duration)
+    scene = load_scene(preset, {"V": V, "effects": _FULL})
+    coarse = solve_stationary(scene)
+    assert abs(coarse.stuck_fraction - mc.stuck_fraction) <= 0.001 + \
+        mc.t_bound(1e-3) * mc.stuck_fraction_sem
+    sol = solve_stationary(scene, grid=STRICT_GRID)
+    res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
+    assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
+    assert res["passed"], {k: v for k, v in res.items() if k != "z"}
