@@ -158,6 +158,28 @@ def test_krylov_and_direct_solves_agree():
     assert k.stuck_fraction == pytest.approx(d.stuck_fraction, abs=1e-8)
 
 
+def test_fp_summary_and_plot_use_the_hermite_form(tmp_path):
+    """The per-drive summary (what `stickslip fp` writes) and the figure take the Hermite
+    solution like any other: JSON-ready stats, P(v) and the (v, u) projection."""
+    import json
+
+    from stickslip.fokker_planck import fp_summary, plot_fp
+
+    scene = _scene(**{"fp.nv": 40, "fp.nu": 40, "fp.modes": 3})
+    out = fp_summary(scene, keep=True)
+    json.dumps({k: v for k, v in out.items() if k != "solutions"})
+    run = out["runs"][0]
+    assert run["solver"]["grid"] == {"v": 40, "u": out["solutions"][0].disc.shape[1],
+                                     "modes": 3}
+    assert run["solver"]["form"].startswith("full model, Hermite")
+    assert 0.0 < run["stuck_fraction"] < 1.0
+    plot_fp(out["solutions"][0], tmp_path / "joint.png")
+    assert (tmp_path / "joint.png").exists()
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
+
+
 def test_scene_keys_of_the_hermite_form():
     with pytest.raises(SceneError, match="fp.modes"):
         load_scene("couette-2006", {"fp.modes": 65})
@@ -174,10 +196,12 @@ def test_scene_keys_of_the_hermite_form():
 CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
          ("couette-2006", 1e-1, 4e4), ("couette-2006-k0.12", 1e-2, 2e5),
          ("couette-2006-k0.9", 1e-2, 2e5)]
-#: the refined grid of the strict test: nv doubled (320 v cells), the rest automatic;
-#: measured at V = 1e-2: largest |z| 3.9 of 6.2, mean z^2 1.7, stuck z -0.06 (with N = 4;
-#: the automatic grid: 9.8, 6.5, -0.25)
-STRICT_GRID = {"nv": 320}
+#: the refined grid of the strict test: the v cells doubled and the graded u cells' growth
+#: to its square root (1.25 ** 0.5), modes and uniform u spacing automatic (the 2-D form's
+#: strict recipe).  Measured, largest |z| / bound, mean z^2, stuck z: V = 0.1 5.3 / 6.2, 7.9,
+#: +0.71 (7.2e5 unknowns, 60 CPU s, 1.2 GB; nv 320 alone: 9.6, 28, +0.98); V = 1e-2 with
+#: nv 320 alone 3.9 / 6.2, 1.7, -0.06; V = 1e-3 passes at the automatic grid (3.1 / 6.1)
+STRICT_GRID = {"nv": 320, "u_growth": 1.118}
 
 
 def _strict_reference(preset, V, duration):
