@@ -201,8 +201,9 @@ CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
 #: +0.98); V = 1e-2, 0.1 and k = 0.12 the v cells doubled and the graded u cells' growth to
 #: its square root (2.3 / 6.2, 1.1, +0.09; 5.3 / 6.2, 7.9, +0.71; 4.4 / 6.2, 3.9, -2.55;
 #: 7.2e5 unknowns, 74-90 s, 1.2-1.3 GB); k = 0.9, whose reference resolves 0.09 % per bin,
-#: the v cells x 4 and the growth to its fourth root (the 2-D form's strict recipe; at the
-#: doubled grid 9.7 / 6.1, its small-v bins +0.9 %)
+#: the v cells x 4 and the growth to its fourth root (the 2-D form's strict recipe: 3.1 / 6.1,
+#: 2.6, +0.70; 2.1e6 unknowns, 6.3 min, 3.0 GB; at the doubled grid 9.7 / 6.1, its small-v
+#: bins +0.9 %)
 STRICT_GRIDS = {("couette-2006", 1e-3): {},
                 ("couette-2006", 1e-2): {"nv": 320, "u_growth": 1.118},
                 ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.118},
@@ -221,11 +222,7 @@ def _strict_reference(preset, V, duration):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("preset,V,duration", [
-    pytest.param(*c, marks=pytest.mark.xfail(
-        reason="k = 0.9: fails at the doubled grid (|z| 9.7 of 6.1, small-v bins +0.9 % against "
-               "0.09 % standard errors); the x 4 grid is not yet measured", strict=False))
-    if c[0].endswith("k0.9") else c for c in CASES])
+@pytest.mark.parametrize("preset,V,duration", CASES)
 def test_hermite_within_the_monte_carlo_statistical_error(preset, V, duration):
     """The issue's strict target for the full model: on STRICT_GRIDS, P(v) on every bin from
     1e-6 rad/s to the 99 % point and the stuck fraction agree with 16 dt/64 Monte-Carlo runs
