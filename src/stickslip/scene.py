@@ -308,7 +308,7 @@ class Scene:
         if self.sensor is not None:
             out["sensor"] = dict(self.sensor)
         if self.fp:
-            out["fp"] = dict(self.fp)
+            out["fp"] = {k: v for k, v in self.fp.items() if v is not None}
         return out
 
 
