@@ -102,7 +102,7 @@ def test_fokker_planck_hard_rows(over):
     # coarse grid: the solver must either give a positive, normalised null vector with a small
     # residual (and <v> = V within FP_MEAN_V_TOL unless it warned that it cannot resolve the
     # scene) or refuse with a ResolutionError that says what to change
-    out = cs.finish_fp(cs.start_fp(over, {"nv": 24, "nx": 48}), 60.0)
+    out = cs.finish_fp(cs.start_fp(over, {"nv": 24, "nx": 48, "form": 2}), 60.0)
     assert out["status"] in ("solved", "resolution_error"), out
     assert not cs.judge_fp(out), cs.judge_fp(out)
     if out["status"] == "solved":
