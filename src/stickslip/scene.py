@@ -212,6 +212,14 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                               "direct (SuperLU), krylov (GMRES + ILU); 0, 1, 2 stand for these",
                           optional=True, default="auto", choices=("auto", "direct", "krylov"),
                           aliases=MappingProxyType({0: "auto", 1: "direct", 2: "krylov"})),
+        "form": KeySpec("name", doc="form of the full model (a > 0): auto (= hermite), hermite "
+                            "(Hermite modes in f on 2-D (v, u) blocks), xu (the (v, x, u) "
+                            "finite volumes); 0, 1, 2 stand for these",
+                        optional=True, default="auto", choices=("auto", "hermite", "xu"),
+                        aliases=MappingProxyType({0: "auto", 1: "hermite", 2: "xu"})),
+        "modes": KeySpec("int", 0, False, high=64,
+                         doc="highest Hermite mode in f of the Hermite form (absent = auto)",
+                         optional=True),
         "x_order": KeySpec("int", 0, False, high=2,
                            doc="x flux of the 3-D (v, x, u) form: 0 auto (= 2), 1 first-order "
                                "upwind (exact discrete <v> = V), 2 limited second order "
@@ -339,7 +347,7 @@ class Scene:
         if self.sensor is not None:
             out["sensor"] = dict(self.sensor)
         if self.fp:
-            out["fp"] = dict(self.fp)
+            out["fp"] = {k: v for k, v in self.fp.items() if v is not None}
         return out
 
 
