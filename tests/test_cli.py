@@ -360,7 +360,9 @@ def test_show_and_help_explain_every_fp_key(capsys):
 
     code, out, _ = _run_cli(["show", "couette-2006", "--set", "fp.method=2"], capsys)
     assert code == 0
-    lines = {ln.split("=")[0].strip(): ln for ln in out.split("[fp]")[1].strip().splitlines()}
+    # every key has its line, an unset one commented out ("# modes = (not set)  # ...")
+    lines = {ln.removeprefix("# ").split("=")[0].strip(): ln
+             for ln in out.split("[fp]")[1].strip().splitlines()}
     assert set(lines) == set(FP_SPECS)
     for key, spec in FP_SPECS.items():
         assert f"# {spec.doc}" in lines[key], lines[key]

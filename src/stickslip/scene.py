@@ -729,4 +729,9 @@ def scene_to_toml(scene: Scene, comments: bool = False) -> str:
                 if comments and spec is not None:
                     line = f"{line:<28} # {key_help(spec)}"
                 lines.append(line)
+            if comments and table == "fp":
+                # unset keys too, commented out: every key of the table is explained
+                for k, spec in TABLES[table].items():
+                    if k not in d[table]:
+                        lines.append(f"{'# ' + k + ' = (not set)':<28} # {key_help(spec)}")
     return "\n".join(lines) + "\n"
