@@ -90,7 +90,7 @@ BAD_ARGS = [
     (["show", "couette-2006", "--set", "sensor.rate=-5"], "sensor.rate"),
     # a grid key the scene's Fokker-Planck form would ignore
     (["fp", "couette-2006", "--set", "fp.nf=12"],
-     "fp.nf = 12 is not used by the Hermite-in-f (v, u) form"),
+     "fp.nf = 12 is not used by the 3-D (v, x, u) form"),
     (["fp", "abbm", "--set", "fp.nx=40"], "fp.nx = 40 is not used by the 1-D (v) form"),
     (["run", "abbm", "--set", "V=0.01,,0.1"], "V = '0.01,,0.1': an empty item"),
     (["run", "abbm", "--set", "V=0.01,"], "V = '0.01,': an empty item"),

@@ -38,7 +38,7 @@ def _two_d(**over):
 
 def _three_d(**over):
     # the (v, x, u) finite-volume form (fp.form = "xu"), which these tests check; the Hermite
-    # form, the full model's default, has its own tests (tests/test_hermite.py)
+    # form (fp.form = "hermite") has its own tests (tests/test_hermite.py)
     return load_scene("couette-2006", {"fp.form": "xu", **over})
 
 

@@ -26,10 +26,15 @@ def _fp_errors():
 
 
 def _scene(effects=_FULL, **over):
-    return load_scene("couette-2006", {"effects": effects, "V": 0.01, **over})
+    return load_scene("couette-2006", {"effects": effects, "V": 0.01, "fp.form": "hermite",
+                                       **over})
 
 
-def test_hermite_is_the_default_form_of_the_full_model():
+def test_hermite_form_is_chosen_by_its_key():
+    """fp.form = hermite selects it; the automatic form of the full model is still the (v, x, u)
+    finite volumes (the Hermite form is negative at corners of the stability matrix)."""
+    auto = load_scene("couette-2006", {"effects": _FULL, "V": 0.01})
+    assert discretise(auto, grid={"nv": 16, "nx": 16, "nu": 12}).coords == ("v", "x", "u")
     disc = discretise(_scene())
     assert isinstance(disc, HermiteDiscretisation)
     assert disc.shape[0] == DEFAULT_HERMITE[0] and disc.modes == DEFAULT_HERMITE[2]
@@ -229,7 +234,7 @@ def test_hermite_within_the_monte_carlo_statistical_error(preset, V, duration):
     within their statistical error alone (Student-t bound, Bonferroni over the bins, false
     alarm 1e-3 per test); the automatic grid is within 0.001 in the stuck fraction."""
     mc = _strict_reference(preset, V, duration)
-    scene = load_scene(preset, {"V": V, "effects": _FULL})
+    scene = load_scene(preset, {"V": V, "effects": _FULL, "fp.form": "hermite"})
     coarse = solve_stationary(scene)
     assert abs(coarse.stuck_fraction - mc.stuck_fraction) <= 0.001 + \
         mc.t_bound(1e-3) * mc.stuck_fraction_sem

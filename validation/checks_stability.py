@@ -527,11 +527,22 @@ MC_CPU_BUDGET_QUICK = 12.0
 FULL_LENGTH_FACTOR = 10.0
 
 
+def quick_fp_grid(scene) -> dict:
+    """The coarse grid of a quick row's Fokker-Planck solve, in the keys of the scene's form:
+    24 v cells and 48 u cells (the Hermite blocks' ``nu``; ``nx``, the u cells in 2-D and the x
+    cells of the (v, x, u) form, otherwise)."""
+    from stickslip.fokker_planck.discretisation import choose_dimension, full_model_form
+
+    if choose_dimension(scene) == 3 and full_model_form(scene) == "hermite":
+        return {"nv": 24, "nu": 48}
+    return {"nv": 24, "nx": 48}
+
+
 def run_row(over: dict, quick: bool) -> dict:
     scale = 1.0 if quick else FULL_LENGTH_FACTOR
     n_base, n_x = 2e5 * scale, 10.0 * scale
     cpu_budget = MC_CPU_BUDGET_QUICK * scale
-    fp_grid = {"nv": 24, "nx": 48} if quick else {}
+    fp_grid = quick_fp_grid(make_scene(over)) if quick else {}
     fp_budget = FP_CPU_BUDGET[0] if quick else FP_CPU_BUDGET[1]
     handle = start_fp(over, fp_grid)  # runs on the other core while the MC runs here
     scene0 = make_scene(over)

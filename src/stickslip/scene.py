@@ -212,9 +212,10 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                               "direct (SuperLU), krylov (GMRES + ILU); 0, 1, 2 stand for these",
                           optional=True, default="auto", choices=("auto", "direct", "krylov"),
                           aliases=MappingProxyType({0: "auto", 1: "direct", 2: "krylov"})),
-        "form": KeySpec("name", doc="form of the full model (a > 0): auto (= hermite), hermite "
-                            "(Hermite modes in f on 2-D (v, u) blocks), xu (the (v, x, u) "
-                            "finite volumes); 0, 1, 2 stand for these",
+        "form": KeySpec("name", doc="form of the full model (a > 0): auto (= xu), hermite (Hermite "
+                            "modes in f on 2-D (v, u) blocks: the accurate one at the paper's "
+                            "parameters; check stats['negative_mass'] elsewhere), xu (the "
+                            "(v, x, u) finite volumes); 0, 1, 2 stand for these",
                         optional=True, default="auto", choices=("auto", "hermite", "xu"),
                         aliases=MappingProxyType({0: "auto", 1: "hermite", 2: "xu"})),
         "modes": KeySpec("int", 0, False, high=64,

@@ -357,14 +357,17 @@ _FP_KEYS_USED = {1: ("nv",), 2: ("nv", "nx"), "xu": ("nv", "nx", "nu", "x_order"
                  "hermite": ("nv", "nu", "modes")}
 _FORM_NAMES = {1: "1-D (v)", 2: "2-D (v, u)", "xu": "3-D (v, x, u)", "fu": "3-D (v, f, u)",
                "fx": "3-D (v, f, x)", "hermite": "Hermite-in-f (v, u)"}
-#: The full model's forms by the scene key fp.form: automatic is the Hermite form.
-_FORM_BY_KEY = {"auto": "hermite", "hermite": "hermite", "xu": "xu"}
+#: The full model's forms by the scene key fp.form. Automatic is the (v, x, u) finite volumes:
+#: the Hermite form is the more accurate on the paper's scenes, but its truncated expansion
+#: gives negative densities at hard corners of the stability matrix (V = 1, a = 1000, k = 0.01),
+#: which the finite volumes never do.
+_FORM_BY_KEY = {"auto": "xu", "hermite": "hermite", "xu": "xu"}
 
 
 def full_model_form(scene, grid: dict[str, Any] | None = None) -> str:
     """The form of a full-model (3-D) scene: ``grid["coords"]`` if given (``"hermite"``,
-    ``"xu"``, ``"fu"``, ``"fx"``), else by ``scene.fp["form"]`` (``"auto"`` or ``"hermite"``:
-    ``"hermite"``; ``"xu"``)."""
+    ``"xu"``, ``"fu"``, ``"fx"``), else by ``scene.fp["form"]`` (``"auto"`` or ``"xu"``:
+    ``"xu"``; ``"hermite"``)."""
     if grid and grid.get("coords"):
         return str(grid["coords"])
     return _FORM_BY_KEY[scene.fp.get("form") or "auto"]
