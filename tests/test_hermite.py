@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stickslip.errors import ResolutionError, SceneError
+from stickslip.errors import ResolutionError, ResolutionWarning, SceneError
 from stickslip.fokker_planck import discretise, log_edges, solve_stationary
 from stickslip.fokker_planck.hermite import (
     DEFAULT_HERMITE, HermiteDiscretisation, hermite_functions,
@@ -80,9 +80,15 @@ def test_a0_at_n0_reproduces_the_2d_form_exactly():
 @pytest.fixture(scope="module")
 def mode_sequence():
     """Stuck fractions at modes 0 .. 7 on the small grid (couette-2006, V = 0.01)."""
+    import warnings
+
     scene = _scene()
-    sols = {N: solve_stationary(scene, grid={**SMALL, "modes": N}, method="direct",
-                                check="off") for N in range(8)}
+    with warnings.catch_warnings():
+        # the low truncations of a convergence study are unresolved by design: their negative
+        # parts are what the scan measures (test_velocity_pdf_is_non_negative...), not a failure
+        warnings.simplefilter("ignore", ResolutionWarning)
+        sols = {N: solve_stationary(scene, grid={**SMALL, "modes": N}, method="direct",
+                                    check="off") for N in range(8)}
     return sols
 
 
@@ -242,3 +248,14 @@ def test_hermite_within_the_monte_carlo_statistical_error(preset, V, duration):
     res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
     assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
     assert res["passed"], {k: v for k, v in res.items() if k != "z"}
+
+
+def test_negative_parts_beyond_the_tolerance_are_warned_of():
+    """At a hard corner of the stability matrix (V = 1 rad/s) the truncated expansion on a
+    coarse grid has negative parts far above NEGATIVE_MASS_TOL (measured: 0.047 of the mass on
+    the default grid); the solve says so and names the keys to change."""
+    from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
+
+    with pytest.warns(ResolutionWarning, match="negative parts .* fp.form = xu"):
+        sol = solve_stationary(_scene(V=1.0, **{"fp.nv": 24, "fp.nu": 48}))
+    assert sol.stats["negative_mass"] > NEGATIVE_MASS_TOL

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import ResolutionError
+from ..errors import ResolutionError, ResolutionWarning
 from .stationary import FokkerPlanckSolution
 
 __all__ = ["HermiteDiscretisation", "HermiteSolution", "build_hermite", "hermite_functions",
@@ -57,6 +57,10 @@ HERMITE_DIRECT_LIMIT = 30_000
 #: f nodes per standard deviation (over +-6 sigma) on which the reconstructed joint density
 #: is checked for negative values (``stats["joint_density_min"]``).
 F_CHECK_POINTS = 97
+#: Largest negative mode-0 mass (summed) of a solution without a warning: the truncated
+#: expansion is not positive by construction; at the paper's parameters on the default grid
+#: it stays far below this, at hard corners (V = 1, a = 1000) it reaches percents.
+NEGATIVE_MASS_TOL = 1e-4
 
 
 def hermite_functions(f: np.ndarray, sigma: float, N: int) -> np.ndarray:
@@ -528,4 +532,9 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
         "mode_masses": modes.sum(axis=1).tolist(),
         **{key: v for key, v in info.items() if key != "method"},
     }
+    if negative > NEGATIVE_MASS_TOL:
+        warnings.warn(f"Fokker-Planck: the Hermite form's density has negative parts of mass "
+                      f"{negative:.2g} (limit {NEGATIVE_MASS_TOL:g}): the truncated expansion "
+                      f"does not resolve this scene; raise fp.modes, fp.nv and fp.nu, or use "
+                      f"fp.form = xu", ResolutionWarning, stacklevel=5)
     return sol
