@@ -378,32 +378,18 @@ def _gmres_cycle(A, b, x, precond, rtol: float, restart: int):
 
 def _krylov(G: sp.spmatrix, pin: int):
     """The Krylov solver of the pinned Hermite system: the incomplete LU of
-    :func:`~.stationary._factorise` (no pivoting, the interleaved order, drop tolerance
+    :func:`~.stationary.incomplete_lu` (no pivoting, the interleaved order, drop tolerance
     KRYLOV_DROP_TOL cut tenfold while singular) preconditioning :func:`_gmres_cycle`, cycles
     repeated until the rate-scaled residual ``|A x - b|_1 / (|diag A| |x|)_1`` is below the
     accuracy asked for (scipy's GMRES did the same steps at ~5x the CPU time here, its
     Arnoldi loop in Python).  Returns (solve(b, x0, accept), info) as ``_factorise``."""
-    import scipy.sparse.linalg as spla
-
-    from .stationary import (KRYLOV_ACCEPT, KRYLOV_DROP_MIN, KRYLOV_DROP_TOL,
-                             KRYLOV_FILL_FACTOR, KRYLOV_MAX_CYCLES, KRYLOV_RESTART,
-                             _pinned_system)
+    from .stationary import (KRYLOV_ACCEPT, KRYLOV_MAX_CYCLES, KRYLOV_RESTART,
+                             _pinned_system, incomplete_lu)
 
     A, _ = _pinned_system(G.tocsc(), pin)
     info: dict[str, Any] = {"method": "krylov", "iterations": 0}
     t0 = time.perf_counter()
-    ilu, drop = None, KRYLOV_DROP_TOL
-    while ilu is None:
-        try:
-            ilu = spla.spilu(A, drop_tol=drop, fill_factor=KRYLOV_FILL_FACTOR,
-                             permc_spec="NATURAL", diag_pivot_thresh=0.0)
-        except RuntimeError as exc:  # a zero pivot after dropping: keep more of the fill
-            drop *= 0.1
-            if drop < KRYLOV_DROP_MIN:
-                raise ResolutionError(
-                    f"Fokker-Planck: the incomplete LU of the Hermite system is singular down "
-                    f"to drop tolerance {drop * 10:g} ({exc}); use fp.method = 1 (direct)"
-                ) from None
+    ilu, drop = incomplete_lu(A, "the incomplete LU of the Hermite system")
     info.update(factor_time=time.perf_counter() - t0, ilu_nnz=int(ilu.L.nnz + ilu.U.nnz),
                 ilu_drop_tol=drop, ordering="interleaved (cell-major, mode innermost)")
     A = A.tocsr()

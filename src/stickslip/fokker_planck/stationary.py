@@ -132,6 +132,33 @@ def _direct(A: sp.csc_matrix, info: dict[str, Any]):
     return solve, info
 
 
+def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU"):
+    """ILU of a pinned generator in its own order, without pivoting, at drop tolerance
+    :data:`KRYLOV_DROP_TOL`, cut tenfold while a zero pivot appears.  Returns (ilu, drop).
+
+    No pivoting: -A, its pinned row's sign flipped (a row scaling, which does not change
+    whether factors exist), is an M-matrix (off-diagonal rates >= 0, column sums 0, one row
+    pinned), whose incomplete factors exist for any dropping (Meijerink & van der Vorst 1977);
+    SuperLU's threshold pivoting instead met exact zero pivots after dropping.
+
+    Raises
+    ------
+    ResolutionError
+        Still singular below :data:`KRYLOV_DROP_MIN`.
+    """
+    drop = KRYLOV_DROP_TOL
+    while True:
+        try:
+            return spla.spilu(A, drop_tol=drop, fill_factor=KRYLOV_FILL_FACTOR,
+                              permc_spec="NATURAL", diag_pivot_thresh=0.0), drop
+        except RuntimeError as exc:  # a zero pivot after dropping: keep more of the fill
+            drop *= 0.1
+            if drop < KRYLOV_DROP_MIN:
+                raise ResolutionError(
+                    f"Fokker-Planck: {what} is singular down to drop tolerance "
+                    f"{drop * 10:g} ({exc}); use fp.method = 1 (direct)") from None
+
+
 def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
     """A solver ``x = solve(b)`` of the pinned system (equation ``pin`` replaced by
     ``m[pin] = b[pin]``), factorised once and reused (defect correction)."""
@@ -145,24 +172,8 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
     # generator is transport along v and x plus a u chain, and in this order the dropped fill
     # is small, so the incomplete factor is nearly exact (measured, 1.07e5 (v, x, u) unknowns:
     # 33 GMRES steps to rtol 1e-12 against 600+ with the nested-dissection order of the LU)
-    ilu = None
-    drop = KRYLOV_DROP_TOL
     t0 = time.perf_counter()
-    while ilu is None:
-        try:
-            # no pivoting: -A, its pinned row's sign flipped (a row scaling, which does not
-            # change whether factors exist), is an M-matrix (off-diagonal rates >= 0, column
-            # sums 0, one row pinned), whose incomplete factors exist for any dropping
-            # (Meijerink & van der Vorst 1977); SuperLU's threshold pivoting instead met exact
-            # zero pivots after dropping
-            ilu = spla.spilu(A, drop_tol=drop, fill_factor=KRYLOV_FILL_FACTOR,
-                             permc_spec="NATURAL", diag_pivot_thresh=0.0)
-        except RuntimeError as exc:  # a zero pivot after dropping: keep more of the fill
-            drop *= 0.1
-            if drop < KRYLOV_DROP_MIN:
-                raise ResolutionError(
-                    f"Fokker-Planck: the incomplete LU is singular down to drop tolerance "
-                    f"{drop * 10:g} ({exc}); use fp.method = 1 (direct)") from None
+    ilu, drop = incomplete_lu(A)
     info["factor_time"] = time.perf_counter() - t0
     info["ilu_nnz"] = int(ilu.L.nnz + ilu.U.nnz)
     info["ilu_drop_tol"] = drop
