@@ -41,7 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ResolutionError, ResolutionWarning
-from .stationary import FokkerPlanckSolution
+from .stationary import FokkerPlanckSolution, rate_scaled_residual
 
 __all__ = ["HermiteDiscretisation", "HermiteSolution", "build_hermite", "hermite_functions",
            "DEFAULT_HERMITE"]
@@ -403,7 +403,7 @@ def _krylov(G: sp.spmatrix, pin: int):
         for _ in range(4 * KRYLOV_MAX_CYCLES):
             x, k = _gmres_cycle(A, b, x, ilu.solve, rtol, KRYLOV_RESTART)
             steps += k
-            scaled = np.abs(A @ x - b).sum() / max((adiag * np.abs(x)).sum(), 1e-300)
+            scaled = rate_scaled_residual(A @ x - b, adiag, x)
             if scaled <= accept or k == 0:
                 break
             rtol = max(rtol * 1e-2, 1e-14)  # the next cycle aims lower
@@ -479,7 +479,7 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     Gm = G @ m
     if ho is not None:
         Gm = Gm + high_order_defect(ho, m)
-    resid = float(np.abs(Gm).sum() / max(np.abs(G.diagonal() * m).sum(), 1e-300))
+    resid = rate_scaled_residual(Gm, G.diagonal(), m)
     modes = disc.mode_masses(m).copy()
     modes /= modes[0].sum()
     m_phys = modes[0].copy()

@@ -132,6 +132,13 @@ def _direct(A: sp.csc_matrix, info: dict[str, Any]):
     return solve, info
 
 
+def rate_scaled_residual(r: np.ndarray, diag: np.ndarray, x: np.ndarray) -> float:
+    """|r|_1 / |diag x|_1: a residual ``r`` of the generator's equations at ``x`` in units of
+    the rates that leave each unknown (``diag``, the generator's diagonal), so that cells whose
+    rates differ by 1e10 count alike (the solves' stop and the reported ``residual``)."""
+    return float(np.abs(r).sum() / max(np.abs(diag * x).sum(), 1e-300))
+
+
 def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU"):
     """ILU of a pinned generator in its own order, without pivoting, at drop tolerance
     :data:`KRYLOV_DROP_TOL`, cut tenfold while a zero pivot appears.  Returns (ilu, drop).
@@ -201,7 +208,7 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
             x, _flag = spla.gmres(A, b, x0=x, M=M, rtol=rtol, atol=0.0,
                                   restart=KRYLOV_RESTART, maxiter=1, callback=cb,
                                   callback_type="pr_norm")
-            scaled = np.abs(A @ x - b).sum() / max((adiag * np.abs(x)).sum(), 1e-300)
+            scaled = rate_scaled_residual(A @ x - b, adiag, x)
             if scaled <= accept:
                 break
             if count[0] == before:  # GMRES's own test passed, the scaled one did not
@@ -701,7 +708,7 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
         from .discretisation import high_order_defect
 
         Gm = Gm + high_order_defect(ho, m)
-    resid = float(np.abs(Gm).sum() / max(np.abs(G.diagonal() * m).sum(), 1e-300))
+    resid = rate_scaled_residual(Gm, G.diagonal(), m)
     min_raw = info.pop("min_raw")
     m, negative_mass = clip_negative_masses(m, limited=ho is not None)
     m /= m.sum()
