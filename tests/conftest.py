@@ -1,4 +1,4 @@
-"""Test configuration: slow tests are opt-in, floating-point errors are failures."""
+"""Test configuration: slow and huge tests are opt-in, floating-point errors are failures."""
 
 import os
 import shutil
@@ -24,15 +24,21 @@ def pytest_sessionfinish(session, exitstatus):
 def pytest_addoption(parser):
     parser.addoption("--runslow", action="store_true", default=False,
                      help="also run tests marked slow (long statistical runs)")
+    parser.addoption("--runhuge", action="store_true", default=False,
+                     help="also run tests marked huge (over 10 min or 4 GB each)")
 
 
 def pytest_collection_modifyitems(config, items):
-    if config.getoption("--runslow"):
-        return
-    skip = pytest.mark.skip(reason="slow: run with --runslow")
+    # a huge test is also marked slow; --runhuge alone is enough to run it, --runslow is not
+    runslow, runhuge = config.getoption("--runslow"), config.getoption("--runhuge")
+    skip_slow = pytest.mark.skip(reason="slow: run with --runslow")
+    skip_huge = pytest.mark.skip(reason="huge (over 10 min or 4 GB): run with --runhuge")
     for item in items:
-        if "slow" in item.keywords:
-            item.add_marker(skip)
+        if "huge" in item.keywords:
+            if not runhuge:
+                item.add_marker(skip_huge)
+        elif "slow" in item.keywords and not runslow:
+            item.add_marker(skip_slow)
 
 
 @pytest.fixture(autouse=True)

@@ -732,6 +732,7 @@ STRICT_GRIDS_3D = {("couette-2006", 1e-3): {"refine": 2.5},
 
 
 @pytest.mark.slow
+@pytest.mark.huge  # 17-89 min and 2.4-12.9 GB a case
 @pytest.mark.parametrize("preset,V,duration",
                          [c for c in SLOW_CASES if (c[0], c[1]) in STRICT_GRIDS_3D])
 def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
