@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 JOBS   ?= 2
 
-.PHONY: run lint test test-slow test-huge docs validate validate-quick bench clean
+.PHONY: run lint test test-slow test-huge docs docs-figure validate validate-quick bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -29,6 +29,16 @@ test-slow: $(STAMP)
 # the huge runs alone and one at a time (the largest needs ~13 GB): hours
 test-huge: $(STAMP)
 	$(BIN)/python -m pytest --runhuge -m huge tests
+
+# docs/accuracy_and_cost.md and docs/api.md; after `make validate` or `make validate-quick`
+# it first refreshes the snapshot docs/data/validation_results.json from validation/report
+docs: $(STAMP)
+	$(BIN)/python docs/generate.py $(if $(wildcard validation/report/results.json),--snapshot validation/report)
+
+# the README's figure: the velocity distributions `make run` writes
+docs-figure: run
+	mkdir -p docs/figures
+	cp out/couette-2006/velocity_pdf.png docs/figures/quickstart_velocity_pdf.png
 
 validate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'

@@ -1,0 +1,57 @@
+"""The generated documents (docs/accuracy_and_cost.md, docs/api.md) are what docs/generate.py
+writes from the committed snapshot and docstrings: never hand-edited out of step."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def generate():
+    spec = importlib.util.spec_from_file_location("docs_generate", ROOT / "docs" / "generate.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_generated_documents_are_up_to_date(generate):
+    for path, text in generate.documents().items():
+        assert path.read_text() == text, f"{path.name} is out of date: run `make docs`"
+    assert generate.main(["--check"]) == 0
+
+
+def test_accuracy_tables_hold_every_record_of_the_snapshot(generate):
+    snap = json.loads(generate.SNAPSHOT.read_text())
+    assert {"commit", "date", "mode"} <= set(snap["provenance"])
+    text = generate.ACCURACY.read_text()
+    r = snap["results"]
+    for record in r["checks"] + r["findings"] + r["stability_matrix"]:
+        assert f"| {record['name']} |" in text
+    assert f"{sum(c['passed'] for c in r['checks'])} of {len(r['checks'])} checks pass" in text
+
+
+def test_api_lists_every_public_name(generate):
+    import stickslip
+
+    text = generate.API.read_text()
+    for name in stickslip.__all__:
+        assert f"\n## {name}\n" in text
+
+
+def test_snapshot_refresh_keeps_the_tables_data_and_records_its_origin(generate, tmp_path,
+                                                                       monkeypatch):
+    report = tmp_path / "report"
+    report.mkdir()
+    results = {"quick": False, "checks": [{"name": "c", "passed": True, "details": [1, 2]}]}
+    (report / "results.json").write_text(json.dumps(results))
+    monkeypatch.setattr(generate, "SNAPSHOT", tmp_path / "data" / "snap.json")
+    generate.refresh_snapshot(report)
+    snap = json.loads(generate.SNAPSHOT.read_text())
+    assert snap["results"] == {"quick": False, "checks": [{"name": "c", "passed": True}]}
+    assert snap["provenance"]["mode"] == "full" and snap["provenance"]["commit"]
+    with pytest.raises(SystemExit, match="no results.json"):
+        generate.refresh_snapshot(tmp_path / "missing")
