@@ -582,7 +582,7 @@ def _tq(mc):
 def test_fp_stuck_fraction_against_monte_carlo(preset, V, duration):
     """The issue's target at the automatic grid: stuck fraction within 0.01 of the Monte
     Carlo's, plus the Student-t multiple of its standard error (false alarm 1e-3).  Measured
-    FP - MC: -0.0009, -0.0015, +0.0018, -0.0012, +0.0011 (the five cases in order)."""
+    FP - MC: within 0.0018 (docs/fokker_planck.md)."""
     mc = _slow_reference(preset, V, duration)
     sol = _slow_solution(preset, V)
     assert abs(sol.stuck_fraction - mc.stuck_fraction) <= 0.01 + _tq(mc) * mc.stuck_fraction_sem
@@ -624,9 +624,8 @@ def test_fp_velocity_pdf_converges_to_monte_carlo_under_refinement(preset, V, du
     """At ``fp.refine = 2`` (8x the unknowns, 1.5-3 min a case) P(v) over the same range is
     within PDF_GRID_TOL_REFINED (8 %) plus the Student-t multiple of the MC's standard error
     (false alarm 1e-3 per bin), and its largest error is below half the automatic grid's:
-    the FP converges towards the Monte Carlo, not to something else.  Measured: 6.8 -> 2.8,
-    9.4 -> 2.6, 12.6 -> 4.9, 26 -> 5.8, 10.1 -> 3.7 % (the five cases in order); stuck
-    fraction FP - MC -0.0002, -0.0005, +0.0005, -0.0006, +0.0002."""
+    the FP converges towards the Monte Carlo, not to something else (measured: the largest
+    error falls 2.4-4.5-fold, docs/fokker_planck.md)."""
     mc = _slow_reference(preset, V, duration)
     ok = mc.bulk(0.99)
     m, s = mc.velocity_pdf[ok], mc.velocity_pdf_sem[ok]
@@ -648,11 +647,8 @@ _MC_EFFECTS_2D = "inertia,friction,brownian,stick"
 #: eighth of SLOW_CASES' duration (half their total time), at dt/64 (MC_DT_DIVISOR_STRICT)
 STRICT_RUNS = 16
 #: the FP grids at which all five 2-D cases are within the Monte Carlo's statistical error:
-#: ``fp.refine = 4`` (measured at r = 2: V = 0.1 and k = 0.9 fail, their small-v P(v) +1.3 % /
-#: +1.0 % against 0.2 % standard errors; it falls as r^-1.3 from r = 1 to 4), and only what
-#: carries that error refined as much: nv x 4 and the graded u cells' growth 1.25^(1/4), the
-#: uniform u spacing left as is (11-22 s a solve instead of 98-217 s, the same |z| within 0.1;
-#: nv alone saturates at +2.1 %, the growth alone at +1.7 %, at V = 0.1)
+#: ``fp.refine = 4``, and only what carries that error refined as much (nv x 4, the graded u
+#: cells' growth 1.25^(1/4)), ~9x faster; measured: docs/fokker_planck.md, (2-D) section
 STRICT_GRIDS = {"refine4": {"refine": 4.0},
                 "nv640_growth": {"nv": 640, "u_growth": round(1.25 ** 0.25, 4)}}
 
@@ -707,23 +703,9 @@ def test_fp_2d_statistical_agreement_rejects_first_order():
     assert res["max_z"] > 2.0 * res["critical"]  # by far, not by a hair (measured 24 vs 6.2)
 
 
-#: the 3-D (full-model) cases that reach the strict target, with the grid at which
-#: they do, measured against the strict references (largest |z| / bound):
-#: V = 1e-2: 42.9 (r = 1), 12.2 (r = 2), 6.4 (r = 3, 2.7e6 unknowns), 5.7 / 6.2 (r = 3.2,
-#: 3.2e6 unknowns, 4.8 GB, 29 min); V = 1e-3: 16.3 (r = 1), 6.6 (r = 2), 5.1 / 6.1 (r = 2.5,
-#: 1.6e6 unknowns, ~17 min).  V = 0.1: 45.1 (r = 1), 18.5 (r = 2); nv 384, u growth 1.0574,
-#: nx 64 (4.1e6 unknowns, 35 min, 6.1 GB) 6.5 / 6.2, the x transport's +1.0 .. 1.4 % across
-#: the range left; nv 320, u growth 1.0746, nx 96 (the same 4.1e6 unknowns, 28 min, ~6 GB)
-#: 5.1 / 6.2, mean z^2 9.1, stuck z +2.0, f_variance_error 0.013.  k = 0.12: 19.0 (r = 1),
-#: 7.1 (r = 2), 6.1 / 6.2 (r = 2.5, mean z^2 8.8: no margin); V = 0.1's grid with nx 128
-#: (its x cells decide the tail: 5.3e6 unknowns, 62 min sharing the machine, 8.1 GB) 4.8 / 6.2,
-#: mean z^2 5.6, stuck z -1.6, f_variance_error 0.010.  k = 0.9: 105 (r = 1), 43.1 (r = 2),
-#: 14.5 (nv 192, u growth 1.107), 6.6 / 6.1 (nv 320, u growth 1.0746, nx 128: 5.8e6
-#: unknowns, 68 min, 8.7 GB; the bins below 3e-6 rad/s +0.5 .. 0.6 % against 0.09 % standard
-#: errors); nv 384, u growth 1.0574, nx 128 (1.9e7 cells, 8.7e6 active unknowns, 89 min,
-#: 12.9 GB): 4.8 / 6.1, mean z^2 5.0, stuck z +0.7, every bin within 0.63 %, f_variance_error
-#: 0.029, clipped negative mass 6.2e-11 (see test_negative_masses_are_clipped_...; before that
-#: fix the first-order bound stopped this solve).  README, "Which cells to add first (3-D)"
+#: the 3-D (full-model) cases with the grid on which each reaches the strict target, the
+#: cheapest found (its measurements and the grids that failed: docs/fokker_planck.md,
+#: "Within the Monte Carlo's statistical error (3-D)" and "Which cells to add first (3-D)")
 STRICT_GRIDS_3D = {("couette-2006", 1e-3): {"refine": 2.5},
                    ("couette-2006", 1e-2): {"refine": 3.2},
                    ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.0746, "nx": 96},
@@ -740,18 +722,13 @@ def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
     STRICT_GRIDS_3D, P(v) on every bin from 1e-6 rad/s to the 99 % point and the stuck fraction
     agree with 16 dt/64 Monte-Carlo runs within their statistical error alone (Student-t bound,
     Bonferroni over the bins, false alarm 1e-3 per test).  The automatic grid must fail the
-    same test by far (the negative control: the test can tell).  Measured: largest |z| 5.1 of
-    6.1, mean z^2 2.3, stuck z +0.1 (V = 1e-3, r = 2.5); 5.7 of 6.2, 4.3, -0.1 (V = 1e-2,
-    r = 3.2); 5.1 of 6.2, 9.1, +2.0 (V = 0.1, nv 320, u growth 1.0746, nx 96); 4.8 of 6.2,
-    5.6, -1.6 (k = 0.12, the same with nx 128); 4.8 of 6.1, 5.0, +0.7 (k = 0.9, nv 384, u
-    growth 1.0574, nx 128); 16.3, 42.9, 45.1, 19.0 and 105 at the automatic grid.  Cost: 3-6
-    min of Monte Carlo (16 for k = 0.9 with its automatic grid), 17, 29, 28, 62 and 89 min
-    (1.6e6, 3.2e6, 4.1e6, 5.3e6 and 8.7e6 unknowns, ~2.4, 4.8, 6, 8.1 and 12.9 GB) for the
-    fine solves: the k = 0.9 case needs ~13 GB and should run alone."""
+    same test by far (the negative control: the test can tell).  The fine solves take 17-89
+    min and 2.4-12.9 GB a case (huge: the k = 0.9 case needs ~13 GB and should run alone);
+    the measured |z| of each case: docs/fokker_planck.md."""
     mc = _strict_reference(preset, V, duration, _MC_EFFECTS)
     coarse = _slow_solution(preset, V)  # the automatic grid, shared with the other slow tests
     res = _strict_agreement(mc, coarse)
-    assert res["max_z"] > 2.0 * res["critical"]  # measured 16.3, 42.9, 45.1, 19.0, 105 (~6.2)
+    assert res["max_z"] > 2.0 * res["critical"]  # measured 2.7-17x the bound (~6.2)
     sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS, "fp.form": "xu"}),
                            grid=STRICT_GRIDS_3D[(preset, V)])
     assert sol.dimension == 3

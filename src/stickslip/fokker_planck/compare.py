@@ -18,35 +18,19 @@ __all__ = ["MonteCarloReference", "monte_carlo_reference", "MC_DT_DIVISOR",
            "MC_DT_DIVISOR_STRICT"]
 
 
-#: Allowance for the Fokker-Planck grid error in P(v) (relative) at the automatic (v, x, u)
-#: grid, over the range holding 99 % of the moving time (:meth:`MonteCarloReference.bulk`):
-#: measured at most 6.8 % (couette-2006, V = 1e-3), 9.4 % (1e-2), 12.6 % (0.1), 10.1 %
-#: (k = 0.9) against dt/16 references; a smooth +4..+12 % excess below 1e-3 rad/s and
-#: -3..-7 % near the cut-off.  k = 0.12 exceeds it (+26 % at 0.35 rad/s): a known finding
-#: (xfail in the slow test; the validation check reports it, failing where the Monte Carlo's
-#: error is small enough to show it).
+#: Allowance (relative) for the Fokker-Planck grid error in P(v) at the automatic (v, x, u)
+#: grid over the range holding 99 % of the moving time: the largest error measured in the five
+#: slow-test cases, k = 0.12 excepted (docs/fokker_planck.md, "Tolerances").
 PDF_GRID_TOL = 0.15
-#: The same allowance at the grid refined twofold (``fp.refine = 2``, 7.7e5-8.4e5 unknowns,
-#: 1.5-3 min per solve): measured at most 2.8 % (V = 1e-3), 2.6 % (1e-2), 4.9 % (0.1), 5.8 %
-#: (k = 0.12, its last bin; was +26 %), 3.7 % (k = 0.9) against the same dt/16 references;
-#: 8 % leaves room for the references' own time-step error (dt/16 vs dt/64: <= 1 % at
-#: 1e-6 rad/s, measured) without admitting the automatic grid's errors.
+#: The same at ``fp.refine = 2``: above its measured errors by the references' own dt error.
 PDF_GRID_TOL_REFINED = 0.08
-#: The allowance of the 2-D (v, u) form (a = 0) at its automatic grid, limited v correction on
-#: (the default): measured at most 2.9 % (couette-2006, V = 1e-3), 2.9 % (1e-2), 3.7 % (0.1),
-#: 7.4 % (k = 0.12, at 0.5 rad/s), 2.4 % (k = 0.9) over the same range against dt/16
-#: references of 4 runs (first order, the former default: 10.3, 6.8, 4.6, 9.5, 5.0 %).
+#: The same for the 2-D (v, u) form (a = 0) at its automatic grid, limited v correction on.
 PDF_GRID_TOL_2D = 0.10
 #: Time-step divisor of the Monte-Carlo references the Fokker-Planck is compared with (tests,
-#: validation, benchmark): at the automatic dt the Monte Carlo's own P(v) below ~3e-5 rad/s
-#: is ~8-10 % low and its stuck fraction at V = 1e-3 0.0008 high; dt/16 and dt/64 differ by
-#: <= 1 % at 1e-6 rad/s (measured, V = 1e-2).  Cheap: most steps are stuck steps.
+#: validation, benchmark): the automatic dt biases the Monte Carlo's small-v P(v) by ~10 %.
 MC_DT_DIVISOR = 16
-#: Time-step divisor of a reference the Fokker-Planck must match to within the Monte Carlo's
-#: *statistical* error (:meth:`MonteCarloReference.statistical_agreement`): at dt/16 the
-#: Monte Carlo's P(v) still carries a time-step bias of up to 1.3 % per bin (dt/64 - dt/16 in
-#: the 2-D couette-2006 case at V = 1e-2, up to 4 standard errors of 4 runs), several times its
-#: 0.2-0.4 % statistical error; at V = 0.1 the two differ by 0.1 %.
+#: Time-step divisor of a reference to be matched within the Monte Carlo's *statistical*
+#: error (:meth:`MonteCarloReference.statistical_agreement`): dt/16's bias exceeds that error.
 MC_DT_DIVISOR_STRICT = 64
 
 
