@@ -53,5 +53,15 @@ def test_snapshot_refresh_keeps_the_tables_data_and_records_its_origin(generate,
     snap = json.loads(generate.SNAPSHOT.read_text())
     assert snap["results"] == {"quick": False, "checks": [{"name": "c", "passed": True}]}
     assert snap["provenance"]["mode"] == "full" and snap["provenance"]["commit"]
+    assert snap["benchmarks"] == {}
+    # a benchmark report beside it is taken whole; a later refresh without one keeps it
+    (report / "bench_monte_carlo.json").write_text(json.dumps({"quick": True, "speed": []}))
+    generate.refresh_snapshot(report)
+    bench = json.loads(generate.SNAPSHOT.read_text())["benchmarks"]["bench_monte_carlo"]
+    assert bench["report"] == {"quick": True, "speed": []}
+    assert bench["provenance"]["mode"] == "quick"
+    (report / "bench_monte_carlo.json").unlink()
+    generate.refresh_snapshot(report)
+    assert json.loads(generate.SNAPSHOT.read_text())["benchmarks"]["bench_monte_carlo"] == bench
     with pytest.raises(SystemExit, match="no results.json"):
         generate.refresh_snapshot(tmp_path / "missing")
