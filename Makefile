@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 JOBS   ?= 2
 
-.PHONY: run test test-slow validate validate-quick bench clean
+.PHONY: run lint test test-slow test-huge docs docs-figure validate validate-quick bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -16,11 +16,29 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/stickslip run couette-2006 --set V=0.001,0.01,0.1 --out out/couette-2006
 
-test: $(STAMP)
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+test: lint
 	$(BIN)/python -m pytest -n $(JOBS) --nbmake tests notebooks
 
+# the slow statistical runs, not the huge ones (over 10 min or 4 GB each)
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -n $(JOBS) --runslow --nbmake tests notebooks
+
+# the huge runs alone and one at a time (the largest needs ~13 GB): hours
+test-huge: $(STAMP)
+	$(BIN)/python -m pytest --runhuge -m huge tests
+
+# docs/accuracy_and_cost.md and docs/api.md; after `make validate` or `make validate-quick`
+# it first refreshes the snapshot docs/data/validation_results.json from validation/report
+docs: $(STAMP)
+	$(BIN)/python docs/generate.py $(if $(wildcard validation/report/results.json),--snapshot validation/report)
+
+# the README's figure: the velocity distributions `make run` writes
+docs-figure: run
+	mkdir -p docs/figures
+	cp out/couette-2006/velocity_pdf.png docs/figures/quickstart_velocity_pdf.png
 
 validate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
