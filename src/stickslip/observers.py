@@ -533,7 +533,8 @@ class ForceSampler(Observer):
 # ---------------------------------------------------------------------------------------------
 
 #: Detector state (a float64 array): rate, window, high and low thresholds, min duration,
-#: samples pushed, phase, the open run's start, size, peak and end, the last event (4 values)
+#: samples pushed, phase, the open run's start, size, peak and end, the last event (4 values),
+#: the ring's next slot (samples pushed mod window + 1, kept so that no sample divides)
 DET_N = 16
 _IDLE, _ARMED, _TRIGGERED, _CENSORED = 0.0, 1.0, 2.0, 3.0
 
@@ -561,11 +562,13 @@ def _detector_push(st, ring, t, theta):
     """
     rate, w = st[0], int(st[1])
     k = int(st[5])
-    ring[k % (w + 1)] = theta
-    st[5] = k + 1
+    slot = int(st[15])
+    ring[slot] = theta
+    slot = slot + 1 if slot < w else 0  # the ring's w + 1 slots: now the oldest, sample k - w
+    st[5], st[15] = k + 1, slot
     if k < w:
         return False
-    v = (theta - ring[(k - w) % (w + 1)]) * rate / w
+    v = (theta - ring[slot]) * rate / w
     tm = t - 0.5 * w / rate  # the window's centre
     phase = st[6]
     if v >= st[3]:
@@ -780,55 +783,60 @@ class SensorObserver(Observer):
     def make_hooks(self, slot):
         H = self.HEADER
 
-        @nb.njit
-        def sample(acc, ts, theta, orng):
-            """One sensor sample at time ts of the true angle theta. Returns True if full."""
+        @nb.njit(inline="always")
+        def samples(acc, t_end, t, h, th0, v0, th1, v1, orng):
+            """The samples due before t_end of theta over the step [t, t + h] (cubic Hermite
+            in its end values and velocities; h = 0: theta = th0 throughout, a stick).
+            Returns True if the slip buffer is full.
+
+            The detector's views are made once per call, not per sample: a view made per
+            sample costs two atomic reference counts, most of a sample's time.
+            """
+            rate, noise, t0 = acc[0], acc[1], acc[2]
+            i = acc[3]
+            ts = t0 + i / rate
+            if not ts < t_end:
+                return False
             ring, det, trace = int(acc[9]), int(acc[10]), int(acc[11])
             w = int(acc[H + 1])
-            measured = theta + acc[1] * orng.standard_normal()
+            st = acc[H:H + DET_N]
+            ringv = acc[ring:ring + w + 1]
+            nt, tcap = int(acc[5]), int(acc[4])
             full = False
-            if _detector_push(acc[H:H + DET_N], acc[ring:ring + w + 1], ts, measured):
-                n = int(acc[6])
-                if n < acc[7]:
-                    base = det + 4 * n
-                    for c in range(4):
-                        acc[base + c] = acc[H + 11 + c]
-                    acc[6] = n + 1
-                    full = n + 1 >= acc[7]
-                else:  # more slips within one step or stick than the buffer holds
-                    acc[8] += 1.0
-            nt = int(acc[5])
-            if nt < acc[4]:
-                acc[trace + 2 * nt] = ts
-                acc[trace + 2 * nt + 1] = measured
-                acc[5] = nt + 1
-            acc[3] += 1.0
+            while ts < t_end:
+                theta = th0
+                if h > 0.0:
+                    s = (ts - t) / h
+                    s2, s3 = s * s, s * s * s
+                    theta = ((2 * s3 - 3 * s2 + 1) * th0 + (s3 - 2 * s2 + s) * h * v0
+                             + (-2 * s3 + 3 * s2) * th1 + (s3 - s2) * h * v1)
+                measured = theta + noise * orng.standard_normal()
+                if _detector_push(st, ringv, ts, measured):
+                    n = int(acc[6])
+                    if n < acc[7]:
+                        base = det + 4 * n
+                        for c in range(4):
+                            acc[base + c] = st[11 + c]
+                        acc[6] = n + 1
+                        full = full or n + 1 >= acc[7]
+                    else:  # more slips within one step or stick than the buffer holds
+                        acc[8] += 1.0
+                if nt < tcap:
+                    acc[trace + 2 * nt] = ts
+                    acc[trace + 2 * nt + 1] = measured
+                    nt += 1
+                i += 1.0
+                ts = t0 + i / rate
+            acc[3], acc[5] = i, nt
             return full
 
         @nb.njit
         def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
-            acc = accs[slot]
-            full = False
-            th1 = th0 + dth
-            ts = acc[2] + acc[3] / acc[0]
-            while ts < t + h:
-                s = (ts - t) / h
-                s2, s3 = s * s, s * s * s
-                theta = ((2 * s3 - 3 * s2 + 1) * th0 + (s3 - 2 * s2 + s) * h * v0
-                         + (-2 * s3 + 3 * s2) * th1 + (s3 - s2) * h * v1)
-                full = sample(acc, ts, theta, orng) or full
-                ts = acc[2] + acc[3] / acc[0]
-            return full
+            return samples(accs[slot], t + h, t, h, th0, v0, th0 + dth, v1, orng)
 
         @nb.njit
         def on_stick(accs, t, dur, x, f, th, p, orng):
-            acc = accs[slot]
-            full = False
-            ts = acc[2] + acc[3] / acc[0]
-            while ts < t + dur:
-                full = sample(acc, ts, th, orng) or full
-                ts = acc[2] + acc[3] / acc[0]
-            return full
+            return samples(accs[slot], t + dur, t, 0.0, th, 0.0, th, 0.0, orng)
 
         return on_step, on_stick
 
