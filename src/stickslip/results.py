@@ -151,8 +151,6 @@ def force_spectrum(samples: list[np.ndarray], dtheta: float, nperseg: int | None
         density per cycle equals 2 S(2 pi nu).
     n_segments : int
     """
-    from scipy.signal import welch
-
     usable = [s for s in samples if len(s) >= 64]
     if not usable:
         return np.zeros(0), np.zeros(0), 0
@@ -160,10 +158,43 @@ def force_spectrum(samples: list[np.ndarray], dtheta: float, nperseg: int | None
     nperseg = nperseg or min(4096, n)
     dens = []
     for s in usable:
-        nu, p = welch(s, fs=1.0 / dtheta, nperseg=nperseg, detrend="constant")
+        nu, p = welch_density(s, 1.0 / dtheta, nperseg)
         dens.append(p)
     segments = sum((len(s) - nperseg // 2) // (nperseg // 2) for s in usable)
     return 2 * np.pi * nu, 0.5 * np.mean(dens, axis=0), segments
+
+
+def welch_density(x: np.ndarray, fs: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
+    """``scipy.signal.welch(x, fs, nperseg=nperseg, detrend="constant")`` in numpy alone.
+
+    Periodic Hann window, half-overlapping segments, each less its mean, one-sided density
+    (per unit of ``fs``'s frequency), averaged over the segments. Written here because
+    importing ``scipy.signal`` costs about a second of CPU, a third of a ``stickslip run``.
+
+    Parameters
+    ----------
+    x : ndarray
+        Uniformly sampled signal (any unit u), at least ``nperseg`` long.
+    fs : float
+        Sampling frequency (per unit of the sampling variable: Hz for time, 1/rad for angle).
+    nperseg : int
+        Segment length.
+
+    Returns
+    -------
+    f : ndarray
+        Frequencies, in the unit of ``fs``.
+    P : ndarray
+        One-sided spectral density, u^2 per unit of ``fs``.
+    """
+    x = np.asarray(x, dtype=float)
+    step = nperseg - nperseg // 2
+    window = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(nperseg) / nperseg)  # periodic Hann
+    segs = np.lib.stride_tricks.sliding_window_view(x, nperseg)[::step]
+    spec = np.fft.rfft(window * (segs - segs.mean(axis=1, keepdims=True)), axis=1)
+    p = (spec.real**2 + spec.imag**2).mean(axis=0) / (fs * np.sum(window**2))
+    p[1:-1 if nperseg % 2 == 0 else None] *= 2  # one-sided: all but 0 (and Nyquist) twice
+    return np.fft.rfftfreq(nperseg, 1.0 / fs), p
 
 
 @dataclass
