@@ -560,15 +560,17 @@ def _detector_push(st, ring, t, theta):
     around one threshold neither starts nor splits a slip). A run under way at the first
     velocity sample is skipped (its start is unknown), as is one open at the end.
     """
-    rate, w = st[0], int(st[1])
-    k = int(st[5])
-    slot = int(st[15])
-    ring[slot] = theta
-    slot = slot + 1 if slot < w else 0  # the ring's w + 1 slots: now the oldest, sample k - w
-    st[5], st[15] = k + 1, slot
+    # counts stay floats (exact to 2^53): a float-int conversion per sample on the chain
+    # from one sample to the next took a third of a sample's time
+    rate, w = st[0], st[1]
+    k = st[5]
+    slot = st[15]
+    ring[int(slot)] = theta
+    slot = slot + 1.0 if slot < w else 0.0  # the ring's w + 1 slots: now the oldest, k - w
+    st[5], st[15] = k + 1.0, slot
     if k < w:
         return False
-    v = (theta - ring[slot]) * rate / w
+    v = (theta - ring[int(slot)]) * rate / w
     tm = t - 0.5 * w / rate  # the window's centre
     phase = st[6]
     if v >= st[3]:
@@ -585,7 +587,8 @@ def _detector_push(st, ring, t, theta):
         if v >= st[2]:
             st[6] = _TRIGGERED
         return False
-    st[6] = _IDLE
+    if phase != _IDLE:
+        st[6] = _IDLE
     if phase == _TRIGGERED and st[10] - st[7] >= st[4]:
         st[11], st[12], st[13], st[14] = st[7], st[10] - st[7], st[8], st[9]
         return True
