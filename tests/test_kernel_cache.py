@@ -236,3 +236,41 @@ def test_the_command_line_says_when_it_compiles(tmp_path):
         errs.append(proc.stderr)
     assert "compiling the kernel" in errs[0] and str(tmp_path / "kernels") in errs[0]
     assert "compiling" not in errs[1]
+
+
+FIXED_STEP_CHILD = r"""
+import json, sys
+import numpy as np
+from stickslip import cache, load_scene
+from stickslip.fixed_step import make_fixed_step_kernel
+from stickslip.simulate import Problem, run_trajectory
+scene = load_scene(sys.argv[1], sys.argv[2:])
+problem = Problem.from_scene(scene, scene.drives[0])
+observers = problem.observers()
+kernel = make_fixed_step_kernel(scene, observers)
+again = make_fixed_step_kernel(scene, problem.observers())  # the same kernel, not a second
+tr = run_trajectory(problem, observers, np.random.SeedSequence(5), kernel=kernel)
+print(json.dumps({"numbers": tr.state.tolist() + tr.stats.tolist(), "same": again is kernel,
+                  "stats": cache.stats()}))
+"""
+
+
+def test_the_fixed_step_baseline_is_cached_on_disk_too(tmp_path):
+    """The plain fixed-step kernel (stickslip.fixed_step) goes through the same cache: the
+    first process compiles and saves it, a second loads it and gives the same numbers, and
+    within a process one structure is one kernel."""
+    env = dict(os.environ, STICKSLIP_CACHE_DIR=str(tmp_path / "kernels"))
+    env.pop("STICKSLIP_NO_CACHE", None)
+    runs = []
+    for _ in range(2):
+        proc = subprocess.run([sys.executable, "-c", FIXED_STEP_CHILD, *SCENE], env=env,
+                              capture_output=True, text=True, timeout=240)
+        assert proc.returncode == 0, proc.stderr
+        runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    first, second = runs
+    assert first["same"] and second["same"]
+    assert first["stats"]["misses"] == 1 and first["stats"]["saved"] == 1
+    assert second["stats"]["hits"] == 1 and second["stats"]["misses"] == 0
+    assert second["numbers"] == first["numbers"]
+    (entry,) = cache.entries(tmp_path / "kernels")
+    assert entry["structure"].startswith("('fixed_step',")

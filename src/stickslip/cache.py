@@ -236,6 +236,43 @@ def _global_names(code) -> list[str]:
 # ---------------------------------------------------------------------------------------------
 
 
+_kernels: dict[tuple, object] = {}
+_kernels_lock = threading.Lock()
+
+
+def shared_kernel(kernel, structure: tuple):
+    """The process's one copy of a freshly assembled (not yet compiled) kernel, disk-cached.
+
+    Every kernel maker (:func:`stickslip.kernels.make_kernel`, the fixed-step baseline of
+    :mod:`stickslip.fixed_step`) ends here. Kernels with the same :func:`fingerprint` are the
+    same kernel: the first one is kept for the process and given the disk entry of its
+    fingerprint (:func:`attach`: loaded, or compiled and saved, at its first call). A kernel
+    whose code graph has no fingerprint is kept per ``structure`` and compiled in every process.
+
+    Parameters
+    ----------
+    kernel : numba dispatcher
+        The kernel just assembled.
+    structure : tuple
+        What it was assembled for (e.g. :func:`stickslip.kernels.kernel_structure`), shown by
+        ``stickslip cache info``.
+
+    Returns
+    -------
+    numba dispatcher
+        ``kernel``, or the equal one this process made before.
+    """
+    code = fingerprint(kernel)
+    key = ("code", code) if code is not None else ("structure", structure)
+    with _kernels_lock:
+        if key in _kernels:
+            return _kernels[key]
+        if code is not None:
+            attach(kernel, code, repr(structure))
+        _kernels[key] = kernel
+    return kernel
+
+
 def attach(dispatcher, key: str, description: str = "") -> bool:
     """Give ``dispatcher`` (not compiled yet) the disk cache under ``key``; False if it is off."""
     folder = cache_dir()

@@ -21,10 +21,9 @@ from __future__ import annotations
 
 import numba as nb
 
+from . import cache as kernel_cache
 from .effects import P_DT, P_F0, P_I, P_K, P_V, effects_of
 from .observers import chain_hooks
-
-_CACHE: dict[tuple, object] = {}
 
 
 def make_fixed_step_kernel(scene, observers):
@@ -34,14 +33,13 @@ def make_fixed_step_kernel(scene, observers):
     conventions of :mod:`stickslip.kernels` (``state`` = [t, v, x, f, theta, stuck_time]; status 0
     when ``t_end`` is reached, 1 when an observer buffer is full, 2 after ``max_steps`` steps),
     except for ``stats``: int64 [moving steps, stuck steps, stops (v clipped to 0), unused].
+    Kept per process and on disk across processes, as the kernels are
+    (:func:`stickslip.cache.shared_kernel`).
     """
     if not scene.inertial:
         raise ValueError("the fixed-step baseline integrates the inertial model only")
     from .kernels import kernel_structure
 
-    key = kernel_structure(scene, observers)
-    if key in _CACHE:
-        return _CACHE[key]
     eff = effects_of(scene)
     mean_friction = eff["friction"].make_mean_friction()
     force_step = eff["random"].make_force_step()
@@ -96,5 +94,5 @@ def make_fixed_step_kernel(scene, observers):
         state[0], state[1], state[2], state[3], state[4], state[5] = t, v, x, f, th, stuck
         return status
 
-    _CACHE[key] = advance
-    return advance
+    structure = ("fixed_step",) + kernel_structure(scene, observers)
+    return kernel_cache.shared_kernel(advance, structure)

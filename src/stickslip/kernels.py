@@ -34,7 +34,6 @@ Overdamped kernel (no inertia; linear friction)
 from __future__ import annotations
 
 import math
-import threading
 
 import numba as nb
 import numpy as np
@@ -48,10 +47,6 @@ from .observers import chain_hooks
 
 #: gamma of the ROS2 scheme, 1 + 1/sqrt(2): L-stable, second order.
 ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
-
-_KERNEL_CACHE: dict[tuple, object] = {}
-_KERNEL_LOCK = threading.Lock()
-
 
 def kernel_structure(scene, observers) -> tuple:
     """What the compiled kernel depends on: effect kinds and observer structure, not values."""
@@ -81,16 +76,7 @@ def make_kernel(scene, observers):
                                       eff["random"].make_noise_step_limit(), on_step, on_stick)
     else:
         kernel = make_overdamped_kernel(make_overdamped_velocity_step(eff["random"]), on_step)
-    structure = kernel_structure(scene, observers)
-    code = kernel_cache.fingerprint(kernel)
-    key = ("code", code) if code is not None else ("structure", structure)
-    with _KERNEL_LOCK:
-        if key in _KERNEL_CACHE:
-            return _KERNEL_CACHE[key]
-        if code is not None:
-            kernel_cache.attach(kernel, code, repr(structure))
-        _KERNEL_CACHE[key] = kernel
-    return kernel
+    return kernel_cache.shared_kernel(kernel, kernel_structure(scene, observers))
 
 
 # ---------------------------------------------------------------------------------------------
