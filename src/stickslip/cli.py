@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import argparse
 import csv
+import importlib
 import json
 import math
 import os
 import signal
 import sys
 import tempfile
+import threading
 import time
 import warnings
 from contextlib import contextmanager
@@ -29,7 +31,7 @@ import numpy as np
 
 from .errors import ResolutionError, SceneError
 from .inputs import check_count
-from .results import sensor_signal_name
+from .results import SENSOR_COLUMNS, sensor_signal_name
 from .scene import FP_SPECS, key_help, load_scene, preset_names, scene_to_toml
 from .simulate import STOP
 
@@ -199,13 +201,26 @@ def staged_output(out: Path):
                     break
 
 
-def write_signal(path: Path, trace: np.ndarray) -> None:
-    """The sensor's signal as CSV: a header line ``t,theta``, then one sample per line (t in s,
-    theta in rad, shortest exact decimal); ``numpy.loadtxt(path, delimiter=",", skiprows=1)``
-    and ``pandas.read_csv(path)`` read it."""
+def write_signal(path: Path, trace: np.ndarray, columns=SENSOR_COLUMNS) -> None:
+    """The sensor's signal as CSV: a header line of ``columns`` (t,theta), then one sample per
+    line (t in s, theta in rad, the shortest decimal that reads back exactly);
+    ``numpy.loadtxt(path, delimiter=",", skiprows=1)``, ``pandas.read_csv(path)`` and
+    ``stickslip analyse`` read it.
+
+    ``trace`` has one column per name in ``columns``, in that order. The lines are made column
+    by column (``repr`` of each list, then joined): 1.3x faster than a line at a time, ~1.4 µs
+    a sample; numpy.savetxt and pandas.to_csv were slower.
+    """
+    trace = np.asarray(trace, dtype=float)
+    if trace.ndim != 2 or trace.shape[1] != len(columns):
+        raise ValueError(f"trace of shape {trace.shape}: must have one column per name in "
+                         f"{list(columns)}")
+    cells = [map(repr, trace[:, j].tolist()) for j in range(len(columns))]
     with open(path, "w", newline="") as fh:
-        fh.write("t,theta\n")
-        fh.writelines(f"{t!r},{th!r}\n" for t, th in np.asarray(trace)[:, :2].tolist())
+        fh.write(",".join(columns) + "\n")
+        if len(trace):
+            fh.write("\n".join(map(",".join, zip(*cells))))
+            fh.write("\n")
 
 
 def _load(args) -> object:
@@ -245,25 +260,97 @@ def _compile_notice(reason, folder):
           file=sys.stderr)
 
 
+def _since_process_start() -> float | None:
+    """Wall seconds since this process started (Linux: from /proc, 10 ms resolution), else
+    None."""
+    try:
+        with open("/proc/self/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        started = int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22: start, ticks since boot
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - started
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+
+
+class _Phases:
+    """The CPU (all threads, ``time.process_time``) and wall seconds of a command's phases,
+    printed by ``--timings``. The first phase, ``import``, is the interpreter's start and the
+    imports up to the command: its CPU is the process's so far, its wall is read from /proc.
+    With figures, matplotlib is imported during ``simulate`` (in a thread) and counted there."""
+
+    def __init__(self):
+        self.rows: list[tuple[str, float, float | None]] = [
+            ("import", time.process_time(), _since_process_start())]
+        self._name = None
+        self.first_step: tuple[float, float | None] | None = None
+
+    def next(self, name: str | None) -> None:
+        """End the current phase and start ``name`` (None: end the last one)."""
+        now = time.process_time(), time.perf_counter()
+        if self._name is not None:
+            self.rows.append((self._name, now[0] - self._start[0], now[1] - self._start[1]))
+        self._name, self._start = name, now
+
+    def mark_first_step(self) -> None:
+        """Note the moment the kernel is ready to step (CPU, wall since the process started)."""
+        wall = self.rows[0][2]
+        spent = sum(r[2] for r in self.rows[1:]) + time.perf_counter() - self._start[1]
+        self.first_step = time.process_time(), None if wall is None else wall + spent
+
+    def report(self, file) -> None:
+        print(f"{'phase':10s} {'CPU (s)':>8s} {'wall (s)':>9s}", file=file)
+        for name, cpu, wall in self.rows:
+            print(f"{name:10s} {cpu:8.3f} {_fmt(wall, '9.3f'):>9s}", file=file)
+        walls = [r[2] for r in self.rows]
+        total = None if None in walls else sum(walls)
+        print(f"{'total':10s} {time.process_time():8.3f} {_fmt(total, '9.3f'):>9s}", file=file)
+        if self.first_step is not None:
+            cpu, wall = self.first_step
+            print(f"first step: {_fmt(wall, '.3f')} s wall, {cpu:.3f} s CPU after the process "
+                  "started", file=file)
+
+
+def _import_in_background(name: str) -> None:
+    """Start importing the module ``name`` in a daemon thread: the kernels release the GIL, so
+    the import runs while they simulate instead of after them. A failure is left to the
+    import that needs the module (it raises there)."""
+    def target():
+        try:
+            importlib.import_module(name)
+        except Exception:  # noqa: BLE001 - raised again by the import in the main thread
+            pass
+
+    threading.Thread(target=target, name=f"import {name}", daemon=True).start()
+
+
 def _write_json(path: Path, obj) -> None:
     path.write_text(json.dumps(_clean(obj), indent=1, default=_json_default) + "\n")
 
 
 def cmd_run(args) -> int:
     from . import cache
-    from .simulate import simulate
+    from .simulate import Problem, compile_kernel, simulate
 
+    phases = _Phases()
+    phases.next("scene")
     scene = _load(args)
     out = Path(args.out or f"out/{scene.name}")
     check_out_dir(out)
+    phases.next("compile")  # or load from the disk cache: apart from the simulation's time
     with cache.notify_compiles(_compile_notice):
+        for index, V in enumerate(scene.drives):
+            problem = Problem.from_scene(scene, V, index)
+            compile_kernel(problem, problem.observers())
+        phases.mark_first_step()
+        phases.next("simulate")
+        if not args.no_figures:  # matplotlib's import (~0.5 s CPU) while the kernels run
+            _import_in_background("stickslip.plotting")
         result = simulate(scene, threads=args.threads, progress=True)
+    phases.next("summary")
     summary = result.to_summary()
-    # matplotlib (~0.5 s of CPU to import) loads after the simulation, which starts sooner
-    from .plotting import plot_summary, plot_trace
-
     with staged_output(out) as staged:
         args.staged = staged
+        phases.next("write")
         _write_json(staged.path("summary.json"), summary)
         with open(staged.path("slips.csv"), "w", newline="") as fh:
             writer = csv.writer(fh)
@@ -273,17 +360,25 @@ def cmd_run(args) -> int:
                     continue
                 for row in run.slips["records"]:
                     writer.writerow([repr(run.V)] + [repr(float(x)) for x in row])
+        phases.next("signal")
         for run in result.runs:
             if run.sensor is not None:
                 write_signal(staged.path(sensor_signal_name(run.V)), run.sensor["trace"])
         if not args.no_figures:
+            phases.next("figures")
+            from .plotting import plot_summary, plot_trace  # waits for the background import
+
             plot_summary(summary, None, path_for=staged.path)
             for run in result.runs:
                 if run.sensor is not None and len(run.sensor["trace"]) > 1:
                     plot_trace(run.sensor["trace"], run.sensor["slips"]["definition"],
                                staged.path(f"sensor_trace_V{run.V:g}.png"))
+        phases.next("commit")
+    phases.next(None)
     _print_table(summary["runs"])
     print(f"wrote {out}/")
+    if args.timings:
+        phases.report(sys.stderr)
     return 0
 
 
@@ -495,6 +590,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help=out_help % "out/SCENE")
     run.add_argument("--threads", type=int, default=None, help="worker threads (default: all)")
     run.add_argument("--no-figures", action="store_true", help="write no figures")
+    run.add_argument("--timings", action="store_true",
+                     help="print the CPU and wall seconds of each phase (import, scene, "
+                          "compile, simulate, summary, write, signal, figures, commit) to "
+                          "stderr")
     run.set_defaults(func=cmd_run)
     fp = sub.add_parser("fp", help="Fokker-Planck stationary solution of a scene",
                         epilog=_fp_keys_help(), formatter_class=raw)

@@ -24,8 +24,13 @@ SIZE_EDGES = 10.0 ** np.arange(-10, 3.0001, 0.1)  # rad
 SLIP_FIELDS = ("start", "duration", "size", "peak_velocity")
 
 
+#: Columns of the sensor's sampled signal (``SensorObserver.trace``, ``sensor_V*.csv``): t (s),
+#: measured theta (rad). The one list the writer, the summary and the trace share.
+SENSOR_COLUMNS = ("t", "theta")
+
+
 def sensor_signal_name(V: float) -> str:
-    """File name of the sensor's sampled signal for drive V (CSV, header ``t,theta``)."""
+    """File name of the sensor's sampled signal for drive V (CSV, header :data:`SENSOR_COLUMNS`)."""
     return f"sensor_V{V:g}.csv"
 
 
@@ -286,7 +291,7 @@ class DriveResult:
             out["sensor"] = {
                 "slips": slips_summary(sn["slips"]), "dropped_slips": sn["dropped"],
                 "rate": sn["rate"], "angle_noise": sn["angle_noise"],
-                "signal": {"file": sensor_signal_name(self.V), "columns": ["t", "theta"],
+                "signal": {"file": sensor_signal_name(self.V), "columns": list(SENSOR_COLUMNS),
                            "samples": int(len(sn["trace"])),
                            "note": "the first trajectory's measured signal (noise included), "
                                    "CSV with header t,theta; stickslip.observers.detect_slips "
