@@ -75,3 +75,70 @@ def test_run_imports_only_what_it_uses(tmp_path, figures):
     res = json.loads(proc.stdout.strip().splitlines()[-1])
     assert res["rc"] == 0
     assert res["loaded"] == (["matplotlib"] if figures else [])
+
+
+def _sensor_run(skip: bool, duration: float = 2e4, V: float = 1e-3):
+    """One trajectory of couette-2006 with its sensor skipping quiet sticks or not: (detected
+    slips, trace, samples taken, the sensor)."""
+    from stickslip.observers import SensorObserver
+    from stickslip.scene import load_scene
+    from stickslip.simulate import Problem, run_trajectory
+
+    scene = load_scene("couette-2006", {"V": V, "duration": duration, "trajectories": 1})
+    problem = Problem.from_scene(scene, V)
+    observers = problem.observers()
+    (sensor,) = [o for o in observers if isinstance(o, SensorObserver)]
+    sensor.skip_quiet_sticks = skip
+    tr = run_trajectory(problem, observers, np.random.SeedSequence(11))
+    acc = tr.accs[observers.index(sensor)]
+    found = tr.records["sensor"]
+    return (np.concatenate(found) if found else np.zeros((0, 4)), sensor.trace(acc), acc[3],
+            sensor)
+
+
+def test_skipping_quiet_sticks_keeps_what_the_sensor_detects():
+    """couette-2006, V = 1e-3, one trajectory of 2e4 s (~120 detected slips, 96 % of the time
+    at rest), the same dynamics with and without skipping the middle of quiet sticks.
+
+    Exact: the sample times and their number (the noise differs: the burn-in's sticks skip
+    too, so the observation stream is elsewhere when the kept signal starts). Statistical:
+    a slip of one run without a partner starting within 0.2 s in the other is a borderline one
+    that the other noise did not push over the threshold (peak velocities measured 0.0103 to
+    0.0133 rad/s for a threshold of 0.01); they were 13 of 1166 (1.1 % of a run's slips) over
+    1e5 s. The test fails above 12 unmatched in both runs together: for a Poisson count of
+    mean 2.6 the false alarm is ~1e-5."""
+    plain, trace0, n0, sensor = _sensor_run(False)
+    quick, trace1, n1, _ = _sensor_run(True)
+    assert sensor.false_slip_probability() < sensor.QUIET_STICK_P  # the default skips
+    np.testing.assert_array_equal(trace1[:, 0], trace0[:, 0])
+    assert n1 == n0
+    assert len(plain) > 80
+
+    def unmatched(a, b):
+        return int(sum(np.min(np.abs(b[:, 0] - s)) > 0.2 for s in a[:, 0]))
+
+    assert unmatched(plain, quick) + unmatched(quick, plain) <= 12
+
+
+def test_a_noisy_sensor_samples_every_stick():
+    """The skip is off where the noise could fake a slip: its bound, P(v >= threshold) times
+    P(v >= low)^(min_duration rate - 1) for v = (n_k - n_(k-w)) noise rate / w, against the
+    normal tail; off for the default noise without a minimum duration and for 10x the noise.
+    (With the default 0.05 s, runs of 50 samples above the low threshold keep even 50x the
+    noise from faking a slip: the bound is 5e-17 and the skip stays on.)"""
+    from scipy.stats import norm
+
+    from stickslip.observers import SensorObserver
+
+    sigma_v = np.sqrt(2.0) * 1e-4 * 1000.0 / 100
+    bare = SensorObserver(1000.0, 1e-4, 0.01, 100, 60.0, 0.005, 0.0)  # no minimum duration
+    # rtol 1e-10: erfc against scipy's normal tail, both to ~1e-15 relative
+    assert bare.false_slip_probability() == pytest.approx(norm.sf(0.01 / sigma_v), rel=1e-10)
+    assert not bare.skip_quiet_sticks  # 7.7e-13 a sample: too likely to skip
+    quiet = SensorObserver(1000.0, 1e-4, 0.01, 100, 60.0, 0.005, 0.05)  # the defaults
+    assert quiet.false_slip_probability() == pytest.approx(
+        norm.sf(0.01 / sigma_v) * norm.sf(0.005 / sigma_v) ** 49, rel=1e-10)
+    assert quiet.skip_quiet_sticks
+    noisy = SensorObserver(1000.0, 1e-3, 0.01, 100, 60.0, 0.005, 0.0)
+    assert noisy.false_slip_probability() > SensorObserver.QUIET_STICK_P
+    assert not noisy.skip_quiet_sticks

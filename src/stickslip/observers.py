@@ -729,9 +729,14 @@ class SensorObserver(Observer):
 
     name = "sensor"
     # header: rate, noise, t0, next sample index, trace capacity, trace count, detected count,
-    # detected capacity, dropped, offsets of the ring, records and trace, -, -, -, -;
-    # then the detector state (DET_N), the ring (window + 1), records, trace
+    # detected capacity, dropped, offsets of the ring, records and trace, skip quiet sticks
+    # (1/0), -, -, -; then the detector state (DET_N), the ring (window + 1), records, trace
     HEADER = 16
+
+    #: Largest chance per sample that the angle noise alone starts a detected slip
+    #: (:meth:`false_slip_probability`) for which the middle of a stick is not sampled: 1e-3
+    #: false slips in 1e12 samples (30 years at 1 kHz).
+    QUIET_STICK_P = 1e-15
 
     def __init__(self, rate, angle_noise, threshold, window, record, low_threshold=None,
                  min_duration=0.0, capacity: int = 8192):
@@ -741,6 +746,20 @@ class SensorObserver(Observer):
         self.window = int(window)
         self.trace_cap = int(min(record * rate, 2_000_000))
         self.capacity = capacity
+        #: Skip the samples of a stick that cannot change what is detected (see make_hooks)
+        self.skip_quiet_sticks = self.false_slip_probability() <= self.QUIET_STICK_P
+
+    def false_slip_probability(self) -> float:
+        """Bound on the chance that, at rest, the angle noise alone starts a slip at a given
+        sample: the velocity (n_k - n_(k-w)) noise rate / w reaching the threshold, and the
+        min_duration rate - 1 following (independent) velocities staying above the low one.
+        0 without noise."""
+        if self.noise == 0:
+            return 0.0
+        scale = self.window / (2.0 * self.noise * self.rate)  # 1 / (sqrt(2) sigma_v)
+        high = 0.5 * math.erfc(self.thr * scale)
+        low = 0.5 * math.erfc(self.low * scale)
+        return high * low ** max(0, math.floor(self.min_duration * self.rate) - 1)
 
     def resolution(self) -> dict:
         """:func:`sensor_resolution` of this sensor."""
@@ -758,6 +777,7 @@ class SensorObserver(Observer):
         acc = np.zeros(trace + 2 * self.trace_cap)
         acc[0], acc[1], acc[4], acc[7] = self.rate, self.noise, self.trace_cap, self.capacity
         acc[9], acc[10], acc[11] = ring, det, trace
+        acc[12] = 1.0 if self.skip_quiet_sticks else 0.0
         H = self.HEADER
         acc[H:H + DET_N] = detector_state(self.rate, self.window, self.thr, self.low,
                                           self.min_duration)
@@ -794,6 +814,13 @@ class SensorObserver(Observer):
 
             The detector's views are made once per call, not per sample: a view made per
             sample costs two atomic reference counts, most of a sample's time.
+
+            Quiet sticks (acc[12] = 1, the noise unable to fake a slip): once a stick has
+            filled the ring (w + 1 samples), no slip is open and the kept signal is full, its
+            samples are taken up to the last w + 1 only. At rest every sample is theta plus
+            independent noise, so the ring then holds what the skipped samples would have
+            left, in law; the skipped ones could only have started a slip with probability
+            :meth:`false_slip_probability` each. The observation stream draws fewer values.
             """
             rate, noise, t0 = acc[0], acc[1], acc[2]
             i = acc[3]
@@ -806,7 +833,22 @@ class SensorObserver(Observer):
             ringv = acc[ring:ring + w + 1]
             nt, tcap = int(acc[5]), int(acc[4])
             full = False
+            skip = acc[12] > 0.0 and h == 0.0
+            seen = 0
             while ts < t_end:
+                if skip and seen > w and nt >= tcap and st[6] == _IDLE:
+                    skip = False  # one jump per stick
+                    last = math.ceil((t_end - t0) * rate)  # first sample due at or after t_end
+                    while last > 0 and t0 + (last - 1) / rate >= t_end:
+                        last -= 1
+                    while t0 + last / rate < t_end:
+                        last += 1
+                    if last - (w + 1) > i:
+                        st[5] += last - (w + 1) - i
+                        i = float(last - (w + 1))
+                        ts = t0 + i / rate
+                        continue
+                seen += 1
                 theta = th0
                 if h > 0.0:
                     s = (ts - t) / h
