@@ -15,8 +15,9 @@ Every process below is a fresh interpreter with its own temporary cache folder
    couette-2006 kernel.
 3. ``cli``: ``stickslip run couette-2006 --set V=0.001 --set duration=1e5`` as the first command
    (empty cache) and as the next ones: wall and CPU of the whole command, the time from the
-   process's start to its first trajectory (the simulation starting), the simulation's wall
-   time and what follows it (summary, figures).
+   process's start to its first trajectory (the simulation starting; printed cold and warm
+   side by side, ``first_step`` in the JSON), the simulation's wall time and what follows it
+   (summary, figures). The phases of the command: ``validation/bench_command.py``.
 
 Times: wall (perf_counter / time.time across processes) and CPU (user + system of the child);
 the machine may be shared, so the load average is printed with them.
@@ -204,7 +205,18 @@ def bench_cli(env: dict, out_dir: Path, warm: int) -> dict:
               f" | simulation {sim_wall:5.2f} s wall ({sim_cpu:.2f} s CPU) | after it "
               f"{row['after_simulation_s']:5.2f} s (CPU {after_cpu:.2f} s) | kernel "
               f"{'loaded' if st['hits'] else 'compiled' if st['saved'] else st} | {row['load']}")
-    return {"command": COMMAND, "runs": rows}
+    cold, warm = rows[0], rows[1:]
+    first_step = {
+        "cold": {"wall_s": cold["first_trajectory_s"], "cpu_s": cold["first_trajectory_cpu_s"]},
+        "warm": [{"wall_s": r["first_trajectory_s"], "cpu_s": r["first_trajectory_cpu_s"]}
+                 for r in warm]}
+    print("   time from the process's start to the first step (the first trajectory), cold | "
+          "warm: wall " + f"{cold['first_trajectory_s']:.2f} | "
+          + " ".join(f"{r['first_trajectory_s']:.2f}" for r in warm)
+          + " s; CPU " + f"{cold['first_trajectory_cpu_s']:.2f} | "
+          + " ".join(f"{r['first_trajectory_cpu_s']:.2f}" for r in warm)
+          + " s (target: warm within 1 s)")
+    return {"command": COMMAND, "runs": rows, "first_step": first_step}
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,161 @@
+"""Benchmark of one whole command (issue 22: "the second command of the day in <= 3 s wall on
+2 cores"). Prints numbers, asserts nothing; writes validation/report/bench_command.json.
+
+Run::
+
+    python validation/bench_command.py [--warm 2] [--no-split]
+
+``stickslip run couette-2006 --set V=0.001 --set duration=1e5 --timings`` in fresh processes
+sharing one temporary kernel cache (the user's is not touched): first with the cache empty
+(cold), then ``--warm`` times with it filled, then once warm with ``--no-figures``. Each
+command's own ``--timings`` table gives the CPU (all threads, ``time.process_time``) and wall
+seconds of its phases: import (interpreter start and imports, wall from /proc), scene,
+compile (compile or load the kernel), simulate, summary, write (summary.json, slips.csv),
+signal (sensor_V*.csv), figures (matplotlib's import included), commit (renames). The
+phases are printed side by side for the cold and the warm commands, with the time from the
+process's start to the kernel's first step.
+
+``--split`` (default on) also runs, in one more process, one trajectory of the same drive with
+the kernel of the scene and with the same kernel without its sensor (both loaded or compiled
+before timing): the sensor's share of the simulation, in CPU seconds, side by side.
+
+The machine may be shared: the load average is printed before and after, and CPU times are
+the ones to compare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPORT = HERE / "report" / "bench_command.json"
+COMMAND = ["run", "couette-2006", "--set", "V=0.001", "--set", "duration=1e5", "--timings"]
+
+SPLIT_PROBE = r"""
+import json, sys, time
+import numpy as np
+from stickslip.scene import load_scene
+from stickslip.simulate import Problem, compile_kernel, run_trajectory
+from stickslip.observers import SensorObserver
+scene = load_scene("couette-2006", ["V=0.001", "duration=1e5"])
+problem = Problem.from_scene(scene, 0.001)
+out = {"samples_per_trajectory": problem.per_trajectory * scene.sensor["rate"]}
+for name in ("with sensor", "without sensor"):
+    observers = [o for o in problem.observers()
+                 if name == "with sensor" or not isinstance(o, SensorObserver)]
+    compile_kernel(problem, observers)
+    c = time.process_time()
+    tr = run_trajectory(problem, observers, np.random.SeedSequence(1))
+    out[name] = {"cpu_s": time.process_time() - c, "moving_steps": int(tr.stats[0])}
+print(json.dumps(out))
+"""
+
+
+def load() -> str:
+    try:
+        return "load average %.2f %.2f %.2f on %d cores" % (*os.getloadavg(), os.cpu_count())
+    except OSError:  # pragma: no cover
+        return "load average unknown"
+
+
+def parse_timings(stderr: str) -> dict:
+    """The ``--timings`` table: {phase: (cpu, wall)}, plus ``first_step`` (wall, cpu)."""
+    rows, lines = {}, stderr.splitlines()
+    start = max(i for i, ln in enumerate(lines) if ln.startswith("phase "))
+    for ln in lines[start + 1:]:
+        parts = ln.split()
+        if ln.startswith("first step:"):
+            rows["first_step"] = (None if parts[2] == "-" else float(parts[2]), float(parts[5]))
+        elif len(parts) == 3:
+            rows[parts[0]] = (float(parts[1]), None if parts[2] == "-" else float(parts[2]))
+    return rows
+
+
+def run_command(env: dict, out: Path, extra: list[str]) -> dict:
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "stickslip.cli", *COMMAND, "--out", str(out),
+                           *extra], capture_output=True, text=True, env=env, timeout=900)
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        raise RuntimeError(proc.stderr[-2000:])
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"wall_s": wall, "cpu_s": cpu, "phases": parse_timings(proc.stderr),
+            "compiled": "compiling the kernel" in proc.stderr, "load": load(),
+            "extra": extra}
+
+
+def fmt(x, spec=".3f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def print_side_by_side(runs: list[dict]) -> None:
+    names = [n for n in runs[0]["phases"] if n != "first_step"]
+    head = "phase      " + "".join(f" {r['label']:>17s}" for r in runs)
+    print(head)
+    print("           " + "".join(f" {'CPU':>8s} {'wall':>8s}" for _ in runs))
+    for n in names:
+        cells = "".join(f" {fmt(r['phases'].get(n, (None, None))[0]):>8s} "
+                        f"{fmt(r['phases'].get(n, (None, None))[1]):>8s}" for r in runs)
+        print(f"{n:10s} {cells}")
+    print("first step " + "".join(f" {fmt(r['phases']['first_step'][1]):>8s} "
+                                  f"{fmt(r['phases']['first_step'][0]):>8s}" for r in runs))
+    print("process    " + "".join(f" {r['cpu_s']:8.3f} {r['wall_s']:8.3f}" for r in runs)
+          + "   (CPU: user + system of the child; wall: spawn to exit)")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--warm", type=int, default=2, help="warm commands with figures (default 2)")
+    ap.add_argument("--no-split", action="store_true", help="skip the sensor's share")
+    args = ap.parse_args(argv)
+    report: dict = {"command": ["stickslip", *COMMAND], "load_start": load()}
+    print(load())
+    with tempfile.TemporaryDirectory(prefix="bench-command-") as tmp:
+        tmp = Path(tmp)
+        env = dict(os.environ, MPLBACKEND="Agg", STICKSLIP_CACHE_DIR=str(tmp / "kernels"))
+        env.pop("STICKSLIP_NO_CACHE", None)
+        runs = []
+        for i, (label, extra) in enumerate(
+                [("cold", [])] + [(f"warm {j + 1}", []) for j in range(args.warm)]
+                + [("warm, no fig", ["--no-figures"])]):
+            r = run_command(env, tmp / f"out{i}", extra)
+            r["label"] = label
+            runs.append(r)
+            print(f"{label}: {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, kernel "
+                  f"{'compiled' if r['compiled'] else 'loaded'}; {r['load']}")
+        print(f"\nstickslip {' '.join(COMMAND)}: phases, seconds (first step: wall and CPU "
+              "from the process's start to the kernel's first step)")
+        print_side_by_side(runs)
+        report["runs"] = runs
+        if not args.no_split:
+            proc = subprocess.run([sys.executable, "-c", SPLIT_PROBE], capture_output=True,
+                                  text=True, env=env, timeout=900)
+            if proc.returncode != 0:
+                raise RuntimeError(proc.stderr[-2000:])
+            split = json.loads(proc.stdout.strip().splitlines()[-1])
+            w, wo = split["with sensor"], split["without sensor"]
+            per_sample = (w["cpu_s"] - wo["cpu_s"]) / split["samples_per_trajectory"]
+            print(f"\none trajectory ({split['samples_per_trajectory']:.3g} sensor samples, "
+                  f"{w['moving_steps']} moving steps), CPU: with the sensor {w['cpu_s']:.3f} s,"
+                  f" without {wo['cpu_s']:.3f} s: the sensor {1e9 * per_sample:.1f} ns a sample")
+            report["sensor_split"] = dict(split, sensor_ns_per_sample=1e9 * per_sample)
+    report["load_end"] = load()
+    print(load())
+    REPORT.parent.mkdir(parents=True, exist_ok=True)
+    REPORT.write_text(json.dumps(report, indent=1) + "\n")
+    print(f"wrote {REPORT}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
