@@ -142,3 +142,20 @@ def test_a_noisy_sensor_samples_every_stick():
     noisy = SensorObserver(1000.0, 1e-3, 0.01, 100, 60.0, 0.005, 0.0)
     assert noisy.false_slip_probability() > SensorObserver.QUIET_STICK_P
     assert not noisy.skip_quiet_sticks
+
+
+def test_timings_name_every_phase(tmp_path, capsys):
+    """``--timings`` prints one line per phase with its CPU and wall seconds (non-negative
+    numbers; no values are asserted) and the time to the first step, on stderr."""
+    from stickslip.cli import main
+
+    assert main(["run", "deterministic", "--set", "duration=20", "--set", "trajectories=1",
+                 "--no-figures", "--timings", "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    rows = {ln.split()[0]: ln.split()[1:] for ln in err[err.index(next(
+        ln for ln in err if ln.startswith("phase "))) + 1:] if not ln.startswith("first")}
+    assert list(rows) == ["import", "scene", "compile", "simulate", "summary", "write",
+                          "signal", "commit", "total"]
+    for name, (cpu, wall) in rows.items():
+        assert float(cpu) >= 0 and (wall == "-" or float(wall) >= 0), name
+    assert any(ln.startswith("first step: ") for ln in err)
