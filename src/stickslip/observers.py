@@ -533,7 +533,8 @@ class ForceSampler(Observer):
 # ---------------------------------------------------------------------------------------------
 
 #: Detector state (a float64 array): rate, window, high and low thresholds, min duration,
-#: samples pushed, phase, the open run's start, size, peak and end, the last event (4 values)
+#: samples pushed, phase, the open run's start, size, peak and end, the last event (4 values),
+#: the ring's next slot (samples pushed mod window + 1, kept so that no sample divides)
 DET_N = 16
 _IDLE, _ARMED, _TRIGGERED, _CENSORED = 0.0, 1.0, 2.0, 3.0
 
@@ -559,13 +560,17 @@ def _detector_push(st, ring, t, theta):
     around one threshold neither starts nor splits a slip). A run under way at the first
     velocity sample is skipped (its start is unknown), as is one open at the end.
     """
-    rate, w = st[0], int(st[1])
-    k = int(st[5])
-    ring[k % (w + 1)] = theta
-    st[5] = k + 1
+    # counts stay floats (exact to 2^53): a float-int conversion per sample on the chain
+    # from one sample to the next took a third of a sample's time
+    rate, w = st[0], st[1]
+    k = st[5]
+    slot = st[15]
+    ring[int(slot)] = theta
+    slot = slot + 1.0 if slot < w else 0.0  # the ring's w + 1 slots: now the oldest, k - w
+    st[5], st[15] = k + 1.0, slot
     if k < w:
         return False
-    v = (theta - ring[(k - w) % (w + 1)]) * rate / w
+    v = (theta - ring[int(slot)]) * rate / w
     tm = t - 0.5 * w / rate  # the window's centre
     phase = st[6]
     if v >= st[3]:
@@ -582,7 +587,8 @@ def _detector_push(st, ring, t, theta):
         if v >= st[2]:
             st[6] = _TRIGGERED
         return False
-    st[6] = _IDLE
+    if phase != _IDLE:
+        st[6] = _IDLE
     if phase == _TRIGGERED and st[10] - st[7] >= st[4]:
         st[11], st[12], st[13], st[14] = st[7], st[10] - st[7], st[8], st[9]
         return True
@@ -723,9 +729,14 @@ class SensorObserver(Observer):
 
     name = "sensor"
     # header: rate, noise, t0, next sample index, trace capacity, trace count, detected count,
-    # detected capacity, dropped, offsets of the ring, records and trace, -, -, -, -;
-    # then the detector state (DET_N), the ring (window + 1), records, trace
+    # detected capacity, dropped, offsets of the ring, records and trace, skip quiet sticks
+    # (1/0), -, -, -; then the detector state (DET_N), the ring (window + 1), records, trace
     HEADER = 16
+
+    #: Largest chance per sample that the angle noise alone starts a detected slip
+    #: (:meth:`false_slip_probability`) for which the middle of a stick is not sampled: 1e-3
+    #: false slips in 1e12 samples (30 years at 1 kHz).
+    QUIET_STICK_P = 1e-15
 
     def __init__(self, rate, angle_noise, threshold, window, record, low_threshold=None,
                  min_duration=0.0, capacity: int = 8192):
@@ -735,6 +746,20 @@ class SensorObserver(Observer):
         self.window = int(window)
         self.trace_cap = int(min(record * rate, 2_000_000))
         self.capacity = capacity
+        #: Skip the samples of a stick that cannot change what is detected (see make_hooks)
+        self.skip_quiet_sticks = self.false_slip_probability() <= self.QUIET_STICK_P
+
+    def false_slip_probability(self) -> float:
+        """Bound on the chance that, at rest, the angle noise alone starts a slip at a given
+        sample: the velocity (n_k - n_(k-w)) noise rate / w reaching the threshold, and the
+        min_duration rate - 1 following (independent) velocities staying above the low one.
+        0 without noise."""
+        if self.noise == 0:
+            return 0.0
+        scale = self.window / (2.0 * self.noise * self.rate)  # 1 / (sqrt(2) sigma_v)
+        high = 0.5 * math.erfc(self.thr * scale)
+        low = 0.5 * math.erfc(self.low * scale)
+        return high * low ** max(0, math.floor(self.min_duration * self.rate) - 1)
 
     def resolution(self) -> dict:
         """:func:`sensor_resolution` of this sensor."""
@@ -752,6 +777,7 @@ class SensorObserver(Observer):
         acc = np.zeros(trace + 2 * self.trace_cap)
         acc[0], acc[1], acc[4], acc[7] = self.rate, self.noise, self.trace_cap, self.capacity
         acc[9], acc[10], acc[11] = ring, det, trace
+        acc[12] = 1.0 if self.skip_quiet_sticks else 0.0
         H = self.HEADER
         acc[H:H + DET_N] = detector_state(self.rate, self.window, self.thr, self.low,
                                           self.min_duration)
@@ -780,55 +806,82 @@ class SensorObserver(Observer):
     def make_hooks(self, slot):
         H = self.HEADER
 
-        @nb.njit
-        def sample(acc, ts, theta, orng):
-            """One sensor sample at time ts of the true angle theta. Returns True if full."""
+        @nb.njit(inline="always")
+        def samples(acc, t_end, t, h, th0, v0, th1, v1, orng):
+            """The samples due before t_end of theta over the step [t, t + h] (cubic Hermite
+            in its end values and velocities; h = 0: theta = th0 throughout, a stick).
+            Returns True if the slip buffer is full.
+
+            The detector's views are made once per call, not per sample: a view made per
+            sample costs two atomic reference counts, most of a sample's time.
+
+            Quiet sticks (acc[12] = 1, the noise unable to fake a slip): once a stick has
+            filled the ring (w + 1 samples), no slip is open and the kept signal is full, its
+            samples are taken up to the last w + 1 only. At rest every sample is theta plus
+            independent noise, so the ring then holds what the skipped samples would have
+            left, in law; the skipped ones could only have started a slip with probability
+            :meth:`false_slip_probability` each. The observation stream draws fewer values.
+            """
+            rate, noise, t0 = acc[0], acc[1], acc[2]
+            i = acc[3]
+            ts = t0 + i / rate
+            if not ts < t_end:
+                return False
             ring, det, trace = int(acc[9]), int(acc[10]), int(acc[11])
             w = int(acc[H + 1])
-            measured = theta + acc[1] * orng.standard_normal()
+            st = acc[H:H + DET_N]
+            ringv = acc[ring:ring + w + 1]
+            nt, tcap = int(acc[5]), int(acc[4])
             full = False
-            if _detector_push(acc[H:H + DET_N], acc[ring:ring + w + 1], ts, measured):
-                n = int(acc[6])
-                if n < acc[7]:
-                    base = det + 4 * n
-                    for c in range(4):
-                        acc[base + c] = acc[H + 11 + c]
-                    acc[6] = n + 1
-                    full = n + 1 >= acc[7]
-                else:  # more slips within one step or stick than the buffer holds
-                    acc[8] += 1.0
-            nt = int(acc[5])
-            if nt < acc[4]:
-                acc[trace + 2 * nt] = ts
-                acc[trace + 2 * nt + 1] = measured
-                acc[5] = nt + 1
-            acc[3] += 1.0
+            skip = acc[12] > 0.0 and h == 0.0
+            seen = 0
+            while ts < t_end:
+                if skip and seen > w and nt >= tcap and st[6] == _IDLE:
+                    skip = False  # one jump per stick
+                    last = math.ceil((t_end - t0) * rate)  # first sample due at or after t_end
+                    while last > 0 and t0 + (last - 1) / rate >= t_end:
+                        last -= 1
+                    while t0 + last / rate < t_end:
+                        last += 1
+                    if last - (w + 1) > i:
+                        st[5] += last - (w + 1) - i
+                        i = float(last - (w + 1))
+                        ts = t0 + i / rate
+                        continue
+                seen += 1
+                theta = th0
+                if h > 0.0:
+                    s = (ts - t) / h
+                    s2, s3 = s * s, s * s * s
+                    theta = ((2 * s3 - 3 * s2 + 1) * th0 + (s3 - 2 * s2 + s) * h * v0
+                             + (-2 * s3 + 3 * s2) * th1 + (s3 - s2) * h * v1)
+                measured = theta + noise * orng.standard_normal()
+                if _detector_push(st, ringv, ts, measured):
+                    n = int(acc[6])
+                    if n < acc[7]:
+                        base = det + 4 * n
+                        for c in range(4):
+                            acc[base + c] = st[11 + c]
+                        acc[6] = n + 1
+                        full = full or n + 1 >= acc[7]
+                    else:  # more slips within one step or stick than the buffer holds
+                        acc[8] += 1.0
+                if nt < tcap:
+                    acc[trace + 2 * nt] = ts
+                    acc[trace + 2 * nt + 1] = measured
+                    nt += 1
+                i += 1.0
+                ts = t0 + i / rate
+            acc[3], acc[5] = i, nt
             return full
 
         @nb.njit
         def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
-            acc = accs[slot]
-            full = False
-            th1 = th0 + dth
-            ts = acc[2] + acc[3] / acc[0]
-            while ts < t + h:
-                s = (ts - t) / h
-                s2, s3 = s * s, s * s * s
-                theta = ((2 * s3 - 3 * s2 + 1) * th0 + (s3 - 2 * s2 + s) * h * v0
-                         + (-2 * s3 + 3 * s2) * th1 + (s3 - s2) * h * v1)
-                full = sample(acc, ts, theta, orng) or full
-                ts = acc[2] + acc[3] / acc[0]
-            return full
+            return samples(accs[slot], t + h, t, h, th0, v0, th0 + dth, v1, orng)
 
         @nb.njit
         def on_stick(accs, t, dur, x, f, th, p, orng):
-            acc = accs[slot]
-            full = False
-            ts = acc[2] + acc[3] / acc[0]
-            while ts < t + dur:
-                full = sample(acc, ts, th, orng) or full
-                ts = acc[2] + acc[3] / acc[0]
-            return full
+            return samples(accs[slot], t + dur, t, 0.0, th, 0.0, th, 0.0, orng)
 
         return on_step, on_stick
 
