@@ -67,7 +67,7 @@ def chunked_run(moving_steps: float, chunks: int, seed: int = 7, V: float = 0.01
     stats[:] = 0
     t0 = state[0]
     piece = moving_steps / rate / chunks
-    prev_bins, prev_stuck = acc[VelocityHistogram.HEADER:].copy(), state[5]
+    prev_bins, prev_stuck = VelocityHistogram.times(acc)[0].copy(), state[5]
     bins, stuck, rss, heap = [], [], [], []
     tracemalloc.start()
     try:
@@ -75,7 +75,7 @@ def chunked_run(moving_steps: float, chunks: int, seed: int = 7, V: float = 0.01
             t_end = t0 + (i + 1) * piece
             while kernel(state, t_end, prob.p, rng, rng, (acc,), stats, 1 << 24) != 0:
                 pass
-            cur = acc[VelocityHistogram.HEADER:]
+            cur = VelocityHistogram.times(acc)[0]
             bins.append(cur - prev_bins)
             stuck.append(state[5] - prev_stuck)
             prev_bins, prev_stuck = cur.copy(), state[5]

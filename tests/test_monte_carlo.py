@@ -394,7 +394,8 @@ def test_friction_curve_with_noise_stays_within_the_random_friction():
 
 def test_fresh_accumulators_hold_no_data():
     """Only the header of a new accumulator may be non-zero (a value written past it would be
-    added to every trajectory's data)."""
+    added to every trajectory's data); the velocity histogram's edge table, after its bins, is
+    configuration too."""
     from stickslip.observers import FrictionCurve, SlipRecorder, VelocityHistogram
     from stickslip.simulate import Problem
 
@@ -402,7 +403,13 @@ def test_fresh_accumulators_hold_no_data():
     for obs in Problem.from_scene(sc, sc.drives[0]).observers():
         if isinstance(obs, (FrictionCurve, SlipRecorder, VelocityHistogram)):
             acc = obs.allocate()
-            assert not np.any(acc[type(obs).HEADER:]), type(obs).__name__
+            data = (VelocityHistogram.times(acc)[0] if isinstance(obs, VelocityHistogram)
+                    else acc[type(obs).HEADER:])
+            assert not np.any(data), type(obs).__name__
+            if isinstance(obs, VelocityHistogram):  # the edge table, increasing, ends at v_max
+                table = acc[VelocityHistogram.HEADER + len(data):]
+                assert len(table) == len(data) + 1 and np.all(np.diff(table) > 0)
+                np.testing.assert_allclose(table, obs.edges, rtol=1e-12)
 
 
 @pytest.mark.parametrize("which", ["couette", "deterministic", "abbm_short"])

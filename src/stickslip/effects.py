@@ -109,8 +109,10 @@ class RandomFriction:
             @nb.njit(inline="always")
             def force_step(f, dtheta, p, rng):
                 a, D = p[P_A], p[P_D]
-                var = D * (-math.expm1(-2.0 * a * dtheta)) / (2.0 * a)
-                return f * math.exp(-a * dtheta) + math.sqrt(var) * rng.standard_normal()
+                # one expm1 for both: q = 1 - e^{-a dθ}, 1 - e^{-2a dθ} = q (2 - q)
+                q = -math.expm1(-a * dtheta)
+                var = D * (q * (2.0 - q)) / (2.0 * a)
+                return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
 
         else:
 
@@ -134,6 +136,20 @@ class RandomFriction:
 
         return noise_step_limit
 
+    def make_noise_free_velocity(self):
+        """Compiled ``p -> v_quiet`` (rad/s): at v >= v_quiet the noise limit is at least the
+        base step ``dt``, so a kernel need not evaluate it (both branches of
+        :meth:`make_noise_step_limit` are increasing in v; 1e-6 above their crossing of dt
+        covers the rounding of the cube root)."""
+
+        @nb.njit(inline="always")
+        def noise_free_velocity(p):
+            I, D, g, eps, dt = p[P_I], p[P_D], p[P_GAMMA], p[P_C_NOISE], p[P_DT]
+            return (1.0 + 1e-6) * max(dt * dt * dt * D / (eps * eps * I * I),
+                                      dt * D / (eps * eps * g * g))
+
+        return noise_free_velocity
+
 
 @dataclass(frozen=True)
 class NoRandomFriction:
@@ -152,6 +168,13 @@ class NoRandomFriction:
             return np.inf
 
         return noise_step_limit
+
+    def make_noise_free_velocity(self):
+        @nb.njit(inline="always")
+        def noise_free_velocity(p):
+            return -np.inf  # no noise limit at any velocity
+
+        return noise_free_velocity
 
 
 @dataclass(frozen=True)

@@ -76,9 +76,10 @@ def make_kernel(scene, observers):
     eff = effects_of(scene)
     on_step, on_stick = chain_hooks([o.make_hooks(i) for i, o in enumerate(observers)])
     if scene.inertial:
+        rnd = eff["random"]
         kernel = make_inertial_kernel(eff["friction"].make_mean_friction(),
-                                      eff["random"].make_force_step(),
-                                      eff["random"].make_noise_step_limit(), on_step, on_stick)
+                                      rnd.make_force_step(), rnd.make_noise_step_limit(),
+                                      rnd.make_noise_free_velocity(), on_step, on_stick)
     else:
         kernel = make_overdamped_kernel(make_overdamped_velocity_step(eff["random"]), on_step)
     structure = kernel_structure(scene, observers)
@@ -99,13 +100,19 @@ def make_kernel(scene, observers):
 
 
 def make_ros2_step(mean_friction):
-    """Compiled ROS2 step ``(v, x, f, h, p) -> (v1, x1)`` of I v' = k x - F(v) - f, x' = V - v."""
+    """Compiled ROS2 steps of I v' = k x - F(v) - f, x' = V - v: ``ros2_step(v, x, f, h, p)
+    -> (v1, x1)``, and ``ros2_step_at(v, x, f, h, F, dF, p)`` given F(v), dF/dv(v) already
+    evaluated (the kernel needs them for the step size too: one logarithm fewer per step)."""
     G = ROS2_GAMMA
 
     @nb.njit(inline="always")
     def ros2_step(v, x, f, h, p):
-        I, k, V = p[P_I], p[P_K], p[P_V]
         F, dF = mean_friction(v, p)
+        return ros2_step_at(v, x, f, h, F, dF, p)
+
+    @nb.njit(inline="always")
+    def ros2_step_at(v, x, f, h, F, dF, p):
+        I, k, V = p[P_I], p[P_K], p[P_V]
         av, ax = (k * x - F - f) / I, V - v
         # (Id - G h J) with J = [[-dF/I, k/I], [-1, 0]]
         m11, m12, m21 = 1.0 + G * h * dF / I, -G * h * k / I, G * h
@@ -117,23 +124,26 @@ def make_ros2_step(mean_friction):
         k2v, k2x = (rv - m12 * rx) / det, (m11 * rx - m21 * rv) / det
         return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
 
-    return ros2_step
+    return ros2_step, ros2_step_at
 
 
-def make_inertial_kernel(mean_friction, force_step, noise_step_limit, on_step, on_stick):
+def make_inertial_kernel(mean_friction, force_step, noise_step_limit, noise_free_velocity,
+                         on_step, on_stick):
     """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
-    ros2_step = make_ros2_step(mean_friction)
+    ros2_step, ros2_step_at = make_ros2_step(mean_friction)
 
     @nb.njit(inline="always")
-    def step_size(v, t, t_end, p):
+    def step_size(v, dF, t, t_end, v_quiet, p):
+        """The step at velocity v (dF = dF/dv there); above v_quiet the noise limit is
+        known to exceed the base step and is not evaluated (a cube root per step saved)."""
         h = p[P_DT]
-        _, dF = mean_friction(v, p)
         if dF < 0.0:
             h = min(h, p[P_C_INST] * p[P_I] / -dF)
         av = p[P_A] * v
         if av > 0.0:
             h = min(h, p[P_C_THETA] / av)
-        h = min(h, noise_step_limit(v, p))
+        if v < v_quiet:
+            h = min(h, noise_step_limit(v, p))
         return min(h, t_end - t)
 
     @nb.njit
@@ -165,6 +175,7 @@ def make_inertial_kernel(mean_friction, force_step, noise_step_limit, on_step, o
     def advance(state, t_end, p, rng, orng, accs, stats, max_events):
         t, v, x, f, th, stuck = state[0], state[1], state[2], state[3], state[4], state[5]
         k, V, F0 = p[P_K], p[P_V], p[P_F0]
+        v_quiet = noise_free_velocity(p)
         status = 0
         events = 0
         while t < t_end:
@@ -194,8 +205,9 @@ def make_inertial_kernel(mean_friction, force_step, noise_step_limit, on_step, o
                 # no `continue`: (F0 + f)/k can round to k x - f < F0 by one ulp, and re-testing
                 # the stick condition would then release again forever; the released plate
                 # takes its first moving step now
-            h = step_size(v, t, t_end, p)
-            v1, x1 = ros2_step(v, x, f, h, p)
+            F, dF = mean_friction(v, p)
+            h = step_size(v, dF, t, t_end, v_quiet, p)
+            v1, x1 = ros2_step_at(v, x, f, h, F, dF, p)
             if v1 < 0.0:
                 if v == 0.0:  # at rest with k x - f >= F0: cannot move back, waits one step
                     v1, x1 = 0.0, x + V * h

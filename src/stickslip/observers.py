@@ -44,48 +44,6 @@ def _bin_index(v, lmin, bpd):
 
 
 @nb.njit(inline="always")
-def _edge(j, lmin, bpd):
-    return 10.0 ** (lmin + j / bpd)
-
-
-@nb.njit
-def _deposit_uniform(acc, base, nbins, lmin, bpd, vmin, vmax, lo, hi, h, below_slot, above_slot):
-    """Spread time h uniformly over velocities [lo, hi] into log bins acc[base:base+nbins]
-    (edges ``10**(lmin + j/bpd)``, ``vmin`` and ``vmax`` the first and last)."""
-    width = hi - lo
-    if width <= 1e-300 * hi or width == 0.0:
-        if lo < vmin:
-            acc[below_slot] += h
-        elif lo >= vmax:
-            acc[above_slot] += h
-        else:
-            j = min(_bin_index(lo, lmin, bpd), nbins - 1)
-            acc[base + max(j, 0)] += h
-        return
-    rate = h / width
-    if lo < vmin:
-        acc[below_slot] += (min(hi, vmin) - lo) * rate
-        lo = vmin
-        if hi <= lo:
-            return
-    if hi > vmax:
-        acc[above_slot] += (hi - max(lo, vmax)) * rate
-        hi = vmax
-        if hi <= lo:
-            return
-    j0 = max(min(_bin_index(lo, lmin, bpd), nbins - 1), 0)
-    j1 = max(min(_bin_index(hi, lmin, bpd), nbins - 1), 0)
-    if j0 == j1:
-        acc[base + j0] += (hi - lo) * rate
-        return
-    for j in range(j0, j1 + 1):
-        a = max(lo, _edge(j, lmin, bpd))
-        b = min(hi, _edge(j + 1, lmin, bpd))
-        if b > a:
-            acc[base + j] += (b - a) * rate
-
-
-@nb.njit(inline="always")
 def _time_to_reach(c, A, B):
     """Smallest tau >= 0 with A tau + B tau^2 = c, for c >= 0 on an increasing branch."""
     disc = A * A + 4.0 * B * c
@@ -96,79 +54,90 @@ def _time_to_reach(c, A, B):
 
 
 @nb.njit(inline="always")
-def _deposit_in_one_bin(acc, base, nbins, lmin, bpd, vmin, vmax, v0, v1, h, below_slot,
-                        above_slot, cache_slot):
-    """Deposit h if the step's velocities [min, max](v0, v1) lie in one bin or outside the
-    range (most steps): True if done, False if the step crosses an edge.  The last bin found
-    is cached in ``acc[cache_slot:cache_slot + 3]`` (its edges and index): consecutive steps
-    mostly stay in it, and the test against its edges saves two logarithms."""
-    lo, hi = min(v0, v1), max(v0, v1)
-    if hi < vmin:
-        acc[below_slot] += h
-        return True
-    if lo >= acc[cache_slot] and hi < acc[cache_slot + 1]:
-        acc[base + int(acc[cache_slot + 2])] += h
-        return True
-    if lo >= vmax:
-        acc[above_slot] += h
-        return True
-    if lo >= vmin and hi < vmax:
-        j = _bin_index(lo, lmin, bpd)
-        if j == _bin_index(hi, lmin, bpd):
-            j = max(min(j, nbins - 1), 0)
-            acc[base + j] += h
-            # (the powers may place an edge an ulp off the logarithms' floor: a velocity
-            # within an ulp of an edge can then count in the neighbouring bin, as in the walk
-            # of _deposit_quadratic)
-            acc[cache_slot] = _edge(j, lmin, bpd)
-            acc[cache_slot + 1] = _edge(j + 1, lmin, bpd)
-            acc[cache_slot + 2] = j
-            return True
-    return False
+def _find_bin(acc, E, nbins, lmin, bpd, v, cache_slot):
+    """Index of the bin [edge_j, edge_j+1) holding v (edge_0 <= v < edge_nbins), the edges
+    being the table acc[E:E + nbins + 1]: the cached bin if it holds v, else the logarithm's
+    guess checked against the table (so every bin decision uses the same edges)."""
+    if v >= acc[cache_slot] and v < acc[cache_slot + 1]:
+        return int(acc[cache_slot + 2])
+    j = max(min(int(math.floor((math.log10(v) - lmin) * bpd)), nbins - 1), 0)
+    while j < nbins - 1 and v >= acc[E + j + 1]:
+        j += 1
+    while j > 0 and v < acc[E + j]:
+        j -= 1
+    return j
+
+
+@nb.njit(inline="always")
+def _set_cache(acc, E, j, cache_slot):
+    acc[cache_slot], acc[cache_slot + 1], acc[cache_slot + 2] = acc[E + j], acc[E + j + 1], j
 
 
 @nb.njit
-def _deposit_quadratic(acc, base, nbins, lmin, bpd, vmin, vmax, v0, v1, a0, h, below_slot,
-                       above_slot):
-    """Spread time h over the bins crossed by v(tau) = v0 + a0 tau + B tau^2, v(h) = v1.
+def _deposit_walk(acc, base, E, nbins, lmin, bpd, v0, v1, a0, h, quadratic, below_slot,
+                  above_slot, cache_slot):
+    """Spread time h over the bins crossed by the step's velocity path from v0 to v1.
 
-    The quadratic uses the acceleration a0 at the start of the step: at a release a0 = 0 and
-    v grows as tau^2, whose time density in v is ~ v^(-1/2), which a linear interpolation
-    would flatten into a plateau below the first step's velocity. Non-monotone steps fall
-    back to the linear rule.
+    The path is v(tau) = v0 + a0 tau + B tau^2 through v(h) = v1 (``quadratic``: a0 the start
+    acceleration; at a release a0 = 0 and v grows as tau^2, whose time density in v is
+    ~ v^(-1/2), which a linear interpolation would flatten into a plateau below the first
+    step's velocity), or the straight line; a quadratic that is not monotone on [0, h] (up
+    to a relative 1e-9 of round-off) falls back to the line. The bins are walked along the
+    edge table acc[E:E + nbins + 1]; the bin of v1 is cached for the next step.
     """
     lo, hi = min(v0, v1), max(v0, v1)
-    B = (v1 - v0 - a0 * h) / (h * h)
-    sgn = 1.0 if v1 >= v0 else -1.0
-    A, Bs = sgn * a0, sgn * B
-    tol = 1e-9 * abs(v1 - v0) / h  # rounding: a release has a0 = 0 only up to round-off
-    if v1 == v0 or A < -tol or A + 2.0 * Bs * h < -tol:
-        _deposit_uniform(acc, base, nbins, lmin, bpd, vmin, vmax, lo, hi, h, below_slot,
-                         above_slot)
+    vmin, vmax = acc[E], acc[E + nbins]
+    width = hi - lo
+    if width <= 1e-300 * hi or width == 0.0:  # one velocity: the whole step at lo
+        if lo < vmin:
+            acc[below_slot] += h
+        elif lo >= vmax:
+            acc[above_slot] += h
+        else:
+            j = _find_bin(acc, E, nbins, lmin, bpd, lo, cache_slot)
+            acc[base + j] += h
+            _set_cache(acc, E, j, cache_slot)
         return
-    A = max(A, 0.0)
-    Bs = (abs(v1 - v0) - A * h) / (h * h)
-    # walk the bin edges between lo and hi; time of reaching v from v0 along the branch
-    prev_v, prev_t = lo, (0.0 if sgn > 0 else h)
+    sgn = 1.0 if v1 >= v0 else -1.0
+    A, Bs = width / h, 0.0  # the line
+    if quadratic:
+        Aq = sgn * a0
+        Bq = sgn * (v1 - v0 - a0 * h) / (h * h)
+        tol = 1e-9 * width / h  # a release has a0 = 0 only up to round-off
+        if Aq >= -tol and Aq + 2.0 * Bq * h >= -tol:
+            A = max(Aq, 0.0)
+            Bs = (width - A * h) / (h * h)  # still through v1
+    # time of reaching level b along the branch, from v0 (rising) or back from v1 (falling)
+    t_lo, t_hi = (0.0, h) if sgn > 0 else (h, 0.0)
+    prev_v, prev_t = lo, t_lo
     if lo < vmin:
         b = min(hi, vmin)
-        tb = _time_to_reach(b - v0, A, Bs) if sgn > 0 else _time_to_reach(v0 - b, A, Bs)
+        tb = t_hi if b == hi else (
+            _time_to_reach(b - v0, A, Bs) if sgn > 0 else _time_to_reach(v0 - b, A, Bs))
         acc[below_slot] += abs(tb - prev_t)
         prev_v, prev_t = b, tb
-    j = 0 if prev_v < vmin else max(min(_bin_index(prev_v, lmin, bpd), nbins - 1), 0)
+        j = 0
+    else:
+        j = _find_bin(acc, E, nbins, lmin, bpd, lo, cache_slot)
+    j_lo, j_hi = j, -1
     while prev_v < hi:
         if j >= nbins:
-            end_t = h if sgn > 0 else 0.0
-            acc[above_slot] += abs(end_t - prev_t)
-            return
-        b = min(hi, _edge(j + 1, lmin, bpd))
+            acc[above_slot] += abs(t_hi - prev_t)
+            break
+        b = min(hi, acc[E + j + 1])
         if b > prev_v:
-            tb = _time_to_reach(b - v0, A, Bs) if sgn > 0 else _time_to_reach(v0 - b, A, Bs)
             if b == hi:
-                tb = h if sgn > 0 else 0.0
+                tb = t_hi
+            else:
+                tb = _time_to_reach(b - v0, A, Bs) if sgn > 0 else _time_to_reach(v0 - b, A, Bs)
             acc[base + j] += abs(tb - prev_t)
             prev_v, prev_t = b, tb
+            j_hi = j
         j += 1
+    if sgn > 0 and j_hi >= 0 and hi < vmax:
+        _set_cache(acc, E, j_hi, cache_slot)
+    elif sgn < 0 and lo >= vmin:
+        _set_cache(acc, E, j_lo, cache_slot)
 
 
 @nb.njit
@@ -273,7 +242,7 @@ class VelocityHistogram(Observer):
 
     name = "velocity_pdf"
     #: lmin, bpd, nbins, below, above, moving_time, first edge, last edge, and the last bin
-    #: a step fell in (its low and high edge, its index)
+    #: a step fell in (its low and high edge, its index); then nbins bins and nbins + 1 edges
     HEADER = 11
 
     def __init__(self, edges: np.ndarray, bins_per_decade: int, point: bool, friction=None):
@@ -287,11 +256,13 @@ class VelocityHistogram(Observer):
 
     def allocate(self):
         n = len(self.edges) - 1
-        acc = np.zeros(self.HEADER + n)
+        acc = np.zeros(self.HEADER + n + n + 1)
         acc[0], acc[1], acc[2] = math.log10(self.edges[0]), self.bpd, n
-        # the end edges as the hooks compute edges (10**(lmin + j/bpd)), stored because a
-        # power per step costs as much as the rest of the deposit
-        acc[6], acc[7] = 10.0 ** acc[0], 10.0 ** (acc[0] + n / self.bpd)
+        # after the bins, the table of the n + 1 edges 10**(lmin + j/bpd) that every bin
+        # decision uses (a power per crossed edge cost as much as the rest of the deposit)
+        table = 10.0 ** (acc[0] + np.arange(n + 1) / self.bpd)
+        acc[self.HEADER + n:] = table
+        acc[6], acc[7] = table[0], table[n]
         return acc
 
     def make_hooks(self, slot):
@@ -312,15 +283,22 @@ class VelocityHistogram(Observer):
             def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
                 acc = accs[slot]
                 acc[5] += h
-                # the start acceleration only for steps that cross a bin edge (measured: the
-                # hook costs ~100 ns/step less when most steps skip it)
-                if _deposit_in_one_bin(acc, H, int(acc[2]), acc[0], acc[1], acc[6], acc[7],
-                                       v0, v1, h, 3, 4, 8):
+                lo, hi = min(v0, v1), max(v0, v1)
+                # most steps stay in the bin of the last one (cached in acc[8:11]): one test
+                if lo >= acc[8] and hi < acc[9]:
+                    acc[H + int(acc[10])] += h
                     return False
+                if hi < acc[6]:
+                    acc[3] += h
+                    return False
+                if lo >= acc[7]:
+                    acc[4] += h
+                    return False
+                # the start acceleration only for steps that leave the cached bin
                 F, _ = mean_friction(v0, p)
                 a0 = (p[P_K] * x0 - F - f0) / p[P_I]
-                _deposit_quadratic(acc, H, int(acc[2]), acc[0], acc[1], acc[6], acc[7], v0, v1, a0,
-                                   h, 3, 4)
+                n = int(acc[2])
+                _deposit_walk(acc, H, H + n, n, acc[0], acc[1], v0, v1, a0, h, True, 3, 4, 8)
                 return False
 
         return on_step, _no_stick
@@ -328,7 +306,9 @@ class VelocityHistogram(Observer):
     @staticmethod
     def times(acc):
         """(time per bin, time below, time above, moving time), seconds."""
-        return acc[VelocityHistogram.HEADER:], acc[3], acc[4], acc[5]
+        n = int(acc[2])
+        H = VelocityHistogram.HEADER
+        return acc[H:H + n], acc[3], acc[4], acc[5]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -97,8 +97,9 @@ class Model:
         if not self.brownian:
             return f
         if self.a > 0.0:
-            var = self.D * (-math.expm1(-2.0 * self.a * dtheta)) / (2.0 * self.a)
-            return f * math.exp(-self.a * dtheta) + math.sqrt(var) * rng.standard_normal()
+            q = -math.expm1(-self.a * dtheta)  # 1 - e^{-a dθ}; 1 - e^{-2a dθ} = q (2 - q)
+            var = self.D * (q * (2.0 - q)) / (2.0 * self.a)
+            return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
         return f + math.sqrt(self.D * dtheta) * rng.standard_normal()
 
     # -- inertial ----------------------------------------------------------------------------
