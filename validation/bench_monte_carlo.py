@@ -110,8 +110,10 @@ def run(kind, V, dt, duration, trajectories, seed=2006):
     trajs = [tr for tr, _ in out]
     res = combine(problem, observers, trajs, wall)
     res.counters["thread_cpu"] = sum(c for _, c in out)
+    raw = [np.concatenate(tr.records["slips"]) if tr.records["slips"] else np.zeros((0, 4))
+           for tr in trajs]
     return {"kind": kind, "dt": dt, "result": res, "per_traj": per_trajectory(problem, trajs),
-            "total": metrics_of(res)}
+            "total": metrics_of(res), "raw": raw, "problem": problem}
 
 
 def _slip_metrics(records):
@@ -265,6 +267,187 @@ def breakdown(quick):
 
 
 # ---------------------------------------------------------------------------------------------
+# matched accuracy: work-precision curves of ours and the plain loop at V = 1e-3, 1e-2, 0.1
+# ---------------------------------------------------------------------------------------------
+
+#: slip quantiles compared (the 2 % criterion of issue 22), under the scene's slip definition
+SLIP_QUANTILES = (0.25, 0.5, 0.75, 0.9)
+#: the P(v) error is taken over the central 99 % of the reference's moving time
+PDF_RANGE = (0.005, 0.995)
+#: per V: simulated s per level (full size; quick = 1/20), reference dt divisor, our and plain
+#: dt factors. Chosen so each V stays under ~5 min CPU at full size.
+MATCHED = {1e-3: (4e6, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16)),
+           1e-2: (8e5, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16)),
+           1e-1: (2e5, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16))}
+#: trajectories per level: also the groups of the quantiles' bootstrap
+MATCHED_TRAJECTORIES = 16
+
+
+def moving_pdf(out):
+    """Per-trajectory and pooled densities of P(v | moving) (1/(rad/s)) and the bin widths."""
+    (pt, w) = out["per_traj"]
+    d = np.asarray(pt["density"])  # time per bin / (width x trajectory time)
+    cond = d / np.sum(d * w, axis=1, keepdims=True)
+    pooled = np.mean(d, axis=0)
+    return cond, pooled / np.sum(pooled * w), w
+
+
+def pdf_range_mask(ref_pdf, w, lo=PDF_RANGE[0], hi=PDF_RANGE[1]):
+    """Bins overlapping the central [lo, hi] of the reference's moving-time distribution."""
+    mass = ref_pdf * w
+    c_hi = np.cumsum(mass)
+    c_lo = c_hi - mass
+    return (c_hi > lo) & (c_lo < hi)
+
+
+def matched_errors(a, ref):
+    """Errors of run ``a`` against ``ref`` (independent seeds): L1 of P(v | moving) over the
+    99 % range (its noise floor and bias estimate, from the per-trajectory scatter of both),
+    ln-ratios of the slip duration and size quantiles (bootstrap standard errors over
+    trajectories), the relative stuck-fraction error, and ``worst`` = the largest of the
+    L1 bias and the |quantile ln-ratios|."""
+    from slip_convergence import quantile_difference, resolved_groups
+
+    ca, pa, w = moving_pdf(a)
+    cr, pr, _ = moving_pdf(ref)
+    mask = pdf_range_mask(pr, w)
+    d = (pa - pr)[mask]
+    sig = np.sqrt(np.var(ca, axis=0, ddof=1) / len(ca) + np.var(cr, axis=0, ddof=1) / len(cr))[mask]
+    wm = w[mask]
+    l1 = float(np.sum(np.abs(d) * wm))
+    floor = float(np.sum(sig * wm) * math.sqrt(2 / math.pi))
+    bias = float(np.sum(np.sqrt(np.maximum(d * d - sig * sig, 0.0)) * wm))
+    prob = ref["problem"]
+    ga = resolved_groups(a["raw"], prob.slip_merge_time, prob.slip_min_size)
+    gr = resolved_groups(ref["raw"], prob.slip_merge_time, prob.slip_min_size)
+    dq, se = quantile_difference(ga, gr, SLIP_QUANTILES)
+    names = [f"T{q:g}" for q in SLIP_QUANTILES] + [f"S{q:g}" for q in SLIP_QUANTILES]
+    sa, sr = a["total"]["stuck_fraction"], ref["total"]["stuck_fraction"]
+    return {"L1_99": l1, "L1_99_noise": floor, "L1_99_bias": bias,
+            "quantile_log_ratio": dict(zip(names, dq.tolist())),
+            "quantile_se": dict(zip(names, se.tolist())),
+            "max_quantile": float(np.max(np.abs(dq))),
+            "max_quantile_se": float(se[int(np.argmax(np.abs(dq)))]),
+            "stuck_rel": (sa - sr) / sr,
+            "slips": int(sum(map(len, ga))), "ref_slips": int(sum(map(len, gr))),
+            "worst": max(bias, float(np.max(np.abs(dq))))}
+
+
+def cost_at(points, error):
+    """CPU per 1e5 s at which a curve of (error, cpu) points reaches ``error``: log-log
+    interpolation between the bracketing points, else extrapolation from the two most accurate
+    (flagged). Returns (cpu, extrapolated) or (None, None)."""
+    pts = sorted((e, c) for e, c in points if e and e > 0 and c > 0)
+    if len(pts) < 2:
+        return None, None
+    for (e1, c1), (e2, c2) in zip(pts, pts[1:]):
+        if e1 <= error <= e2:
+            s = math.log(c2 / c1) / math.log(e2 / e1) if e2 > e1 else 0.0
+            return c1 * (error / e1) ** s, False
+    (e1, c1), (e2, c2) = (pts[0], pts[1]) if error < pts[0][0] else (pts[-2], pts[-1])
+    if e2 <= e1:
+        return None, None
+    s = math.log(c2 / c1) / math.log(e2 / e1)
+    return c1 * (error / e1) ** s, True
+
+
+def matched_study(V, quick):
+    """Work-precision curves of ours and the plain loop at one V (see :data:`MATCHED`)."""
+    T, div, ours_f, plain_f = MATCHED[V]
+    T = T / 20 if quick else T
+    N = MATCHED_TRAJECTORIES
+    auto = automatic_dt(scene_for(V, 1e3), V)
+    print(f"\n[matched accuracy] V={V:g}: auto dt {auto:.4g} s, {T:g} simulated s per level, {N} "
+          f"trajectories, reference = ours at auto/{div}; {load()}", flush=True)
+    for kind in ("ours", "plain"):
+        run(kind, V, auto, 10.0, 2)  # compile outside the timings
+    ref = run("ours", V, auto / div, T, N, seed=7000)
+    ref_cpu = ref["result"].counters["thread_cpu"] * 1e5 / T
+    print(f"  reference: cpu {ref_cpu:.2f} s per 1e5 s", flush=True)
+    levels = []
+    for j, (kind, f) in enumerate([("ours", f) for f in ours_f] + [("plain", f) for f in plain_f]):
+        out = run(kind, V, auto * f, T, N, seed=7001 + j)
+        r = out["result"]
+        e = matched_errors(out, ref)
+        row = {"kind": kind, "factor": f, "dt": auto * f,
+               "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
+               "moving_steps": int(r.counters["moving_steps"]),
+               "ns_per_step": 1e9 * r.counters["thread_cpu"] / max(
+                   r.counters["moving_steps"] + (r.counters["sticks"] if kind == "plain" else 0), 1),
+               **e}
+        levels.append(row)
+        print(f"  {kind:<5} dt=auto x {f:<7g} cpu/1e5 s {row['cpu_per_1e5s']:7.2f}  L1_99 "
+              f"{e['L1_99']:.4f} (noise {e['L1_99_noise']:.4f}, bias~ {e['L1_99_bias']:.4f})  "
+              f"max|dq| {100 * e['max_quantile']:.2f}+-{100 * e['max_quantile_se']:.2f} %  stuck "
+              f"{100 * e['stuck_rel']:+.2f} %  worst {100 * e['worst']:.2f} %", flush=True)
+    ours = [(r["worst"], r["cpu_per_1e5s"]) for r in levels if r["kind"] == "ours"]
+    plain = [(r["worst"], r["cpu_per_1e5s"]) for r in levels if r["kind"] == "plain"]
+    speedups = []
+    for r in levels:
+        if r["kind"] != "ours":
+            continue
+        c, extra = cost_at(plain, r["worst"])
+        speedups.append({"factor": r["factor"], "error": r["worst"],
+                         "ours_cpu_per_1e5s": r["cpu_per_1e5s"], "plain_cpu_per_1e5s": c,
+                         "plain_over_ours": None if c is None else c / r["cpu_per_1e5s"],
+                         "extrapolated": extra})
+        print(f"  matched at ours auto x {r['factor']:g} (error {100 * r['worst']:.2f} %): plain "
+              + ("n/a" if c is None else f"{c:.2f} s per 1e5 s -> plain/ours = "
+                 f"{c / r['cpu_per_1e5s']:.2f}{' (extrapolated)' if extra else ''}"), flush=True)
+    return {"V": V, "auto_dt": auto, "simulated_s_per_level": T, "trajectories": N,
+            "reference": {"dt": auto / div, "cpu_per_1e5s": ref_cpu, "seed": 7000},
+            "levels": levels, "speedup_at_matched_accuracy": speedups,
+            "error_definition": "worst of: L1 of P(v | moving) over the central 99 % of the "
+            "reference's moving time (bias part, sqrt(max(d^2 - sigma^2, 0)) per bin), and the "
+            "|ln ratio| of the slip duration and size quantiles "
+            + ", ".join(f"{q:g}" for q in SLIP_QUANTILES) + " (default slip definition)",
+            "load": load()}
+
+
+def matched_figure(studies, path):
+    """CPU per 1e5 simulated s against the worst error, ours and the plain loop, one panel
+    per V."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(studies), figsize=(4.2 * len(studies), 3.6), squeeze=False)
+    for ax, st in zip(axes[0], studies):
+        for kind, style in (("ours", "o-"), ("plain", "s--")):
+            rows = [r for r in st["levels"] if r["kind"] == kind]
+            ax.loglog([r["worst"] for r in rows], [r["cpu_per_1e5s"] for r in rows], style,
+                      label="stickslip kernel" if kind == "ours" else "plain fixed-step loop")
+            for r in rows:
+                ax.annotate(f"{r['factor']:g}", (r["worst"], r["cpu_per_1e5s"]), fontsize=7,
+                            textcoords="offset points", xytext=(3, 3))
+        ax.set_title(f"couette-2006, V = {st['V']:g} rad/s")
+        ax.set_xlabel("worst error (L1 P(v) 99 %, slip quantiles)")
+        ax.set_ylabel("CPU s per 1e5 simulated s")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main_matched(Vs, quick) -> int:
+    """Run :func:`matched_study` for each V; merge into the JSON report and draw the figure."""
+    report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
+    section = {float(k): v for k, v in report.get("matched_accuracy", {}).items()}
+    for V in Vs:
+        section[V] = matched_study(V, quick)
+        section[V]["quick"] = quick
+    report["matched_accuracy"] = {f"{k:g}": v for k, v in sorted(section.items())}
+    REPORT.parent.mkdir(parents=True, exist_ok=True)
+    REPORT.write_text(json.dumps(jsonable(report), indent=1))
+    fig = REPORT.parent / "work_precision_mc_vs_plain.png"
+    matched_figure([section[k] for k in sorted(section)], fig)
+    print(f"\n  wrote {REPORT} and {fig}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
 # the benchmark
 # ---------------------------------------------------------------------------------------------
 
@@ -286,8 +469,16 @@ def jsonable(x):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short runs (< ~2 min)")
+    ap.add_argument("--matched", type=float, nargs="+", metavar="V",
+                    help="only the matched-accuracy work-precision study at these V "
+                    f"(of {', '.join(f'{v:g}' for v in MATCHED)}), merged into the JSON")
     args = ap.parse_args(argv)
     quick = args.quick
+    if args.matched:
+        bad = [v for v in args.matched if v not in MATCHED]
+        if bad:
+            ap.error(f"--matched {bad[0]:g}: V must be one of {', '.join(f'{v:g}' for v in MATCHED)}")
+        return main_matched(args.matched, quick)
     t_all = time.perf_counter()
     # simulated seconds and trajectories of the convergence runs (per dt level)
     conv_T, conv_N = (2e5, 8) if quick else (2e6, 16)

@@ -13,6 +13,14 @@ scene) and under threshold 0 alone (every excursion):
   trajectories are independent, the slips within one are not quite).
 
 Prints a table, never asserts; writes validation/report/slip_convergence.json.
+
+As a check of the validation suite (``slip_quantiles_dt16``, one record per V = 1e-3, 1e-2,
+0.1): the duration and size quantiles 0.25, 0.5, 0.75, 0.9 of the default slip definition at
+the default dt against dt/16 (independent seeds, 16 trajectories each; see
+:data:`CHECK_DURATIONS`). Full size: passes when every quantile is *shown* within 2 %,
+|d| + 2 se <= 0.02 (a one-sided 97.7 % bound per quantile). Quick size cannot resolve 2 %
+(the standard errors are 2-8 %); it passes when no quantile differs by more than 4 standard
+errors (false alarm ~ 8 x 6.3e-5 = 5e-4 per V for normal errors), a guard against gross bias.
 """
 
 from __future__ import annotations
@@ -32,9 +40,21 @@ from stickslip.results import QUANTILES, slip_statistics
 from stickslip.scene import load_scene
 from stickslip.simulate import Problem, compile_kernel, run_trajectory
 
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+from suite import CheckResult, check  # noqa: E402
+
 EFFECTS = "inertia,friction,brownian,confinement,stick"
 DIVISORS = (1, 4, 16)
 REPORT = Path(__file__).resolve().parent / "report" / "slip_convergence.json"
+#: the quantiles of the 2 % criterion (issue 22)
+CHECK_QUANTILES = (0.25, 0.5, 0.75, 0.9)
+#: simulated s per dt level (quick, full) at each V: full sizes give standard errors of ~0.5 %
+#: on the broadest (size 0.25) quantile, a few CPU minutes per V
+CHECK_DURATIONS = {1e-3: (2e5, 1e7), 1e-2: (1e5, 2e6), 1e-1: (2e4, 4e5)}
+CHECK_TRAJECTORIES = 16
 
 
 def slip_samples(V, dt, duration, trajectories, seed, threads=2, **run):
@@ -90,6 +110,60 @@ def quantile_difference(groups_a, groups_b, quantiles=QUANTILES, n_boot=200, see
         boot.append(log_quantiles([groups_a[i] for i in ia], quantiles)
                     - log_quantiles([groups_b[i] for i in ib], quantiles))
     return d, np.std(boot, axis=0, ddof=1)
+
+
+def quantile_check(V, duration, trajectories=CHECK_TRAJECTORIES, seed=31, full=True):
+    """The 2 % check at one V: ln(q(dt)/q(dt/16)) of :data:`CHECK_QUANTILES` (durations then
+    sizes), bootstrap standard errors, and the verdict (see the module docstring)."""
+    dt0 = automatic_dt(load_scene("couette-2006", {"V": V, "effects": EFFECTS,
+                                                   "observe": "slips"}), V)
+    groups, cpu = [], []
+    for j, div in enumerate((1, 16)):
+        c0 = time.process_time()
+        raw, problem = slip_samples(V, dt0 / div, duration, trajectories, seed=seed + j)
+        cpu.append(time.process_time() - c0)
+        groups.append(resolved_groups(raw, problem.slip_merge_time, problem.slip_min_size))
+    d, se = quantile_difference(*groups, quantiles=CHECK_QUANTILES)
+    names = [f"T{q:g}" for q in CHECK_QUANTILES] + [f"S{q:g}" for q in CHECK_QUANTILES]
+    if full:
+        bound = np.abs(d) + 2.0 * se
+        passed = bool(np.all(bound <= 0.02))
+    else:
+        bound = np.abs(d) / se
+        passed = bool(np.all(bound <= 4.0))
+    return {"V": V, "dt": dt0, "duration": duration, "trajectories": trajectories,
+            "slips": [int(sum(map(len, g))) for g in groups], "cpu_s": cpu,
+            "log_ratio": dict(zip(names, d.tolist())), "se": dict(zip(names, se.tolist())),
+            "bound": dict(zip(names, bound.tolist())), "passed": passed}
+
+
+@check
+def slip_quantiles_dt16(size):
+    """Slip duration and size quantiles at the default dt within 2 % of dt/16 (issue 22)."""
+    out = []
+    for V, (tq, tf) in CHECK_DURATIONS.items():
+        start = time.perf_counter()
+        r = quantile_check(V, size.pick(tq, tf), full=not size.quick)
+        worst = max(r["bound"], key=r["bound"].get)
+        if size.quick:
+            tol, what = 4.0, ("max over the quantiles of |ln(q(dt)/q(dt/16))| / se (quick: no "
+                              "bias beyond 4 standard errors)")
+            reason = ("quick samples cannot resolve 2 %; 4 se per quantile: false alarm ~5e-4 "
+                      "per V over 8 quantiles for normal bootstrap errors")
+        else:
+            tol, what = 0.02, ("max over the quantiles of |ln(q(dt)/q(dt/16))| + 2 se (shown "
+                               "within 2 %)")
+            reason = ("the 2 % criterion of issue 22, shown with a one-sided 97.7 % bound per "
+                      "quantile (bootstrap se over 16 independent trajectories)")
+        out.append(CheckResult(
+            f"slip_quantiles_dt16_V{V:g}", r["passed"], round(r["bound"][worst], 4), 0.0, tol,
+            f"couette-2006 (no sensor), V = {V:g}: duration and size quantiles "
+            f"{', '.join(f'{q:g}' for q in CHECK_QUANTILES)} at dt = {r['dt']:.4g} s vs dt/16, "
+            f"{r['duration']:g} s x 2 levels, {r['slips'][0]} and {r['slips'][1]} slips; {what}; "
+            f"worst {worst}: d = {100 * r['log_ratio'][worst]:+.2f} +- "
+            f"{100 * r['se'][worst]:.2f} %", reason, time.perf_counter() - start,
+            details=r))
+    return out
 
 
 def main(argv=None):

@@ -45,7 +45,8 @@ sys.path.insert(0, str(HERE))
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 CHECK_MODULES = ("checks_spectrum", "checks_abbm", "checks_fokker", "checks_duration_peak",
-                 "checks_paper", "checks_stability", "checks_work_precision", "peers")
+                 "checks_paper", "checks_stability", "checks_work_precision", "peers",
+                 "slip_convergence")
 
 _REGISTRY: list = []
 

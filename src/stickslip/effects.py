@@ -81,7 +81,9 @@ class MeanFriction:
                 g, v0 = p[P_GAMMA], p[P_V0]
                 if v < 0.0:  # C1 continuation: F0 - gamma v
                     return p[P_F0] - g * v, -g
-                return p[P_F0] + g * (v - 2.0 * v0 * math.log1p(v / v0)), g * (v - v0) / (v + v0)
+                # v * (1/v0): 1/v0 does not depend on v, so it is off the critical path
+                return (p[P_F0] + g * (v - 2.0 * v0 * math.log1p(v * (1.0 / v0))),
+                        g * (v - v0) / (v + v0))
 
         return mean_friction
 

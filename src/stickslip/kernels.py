@@ -112,16 +112,17 @@ def make_ros2_step(mean_friction):
 
     @nb.njit(inline="always")
     def ros2_step_at(v, x, f, h, F, dF, p):
-        I, k, V = p[P_I], p[P_K], p[P_V]
-        av, ax = (k * x - F - f) / I, V - v
+        k, V = p[P_K], p[P_V]
+        inv_i = 1.0 / p[P_I]  # multiplications, not divisions, on the step's critical path
+        av, ax = (k * x - F - f) * inv_i, V - v
         # (Id - G h J) with J = [[-dF/I, k/I], [-1, 0]]
-        m11, m12, m21 = 1.0 + G * h * dF / I, -G * h * k / I, G * h
-        det = m11 - m12 * m21
-        k1v, k1x = (av - m12 * ax) / det, (m11 * ax - m21 * av) / det
+        m11, m12, m21 = 1.0 + G * h * dF * inv_i, -G * h * k * inv_i, G * h
+        inv_det = 1.0 / (m11 - m12 * m21)
+        k1v, k1x = (av - m12 * ax) * inv_det, (m11 * ax - m21 * av) * inv_det
         F2, _ = mean_friction(v + h * k1v, p)
-        rv = (k * (x + h * k1x) - F2 - f) / I - 2.0 * k1v
+        rv = (k * (x + h * k1x) - F2 - f) * inv_i - 2.0 * k1v
         rx = V - (v + h * k1v) - 2.0 * k1x
-        k2v, k2x = (rv - m12 * rx) / det, (m11 * rx - m21 * rv) / det
+        k2v, k2x = (rv - m12 * rx) * inv_det, (m11 * rx - m21 * rv) * inv_det
         return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
 
     return ros2_step, ros2_step_at
@@ -137,11 +138,12 @@ def make_inertial_kernel(mean_friction, force_step, noise_step_limit, noise_free
         """The step at velocity v (dF = dF/dv there); above v_quiet the noise limit is
         known to exceed the base step and is not evaluated (a cube root per step saved)."""
         h = p[P_DT]
-        if dF < 0.0:
-            h = min(h, p[P_C_INST] * p[P_I] / -dF)
+        # each limit divides only where it binds (the division is on the critical path)
+        if dF < 0.0 and p[P_C_INST] * p[P_I] < -dF * h:
+            h = p[P_C_INST] * p[P_I] / -dF
         av = p[P_A] * v
-        if av > 0.0:
-            h = min(h, p[P_C_THETA] / av)
+        if av > 0.0 and p[P_C_THETA] < av * h:
+            h = p[P_C_THETA] / av
         if v < v_quiet:
             h = min(h, noise_step_limit(v, p))
         return min(h, t_end - t)

@@ -90,7 +90,7 @@ class Model:
         if v < 0.0:
             return self.F0 - self.gamma * v, -self.gamma
         g, v0 = self.gamma, self.v0
-        return self.F0 + g * (v - 2.0 * v0 * math.log1p(v / v0)), g * (v - v0) / (v + v0)
+        return self.F0 + g * (v - 2.0 * v0 * math.log1p(v * (1.0 / v0))), g * (v - v0) / (v + v0)
 
     def force_step(self, f: float, dtheta: float, rng: np.random.Generator) -> float:
         """The exact transition of F_f over the angle ``dtheta`` (one normal drawn if random)."""
@@ -109,26 +109,28 @@ class Model:
         With the Jacobian J = [[-F'(v)/I, k/I], [-1, 0]] and W = 1 - G h J:
         W K1 = r(y), W K2 = r(y + h K1) - 2 K1, y1 = y + h (3/2 K1 + 1/2 K2).
         """
-        I, k, V, G = self.I, self.k, self.V, ROS2_GAMMA
+        k, V, G = self.k, self.V, ROS2_GAMMA
+        inv_i = 1.0 / self.I  # as the kernel: reciprocals multiplied, not divided
         F, dF = self.mean_friction(v)
-        rv, rx = (k * x - F - f) / I, V - v
-        w11, w12, w21 = 1.0 + G * h * dF / I, -G * h * k / I, G * h  # W = [[w11, w12], [w21, 1]]
-        det = w11 - w12 * w21
-        k1v, k1x = (rv - w12 * rx) / det, (w11 * rx - w21 * rv) / det  # Cramer's rule
+        rv, rx = (k * x - F - f) * inv_i, V - v
+        w11, w12, w21 = 1.0 + G * h * dF * inv_i, -G * h * k * inv_i, G * h  # W = [[w11, w12], [w21, 1]]
+        inv_det = 1.0 / (w11 - w12 * w21)
+        k1v, k1x = (rv - w12 * rx) * inv_det, (w11 * rx - w21 * rv) * inv_det  # Cramer's rule
         F2, _ = self.mean_friction(v + h * k1v)
-        rv2 = (k * (x + h * k1x) - F2 - f) / I - 2.0 * k1v
+        rv2 = (k * (x + h * k1x) - F2 - f) * inv_i - 2.0 * k1v
         rx2 = V - (v + h * k1v) - 2.0 * k1x
-        k2v, k2x = (rv2 - w12 * rx2) / det, (w11 * rx2 - w21 * rv2) / det
+        k2v, k2x = (rv2 - w12 * rx2) * inv_det, (w11 * rx2 - w21 * rv2) * inv_det
         return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
 
     def step_size(self, v: float, t: float, t_end: float) -> float:
         """Base step, limited on the weakening branch, by the correlation angle and the noise."""
         h = self.dt
         _, dF = self.mean_friction(v)
-        if dF < 0.0:
-            h = min(h, self.c_instability * self.I / -dF)
-        if self.a * v > 0.0:
-            h = min(h, self.c_theta / (self.a * v))
+        if dF < 0.0 and self.c_instability * self.I < -dF * h:  # as the kernel: divide where
+            h = self.c_instability * self.I / -dF                   # the limit binds
+        av = self.a * v
+        if av > 0.0 and self.c_theta < av * h:
+            h = self.c_theta / av
         if self.brownian:  # the noise time at small velocity (see effects.C_NOISE)
             eps, relax = self.c_noise, self.I / self.gamma
             hn = math.cbrt(eps * eps * self.I * self.I * v / self.D)  # as the kernel: one root
