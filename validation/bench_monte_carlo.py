@@ -275,10 +275,10 @@ SLIP_QUANTILES = (0.25, 0.5, 0.75, 0.9)
 #: the P(v) error is taken over the central 99 % of the reference's moving time
 PDF_RANGE = (0.005, 0.995)
 #: per V: simulated s per level (full size; quick = 1/20), reference dt divisor, our and plain
-#: dt factors. Chosen so each V stays under ~5 min CPU at full size.
-MATCHED = {1e-3: (4e6, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16)),
-           1e-2: (8e5, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16)),
-           1e-1: (2e5, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16))}
+#: dt factors. Chosen so each V stays under ~3 min CPU at full size.
+MATCHED = {1e-3: (2e6, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16)),
+           1e-2: (4e5, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16)),
+           1e-1: (1e5, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16))}
 #: trajectories per level: also the groups of the quantiles' bootstrap
 MATCHED_TRAJECTORIES = 16
 
@@ -323,32 +323,44 @@ def matched_errors(a, ref):
     dq, se = quantile_difference(ga, gr, SLIP_QUANTILES)
     names = [f"T{q:g}" for q in SLIP_QUANTILES] + [f"S{q:g}" for q in SLIP_QUANTILES]
     sa, sr = a["total"]["stuck_fraction"], ref["total"]["stuck_fraction"]
+    # the part of each quantile difference above its noise, as for the L1 (the largest of 8
+    # noisy differences is mostly noise)
+    qbias = np.sqrt(np.maximum(dq * dq - se * se, 0.0))
     return {"L1_99": l1, "L1_99_noise": floor, "L1_99_bias": bias,
             "quantile_log_ratio": dict(zip(names, dq.tolist())),
             "quantile_se": dict(zip(names, se.tolist())),
             "max_quantile": float(np.max(np.abs(dq))),
             "max_quantile_se": float(se[int(np.argmax(np.abs(dq)))]),
+            "max_quantile_bias": float(np.max(qbias)),
             "stuck_rel": (sa - sr) / sr,
             "slips": int(sum(map(len, ga))), "ref_slips": int(sum(map(len, gr))),
-            "worst": max(bias, float(np.max(np.abs(dq))))}
+            "worst": max(bias, float(np.max(qbias)))}
 
 
 def cost_at(points, error):
-    """CPU per 1e5 s at which a curve of (error, cpu) points reaches ``error``: log-log
-    interpolation between the bracketing points, else extrapolation from the two most accurate
-    (flagged). Returns (cpu, extrapolated) or (None, None)."""
-    pts = sorted((e, c) for e, c in points if e and e > 0 and c > 0)
-    if len(pts) < 2:
+    """CPU per 1e5 s at which a curve of (error, cpu) points reaches ``error``.
+
+    The cheapest measured point at least as accurate, refined by log-log interpolation
+    towards the next cheaper point when that one is less accurate than ``error``; beyond the
+    measured range, the first-order law cpu ~ 1/error from the nearest point (flagged: the
+    plain loop is first order in dt). Returns (cpu, extrapolated) or (None, None).
+    """
+    pts = sorted((c, e) for e, c in points if e is not None and e > 0 and c > 0)
+    if not pts or error is None or error <= 0:
         return None, None
-    for (e1, c1), (e2, c2) in zip(pts, pts[1:]):
-        if e1 <= error <= e2:
-            s = math.log(c2 / c1) / math.log(e2 / e1) if e2 > e1 else 0.0
-            return c1 * (error / e1) ** s, False
-    (e1, c1), (e2, c2) = (pts[0], pts[1]) if error < pts[0][0] else (pts[-2], pts[-1])
-    if e2 <= e1:
-        return None, None
-    s = math.log(c2 / c1) / math.log(e2 / e1)
-    return c1 * (error / e1) ** s, True
+    ok = [(c, e) for c, e in pts if e <= error]
+    if not ok:  # more accurate than every point: extrapolate from the most accurate one
+        c, e = min(pts, key=lambda ce: ce[1])
+        return c * e / error, True
+    c1, e1 = ok[0]  # cheapest point that reaches error
+    cheaper = [(c, e) for c, e in pts if c < c1 and e > error]
+    if not cheaper:
+        if c1 == pts[0][0]:  # the cheapest point already reaches it: first order beyond
+            return c1 * e1 / error, True
+        return c1, False
+    c0, e0 = cheaper[-1]
+    s = math.log(c1 / c0) / math.log(e1 / e0) if e1 != e0 else 0.0
+    return c0 * (error / e0) ** s, False
 
 
 def matched_study(V, quick):
@@ -380,7 +392,6 @@ def matched_study(V, quick):
               f"{e['L1_99']:.4f} (noise {e['L1_99_noise']:.4f}, bias~ {e['L1_99_bias']:.4f})  "
               f"max|dq| {100 * e['max_quantile']:.2f}+-{100 * e['max_quantile_se']:.2f} %  stuck "
               f"{100 * e['stuck_rel']:+.2f} %  worst {100 * e['worst']:.2f} %", flush=True)
-    ours = [(r["worst"], r["cpu_per_1e5s"]) for r in levels if r["kind"] == "ours"]
     plain = [(r["worst"], r["cpu_per_1e5s"]) for r in levels if r["kind"] == "plain"]
     speedups = []
     for r in levels:

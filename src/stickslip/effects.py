@@ -124,6 +124,33 @@ class RandomFriction:
 
         return force_step
 
+    def make_force_bridge(self):
+        """Compiled ``(f0, fu, s, u, p, rng) -> f(s)``: F_f at angle s in [0, u] given f(0) = f0
+        and f(u) = fu, drawn from the exact Gaussian bridge of the transition (one normal,
+        none at the ends)."""
+        confined = self.a > 0.0
+
+        @nb.njit(inline="always")
+        def var_rho(tau, p):  # variance and correlation of the transition over tau
+            if confined:
+                q = -math.expm1(-p[P_A] * tau)
+                return p[P_D] * (q * (2.0 - q)) / (2.0 * p[P_A]), 1.0 - q
+            return p[P_D] * tau, 1.0
+
+        @nb.njit(inline="always")
+        def force_bridge(f0, fu, s, u, p, rng):
+            s1, r1 = var_rho(s, p)
+            s2, r2 = var_rho(u - s, p)
+            if s1 <= 0.0:
+                return f0
+            if s2 <= 0.0:
+                return fu
+            prec = 1.0 / s1 + r2 * r2 / s2
+            mean = (r1 * f0 / s1 + r2 * fu / s2) / prec
+            return mean + rng.standard_normal() / math.sqrt(prec)
+
+        return force_bridge
+
     def make_noise_step_limit(self):
         """Compiled ``(v, p) -> h_max`` (s): the noise time scale limit, see :data:`C_NOISE`."""
 
@@ -163,6 +190,13 @@ class NoRandomFriction:
             return f
 
         return force_step
+
+    def make_force_bridge(self):
+        @nb.njit(inline="always")
+        def force_bridge(f0, fu, s, u, p, rng):
+            return f0
+
+        return force_bridge
 
     def make_noise_step_limit(self):
         @nb.njit(inline="always")

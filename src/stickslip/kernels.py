@@ -11,11 +11,14 @@ cancellation) does not change the trajectory.
 ``stats`` = int64 [moving steps, stick events, located stops, grazes].
 
 Inertial kernel (the ``inertia`` effect)
-    Moving steps: the mechanics (v, x) with F_f frozen are advanced by the two-stage L-stable
-    Rosenbrock method ROS2 (Verwer et al. 1999), whose linear solve treats the damping
-    dF/dv and the spring implicitly: stiff damping (I/gamma far below the step) neither blows up
-    nor forces small steps. Then F_f moves by its exact transition over the step's angle
-    dtheta = V h - (x1 - x0). The step is the base step ``dt``, shortened only where the friction
+    Moving steps, split symmetrically (Strang) in the random force: F_f moves by its exact
+    transition over the predicted half angle v h / 2; the mechanics (v, x) with F_f frozen at
+    that value are advanced by the two-stage L-stable Rosenbrock method ROS2 (Verwer et al.
+    1999), whose linear solve treats the damping dF/dv and the spring implicitly: stiff damping
+    (I/gamma far below the step) neither blows up nor forces small steps; then F_f moves on
+    over the rest of the step's angle dtheta = V h - (x1 - x0), or, where the plate slipped
+    less than v h / 2 (a stop), is drawn on the exact bridge between its start and mid values.
+    The step is the base step ``dt``, shortened only where the friction
     weakens (h <= 0.1 I/|dF/dv|: the slip instability must be resolved) and where the plate would
     pass more than 0.1/a of the correlation angle, and at small velocity to the noise time
     (:data:`stickslip.effects.C_NOISE`), so that creep and re-sticks after a release are resolved. A step that would end at v < 0 is cut at the
@@ -78,7 +81,8 @@ def make_kernel(scene, observers):
     if scene.inertial:
         rnd = eff["random"]
         kernel = make_inertial_kernel(eff["friction"].make_mean_friction(),
-                                      rnd.make_force_step(), rnd.make_noise_step_limit(),
+                                      rnd.make_force_step(), rnd.make_force_bridge(),
+                                      rnd.make_noise_step_limit(),
                                       rnd.make_noise_free_velocity(), on_step, on_stick)
     else:
         kernel = make_overdamped_kernel(make_overdamped_velocity_step(eff["random"]), on_step)
@@ -128,8 +132,8 @@ def make_ros2_step(mean_friction):
     return ros2_step, ros2_step_at
 
 
-def make_inertial_kernel(mean_friction, force_step, noise_step_limit, noise_free_velocity,
-                         on_step, on_stick):
+def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_limit,
+                         noise_free_velocity, on_step, on_stick):
     """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
     ros2_step, ros2_step_at = make_ros2_step(mean_friction)
 
@@ -209,19 +213,27 @@ def make_inertial_kernel(mean_friction, force_step, noise_step_limit, noise_free
                 # takes its first moving step now
             F, dF = mean_friction(v, p)
             h = step_size(v, dF, t, t_end, v_quiet, p)
-            v1, x1 = ros2_step_at(v, x, f, h, F, dF, p)
+            # symmetric splitting: F_f moves to the step's predicted mid-angle, the mechanics
+            # runs with it frozen, then F_f moves on to the step's end angle
+            half = 0.5 * v * h
+            fm = force_step(f, half, p, rng)
+            v1, x1 = ros2_step_at(v, x, fm, h, F, dF, p)
             if v1 < 0.0:
                 if v == 0.0:  # at rest with k x - f >= F0: cannot move back, waits one step
                     v1, x1 = 0.0, x + V * h
                     stats[3] += 1
                 else:
-                    h, x1 = locate_stop(v, x, f, h, v1, p)
+                    h, x1 = locate_stop(v, x, fm, h, v1, p)
                     v1 = 0.0
                     stats[2] += 1
             # theta = V t - x holds exactly; only the force transition needs dtheta >= 0 (a
             # located stop can leave the scheme's angle increment negative by round-off)
             dth = V * h - (x1 - x)
-            f1 = force_step(f, max(dth, 0.0), p, rng)
+            dthp = max(dth, 0.0)
+            if dthp >= half:
+                f1 = force_step(fm, dthp - half, p, rng)
+            else:  # the plate slipped less than predicted (a stop): F_f on the bridge f -> fm
+                f1 = force_bridge(f, fm, dthp, half, p, rng)
             full = on_step(accs, t, h, v, v1, x, x1, f, f1, th, dth, p, orng)
             t += h
             v, x, f, th = v1, x1, f1, th + dth

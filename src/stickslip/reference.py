@@ -102,6 +102,28 @@ class Model:
             return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
         return f + math.sqrt(self.D * dtheta) * rng.standard_normal()
 
+    def force_bridge(self, f0: float, fu: float, s: float, u: float,
+                     rng: np.random.Generator) -> float:
+        """F_f at angle s in [0, u] given f(0) = f0, f(u) = fu: the exact Gaussian bridge."""
+        if not self.brownian:
+            return f0
+
+        def var_rho(tau):
+            if self.a > 0.0:
+                q = -math.expm1(-self.a * tau)
+                return self.D * (q * (2.0 - q)) / (2.0 * self.a), 1.0 - q
+            return self.D * tau, 1.0
+
+        s1, r1 = var_rho(s)
+        s2, r2 = var_rho(u - s)
+        if s1 <= 0.0:
+            return f0
+        if s2 <= 0.0:
+            return fu
+        prec = 1.0 / s1 + r2 * r2 / s2
+        mean = (r1 * f0 / s1 + r2 * fu / s2) / prec
+        return mean + rng.standard_normal() / math.sqrt(prec)
+
     # -- inertial ----------------------------------------------------------------------------
     def ros2(self, v: float, x: float, f: float, h: float) -> tuple[float, float]:
         """One ROS2 step of I v' = k x - F(v) - f, x' = V - v with f frozen.
@@ -445,17 +467,23 @@ def reference_advance(problem: Problem, state: np.ndarray, t_end: float,
                 x = (m.F0 + f) / m.k  # released on k x - f = F0; its first step follows now
                 stats[1] += 1
             h = m.step_size(v, t, t_end)
-            v1, x1 = m.ros2(v, x, f, h)
+            half = 0.5 * v * h  # symmetric splitting: F_f at the predicted mid-angle
+            fm = m.force_step(f, half, rng)
+            v1, x1 = m.ros2(v, x, fm, h)
             if v1 < 0.0:
                 if v == 0.0:  # at rest with k x - f >= F0 but the step would go back: wait
                     v1, x1 = 0.0, x + m.V * h
                     stats[3] += 1
                 else:  # the plate stops inside the step: cut it there
-                    h, x1 = m.locate_stop(v, x, f, h, v1)
+                    h, x1 = m.locate_stop(v, x, fm, h, v1)
                     v1 = 0.0
                     stats[2] += 1
             dth = m.V * h - (x1 - x)  # theta = V t - x exactly
-            f1 = m.force_step(f, max(dth, 0.0), rng)  # a located stop may leave dth ~ -ulp
+            dthp = max(dth, 0.0)  # a located stop may leave dth ~ -ulp
+            if dthp >= half:
+                f1 = m.force_step(fm, dthp - half, rng)
+            else:  # slipped less than predicted: F_f on the bridge from f to fm
+                f1 = m.force_bridge(f, fm, dthp, half, rng)
             obs.on_step(t, h, v, v1, x, x1, f, f1, th, dth, orng)
             t += h
             v, x, f, th = v1, x1, f1, th + dth
