@@ -363,6 +363,25 @@ def cost_at(points, error):
     return c0 * (error / e0) ** s, False
 
 
+def add_speedups(study):
+    """The plain loop's CPU at each of our levels' error, over ours: on the worst error
+    (``speedup_at_matched_accuracy``) and on the P(v) L1 bias alone (``speedup_L1_only``;
+    the slip quantiles' errors are often at their noise)."""
+    lv = study["levels"]
+    for key, err in (("speedup_at_matched_accuracy", "worst"), ("speedup_L1_only", "L1_99_bias")):
+        plain = [(r[err], r["cpu_per_1e5s"]) for r in lv if r["kind"] == "plain"]
+        out = []
+        for r in lv:
+            if r["kind"] != "ours":
+                continue
+            c, extra = cost_at(plain, r[err])
+            out.append({"factor": r["factor"], "error": r[err],
+                        "ours_cpu_per_1e5s": r["cpu_per_1e5s"], "plain_cpu_per_1e5s": c,
+                        "plain_over_ours": None if c is None else c / r["cpu_per_1e5s"],
+                        "extrapolated": extra})
+        study[key] = out
+
+
 def matched_study(V, quick):
     """Work-precision curves of ours and the plain loop at one V (see :data:`MATCHED`)."""
     T, div, ours_f, plain_f = MATCHED[V]
@@ -392,22 +411,20 @@ def matched_study(V, quick):
               f"{e['L1_99']:.4f} (noise {e['L1_99_noise']:.4f}, bias~ {e['L1_99_bias']:.4f})  "
               f"max|dq| {100 * e['max_quantile']:.2f}+-{100 * e['max_quantile_se']:.2f} %  stuck "
               f"{100 * e['stuck_rel']:+.2f} %  worst {100 * e['worst']:.2f} %", flush=True)
-    plain = [(r["worst"], r["cpu_per_1e5s"]) for r in levels if r["kind"] == "plain"]
-    speedups = []
-    for r in levels:
-        if r["kind"] != "ours":
-            continue
-        c, extra = cost_at(plain, r["worst"])
-        speedups.append({"factor": r["factor"], "error": r["worst"],
-                         "ours_cpu_per_1e5s": r["cpu_per_1e5s"], "plain_cpu_per_1e5s": c,
-                         "plain_over_ours": None if c is None else c / r["cpu_per_1e5s"],
-                         "extrapolated": extra})
-        print(f"  matched at ours auto x {r['factor']:g} (error {100 * r['worst']:.2f} %): plain "
-              + ("n/a" if c is None else f"{c:.2f} s per 1e5 s -> plain/ours = "
-                 f"{c / r['cpu_per_1e5s']:.2f}{' (extrapolated)' if extra else ''}"), flush=True)
+    st = {"levels": levels}
+    add_speedups(st)
+    for key, label in (("speedup_at_matched_accuracy", "worst"), ("speedup_L1_only", "L1")):
+        for sp in st[key]:
+            c = sp["plain_cpu_per_1e5s"]
+            print(f"  matched ({label}) at ours auto x {sp['factor']:g} (error "
+                  f"{100 * sp['error']:.2f} %): plain " + (
+                      "n/a" if c is None else f"{c:.2f} s per 1e5 s -> plain/ours = "
+                      f"{sp['plain_over_ours']:.2f}{' (extrapolated)' if sp['extrapolated'] else ''}"),
+                  flush=True)
     return {"V": V, "auto_dt": auto, "simulated_s_per_level": T, "trajectories": N,
             "reference": {"dt": auto / div, "cpu_per_1e5s": ref_cpu, "seed": 7000},
-            "levels": levels, "speedup_at_matched_accuracy": speedups,
+            "levels": levels, "speedup_at_matched_accuracy": st["speedup_at_matched_accuracy"],
+            "speedup_L1_only": st["speedup_L1_only"],
             "error_definition": "worst of: L1 of P(v | moving) over the central 99 % of the "
             "reference's moving time (bias part, sqrt(max(d^2 - sigma^2, 0)) per bin), and the "
             "|ln ratio| of the slip duration and size quantiles "
@@ -443,12 +460,21 @@ def matched_figure(studies, path):
 
 
 def main_matched(Vs, quick) -> int:
-    """Run :func:`matched_study` for each V; merge into the JSON report and draw the figure."""
+    """Run :func:`matched_study` for each V (none: only recompute the ratios and redraw from
+    the JSON); merge into the JSON report and draw the figure."""
     report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
     section = {float(k): v for k, v in report.get("matched_accuracy", {}).items()}
     for V in Vs:
         section[V] = matched_study(V, quick)
         section[V]["quick"] = quick
+    for st in section.values():
+        for r in st["levels"]:  # rows from before the noise-subtracted quantile error
+            if "max_quantile_bias" not in r:
+                d = np.array(list(r["quantile_log_ratio"].values()))
+                e = np.array(list(r["quantile_se"].values()))
+                r["max_quantile_bias"] = float(np.max(np.sqrt(np.maximum(d * d - e * e, 0))))
+                r["worst"] = max(r["L1_99_bias"], r["max_quantile_bias"])
+        add_speedups(st)
     report["matched_accuracy"] = {f"{k:g}": v for k, v in sorted(section.items())}
     REPORT.parent.mkdir(parents=True, exist_ok=True)
     REPORT.write_text(json.dumps(jsonable(report), indent=1))
@@ -483,8 +509,12 @@ def main(argv=None) -> int:
     ap.add_argument("--matched", type=float, nargs="+", metavar="V",
                     help="only the matched-accuracy work-precision study at these V "
                     f"(of {', '.join(f'{v:g}' for v in MATCHED)}), merged into the JSON")
+    ap.add_argument("--redraw", action="store_true",
+                    help="recompute the matched-accuracy ratios from the JSON and redraw")
     args = ap.parse_args(argv)
     quick = args.quick
+    if args.redraw:
+        return main_matched([], quick)
     if args.matched:
         bad = [v for v in args.matched if v not in MATCHED]
         if bad:

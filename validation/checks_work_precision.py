@@ -609,9 +609,10 @@ def work_precision_couette(size):
             f"{st['T_dt']:g} s each" + ("" if asserted else " (reported, not asserted: "
                                         + ("quick mode" if p is not None else
                                            "fewer than 2 levels above the noise") + ")"),
-            "ROS2 is second order for the mechanics, but the random force is frozen over a step "
-            "(a splitting of weak order 1) and the stick/release events are located exactly: "
-            "the band [0.5, 2.5] spans weak order 1 with the second-order deterministic part",
+            "ROS2 is second order for the mechanics and the random force is split "
+            "symmetrically (Strang), but the noise enters through the angle (sqrt(D v) dW, "
+            "weak order 1 where that coupling dominates) and the stick/release events are "
+            "located exactly: the band [0.5, 2.5] spans weak order 1 to the second order",
             details={"errors": err, "bias": bias, "dts": dts, "noise": noise}))
     # FP: order against the grid, vs the MC reference
     nv = [g["refine"] for g in st["grids"]]
