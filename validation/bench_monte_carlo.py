@@ -18,6 +18,11 @@ Prints figures, never asserts on time. Writes validation/report/bench_monte_carl
    the wall-time ratio ours/plain at comparable accuracy.
 4. A compact table, and the numbers as JSON.
 
+``--matched V [V ...]`` runs only the matched-accuracy study instead (:func:`matched_study`:
+work-precision curves of the kernel and the plain loop at V = 1e-3, 1e-2, 0.1 against the
+kernel at auto dt/16), merged into the JSON's ``matched_accuracy`` section, with the figure
+``report/work_precision_mc_vs_plain.png``; ``--redraw`` recomputes its ratios and the figure.
+
 Timing convention: ``wall`` is the elapsed time of the parallel run (what a user waits for);
 ``thread wall`` the sum over trajectories of their thread wall times (burn-in included, as in
 ``DriveResult.counters['cpu_time']`` and ``DriveResult.ns_per_step``); ``cpu`` is CPU time
