@@ -438,26 +438,43 @@ def matched_study(V, quick):
 
 
 def matched_figure(studies, path):
-    """CPU per 1e5 simulated s against the worst error, ours and the plain loop, one panel
-    per V."""
+    """CPU per 1e5 simulated s against the error, the kernel and the plain loop, one column per
+    V: the P(v) L1 above its noise (the noise floor dotted), and the largest slip-quantile
+    |ln ratio| with its standard error."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(studies), figsize=(4.2 * len(studies), 3.6), squeeze=False)
-    for ax, st in zip(axes[0], studies):
+    n = len(studies)
+    fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 6.6), squeeze=False)
+    for col, st in enumerate(studies):
         for kind, style in (("ours", "o-"), ("plain", "s--")):
             rows = [r for r in st["levels"] if r["kind"] == kind]
-            ax.loglog([r["worst"] for r in rows], [r["cpu_per_1e5s"] for r in rows], style,
-                      label="stickslip kernel" if kind == "ours" else "plain fixed-step loop")
+            label = "stickslip kernel" if kind == "ours" else "plain fixed-step loop"
+            cpu = [r["cpu_per_1e5s"] for r in rows]
+            ax = axes[0, col]
+            ax.loglog([max(r["L1_99_bias"], 1e-4) for r in rows], cpu, style, label=label)
+            ax = axes[1, col]
+            ax.errorbar([100 * r["max_quantile"] for r in rows], cpu,
+                        xerr=[100 * r["max_quantile_se"] for r in rows], fmt=style, label=label,
+                        capsize=2)
+            ax.set_yscale("log")
             for r in rows:
-                ax.annotate(f"{r['factor']:g}", (r["worst"], r["cpu_per_1e5s"]), fontsize=7,
-                            textcoords="offset points", xytext=(3, 3))
-        ax.set_title(f"couette-2006, V = {st['V']:g} rad/s")
-        ax.set_xlabel("worst error (L1 P(v) 99 %, slip quantiles)")
-        ax.set_ylabel("CPU s per 1e5 simulated s")
-        ax.legend(fontsize=7)
+                for ax_, x in ((axes[0, col], max(r["L1_99_bias"], 1e-4)),
+                               (axes[1, col], 100 * r["max_quantile"])):
+                    ax_.annotate(f"{r['factor']:g}", (x, r["cpu_per_1e5s"]), fontsize=7,
+                                 textcoords="offset points", xytext=(3, 3))
+        noise = float(np.median([r["L1_99_noise"] for r in st["levels"]]))
+        axes[0, col].axvline(noise, ls=":", c="grey", label="L1 noise floor")
+        axes[0, col].set_title(f"couette-2006, V = {st['V']:g} rad/s")
+        axes[0, col].set_xlabel("L1 of P(v | moving), 99 % range, above noise")
+        axes[1, col].set_xlabel("max |ln q / q_ref| of slip quantiles (%), +- se")
+        for r_ in (0, 1):
+            axes[r_, col].set_ylabel("CPU s per 1e5 simulated s")
+            axes[r_, col].legend(fontsize=7)
+    fig.suptitle("dt / auto dt next to each point; reference: the kernel at auto dt / 16",
+                 fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
