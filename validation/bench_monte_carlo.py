@@ -18,6 +18,11 @@ Prints figures, never asserts on time. Writes validation/report/bench_monte_carl
    the wall-time ratio ours/plain at comparable accuracy.
 4. A compact table, and the numbers as JSON.
 
+``--matched V [V ...]`` runs only the matched-accuracy study instead (:func:`matched_study`:
+work-precision curves of the kernel and the plain loop at V = 1e-3, 1e-2, 0.1 against the
+kernel at auto dt/16), merged into the JSON's ``matched_accuracy`` section, with the figure
+``report/work_precision_mc_vs_plain.png``; ``--redraw`` recomputes its ratios and the figure.
+
 Timing convention: ``wall`` is the elapsed time of the parallel run (what a user waits for);
 ``thread wall`` the sum over trajectories of their thread wall times (burn-in included, as in
 ``DriveResult.counters['cpu_time']`` and ``DriveResult.ns_per_step``); ``cpu`` is CPU time
@@ -110,8 +115,10 @@ def run(kind, V, dt, duration, trajectories, seed=2006):
     trajs = [tr for tr, _ in out]
     res = combine(problem, observers, trajs, wall)
     res.counters["thread_cpu"] = sum(c for _, c in out)
+    raw = [np.concatenate(tr.records["slips"]) if tr.records["slips"] else np.zeros((0, 4))
+           for tr in trajs]
     return {"kind": kind, "dt": dt, "result": res, "per_traj": per_trajectory(problem, trajs),
-            "total": metrics_of(res)}
+            "total": metrics_of(res), "raw": raw, "problem": problem}
 
 
 def _slip_metrics(records):
@@ -265,6 +272,241 @@ def breakdown(quick):
 
 
 # ---------------------------------------------------------------------------------------------
+# matched accuracy: work-precision curves of ours and the plain loop at V = 1e-3, 1e-2, 0.1
+# ---------------------------------------------------------------------------------------------
+
+#: slip quantiles compared (the 2 % criterion of issue 22), under the scene's slip definition
+SLIP_QUANTILES = (0.25, 0.5, 0.75, 0.9)
+#: the P(v) error is taken over the central 99 % of the reference's moving time
+PDF_RANGE = (0.005, 0.995)
+#: per V: simulated s per level (full size; quick = 1/20), reference dt divisor, our and plain
+#: dt factors. Chosen so each V stays under ~3 min CPU at full size.
+MATCHED = {1e-3: (2e6, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16)),
+           1e-2: (4e5, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16)),
+           1e-1: (1e5, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16))}
+#: trajectories per level: also the groups of the quantiles' bootstrap
+MATCHED_TRAJECTORIES = 16
+
+
+def moving_pdf(out):
+    """Per-trajectory and pooled densities of P(v | moving) (1/(rad/s)) and the bin widths."""
+    (pt, w) = out["per_traj"]
+    d = np.asarray(pt["density"])  # time per bin / (width x trajectory time)
+    cond = d / np.sum(d * w, axis=1, keepdims=True)
+    pooled = np.mean(d, axis=0)
+    return cond, pooled / np.sum(pooled * w), w
+
+
+def pdf_range_mask(ref_pdf, w, lo=PDF_RANGE[0], hi=PDF_RANGE[1]):
+    """Bins overlapping the central [lo, hi] of the reference's moving-time distribution."""
+    mass = ref_pdf * w
+    c_hi = np.cumsum(mass)
+    c_lo = c_hi - mass
+    return (c_hi > lo) & (c_lo < hi)
+
+
+def matched_errors(a, ref):
+    """Errors of run ``a`` against ``ref`` (independent seeds): L1 of P(v | moving) over the
+    99 % range (its noise floor and bias estimate, from the per-trajectory scatter of both),
+    ln-ratios of the slip duration and size quantiles (bootstrap standard errors over
+    trajectories), the relative stuck-fraction error, and ``worst`` = the largest of the
+    L1 bias and the |quantile ln-ratios|."""
+    from slip_convergence import quantile_difference, resolved_groups
+
+    ca, pa, w = moving_pdf(a)
+    cr, pr, _ = moving_pdf(ref)
+    mask = pdf_range_mask(pr, w)
+    d = (pa - pr)[mask]
+    sig = np.sqrt(np.var(ca, axis=0, ddof=1) / len(ca) + np.var(cr, axis=0, ddof=1) / len(cr))[mask]
+    wm = w[mask]
+    l1 = float(np.sum(np.abs(d) * wm))
+    floor = float(np.sum(sig * wm) * math.sqrt(2 / math.pi))
+    bias = float(np.sum(np.sqrt(np.maximum(d * d - sig * sig, 0.0)) * wm))
+    prob = ref["problem"]
+    ga = resolved_groups(a["raw"], prob.slip_merge_time, prob.slip_min_size)
+    gr = resolved_groups(ref["raw"], prob.slip_merge_time, prob.slip_min_size)
+    dq, se = quantile_difference(ga, gr, SLIP_QUANTILES)
+    names = [f"T{q:g}" for q in SLIP_QUANTILES] + [f"S{q:g}" for q in SLIP_QUANTILES]
+    sa, sr = a["total"]["stuck_fraction"], ref["total"]["stuck_fraction"]
+    # the part of each quantile difference above its noise, as for the L1 (the largest of 8
+    # noisy differences is mostly noise)
+    qbias = np.sqrt(np.maximum(dq * dq - se * se, 0.0))
+    return {"L1_99": l1, "L1_99_noise": floor, "L1_99_bias": bias,
+            "quantile_log_ratio": dict(zip(names, dq.tolist())),
+            "quantile_se": dict(zip(names, se.tolist())),
+            "max_quantile": float(np.max(np.abs(dq))),
+            "max_quantile_se": float(se[int(np.argmax(np.abs(dq)))]),
+            "max_quantile_bias": float(np.max(qbias)),
+            "stuck_rel": (sa - sr) / sr,
+            "slips": int(sum(map(len, ga))), "ref_slips": int(sum(map(len, gr))),
+            "worst": max(bias, float(np.max(qbias)))}
+
+
+def cost_at(points, error):
+    """CPU per 1e5 s at which a curve of (error, cpu) points reaches ``error``.
+
+    The cheapest measured point at least as accurate, refined by log-log interpolation
+    towards the next cheaper point when that one is less accurate than ``error``; beyond the
+    measured range, the first-order law cpu ~ 1/error from the nearest point (flagged: the
+    plain loop is first order in dt). Returns (cpu, extrapolated) or (None, None).
+    """
+    pts = sorted((c, e) for e, c in points if e is not None and e > 0 and c > 0)
+    if not pts or error is None or error <= 0:
+        return None, None
+    ok = [(c, e) for c, e in pts if e <= error]
+    if not ok:  # more accurate than every point: extrapolate from the most accurate one
+        c, e = min(pts, key=lambda ce: ce[1])
+        return c * e / error, True
+    c1, e1 = ok[0]  # cheapest point that reaches error
+    cheaper = [(c, e) for c, e in pts if c < c1 and e > error]
+    if not cheaper:
+        if c1 == pts[0][0]:  # the cheapest point already reaches it: first order beyond
+            return c1 * e1 / error, True
+        return c1, False
+    c0, e0 = cheaper[-1]
+    s = math.log(c1 / c0) / math.log(e1 / e0) if e1 != e0 else 0.0
+    return c0 * (error / e0) ** s, False
+
+
+def add_speedups(study):
+    """The plain loop's CPU at each of our levels' error, over ours: on the worst error
+    (``speedup_at_matched_accuracy``) and on the P(v) L1 bias alone (``speedup_L1_only``;
+    the slip quantiles' errors are often at their noise)."""
+    lv = study["levels"]
+    for key, err in (("speedup_at_matched_accuracy", "worst"), ("speedup_L1_only", "L1_99_bias")):
+        plain = [(r[err], r["cpu_per_1e5s"]) for r in lv if r["kind"] == "plain"]
+        out = []
+        for r in lv:
+            if r["kind"] != "ours":
+                continue
+            c, extra = cost_at(plain, r[err])
+            out.append({"factor": r["factor"], "error": r[err],
+                        "ours_cpu_per_1e5s": r["cpu_per_1e5s"], "plain_cpu_per_1e5s": c,
+                        "plain_over_ours": None if c is None else c / r["cpu_per_1e5s"],
+                        "extrapolated": extra})
+        study[key] = out
+
+
+def matched_study(V, quick):
+    """Work-precision curves of ours and the plain loop at one V (see :data:`MATCHED`)."""
+    T, div, ours_f, plain_f = MATCHED[V]
+    T = T / 20 if quick else T
+    N = MATCHED_TRAJECTORIES
+    auto = automatic_dt(scene_for(V, 1e3), V)
+    print(f"\n[matched accuracy] V={V:g}: auto dt {auto:.4g} s, {T:g} simulated s per level, {N} "
+          f"trajectories, reference = ours at auto/{div}; {load()}", flush=True)
+    for kind in ("ours", "plain"):
+        run(kind, V, auto, 10.0, 2)  # compile outside the timings
+    ref = run("ours", V, auto / div, T, N, seed=7000)
+    ref_cpu = ref["result"].counters["thread_cpu"] * 1e5 / T
+    print(f"  reference: cpu {ref_cpu:.2f} s per 1e5 s", flush=True)
+    levels = []
+    for j, (kind, f) in enumerate([("ours", f) for f in ours_f] + [("plain", f) for f in plain_f]):
+        out = run(kind, V, auto * f, T, N, seed=7001 + j)
+        r = out["result"]
+        e = matched_errors(out, ref)
+        row = {"kind": kind, "factor": f, "dt": auto * f,
+               "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
+               "moving_steps": int(r.counters["moving_steps"]),
+               "ns_per_step": 1e9 * r.counters["thread_cpu"] / max(
+                   r.counters["moving_steps"] + (r.counters["sticks"] if kind == "plain" else 0), 1),
+               **e}
+        levels.append(row)
+        print(f"  {kind:<5} dt=auto x {f:<7g} cpu/1e5 s {row['cpu_per_1e5s']:7.2f}  L1_99 "
+              f"{e['L1_99']:.4f} (noise {e['L1_99_noise']:.4f}, bias~ {e['L1_99_bias']:.4f})  "
+              f"max|dq| {100 * e['max_quantile']:.2f}+-{100 * e['max_quantile_se']:.2f} %  stuck "
+              f"{100 * e['stuck_rel']:+.2f} %  worst {100 * e['worst']:.2f} %", flush=True)
+    st = {"levels": levels}
+    add_speedups(st)
+    for key, label in (("speedup_at_matched_accuracy", "worst"), ("speedup_L1_only", "L1")):
+        for sp in st[key]:
+            c = sp["plain_cpu_per_1e5s"]
+            print(f"  matched ({label}) at ours auto x {sp['factor']:g} (error "
+                  f"{100 * sp['error']:.2f} %): plain " + (
+                      "n/a" if c is None else f"{c:.2f} s per 1e5 s -> plain/ours = "
+                      f"{sp['plain_over_ours']:.2f}{' (extrapolated)' if sp['extrapolated'] else ''}"),
+                  flush=True)
+    return {"V": V, "auto_dt": auto, "simulated_s_per_level": T, "trajectories": N,
+            "reference": {"dt": auto / div, "cpu_per_1e5s": ref_cpu, "seed": 7000},
+            "levels": levels, "speedup_at_matched_accuracy": st["speedup_at_matched_accuracy"],
+            "speedup_L1_only": st["speedup_L1_only"],
+            "error_definition": "worst of: L1 of P(v | moving) over the central 99 % of the "
+            "reference's moving time (bias part, sqrt(max(d^2 - sigma^2, 0)) per bin), and the "
+            "|ln ratio| of the slip duration and size quantiles "
+            + ", ".join(f"{q:g}" for q in SLIP_QUANTILES) + " (default slip definition)",
+            "load": load()}
+
+
+def matched_figure(studies, path):
+    """CPU per 1e5 simulated s against the error, the kernel and the plain loop, one column per
+    V: the P(v) L1 above its noise (the noise floor dotted), and the largest slip-quantile
+    |ln ratio| with its standard error."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(studies)
+    fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 6.6), squeeze=False)
+    for col, st in enumerate(studies):
+        for kind, style in (("ours", "o-"), ("plain", "s--")):
+            rows = [r for r in st["levels"] if r["kind"] == kind]
+            label = "stickslip kernel" if kind == "ours" else "plain fixed-step loop"
+            cpu = [r["cpu_per_1e5s"] for r in rows]
+            ax = axes[0, col]
+            ax.loglog([max(r["L1_99_bias"], 1e-4) for r in rows], cpu, style, label=label)
+            ax = axes[1, col]
+            ax.errorbar([100 * r["max_quantile"] for r in rows], cpu,
+                        xerr=[100 * r["max_quantile_se"] for r in rows], fmt=style, label=label,
+                        capsize=2)
+            ax.set_yscale("log")
+            for r in rows:
+                for ax_, x in ((axes[0, col], max(r["L1_99_bias"], 1e-4)),
+                               (axes[1, col], 100 * r["max_quantile"])):
+                    ax_.annotate(f"{r['factor']:g}", (x, r["cpu_per_1e5s"]), fontsize=7,
+                                 textcoords="offset points", xytext=(3, 3))
+        noise = float(np.median([r["L1_99_noise"] for r in st["levels"]]))
+        axes[0, col].axvline(noise, ls=":", c="grey", label="L1 noise floor")
+        axes[0, col].set_title(f"couette-2006, V = {st['V']:g} rad/s")
+        axes[0, col].set_xlabel("L1 of P(v | moving), 99 % range, above noise")
+        axes[1, col].set_xlabel("max |ln q / q_ref| of slip quantiles (%), +- se")
+        for r_ in (0, 1):
+            axes[r_, col].set_ylabel("CPU s per 1e5 simulated s")
+            axes[r_, col].legend(fontsize=7)
+    fig.suptitle("dt / auto dt next to each point; reference: the kernel at auto dt / 16",
+                 fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main_matched(Vs, quick) -> int:
+    """Run :func:`matched_study` for each V (none: only recompute the ratios and redraw from
+    the JSON); merge into the JSON report and draw the figure."""
+    report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
+    section = {float(k): v for k, v in report.get("matched_accuracy", {}).items()}
+    for V in Vs:
+        section[V] = matched_study(V, quick)
+        section[V]["quick"] = quick
+    for st in section.values():
+        for r in st["levels"]:  # rows from before the noise-subtracted quantile error
+            if "max_quantile_bias" not in r:
+                d = np.array(list(r["quantile_log_ratio"].values()))
+                e = np.array(list(r["quantile_se"].values()))
+                r["max_quantile_bias"] = float(np.max(np.sqrt(np.maximum(d * d - e * e, 0))))
+                r["worst"] = max(r["L1_99_bias"], r["max_quantile_bias"])
+        add_speedups(st)
+    report["matched_accuracy"] = {f"{k:g}": v for k, v in sorted(section.items())}
+    REPORT.parent.mkdir(parents=True, exist_ok=True)
+    REPORT.write_text(json.dumps(jsonable(report), indent=1))
+    fig = REPORT.parent / "work_precision_mc_vs_plain.png"
+    matched_figure([section[k] for k in sorted(section)], fig)
+    print(f"\n  wrote {REPORT} and {fig}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
 # the benchmark
 # ---------------------------------------------------------------------------------------------
 
@@ -286,8 +528,20 @@ def jsonable(x):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short runs (< ~2 min)")
+    ap.add_argument("--matched", type=float, nargs="+", metavar="V",
+                    help="only the matched-accuracy work-precision study at these V "
+                    f"(of {', '.join(f'{v:g}' for v in MATCHED)}), merged into the JSON")
+    ap.add_argument("--redraw", action="store_true",
+                    help="recompute the matched-accuracy ratios from the JSON and redraw")
     args = ap.parse_args(argv)
     quick = args.quick
+    if args.redraw:
+        return main_matched([], quick)
+    if args.matched:
+        bad = [v for v in args.matched if v not in MATCHED]
+        if bad:
+            ap.error(f"--matched {bad[0]:g}: V must be one of {', '.join(f'{v:g}' for v in MATCHED)}")
+        return main_matched(args.matched, quick)
     t_all = time.perf_counter()
     # simulated seconds and trajectories of the convergence runs (per dt level)
     conv_T, conv_N = (2e5, 8) if quick else (2e6, 16)

@@ -81,7 +81,9 @@ class MeanFriction:
                 g, v0 = p[P_GAMMA], p[P_V0]
                 if v < 0.0:  # C1 continuation: F0 - gamma v
                     return p[P_F0] - g * v, -g
-                return p[P_F0] + g * (v - 2.0 * v0 * math.log1p(v / v0)), g * (v - v0) / (v + v0)
+                # v * (1/v0): 1/v0 does not depend on v, so it is off the critical path
+                return (p[P_F0] + g * (v - 2.0 * v0 * math.log1p(v * (1.0 / v0))),
+                        g * (v - v0) / (v + v0))
 
         return mean_friction
 
@@ -109,8 +111,10 @@ class RandomFriction:
             @nb.njit(inline="always")
             def force_step(f, dtheta, p, rng):
                 a, D = p[P_A], p[P_D]
-                var = D * (-math.expm1(-2.0 * a * dtheta)) / (2.0 * a)
-                return f * math.exp(-a * dtheta) + math.sqrt(var) * rng.standard_normal()
+                # one expm1 for both: q = 1 - e^{-a dθ}, 1 - e^{-2a dθ} = q (2 - q)
+                q = -math.expm1(-a * dtheta)
+                var = D * (q * (2.0 - q)) / (2.0 * a)
+                return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
 
         else:
 
@@ -119,6 +123,33 @@ class RandomFriction:
                 return f + math.sqrt(p[P_D] * dtheta) * rng.standard_normal()
 
         return force_step
+
+    def make_force_bridge(self):
+        """Compiled ``(f0, fu, s, u, p, rng) -> f(s)``: F_f at angle s in [0, u] given f(0) = f0
+        and f(u) = fu, drawn from the exact Gaussian bridge of the transition (one normal,
+        none at the ends)."""
+        confined = self.a > 0.0
+
+        @nb.njit(inline="always")
+        def var_rho(tau, p):  # variance and correlation of the transition over tau
+            if confined:
+                q = -math.expm1(-p[P_A] * tau)
+                return p[P_D] * (q * (2.0 - q)) / (2.0 * p[P_A]), 1.0 - q
+            return p[P_D] * tau, 1.0
+
+        @nb.njit(inline="always")
+        def force_bridge(f0, fu, s, u, p, rng):
+            s1, r1 = var_rho(s, p)
+            s2, r2 = var_rho(u - s, p)
+            if s1 <= 0.0:
+                return f0
+            if s2 <= 0.0:
+                return fu
+            prec = 1.0 / s1 + r2 * r2 / s2
+            mean = (r1 * f0 / s1 + r2 * fu / s2) / prec
+            return mean + rng.standard_normal() / math.sqrt(prec)
+
+        return force_bridge
 
     def make_noise_step_limit(self):
         """Compiled ``(v, p) -> h_max`` (s): the noise time scale limit, see :data:`C_NOISE`."""
@@ -134,6 +165,20 @@ class RandomFriction:
 
         return noise_step_limit
 
+    def make_noise_free_velocity(self):
+        """Compiled ``p -> v_quiet`` (rad/s): at v >= v_quiet the noise limit is at least the
+        base step ``dt``, so a kernel need not evaluate it (both branches of
+        :meth:`make_noise_step_limit` are increasing in v; 1e-6 above their crossing of dt
+        covers the rounding of the cube root)."""
+
+        @nb.njit(inline="always")
+        def noise_free_velocity(p):
+            I, D, g, eps, dt = p[P_I], p[P_D], p[P_GAMMA], p[P_C_NOISE], p[P_DT]
+            return (1.0 + 1e-6) * max(dt * dt * dt * D / (eps * eps * I * I),
+                                      dt * D / (eps * eps * g * g))
+
+        return noise_free_velocity
+
 
 @dataclass(frozen=True)
 class NoRandomFriction:
@@ -146,12 +191,26 @@ class NoRandomFriction:
 
         return force_step
 
+    def make_force_bridge(self):
+        @nb.njit(inline="always")
+        def force_bridge(f0, fu, s, u, p, rng):
+            return f0
+
+        return force_bridge
+
     def make_noise_step_limit(self):
         @nb.njit(inline="always")
         def noise_step_limit(v, p):
             return np.inf
 
         return noise_step_limit
+
+    def make_noise_free_velocity(self):
+        @nb.njit(inline="always")
+        def noise_free_velocity(p):
+            return -np.inf  # no noise limit at any velocity
+
+        return noise_free_velocity
 
 
 @dataclass(frozen=True)

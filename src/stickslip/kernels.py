@@ -11,11 +11,14 @@ cancellation) does not change the trajectory.
 ``stats`` = int64 [moving steps, stick events, located stops, grazes].
 
 Inertial kernel (the ``inertia`` effect)
-    Moving steps: the mechanics (v, x) with F_f frozen are advanced by the two-stage L-stable
-    Rosenbrock method ROS2 (Verwer et al. 1999), whose linear solve treats the damping
-    dF/dv and the spring implicitly: stiff damping (I/gamma far below the step) neither blows up
-    nor forces small steps. Then F_f moves by its exact transition over the step's angle
-    dtheta = V h - (x1 - x0). The step is the base step ``dt``, shortened only where the friction
+    Moving steps, split symmetrically (Strang) in the random force: F_f moves by its exact
+    transition over the predicted half angle v h / 2; the mechanics (v, x) with F_f frozen at
+    that value are advanced by the two-stage L-stable Rosenbrock method ROS2 (Verwer et al.
+    1999), whose linear solve treats the damping dF/dv and the spring implicitly: stiff damping
+    (I/gamma far below the step) neither blows up nor forces small steps; then F_f moves on
+    over the rest of the step's angle dtheta = V h - (x1 - x0), or, where the plate slipped
+    less than v h / 2 (a stop), is drawn on the exact bridge between its start and mid values.
+    The step is the base step ``dt``, shortened only where the friction
     weakens (h <= 0.1 I/|dF/dv|: the slip instability must be resolved) and where the plate would
     pass more than 0.1/a of the correlation angle, and at small velocity to the noise time
     (:data:`stickslip.effects.C_NOISE`), so that creep and re-sticks after a release are resolved. A step that would end at v < 0 is cut at the
@@ -71,9 +74,11 @@ def make_kernel(scene, observers):
     eff = effects_of(scene)
     on_step, on_stick = chain_hooks([o.make_hooks(i) for i, o in enumerate(observers)])
     if scene.inertial:
+        rnd = eff["random"]
         kernel = make_inertial_kernel(eff["friction"].make_mean_friction(),
-                                      eff["random"].make_force_step(),
-                                      eff["random"].make_noise_step_limit(), on_step, on_stick)
+                                      rnd.make_force_step(), rnd.make_force_bridge(),
+                                      rnd.make_noise_step_limit(),
+                                      rnd.make_noise_free_velocity(), on_step, on_stick)
     else:
         kernel = make_overdamped_kernel(make_overdamped_velocity_step(eff["random"]), on_step)
     return kernel_cache.shared_kernel(kernel, kernel_structure(scene, observers))
@@ -85,41 +90,52 @@ def make_kernel(scene, observers):
 
 
 def make_ros2_step(mean_friction):
-    """Compiled ROS2 step ``(v, x, f, h, p) -> (v1, x1)`` of I v' = k x - F(v) - f, x' = V - v."""
+    """Compiled ROS2 steps of I v' = k x - F(v) - f, x' = V - v: ``ros2_step(v, x, f, h, p)
+    -> (v1, x1)``, and ``ros2_step_at(v, x, f, h, F, dF, p)`` given F(v), dF/dv(v) already
+    evaluated (the kernel needs them for the step size too: one logarithm fewer per step)."""
     G = ROS2_GAMMA
 
     @nb.njit(inline="always")
     def ros2_step(v, x, f, h, p):
-        I, k, V = p[P_I], p[P_K], p[P_V]
         F, dF = mean_friction(v, p)
-        av, ax = (k * x - F - f) / I, V - v
-        # (Id - G h J) with J = [[-dF/I, k/I], [-1, 0]]
-        m11, m12, m21 = 1.0 + G * h * dF / I, -G * h * k / I, G * h
-        det = m11 - m12 * m21
-        k1v, k1x = (av - m12 * ax) / det, (m11 * ax - m21 * av) / det
-        F2, _ = mean_friction(v + h * k1v, p)
-        rv = (k * (x + h * k1x) - F2 - f) / I - 2.0 * k1v
-        rx = V - (v + h * k1v) - 2.0 * k1x
-        k2v, k2x = (rv - m12 * rx) / det, (m11 * rx - m21 * rv) / det
-        return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
-
-    return ros2_step
-
-
-def make_inertial_kernel(mean_friction, force_step, noise_step_limit, on_step, on_stick):
-    """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
-    ros2_step = make_ros2_step(mean_friction)
+        return ros2_step_at(v, x, f, h, F, dF, p)
 
     @nb.njit(inline="always")
-    def step_size(v, t, t_end, p):
+    def ros2_step_at(v, x, f, h, F, dF, p):
+        k, V = p[P_K], p[P_V]
+        inv_i = 1.0 / p[P_I]  # multiplications, not divisions, on the step's critical path
+        av, ax = (k * x - F - f) * inv_i, V - v
+        # (Id - G h J) with J = [[-dF/I, k/I], [-1, 0]]
+        m11, m12, m21 = 1.0 + G * h * dF * inv_i, -G * h * k * inv_i, G * h
+        inv_det = 1.0 / (m11 - m12 * m21)
+        k1v, k1x = (av - m12 * ax) * inv_det, (m11 * ax - m21 * av) * inv_det
+        F2, _ = mean_friction(v + h * k1v, p)
+        rv = (k * (x + h * k1x) - F2 - f) * inv_i - 2.0 * k1v
+        rx = V - (v + h * k1v) - 2.0 * k1x
+        k2v, k2x = (rv - m12 * rx) * inv_det, (m11 * rx - m21 * rv) * inv_det
+        return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
+
+    return ros2_step, ros2_step_at
+
+
+def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_limit,
+                         noise_free_velocity, on_step, on_stick):
+    """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
+    ros2_step, ros2_step_at = make_ros2_step(mean_friction)
+
+    @nb.njit(inline="always")
+    def step_size(v, dF, t, t_end, v_quiet, p):
+        """The step at velocity v (dF = dF/dv there); above v_quiet the noise limit is
+        known to exceed the base step and is not evaluated (a cube root per step saved)."""
         h = p[P_DT]
-        _, dF = mean_friction(v, p)
-        if dF < 0.0:
-            h = min(h, p[P_C_INST] * p[P_I] / -dF)
+        # each limit divides only where it binds (the division is on the critical path)
+        if dF < 0.0 and p[P_C_INST] * p[P_I] < -dF * h:
+            h = p[P_C_INST] * p[P_I] / -dF
         av = p[P_A] * v
-        if av > 0.0:
-            h = min(h, p[P_C_THETA] / av)
-        h = min(h, noise_step_limit(v, p))
+        if av > 0.0 and p[P_C_THETA] < av * h:
+            h = p[P_C_THETA] / av
+        if v < v_quiet:
+            h = min(h, noise_step_limit(v, p))
         return min(h, t_end - t)
 
     @nb.njit
@@ -151,6 +167,7 @@ def make_inertial_kernel(mean_friction, force_step, noise_step_limit, on_step, o
     def advance(state, t_end, p, rng, orng, accs, stats, max_events):
         t, v, x, f, th, stuck = state[0], state[1], state[2], state[3], state[4], state[5]
         k, V, F0 = p[P_K], p[P_V], p[P_F0]
+        v_quiet = noise_free_velocity(p)
         status = 0
         events = 0
         while t < t_end:
@@ -180,20 +197,29 @@ def make_inertial_kernel(mean_friction, force_step, noise_step_limit, on_step, o
                 # no `continue`: (F0 + f)/k can round to k x - f < F0 by one ulp, and re-testing
                 # the stick condition would then release again forever; the released plate
                 # takes its first moving step now
-            h = step_size(v, t, t_end, p)
-            v1, x1 = ros2_step(v, x, f, h, p)
+            F, dF = mean_friction(v, p)
+            h = step_size(v, dF, t, t_end, v_quiet, p)
+            # symmetric splitting: F_f moves to the step's predicted mid-angle, the mechanics
+            # runs with it frozen, then F_f moves on to the step's end angle
+            half = 0.5 * v * h
+            fm = force_step(f, half, p, rng)
+            v1, x1 = ros2_step_at(v, x, fm, h, F, dF, p)
             if v1 < 0.0:
                 if v == 0.0:  # at rest with k x - f >= F0: cannot move back, waits one step
                     v1, x1 = 0.0, x + V * h
                     stats[3] += 1
                 else:
-                    h, x1 = locate_stop(v, x, f, h, v1, p)
+                    h, x1 = locate_stop(v, x, fm, h, v1, p)
                     v1 = 0.0
                     stats[2] += 1
             # theta = V t - x holds exactly; only the force transition needs dtheta >= 0 (a
             # located stop can leave the scheme's angle increment negative by round-off)
             dth = V * h - (x1 - x)
-            f1 = force_step(f, max(dth, 0.0), p, rng)
+            dthp = max(dth, 0.0)
+            if dthp >= half:
+                f1 = force_step(fm, dthp - half, p, rng)
+            else:  # the plate slipped less than predicted (a stop): F_f on the bridge f -> fm
+                f1 = force_bridge(f, fm, dthp, half, p, rng)
             full = on_step(accs, t, h, v, v1, x, x1, f, f1, th, dth, p, orng)
             t += h
             v, x, f, th = v1, x1, f1, th + dth

@@ -90,16 +90,39 @@ class Model:
         if v < 0.0:
             return self.F0 - self.gamma * v, -self.gamma
         g, v0 = self.gamma, self.v0
-        return self.F0 + g * (v - 2.0 * v0 * math.log1p(v / v0)), g * (v - v0) / (v + v0)
+        return self.F0 + g * (v - 2.0 * v0 * math.log1p(v * (1.0 / v0))), g * (v - v0) / (v + v0)
 
     def force_step(self, f: float, dtheta: float, rng: np.random.Generator) -> float:
         """The exact transition of F_f over the angle ``dtheta`` (one normal drawn if random)."""
         if not self.brownian:
             return f
         if self.a > 0.0:
-            var = self.D * (-math.expm1(-2.0 * self.a * dtheta)) / (2.0 * self.a)
-            return f * math.exp(-self.a * dtheta) + math.sqrt(var) * rng.standard_normal()
+            q = -math.expm1(-self.a * dtheta)  # 1 - e^{-a dθ}; 1 - e^{-2a dθ} = q (2 - q)
+            var = self.D * (q * (2.0 - q)) / (2.0 * self.a)
+            return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
         return f + math.sqrt(self.D * dtheta) * rng.standard_normal()
+
+    def force_bridge(self, f0: float, fu: float, s: float, u: float,
+                     rng: np.random.Generator) -> float:
+        """F_f at angle s in [0, u] given f(0) = f0, f(u) = fu: the exact Gaussian bridge."""
+        if not self.brownian:
+            return f0
+
+        def var_rho(tau):
+            if self.a > 0.0:
+                q = -math.expm1(-self.a * tau)
+                return self.D * (q * (2.0 - q)) / (2.0 * self.a), 1.0 - q
+            return self.D * tau, 1.0
+
+        s1, r1 = var_rho(s)
+        s2, r2 = var_rho(u - s)
+        if s1 <= 0.0:
+            return f0
+        if s2 <= 0.0:
+            return fu
+        prec = 1.0 / s1 + r2 * r2 / s2
+        mean = (r1 * f0 / s1 + r2 * fu / s2) / prec
+        return mean + rng.standard_normal() / math.sqrt(prec)
 
     # -- inertial ----------------------------------------------------------------------------
     def ros2(self, v: float, x: float, f: float, h: float) -> tuple[float, float]:
@@ -108,26 +131,28 @@ class Model:
         With the Jacobian J = [[-F'(v)/I, k/I], [-1, 0]] and W = 1 - G h J:
         W K1 = r(y), W K2 = r(y + h K1) - 2 K1, y1 = y + h (3/2 K1 + 1/2 K2).
         """
-        I, k, V, G = self.I, self.k, self.V, ROS2_GAMMA
+        k, V, G = self.k, self.V, ROS2_GAMMA
+        inv_i = 1.0 / self.I  # as the kernel: reciprocals multiplied, not divided
         F, dF = self.mean_friction(v)
-        rv, rx = (k * x - F - f) / I, V - v
-        w11, w12, w21 = 1.0 + G * h * dF / I, -G * h * k / I, G * h  # W = [[w11, w12], [w21, 1]]
-        det = w11 - w12 * w21
-        k1v, k1x = (rv - w12 * rx) / det, (w11 * rx - w21 * rv) / det  # Cramer's rule
+        rv, rx = (k * x - F - f) * inv_i, V - v
+        w11, w12, w21 = 1.0 + G * h * dF * inv_i, -G * h * k * inv_i, G * h  # W = [[w11, w12], [w21, 1]]
+        inv_det = 1.0 / (w11 - w12 * w21)
+        k1v, k1x = (rv - w12 * rx) * inv_det, (w11 * rx - w21 * rv) * inv_det  # Cramer's rule
         F2, _ = self.mean_friction(v + h * k1v)
-        rv2 = (k * (x + h * k1x) - F2 - f) / I - 2.0 * k1v
+        rv2 = (k * (x + h * k1x) - F2 - f) * inv_i - 2.0 * k1v
         rx2 = V - (v + h * k1v) - 2.0 * k1x
-        k2v, k2x = (rv2 - w12 * rx2) / det, (w11 * rx2 - w21 * rv2) / det
+        k2v, k2x = (rv2 - w12 * rx2) * inv_det, (w11 * rx2 - w21 * rv2) * inv_det
         return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
 
     def step_size(self, v: float, t: float, t_end: float) -> float:
         """Base step, limited on the weakening branch, by the correlation angle and the noise."""
         h = self.dt
         _, dF = self.mean_friction(v)
-        if dF < 0.0:
-            h = min(h, self.c_instability * self.I / -dF)
-        if self.a * v > 0.0:
-            h = min(h, self.c_theta / (self.a * v))
+        if dF < 0.0 and self.c_instability * self.I < -dF * h:  # as the kernel: divide where
+            h = self.c_instability * self.I / -dF                   # the limit binds
+        av = self.a * v
+        if av > 0.0 and self.c_theta < av * h:
+            h = self.c_theta / av
         if self.brownian:  # the noise time at small velocity (see effects.C_NOISE)
             eps, relax = self.c_noise, self.I / self.gamma
             hn = math.cbrt(eps * eps * self.I * self.I * v / self.D)  # as the kernel: one root
@@ -442,17 +467,23 @@ def reference_advance(problem: Problem, state: np.ndarray, t_end: float,
                 x = (m.F0 + f) / m.k  # released on k x - f = F0; its first step follows now
                 stats[1] += 1
             h = m.step_size(v, t, t_end)
-            v1, x1 = m.ros2(v, x, f, h)
+            half = 0.5 * v * h  # symmetric splitting: F_f at the predicted mid-angle
+            fm = m.force_step(f, half, rng)
+            v1, x1 = m.ros2(v, x, fm, h)
             if v1 < 0.0:
                 if v == 0.0:  # at rest with k x - f >= F0 but the step would go back: wait
                     v1, x1 = 0.0, x + m.V * h
                     stats[3] += 1
                 else:  # the plate stops inside the step: cut it there
-                    h, x1 = m.locate_stop(v, x, f, h, v1)
+                    h, x1 = m.locate_stop(v, x, fm, h, v1)
                     v1 = 0.0
                     stats[2] += 1
             dth = m.V * h - (x1 - x)  # theta = V t - x exactly
-            f1 = m.force_step(f, max(dth, 0.0), rng)  # a located stop may leave dth ~ -ulp
+            dthp = max(dth, 0.0)  # a located stop may leave dth ~ -ulp
+            if dthp >= half:
+                f1 = m.force_step(fm, dthp - half, rng)
+            else:  # slipped less than predicted: F_f on the bridge from f to fm
+                f1 = m.force_bridge(f, fm, dthp, half, rng)
             obs.on_step(t, h, v, v1, x, x1, f, f1, th, dth, orng)
             t += h
             v, x, f, th = v1, x1, f1, th + dth
