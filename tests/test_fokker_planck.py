@@ -169,19 +169,23 @@ def test_overdamped_confined_is_refused():
         solve_stationary(scene)
 
 
-@pytest.mark.parametrize("order", [1, pytest.param(2, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("order", [1, 2])
 def test_evolution_reaches_the_stationary_density(order):
-    # order 1: 28 s; order 2 (rate G m + C(m), exact Jacobian callable): 70 s with BDF
+    """The default evolution (adaptive implicit Euler, stationarity stop) from all mass stuck
+    ends on the null vector: L1 distance <= 1e-7 (its stop at an estimated 1e-8 plus the
+    stationary defect correction's 1e-9; measured 1.8e-9 at order 2, 1.7 s CPU)."""
     scene = _two_d()
     sol = solve_stationary(scene, grid={**SMALL[2], "order": order})
-    res = evolve(scene, 400.0, disc=sol.disc, initial="stuck", interval=20.0)
+    res = evolve(scene, 1e5, disc=sol.disc, initial="stuck", interval=1e4)
     fin = res.final
-    assert fin.stats["mass_error"] <= 1e-8  # BDF keeps the linear invariant to its tolerance
-    assert np.all(fin.masses >= -1e-12)  # BDF is not positivity-preserving beyond round-off
-    # after ~100 slip cycles the evolved density equals the null vector to BDF accuracy
-    assert np.abs(fin.masses - sol.masses).sum() <= 1e-6
+    assert fin.stats["stationary"] and fin.stats["t_stationary"] < 1e5
+    assert fin.stats["mass_error"] <= 1e-12  # each step keeps the mass it started with
+    assert np.all(fin.masses >= -1e-12)  # the limited correction: round-off negatives only
+    assert np.abs(fin.masses - sol.masses).sum() <= 1e-7
+    assert res.stuck_fraction[0] == 1.0
     assert res.stuck_fraction[-1] == pytest.approx(sol.stuck_fraction, abs=1e-7)
-    assert res.times[-1] == pytest.approx(400.0)
+    assert res.times[-1] == pytest.approx(1e5)
+    assert fin.stats["steps"] == res.info["solver"]["steps"] > 0
 
 
 def test_implicit_euler_evolution_is_first_order_and_keeps_mass_and_sign():
@@ -282,7 +286,7 @@ def test_implicit_euler_reaches_the_second_order_3d_stationary_density():
 def test_evolution_1d_cir():
     scene = _abbm()
     sol = solve_stationary(scene, grid={"nv": 60})
-    res = evolve(scene, 10.0, disc=sol.disc, initial="uniform", interval=5.0)
+    res = evolve(scene, 10.0, disc=sol.disc, initial="uniform", interval=5.0, method="BDF")
     # relaxation time gamma/k = 0.56 s: after 18 of them the transient is below BDF tolerance
     assert np.abs(res.final.masses - sol.masses).sum() <= 1e-4
 
@@ -879,8 +883,8 @@ def test_xu_evolution_layout_and_invariants():
     assert np.abs(rate).sum() <= 1e-9 * np.abs(sol.disc.generator.diagonal() @ sol.masses)
     res = evolve(_full(), 2.0, disc=sol.disc, initial="stuck", interval=1.0)
     fin = res.final
-    assert fin.stats["mass_error"] <= 1e-8  # BDF keeps the linear invariant to its tolerance
-    assert np.all(fin.masses >= -1e-12)
+    assert fin.stats["mass_error"] <= 1e-12  # each step keeps the mass it started with
+    assert np.all(fin.masses >= -1e-12)  # order 1: I - dt G is an M-matrix
     assert 0.0 < res.stuck_fraction[-1] <= 1.0
 
 

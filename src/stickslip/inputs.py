@@ -26,9 +26,10 @@ from .scene import PARAMETER_SPECS, Scene, _check_number, load_scene, preset_nam
 STATIONARY_METHODS = ("auto", "direct", "krylov")
 #: ``solve_stationary(check=...)``: the boundary-mass check.
 STATIONARY_CHECKS = ("auto", "warn", "off")
-#: ``evolve(method=...)``: the generator's own implicit Euler, the stiff ``solve_ivp`` methods
-#: of py-pde's scipy solver (the generator is their Jacobian), and py-pde's explicit solver.
-EVOLVE_METHODS = ("implicit-euler", "BDF", "Radau", "LSODA", "explicit")
+#: ``evolve(method=...)``: the adaptive linearly implicit Euler (default), the generator's own
+#: fixed-step implicit Euler, the stiff ``solve_ivp`` methods of py-pde's scipy solver (the
+#: generator is their Jacobian), and py-pde's explicit solver.
+EVOLVE_METHODS = ("auto", "implicit-euler", "BDF", "Radau", "LSODA", "explicit")
 #: ``evolve(initial=...)`` by name (an array of masses or a solution are also accepted).
 EVOLVE_STARTS = ("stuck", "uniform")
 
@@ -237,7 +238,7 @@ def evolve_arguments(scene, t_range, V, initial, grid, interval, steady_tol, met
     check_positive("interval", interval, "s", optional=True)
     check_positive("steady_tol", steady_tol, "mass/s", optional=True)
     check_choice("method", method, EVOLVE_METHODS)
-    check_positive("rtol", rtol)
+    check_positive("rtol", rtol, optional=True)
     check_positive("atol", atol, "mass")
     if method == "implicit-euler" and dt is None:
         raise SceneError("dt = None: method 'implicit-euler' takes fixed steps; give dt, a "

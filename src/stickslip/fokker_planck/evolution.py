@@ -7,20 +7,25 @@ layout and the physics lives in the generator).  Its data are cell masses with t
 * 1-D: ``(nv,)`` — the moving cells;
 * 2-D: ``(nv + 1, nu)`` — plane 0 is the stuck density q(u) (zero where u >= F0), planes
   1..nv the moving cells;
-* 3-D: ``(nv + 1, nf, nx)`` — plane 0 is q(f, x), planes 1..nv the moving cells; in the
-  (v, x, u) form ``(nv + n_q, nx, nu)``, the stuck unknowns of its (f, u) grid packed flat
-  into the first ``n_q`` planes.
+* 3-D (v, x, u): ``(nv + n_q, nx, nu)``, the stuck unknowns of its (f, u) grid packed flat
+  into the first ``n_q`` planes;
+* the Hermite form of the full model: ``(N + 1, nv + 1, nu)`` — plane n is the masses of
+  Hermite mode n in the 2-D (v, u) layout above (plane 0 the (v, u) marginal).
 
 The evolution rate is the same sparse generator as the stationary solve, applied by a numba
-CSR mat-vec in :meth:`FokkerPlanckPDE.make_evolution_rate` (the py-pde 0.59 hook; the older
-``_make_pde_rhs_numba`` is only a deprecated alias there).  The problem is stiff (cells of 1e-8
-rad/s near v = 0), so the default solver is py-pde's ``scipy`` solver with an implicit method
-(BDF) and the sparse generator passed as its Jacobian; py-pde's own implicit and
-Crank-Nicolson solvers are fixed-point iterations and do not cope with this stiffness.
+CSR mat-vec in :meth:`FokkerPlanckPDE.make_evolution_rate` (the py-pde 0.59 hook).  The problem
+is stiff (cells of 1e-8 rad/s near v = 0, rates up to ~1e11 /s), so the default solver
+(``method = "auto"``, :class:`AdaptiveEulerSolver`) is linearly implicit Euler with a
+factorised ``I - dt G`` reused over steps, steps on a ladder of powers of two grown as the
+density settles, and a stop once the density is stationary.  py-pde's own implicit and
+Crank-Nicolson solvers are fixed-point iterations and do not cope with this stiffness; its
+``scipy`` solver (BDF, Radau) with the sparse Jacobian works but refactorises at every step
+change.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,16 +35,23 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..blas import single_blas_thread
-from ..inputs import evolve_arguments
-from .discretisation import Discretisation, choose_dimension, discretise, full_model_form
+from ..inputs import check_positive, evolve_arguments
+from .discretisation import Discretisation, discretise
+from .hermite import HermiteDiscretisation, HermiteSolution
 from .stationary import FokkerPlanckSolution
 
-__all__ = ["FokkerPlanckPDE", "EvolutionResult", "GeneratorEulerSolver", "evolve",
-           "field_layout"]
+__all__ = ["FokkerPlanckPDE", "EvolutionResult", "GeneratorEulerSolver", "AdaptiveEulerSolver",
+           "evolve", "field_layout"]
 
 
 def field_layout(disc: Discretisation) -> tuple[tuple[int, ...], np.ndarray]:
     """Field shape and, for each unknown, its flat index in the field data."""
+    if isinstance(disc, HermiteDiscretisation):
+        # unknown cell * (N + 1) + n (interleaved) -> plane n of the block's own layout
+        bshape, bpos = field_layout(disc.base)
+        M = disc.modes + 1
+        pos = (np.arange(M)[None, :] * int(np.prod(bshape)) + bpos[:, None]).ravel()
+        return (M, *bshape), pos
     if disc.dimension == 1:
         return disc.shape, np.arange(disc.n_unknowns)
     plane = int(np.prod(disc.shape[1:]))
@@ -110,6 +122,13 @@ def _make_defect(ho: dict[str, np.ndarray], n: int):
     return defect
 
 
+def _high_order(disc) -> dict | None:
+    """The limited second-order faces of a discretisation (None: first order only)."""
+    if isinstance(disc, HermiteDiscretisation):
+        return disc.high_order
+    return disc.info.get("high_order")
+
+
 try:
     from pde import PDEBase as _PDEBase
 except ImportError:  # pragma: no cover - py-pde is a dependency
@@ -135,7 +154,7 @@ class FokkerPlanckPDE(_PDEBase):
         super().__init__()
         self.disc = disc
         self.field_shape, self.positions, self.G = _embed(disc)
-        ho = disc.info.get("high_order")
+        ho = _high_order(disc)
         self._ho = None if ho is None else {
             **{k: self.positions[ho[k]] for k in ("up", "dn", "uu")},
             "c1": ho["c1"], "c2": ho["c2"]}
@@ -303,6 +322,272 @@ class GeneratorEulerSolver(_SolverBase):
         return stepper
 
 
+#: Unknowns up to which the steps of :class:`AdaptiveEulerSolver` use SuperLU of
+#: ``I - dt G``; above, GMRES preconditioned by an incomplete LU of it (the stationary solves'
+#: limit: a 3-D LU beyond it costs minutes and gigabytes).
+ADAPTIVE_DIRECT_LIMIT = 60_000
+#: Rate-scaled residual ``|A x - b|_1 / (|diag A| |x|)_1`` at which a GMRES step solve stops.
+STEP_ACCEPT = 1e-11
+#: GMRES steps of one solve above which the incomplete LU (made at an earlier dt) is redone
+#: at the current dt.
+REFACTOR_STEPS = 40
+#: Default local-error tolerance of a step of :class:`AdaptiveEulerSolver`: L1 change of the
+#: masses (which sum to one) that the step's first-order error may reach.
+EULER_TOL = 1e-2
+#: Default stationarity stop: L1 distance of the masses from the stationary ones, estimated
+#: from the contraction of successive changes (the stationary solves stop at 1e-9).
+STATIONARY_TOL = 1e-8
+#: Default first step of :class:`AdaptiveEulerSolver`, s (2^-10: the ladder's base; the
+#: error control shrinks or grows it from there).
+DT_FIRST = 2.0 ** -10
+#: Largest growth of the step per accepted step (a power of two: the step ladder).
+DT_GROWTH_MAX = 4
+
+
+class _ShiftedSolves:
+    """Solves of ``(I - dt G) x = b`` for the steps ``dt`` of a ladder.
+
+    Up to :data:`ADAPTIVE_DIRECT_LIMIT` unknowns one SuperLU per step size (the last two kept);
+    above it, GMRES (:func:`~.hermite._gmres_cycle`) preconditioned by an incomplete LU
+    (:func:`~.stationary.incomplete_lu`) made at one step size and kept for the others while
+    a solve takes at most :data:`REFACTOR_STEPS` GMRES steps.
+    """
+
+    def __init__(self, G: sp.csr_matrix, info: dict, direct_limit: int = ADAPTIVE_DIRECT_LIMIT):
+        self.G = G.tocsr()
+        self.n = G.shape[0]
+        self.info = info
+        self.direct = self.n <= direct_limit
+        self.lus: dict[float, Any] = {}
+        self.ilu = None
+        self.ilu_dt = None
+        info.update(linear_solver="direct" if self.direct else "krylov", factorisations=0,
+                    factor_time=0.0, solves=0, gmres_steps=0)
+
+    def _matrix(self, dt: float) -> sp.csr_matrix:
+        return (sp.identity(self.n, format="csr") - dt * self.G).tocsr()
+
+    def _factor(self, dt: float):
+        t0 = time.perf_counter()
+        A = self._matrix(dt).tocsc()
+        if self.direct:
+            from .stationary import _direct
+
+            solve, _ = _direct(A, {})
+            if len(self.lus) >= 2:  # keep memory bounded: the current and one other size
+                self.lus.pop(next(iter(self.lus)))
+            self.lus[dt] = solve
+        else:
+            from .stationary import incomplete_lu
+
+            self.ilu, _ = incomplete_lu(A, f"the incomplete LU of I - dt G (dt = {dt:g} s)")
+            self.ilu_dt = dt
+        self.info["factorisations"] += 1
+        self.info["factor_time"] += time.perf_counter() - t0
+
+    def __call__(self, dt: float, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+        self.info["solves"] += 1
+        if self.direct:
+            if dt not in self.lus:
+                self._factor(dt)
+            return self.lus[dt](b)
+        from .hermite import _gmres_cycle
+        from .stationary import rate_scaled_residual
+
+        if self.ilu is None:
+            self._factor(dt)
+        A = self._matrix(dt)
+        adiag = np.abs(A.diagonal())
+        x = np.array(b if x0 is None else x0, float)
+        steps, rtol, scaled = 0, 1e-6, np.inf
+        for cycle in range(40):
+            x, k = _gmres_cycle(A, b, x, self.ilu.solve, rtol, 60)
+            steps += k
+            scaled = rate_scaled_residual(A @ x - b, adiag, x)
+            if scaled <= STEP_ACCEPT:
+                break
+            if steps > REFACTOR_STEPS and self.ilu_dt != dt:
+                self._factor(dt)  # the preconditioner of another step size no longer does
+            rtol = max(rtol * 1e-2, 1e-14)
+        self.info["gmres_steps"] += steps
+        if not scaled <= STEP_ACCEPT:
+            raise RuntimeError(f"implicit Euler: GMRES did not converge on I - dt G at dt = "
+                               f"{dt:g} s (scaled residual {scaled:.2g} after {steps} steps)")
+        return x
+
+
+class AdaptiveEulerSolver(_SolverBase):
+    """py-pde solver: linearly implicit Euler with adaptive steps and a stationarity stop.
+
+    Each step solves ``(I - dt G) m_{n+1} - dt C(m_{n+1}) = m_n`` on a factorisation of
+    ``I - dt G`` reused by every step of that size: one linear solve without the limited
+    second-order correction ``C``; with it, the fixed point ``m = (I - dt G)^{-1} (m_n +
+    dt C(m))`` started from the semi-implicit step and Anderson-accelerated
+    (:func:`~.stationary.anderson_fixed_point`) to a tenth of ``stationary_tol`` (the plain
+    semi-implicit step stalls near the stationary state at ~1e-6 in L1, the limiter's cycle).
+    Its stationary point is ``G m + C(m) = 0``, the one
+    :func:`~stickslip.fokker_planck.solve_stationary` finds; with ``C = 0`` and a Markov
+    generator every step keeps the sign of the density; the mass is kept by rescaling (the
+    rounding of the column sums leaks ~1e-8 /s at the long steps).
+    The local error ``dt^2 |m''| / 2`` is estimated from the last two changes (no extra solve);
+    a step with an error above ``tolerance`` is redone at half the size, and the size grows
+    by powers of two (at most :data:`DT_GROWTH_MAX` per step) while the error is small, so
+    only a few sizes are factorised and the step grows geometrically as the density settles.
+    States at the tracker times are linear interpolations between steps (first order, as the
+    steps).  Once the estimated L1 distance from the stationary density,
+    ``|dm_n| r / (1 - r)`` with ``r = |dm_n| / |dm_{n-1}|`` the contraction of the changes, is
+    below ``stationary_tol``, the run ends with the density of that step (see ``t_final``);
+    ``info["stationary"]``, ``"t_stationary"`` say so.
+
+    ``info`` counts ``steps``, ``rejected``, ``factorisations``, ``solves``, ``gmres_steps``
+    and holds ``dt_last`` (s) and ``distance`` (the last stationarity estimate).
+
+    Parameters
+    ----------
+    pde : FokkerPlanckPDE
+        The equation.
+    backend : str
+        Ignored (the steps are sparse solves); accepted for py-pde's solver interface.
+    tolerance : float
+        Local error allowed per step (L1 change of the masses); default :data:`EULER_TOL`.
+    stationary_tol : float or None
+        Stationarity stop (L1 distance); None runs to the end time.
+    dt_max : float
+        Largest step, s (default unbounded).
+    t_final : float
+        End of the run, s: once stationary the state is returned at it (the density no
+        longer changes; ``info["t_stationary"]`` says when it stopped changing); unbounded:
+        the run stops there (py-pde ``FinishedSimulation``).
+    """
+
+    name = "generator_adaptive"
+    #: a list to append (t, dt, error estimate) of every accepted step to (diagnostics)
+    trace: list | None = None
+
+    def __init__(self, pde, *, backend: str = "auto", tolerance: float = EULER_TOL,
+                 stationary_tol: float | None = STATIONARY_TOL, dt_max: float = math.inf,
+                 t_final: float = math.inf):
+        super().__init__(pde, backend=backend)
+        self.t_final = float(t_final)
+        self.tolerance = float(tolerance)
+        self.stationary_tol = stationary_tol
+        self.dt_max = float(dt_max)
+
+    def make_stepper(self, state, dt: float | None = None):
+        from pde.trackers.base import FinishedSimulation
+
+        from .discretisation import high_order_defect
+        from .stationary import anderson_fixed_point
+
+        eq = self.pde
+        ho = eq._ho
+        shape = state.data.shape
+        info = self.info
+        trace = self.trace
+        info.update(dt_adaptive=True, stochastic=False, steps=0, rejected=0, stationary=False,
+                    dc_sweeps=0,
+                    distance=math.inf, tolerance=self.tolerance)
+        solves = _ShiftedSolves(eq.G, info)
+        G = eq.G.tocsr()
+        # the step ladder: dt = dt_base 2^j, from the first step (given, or DT_FIRST)
+        dt_base = float(dt) if dt else DT_FIRST
+        mass = 1.0
+        run = {"j": 0, "t": None, "x": None, "t_prev": None, "x_prev": None, "dx": None}
+
+        hermite = isinstance(eq.disc, HermiteDiscretisation)
+        stride = eq.disc.modes + 1 if hermite else 1
+        # the mass in the field layout: mode 0's plane for the Hermite form, else everything
+        mass_pos = eq.positions[0::stride]
+
+        def mass_of(x):
+            return float(x[mass_pos].sum())
+
+        # the step's fixed point in the limited correction is solved to 1 % of the last change
+        # (so the changes the stop compares are not its residue), within [a tenth of the
+        # stationarity stop, 1 % of the step tolerance]
+        dc_floor = 0.1 * (self.stationary_tol or EULER_DC_TOL * 10.0)
+        dc = {"tol": max(dc_floor, 0.01 * self.tolerance)}
+
+        def one_step(x, h):
+            """(I - h G) y - h C(y) = x: None when its fixed point does not converge."""
+            if ho is None:
+                return solves(h, x, x)
+            first = solves(h, x + h * high_order_defect(ho, x), x)
+            y, sweeps, change = anderson_fixed_point(
+                lambda m, _accept: solves(h, x + h * high_order_defect(ho, m), m), first,
+                dc["tol"] * mass, EULER_DC_MAXITER)
+            info["dc_sweeps"] += sweeps
+            return y if change <= dc["tol"] * mass else None
+
+        def advance():
+            """One accepted step from run["x"] at run["t"] (rejections redone smaller)."""
+            x, t = run["x"], run["t"]
+            while True:
+                h = min(dt_base * 2.0 ** run["j"], self.dt_max)
+                y = one_step(x, h)
+                if y is None:  # the limited correction's fixed point did not converge
+                    info["rejected"] += 1
+                    run["j"] -= 1
+                    continue
+                # the rounding of the generator's column sums (~1e-16 of rates up to 1e11 /s)
+                # leaks mass at long steps: the step keeps the mass it started with
+                y *= mass / mass_of(y)
+                dx = y - x
+                if run["dx"] is None:  # the first step: no previous change to compare with
+                    err = 0.0
+                else:
+                    h0 = t - run["t_prev"]
+                    err = h * h / (h + h0) * float(np.abs(dx / h - run["dx"] / h0).sum())
+                if err <= self.tolerance or h <= dt_base * 2.0 ** -60:
+                    break
+                info["rejected"] += 1
+                run["j"] -= max(1, math.ceil(0.5 * math.log2(err / self.tolerance)))
+            info["steps"] += 1
+            info["dt_last"] = h
+            if trace is not None:
+                trace.append((t, h, err))
+            change = float(np.abs(dx).sum())
+            last = None if run["dx"] is None else float(np.abs(run["dx"]).sum())
+            run.update(t_prev=t, x_prev=x, t=t + h, x=y, dx=dx)
+            dc["tol"] = min(0.01 * self.tolerance, max(dc_floor, 0.01 * change / mass))
+            # grow by the factor the error allows (error ~ dt^2), a power of two
+            ratio = max(err / self.tolerance, 1e-30)
+            grow = int(math.floor(math.log2(0.9 / math.sqrt(ratio)))) if ratio < 0.2 else 0
+            if h < self.dt_max:
+                run["j"] += min(max(grow, 0), int(math.log2(DT_GROWTH_MAX)))
+            if last is not None and last > 0.0 and change < last:
+                r = change / last
+                info["distance"] = change * r / (1.0 - r)
+            else:
+                info["distance"] = math.inf
+            if (self.stationary_tol is not None and info["distance"] <= self.stationary_tol):
+                info.update(stationary=True, t_stationary=run["t"])
+                return True
+            return False
+
+        def stepper(state, t_start: float, t_end: float) -> float:
+            nonlocal mass
+            if run["x"] is None:
+                run.update(t=t_start, x=np.ravel(state.data).copy())
+                mass = mass_of(run["x"])
+            while run["t"] < t_end:
+                if advance():
+                    # stationary: the density stays as it is up to the end of the run
+                    state.data[...] = run["x"].reshape(shape)
+                    if math.isfinite(self.t_final):
+                        info["t_reached"] = max(t_end, self.t_final)
+                        return info["t_reached"]
+                    info["t_reached"] = run["t"]
+                    raise FinishedSimulation(f"stationary at t = {run['t']:g} s")
+            # the state at t_end between the last two steps
+            w = (t_end - run["t_prev"]) / (run["t"] - run["t_prev"])
+            state.data[...] = ((1.0 - w) * run["x_prev"] + w * run["x"]).reshape(shape)
+            info["t_reached"] = t_end
+            return t_end
+
+        return stepper
+
+
 @dataclass
 class EvolutionResult:
     """Result of :func:`evolve`.
@@ -329,31 +614,74 @@ class EvolutionResult:
     info: dict[str, Any] = field(default_factory=dict)
 
 
+def _start(disc, initial) -> np.ndarray:
+    """The unknowns of the start ``initial`` (see :func:`evolve`), mass one."""
+    n = disc.n_unknowns
+    hermite = isinstance(disc, HermiteDiscretisation)
+    if isinstance(initial, HermiteSolution) and hermite:
+        m0 = np.asarray(initial.modes, float).T.ravel().copy()
+    elif isinstance(initial, FokkerPlanckSolution):
+        m0 = np.asarray(initial.masses, float).copy()
+        if hermite and m0.size == disc.n_block:  # the (v, u) marginal: f at its stationary law
+            full = np.zeros(n)
+            full[0:: disc.modes + 1] = m0
+            m0 = full
+    elif isinstance(initial, str):
+        m0 = np.zeros(n)
+        if initial == "stuck":
+            m0[disc.pin] = 1.0
+        else:  # "uniform" (checked by evolve_arguments): equal mass in every cell, f's law
+            step = disc.modes + 1 if hermite else 1
+            m0[0::step] = 1.0
+    else:
+        m0 = np.asarray(initial, float).copy()
+    if m0.shape != (n,):
+        raise ValueError(f"initial has shape {m0.shape}, expected ({n},)")
+    return m0 / _mass(disc, m0)
+
+
+def _mass(disc, m: np.ndarray) -> float:
+    """Total mass of the unknowns ``m`` (the Hermite form's: mode 0's)."""
+    if isinstance(disc, HermiteDiscretisation):
+        return float(m[0:: disc.modes + 1].sum())
+    return float(m.sum())
+
+
+def _solution(disc, m: np.ndarray) -> FokkerPlanckSolution:
+    """The density of the unknowns ``m`` as a solution (the Hermite form's: with its modes)."""
+    if isinstance(disc, HermiteDiscretisation):
+        modes = disc.mode_masses(m).copy()
+        return HermiteSolution(disc, modes[0].copy(), modes=modes)
+    return FokkerPlanckSolution(disc, m)
+
+
 @single_blas_thread
 def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, *,
            initial: str | np.ndarray | FokkerPlanckSolution = "stuck",
            grid: dict[str, Any] | None = None, interval: float | None = None,
-           tracker: Any = None, steady_tol: float | None = None, method: str = "BDF",
-           rtol: float = 1e-6, atol: float = 1e-10, dt: float | None = None,
+           tracker: Any = None, steady_tol: float | None = None, method: str = "auto",
+           rtol: float | None = None, atol: float = 1e-10, dt: float | None = None,
+           stationary_tol: float | None = STATIONARY_TOL, dt_max: float | None = None,
            disc: Discretisation | None = None) -> EvolutionResult:
     """Evolve the Fokker-Planck density from a start with py-pde.
 
     Parameters
     ----------
     scene : stickslip.scene.Scene, str or Path
-        The scene, or a preset name / TOML path (form and grid as in :func:`solve_stationary`).
+        The scene, or a preset name / TOML path (form and grid as in :func:`solve_stationary`,
+        the Hermite form of the full model included: its modes evolve together).
     t_range : float or (float, float)
-        End time, or (start, end), in s.
+        End time, or (start, end), in s.  With ``method = "auto"`` the run stops earlier
+        once the density is stationary (``stationary_tol``): a long end time (e.g. 1e6 s)
+        runs from the start to the stationary state.
     V : float, optional
         Drive (rad/s), default the scene's first.
     initial : {"stuck", "uniform"}, ndarray or FokkerPlanckSolution
-        ``"stuck"``: all mass stuck just before the release line (1-D: at the cell nearest V);
-        ``"uniform"``: equal mass in every unknown; an array of unknown masses; or a solution
-        on the same grid.
+        ``"stuck"``: all mass stuck just before the release line (1-D: at the cell nearest V;
+        the Hermite form: with f at its stationary law); ``"uniform"``: equal mass in every
+        cell; an array of unknown masses; or a solution on the same grid.
     grid : dict, optional
-        Grid overrides (ignored when ``disc`` is given).  The full model (a > 0) evolves in
-        the (v, x, u) finite-volume form (``coords = "xu"``): the Hermite form, its
-        stationary default, has no time stepper.
+        Grid overrides (ignored when ``disc`` is given).
     interval : float, optional
         Storage/tracker interval, s (default: 1/50 of the time span).
     tracker : py-pde tracker or list, optional
@@ -361,23 +689,37 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
     steady_tol : float, optional
         If given, a ``pde.SteadyStateTracker`` checked every ``interval`` stops the run once
         ``max |G m| <= steady_tol`` (mass per second, using the exact rate of the generator).
-    method : {"BDF", "Radau", "LSODA", "implicit-euler", "explicit"}
-        ``solve_ivp`` method of py-pde's ``scipy`` solver (``"BDF"``, ``"Radau"``); the sparse
-        generator is given as the Jacobian.  ``"implicit-euler"``: :class:`GeneratorEulerSolver`
-        (fixed ``dt``, one factorisation, exact mass; first order; on a grid with the limited
-        correction each step is a fixed point on that factorisation), the practical choice
-        for 3-D grids.  ``"explicit"`` uses
-        py-pde's adaptive explicit solver (only for tiny, non-stiff grids).
-    rtol, atol : float
-        Tolerances of the adaptive ODE solvers (atol in mass units).
+    method : {"auto", "implicit-euler", "BDF", "Radau", "LSODA", "explicit"}
+        ``"auto"`` (default): :class:`AdaptiveEulerSolver` (linearly implicit Euler, steps
+        grown on a ladder of powers of two with one factorisation per step size, the
+        stationarity stop ``stationary_tol``).  ``"implicit-euler"``:
+        :class:`GeneratorEulerSolver` (fixed ``dt``, one factorisation, exact mass; first
+        order).  ``"BDF"``, ``"Radau"``, ``"LSODA"``: ``solve_ivp`` through py-pde's ``scipy``
+        solver with the sparse generator as the Jacobian (refactorised as the step changes:
+        slow beyond small grids).  ``"explicit"``: py-pde's adaptive explicit solver (only for
+        tiny, non-stiff grids).
+    rtol : float, optional
+        ``"auto"``: the local error allowed per step (L1 change of the masses, default
+        :data:`EULER_TOL`); the ODE solvers: their relative tolerance (default 1e-6).
+    atol : float
+        Absolute tolerance of the ODE solvers (mass units).
     dt : float, optional
-        Step of ``"implicit-euler"`` (s; required there).
+        Step of ``"implicit-euler"`` (s; required there); first step of ``"auto"``
+        (default :data:`DT_FIRST`).
+    stationary_tol : float or None
+        ``"auto"`` only: stop once the estimated L1 distance of the masses from the
+        stationary ones is below this (default :data:`STATIONARY_TOL`); None runs to the end.
+    dt_max : float, optional
+        ``"auto"`` only: the largest step, s (default unbounded).
     disc : Discretisation, optional
         Reuse a discretisation (e.g. the one of a stationary solution).
 
     Returns
     -------
     EvolutionResult
+        ``final.stats`` holds ``steps`` (the solver's step count), ``t_reached`` (s),
+        ``stationary`` (whether the stationarity stop ended the run) and ``cpu_time`` (s);
+        ``info["solver"]`` the solver's counters.
 
     Raises
     ------
@@ -388,30 +730,14 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
     """
     scene, t_range, V, grid = evolve_arguments(scene, t_range, V, initial, grid, interval,
                                                steady_tol, method, rtol, atol, dt, disc)
+    check_positive("stationary_tol", stationary_tol, "mass", optional=True)
+    check_positive("dt_max", dt_max, "s", optional=True)
     import pde
 
     if disc is None:
-        grid = dict(grid or {})
-        if choose_dimension(scene) == 3 and full_model_form(scene, grid) == "hermite":
-            # the Hermite form is a stationary solver only: evolve the (v, x, u) finite volumes
-            grid["coords"] = "xu"
         disc = discretise(scene, V, grid)
     eq = FokkerPlanckPDE(disc)
-    if isinstance(initial, FokkerPlanckSolution):
-        m0 = initial.masses.copy()
-    elif isinstance(initial, str):
-        m0 = np.zeros(disc.n_unknowns)
-        if initial == "stuck":
-            m0[disc.pin] = 1.0
-        elif initial == "uniform":
-            m0[:] = 1.0 / disc.n_unknowns
-        else:
-            raise ValueError(f"initial = {initial!r}: use 'stuck', 'uniform' or an array")
-    else:
-        m0 = np.asarray(initial, float).copy()
-        if m0.shape != (disc.n_unknowns,):
-            raise ValueError(f"initial has shape {m0.shape}, expected ({disc.n_unknowns},)")
-    m0 /= m0.sum()
+    m0 = _start(disc, initial)
     state = eq.to_field(m0)
     t0, t1 = (0.0, float(t_range)) if np.isscalar(t_range) else map(float, t_range)
     interval = (t1 - t0) / 50.0 if interval is None else float(interval)
@@ -425,35 +751,51 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
 
         trackers.append(pde.SteadyStateTracker(interval, atol=float(steady_tol), rtol=0.0,
                                                evolution_rate=exact_rate))
-    wall = time.perf_counter()
-    if method == "implicit-euler":
+    wall, cpu = time.perf_counter(), time.process_time()
+    if method == "auto":
+        final, info = eq.solve(state, t_range=(t0, t1), dt=dt, tracker=trackers,
+                               solver=AdaptiveEulerSolver, ret_info=True,
+                               tolerance=EULER_TOL if rtol is None else rtol,
+                               stationary_tol=stationary_tol,
+                               dt_max=math.inf if dt_max is None else dt_max, t_final=t1)
+    elif method == "implicit-euler":
         final, info = eq.solve(state, t_range=(t0, t1), dt=dt, tracker=trackers,
                                solver=GeneratorEulerSolver, ret_info=True)
     elif method == "explicit":
         final, info = eq.solve(state, t_range=(t0, t1), tracker=trackers, backend="numba",
-                               solver="explicit", adaptive=True, tolerance=rtol, ret_info=True)
+                               solver="explicit", adaptive=True,
+                               tolerance=1e-6 if rtol is None else rtol, ret_info=True)
     else:
         final, info = eq.solve(state, t_range=(t0, t1), tracker=trackers, backend="numba",
-                               solver="scipy", method=method, jac=eq.jacobian, rtol=rtol,
-                               atol=atol, ret_info=True)
-    wall = time.perf_counter() - wall
+                               solver="scipy", method=method, jac=eq.jacobian,
+                               rtol=1e-6 if rtol is None else rtol, atol=atol, ret_info=True)
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    solver_info = info.get("solver", {})
+    stationary = bool(solver_info.get("stationary", False))
+    m = eq.from_field(final)
+    t_reached = float(solver_info.get("t_reached", info.get("controller", {}).get(
+        "t_final", t1)))
     times = np.asarray(storage.times, float)
     sf, mv = [], []
     for fld in storage:
-        s = FokkerPlanckSolution(disc, eq.from_field(fld))
+        s = _solution(disc, eq.from_field(fld))
         sf.append(s.stuck_fraction)
         mv.append(s.mean_velocity)
-    m = eq.from_field(final)
-    out = FokkerPlanckSolution(disc, m)
+    out = _solution(disc, m)
+    mass = _mass(disc, m)
     out.stats = {
         "dimension": disc.dimension, "unknowns": disc.n_unknowns, "t_end": float(t1),
-        "wall_time": wall, "mass_error": float(abs(m.sum() - 1.0)),
-        "min_density": float(m.min()),
-        "t_reached": float(times[-1]) if times.size else t0,
-        "solver": {"explicit": "py-pde explicit",
+        "wall_time": wall, "cpu_time": cpu, "mass_error": float(abs(mass - 1.0)),
+        "min_density": float(out.masses.min()),
+        "t_reached": t_reached, "stationary": stationary,
+        "t_stationary": solver_info.get("t_stationary"),
+        "steps": int(solver_info.get("steps", 0) or solver_info.get("steps_total", 0) or 0),
+        "solver": {"auto": "py-pde AdaptiveEulerSolver", "explicit": "py-pde explicit",
                    "implicit-euler": "py-pde GeneratorEulerSolver"}.get(
                        method, "py-pde scipy/" + method),
     }
+    if isinstance(disc, HermiteDiscretisation):
+        out.stats["form"] = disc.info["form"]
     return EvolutionResult(final=out, storage=storage, times=times,
                            stuck_fraction=np.asarray(sf), mean_velocity=np.asarray(mv),
                            info=info)
