@@ -1,0 +1,112 @@
+"""Tests of the time evolution (stickslip.fokker_planck.evolution) on the Hermite form of the
+full model and of the default adaptive solver's stop and counters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stickslip.errors import SceneError
+from stickslip.fokker_planck import evolve, solve_stationary
+from stickslip.fokker_planck.evolution import FokkerPlanckPDE
+from stickslip.fokker_planck.hermite import HermiteSolution
+from stickslip.scene import load_scene
+
+#: a small Hermite grid: 24 x 24 (v, u) blocks (graded u: ~3e3 cells), modes 0 .. 4 (1.5e4
+#: unknowns, solved directly; negative mass 2.4e-5, below the warning)
+HERMITE_SMALL = {"nv": 24, "nu": 24, "modes": 4}
+
+
+@pytest.fixture(autouse=True)
+def _fp_errors():
+    # numpy floating-point errors are failures (underflow to 0 is the intended behaviour)
+    with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+        yield
+
+
+def _hermite_scene():
+    return load_scene("couette-2006", {"V": 0.01, "fp.form": "hermite"})
+
+
+@pytest.fixture(scope="module")
+def hermite_stationary():
+    with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+        return solve_stationary(_hermite_scene(), grid=HERMITE_SMALL, check="off")
+
+
+def test_hermite_field_layout_is_a_bijection_with_the_modes_as_planes(hermite_stationary):
+    sol = hermite_stationary
+    d = sol.disc
+    eq = FokkerPlanckPDE(d)
+    assert eq.field_shape == (d.modes + 1, d.shape[0] + 1, d.shape[1])
+    x = sol.modes.T.ravel()  # the interleaved unknowns
+    fld = eq.to_field(x)
+    assert np.array_equal(eq.from_field(fld), x)
+    assert np.unique(eq.positions).size == d.n_unknowns
+    # plane n holds mode n: its moving cells are the block's moving masses of that mode
+    for n in range(d.modes + 1):
+        assert np.array_equal(fld.data[n, 1:].ravel(), sol.modes[n, : d.n_moving])
+    # the stationary modes are a fixed point of the py-pde rate (same operator, with the
+    # limited v correction): the rate-scaled residual is the solve's own (<= 1e-8 here)
+    rate = eq.rate_data(fld.data)
+    scale = np.abs(d.generator.diagonal() * x).sum()
+    assert np.abs(rate).sum() <= 1e-8 * scale
+
+
+def test_hermite_evolution_from_rest_ends_on_the_stationary_solution(hermite_stationary):
+    """From all mass stuck (f at its stationary law) the default evolution stops as
+    stationary and equals solve_stationary's answer, every mode: L1 <= 1e-7 (the stop at an
+    estimated 1e-8 plus the defect correction's 1e-9)."""
+    sol = hermite_stationary
+    res = evolve(_hermite_scene(), 1e6, disc=sol.disc, interval=1e5)
+    fin = res.final
+    assert isinstance(fin, HermiteSolution)
+    assert fin.stats["stationary"] and fin.stats["t_stationary"] < 1e6
+    assert fin.stats["mass_error"] <= 1e-12  # mode 0's mass is kept step by step
+    assert np.abs(fin.modes - sol.modes).sum() <= 1e-7
+    assert res.stuck_fraction[0] == 1.0
+    assert fin.stuck_fraction == pytest.approx(sol.stuck_fraction, abs=1e-7)
+    assert fin.mean_velocity == pytest.approx(sol.mean_velocity, rel=1e-6)
+    # the joint density in (v, u, f) and the marginals, as for the stationary solution
+    f = np.linspace(-3.0, 3.0, 7) * sol.disc.sigma
+    assert np.allclose(fin.joint_density_f(f), sol.joint_density_f(f), rtol=0.0,
+                       atol=1e-6 * np.abs(sol.joint_density_f(f)).max())
+    for name in ("v", "f"):
+        e1, p1 = fin.marginal(name)
+        e0, p0 = sol.marginal(name)
+        assert np.array_equal(e1, e0)
+        assert np.abs(p1 - p0).max() <= 1e-6 * np.abs(p0).max()
+    si = res.info["solver"]
+    assert fin.stats["steps"] == si["steps"] > 0
+    assert si["factorisations"] <= si["steps"] and si["solves"] >= si["steps"]
+
+
+def test_hermite_stationary_start_stays_put(hermite_stationary):
+    """The stationary modes as the start: every step keeps them (L1 <= 1e-8: the step's
+    fixed-point tolerance), and a run without the stationarity stop reaches its end time."""
+    sol = hermite_stationary
+    res = evolve(_hermite_scene(), 5.0, disc=sol.disc, initial=sol, interval=1.0,
+                 stationary_tol=None)
+    assert not res.final.stats["stationary"]
+    assert res.final.stats["t_reached"] == pytest.approx(5.0)
+    assert np.allclose(res.times, np.arange(6.0))  # dense output at the tracker times
+    assert np.abs(res.final.modes - sol.modes).sum() <= 1e-8
+
+
+def test_adaptive_step_tolerance_controls_the_error():
+    """A tighter step tolerance (rtol) follows the fixed small-step implicit Euler more
+    closely: the L1 distance at t = 1 s to implicit Euler at dt = 1e-4 s falls with rtol
+    (both first order, so the reference's own error, ~1e-4 s x the rate, is below both)."""
+    scene = load_scene("couette-2006", {"effects": ["inertia", "friction", "brownian", "stick"]})
+    sol = solve_stationary(scene, grid={"nv": 40, "nx": 40, "order": 1})
+    ref = evolve(scene, 1.0, disc=sol.disc, method="implicit-euler", dt=1e-4, interval=1.0)
+    errs = []
+    for rtol in (1e-2, 1e-3):
+        r = evolve(scene, 1.0, disc=sol.disc, rtol=rtol, interval=1.0)
+        errs.append(np.abs(r.final.masses - ref.final.masses).sum())
+    assert errs[1] < 0.5 * errs[0], errs
+
+
+def test_evolve_refuses_a_bad_stationary_tolerance():
+    with pytest.raises(SceneError, match="stationary_tol"):
+        evolve("abbm", 1.0, stationary_tol=-1.0)
