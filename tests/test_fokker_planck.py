@@ -43,8 +43,6 @@ def _three_d(**over):
 
 
 SMALL = {1: {"nv": 200}, 2: {"nv": 40, "nx": 40}, 3: {"nv": 16, "nx": 16, "nu": 12}}
-#: the (v, f, u) form (opt-in since the (v, x, u) form became the 3-D default)
-FU_SMALL = {"coords": "fu", "nv": 24, "nf": 8, "nx": 24}
 SCENES = {1: _abbm, 2: _two_d, 3: _three_d}
 #: the tiny 3-D test grid smears f (nx = 16): those warnings are expected there,
 #: these tests check the solver's invariants
@@ -292,7 +290,7 @@ def test_evolution_1d_cir():
 
 
 @SMEARED_F_OK
-@pytest.mark.parametrize("grid", [SMALL[3], FU_SMALL], ids=["xu", "fu"])
+@pytest.mark.parametrize("grid", [SMALL[3]], ids=["xu"])
 def test_direct_and_krylov_agree(grid):
     """GMRES (incomplete LU in the layout's order, warm-started defect correction) and
     SuperLU give the same stationary density: the last Krylov solves run to a relative
@@ -441,30 +439,13 @@ def test_2d_graded_release_layer_against_monte_carlo():
     assert pdf[10] == pytest.approx(225.0, rel=0.15)
 
 
-def test_fu_is_v_f_u_with_release_on_a_grid_line():
-    disc = discretise(_three_d(), grid=FU_SMALL)
-    assert disc.coords == ("v", "f", "u")
-    F0 = disc.params["F0"]
-    ue = disc.axes["u"].edges
-    j0 = disc.info["n_below"]
-    assert ue[j0] == pytest.approx(F0, abs=1e-15)  # the release line u = F0 is a cell edge
-    # stuck cells: exactly the u cells below F0, every f row
-    assert np.array_equal(disc.stuck_mask, np.broadcast_to(disc.axes["u"].centers < F0,
-                                                           disc.stuck_mask.shape))
-    # equal (integer-ratio) spacing: the random-friction chain is grid aligned
-    hf, hu = disc.info["h_f"], disc.info["h_u"]
-    assert hf / hu == pytest.approx(disc.info["ratio"], rel=1e-12)
-    assert np.allclose(np.diff(disc.axes["f"].edges), hf)
-    assert np.allclose(np.diff(ue), hu)
-
-
 def test_3d_default_form_is_v_x_u_second_order_in_v():
     disc = discretise(_three_d(), grid=SMALL[3])
     assert disc.coords == ("v", "x", "u")
     assert disc.info["order"] == 2 and disc.info["order_x"] == 2
 
 
-@pytest.mark.parametrize("grid", [SMALL[3], {**FU_SMALL, "order": 2}], ids=["xu", "fu"])
+@pytest.mark.parametrize("grid", [SMALL[3]], ids=["xu"])
 def test_3d_second_order_defect_correction(grid):
     scene = _full()
     s1 = solve_stationary(scene, grid={**grid, "order": 1}, check="off")
@@ -495,25 +476,6 @@ def test_numba_defect_matches_numpy_reference():
         # the same arithmetic, summed in a different order
         assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max() + 1e-300
         assert abs(got.sum()) <= 1e-12 * np.abs(got).max() + 1e-300  # moves mass only
-
-
-def test_3d_grid_convergence_in_u():
-    """Successive differences of the stuck fraction shrink under u refinement (nf, nv fixed).
-
-    Measured (nv=32, nf=12, u range fixed, release layer on): 0.8248, 0.8031, 0.7884, 0.7751
-    for nu = 32..256: differences 0.022, 0.015, 0.013, an observed order of only ~0.1-0.6
-    (pre-asymptotic; the f and v errors are frozen at this nf, nv).
-    """
-    scene = _three_d()
-    B = {"coords": "fu", "v_max": 0.6, "u_range": (0.43, 0.64), "f_max": 0.11, "nv": 32,
-         "nf": 12}
-    sf = [solve_stationary(scene, grid={**B, "nx": nu}, check="off").stuck_fraction
-          for nu in (32, 64, 128, 256)]
-    d = np.abs(np.diff(sf))
-    assert np.all(np.diff(sf) < 0.0)  # monotone in h_u
-    assert d[2] < d[1] < d[0]  # successive differences decrease
-    order = np.log2(d[1] / d[2])
-    assert 0.0 < order <= 2.5
 
 
 @pytest.mark.slow
@@ -891,8 +853,7 @@ def test_xu_evolution_layout_and_invariants():
 def test_sliding_f_law_is_exact_up_to_first_order_x_smearing():
     """Per unit slip f is an OU process, N(0, D/2a) exactly; the (v, x, u) form's upwind x flux
     smears it at first order in h_x.  Measured variance errors (V = 0.1, nv = 32, nu = 16):
-    0.388, 0.255, 0.191 at nx = 32, 48, 64 (orders 1.04, 1.00); the (v, f, u) form, whose f
-    chain is grid aligned, 0.005."""
+    0.388, 0.255, 0.191 at nx = 32, 48, 64 (orders 1.04, 1.00)."""
     scene = _full(V=0.1)
     nxs = np.array([32, 48, 64])
     err = np.array([solve_stationary(scene, grid={"nv": 32, "nx": int(n), "nu": 16,
@@ -901,10 +862,6 @@ def test_sliding_f_law_is_exact_up_to_first_order_x_smearing():
     assert np.all(err > 0.0)  # numerical diffusion only adds variance
     order = np.polyfit(np.log(1.0 / nxs), np.log(err), 1)[0]  # slope of log err vs log h_x
     assert 0.8 <= order <= 1.2  # first-order upwind in x
-    fu = solve_stationary(scene, grid=FU_SMALL, check="off")
-    mean, var, rel = fu.sliding_f_moments()
-    assert abs(rel) <= 0.02  # grid-aligned SG chain in f: only the f cell width is left
-    assert abs(mean) <= 0.01 * np.sqrt(var)  # symmetric law
 
 
 
@@ -938,9 +895,22 @@ def test_automatic_nx_resolves_f_whatever_its_width():
     assert abs(sol.stats["f_variance_error"]) <= 0.05
 
 
-def test_fu_form_refuses_two_counts_of_its_u_cells():
-    with pytest.raises(SceneError, match="both give the u cells"):
-        discretise(_three_d(), grid={"coords": "fu", "nv": 16, "nf": 8, "nx": 24, "nu": 32})
+@pytest.mark.parametrize("coords", ["fu", "fx", "vfu"])
+def test_removed_full_model_forms_are_refused_by_name(coords):
+    """The (v, f, u) and (v, f, x) forms were removed: the error names the key and the forms
+    there are."""
+    with pytest.raises(SceneError, match=r"grid coords = '\w+': the full model's forms are "
+                                         r"'xu', 'hermite'") as exc:
+        discretise(_three_d(), grid={"coords": coords, "nv": 16, "nx": 24})
+    assert exc.value.key == "coords" and "\n" not in str(exc.value)
+
+
+def test_uniform_u_grid_is_refused():
+    """The 2-D form's uniform u grid (u_fine = 0) was removed: u_fine must be > 0."""
+    with pytest.raises(SceneError, match="u_fine = 0.0: must be a finite float > 0"):
+        discretise(_two_d(), grid={**SMALL[2], "u_fine": 0.0})
+    with pytest.raises(SceneError, match="u_fine"):
+        discretise(_two_d(), grid={**SMALL[2], "u_fine": -1e-7})
 
 
 def test_given_x_range_keeps_the_automatic_x_spacing():

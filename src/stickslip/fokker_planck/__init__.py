@@ -9,11 +9,11 @@ The form follows the scene (recorded as ``stats["dimension"]``):
   (D = 0): then the u fluxes are pure upwind and the stationary density is the limit cycle
   smeared by the scheme's numerical diffusion (first order).
 * the full model (a > 0): by default the 3-D (v, x, u = k x - f) finite volumes, u graded at
-  the release line (``fp.form = "xu"``, the time evolution's form); with
-  ``fp.form = "hermite"`` Hermite modes in f, each a 2-D (v, u) block of the a = 0 form,
-  coupled through the confinement (:mod:`.hermite`, modes ``fp.modes``): the accurate form at
-  the paper's parameters, not positive by construction elsewhere (``stats["negative_mass"]``);
-  and the (v, f, u) and legacy (v, f, x) forms with ``grid={'coords': 'fu'}`` / ``'fx'``.
+  the release line (``fp.form = "xu"``); with ``fp.form = "hermite"`` Hermite modes in f,
+  each a 2-D (v, u) block of the a = 0 form, coupled through the confinement
+  (:mod:`.hermite`, modes ``fp.modes``): the accurate form at the paper's parameters, not
+  positive by construction elsewhere (``stats["negative_mass"]``).  Both stationary and in
+  time (:func:`evolve`).
 
 See :mod:`.discretisation` for the scheme and :mod:`.evolution` for the py-pde evolution.
 

@@ -19,9 +19,7 @@ Forms (chosen by the scene, recorded as ``dimension``):
   ``u - F0 ~ sqrt(2 I k V v)`` is resolved at small v; upwind transport in v (with a limited
   second-order correction, ``grid["order"]``, default 2), a fitted
   Scharfetter-Gummel chain in u (drift ``k (V - v)``, diffusion ``D v / 2``) with exact node
-  drift, stuck density ``q(u)`` on ``u < F0``.  ``grid["u_fine"] = 0`` gives the legacy uniform
-  u grid (:func:`_build_inertial`), which underestimates P(v) at small v by orders of magnitude
-  and overestimates the stuck fraction (0.816 against 0.767 Monte Carlo at V = 0.01).
+  drift, stuck density ``q(u)`` on ``u < F0``.
 * **3-D (v, x, u = k x - f)**, inertial with a > 0 (default, see :func:`_build_xu`): the
   random friction changes u at fixed x, so the noise acts along u only and the graded u grid of
   the 2-D form is used (fitted SG chain in u with drift ``k (V - v) + a f v``); upwind in v and
@@ -38,15 +36,12 @@ Forms (chosen by the scene, recorded as ``dimension``):
   the x drift is exact, so ``V - <v> = leak . m`` (a discrete identity); the limited x flux
   gives that up for a discretisation error in <v> (-6e-4 V at V = 0.01 on the default grid;
   falling slowly with h_x).
-* **3-D (v, f, u = k x - f)**, opt-in ``grid["coords"] = "fu"`` (see :func:`_build_fu`):
-  upwind in v and u, the random friction (drift ``-a f v``, diffusion ``D v / 2``) as a
-  grid-aligned Scharfetter-Gummel chain along ``(df, du) = (h_f, -h_f)`` (f changes at fixed
-  x), with ``h_f = m h_u``; stuck density ``q(f, u)`` on ``u < F0``, released on the grid line
-  ``u = F0``; uniform u cells, so the release layer is under-resolved (stuck fraction high by
-  0.03-0.07 at 5e5 unknowns).
-* **3-D (v, f, x)** (legacy, ``grid["coords"] = "fx"``): upwind in v and x, Scharfetter-Gummel
-  in f, stuck density ``q(f, x)`` on ``k x - f < F0`` (an oblique release line: not
-  grid-converged, kept for comparison).
+* **Hermite-in-f**, the full model as Hermite modes in f of 2-D (v, u) blocks
+  (``grid["coords"] = "hermite"`` or the scene key ``fp.form = hermite``; see
+  :mod:`~stickslip.fokker_planck.hermite`).
+
+The (v, f, u) and (v, f, x) forms and the uniform-u 2-D grid were removed (nothing used them;
+their measurements are in docs/fokker_planck_forms.md).
 
 The stuck state: on the v = 0 face the acceleration is ``A0 = (k x - f - F0)/I``.  Where
 ``A0 < 0`` the outflow ``|A0| p / w_v0`` of the first v cell enters ``q`` of the same (f, x)
@@ -314,8 +309,9 @@ def _deterministic_cycle(p: dict[str, float], F_shift: float = 0.0) -> dict[str,
 # building
 # ---------------------------------------------------------------------------------------------
 
-#: Automatic grid sizes per dimension: (nv, nf, nx).
-DEFAULT_GRID = {1: (400, 1, 1), 2: (160, 1, 160), 3: (64, 24, 64)}
+#: Automatic grid sizes per dimension: (nv, nx) (the full model's forms have their own:
+#: DEFAULT_XU, hermite.DEFAULT_HERMITE).
+DEFAULT_GRID = {1: (400, 1), 2: (160, 160)}
 #: Allowed grid refinement factors: the bounds of the scene key fp.refine.  The refined grids
 #: of couette-2006 at V = 0.01 (x 1, 1.26, 1.59, 2: 1.1e5 .. 8.1e5 unknowns) converge towards
 #: the dt/16 Monte Carlo, the largest P(v) error over the 99 % range falling 9.4 -> 2.6 %.
@@ -353,10 +349,11 @@ def choose_dimension(scene) -> int:
 #: refused).
 _FP_GRID_KEYS = ("nv", "nf", "nx", "nu", "x_order", "modes")
 _FP_KEYS_USED = {1: ("nv",), 2: ("nv", "nx"), "xu": ("nv", "nx", "nu", "x_order"),
-                 "fu": ("nv", "nf", "nx", "nu"), "fx": ("nv", "nf", "nx"),
                  "hermite": ("nv", "nu", "modes")}
-_FORM_NAMES = {1: "1-D (v)", 2: "2-D (v, u)", "xu": "3-D (v, x, u)", "fu": "3-D (v, f, u)",
-               "fx": "3-D (v, f, x)", "hermite": "Hermite-in-f (v, u)"}
+_FORM_NAMES = {1: "1-D (v)", 2: "2-D (v, u)", "xu": "3-D (v, x, u)",
+               "hermite": "Hermite-in-f (v, u)"}
+#: The full model's forms by their ``grid["coords"]`` name.
+FULL_MODEL_FORMS = ("xu", "hermite")
 #: The full model's forms by the scene key fp.form. Automatic is the (v, x, u) finite volumes:
 #: the Hermite form is the more accurate on the paper's scenes, but its truncated expansion
 #: gives negative densities at hard corners of the stability matrix (V = 1, a = 1000, k = 0.01),
@@ -365,11 +362,21 @@ _FORM_BY_KEY = {"auto": "xu", "hermite": "hermite", "xu": "xu"}
 
 
 def full_model_form(scene, grid: dict[str, Any] | None = None) -> str:
-    """The form of a full-model (3-D) scene: ``grid["coords"]`` if given (``"hermite"``,
-    ``"xu"``, ``"fu"``, ``"fx"``), else by ``scene.fp["form"]`` (``"auto"`` or ``"xu"``:
-    ``"xu"``; ``"hermite"``)."""
+    """The form of a full-model (3-D) scene: ``grid["coords"]`` if given (one of
+    :data:`FULL_MODEL_FORMS`), else by ``scene.fp["form"]`` (``"auto"`` or ``"xu"``:
+    ``"xu"``; ``"hermite"``).
+
+    Raises
+    ------
+    SceneError
+        For another ``grid["coords"]`` (the removed (v, f, u) and (v, f, x) forms included).
+    """
     if grid and grid.get("coords"):
-        return str(grid["coords"])
+        form = str(grid["coords"])
+        if form not in FULL_MODEL_FORMS:
+            raise SceneError(f"grid coords = {grid['coords']!r}: the full model's forms are "
+                             + ", ".join(repr(f) for f in FULL_MODEL_FORMS), key="coords")
+        return form
     return _FORM_BY_KEY[scene.fp.get("form") or "auto"]
 
 
@@ -383,14 +390,14 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
     V : float, optional
         Drive velocity (rad/s); default the scene's first drive.
     grid : dict, optional
-        Overrides: ``nv``, ``nf``, ``nx`` (cells; 0 = automatic) and domain bounds ``v_max``
+        Overrides: ``nv``, ``nx`` (cells; 0 = automatic) and domain bounds ``v_max``
         (rad/s), ``v_lo`` (upper edge of the first v cell, rad/s), ``f_max`` (N m),
         ``x_range`` (rad, 3-D) / ``u_range`` (N m, 2-D).  2-D only: ``u_fine`` (smallest u cell at
         F0, N m; 0 = uniform legacy grid) and ``u_growth`` (cell growth factor), with ``nx`` the
         number of cells of the uniform spacing over ``u_range``.  3-D: ``coords`` ``"xu"``
         (default; graded (v, x, u) form: ``nv``, ``nx``, ``nu``, ``u_fine``, ``u_growth``,
-        ``f_max``, ``u_range``, ``x_range``, ``q_ratio``, ``order``, ``order_x``), ``"fu"``
-        or ``"fx"``.  Every form: ``refine`` (> 0; default ``scene.fp["refine"]``, 1): the
+        ``f_max``, ``u_range``, ``x_range``, ``q_ratio``, ``order``, ``order_x``) or
+        ``"hermite"`` (``nv``, ``nu``, ``modes``).  Every form: ``refine`` (> 0; default ``scene.fp["refine"]``, 1): the
         cell counts, automatic or given, times it and the u-cell growth to its root (see
         :data:`REFINE_RANGE`), the one knob that trades cost for accuracy.
         Defaults come from ``scene.fp``.
@@ -429,19 +436,15 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
                 f"fp.{key} = {scene.fp[key]} is not used by the {_FORM_NAMES.get(form, form)} "
                 f"form of this scene; its grid keys are "
                 + ", ".join(f"fp.{k}" for k in used), key=f"fp.{key}")
-    dn = DEFAULT_GRID[dim]
-    nv = scaled(g.get("nv") or dn[0])
-    nf = scaled(g.get("nf") or dn[1]) if dim == 3 else 1
-    nx = scaled(g.get("nx") or dn[2]) if dim > 1 else 1
     v_min_obs = float(scene.run.get("v_min", 1e-6))
-    disc = _build_form(dim, p, g, nv, nf, nx, scaled, v_min_obs)
+    disc = _build_form(dim, p, g, scaled, v_min_obs)
     disc.info["refine"] = s
     return disc
 
 
-def _build_form(dim, p, g, nv, nf, nx, scaled, v_min_obs) -> Discretisation:
+def _build_form(dim, p, g, scaled, v_min_obs) -> Discretisation:
     if dim == 1:
-        return _build_cir(p, nv, g, v_min_obs)
+        return _build_cir(p, scaled(g.get("nv") or DEFAULT_GRID[1][0]), g, v_min_obs)
     if g.get("coords") == "hermite":
         from .hermite import DEFAULT_HERMITE, build_hermite
 
@@ -449,27 +452,16 @@ def _build_form(dim, p, g, nv, nf, nx, scaled, v_min_obs) -> Discretisation:
         modes = (DEFAULT_HERMITE[2] if dim == 3 else 0) if modes is None else modes
         return build_hermite(p, scaled(g.get("nv") or DEFAULT_HERMITE[0]),
                              scaled(g.get("nu") or DEFAULT_HERMITE[1]), modes, g, v_min_obs)
-    if dim == 3 and g.get("coords", "xu") == "xu":
+    if dim == 3:  # the (v, x, u) finite volumes
         nu_ = scaled(g.get("nu") or DEFAULT_XU[2])
         nx_ = scaled(g.get("nx") or 0)  # 0: from the resolution of f (see _build_xu)
         nv_ = scaled(g.get("nv") or DEFAULT_XU[0])
         return _build_xu(p, nv_, nx_, nu_, g, v_min_obs)
-    if dim == 3 and g.get("coords") == "fu":
-        if g.get("nu") and g.get("nx") and int(g["nu"]) != int(g["nx"]):
-            raise SceneError(f"nu = {g['nu']} and nx = {g['nx']} both give the u cells of the "
-                             "3-D (v, f, u) form: give one", key="fp.nu")
-        if g.get("nu"):
-            nx = scaled(g["nu"])
-        elif not (g.get("nx")):
-            nx = scaled(DEFAULT_FU[2])
-        if not g.get("nv"):
-            nv = scaled(DEFAULT_FU[0])
-        if not g.get("nf"):
-            nf = scaled(DEFAULT_FU[1])
-        return _build_fu(p, nv, nf, nx, g, v_min_obs)
-    if dim == 2 and float(g.get("u_fine", U_FINE)) > 0.0:
-        return _build_vu(p, nv, nx, g, v_min_obs)
-    return _build_inertial(p, dim, nv, nf, nx, g, v_min_obs)
+    if not float(g.get("u_fine", U_FINE)) > 0.0:
+        raise SceneError(f"grid u_fine = {g['u_fine']!r}: must be a finite float > 0 (N m; the "
+                         "uniform u grid of u_fine = 0 was removed)", key="u_fine")
+    return _build_vu(p, scaled(g.get("nv") or DEFAULT_GRID[2][0]),
+                     scaled(g.get("nx") or DEFAULT_GRID[2][1]), g, v_min_obs)
 
 
 def _build_cir(p, nv, g, v_min_obs) -> Discretisation:
@@ -520,25 +512,18 @@ def _build_cir(p, nv, g, v_min_obs) -> Discretisation:
     )
 
 
-def _auto_bounds(p, dim) -> dict[str, float]:
-    """Automatic domain bounds from one deterministic slip and the noise amplitude."""
-    k, V, D, a, gam = p["k"], p["V"], p["D"], p["a"], p["gamma"]
+def _auto_bounds(p) -> dict[str, float]:
+    """Automatic domain bounds of the 2-D (v, u) form (a = 0) from one deterministic slip and
+    the noise amplitude over it."""
+    k, V, D, gam = p["k"], p["V"], p["D"], p["gamma"]
     cyc = _deterministic_cycle(p)
     span = max(cyc["x_max"] - cyc["x_min"], 1e-6)  # rad
-    if dim == 3:
-        sig_f = math.sqrt(D / (2.0 * a))  # N m, stationary std of f along theta
-    else:
-        sig_f = math.sqrt(D * max(span, V * math.sqrt(p["I"] / k)))  # noise over one slip
-    out = {"f_max": 6.0 * sig_f if dim == 3 else 0.0}
-    lo = cyc["x_min"] - 0.15 * span - (5.0 if dim == 3 else 8.0) * sig_f / k
+    sig_f = math.sqrt(D * max(span, V * math.sqrt(p["I"] / k)))  # noise over one slip
+    out = {"f_max": 0.0}
+    lo = cyc["x_min"] - 0.15 * span - 8.0 * sig_f / k
     hi = cyc["x_max"] + 0.05 * span + 5.0 * sig_f / k
-    if dim == 3:  # every stuck row must reach its release line k x - f = F0 inside the domain
-        hi = max(hi, (p["F0"] + out["f_max"]) / k + 0.05 * span)
     hi += 0.02 * (hi - lo)
-    if dim == 3:
-        out["x_range"] = (lo, hi)
-    else:
-        out["u_range"] = (k * lo, k * hi)
+    out["u_range"] = (k * lo, k * hi)
     out["v_max"] = 1.4 * max(cyc["v_max"], V) + 4.0 * sig_f / gam
     if D == 0.0:  # deterministic: only the upwind scheme's numerical diffusion spreads the cycle
         out["v_max"] = 2.5 * max(cyc["v_max"], V)
@@ -546,137 +531,6 @@ def _auto_bounds(p, dim) -> dict[str, float]:
         out["u_range"] = (k * lo, k * hi)
     out["cycle"] = cyc
     return out
-
-
-def _build_inertial(p, dim, nv, nf, nx, g, v_min_obs) -> Discretisation:
-    I, k, V, F0, gam, v0, D, a = (p[s] for s in ("I", "k", "V", "F0", "gamma", "v0", "D", "a"))
-    if nv < 8 or nx < 8 or (dim == 3 and nf < 4):
-        raise ResolutionError(
-            f"Fokker-Planck grid nv={nv}, nf={nf}, nx={nx} too coarse: need nv >= 8, nx >= 8"
-            + (", nf >= 4" if dim == 3 else "")
-        )
-    auto = _auto_bounds(p, dim)
-    v_hi = float(g.get("v_max") or auto["v_max"])
-    v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
-    vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi), "rad/s")
-    vc, wv = vax.centers, vax.widths
-    if dim == 3:
-        fm = float(g.get("f_max") or auto["f_max"])
-        fax = Axis("f", np.linspace(-fm, fm, nf + 1), "N m")
-        xr = g.get("x_range") or auto["x_range"]
-        if not g.get("x_range") or g.get("_auto_x"):  # automatic: reach every release line
-            lo_, hi_ = xr
-            need = (F0 + fm) / k + 3.0 * (hi_ - lo_) / nx
-            xr = (lo_, max(hi_, need))
-        xax = Axis("x", np.linspace(xr[0], xr[1], nx + 1), "rad")
-        coords = ("v", "f", "x")
-        shape = (nv, nf, nx)
-        # net spring-minus-random torque on the (f, x) cells, N m
-        S0 = k * xax.centers[None, :] - fax.centers[:, None]
-        speed_q = V  # q moves in x at V
-    else:
-        ur = g.get("u_range") or auto["u_range"]
-        xax = Axis("u", np.linspace(ur[0], ur[1], nx + 1), "N m")
-        fax = None
-        coords = ("v", "u")
-        shape = (nv, nx)
-        S0 = xax.centers[None, :]  # shape (1, nu): u itself
-        speed_q = k * V
-        nf = 1
-    hx = xax.widths[0]
-    n_mov = nv * nf * nx
-    idx = np.arange(n_mov).reshape(nv, nf, nx)
-    stuck = S0 < F0  # (nf, nx)
-    # a stuck cell whose downstream neighbour is outside the domain would trap mass
-    n_st = int(stuck.sum())
-    qidx = np.full(stuck.shape, -1, np.int64)
-    qidx[stuck] = n_mov + np.arange(n_st)
-    T = _Transitions(n_mov + n_st)
-
-    # --- v transport (upwind), interior faces e_1 .. e_{nv-1}
-    Fb = mean_friction(vax.edges[1:-1], F0, gam, v0)  # (nv-1,)
-    A = (S0[None, :, :] - Fb[:, None, None]) / I  # rad/s^2, (nv-1, nf, nx)
-    T.add(idx[:-1], idx[1:], np.maximum(A, 0.0) / wv[:-1, None, None])
-    T.add(idx[1:], idx[:-1], np.maximum(-A, 0.0) / wv[1:, None, None])
-    # --- the v = 0 face: sticking where A0 < 0
-    A0 = (S0 - F0) / I  # (nf, nx)
-    T.add(idx[0][stuck], qidx[stuck], (-A0[stuck]) / wv[0])
-    # --- transverse transport
-    if dim == 3:
-        # x: upwind at V - v_i
-        c = (V - vc)[:, None, None] * np.ones((1, nf, nx - 1))
-        T.add(idx[:, :, :-1], idx[:, :, 1:], np.maximum(c, 0.0) / hx)
-        T.add(idx[:, :, 1:], idx[:, :, :-1], np.maximum(-c, 0.0) / hx)
-        # f: Scharfetter-Gummel, drift -a f v, diffusion D v / 2
-        hf = fax.widths[0]
-        ff = fax.edges[1:-1]  # interior f faces
-        fwd1, bwd1 = sg_coefficients(-a * ff, np.full_like(ff, D / 2.0), hf)  # per unit v
-        fw = vc[:, None, None] * fwd1[None, :, None] / hf * np.ones((1, 1, nx))
-        bw = vc[:, None, None] * bwd1[None, :, None] / hf * np.ones((1, 1, nx))
-        T.add(idx[:, :-1, :], idx[:, 1:, :], fw)
-        T.add(idx[:, 1:, :], idx[:, :-1, :], bw)
-    else:
-        # u: Scharfetter-Gummel, drift k (V - v_i), diffusion D v_i / 2
-        fwd1, bwd1 = sg_coefficients(k * (V - vc), D * vc / 2.0, hx)  # (nv,)
-        T.add(idx[:, :, :-1], idx[:, :, 1:], (fwd1 / hx)[:, None, None] * np.ones((1, 1, nx - 1)))
-        T.add(idx[:, :, 1:], idx[:, :, :-1], (bwd1 / hx)[:, None, None] * np.ones((1, 1, nx - 1)))
-    # --- stuck transport and release
-    src = qidx[:, :-1][stuck[:, :-1]]
-    down_stuck = stuck[:, 1:][stuck[:, :-1]]
-    dst_q = qidx[:, 1:][stuck[:, :-1]]
-    dst_p = idx[0][:, 1:][stuck[:, :-1]]
-    dst = np.where(down_stuck, dst_q, dst_p)
-    T.add(src, dst, np.full(src.shape, speed_q / hx))
-    trapped = stuck[:, -1]
-    if np.any(trapped):
-        raise ResolutionError(
-            f"Fokker-Planck: the {coords[-1]} range ends before the release line k x - f = F0 "
-            f"for {int(trapped.sum())} rows; extend {coords[-1]}_range above "
-            f"{(F0 + (fax.edges[-1] if fax is not None else 0.0)) / (k if dim == 3 else 1.0):.4g}"
-        )
-    G = T.matrix()
-    # boundary leakage: with G m = 0, V - <v> = leak . m exactly (module docstring)
-    leak = np.zeros(n_mov + n_st)
-    if dim == 3:
-        cv = (V - vc)[:, None] * np.ones((1, nf))
-        leak[idx[:, :, -1].ravel()] = np.maximum(cv, 0.0).ravel()
-        leak[idx[:, :, 0].ravel()] = -np.maximum(-cv, 0.0).ravel()
-        leak[qidx[:, -1][stuck[:, -1]]] = V
-    else:
-        leak[idx[:, 0, -1]] = fwd1 / k
-        leak[idx[:, 0, 0]] = -bwd1 / k
-        leak[qidx[:, -1][stuck[:, -1]]] = V
-
-    # pin: the stuck cell just before the release line at the central f row
-    jc = nf // 2
-    cols = np.nonzero(stuck[jc])[0]
-    if cols.size == 0:
-        raise ResolutionError("Fokker-Planck: the domain has no stuck cells; widen x/u range")
-    pin = int(qidx[jc, cols[-1]])
-    bnd = {
-        "v_max": idx[-2:].ravel(),
-        f"{coords[-1]}_min": np.concatenate([idx[:, :, :2].ravel(), qidx[:, :2][stuck[:, :2]]]),
-        f"{coords[-1]}_max": np.concatenate([idx[:, :, -2:].ravel(), qidx[:, -2:][stuck[:, -2:]]]),
-    }
-    if dim == 3:
-        bnd["f_min"] = np.concatenate([idx[:, :2, :].ravel(), qidx[:2][stuck[:2]]])
-        bnd["f_max"] = np.concatenate([idx[:, -2:, :].ravel(), qidx[-2:][stuck[-2:]]])
-    axes = {"v": vax, coords[-1]: xax}
-    if fax is not None:
-        axes["f"] = fax
-    info = {
-        "form": "inertial (v, f, x)" if dim == 3 else "inertial, a = 0 (v, u = k x - f)",
-        "auto_bounds": {kk: vv for kk, vv in auto.items() if kk != "cycle"},
-        "cycle": auto["cycle"],
-        "trapped_stuck_rows": int(trapped.sum()),
-    }
-    return Discretisation(
-        dimension=dim, coords=coords, axes=axes,
-        shape=shape if dim == 3 else (nv, nx),
-        stuck_mask=stuck if dim == 3 else stuck[0],
-        generator=G, n_moving=n_mov, n_stuck=n_st, v_mean=vc.copy(), pin=pin,
-        boundary=bnd, params=dict(p), info=info, leak=leak,
-    )
 
 
 def mean_velocity_identity_defect(disc: Discretisation, m: np.ndarray) -> float:
@@ -696,16 +550,14 @@ def mean_velocity_identity_defect(disc: Discretisation, m: np.ndarray) -> float:
 
 
 # ---------------------------------------------------------------------------------------------
-# 3-D in (v, f, u = k x - f)
+# the full model's automatic bounds (the (v, x, u) and Hermite forms)
 # ---------------------------------------------------------------------------------------------
-
-#: Automatic 3-D (v, f, u) grid: (nv, nf, nu).
-DEFAULT_FU = (48, 24, 120)
 
 
 def _auto_bounds_fu(p) -> dict[str, float]:
-    """Automatic (v, f, u) bounds: f within 6 stationary standard deviations, u from below the
-    largest stress drop up to a little above the release line u = F0."""
+    """Automatic bounds of the full model (a > 0) in f and u = k x - f: f within 6 stationary
+    standard deviations, u from below the largest stress drop up to a little above the release
+    line u = F0 (the name is that of the (v, f, u) form they were made for)."""
     k, D, a, gam, F0 = p["k"], p["D"], p["a"], p["gamma"], p["F0"]
     cyc = _deterministic_cycle(p)
     span = max(cyc["x_max"] - cyc["x_min"], 1e-6)  # rad slipped in one deterministic slip
@@ -733,122 +585,6 @@ def _auto_bounds_fu(p) -> dict[str, float]:
         "cycle": cyc,
     }
     return out
-
-
-def _build_fu(p, nv, nf, nu, g, v_min_obs) -> Discretisation:
-    """3-D generator in (v, f, u = k x - f).
-
-    Moving density p(v, f, u) on uniform (f, u) cells with ``h_f = m h_u`` (integer m >= 1),
-    stuck density q(f, u) on ``u < F0`` (F0 is a u edge).  Transitions:
-
-    * v: upwind at the acceleration ``(u - F(v))/I`` (independent of f);
-    * u: upwind at ``k (V - v)`` (x moves at V - v, f fixed);
-    * the random friction (drift ``-a f v``, diffusion ``D v / 2``) changes f at fixed x, i.e.
-      along ``(df, du) = (+1, -1)``: a 1-D Scharfetter-Gummel chain linking cell (i, j) to
-      (i + 1, j - m), grid aligned, no cross terms;
-    * v = 0 face: sticking where ``u < F0`` (rate ``(F0 - u)/(I w_v0)``) into q(f, u);
-    * q: upwind in u at ``k V``, released from the last cell below F0 into the first v cell of
-      the cell just above F0 (the release line is a grid line).
-    """
-    I, k, V, F0, gam, v0, D, a = (p[s] for s in ("I", "k", "V", "F0", "gamma", "v0", "D", "a"))
-    if nv < 8 or nu < 8 or nf < 4:
-        raise ResolutionError(
-            f"Fokker-Planck grid nv={nv}, nf={nf}, nu={nu} too coarse: need nv >= 8, nu >= 8, "
-            "nf >= 4")
-    auto = _auto_bounds_fu(p)
-    v_hi = float(g.get("v_max") or auto["v_max"])
-    v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
-    vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi, float(g.get("linear_share", 0.25))),
-               "rad/s")
-    vc, wv = vax.centers, vax.widths
-    fm = float(g.get("f_max") or auto["f_max"])
-    hf = 2.0 * fm / nf
-    ur = g.get("u_range") or auto["u_range"]
-    u_lo, u_hi = float(ur[0]), float(ur[1])
-    if not (u_lo < F0 < u_hi):
-        raise ResolutionError(f"Fokker-Planck: u_range {ur} must contain F0 = {F0}")
-    hu_req = (u_hi - u_lo) / nu
-    ratio = int(g.get("ratio") or max(1, round(hf / hu_req)))
-    hu = hf / ratio
-    n_below = max(2, int(math.ceil((F0 - u_lo) / hu - 1e-9)))
-    n_above = max(2, int(math.ceil((u_hi - F0) / hu - 1e-9)))
-    nu = n_below + n_above
-    uedges = F0 + hu * np.arange(-n_below, n_above + 1)
-    fax = Axis("f", np.linspace(-fm, fm, nf + 1), "N m")
-    uax = Axis("u", uedges, "N m")
-    uc = uax.centers
-    n_mov = nv * nf * nu
-    idx = np.arange(n_mov).reshape(nv, nf, nu)
-    stuck = np.zeros((nf, nu), bool)
-    stuck[:, :n_below] = True
-    n_st = nf * n_below
-    qidx = np.full((nf, nu), -1, np.int64)
-    qidx[stuck] = n_mov + np.arange(n_st)
-    T = _Transitions(n_mov + n_st)
-    ones_f = np.ones((1, nf, 1))
-
-    # --- v transport (upwind) on interior faces; the acceleration does not depend on f
-    Fb = mean_friction(vax.edges[1:-1], F0, gam, v0)
-    Au = (uc[None, :] - Fb[:, None]) / I  # (nv-1, nu)
-    if g.get("release_layer", True):
-        # sub-cell release layer: in the first u cell above F0 the moving mass at small v is
-        # the just-released mass on the path u = F0 + k (V t - theta(t)), far closer to F0
-        # than the cell centre (its noise spread sqrt(D theta) << h_u); the cell-centre
-        # acceleration h_u / (2 I) would replace P(v) ~ v^(-1/2) by a constant there
-        u_rel = _release_path_u(p, vax.edges[1:-1])
-        Au[:, n_below] = (np.minimum(u_rel, uc[n_below]) - Fb) / I
-    A = Au[:, None, :] * ones_f  # (nv-1, nf, nu)
-    T.add(idx[:-1], idx[1:], np.maximum(A, 0.0) / wv[:-1, None, None])
-    T.add(idx[1:], idx[:-1], np.maximum(-A, 0.0) / wv[1:, None, None])
-    # --- sticking through the v = 0 face where u < F0
-    A0 = (uc - F0) / I
-    rate0 = np.broadcast_to((-A0[None, :n_below]) / wv[0], (nf, n_below))
-    T.add(idx[0][:, :n_below], qidx[:, :n_below], rate0)
-    # --- u transport (upwind) at k (V - v)
-    c = (k * (V - vc))[:, None, None] * np.ones((1, nf, nu - 1))
-    T.add(idx[:, :, :-1], idx[:, :, 1:], np.maximum(c, 0.0) / hu)
-    T.add(idx[:, :, 1:], idx[:, :, :-1], np.maximum(-c, 0.0) / hu)
-    # --- random friction along (df, du) = (+h_f, -h_f): SG chain (i, j) <-> (i+1, j-ratio)
-    ff = fax.edges[1:-1]  # f at the faces between rows i and i+1
-    fwd1, bwd1 = sg_coefficients(-a * ff, np.full_like(ff, D / 2.0), hf)  # per unit v
-    src = idx[:, :-1, ratio:]
-    dst = idx[:, 1:, :-ratio]
-    shp = src.shape
-    T.add(src, dst, np.broadcast_to(vc[:, None, None] * fwd1[None, :, None] / hf, shp))
-    T.add(dst, src, np.broadcast_to(vc[:, None, None] * bwd1[None, :, None] / hf, shp))
-    # --- stuck transport at k V and release on the grid line u = F0
-    T.add(qidx[:, : n_below - 1], qidx[:, 1:n_below], np.full((nf, n_below - 1), k * V / hu))
-    T.add(qidx[:, n_below - 1], idx[0][:, n_below], np.full(nf, k * V / hu))
-    G = T.matrix()
-    # --- second-order (limited) transport corrections in v and u, for defect correction
-    ho = _high_order_faces(idx, A, wv, c, hu) if int(g.get("order", 1)) >= 2 else None
-    # boundary leakage: V - <v> = leak . m for a stationary m (closed u ends, upwind flux)
-    leak = np.zeros(n_mov + n_st)
-    cv = (V - vc)[:, None] * np.ones((1, nf))
-    leak[idx[:, :, -1].ravel()] = np.maximum(cv, 0.0).ravel()
-    leak[idx[:, :, 0].ravel()] = -np.maximum(-cv, 0.0).ravel()
-    jc = nf // 2
-    pin = int(qidx[jc, n_below - 1])
-    bnd = {
-        "v_max": idx[-2:].ravel(),
-        "u_min": np.concatenate([idx[:, :, :2].ravel(), qidx[:, :2].ravel()]),
-        "u_max": idx[:, :, -2:].ravel(),
-        "f_min": np.concatenate([idx[:, :2, :].ravel(), qidx[:2][stuck[:2]]]),
-        "f_max": np.concatenate([idx[:, -2:, :].ravel(), qidx[-2:][stuck[-2:]]]),
-    }
-    info = {
-        "form": "inertial (v, f, u = k x - f)",
-        "auto_bounds": {kk: vv for kk, vv in auto.items() if kk != "cycle"},
-        "cycle": auto["cycle"], "ratio": ratio, "h_f": hf, "h_u": hu, "n_below": n_below,
-        "trapped_stuck_rows": 0, "order": 2 if ho is not None else 1,
-    }
-    if ho is not None:
-        info["high_order"] = ho
-    return Discretisation(
-        dimension=3, coords=("v", "f", "u"), axes={"v": vax, "f": fax, "u": uax},
-        shape=(nv, nf, nu), stuck_mask=stuck, generator=G, n_moving=n_mov, n_stuck=n_st,
-        v_mean=vc.copy(), pin=pin, boundary=bnd, params=dict(p), info=info, leak=leak,
-    )
 
 
 def _high_order_faces(idx, A, wv, c, hu, max_ratio: float = 1.5) -> dict[str, np.ndarray]:
@@ -1104,7 +840,7 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
     if nv < 8 or nu < 8:
         raise ResolutionError(
             f"Fokker-Planck grid nv={nv}, nx={nu} too coarse: need nv >= 8, nx >= 8")
-    auto = _auto_bounds(p, 2)
+    auto = _auto_bounds(p)
     v_hi = float(g.get("v_max") or auto["v_max"])
     v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
     vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi), "rad/s")
