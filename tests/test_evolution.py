@@ -56,7 +56,8 @@ def test_hermite_field_layout_is_a_bijection_with_the_modes_as_planes(hermite_st
 def test_hermite_evolution_from_rest_ends_on_the_stationary_solution(hermite_stationary):
     """From all mass stuck (f at its stationary law) the default evolution stops as
     stationary and equals solve_stationary's answer, every mode: L1 <= 1e-7 (the stop at an
-    estimated 1e-8 plus the defect correction's 1e-9)."""
+    estimated 1e-9, optimistic by up to ~10x, plus the stationary defect correction's own
+    error)."""
     sol = hermite_stationary
     res = evolve(_hermite_scene(), 1e6, disc=sol.disc, interval=1e5)
     fin = res.final
@@ -83,7 +84,7 @@ def test_hermite_evolution_from_rest_ends_on_the_stationary_solution(hermite_sta
 
 def test_hermite_stationary_start_stays_put(hermite_stationary):
     """The stationary modes as the start: every step keeps them (L1 <= 1e-8: the step's
-    fixed-point tolerance), and a run without the stationarity stop reaches its end time."""
+    fixed-point tolerance, 1e-10, amplified by its slow contraction), and a run without the stationarity stop reaches its end time."""
     sol = hermite_stationary
     res = evolve(_hermite_scene(), 5.0, disc=sol.disc, initial=sol, interval=1.0,
                  stationary_tol=None)

@@ -170,8 +170,9 @@ def test_overdamped_confined_is_refused():
 @pytest.mark.parametrize("order", [1, 2])
 def test_evolution_reaches_the_stationary_density(order):
     """The default evolution (adaptive implicit Euler, stationarity stop) from all mass stuck
-    ends on the null vector: L1 distance <= 1e-7 (its stop at an estimated 1e-8 plus the
-    stationary defect correction's 1e-9; measured 1.8e-9 at order 2, 1.7 s CPU)."""
+    ends on the null vector: L1 distance <= 1e-7 (its stop at an estimated 1e-9, optimistic
+    by up to ~10x, plus the stationary defect correction's own error; measured 2.4e-8 at
+    order 2 with the stop at 1e-8, 0.9 s CPU)."""
     scene = _two_d()
     sol = solve_stationary(scene, grid={**SMALL[2], "order": order})
     res = evolve(scene, 1e5, disc=sol.disc, initial="stuck", interval=1e4)

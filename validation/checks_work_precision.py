@@ -67,6 +67,10 @@ S_RESOLVED = 1e-4
 SAMPLING_BAND = (-0.65, -0.35)
 DT_BAND = (0.5, 2.5)
 TARGETS = (0.3, 0.1, 0.03, 0.01, 0.003, 0.001)
+#: the full model's Fokker-Planck forms swept (by their grid["coords"] name, so each sweep
+#: refines that form's own automatic grid) and their labels
+FP_FORMS = ("xu", "hermite")
+FP_LABELS = {"xu": "(v, x, u) finite volumes", "hermite": "Hermite in f"}
 
 SECTION: dict = {"monte_carlo": [], "fokker_planck": [], "orders": [], "targets": [],
                  "references": {}, "figures": []}
@@ -280,7 +284,7 @@ def fp_solve(name, grid, edges, over=None, timeout=900) -> dict:
     return r
 
 
-def fp_sweep(name, grids, ref, ref_median=None):
+def fp_sweep(name, grids, ref, ref_median=None, form=None):
     rows, levels = [], []
     for g in grids:
         r = fp_solve(name, g, ref["edges"])
@@ -289,6 +293,7 @@ def fp_sweep(name, grids, ref, ref_median=None):
         levels.append(lvl)
         for q, v in e.items():
             rows.append({"scene": name, "quantity": q, "error": v, "wall_time": r["wall"],
+                         **({"form": form} if form else {}),
                          "cpu_time": r["cpu"], "memory": r["memory"], "peak_rss": r["peak_rss"],
                          "unknowns": r["stats"].get("active_unknowns", r["stats"].get("unknowns")),
                          "grid": r["grid"] or g,
@@ -530,13 +535,18 @@ def couette_study(size) -> dict:
     durations = size.pick((5e3, 2e4, 8e4), (5e3, 2e4, 8e4, 3.2e5))
     R = size.pick(4, 8)
     s_rows, s_lvls = sample_sweep(COUETTE, ref, ref_med, durations, R, 1.0, 1 / period)
-    # the automatic (v, x, u) grid refined by the scene key fp.refine (every cell count times
-    # r, the graded u cells' growth to its root): up to it (quick), past it to 8x its unknowns
+    # each full-model form by name (its own automatic grid, whatever that is) refined by the
+    # scene key fp.refine (every cell count times r, the graded u cells' growth to its root):
+    # up to it (quick), past it to 8x its unknowns
     refine = (0.33, 0.5, 0.71, 1.0, 1.41, 2.0)
-    grids = [{"refine": r} for r in refine[: size.pick(4, 6)]]
-    fp_rows, fp_lvls = fp_sweep(COUETTE, grids, ref)
+    grids = {form: [{"coords": form, "refine": r} for r in refine[: size.pick(4, 6)]]
+             for form in FP_FORMS}
+    fp_rows, fp_forms = [], {}
+    for form in FP_FORMS:
+        rows, fp_forms[form] = fp_sweep(COUETTE, grids[form], ref, form=form)
+        fp_rows += rows
     out = {"ref": ref, "period": period, "dt_rows": dt_rows, "dt_levels": dt_lvls,
-           "s_rows": s_rows, "s_levels": s_lvls, "fp_rows": fp_rows, "fp_levels": fp_lvls,
+           "s_rows": s_rows, "s_levels": s_lvls, "fp_rows": fp_rows, "fp_forms": fp_forms,
            "T_dt": T_dt, "durations": durations, "R": R, "grids": grids}
     _CACHE[key] = out
     return out
@@ -613,45 +623,52 @@ def work_precision_couette(size):
             "(a splitting of weak order 1) and the stick/release events are located exactly: "
             "the band [0.5, 2.5] spans weak order 1 with the second-order deterministic part",
             details={"errors": err, "bias": bias, "dts": dts, "noise": noise}))
-    # FP: order against the grid, vs the MC reference
-    nv = [g["refine"] for g in st["grids"]]
-    for q in ("pdf_L1", "stuck_fraction"):
-        e = [lv["errors"][q] for lv in st["fp_levels"]]
-        s, se = slope(nv, e)
-        o = order_row(COUETTE, "fokker_planck", q, "grid", s, se, (-3.0, -0.3), True,
-                      "slope of the error vs the MC reference against the refinement factor "
-                      "fp.refine (every cell count times it)")
-        results.append(CheckResult(
-            f"work_precision_couette_fp_order_{'pdf' if q == 'pdf_L1' else 'stuck'}", o["passed"], s,
-            -1.0, [-3.0, -0.3],
-            f"slope of log(FP error of {q} vs the long MC run) against log(fp.refine), "
-            f"refine = {nv}",
-            "upwind transport in v and u (first order) with a limited second-order correction: "
-            "the error must fall with the grid at an order between ~0.3 and 3; it is measured "
-            "against a Monte Carlo whose own error (sampling) is far below the FP's",
-            details={"errors": e, "wall": [lv["run"]["wall"] for lv in st["fp_levels"]],
-                     "memory_MB": [lv["run"]["memory"] for lv in st["fp_levels"]],
-                     "stuck": [lv["run"]["stuck"] for lv in st["fp_levels"]],
-                     "unknowns": [lv["run"]["stats"].get("unknowns") for lv in st["fp_levels"]]}))
+    # FP: order against the grid, vs the MC reference, for each form
+    for form, levels in st["fp_forms"].items():
+        nv = [g["refine"] for g in st["grids"][form]]
+        suffix = "" if form == "xu" else f"_{form}"
+        for q in ("pdf_L1", "stuck_fraction"):
+            e = [lv["errors"][q] for lv in levels]
+            s, se = slope(nv, e)
+            o = order_row(COUETTE, f"fokker_planck{suffix}", q, "grid", s, se, (-3.0, -0.3),
+                          True, f"{FP_LABELS[form]}: slope of the error vs the MC reference "
+                          "against the refinement factor fp.refine (every cell count times it)")
+            results.append(CheckResult(
+                f"work_precision_couette_fp_order_{'pdf' if q == 'pdf_L1' else 'stuck'}{suffix}",
+                o["passed"], s, -1.0, [-3.0, -0.3],
+                f"{FP_LABELS[form]} (grid coords = {form}): slope of log(FP error of {q} vs the "
+                f"long MC run) against log(fp.refine), refine = {nv}",
+                "upwind transport (first order) with a limited second-order correction: the "
+                "error must fall with the grid at an order between ~0.3 and 3; it is measured "
+                "against a Monte Carlo whose own error (sampling) is far below the FP's",
+                details={"errors": e, "wall": [lv["run"]["wall"] for lv in levels],
+                         "memory_MB": [lv["run"]["memory"] for lv in levels],
+                         "stuck": [lv["run"]["stuck"] for lv in levels],
+                         "unknowns": [lv["run"]["stats"].get("unknowns") for lv in levels]}))
     # combined figure and targets
     panels = []
     for q, title in (("pdf_L1", "P(v) (moving): L1 error"), ("stuck_fraction", "stuck fraction: abs. error"),
                      ("median_T", "median slip duration (S >= 1e-4 rad): rel. error")):
         mc_pts = [(lv["errors"][q], lv["wall"]) for lv in st["s_levels"]]
         dt_pts = [(lv["errors"][q], lv["run"]["wall"]) for lv in st["dt_levels"]]
-        fp_pts = ([(lv["errors"][q], lv["run"]["wall"]) for lv in st["fp_levels"]]
-                  if q != "median_T" else [])
+        fp_by_form = {form: [(lv["errors"][q], lv["run"]["wall"]) for lv in levels]
+                      for form, levels in st["fp_forms"].items()} if q != "median_T" else {}
         series = {"MC (samples sweep, dt = auto)": mc_pts, f"MC dt sweep ({st['T_dt']:g} s)": dt_pts}
-        if fp_pts:
-            series["FP (grid sweep)"] = fp_pts
+        for form, pts in fp_by_form.items():
+            series[f"FP {FP_LABELS[form]} (grid sweep)"] = pts
         panels.append((title, series))
         allmc = mc_pts + dt_pts
         sw, _ = slope([w for _, w in mc_pts], [lv["scatter"][q] for lv in st["s_levels"]])
         a = math.exp(np.mean([math.log(lv["scatter"][q]) - sw * math.log(lv["wall"])
                               for lv in st["s_levels"]]))
         floor = min(e for e, _ in allmc)
+        # the Fokker-Planck's cost to a target: its cheaper form's (and each form's rows)
+        fp_pts = [p for pts in fp_by_form.values() for p in pts]
         SECTION["targets"] += targets_table(COUETTE, q, allmc, fp_pts,
                                             {"a": a, "slope": sw, "floor": floor})
+        for form, pts in fp_by_form.items():
+            SECTION["targets"] += [dict(row, fp_form=form) for row in targets_table(
+                COUETTE, q, allmc, pts, {"a": a, "slope": sw, "floor": floor})]
     fig = figure(Path(size.out) / "work_precision_couette-2006.png",
                  "couette-2006, V = 0.01 (reference: long fine-dt MC)", panels)
     SECTION["figures"].append(fig)

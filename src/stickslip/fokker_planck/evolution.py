@@ -330,13 +330,17 @@ ADAPTIVE_DIRECT_LIMIT = 60_000
 STEP_ACCEPT = 1e-11
 #: GMRES steps of one solve above which the incomplete LU (made at an earlier dt) is redone
 #: at the current dt.
-REFACTOR_STEPS = 40
+REFACTOR_STEPS = 20
 #: Default local-error tolerance of a step of :class:`AdaptiveEulerSolver`: L1 change of the
-#: masses (which sum to one) that the step's first-order error may reach.
-EULER_TOL = 1e-2
+#: masses (which sum to one) that the step's first-order error may reach.  Set for reaching
+#: the stationary state (steps ~ tol^-1/2: 108 / 233 steps at 5e-2 / 1e-2 on the small
+#: (v, x, u) test grid); a transient to plot wants rtol = 1e-3.
+EULER_TOL = 5e-2
 #: Default stationarity stop: L1 distance of the masses from the stationary ones, estimated
-#: from the contraction of successive changes (the stationary solves stop at 1e-9).
-STATIONARY_TOL = 1e-8
+#: from the contraction of successive changes.  The estimate is optimistic where the limited
+#: correction's fixed point converges slowly: at 1e-8 the (v, x, u) test grid ended 1.2e-7
+#: from the stationary solve, at 1e-9 within 1e-8 (3 more steps).
+STATIONARY_TOL = 1e-9
 #: Default first step of :class:`AdaptiveEulerSolver`, s (2^-10: the ladder's base; the
 #: error control shrinks or grows it from there).
 DT_FIRST = 2.0 ** -10
@@ -489,8 +493,11 @@ class AdaptiveEulerSolver(_SolverBase):
                     distance=math.inf, tolerance=self.tolerance)
         solves = _ShiftedSolves(eq.G, info)
         G = eq.G.tocsr()
-        # the step ladder: dt = dt_base 2^j, from the first step (given, or DT_FIRST)
+        # the step dt = dt_base 2^j, from the first step (given, or DT_FIRST): j an integer
+        # (a ladder of powers of two) where each size is a factorisation (SuperLU); any real
+        # where the incomplete LU of one size preconditions the others
         dt_base = float(dt) if dt else DT_FIRST
+        ladder = solves.direct
         mass = 1.0
         run = {"j": 0, "t": None, "x": None, "t_prev": None, "x_prev": None, "dx": None}
 
@@ -502,11 +509,11 @@ class AdaptiveEulerSolver(_SolverBase):
         def mass_of(x):
             return float(x[mass_pos].sum())
 
-        # the step's fixed point in the limited correction is solved to 1 % of the last change
+        # the step's fixed point in the limited correction is solved to 10 % of the last change
         # (so the changes the stop compares are not its residue), within [a tenth of the
-        # stationarity stop, 1 % of the step tolerance]
+        # stationarity stop, 10 % of the step tolerance]
         dc_floor = 0.1 * (self.stationary_tol or EULER_DC_TOL * 10.0)
-        dc = {"tol": max(dc_floor, 0.01 * self.tolerance)}
+        dc = {"tol": max(dc_floor, 0.1 * self.tolerance)}
 
         def one_step(x, h):
             """(I - h G) y - h C(y) = x: None when its fixed point does not converge."""
@@ -541,7 +548,8 @@ class AdaptiveEulerSolver(_SolverBase):
                 if err <= self.tolerance or h <= dt_base * 2.0 ** -60:
                     break
                 info["rejected"] += 1
-                run["j"] -= max(1, math.ceil(0.5 * math.log2(err / self.tolerance)))
+                cut = 0.5 * math.log2(err / self.tolerance) + 0.15  # to ~0.8 of the tolerance
+                run["j"] -= max(1, math.ceil(cut)) if ladder else max(cut, 1.0)
             info["steps"] += 1
             info["dt_last"] = h
             if trace is not None:
@@ -549,12 +557,14 @@ class AdaptiveEulerSolver(_SolverBase):
             change = float(np.abs(dx).sum())
             last = None if run["dx"] is None else float(np.abs(run["dx"]).sum())
             run.update(t_prev=t, x_prev=x, t=t + h, x=y, dx=dx)
-            dc["tol"] = min(0.01 * self.tolerance, max(dc_floor, 0.01 * change / mass))
+            dc["tol"] = min(0.1 * self.tolerance, max(dc_floor, 0.1 * change / mass))
             # grow by the factor the error allows (error ~ dt^2), a power of two
             ratio = max(err / self.tolerance, 1e-30)
-            grow = int(math.floor(math.log2(0.9 / math.sqrt(ratio)))) if ratio < 0.2 else 0
+            grow = math.log2(0.9 / math.sqrt(ratio))
+            if ladder:
+                grow = math.floor(grow)
             if h < self.dt_max:
-                run["j"] += min(max(grow, 0), int(math.log2(DT_GROWTH_MAX)))
+                run["j"] += min(max(grow, 0), math.log2(DT_GROWTH_MAX))
             if last is not None and last > 0.0 and change < last:
                 r = change / last
                 info["distance"] = change * r / (1.0 - r)
