@@ -1,5 +1,6 @@
-"""Benchmark: the 3-D (v, x, u = k x - f) stationary Fokker-Planck solve of the couette-2006
-scenes against the Monte Carlo: wall time and peak memory against unknowns, and the error each
+"""Benchmark: the full model's stationary Fokker-Planck solve (each form by name: the 3-D
+(v, x, u = k x - f) finite volumes, the Hermite-in-f form) of the couette-2006 scenes against
+the Monte Carlo: wall time and peak memory against unknowns, and the error each
 grid buys (stuck fraction, P(v) on the Monte Carlo's logarithmic bins).
 
 Each solve runs in a fresh subprocess so that the peak resident set size (ru_maxrss) belongs to
@@ -12,7 +13,12 @@ the cost (``--mc-dt-divisor 1`` for a quick look).  Usage::
 
     python validation/bench_fokker_planck.py [--cases c36:0.01,c36:0.1] \
         [--sizes 32x32x16,48x48x24,64x64x24 | --refine 1,1.26,1.59,2] \
-        [--method direct,krylov] [--order 2] [--mc-seeds 4] [--mc-dt-divisor 1]
+        [--method direct,krylov] [--order 2] [--mc-seeds 4] [--mc-dt-divisor 1] \
+        [--form xu,hermite]
+
+``--form`` names the forms (grid ``coords``; default both), each solved on every grid: with
+``--refine`` each form's own automatic grid refined (so a changed default grid follows), with
+``--sizes`` nv x nx x nu for ``xu`` and nv x nu x modes for ``hermite``.
 
 ``--refine`` solves the automatic grid refined by each factor (scene key ``fp.refine``: every
 cell count times it, the graded u cells' growth to its root) instead of the given sizes: the
@@ -34,6 +40,7 @@ import numpy as np
 
 import stickslip as ss
 from stickslip.fokker_planck.compare import MC_DT_DIVISOR
+from stickslip.fokker_planck.discretisation import FULL_MODEL_FORMS
 
 PRESETS = {"c36": "couette-2006", "k012": "couette-2006-k0.12", "k09": "couette-2006-k0.9"}
 MC_DURATION = {1e-3: 1.5e6, 1e-2: 2e5, 1e-1: 4e4}
@@ -52,7 +59,7 @@ t = time.perf_counter()
 sol = solve_stationary(scene, grid=g, check="auto", method=method)
 total = time.perf_counter() - t
 st = sol.stats
-print(json.dumps({"grid": [st["grid"][c] for c in ("v", "x", "u")], "unknowns": st["active_unknowns"],
+print(json.dumps({"grid": list(st["grid"].values()), "unknowns": st["active_unknowns"],
                   "nnz": st["nnz"], "method": st["method"], "solve_s": st["wall_time"],
                   "factor_s": st.get("factor_time", float("nan")),
                   "total_s": total,
@@ -86,6 +93,8 @@ def main() -> None:
                     help="auto, direct or krylov, or several comma-separated: each size is "
                          "solved by each, and 'x first' is the total time over that of the "
                          "first method that solved it")
+    ap.add_argument("--form", default="xu,hermite",
+                    help="full-model forms by name (grid coords), comma-separated")
     ap.add_argument("--mc-seeds", type=int, default=4)
     ap.add_argument("--mc-dt-divisor", type=float, default=MC_DT_DIVISOR,
                     help="MC base step = automatic / this (16 removes its small-v bias)")
@@ -94,20 +103,29 @@ def main() -> None:
     bad = [m for m in methods if m not in ("auto", "direct", "krylov")]
     if bad:
         ap.error(f"--method {bad[0]!r}: allowed auto, direct, krylov")
-    if args.refine is not None:
-        try:
-            grids = [(f"refine {r}", {"refine": float(r), "order": args.order})
-                     for r in args.refine.split(",")]
-        except ValueError as err:
-            ap.error(f"--refine {args.refine!r}: {err}")
-    else:
-        grids = []
+    forms = args.form.split(",")
+    bad = [f for f in forms if f not in FULL_MODEL_FORMS]
+    if bad:
+        ap.error(f"--form {bad[0]!r}: allowed {', '.join(FULL_MODEL_FORMS)}")
+    keys = {"xu": ("nv", "nx", "nu"), "hermite": ("nv", "nu", "modes")}
+    grids = []
+    for form in forms:
+        if args.refine is not None:
+            try:
+                grids += [(form, f"refine {r}", {"coords": form, "refine": float(r),
+                                                 "order": args.order})
+                          for r in args.refine.split(",")]
+            except ValueError as err:
+                ap.error(f"--refine {args.refine!r}: {err}")
+            continue
         for size in args.sizes.split(","):
             try:
-                nv, nx, nu = map(int, size.split("x"))
-            except ValueError:
-                ap.error(f"--sizes {size!r}: need nv x nx x nu, e.g. 48x64x24")
-            grids.append((size, {"nv": nv, "nx": nx, "nu": nu, "order": args.order}))
+                counts = list(map(int, size.split("x")))
+                assert len(counts) == 3
+            except (ValueError, AssertionError):
+                ap.error(f"--sizes {size!r}: need " + " x ".join(keys[form]) + f" for {form}")
+            grids.append((form, size, {"coords": form, "order": args.order,
+                                       **dict(zip(keys[form], counts))}))
     for case in args.cases.split(","):
         key, V = case.split(":")
         preset, V = PRESETS[key], float(V)
@@ -117,10 +135,10 @@ def main() -> None:
         print(f"\n{preset} V = {V:g}: MC stuck fraction {mc.stuck_fraction:.4f} +- "
               f"{mc.stuck_fraction_sem:.4f} (standard error, {mc.runs} runs x 4 trajectories, "
               f"dt {mc.dt:.3g} s)")
-        print(f"{'grid':>14} {'unknowns':>9} {'method':>7} {'factor s':>8} {'solve s':>8} "
+        print(f"{'form':>7} {'grid':>14} {'unknowns':>9} {'method':>7} {'factor s':>8} {'solve s':>8} "
               f"{'total s':>8} {'x first':>7} {'RSS MB':>7} {'stuck':>7} {'d stuck':>8} "
               f"{'P max z':>8} {'P max rel':>9} {'P99 rel':>7} {'P L1':>7} {'<v>/V-1':>9}")
-        for size, grid in grids:
+        for form, size, grid in grids:
             first = None
             for method in methods:
                 out = subprocess.run([sys.executable, "-c", CHILD, preset, str(V),
@@ -128,13 +146,13 @@ def main() -> None:
                                      capture_output=True, text=True)
                 if out.returncode != 0:  # (no stderr: killed, e.g. out of memory)
                     why = (out.stderr.strip().splitlines() or [f"exit {out.returncode}"])[-1]
-                    print(f"{size:>14} {method} failed: {why}")
+                    print(f"{form:>7} {size:>14} {method} failed: {why}")
                     continue
                 r = json.loads(out.stdout.strip().splitlines()[-1])
                 first = first or r["total_s"]
                 e = compare(mc, np.asarray(r["pdf"]))
                 g = "x".join(map(str, r["grid"]))
-                print(f"{g:>14} {r['unknowns']:>9d} {r['method']:>7} {r['factor_s']:>8.2f} "
+                print(f"{form:>7} {g:>14} {r['unknowns']:>9d} {r['method']:>7} {r['factor_s']:>8.2f} "
                       f"{r['solve_s']:>8.2f} {r['total_s']:>8.2f} {r['total_s'] / first:>7.2f} "
                       f"{r['peak_rss_MB']:>7.0f} {r['stuck_fraction']:>7.4f} "
                       f"{r['stuck_fraction'] - mc.stuck_fraction:>+8.4f} {e['max_z']:>8.1f} "
