@@ -6,7 +6,7 @@ and in the Hermite form) it prints the CPU time of the evolution (default method
 end time 1e6 s, stopped by the stationarity test), its step and solve counts, the time at which
 it became stationary, the CPU time of ``solve_stationary`` on the same grid, and the L1
 distance between the two densities.  Each case runs in a fresh subprocess with a time limit
-(``--limit``, s).  Usage::
+(``--limit``, wall s; a case that times out prints how far it got).  Usage::
 
     python validation/bench_evolve.py [--cases 1d,2d,xu,hermite] [--limit 300]
 """
@@ -31,14 +31,27 @@ import numpy as np
 warnings.simplefilter("ignore")
 from stickslip.scene import load_scene
 from stickslip.fokker_planck import evolve, solve_stationary
+from stickslip.fokker_planck import evolution
 preset, over = sys.argv[1], json.loads(sys.argv[2])
+
+
+class Progress(list):  # every 10th accepted step to stderr: how far a run that times out got
+    def append(self, item):
+        super().append(item)
+        if len(self) % 10 == 0:
+            t, dt, err = item
+            print(f"step {len(self)} t {t:.3g} s dt {dt:.3g} s CPU {time.process_time() - t0:.1f} s",
+                  file=sys.stderr, flush=True)
+
+
+evolution.AdaptiveEulerSolver.trace = Progress()
 scene = load_scene(preset, over)
 t = time.process_time()
 sol = solve_stationary(scene, check="off")
 t_stat = time.process_time() - t
-t = time.process_time()
+t0 = time.process_time()
 res = evolve(scene, 1e6, disc=sol.disc, interval=1e5)
-t_evol = time.process_time() - t
+t_evol = time.process_time() - t0
 si = res.info["solver"]
 print(json.dumps({"unknowns": sol.disc.n_unknowns, "stationary_cpu_s": t_stat,
                   "evolve_cpu_s": t_evol, "steps": si["steps"], "rejected": si["rejected"],
@@ -62,8 +75,10 @@ def main(argv=None) -> None:
         try:
             out = subprocess.run([sys.executable, "-c", CHILD, preset, json.dumps(over)],
                                  capture_output=True, text=True, timeout=args.limit)
-        except subprocess.TimeoutExpired:
-            print(f"{case:8} did not finish in {args.limit:g} s")
+        except subprocess.TimeoutExpired as exc:
+            err = exc.stderr.decode() if isinstance(exc.stderr, bytes) else (exc.stderr or "")
+            last = (err.strip().splitlines() or ["no step done"])[-1]
+            print(f"{case:8} did not finish in {args.limit:g} s (wall); reached {last}")
             continue
         if out.returncode:
             print(f"{case:8} failed: {out.stderr.strip().splitlines()[-1]}")
