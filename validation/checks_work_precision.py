@@ -9,6 +9,7 @@ Checks ``work_precision_abbm`` and ``work_precision_couette`` (and, by importing
                         "unknowns", "grid", ...}],
      "orders":  [{"scene", "method", "quantity", "sweep", "slope", "band", ...}],
      "targets": [{"scene", "quantity", "target", "mc_wall", "fp_wall", "first"}],
+     "targets_by_form": [the same for each full-model FP form alone, with "fp_form"],
      "references": {scene: what the errors are measured against}}
 
 Quantities: ``pdf_L1`` = sum over the logarithmic velocity bins of |density - reference| x width,
@@ -73,7 +74,7 @@ FP_FORMS = ("xu", "hermite")
 FP_LABELS = {"xu": "(v, x, u) finite volumes", "hermite": "Hermite in f"}
 
 SECTION: dict = {"monte_carlo": [], "fokker_planck": [], "orders": [], "targets": [],
-                 "references": {}, "figures": []}
+                 "targets_by_form": [], "references": {}, "figures": []}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -667,7 +668,7 @@ def work_precision_couette(size):
         SECTION["targets"] += targets_table(COUETTE, q, allmc, fp_pts,
                                             {"a": a, "slope": sw, "floor": floor})
         for form, pts in fp_by_form.items():
-            SECTION["targets"] += [dict(row, fp_form=form) for row in targets_table(
+            SECTION["targets_by_form"] += [dict(row, fp_form=form) for row in targets_table(
                 COUETTE, q, allmc, pts, {"a": a, "slope": sw, "floor": floor})]
     fig = figure(Path(size.out) / "work_precision_couette-2006.png",
                  "couette-2006, V = 0.01 (reference: long fine-dt MC)", panels)
