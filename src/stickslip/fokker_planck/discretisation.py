@@ -337,7 +337,7 @@ def choose_dimension(scene) -> int:
             raise ResolutionError(
                 "Fokker-Planck: overdamped scenes with confinement a > 0 are not 1-D in v "
                 "(the state is (v, f)); this form is not implemented. Set a = 0 (drop the "
-                "'confinement' effect) or include 'inertia' for the 3-D (v, f, x) solver"
+                "'confinement' effect) or include 'inertia' for the full model's solver"
             )
         return 1
     if scene.confinement > 0.0:
