@@ -492,7 +492,6 @@ class AdaptiveEulerSolver(_SolverBase):
                     dc_sweeps=0,
                     distance=math.inf, tolerance=self.tolerance)
         solves = _ShiftedSolves(eq.G, info)
-        G = eq.G.tocsr()
         # the step dt = dt_base 2^j, from the first step (given, or DT_FIRST): j an integer
         # (a ladder of powers of two) where each size is a factorisation (SuperLU); any real
         # where the incomplete LU of one size preconditions the others
