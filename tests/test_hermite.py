@@ -108,8 +108,9 @@ def test_stuck_fraction_converges_geometrically_in_the_modes(mode_sequence):
 
 def test_mass_and_mean_velocity_identities(mode_sequence):
     """Unit mode-0 mass; V - <v> equals the discrete u-end leak (exact identity: the coupling
-    has the exact node drift, and sum v m_n = 0 for every n >= 1, the modes' mass balance),
-    so the velocity-weighted law of f is exactly N(0, D/2a)."""
+    into mode 0 has the exact node drift), and the modes' mass balance
+    ``n a sum v m_n = c 1.R m_{n-1}`` holds (the paired gradient R telescopes to the u-end
+    densities), so the velocity-weighted law of f is N(0, D/2a) up to those end terms."""
     for N, sol in mode_sequence.items():
         st = sol.stats
         assert st["mass_error"] <= 1e-12
@@ -117,9 +118,15 @@ def test_mass_and_mean_velocity_identities(mode_sequence):
         assert sol.V - sol.mean_velocity == pytest.approx(st["mean_velocity_defect"],
                                                           abs=1e-10 * sol.V)
         assert abs(sol.mean_velocity / sol.V - 1.0) <= 1e-3  # the leak itself is small
-        if N >= 1:
-            assert np.max(np.abs(st["mode_velocity_moments"])) <= 1e-10  # round-off
-        assert abs(st["f_variance_error"]) <= 1e-10
+        d = sol.disc
+        end_rate = d.info["coupling_end"]
+        vw0 = sol.mean_velocity
+        for n in range(1, N + 1):
+            end = d.c / (n * d.params["a"]) * end_rate @ sol.modes[n - 1] / vw0
+            # round-off of the coupled solve (relative to <v>)
+            assert st["mode_velocity_moments"][n - 1] == pytest.approx(end, abs=1e-10)
+            assert abs(end) <= 1e-4  # the u-end densities are small on this grid
+        assert abs(st["f_variance_error"]) <= 1e-4
         # the v and u marginals carry the unit mass (stuck part included in u)
         e, d = sol.marginal("u")
         assert np.sum(d * np.diff(e)) == pytest.approx(1.0, abs=1e-12)
@@ -259,3 +266,33 @@ def test_negative_parts_beyond_the_tolerance_are_warned_of():
     with pytest.warns(ResolutionWarning, match="negative parts .* fp.form = xu"):
         sol = solve_stationary(_scene(V=1.0, **{"fp.nv": 24, "fp.nu": 48}))
     assert sol.stats["negative_mass"] > NEGATIVE_MASS_TOL
+
+
+def test_paired_coupling_keeps_a_stability_corner_positive():
+    """At a = 1000, V = 1 rad/s on the quick stability grid (24 x 48 blocks) the central
+    coupling leaves negative parts of mass 0.040 (measured): it does not cancel the u
+    diffusion D v / 2 that f's fast relaxation removes from u = k x - f.  The automatic
+    coupling re-solves with the paired one (whose product is the block's own u diffusion):
+    negative mass 4.8e-5 (measured), below NEGATIVE_MASS_TOL, so no warning, and <v> = V
+    to its u-end leak."""
+    import warnings
+
+    from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
+
+    scene = _scene(V=1.0, a=1000.0, **{"fp.nv": 24, "fp.nu": 48})
+    with pytest.warns(ResolutionWarning, match="negative parts"):
+        central = solve_stationary(scene, grid={"coupling": "central"}, check="off")
+    assert central.stats["negative_mass"] > 100 * NEGATIVE_MASS_TOL
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ResolutionWarning)
+        sol = solve_stationary(scene, check="off")
+    st = sol.stats
+    assert st["central_negative_mass"] == pytest.approx(central.stats["negative_mass"],
+                                                        rel=1e-6)  # the same first solve
+    assert sol.disc.info["coupling"] == "paired"
+    assert st["negative_mass"] <= NEGATIVE_MASS_TOL
+    assert st["negative_mass"] < 1e-2 * central.stats["negative_mass"]
+    assert st["joint_density_min"] <= 0.0 <= st["joint_density_min"] + 1e-2 * \
+        sol.joint_density_f(np.zeros(1)).max()  # reported, and small against the peak
+    assert sol.V - sol.mean_velocity == pytest.approx(st["mean_velocity_defect"],
+                                                      abs=1e-9 * sol.V)  # round-off

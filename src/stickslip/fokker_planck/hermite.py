@@ -113,6 +113,45 @@ def node_coupling(base) -> tuple[sp.csr_matrix, np.ndarray]:
     return T, want - drift
 
 
+def paired_coupling(base) -> tuple[sp.csr_matrix, sp.csr_matrix, np.ndarray]:
+    """The one-sided pair ``(R, L)`` of ``v d_u`` on the masses of the 2-D block ``base``
+    (1/s, moving cells only) whose product is the block's own u diffusion.
+
+    With the block densities ``P_j = m_j / w_j`` (``w`` the SG fitted control widths of the
+    block, :func:`~.discretisation._fitted_sg_u`) and the node gaps ``D_j = xi_{j+1} - xi_j``,
+    ``R`` is the forward gradient ``v w_j (P_{j+1} - P_j) / D_j`` (zero in the last u cell) and
+    ``L`` the backward divergence ``v (q_j / w_j - q_{j-1} / w_{j-1})`` over the faces that
+    exist.  ``L R / v`` is then exactly the physical-diffusion part ``(P_{j+1} - P_j) / D_j -
+    (P_j - P_{j-1}) / D_{j-1}`` of the block's SG chain, so the u-f operator of the moving
+    phase keeps the factored form ``-a v (Raise + sigma L)(Lower - sigma R)`` of the exact one
+    (the u diffusion ``D v / 2`` is cancelled by the coupling wherever f is fast, as for the
+    exact density, whose u = k x - f then has no diffusion of its own); central ``T`` breaks
+    that cancellation and leaves an oscillating remainder (negative densities at large a or
+    where v is coarse).  Returns (R, L, the u-end drift deficit of ``-L`` per unknown).
+    """
+    nv, nu = base.shape
+    n = base.n_unknowns
+    vc = base.axes["v"].centers
+    xi = base.axes["u"].centers
+    Dj = np.diff(xi)
+    w = base.info["u_fitted_width"]  # (nv, nu)
+    idx = np.arange(nv * nu).reshape(nv, nu)
+    vr = vc[:, None] * np.ones((1, nu - 1))
+    lo, hi = idx[:, :-1].ravel(), idx[:, 1:].ravel()
+    # R: row lo (face j+1/2 stored in cell j), columns lo and hi
+    r_hi = (vr / w[:, 1:]).ravel()
+    r_lo = (vr / w[:, :-1]).ravel()
+    R = sp.csr_matrix((np.concatenate([r_hi, -r_lo]),
+                       (np.concatenate([lo, lo]), np.concatenate([hi, lo]))), shape=(n, n))
+    # L: the face of cell j (j < nu - 1) adds to cell j, removes from cell j + 1
+    l_v = (vr / Dj[None, :]).ravel()
+    L = sp.csr_matrix((np.concatenate([l_v, -l_v]),
+                       (np.concatenate([lo, hi]), np.concatenate([lo, lo]))), shape=(n, n))
+    xnode = np.concatenate([np.tile(xi, nv), np.zeros(base.n_stuck)])
+    want = np.concatenate([np.repeat(vc, nu), np.zeros(base.n_stuck)])
+    return R, L, want - np.asarray((-L).T @ xnode).ravel()
+
+
 @dataclass
 class HermiteDiscretisation:
     """The Hermite form: the 2-D block, the coupled operator and the layout of its unknowns.
@@ -249,15 +288,25 @@ def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: flo
     sigma = math.sqrt(D / (2.0 * a)) if a > 0.0 else math.inf
     c = math.sqrt(a * D / 2.0)  # a sigma
     n, M = base.n_unknowns, modes + 1
-    T, t_deficit = node_coupling(base)
+    asked = g.get("coupling") or "auto"
+    coupling = "central" if asked == "auto" else asked
+    if coupling == "central":
+        T, t_deficit = node_coupling(base)
+        R = L = -T
+    elif coupling == "paired":
+        R, L, t_deficit = paired_coupling(base)
+    else:
+        raise ResolutionError(f"Fokker-Planck: grid coupling = {asked!r}: need 'auto', "
+                              "'central' or 'paired'")
     vdiag = np.concatenate([np.repeat(base.axes["v"].centers, base.shape[1]),
                             np.zeros(base.n_stuck)])
-    lower = sp.diags([np.ones(modes)], [-1], shape=(M, M))  # (m, m-1): -c T
-    upper = sp.diags([np.arange(1.0, M)], [1], shape=(M, M))  # (m, m+1): +c (m+1) T
-    # interleaved order: kron(cell operator, mode operator), index cell * M + mode
-    G = (sp.kron(base.generator, sp.identity(M)) - a * sp.kron(sp.diags(vdiag),
-                                                                sp.diags(np.arange(M, dtype=float)))
-         + c * sp.kron(T, upper - lower)).tocsc()
+    lower = sp.diags([np.ones(modes)], [-1], shape=(M, M))  # (m, m-1): + c R
+    upper = sp.diags([np.arange(1.0, M)], [1], shape=(M, M))  # (m, m+1): - c (m+1) L
+    # interleaved order: kron(cell operator, mode operator), index cell * M + mode; mode m
+    # gets A_0 p_m - m a v p_m + c R p_{m-1} - c (m+1) L p_{m+1}
+    G = (sp.kron(base.generator, sp.identity(M))
+         - a * sp.kron(sp.diags(vdiag), sp.diags(np.arange(M, dtype=float)))
+         + c * sp.kron(R, lower) - c * sp.kron(L, upper)).tocsc()
     G.eliminate_zeros()
     ho = None
     bho = base.info.get("high_order")
@@ -265,14 +314,23 @@ def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: flo
         ho = {key: np.concatenate([bho[key] * M + m for m in range(M)])
               for key in ("uu", "up", "dn")}
         ho.update({key: np.tile(bho[key], M) for key in ("c1", "c2")})
+    r_end = np.asarray(R.sum(axis=0)).ravel()  # 1.R per block unknown (0 for central T)
     leak = np.zeros(n * M)
     leak[0::M] = base.leak
     if modes >= 1:
         leak[1::M] = c / k * t_deficit
+        # the paired R is not conservative at the u ends: a sum v m_1 = c 1.R m_0 there
+        # (mode 1's mass balance; central T: 0), and V - <v> holds -c/k sum v m_1 of it
+        leak[0::M] -= c * c / (a * k) * r_end
     info = {"form": "full model, Hermite modes in f x 2-D (v, u = k x - f) blocks, u graded "
                     "at F0",
             "modes": modes, "block": base.info, "sigma_f": sigma, "coupling": c,
             "order": base.info.get("order", 1), "direct_limit": HERMITE_DIRECT_LIMIT}
+    info["coupling"] = coupling
+    info["coupling_end"] = r_end
+    # "auto": central, re-solved with the paired coupling if its density is negative
+    info["rebuild"] = None if asked != "auto" else (p, nv, nu, modes, {**g, "coupling": "paired"},
+                                                      v_min_obs)
     return HermiteDiscretisation(base=base, modes=modes, generator=G, sigma=sigma, c=c,
                                  pin=int(base.pin * M), high_order=ho, leak_modes=leak, info=info)
 
@@ -419,7 +477,8 @@ def _krylov(G: sp.spmatrix, pin: int):
     return solve, info
 
 
-def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndarray | None = None):
+def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndarray | None = None,
+                  warn: bool = True):
     """Stationary solution of the Hermite form: the null vector of the coupled operator
     (mode-0 mass 1), then the limited v correction of every block by defect correction.
 
@@ -434,6 +493,9 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     x0 : ndarray, optional
         Start of the first Krylov solve (interleaved unknowns, e.g. a coarser grid's or
         fewer modes' solution); default zero.
+    warn : bool
+        Warn (:class:`~stickslip.errors.ResolutionWarning`) when the density's negative mode-0
+        mass exceeds :data:`NEGATIVE_MASS_TOL`.
 
     Returns
     -------
@@ -518,9 +580,25 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
         "mode_masses": modes.sum(axis=1).tolist(),
         **{key: v for key, v in info.items() if key != "method"},
     }
-    if negative > NEGATIVE_MASS_TOL:
+    if warn and negative > NEGATIVE_MASS_TOL:
         warnings.warn(f"Fokker-Planck: the Hermite form's density has negative parts of mass "
-                      f"{negative:.2g} (limit {NEGATIVE_MASS_TOL:g}): the truncated expansion "
-                      f"does not resolve this scene; raise fp.modes, fp.nv and fp.nu, or use "
+                      f"{negative:.2g} (limit {NEGATIVE_MASS_TOL:g}): this grid does not resolve "
+                      f"the scene; raise fp.nv and fp.nu, or use "
                       f"fp.form = xu", ResolutionWarning, stacklevel=5)
+    return sol
+
+
+def solve_hermite_robust(disc: HermiteDiscretisation, method: str = "auto") -> HermiteSolution:
+    """:func:`solve_hermite` with the automatic coupling: the central one (the more accurate
+    at the paper's parameters), and where its density has negative parts above
+    :data:`NEGATIVE_MASS_TOL` (coarse v cells or a = 1000 at V = 1, where the central
+    coupling no longer cancels the u diffusion) the paired one (:func:`paired_coupling`),
+    which keeps that cancellation.  Warns if the answer is still negative."""
+    rebuild = disc.info.get("rebuild")
+    sol = solve_hermite(disc, method, warn=rebuild is None)
+    if rebuild is None or sol.stats["negative_mass"] <= NEGATIVE_MASS_TOL:
+        return sol
+    first = sol.stats["negative_mass"]
+    sol = solve_hermite(build_hermite(*rebuild), method)
+    sol.stats["central_negative_mass"] = first
     return sol

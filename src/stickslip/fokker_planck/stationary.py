@@ -663,10 +663,10 @@ class FokkerPlanckSolution:
 
 
 def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
-    from .hermite import HermiteDiscretisation, solve_hermite
+    from .hermite import HermiteDiscretisation, solve_hermite_robust
 
     if isinstance(disc, HermiteDiscretisation):
-        return solve_hermite(disc, method)
+        return solve_hermite_robust(disc, method)
     G = disc.generator
     n = G.shape[0]
     auto = method == "auto"
