@@ -15,7 +15,11 @@ transport, u drift k (V - v), u diffusion D v / 2, sticking and release, with it
 second-order v correction applied to every block), and ``T = -d_u(v .)`` (``v d_u p = -T p``)
 carries the restoring drift ``a f v`` in u and the f-u cross-diffusion of the shared noise.
 ``T`` is the central difference on the u nodes with the node control widths
-``(xi_{j+1} - xi_{j-1}) / 2``, conservative and with the exact node drift ``v``; so
+``(xi_{j+1} - xi_{j-1}) / 2``, conservative and with the exact node drift ``v``.  Where that
+density has negative parts (coarse v cells, fast f: V = 1, a = 1000), the solve is repeated
+with the paired coupling of :func:`paired_coupling` (``grid["coupling"]``: ``"auto"``,
+``"central"`` or ``"paired"``), whose gradient and divergence multiply to the block's own u
+diffusion, as the exact operator's factors do.  With the central coupling
 
 * the mode-0 masses are the (v, u) marginal of the density, the total mass is theirs
   (``int phi_n df = delta_n0``), and the stuck fraction is the mode-0 stuck mass;
@@ -262,7 +266,8 @@ def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: flo
     """The Hermite form of the full model on (nv, nu) blocks with modes 0 .. ``modes``.
 
     ``g`` as for the 2-D form (``v_max``, ``v_lo``, ``u_range``, ``u_fine``, ``u_growth``,
-    ``order``); the automatic v and u ranges are those of the full model (the (v, x, u) form's
+    ``order``) and ``coupling`` (``"auto"``: central, then paired where that density is
+    negative, see :func:`solve_hermite_robust`; ``"central"``; ``"paired"``); the automatic v and u ranges are those of the full model (the (v, x, u) form's
     :func:`~.discretisation._auto_bounds_fu`), which hold f's spread, not the a = 0 ones.
     """
     from .discretisation import _auto_bounds_fu, _build_vu
