@@ -216,14 +216,15 @@ CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
          ("couette-2006-k0.9", 1e-2, 2e5)]
 #: the grids of the strict test, measured (largest |z| / bound, mean z^2, stuck z; unknowns,
 #: CPU s and GB on an idle core where given): V = 1e-3 the automatic grid (3.1 / 6.1, 1.2,
-#: +0.98); V = 1e-2, 0.1 and k = 0.12 the v cells doubled and the graded u cells' growth to
-#: its square root (2.3 / 6.2, 1.1, +0.09; 5.3 / 6.2, 7.9, +0.71; 4.4 / 6.2, 3.9, -2.55;
-#: 7.2e5 unknowns, 74-90 s, 1.2-1.3 GB); k = 0.9, whose reference resolves 0.09 % per bin,
+#: +0.98); V = 1e-2 the graded u cells' growth to its square root alone (5.8 / 6.15, stuck
+#: -0.12; 3.6e5 unknowns, 34 CPU s at load 8, 0.66 GB; with the v cells doubled too 2.3 / 6.2,
+#: 1.1, +0.09); V = 0.1 and k = 0.12 the v cells doubled and the growth to its square root
+#: (5.3 / 6.2, 7.9, +0.71; 4.4 / 6.2, 3.9, -2.55; 7.2e5 unknowns, 74-90 s, 1.2-1.3 GB); k = 0.9, whose reference resolves 0.09 % per bin,
 #: the v cells x 4 and the growth to its fourth root (the 2-D form's strict recipe: 3.1 / 6.1,
 #: 2.6, +0.70; 2.1e6 unknowns, 6.3 min, 3.0 GB; at the doubled grid 9.7 / 6.1, its small-v
 #: bins +0.9 %)
 STRICT_GRIDS = {("couette-2006", 1e-3): {},
-                ("couette-2006", 1e-2): {"nv": 320, "u_growth": 1.118},
+                ("couette-2006", 1e-2): {"u_growth": 1.118},
                 ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.118},
                 ("couette-2006-k0.12", 1e-2): {"nv": 320, "u_growth": 1.118},
                 ("couette-2006-k0.9", 1e-2): {"nv": 640, "u_growth": 1.057}}
