@@ -193,14 +193,15 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
         "nv": KeySpec("int", 0, False, high=100000, doc="cells in v (0 = auto)", optional=True,
                       default=0),
         "nf": KeySpec("int", 0, False, high=100000,
-                      doc="cells in F_f, 3-D (v, f, u) / (v, f, x) forms only (0 = auto)",
+                      doc="cells in F_f: no form discretises F_f now (kept so that old scene "
+                          "files load; a non-zero value is refused)",
                       optional=True, default=0),
         "nx": KeySpec("int", 0, False, high=100000,
                       doc="cells in x (3-D) or in u (2-D) (0 = auto)", optional=True, default=0),
         "nu": KeySpec("int", 0, False, high=100000,
                       doc="cells of the uniform u spacing of the 3-D (v, x, u) form, graded "
-                          "cells at the release line on top (0 = auto); u cells of the "
-                          "(v, f, u) form",
+                          "cells at the release line on top; u cells of the Hermite form's "
+                          "(v, u) blocks (0 = auto)",
                       optional=True, default=0),
         "refine": KeySpec("float", 0.25, False, high=8.0,
                           doc="grid refinement: every cell count (automatic or given) times "

@@ -24,8 +24,7 @@ __all__ = ["FokkerPlanckSolution", "solve_stationary", "stationary_masses", "log
 BOUNDARY_MASS_TOL = 1e-5
 
 #: Above this many unknowns the automatic method is Krylov (GMRES + ILU) instead of SuperLU, for
-#: the (v, f, u) form (measured there: 4.7e4 unknowns, 1.75 s direct, 0.5 s GMRES); the (v, x, u)
-#: form sets its own limit (``disc.info["direct_limit"]``).
+#: a 3-D form that sets no limit of its own (``disc.info["direct_limit"]``, as (v, x, u) does).
 DIRECT_LIMIT = 30_000
 #: The same for the 1-D and 2-D forms, whose sparse LU stays cheap (band-like fill) while the
 #: graded u grid of the 2-D form makes ILU-GMRES slow.
@@ -457,8 +456,8 @@ def anderson_fixed_point(phi, m0: np.ndarray, tol: float, maxiter: int,
 
 
 def _has_sliding_f_law(disc: Discretisation) -> bool:
-    """Whether f can be read off the cells (3-D (v, x, u) and (v, f, u) forms)."""
-    return disc.dimension == 3 and disc.coords[1:] in (("x", "u"), ("f", "u"))
+    """Whether f can be read off the cells (the 3-D (v, x, u) form: f = k x - u)."""
+    return disc.dimension == 3 and disc.coords[1:] == ("x", "u")
 
 
 @dataclass
@@ -645,7 +644,7 @@ class FokkerPlanckSolution:
         """
         d = self.disc
         if not _has_sliding_f_law(d):
-            raise ValueError(f"sliding_f_moments needs a 3-D (v, x, u) or (v, f, u) solution, "
+            raise ValueError(f"sliding_f_moments needs a 3-D (v, x, u) solution, "
                              f"not {d.coords}")
         k, D, a = d.params["k"], d.params["D"], d.params["a"]
         c1, c2 = d.axes[d.coords[1]].centers, d.axes["u"].centers
