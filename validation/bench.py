@@ -28,17 +28,11 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from benchlib import load
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 os.environ.setdefault("MPLBACKEND", "Agg")
-
-
-def load() -> str:
-    try:
-        return "load average %.2f %.2f %.2f on %d cores" % (*os.getloadavg(), os.cpu_count())
-    except OSError:  # pragma: no cover
-        return "load average unknown"
 
 
 def _sub(args, log: Path) -> tuple[int, float, str]:

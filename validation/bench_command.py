@@ -34,6 +34,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from benchlib import load, write_report
 
 HERE = Path(__file__).resolve().parent
 REPORT = HERE / "report" / "bench_command.json"
@@ -58,12 +59,6 @@ for name in ("with sensor", "without sensor"):
 print(json.dumps(out))
 """
 
-
-def load() -> str:
-    try:
-        return "load average %.2f %.2f %.2f on %d cores" % (*os.getloadavg(), os.cpu_count())
-    except OSError:  # pragma: no cover
-        return "load average unknown"
 
 
 def parse_timings(stderr: str) -> dict:
@@ -151,9 +146,7 @@ def main(argv=None) -> int:
             report["sensor_split"] = dict(split, sensor_ns_per_sample=1e9 * per_sample)
     report["load_end"] = load()
     print(load())
-    REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(json.dumps(report, indent=1) + "\n")
-    print(f"wrote {REPORT}")
+    write_report(report, REPORT)
     return 0
 
 

@@ -34,6 +34,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from benchlib import load, write_report
 
 HERE = Path(__file__).resolve().parent
 REPORT = HERE / "report" / "bench_kernel_cache.json"
@@ -123,12 +124,6 @@ marks["stats"] = cache.stats()
 print("PROBE " + json.dumps(marks))
 """
 
-
-def load() -> str:
-    try:
-        return "load average %.2f %.2f %.2f on %d cores" % (*os.getloadavg(), os.cpu_count())
-    except OSError:  # pragma: no cover
-        return "load average unknown"
 
 
 def child(code: str, args: list[str], env: dict) -> tuple[str, float, float]:
@@ -243,9 +238,7 @@ def main(argv=None) -> int:
             report["cli"] = bench_cli(cli_env, tmp / "out", args.warm)
     report["load_end"] = load()
     print(load())
-    REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(json.dumps(report, indent=1) + "\n")
-    print(f"wrote {REPORT}")
+    write_report(report, REPORT)
     return 0
 
 

@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -49,6 +48,7 @@ from stickslip.kernels import dummy_accumulators, make_kernel
 from stickslip.observers import VelocityHistogram, log_edges
 from stickslip.scene import load_scene
 from stickslip.simulate import Problem, Trajectory, combine, compile_kernel, run_trajectory, simulate
+from benchlib import load
 
 PRESET = "couette-2006"
 EFFECTS = "inertia,friction,brownian,confinement,stick"
@@ -66,12 +66,6 @@ def scene_for(V, duration, **run):
     over.update(run)
     return load_scene(PRESET, over)
 
-
-def load() -> str:
-    try:
-        return "load average %.2f %.2f %.2f on %d cores" % (*os.getloadavg(), os.cpu_count())
-    except OSError:  # pragma: no cover
-        return "load average unknown"
 
 
 # ---------------------------------------------------------------------------------------------

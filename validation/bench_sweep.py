@@ -33,6 +33,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from benchlib import load
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -40,9 +41,6 @@ SIZES = ((0.1, 60), (1.0, 16), (10.0, 6))  # (target seconds per task, tasks)
 SCENE = "abbm"
 CALIBRATION_DURATION = 400.0  # simulated s of the calibration point
 
-
-def load() -> str:
-    return "load average %.2f %.2f %.2f on %d cores" % (*os.getloadavg(), os.cpu_count())
 
 
 def _payload(duration: float) -> dict:

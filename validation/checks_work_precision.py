@@ -82,13 +82,6 @@ SECTION: dict = {"monte_carlo": [], "fokker_planck": [], "orders": [], "targets"
 # ---------------------------------------------------------------------------------------------
 
 
-def load_avg() -> str:
-    try:
-        return "load %.2f %.2f %.2f on %d cores" % (*os.getloadavg(), os.cpu_count())
-    except OSError:  # pragma: no cover
-        return "load unknown"
-
-
 def scene(name, duration, dt_factor=1.0, seed=1, **over):
     from stickslip.effects import automatic_dt
     from stickslip.scene import load_scene
