@@ -65,15 +65,15 @@ def test_run_writes_the_contract(tmp_path, capsys):
     rows = (out_dir / "slips.csv").read_text().splitlines()
     assert rows[0] == "V,start,duration,size,peak_velocity"
     assert len(rows) - 1 == sum(r["slips"]["count"] for r in summary["runs"])
-    for r in summary["runs"]:  # the sensor's signal, one CSV per V, header t,theta
+    for r in summary["runs"]:  # the sensor's signal, one CSV per V, header t,theta,torque
         sig = r["sensor"]["signal"]
         path = out_dir / sig["file"]
-        assert path.read_text().splitlines()[0] == "t,theta"
+        assert path.read_text().splitlines()[0] == "t,theta,torque"
         data = np.loadtxt(path, delimiter=",", skiprows=1)
-        assert data.shape == (sig["samples"], 2) and sig["samples"] > 1000
+        assert data.shape == (sig["samples"], 3) and sig["samples"] > 1000
         assert np.allclose(np.diff(data[:, 0]), 1e-3)  # 1 kHz
         pd = pytest.importorskip("pandas")
-        np.testing.assert_array_equal(pd.read_csv(path)[["t", "theta"]].to_numpy(), data)
+        np.testing.assert_array_equal(pd.read_csv(path)[["t", "theta", "torque"]].to_numpy(), data)
     for fig in ("velocity_pdf.png", "size_pdf.png", "duration_pdf.png", "friction_curve.png"):
         assert (out_dir / fig).stat().st_size > 1000
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging left

@@ -241,3 +241,27 @@ def test_cli_analyse_writes_a_run_summary_and_refuses_bad_input(sensed, tmp_path
                  "--out", str(bad)]) == 2
     assert "mean slope is 0.1" in capsys.readouterr().err
     assert not bad.exists()
+
+
+def test_the_sensor_writes_the_spring_torque(sensed):
+    """The torque column is k x = k (V t - theta) + k x(t0), read with the angle's error: the
+    residual torque - k (V t - theta) is one constant with the scatter of two independent angle
+    errors, k sigma sqrt(2) (4e5 samples: its estimate is within 1 % at 1e-6 false alarm; 5 %
+    allowed); at each detected slip start the torque is the release torque F0 + f, within
+    6 sqrt(D/2a) of F0 (f at release has at most the stationary spread, false alarm < 1e-8)."""
+    scene, run, signal = sensed
+    p, s = scene.parameters, scene.sensor
+    assert signal.torque is not None
+    t, th = signal.t, signal.theta
+    resid = signal.torque - p["k"] * (0.1 * (t - t[0]) - (th - th[0]))
+    scatter = p["k"] * s["angle_noise"] * np.sqrt(2.0)
+    assert np.std(resid) == pytest.approx(scatter, rel=0.05)
+    from stickslip.observers import detect_slips
+
+    slips = detect_slips(t, th, window=s["window"], threshold=s["velocity_threshold"],
+                         low_threshold=s.get("velocity_threshold_low"),
+                         min_duration=s["min_duration"], rate=signal.rate)
+    starts = np.searchsorted(t, slips[:, 0])
+    spread = np.sqrt(p["D"] / (2 * p["a"]))
+    assert len(starts) > 50
+    assert np.all(np.abs(signal.torque[starts] - p["F0"]) < 6 * spread)

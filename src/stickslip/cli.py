@@ -200,12 +200,15 @@ def staged_output(out: Path):
 
 
 def write_signal(path: Path, trace: np.ndarray) -> None:
-    """The sensor's signal as CSV: a header line ``t,theta``, then one sample per line (t in s,
-    theta in rad, shortest exact decimal); ``numpy.loadtxt(path, delimiter=",", skiprows=1)``
-    and ``pandas.read_csv(path)`` read it."""
+    """The sensor's signal as CSV: a header line ``t,theta,torque``, then one sample per line
+    (t in s, theta in rad, the spring torque k x in N m; shortest exact decimals; a two-column
+    trace gives ``t,theta``); ``numpy.loadtxt(path, delimiter=",", skiprows=1)`` and
+    ``pandas.read_csv(path)`` read it."""
+    trace = np.asarray(trace)
+    names = ("t", "theta", "torque")[:trace.shape[1]]
     with open(path, "w", newline="") as fh:
-        fh.write("t,theta\n")
-        fh.writelines(f"{t!r},{th!r}\n" for t, th in np.asarray(trace)[:, :2].tolist())
+        fh.write(",".join(names) + "\n")
+        fh.writelines(",".join(map(repr, row)) + "\n" for row in trace[:, :len(names)].tolist())
 
 
 def _load(args) -> object:

@@ -535,6 +535,8 @@ class ForceSampler(Observer):
 #: Detector state (a float64 array): rate, window, high and low thresholds, min duration,
 #: samples pushed, phase, the open run's start, size, peak and end, the last event (4 values)
 DET_N = 16
+#: Columns of the sensor's recorded signal: t, measured theta, measured spring torque.
+TRACE_COLUMNS = 3
 _IDLE, _ARMED, _TRIGGERED, _CENSORED = 0.0, 1.0, 2.0, 3.0
 
 
@@ -717,8 +719,9 @@ class SensorObserver(Observer):
     samples, a minimum duration, the size from the angle).
 
     Within a step theta is the cubic Hermite interpolant of the step's end values and velocities.
-    Keeps the first ``record`` seconds of the sampled signal (t, measured theta) and the detected
-    slips (start s, duration s, size rad, peak velocity rad/s).
+    Keeps the first ``record`` seconds of the sampled signal (t, measured theta, measured spring
+    torque k x) and the detected slips (start s, duration s, size rad, peak velocity rad/s).  The
+    spring's deflection x is read with the angle's error, so the torque's is k angle_noise.
     """
 
     name = "sensor"
@@ -749,7 +752,7 @@ class SensorObserver(Observer):
 
     def allocate(self):
         ring, det, trace = self._layout()
-        acc = np.zeros(trace + 2 * self.trace_cap)
+        acc = np.zeros(trace + TRACE_COLUMNS * self.trace_cap)
         acc[0], acc[1], acc[4], acc[7] = self.rate, self.noise, self.trace_cap, self.capacity
         acc[9], acc[10], acc[11] = ring, det, trace
         H = self.HEADER
@@ -772,17 +775,18 @@ class SensorObserver(Observer):
         return rec
 
     def trace(self, acc):
-        """The recorded signal: columns t (s), measured theta (rad)."""
+        """The recorded signal: columns t (s), measured theta (rad), measured torque k x (N m)."""
         ring, det, trace = self._layout()
         n = int(acc[5])
-        return acc[trace: trace + 2 * n].reshape(n, 2).copy()
+        return acc[trace: trace + TRACE_COLUMNS * n].reshape(n, TRACE_COLUMNS).copy()
 
     def make_hooks(self, slot):
         H = self.HEADER
 
         @nb.njit
-        def sample(acc, ts, theta, orng):
-            """One sensor sample at time ts of the true angle theta. Returns True if full."""
+        def sample(acc, ts, theta, x, k, orng):
+            """One sensor sample at time ts of the true angle theta and spring extension x
+            (stiffness k). Returns True if full."""
             ring, det, trace = int(acc[9]), int(acc[10]), int(acc[11])
             w = int(acc[H + 1])
             measured = theta + acc[1] * orng.standard_normal()
@@ -799,8 +803,9 @@ class SensorObserver(Observer):
                     acc[8] += 1.0
             nt = int(acc[5])
             if nt < acc[4]:
-                acc[trace + 2 * nt] = ts
-                acc[trace + 2 * nt + 1] = measured
+                acc[trace + TRACE_COLUMNS * nt] = ts
+                acc[trace + TRACE_COLUMNS * nt + 1] = measured
+                acc[trace + TRACE_COLUMNS * nt + 2] = k * (x + acc[1] * orng.standard_normal())
                 acc[5] = nt + 1
             acc[3] += 1.0
             return full
@@ -816,7 +821,9 @@ class SensorObserver(Observer):
                 s2, s3 = s * s, s * s * s
                 theta = ((2 * s3 - 3 * s2 + 1) * th0 + (s3 - 2 * s2 + s) * h * v0
                          + (-2 * s3 + 3 * s2) * th1 + (s3 - s2) * h * v1)
-                full = sample(acc, ts, theta, orng) or full
+                # x = V t - theta: the drive's advance less the plate's since the step's start
+                xs = x0 + p[P_V] * (ts - t) - (theta - th0)
+                full = sample(acc, ts, theta, xs, p[P_K], orng) or full
                 ts = acc[2] + acc[3] / acc[0]
             return full
 
@@ -826,7 +833,7 @@ class SensorObserver(Observer):
             full = False
             ts = acc[2] + acc[3] / acc[0]
             while ts < t + dur:
-                full = sample(acc, ts, th, orng) or full
+                full = sample(acc, ts, th, x + p[P_V] * (ts - t), p[P_K], orng) or full
                 ts = acc[2] + acc[3] / acc[0]
             return full
 
