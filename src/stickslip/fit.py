@@ -1,0 +1,646 @@
+"""Fit the model to a measured signal: F0, gamma, v0, a and D from a sampled plate angle (and
+spring torque), by a minimum-distance fit of summary statistics of simulated sensor signals.
+
+Why not fit the pieces one by one: the measured friction curve is F(v) + <F_f | v>, not F(v)
+(the plate slips where the random friction is low), and the fluctuation spectrum is that of F_f
+less its conditional mean, smoothed by the derivatives; both are biased estimators of the
+parameters.  Here the same statistics are computed, by the same code, on the signal and on
+signals the sensor model writes from simulations, and the parameters are those whose simulated
+statistics match the measured ones (indirect inference, with common random numbers: a fixed
+``SeedSequence`` for every parameter set).
+
+The statistics (:func:`statistics`), per unit of signal so that any length compares:
+
+- slips (the sensor's detector, :func:`stickslip.observers.detect_slips`): their rate, the
+  quantiles of ln duration and ln size;
+- the spring torque at each slip's start (the release torque, F0 + F_f there) and end, its
+  quantiles (only with a measured torque: from theta alone k x, and so F0, is known only up to
+  the initial extension, and F0 is then held at the scene's value);
+- the stuck fraction and the quantiles of ln v over the samples inside slips;
+- the friction curve torque - I dv/dt averaged in bins of v;
+- the friction less its mean at the same velocity, along theta: its ln variance and its
+  correlation at four lags (what a and D set).
+
+The fit is Gauss-Newton on ln(parameters) with forward-difference Jacobians, weighted by the
+statistics' standard errors; the uncertainties are the sandwich (J'WJ)^-1 J'W S W J (J'WJ)^-1
+with S the statistics' covariance for the signal's length, from a jackknife over the simulated
+chunks at the estimate, times (1 + signal length / simulated length) for the simulation's own
+noise.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import SignalError
+
+__all__ = ["FIT_PARAMETERS", "FitDesign", "ChunkRecord", "chunk_record", "statistics",
+           "fit_signal", "synthetic_signal", "signal_chunks", "MIN_FIT_SLIPS"]
+
+#: The parameters the fit estimates, in this order.
+FIT_PARAMETERS = ("F0", "gamma", "v0", "a", "D")
+#: Units of the fitted parameters.
+UNITS = {"F0": "N m", "gamma": "N m s/rad", "v0": "rad/s", "a": "1/rad", "D": "N^2 m^2/rad"}
+#: Forward-difference steps in ln(parameter): large enough that a step moves the statistics
+#: by more than the simulation's noise, small against the curvature (F0 is set sharply by
+#: the release torque, v0 only weakly by anything).
+LOG_STEPS = {"F0": 0.02, "gamma": 0.1, "v0": 0.2, "a": 0.1, "D": 0.1}
+#: Fewest detected slips for a fit: below this the slip quantiles' standard errors (~1/sqrt(n))
+#: no longer make the Gauss-Newton steps meaningful.
+MIN_FIT_SLIPS = 50
+#: Quantile levels of the slip and velocity statistics.
+LEVELS = (0.1, 0.25, 0.5, 0.75, 0.9)
+TORQUE_LEVELS = (0.1, 0.5, 0.9)
+#: Lags of the friction residual's correlation, in units of the pilot correlation angle 1/a.
+LAG_FRACTIONS = (0.25, 0.5, 1.0, 2.0)
+#: Velocity bins of the friction curve statistic (edges at these quantiles of the data's
+#: in-slip velocity) and the finer bins whose means are removed for the residual.
+FRICTION_QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
+RESIDUAL_BINS = 24
+#: ln v histogram of the in-slip velocities (quantiles interpolate it).
+LNV_BINS = np.linspace(math.log(1e-4), math.log(1e2), 1201)
+#: Longest chunk a simulated trajectory records (the sensor's buffer holds 2e6 samples).
+MAX_CHUNK_SECONDS = 2000.0
+
+
+@dataclass(frozen=True)
+class FitDesign:
+    """What fixes the statistics, chosen once from the signal and then kept for every
+    simulation (so that data and model are measured alike).
+
+    Attributes
+    ----------
+    I, k, V : float
+        Inertia kg m^2, stiffness N m/rad, drive rad/s.
+    rate : float
+        Sampling rate, Hz.
+    window, threshold, low_threshold, min_duration
+        The slip detector's settings (samples, rad/s, rad/s, s).
+    torque : bool
+        Whether the torque is measured (else k (V t - theta) with the offset set so that the
+        chunk's median release torque is ``F0_fixed``).
+    F0_fixed : float
+        F0 (N m) held when the torque is not measured.
+    friction_edges : ndarray
+        Velocity edges (rad/s) of the friction curve statistic.
+    residual_edges : ndarray
+        Finer velocity edges (rad/s) whose bin means are removed from the friction.
+    dtheta : float
+        Angle grid step (rad) of the residual's correlation.
+    lags : tuple of int
+        Lags of the correlation statistic, in grid steps.
+    max_lag : int
+        Longest lag accumulated (grid steps), for the figure.
+    """
+
+    I: float
+    k: float
+    V: float
+    rate: float
+    window: int
+    threshold: float
+    low_threshold: float
+    min_duration: float
+    torque: bool
+    F0_fixed: float
+    friction_edges: np.ndarray = field(repr=False)
+    residual_edges: np.ndarray = field(repr=False)
+    dtheta: float = 0.0
+    lags: tuple = ()
+    max_lag: int = 64
+
+
+@dataclass
+class ChunkRecord:
+    """Additive raw quantities of one chunk of signal (pooled by concatenation or sums)."""
+
+    seconds: float
+    samples: int
+    durations: np.ndarray
+    sizes: np.ndarray
+    release: np.ndarray
+    restick: np.ndarray
+    moving_samples: int
+    lnv_counts: np.ndarray
+    friction_sums: np.ndarray
+    friction_counts: np.ndarray
+    r_sums: np.ndarray  # sum of r_i r_{i+m}, m = 0..max_lag
+    r_counts: np.ndarray
+
+
+def signal_chunks(signal, seconds: float):
+    """(t, theta, torque) slices of a :class:`~stickslip.measured.MeasuredSignal` of about
+    ``seconds`` each (a last piece shorter than half of it joins the one before)."""
+    n = len(signal.t)
+    m = max(int(round(seconds * signal.rate)), 1)
+    bounds = list(range(0, n, m)) + [n]
+    if len(bounds) > 2 and bounds[-1] - bounds[-2] < m // 2:
+        del bounds[-2]
+    for i0, i1 in zip(bounds[:-1], bounds[1:]):
+        yield (signal.t[i0:i1], signal.theta[i0:i1],
+               None if signal.torque is None else signal.torque[i0:i1])
+
+
+def _kinematics(t, theta, rate, w):
+    """Central velocity (theta_{i+w} - theta_{i-w}) rate / 2w and acceleration
+    (theta_{i+w} - 2 theta_i + theta_{i-w}) (rate / w)^2 at samples w .. n-w-1."""
+    d_plus = theta[2 * w:] - theta[w:-w]
+    d_minus = theta[w:-w] - theta[:-2 * w]
+    v = (d_plus + d_minus) * (rate / (2 * w))
+    acc = (d_plus - d_minus) * (rate / w) ** 2
+    return v, acc
+
+
+def chunk_record(t, theta, torque, design: FitDesign) -> ChunkRecord:
+    """The raw quantities of one chunk of signal (see the module docstring)."""
+    from .measured import _inside
+    from .observers import detect_slips
+
+    d = design
+    w = d.window
+    theta = np.asarray(theta, float)
+    slips = detect_slips(t, theta, window=w, threshold=d.threshold,
+                         low_threshold=d.low_threshold, min_duration=d.min_duration, rate=d.rate)
+    start = np.clip(np.searchsorted(t, slips[:, 0]), 0, len(t) - 1)
+    end = np.clip(np.searchsorted(t, slips[:, 0] + slips[:, 1]), 0, len(t) - 1)
+    if d.torque:
+        spring = np.asarray(torque, float)
+    else:
+        spring = d.k * (d.V * (t - t[0]) - (theta - theta[0]))
+        if len(start):
+            spring = spring + (d.F0_fixed - np.median(spring[start]))
+    v, acc = _kinematics(t, theta, d.rate, w)
+    tc = t[w:-w]
+    inside = _inside(tc, slips)
+    vm = v[inside]
+    lnv_counts = np.histogram(np.log(np.maximum(vm, 1e-300)), bins=LNV_BINS)[0]
+    friction = spring[w:-w] - d.I * acc
+    nf = len(d.friction_edges) - 1
+    fb = np.searchsorted(d.friction_edges, vm, side="right") - 1
+    ok = (fb >= 0) & (fb < nf)
+    fm = friction[inside]
+    friction_sums = np.bincount(fb[ok], weights=fm[ok], minlength=nf)
+    friction_counts = np.bincount(fb[ok], minlength=nf).astype(float)
+    # the friction less its mean at the same velocity, on a uniform grid along theta
+    nr = len(d.residual_edges) - 1
+    rb = np.searchsorted(d.residual_edges, vm, side="right") - 1
+    rok = (rb >= 0) & (rb < nr) & (vm > 0)
+    r_sums = np.zeros(d.max_lag + 1)
+    r_counts = np.zeros(d.max_lag + 1)
+    if rok.sum() > 2 * d.max_lag:
+        cnt = np.bincount(rb[rok], minlength=nr)
+        mean = np.bincount(rb[rok], weights=fm[rok], minlength=nr) / np.maximum(cnt, 1)
+        r = fm[rok] - mean[rb[rok]]
+        th = np.maximum.accumulate(theta[w:-w][inside][rok])
+        grid = np.arange(th[0], th[-1], d.dtheta)
+        if len(grid) > 2 * d.max_lag:
+            rg = np.interp(grid, th, r)
+            for m in range(d.max_lag + 1):
+                r_sums[m] = rg[:len(rg) - m] @ rg[m:]
+                r_counts[m] = len(rg) - m
+    return ChunkRecord(
+        seconds=float(len(t) / d.rate), samples=len(t), durations=slips[:, 1].copy(),
+        sizes=slips[:, 2].copy(), release=spring[start].copy(), restick=spring[end].copy(),
+        moving_samples=int(inside.sum()), lnv_counts=lnv_counts,
+        friction_sums=friction_sums, friction_counts=friction_counts, r_sums=r_sums,
+        r_counts=r_counts)
+
+
+def _pool(records: list[ChunkRecord]) -> ChunkRecord:
+    cat = lambda name: np.concatenate([getattr(r, name) for r in records])  # noqa: E731
+    add = lambda name: np.sum([getattr(r, name) for r in records], axis=0)  # noqa: E731
+    return ChunkRecord(
+        seconds=sum(r.seconds for r in records), samples=sum(r.samples for r in records),
+        durations=cat("durations"), sizes=cat("sizes"), release=cat("release"),
+        restick=cat("restick"), moving_samples=sum(r.moving_samples for r in records),
+        lnv_counts=add("lnv_counts"), friction_sums=add("friction_sums"),
+        friction_counts=add("friction_counts"), r_sums=add("r_sums"), r_counts=add("r_counts"))
+
+
+def _hist_quantiles(counts, levels):
+    """Quantiles of ln v from its histogram on :data:`LNV_BINS` (linear within a bin)."""
+    c = np.concatenate([[0.0], np.cumsum(counts, dtype=float)])
+    if c[-1] <= 0:
+        return np.full(len(levels), np.nan)
+    return np.interp(np.asarray(levels) * c[-1], c, LNV_BINS)
+
+
+def statistic_names(design: FitDesign) -> list[str]:
+    """Names of the entries of :func:`statistics`, in order."""
+    names = ["ln slip rate"]
+    names += [f"ln duration q{q:g}" for q in LEVELS]
+    names += [f"ln size q{q:g}" for q in LEVELS]
+    if design.torque:
+        names += [f"release torque q{q:g}" for q in TORQUE_LEVELS]
+        names += [f"re-stick torque q{q:g}" for q in TORQUE_LEVELS]
+    names += ["stuck fraction"] + [f"ln v q{q:g}" for q in LEVELS]
+    e = design.friction_edges
+    names += [f"friction v in [{e[i]:.3g}, {e[i + 1]:.3g})" for i in range(len(e) - 1)]
+    names += ["ln residual variance"]
+    names += [f"residual correlation at {m * design.dtheta:.3g} rad" for m in design.lags]
+    return names
+
+
+def statistics(records: list[ChunkRecord], design: FitDesign) -> np.ndarray:
+    """The summary statistics of chunks of signal (names: :func:`statistic_names`)."""
+    p = _pool(records)
+    s = [math.log(max(len(p.durations), 0.5) / p.seconds)]
+    with np.errstate(divide="ignore"):
+        s += list(np.quantile(np.log(p.durations), LEVELS)) if len(p.durations) else \
+            [np.nan] * len(LEVELS)
+        s += list(np.quantile(np.log(np.maximum(p.sizes, 1e-300)), LEVELS)) if len(p.sizes) \
+            else [np.nan] * len(LEVELS)
+    if design.torque:
+        for x in (p.release, p.restick):
+            s += list(np.quantile(x, TORQUE_LEVELS)) if len(x) else [np.nan] * 3
+    s.append(1.0 - p.moving_samples / max(p.samples - 2 * design.window * len(records), 1))
+    s += list(_hist_quantiles(p.lnv_counts, LEVELS))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s += list(p.friction_sums / p.friction_counts)
+        c0 = p.r_sums[0] / p.r_counts[0]
+        s.append(math.log(c0) if c0 > 0 else np.nan)
+        s += [p.r_sums[m] / p.r_counts[m] / c0 for m in design.lags]
+    return np.asarray(s, float)
+
+
+def jackknife_covariance(records: list[ChunkRecord], design: FitDesign) -> np.ndarray:
+    """Covariance of :func:`statistics` of all ``records`` pooled, by the delete-one
+    jackknife over the chunks."""
+    b = len(records)
+    loo = np.array([statistics(records[:j] + records[j + 1:], design) for j in range(b)])
+    dev = loo - loo.mean(0)
+    return (b - 1) / b * dev.T @ dev
+
+
+# ---------------------------------------------------------------------------------------------
+# the design, the pilot estimates
+# ---------------------------------------------------------------------------------------------
+
+def make_design(signal, I, k, V, sensor: dict, F0_fixed: float) -> tuple[FitDesign, dict]:
+    """The :class:`FitDesign` of a signal and pilot estimates of the parameters from it.
+
+    The velocity bins come from the in-slip velocities of the signal's first chunk, the angle
+    grid from its advance per moving sample; the pilot a is where the residual's correlation
+    falls to 1/e on a first pass, D = 2 a times its variance, F0 the median release torque,
+    v0 the velocity of the friction curve's minimum and gamma a least-squares fit of Eq. (2).
+    """
+    from scipy.optimize import curve_fit
+
+    from .measured import angle_noise
+    from .observers import detect_slips
+
+    rate = signal.rate
+    w = int(sensor["window"])
+    low = sensor.get("velocity_threshold_low")
+    thr = float(sensor["velocity_threshold"])
+    low = thr / 2 if low is None else float(low)
+    t, th, tq = next(signal_chunks(signal, min(MAX_CHUNK_SECONDS, signal.duration)))
+    slips = detect_slips(t, th, window=w, threshold=thr, low_threshold=low,
+                         min_duration=sensor["min_duration"], rate=rate)
+    from .measured import _inside
+
+    v, _ = _kinematics(t, th, rate, w)
+    vm = v[_inside(t[w:-w], slips)]
+    vm = vm[vm > 0]
+    if len(slips) < 5 or len(vm) < 100 * RESIDUAL_BINS:
+        raise SignalError(f"{signal.source}: {len(slips)} slips in its first "
+                          f"{t[-1] - t[0]:.4g} s; the fit needs a signal that slips (at least "
+                          f"{MIN_FIT_SLIPS} slips in all)")
+    f_edges = np.quantile(vm, FRICTION_QUANTILES)
+    r_edges = np.quantile(vm, np.linspace(0.01, 0.99, RESIDUAL_BINS + 1))
+    advance = float(th[-1] - th[0]) / len(vm)  # angle per moving sample
+    dtheta = max(advance * w / 4, 1e-6)  # a quarter of the derivative's smoothing
+    base = FitDesign(I=I, k=k, V=V, rate=rate, window=w, threshold=thr, low_threshold=low,
+                     min_duration=float(sensor["min_duration"]), torque=signal.torque is not None,
+                     F0_fixed=F0_fixed, friction_edges=f_edges, residual_edges=r_edges,
+                     dtheta=dtheta, lags=(), max_lag=256)
+    rec = chunk_record(t, th, tq, base)
+    corr = rec.r_sums / np.maximum(rec.r_counts, 1) / (rec.r_sums[0] / rec.r_counts[0])
+    below = np.flatnonzero(corr < math.exp(-1.0))
+    m_e = int(below[0]) if below.size else base.max_lag
+    a0 = 1.0 / (m_e * dtheta)
+    var0 = rec.r_sums[0] / rec.r_counts[0]
+    lags = tuple(sorted({max(1, int(round(fr * m_e))) for fr in LAG_FRACTIONS}))
+    design = FitDesign(**{**base.__dict__, "lags": lags, "max_lag": max(64, 3 * m_e)})
+    F0 = float(np.median(rec.release)) if base.torque else F0_fixed
+    fc = rec.friction_sums / np.maximum(rec.friction_counts, 1)
+    centres = np.sqrt(f_edges[:-1] * f_edges[1:])
+    v0 = float(centres[int(np.argmin(fc))])
+    try:
+        (c, g, v0f), _ = curve_fit(lambda v, c, g, v0_: c + g * (v - 2 * v0_ * np.log1p(v / v0_)),
+                                   centres, fc, p0=(F0, 0.1, v0), bounds=([-np.inf, 1e-6, 1e-6],
+                                                                          [np.inf, np.inf, 10.0]))
+        gamma = float(g)
+    except (RuntimeError, ValueError):
+        gamma = float(np.ptp(fc) / max(np.ptp(centres), 1e-12))
+    pilot = {"F0": F0, "gamma": max(gamma, 1e-3), "v0": v0, "a": a0,
+             "D": float(2 * a0 * var0), "angle_noise": angle_noise(th)}
+    return design, pilot
+
+
+# ---------------------------------------------------------------------------------------------
+# simulated signals
+# ---------------------------------------------------------------------------------------------
+
+def _sensor_scene(scene, values: dict, sensor: dict, seconds: float, chunks: int, seed: int):
+    """The scene simulating ``chunks`` trajectories of ``seconds`` each at the parameters
+    ``values``, every one recorded by the sensor with the measured signal's settings."""
+    from .scene import load_scene
+
+    data = scene.to_dict()
+    effects = list(data.get("effects", []))
+    if "sensor" not in effects:
+        effects.append("sensor")
+    data["effects"] = effects
+    data["observe"] = []
+    over = {**{k: float(v) for k, v in values.items()}, "duration": seconds * chunks,
+            "trajectories": int(chunks), "seed": int(seed), "sensor.record": float(seconds)}
+    over.update({f"sensor.{k}": v for k, v in sensor.items() if v is not None})
+    return load_scene(data, over)
+
+
+def simulate_records(scene, V: float, values: dict, sensor: dict, seconds: float, chunks: int,
+                     seed: int, design: FitDesign | None, threads: int = 1, keep=None):
+    """Simulate ``chunks`` sensor signals of ``seconds`` each (trajectories of one
+    ``SeedSequence(seed)``: the same random numbers for any ``values``) and return their
+    :class:`ChunkRecord` (``design`` given) or, with ``keep``, pass each (t, theta, torque)
+    trace to ``keep(index, trace)`` in index order."""
+    from .kernels import make_kernel
+    from .observers import SensorObserver
+    from .simulate import Problem, compile_kernel, run_trajectory
+
+    sc = _sensor_scene(scene, values, sensor, seconds, chunks, seed)
+    problem = Problem.from_scene(sc, V, 0)
+    sn = sc.sensor
+    observers = [SensorObserver(sn["rate"], sn["angle_noise"], sn["velocity_threshold"],
+                                sn["window"], sn["record"], sn["velocity_threshold_low"],
+                                sn["min_duration"])]
+    kernel = make_kernel(sc, observers)
+    compile_kernel(problem, observers, kernel)
+    seeds = np.random.SeedSequence(int(seed)).spawn(int(chunks))
+
+    def one(i):
+        traj = run_trajectory(problem, observers, seeds[i], kernel=kernel)
+        trace = observers[0].trace(traj.accs[0])
+        if keep is not None:
+            return trace
+        return chunk_record(trace[:, 0], trace[:, 1], trace[:, 2], design)
+
+    if threads <= 1:
+        out = [one(i) for i in range(chunks)]
+    else:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            out = list(pool.map(one, range(chunks)))
+    if keep is not None:
+        for i, trace in enumerate(out):
+            keep(i, trace)
+        return None
+    return out
+
+
+def synthetic_signal(scene, V: float, seconds: float, seed: int, chunk: float = MAX_CHUNK_SECONDS,
+                     sensor: dict | None = None, threads: int = 1):
+    """A measured signal the sensor model writes: independent stationary pieces of ``chunk``
+    seconds joined end to end (t continued, theta and the torque shifted to continue), as a
+    :class:`~stickslip.measured.MeasuredSignal` with columns t, theta, torque.
+
+    Each piece is a trajectory burnt in as ``stickslip run`` burns one in; the joins are where
+    the detector's state restarts, which the fit's chunking also does.
+    """
+    from .measured import MeasuredSignal
+
+    n = max(1, int(math.ceil(seconds / chunk)))
+    piece = seconds / n
+    values = {k: scene.parameters[k] for k in FIT_PARAMETERS}
+    sensor = {} if sensor is None else sensor
+    parts = []
+    simulate_records(scene, V, values, sensor, piece, n, seed, None, threads,
+                     keep=lambda i, tr: parts.append(tr))
+    rate = float(scene.sensor["rate"] if "rate" not in sensor else sensor["rate"])
+    t_parts, th_parts, tq_parts = [], [], []
+    offset, th_off, tq_off = 0, 0.0, 0.0
+    for tr in parts:
+        m = len(tr)
+        t_parts.append((offset + np.arange(m)) / rate)
+        th = tr[:, 1] - tr[0, 1] + th_off
+        tq = tr[:, 2]
+        th_parts.append(th)
+        tq_parts.append(tq)
+        offset += m
+        th_off = th[-1] + V / rate
+    return MeasuredSignal.from_arrays(np.concatenate(t_parts), np.concatenate(th_parts),
+                                      np.concatenate(tq_parts),
+                                      source=f"synthetic ({scene.name}, V = {V:g}, seed {seed})")
+
+
+# ---------------------------------------------------------------------------------------------
+# the fit
+# ---------------------------------------------------------------------------------------------
+
+def default_sim_ratio(duration: float) -> float:
+    """Simulated seconds per second of signal: 4e4 simulated s per evaluation, between 1 and
+    8 times the signal (the simulation's noise adds 1/ratio to the estimates' variance)."""
+    return float(np.clip(4e4 / duration, 1.0, 8.0))
+
+
+def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
+               seed: int = 2006, sim_ratio: float | None = None, threads: int | None = None,
+               max_iterations: int = 4, progress: bool = False) -> dict:
+    """Fit F0, gamma, v0, a and D to a measured signal (see the module docstring).
+
+    Parameters
+    ----------
+    signal : MeasuredSignal
+        The sampled plate angle (and spring torque: without it F0 is held at the scene's).
+    scene : Scene
+        Gives the model's effects and the value of F0 when it is held; the other parameters'
+        values in it are not used.
+    I, k, V : float
+        Inertia kg m^2, stiffness N m/rad, drive rad/s.
+    sensor : dict
+        The slip detector's settings (``window``, ``velocity_threshold``,
+        ``velocity_threshold_low``, ``min_duration``).
+    seed : int
+        Seed of the simulations' ``SeedSequence`` (common random numbers).
+    sim_ratio : float, optional
+        Simulated seconds per second of signal (default :func:`default_sim_ratio`).
+    threads : int, optional
+        Worker threads for the simulations (default: all cores); the result does not depend on it.
+    max_iterations : int
+        Gauss-Newton iterations, each 1 + (fitted parameters) simulations.
+    progress : bool
+        A progress bar on stderr.
+
+    Returns
+    -------
+    dict
+        The content of ``fit.json``; the key ``"_figure"`` holds what the figure needs (the
+        data's and the fitted model's pooled records), removed before writing.
+    """
+    from .measured import check_drive
+
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    check_drive(signal, V)
+    threads = threads or os.cpu_count() or 1
+    F0_fixed = float(scene.parameters["F0"])
+    design, pilot = make_design(signal, I, k, V, sensor, F0_fixed)
+    chunk = min(MAX_CHUNK_SECONDS, signal.duration / 8)
+    data_records = [chunk_record(t, th, tq, design) for t, th, tq in signal_chunks(signal, chunk)]
+    n_slips = sum(len(r.durations) for r in data_records)
+    if n_slips < MIN_FIT_SLIPS:
+        raise SignalError(f"{signal.source}: {n_slips} slips detected; the fit needs at least "
+                          f"{MIN_FIT_SLIPS} (a longer signal, or a drive with more slips)")
+    s_data = statistics(data_records, design)
+    names = statistic_names(design)
+    cov_data = jackknife_covariance(data_records, design)
+    fitted = [p for p in FIT_PARAMETERS if design.torque or p != "F0"]
+    ratio = default_sim_ratio(signal.duration) if sim_ratio is None else float(sim_ratio)
+    sim_chunks = max(8, int(round(ratio * signal.duration / chunk)))
+    sim_seconds = sim_chunks * chunk
+    sensor_sim = {"rate": signal.rate, "angle_noise": pilot["angle_noise"],
+                  "window": design.window, "velocity_threshold": design.threshold,
+                  "velocity_threshold_low": design.low_threshold,
+                  "min_duration": design.min_duration}
+    u = np.array([math.log(pilot[p]) for p in fitted])
+    lo, hi = u - math.log(20.0), u + math.log(20.0)  # a box about the pilot, for safety
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=max_iterations * (len(fitted) + 1) + 1, unit="simulation",
+                   leave=False, dynamic_ncols=True, file=None, disable=None,
+                   desc=f"fit ({sim_seconds:.3g} simulated s each)")
+    evaluations = []
+
+    def simulate_at(uu):
+        values = {p: (math.exp(uu[fitted.index(p)]) if p in fitted else F0_fixed)
+                  for p in FIT_PARAMETERS}
+        recs = simulate_records(scene, V, values, sensor_sim, chunk, sim_chunks, seed, design,
+                                threads)
+        evaluations.append(values)
+        if bar is not None:
+            bar.update(1)
+        return recs, statistics(recs, design)
+
+    # weights: the data's own standard errors (the jackknife over its chunks)
+    sd = np.sqrt(np.maximum(np.diag(cov_data), 0))
+    good = np.isfinite(s_data) & (sd > 0)
+    wgt = np.where(good, 1.0 / np.where(good, sd, 1.0), 0.0)
+
+    def objective(s):
+        z = np.where(good, (s_data - s) * wgt, 0.0)
+        return float(np.sum(np.where(np.isfinite(z), z, 1e6) ** 2)), z
+
+    history = []
+    recs, s_now = simulate_at(u)
+    obj, z = objective(s_now)
+    history.append({"parameters": dict(zip(fitted, np.exp(u).tolist())), "objective": obj})
+    J = None
+    converged = False
+    for it in range(max_iterations):
+        J = np.zeros((len(s_data), len(fitted)))
+        for j, p in enumerate(fitted):
+            uj = u.copy()
+            uj[j] += LOG_STEPS[p]
+            J[:, j] = (simulate_at(uj)[1] - s_now) / LOG_STEPS[p]
+        Jw = np.where(good[:, None], J * wgt[:, None], 0.0)
+        Jw = np.where(np.isfinite(Jw), Jw, 0.0)
+        A = Jw.T @ Jw
+        step = np.linalg.solve(A + 1e-6 * np.diag(np.diag(A)) + 1e-12 * np.eye(len(fitted)),
+                               Jw.T @ z)
+        step = step * min(1.0, 0.7 / max(np.max(np.abs(step)), 1e-300))  # at most x2 a step
+        accepted = False
+        for _ in range(3):
+            u_new = np.clip(u + step, lo, hi)
+            recs_new, s_new = simulate_at(u_new)
+            obj_new, z_new = objective(s_new)
+            if obj_new <= obj:
+                accepted = True
+                break
+            step = step / 2
+        if not accepted:
+            converged = True  # no step lowers the distance: at the minimum (within the noise)
+            break
+        u, recs, s_now, obj, z = u_new, recs_new, s_new, obj_new, z_new
+        history.append({"parameters": dict(zip(fitted, np.exp(u).tolist())), "objective": obj})
+        try:
+            cov_u_est = np.linalg.inv(A)
+            if np.all(np.abs(step) <= 0.2 * np.sqrt(np.maximum(np.diag(cov_u_est), 1e-300))):
+                converged = True
+                break
+        except np.linalg.LinAlgError:
+            pass
+    if bar is not None:
+        bar.close()
+
+    # uncertainties: the sandwich with the statistics' covariance for the signal's length
+    cov_sim = jackknife_covariance(recs, design) * (sim_seconds / signal.duration)
+    cov_s = cov_sim * (1.0 + signal.duration / sim_seconds)
+    Jw = np.where(good[:, None], J * wgt[:, None], 0.0)
+    Jw = np.where(np.isfinite(Jw), Jw, 0.0)
+    A = Jw.T @ Jw
+    Ainv = np.linalg.pinv(A)
+    Ww = np.where(good, wgt, 0.0)
+    cov_sw = np.nan_to_num(cov_s * np.outer(Ww, Ww))
+    cov_u = Ainv @ Jw.T @ cov_sw @ Jw @ Ainv
+    su = np.sqrt(np.maximum(np.diag(cov_u), 0))
+    theta_hat = np.exp(u)
+    params = {}
+    for p in FIT_PARAMETERS:
+        if p in fitted:
+            j = fitted.index(p)
+            params[p] = {"value": float(theta_hat[j]), "stderr": float(theta_hat[j] * su[j]),
+                         "unit": UNITS[p], "pilot": float(pilot[p]), "fixed": False}
+        else:
+            params[p] = {"value": F0_fixed, "stderr": None, "unit": UNITS[p], "fixed": True,
+                         "why": "no torque column: from theta alone the spring extension, and "
+                                "so F0, is known only up to the initial extension; held at the "
+                                "scene's value"}
+    corr = cov_u / np.outer(np.maximum(su, 1e-300), np.maximum(su, 1e-300))
+    sd_total = np.sqrt(np.maximum(np.diag(cov_s), 0))
+    zfin = np.where(good & (sd_total > 0), (s_data - s_now) / np.where(sd_total > 0, sd_total, 1),
+                    np.nan)
+    chi2 = float(np.nansum(zfin**2))
+    dof = int(np.sum(np.isfinite(zfin))) - len(fitted)
+    out = {
+        "parameters": params,
+        "method": ("minimum distance (indirect inference): Gauss-Newton on ln(parameters) "
+                   "matching summary statistics of the signal (slip rate and duration/size "
+                   "quantiles, release and re-stick torque quantiles, stuck fraction, ln v "
+                   "quantiles, binned friction curve, the friction residual's variance and "
+                   "correlation along theta) to those of sensor-model simulations with common "
+                   "random numbers (a fixed SeedSequence), weighted by the data's jackknife "
+                   "standard errors; stderr: sandwich with the jackknife covariance of the "
+                   "simulated statistics at the estimate, scaled to the signal's length, "
+                   "times (1 + signal s / simulated s)"),
+        "goodness_of_fit": {
+            "chi2_diagonal": chi2, "statistics_used": int(np.sum(np.isfinite(zfin))),
+            "dof": dof, "max_abs_z": float(np.nanmax(np.abs(zfin))),
+            "note": "chi2_diagonal sums the squared z of each statistic alone; the statistics "
+                    "are correlated, so it is a guide (about dof when the model fits), not a "
+                    "chi-square test",
+            "statistics": [{"name": n, "data": float(a), "model": float(b), "z": float(c)}
+                           for n, a, b, c in zip(names, s_data, s_now, zfin)],
+        },
+        "correlation": {"parameters": fitted, "matrix": corr.tolist()},
+        "converged": bool(converged),
+        "iterations": history,
+        "simulation": {"seconds_per_evaluation": sim_seconds, "chunk_seconds": chunk,
+                       "chunks": sim_chunks, "seed": int(seed), "evaluations": len(evaluations),
+                       "sensor": sensor_sim},
+        "signal": {"source": signal.source, "duration": signal.duration, "rate": signal.rate,
+                   "samples": len(signal.t), "slips": n_slips,
+                   "torque_measured": design.torque, "angle_noise": pilot["angle_noise"],
+                   "chunks": len(data_records)},
+        "apparatus": {"I": I, "k": k, "V": V},
+        "cpu_time": time.process_time() - cpu0,
+        "wall_time": time.perf_counter() - wall0,
+        "_figure": {"data": _pool(data_records), "model": _pool(recs), "design": design},
+    }
+    return out
