@@ -265,3 +265,28 @@ def test_the_sensor_writes_the_spring_torque(sensed):
     spread = np.sqrt(p["D"] / (2 * p["a"]))
     assert len(starts) > 50
     assert np.all(np.abs(signal.torque[starts] - p["F0"]) < 6 * spread)
+
+
+def test_binary_signals_read_as_csv_does(tmp_path):
+    """.npy (n, 3) columns t, theta, torque (memory-mapped) and .npz named arrays give the
+    same signal; a missing array or a wrong shape is one line naming the file."""
+    t, th = _ramp()
+    torque = 0.5 + 0.01 * t
+    np.save(tmp_path / "s.npy", np.column_stack([t, th, torque]))
+    np.savez(tmp_path / "s.npz", t=t, theta=th, torque=torque)
+    for name in ("s.npy", "s.npz"):
+        sig = read_signal(tmp_path / name)
+        assert np.array_equal(sig.t, t) and np.array_equal(sig.theta, th)
+        assert np.array_equal(sig.torque, torque)
+    np.savez(tmp_path / "bad.npz", time=t, theta=th)
+    with pytest.raises(SignalError, match=r"bad.npz: has no array t \(it holds time, theta\)"):
+        read_signal(tmp_path / "bad.npz")
+    np.save(tmp_path / "bad.npy", np.column_stack([t, th, th, th]))
+    with pytest.raises(SignalError, match=r"bad.npy: a .npy signal must be a float array of "
+                                          r"shape \(n, 2\) or \(n, 3\)"):
+        read_signal(tmp_path / "bad.npy")
+    bad = np.column_stack([t, th])
+    bad[7, 1] = np.nan
+    np.save(tmp_path / "nan.npy", bad)
+    with pytest.raises(SignalError, match=r"sample 7: theta = nan is not a finite number"):
+        read_signal(tmp_path / "nan.npy")

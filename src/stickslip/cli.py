@@ -1,4 +1,4 @@
-"""Command line: ``stickslip scenes | show | run | fp | cache``.
+"""Command line: ``stickslip scenes | show | run | fp | analyse | fit | cache``.
 
 Exit status: 0 success, 1 a failure to write the outputs, 2 bad input (one line on stderr
 naming the key or value and what is allowed), 130 interrupted by SIGINT, 143 by SIGTERM.
@@ -402,9 +402,10 @@ def cmd_cache(args) -> int:
 APPARATUS_KEYS = ("I", "k", "V")
 
 
-def cmd_analyse(args) -> int:
-    from .measured import analyse_signal, read_signal
-    from .observers import log_edges
+def _measured_inputs(args, command: str, suffix: str):
+    """The scene, sensor settings, output folder and signal of ``analyse`` and ``fit``, all
+    checked before any work (one-line errors, exit 2)."""
+    from .measured import read_signal
     from .scene import SENSOR_SPECS, parse_assignments
 
     given = parse_assignments(list(args.set or []))
@@ -412,22 +413,30 @@ def cmd_analyse(args) -> int:
         missing = [key for key in APPARATUS_KEYS if key not in given]
         if missing:
             raise SceneError(
-                f"analyse needs the apparatus constants {', '.join(APPARATUS_KEYS)}: "
+                f"{command} needs the apparatus constants {', '.join(APPARATUS_KEYS)}: "
                 f"{', '.join(missing)} not given; use --set I=... --set k=... --set V=... or "
                 "--scene FILE", missing[0])
     scene = load_scene(args.scene or "couette-2006", list(args.set or []))
     if len(scene.drives) != 1:
-        raise SceneError(f"V = {list(scene.drives)}: analyse takes the one drive of the "
+        raise SceneError(f"V = {list(scene.drives)}: {command} takes the one drive of the "
                          "signal", "V")
-    p, run = scene.parameters, scene.run
+    p = scene.parameters
     if "I" not in p:
-        raise SceneError("I: analyse needs the inertia (the scene has no 'inertia' effect)",
+        raise SceneError(f"I: {command} needs the inertia (the scene has no 'inertia' effect)",
                          "I")
     sensor = dict(scene.sensor) if scene.sensor is not None else {
         key: spec.default for key, spec in SENSOR_SPECS.items()}
-    out = Path(args.out or f"out/{Path(args.file).stem}-analysis")
+    out = Path(args.out or f"out/{Path(args.file).stem}-{suffix}")
     check_out_dir(out)
-    signal_ = read_signal(args.file)
+    return scene, sensor, out, read_signal(args.file)
+
+
+def cmd_analyse(args) -> int:
+    from .measured import analyse_signal
+    from .observers import log_edges
+
+    scene, sensor, out, signal_ = _measured_inputs(args, "analyse", "analysis")
+    p, run = scene.parameters, scene.run
     edges = log_edges(run["v_min"], run["v_max"], run["bins_per_decade"])
     analysis = analyse_signal(
         signal_, p["I"], p["k"], scene.drives[0], window=sensor["window"],
@@ -448,6 +457,43 @@ def cmd_analyse(args) -> int:
         print(f"fluctuation spectrum: a = {fit['a']['value']:.4g} +- {fit['a']['stderr']:.2g} "
               f"1/rad, D = {fit['D']['value']:.4g} +- {fit['D']['stderr']:.2g} N^2 m^2/rad "
               "(of the friction less its mean at the same velocity)")
+    print(f"wrote {out}/")
+    return 0
+
+
+def cmd_fit(args) -> int:
+    from .fit import fit_signal, plot_fit
+    from .measured import check_drive
+
+    scene, sensor, out, signal_ = _measured_inputs(args, "fit", "fit")
+    check_drive(signal_, scene.drives[0])
+    if args.sim_ratio is not None and not 0.1 <= args.sim_ratio <= 100:
+        raise SceneError(f"--sim-ratio = {args.sim_ratio!r}: must be in [0.1, 100] simulated "
+                         "s per s of signal", "--sim-ratio")
+    p = scene.parameters
+    from . import cache
+
+    with cache.notify_compiles(_compile_notice):
+        result = fit_signal(signal_, scene, I=p["I"], k=p["k"], V=scene.drives[0],
+                            sensor=sensor, seed=scene.run["seed"], sim_ratio=args.sim_ratio,
+                            threads=args.threads, progress=True)
+    figure = result.pop("_figure")
+    result["scene"] = scene.to_dict()
+    with staged_output(out) as staged:
+        args.staged = staged
+        _write_json(staged.path("fit.json"), result)
+        if not args.no_figures:
+            plot_fit(figure, staged.path("fit.png"))
+    print(f"{'parameter':>10} {'value':>11} {'stderr':>10}  unit")
+    for name, v in result["parameters"].items():
+        err = "fixed" if v["stderr"] is None else f"{v['stderr']:10.3g}"
+        print(f"{name:>10} {v['value']:11.5g} {err:>10}  {v['unit']}")
+    g = result["goodness_of_fit"]
+    print(f"goodness of fit: sum of z^2 = {g['chi2_diagonal']:.3g} over "
+          f"{g['statistics_used']} statistics ({g['dof']} after the fit), max |z| = "
+          f"{g['max_abs_z']:.2g}; {result['simulation']['evaluations']} simulations of "
+          f"{result['simulation']['seconds_per_evaluation']:.3g} s, "
+          f"{result['cpu_time']:.0f} s CPU")
     print(f"wrote {out}/")
     return 0
 
@@ -523,6 +569,25 @@ def build_parser() -> argparse.ArgumentParser:
     analyse.add_argument("--out", help=out_help % "out/FILE-analysis")
     analyse.add_argument("--no-figures", action="store_true", help="write no figures")
     analyse.set_defaults(func=cmd_analyse)
+    fit = sub.add_parser(
+        "fit", help="fit F0, gamma, v0, a, D to a measured signal (CSV t,theta[,torque])",
+        description="Estimate the model's F0, gamma, v0, a and D from a sampled plate angle "
+                    "(and spring torque; without it F0 is held at the scene's value) by "
+                    "matching summary statistics of sensor-model simulations; writes fit.json "
+                    "and fit.png (data against the fitted model).")
+    fit.add_argument("file", help="the signal file (.csv, or .npy/.npz: see docs/measured_data.md)")
+    fit.add_argument("--scene", help="a preset or TOML path giving I, k, V, the sensor's "
+                                     "settings and the model's effects (default: --set I, k, V "
+                                     "are required, the rest as in couette-2006)")
+    fit.add_argument("--set", action="append", metavar="NAME=VALUE",
+                     help="I (kg m^2), k (N m/rad), V (rad/s), sensor.* detector keys, seed")
+    fit.add_argument("--out", help=out_help % "out/FILE-fit")
+    fit.add_argument("--threads", type=int, default=None, help="worker threads (default: all)")
+    fit.add_argument("--sim-ratio", type=float, default=None,
+                     help="simulated s per s of signal in each evaluation (default: 4e4 s per "
+                          "evaluation, between 1 and 8 times the signal)")
+    fit.add_argument("--no-figures", action="store_true", help="write no figures")
+    fit.set_defaults(func=cmd_fit)
     cache = sub.add_parser("cache", help="the cache of compiled kernels: where it is, what it "
                            "holds (info), or empty it (clear)")
     cache.add_argument("action", choices=["info", "clear"])

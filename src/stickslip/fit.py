@@ -65,6 +65,8 @@ FRICTION_QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 RESIDUAL_BINS = 24
 #: ln v histogram of the in-slip velocities (quantiles interpolate it).
 LNV_BINS = np.linspace(math.log(1e-4), math.log(1e2), 1201)
+#: Gauss-Newton iterations of the pilot stage (a quarter of the simulated time each).
+PILOT_ITERATIONS = 4
 #: Longest chunk a simulated trajectory records (the sensor's buffer holds 2e6 samples).
 MAX_CHUNK_SECONDS = 2000.0
 
@@ -132,6 +134,8 @@ class ChunkRecord:
     friction_counts: np.ndarray
     r_sums: np.ndarray  # sum of r_i r_{i+m}, m = 0..max_lag
     r_counts: np.ndarray
+    fine_sums: np.ndarray  # friction sums and counts in the residual's velocity bins
+    fine_counts: np.ndarray
 
 
 def signal_chunks(signal, seconds: float):
@@ -193,9 +197,10 @@ def chunk_record(t, theta, torque, design: FitDesign) -> ChunkRecord:
     rok = (rb >= 0) & (rb < nr) & (vm > 0)
     r_sums = np.zeros(d.max_lag + 1)
     r_counts = np.zeros(d.max_lag + 1)
+    cnt = np.bincount(rb[rok], minlength=nr).astype(float)
+    fsum = np.bincount(rb[rok], weights=fm[rok], minlength=nr)
     if rok.sum() > 2 * d.max_lag:
-        cnt = np.bincount(rb[rok], minlength=nr)
-        mean = np.bincount(rb[rok], weights=fm[rok], minlength=nr) / np.maximum(cnt, 1)
+        mean = fsum / np.maximum(cnt, 1)
         r = fm[rok] - mean[rb[rok]]
         th = np.maximum.accumulate(theta[w:-w][inside][rok])
         grid = np.arange(th[0], th[-1], d.dtheta)
@@ -209,7 +214,7 @@ def chunk_record(t, theta, torque, design: FitDesign) -> ChunkRecord:
         sizes=slips[:, 2].copy(), release=spring[start].copy(), restick=spring[end].copy(),
         moving_samples=int(inside.sum()), lnv_counts=lnv_counts,
         friction_sums=friction_sums, friction_counts=friction_counts, r_sums=r_sums,
-        r_counts=r_counts)
+        r_counts=r_counts, fine_sums=fsum, fine_counts=cnt)
 
 
 def _pool(records: list[ChunkRecord]) -> ChunkRecord:
@@ -220,7 +225,8 @@ def _pool(records: list[ChunkRecord]) -> ChunkRecord:
         durations=cat("durations"), sizes=cat("sizes"), release=cat("release"),
         restick=cat("restick"), moving_samples=sum(r.moving_samples for r in records),
         lnv_counts=add("lnv_counts"), friction_sums=add("friction_sums"),
-        friction_counts=add("friction_counts"), r_sums=add("r_sums"), r_counts=add("r_counts"))
+        friction_counts=add("friction_counts"), r_sums=add("r_sums"), r_counts=add("r_counts"),
+        fine_sums=add("fine_sums"), fine_counts=add("fine_counts"))
 
 
 def _hist_quantiles(counts, levels):
@@ -282,13 +288,15 @@ def jackknife_covariance(records: list[ChunkRecord], design: FitDesign) -> np.nd
 # the design, the pilot estimates
 # ---------------------------------------------------------------------------------------------
 
-def make_design(signal, I, k, V, sensor: dict, F0_fixed: float) -> tuple[FitDesign, dict]:
+def make_design(signal, I, k, V, sensor: dict, F0_fixed: float,
+                scene_values: dict | None = None) -> tuple[FitDesign, dict]:
     """The :class:`FitDesign` of a signal and pilot estimates of the parameters from it.
 
     The velocity bins come from the in-slip velocities of the signal's first chunk, the angle
     grid from its advance per moving sample; the pilot a is where the residual's correlation
     falls to 1/e on a first pass, D = 2 a times its variance, F0 the median release torque,
-    v0 the velocity of the friction curve's minimum and gamma a least-squares fit of Eq. (2).
+    v0 the velocity of the friction curve's minimum and gamma a least-squares fit of Eq. (2)
+    (a pilot the first chunk cannot form is taken from ``scene_values``).
     """
     from scipy.optimize import curve_fit
 
@@ -329,8 +337,9 @@ def make_design(signal, I, k, V, sensor: dict, F0_fixed: float) -> tuple[FitDesi
     lags = tuple(sorted({max(1, int(round(fr * m_e))) for fr in LAG_FRACTIONS}))
     design = FitDesign(**{**base.__dict__, "lags": lags, "max_lag": max(64, 3 * m_e)})
     F0 = float(np.median(rec.release)) if base.torque else F0_fixed
-    fc = rec.friction_sums / np.maximum(rec.friction_counts, 1)
-    centres = np.sqrt(f_edges[:-1] * f_edges[1:])
+    seen = rec.friction_counts > 0
+    fc = (rec.friction_sums / np.maximum(rec.friction_counts, 1))[seen]
+    centres = np.sqrt(f_edges[:-1] * f_edges[1:])[seen]
     v0 = float(centres[int(np.argmin(fc))])
     try:
         (c, g, v0f), _ = curve_fit(lambda v, c, g, v0_: c + g * (v - 2 * v0_ * np.log1p(v / v0_)),
@@ -341,6 +350,9 @@ def make_design(signal, I, k, V, sensor: dict, F0_fixed: float) -> tuple[FitDesi
         gamma = float(np.ptp(fc) / max(np.ptp(centres), 1e-12))
     pilot = {"F0": F0, "gamma": max(gamma, 1e-3), "v0": v0, "a": a0,
              "D": float(2 * a0 * var0), "angle_noise": angle_noise(th)}
+    for name in FIT_PARAMETERS:  # a pilot the first chunk cannot form: the scene's value
+        if not (np.isfinite(pilot[name]) and pilot[name] > 0):
+            pilot[name] = float(scene_values[name])
     return design, pilot
 
 
@@ -348,9 +360,11 @@ def make_design(signal, I, k, V, sensor: dict, F0_fixed: float) -> tuple[FitDesi
 # simulated signals
 # ---------------------------------------------------------------------------------------------
 
-def _sensor_scene(scene, values: dict, sensor: dict, seconds: float, chunks: int, seed: int):
-    """The scene simulating ``chunks`` trajectories of ``seconds`` each at the parameters
-    ``values``, every one recorded by the sensor with the measured signal's settings."""
+def _sensor_scene(scene, values: dict, sensor: dict, seconds: float, chunks: int, seed: int,
+                  burn_in: float | None = None):
+    """The scene simulating ``chunks`` trajectories of ``seconds`` each (after ``burn_in`` s,
+    default the scene's) at the parameters ``values``, every one recorded by the sensor with
+    the measured signal's settings."""
     from .scene import load_scene
 
     data = scene.to_dict()
@@ -361,12 +375,15 @@ def _sensor_scene(scene, values: dict, sensor: dict, seconds: float, chunks: int
     data["observe"] = []
     over = {**{k: float(v) for k, v in values.items()}, "duration": seconds * chunks,
             "trajectories": int(chunks), "seed": int(seed), "sensor.record": float(seconds)}
+    if burn_in is not None:
+        over["burn_in"] = float(burn_in)
     over.update({f"sensor.{k}": v for k, v in sensor.items() if v is not None})
     return load_scene(data, over)
 
 
 def simulate_records(scene, V: float, values: dict, sensor: dict, seconds: float, chunks: int,
-                     seed: int, design: FitDesign | None, threads: int = 1, keep=None):
+                     seed: int, design: FitDesign | None, threads: int = 1, keep=None,
+                     burn_in: float | None = None):
     """Simulate ``chunks`` sensor signals of ``seconds`` each (trajectories of one
     ``SeedSequence(seed)``: the same random numbers for any ``values``) and return their
     :class:`ChunkRecord` (``design`` given) or, with ``keep``, pass each (t, theta, torque)
@@ -375,7 +392,7 @@ def simulate_records(scene, V: float, values: dict, sensor: dict, seconds: float
     from .observers import SensorObserver
     from .simulate import Problem, compile_kernel, run_trajectory
 
-    sc = _sensor_scene(scene, values, sensor, seconds, chunks, seed)
+    sc = _sensor_scene(scene, values, sensor, seconds, chunks, seed, burn_in)
     problem = Problem.from_scene(sc, V, 0)
     sn = sc.sensor
     observers = [SensorObserver(sn["rate"], sn["angle_noise"], sn["velocity_threshold"],
@@ -392,51 +409,63 @@ def simulate_records(scene, V: float, values: dict, sensor: dict, seconds: float
             return trace
         return chunk_record(trace[:, 0], trace[:, 1], trace[:, 2], design)
 
-    if threads <= 1:
-        out = [one(i) for i in range(chunks)]
-    else:
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            out = list(pool.map(one, range(chunks)))
-    if keep is not None:
-        for i, trace in enumerate(out):
-            keep(i, trace)
-        return None
-    return out
+    out = []
+    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+        # in batches of ``threads`` chunks, so that at most that many traces are held at once
+        for b0 in range(0, chunks, max(1, threads)):
+            batch = range(b0, min(chunks, b0 + max(1, threads)))
+            for i, res in zip(batch, pool.map(one, batch)):
+                if keep is not None:
+                    keep(i, res)
+                else:
+                    out.append(res)
+    return None if keep is not None else out
 
 
 def synthetic_signal(scene, V: float, seconds: float, seed: int, chunk: float = MAX_CHUNK_SECONDS,
-                     sensor: dict | None = None, threads: int = 1):
+                     sensor: dict | None = None, threads: int = 1, path=None):
     """A measured signal the sensor model writes: independent stationary pieces of ``chunk``
-    seconds joined end to end (t continued, theta and the torque shifted to continue), as a
+    seconds joined end to end (t continued, theta shifted to continue), as a
     :class:`~stickslip.measured.MeasuredSignal` with columns t, theta, torque.
 
     Each piece is a trajectory burnt in as ``stickslip run`` burns one in; the joins are where
-    the detector's state restarts, which the fit's chunking also does.
+    the detector's state restarts, which the fit's chunking also does.  With ``path`` (a new
+    ``.npy`` file) the samples are written there piece by piece, (n, 3) columns t, theta,
+    torque, and the signal returned is read back memory-mapped: a 1e5 s signal at 1 kHz is
+    2.4 GB, held on disk rather than in memory.
     """
-    from .measured import MeasuredSignal
+    from .measured import MeasuredSignal, read_signal
 
     n = max(1, int(math.ceil(seconds / chunk)))
     piece = seconds / n
     values = {k: scene.parameters[k] for k in FIT_PARAMETERS}
     sensor = {} if sensor is None else sensor
-    parts = []
-    simulate_records(scene, V, values, sensor, piece, n, seed, None, threads,
-                     keep=lambda i, tr: parts.append(tr))
     rate = float(scene.sensor["rate"] if "rate" not in sensor else sensor["rate"])
-    t_parts, th_parts, tq_parts = [], [], []
-    offset, th_off, tq_off = 0, 0.0, 0.0
-    for tr in parts:
-        m = len(tr)
-        t_parts.append((offset + np.arange(m)) / rate)
-        th = tr[:, 1] - tr[0, 1] + th_off
-        tq = tr[:, 2]
-        th_parts.append(th)
-        tq_parts.append(tq)
-        offset += m
-        th_off = th[-1] + V / rate
-    return MeasuredSignal.from_arrays(np.concatenate(t_parts), np.concatenate(th_parts),
-                                      np.concatenate(tq_parts),
-                                      source=f"synthetic ({scene.name}, V = {V:g}, seed {seed})")
+    m = int(round(piece * rate))  # samples per piece (the sensor samples at t0 + i / rate)
+    state = {"th_off": 0.0}
+    out = None
+    if path is not None:
+        out = np.lib.format.open_memmap(path, mode="w+", dtype=float, shape=(n * m, 3))
+    else:
+        out = np.empty((n * m, 3))
+
+    def keep(i, tr):
+        tr = tr[:m]
+        if len(tr) != m:
+            raise RuntimeError(f"piece {i}: {len(tr)} samples, expected {m}")
+        rows = out[i * m:(i + 1) * m]
+        rows[:, 0] = (i * m + np.arange(m)) / rate
+        rows[:, 1] = tr[:, 1] - tr[0, 1] + state["th_off"]
+        rows[:, 2] = tr[:, 2]
+        state["th_off"] = rows[-1, 1] + V / rate
+
+    simulate_records(scene, V, values, sensor, piece, n, seed, None, threads, keep=keep)
+    source = f"synthetic ({scene.name}, V = {V:g}, seed {seed})"
+    if path is not None:
+        out.flush()
+        del out
+        return read_signal(path)
+    return MeasuredSignal.from_arrays(out[:, 0], out[:, 1], out[:, 2], source=source)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -444,14 +473,17 @@ def synthetic_signal(scene, V: float, seconds: float, seed: int, chunk: float = 
 # ---------------------------------------------------------------------------------------------
 
 def default_sim_ratio(duration: float) -> float:
-    """Simulated seconds per second of signal: 4e4 simulated s per evaluation, between 1 and
-    8 times the signal (the simulation's noise adds 1/ratio to the estimates' variance)."""
-    return float(np.clip(4e4 / duration, 1.0, 8.0))
+    """Simulated seconds per second of signal: 4e4 simulated s per evaluation, between 1/4 and
+    8 times the signal (the simulation's noise adds 1/ratio to the estimates' variance, so a
+    long signal's estimates are up to sqrt(5) less precise than they could be: the price of a
+    fit in minutes)."""
+    return float(np.clip(4e4 / duration, 0.25, 8.0))
 
 
 def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
                seed: int = 2006, sim_ratio: float | None = None, threads: int | None = None,
-               max_iterations: int = 4, progress: bool = False) -> dict:
+               max_iterations: int = 3, pilot_iterations: int | None = None,
+               progress: bool = False) -> dict:
     """Fit F0, gamma, v0, a and D to a measured signal (see the module docstring).
 
     Parameters
@@ -473,7 +505,9 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
     threads : int, optional
         Worker threads for the simulations (default: all cores); the result does not depend on it.
     max_iterations : int
-        Gauss-Newton iterations, each 1 + (fitted parameters) simulations.
+        Gauss-Newton iterations on the full simulated time, each 1 + (fitted parameters)
+        simulations (up to 3 more when a step must be shortened); they follow up to
+        ``pilot_iterations`` (default :data:`PILOT_ITERATIONS`) on a quarter of it.
     progress : bool
         A progress bar on stderr.
 
@@ -489,7 +523,8 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
     check_drive(signal, V)
     threads = threads or os.cpu_count() or 1
     F0_fixed = float(scene.parameters["F0"])
-    design, pilot = make_design(signal, I, k, V, sensor, F0_fixed)
+    design, pilot = make_design(signal, I, k, V, sensor, F0_fixed,
+                                {p: scene.parameters[p] for p in FIT_PARAMETERS})
     chunk = min(MAX_CHUNK_SECONDS, signal.duration / 8)
     data_records = [chunk_record(t, th, tq, design) for t, th, tq in signal_chunks(signal, chunk)]
     n_slips = sum(len(r.durations) for r in data_records)
@@ -507,22 +542,25 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
                   "window": design.window, "velocity_threshold": design.threshold,
                   "velocity_threshold_low": design.low_threshold,
                   "min_duration": design.min_duration}
+    # the simulated chunks start at a release: burn in over about five slip cycles
+    burn_in = float(min(chunk / 2, max(0.02 * chunk, 5 * signal.duration / n_slips)))
     u = np.array([math.log(pilot[p]) for p in fitted])
     lo, hi = u - math.log(20.0), u + math.log(20.0)  # a box about the pilot, for safety
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=max_iterations * (len(fitted) + 1) + 1, unit="simulation",
+        bar = tqdm(total=(max_iterations + PILOT_ITERATIONS) * (len(fitted) + 1) + 2,
+                   unit="simulation",
                    leave=False, dynamic_ncols=True, file=None, disable=None,
                    desc=f"fit ({sim_seconds:.3g} simulated s each)")
     evaluations = []
 
-    def simulate_at(uu):
+    def simulate_at(uu, chunks):
         values = {p: (math.exp(uu[fitted.index(p)]) if p in fitted else F0_fixed)
                   for p in FIT_PARAMETERS}
-        recs = simulate_records(scene, V, values, sensor_sim, chunk, sim_chunks, seed, design,
-                                threads)
+        recs = simulate_records(scene, V, values, sensor_sim, chunk, chunks, seed, design,
+                                threads, burn_in=burn_in)
         evaluations.append(values)
         if bar is not None:
             bar.update(1)
@@ -535,55 +573,79 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
 
     def objective(s):
         z = np.where(good, (s_data - s) * wgt, 0.0)
-        return float(np.sum(np.where(np.isfinite(z), z, 1e6) ** 2)), z
+        # a statistic the simulation cannot form (no slips, say) counts as far off
+        z = np.where(np.isfinite(z), z, 1e3)
+        return float(np.sum(z ** 2)), z
+
+    def weighted(J):
+        Jw = np.where(good[:, None], J * wgt[:, None], 0.0)
+        return np.where(np.isfinite(Jw), Jw, 0.0)
 
     history = []
-    recs, s_now = simulate_at(u)
-    obj, z = objective(s_now)
-    history.append({"parameters": dict(zip(fitted, np.exp(u).tolist())), "objective": obj})
-    J = None
-    converged = False
-    for it in range(max_iterations):
+
+    def gauss_newton(u, chunks, iterations, stage):
+        recs, s_now = simulate_at(u, chunks)
+        obj, z = objective(s_now)
+        history.append({"stage": stage, "parameters": dict(zip(fitted, np.exp(u).tolist())),
+                        "objective": obj})
+        J, converged = None, False
+        for _ in range(iterations):
+            J = np.zeros((len(s_data), len(fitted)))
+            for j, p in enumerate(fitted):
+                uj = u.copy()
+                uj[j] += LOG_STEPS[p]
+                J[:, j] = (simulate_at(uj, chunks)[1] - s_now) / LOG_STEPS[p]
+            Jw = weighted(J)
+            A = Jw.T @ Jw
+            step = np.linalg.solve(A + 1e-6 * np.diag(np.diag(A)) + 1e-12 * np.eye(len(fitted)),
+                                   Jw.T @ z)
+            step = step * min(1.0, 0.7 / max(np.max(np.abs(step)), 1e-300))  # at most x2
+            accepted = False
+            for _ in range(3):
+                u_new = np.clip(u + step, lo, hi)
+                recs_new, s_new = simulate_at(u_new, chunks)
+                obj_new, z_new = objective(s_new)
+                if obj_new <= obj:
+                    accepted = True
+                    break
+                step = step / 2
+            if not accepted:
+                converged = True  # no step lowers the distance: at its minimum within the noise
+                break
+            u, recs, s_now, obj, z = u_new, recs_new, s_new, obj_new, z_new
+            history.append({"stage": stage, "parameters": dict(zip(fitted, np.exp(u).tolist())),
+                            "objective": obj})
+            # a step within 0.2 of the data's standard errors: further steps are noise
+            if np.all(np.abs(step) <= 0.2 / np.sqrt(np.maximum(np.diag(A), 1e-300))):
+                converged = True
+                break
+        return u, recs, s_now, J, converged
+
+    # a cheap pilot stage on a quarter of the simulated time, then the full one from there,
+    # weighted by the pilot simulation's standard errors (its jackknife over more chunks than
+    # the signal has is the steadier estimate)
+    pilot_chunks = max(8, sim_chunks // 4)
+    pilot_iterations = PILOT_ITERATIONS if pilot_iterations is None else int(pilot_iterations)
+    if pilot_chunks < sim_chunks and pilot_iterations > 0:
+        u, recs_p = gauss_newton(u, pilot_chunks, pilot_iterations, "pilot")[:2]
+        sd_p = np.sqrt(np.maximum(np.diag(jackknife_covariance(recs_p, design)), 0)
+                       * (pilot_chunks * chunk / signal.duration))
+        ok = good & (sd_p > 0)
+        wgt[:] = np.where(ok, 1.0 / np.where(ok, sd_p, 1.0), 0.0)
+    u, recs, s_now, J, converged = gauss_newton(u, sim_chunks, max_iterations, "full")
+    if J is None:  # no iteration asked for: the Jacobian at the start, for the errors
         J = np.zeros((len(s_data), len(fitted)))
         for j, p in enumerate(fitted):
             uj = u.copy()
             uj[j] += LOG_STEPS[p]
-            J[:, j] = (simulate_at(uj)[1] - s_now) / LOG_STEPS[p]
-        Jw = np.where(good[:, None], J * wgt[:, None], 0.0)
-        Jw = np.where(np.isfinite(Jw), Jw, 0.0)
-        A = Jw.T @ Jw
-        step = np.linalg.solve(A + 1e-6 * np.diag(np.diag(A)) + 1e-12 * np.eye(len(fitted)),
-                               Jw.T @ z)
-        step = step * min(1.0, 0.7 / max(np.max(np.abs(step)), 1e-300))  # at most x2 a step
-        accepted = False
-        for _ in range(3):
-            u_new = np.clip(u + step, lo, hi)
-            recs_new, s_new = simulate_at(u_new)
-            obj_new, z_new = objective(s_new)
-            if obj_new <= obj:
-                accepted = True
-                break
-            step = step / 2
-        if not accepted:
-            converged = True  # no step lowers the distance: at the minimum (within the noise)
-            break
-        u, recs, s_now, obj, z = u_new, recs_new, s_new, obj_new, z_new
-        history.append({"parameters": dict(zip(fitted, np.exp(u).tolist())), "objective": obj})
-        try:
-            cov_u_est = np.linalg.inv(A)
-            if np.all(np.abs(step) <= 0.2 * np.sqrt(np.maximum(np.diag(cov_u_est), 1e-300))):
-                converged = True
-                break
-        except np.linalg.LinAlgError:
-            pass
+            J[:, j] = (simulate_at(uj, sim_chunks)[1] - s_now) / LOG_STEPS[p]
     if bar is not None:
         bar.close()
 
     # uncertainties: the sandwich with the statistics' covariance for the signal's length
     cov_sim = jackknife_covariance(recs, design) * (sim_seconds / signal.duration)
     cov_s = cov_sim * (1.0 + signal.duration / sim_seconds)
-    Jw = np.where(good[:, None], J * wgt[:, None], 0.0)
-    Jw = np.where(np.isfinite(Jw), Jw, 0.0)
+    Jw = weighted(J)
     A = Jw.T @ Jw
     Ainv = np.linalg.pinv(A)
     Ww = np.where(good, wgt, 0.0)
@@ -632,6 +694,7 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
         "converged": bool(converged),
         "iterations": history,
         "simulation": {"seconds_per_evaluation": sim_seconds, "chunk_seconds": chunk,
+                       "burn_in": burn_in,
                        "chunks": sim_chunks, "seed": int(seed), "evaluations": len(evaluations),
                        "sensor": sensor_sim},
         "signal": {"source": signal.source, "duration": signal.duration, "rate": signal.rate,
@@ -644,3 +707,66 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
         "_figure": {"data": _pool(data_records), "model": _pool(recs), "design": design},
     }
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the figure
+# ---------------------------------------------------------------------------------------------
+
+def residual_spectrum(rec: ChunkRecord, dtheta: float) -> tuple[np.ndarray, np.ndarray]:
+    """(q 1/rad, two-sided density N^2 m^2 rad) of the friction residual along theta: the
+    Blackman-Tukey estimate from its correlation up to the accumulated lag (Bartlett window)."""
+    c = rec.r_sums / np.maximum(rec.r_counts, 1)
+    m = np.arange(len(c))
+    cw = c * (1 - m / len(c))
+    q = np.linspace(0.0, np.pi / dtheta / 4, 200)[1:]
+    S = dtheta * (cw[0] + 2 * np.cos(np.outer(q, m[1:] * dtheta)) @ cw[1:])
+    return q, S
+
+
+def plot_fit(figure: dict, path) -> None:
+    """Data against the fitted model, side by side: P(v), P(T), P(S), the friction curve and
+    the friction residual's spectrum along theta."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data, model, design = figure["data"], figure["model"], figure["design"]
+    fig, axes = plt.subplots(1, 5, figsize=(22, 4.2))
+    x = np.exp(0.5 * (LNV_BINS[1:] + LNV_BINS[:-1]))
+    for rec, style, label in ((data, "k.", "signal"), (model, "C1-", "fitted model")):
+        # P(v) per unit v, as a fraction of all time, over 10 merged ln v bins
+        c = rec.lnv_counts.reshape(-1, 10).sum(1)
+        e = np.exp(LNV_BINS[::10])
+        dens = c / (rec.samples * np.diff(e))
+        keep = dens > 0
+        axes[0].loglog(np.sqrt(e[:-1] * e[1:])[keep], dens[keep], style, label=label)
+        for ax, vals in ((axes[1], rec.durations), (axes[2], rec.sizes)):
+            vals = vals[vals > 0]
+            if len(vals) < 2:
+                continue
+            edges = np.geomspace(vals.min(), vals.max(), 25)
+            h, _ = np.histogram(vals, edges, density=True)
+            ok = h > 0
+            ax.loglog(np.sqrt(edges[:-1] * edges[1:])[ok], h[ok], style, label=label)
+        cen = np.sqrt(design.residual_edges[:-1] * design.residual_edges[1:])
+        ok = rec.fine_counts > 20
+        axes[3].semilogx(cen[ok], rec.fine_sums[ok] / rec.fine_counts[ok], style, label=label)
+        q, S = residual_spectrum(rec, design.dtheta)
+        ok = S > 0
+        axes[4].loglog(q[ok], S[ok], style, label=label)
+    del x
+    titles = [("v (rad/s)", "P(v) (s/rad, of all time)", "velocity in slips"),
+              ("T (s)", "P(T) (1/s)", "slip duration"), ("S (rad)", "P(S) (1/rad)", "slip size"),
+              ("v (rad/s)", "torque - I dv/dt (N m)", "friction curve"),
+              ("q (1/rad)", "S(q) (N^2 m^2 rad, two-sided)",
+               "friction less its mean at v, along theta")]
+    for ax, (xl, yl, t) in zip(axes, titles):
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.set_title(t, fontsize=10)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -9,7 +9,9 @@ A signal file is CSV with a header line naming its columns, comma separated, one
 
 ``t`` in s (strictly increasing, uniformly spaced), ``theta`` the plate angle in rad, ``torque``
 (optional) the spring's torque k x in N m. Other columns are ignored. The ``sensor_V*.csv`` files
-that ``stickslip run`` writes for a scene with the ``sensor`` effect are such files.
+that ``stickslip run`` writes for a scene with the ``sensor`` effect are such files.  A long
+signal can be binary: ``.npy`` with an (n, 2) or (n, 3) float array of columns t, theta[, torque]
+(memory-mapped), or ``.npz`` with arrays named t, theta[, torque].
 
 What is derived (:func:`analyse_signal`), with the conventions of ``summary.json``:
 
@@ -139,6 +141,8 @@ def read_signal(path: str | Path) -> MeasuredSignal:
     """
     path = Path(path)
     src = str(path)
+    if path.suffix.lower() in (".npy", ".npz"):
+        return _read_numpy(path)
     try:
         with open(path, encoding="utf-8") as fh:
             header = fh.readline()
@@ -161,6 +165,42 @@ def read_signal(path: str | Path) -> MeasuredSignal:
         raise SignalError(_first_bad_line(path, usecols, wanted, len(names))) from None
     cols = {name: data[:, j].copy() for j, name in enumerate(wanted)}
     return _checked(cols, src, first_line=2, unit="line")
+
+
+def _read_numpy(path: Path) -> MeasuredSignal:
+    """A binary signal: ``.npy`` holding an (n, 2) or (n, 3) float array of columns t, theta
+    [, torque] (memory-mapped, so a long signal is not read at once), or ``.npz`` with arrays
+    named t, theta [, torque]."""
+    src = str(path)
+    try:
+        if path.suffix.lower() == ".npy":
+            data = np.load(path, mmap_mode="r", allow_pickle=False)
+            if data.ndim != 2 or data.shape[1] not in (2, 3) or data.dtype.kind != "f":
+                raise SignalError(f"{src}: a .npy signal must be a float array of shape (n, 2) "
+                                  f"or (n, 3) (columns t, theta[, torque]); it is "
+                                  f"{data.dtype} {data.shape}")
+            cols = {name: data[:, j] for j, name in
+                    enumerate((*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS)[:data.shape[1]])}
+        else:
+            with np.load(path, allow_pickle=False) as z:
+                missing = [c for c in REQUIRED_COLUMNS if c not in z.files]
+                if missing:
+                    raise SignalError(f"{src}: has no array {', '.join(missing)} (it holds "
+                                      f"{', '.join(z.files) or 'none'}); t (s) and theta (rad) "
+                                      "are required, torque (N m) is optional")
+                cols = {c: np.asarray(z[c], float) for c in (*REQUIRED_COLUMNS,
+                                                             *OPTIONAL_COLUMNS) if c in z.files}
+            if len({len(c) for c in cols.values()}) != 1 or any(c.ndim != 1
+                                                                 for c in cols.values()):
+                raise SignalError(f"{src}: t, theta (and torque) must be 1-D arrays of one "
+                                  "length")
+    except OSError as exc:
+        raise SignalError(f"{src}: cannot be read ({exc.strerror or exc})") from None
+    except ValueError as exc:
+        if isinstance(exc, SignalError):
+            raise
+        raise SignalError(f"{src}: not a readable numpy file ({exc})") from None
+    return _checked(cols, src, first_line=0, unit="sample")
 
 
 def _first_bad_line(path: Path, usecols: list[int], wanted: list[str], width: int) -> str:

@@ -1,0 +1,162 @@
+"""The fit of the model to a measured signal: its contract on the command line, its
+reproducibility, and the round trip signal -> fit -> the parameters that made the signal."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import stickslip as ss
+from stickslip.fit import FIT_PARAMETERS, fit_signal, synthetic_signal
+
+V = 0.01
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return ss.load_scene("couette-2006", {"V": V})
+
+
+@pytest.fixture(scope="module")
+def short_signal(scene):
+    """300 s of the sensor model at couette-2006, V = 0.01 (about 60 slips)."""
+    return synthetic_signal(scene, V, 300.0, seed=3)
+
+
+def _apparatus(scene):
+    p = scene.parameters
+    return dict(I=p["I"], k=p["k"], V=V, sensor=dict(scene.sensor))
+
+
+def test_synthetic_signal_is_the_same_whatever_the_threads_and_on_disk(scene, tmp_path):
+    a = synthetic_signal(scene, V, 400.0, seed=5, chunk=200.0, threads=1)
+    b = synthetic_signal(scene, V, 400.0, seed=5, chunk=200.0, threads=2,
+                         path=tmp_path / "s.npy")
+    for col in ("t", "theta", "torque"):
+        np.testing.assert_array_equal(getattr(a, col), getattr(b, col))
+    assert len(a.t) == 400_000 and a.rate == pytest.approx(1000.0)
+    assert a.mean_slope == pytest.approx(V, rel=0.1)  # the spring's range over 400 s
+
+
+def test_fit_is_the_same_whatever_the_threads(scene, short_signal):
+    """Common random numbers from one SeedSequence: the same numbers on 1 or 2 threads (one
+    cheap Gauss-Newton iteration is enough to show it)."""
+    kw = dict(_apparatus(scene), seed=9, sim_ratio=2.0, max_iterations=1, pilot_iterations=0)
+    a = fit_signal(short_signal, scene, threads=1, **kw)
+    b = fit_signal(short_signal, scene, threads=2, **kw)
+    for name in FIT_PARAMETERS:
+        assert a["parameters"][name] == b["parameters"][name]
+    assert a["goodness_of_fit"]["statistics"] == b["goodness_of_fit"]["statistics"]
+
+
+def test_without_torque_F0_is_held_at_the_scene_value(scene, short_signal):
+    """From theta alone F0 is not identifiable: it is reported fixed, without a stderr."""
+    from stickslip.measured import MeasuredSignal
+
+    sig = MeasuredSignal.from_arrays(short_signal.t, short_signal.theta)
+    res = fit_signal(sig, scene, seed=9, sim_ratio=2.0, max_iterations=1, pilot_iterations=0,
+                     threads=1, **_apparatus(scene))
+    F0 = res["parameters"]["F0"]
+    assert F0["fixed"] and F0["stderr"] is None and F0["value"] == scene.parameters["F0"]
+    assert all(res["parameters"][p]["stderr"] > 0 for p in FIT_PARAMETERS if p != "F0")
+    assert not any("torque" in s["name"] for s in res["goodness_of_fit"]["statistics"])
+
+
+def test_quick_round_trip_recovers_the_parameters_within_their_uncertainties(scene):
+    """1000 s of signal (about 200 slips) at the paper's parameters, fitted with defaults:
+    every parameter within 3 of its stated standard errors of the truth. On 20 seeds the
+    coverage of the 2-sigma intervals was measured (docs/measured_data.md); 3 sigma leaves a
+    false alarm of about 1 % per parameter at that coverage. Also the one-by-one pilots are
+    biased and the fit is not: D's pilot (2 a Var of the residual) is below half the truth."""
+    sig = synthetic_signal(scene, V, 1000.0, seed=11)
+    res = fit_signal(sig, scene, seed=12, threads=2, **_apparatus(scene))
+    for name in FIT_PARAMETERS:
+        est, true = res["parameters"][name], scene.parameters[name]
+        assert abs(est["value"] - true) <= 3 * est["stderr"], (name, est, true)
+    assert res["parameters"]["D"]["pilot"] < 0.6 * scene.parameters["D"]
+
+
+@pytest.mark.slow
+@pytest.mark.huge
+def test_full_round_trip_at_1e5_s(scene, tmp_path):
+    """1e5 s at the paper's parameters (about 20 000 slips; 2.4 GB on disk, memory-mapped):
+    a and D within 10 %, F0 within 2 %, gamma within 10 % (the issue's targets), and every
+    parameter within 3 stated standard errors. Prints the CPU and wall time of the fit (the
+    10-minute budget is the benchmark's, not asserted)."""
+    import time
+
+    sig = synthetic_signal(scene, V, 1e5, seed=21, threads=2, path=tmp_path / "long.npy")
+    cpu, wall = time.process_time(), time.perf_counter()
+    res = fit_signal(sig, scene, seed=22, threads=2, **_apparatus(scene))
+    print(f"fit of {sig.duration:.3g} s: {time.process_time() - cpu:.0f} s CPU, "
+          f"{time.perf_counter() - wall:.0f} s wall, {res['simulation']['evaluations']} "
+          f"simulations of {res['simulation']['seconds_per_evaluation']:.3g} s")
+    for name in FIT_PARAMETERS:
+        est, true = res["parameters"][name], scene.parameters[name]
+        print(f"{name}: {est['value']:.5g} +- {est['stderr']:.2g} (truth {true:g})")
+        assert abs(est["value"] - true) <= 3 * est["stderr"], (name, est, true)
+    target = {"a": 0.10, "D": 0.10, "F0": 0.02, "gamma": 0.10}
+    for name, rel in target.items():
+        assert res["parameters"][name]["value"] == pytest.approx(scene.parameters[name], rel=rel)
+
+
+# ---------------------------------------------------------------------------------------------
+# the command line
+# ---------------------------------------------------------------------------------------------
+
+APPARATUS = ["--set", "I=0.03", "--set", "k=0.36", "--set", f"V={V}"]
+
+
+def _save(path, sig):
+    np.save(path, np.column_stack([sig.t, sig.theta, sig.torque]))
+    return path
+
+
+@pytest.mark.parametrize("extra,words", [
+    (["--set", "I=0.03", "--set", f"V={V}"], "k not given"),
+    (["--set", "I=0.03", "--set", "k=0.36", "--set", "V=1"], "mean slope is 0.01"),
+    (APPARATUS + ["--sim-ratio", "0"], "--sim-ratio = 0.0: must be in [0.1, 100]"),
+])
+def test_cli_fit_refuses_bad_input_with_one_line_and_writes_nothing(short_signal, tmp_path,
+                                                                    capsys, extra, words):
+    from stickslip.cli import main
+
+    src = _save(tmp_path / "s.npy", short_signal)
+    out = tmp_path / "out"
+    assert main(["fit", str(src), "--out", str(out), *extra]) == 2
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_cli_fit_refuses_a_signal_without_slips(tmp_path, capsys):
+    from stickslip.cli import main
+
+    t = np.arange(20_000) / 1000.0
+    rng = np.random.default_rng(0)
+    np.save(tmp_path / "ramp.npy", np.column_stack([t, V * t + 1e-4 * rng.standard_normal(t.size)]))
+    assert main(["fit", str(tmp_path / "ramp.npy"), "--out", str(tmp_path / "o"), *APPARATUS]) == 2
+    err = capsys.readouterr().err
+    assert "slips" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_fit_writes_fit_json_and_the_figure(short_signal, tmp_path, capsys):
+    from stickslip.cli import main
+
+    src = _save(tmp_path / "s.npy", short_signal)
+    out = tmp_path / "out"
+    (tmp_path / "out").mkdir()
+    (out / "mine.txt").write_text("a user's file")
+    assert main(["fit", str(src), "--out", str(out), "--sim-ratio", "2", *APPARATUS]) == 0
+    res = json.loads((out / "fit.json").read_text())
+    assert set(res["parameters"]) == set(FIT_PARAMETERS)
+    for v in res["parameters"].values():
+        assert v["value"] > 0 and v["stderr"] > 0
+    assert {"method", "goodness_of_fit", "simulation", "signal"} <= set(res)
+    assert (out / "fit.png").stat().st_size > 10_000
+    assert (out / "mine.txt").read_text() == "a user's file"
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert "wrote" in capsys.readouterr().out
