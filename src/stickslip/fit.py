@@ -23,7 +23,7 @@ The statistics (:func:`statistics`), per unit of signal so that any length compa
 
 The fit is Gauss-Newton on ln(parameters) with forward-difference Jacobians, weighted by the
 statistics' standard errors; the uncertainties are the sandwich (J'WJ)^-1 J'W S W J (J'WJ)^-1
-with S the statistics' covariance for the signal's length, from a jackknife over the simulated
+with S the statistics' covariance for the signal's length, from batch means over the simulated
 chunks at the estimate, times (1 + signal length / simulated length) for the simulation's own
 noise.
 """
@@ -48,9 +48,10 @@ FIT_PARAMETERS = ("F0", "gamma", "v0", "a", "D")
 #: Units of the fitted parameters.
 UNITS = {"F0": "N m", "gamma": "N m s/rad", "v0": "rad/s", "a": "1/rad", "D": "N^2 m^2/rad"}
 #: Forward-difference steps in ln(parameter): large enough that a step moves the statistics
-#: by more than the simulation's noise, small against the curvature (F0 is set sharply by
-#: the release torque, v0 only weakly by anything).
-LOG_STEPS = {"F0": 0.02, "gamma": 0.1, "v0": 0.2, "a": 0.1, "D": 0.1}
+#: by more than the simulation's noise (at 0.1 the noise was 0.7-1.9 of J'WJ's diagonal for a
+#: and gamma at 8000 simulated s), small against the curvature; F0 only shifts the torque
+#: (the common random numbers then give the same trajectory), so its step can be small.
+LOG_STEPS = {"F0": 0.02, "gamma": 0.25, "v0": 0.25, "a": 0.25, "D": 0.25}
 #: Fewest detected slips for a fit: below this the slip quantiles' standard errors (~1/sqrt(n))
 #: no longer make the Gauss-Newton steps meaningful.
 MIN_FIT_SLIPS = 50
@@ -275,13 +276,73 @@ def statistics(records: list[ChunkRecord], design: FitDesign) -> np.ndarray:
     return np.asarray(s, float)
 
 
-def jackknife_covariance(records: list[ChunkRecord], design: FitDesign) -> np.ndarray:
-    """Covariance of :func:`statistics` of all ``records`` pooled, by the delete-one
-    jackknife over the chunks."""
-    b = len(records)
-    loo = np.array([statistics(records[:j] + records[j + 1:], design) for j in range(b)])
-    dev = loo - loo.mean(0)
-    return (b - 1) / b * dev.T @ dev
+#: Fewest slips in a batch of chunks whose statistics give the covariance (batch means: a
+#: quantile is not smooth enough for the delete-one jackknife, which underestimated the scatter
+#: of the low duration and size quantiles by a factor ~2 on 16 repeated 1000 s signals).
+BATCH_MIN_SLIPS = 25
+#: Fewest batches the simulation at the estimate is given, so that its covariance has more
+#: degrees of freedom than there are parameters several times over.
+MIN_BATCHES = 16
+
+
+def batches(records: list[ChunkRecord]) -> list[list[ChunkRecord]]:
+    """Consecutive chunks grouped so that each group has at least :data:`BATCH_MIN_SLIPS`
+    slips (the last short group joins the one before)."""
+    out, cur, n = [], [], 0
+    for r in records:
+        cur.append(r)
+        n += len(r.durations)
+        if n >= BATCH_MIN_SLIPS:
+            out.append(cur)
+            cur, n = [], 0
+    if cur:
+        if out:
+            out[-1].extend(cur)
+        else:
+            out.append(cur)
+    return out
+
+
+def _batch_bounds(records: list[ChunkRecord]) -> list[tuple[int, int]]:
+    bounds, i = [], 0
+    for b in batches(records):
+        bounds.append((i, i + len(b)))
+        i += len(b)
+    return bounds
+
+
+def _difference_deviations(jac: list, design: FitDesign) -> np.ndarray:
+    """Batch deviations of the paired differences statistics(jac[j]) - statistics(jac[0]),
+    j = 1 .. len(jac) - 1, over batches of the base evaluation's chunks: shape
+    (len(jac) - 1, batches, statistics); their covariance over batches / batches is that of
+    the pooled difference."""
+    bounds = _batch_bounds(jac[0])
+    per = np.array([[statistics(recs[i0:i1], design) for i0, i1 in bounds] for recs in jac])
+    diff = np.nan_to_num(per[1:] - per[0][None])  # a statistic a batch lacks: no deviation
+    return diff - diff.mean(axis=1, keepdims=True)
+
+
+def _floor_eigen(m: np.ndarray, reference: np.ndarray | None) -> np.ndarray:
+    """``m`` symmetrised with its eigenvalues floored at 1e-3 of ``reference``'s largest (at 0
+    without one): a direction the noise-corrected information does not see gets a large, not
+    a negative, variance."""
+    m = 0.5 * (m + m.T)
+    lam, vec = np.linalg.eigh(m)
+    floor = 0.0 if reference is None else 1e-3 * float(np.max(np.linalg.eigvalsh(reference)))
+    return (vec * np.maximum(lam, floor)) @ vec.T
+
+
+def batch_covariance(records: list[ChunkRecord], design: FitDesign) -> np.ndarray:
+    """Covariance of :func:`statistics` of all ``records`` pooled, by batch means: the
+    covariance of the statistics of :func:`batches` divided by their number (a statistic a
+    batch cannot form is left out of its entries)."""
+    per = np.array([statistics(b, design) for b in batches(records)])
+    if len(per) < 2:
+        return np.full((per.shape[1], per.shape[1]), np.nan)
+    ok = np.isfinite(per)
+    mean = np.where(ok, per, 0.0).sum(0) / np.maximum(ok.sum(0), 1)
+    dev = np.where(ok, per - mean, 0.0)  # a statistic a batch lacks: no deviation
+    return dev.T @ dev / ((len(per) - 1) * len(per))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -533,10 +594,13 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
                           f"{MIN_FIT_SLIPS} (a longer signal, or a drive with more slips)")
     s_data = statistics(data_records, design)
     names = statistic_names(design)
-    cov_data = jackknife_covariance(data_records, design)
+    cov_data = batch_covariance(data_records, design)
     fitted = [p for p in FIT_PARAMETERS if design.torque or p != "F0"]
     ratio = default_sim_ratio(signal.duration) if sim_ratio is None else float(sim_ratio)
-    sim_chunks = max(8, int(round(ratio * signal.duration / chunk)))
+    # at least MIN_BATCHES batches of BATCH_MIN_SLIPS slips, for the covariance
+    per_chunk = n_slips * chunk / signal.duration
+    sim_chunks = max(8, int(round(ratio * signal.duration / chunk)),
+                     int(math.ceil(MIN_BATCHES * BATCH_MIN_SLIPS / max(per_chunk, 1e-9))))
     sim_seconds = sim_chunks * chunk
     sensor_sim = {"rate": signal.rate, "angle_noise": pilot["angle_noise"],
                   "window": design.window, "velocity_threshold": design.threshold,
@@ -550,7 +614,7 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=(max_iterations + PILOT_ITERATIONS) * (len(fitted) + 1) + 2,
+        bar = tqdm(total=(max_iterations + PILOT_ITERATIONS) * (len(fitted) + 1) + 3,
                    unit="simulation",
                    leave=False, dynamic_ncols=True, file=None, disable=None,
                    desc=f"fit ({sim_seconds:.3g} simulated s each)")
@@ -566,7 +630,7 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
             bar.update(1)
         return recs, statistics(recs, design)
 
-    # weights: the data's own standard errors (the jackknife over its chunks)
+    # weights: the data's own standard errors (batch means over its chunks)
     sd = np.sqrt(np.maximum(np.diag(cov_data), 0))
     good = np.isfinite(s_data) & (sd > 0)
     wgt = np.where(good, 1.0 / np.where(good, sd, 1.0), 0.0)
@@ -583,18 +647,26 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
 
     history = []
 
+    def jacobian(u, recs, s_now, chunks):
+        """Forward differences, with the chunk records of each (for their noise)."""
+        J = np.zeros((len(s_data), len(fitted)))
+        jac = [recs]
+        for j, p in enumerate(fitted):
+            uj = u.copy()
+            uj[j] += LOG_STEPS[p]
+            recs_j, s_j = simulate_at(uj, chunks)
+            J[:, j] = (s_j - s_now) / LOG_STEPS[p]
+            jac.append(recs_j)
+        return J, jac
+
     def gauss_newton(u, chunks, iterations, stage):
         recs, s_now = simulate_at(u, chunks)
         obj, z = objective(s_now)
         history.append({"stage": stage, "parameters": dict(zip(fitted, np.exp(u).tolist())),
                         "objective": obj})
-        J, converged = None, False
+        J, converged, jac = None, False, None
         for _ in range(iterations):
-            J = np.zeros((len(s_data), len(fitted)))
-            for j, p in enumerate(fitted):
-                uj = u.copy()
-                uj[j] += LOG_STEPS[p]
-                J[:, j] = (simulate_at(uj, chunks)[1] - s_now) / LOG_STEPS[p]
+            J, jac = jacobian(u, recs, s_now, chunks)
             Jw = weighted(J)
             A = Jw.T @ Jw
             step = np.linalg.solve(A + 1e-6 * np.diag(np.diag(A)) + 1e-12 * np.eye(len(fitted)),
@@ -619,39 +691,58 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
             if np.all(np.abs(step) <= 0.2 / np.sqrt(np.maximum(np.diag(A), 1e-300))):
                 converged = True
                 break
-        return u, recs, s_now, J, converged
+        return u, recs, s_now, J, converged, jac
 
     # a cheap pilot stage on a quarter of the simulated time, then the full one from there,
-    # weighted by the pilot simulation's standard errors (its jackknife over more chunks than
+    # weighted by the pilot simulation's standard errors (batch means over more chunks than
     # the signal has is the steadier estimate)
     pilot_chunks = max(8, sim_chunks // 4)
     pilot_iterations = PILOT_ITERATIONS if pilot_iterations is None else int(pilot_iterations)
     if pilot_chunks < sim_chunks and pilot_iterations > 0:
         u, recs_p = gauss_newton(u, pilot_chunks, pilot_iterations, "pilot")[:2]
-        sd_p = np.sqrt(np.maximum(np.diag(jackknife_covariance(recs_p, design)), 0)
+        sd_p = np.sqrt(np.maximum(np.diag(batch_covariance(recs_p, design)), 0)
                        * (pilot_chunks * chunk / signal.duration))
         ok = good & (sd_p > 0)
         wgt[:] = np.where(ok, 1.0 / np.where(ok, sd_p, 1.0), 0.0)
-    u, recs, s_now, J, converged = gauss_newton(u, sim_chunks, max_iterations, "full")
+    u, recs, s_now, J, converged, jac = gauss_newton(u, sim_chunks, max_iterations, "full")
     if J is None:  # no iteration asked for: the Jacobian at the start, for the errors
-        J = np.zeros((len(s_data), len(fitted)))
-        for j, p in enumerate(fitted):
-            uj = u.copy()
-            uj[j] += LOG_STEPS[p]
-            J[:, j] = (simulate_at(uj, sim_chunks)[1] - s_now) / LOG_STEPS[p]
+        J, jac = jacobian(u, recs, s_now, sim_chunks)
     if bar is not None:
         bar.close()
 
     # uncertainties: the sandwich with the statistics' covariance for the signal's length
-    cov_sim = jackknife_covariance(recs, design) * (sim_seconds / signal.duration)
+    cov_sim = batch_covariance(recs, design) * (sim_seconds / signal.duration)
     cov_s = cov_sim * (1.0 + signal.duration / sim_seconds)
     Jw = weighted(J)
     A = Jw.T @ Jw
     Ainv = np.linalg.pinv(A)
     Ww = np.where(good, wgt, 0.0)
     cov_sw = np.nan_to_num(cov_s * np.outer(Ww, Ww))
-    cov_u = Ainv @ Jw.T @ cov_sw @ Jw @ Ainv
+    Jw = weighted(J)
+    # the Jacobian's own simulation noise inflates J'WJ (and J'W S W J): remove its expected
+    # contribution, estimated by batch means of the paired differences over the chunks
+    dev = _difference_deviations(jac, design)  # (columns, chunks, statistics), weighted below
+    c = 1.0 / (dev.shape[1] * max(dev.shape[1] - 1, 1))
+    steps = np.array([LOG_STEPS[p] for p in fitted])
+    dw = np.nan_to_num(dev * Ww[None, None, :]) / steps[:, None, None]
+    noise_A = c * np.einsum("ibk,jbk->ij", dw, dw)
+    noise_M = c * np.einsum("ibk,kl,jbl->ij", dw, cov_sw, dw)
+    A_raw, M_raw = A, Jw.T @ cov_sw @ Jw
+    A = _floor_eigen(A_raw - noise_A, A_raw)
+    M = _floor_eigen(M_raw - noise_M, None)
+    Ainv = np.linalg.pinv(A)
+    cov_u = Ainv @ M @ Ainv
     su = np.sqrt(np.maximum(np.diag(cov_u), 0))
+    # the estimate: one Gauss-Newton step from the last point, taken whatever the simulated
+    # distance there says (the step-halving test compares two noisy simulations, and stopping
+    # where it refuses leaves the estimate short of the linearised minimum)
+    z_last = objective(s_now)[1]
+    final_step = np.clip(Ainv @ (Jw.T @ z_last), -0.7, 0.7)
+    u_last = u
+    u = np.clip(u + final_step, lo, hi)
+    recs, s_now = simulate_at(u, sim_chunks)  # the fitted model's statistics and figure
+    history.append({"stage": "final step", "parameters": dict(zip(fitted, np.exp(u).tolist())),
+                    "objective": objective(s_now)[0]})
     theta_hat = np.exp(u)
     params = {}
     for p in FIT_PARAMETERS:
@@ -664,7 +755,8 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
                          "why": "no torque column: from theta alone the spring extension, and "
                                 "so F0, is known only up to the initial extension; held at the "
                                 "scene's value"}
-    corr = cov_u / np.outer(np.maximum(su, 1e-300), np.maximum(su, 1e-300))
+    su_safe = np.where(su > 0, su, 1.0)
+    corr = cov_u / np.outer(su_safe, su_safe)
     sd_total = np.sqrt(np.maximum(np.diag(cov_s), 0))
     zfin = np.where(good & (sd_total > 0), (s_data - s_now) / np.where(sd_total > 0, sd_total, 1),
                     np.nan)
@@ -677,10 +769,11 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
                    "quantiles, release and re-stick torque quantiles, stuck fraction, ln v "
                    "quantiles, binned friction curve, the friction residual's variance and "
                    "correlation along theta) to those of sensor-model simulations with common "
-                   "random numbers (a fixed SeedSequence), weighted by the data's jackknife "
-                   "standard errors; stderr: sandwich with the jackknife covariance of the "
+                   "random numbers (a fixed SeedSequence), weighted by batch-means "
+                   "standard errors; stderr: sandwich with the batch-means covariance of the "
                    "simulated statistics at the estimate, scaled to the signal's length, "
-                   "times (1 + signal s / simulated s)"),
+                   "times (1 + signal s / simulated s), J'WJ and J'WSWJ less the expected "
+                   "contribution of the finite differences' simulation noise"),
         "goodness_of_fit": {
             "chi2_diagonal": chi2, "statistics_used": int(np.sum(np.isfinite(zfin))),
             "dof": dof, "max_abs_z": float(np.nanmax(np.abs(zfin))),
@@ -691,7 +784,13 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
                            for n, a, b, c in zip(names, s_data, s_now, zfin)],
         },
         "correlation": {"parameters": fitted, "matrix": corr.tolist()},
+        "jacobian_noise": {
+            "fraction_of_information": (np.diag(noise_A) / np.where(np.diag(A_raw) > 0,
+                                                                     np.diag(A_raw), 1.0)).tolist(),
+            "note": "share of each diagonal of J'WJ that is the finite differences' simulation "
+                    "noise (removed before the sandwich)"},
         "converged": bool(converged),
+        "final_step": dict(zip(fitted, (u - u_last).tolist())),
         "iterations": history,
         "simulation": {"seconds_per_evaluation": sim_seconds, "chunk_seconds": chunk,
                        "burn_in": burn_in,
