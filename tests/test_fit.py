@@ -86,11 +86,11 @@ def test_quick_round_trip_recovers_F0_and_matches_the_signal(scene, quick_round_
     assert g["chi2_diagonal"] <= g["dof"] + 3 * np.sqrt(2 * g["dof"])
 
 
-@pytest.mark.xfail(strict=True, reason="the stated errors are not calibrated at 1000 s: on this "
-                   "seed a = 25.0 +- 1.2 for a truth of 15 (docs/measured_data.md, coverage)")
 def test_quick_round_trip_within_the_stated_uncertainties(scene, quick_round_trip):
-    """Every parameter within 3 stated standard errors of the truth: what calibrated errors
-    would give (false alarm ~1.4 % over five parameters). Known to fail: see the reason."""
+    """Every parameter within 3 stated standard errors of the truth (false alarm ~1.4 % over
+    five parameters for calibrated Gaussian errors; on 16 repeated 1000 s signals the
+    linearised estimator's scatter was 0.7-1.3 of the stated errors, docs/measured_data.md).
+    This seed is a hard case: its a is ~3 sigma high in the linearised estimate too."""
     for name in FIT_PARAMETERS:
         est, true = quick_round_trip["parameters"][name], scene.parameters[name]
         assert abs(est["value"] - true) <= 3 * est["stderr"], (name, est, true)

@@ -322,16 +322,6 @@ def _difference_deviations(jac: list, design: FitDesign) -> np.ndarray:
     return diff - diff.mean(axis=1, keepdims=True)
 
 
-def _floor_eigen(m: np.ndarray, reference: np.ndarray | None) -> np.ndarray:
-    """``m`` symmetrised with its eigenvalues floored at 1e-3 of ``reference``'s largest (at 0
-    without one): a direction the noise-corrected information does not see gets a large, not
-    a negative, variance."""
-    m = 0.5 * (m + m.T)
-    lam, vec = np.linalg.eigh(m)
-    floor = 0.0 if reference is None else 1e-3 * float(np.max(np.linalg.eigvalsh(reference)))
-    return (vec * np.maximum(lam, floor)) @ vec.T
-
-
 def batch_covariance(records: list[ChunkRecord], design: FitDesign) -> np.ndarray:
     """Covariance of :func:`statistics` of all ``records`` pooled, by batch means: the
     covariance of the statistics of :func:`batches` divided by their number (a statistic a
@@ -719,18 +709,16 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
     Ww = np.where(good, wgt, 0.0)
     cov_sw = np.nan_to_num(cov_s * np.outer(Ww, Ww))
     Jw = weighted(J)
-    # the Jacobian's own simulation noise inflates J'WJ (and J'W S W J): remove its expected
-    # contribution, estimated by batch means of the paired differences over the chunks
+    # the Jacobian's own simulation noise, by batch means of the paired differences over the
+    # chunks: reported as its share of J'WJ, not removed (removing it, off-diagonal terms
+    # included, shrank the errors three- to tenfold below the estimates' measured scatter)
     dev = _difference_deviations(jac, design)  # (columns, chunks, statistics), weighted below
     c = 1.0 / (dev.shape[1] * max(dev.shape[1] - 1, 1))
     steps = np.array([LOG_STEPS[p] for p in fitted])
     dw = np.nan_to_num(dev * Ww[None, None, :]) / steps[:, None, None]
     noise_A = c * np.einsum("ibk,jbk->ij", dw, dw)
-    noise_M = c * np.einsum("ibk,kl,jbl->ij", dw, cov_sw, dw)
-    A_raw, M_raw = A, Jw.T @ cov_sw @ Jw
-    A = _floor_eigen(A_raw - noise_A, A_raw)
-    M = _floor_eigen(M_raw - noise_M, None)
-    Ainv = np.linalg.pinv(A)
+    A_raw = A
+    M = Jw.T @ cov_sw @ Jw
     cov_u = Ainv @ M @ Ainv
     su = np.sqrt(np.maximum(np.diag(cov_u), 0))
     # the estimate: one Gauss-Newton step from the last point, taken whatever the simulated
@@ -772,8 +760,7 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
                    "random numbers (a fixed SeedSequence), weighted by batch-means "
                    "standard errors; stderr: sandwich with the batch-means covariance of the "
                    "simulated statistics at the estimate, scaled to the signal's length, "
-                   "times (1 + signal s / simulated s), J'WJ and J'WSWJ less the expected "
-                   "contribution of the finite differences' simulation noise"),
+                   "times (1 + signal s / simulated s)"),
         "goodness_of_fit": {
             "chi2_diagonal": chi2, "statistics_used": int(np.sum(np.isfinite(zfin))),
             "dof": dof, "max_abs_z": float(np.nanmax(np.abs(zfin))),
@@ -788,7 +775,7 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
             "fraction_of_information": (np.diag(noise_A) / np.where(np.diag(A_raw) > 0,
                                                                      np.diag(A_raw), 1.0)).tolist(),
             "note": "share of each diagonal of J'WJ that is the finite differences' simulation "
-                    "noise (removed before the sandwich)"},
+                    "noise (large shares make the errors optimistic)"},
         "converged": bool(converged),
         "final_step": dict(zip(fitted, (u - u_last).tolist())),
         "iterations": history,
@@ -833,7 +820,6 @@ def plot_fit(figure: dict, path) -> None:
 
     data, model, design = figure["data"], figure["model"], figure["design"]
     fig, axes = plt.subplots(1, 5, figsize=(22, 4.2))
-    x = np.exp(0.5 * (LNV_BINS[1:] + LNV_BINS[:-1]))
     for rec, style, label in ((data, "k.", "signal"), (model, "C1-", "fitted model")):
         # P(v) per unit v, as a fraction of all time, over 10 merged ln v bins
         c = rec.lnv_counts.reshape(-1, 10).sum(1)
@@ -855,7 +841,6 @@ def plot_fit(figure: dict, path) -> None:
         q, S = residual_spectrum(rec, design.dtheta)
         ok = S > 0
         axes[4].loglog(q[ok], S[ok], style, label=label)
-    del x
     titles = [("v (rad/s)", "P(v) (s/rad, of all time)", "velocity in slips"),
               ("T (s)", "P(T) (1/s)", "slip duration"), ("S (rad)", "P(S) (1/rad)", "slip size"),
               ("v (rad/s)", "torque - I dv/dt (N m)", "friction curve"),
