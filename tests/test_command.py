@@ -33,18 +33,20 @@ def test_the_signal_file_reads_back_exactly(tmp_path):
 
     rng = np.random.default_rng(3)
     t = 12.345 + np.arange(5000) / 1000.0
-    trace = np.column_stack([t, np.cumsum(rng.standard_normal(t.size)) * 1e-4])
+    theta = np.cumsum(rng.standard_normal(t.size)) * 1e-4
+    trace = np.column_stack([t, theta, 0.36 * (0.01 * t - theta)])
     path = tmp_path / "sensor_V0.1.csv"
     write_signal(path, trace)
     assert path.read_text().splitlines()[0] == ",".join(SENSOR_COLUMNS)
     sig = read_signal(path)
     np.testing.assert_array_equal(sig.t, trace[:, 0])
     np.testing.assert_array_equal(sig.theta, trace[:, 1])
+    np.testing.assert_array_equal(sig.torque, trace[:, 2])
     np.testing.assert_array_equal(np.loadtxt(path, delimiter=",", skiprows=1), trace)
     with pytest.raises(ValueError, match="one column per name"):
         write_signal(tmp_path / "bad.csv", trace[:, :1])
     assert not (tmp_path / "bad.csv").exists()
-    write_signal(tmp_path / "empty.csv", np.zeros((0, 2)))
+    write_signal(tmp_path / "empty.csv", np.zeros((0, len(SENSOR_COLUMNS))))
     assert (tmp_path / "empty.csv").read_text() == ",".join(SENSOR_COLUMNS) + "\n"
 
 

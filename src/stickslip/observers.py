@@ -516,6 +516,8 @@ class ForceSampler(Observer):
 #: samples pushed, phase, the open run's start, size, peak and end, the last event (4 values),
 #: the ring's next slot (samples pushed mod window + 1, kept so that no sample divides)
 DET_N = 16
+#: Columns of the sensor's recorded signal: t, measured theta, measured spring torque.
+TRACE_COLUMNS = 3
 _IDLE, _ARMED, _TRIGGERED, _CENSORED = 0.0, 1.0, 2.0, 3.0
 
 
@@ -703,8 +705,9 @@ class SensorObserver(Observer):
     samples, a minimum duration, the size from the angle).
 
     Within a step theta is the cubic Hermite interpolant of the step's end values and velocities.
-    Keeps the first ``record`` seconds of the sampled signal (t, measured theta) and the detected
-    slips (start s, duration s, size rad, peak velocity rad/s).
+    Keeps the first ``record`` seconds of the sampled signal (t, measured theta, measured spring
+    torque k x) and the detected slips (start s, duration s, size rad, peak velocity rad/s).  The
+    spring's deflection x is read with the angle's error, so the torque's is k angle_noise.
     """
 
     name = "sensor"
@@ -754,7 +757,7 @@ class SensorObserver(Observer):
 
     def allocate(self):
         ring, det, trace = self._layout()
-        acc = np.zeros(trace + 2 * self.trace_cap)
+        acc = np.zeros(trace + TRACE_COLUMNS * self.trace_cap)
         acc[0], acc[1], acc[4], acc[7] = self.rate, self.noise, self.trace_cap, self.capacity
         acc[9], acc[10], acc[11] = ring, det, trace
         acc[12] = 1.0 if self.skip_quiet_sticks else 0.0
@@ -778,18 +781,20 @@ class SensorObserver(Observer):
         return rec
 
     def trace(self, acc):
-        """The recorded signal: columns t (s), measured theta (rad)."""
+        """The recorded signal: columns t (s), measured theta (rad), measured torque k x (N m)."""
         ring, det, trace = self._layout()
         n = int(acc[5])
-        return acc[trace: trace + 2 * n].reshape(n, 2).copy()
+        return acc[trace: trace + TRACE_COLUMNS * n].reshape(n, TRACE_COLUMNS).copy()
 
     def make_hooks(self, slot):
         H = self.HEADER
 
         @nb.njit(inline="always")
-        def samples(acc, t_end, t, h, th0, v0, th1, v1, orng):
+        def samples(acc, t_end, t, h, th0, v0, th1, v1, x0, V, k, orng):
             """The samples due before t_end of theta over the step [t, t + h] (cubic Hermite
-            in its end values and velocities; h = 0: theta = th0 throughout, a stick).
+            in its end values and velocities; h = 0: theta = th0 throughout, a stick) and of
+            the spring torque k x, x = x0 + V (ts - t) - (theta - th0) (the drive's advance less
+            the plate's since the step's start; x0 the extension at t).
             Returns True if the slip buffer is full.
 
             The detector's views are made once per call, not per sample: a view made per
@@ -847,8 +852,10 @@ class SensorObserver(Observer):
                     else:  # more slips within one step or stick than the buffer holds
                         acc[8] += 1.0
                 if nt < tcap:
-                    acc[trace + 2 * nt] = ts
-                    acc[trace + 2 * nt + 1] = measured
+                    xs = x0 + V * (ts - t) - (theta - th0)
+                    acc[trace + TRACE_COLUMNS * nt] = ts
+                    acc[trace + TRACE_COLUMNS * nt + 1] = measured
+                    acc[trace + TRACE_COLUMNS * nt + 2] = k * (xs + noise * orng.standard_normal())
                     nt += 1
                 i += 1.0
                 ts = t0 + i / rate
@@ -857,11 +864,13 @@ class SensorObserver(Observer):
 
         @nb.njit
         def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
-            return samples(accs[slot], t + h, t, h, th0, v0, th0 + dth, v1, orng)
+            return samples(accs[slot], t + h, t, h, th0, v0, th0 + dth, v1, x0, p[P_V], p[P_K],
+                           orng)
 
         @nb.njit
         def on_stick(accs, t, dur, x, f, th, p, orng):
-            return samples(accs[slot], t + dur, t, 0.0, th, 0.0, th, 0.0, orng)
+            return samples(accs[slot], t + dur, t, 0.0, th, 0.0, th, 0.0, x, p[P_V], p[P_K],
+                           orng)
 
         return on_step, on_stick
 

@@ -25,8 +25,9 @@ SLIP_FIELDS = ("start", "duration", "size", "peak_velocity")
 
 
 #: Columns of the sensor's sampled signal (``SensorObserver.trace``, ``sensor_V*.csv``): t (s),
-#: measured theta (rad). The one list the writer, the summary and the trace share.
-SENSOR_COLUMNS = ("t", "theta")
+#: measured theta (rad), measured spring torque k x (N m). The one list the writer, the summary
+#: and the trace share (``observers.TRACE_COLUMNS`` is its length).
+SENSOR_COLUMNS = ("t", "theta", "torque")
 
 
 def sensor_signal_name(V: float) -> str:
