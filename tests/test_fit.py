@@ -48,7 +48,12 @@ def test_fit_is_the_same_whatever_the_threads(scene, short_signal):
     b = fit_signal(short_signal, scene, threads=2, **kw)
     for name in FIT_PARAMETERS:
         assert a["parameters"][name] == b["parameters"][name]
-    assert a["goodness_of_fit"]["statistics"] == b["goodness_of_fit"]["statistics"]
+    sa, sb = a["goodness_of_fit"]["statistics"], b["goodness_of_fit"]["statistics"]
+    assert [r["name"] for r in sa] == [r["name"] for r in sb]
+    # a statistic the short signal cannot give (no residual samples) is NaN on both sides
+    for ra, rb in zip(sa, sb):
+        np.testing.assert_array_equal([ra["data"], ra["model"], ra["z"]],
+                                      [rb["data"], rb["model"], rb["z"]], err_msg=ra["name"])
 
 
 def test_without_torque_F0_is_held_at_the_scene_value(scene, short_signal):
@@ -134,7 +139,8 @@ def _save(path, sig):
 
 @pytest.mark.parametrize("extra,words", [
     (["--set", "I=0.03", "--set", f"V={V}"], "k not given"),
-    (["--set", "I=0.03", "--set", "k=0.36", "--set", "V=1"], "mean slope is 0.01"),
+    (["--set", "I=0.03", "--set", "k=0.36", "--set", "V=1"],
+     "V = 1 rad/s: the signal's mean slope is {slope:.4g} rad/s"),
     (APPARATUS + ["--sim-ratio", "0"], "--sim-ratio = 0.0: must be in [0.1, 100]"),
 ])
 def test_cli_fit_refuses_bad_input_with_one_line_and_writes_nothing(short_signal, tmp_path,
@@ -145,6 +151,7 @@ def test_cli_fit_refuses_bad_input_with_one_line_and_writes_nothing(short_signal
     out = tmp_path / "out"
     assert main(["fit", str(src), "--out", str(out), *extra]) == 2
     err = capsys.readouterr().err
+    words = words.format(slope=short_signal.mean_slope)  # the message names both numbers
     assert words in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
 

@@ -179,8 +179,9 @@ def test_analysis_agrees_with_the_true_run(sensed):
     are the measurement's, not sampling noise: the angle noise within 3 % (5e5 second
     differences, ~0.2 % standard error, the plate's own acceleration adds < 1 %); the time
     outside detected slips is the true stuck time plus the time slower than the low threshold,
-    within 0.01 (each of ~140 slips blurs its ends by about the 0.1 s window, ~3 % of the
-    time); P(v) over 0.02-0.3 rad/s, far above the thresholds, within 5 % in total (the window
+    within one detector window per detected slip (the window's average blurs each slip's ends
+    by up to a window: 140 slips x 0.1 s of 400 s is 0.035; measured 0.004-0.021 over seeds
+    1-3); P(v) over 0.02-0.3 rad/s, far above the thresholds, within 5 % in total (the window
     averages v over 0.1 s, a few % of a 2 s slip)."""
     scene, run, signal = sensed
     out = _analyse(scene, signal)
@@ -189,7 +190,8 @@ def test_analysis_agrees_with_the_true_run(sensed):
     e = np.asarray(run.velocity_pdf["edges"])
     d_true = np.asarray(run.velocity_pdf["density"])
     below = np.sum(d_true * np.diff(e) * (e[1:] <= low)) + run.velocity_pdf["mass_below"]
-    assert out["stuck_fraction"] == pytest.approx(run.stuck_fraction + below, abs=0.01)
+    blur = out["slips"]["count"] * scene.sensor["window"] / scene.sensor["rate"] / RUN_SECONDS
+    assert out["stuck_fraction"] == pytest.approx(run.stuck_fraction + below, abs=blur)
     band = (e[:-1] >= 0.02) & (e[1:] <= 0.3)
     d = np.asarray(out["velocity_pdf"]["density"])
     w = np.diff(e)

@@ -212,7 +212,7 @@ def test_sensor_agrees_with_the_true_slips_above_its_resolution(sensor_run):
     assert (seen[:, 2] > 0).all()
     summary = run.to_summary()["sensor"]
     assert summary["slips"]["resolution"] == res
-    assert summary["signal"]["columns"] == ["t", "theta"]
+    assert summary["signal"]["columns"] == ["t", "theta", "torque"]
 
 
 # ---------------------------------------------------------------------------------------------
