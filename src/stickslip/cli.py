@@ -611,6 +611,18 @@ def _fp_keys_help() -> str:
     return "\n".join(lines)
 
 
+def _measured_args(parser, file_help: str, scene_gives: str, set_help: str, out_help: str) -> None:
+    """The arguments of the commands that read a measured signal (analyse, fit): the file,
+    --scene, --set, --out and --no-figures."""
+    parser.add_argument("file", help=file_help)
+    parser.add_argument("--scene", help=f"a preset or TOML path giving {scene_gives} (default: "
+                                        "--set I, k, V are required, the rest as in "
+                                        "couette-2006)")
+    parser.add_argument("--set", action="append", metavar="NAME=VALUE", help=set_help)
+    parser.add_argument("--out", help=out_help)
+    parser.add_argument("--no-figures", action="store_true", help="write no figures")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -657,14 +669,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "optional torque in N m) and write what `run` writes for one drive: P(v), "
                     "the stuck fraction, slips by the sensor's detector, the friction curve "
                     "and the friction's fluctuation spectrum with a Lorentzian fit.")
-    analyse.add_argument("file", help="the signal file")
-    analyse.add_argument("--scene", help="a preset or TOML path giving I, k, V and the "
-                                         "sensor's settings (default: --set I, k, V are "
-                                         "required, the rest as in couette-2006)")
-    analyse.add_argument("--set", action="append", metavar="NAME=VALUE",
-                         help="I (kg m^2), k (N m/rad), V (rad/s), sensor.* detector keys")
-    analyse.add_argument("--out", help=out_help % "out/FILE-analysis")
-    analyse.add_argument("--no-figures", action="store_true", help="write no figures")
+    _measured_args(analyse, "the signal file", "I, k, V and the sensor's settings",
+                  "I (kg m^2), k (N m/rad), V (rad/s), sensor.* detector keys",
+                  out_help % "out/FILE-analysis")
     analyse.set_defaults(func=cmd_analyse)
     fit = sub.add_parser(
         "fit", help="fit F0, gamma, v0, a, D to a measured signal (CSV t,theta[,torque])",
@@ -672,18 +679,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "(and spring torque; without it F0 is held at the scene's value) by "
                     "matching summary statistics of sensor-model simulations; writes fit.json "
                     "and fit.png (data against the fitted model).")
-    fit.add_argument("file", help="the signal file (.csv, or .npy/.npz: see docs/measured_data.md)")
-    fit.add_argument("--scene", help="a preset or TOML path giving I, k, V, the sensor's "
-                                     "settings and the model's effects (default: --set I, k, V "
-                                     "are required, the rest as in couette-2006)")
-    fit.add_argument("--set", action="append", metavar="NAME=VALUE",
-                     help="I (kg m^2), k (N m/rad), V (rad/s), sensor.* detector keys, seed")
-    fit.add_argument("--out", help=out_help % "out/FILE-fit")
+    _measured_args(fit, "the signal file (.csv, or .npy/.npz: see docs/measured_data.md)",
+                  "I, k, V, the sensor's settings and the model's effects",
+                  "I (kg m^2), k (N m/rad), V (rad/s), sensor.* detector keys, seed",
+                  out_help % "out/FILE-fit")
     fit.add_argument("--threads", type=int, default=None, help="worker threads (default: all)")
     fit.add_argument("--sim-ratio", type=float, default=None,
                      help="simulated s per s of signal in each evaluation (default: 4e4 s per "
                           "evaluation, between 1 and 8 times the signal)")
-    fit.add_argument("--no-figures", action="store_true", help="write no figures")
     fit.set_defaults(func=cmd_fit)
     cache = sub.add_parser("cache", help="the cache of compiled kernels: where it is, what it "
                            "holds (info), or empty it (clear)")
