@@ -341,7 +341,7 @@ def test_automatic_method_falls_back_on_the_direct_solve(monkeypatch):
     assert sol.stats["method"] == "direct"
     assert "GMRES did not converge" in sol.stats["krylov_failure"]
     assert np.abs(sol.masses - ok.masses).sum() <= 1e-9
-    with pytest.raises(ResolutionError, match="fp.method = 1"):
+    with pytest.raises(ResolutionError, match="fp.method = direct"):
         solve_stationary(scene, grid=SMALL[3], method="krylov", check="off")
 
 

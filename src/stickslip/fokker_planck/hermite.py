@@ -475,7 +475,7 @@ def _krylov(G: sp.spmatrix, pin: int):
         if not scaled <= accept:
             raise ResolutionError(
                 f"Fokker-Planck: GMRES did not converge on the Hermite system (scaled residual "
-                f"{scaled:.2g} after {steps} steps); use fp.method = 1 (direct)")
+                f"{scaled:.2g} after {steps} steps); use fp.method = direct")
         return x
 
     solve.iterative = True

@@ -162,7 +162,7 @@ def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU"):
             if drop < KRYLOV_DROP_MIN:
                 raise ResolutionError(
                     f"Fokker-Planck: {what} is singular down to drop tolerance "
-                    f"{drop * 10:g} ({exc}); use fp.method = 1 (direct)") from None
+                    f"{drop * 10:g} ({exc}); use fp.method = direct") from None
 
 
 def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
@@ -217,7 +217,7 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
         if not scaled <= accept:
             raise ResolutionError(
                 f"Fokker-Planck: GMRES did not converge (scaled residual {scaled:.2g} after "
-                f"{count[0]} steps); use fp.method = 1 (direct) or a coarser grid")
+                f"{count[0]} steps); use fp.method = direct or a coarser grid")
         return x
 
     solve.iterative = True
@@ -359,7 +359,7 @@ def clip_negative_masses(m: np.ndarray, limited: bool) -> tuple[np.ndarray, floa
     elif m.min() < -1e-10 * m.max():
         raise ResolutionError(
             f"Fokker-Planck: stationary solve gave a negative mass {m.min():.3g} (max "
-            f"{m.max():.3g}); the linear solve is inaccurate (try fp.method = 1)")
+            f"{m.max():.3g}); the linear solve is inaccurate (try fp.method = direct)")
     return np.maximum(m, 0.0), negative_mass
 
 
