@@ -26,6 +26,7 @@ import numpy as np
 
 from .effects import P_A, P_D, P_I, P_K, P_V
 from .errors import SceneError
+from .results import SENSOR_COLUMNS
 
 # ---------------------------------------------------------------------------------------------
 # helpers shared by the compiled hooks
@@ -516,8 +517,9 @@ class ForceSampler(Observer):
 #: samples pushed, phase, the open run's start, size, peak and end, the last event (4 values),
 #: the ring's next slot (samples pushed mod window + 1, kept so that no sample divides)
 DET_N = 16
-#: Columns of the sensor's recorded signal: t, measured theta, measured spring torque.
-TRACE_COLUMNS = 3
+#: Columns of the sensor's recorded signal (t, measured theta, measured spring torque): one per
+#: name of :data:`stickslip.results.SENSOR_COLUMNS`, the list the writer and the summary use.
+TRACE_COLUMNS = len(SENSOR_COLUMNS)
 _IDLE, _ARMED, _TRIGGERED, _CENSORED = 0.0, 1.0, 2.0, 3.0
 
 

@@ -26,7 +26,7 @@ SLIP_FIELDS = ("start", "duration", "size", "peak_velocity")
 
 #: Columns of the sensor's sampled signal (``SensorObserver.trace``, ``sensor_V*.csv``): t (s),
 #: measured theta (rad), measured spring torque k x (N m). The one list the writer, the summary
-#: and the trace share (``observers.TRACE_COLUMNS`` is its length).
+#: and the trace share (``observers.TRACE_COLUMNS`` is taken from its length).
 SENSOR_COLUMNS = ("t", "theta", "torque")
 
 
