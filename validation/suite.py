@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import math
 import os
 import sys
 import time
@@ -43,6 +42,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+from stickslip.jsondata import to_json_data  # noqa: E402 - after the backend is chosen
 
 CHECK_MODULES = ("checks_spectrum", "checks_abbm", "checks_fokker", "checks_duration_peak",
                  "checks_paper", "checks_stability", "checks_work_precision", "peers",
@@ -117,22 +118,6 @@ def check(func):
     return func
 
 
-def _jsonable(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if hasattr(obj, "tolist"):
-        return _jsonable(obj.tolist())
-    if hasattr(obj, "item"):
-        return _jsonable(obj.item())
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
 def _fmt(value) -> str:
     if isinstance(value, float):
         return f"{value:.4g}"
@@ -178,7 +163,7 @@ def run_checks(size: Size, only: list[str] | None = None, modules=CHECK_MODULES)
     report = {"quick": size.quick, "checks": [], "findings": [], "skipped": []}
     for r in results:
         report[_SECTION[r.kind]].append(_record(r))
-    report.update(_jsonable(extra))
+    report.update(to_json_data(extra))
     return report
 
 
@@ -187,7 +172,7 @@ _SECTION = {"check": "checks", "finding": "findings", "skipped": "skipped"}
 
 def _record(r: CheckResult) -> dict:
     """The results.json entry of one record (its kind's fields only)."""
-    d = _jsonable(asdict(r))
+    d = to_json_data(asdict(r))
     kind = d.pop("kind")
     claim, install = d.pop("claim"), d.pop("install")
     if kind == "finding":

@@ -16,7 +16,6 @@ import argparse
 import csv
 import importlib
 import json
-import math
 import os
 import signal
 import sys
@@ -31,6 +30,7 @@ import numpy as np
 
 from .errors import ResolutionError, SceneError
 from .inputs import check_count
+from .jsondata import to_json_data
 from .results import SENSOR_COLUMNS, sensor_signal_name
 from .scene import FP_SPECS, key_help, load_scene, preset_names, scene_to_toml
 from .simulate import STOP
@@ -39,25 +39,6 @@ from .simulate import STOP
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2
         self.exit(2, f"stickslip: error: {message}\n")
-
-
-def _json_default(obj):
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
-def _clean(obj):
-    """Replace non-finite floats by None so the JSON is standard."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
 
 
 def check_out_dir(out: Path) -> None:
@@ -325,7 +306,7 @@ def _import_in_background(name: str) -> None:
 
 
 def _write_json(path: Path, obj) -> None:
-    path.write_text(json.dumps(_clean(obj), indent=1, default=_json_default) + "\n")
+    path.write_text(json.dumps(to_json_data(obj), indent=1, allow_nan=False) + "\n")
 
 
 def cmd_run(args) -> int:

@@ -39,6 +39,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .errors import SceneError
+from .jsondata import to_json_data
 from .scene import Scene, _parse_text_value, load_scene, parse_assignments
 
 __all__ = ["SweepPlan", "SweepOutcome", "plan_sweep", "run_sweep", "run_point", "read_table",
@@ -234,21 +235,6 @@ def plan_sweep(scene: str | Path | Mapping[str, Any] | Scene,
 # ---------------------------------------------------------------------------------------------
 
 
-def _jsonable(obj: Any) -> Any:
-    """Plain JSON data: numpy scalars and arrays converted, non-finite floats as None."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def _summary_of_point(scene: Scene, solver: str, index: int) -> dict:
     """The summary.json object of ``stickslip run`` / ``stickslip fp`` for one drive."""
     V = scene.drives[0]
@@ -325,7 +311,7 @@ def run_point(payload: Mapping[str, Any]) -> dict:
         "warnings": messages,
         "seed": {"entropy": scene.run["seed"], "spawn_key": [payload["index"]]},
     }
-    return _jsonable({"point": point, **summary})
+    return to_json_data({"point": point, **summary})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -355,7 +341,7 @@ def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
 
 
 def _write_json(path: Path, obj: Any) -> None:
-    text = json.dumps(_jsonable(obj), indent=1, allow_nan=False) + "\n"
+    text = json.dumps(to_json_data(obj), indent=1, allow_nan=False) + "\n"
     write_atomic(path, lambda tmp: tmp.write_text(text))
 
 
@@ -373,7 +359,7 @@ def _read_point(out: Path, index: int) -> dict | None:
 
 def _prepare_out(out: Path, plan: SweepPlan) -> None:
     """Refuse a folder holding anything but this sweep; write sweep.json in a new one."""
-    manifest = _jsonable(plan.manifest())
+    manifest = to_json_data(plan.manifest())
     mpath = out / "sweep.json"
     if out.exists() and not out.is_dir():
         raise SceneError(f"--out {str(out)!r} is a file: it must be a folder (new or a sweep's)")

@@ -8,21 +8,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..inputs import summary_arguments
+from ..jsondata import to_json_data
 from .stationary import FokkerPlanckSolution, log_edges, solve_stationary
 
 __all__ = ["fp_summary", "plot_fp"]
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    return x
 
 
 def fp_summary(scene, grid: dict[str, Any] | None = None, keep: bool = False) -> dict[str, Any]:
@@ -57,7 +46,7 @@ def fp_summary(scene, grid: dict[str, Any] | None = None, keep: bool = False) ->
             "stuck_fraction": sol.stuck_fraction,
             "mean_velocity": sol.mean_velocity,
             "velocity_pdf": {"edges": edges.tolist(), "density": sol.velocity_pdf(edges).tolist()},
-            "solver": _jsonable(sol.stats),
+            "solver": to_json_data(sol.stats),
         })
         sols.append(sol)
     out: dict[str, Any] = {"scene": scene.to_dict(), "runs": runs}
