@@ -54,8 +54,13 @@ def _strip(x, dropped=_DROPPED):
 
 
 def _provenance(src: Path, data: dict) -> dict:
-    """The commit checked out (marked if the tree has uncommitted changes), the file's
-    modification time (UTC) and the run's mode."""
+    """The commit and date the run recorded (``data["provenance"]``, see
+    validation/benchlib.provenance), else the commit checked out now (marked if the tree has
+    uncommitted changes) and the file's modification time (UTC); and the run's mode."""
+    if isinstance(data.get("provenance"), dict) and "commit" in data["provenance"]:
+        prov = data["provenance"]
+        return {"commit": prov["commit"], "date": prov.get("date", "unknown"),
+                "mode": "quick" if data.get("quick") else "full"}
     dirty = " (with uncommitted changes)" if _git("status", "--porcelain",
                                                   "--untracked-files=no") else ""
     when = datetime.datetime.fromtimestamp(src.stat().st_mtime, datetime.timezone.utc)

@@ -70,6 +70,24 @@ def _correlated_replicas(rng, n_sets, R=12, B=30, rho=0.9, shift=0.0):
     return th, direction, [mean + rng.standard_normal((R, B)) @ L.T for _ in range(n_sets)]
 
 
+def test_a_selection_that_names_no_check_is_refused_before_anything_is_written(tmp_path,
+                                                                               monkeypatch):
+    """``--only`` matching no check would give a report of 0 of 0 checks that exits 0."""
+    monkeypatch.setattr(suite, "_REGISTRY", [_fake_module(True)])
+    out = tmp_path / "report"
+    with pytest.raises(SystemExit, match="no_such_check: no check.*check_fake_kinds"):
+        suite.run_checks(suite.Size(quick=True, out=out), ["no_such_check"], modules=())
+    assert not out.exists()
+
+
+def test_the_report_records_the_commit_it_was_run_on(tmp_path, monkeypatch):
+    monkeypatch.setattr(suite, "_REGISTRY", [_fake_module(True)])
+    assert suite.main(["--quick", "--only", "fake", "--out", str(tmp_path)]) == 0
+    prov = json.loads((tmp_path / "results.json").read_text())["provenance"]
+    assert set(prov) == {"commit", "date", "load"} and prov["commit"]
+    assert f"commit {prov['commit']}" in (tmp_path / "report.md").read_text()
+
+
 def test_abbm_replica_test_keeps_its_false_alarm_rate_with_correlated_bins():
     from scipy import stats
 

@@ -5,9 +5,13 @@ The scripts run as ``python validation/NAME.py``, so this module imports as ``be
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
+import subprocess
 from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def load() -> str:
@@ -21,8 +25,28 @@ def load() -> str:
         return "load average unknown"
 
 
+def provenance() -> dict:
+    """Where a run's numbers come from: the commit checked out (``"unknown"`` outside a git
+    checkout; marked when tracked files have uncommitted changes), the start time (UTC) and the
+    load line."""
+    def git(*args: str) -> str:
+        try:
+            out = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)
+        except OSError:
+            return ""
+        return out.stdout.strip() if out.returncode == 0 else ""
+
+    commit = git("rev-parse", "--short", "HEAD") or "unknown"
+    if git("status", "--porcelain", "--untracked-files=no"):
+        commit += " (with uncommitted changes)"
+    now = datetime.datetime.now(datetime.timezone.utc)
+    return {"commit": commit, "date": now.strftime("%Y-%m-%d %H:%M UTC"), "load": load()}
+
+
 def write_report(report: dict, path: Path) -> None:
-    """Write ``report`` as indented JSON to ``path`` (folders made) and say where."""
+    """Write ``report`` as indented JSON to ``path`` (folders made; its ``provenance`` added
+    if it has none) and say where."""
+    report = {"provenance": provenance(), **report}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(report, indent=1) + "\n")
     print(f"wrote {path}")

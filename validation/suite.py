@@ -43,6 +43,7 @@ sys.path.insert(0, str(HERE))
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+from benchlib import provenance  # noqa: E402 - validation/ is on the path from here on
 from stickslip.jsondata import to_json_data  # noqa: E402 - after the backend is chosen
 
 CHECK_MODULES = ("checks_spectrum", "checks_abbm", "checks_fokker", "checks_duration_peak",
@@ -134,12 +135,14 @@ def run_checks(size: Size, only: list[str] | None = None, modules=CHECK_MODULES)
         except ModuleNotFoundError as exc:
             if exc.name != name:
                 raise
+    chosen = [f for f in _REGISTRY if not only or any(s in f.__name__ for s in only)]
+    if not chosen:
+        raise SystemExit(f"suite.py: --only {' '.join(only or [])}: no check's function name "
+                         f"contains it; the checks: {', '.join(f.__name__ for f in _REGISTRY)}")
     size.out.mkdir(parents=True, exist_ok=True)
     results: list[CheckResult] = []
     extra: dict = {}
-    for func in list(_REGISTRY):
-        if only and not any(s in func.__name__ for s in only):
-            continue
+    for func in chosen:
         start = time.perf_counter()
         try:
             out = func(size)
@@ -222,7 +225,9 @@ def write_report(report: dict, out: Path) -> None:
     lines = [
         "# stickslip validation report",
         "",
-        f"Mode: {'quick' if report['quick'] else 'full'}. Checks: {passed} of {len(checks)} passed "
+        f"Mode: {'quick' if report['quick'] else 'full'}"
+        + (f", commit {report['provenance']['commit']}, {report['provenance']['date']}"
+           if "provenance" in report else "") + f". Checks: {passed} of {len(checks)} passed "
         f"(the exit status). Findings (claims of the paper tested on the model): {reproduced} of "
         f"{len(findings)} reproduced. Skipped: {len(skips)}."
         + (f" Wall time {report['wall_time']:.0f} s." if "wall_time" in report else ""),
@@ -288,7 +293,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     size = Size(quick=args.quick, out=Path(args.out))
     start = time.perf_counter()
-    report = run_checks(size, args.only)
+    report = {"provenance": provenance(), **run_checks(size, args.only)}
     report["wall_time"] = time.perf_counter() - start
     write_report(report, size.out)
     failed = [c["name"] for c in report["checks"] if not c["passed"]]
