@@ -112,9 +112,13 @@ def quantile_difference(groups_a, groups_b, quantiles=QUANTILES, n_boot=200, see
     return d, np.std(boot, axis=0, ddof=1)
 
 
-def quantile_check(V, duration, trajectories=CHECK_TRAJECTORIES, seed=31, full=True):
+def quantile_check(V, duration, trajectories=CHECK_TRAJECTORIES, seed=31, full=True,
+                   save_raw=None):
     """The 2 % check at one V: ln(q(dt)/q(dt/16)) of :data:`CHECK_QUANTILES` (durations then
-    sizes), bootstrap standard errors, and the verdict (see the module docstring)."""
+    sizes), bootstrap standard errors, and the verdict (see the module docstring).
+
+    ``save_raw``: a folder to keep each level's raw excursions in (``.npz``, one array per
+    trajectory), for analyses of other definitions without simulating again."""
     dt0 = automatic_dt(load_scene("couette-2006", {"V": V, "effects": EFFECTS,
                                                    "observe": "slips"}), V)
     groups, cpu = [], []
@@ -122,6 +126,10 @@ def quantile_check(V, duration, trajectories=CHECK_TRAJECTORIES, seed=31, full=T
         c0 = time.process_time()
         raw, problem = slip_samples(V, dt0 / div, duration, trajectories, seed=seed + j)
         cpu.append(time.process_time() - c0)
+        if save_raw is not None:
+            Path(save_raw).mkdir(parents=True, exist_ok=True)
+            np.savez(Path(save_raw) / f"raw_V{V:g}_dt{div}.npz",
+                     **{f"t{i}": r for i, r in enumerate(raw)})
         groups.append(resolved_groups(raw, problem.slip_merge_time, problem.slip_min_size))
     d, se = quantile_difference(*groups, quantiles=CHECK_QUANTILES)
     names = [f"T{q:g}" for q in CHECK_QUANTILES] + [f"S{q:g}" for q in CHECK_QUANTILES]
@@ -173,8 +181,24 @@ def main(argv=None):
     ap.add_argument("--trajectories", type=int, default=16)
     ap.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--out", type=Path, default=REPORT)
+    ap.add_argument("--check", action="store_true",
+                    help="only the 2 %% check (dt against dt/16, full-size verdict) at --V with "
+                         "--duration and --trajectories")
+    ap.add_argument("--save-raw", type=Path, default=None,
+                    help="with --check: a folder for the raw excursions of each level")
     args = ap.parse_args(argv)
     V = args.V
+    if args.check:
+        start = time.perf_counter()
+        r = quantile_check(V, args.duration, args.trajectories, save_raw=args.save_raw)
+        r.update(wall_s=time.perf_counter() - start, load_average=os.getloadavg()[0])
+        for name in r["log_ratio"]:
+            print(f"{name}: {100 * r['log_ratio'][name]:+.2f} +- {100 * r['se'][name]:.2f} % "
+                  f"(bound {100 * r['bound'][name]:.2f} %)")
+        print(f"slips {r['slips']}, CPU {r['cpu_s']}, passed {r['passed']}")
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(r, indent=1) + "\n")
+        return 0
     dt0 = automatic_dt(load_scene("couette-2006", {"V": V, "effects": EFFECTS,
                                                    "observe": "slips"}), V)
     per_1e5 = 1e5 / args.duration

@@ -6,25 +6,56 @@ Fokker-Planck: :func:`solve_stationary`, :func:`evolve` (py-pde), :func:`fp_summ
 Scenes: :func:`load_scene`, :func:`preset_names`.
 """
 
+import importlib
+import sys
+import types
+
 from .errors import ResolutionError, ResolutionWarning, SceneError
-from .results import DriveResult, SimulationResult, force_spectrum
 from .scene import Scene, load_scene, preset_names
-from .simulate import Problem, simulate, simulate_drive
 
 __version__ = "0.1.0"
 
-# The Fokker-Planck names load on first use: py-pde and its numba set-up cost ~1 s at import,
-# which the Monte Carlo and the command line's other commands do not need.
-_FOKKER_PLANCK = ("EvolutionResult", "FokkerPlanckSolution", "MonteCarloReference", "evolve",
-                  "fp_summary", "monte_carlo_reference", "solve_stationary")
+# Names that load on first use, with the module that holds them: the Monte Carlo's import
+# brings numba (~0.3 s CPU), the Fokker-Planck's py-pde (~1 s), which `stickslip show`,
+# `--help` and the scene functions do not need.
+_LAZY = {
+    **dict.fromkeys(("DriveResult", "SimulationResult", "force_spectrum"), "results"),
+    **dict.fromkeys(("Problem", "simulate_drive"), "simulate"),
+    **dict.fromkeys(("EvolutionResult", "FokkerPlanckSolution", "MonteCarloReference",
+                     "evolve", "fp_summary", "monte_carlo_reference", "solve_stationary"),
+                    "fokker_planck"),
+}
 
 
 def __getattr__(name):
-    if name in _FOKKER_PLANCK:
-        from . import fokker_planck
-
-        return getattr(fokker_planck, name)
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
     raise AttributeError(f"module 'stickslip' has no attribute {name!r}")
+
+
+class _Package(types.ModuleType):
+    """The package's module type: ``stickslip.simulate`` is the function
+    :func:`stickslip.simulate.simulate` (loaded on first use), also after the submodule of the
+    same name was imported (the import system then sets the attribute to the submodule: that
+    assignment is ignored; ``sys.modules["stickslip.simulate"]`` is the module). Assigning
+    another value (a test's monkeypatch) replaces the function."""
+
+    @property
+    def simulate(self):
+        override = self.__dict__.get("_simulate_set")
+        if override is not None:
+            return override
+        return importlib.import_module(".simulate", __name__).simulate
+
+    @simulate.setter
+    def simulate(self, value):
+        if not isinstance(value, types.ModuleType):  # e.g. a test's monkeypatch
+            self.__dict__["_simulate_set"] = value
+
+
+sys.modules[__name__].__class__ = _Package
 
 __all__ = [
     "DriveResult", "EvolutionResult", "FokkerPlanckSolution", "MonteCarloReference", "Problem", "ResolutionError", "ResolutionWarning", "Scene", "SceneError", "SimulationResult",

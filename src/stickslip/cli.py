@@ -26,14 +26,16 @@ import time
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .errors import ResolutionError, SceneError
-from .inputs import check_count
-from .results import SENSOR_COLUMNS, sensor_signal_name
+from .interrupt import STOP
 from .scene import FP_SPECS, key_help, load_scene, preset_names, scene_to_toml
-from .simulate import STOP
+
+# numpy, numba (the kernels), matplotlib (the figures) and the results' code are imported by
+# the commands that use them: `show`, `scenes` and `--help` need none of them.
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class _Parser(argparse.ArgumentParser):
@@ -42,6 +44,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _json_default(obj):
+    import numpy as np  # loaded already by whatever made the object
+
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, (np.floating, np.integer)):
@@ -201,7 +205,7 @@ def staged_output(out: Path):
                     break
 
 
-def write_signal(path: Path, trace: np.ndarray, columns=SENSOR_COLUMNS) -> None:
+def write_signal(path: Path, trace: np.ndarray, columns=None) -> None:
     """The sensor's signal as CSV: a header line of ``columns`` (t,theta,torque), then one sample
     per line (t in s, theta in rad, the spring torque k x in N m, the shortest decimal that reads
     back exactly);
@@ -212,6 +216,10 @@ def write_signal(path: Path, trace: np.ndarray, columns=SENSOR_COLUMNS) -> None:
     by column (``repr`` of each list, then joined): 1.3x faster than a line at a time, ~1.4 µs
     a sample; numpy.savetxt and pandas.to_csv were slower.
     """
+    import numpy as np
+
+    if columns is None:
+        from .results import SENSOR_COLUMNS as columns
     trace = np.asarray(trace, dtype=float)
     if trace.ndim != 2 or trace.shape[1] != len(columns):
         raise ValueError(f"trace of shape {trace.shape}: must have one column per name in "
@@ -330,6 +338,7 @@ def _write_json(path: Path, obj) -> None:
 
 def cmd_run(args) -> int:
     from . import cache
+    from .results import sensor_signal_name
     from .simulate import Problem, compile_kernel, simulate
 
     phases = _Phases()
@@ -399,6 +408,8 @@ def _mean_mc_runs(matched: dict | None) -> dict | None:
     """A Monte-Carlo summary with one run per drive: the mean over its runs at that drive."""
     if matched is None:
         return None
+    import numpy as np
+
     return {"runs": [{"V": V, "stuck_fraction": float(np.mean([r["stuck_fraction"] for r in runs])),
                       "velocity_pdf": {"edges": runs[0]["velocity_pdf"]["edges"],
                                        "density": np.mean([r["velocity_pdf"]["density"]
@@ -735,6 +746,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if getattr(args, "threads", None) is not None:
+            from .inputs import check_count
+
             check_count("--threads", args.threads)
     except SceneError as exc:
         print(f"stickslip: error: {exc}", file=sys.stderr)

@@ -25,6 +25,7 @@ from .observers import (
     ForceSampler, FrictionCurve, SensorObserver, SlipRecorder, VelocityHistogram, log_edges,
 )
 from .inputs import drive_arguments, simulate_arguments
+from .interrupt import STOP
 from .results import (
     SLIP_MERGE_TIME, SLIP_MIN_SIZE, DriveResult, SimulationResult, slip_statistics,
 )
@@ -137,10 +138,6 @@ class Trajectory:
 #: Target wall time of one kernel call (s): how often progress is shown and a cancel is seen.
 CALL_SECONDS = 0.25
 
-#: Set by the CLI's SIGTERM handler.  Every kernel loop stops at its next call boundary: the
-#: handler's KeyboardInterrupt is lost when the signal lands inside a ctypes callback (numba's
-#: compiler calls back into Python), and the run would go on to its end.
-STOP = threading.Event()
 
 
 def _drive(kernel, state, t_end, problem, rng, orng, accs, stats, observers, records,
