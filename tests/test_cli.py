@@ -100,6 +100,9 @@ BAD_ARGS = [
     (["fp", "abbm", "--set", "fp.method=fast"],
      "fp.method = 'fast': must be one of auto, direct, krylov (or 0, 1, 2)"),
     (["fp", "abbm", "--set", "fp.method=3"], "fp.method = 3: must be one of auto, direct"),
+    (["run", "couette-2006", "--set", "sensor.record=1e9"],
+     "sensor.record = 1000000000.0: the signal kept would be 2.5e+07 samples (25000 s at 1000 "
+     "Hz, ~1150 MB of sensor_V*.csv); at most 2e+06 samples (~92 MB): sensor.record <= 2000 s"),
 ]
 
 
@@ -533,3 +536,36 @@ def test_a_rename_failing_part_way_is_reported(tmp_path, capsys, monkeypatch):
     assert code == 1 and len(err.strip().splitlines()) == 1
     assert "1 outputs in" in err and "replaced before it: summary.json" in err, err
     assert sorted(_tree(out_dir)) == ["summary.json"]
+
+
+@pytest.mark.parametrize("record,complete", [(5.0, False), (1e3, True)])
+def test_the_signal_file_says_how_much_it_holds_and_why(tmp_path, capsys, record, complete):
+    """sensor.record seconds of the first trajectory (20 s measured here) are written, or the
+    whole trajectory when record covers it; summary.json and the command's output say which."""
+    out_dir = tmp_path / "res"
+    code, out, _ = _run_cli(["run", "couette-2006", *QUICK, "--set", f"sensor.record={record}",
+                             "--no-figures", "--out", str(out_dir)], capsys)
+    assert code == 0, out
+    sig = json.loads((out_dir / "summary.json").read_text())["runs"][0]["sensor"]["signal"]
+    data = np.loadtxt(out_dir / sig["file"], delimiter=",", skiprows=1)
+    assert sig["trajectory_seconds"] == pytest.approx(20.0)  # 40 s in 2 trajectories
+    kept = sig["trajectory_seconds"] if complete else record
+    assert len(data) == sig["samples"] == round(kept * 1000)  # 1 kHz
+    assert sig["seconds"] == pytest.approx(kept) and sig["complete"] is complete
+    assert sig["start"] == data[0, 0]
+    assert f"sensor.record = {record:g} s" in sig["limit"]
+    assert ("whole measured part" in sig["limit"]) is complete
+    assert f"{sig['file']}: {sig['limit']}" in out.splitlines()
+
+
+@pytest.mark.parametrize("args", [["--help"], ["show", "couette-2006"], ["scenes"]],
+                         ids=["help", "show", "scenes"])
+def test_commands_without_a_kernel_do_not_import_numba(args):
+    """numba (~0.3 s CPU of import) is loaded only by the commands that run a kernel."""
+    code = ("import sys\nfrom stickslip.cli import main\ntry:\n    main(%r)\n"
+            "except SystemExit:\n    pass\nprint(sorted(m for m in ('numba', 'matplotlib') "
+            "if m in sys.modules))" % (args,))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"

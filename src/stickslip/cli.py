@@ -386,6 +386,9 @@ def cmd_run(args) -> int:
         phases.next("commit")
     phases.next(None)
     _print_table(summary["runs"])
+    for r in summary["runs"]:
+        if "sensor" in r:
+            print(f"{r['sensor']['signal']['file']}: {r['sensor']['signal']['limit']}")
     print(f"wrote {out}/")
     if args.timings:
         phases.report(sys.stderr)

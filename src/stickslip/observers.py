@@ -27,6 +27,7 @@ import numpy as np
 from .effects import P_A, P_D, P_I, P_K, P_V
 from .errors import SceneError
 from .results import SENSOR_COLUMNS
+from .scene import MAX_SIGNAL_SAMPLES
 
 # ---------------------------------------------------------------------------------------------
 # helpers shared by the compiled hooks
@@ -729,7 +730,7 @@ class SensorObserver(Observer):
         self.low = threshold / 2 if low_threshold is None else low_threshold
         self.min_duration = min_duration
         self.window = int(window)
-        self.trace_cap = int(min(record * rate, 2_000_000))
+        self.trace_cap = int(min(record * rate, MAX_SIGNAL_SAMPLES))
         self.capacity = capacity
         #: Skip the samples of a stick that cannot change what is detected (see make_hooks)
         self.skip_quiet_sticks = self.false_slip_probability() <= self.QUIET_STICK_P

@@ -292,13 +292,49 @@ class DriveResult:
             out["sensor"] = {
                 "slips": slips_summary(sn["slips"]), "dropped_slips": sn["dropped"],
                 "rate": sn["rate"], "angle_noise": sn["angle_noise"],
-                "signal": {"file": sensor_signal_name(self.V), "columns": list(SENSOR_COLUMNS),
-                           "samples": int(len(sn["trace"])),
-                           "note": "the first trajectory's measured signal (noise included), "
-                                   "CSV with header t,theta; stickslip.observers.detect_slips "
-                                   "finds these slips in it"},
+                "signal": dict({"file": sensor_signal_name(self.V),
+                                "columns": list(SENSOR_COLUMNS)}, **signal_extent(sn)),
             }
         return out
+
+
+def signal_extent(sensor: dict) -> dict:
+    """What part of the sensor's signal ``sensor_V*.csv`` holds, and why (for ``summary.json``).
+
+    ``sensor`` is :attr:`DriveResult.sensor`: its ``trace`` (the kept samples of the first
+    trajectory), ``record`` (the scene's ``sensor.record``, s), ``trajectory_seconds`` (the
+    first trajectory's measured time, s), ``trajectories`` and ``rate`` (Hz).
+
+    Returns
+    -------
+    dict
+        ``samples``; ``start`` and ``seconds`` (s: the simulated time of the first sample, the
+        span written); ``trajectory_seconds``; ``complete`` (the whole first trajectory is
+        written); ``limit``, a sentence saying what bounds the file (``sensor.record``, the
+        trajectory's end) and how to keep more.
+    """
+    from .scene import MAX_SIGNAL_SAMPLES
+
+    trace, rate = sensor["trace"], sensor["rate"]
+    n = int(len(trace))
+    total = sensor.get("trajectory_seconds")
+    record = sensor.get("record")
+    seconds = n / rate
+    complete = total is not None and seconds >= total - 1.0 / rate
+    of = f"trajectory 1 of {sensor.get('trajectories', 1)}"
+    if total is not None:
+        of += f" ({total:g} s measured)"
+    if complete:
+        limit = (f"the whole measured part of {of}: sensor.record = {record:g} s covers it; one "
+                 "signal of the whole run needs trajectories = 1")
+    else:
+        limit = (f"the first {seconds:g} s of {of}: sensor.record = {record:g} s; a larger "
+                 f"sensor.record keeps more, up to the trajectory's end or "
+                 f"{MAX_SIGNAL_SAMPLES:.0e} samples")
+    return {"samples": n, "start": float(trace[0, 0]) if n else None, "seconds": seconds,
+            "trajectory_seconds": total, "complete": bool(complete), "limit": limit,
+            "note": "the first trajectory's measured signal (noise included), CSV with header "
+                    "t,theta,torque; stickslip.observers.detect_slips finds these slips in it"}
 
 
 def slips_summary(s: dict) -> dict:

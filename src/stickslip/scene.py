@@ -159,6 +159,15 @@ RUN_SPECS: Mapping[str, KeySpec] = MappingProxyType(
     }
 )
 
+#: Most samples of the sensor's signal a run keeps (``sensor.record`` x ``sensor.rate``, cut at
+#: one trajectory): ~93 MB of ``sensor_V*.csv`` at ~46 bytes a line, 48 MB of memory per
+#: trajectory; a scene asking for more is refused.
+MAX_SIGNAL_SAMPLES = 2_000_000
+
+#: Bytes per line of ``sensor_V*.csv`` (measured on couette-2006's signal), for the size that
+#: the refusal of a too long ``sensor.record`` quotes.
+SIGNAL_BYTES_PER_SAMPLE = 46
+
 SENSOR_SPECS: Mapping[str, KeySpec] = MappingProxyType(
     {
         "rate": KeySpec("float", 0.0, True, high=1e7, unit="Hz", doc="sampling rate",
@@ -181,9 +190,10 @@ SENSOR_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                           doc="samples spanned by the finite-difference velocity",
                           optional=True, default=100),
         "record": KeySpec("float", 0.0, False, unit="s",
-                          doc="length of the sampled signal kept (first trajectory, at most 2e6 "
-                              "samples) for the figure and sensor_V*.csv", optional=True,
-                          default=60.0),
+                          doc="seconds of the sampled signal kept for the figure and "
+                              "sensor_V*.csv: the start of the first trajectory, after its "
+                              "burn-in (>= duration / trajectories: that whole trajectory); "
+                              "at most 2e6 samples", optional=True, default=60.0),
     }
 )
 
@@ -662,6 +672,16 @@ def _from_mapping(data: Mapping[str, Any], name: str, overrides: Mapping[str, An
                 f"= {sensor['velocity_threshold']!r}", "sensor.velocity_threshold_low")
         span = sensor["window"] / sensor["rate"]
         per_traj = run["duration"] / run["trajectories"]
+        kept = min(sensor["record"], per_traj) * sensor["rate"]
+        if kept > MAX_SIGNAL_SAMPLES:
+            most = MAX_SIGNAL_SAMPLES / sensor["rate"]
+            raise SceneError(
+                f"sensor.record = {sensor['record']!r}: the signal kept would be {kept:.3g} "
+                f"samples ({kept / sensor['rate']:g} s at {sensor['rate']:g} Hz, "
+                f"~{kept * SIGNAL_BYTES_PER_SAMPLE / 1e6:.0f} MB of sensor_V*.csv); at most "
+                f"{MAX_SIGNAL_SAMPLES:.0e} samples (~"
+                f"{MAX_SIGNAL_SAMPLES * SIGNAL_BYTES_PER_SAMPLE / 1e6:.0f} MB): "
+                f"sensor.record <= {most:g} s", "sensor.record")
         if span >= per_traj:
             raise SceneError(
                 f"sensor.window = {sensor['window']}: the window ({span:g} s) must be shorter "

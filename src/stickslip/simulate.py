@@ -351,6 +351,9 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
             result.sensor = {
                 "slips": slips,
                 "trace": o.trace(accs[0]),
+                "record": problem.scene.sensor["record"],
+                "trajectory_seconds": trajs[0].state[0] - trajs[0].state0[0],
+                "trajectories": len(trajs),
                 "rate": o.rate, "angle_noise": o.noise,
                 "dropped": int(sum(a[8] for a in accs)),
             }
