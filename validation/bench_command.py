@@ -15,6 +15,15 @@ signal (sensor_V*.csv), figures (matplotlib's import included), commit (renames)
 phases are printed side by side for the cold and the warm commands, with the time from the
 process's start to the kernel's first step.
 
+Then the commands that run no kernel, ``stickslip --help``, ``show couette-2006`` and
+``scenes``, each in a fresh process beside ``python -c pass`` (the interpreter alone): CPU and
+wall, and whether numba and matplotlib were imported (``-X importtime``).
+
+Last, an estimate of the warm command's wall time on an idle 2-core machine from its CPU per
+phase: every phase runs on one core except ``simulate`` (the trajectories in two threads,
+matplotlib's import beside them: its CPU over two cores), plus the process's CPU outside the
+phases (start before the first reading, exit).
+
 ``--split`` (default on) also runs, in one more process, one trajectory of the same drive with
 the kernel of the scene and with the same kernel without its sensor (both loaded or compiled
 before timing): the sensor's share of the simulation, in CPU seconds, side by side.
@@ -89,6 +98,67 @@ def run_command(env: dict, out: Path, extra: list[str]) -> dict:
             "extra": extra}
 
 
+#: The commands without a kernel, timed for their imports (``--help`` exits 0 after printing).
+LIGHT_COMMANDS = {"interpreter only": None, "--help": ["--help"],
+                  "show couette-2006": ["show", "couette-2006"], "scenes": ["scenes"]}
+
+
+def run_light(env: dict, args: list[str] | None) -> dict:
+    """One process of ``stickslip ARGS`` (or ``python -c pass``): CPU, wall, heavy imports."""
+    cmd = [sys.executable, "-X", "importtime"]
+    cmd += ["-c", "pass"] if args is None else ["-m", "stickslip.cli", *args]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        raise RuntimeError(proc.stderr[-2000:])
+    imported = {ln.rsplit("|", 1)[-1].strip() for ln in proc.stderr.splitlines()
+                if ln.startswith("import time:")}
+    return {"wall_s": wall, "cpu_s": (after.ru_utime - before.ru_utime)
+            + (after.ru_stime - before.ru_stime), "load": load(),
+            "imports": {m: m in imported for m in ("numpy", "numba", "matplotlib", "scipy")}}
+
+
+def compare_trees(env: dict, tmp: Path, src: str, repeats: int) -> dict:
+    """The warm command of the tree at ``src`` and of this one, alternately ``repeats`` times
+    each (same kernel cache); prints the mean CPU per phase side by side and the ratio."""
+    other = dict(env, PYTHONPATH=os.pathsep.join([src, env.get("PYTHONPATH", "")]).rstrip(
+        os.pathsep))
+    run_command(other, tmp / "against-fill", [])  # its kernels, if its cache key differs
+    runs: dict = {"against": [], "this": []}
+    for j in range(repeats):
+        for label, e in (("against", other), ("this", env)):
+            runs[label].append(run_command(e, tmp / f"{label}{j}", []))
+    names = [n for n in runs["this"][0]["phases"] if n not in ("first_step", "total")]
+    mean = {label: {n: sum(r["phases"][n][0] for r in rs) / len(rs) for n in names}
+            for label, rs in runs.items()}
+    for label, rs in runs.items():
+        mean[label]["process"] = sum(r["cpu_s"] for r in rs) / len(rs)
+        mean[label]["process wall"] = sum(r["wall_s"] for r in rs) / len(rs)
+    print(f"\nwarm command, mean CPU s over {repeats} alternate runs each: {src} against "
+          f"this tree; {load()}")
+    print(f"{'phase':14s} {'against':>8s} {'this':>8s} {'ratio':>6s}")
+    for n in mean["this"]:
+        a, b = mean["against"][n], mean["this"][n]
+        print(f"{n:14s} {a:8.3f} {b:8.3f} {b / a if a > 0 else float('nan'):6.2f}")
+    return {"src": src, "mean_cpu": mean, "runs": runs}
+
+
+def idle_estimate(run: dict) -> dict:
+    """Wall seconds of ``run`` on an idle 2-core machine, estimated from its CPU per phase
+    (see the module docstring): {phase: seconds, ..., "total": seconds}."""
+    est = {}
+    for name, (cpu, _) in run["phases"].items():
+        if name in ("first_step", "total"):
+            continue
+        est[name] = cpu / 2.0 if name == "simulate" else cpu
+    est["outside the phases"] = max(0.0, run["cpu_s"] - run["phases"]["total"][0])
+    est["total"] = sum(est.values())
+    return est
+
+
 def fmt(x, spec=".3f") -> str:
     return "-" if x is None else format(x, spec)
 
@@ -112,6 +182,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--warm", type=int, default=2, help="warm commands with figures (default 2)")
     ap.add_argument("--no-split", action="store_true", help="skip the sensor's share")
+    ap.add_argument("--against", metavar="SRC", default=None,
+                    help="another tree's src folder: its warm command and ours alternately, "
+                         "--warm times each (one untimed run of it first fills its kernels)")
     args = ap.parse_args(argv)
     report: dict = {"command": ["stickslip", *COMMAND], "load_start": load()}
     print(load())
@@ -132,6 +205,21 @@ def main(argv=None) -> int:
               "from the process's start to the kernel's first step)")
         print_side_by_side(runs)
         report["runs"] = runs
+        warm = [r for r in runs if r["label"].startswith("warm ")]
+        est = idle_estimate(min(warm, key=lambda r: r["cpu_s"]))
+        report["idle_estimate"] = est
+        print("\nidle 2-core estimate of the warm command (its least-CPU run), s: "
+              + ", ".join(f"{k} {v:.2f}" for k, v in est.items()))
+        if args.against:
+            report["against"] = compare_trees(env, tmp, args.against, args.warm)
+        light = {}
+        for label, args_ in LIGHT_COMMANDS.items():
+            light[label] = run_light(env, args_)
+        report["light_commands"] = light
+        print(f"\n{'command':22s} {'CPU':>7s} {'wall':>7s}  imports")
+        for label, r in light.items():
+            got = ", ".join(m for m, yes in r["imports"].items() if yes) or "-"
+            print(f"{label:22s} {r['cpu_s']:7.3f} {r['wall_s']:7.3f}  {got}")
         if not args.no_split:
             proc = subprocess.run([sys.executable, "-c", SPLIT_PROBE], capture_output=True,
                                   text=True, env=env, timeout=900)

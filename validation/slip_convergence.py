@@ -16,17 +16,28 @@ Prints a table, never asserts; writes validation/report/slip_convergence.json.
 
 As a check of the validation suite (``slip_quantiles_dt16``, one record per V = 1e-3, 1e-2,
 0.1): the duration and size quantiles 0.25, 0.5, 0.75, 0.9 of the default slip definition at
-the default dt against dt/16 (independent seeds, 16 trajectories each; see
-:data:`CHECK_DURATIONS`). Full size: passes when every quantile is *shown* within 2 %,
-|d| + 2 se <= 0.02 (a one-sided 97.7 % bound per quantile). Quick size cannot resolve 2 %
-(the standard errors are 2-8 %); it passes when no quantile differs by more than 4 standard
-errors (false alarm ~ 8 x 6.3e-5 = 5e-4 per V for normal errors), a guard against gross bias.
+the default dt against dt/16 (independent seeds, :data:`CHECK_TRAJECTORIES` trajectories each;
+sizes in :data:`CHECK_DURATIONS`).
+
+- Full size (``python validation/suite.py --only slip_quantiles_dt16``): passes when every
+  quantile is *shown* within 2 %, |d| + 2 se <= 0.02. A quantile whose true bias is 2 % passes
+  with probability <= 2.3 %; the false alarm, failing although no quantile is biased, is
+  sum_i erfc((0.02 - 2 se_i) / (sqrt(2) se_i)) for the measured standard errors (reported with
+  the check: ~1e-3 at se ~ 0.4 %).
+- Quick size (CI's quick validation): 1/100 to 1/20 of the data cannot resolve 2 % (standard
+  errors 1-4 %); it passes when no quantile differs by more than 4 standard errors, a guard
+  against gross bias with false alarm 8 x erfc(4 / sqrt(2)) = 5e-4 per V for normal errors.
+
+The standard errors are bootstraps over the trajectories (independent; the slips within one
+trajectory are not quite), so the trajectories must be many: with 16, the bootstrap of a broad
+P(S) was seen to underestimate the spread; 64 are used.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -51,10 +62,13 @@ DIVISORS = (1, 4, 16)
 REPORT = Path(__file__).resolve().parent / "report" / "slip_convergence.json"
 #: the quantiles of the 2 % criterion (issue 22)
 CHECK_QUANTILES = (0.25, 0.5, 0.75, 0.9)
-#: simulated s per dt level (quick, full) at each V: full sizes give standard errors of ~0.5 %
-#: on the broadest (size 0.25) quantile, a few CPU minutes per V
-CHECK_DURATIONS = {1e-3: (2e5, 1e7), 1e-2: (1e5, 2e6), 1e-1: (2e4, 4e5)}
-CHECK_TRAJECTORIES = 16
+#: simulated s per dt level (quick, full) at each V: full sizes give standard errors of <= 0.5 %
+#: on every quantile (docs/slips_and_sensor.md), 2-8 CPU minutes per V
+CHECK_DURATIONS = {1e-3: (2e5, 2e7), 1e-2: (1e5, 3e6), 1e-1: (2e4, 4e5)}
+#: trajectories per level: enough groups for the bootstrap's standard error to be trusted
+CHECK_TRAJECTORIES = 64
+#: the issue's bound on |ln(q(dt) / q(dt/16))|, and the standard errors a quick check allows
+CHECK_BOUND, QUICK_Z = 0.02, 4.0
 
 
 def slip_samples(V, dt, duration, trajectories, seed, threads=2, **run):
@@ -135,14 +149,19 @@ def quantile_check(V, duration, trajectories=CHECK_TRAJECTORIES, seed=31, full=T
     names = [f"T{q:g}" for q in CHECK_QUANTILES] + [f"S{q:g}" for q in CHECK_QUANTILES]
     if full:
         bound = np.abs(d) + 2.0 * se
-        passed = bool(np.all(bound <= 0.02))
+        passed = bool(np.all(bound <= CHECK_BOUND))
+        # P(fail) with every true bias 0: |d_i| > CHECK_BOUND - 2 se_i for some i
+        false_alarm = sum(math.erfc(max(CHECK_BOUND - 2 * e, 0.0) / (math.sqrt(2) * e))
+                          for e in se)
     else:
         bound = np.abs(d) / se
-        passed = bool(np.all(bound <= 4.0))
+        passed = bool(np.all(bound <= QUICK_Z))
+        false_alarm = len(se) * math.erfc(QUICK_Z / math.sqrt(2))
     return {"V": V, "dt": dt0, "duration": duration, "trajectories": trajectories,
             "slips": [int(sum(map(len, g))) for g in groups], "cpu_s": cpu,
             "log_ratio": dict(zip(names, d.tolist())), "se": dict(zip(names, se.tolist())),
-            "bound": dict(zip(names, bound.tolist())), "passed": passed}
+            "bound": dict(zip(names, bound.tolist())), "passed": passed,
+            "false_alarm": min(1.0, false_alarm)}
 
 
 @check
@@ -154,15 +173,16 @@ def slip_quantiles_dt16(size):
         r = quantile_check(V, size.pick(tq, tf), full=not size.quick)
         worst = max(r["bound"], key=r["bound"].get)
         if size.quick:
-            tol, what = 4.0, ("max over the quantiles of |ln(q(dt)/q(dt/16))| / se (quick: no "
-                              "bias beyond 4 standard errors)")
-            reason = ("quick samples cannot resolve 2 %; 4 se per quantile: false alarm ~5e-4 "
-                      "per V over 8 quantiles for normal bootstrap errors")
+            tol, what = QUICK_Z, ("max over the quantiles of |ln(q(dt)/q(dt/16))| / se (quick: "
+                                  "no bias beyond 4 standard errors)")
+            reason = (f"quick samples cannot resolve 2 %; {QUICK_Z:g} se per quantile: false "
+                      f"alarm {r['false_alarm']:.1g} per V over 8 quantiles for normal errors")
         else:
-            tol, what = 0.02, ("max over the quantiles of |ln(q(dt)/q(dt/16))| + 2 se (shown "
-                               "within 2 %)")
+            tol, what = CHECK_BOUND, ("max over the quantiles of |ln(q(dt)/q(dt/16))| + 2 se "
+                                      "(shown within 2 %)")
             reason = ("the 2 % criterion of issue 22, shown with a one-sided 97.7 % bound per "
-                      "quantile (bootstrap se over 16 independent trajectories)")
+                      f"quantile (bootstrap se over {r['trajectories']} independent trajectories "
+                      f"per level); false alarm {r['false_alarm']:.1g} for the measured se")
         out.append(CheckResult(
             f"slip_quantiles_dt16_V{V:g}", r["passed"], round(r["bound"][worst], 4), 0.0, tol,
             f"couette-2006 (no sensor), V = {V:g}: duration and size quantiles "

@@ -17,6 +17,10 @@ SHIFT = 10.0
 #: Figure size (inches) and resolution (dots per inch) of the summary figures.
 FIGSIZE, DPI = (5.5, 4.5), 120
 
+#: zlib level of the PNG files: 1 instead of Pillow's 6 takes a sixth off a figure's CPU
+#: time for files ~15 % larger (~40 kB each).
+PNG_OPTIONS = {"pil_kwargs": {"compress_level": 1}}
+
 _SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079")
 
 
@@ -55,6 +59,13 @@ def _log_labels(ax, x=True, y=True):
             axis.set_minor_formatter(_LogLabels(labelOnlyBase=False))
 
 
+def _title(ax, text):
+    """The axes' title at its usual place above the frame, given explicitly: left to matplotlib,
+    the title's position is found from the bounding box of the top axis, which lays out every
+    tick a second time (a third of a figure's drawing)."""
+    ax.set_title(text, y=1.0)
+
+
 def _centers(edges):
     edges = np.asarray(edges)
     return np.sqrt(edges[:-1] * edges[1:])
@@ -73,7 +84,7 @@ def _shifted_pdf(ax, curves, xlabel, ylabel, title):
     _log_labels(ax)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    _title(ax, title)
     ax.legend(fontsize=8)
 
 
@@ -88,7 +99,7 @@ def plot_summary(summary: dict, out_dir: Path | None, path_for=None) -> list[Pat
 
     def save(fig, name):
         path = path_for(name) if path_for is not None else Path(out_dir) / name
-        fig.savefig(path, dpi=DPI)
+        fig.savefig(path, dpi=DPI, **PNG_OPTIONS)
         written.append(path)
 
     if any("velocity_pdf" in r for r in runs):
@@ -119,7 +130,7 @@ def plot_summary(summary: dict, out_dir: Path | None, path_for=None) -> list[Pat
         _log_labels(ax, y=False)
         ax.set_xlabel("v (rad/s)")
         ax.set_ylabel(r"$\langle k x - I\,dv/dt \rangle$ (N m)")
-        ax.set_title("Mean friction against velocity")
+        _title(ax, "Mean friction against velocity")
         ax.legend(fontsize=8)
         save(fig, "friction_curve.png")
     if any("force_spectrum" in r for r in runs):
@@ -137,7 +148,7 @@ def plot_summary(summary: dict, out_dir: Path | None, path_for=None) -> list[Pat
         _log_labels(ax)
         ax.set_xlabel("q (1/rad)")
         ax.set_ylabel(r"two-sided $S(q)$ (N$^2$m$^2$ rad)")
-        ax.set_title("Spectrum of the random friction along θ")
+        _title(ax, "Spectrum of the random friction along θ")
         ax.legend(fontsize=8)
         save(fig, "force_spectrum.png")
     return written
@@ -156,7 +167,7 @@ def plot_trace(trace: np.ndarray, definition: dict, path: Path) -> Path:
     ax.set_xlabel("t (s)")
     ax.set_ylabel("measured v (rad/s)")
     ax.legend(fontsize=8)
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, **PNG_OPTIONS)
     return path
 
 
@@ -178,8 +189,8 @@ def plot_velocity_comparison(fp_summary: dict, mc_summary: dict | None, path: Pa
                       label=f"MC (stuck {m['stuck_fraction']:.3f})")
     ax.set_xlabel("v (rad/s)")
     ax.set_ylabel("P(v) (s/rad), moving part, shifted ×10 per V")
-    ax.set_title("Velocity distribution: Fokker–Planck and Monte Carlo")
+    _title(ax, "Velocity distribution: Fokker–Planck and Monte Carlo")
     _log_labels(ax)
     ax.legend(fontsize=7)
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, **PNG_OPTIONS)
     return Path(path)
