@@ -744,9 +744,34 @@ def _quiet_lost_interrupts(previous):
 INTERRUPT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
+#: Commands whose process ends with ``os._exit`` once their outputs are written and their
+#: streams flushed: the interpreter's teardown of numba's and matplotlib's objects was ~0.3 s
+#: CPU, a tenth of a `run`. (sweep is left to the usual exit: it may run a dask cluster.)
+FAST_EXIT = ("run", "fp", "analyse", "fit", "cache")
+
+
 def main(argv: list[str] | None = None) -> int:
+    """The command line (``argv`` None: the process's own, ``sys.argv[1:]``); returns the exit
+    status (a process's own command line of a :data:`FAST_EXIT` command ends the process)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    status = _main(args, argv)
+    if argv is None and args.command in FAST_EXIT:
+        _end_process(status)
+    return status
+
+
+def _end_process(status: int) -> None:
+    """Flush stdout and stderr, then end the process at once with ``status``."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can be said
+            pass
+    os._exit(status)
+
+
+def _main(args, argv) -> int:
     try:
         if getattr(args, "threads", None) is not None:
             from .inputs import check_count
