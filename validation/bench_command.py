@@ -185,11 +185,20 @@ def main(argv=None) -> int:
     ap.add_argument("--against", metavar="SRC", default=None,
                     help="another tree's src folder: its warm command and ours alternately, "
                          "--warm times each (one untimed run of it first fills its kernels)")
+    ap.add_argument("--only-against", action="store_true",
+                    help="with --against: only the alternate runs, in the kernel cache of the "
+                         "environment (STICKSLIP_CACHE_DIR or the user's), no cold run")
     args = ap.parse_args(argv)
     report: dict = {"command": ["stickslip", *COMMAND], "load_start": load()}
     print(load())
     with tempfile.TemporaryDirectory(prefix="bench-command-") as tmp:
         tmp = Path(tmp)
+        if args.only_against and args.against:
+            env = dict(os.environ, MPLBACKEND="Agg")
+            report["against"] = compare_trees(env, tmp, args.against, args.warm)
+            report["load_end"] = load()
+            write_report(report, REPORT.with_name("bench_command_against.json"))
+            return 0
         env = dict(os.environ, MPLBACKEND="Agg", STICKSLIP_CACHE_DIR=str(tmp / "kernels"))
         env.pop("STICKSLIP_NO_CACHE", None)
         runs = []
