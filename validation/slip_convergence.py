@@ -64,7 +64,7 @@ REPORT = Path(__file__).resolve().parent / "report" / "slip_convergence.json"
 CHECK_QUANTILES = (0.25, 0.5, 0.75, 0.9)
 #: simulated s per dt level (quick, full) at each V: full sizes give standard errors of <= 0.5 %
 #: on every quantile and false alarms ~1e-3 (docs/slips_and_sensor.md), 2-13 CPU minutes per V
-CHECK_DURATIONS = {1e-3: (2e5, 4e7), 1e-2: (1e5, 3e6), 1e-1: (2e4, 4e5)}
+CHECK_DURATIONS = {1e-3: (2e5, 4e7), 1e-2: (1e5, 6e6), 1e-1: (2e4, 4e5)}
 #: trajectories per level: enough groups for the bootstrap's standard error to be trusted
 CHECK_TRAJECTORIES = 64
 #: the issue's bound on |ln(q(dt) / q(dt/16))|, and the standard errors a quick check allows

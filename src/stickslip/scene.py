@@ -160,7 +160,7 @@ RUN_SPECS: Mapping[str, KeySpec] = MappingProxyType(
 )
 
 #: Most samples of the sensor's signal a run keeps (``sensor.record`` x ``sensor.rate``, cut at
-#: one trajectory): ~93 MB of ``sensor_V*.csv`` at ~46 bytes a line, 48 MB of memory per
+#: one trajectory): ~92 MB of ``sensor_V*.csv`` at ~46 bytes a line, 48 MB of memory per
 #: trajectory; a scene asking for more is refused.
 MAX_SIGNAL_SAMPLES = 2_000_000
 
