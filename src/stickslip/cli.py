@@ -25,15 +25,16 @@ import time
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .errors import ResolutionError, SceneError
-from .inputs import check_count
-from .jsondata import to_json_data
-from .results import SENSOR_COLUMNS, sensor_signal_name
+from .interrupt import STOP
 from .scene import FP_SPECS, key_help, load_scene, preset_names, scene_to_toml
-from .simulate import STOP
+
+# numpy, numba (the kernels), matplotlib (the figures) and the results' code are imported by
+# the commands that use them: `show`, `scenes` and `--help` need none of them.
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class _Parser(argparse.ArgumentParser):
@@ -182,7 +183,7 @@ def staged_output(out: Path):
                     break
 
 
-def write_signal(path: Path, trace: np.ndarray, columns=SENSOR_COLUMNS) -> None:
+def write_signal(path: Path, trace: np.ndarray, columns=None) -> None:
     """The sensor's signal as CSV: a header line of ``columns`` (t,theta,torque), then one sample
     per line (t in s, theta in rad, the spring torque k x in N m, the shortest decimal that reads
     back exactly);
@@ -193,6 +194,10 @@ def write_signal(path: Path, trace: np.ndarray, columns=SENSOR_COLUMNS) -> None:
     by column (``repr`` of each list, then joined): 1.3x faster than a line at a time, ~1.4 µs
     a sample; numpy.savetxt and pandas.to_csv were slower.
     """
+    import numpy as np
+
+    if columns is None:
+        from .results import SENSOR_COLUMNS as columns
     trace = np.asarray(trace, dtype=float)
     if trace.ndim != 2 or trace.shape[1] != len(columns):
         raise ValueError(f"trace of shape {trace.shape}: must have one column per name in "
@@ -306,11 +311,14 @@ def _import_in_background(name: str) -> None:
 
 
 def _write_json(path: Path, obj) -> None:
+    from .jsondata import to_json_data
+
     path.write_text(json.dumps(to_json_data(obj), indent=1, allow_nan=False) + "\n")
 
 
 def cmd_run(args) -> int:
     from . import cache
+    from .results import sensor_signal_name
     from .simulate import Problem, compile_kernel, simulate
 
     phases = _Phases()
@@ -358,6 +366,9 @@ def cmd_run(args) -> int:
         phases.next("commit")
     phases.next(None)
     _print_table(summary["runs"])
+    for r in summary["runs"]:
+        if "sensor" in r:
+            print(f"{r['sensor']['signal']['file']}: {r['sensor']['signal']['limit']}")
     print(f"wrote {out}/")
     if args.timings:
         phases.report(sys.stderr)
@@ -380,6 +391,8 @@ def _mean_mc_runs(matched: dict | None) -> dict | None:
     """A Monte-Carlo summary with one run per drive: the mean over its runs at that drive."""
     if matched is None:
         return None
+    import numpy as np
+
     return {"runs": [{"V": V, "stuck_fraction": float(np.mean([r["stuck_fraction"] for r in runs])),
                       "velocity_pdf": {"edges": runs[0]["velocity_pdf"]["edges"],
                                        "density": np.mean([r["velocity_pdf"]["density"]
@@ -711,11 +724,38 @@ def _quiet_lost_interrupts(previous):
 INTERRUPT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
+#: Commands whose process ends with ``os._exit`` once their outputs are written and their
+#: streams flushed: the interpreter's teardown of numba's and matplotlib's objects was ~0.3 s
+#: CPU, a tenth of a `run`. (sweep is left to the usual exit: it may run a dask cluster.)
+FAST_EXIT = ("run", "fp", "analyse", "fit", "cache")
+
+
 def main(argv: list[str] | None = None) -> int:
+    """The command line (``argv`` None: the process's own, ``sys.argv[1:]``); returns the exit
+    status (a process's own command line of a :data:`FAST_EXIT` command ends the process)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    status = _main(args, argv)
+    if argv is None and args.command in FAST_EXIT:
+        _end_process(status)
+    return status
+
+
+def _end_process(status: int) -> None:
+    """Flush stdout and stderr, then end the process at once with ``status``."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can be said
+            pass
+    os._exit(status)
+
+
+def _main(args, argv) -> int:
     try:
         if getattr(args, "threads", None) is not None:
+            from .inputs import check_count
+
             check_count("--threads", args.threads)
     except SceneError as exc:
         print(f"stickslip: error: {exc}", file=sys.stderr)
@@ -755,9 +795,7 @@ def main(argv: list[str] | None = None) -> int:
             # cannot change the status (seen: -SIGINT, CPython killing itself as after an
             # unhandled KeyboardInterrupt, with this message already printed); the outputs
             # were settled before this point
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(status)
+            _end_process(status)
         return status
     finally:
         warnings.showwarning, sys.unraisablehook = shown, unraisable
