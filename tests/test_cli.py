@@ -90,7 +90,8 @@ BAD_ARGS = [
     (["show", "couette-2006", "--set", "sensor.rate=-5"], "sensor.rate"),
     # a grid key the scene's Fokker-Planck form would ignore
     (["fp", "couette-2006", "--set", "fp.nf=12"],
-     "fp.nf = 12 is not used by the 3-D (v, x, u) form"),
+     "fp.nf = 12 is not used by the Hermite-in-f (v, u) form"),
+    (["fp", "couette-2006", "--set", "fp.nx=48"], "(fp.form = xu takes fp.nx and fp.x_order)"),
     (["fp", "abbm", "--set", "fp.nx=40"], "fp.nx = 40 is not used by the 1-D (v) form"),
     (["run", "abbm", "--set", "V=0.01,,0.1"], "V = '0.01,,0.1': an empty item"),
     (["run", "abbm", "--set", "V=0.01,"], "V = '0.01,': an empty item"),
@@ -533,3 +534,21 @@ def test_a_rename_failing_part_way_is_reported(tmp_path, capsys, monkeypatch):
     assert code == 1 and len(err.strip().splitlines()) == 1
     assert "1 outputs in" in err and "replaced before it: summary.json" in err, err
     assert sorted(_tree(out_dir)) == ["summary.json"]
+
+
+def test_fp_says_which_full_model_form_answered(tmp_path, capsys):
+    """The automatic full-model form on the quick stability grid: at V = 0.01 the Hermite
+    form answers; at V = 1 its density stays negative (6.9e-4 after the paired coupling,
+    measured), and the output says that the (v, x, u) finite volumes answered and why."""
+    out_dir = tmp_path / "o"
+    code, out, err = _run_cli(["fp", "couette-2006", "--set", "V=0.01,1", "--set", "fp.nv=24",
+                               "--set", "fp.nu=48", "--no-figures", "--out", str(out_dir)],
+                              capsys)
+    assert code == 0, err
+    rows = [ln.split() for ln in out.splitlines() if ln.strip()[:1].isdigit()]
+    assert [r[3] for r in rows] == ["hermite", "xu"]
+    note = [ln for ln in out.splitlines() if ln.startswith("V = 1:")]
+    assert len(note) == 1 and "stayed negative" in note[0] and "(v, x, u)" in note[0]
+    runs = json.loads((out_dir / "summary.json").read_text())["runs"]
+    assert runs[0]["solver"]["form_answered"] == "hermite"
+    assert runs[1]["solver"]["hermite_attempt"]["negative_mass"] > 1e-4

@@ -31,10 +31,12 @@ def _scene(effects=_FULL, **over):
 
 
 def test_hermite_form_is_chosen_by_its_key():
-    """fp.form = hermite selects it; the automatic form of the full model is still the (v, x, u)
-    finite volumes (the Hermite form is negative at corners of the stability matrix)."""
+    """fp.form = hermite selects it, and it is the automatic form of the full model
+    (fp.form = auto, or absent); the (v, x, u) finite volumes stay selectable."""
     auto = load_scene("couette-2006", {"effects": _FULL, "V": 0.01})
-    assert discretise(auto, grid={"nv": 16, "nx": 16, "nu": 12}).coords == ("v", "x", "u")
+    assert isinstance(discretise(auto, grid=SMALL), HermiteDiscretisation)
+    assert isinstance(discretise(auto.replace(**{"fp.form": "auto"}), grid=SMALL),
+                      HermiteDiscretisation)
     disc = discretise(_scene())
     assert isinstance(disc, HermiteDiscretisation)
     assert disc.shape[0] == DEFAULT_HERMITE[0] and disc.modes == DEFAULT_HERMITE[2]
@@ -260,13 +262,84 @@ def test_hermite_within_the_monte_carlo_statistical_error(preset, V, duration):
 
 def test_negative_parts_beyond_the_tolerance_are_warned_of():
     """At a hard corner of the stability matrix (V = 1 rad/s) the truncated expansion on a
-    coarse grid has negative parts far above NEGATIVE_MASS_TOL (measured: 0.047 of the mass on
-    the default grid); the solve says so and names the keys to change."""
+    coarse grid has negative parts far above NEGATIVE_MASS_TOL (measured: 6.9e-4 after the
+    paired coupling on the quick stability grid); with fp.form = hermite asked for, the solve
+    keeps that answer, says so and names the keys to change."""
     from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
 
     with pytest.warns(ResolutionWarning, match="negative parts .* fp.form = xu"):
         sol = solve_stationary(_scene(V=1.0, **{"fp.nv": 24, "fp.nu": 48}))
     assert sol.stats["negative_mass"] > NEGATIVE_MASS_TOL
+    assert sol.stats["form_answered"] == "hermite"
+    assert "hermite_attempt" not in sol.stats
+
+
+def _auto_scene(**over):
+    """A full-model scene in the automatic form (no fp.form key), on the quick stability
+    grid (24 v cells, 48 u cells of the Hermite blocks)."""
+    return load_scene("couette-2006", {"effects": _FULL, "V": 0.01, "fp.nv": 24, "fp.nu": 48,
+                                       **{k: repr(float(v)) for k, v in over.items()}})
+
+
+def _check_automatic_answer(scene):
+    """The automatic form's answer at a row of the stability matrix: either the Hermite form
+    within NEGATIVE_MASS_TOL, or the (v, x, u) fallback, non-negative, with the discarded
+    Hermite solve's negative mass above the tolerance in its stats and the reason; no
+    warning in either case.  Returns the solution."""
+    import warnings
+
+    from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ResolutionWarning)
+        sol = solve_stationary(scene)
+    st = sol.stats
+    assert st["form_answered"] in ("hermite", "xu")
+    assert st["mass_error"] <= 1e-9
+    if st["form_answered"] == "hermite":
+        assert st["negative_mass"] <= NEGATIVE_MASS_TOL
+        assert "hermite_attempt" not in st and "within" in st["form_reason"]
+    else:
+        assert sol.disc.coords == ("v", "x", "u")
+        # the finite volumes' null vector: negatives only at round-off (the solver's own
+        # clipping bound, 1e-10 of the largest mass)
+        assert st["min_density"] >= -1e-10 * sol.masses.max()
+        assert sol.masses.min() >= 0.0
+        assert st["hermite_attempt"]["negative_mass"] > NEGATIVE_MASS_TOL
+        assert st["hermite_attempt"]["coupling"] == "paired"
+        assert "(v, x, u) finite volumes answered" in st["form_reason"]
+        # fp.nv is kept, the Hermite form's nu and modes are not passed on
+        assert st["grid"]["v"] == 24 and st["hermite_attempt"]["grid"]["v"] == 24
+    return sol
+
+
+def test_automatic_form_is_hermite_where_it_is_non_negative():
+    """At the paper's scene (V = 0.01) on the quick grid the Hermite density's negative mass
+    is 1.6e-6 (measured, central coupling): the automatic form answers with it."""
+    sol = _check_automatic_answer(_auto_scene())
+    assert sol.stats["form_answered"] == "hermite"
+    assert sol.disc.info["coupling"] == "central"
+
+
+def test_automatic_form_falls_back_on_the_finite_volumes_where_hermite_is_negative():
+    """At V = 1 rad/s on the quick grid the Hermite density keeps negative parts of mass
+    6.9e-4 after the paired coupling (measured): the automatic form answers with the (v, x, u)
+    finite volumes, and <v> = V holds there to its measured discretisation error."""
+    sol = _check_automatic_answer(_auto_scene(V=1.0))
+    assert sol.stats["form_answered"] == "xu"
+    assert sol.mean_velocity / sol.V == pytest.approx(1.0, abs=1e-3)  # measured 0.99993
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("over", [{"a": 1e3}, {"k": 0.01}, {"I": 3e-7, "V": 1.0},
+                                  {"a": 1e3, "V": 1.0}, {"I": 30.0}, {"D": 1.0}],
+                         ids=lambda o: "_".join(f"{k}{v:g}" for k, v in o.items()))
+def test_automatic_form_is_non_negative_at_the_stability_corners(over):
+    """The other hard rows of the quick stability matrix (the Hermite negative mass after the
+    paired coupling, measured: a = 1000 2.9e-3, k = 0.01 1.7e-3, I = 3e-7 with V = 1 5.4e-3,
+    a = 1000 with V = 1 7.8e-4 at the check's widened bounds; I = 30 2.8e-5, D = 1 8.1e-5):
+    the automatic answer is non-negative within NEGATIVE_MASS_TOL in every one."""
+    _check_automatic_answer(_auto_scene(**over))
 
 
 def test_paired_coupling_keeps_a_stability_corner_positive():
@@ -297,3 +370,7 @@ def test_paired_coupling_keeps_a_stability_corner_positive():
         sol.joint_density_f(np.zeros(1)).max()  # reported, and small against the peak
     assert sol.V - sol.mean_velocity == pytest.approx(st["mean_velocity_defect"],
                                                       abs=1e-9 * sol.V)  # round-off
+    # the automatic form (no fp.form key) takes this paired answer: no fallback needed
+    auto = solve_stationary(scene.replace(**{"fp.form": "auto"}), check="off")
+    assert auto.stats["form_answered"] == "hermite" and "hermite_attempt" not in auto.stats
+    assert auto.stats["negative_mass"] == pytest.approx(st["negative_mass"], rel=1e-6)

@@ -50,8 +50,10 @@ X (rad, below) satisfies X/(V T) <= 1/N_X, and T >= N_BASE base steps):
 
 Fokker-Planck (``solve_stationary`` on the same scene, in a child process within a CPU budget,
 :data:`FP_CPU_BUDGET`, with a wall-clock guard of :data:`FP_WALL_GUARD` times it against a hang;
-quick mode on a coarser grid): either a solution with min density >= -1e-10 (positivity), mass error
-<= 1e-9, residual <= 1e-8, 0 <= stuck fraction <= 1 and |<v>/V - 1| <= FP_MEAN_V_TOL unless
+quick mode on a coarser grid; the full model in its automatic form, the Hermite form with the
+(v, x, u) finite volumes where the Hermite density stays negative): either a solution with min
+density >= -1e-10 (positivity; for a Hermite answer, negative mode-0 mass <= NEGATIVE_MASS_TOL,
+as its truncated expansion is not non-negative by construction), mass error <= 1e-9, residual <= 1e-8, 0 <= stuck fraction <= 1 and |<v>/V - 1| <= FP_MEAN_V_TOL unless
 the solver warned that the grid cannot resolve the scene (its warnings say what to raise) — or
 a :class:`ResolutionError` whose message says what to change (recorded as
 ``resolution_error``, not a failure). Any other exception, a solve over its CPU budget or a
@@ -76,6 +78,7 @@ import stickslip as ss
 from stickslip import effects as E
 from stickslip.errors import ResolutionError, ResolutionWarning
 from stickslip.fokker_planck import solve_stationary
+from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
 from stickslip.kernels import make_kernel
 from stickslip.observers import Observer, VelocityHistogram
 from stickslip.simulate import Problem
@@ -435,6 +438,11 @@ def _fp_child(over, fp, conn):
             "warnings": [str(x.message) for x in w],
             "resolution_warnings": sum(issubclass(x.category, ResolutionWarning) for x in w),
             "method": st["method"], "krylov_failure": st.get("krylov_failure"),
+            "form": st.get("form_answered"), "form_reason": st.get("form_reason"),
+            "negative_mass": float(st.get("negative_mass", 0.0)),
+            "joint_density_min_relative": st.get("joint_density_min_relative"),
+            "hermite_negative_mass": (st.get("hermite_attempt") or {}).get("negative_mass"),
+            "hermite_cpu": (st.get("hermite_attempt") or {}).get("cpu_time"),
         })
     except ResolutionError as exc:
         conn.send({"status": "resolution_error", "message": str(exc)})
@@ -495,7 +503,13 @@ def judge_fp(fp: dict) -> list[str]:
     if fp["status"] != "solved":
         return [f"FP {fp['status']}: {fp.get('message', '')}"]
     fails = []
-    if not fp["min_density"] >= -1e-10:
+    if fp.get("form") == "hermite":
+        # the truncated Hermite expansion is not non-negative by construction: its negative
+        # mode-0 mass is what the solver bounds (the automatic form falls back on (v, x, u) above it)
+        if not fp["negative_mass"] <= NEGATIVE_MASS_TOL:
+            fails.append(f"FP (Hermite) negative mass {fp['negative_mass']:.3g} > "
+                         f"{NEGATIVE_MASS_TOL:g}")
+    elif not fp["min_density"] >= -1e-10:
         fails.append(f"FP negative density {fp['min_density']:.3g}")
     if not fp["mass_error"] <= 1e-9:
         fails.append(f"FP mass error {fp['mass_error']:.3g}")
@@ -529,8 +543,9 @@ FULL_LENGTH_FACTOR = 10.0
 
 def quick_fp_grid(scene) -> dict:
     """The coarse grid of a quick row's Fokker-Planck solve, in the keys of the scene's form:
-    24 v cells and 48 u cells (the Hermite blocks' ``nu``; ``nx``, the u cells in 2-D and the x
-    cells of the (v, x, u) form, otherwise)."""
+    24 v cells and 48 u cells (the Hermite blocks' ``nu``, the automatic form of the full
+    model, whose (v, x, u) fallback keeps nv 24 on its own automatic x and u cells; ``nx``, the
+    u cells in 2-D and the x cells of the (v, x, u) form, otherwise)."""
     from stickslip.fokker_planck.discretisation import choose_dimension, full_model_form
 
     if choose_dimension(scene) == 3 and full_model_form(scene) == "hermite":
@@ -585,6 +600,11 @@ def matrix_entry(name: str, row: dict) -> dict:
         "fp_mean_v_over_V": fp.get("mean_v_over_V"), "fp_wall_time": fp.get("wall"),
         "fp_grid": fp.get("grid"), "fp_warnings": fp.get("warnings"),
         "fp_method": fp.get("method"), "fp_krylov_failure": fp.get("krylov_failure"),
+        "fp_form": fp.get("form"), "fp_form_reason": fp.get("form_reason"),
+        "fp_negative_mass": fp.get("negative_mass"),
+        "fp_joint_density_min_relative": fp.get("joint_density_min_relative"),
+        "fp_hermite_negative_mass": fp.get("hermite_negative_mass"),
+        "fp_hermite_cpu_time": fp.get("hermite_cpu"),
         "mc_failures": row["mc_failures"], "fp_failures": row["fp_failures"],
     }
 
@@ -639,6 +659,9 @@ if __name__ == "__main__":  # probe: python checks_stability.py [quick|full] [ro
               f"±{e['mean_v_tol']:.2g} sf={e['stuck_fraction']:.3f} | FP {e['fp_status']} "
               f"sf={e['fp_stuck_fraction']} v/V={e['fp_mean_v_over_V']} "
               f"{(e['fp_message'] or '')[:150]} {e['fp_wall_time']} {e['fp_method']} "
+              f"form={e['fp_form']} neg={e['fp_negative_mass']} "
+              f"jrel={e['fp_joint_density_min_relative']} herm_neg={e['fp_hermite_negative_mass']} "
+              f"herm_cpu={e['fp_hermite_cpu_time']} fp_cpu={e['fp_cpu_time']} "
               f"{'krylov failed ' if e['fp_krylov_failure'] else ''}"
               f"warnings={len(w) if isinstance(w := e['fp_warnings'], list) else 0}",
               flush=True)

@@ -442,16 +442,19 @@ def cmd_fp(args) -> int:
                                      staged.path("velocity_pdf.png"))
             if solutions:
                 plot_fp(solutions, staged.path("fp_projections.png"))
-    head = f"{'V (rad/s)':>10} {'stuck':>7} {'<v>/V':>9} {'form':>5} {'unknowns':>9} {'wall (s)':>9} {'residual':>9}"
+    head = f"{'V (rad/s)':>10} {'stuck':>7} {'<v>/V':>9} {'form':>8} {'unknowns':>9} {'wall (s)':>9} {'residual':>9}"
     if matched is not None:
         head += f" {'MC stuck':>8} {'d stuck':>8} {'z':>6} {'L1 P(v)':>8} {'max z':>6} {'z bound':>7}"
     print(head)
     for r in summary["runs"]:
         sv = r.get("solver", {})
         line = (f"{r['V']:10.3g} {r['stuck_fraction']:7.4f} {r['mean_velocity'] / r['V']:9.6f} "
-                f"{str(sv.get('dimension', '?')) + '-D':>5} {sv.get('unknowns', 0):9d} "
+                f"{sv.get('form_answered', '?'):>8} {sv.get('unknowns', 0):9d} "
                 f"{r['wall_time']:9.3f} {sv.get('residual', float('nan')):9.2g}")
         print(line + (_mc_columns(r.get("monte_carlo")) if matched is not None else ""))
+    for r in summary["runs"]:  # the automatic full-model form fell back: say where and why
+        if r.get("solver", {}).get("hermite_attempt"):
+            print(f"V = {r['V']:g}: {r['solver']['form_reason']}")
     if matched is not None:
         print("d stuck: Fokker-Planck minus Monte Carlo, z: in its standard errors (needs >= 2 "
               "Monte-Carlo runs per V); L1 P(v): integral of |P_FP - P_MC|; max z over the "

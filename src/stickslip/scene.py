@@ -213,10 +213,11 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                               "direct (SuperLU), krylov (GMRES + ILU); 0, 1, 2 stand for these",
                           optional=True, default="auto", choices=("auto", "direct", "krylov"),
                           aliases=MappingProxyType({0: "auto", 1: "direct", 2: "krylov"})),
-        "form": KeySpec("name", doc="form of the full model (a > 0): auto (= xu), hermite (Hermite "
-                            "modes in f on 2-D (v, u) blocks: the accurate one at the paper's "
-                            "parameters; check stats['negative_mass'] elsewhere), xu (the "
-                            "(v, x, u) finite volumes); 0, 1, 2 stand for these",
+        "form": KeySpec("name", doc="form of the full model (a > 0): auto (hermite, and xu where "
+                            "the Hermite density stays negative; stats['form_answered'] says "
+                            "which), hermite (Hermite modes in f on 2-D (v, u) blocks, kept "
+                            "even where negative, with a warning), xu (the (v, x, u) finite "
+                            "volumes); 0, 1, 2 stand for these",
                         optional=True, default="auto", choices=("auto", "hermite", "xu"),
                         aliases=MappingProxyType({0: "auto", 1: "hermite", 2: "xu"})),
         "modes": KeySpec("int", 0, False, high=64,

@@ -20,7 +20,8 @@ Forms (chosen by the scene, recorded as ``dimension``):
   second-order correction, ``grid["order"]``, default 2), a fitted
   Scharfetter-Gummel chain in u (drift ``k (V - v)``, diffusion ``D v / 2``) with exact node
   drift, stuck density ``q(u)`` on ``u < F0``.
-* **3-D (v, x, u = k x - f)**, inertial with a > 0 (default, see :func:`_build_xu`): the
+* **3-D (v, x, u = k x - f)**, inertial with a > 0 (``fp.form = xu``, see :func:`_build_xu`; the
+  automatic form's fallback where the Hermite density stays negative): the
   random friction changes u at fixed x, so the noise acts along u only and the graded u grid of
   the 2-D form is used (fitted SG chain in u with drift ``k (V - v) + a f v``); upwind in v and
   x, with limited second-order corrections in v and in x (``grid["order"]``, default 2, and
@@ -36,8 +37,8 @@ Forms (chosen by the scene, recorded as ``dimension``):
   the x drift is exact, so ``V - <v> = leak . m`` (a discrete identity); the limited x flux
   gives that up for a discretisation error in <v> (-6e-4 V at V = 0.01 on the default grid;
   falling slowly with h_x).
-* **Hermite-in-f**, the full model as Hermite modes in f of 2-D (v, u) blocks
-  (``grid["coords"] = "hermite"`` or the scene key ``fp.form = hermite``; see
+* **Hermite-in-f**, the full model as Hermite modes in f of 2-D (v, u) blocks (default for
+  a > 0: ``fp.form = auto`` or ``hermite``, ``grid["coords"] = "hermite"``; see
   :mod:`~stickslip.fokker_planck.hermite`).
 
 The (v, f, u) and (v, f, x) forms and the uniform-u 2-D grid were removed (nothing used them;
@@ -354,17 +355,16 @@ _FORM_NAMES = {1: "1-D (v)", 2: "2-D (v, u)", "xu": "3-D (v, x, u)",
                "hermite": "Hermite-in-f (v, u)"}
 #: The full model's forms by their ``grid["coords"]`` name.
 FULL_MODEL_FORMS = ("xu", "hermite")
-#: The full model's forms by the scene key fp.form. Automatic is the (v, x, u) finite volumes:
-#: the Hermite form is the more accurate on the paper's scenes, but its truncated expansion
-#: gives negative densities at hard corners of the stability matrix (V = 1, a = 1000, k = 0.01),
-#: which the finite volumes never do.
-_FORM_BY_KEY = {"auto": "xu", "hermite": "hermite", "xu": "xu"}
+#: The full model's forms by the scene key fp.form. Automatic is the Hermite form (the more
+#: accurate one); where its density stays negative, solve_stationary answers with the (v, x, u)
+#: finite volumes instead (see :func:`~.stationary.solve_stationary`).
+_FORM_BY_KEY = {"auto": "hermite", "hermite": "hermite", "xu": "xu"}
 
 
 def full_model_form(scene, grid: dict[str, Any] | None = None) -> str:
     """The form of a full-model (3-D) scene: ``grid["coords"]`` if given (one of
-    :data:`FULL_MODEL_FORMS`), else by ``scene.fp["form"]`` (``"auto"`` or ``"xu"``:
-    ``"xu"``; ``"hermite"``).
+    :data:`FULL_MODEL_FORMS`), else by ``scene.fp["form"]`` (``"auto"`` or ``"hermite"``:
+    ``"hermite"``; ``"xu"``).
 
     Raises
     ------
@@ -394,10 +394,10 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
         (rad/s), ``v_lo`` (upper edge of the first v cell, rad/s), ``f_max`` (N m),
         ``x_range`` (rad, 3-D) / ``u_range`` (N m, 2-D).  2-D only: ``u_fine`` (smallest u cell at
         F0, N m; 0 = uniform legacy grid) and ``u_growth`` (cell growth factor), with ``nx`` the
-        number of cells of the uniform spacing over ``u_range``.  3-D: ``coords`` ``"xu"``
-        (default; graded (v, x, u) form: ``nv``, ``nx``, ``nu``, ``u_fine``, ``u_growth``,
-        ``f_max``, ``u_range``, ``x_range``, ``q_ratio``, ``order``, ``order_x``) or
-        ``"hermite"`` (``nv``, ``nu``, ``modes``).  Every form: ``refine`` (> 0; default ``scene.fp["refine"]``, 1): the
+        number of cells of the uniform spacing over ``u_range``.  3-D: ``coords`` ``"hermite"``
+        (default, see ``scene.fp["form"]``; ``nv``, ``nu``, ``modes``, ``coupling``) or ``"xu"``
+        (graded (v, x, u) form: ``nv``, ``nx``, ``nu``, ``u_fine``, ``u_growth``, ``f_max``,
+        ``u_range``, ``x_range``, ``q_ratio``, ``order``, ``order_x``).  Every form: ``refine`` (> 0; default ``scene.fp["refine"]``, 1): the
         cell counts, automatic or given, times it and the u-cell growth to its root (see
         :data:`REFINE_RANGE`), the one knob that trades cost for accuracy.
         Defaults come from ``scene.fp``.
@@ -435,7 +435,9 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
             raise SceneError(
                 f"fp.{key} = {scene.fp[key]} is not used by the {_FORM_NAMES.get(form, form)} "
                 f"form of this scene; its grid keys are "
-                + ", ".join(f"fp.{k}" for k in used), key=f"fp.{key}")
+                + ", ".join(f"fp.{k}" for k in used)
+                + (" (fp.form = xu takes fp.nx and fp.x_order)" if form == "hermite" and dim == 3
+                   else ""), key=f"fp.{key}")
     v_min_obs = float(scene.run.get("v_min", 1e-6))
     disc = _build_form(dim, p, g, scaled, v_min_obs)
     disc.info["refine"] = s

@@ -61,9 +61,9 @@ HERMITE_DIRECT_LIMIT = 30_000
 #: f nodes per standard deviation (over +-6 sigma) on which the reconstructed joint density
 #: is checked for negative values (``stats["joint_density_min"]``).
 F_CHECK_POINTS = 97
-#: Largest negative mode-0 mass (summed) of a solution without a warning: the truncated
-#: expansion is not positive by construction; at the paper's parameters on the default grid
-#: it stays far below this, at hard corners (V = 1, a = 1000) it reaches percents.
+#: Largest negative mode-0 mass (summed) of an accepted Hermite solution: the truncated
+#: expansion is not non-negative by construction; above it the automatic coupling re-solves
+#: with the paired one, and the automatic form answers with the (v, x, u) finite volumes.
 NEGATIVE_MASS_TOL = 1e-4
 
 
@@ -598,7 +598,9 @@ def solve_hermite_robust(disc: HermiteDiscretisation, method: str = "auto") -> H
     at the paper's parameters), and where its density has negative parts above
     :data:`NEGATIVE_MASS_TOL` (coarse v cells or a = 1000 at V = 1, where the central
     coupling no longer cancels the u diffusion) the paired one (:func:`paired_coupling`),
-    which keeps that cancellation.  Warns if the answer is still negative."""
+    which keeps that cancellation.  Warns if the answer is still negative
+    (``stats["central_negative_mass"]`` records the first solve); the automatic form of
+    :func:`~.stationary.solve_stationary` then answers with the (v, x, u) finite volumes."""
     rebuild = disc.info.get("rebuild")
     sol = solve_hermite(disc, method, warn=rebuild is None)
     if rebuild is None or sol.stats["negative_mass"] <= NEGATIVE_MASS_TOL:

@@ -771,6 +771,14 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
     Returns
     -------
     FokkerPlanckSolution
+        ``stats["form_answered"]`` names the form whose solution this is (``"cir"``,
+        ``"vu"``, ``"hermite"`` or ``"xu"``) and ``stats["form_reason"]`` why.  The full
+        model's automatic form (``fp.form = auto``) is the Hermite form; where its density's
+        negative mode-0 mass stays above :data:`~.hermite.NEGATIVE_MASS_TOL` after its paired
+        coupling, the scene is solved again with the (v, x, u) finite volumes on their
+        automatic grid (``fp.nv`` and ``fp.refine`` kept), which are non-negative by
+        construction, and ``stats["hermite_attempt"]`` records the discarded Hermite solve
+        (its negative mass, couplings and time).
 
     Raises
     ------
@@ -780,8 +788,72 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
     ResolutionError
         If the scene has no Fokker-Planck form here, or the grid is unusable.
     """
+    from .discretisation import choose_dimension
+
     scene, V, grid, method = stationary_arguments(scene, V, grid, method, check)
     t0 = time.perf_counter()
+    auto_form = (choose_dimension(scene) == 3 and not (grid or {}).get("coords")
+                 and (scene.fp.get("form") or "auto") == "auto")
+    if not auto_form:
+        sol = _solve_checked(scene, V, grid, method, check)
+        sol.stats.setdefault("form_reason", "the form asked for (fp.form, grid coords) or "
+                                            "the only form of the scene's effects")
+    else:
+        sol = _solve_auto_full_model(scene, V, grid, method, check)
+    sol.stats["total_time"] = time.perf_counter() - t0
+    return sol
+
+
+#: Grid keys of the Hermite form that the (v, x, u) fallback of the automatic form drops
+#: (their meaning differs there, or they do not exist).
+_HERMITE_ONLY_KEYS = ("nu", "modes", "coupling")
+
+
+def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolution:
+    """The automatic full-model form: the Hermite form, and the (v, x, u) finite volumes where
+    the Hermite density stays negative beyond NEGATIVE_MASS_TOL (its warnings then dropped)."""
+    import dataclasses
+    from types import MappingProxyType
+
+    from .hermite import NEGATIVE_MASS_TOL
+
+    c0, w0 = time.process_time(), time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sol = _solve_checked(scene, V, grid, method, check)
+    negative = sol.stats["negative_mass"]
+    if negative <= NEGATIVE_MASS_TOL:
+        for w in caught:  # the Hermite answer stands: its warnings are the user's
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        first = sol.stats.get("central_negative_mass")
+        sol.stats["form_reason"] = (
+            "automatic: the Hermite form, its negative mode-0 mass "
+            f"{negative:.2g} within {NEGATIVE_MASS_TOL:g}"
+            + (f" (paired coupling; the central one gave {first:.2g})" if first is not None
+               else ""))
+        return sol
+    attempt = {"negative_mass": negative,
+               "central_negative_mass": sol.stats.get("central_negative_mass"),
+               "coupling": sol.disc.info.get("coupling"),
+               "joint_density_min_relative": sol.stats.get("joint_density_min_relative"),
+               "unknowns": sol.stats["unknowns"], "grid": sol.stats["grid"],
+               "wall_time": time.perf_counter() - w0, "cpu_time": time.process_time() - c0}
+    fp = {k: v for k, v in scene.fp.items() if k not in _HERMITE_ONLY_KEYS}
+    fp["form"] = "xu"
+    scene_xu = dataclasses.replace(scene, fp=MappingProxyType(fp))
+    grid_xu = {k: v for k, v in (grid or {}).items() if k not in _HERMITE_ONLY_KEYS}
+    grid_xu["coords"] = "xu"
+    sol = _solve_checked(scene_xu, V, grid_xu, method, check)
+    sol.stats["hermite_attempt"] = attempt
+    sol.stats["form_reason"] = (
+        f"automatic: the Hermite form's density stayed negative (mode-0 mass {negative:.2g} > "
+        f"{NEGATIVE_MASS_TOL:g}, {attempt['coupling']} coupling), so the (v, x, u) finite "
+        "volumes answered (non-negative by construction)")
+    return sol
+
+
+def _solve_checked(scene, V, grid, method, check) -> FokkerPlanckSolution:
+    """One form's stationary solve with the boundary checks of :func:`solve_stationary`."""
     disc = discretise(scene, V, grid)
     sol = _run(disc, method)
     if check != "off":
@@ -818,7 +890,7 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                 "Fokker-Planck: mass near the domain boundary exceeds "
                 f"{BOUNDARY_MASS_TOL:g}: " + ", ".join(f"{s} {m:.2g}" for s, m in bad.items())
                 + "; widen the domain (grid v_max / f_max / x_range / u_range)",
-                ResolutionWarning, stacklevel=3,
+                ResolutionWarning, stacklevel=4,
             )
         leaky = _leaky_sides(sol)
         fvar = sol.stats.get("f_variance_error")
@@ -834,21 +906,30 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
                    if f_leak else "")
                 + ("; widen the domain (grid x_range / u_range)"
                    if any(not s.startswith("f_") for s in leaky) else ""),
-                ResolutionWarning, stacklevel=3)
+                ResolutionWarning, stacklevel=4)
         if unresolved:
             warnings.warn(
                 f"Fokker-Planck: the random friction per unit slip has {1.0 + fvar:.3g} times "
                 f"its exact variance D/2a (limit {1.0 + F_VARIANCE_TOL:g}): f is smeared by "
                 f"{by}; this grid cannot resolve the scene: raise {knob}",
-                ResolutionWarning, stacklevel=3)
+                ResolutionWarning, stacklevel=4)
         if smeared:
             warnings.warn(
                 "Fokker-Planck: mass at the f band edge exceeds "
                 f"{F_EDGE_TOL:g}: " + ", ".join(f"{s} {m:.2g}" for s, m in smeared.items())
-                + f"; f is smeared by {by}: raise {knob}", ResolutionWarning, stacklevel=3,
+                + f"; f is smeared by {by}: raise {knob}", ResolutionWarning, stacklevel=4,
             )
-    sol.stats["total_time"] = time.perf_counter() - t0
+    sol.stats["form_answered"] = _form_name(sol.disc)
     return sol
+
+
+def _form_name(disc) -> str:
+    """Short name of a solution's form: "cir", "vu", "xu" or "hermite"."""
+    from .hermite import HermiteDiscretisation
+
+    if isinstance(disc, HermiteDiscretisation):
+        return "hermite"
+    return {1: "cir", 2: "vu"}.get(disc.dimension, "xu")
 
 
 def _smearing(sol: FokkerPlanckSolution) -> tuple[str, str]:
