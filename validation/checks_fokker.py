@@ -2,9 +2,11 @@
 
 For couette-2006 at V = 1e-4 ... 1e-1 and k = 0.12, 0.36, 0.9: the stuck fraction and P(v)
 (moving part) of the stationary Fokker-Planck solution against the Monte Carlo's. Tolerances:
-the target (stuck fraction 0.01) or the Fokker-Planck grid allowance (P(v): PDF_GRID_TOL for
-the 3-D form, PDF_GRID_TOL_2D for the 2-D one, their measured errors at the automatic grid,
-over the range holding 99 % of the moving time; the far
+the target (stuck fraction: 0.01; STUCK_TOL_HERMITE where the Hermite form answers) or the
+Fokker-Planck grid allowance (P(v): PDF_GRID_TOL_HERMITE for the Hermite form, the automatic
+full-model form, PDF_GRID_TOL where the (v, x, u) finite volumes answer, PDF_GRID_TOL_2D for
+the 2-D form: their measured errors at the automatic grid, over the range holding 99 % of the
+moving time; the far
 tail beyond is reported, not judged) plus the Monte Carlo's statistical error (run-to-run
 scatter of independent runs, at dt/16 so that its own time-step bias stays out). The
 Fokker-Planck grid is the solver's automatic one (``fp`` scene keys at 0).
@@ -18,7 +20,7 @@ import numpy as np
 
 import stickslip as ss
 from stickslip.fokker_planck.compare import (
-    MC_DT_DIVISOR, MC_DT_DIVISOR_STRICT, PDF_GRID_TOL, PDF_GRID_TOL_2D,
+    MC_DT_DIVISOR, MC_DT_DIVISOR_STRICT, PDF_GRID_TOL, PDF_GRID_TOL_2D, PDF_GRID_TOL_HERMITE,
 )
 from suite import CheckResult, check
 
@@ -26,6 +28,11 @@ FULL = "inertia,friction,brownian,confinement,stick"
 UNCONFINED = "inertia,friction,brownian,stick"  # a = 0: the 2-D (v, u) form
 ALPHA = 1e-3  # false-alarm rate of each comparison
 STUCK_TOL = 0.01  # the target agreement of the stuck fraction (absolute), beyond MC noise
+#: the same for a Hermite answer: issue 21's default-grid target 0.001 (measured -4e-4 at
+#: V = 0.01 and +1.7e-4 at k = 0.9 against 16 dt/64 runs) plus the dt/16 references' own bias
+STUCK_TOL_HERMITE = 0.002
+#: the P(v) grid allowance of each form that can answer (stats["form_answered"])
+PDF_TOL_BY_FORM = {"hermite": PDF_GRID_TOL_HERMITE, "xu": PDF_GRID_TOL, "vu": PDF_GRID_TOL_2D}
 
 
 @check
@@ -99,26 +106,27 @@ def _compare(size, cases, effects, prefix):
             out.append(CheckResult(f"fokker_{tag}", False, None, None, None,
                                    "Fokker-Planck stationary solve", f"ResolutionError: {exc}"))
             continue
+        form = sol.stats["form_answered"]
+        stuck_target = STUCK_TOL_HERMITE if form == "hermite" else STUCK_TOL
         se = mc.stuck_fraction_sem
         zq = mc.t_bound(ALPHA)
-        tol = STUCK_TOL + zq * se
+        tol = stuck_target + zq * se
         diff = sol.stuck_fraction - mc.stuck_fraction
         wall = time.perf_counter() - t0
         out.append(CheckResult(
             f"fokker_stuck_fraction_{tag}", bool(abs(diff) <= tol), float(sol.stuck_fraction),
             mc.stuck_fraction, float(tol),
-            f"stuck fraction, Fokker-Planck ({sol.stats.get('dimension')}-D, "
+            f"stuck fraction, Fokker-Planck ({form} form, "
             f"{sol.stats.get('unknowns')} unknowns, {sol.stats.get('wall_time', 0):.1f} s) against "
             f"the Monte Carlo ({runs} runs of {duration:g} s at dt/{MC_DT_DIVISOR:g})",
-            f"the target 0.01 plus the Student-t ({runs - 1} dof, alpha {ALPHA:g}) multiple of the "
+            f"the target {stuck_target:g} plus the Student-t ({runs - 1} dof, alpha {ALPHA:g}) multiple of the "
             f"Monte Carlo's standard error {se:.2g}", wall_time=wall / 2))
 
         edges = mc.edges
         fp = sol.velocity_pdf(edges)
         # 1e-6 rad/s to the velocity holding 99 % of the moving time, with the grid allowance
-        # measured for the form ((v, x, u) or (v, u)); the far tail beyond is reported
-        dim = sol.stats.get("dimension")
-        ok, grid_tol, where = mc.bulk(0.99), PDF_GRID_TOL if dim == 3 else PDF_GRID_TOL_2D, \
+        # measured for the form that answered; the far tail beyond is reported
+        ok, grid_tol, where = mc.bulk(0.99), PDF_TOL_BY_FORM[form], \
             "from 1e-6 rad/s to the velocity holding 99 % of the moving time"
         nb = int(ok.sum())
         if nb == 0:  # no resolved bin: the check cannot pass
@@ -144,8 +152,8 @@ def _compare(size, cases, effects, prefix):
             f"{rel.max():.2f}"
             + (f"; the far tail beyond the range, resolved to 30 %: {tail_rel:.2f})"
                if tail_rel is not None else ")"),
-            f"the Fokker-Planck grid allowance {grid_tol:g} (its measured error at the "
-            f"automatic grid) plus the Student-t ({runs - 1} dof, Bonferroni over {nb} bins, "
+            f"the Fokker-Planck grid allowance {grid_tol:g} (the {form} form's measured error "
+            f"at the automatic grid) plus the Student-t ({runs - 1} dof, Bonferroni over {nb} bins, "
             f"family-wise false alarm {ALPHA:g}) multiple of the Monte Carlo's standard error",
             wall_time=wall / 2,
             details={"edges": edges, "fp": fp, "mc_mean": mc.velocity_pdf,
