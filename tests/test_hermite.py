@@ -283,17 +283,24 @@ def _auto_scene(**over):
 
 def _check_automatic_answer(scene):
     """The automatic form's answer at a row of the stability matrix: either the Hermite form
-    within NEGATIVE_MASS_TOL, or the (v, x, u) fallback, non-negative, with the discarded
-    Hermite solve's negative mass above the tolerance in its stats and the reason; no
-    warning in either case.  Returns the solution."""
+    within NEGATIVE_MASS_TOL, with no warning, or the (v, x, u) fallback, non-negative, with
+    the discarded Hermite solve's negative mass above the tolerance in its stats and the
+    reason: the same answer and the same warnings as asking for fp.form = xu with fp.nv
+    alone, each with FALLBACK_NOTE (the finite volumes' own resolution warnings on this coarse
+    grid are the user's; the discarded solve's are not).  Returns the solution."""
     import warnings
 
     from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
+    from stickslip.fokker_planck.stationary import FALLBACK_NOTE
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", ResolutionWarning)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         sol = solve_stationary(scene)
+    messages = [str(w.message) for w in caught]
+    assert not any("negative parts" in m for m in messages), messages
     st = sol.stats
+    if st["form_answered"] == "hermite":
+        assert not messages
     assert st["form_answered"] in ("hermite", "xu")
     assert st["mass_error"] <= 1e-9
     if st["form_answered"] == "hermite":
@@ -308,8 +315,15 @@ def _check_automatic_answer(scene):
         assert st["hermite_attempt"]["negative_mass"] > NEGATIVE_MASS_TOL
         assert st["hermite_attempt"]["coupling"] == "paired"
         assert "(v, x, u) finite volumes answered" in st["form_reason"]
-        # fp.nv is kept, the Hermite form's nu and modes are not passed on
+        # fp.nv is kept, the Hermite form's nu is not passed on
         assert st["grid"]["v"] == 24 and st["hermite_attempt"]["grid"]["v"] == 24
+        fp = {f"fp.{k}": str(v) for k, v in scene.fp.items()
+              if k not in ("nu", "form") and v is not None}
+        with warnings.catch_warnings(record=True) as direct:
+            warnings.simplefilter("always")
+            xu = solve_stationary(scene.replace(**fp, **{"fp.form": "xu", "fp.nu": "0"}))
+        assert [str(w.message) + FALLBACK_NOTE for w in direct] == messages
+        assert np.array_equal(xu.masses, sol.masses)
     return sol
 
 

@@ -807,6 +807,9 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
 #: Grid keys of the Hermite form that the (v, x, u) fallback of the automatic form drops
 #: (their meaning differs there, or they do not exist).
 _HERMITE_ONLY_KEYS = ("nu", "modes", "coupling")
+#: Appended to the warnings of the automatic form's (v, x, u) fallback, whose keys they name.
+FALLBACK_NOTE = (" (in the (v, x, u) finite volumes that answered for the automatic form, "
+                 "whose Hermite density was negative; set fp.form = xu to use their keys)")
 
 
 def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolution:
@@ -818,6 +821,7 @@ def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolutio
     from .hermite import NEGATIVE_MASS_TOL
 
     c0, w0 = time.process_time(), time.perf_counter()
+    asked = dict(grid or {})  # the boundary check widens the bounds of the grid it is given
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         sol = _solve_checked(scene, V, grid, method, check)
@@ -841,9 +845,13 @@ def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolutio
     fp = {k: v for k, v in scene.fp.items() if k not in _HERMITE_ONLY_KEYS}
     fp["form"] = "xu"
     scene_xu = dataclasses.replace(scene, fp=MappingProxyType(fp))
-    grid_xu = {k: v for k, v in (grid or {}).items() if k not in _HERMITE_ONLY_KEYS}
+    grid_xu = {k: v for k, v in asked.items() if k not in _HERMITE_ONLY_KEYS}
     grid_xu["coords"] = "xu"
-    sol = _solve_checked(scene_xu, V, grid_xu, method, check)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sol = _solve_checked(scene_xu, V, grid_xu, method, check)
+    for w in caught:  # the fallback's own warnings name the (v, x, u) keys: say whose they are
+        warnings.warn_explicit(f"{w.message}{FALLBACK_NOTE}", w.category, w.filename, w.lineno)
     sol.stats["hermite_attempt"] = attempt
     sol.stats["form_reason"] = (
         f"automatic: the Hermite form's density stayed negative (mode-0 mass {negative:.2g} > "
