@@ -352,7 +352,7 @@ class _ShiftedSolves:
     """Solves of ``(I - dt G) x = b`` for the steps ``dt`` of a ladder.
 
     Up to :data:`ADAPTIVE_DIRECT_LIMIT` unknowns one SuperLU per step size (the last two kept);
-    above it, GMRES (:func:`~.hermite._gmres_cycle`) preconditioned by an incomplete LU
+    above it, GMRES (:func:`~.stationary.gmres_rate_scaled`) preconditioned by an incomplete LU
     (:func:`~.stationary.incomplete_lu`) made at one step size and kept for the others while
     a solve takes at most :data:`REFACTOR_STEPS` GMRES steps.
     """
@@ -395,28 +395,21 @@ class _ShiftedSolves:
             if dt not in self.lus:
                 self._factor(dt)
             return self.lus[dt](b)
-        from .hermite import _gmres_cycle
-        from .stationary import rate_scaled_residual
+        from .stationary import gmres_rate_scaled
 
         if self.ilu is None:
             self._factor(dt)
         A = self._matrix(dt)
-        adiag = np.abs(A.diagonal())
-        x = np.array(b if x0 is None else x0, float)
-        steps, rtol, scaled = 0, 1e-6, np.inf
-        for cycle in range(40):
-            x, k = _gmres_cycle(A, b, x, self.ilu.solve, rtol, 60)
-            steps += k
-            scaled = rate_scaled_residual(A @ x - b, adiag, x)
-            if scaled <= STEP_ACCEPT:
-                break
+
+        def refactor(steps):
             if steps > REFACTOR_STEPS and self.ilu_dt != dt:
                 self._factor(dt)  # the preconditioner of another step size no longer does
-            rtol = max(rtol * 1e-2, 1e-14)
+
+        x, steps, _ = gmres_rate_scaled(
+            A, b, b if x0 is None else x0, lambda y: self.ilu.solve(y), STEP_ACCEPT,
+            rtol=1e-6, tighten=1e-2, max_cycles=40, restart=60, on_cycle=refactor,
+            what=f"I - dt G at dt = {dt:g} s", advice="use a smaller rtol or dt_max")
         self.info["gmres_steps"] += steps
-        if not scaled <= STEP_ACCEPT:
-            raise RuntimeError(f"implicit Euler: GMRES did not converge on I - dt G at dt = "
-                               f"{dt:g} s (scaled residual {scaled:.2g} after {steps} steps)")
         return x
 
 

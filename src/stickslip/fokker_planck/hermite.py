@@ -394,60 +394,15 @@ def joint_density_minimum(sol, points: int = F_CHECK_POINTS) -> tuple[float, flo
     return lo, lo / hi if hi > 0.0 else float("nan")
 
 
-def _gmres_cycle(A, b, x, precond, rtol: float, restart: int):
-    """One restarted cycle of right-preconditioned GMRES from ``x``: Arnoldi with classical
-    Gram-Schmidt done twice (two matrix-vector products with the basis per step, so the cost
-    of a step is the preconditioner, not Python loops), stopped at the relative residual
-    ``rtol`` of the cycle's start or after ``restart`` steps.  Returns (x, steps)."""
-    r = b - A @ x
-    beta = float(np.linalg.norm(r))
-    if beta == 0.0:
-        return x, 0
-    n = b.size
-    Vb = np.empty((restart + 1, n))
-    H = np.zeros((restart + 1, restart))
-    Vb[0] = r / beta
-    cs, sn = np.zeros(restart), np.zeros(restart)
-    g = np.zeros(restart + 1)
-    g[0] = beta
-    j = 0
-    for j in range(restart):
-        w = A @ precond(Vb[j])
-        h = Vb[: j + 1] @ w
-        w -= h @ Vb[: j + 1]
-        h2 = Vb[: j + 1] @ w
-        w -= h2 @ Vb[: j + 1]
-        h += h2
-        hn = float(np.linalg.norm(w))
-        H[: j + 1, j] = h
-        H[j + 1, j] = hn
-        for i in range(j):  # the previous Givens rotations on the new column
-            t = cs[i] * H[i, j] + sn[i] * H[i + 1, j]
-            H[i + 1, j] = -sn[i] * H[i, j] + cs[i] * H[i + 1, j]
-            H[i, j] = t
-        den = math.hypot(H[j, j], hn)
-        cs[j], sn[j] = (H[j, j] / den, hn / den) if den > 0.0 else (1.0, 0.0)
-        H[j, j] = den
-        H[j + 1, j] = 0.0
-        g[j + 1] = -sn[j] * g[j]
-        g[j] *= cs[j]
-        if hn == 0.0 or abs(g[j + 1]) <= rtol * beta:
-            break
-        Vb[j + 1] = w / hn
-    k = j + 1
-    y = np.linalg.solve(np.triu(H[:k, :k]), g[:k])
-    return x + precond(y @ Vb[:k]), k
-
-
 def _krylov(G: sp.spmatrix, pin: int):
     """The Krylov solver of the pinned Hermite system: the incomplete LU of
     :func:`~.stationary.incomplete_lu` (no pivoting, the interleaved order, drop tolerance
-    KRYLOV_DROP_TOL cut tenfold while singular) preconditioning :func:`_gmres_cycle`, cycles
-    repeated until the rate-scaled residual ``|A x - b|_1 / (|diag A| |x|)_1`` is below the
-    accuracy asked for (scipy's GMRES did the same steps at ~5x the CPU time here, its
-    Arnoldi loop in Python).  Returns (solve(b, x0, accept), info) as ``_factorise``."""
-    from .stationary import (KRYLOV_ACCEPT, KRYLOV_MAX_CYCLES, KRYLOV_RESTART,
-                             _pinned_system, incomplete_lu)
+    KRYLOV_DROP_TOL cut tenfold while singular) preconditioning
+    :func:`~.stationary.gmres_rate_scaled`, whose first cycle aims at a relative residual of
+    1e-3 and each further one 100x lower, up to 4 KRYLOV_MAX_CYCLES cycles (the rates of this
+    system span more than the 3-D form's, where one aim for all cycles does).  Returns
+    (solve(b, x0, accept), info) as ``_factorise``."""
+    from .stationary import _pinned_system, incomplete_lu, krylov_solver
 
     A, _ = _pinned_system(G.tocsc(), pin)
     info: dict[str, Any] = {"method": "krylov", "iterations": 0}
@@ -455,30 +410,8 @@ def _krylov(G: sp.spmatrix, pin: int):
     ilu, drop = incomplete_lu(A, "the incomplete LU of the Hermite system")
     info.update(factor_time=time.perf_counter() - t0, ilu_nnz=int(ilu.L.nnz + ilu.U.nnz),
                 ilu_drop_tol=drop, ordering="interleaved (cell-major, mode innermost)")
-    A = A.tocsr()
-    adiag = np.abs(A.diagonal())
-
-    def solve(b, x0=None, accept=KRYLOV_ACCEPT):
-        accept = max(accept, KRYLOV_ACCEPT)
-        b = np.asarray(b, float)
-        x = np.zeros_like(b) if x0 is None else np.array(x0, float)
-        scaled, steps, rtol = np.inf, 0, 1e-3
-        for _ in range(4 * KRYLOV_MAX_CYCLES):
-            x, k = _gmres_cycle(A, b, x, ilu.solve, rtol, KRYLOV_RESTART)
-            steps += k
-            scaled = rate_scaled_residual(A @ x - b, adiag, x)
-            if scaled <= accept or k == 0:
-                break
-            rtol = max(rtol * 1e-2, 1e-14)  # the next cycle aims lower
-        info["iterations"] += steps
-        info["solves"] = info.get("solves", 0) + 1
-        if not scaled <= accept:
-            raise ResolutionError(
-                f"Fokker-Planck: GMRES did not converge on the Hermite system (scaled residual "
-                f"{scaled:.2g} after {steps} steps); use fp.method = direct")
-        return x
-
-    solve.iterative = True
+    solve = krylov_solver(A, info, ilu.solve, rtol=1e-3, tighten=1e-2, cycles=4,
+                          what="the Hermite system", advice="use fp.method = direct")
     return solve, info
 
 

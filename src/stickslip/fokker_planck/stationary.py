@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -165,6 +166,157 @@ def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU"):
                     f"{drop * 10:g} ({exc}); use fp.method = direct") from None
 
 
+def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None = None):
+    """One restarted cycle of right-preconditioned GMRES from ``x``: Arnoldi with classical
+    Gram-Schmidt done twice (two matrix-vector products with the basis per step, so the cost
+    of a step is the preconditioner, not Python loops), stopped at the residual ``rtol``
+    times ``scale`` (default: the cycle's starting residual) or after ``restart`` steps.
+    Returns (x, steps)."""
+    r = b - A @ x
+    beta = float(np.linalg.norm(r))
+    target = rtol * (beta if scale is None else scale)
+    if beta == 0.0:
+        return x, 0
+    n = b.size
+    Vb = np.empty((restart + 1, n))
+    H = np.zeros((restart + 1, restart))
+    Vb[0] = r / beta
+    cs, sn = np.zeros(restart), np.zeros(restart)
+    g = np.zeros(restart + 1)
+    g[0] = beta
+    j = 0
+    for j in range(restart):
+        w = A @ precond(Vb[j])
+        h = Vb[: j + 1] @ w
+        w -= h @ Vb[: j + 1]
+        h2 = Vb[: j + 1] @ w
+        w -= h2 @ Vb[: j + 1]
+        h += h2
+        hn = float(np.linalg.norm(w))
+        H[: j + 1, j] = h
+        H[j + 1, j] = hn
+        for i in range(j):  # the previous Givens rotations on the new column
+            t = cs[i] * H[i, j] + sn[i] * H[i + 1, j]
+            H[i + 1, j] = -sn[i] * H[i, j] + cs[i] * H[i + 1, j]
+            H[i, j] = t
+        den = math.hypot(H[j, j], hn)
+        cs[j], sn[j] = (H[j, j] / den, hn / den) if den > 0.0 else (1.0, 0.0)
+        H[j, j] = den
+        H[j + 1, j] = 0.0
+        g[j + 1] = -sn[j] * g[j]
+        g[j] *= cs[j]
+        if hn == 0.0 or abs(g[j + 1]) <= target:
+            break
+        Vb[j + 1] = w / hn
+    k = j + 1
+    y = np.linalg.solve(np.triu(H[:k, :k]), g[:k])
+    return x + precond(y @ Vb[:k]), k
+
+
+def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten: float,
+                      max_cycles: int, restart: int = KRYLOV_RESTART, adiag=None,
+                      of_b: bool = False, on_cycle=None, what: str = "the pinned system",
+                      advice: str = "use fp.method = direct"):
+    """Restarted GMRES (:func:`gmres_cycle`) stopped on the rate-scaled residual.
+
+    The one Krylov driver of the solver (the stationary solves of every form and the implicit
+    steps of :func:`~stickslip.fokker_planck.evolve`): cycles of right-preconditioned GMRES,
+    each ending at its relative residual ``rtol`` (of the cycle's start) or after ``restart``
+    steps, until :func:`rate_scaled_residual` ``|A x - b|_1 / (|diag A| |x|)_1`` is at most
+    ``accept``.  The rates span ~1e10 (cells of 1e-8 rad/s next to 1 rad/s), so the plain
+    ``|A x - b| / |b|`` stalls at 1e-12 .. 1e-6 by rounding while the solution is converged;
+    the scaled residual is the measure reported as ``residual``.
+
+    Parameters
+    ----------
+    A : sparse matrix, shape (n, n)
+        The system (1/s for a pinned generator; dimensionless for ``I - dt G``).
+    b : ndarray
+        Right-hand side.
+    x0 : ndarray or None
+        Start (default zero).
+    precond : callable
+        ``y -> M^-1 y`` (read at every step, so ``on_cycle`` may swap what it applies).
+    accept : float
+        Bound on the rate-scaled residual (dimensionless).
+    rtol : float
+        Relative residual the first cycle aims at: of the cycle's start, or with ``of_b``
+        of ``|b|`` (a warm start close to the solution then needs few steps).
+    tighten : float
+        Factor on ``rtol`` after a cycle that ends above ``accept`` (floored at 1e-14); 1
+        keeps it.
+    max_cycles : int
+        Most cycles; a cycle of no step (GMRES's own test met at its start) ends the solve.
+    restart : int
+        Steps per cycle.
+    adiag : ndarray, optional
+        ``|diag A|`` (default: computed from ``A``).
+    on_cycle : callable, optional
+        ``on_cycle(steps)`` after every cycle ending above ``accept``, with the steps so far
+        (e.g. to redo a preconditioner that no longer does).
+    what, advice : str
+        The system and the remedy, for the error message.
+
+    Returns
+    -------
+    x : ndarray
+    steps : int
+        GMRES steps done.
+    scaled : float
+        The final rate-scaled residual.
+
+    Raises
+    ------
+    ResolutionError
+        ``accept`` not reached within ``max_cycles`` cycles.
+    """
+    b = np.asarray(b, float)
+    x = np.zeros_like(b) if x0 is None else np.array(x0, float)
+    if adiag is None:
+        adiag = np.abs(A.diagonal())
+    scaled, steps = np.inf, 0
+    bnorm = float(np.linalg.norm(b)) if of_b else None
+    for _ in range(max_cycles):
+        x, k = gmres_cycle(A, b, x, precond, rtol, restart, bnorm)
+        steps += k
+        scaled = rate_scaled_residual(A @ x - b, adiag, x)
+        if scaled <= accept or k == 0:
+            break
+        if on_cycle is not None:
+            on_cycle(steps)
+        rtol = max(rtol * tighten, 1e-14)
+    if not scaled <= accept:
+        raise ResolutionError(
+            f"Fokker-Planck: GMRES did not converge on {what} (scaled residual {scaled:.2g} "
+            f"after {steps} steps); {advice}")
+    return x, steps, scaled
+
+
+def krylov_solver(A: sp.spmatrix, info: dict[str, Any], precond, *, rtol: float,
+                  tighten: float, cycles: int, what: str, advice: str, of_b: bool = False):
+    """``solve(b, x0=None, accept=KRYLOV_ACCEPT)`` of the pinned system ``A`` by
+    :func:`gmres_rate_scaled` with the preconditioner ``precond``, adding its steps and solves
+    to ``info["iterations"]`` and ``info["solves"]``.  The restart policy: the first cycle
+    aims at the relative residual ``max(rtol, accept)``, each further one ``tighten`` times
+    lower (relative to each cycle's start, or with ``of_b`` to ``|b|``), at most ``cycles``
+    times :data:`KRYLOV_MAX_CYCLES` cycles (read at every solve)."""
+    A = A.tocsr()
+    adiag = np.abs(A.diagonal())
+
+    def solve(b, x0=None, accept=KRYLOV_ACCEPT):
+        accept = max(accept, KRYLOV_ACCEPT)
+        info["solves"] = info.get("solves", 0) + 1
+        x, steps, _ = gmres_rate_scaled(
+            A, b, x0, precond, accept, rtol=max(rtol, accept), tighten=tighten,
+            max_cycles=cycles * KRYLOV_MAX_CYCLES, adiag=adiag, of_b=of_b, what=what,
+            advice=advice)
+        info["iterations"] += steps
+        return x
+
+    solve.iterative = True
+    return solve
+
+
 def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
     """A solver ``x = solve(b)`` of the pinned system (equation ``pin`` replaced by
     ``m[pin] = b[pin]``), factorised once and reused (defect correction)."""
@@ -184,43 +336,11 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
     info["ilu_nnz"] = int(ilu.L.nnz + ilu.U.nnz)
     info["ilu_drop_tol"] = drop
     info["ordering"] = "natural"
-    M = spla.LinearOperator(A.shape, ilu.solve)
-    adiag = np.abs(A.diagonal())
-
-    def solve(b, x0=None, accept=KRYLOV_ACCEPT):
-        count = [0]
-
-        def cb(_):
-            count[0] += 1
-
-        accept = max(accept, KRYLOV_ACCEPT)
-        rtol = max(tol, accept)
-        b = np.asarray(b, float)
-        x, scaled = x0, np.inf
-        # one GMRES cycle at a time (it ends at its relative residual rtol), then the residual
-        # scaled with the rates decides: the rates span ~1e10 (cells of 1e-8 rad/s next to
-        # 1 rad/s), so GMRES's true |A x - b| / |b| stalls at 1e-12 .. 1e-6 by rounding while
-        # the solution is converged, and scipy would restart on that in vain.  The scaled
-        # residual is the measure reported as `residual`.
-        for _ in range(KRYLOV_MAX_CYCLES):
-            before = count[0]
-            x, _flag = spla.gmres(A, b, x0=x, M=M, rtol=rtol, atol=0.0,
-                                  restart=KRYLOV_RESTART, maxiter=1, callback=cb,
-                                  callback_type="pr_norm")
-            scaled = rate_scaled_residual(A @ x - b, adiag, x)
-            if scaled <= accept:
-                break
-            if count[0] == before:  # GMRES's own test passed, the scaled one did not
-                rtol *= 1e-3
-        info["iterations"] += count[0]
-        info["solves"] = info.get("solves", 0) + 1
-        if not scaled <= accept:
-            raise ResolutionError(
-                f"Fokker-Planck: GMRES did not converge (scaled residual {scaled:.2g} after "
-                f"{count[0]} steps); use fp.method = direct or a coarser grid")
-        return x
-
-    solve.iterative = True
+    # the accuracy asked for (floored at tol) relative to |b|, as scipy's GMRES did here: a
+    # warm start near the solution needs few steps; 1000x lower in a cycle after a miss
+    solve = krylov_solver(A, info, ilu.solve, rtol=tol, tighten=1e-3, cycles=1, of_b=True,
+                          what="the pinned system",
+                          advice="use fp.method = direct or a coarser grid")
     return solve, info
 
 

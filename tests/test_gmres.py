@@ -1,0 +1,97 @@
+"""Tests of the one restarted-GMRES driver of the Fokker-Planck solver
+(stickslip.fokker_planck.stationary.gmres_cycle / gmres_rate_scaled)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from stickslip.errors import ResolutionError
+from stickslip.fokker_planck.stationary import (
+    gmres_cycle, gmres_rate_scaled, rate_scaled_residual,
+)
+
+
+def _birth_death(n: int, up: float, down: float) -> sp.csr_matrix:
+    """``I - G`` for the generator of a birth-death chain (rates ``up``, ``down``): an
+    M-matrix with unit column sums, the form of an implicit Euler step."""
+    off_up = np.full(n - 1, up)
+    off_dn = np.full(n - 1, down)
+    out = np.zeros(n)
+    out[:-1] += up
+    out[1:] += down
+    G = sp.diags([off_up, -out, off_dn], [-1, 0, 1], format="csr")
+    return (sp.identity(n, format="csr") - G).tocsr()
+
+
+def test_one_cycle_of_n_steps_solves_an_n_by_n_system_exactly():
+    """GMRES terminates in n steps on an n x n system (the Krylov space is everything): with
+    rtol 0 and restart n the one cycle gives the solution of A x = b to rounding."""
+    n = 12
+    A = _birth_death(n, 3.0, 0.5)
+    x_true = np.linspace(1.0, 2.0, n)
+    b = A @ x_true
+    x, steps = gmres_cycle(A, b, np.zeros(n), lambda y: y, 0.0, n)
+    assert steps == n
+    # rounding of 12 Arnoldi steps on a matrix of norm ~8 and condition ~1e2
+    assert np.abs(x - x_true).max() <= 1e-10
+
+
+def test_an_exact_preconditioner_solves_in_one_step():
+    """Right preconditioning by A^-1 itself makes A M^-1 = I: one step, exact."""
+    n = 30
+    A = _birth_death(n, 1.0, 2.0)
+    Ad = A.toarray()
+    x_true = np.cos(np.arange(n))
+    b = A @ x_true
+    x, steps, scaled = gmres_rate_scaled(A, b, None, lambda y: np.linalg.solve(Ad, y), 1e-12,
+                                         rtol=1e-3, tighten=1e-2, max_cycles=4)
+    assert steps == 1
+    assert scaled <= 1e-12
+    assert np.abs(x - x_true).max() <= 1e-12  # a dense solve of condition ~1e2
+
+
+def test_restarted_cycles_stop_on_the_rate_scaled_residual():
+    """Short cycles (restart 3) with a Jacobi preconditioner: the driver restarts until the
+    rate-scaled residual it returns (and that of the returned x) is below accept, tightening
+    its cycle aim, and its step count is what the cycles did."""
+    n = 200
+    A = _birth_death(n, 40.0, 25.0)  # rates 1e1 .. 1e2 against the unit diagonal
+    x_true = 1.0 + np.sin(np.arange(n) / 7.0)
+    b = A @ x_true
+    dinv = 1.0 / A.diagonal()
+    seen = []
+    x, steps, scaled = gmres_rate_scaled(A, b, None, lambda y: dinv * y, 1e-12, rtol=1e-3,
+                                         tighten=1e-2, max_cycles=400, restart=3,
+                                         on_cycle=seen.append)
+    assert scaled <= 1e-12
+    assert scaled == rate_scaled_residual(A @ x - b, np.abs(A.diagonal()), x)
+    assert len(seen) >= 1 and seen[-1] < steps <= 3 * (len(seen) + 1)
+    # |x - x*| <= |A^-1| |r|: the residual bound times the condition (~1e3 here)
+    assert np.abs(x - x_true).max() <= 1e-7
+
+
+def test_a_warm_start_at_the_solution_takes_no_further_cycle():
+    """Started at the exact solution (residual zero) the driver returns it after no step."""
+    n = 20
+    A = _birth_death(n, 2.0, 1.0)
+    x_true = np.arange(1.0, n + 1.0)
+    b = A @ x_true
+    x, steps, scaled = gmres_rate_scaled(A, b, x_true, lambda y: y, 1e-12, rtol=1e-3,
+                                         tighten=1e-2, max_cycles=4)
+    assert steps == 0 and scaled == 0.0
+    assert np.array_equal(x, x_true)
+
+
+def test_not_converging_is_a_one_line_error_naming_the_system():
+    """Too few cycles of too few steps: a ResolutionError naming the system, the scaled
+    residual reached, the steps done and the remedy, in one line."""
+    n = 200
+    A = _birth_death(n, 40.0, 25.0)
+    b = np.ones(n)
+    with pytest.raises(ResolutionError, match=r"GMRES did not converge on the test system "
+                                              r"\(scaled residual .* after 2 steps\); do X") as exc:
+        gmres_rate_scaled(A, b, None, lambda y: y, 1e-12, rtol=1e-3, tighten=1e-2,
+                          max_cycles=2, restart=1, what="the test system", advice="do X")
+    assert "\n" not in str(exc.value)
