@@ -82,6 +82,25 @@ def test_hermite_evolution_from_rest_ends_on_the_stationary_solution(hermite_sta
     assert si["factorisations"] <= si["steps"] and si["solves"] >= si["steps"]
 
 
+def test_hermite_evolution_through_gmres_ends_on_the_stationary_solution(hermite_stationary,
+                                                                        monkeypatch):
+    """The step solves of the large grids (GMRES with the incomplete LU of I - dt G in the
+    stationary solve's u-major order, single precision), forced on the small grid: from rest
+    to the stationary state, which equals solve_stationary's (L1 <= 1e-7 over every mode, as
+    with the direct steps: the stop's 1e-9 estimate plus the defect correction's error)."""
+    from stickslip.fokker_planck import evolution
+
+    monkeypatch.setattr(evolution, "ADAPTIVE_DIRECT_LIMIT", 0)
+    sol = hermite_stationary
+    res = evolve(_hermite_scene(), 1e6, disc=sol.disc, interval=1e5)
+    si = res.info["solver"]
+    assert si["linear_solver"] == "krylov" and si["gmres_steps"] > 0
+    fin = res.final
+    assert fin.stats["stationary"]
+    assert np.abs(fin.modes - sol.modes).sum() <= 1e-7
+    assert fin.stuck_fraction == pytest.approx(sol.stuck_fraction, abs=1e-7)
+
+
 def test_hermite_stationary_start_stays_put(hermite_stationary):
     """The stationary modes as the start: every step keeps them (L1 <= 1e-8: the step's
     fixed-point tolerance, 1e-10, amplified by its slow contraction), and a run without the stationarity stop reaches its end time."""

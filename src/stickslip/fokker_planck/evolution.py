@@ -354,22 +354,41 @@ class _ShiftedSolves:
     Up to :data:`ADAPTIVE_DIRECT_LIMIT` unknowns one SuperLU per step size (the last two kept);
     above it, GMRES (:func:`~.stationary.gmres_rate_scaled`) preconditioned by an incomplete LU
     (:func:`~.stationary.incomplete_lu`) made at one step size and kept for the others while
-    a solve takes at most :data:`REFACTOR_STEPS` GMRES steps.
+    a solve takes at most :data:`REFACTOR_STEPS` GMRES steps.  ``order`` (field indices, the
+    unknowns first) is the order the incomplete LU is made in: the stationary solve's layout
+    (for the Hermite form the modes of a cell together, not the field's mode planes);
+    ``single``: that factor in single precision.
     """
 
-    def __init__(self, G: sp.csr_matrix, info: dict, direct_limit: int = ADAPTIVE_DIRECT_LIMIT):
+    def __init__(self, G: sp.csr_matrix, info: dict, direct_limit: int | None = None,
+                 order: np.ndarray | None = None, single: bool = False):
         self.G = G.tocsr()
         self.n = G.shape[0]
         self.info = info
-        self.direct = self.n <= direct_limit
+        self.direct = self.n <= (ADAPTIVE_DIRECT_LIMIT if direct_limit is None else direct_limit)
         self.lus: dict[float, Any] = {}
         self.ilu = None
         self.ilu_dt = None
+        self.order = None
+        self.single = single
+        if order is not None and not self.direct:
+            rest = np.setdiff1d(np.arange(self.n), order)  # field entries of no unknown
+            self.order = np.concatenate([np.asarray(order, np.int64), rest])
+        self._A: tuple[float, sp.csr_matrix] | None = None
         info.update(linear_solver="direct" if self.direct else "krylov", factorisations=0,
                     factor_time=0.0, solves=0, gmres_steps=0)
 
     def _matrix(self, dt: float) -> sp.csr_matrix:
-        return (sp.identity(self.n, format="csr") - dt * self.G).tocsr()
+        if self._A is None or self._A[0] != dt:  # the last step size's, kept
+            self._A = (dt, (sp.identity(self.n, format="csr") - dt * self.G).tocsr())
+        return self._A[1]
+
+    def _precond(self, y: np.ndarray) -> np.ndarray:
+        if self.order is None:
+            return self.ilu.solve(y)
+        out = np.empty_like(y)
+        out[self.order] = self.ilu.solve(y[self.order])
+        return out
 
     def _factor(self, dt: float):
         t0 = time.perf_counter()
@@ -384,7 +403,10 @@ class _ShiftedSolves:
         else:
             from .stationary import incomplete_lu
 
-            self.ilu, _ = incomplete_lu(A, f"the incomplete LU of I - dt G (dt = {dt:g} s)")
+            if self.order is not None:
+                A = A[self.order][:, self.order].tocsc()
+            self.ilu, _ = incomplete_lu(A, f"the incomplete LU of I - dt G (dt = {dt:g} s)",
+                                        self.single)
             self.ilu_dt = dt
         self.info["factorisations"] += 1
         self.info["factor_time"] += time.perf_counter() - t0
@@ -406,7 +428,7 @@ class _ShiftedSolves:
                 self._factor(dt)  # the preconditioner of another step size no longer does
 
         x, steps, _ = gmres_rate_scaled(
-            A, b, b if x0 is None else x0, lambda y: self.ilu.solve(y), STEP_ACCEPT,
+            A, b, b if x0 is None else x0, self._precond, STEP_ACCEPT,
             rtol=1e-6, tighten=1e-2, max_cycles=40, restart=60, on_cycle=refactor,
             what=f"I - dt G at dt = {dt:g} s", advice="use a smaller rtol or dt_max")
         self.info["gmres_steps"] += steps
@@ -484,7 +506,15 @@ class AdaptiveEulerSolver(_SolverBase):
         info.update(dt_adaptive=True, stochastic=False, steps=0, rejected=0, stationary=False,
                     dc_sweeps=0,
                     distance=math.inf, tolerance=self.tolerance)
-        solves = _ShiftedSolves(eq.G, info)
+        hermite = isinstance(eq.disc, HermiteDiscretisation)
+        if hermite:  # the stationary solve's incomplete LU: its order and precision
+            from .hermite import ILU_SINGLE, ilu_order
+
+            order = ilu_order(eq.disc)
+            solves = _ShiftedSolves(eq.G, info, single=ILU_SINGLE, order=eq.positions
+                                    if order is None else eq.positions[order])
+        else:
+            solves = _ShiftedSolves(eq.G, info)
         # the step dt = dt_base 2^j, from the first step (given, or DT_FIRST): j an integer
         # (a ladder of powers of two) where each size is a factorisation (SuperLU); any real
         # where the incomplete LU of one size preconditions the others
@@ -493,7 +523,6 @@ class AdaptiveEulerSolver(_SolverBase):
         mass = 1.0
         run = {"j": 0, "t": None, "x": None, "t_prev": None, "x_prev": None, "dx": None}
 
-        hermite = isinstance(eq.disc, HermiteDiscretisation)
         stride = eq.disc.modes + 1 if hermite else 1
         # the mass in the field layout: mode 0's plane for the Hermite form, else everything
         mass_pos = eq.positions[0::stride]

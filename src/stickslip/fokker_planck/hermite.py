@@ -394,10 +394,33 @@ def joint_density_minimum(sol, points: int = F_CHECK_POINTS) -> tuple[float, flo
     return lo, lo / hi if hi > 0.0 else float("nan")
 
 
-def _krylov(G: sp.spmatrix, pin: int):
+#: The incomplete LU of the Hermite system in single precision (see
+#: :func:`~.stationary.incomplete_lu`); measured on the default grid: same GMRES steps.
+ILU_SINGLE = True
+#: Order of the unknowns the incomplete LU is made in (:func:`ilu_order`): "u-major" or
+#: "built".
+ILU_ORDER = "u-major"
+
+
+def ilu_order(disc: HermiteDiscretisation) -> np.ndarray | None:
+    """The order of the unknowns the incomplete LU is made in (:data:`ILU_ORDER`): "u-major"
+    the moving cells u-major (v innermost), then the stuck cells, the modes of a cell
+    together (innermost); "built": None (the interleaved order as built, v-major).  u-major
+    halves the factor's time for the same GMRES steps (docs/fokker_planck_hermite.md)."""
+    if ILU_ORDER == "built":
+        return None
+    nv, nu = disc.shape
+    M = disc.modes + 1
+    cells = np.concatenate([np.arange(nv * nu).reshape(nv, nu).T.ravel(),
+                            np.arange(nv * nu, disc.n_block)])
+    return (cells[:, None] * M + np.arange(M)[None, :]).ravel()
+
+
+def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
     """The Krylov solver of the pinned Hermite system: the incomplete LU of
-    :func:`~.stationary.incomplete_lu` (no pivoting, the interleaved order, drop tolerance
-    KRYLOV_DROP_TOL cut tenfold while singular) preconditioning
+    :func:`~.stationary.incomplete_lu` (no pivoting, in the order ``order`` of the unknowns,
+    default as built; drop tolerance KRYLOV_DROP_TOL cut tenfold while singular; single
+    precision with :data:`ILU_SINGLE`) preconditioning
     :func:`~.stationary.gmres_rate_scaled`, whose first cycle aims at a relative residual of
     1e-3 and each further one 100x lower, up to 4 KRYLOV_MAX_CYCLES cycles (the rates of this
     system span more than the 3-D form's, where one aim for all cycles does).  Returns
@@ -407,10 +430,20 @@ def _krylov(G: sp.spmatrix, pin: int):
     A, _ = _pinned_system(G.tocsc(), pin)
     info: dict[str, Any] = {"method": "krylov", "iterations": 0}
     t0 = time.perf_counter()
-    ilu, drop = incomplete_lu(A, "the incomplete LU of the Hermite system")
+    Ap = A if order is None else A[order][:, order].tocsc()
+    ilu, drop = incomplete_lu(Ap, "the incomplete LU of the Hermite system", ILU_SINGLE)
+    del Ap
     info.update(factor_time=time.perf_counter() - t0, ilu_nnz=int(ilu.L.nnz + ilu.U.nnz),
-                ilu_drop_tol=drop, ordering="interleaved (cell-major, mode innermost)")
-    solve = krylov_solver(A, info, ilu.solve, rtol=1e-3, tighten=1e-2, cycles=4,
+                ilu_drop_tol=drop, ordering="as built (v-major, mode innermost)"
+                if order is None else "u-major, mode innermost")
+    if order is None:
+        precond = ilu.solve
+    else:
+        def precond(y):
+            out = np.empty_like(y)
+            out[order] = ilu.solve(y[order])
+            return out
+    solve = krylov_solver(A, info, precond, rtol=1e-3, tighten=1e-2, cycles=4,
                           what="the Hermite system", advice="use fp.method = direct")
     return solve, info
 
@@ -448,7 +481,7 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     if method == "auto":
         method = "direct" if n <= HERMITE_DIRECT_LIMIT else "krylov"
     t0 = time.perf_counter()
-    solve, info = _krylov(G, disc.pin) if method == "krylov" else \
+    solve, info = _krylov(G, disc.pin, ilu_order(disc)) if method == "krylov" else \
         _factorise(G, disc.pin, method)
     b = np.zeros(n)
     b[disc.pin] = 1.0

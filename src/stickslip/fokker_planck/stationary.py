@@ -139,7 +139,7 @@ def rate_scaled_residual(r: np.ndarray, diag: np.ndarray, x: np.ndarray) -> floa
     return float(np.abs(r).sum() / max(np.abs(diag * x).sum(), 1e-300))
 
 
-def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU"):
+def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU", single: bool = False):
     """ILU of a pinned generator in its own order, without pivoting, at drop tolerance
     :data:`KRYLOV_DROP_TOL`, cut tenfold while a zero pivot appears.  Returns (ilu, drop).
 
@@ -147,6 +147,9 @@ def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU"):
     whether factors exist), is an M-matrix (off-diagonal rates >= 0, column sums 0, one row
     pinned), whose incomplete factors exist for any dropping (Meijerink & van der Vorst 1977);
     SuperLU's threshold pivoting instead met exact zero pivots after dropping.
+    ``single``: the factor in single precision (half the memory traffic of its triangular
+    solves; a preconditioner dropping at 1e-3 loses nothing to rounding at 6e-8), its
+    ``solve`` taking and giving double.
 
     Raises
     ------
@@ -154,22 +157,44 @@ def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU"):
         Still singular below :data:`KRYLOV_DROP_MIN`.
     """
     drop = KRYLOV_DROP_TOL
+    if single:
+        A = A.astype(np.float32)
     while True:
         try:
-            return spla.spilu(A, drop_tol=drop, fill_factor=KRYLOV_FILL_FACTOR,
-                              permc_spec="NATURAL", diag_pivot_thresh=0.0), drop
+            ilu = spla.spilu(A, drop_tol=drop, fill_factor=KRYLOV_FILL_FACTOR,
+                             permc_spec="NATURAL", diag_pivot_thresh=0.0)
         except RuntimeError as exc:  # a zero pivot after dropping: keep more of the fill
             drop *= 0.1
             if drop < KRYLOV_DROP_MIN:
                 raise ResolutionError(
                     f"Fokker-Planck: {what} is singular down to drop tolerance "
                     f"{drop * 10:g} ({exc}); use fp.method = direct") from None
+            continue
+        if single:
+            ilu = _SinglePrecisionFactor(ilu)
+        return ilu, drop
+
+
+class _SinglePrecisionFactor:
+    """A single-precision SuperLU factor applied to double vectors (``solve``, ``L``, ``U``)."""
+
+    def __init__(self, lu):
+        self.lu, self.L, self.U = lu, lu.L, lu.U
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return self.lu.solve(np.asarray(b, np.float32)).astype(float)
+
+
+#: Second Gram-Schmidt pass of a GMRES step when the first leaves less than this fraction of
+#: the vector's norm (Daniel, Gragg, Kaufman & Stewart 1976: then orthogonality is lost).
+REORTHOGONALISE = 0.7
 
 
 def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None = None):
     """One restarted cycle of right-preconditioned GMRES from ``x``: Arnoldi with classical
-    Gram-Schmidt done twice (two matrix-vector products with the basis per step, so the cost
-    of a step is the preconditioner, not Python loops), stopped at the residual ``rtol``
+    Gram-Schmidt, repeated where the first pass cancels (:data:`REORTHOGONALISE`; matrix-vector
+    products with the basis, so the cost of a step is the preconditioner, not Python loops),
+    stopped at the residual ``rtol``
     times ``scale`` (default: the cycle's starting residual) or after ``restart`` steps.
     Returns (x, steps)."""
     r = b - A @ x
@@ -187,12 +212,15 @@ def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None
     j = 0
     for j in range(restart):
         w = A @ precond(Vb[j])
+        wn = float(np.linalg.norm(w))
         h = Vb[: j + 1] @ w
         w -= h @ Vb[: j + 1]
-        h2 = Vb[: j + 1] @ w
-        w -= h2 @ Vb[: j + 1]
-        h += h2
         hn = float(np.linalg.norm(w))
+        if hn < REORTHOGONALISE * wn:  # cancellation: a second pass restores orthogonality
+            h2 = Vb[: j + 1] @ w
+            w -= h2 @ Vb[: j + 1]
+            h += h2
+            hn = float(np.linalg.norm(w))
         H[: j + 1, j] = h
         H[j + 1, j] = hn
         for i in range(j):  # the previous Givens rotations on the new column
