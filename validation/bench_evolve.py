@@ -8,7 +8,7 @@ it became stationary, the CPU time of ``solve_stationary`` on the same grid, and
 distance between the two densities.  Each case runs in a fresh subprocess with a time limit
 (``--limit``, wall s; a case that times out prints how far it got).  Usage::
 
-    python validation/bench_evolve.py [--cases 1d,2d,xu,hermite] [--limit 300]
+    python validation/bench_evolve.py [--cases 1d,2d,xu,hermite] [--limit 300] [--rtol 1]
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from stickslip.scene import load_scene
 from stickslip.fokker_planck import evolve, solve_stationary
 from stickslip.fokker_planck import evolution
 preset, over = sys.argv[1], json.loads(sys.argv[2])
+rtol = None if sys.argv[3] == "default" else float(sys.argv[3])
 
 
 class Progress(list):  # every 10th accepted step to stderr: how far a run that times out got
@@ -50,7 +51,7 @@ t = time.process_time()
 sol = solve_stationary(scene, check="off")
 t_stat = time.process_time() - t
 t0 = time.process_time()
-res = evolve(scene, 1e6, disc=sol.disc, interval=1e5)
+res = evolve(scene, 1e6, disc=sol.disc, interval=1e5, rtol=rtol)
 t_evol = time.process_time() - t0
 si = res.info["solver"]
 print(json.dumps({"unknowns": sol.disc.n_unknowns, "stationary_cpu_s": t_stat,
@@ -58,7 +59,8 @@ print(json.dumps({"unknowns": sol.disc.n_unknowns, "stationary_cpu_s": t_stat,
                   "factorisations": si["factorisations"], "solves": si["solves"],
                   "gmres_steps": si["gmres_steps"], "stationary": res.final.stats["stationary"],
                   "t_stationary": res.final.stats["t_stationary"],
-                  "L1_to_stationary": float(np.abs(res.final.masses - sol.masses).sum())}))
+                  "L1_to_stationary": float(np.abs(res.final.masses - sol.masses).sum()),
+                  "stuck_difference": res.final.stuck_fraction - sol.stuck_fraction}))
 """
 
 
@@ -66,14 +68,16 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--limit", type=float, default=300.0, help="time limit per case, s")
+    ap.add_argument("--rtol", default="default",
+                    help="evolve's rtol (step error, L1 of the masses); default its default")
     args = ap.parse_args(argv)
     print(f"{'case':8} {'unknowns':>9} {'evolve CPU s':>12} {'stationary CPU s':>16} "
           f"{'steps':>6} {'rej':>4} {'fact':>5} {'solves':>6} {'gmres':>6} {'t_stat s':>9} "
-          f"{'L1':>8}")
+          f"{'L1':>8} {'d stuck':>8}")
     for case in args.cases.split(","):
         preset, over = CASES[case]
         try:
-            out = subprocess.run([sys.executable, "-c", CHILD, preset, json.dumps(over)],
+            out = subprocess.run([sys.executable, "-c", CHILD, preset, json.dumps(over), args.rtol],
                                  capture_output=True, text=True, timeout=args.limit)
         except subprocess.TimeoutExpired as exc:
             err = exc.stderr.decode() if isinstance(exc.stderr, bytes) else (exc.stderr or "")
@@ -87,7 +91,8 @@ def main(argv=None) -> None:
         print(f"{case:8} {r['unknowns']:9d} {r['evolve_cpu_s']:12.2f} "
               f"{r['stationary_cpu_s']:16.2f} {r['steps']:6d} {r['rejected']:4d} "
               f"{r['factorisations']:5d} {r['solves']:6d} {r['gmres_steps']:6d} "
-              f"{r['t_stationary'] or float('nan'):9.3g} {r['L1_to_stationary']:8.1e}",
+              f"{r['t_stationary'] or float('nan'):9.3g} {r['L1_to_stationary']:8.1e} "
+              f"{r['stuck_difference']:8.1e}",
               flush=True)
 
 
