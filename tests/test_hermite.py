@@ -176,6 +176,30 @@ def test_krylov_and_direct_solves_agree():
     assert k.stuck_fraction == pytest.approx(d.stuck_fraction, abs=1e-8)
 
 
+@pytest.mark.parametrize("order,single", [("built", False), ("u-major", False),
+                                          ("built", True)])
+def test_the_ilu_settings_do_not_change_the_answer(order, single, monkeypatch):
+    """The speed settings of the Krylov solve (the ILU's u-major order, its single precision)
+    give the answer of the settings before them: each against the default (u-major, single)
+    within what the defect correction's stop leaves (l1 of all modes <= 1e-6, as Krylov
+    against direct above; the stuck fraction within issue 21's 1e-7: a stop at a change of
+    1e-9 leaves 0.9-1.5e-7 in l1 and up to 1.8e-8 in the stuck fraction from the direct
+    solve, measured for all four settings)."""
+    from stickslip.fokker_planck import hermite
+
+    scene = _scene()
+    grid = {**SMALL, "modes": 4}
+    assert (hermite.ILU_ORDER, hermite.ILU_SINGLE) == ("u-major", True)
+    new = solve_stationary(scene, grid=grid, method="krylov", check="off")
+    monkeypatch.setattr(hermite, "ILU_ORDER", order)
+    monkeypatch.setattr(hermite, "ILU_SINGLE", single)
+    old = solve_stationary(scene, grid=grid, method="krylov", check="off")
+    assert old.stats["ordering"] != new.stats["ordering"] or not single  # the settings took
+    assert old.stats["ilu_precision"] == ("single" if single else "double")
+    assert np.abs(old.modes - new.modes).sum() <= 1e-6
+    assert old.stuck_fraction == pytest.approx(new.stuck_fraction, abs=1e-7)
+
+
 def test_fp_summary_and_plot_use_the_hermite_form(tmp_path):
     """The per-drive summary (what `stickslip fp` writes) and the figure take the Hermite
     solution like any other: JSON-ready stats, P(v) and the (v, u) projection."""

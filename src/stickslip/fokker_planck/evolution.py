@@ -432,8 +432,6 @@ class _ShiftedSolves:
             rtol=1e-6, tighten=1e-2, max_cycles=40, restart=60, on_cycle=refactor,
             what=f"I - dt G at dt = {dt:g} s", advice="use a smaller rtol or dt_max")
         self.info["gmres_steps"] += steps
-        if steps > REFACTOR_STEPS and self.ilu_dt != dt:
-            self._factor(dt)  # for the next solves at this size (one cycle ended this one)
         return x
 
 

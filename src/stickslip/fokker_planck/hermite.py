@@ -434,7 +434,8 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
     ilu, drop = incomplete_lu(Ap, "the incomplete LU of the Hermite system", ILU_SINGLE)
     del Ap
     info.update(factor_time=time.perf_counter() - t0, ilu_nnz=int(ilu.L.nnz + ilu.U.nnz),
-                ilu_drop_tol=drop, ordering="as built (v-major, mode innermost)"
+                ilu_drop_tol=drop, ilu_precision="single" if ILU_SINGLE else "double",
+                ordering="as built (v-major, mode innermost)"
                 if order is None else "u-major, mode innermost")
     if order is None:
         precond = ilu.solve
