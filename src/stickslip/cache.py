@@ -155,6 +155,7 @@ def _token(h, *parts) -> None:
 def _walk(obj, h, seen: dict) -> None:
     from numba.core import types as nbtypes
     from numba.core.dispatcher import Dispatcher
+    from numba.core.extending import _Intrinsic as Intrinsic
 
     if obj is None or isinstance(obj, (bool, int, float, complex, str, bytes)):
         _token(h, type(obj).__name__, repr(obj))
@@ -205,6 +206,9 @@ def _walk(obj, h, seen: dict) -> None:
                 if name in obj.__globals__:
                     _token(h, "global", name)
                     _walk(obj.__globals__[name], h, seen)
+    elif isinstance(obj, Intrinsic):  # a numba intrinsic: the function that generates it
+        _token(h, "intrinsic", obj._name)
+        _walk(obj._defn, h, seen)
     elif isinstance(obj, type):
         _token(h, "type", obj.__module__, obj.__qualname__)
     elif isinstance(obj, nbtypes.Type):

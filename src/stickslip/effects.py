@@ -39,6 +39,28 @@ C_NOISE = 0.2
 #: (c = 2 gamma k V/D -> 0) the limit would shrink with v towards 0; the floor bounds the cost
 #: at 1/NOISE_FLOOR times the base step count (accuracy there is then set by ``dt``).
 NOISE_FLOOR = 0.01
+#: Below this y, 1 - e^{-y} is summed from its Taylor series to y^7 (truncation below 1e-17
+#: of it: under one rounding) instead of calling libm's expm1, ~3x slower on the step's path.
+Q_SERIES_MAX = 1.0 / 64.0
+# the series' coefficients (-1)^(n+1)/n!, n = 1..7
+_C2, _C3, _C4, _C5, _C6, _C7 = -1.0 / 2.0, 1.0 / 6.0, -1.0 / 24.0, 1.0 / 120.0, -1.0 / 720.0, 1.0 / 5040.0
+
+
+def one_minus_exp(y: float) -> float:
+    """1 - e^{-y} (dimensionless) for y >= 0, to rounding.
+
+    Used by the compiled force transitions and, as the same Python code, by
+    :mod:`stickslip.reference`, so both round alike. Small y (the usual angle step times a)
+    takes the Taylor series in Estrin's form (fewer dependent multiplications than Horner's).
+    """
+    if y < Q_SERIES_MAX:
+        y2 = y * y
+        return y * ((1.0 + _C2 * y) + y2 * (_C3 + _C4 * y)
+                    + (y2 * y2) * ((_C5 + _C6 * y) + y2 * _C7))
+    return -math.expm1(-y)
+
+
+_one_minus_exp = nb.njit(inline="always")(one_minus_exp)
 
 
 @dataclass(frozen=True)
@@ -111,8 +133,8 @@ class RandomFriction:
             @nb.njit(inline="always")
             def force_step(f, dtheta, p, rng):
                 a, D = p[P_A], p[P_D]
-                # one expm1 for both: q = 1 - e^{-a dθ}, 1 - e^{-2a dθ} = q (2 - q)
-                q = -math.expm1(-a * dtheta)
+                # one exponential for both: q = 1 - e^{-a dθ}, 1 - e^{-2a dθ} = q (2 - q)
+                q = _one_minus_exp(a * dtheta)
                 var = D * (q * (2.0 - q)) / (2.0 * a)
                 return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
 
@@ -133,7 +155,7 @@ class RandomFriction:
         @nb.njit(inline="always")
         def var_rho(tau, p):  # variance and correlation of the transition over tau
             if confined:
-                q = -math.expm1(-p[P_A] * tau)
+                q = _one_minus_exp(p[P_A] * tau)
                 return p[P_D] * (q * (2.0 - q)) / (2.0 * p[P_A]), 1.0 - q
             return p[P_D] * tau, 1.0
 

@@ -38,7 +38,7 @@ def make_fixed_step_kernel(scene, observers):
     """
     if not scene.inertial:
         raise ValueError("the fixed-step baseline integrates the inertial model only")
-    from .kernels import kernel_structure
+    from .kernels import as_tuple, borrowed, kernel_structure
 
     eff = effects_of(scene)
     mean_friction = eff["friction"].make_mean_friction()
@@ -46,7 +46,7 @@ def make_fixed_step_kernel(scene, observers):
     on_step, on_stick = chain_hooks([o.make_hooks(i) for i, o in enumerate(observers)])
 
     @nb.njit(nogil=True)
-    def advance(state, t_end, p, rng, orng, accs, stats, max_steps):
+    def advance(state, t_end, p_array, rng, orng_counted, accs_counted, stats, max_steps):
         """Semi-implicit Euler with the per-step stick rule, fixed step p[P_DT], until t_end.
 
         Per step of length h (the last one is cut at t_end):
@@ -57,6 +57,9 @@ def make_fixed_step_kernel(scene, observers):
           f1 = exact OU transition of f over dtheta.
         """
         t, v, x, f, th, stuck = state[0], state[1], state[2], state[3], state[4], state[5]
+        # as the Monte-Carlo kernel: parameters in registers, observers' arrays uncounted (the
+        # comparison is of the integrators, not of numba's bookkeeping)
+        p, accs, orng = as_tuple(p_array), borrowed(accs_counted), borrowed(orng_counted)
         k, V, F0, I, dt = p[P_K], p[P_V], p[P_F0], p[P_I], p[P_DT]
         status = 0
         steps = 0

@@ -40,6 +40,8 @@ import math
 
 import numba as nb
 import numpy as np
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from .effects import (
     P_A, P_C_INST, P_C_THETA, P_D, P_DT, P_F0, P_GAMMA, P_I, P_K, P_V, RandomFriction,
@@ -118,6 +120,47 @@ def make_ros2_step(mean_friction):
     return ros2_step, ros2_step_at
 
 
+def _uncounted(context, builder, ty, value):
+    """``value`` (an array or a Generator) with its meminfo and parent pointers set to null."""
+    proxy = cgutils.create_struct_proxy(ty)(context, builder, value=value)
+    proxy.meminfo = cgutils.get_null_value(proxy.meminfo.type)
+    proxy.parent = cgutils.get_null_value(proxy.parent.type)
+    return proxy._getvalue()
+
+
+def _countable(ty):
+    return isinstance(ty, (nb.types.Array, nb.types.NumPyRandomGeneratorType))
+
+
+@intrinsic
+def borrowed(typingctx, obj):
+    """``obj`` (an array, a numpy Generator, or a tuple of arrays) without reference counting.
+
+    Its meminfo is null, so numba's increments and decrements of it do nothing. The kernel's
+    caller keeps the objects alive for the call; counted, each hook's ``accs[slot]`` and each
+    pass of ``orng`` cost an atomic increment and decrement per step, which numba's pruning
+    does not remove across the hooks' branches.
+    """
+    if isinstance(obj, nb.types.BaseTuple) and all(_countable(t) for t in obj):
+
+        def codegen(context, builder, sig, args):
+            out = [_uncounted(context, builder, ty, builder.extract_value(args[0], i))
+                   for i, ty in enumerate(sig.args[0])]
+            return context.make_tuple(builder, sig.return_type, out)
+
+        return obj(obj), codegen
+    if _countable(obj):
+        return obj(obj), lambda context, builder, sig, args: _uncounted(
+            context, builder, sig.args[0], args[0])
+    return None
+
+
+@nb.njit(inline="always")
+def as_tuple(p):
+    """The parameter vector ``p`` (length :data:`stickslip.effects.N_PARAMS`) as a tuple."""
+    return (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11])
+
+
 def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_limit,
                          noise_free_velocity, on_step, on_stick):
     """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
@@ -164,8 +207,13 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
         return c, xc
 
     @nb.njit(nogil=True)
-    def advance(state, t_end, p, rng, orng, accs, stats, max_events):
+    def advance(state, t_end, p_array, rng, orng_counted, accs_counted, stats, max_events):
         t, v, x, f, th, stuck = state[0], state[1], state[2], state[3], state[4], state[5]
+        # the parameters as a tuple of registers: read from the array, every piece would reload
+        # them after each store to an accumulator (numba cannot tell the arrays apart) and
+        # recompute their reciprocals and products in every step
+        p = as_tuple(p_array)
+        accs, orng = borrowed(accs_counted), borrowed(orng_counted)
         k, V, F0 = p[P_K], p[P_V], p[P_F0]
         v_quiet = noise_free_velocity(p)
         status = 0

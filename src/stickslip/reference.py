@@ -97,7 +97,7 @@ class Model:
         if not self.brownian:
             return f
         if self.a > 0.0:
-            q = -math.expm1(-self.a * dtheta)  # 1 - e^{-a dθ}; 1 - e^{-2a dθ} = q (2 - q)
+            q = E.one_minus_exp(self.a * dtheta)  # 1 - e^{-a dθ}; 1 - e^{-2a dθ} = q (2 - q)
             var = self.D * (q * (2.0 - q)) / (2.0 * self.a)
             return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
         return f + math.sqrt(self.D * dtheta) * rng.standard_normal()
@@ -110,7 +110,7 @@ class Model:
 
         def var_rho(tau):
             if self.a > 0.0:
-                q = -math.expm1(-self.a * tau)
+                q = E.one_minus_exp(self.a * tau)
                 return self.D * (q * (2.0 - q)) / (2.0 * self.a), 1.0 - q
             return self.D * tau, 1.0
 
