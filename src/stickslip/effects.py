@@ -86,15 +86,18 @@ class MeanFriction:
         return self.v0 == 0.0
 
     def make_mean_friction(self):
-        """Compiled ``(v, p) -> (F(v), dF/dv)``; v >= 0 physically, continued linearly below 0.
+        """Compiled ``(v, p) -> (F(v), n, d)``, F in N m and dF/dv = n / d (d > 0) in
+        N m s/rad; v >= 0 physically, continued linearly below 0.
 
-        The continuation below 0 (slope dF/dv at 0) only serves intermediate Runge-Kutta stages.
+        The slope comes as a fraction so that a kernel divides once per step for it and the
+        linear solve together. The continuation below 0 (slope dF/dv at 0) only serves
+        intermediate Runge-Kutta stages.
         """
         if self.linear:
 
             @nb.njit(inline="always")
             def mean_friction(v, p):
-                return p[P_F0] + p[P_GAMMA] * v, p[P_GAMMA]
+                return p[P_F0] + p[P_GAMMA] * v, p[P_GAMMA], 1.0
 
         else:
 
@@ -102,10 +105,10 @@ class MeanFriction:
             def mean_friction(v, p):
                 g, v0 = p[P_GAMMA], p[P_V0]
                 if v < 0.0:  # C1 continuation: F0 - gamma v
-                    return p[P_F0] - g * v, -g
+                    return p[P_F0] - g * v, -g, 1.0
                 # v * (1/v0): 1/v0 does not depend on v, so it is off the critical path
                 return (p[P_F0] + g * (v - 2.0 * v0 * math.log1p(v * (1.0 / v0))),
-                        g * (v - v0) / (v + v0))
+                        g * (v - v0), v + v0)
 
         return mean_friction
 
@@ -135,7 +138,8 @@ class RandomFriction:
                 a, D = p[P_A], p[P_D]
                 # one exponential for both: q = 1 - e^{-a dθ}, 1 - e^{-2a dθ} = q (2 - q)
                 q = _one_minus_exp(a * dtheta)
-                var = D * (q * (2.0 - q)) / (2.0 * a)
+                # the stationary variance D/(2a) is a loop invariant: no division per step
+                var = (D / (2.0 * a)) * (q * (2.0 - q))
                 return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
 
         else:
@@ -156,7 +160,7 @@ class RandomFriction:
         def var_rho(tau, p):  # variance and correlation of the transition over tau
             if confined:
                 q = _one_minus_exp(p[P_A] * tau)
-                return p[P_D] * (q * (2.0 - q)) / (2.0 * p[P_A]), 1.0 - q
+                return (p[P_D] / (2.0 * p[P_A])) * (q * (2.0 - q)), 1.0 - q
             return p[P_D] * tau, 1.0
 
         @nb.njit(inline="always")

@@ -79,7 +79,7 @@ def make_fixed_step_kernel(scene, observers):
                     status = 1
                     break
                 continue
-            F, _ = mean_friction(v, p)
+            F, _, _ = mean_friction(v, p)
             v1 = v + h * (k * x - F - f) / I
             if v1 <= 0.0:
                 v1 = 0.0

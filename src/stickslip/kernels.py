@@ -93,28 +93,33 @@ def make_kernel(scene, observers):
 
 def make_ros2_step(mean_friction):
     """Compiled ROS2 steps of I v' = k x - F(v) - f, x' = V - v: ``ros2_step(v, x, f, h, p)
-    -> (v1, x1)``, and ``ros2_step_at(v, x, f, h, F, dF, p)`` given F(v), dF/dv(v) already
-    evaluated (the kernel needs them for the step size too: one logarithm fewer per step)."""
+    -> (v1, x1)``, and ``ros2_step_at(v, x, f, h, F, n, d, p)`` given F(v) and dF/dv(v) = n/d
+    already evaluated (the kernel needs them for the step size too: one logarithm fewer per
+    step)."""
     G = ROS2_GAMMA
 
     @nb.njit(inline="always")
     def ros2_step(v, x, f, h, p):
-        F, dF = mean_friction(v, p)
-        return ros2_step_at(v, x, f, h, F, dF, p)
+        F, n, d = mean_friction(v, p)
+        return ros2_step_at(v, x, f, h, F, n, d, p)
 
     @nb.njit(inline="always")
-    def ros2_step_at(v, x, f, h, F, dF, p):
+    def ros2_step_at(v, x, f, h, F, n, d, p):
         k, V = p[P_K], p[P_V]
         inv_i = 1.0 / p[P_I]  # multiplications, not divisions, on the step's critical path
         av, ax = (k * x - F - f) * inv_i, V - v
-        # (Id - G h J) with J = [[-dF/I, k/I], [-1, 0]]
-        m11, m12, m21 = 1.0 + G * h * dF * inv_i, -G * h * k * inv_i, G * h
-        inv_det = 1.0 / (m11 - m12 * m21)
-        k1v, k1x = (av - m12 * ax) * inv_det, (m11 * ax - m21 * av) * inv_det
-        F2, _ = mean_friction(v + h * k1v, p)
+        # W = Id - G h J with J = [[-dF/I, k/I], [-1, 0]], dF = n/d; scaled by d, so that one
+        # division gives W^-1 (Cramer's rule): d W = [[n11, d m12], [d m21, d]]
+        m12, m21 = -G * h * k * inv_i, G * h
+        n11 = d + G * h * n * inv_i
+        inv_det = 1.0 / (n11 - d * (m12 * m21))  # 1 / (d det W)
+        c11, c12 = d * inv_det, d * m12 * inv_det  # W^-1 = [[c11, -c12], [-c21, c22]]
+        c21, c22 = d * m21 * inv_det, n11 * inv_det
+        k1v, k1x = c11 * av - c12 * ax, c22 * ax - c21 * av
+        F2, _, _ = mean_friction(v + h * k1v, p)
         rv = (k * (x + h * k1x) - F2 - f) * inv_i - 2.0 * k1v
         rx = V - (v + h * k1v) - 2.0 * k1x
-        k2v, k2x = (rv - m12 * rx) * inv_det, (m11 * rx - m21 * rv) * inv_det
+        k2v, k2x = c11 * rv - c12 * rx, c22 * rx - c21 * rv
         return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
 
     return ros2_step, ros2_step_at
@@ -167,13 +172,13 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
     ros2_step, ros2_step_at = make_ros2_step(mean_friction)
 
     @nb.njit(inline="always")
-    def step_size(v, dF, t, t_end, v_quiet, p):
-        """The step at velocity v (dF = dF/dv there); above v_quiet the noise limit is
-        known to exceed the base step and is not evaluated (a cube root per step saved)."""
+    def step_size(v, n, d, t, t_end, v_quiet, p):
+        """The step at velocity v (dF/dv = n/d there, d > 0); above v_quiet the noise limit
+        is known to exceed the base step and is not evaluated (a cube root per step saved)."""
         h = p[P_DT]
         # each limit divides only where it binds (the division is on the critical path)
-        if dF < 0.0 and p[P_C_INST] * p[P_I] < -dF * h:
-            h = p[P_C_INST] * p[P_I] / -dF
+        if n < 0.0 and p[P_C_INST] * p[P_I] * d < -n * h:
+            h = p[P_C_INST] * p[P_I] * d / -n
         av = p[P_A] * v
         if av > 0.0 and p[P_C_THETA] < av * h:
             h = p[P_C_THETA] / av
@@ -245,13 +250,13 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
                 # no `continue`: (F0 + f)/k can round to k x - f < F0 by one ulp, and re-testing
                 # the stick condition would then release again forever; the released plate
                 # takes its first moving step now
-            F, dF = mean_friction(v, p)
-            h = step_size(v, dF, t, t_end, v_quiet, p)
+            F, n, d = mean_friction(v, p)
+            h = step_size(v, n, d, t, t_end, v_quiet, p)
             # symmetric splitting: F_f moves to the step's predicted mid-angle, the mechanics
             # runs with it frozen, then F_f moves on to the step's end angle
             half = 0.5 * v * h
             fm = force_step(f, half, p, rng)
-            v1, x1 = ros2_step_at(v, x, fm, h, F, dF, p)
+            v1, x1 = ros2_step_at(v, x, fm, h, F, n, d, p)
             if v1 < 0.0:
                 if v == 0.0:  # at rest with k x - f >= F0: cannot move back, waits one step
                     v1, x1 = 0.0, x + V * h

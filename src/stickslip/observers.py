@@ -296,7 +296,7 @@ class VelocityHistogram(Observer):
                     acc[4] += h
                     return False
                 # the start acceleration only for steps that leave the cached bin
-                F, _ = mean_friction(v0, p)
+                F, _, _ = mean_friction(v0, p)
                 a0 = (p[P_K] * x0 - F - f0) / p[P_I]
                 n = int(acc[2])
                 _deposit_walk(acc, H, H + n, n, acc[0], acc[1], v0, v1, a0, h, True, 3, 4, 8)

@@ -83,14 +83,15 @@ class Model:
                    c_noise=p[E.P_C_NOISE],
                    inertial=problem.scene.inertial, brownian=problem.scene.has("brownian"))
 
-    def mean_friction(self, v: float) -> tuple[float, float]:
-        """F(v) and dF/dv; below v = 0 (Runge-Kutta stages only) continued as F0 - gamma v."""
+    def mean_friction(self, v: float) -> tuple[float, float, float]:
+        """F(v) and dF/dv = n / d as (F, n, d), as the kernel's piece; below v = 0
+        (Runge-Kutta stages only) continued as F0 - gamma v."""
         if self.v0 == 0.0:
-            return self.F0 + self.gamma * v, self.gamma
+            return self.F0 + self.gamma * v, self.gamma, 1.0
         if v < 0.0:
-            return self.F0 - self.gamma * v, -self.gamma
+            return self.F0 - self.gamma * v, -self.gamma, 1.0
         g, v0 = self.gamma, self.v0
-        return self.F0 + g * (v - 2.0 * v0 * math.log1p(v * (1.0 / v0))), g * (v - v0) / (v + v0)
+        return self.F0 + g * (v - 2.0 * v0 * math.log1p(v * (1.0 / v0))), g * (v - v0), v + v0
 
     def force_step(self, f: float, dtheta: float, rng: np.random.Generator) -> float:
         """The exact transition of F_f over the angle ``dtheta`` (one normal drawn if random)."""
@@ -98,7 +99,7 @@ class Model:
             return f
         if self.a > 0.0:
             q = E.one_minus_exp(self.a * dtheta)  # 1 - e^{-a dθ}; 1 - e^{-2a dθ} = q (2 - q)
-            var = self.D * (q * (2.0 - q)) / (2.0 * self.a)
+            var = (self.D / (2.0 * self.a)) * (q * (2.0 - q))
             return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
         return f + math.sqrt(self.D * dtheta) * rng.standard_normal()
 
@@ -111,7 +112,7 @@ class Model:
         def var_rho(tau):
             if self.a > 0.0:
                 q = E.one_minus_exp(self.a * tau)
-                return self.D * (q * (2.0 - q)) / (2.0 * self.a), 1.0 - q
+                return (self.D / (2.0 * self.a)) * (q * (2.0 - q)), 1.0 - q
             return self.D * tau, 1.0
 
         s1, r1 = var_rho(s)
@@ -133,23 +134,28 @@ class Model:
         """
         k, V, G = self.k, self.V, ROS2_GAMMA
         inv_i = 1.0 / self.I  # as the kernel: reciprocals multiplied, not divided
-        F, dF = self.mean_friction(v)
+        F, n, d = self.mean_friction(v)  # dF/dv = n / d
         rv, rx = (k * x - F - f) * inv_i, V - v
-        w11, w12, w21 = 1.0 + G * h * dF * inv_i, -G * h * k * inv_i, G * h  # W = [[w11, w12], [w21, 1]]
-        inv_det = 1.0 / (w11 - w12 * w21)
-        k1v, k1x = (rv - w12 * rx) * inv_det, (w11 * rx - w21 * rv) * inv_det  # Cramer's rule
-        F2, _ = self.mean_friction(v + h * k1v)
+        # W = [[w11, w12], [w21, 1]], w11 = 1 + G h (n/d)/I; as the kernel, d W is inverted
+        # with one division (Cramer's rule)
+        w12, w21 = -G * h * k * inv_i, G * h
+        n11 = d + G * h * n * inv_i  # d w11
+        inv_det = 1.0 / (n11 - d * (w12 * w21))
+        c11, c12 = d * inv_det, d * w12 * inv_det
+        c21, c22 = d * w21 * inv_det, n11 * inv_det
+        k1v, k1x = c11 * rv - c12 * rx, c22 * rx - c21 * rv
+        F2, _, _ = self.mean_friction(v + h * k1v)
         rv2 = (k * (x + h * k1x) - F2 - f) * inv_i - 2.0 * k1v
         rx2 = V - (v + h * k1v) - 2.0 * k1x
-        k2v, k2x = (rv2 - w12 * rx2) * inv_det, (w11 * rx2 - w21 * rv2) * inv_det
+        k2v, k2x = c11 * rv2 - c12 * rx2, c22 * rx2 - c21 * rv2
         return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
 
     def step_size(self, v: float, t: float, t_end: float) -> float:
         """Base step, limited on the weakening branch, by the correlation angle and the noise."""
         h = self.dt
-        _, dF = self.mean_friction(v)
-        if dF < 0.0 and self.c_instability * self.I < -dF * h:  # as the kernel: divide where
-            h = self.c_instability * self.I / -dF                   # the limit binds
+        _, n, d = self.mean_friction(v)  # dF/dv = n / d, d > 0
+        if n < 0.0 and self.c_instability * self.I * d < -n * h:  # as the kernel: divide
+            h = self.c_instability * self.I * d / -n                  # where the limit binds
         av = self.a * v
         if av > 0.0 and self.c_theta < av * h:
             h = self.c_theta / av
