@@ -423,3 +423,44 @@ def test_velocity_pdf_mass(which, request):
     assert mass == pytest.approx(1.0, abs=1e-9)
     if which != "abbm_short":
         assert 0.0 < r.stuck_fraction < 1.0  # stick-slip: both phases occur
+
+
+def test_one_minus_exp_is_expm1_to_rounding():
+    """The series of effects.one_minus_exp (below 1/64) and libm's expm1 (above) against numpy's
+    expm1 on 2.2e5 points of [0, 0.1] (both sides of the switch, and tiny y down to 1e-300):
+    within 2 ulp, and the compiled piece returns the Python function's value bit for bit (the
+    replica test relies on both rounding alike)."""
+    from stickslip.effects import Q_SERIES_MAX, _one_minus_exp, one_minus_exp
+
+    y = np.concatenate([np.linspace(0.0, 0.1, 200001), np.geomspace(1e-300, 0.1, 20001),
+                        np.nextafter(Q_SERIES_MAX, [0.0, 1.0])])
+    got = np.array([one_minus_exp(float(t)) for t in y])
+    want = -np.expm1(-y)
+    ulp = np.spacing(np.maximum(want, np.finfo(float).tiny))
+    assert np.all(np.abs(got - want) <= 2 * ulp)  # the series' roundings, at most 2 ulp
+    compiled = np.array([_one_minus_exp(float(t)) for t in y[::97]])
+    assert np.array_equal(compiled, got[::97])
+
+
+@pytest.mark.parametrize("v0", [0.0, 0.03])
+def test_mean_friction_slope_comes_as_a_fraction(v0):
+    """make_mean_friction returns (F, n, d) with d > 0 and n / d = dF/dv: against the closed
+    form gamma (v - v0)/(v + v0) (gamma for linear friction) and a central difference of F
+    on v in [1e-6, 10] rad/s, and the continuation -gamma below 0."""
+    from stickslip.effects import N_PARAMS, P_F0, P_GAMMA, P_V0, MeanFriction
+
+    friction = MeanFriction(0.55, 0.2, v0).make_mean_friction()
+    p = np.zeros(N_PARAMS)
+    p[P_F0], p[P_GAMMA], p[P_V0] = 0.55, 0.2, v0
+    for v in np.geomspace(1e-6, 10.0, 60):
+        F, n, d = friction(v, p)
+        assert d > 0
+        slope = 0.2 if v0 == 0 else 0.2 * (v - v0) / (v + v0)
+        assert n / d == pytest.approx(slope, rel=1e-14, abs=1e-16)  # two roundings apart
+        e = 1e-6 * v
+        fd = (friction(v + e, p)[0] - friction(v - e, p)[0]) / (2 * e)
+        # central difference: truncation ~ e^2 F(3) and rounding ~ ulp(F)/e = 1e-16/1e-12
+        assert n / d == pytest.approx(fd, rel=1e-4, abs=1e-3)
+    F, n, d = friction(-1e-3, p)
+    # below 0: the C1 continuation F0 - gamma v (weakening), the straight line (linear)
+    assert (F, n / d) == pytest.approx((0.55 + 0.2e-3, -0.2) if v0 else (0.55 - 0.2e-3, 0.2))

@@ -18,7 +18,9 @@ Prints figures, never asserts on time. Writes validation/report/bench_monte_carl
    the wall-time ratio ours/plain at comparable accuracy.
 4. A compact table, and the numbers as JSON.
 
-``--matched V [V ...]`` runs only the matched-accuracy study instead (:func:`matched_study`:
+``--breakdown`` runs only the cost breakdown of section 1 (ns per moving step at V = 1e-3,
+1e-2, 0.1, the kernel beside the plain loop and beside its figures before issue 22's step work,
+:data:`BEFORE_NS`). ``--matched V [V ...]`` runs only the matched-accuracy study instead (:func:`matched_study`:
 work-precision curves of the kernel and the plain loop at V = 1e-3, 1e-2, 0.1 against the
 kernel at auto dt/16), merged into the JSON's ``matched_accuracy`` section, with the figure
 ``report/work_precision_mc_vs_plain.png``; ``--redraw`` recomputes its ratios and the figure.
@@ -230,13 +232,22 @@ def fit_l1_order(h, l1, h_ref):
         return None, None
 
 
+#: ns per moving step of the kernel before the step work of issue 22 (velocity_pdf+slips, none),
+#: measured as :func:`breakdown` does: printed beside today's figures
+BEFORE_NS = {1e-3: {"velocity_pdf,slips": 204.0, "none": 149.0},
+             1e-2: {"velocity_pdf,slips": 196.0, "none": 142.0},
+             1e-1: {"velocity_pdf,slips": 176.0, "none": 130.0}}
+#: the target of issue 22: ns CPU per moving step with the velocity histogram on
+TARGET_NS = 100.0
+
+
 def breakdown(quick):
     """Thread-CPU ns per step of each kernel with and without each observer (one thread)."""
     print("  cost breakdown, one thread, thread cpu (ns per moving step | plain: per step incl. "
-          "stuck steps):")
+          f"stuck steps), min of {1 if quick else 3}; {load()}:")
     out = []
-    for V in (1e-3, 1e-1):
-        T = (2e4 if quick else 1e5) if V < 0.01 else (2e3 if quick else 1e4)
+    for V in (1e-3, 1e-2, 1e-1):
+        T = {1e-3: 1e5, 1e-2: 2e4, 1e-1: 1e4}[V] / (5 if quick else 1)
         for observe in ("velocity_pdf,slips", "velocity_pdf", "slips", None):
             over = {} if observe is None else {"observe": observe}
             scene = scene_for(V, T, **over) if observe else scene_for(V, T, observe="slips")
@@ -245,23 +256,33 @@ def breakdown(quick):
             row = {"V": V, "observe": observe or "none"}
             for kind, factory in (("ours", make_kernel), ("plain", make_fixed_step_kernel)):
                 kernel = factory(scene, obs)
-                rng = np.random.default_rng(1)
-                state = problem.initial_state(rng)
-                accs = tuple(o.allocate() for o in obs) or dummy_accumulators()
-                kernel(state, state[0], problem.p, rng, rng, accs, np.zeros(4, np.int64), 1)
-                stats = np.zeros(4, np.int64)
-                c0 = time.thread_time()
-                while kernel(state, T, problem.p, rng, rng, accs, stats, 1 << 40) != 0:
-                    for o, a in zip(obs, accs):
-                        o.flush(a)
-                cpu = time.thread_time() - c0
+                best = None
+                for _ in range(1 if quick else 3):  # same seed each time: the minimum CPU
+                    rng = np.random.default_rng(1)
+                    state = problem.initial_state(rng)
+                    accs = tuple(o.allocate() for o in obs) or dummy_accumulators()
+                    kernel(state, state[0], problem.p, rng, rng, accs, np.zeros(4, np.int64), 1)
+                    stats = np.zeros(4, np.int64)
+                    c0 = time.thread_time()
+                    while kernel(state, T, problem.p, rng, rng, accs, stats, 1 << 40) != 0:
+                        for o, a in zip(obs, accs):
+                            o.flush(a)
+                    cpu = time.thread_time() - c0
+                    best = cpu if best is None else min(best, cpu)
                 n = stats[0] + (stats[1] if kind == "plain" else 0)
-                row[kind] = {"ns_per_step": 1e9 * cpu / n, "steps": int(n),
+                row[kind] = {"ns_per_step": 1e9 * best / n, "steps": int(n),
                              "moving_steps": int(stats[0]), "events": int(stats[1])}
+            before = BEFORE_NS.get(V, {}).get(row["observe"])
+            row["ours_before_ns_per_step"] = before
+            row["ours_over_plain"] = row["ours"]["ns_per_step"] / row["plain"]["ns_per_step"]
             out.append(row)
             print(f"    V={V:g} observe={row['observe']:<19} ours {row['ours']['ns_per_step']:6.0f}"
-                  f"   plain {row['plain']['ns_per_step']:6.0f}"
-                  f" ({row['plain']['moving_steps']} moving of {row['plain']['steps']})")
+                  + ("" if before is None else f" (before {before:.0f})")
+                  + f"   plain {row['plain']['ns_per_step']:6.0f}"
+                  f" ({row['plain']['moving_steps']} moving of {row['plain']['steps']})"
+                  + ("" if "velocity_pdf" not in row["observe"] else
+                     f"   target {TARGET_NS:.0f}: "
+                     f"{'met' if row['ours']['ns_per_step'] <= TARGET_NS else 'not met'}"))
     return out
 
 
@@ -275,9 +296,11 @@ SLIP_QUANTILES = (0.25, 0.5, 0.75, 0.9)
 PDF_RANGE = (0.005, 0.995)
 #: per V: simulated s per level (full size; quick = 1/20), reference dt divisor, our and plain
 #: dt factors. Chosen so each V stays under ~3 min CPU at full size.
-MATCHED = {1e-3: (2e6, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16)),
-           1e-2: (4e5, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16)),
-           1e-1: (1e5, 16, (4.0, 2.0, 1.0, 0.5), (1.0, 0.25, 1 / 16))}
+#: dt / auto: coarse levels too, whose errors stand above the noise floors, so that each
+#: method's error-cost curve is measured where it is not hidden in noise.
+MATCHED = {1e-3: (2e6, 16, (16.0, 8.0, 4.0, 2.0, 1.0), (4.0, 2.0, 1.0, 0.25)),
+           1e-2: (4e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0), (4.0, 2.0, 1.0, 0.25)),
+           1e-1: (1e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0), (4.0, 2.0, 1.0, 0.25))}
 #: trajectories per level: also the groups of the quantiles' bootstrap
 MATCHED_TRAJECTORIES = 16
 
@@ -322,6 +345,10 @@ def matched_errors(a, ref):
     dq, se = quantile_difference(ga, gr, SLIP_QUANTILES)
     names = [f"T{q:g}" for q in SLIP_QUANTILES] + [f"S{q:g}" for q in SLIP_QUANTILES]
     sa, sr = a["total"]["stuck_fraction"], ref["total"]["stuck_fraction"]
+    # standard error of the relative stuck-fraction difference, independent runs
+    ssa, ssr = (np.std(x["per_traj"][0]["stuck_fraction"], ddof=1)
+                / math.sqrt(len(x["per_traj"][0]["stuck_fraction"])) for x in (a, ref))
+    stuck_se = math.hypot(ssa, ssr) / sr
     # the part of each quantile difference above its noise, as for the L1 (the largest of 8
     # noisy differences is mostly noise)
     qbias = np.sqrt(np.maximum(dq * dq - se * se, 0.0))
@@ -331,7 +358,8 @@ def matched_errors(a, ref):
             "max_quantile": float(np.max(np.abs(dq))),
             "max_quantile_se": float(se[int(np.argmax(np.abs(dq)))]),
             "max_quantile_bias": float(np.max(qbias)),
-            "stuck_rel": (sa - sr) / sr,
+            "stuck_rel": (sa - sr) / sr, "stuck_rel_se": stuck_se,
+            "stuck_bias": math.sqrt(max(((sa - sr) / sr) ** 2 - stuck_se ** 2, 0.0)),
             "slips": int(sum(map(len, ga))), "ref_slips": int(sum(map(len, gr))),
             "worst": max(bias, float(np.max(qbias)))}
 
@@ -381,6 +409,37 @@ def add_speedups(study):
         study[key] = out
 
 
+#: the error measures of the matched comparison: (error, its noise, how many noises make it
+#: measured). The L1 bias counts once it reaches the L1 noise floor (the expected L1 of pure
+#: noise); the stuck-fraction and quantile biases at 2 standard errors.
+ERROR_MEASURES = {"L1 P(v)": ("L1_99_bias", "L1_99_noise", 1.0),
+                  "stuck fraction": ("stuck_bias", "stuck_rel_se", 2.0),
+                  "slip quantiles": ("max_quantile_bias", "max_quantile_se", 2.0)}
+
+
+def add_plain_level_speedups(study):
+    """Per error measure and per plain level (dt/auto 1 and 1/4): the plain loop's measured
+    error there, and the CPU ratio plain/ours at that error, ours read off its measured levels
+    by :func:`cost_at` (log-log interpolation; ``extrapolated`` beyond them). An error below
+    its noise (``resolved`` False) is only an upper bound: the ratio is then not evidence."""
+    lv = study["levels"]
+    out = {}
+    for measure, (err, noise, n_sig) in ERROR_MEASURES.items():
+        ours = [(r[err], r["cpu_per_1e5s"]) for r in lv if r["kind"] == "ours"]
+        rows = []
+        for r in lv:
+            if r["kind"] != "plain" or r["factor"] not in (1.0, 0.25):
+                continue
+            c, extra = cost_at(ours, r[err])
+            rows.append({"plain_factor": r["factor"], "error": r[err], "noise": r[noise],
+                         "resolved": bool(r[err] >= n_sig * r[noise] and r[err] > 0),
+                         "plain_cpu": r["cpu_per_1e5s"], "ours_cpu": c,
+                         "plain_over_ours": None if c is None else r["cpu_per_1e5s"] / c,
+                         "extrapolated": extra})
+        out[measure] = rows
+    study["at_plain_levels"] = out
+
+
 def matched_study(V, quick):
     """Work-precision curves of ours and the plain loop at one V (see :data:`MATCHED`)."""
     T, div, ours_f, plain_f = MATCHED[V]
@@ -409,9 +468,20 @@ def matched_study(V, quick):
         print(f"  {kind:<5} dt=auto x {f:<7g} cpu/1e5 s {row['cpu_per_1e5s']:7.2f}  L1_99 "
               f"{e['L1_99']:.4f} (noise {e['L1_99_noise']:.4f}, bias~ {e['L1_99_bias']:.4f})  "
               f"max|dq| {100 * e['max_quantile']:.2f}+-{100 * e['max_quantile_se']:.2f} %  stuck "
-              f"{100 * e['stuck_rel']:+.2f} %  worst {100 * e['worst']:.2f} %", flush=True)
+              f"{100 * e['stuck_rel']:+.3f}+-{100 * e['stuck_rel_se']:.3f} %  worst "
+              f"{100 * e['worst']:.2f} %", flush=True)
     st = {"levels": levels}
     add_speedups(st)
+    add_plain_level_speedups(st)
+    for measure, rows in st["at_plain_levels"].items():
+        for a in rows:
+            c = a["ours_cpu"]
+            print(f"  [{measure}] at the plain loop's error at dt/auto {a['plain_factor']:g} "
+                  f"({a['error']:.3g}, noise {a['noise']:.2g}"
+                  f"{'' if a['resolved'] else ', not resolved: an upper bound'}): plain "
+                  f"{a['plain_cpu']:.2f} s, ours " + ("n/a" if c is None else
+                  f"{c:.2f} s per 1e5 s -> plain/ours {a['plain_over_ours']:.2f}"
+                  f"{' (extrapolated)' if a['extrapolated'] else ''}"), flush=True)
     for key, label in (("speedup_at_matched_accuracy", "worst"), ("speedup_L1_only", "L1")):
         for sp in st[key]:
             c = sp["plain_cpu_per_1e5s"]
@@ -424,6 +494,7 @@ def matched_study(V, quick):
             "reference": {"dt": auto / div, "cpu_per_1e5s": ref_cpu, "seed": 7000},
             "levels": levels, "speedup_at_matched_accuracy": st["speedup_at_matched_accuracy"],
             "speedup_L1_only": st["speedup_L1_only"],
+            "at_plain_levels": st["at_plain_levels"],
             "error_definition": "worst of: L1 of P(v | moving) over the central 99 % of the "
             "reference's moving time (bias part, sqrt(max(d^2 - sigma^2, 0)) per bin), and the "
             "|ln ratio| of the slip duration and size quantiles "
@@ -441,7 +512,7 @@ def matched_figure(studies, path):
     import matplotlib.pyplot as plt
 
     n = len(studies)
-    fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 6.6), squeeze=False)
+    fig, axes = plt.subplots(3, n, figsize=(4.2 * n, 9.6), squeeze=False)
     for col, st in enumerate(studies):
         for kind, style in (("ours", "o-"), ("plain", "s--")):
             rows = [r for r in st["levels"] if r["kind"] == kind]
@@ -454,6 +525,13 @@ def matched_figure(studies, path):
                         xerr=[100 * r["max_quantile_se"] for r in rows], fmt=style, label=label,
                         capsize=2)
             ax.set_yscale("log")
+            if all("stuck_rel_se" in r for r in rows):  # the stuck fraction's relative error
+                ax = axes[2, col]
+                ax.errorbar([100 * abs(r["stuck_rel"]) for r in rows], cpu,
+                            xerr=[100 * r["stuck_rel_se"] for r in rows], fmt=style,
+                            label=label, capsize=2)
+                ax.set_xscale("symlog", linthresh=0.01)
+                ax.set_yscale("log")
             for r in rows:
                 for ax_, x in ((axes[0, col], max(r["L1_99_bias"], 1e-4)),
                                (axes[1, col], 100 * r["max_quantile"])):
@@ -464,7 +542,8 @@ def matched_figure(studies, path):
         axes[0, col].set_title(f"couette-2006, V = {st['V']:g} rad/s")
         axes[0, col].set_xlabel("L1 of P(v | moving), 99 % range, above noise")
         axes[1, col].set_xlabel("max |ln q / q_ref| of slip quantiles (%), +- se")
-        for r_ in (0, 1):
+        axes[2, col].set_xlabel("|stuck fraction error| (%), +- se")
+        for r_ in (0, 1, 2):
             axes[r_, col].set_ylabel("CPU s per 1e5 simulated s")
             axes[r_, col].legend(fontsize=7)
     fig.suptitle("dt / auto dt next to each point; reference: the kernel at auto dt / 16",
@@ -491,6 +570,9 @@ def main_matched(Vs, quick) -> int:
                 r["max_quantile_bias"] = float(np.max(np.sqrt(np.maximum(d * d - e * e, 0))))
                 r["worst"] = max(r["L1_99_bias"], r["max_quantile_bias"])
         add_speedups(st)
+        st.pop("error_cost_laws", None)
+        if all("stuck_bias" in r for r in st["levels"]):
+            add_plain_level_speedups(st)
     report["matched_accuracy"] = {f"{k:g}": v for k, v in sorted(section.items())}
     REPORT.parent.mkdir(parents=True, exist_ok=True)
     REPORT.write_text(json.dumps(jsonable(report), indent=1))
@@ -525,12 +607,22 @@ def main(argv=None) -> int:
     ap.add_argument("--matched", type=float, nargs="+", metavar="V",
                     help="only the matched-accuracy work-precision study at these V "
                     f"(of {', '.join(f'{v:g}' for v in MATCHED)}), merged into the JSON")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="only the cost breakdown (ns per step, ours and the plain loop side by "
+                    "side, with and without observers), merged into the JSON")
     ap.add_argument("--redraw", action="store_true",
                     help="recompute the matched-accuracy ratios from the JSON and redraw")
     args = ap.parse_args(argv)
     quick = args.quick
     if args.redraw:
         return main_matched([], quick)
+    if args.breakdown:
+        report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
+        report["breakdown"] = breakdown(quick)
+        REPORT.parent.mkdir(parents=True, exist_ok=True)
+        REPORT.write_text(json.dumps(jsonable(report), indent=1))
+        print(f"  wrote {REPORT}")
+        return 0
     if args.matched:
         bad = [v for v in args.matched if v not in MATCHED]
         if bad:
