@@ -169,7 +169,7 @@ def as_tuple(p):
 def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_limit,
                          noise_free_velocity, on_step, on_stick):
     """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
-    ros2_step, ros2_step_at = make_ros2_step(mean_friction)
+    ros2_step_at = make_ros2_step(mean_friction)[1]
 
     @nb.njit(inline="always")
     def step_size(v, n, d, t, t_end, v_quiet, p):
@@ -187,14 +187,15 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
         return min(h, t_end - t)
 
     @nb.njit
-    def locate_stop(v, x, f, h, v_end, p):
-        """Zero of the scheme's v(tau) on (0, h), v(0) = v > 0 > v(h) = v_end (Illinois)."""
+    def locate_stop(v, x, f, h, v_end, F, n, d, p):
+        """Zero of the scheme's v(tau) on (0, h), v(0) = v > 0 > v(h) = v_end (Illinois);
+        (F, n, d) is the friction at v, the same for every trial tau (one log1p each saved)."""
         a, b, ga, gb = 0.0, h, v, v_end
         side = 0
         c, xc = h, x
         for _ in range(100):
             c = (a * gb - b * ga) / (gb - ga)
-            vc, xc = ros2_step(v, x, f, c, p)
+            vc, xc = ros2_step_at(v, x, f, c, F, n, d, p)
             if vc < 0.0:
                 b, gb = c, vc
                 if side == -1:
@@ -262,7 +263,7 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
                     v1, x1 = 0.0, x + V * h
                     stats[3] += 1
                 else:
-                    h, x1 = locate_stop(v, x, fm, h, v1, p)
+                    h, x1 = locate_stop(v, x, fm, h, v1, F, n, d, p)
                     v1 = 0.0
                     stats[2] += 1
             # theta = V t - x holds exactly; only the force transition needs dtheta >= 0 (a
