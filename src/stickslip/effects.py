@@ -39,6 +39,28 @@ C_NOISE = 0.2
 #: (c = 2 gamma k V/D -> 0) the limit would shrink with v towards 0; the floor bounds the cost
 #: at 1/NOISE_FLOOR times the base step count (accuracy there is then set by ``dt``).
 NOISE_FLOOR = 0.01
+#: Below this y, 1 - e^{-y} is summed from its Taylor series to y^7 (truncation below 1e-17
+#: of it: under one rounding) instead of calling libm's expm1, ~3x slower on the step's path.
+Q_SERIES_MAX = 1.0 / 64.0
+# the series' coefficients (-1)^(n+1)/n!, n = 1..7
+_C2, _C3, _C4, _C5, _C6, _C7 = -1.0 / 2.0, 1.0 / 6.0, -1.0 / 24.0, 1.0 / 120.0, -1.0 / 720.0, 1.0 / 5040.0
+
+
+def one_minus_exp(y: float) -> float:
+    """1 - e^{-y} (dimensionless) for y >= 0, to rounding.
+
+    Used by the compiled force transitions and, as the same Python code, by
+    :mod:`stickslip.reference`, so both round alike. Small y (the usual angle step times a)
+    takes the Taylor series in Estrin's form (fewer dependent multiplications than Horner's).
+    """
+    if y < Q_SERIES_MAX:
+        y2 = y * y
+        return y * ((1.0 + _C2 * y) + y2 * (_C3 + _C4 * y)
+                    + (y2 * y2) * ((_C5 + _C6 * y) + y2 * _C7))
+    return -math.expm1(-y)
+
+
+_one_minus_exp = nb.njit(inline="always")(one_minus_exp)
 
 
 @dataclass(frozen=True)
@@ -64,15 +86,18 @@ class MeanFriction:
         return self.v0 == 0.0
 
     def make_mean_friction(self):
-        """Compiled ``(v, p) -> (F(v), dF/dv)``; v >= 0 physically, continued linearly below 0.
+        """Compiled ``(v, p) -> (F(v), n, d)``, F in N m and dF/dv = n / d (d > 0) in
+        N m s/rad; v >= 0 physically, continued linearly below 0.
 
-        The continuation below 0 (slope dF/dv at 0) only serves intermediate Runge-Kutta stages.
+        The slope comes as a fraction so that a kernel divides once per step for it and the
+        linear solve together. The continuation below 0 (slope dF/dv at 0) only serves
+        intermediate Runge-Kutta stages.
         """
         if self.linear:
 
             @nb.njit(inline="always")
             def mean_friction(v, p):
-                return p[P_F0] + p[P_GAMMA] * v, p[P_GAMMA]
+                return p[P_F0] + p[P_GAMMA] * v, p[P_GAMMA], 1.0
 
         else:
 
@@ -80,10 +105,10 @@ class MeanFriction:
             def mean_friction(v, p):
                 g, v0 = p[P_GAMMA], p[P_V0]
                 if v < 0.0:  # C1 continuation: F0 - gamma v
-                    return p[P_F0] - g * v, -g
+                    return p[P_F0] - g * v, -g, 1.0
                 # v * (1/v0): 1/v0 does not depend on v, so it is off the critical path
                 return (p[P_F0] + g * (v - 2.0 * v0 * math.log1p(v * (1.0 / v0))),
-                        g * (v - v0) / (v + v0))
+                        g * (v - v0), v + v0)
 
         return mean_friction
 
@@ -111,9 +136,10 @@ class RandomFriction:
             @nb.njit(inline="always")
             def force_step(f, dtheta, p, rng):
                 a, D = p[P_A], p[P_D]
-                # one expm1 for both: q = 1 - e^{-a dθ}, 1 - e^{-2a dθ} = q (2 - q)
-                q = -math.expm1(-a * dtheta)
-                var = D * (q * (2.0 - q)) / (2.0 * a)
+                # one exponential for both: q = 1 - e^{-a dθ}, 1 - e^{-2a dθ} = q (2 - q)
+                q = _one_minus_exp(a * dtheta)
+                # the stationary variance D/(2a) is a loop invariant: no division per step
+                var = (D / (2.0 * a)) * (q * (2.0 - q))
                 return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
 
         else:
@@ -133,8 +159,8 @@ class RandomFriction:
         @nb.njit(inline="always")
         def var_rho(tau, p):  # variance and correlation of the transition over tau
             if confined:
-                q = -math.expm1(-p[P_A] * tau)
-                return p[P_D] * (q * (2.0 - q)) / (2.0 * p[P_A]), 1.0 - q
+                q = _one_minus_exp(p[P_A] * tau)
+                return (p[P_D] / (2.0 * p[P_A])) * (q * (2.0 - q)), 1.0 - q
             return p[P_D] * tau, 1.0
 
         @nb.njit(inline="always")

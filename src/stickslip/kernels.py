@@ -40,6 +40,8 @@ import math
 
 import numba as nb
 import numpy as np
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from .effects import (
     P_A, P_C_INST, P_C_THETA, P_D, P_DT, P_F0, P_GAMMA, P_I, P_K, P_V, RandomFriction,
@@ -91,46 +93,92 @@ def make_kernel(scene, observers):
 
 def make_ros2_step(mean_friction):
     """Compiled ROS2 steps of I v' = k x - F(v) - f, x' = V - v: ``ros2_step(v, x, f, h, p)
-    -> (v1, x1)``, and ``ros2_step_at(v, x, f, h, F, dF, p)`` given F(v), dF/dv(v) already
-    evaluated (the kernel needs them for the step size too: one logarithm fewer per step)."""
+    -> (v1, x1)``, and ``ros2_step_at(v, x, f, h, F, n, d, p)`` given F(v) and dF/dv(v) = n/d
+    already evaluated (the kernel needs them for the step size too: one logarithm fewer per
+    step)."""
     G = ROS2_GAMMA
 
     @nb.njit(inline="always")
     def ros2_step(v, x, f, h, p):
-        F, dF = mean_friction(v, p)
-        return ros2_step_at(v, x, f, h, F, dF, p)
+        F, n, d = mean_friction(v, p)
+        return ros2_step_at(v, x, f, h, F, n, d, p)
 
     @nb.njit(inline="always")
-    def ros2_step_at(v, x, f, h, F, dF, p):
+    def ros2_step_at(v, x, f, h, F, n, d, p):
         k, V = p[P_K], p[P_V]
         inv_i = 1.0 / p[P_I]  # multiplications, not divisions, on the step's critical path
         av, ax = (k * x - F - f) * inv_i, V - v
-        # (Id - G h J) with J = [[-dF/I, k/I], [-1, 0]]
-        m11, m12, m21 = 1.0 + G * h * dF * inv_i, -G * h * k * inv_i, G * h
-        inv_det = 1.0 / (m11 - m12 * m21)
-        k1v, k1x = (av - m12 * ax) * inv_det, (m11 * ax - m21 * av) * inv_det
-        F2, _ = mean_friction(v + h * k1v, p)
+        # W = Id - G h J with J = [[-dF/I, k/I], [-1, 0]], dF = n/d; scaled by d, so that one
+        # division gives W^-1 (Cramer's rule): d W = [[n11, d m12], [d m21, d]]
+        m12, m21 = -G * h * k * inv_i, G * h
+        n11 = d + G * h * n * inv_i
+        inv_det = 1.0 / (n11 - d * (m12 * m21))  # 1 / (d det W)
+        c11, c12 = d * inv_det, d * m12 * inv_det  # W^-1 = [[c11, -c12], [-c21, c22]]
+        c21, c22 = d * m21 * inv_det, n11 * inv_det
+        k1v, k1x = c11 * av - c12 * ax, c22 * ax - c21 * av
+        F2, _, _ = mean_friction(v + h * k1v, p)
         rv = (k * (x + h * k1x) - F2 - f) * inv_i - 2.0 * k1v
         rx = V - (v + h * k1v) - 2.0 * k1x
-        k2v, k2x = (rv - m12 * rx) * inv_det, (m11 * rx - m21 * rv) * inv_det
+        k2v, k2x = c11 * rv - c12 * rx, c22 * rx - c21 * rv
         return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
 
     return ros2_step, ros2_step_at
 
 
+def _uncounted(context, builder, ty, value):
+    """``value`` (an array or a Generator) with its meminfo and parent pointers set to null."""
+    proxy = cgutils.create_struct_proxy(ty)(context, builder, value=value)
+    proxy.meminfo = cgutils.get_null_value(proxy.meminfo.type)
+    proxy.parent = cgutils.get_null_value(proxy.parent.type)
+    return proxy._getvalue()
+
+
+def _countable(ty):
+    return isinstance(ty, (nb.types.Array, nb.types.NumPyRandomGeneratorType))
+
+
+@intrinsic
+def borrowed(typingctx, obj):
+    """``obj`` (an array, a numpy Generator, or a tuple of arrays) without reference counting.
+
+    Its meminfo is null, so numba's increments and decrements of it do nothing. The kernel's
+    caller keeps the objects alive for the call; counted, each hook's ``accs[slot]`` and each
+    pass of ``orng`` cost an atomic increment and decrement per step, which numba's pruning
+    does not remove across the hooks' branches.
+    """
+    if isinstance(obj, nb.types.BaseTuple) and all(_countable(t) for t in obj):
+
+        def codegen(context, builder, sig, args):
+            out = [_uncounted(context, builder, ty, builder.extract_value(args[0], i))
+                   for i, ty in enumerate(sig.args[0])]
+            return context.make_tuple(builder, sig.return_type, out)
+
+        return obj(obj), codegen
+    if _countable(obj):
+        return obj(obj), lambda context, builder, sig, args: _uncounted(
+            context, builder, sig.args[0], args[0])
+    return None
+
+
+@nb.njit(inline="always")
+def as_tuple(p):
+    """The parameter vector ``p`` (length :data:`stickslip.effects.N_PARAMS`) as a tuple."""
+    return (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11])
+
+
 def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_limit,
                          noise_free_velocity, on_step, on_stick):
     """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
-    ros2_step, ros2_step_at = make_ros2_step(mean_friction)
+    ros2_step_at = make_ros2_step(mean_friction)[1]
 
     @nb.njit(inline="always")
-    def step_size(v, dF, t, t_end, v_quiet, p):
-        """The step at velocity v (dF = dF/dv there); above v_quiet the noise limit is
-        known to exceed the base step and is not evaluated (a cube root per step saved)."""
+    def step_size(v, n, d, t, t_end, v_quiet, p):
+        """The step at velocity v (dF/dv = n/d there, d > 0); above v_quiet the noise limit
+        is known to exceed the base step and is not evaluated (a cube root per step saved)."""
         h = p[P_DT]
         # each limit divides only where it binds (the division is on the critical path)
-        if dF < 0.0 and p[P_C_INST] * p[P_I] < -dF * h:
-            h = p[P_C_INST] * p[P_I] / -dF
+        if n < 0.0 and p[P_C_INST] * p[P_I] * d < -n * h:
+            h = p[P_C_INST] * p[P_I] * d / -n
         av = p[P_A] * v
         if av > 0.0 and p[P_C_THETA] < av * h:
             h = p[P_C_THETA] / av
@@ -139,14 +187,15 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
         return min(h, t_end - t)
 
     @nb.njit
-    def locate_stop(v, x, f, h, v_end, p):
-        """Zero of the scheme's v(tau) on (0, h), v(0) = v > 0 > v(h) = v_end (Illinois)."""
+    def locate_stop(v, x, f, h, v_end, F, n, d, p):
+        """Zero of the scheme's v(tau) on (0, h), v(0) = v > 0 > v(h) = v_end (Illinois);
+        (F, n, d) is the friction at v, the same for every trial tau (one log1p each saved)."""
         a, b, ga, gb = 0.0, h, v, v_end
         side = 0
         c, xc = h, x
         for _ in range(100):
             c = (a * gb - b * ga) / (gb - ga)
-            vc, xc = ros2_step(v, x, f, c, p)
+            vc, xc = ros2_step_at(v, x, f, c, F, n, d, p)
             if vc < 0.0:
                 b, gb = c, vc
                 if side == -1:
@@ -164,8 +213,13 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
         return c, xc
 
     @nb.njit(nogil=True)
-    def advance(state, t_end, p, rng, orng, accs, stats, max_events):
+    def advance(state, t_end, p_array, rng, orng_counted, accs_counted, stats, max_events):
         t, v, x, f, th, stuck = state[0], state[1], state[2], state[3], state[4], state[5]
+        # the parameters as a tuple of registers: read from the array, every piece would reload
+        # them after each store to an accumulator (numba cannot tell the arrays apart) and
+        # recompute their reciprocals and products in every step
+        p = as_tuple(p_array)
+        accs, orng = borrowed(accs_counted), borrowed(orng_counted)
         k, V, F0 = p[P_K], p[P_V], p[P_F0]
         v_quiet = noise_free_velocity(p)
         status = 0
@@ -197,19 +251,19 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
                 # no `continue`: (F0 + f)/k can round to k x - f < F0 by one ulp, and re-testing
                 # the stick condition would then release again forever; the released plate
                 # takes its first moving step now
-            F, dF = mean_friction(v, p)
-            h = step_size(v, dF, t, t_end, v_quiet, p)
+            F, n, d = mean_friction(v, p)
+            h = step_size(v, n, d, t, t_end, v_quiet, p)
             # symmetric splitting: F_f moves to the step's predicted mid-angle, the mechanics
             # runs with it frozen, then F_f moves on to the step's end angle
             half = 0.5 * v * h
             fm = force_step(f, half, p, rng)
-            v1, x1 = ros2_step_at(v, x, fm, h, F, dF, p)
+            v1, x1 = ros2_step_at(v, x, fm, h, F, n, d, p)
             if v1 < 0.0:
                 if v == 0.0:  # at rest with k x - f >= F0: cannot move back, waits one step
                     v1, x1 = 0.0, x + V * h
                     stats[3] += 1
                 else:
-                    h, x1 = locate_stop(v, x, fm, h, v1, p)
+                    h, x1 = locate_stop(v, x, fm, h, v1, F, n, d, p)
                     v1 = 0.0
                     stats[2] += 1
             # theta = V t - x holds exactly; only the force transition needs dtheta >= 0 (a
