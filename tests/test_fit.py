@@ -69,6 +69,55 @@ def test_without_torque_F0_is_held_at_the_scene_value(scene, short_signal):
     assert not any("torque" in s["name"] for s in res["goodness_of_fit"]["statistics"])
 
 
+def test_jacobian_noise_term_is_the_covariance_of_the_step_it_adds():
+    """The sandwich+jacobian middle term E[dJ'W z z'W dJ] against a Monte Carlo of the step
+    A^-1 dJ' z with dJ drawn from batch deviations and z from its covariance: 4000 draws of a
+    3-parameter, 12-statistic problem; the Monte Carlo variance of each diagonal has a relative
+    standard error sqrt(2 / 4000) = 2.2 %, so 10 % is a 4.5-sigma bound (false alarm < 1e-5)."""
+    from stickslip.fit import _error_variants
+
+    rng = np.random.default_rng(4)
+    n_stat, n_par, n_b = 12, 3, 40
+    Jw = rng.normal(size=(n_stat, n_par)) * 3
+    L = rng.normal(size=(n_stat, n_stat)) / 3
+    cov_sw = L @ L.T + np.eye(n_stat)
+    dw = rng.normal(size=(n_par, n_b, n_stat)) * 0.5
+    dw -= dw.mean(axis=1, keepdims=True)  # batch deviations, as _difference_deviations gives
+    c = 1.0 / (n_b * (n_b - 1))
+    res = _error_variants(Jw, cov_sw, dw, c, np.zeros(n_stat))
+    extra = res["covariances"]["sandwich+jacobian"] - res["covariances"]["sandwich"]
+    # the pooled difference's noise: a sum over batches of deviations with weights of the
+    # batch-means covariance c, i.e. dJ = sqrt(c) * sum_b g_b dw[:, b, :] with g_b ~ N(0, 1)
+    n = 4000
+    Ainv = np.linalg.inv(Jw.T @ Jw)
+    g = rng.normal(size=(n, n_b)) * np.sqrt(c)
+    dJ = np.einsum("nb,ibk->nki", g, dw)  # (draws, statistics, parameters)
+    z = rng.multivariate_normal(np.zeros(n_stat), cov_sw, size=n)
+    steps = np.einsum("ij,nkj,nk->ni", Ainv, dJ, z)
+    np.testing.assert_allclose(np.var(steps, axis=0), np.diag(extra), rtol=0.10)
+    # without Jacobian noise every formula is the sandwich
+    quiet = _error_variants(Jw, cov_sw, np.zeros_like(dw), c, np.ones(n_stat))
+    for m, cov in quiet["covariances"].items():
+        np.testing.assert_allclose(cov, quiet["covariances"]["sandwich"], rtol=1e-12, err_msg=m)
+
+
+def test_a_parameter_the_statistics_barely_see_is_not_determined():
+    """A Jacobian column 100 times weaker than the others: its stated error is > 50 % and it
+    is the weakest singular direction, so it is flagged with both reasons; the others not."""
+    from stickslip.fit import _determined
+
+    Jw = np.zeros((6, 3))
+    Jw[0, 0], Jw[1, 1], Jw[2, 2] = 20.0, 30.0, 0.2
+    su = 1.0 / np.abs(np.diag(Jw[:3]))  # identity covariance of the statistics
+    out = _determined(["gamma", "a", "D"], su, np.array([0.1, 0.1, 0.1]), Jw)
+    assert out["gamma"] == {"determined": True} and out["a"] == {"determined": True}
+    assert not out["D"]["determined"]
+    assert "relative error 500% > 50%" in out["D"]["why"]
+    assert "weakest direction" in out["D"]["why"]
+    noisy = _determined(["gamma", "a", "D"], su, np.array([0.1, 1.5, 0.1]), Jw)
+    assert "within the simulation's noise" in noisy["a"]["why"]
+
+
 @pytest.fixture(scope="module")
 def quick_round_trip(scene):
     """1000 s of signal (about 200 slips) at the paper's parameters, fitted with the defaults
@@ -123,6 +172,26 @@ def test_full_round_trip_at_1e5_s(scene, tmp_path):
     target = {"a": 0.10, "D": 0.10, "F0": 0.02, "gamma": 0.10}
     for name, rel in target.items():
         assert res["parameters"][name]["value"] == pytest.approx(scene.parameters[name], rel=rel)
+
+
+@pytest.mark.slow
+def test_stated_errors_match_the_spread_of_repeated_fits(scene):
+    """Six independent 1000 s signals (seeds 201-206, none of the coverage run's), fitted with
+    the defaults: the rms over the 30 standardised errors (fit - truth) / stderr lies within a
+    factor 2.5 below and 2 above 1 (the errors are neither far too small nor far too large).
+    For calibrated Gaussian errors the mean square is chi2(n)/n with n between 6 (parameters of
+    a signal fully correlated) and 30 (independent): the false alarm is at most 1.4 %
+    (P(chi2_6 < 0.96) 1.3 %, P(chi2_6 > 24) 0.05 %), under 1e-5 at n = 30. About 3 min CPU."""
+    z = []
+    for seed in range(201, 207):
+        sig = synthetic_signal(scene, V, 1000.0, seed=seed)
+        res = fit_signal(sig, scene, seed=300_000 + seed, threads=2, **_apparatus(scene))
+        for name in FIT_PARAMETERS:
+            est = res["parameters"][name]
+            z.append((est["value"] - scene.parameters[name]) / est["stderr"])
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    print(f"rms standardised error over {len(z)}: {rms:.2f}")
+    assert 0.4 <= rms <= 2.0, (rms, np.round(z, 2))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -180,6 +249,14 @@ def test_cli_fit_writes_fit_json_and_the_figure(short_signal, tmp_path, capsys):
     assert set(res["parameters"]) == set(FIT_PARAMETERS)
     for v in res["parameters"].values():
         assert v["value"] > 0 and v["stderr"] > 0
+        assert isinstance(v["determined"], bool) and (v["determined"] or v["why"])
+    from stickslip.fit import ERROR_METHOD, ERROR_METHODS
+
+    errors = res["errors"]
+    assert errors["method"] == ERROR_METHOD and set(errors["ln_stderr"]) == set(ERROR_METHODS)
+    for name, v in res["parameters"].items():  # the stated error is the method's
+        assert v["stderr"] == pytest.approx(v["value"] * errors["ln_stderr"][ERROR_METHOD][name],
+                                            rel=1e-12)
     assert {"method", "goodness_of_fit", "simulation", "signal"} <= set(res)
     assert (out / "fit.png").stat().st_size > 10_000
     assert (out / "mine.txt").read_text() == "a user's file"

@@ -531,6 +531,77 @@ def default_sim_ratio(duration: float) -> float:
     return float(np.clip(4e4 / duration, 0.25, 8.0))
 
 
+#: The standard-error formulas the fit computes (``fit.json`` "errors"), by name.
+ERROR_METHODS = {
+    "sandwich": "(J'WJ)^-1 J'W S W J (J'WJ)^-1, S the batch-means covariance of the simulated "
+                "statistics at the estimate scaled to the signal's length, times "
+                "(1 + signal s / simulated s) for the simulation's own noise",
+    "sandwich+jacobian": "the sandwich with the finite-difference Jacobian's simulation noise "
+                         "added to its middle: J'W S W J + E[dJ'W z z'W dJ], the expectation "
+                         "over the residual z (covariance W S W) of the paired differences' "
+                         "batch-means covariance",
+    "sandwich+jacobian_observed": "as sandwich+jacobian with the observed last residual z in "
+                                  "place of its expectation",
+    "sandwich+jacobian_debiased": "as sandwich+jacobian with the noise's expected share "
+                                  "removed from J'WJ (kept as it is when that would leave it "
+                                  "not positive definite)",
+}
+#: The formula whose errors ``fit.json`` states (chosen by the coverage, docs/measured_data.md).
+ERROR_METHOD = "sandwich+jacobian"
+#: A parameter whose stated relative error exceeds this is reported as not determined.
+UNDETERMINED_RELATIVE_ERROR = 0.5
+
+
+def _error_variants(Jw, cov_sw, dw, c, z) -> dict:
+    """Covariances of the ln(parameters) by each of :data:`ERROR_METHODS`, and the weighted
+    Jacobian's singular values and weakest direction.
+
+    ``Jw`` (statistics, parameters) is the weighted Jacobian, ``cov_sw`` the weighted
+    covariance of the residual z = W (data - model), ``dw`` (parameters, batches,
+    statistics) the weighted batch deviations of the finite differences / step, ``c`` their
+    batch-means factor (the covariance of a pooled difference is c sum over batches).
+    """
+    A = Jw.T @ Jw
+    Ainv = np.linalg.pinv(A)
+    M = Jw.T @ cov_sw @ Jw
+    noise_A = c * np.einsum("ibk,jbk->ij", dw, dw)
+    n_exp = c * np.einsum("ibk,kl,jbl->ij", dw, cov_sw, dw)
+    y = np.einsum("ibk,k->ib", dw, z)
+    n_obs = c * (y @ y.T)
+    Ac = A - noise_A
+    Acinv = np.linalg.inv(Ac) if np.all(np.linalg.eigvalsh(Ac) > 0) else Ainv
+    cov = {"sandwich": Ainv @ M @ Ainv,
+           "sandwich+jacobian": Ainv @ (M + n_exp) @ Ainv,
+           "sandwich+jacobian_observed": Ainv @ (M + n_obs) @ Ainv,
+           "sandwich+jacobian_debiased": Acinv @ (M + n_exp) @ Acinv}
+    _, sv, vt = np.linalg.svd(Jw, full_matrices=False)
+    return {"covariances": cov, "singular_values": sv.tolist(), "weakest": vt[-1].tolist()}
+
+
+def _determined(fitted, su, noise_share, Jw) -> dict:
+    """Per fitted parameter: ``determined`` (bool) and, when not, ``why`` — a stated relative
+    error above :data:`UNDETERMINED_RELATIVE_ERROR`, a response of the statistics within the
+    simulation's noise (finite differences' noise share of J'WJ >= 1), or a large share of the
+    weighted Jacobian's weakest singular direction when that direction is known to worse than
+    the same 50 % (1 / singular value in ln units)."""
+    _, sv, vt = np.linalg.svd(Jw, full_matrices=False)
+    weak = 1.0 / sv[-1] if sv[-1] > 0 else math.inf
+    out = {}
+    for j, p in enumerate(fitted):
+        why = []
+        if su[j] > UNDETERMINED_RELATIVE_ERROR:
+            why.append(f"stated relative error {su[j]:.0%} > "
+                       f"{UNDETERMINED_RELATIVE_ERROR:.0%}")
+        if noise_share[j] >= 1.0:
+            why.append(f"the statistics' response to {p} is within the simulation's noise "
+                       f"(noise share of J'WJ {noise_share[j]:.2f})")
+        if weak > UNDETERMINED_RELATIVE_ERROR and abs(vt[-1, j]) > 0.5:
+            why.append(f"{p} is {abs(vt[-1, j]):.0%} of the weighted Jacobian's weakest "
+                       f"direction, known only to {weak:.2f} in ln units")
+        out[p] = {"determined": not why} | ({"why": "; ".join(why)} if why else {})
+    return out
+
+
 def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
                seed: int = 2006, sim_ratio: float | None = None, threads: int | None = None,
                max_iterations: int = 3, pilot_iterations: int | None = None,
@@ -708,23 +779,20 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
     Ainv = np.linalg.pinv(A)
     Ww = np.where(good, wgt, 0.0)
     cov_sw = np.nan_to_num(cov_s * np.outer(Ww, Ww))
-    Jw = weighted(J)
     # the Jacobian's own simulation noise, by batch means of the paired differences over the
-    # chunks: reported as its share of J'WJ, not removed (removing it, off-diagonal terms
-    # included, shrank the errors three- to tenfold below the estimates' measured scatter)
-    dev = _difference_deviations(jac, design)  # (columns, chunks, statistics), weighted below
+    # chunks (covariance of the pooled weighted differences / step, per statistic pair)
+    dev = _difference_deviations(jac, design)  # (columns, batches, statistics)
     c = 1.0 / (dev.shape[1] * max(dev.shape[1] - 1, 1))
     steps = np.array([LOG_STEPS[p] for p in fitted])
     dw = np.nan_to_num(dev * Ww[None, None, :]) / steps[:, None, None]
     noise_A = c * np.einsum("ibk,jbk->ij", dw, dw)
-    A_raw = A
-    M = Jw.T @ cov_sw @ Jw
-    cov_u = Ainv @ M @ Ainv
+    z_last = objective(s_now)[1]
+    errors = _error_variants(Jw, cov_sw, dw, c, z_last)
+    cov_u = errors["covariances"][ERROR_METHOD]
     su = np.sqrt(np.maximum(np.diag(cov_u), 0))
     # the estimate: one Gauss-Newton step from the last point, taken whatever the simulated
     # distance there says (the step-halving test compares two noisy simulations, and stopping
     # where it refuses leaves the estimate short of the linearised minimum)
-    z_last = objective(s_now)[1]
     final_step = np.clip(Ainv @ (Jw.T @ z_last), -0.7, 0.7)
     u_last = u
     u = np.clip(u + final_step, lo, hi)
@@ -732,14 +800,18 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
     history.append({"stage": "final step", "parameters": dict(zip(fitted, np.exp(u).tolist())),
                     "objective": objective(s_now)[0]})
     theta_hat = np.exp(u)
+    noise_share = np.diag(noise_A) / np.where(np.diag(A) > 0, np.diag(A), 1.0)
+    determined = _determined(fitted, su, noise_share, Jw)
     params = {}
     for p in FIT_PARAMETERS:
         if p in fitted:
             j = fitted.index(p)
             params[p] = {"value": float(theta_hat[j]), "stderr": float(theta_hat[j] * su[j]),
-                         "unit": UNITS[p], "pilot": float(pilot[p]), "fixed": False}
+                         "unit": UNITS[p], "pilot": float(pilot[p]), "fixed": False,
+                         **determined[p]}
         else:
             params[p] = {"value": F0_fixed, "stderr": None, "unit": UNITS[p], "fixed": True,
+                         "determined": False,
                          "why": "no torque column: from theta alone the spring extension, and "
                                 "so F0, is known only up to the initial extension; held at the "
                                 "scene's value"}
@@ -758,9 +830,7 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
                    "quantiles, binned friction curve, the friction residual's variance and "
                    "correlation along theta) to those of sensor-model simulations with common "
                    "random numbers (a fixed SeedSequence), weighted by batch-means "
-                   "standard errors; stderr: sandwich with the batch-means covariance of the "
-                   "simulated statistics at the estimate, scaled to the signal's length, "
-                   "times (1 + signal s / simulated s)"),
+                   "standard errors; stderr: " + ERROR_METHODS[ERROR_METHOD]),
         "goodness_of_fit": {
             "chi2_diagonal": chi2, "statistics_used": int(np.sum(np.isfinite(zfin))),
             "dof": dof, "max_abs_z": float(np.nanmax(np.abs(zfin))),
@@ -771,9 +841,17 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
                            for n, a, b, c in zip(names, s_data, s_now, zfin)],
         },
         "correlation": {"parameters": fitted, "matrix": corr.tolist()},
+        "errors": {"method": ERROR_METHOD, "description": ERROR_METHODS[ERROR_METHOD],
+                   "ln_stderr": {m: dict(zip(fitted, np.sqrt(np.maximum(np.diag(cv), 0))
+                                             .tolist()))
+                                 for m, cv in errors["covariances"].items()},
+                   "jacobian_singular_values": errors["singular_values"],
+                   "weakest_direction": dict(zip(fitted, errors["weakest"])),
+                   "note": "ln_stderr: the standard error of ln(parameter) by each formula "
+                           "(stderr in 'parameters' is the one of 'method' times the value); "
+                           "singular values of the weighted Jacobian d z / d ln(parameter)"},
         "jacobian_noise": {
-            "fraction_of_information": (np.diag(noise_A) / np.where(np.diag(A_raw) > 0,
-                                                                     np.diag(A_raw), 1.0)).tolist(),
+            "fraction_of_information": noise_share.tolist(),
             "note": "share of each diagonal of J'WJ that is the finite differences' simulation "
                     "noise (large shares make the errors optimistic)"},
         "converged": bool(converged),
