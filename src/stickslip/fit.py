@@ -25,7 +25,9 @@ The fit is Gauss-Newton on ln(parameters) with forward-difference Jacobians, wei
 statistics' standard errors; the uncertainties are the sandwich (J'WJ)^-1 J'W S W J (J'WJ)^-1
 with S the statistics' covariance for the signal's length, from batch means over the simulated
 chunks at the estimate, times (1 + signal length / simulated length) for the simulation's own
-noise.
+noise, with the variance the finite-difference Jacobian's simulation noise adds to the step
+J'W z in its middle (:data:`ERROR_METHODS`; the coverage that chose it: docs/measured_data.md).
+Each parameter is flagged ``determined`` or not, with the reason (:func:`_determined`).
 """
 
 from __future__ import annotations
@@ -590,7 +592,7 @@ def _determined(fitted, su, noise_share, Jw) -> dict:
     for j, p in enumerate(fitted):
         why = []
         if su[j] > UNDETERMINED_RELATIVE_ERROR:
-            why.append(f"stated relative error {su[j]:.0%} > "
+            why.append(f"stated relative error {su[j]:.1%} > "
                        f"{UNDETERMINED_RELATIVE_ERROR:.0%}")
         if noise_share[j] >= 1.0:
             why.append(f"the statistics' response to {p} is within the simulation's noise "
