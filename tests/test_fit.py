@@ -263,4 +263,8 @@ def test_cli_fit_writes_fit_json_and_the_figure(short_signal, tmp_path, capsys):
     assert (out / "fit.png").stat().st_size > 10_000
     assert (out / "mine.txt").read_text() == "a user's file"
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
-    assert "wrote" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "wrote" in printed
+    for name, v in res["parameters"].items():  # the not determined are said so, with why
+        said = f"{name} is not determined by this signal: {v.get('why')}"
+        assert (said in printed) == (not v["fixed"] and not v["determined"])

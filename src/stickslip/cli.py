@@ -581,6 +581,9 @@ def cmd_fit(args) -> int:
     for name, v in result["parameters"].items():
         err = "fixed" if v["stderr"] is None else f"{v['stderr']:10.3g}"
         print(f"{name:>10} {v['value']:11.5g} {err:>10}  {v['unit']}")
+    for name, v in result["parameters"].items():
+        if not v["fixed"] and not v["determined"]:
+            print(f"{name} is not determined by this signal: {v['why']}")
     g = result["goodness_of_fit"]
     print(f"goodness of fit: sum of z^2 = {g['chi2_diagonal']:.3g} over "
           f"{g['statistics_used']} statistics ({g['dof']} after the fit), max |z| = "
