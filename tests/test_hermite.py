@@ -8,7 +8,8 @@ import pytest
 from stickslip.errors import ResolutionError, ResolutionWarning, SceneError
 from stickslip.fokker_planck import discretise, log_edges, solve_stationary
 from stickslip.fokker_planck.hermite import (
-    DEFAULT_HERMITE, HermiteDiscretisation, hermite_functions,
+    DEFAULT_HERMITE, HERMITE_U_GROWTH, HERMITE_U_GROWTH_BELOW, HermiteDiscretisation,
+    hermite_functions,
 )
 from stickslip.scene import load_scene
 
@@ -60,14 +61,17 @@ def test_hermite_functions_are_orthogonal_with_norm_n_factorial():
 
 def test_a0_at_n0_reproduces_the_2d_form_exactly():
     """With a = 0 and modes = 0 the Hermite system is the 2-D (v, u) generator itself: the
-    same masses to round-off (first order, and with the limited v correction)."""
+    same masses to round-off (first order, and with the limited v correction) on the same
+    grid (the Hermite form's own u growths given to both)."""
     scene = _scene(_A0)
+    growths = {"u_growth": HERMITE_U_GROWTH, "u_growth_below": HERMITE_U_GROWTH_BELOW}
     for order in (1, 2):
-        two = solve_stationary(scene, grid={"nv": 40, "nx": 40, "order": order},
+        two = solve_stationary(scene, grid={"nv": 40, "nx": 40, "order": order, **growths},
                                method="direct", check="off")
         her = solve_stationary(scene, grid={"coords": "hermite", "nu": 40, "nv": 40,
                                             "modes": 0, "order": order},
                                method="direct", check="off")
+        assert her.disc.axes["u"].n == two.disc.axes["u"].n
         assert two.dimension == 2 and her.stats["grid"]["modes"] == 0
         assert her.masses.shape == two.masses.shape
         # the same linear algebra on the same matrix: differences are round-off only

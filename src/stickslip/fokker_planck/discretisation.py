@@ -397,9 +397,12 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
         number of cells of the uniform spacing over ``u_range``.  3-D: ``coords`` ``"xu"``
         (default; graded (v, x, u) form: ``nv``, ``nx``, ``nu``, ``u_fine``, ``u_growth``,
         ``f_max``, ``u_range``, ``x_range``, ``q_ratio``, ``order``, ``order_x``) or
-        ``"hermite"`` (``nv``, ``nu``, ``modes``).  Every form: ``refine`` (> 0; default ``scene.fp["refine"]``, 1): the
-        cell counts, automatic or given, times it and the u-cell growth to its root (see
-        :data:`REFINE_RANGE`), the one knob that trades cost for accuracy.
+        ``"hermite"`` (``nv``, ``nu``, ``modes``; ``u_growth`` on the release side u > F0,
+        default 1.118, ``u_growth_below`` on the stuck side, default 1.25).  Every form:
+        ``refine`` (> 0; default ``scene.fp["refine"]``, 1): the cell counts, automatic or
+        given, times it and the u-cell growths to its root (see :data:`REFINE_RANGE`), the one
+        knob that trades cost for accuracy; the Hermite form keeps ``nu``, the uniform u
+        spacing, which does not limit its P(v).
         Defaults come from ``scene.fp``.
 
     Returns
@@ -450,8 +453,10 @@ def _build_form(dim, p, g, scaled, v_min_obs) -> Discretisation:
 
         modes = g.get("modes")
         modes = (DEFAULT_HERMITE[2] if dim == 3 else 0) if modes is None else modes
+        # fp.refine: the v cells and the graded u cells (their growth's root), not the
+        # uniform u spacing, which does not limit P(v) (docs/fokker_planck_hermite.md)
         return build_hermite(p, scaled(g.get("nv") or DEFAULT_HERMITE[0]),
-                             scaled(g.get("nu") or DEFAULT_HERMITE[1]), modes, g, v_min_obs)
+                             int(g.get("nu") or DEFAULT_HERMITE[1]), modes, g, v_min_obs)
     if dim == 3:  # the (v, x, u) finite volumes
         nu_ = scaled(g.get("nu") or DEFAULT_XU[2])
         nx_ = scaled(g.get("nx") or 0)  # 0: from the resolution of f (see _build_xu)
@@ -738,20 +743,25 @@ U_GROWTH = 1.25
 
 
 def graded_u_edges(u_lo: float, u_hi: float, F0: float, h: float, h_min: float,
-                   growth: float) -> np.ndarray:
+                   growth: float, growth_below: float | None = None) -> np.ndarray:
     """u edges with F0 an edge: geometric widths ``h_min, h_min g, ...`` on both sides of F0
-    up to the uniform spacing ``h``, then uniform ``h`` out to (at least) ``[u_lo, u_hi]``."""
+    up to the uniform spacing ``h``, then uniform ``h`` out to (at least) ``[u_lo, u_hi]``;
+    ``growth_below`` (default ``growth``) is the growth on the stuck side u < F0."""
     if not (u_lo < F0 < u_hi) or h <= 0.0:
         raise ResolutionError(f"Fokker-Planck: u range ({u_lo}, {u_hi}) must contain F0 = {F0}")
-    w = []
-    if 0.0 < h_min < h:
-        s = h_min
-        while s < h / growth:
-            w.append(s)
-            s *= growth
-    w = np.asarray(w, float)
+
+    def widths(gr):
+        w = []
+        if 0.0 < h_min < h:
+            s = h_min
+            while s < h / gr:
+                w.append(s)
+                s *= gr
+        return np.asarray(w, float)
+
     sides = []
-    for span in (F0 - u_lo, u_hi - F0):
+    for span, gr in ((F0 - u_lo, growth_below or growth), (u_hi - F0, growth)):
+        w = widths(gr)
         fine = w[np.cumsum(w) < 0.5 * span] if w.size else w
         rest = max(span - fine.sum(), 0.0)
         n_uni = max(2, int(math.ceil(rest / h - 1e-9)))
@@ -805,20 +815,25 @@ def _fitted_sg_u(b: np.ndarray, d: np.ndarray, xi: np.ndarray):
     return fwd / wcell[:, :-1], bwd / wcell[:, 1:], wcell
 
 
-def _graded_u_axis(g: dict, auto: dict, F0: float, nu: int, default_growth: float = U_GROWTH):
+def _graded_u_axis(g: dict, auto: dict, F0: float, nu: int, default_growth: float = U_GROWTH,
+                   default_below: float | None = None):
     """The u axis graded towards the release line F0 (a cell edge) of the 2-D and (v, x, u)
     forms: ``nu`` cells at the uniform spacing h = (u_hi - u_lo)/nu, widths shrinking by
-    ``u_growth`` towards F0 down to ``u_fine`` (N m). Returns (axis, u_lo, u_hi, h, u_fine,
-    u_growth)."""
+    ``u_growth`` towards F0 down to ``u_fine`` (N m); on the stuck side u < F0 by
+    ``u_growth_below`` (default ``default_below``, else ``u_growth``).  ``fp.refine`` = s takes
+    both growths to their s-th root.  Returns (axis, u_lo, u_hi, h, u_fine, u_growth)."""
     ur = g.get("u_range") or auto["u_range"]
     u_lo, u_hi = float(ur[0]), float(ur[1])
     h = (u_hi - u_lo) / nu
     h_min = float(g.get("u_fine", U_FINE))
     growth = float(g.get("u_growth") or default_growth)
-    if growth <= 1.0:
-        raise ResolutionError(f"Fokker-Planck: u_growth = {growth} must exceed 1")
-    growth **= 1.0 / float(g.get("_refine", 1.0))  # refinement: as many more graded cells
-    uax = Axis("u", graded_u_edges(u_lo, u_hi, F0, h, h_min, growth), "N m")
+    below = float(g.get("u_growth_below") or default_below or growth)
+    for key, val in (("u_growth", growth), ("u_growth_below", below)):
+        if not val > 1.0:
+            raise ResolutionError(f"Fokker-Planck: {key} = {val} must exceed 1")
+    root = 1.0 / float(g.get("_refine", 1.0))  # refinement: as many more graded cells
+    growth, below = growth ** root, below ** root
+    uax = Axis("u", graded_u_edges(u_lo, u_hi, F0, h, h_min, growth, below), "N m")
     return uax, u_lo, u_hi, h, h_min, growth
 
 
@@ -845,7 +860,8 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
     v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
     vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi), "rad/s")
     vc, wv = vax.centers, vax.widths
-    uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(g, auto, F0, nu)
+    uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(
+        g, auto, F0, nu, g.get("_u_growth_default", U_GROWTH), g.get("_u_growth_below_default"))
     nu = uax.n
     xi = uax.centers
     n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
@@ -898,6 +914,7 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
         "form": "inertial, a = 0 (v, u = k x - f), u graded at F0",
         "auto_bounds": {kk: vv for kk, vv in auto.items() if kk != "cycle"},
         "cycle": auto["cycle"], "h_u": h, "u_fine": h_min, "u_growth": growth,
+        "u_growth_below": float(uax.widths[n_below - 2] / uax.widths[n_below - 1]),
         "n_below": n_below, "trapped_stuck_rows": 0, "u_fitted_width": wcell,
         "order": 2 if ho is not None else 1,
     }

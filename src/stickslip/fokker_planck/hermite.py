@@ -53,6 +53,12 @@ __all__ = ["HermiteDiscretisation", "HermiteSolution", "build_hermite", "hermite
 #: Automatic grid of the Hermite form: (nv, nu, modes N); the blocks are the 2-D (v, u) grid
 #: of the a = 0 form at (nv, nu), the f expansion has modes 0 .. N.
 DEFAULT_HERMITE = (160, 160, 6)
+#: Growth of the graded u cells on the release side u > F0 (grid ``u_growth``): the sharp
+#: post-release ridge u - F0 = sqrt(2 I k V v) there sets the small-v P(v) error.
+HERMITE_U_GROWTH = 1.118
+#: Growth on the stuck side u < F0 (grid ``u_growth_below``): it moves the stuck fraction only
+#: (by ~1e-4), not P(v), so it stays at the 2-D form's U_GROWTH.
+HERMITE_U_GROWTH_BELOW = 1.25
 #: Largest mode count accepted (fp.modes).
 MAX_MODES = 64
 #: Active unknowns up to which the automatic method is SuperLU (small test grids); above it,
@@ -282,7 +288,8 @@ def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: flo
     if a <= 0.0 and modes > 0:  # f is a Brownian motion in theta: no stationary law to expand
         raise ResolutionError(f"Fokker-Planck: fp.modes = {modes} needs confinement a > 0; "
                               "with a = 0 only modes = 0 (the 2-D (v, u) form) exists")
-    gb = dict(g)
+    gb = dict(g, _u_growth_default=HERMITE_U_GROWTH,
+              _u_growth_below_default=HERMITE_U_GROWTH_BELOW)
     if a > 0.0:  # else the a = 0 bounds of the 2-D block
         auto = _auto_bounds_fu(p)
         if not gb.get("u_range"):
@@ -563,7 +570,7 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
         "dimension": 3,
         "form": disc.info["form"],
         "grid": {"v": disc.shape[0], "u": disc.shape[1], "modes": disc.modes},
-        "refine": float(disc.base.info.get("refine", 1.0)),
+        "refine": float(disc.info.get("refine", 1.0)),
         "unknowns": int(n),
         "active_unknowns": int(n),
         "moving_unknowns": int(nm * M),
