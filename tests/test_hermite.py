@@ -48,6 +48,28 @@ def test_hermite_form_is_chosen_by_its_key():
     assert discretise(_scene(**{"fp.modes": 3}), grid=SMALL).modes == 3
 
 
+def test_refine_scales_the_v_cells_and_the_graded_u_cells_only():
+    """fp.refine = s: s times the v cells, both u growths (release side u > F0 and stuck side)
+    to their s-th root, the uniform u spacing (nu) and the modes unchanged."""
+    base = discretise(_scene(), grid=SMALL)
+    fine = discretise(_scene(**{"fp.refine": 2}), grid=SMALL)
+    assert fine.shape[0] == 2 * base.shape[0] and fine.modes == base.modes
+    assert fine.info["refine"] == 2.0
+    for d, root in ((base, 1.0), (fine, 0.5)):
+        info = d.base.info
+        assert info["u_growth"] == pytest.approx(HERMITE_U_GROWTH ** root, rel=1e-12)
+        assert info["u_growth_below"] == pytest.approx(HERMITE_U_GROWTH_BELOW ** root,
+                                                       rel=1e-9)  # a ratio of cell widths
+    assert fine.base.info["h_u"] == base.base.info["h_u"]  # the uniform spacing is kept
+    w, n0 = fine.axes["u"].widths, fine.base.info["n_below"]
+    # the graded cells next to F0 grow by the release-side growth above and the stuck-side one
+    # below (floating-point sums of widths: relative 1e-9)
+    assert w[n0 + 1] / w[n0] == pytest.approx(HERMITE_U_GROWTH ** 0.5, rel=1e-9)
+    assert w[n0 - 2] / w[n0 - 1] == pytest.approx(HERMITE_U_GROWTH_BELOW ** 0.5, rel=1e-9)
+    with pytest.raises(ResolutionError, match="u_growth_below = 1"):
+        discretise(_scene(), grid={**SMALL, "u_growth_below": 1.0})
+
+
 def test_hermite_functions_are_orthogonal_with_norm_n_factorial():
     """int He_k(f/s) phi_n(f) df = n! delta_kn (Gauss-Hermite quadrature, exact here)."""
     x, w = np.polynomial.hermite_e.hermegauss(40)
