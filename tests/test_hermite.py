@@ -70,6 +70,30 @@ def test_refine_scales_the_v_cells_and_the_graded_u_cells_only():
         discretise(_scene(), grid={**SMALL, "u_growth_below": 1.0})
 
 
+def test_refine_converges_at_second_order_in_the_velocity_pdf():
+    """The refine knob on the Hermite form's block (a = 0, mode 0: the same (v, u) grid and
+    small-v ridge as every mode) converges at about second order: the largest relative P(v)
+    error over the 99 % range (1e-6 rad/s up, bins of 10 a decade) against refine 8 falls
+    with a least-squares slope in log-log between -2.6 and -1.4 over refine 1, 2, 4 (measured
+    on nv 40: 10.5 %, 3.1 %, 0.75 %, slope -1.90), and the l1 error falls at every step."""
+    scene = _scene(_A0)
+    edges = log_edges(1e-6, 1.0, 10)
+    w = np.diff(edges)
+    sols = {s: solve_stationary(scene, grid={"coords": "hermite", "modes": 0, "nv": 40,
+                                             "refine": s}, method="direct", check="off")
+            for s in (1, 2, 4, 8)}
+    pdf = {s: sol.velocity_pdf(edges) for s, sol in sols.items()}
+    ref = pdf[8]
+    above = np.cumsum((ref * w)[::-1])[::-1]
+    bulk = (ref * w > 1e-8) & (above >= 0.01 * above[0])
+    s = np.array([1, 2, 4])
+    worst = np.array([np.abs(pdf[k][bulk] / ref[bulk] - 1.0).max() for k in s])
+    l1 = np.array([np.sum(np.abs(pdf[k] - ref)[bulk] * w[bulk]) for k in s])
+    slope = np.polyfit(np.log(s), np.log(worst), 1)[0]
+    assert -2.6 <= slope <= -1.4, (worst, slope)  # second order, +-0.6 for the s = 8 error
+    assert np.all(np.diff(l1) < 0.0), l1
+
+
 def test_hermite_functions_are_orthogonal_with_norm_n_factorial():
     """int He_k(f/s) phi_n(f) df = n! delta_kn (Gauss-Hermite quadrature, exact here)."""
     x, w = np.polynomial.hermite_e.hermegauss(40)
