@@ -59,13 +59,13 @@ def test_refine_scales_the_v_cells_and_the_graded_u_cells_only():
         info = d.base.info
         assert info["u_growth"] == pytest.approx(HERMITE_U_GROWTH ** root, rel=1e-12)
         assert info["u_growth_below"] == pytest.approx(HERMITE_U_GROWTH_BELOW ** root,
-                                                       rel=1e-9)  # a ratio of cell widths
+                                                       rel=1e-7)  # a ratio of cell widths
     assert fine.base.info["h_u"] == base.base.info["h_u"]  # the uniform spacing is kept
     w, n0 = fine.axes["u"].widths, fine.base.info["n_below"]
     # the graded cells next to F0 grow by the release-side growth above and the stuck-side one
-    # below (floating-point sums of widths: relative 1e-9)
-    assert w[n0 + 1] / w[n0] == pytest.approx(HERMITE_U_GROWTH ** 0.5, rel=1e-9)
-    assert w[n0 - 2] / w[n0 - 1] == pytest.approx(HERMITE_U_GROWTH_BELOW ** 0.5, rel=1e-9)
+    # below (widths of 1e-7 N m as differences of edges near F0 = 0.55 N m: round-off ~1e-9)
+    assert w[n0 + 1] / w[n0] == pytest.approx(HERMITE_U_GROWTH ** 0.5, rel=1e-7)
+    assert w[n0 - 2] / w[n0 - 1] == pytest.approx(HERMITE_U_GROWTH_BELOW ** 0.5, rel=1e-7)
     with pytest.raises(ResolutionError, match="u_growth_below = 1"):
         discretise(_scene(), grid={**SMALL, "u_growth_below": 1.0})
 
@@ -75,7 +75,7 @@ def test_refine_converges_at_second_order_in_the_velocity_pdf():
     small-v ridge as every mode) converges at about second order: the largest relative P(v)
     error over the 99 % range (1e-6 rad/s up, bins of 10 a decade) against refine 8 falls
     with a least-squares slope in log-log between -2.6 and -1.4 over refine 1, 2, 4 (measured
-    on nv 40: 10.5 %, 3.1 %, 0.75 %, slope -1.90), and the l1 error falls at every step."""
+    on nv 40: 10.5 %, 3.1 %, 0.78 %, slope -1.88), and the l1 error falls at every step."""
     scene = _scene(_A0)
     edges = log_edges(1e-6, 1.0, 10)
     w = np.diff(edges)
@@ -264,20 +264,10 @@ def test_scene_keys_of_the_hermite_form():
 CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
          ("couette-2006", 1e-1, 4e4), ("couette-2006-k0.12", 1e-2, 2e5),
          ("couette-2006-k0.9", 1e-2, 2e5)]
-#: the grids of the strict test, measured (largest |z| / bound, mean z^2, stuck z; unknowns,
-#: CPU s and GB on an idle core where given): V = 1e-3 the automatic grid (3.1 / 6.1, 1.2,
-#: +0.98); V = 1e-2 the graded u cells' growth to its square root alone (5.8 / 6.15, stuck
-#: -0.12; 3.6e5 unknowns, 34 CPU s at load 8, 0.66 GB; with the v cells doubled too 2.3 / 6.2,
-#: 1.1, +0.09); V = 0.1 and k = 0.12 the v cells doubled and the growth to its square root
-#: (5.3 / 6.2, 7.9, +0.71; 4.4 / 6.2, 3.9, -2.55; 7.2e5 unknowns, 74-90 s, 1.2-1.3 GB); k = 0.9, whose reference resolves 0.09 % per bin,
-#: the v cells x 4 and the growth to its fourth root (the 2-D form's strict recipe: 3.1 / 6.1,
-#: 2.6, +0.70; 2.1e6 unknowns, 6.3 min, 3.0 GB; at the doubled grid 9.7 / 6.1, its small-v
-#: bins +0.9 %)
-STRICT_GRIDS = {("couette-2006", 1e-3): {},
-                ("couette-2006", 1e-2): {"u_growth": 1.118},
-                ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.118},
-                ("couette-2006-k0.12", 1e-2): {"nv": 320, "u_growth": 1.118},
-                ("couette-2006-k0.9", 1e-2): {"nv": 640, "u_growth": 1.057}}
+#: The one refinement of the strict test, fp.refine = 2 in all five cases (nv 320, the graded
+#: u cells' growths to their square root; 8.9e5 unknowns, ~100 CPU s, 1.4 GB at k = 0.9):
+#: measured in docs/fokker_planck_hermite.md.
+STRICT_REFINE = 2.0
 
 
 def _strict_reference(preset, V, duration):
@@ -293,16 +283,27 @@ def _strict_reference(preset, V, duration):
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,V,duration", CASES)
 def test_hermite_within_the_monte_carlo_statistical_error(preset, V, duration):
-    """The issue's strict target for the full model: on STRICT_GRIDS, P(v) on every bin from
-    1e-6 rad/s to the 99 % point and the stuck fraction agree with 16 dt/64 Monte-Carlo runs
-    within their statistical error alone (Student-t bound, Bonferroni over the bins, false
-    alarm 1e-3 per test); the automatic grid is within 0.001 in the stuck fraction."""
+    """The issue's strict target for the full model: at fp.refine = STRICT_REFINE, P(v) on
+    every bin from 1e-6 rad/s to the 99 % point and the stuck fraction agree with 16 dt/64
+    Monte-Carlo runs within their statistical error alone (Student-t bound, Bonferroni over
+    the bins, false alarm 1e-3 per test); the automatic grid is within 0.001 in the stuck
+    fraction."""
     mc = _strict_reference(preset, V, duration)
     scene = load_scene(preset, {"V": V, "effects": _FULL, "fp.form": "hermite"})
     coarse = solve_stationary(scene)
     assert abs(coarse.stuck_fraction - mc.stuck_fraction) <= 0.001 + \
         mc.t_bound(1e-3) * mc.stuck_fraction_sem
-    sol = solve_stationary(scene, grid=STRICT_GRIDS[(preset, V)])
+    # the default grid's P(v) targets: 2 % over the 99 % range, 10 % on the far tail's bins
+    # resolved to 30 %, each plus the Student-t multiple of the bin's standard error
+    # (Bonferroni over the bins, false alarm 1e-3)
+    fp, m, se = coarse.velocity_pdf(mc.edges), mc.velocity_pdf, mc.velocity_pdf_sem
+    bulk = mc.bulk(0.99)
+    tail = mc.resolved(0.3) & ~bulk & (mc.edges[:-1] >= 1e-6)
+    for mask, tol in ((bulk, 0.02), (tail, 0.10)):
+        t = mc.t_bound(1e-3, max(int(mask.sum()), 1))
+        assert np.all(np.abs(fp - m)[mask] <= tol * m[mask] + t * se[mask]), \
+            (tol, np.abs(fp / m - 1.0)[mask].max())
+    sol = solve_stationary(scene, grid={"refine": STRICT_REFINE})
     res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
     assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
     assert res["passed"], {k: v for k, v in res.items() if k != "z"}
@@ -331,12 +332,15 @@ def test_paired_coupling_keeps_a_stability_corner_positive():
     from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
 
     scene = _scene(V=1.0, a=1000.0, **{"fp.nv": 24, "fp.nu": 48})
+    # the quick grid's u growth as measured (1.25 both sides; at the default 1.09 above F0 the
+    # joint minimum there is -3.7 % of the peak, the negative mass still below the tolerance)
+    quick = {"u_growth": 1.25, "u_growth_below": 1.25}
     with pytest.warns(ResolutionWarning, match="negative parts"):
-        central = solve_stationary(scene, grid={"coupling": "central"}, check="off")
+        central = solve_stationary(scene, grid={"coupling": "central", **quick}, check="off")
     assert central.stats["negative_mass"] > 100 * NEGATIVE_MASS_TOL
     with warnings.catch_warnings():
         warnings.simplefilter("error", ResolutionWarning)
-        sol = solve_stationary(scene, check="off")
+        sol = solve_stationary(scene, grid=quick, check="off")
     st = sol.stats
     assert st["central_negative_mass"] == pytest.approx(central.stats["negative_mass"],
                                                         rel=1e-6)  # the same first solve

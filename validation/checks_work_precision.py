@@ -626,7 +626,10 @@ def work_precision_couette(size):
             s, se = slope(nv, e)
             o = order_row(COUETTE, f"fokker_planck{suffix}", q, "grid", s, se, (-3.0, -0.3),
                           True, f"{FP_LABELS[form]}: slope of the error vs the MC reference "
-                          "against the refinement factor fp.refine (every cell count times it)")
+                          "against the refinement factor fp.refine ("
+                          + ("every cell count times it" if form == "xu" else
+                             "the v cells times it, the graded u cells' growths to its root")
+                          + ")")
             results.append(CheckResult(
                 f"work_precision_couette_fp_order_{'pdf' if q == 'pdf_L1' else 'stuck'}{suffix}",
                 o["passed"], s, -1.0, [-3.0, -0.3],

@@ -206,7 +206,8 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
         "refine": KeySpec("float", 0.25, False, high=8.0,
                           doc="grid refinement: every cell count (automatic or given) times "
                               "this, the growth of the graded u cells to its root (1 = the "
-                              "automatic grid; 2 ~ 8x the unknowns)",
+                              "automatic grid; 2 ~ 8x the unknowns; the Hermite form keeps "
+                              "fp.nu and fp.modes: 2 ~ 3x)",
                           optional=True, default=1.0),
         "method": KeySpec("name", doc="linear solver of the stationary solve: auto (SuperLU on "
                               "small grids, GMRES + ILU on large ones, SuperLU if GMRES fails), "

@@ -398,7 +398,7 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
         (default; graded (v, x, u) form: ``nv``, ``nx``, ``nu``, ``u_fine``, ``u_growth``,
         ``f_max``, ``u_range``, ``x_range``, ``q_ratio``, ``order``, ``order_x``) or
         ``"hermite"`` (``nv``, ``nu``, ``modes``; ``u_growth`` on the release side u > F0,
-        default 1.118, ``u_growth_below`` on the stuck side, default 1.25).  Every form:
+        default 1.09, ``u_growth_below`` on the stuck side, default 1.25).  Every form:
         ``refine`` (> 0; default ``scene.fp["refine"]``, 1): the cell counts, automatic or
         given, times it and the u-cell growths to its root (see :data:`REFINE_RANGE`), the one
         knob that trades cost for accuracy; the Hermite form keeps ``nu``, the uniform u

@@ -55,7 +55,7 @@ __all__ = ["HermiteDiscretisation", "HermiteSolution", "build_hermite", "hermite
 DEFAULT_HERMITE = (160, 160, 6)
 #: Growth of the graded u cells on the release side u > F0 (grid ``u_growth``): the sharp
 #: post-release ridge u - F0 = sqrt(2 I k V v) there sets the small-v P(v) error.
-HERMITE_U_GROWTH = 1.118
+HERMITE_U_GROWTH = 1.09
 #: Growth on the stuck side u < F0 (grid ``u_growth_below``): it moves the stuck fraction only
 #: (by ~1e-4), not P(v), so it stays at the 2-D form's U_GROWTH.
 HERMITE_U_GROWTH_BELOW = 1.25
