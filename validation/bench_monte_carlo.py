@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from stickslip.effects import automatic_dt
+from stickslip.jsondata import to_json_data
 from stickslip.fixed_step import make_fixed_step_kernel
 from stickslip.kernels import dummy_accumulators, make_kernel
 from stickslip.observers import VelocityHistogram, log_edges
@@ -575,7 +576,7 @@ def main_matched(Vs, quick) -> int:
             add_plain_level_speedups(st)
     report["matched_accuracy"] = {f"{k:g}": v for k, v in sorted(section.items())}
     REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(json.dumps(jsonable(report), indent=1))
+    REPORT.write_text(json.dumps(to_json_data(report), indent=1))
     fig = REPORT.parent / "work_precision_mc_vs_plain.png"
     matched_figure([section[k] for k in sorted(section)], fig)
     print(f"\n  wrote {REPORT} and {fig}")
@@ -585,20 +586,6 @@ def main_matched(Vs, quick) -> int:
 # ---------------------------------------------------------------------------------------------
 # the benchmark
 # ---------------------------------------------------------------------------------------------
-
-
-def jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return None if not math.isfinite(float(x)) else float(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    return x
 
 
 def main(argv=None) -> int:
@@ -620,7 +607,7 @@ def main(argv=None) -> int:
         report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
         report["breakdown"] = breakdown(quick)
         REPORT.parent.mkdir(parents=True, exist_ok=True)
-        REPORT.write_text(json.dumps(jsonable(report), indent=1))
+        REPORT.write_text(json.dumps(to_json_data(report), indent=1))
         print(f"  wrote {REPORT}")
         return 0
     if args.matched:
@@ -881,7 +868,7 @@ def main(argv=None) -> int:
     report["load_end"] = load()
     report["total_wall_s"] = time.perf_counter() - t_all
     REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(json.dumps(jsonable(report), indent=1))
+    REPORT.write_text(json.dumps(to_json_data(report), indent=1))
     print(f"\n  wrote {REPORT} ({report['total_wall_s']:.0f} s total; {load()})")
     return 0
 

@@ -19,7 +19,8 @@ import json
 import sys
 
 import stickslip.effects as E
-from bench_monte_carlo import (MATCHED, MATCHED_TRAJECTORIES, REPORT, jsonable, matched_errors, run,
+from stickslip.jsondata import to_json_data
+from bench_monte_carlo import (MATCHED, MATCHED_TRAJECTORIES, REPORT, matched_errors, run,
                                scene_for)
 from benchlib import load
 
@@ -98,7 +99,7 @@ def main(argv=None) -> int:
               flush=True)
     tag = "" if not a.dt_factors else "_dt" + "_".join(f"{f:g}" for f in a.dt_factors)
     path = REPORT.parent / f"limit_study_V{V:g}{tag}.json"
-    path.write_text(json.dumps(jsonable({"V": V, "auto_dt": auto, "simulated_s_per_level": T,
+    path.write_text(json.dumps(to_json_data({"V": V, "auto_dt": auto, "simulated_s_per_level": T,
                                           "trajectories": N, "reference_dt": auto / div,
                                           "levels": rows, "load": load()}), indent=1))
     print(f"  wrote {path.name}; {load()}")
