@@ -419,6 +419,26 @@ def test_automatic_form_falls_back_on_the_finite_volumes_where_hermite_is_negati
     assert sol.mean_velocity / sol.V == pytest.approx(1.0, abs=1e-3)  # measured 0.99993
 
 
+
+def test_automatic_form_falls_back_on_the_finite_volumes_where_the_hermite_solve_fails(
+        monkeypatch):
+    """A Hermite solve that raises ResolutionError (seen: GMRES stalling at a = 1000, V = 1 on
+    the 24 x 48 grid with the default u growth) is not the user's error: the automatic form
+    answers with the (v, x, u) finite volumes and says why; fp.form = hermite still raises."""
+    from stickslip.fokker_planck import hermite
+
+    def failing(disc, method="auto"):
+        raise ResolutionError("Fokker-Planck: GMRES did not converge on the Hermite system")
+
+    monkeypatch.setattr(hermite, "solve_hermite_robust", failing)
+    scene = _auto_scene()
+    sol = solve_stationary(scene, check="off")
+    assert sol.stats["form_answered"] == "xu"
+    assert "GMRES did not converge" in sol.stats["hermite_attempt"]["error"]
+    assert "Hermite solve failed" in sol.stats["form_reason"]
+    with pytest.raises(ResolutionError, match="GMRES did not converge"):
+        solve_stationary(scene.replace(**{"fp.form": "hermite"}), check="off")
+
 @pytest.mark.slow
 @pytest.mark.parametrize("over", [{"a": 1e3}, {"k": 0.01}, {"I": 3e-7, "V": 1.0},
                                   {"a": 1e3, "V": 1.0}, {"I": 30.0}, {"D": 1.0}],
@@ -463,6 +483,6 @@ def test_paired_coupling_keeps_a_stability_corner_positive():
     assert sol.V - sol.mean_velocity == pytest.approx(st["mean_velocity_defect"],
                                                       abs=1e-9 * sol.V)  # round-off
     # the automatic form (no fp.form key) takes this paired answer: no fallback needed
-    auto = solve_stationary(scene.replace(**{"fp.form": "auto"}), check="off")
+    auto = solve_stationary(scene.replace(**{"fp.form": "auto"}), grid=quick, check="off")
     assert auto.stats["form_answered"] == "hermite" and "hermite_attempt" not in auto.stats
     assert auto.stats["negative_mass"] == pytest.approx(st["negative_mass"], rel=1e-6)

@@ -962,7 +962,9 @@ FALLBACK_NOTE = (" (in the (v, x, u) finite volumes that answered for the automa
 
 def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolution:
     """The automatic full-model form: the Hermite form, and the (v, x, u) finite volumes where
-    the Hermite density stays negative beyond NEGATIVE_MASS_TOL (its warnings then dropped)."""
+    the Hermite density stays negative beyond NEGATIVE_MASS_TOL or its solve fails (a
+    :class:`ResolutionError`, e.g. GMRES not converging at a hard corner; its warnings are
+    then dropped)."""
     import dataclasses
     from types import MappingProxyType
 
@@ -970,11 +972,15 @@ def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolutio
 
     c0, w0 = time.process_time(), time.perf_counter()
     asked = dict(grid or {})  # the boundary check widens the bounds of the grid it is given
+    failure = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        sol = _solve_checked(scene, V, grid, method, check)
-    negative = sol.stats["negative_mass"]
-    if negative <= NEGATIVE_MASS_TOL:
+        try:
+            sol = _solve_checked(scene, V, grid, method, check)
+        except ResolutionError as exc:
+            failure = " ".join(str(exc).split())
+    negative = None if failure else sol.stats["negative_mass"]
+    if failure is None and negative <= NEGATIVE_MASS_TOL:
         for w in caught:  # the Hermite answer stands: its warnings are the user's
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         first = sol.stats.get("central_negative_mass")
@@ -984,12 +990,18 @@ def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolutio
             + (f" (paired coupling; the central one gave {first:.2g})" if first is not None
                else ""))
         return sol
-    attempt = {"negative_mass": negative,
-               "central_negative_mass": sol.stats.get("central_negative_mass"),
-               "coupling": sol.disc.info.get("coupling"),
-               "joint_density_min_relative": sol.stats.get("joint_density_min_relative"),
-               "unknowns": sol.stats["unknowns"], "grid": sol.stats["grid"],
-               "wall_time": time.perf_counter() - w0, "cpu_time": time.process_time() - c0}
+    if failure is None:
+        attempt = {"negative_mass": negative,
+                   "central_negative_mass": sol.stats.get("central_negative_mass"),
+                   "coupling": sol.disc.info.get("coupling"),
+                   "joint_density_min_relative": sol.stats.get("joint_density_min_relative"),
+                   "unknowns": sol.stats["unknowns"], "grid": sol.stats["grid"]}
+        why = (f"the Hermite form's density stayed negative (mode-0 mass {negative:.2g} > "
+               f"{NEGATIVE_MASS_TOL:g}, {attempt['coupling']} coupling)")
+    else:
+        attempt = {"error": failure}
+        why = f"the Hermite solve failed ({failure})"
+    attempt.update(wall_time=time.perf_counter() - w0, cpu_time=time.process_time() - c0)
     fp = {k: v for k, v in scene.fp.items() if k not in _HERMITE_ONLY_KEYS}
     fp["form"] = "xu"
     scene_xu = dataclasses.replace(scene, fp=MappingProxyType(fp))
@@ -1001,10 +1013,8 @@ def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolutio
     for w in caught:  # the fallback's own warnings name the (v, x, u) keys: say whose they are
         warnings.warn_explicit(f"{w.message}{FALLBACK_NOTE}", w.category, w.filename, w.lineno)
     sol.stats["hermite_attempt"] = attempt
-    sol.stats["form_reason"] = (
-        f"automatic: the Hermite form's density stayed negative (mode-0 mass {negative:.2g} > "
-        f"{NEGATIVE_MASS_TOL:g}, {attempt['coupling']} coupling), so the (v, x, u) finite "
-        "volumes answered (non-negative by construction)")
+    sol.stats["form_reason"] = (f"automatic: {why}, so the (v, x, u) finite volumes answered "
+                                "(non-negative by construction)")
     return sol
 
 
