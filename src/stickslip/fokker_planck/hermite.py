@@ -61,9 +61,10 @@ HERMITE_U_GROWTH = 1.09
 HERMITE_U_GROWTH_BELOW = 1.25
 #: Largest mode count accepted (fp.modes).
 MAX_MODES = 64
-#: Active unknowns up to which the automatic method is SuperLU (small test grids); above it,
-#: GMRES with an incomplete LU in the interleaved order.
-HERMITE_DIRECT_LIMIT = 30_000
+#: Active unknowns up to which the automatic method is SuperLU; above it, GMRES with an
+#: incomplete LU. Up to here the LU costs seconds and under ~0.6 GB, and unlike GMRES it does
+#: not depend on how well the incomplete LU preconditions a hard corner (e.g. D = 1).
+HERMITE_DIRECT_LIMIT = 100_000
 #: f nodes per standard deviation (over +-6 sigma) on which the reconstructed joint density
 #: is checked for negative values (``stats["joint_density_min"]``).
 F_CHECK_POINTS = 97
