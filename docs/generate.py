@@ -147,6 +147,12 @@ def accuracy_and_cost(snap: dict) -> str:
     out += _table(["finding", "claim", "reproduced", "measured", "reference", "tolerance"],
                   [[f["name"], f["claim"], f["reproduced"], f["measured"], f["reference"],
                     f["tolerance"]] for f in findings])
+    if r.get("measurements"):
+        out += ["## Measurements (reported beside their band, not asserted)", ""]
+        out += _table(["measurement", "inside band", "measured", "reference", "band",
+                       "why not asserted"],
+                      [[m["name"], m["inside_band"], m["measured"], m["reference"],
+                        m["tolerance"], m["reason"]] for m in r["measurements"]])
     if r["skipped"]:
         out += ["## Skipped", ""]
         out += _table(["what", "why", "install"],

@@ -35,6 +35,8 @@ def _fake_module(passed_check):
                           "T_p ~ sqrt(I/k)"),
             suite.skipped("fake_peer", "a peer", "not installed: No module named 'fake'",
                           "pip install fake"),
+            suite.measurement("fake_slope", False, -0.9, -0.5, [-0.65, -0.35], "a slope",
+                              "4 seeds cannot resolve it"),
         ]
     return check_fake_kinds
 
@@ -50,13 +52,18 @@ def test_checks_alone_decide_the_exit_status(passed_check, tmp_path, monkeypatch
     assert report["skipped"] == [{"name": "fake_peer", "what": "a peer",
                                   "missing": "not installed: No module named 'fake'",
                                   "install": "pip install fake"}]
-    # a finding that is not reproduced and a skipped peer never fail the suite
+    (m,) = report["measurements"]
+    assert (m["name"], m["inside_band"], m["measured"]) == ("fake_slope", False, -0.9)
+    # a finding that is not reproduced, a measurement outside its band and a skipped peer
+    # never fail the suite, and a measurement is never counted as a check
     assert suite.exit_status(report) == (0 if passed_check else 1)
     suite.write_report(report, tmp_path)
     on_disk = json.loads((tmp_path / "results.json").read_text())
-    assert set(on_disk) >= {"checks", "findings", "skipped"}
+    assert set(on_disk) >= {"checks", "findings", "measurements", "skipped"}
     md = (tmp_path / "report.md").read_text()
     assert "## findings" in md and "NOT reproduced" in md and "`pip install fake`" in md
+    assert "Checks: " + ("1 of 1" if passed_check else "0 of 1") + " passed" in md
+    assert "| fake_slope | no | -0.9 |" in md
 
 
 def _correlated_replicas(rng, n_sets, R=12, B=30, rho=0.9, shift=0.0):

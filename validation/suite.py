@@ -5,25 +5,29 @@ Run::
 
     python validation/suite.py [--quick] [--only SUBSTRING ...] [--out validation/report]
 
-Three kinds of record, kept apart in ``results.json`` and ``report.md``:
+Four kinds of record, kept apart in ``results.json`` and ``report.md``:
 
 - **checks** -- correctness: the code against exact results, limits and each other. They must
   pass; they alone decide the exit status (1 if any check failed or crashed, else 0).
 - **findings** -- a claim of the paper, tested on the model: reproduced or not, with the
   evidence (the measured numbers, the reference and the band). A claim the model does not
   reproduce is a result about the physics, not a failure of the code.
+- **measurements** -- a figure reported beside its band but not asserted where it cannot be
+  judged (an order slope fitted to too few seeds in the quick mode, say), with the reason. It
+  never counts as a passed check and never sets the exit status.
 - **skipped** -- what could not run because something is missing, and the command that
   installs it.
 
 ``results.json`` = ``{"quick", "checks": [{"name", "passed", "measured", "reference",
 "tolerance", "what", "reason", "wall_time", ...}], "findings": [{"name", "claim",
-"reproduced", "measured", "reference", "tolerance", "what", "reason", ...}], "skipped":
+"reproduced", "measured", "reference", "tolerance", "what", "reason", ...}], "measurements":
+[{"name", "inside_band", "measured", "reference", "tolerance", "what", "reason", ...}], "skipped":
 [{"name", "what", "missing", "install"}], ...}``. ``--quick`` runs everything at reduced size
 (the whole suite in under 10 minutes on 2 cores).
 
 A module (``validation/checks_*.py``) defines functions decorated with :func:`check`; each takes
 a :class:`Size` and returns a list of :class:`CheckResult` (one function may report several
-records, e.g. one per drive); :func:`finding` and :func:`skipped` make the other two kinds.
+records, e.g. one per drive); :func:`finding`, :func:`measurement` and :func:`skipped` make the other three kinds.
 """
 
 from __future__ import annotations
@@ -84,14 +88,16 @@ class CheckResult:
     wall_time: float = 0.0
     figures: list = field(default_factory=list)
     details: dict = field(default_factory=dict)
-    #: "check" (must pass), "finding" (a claim of the paper; ``passed`` = reproduced) or
+    #: "check" (must pass), "finding" (a claim of the paper; ``passed`` = reproduced),
+    #: "measurement" (a figure reported beside its band but not asserted, e.g. an order slope
+    #: too noisy in the quick mode; ``passed`` = inside the band, never the exit status) or
     #: "skipped" (could not run; ``install`` says how to get what is missing)
     kind: str = "check"
     claim: str = ""
     install: str = ""
 
 
-KINDS = ("check", "finding", "skipped")
+KINDS = ("check", "finding", "measurement", "skipped")
 
 
 def finding(name: str, reproduced: bool, measured, reference, tolerance, what: str, reason: str,
@@ -103,6 +109,17 @@ def finding(name: str, reproduced: bool, measured, reference, tolerance, what: s
     """
     return CheckResult(name, bool(reproduced), measured, reference, tolerance, what, reason,
                        kind="finding", claim=claim, **kw)
+
+
+def measurement(name: str, inside: bool, measured, reference, tolerance, what: str, reason: str,
+                **kw) -> CheckResult:
+    """A figure reported beside its band but not asserted (``inside`` = within the band).
+
+    ``reason`` says why it is not asserted here (e.g. too few seeds in the quick mode to
+    resolve an order); it is listed apart from the checks and never sets the exit status.
+    """
+    return CheckResult(name, bool(inside), measured, reference, tolerance, what, reason,
+                       kind="measurement", **kw)
 
 
 def skipped(name: str, what: str, missing: str, install: str) -> CheckResult:
@@ -163,14 +180,16 @@ def run_checks(size: Size, only: list[str] | None = None, modules=CHECK_MODULES)
         results.extend(out)
         for r in out:
             print(_line(r), flush=True)
-    report = {"quick": size.quick, "checks": [], "findings": [], "skipped": []}
+    report = {"quick": size.quick, "checks": [], "findings": [], "measurements": [],
+              "skipped": []}
     for r in results:
         report[_SECTION[r.kind]].append(_record(r))
     report.update(to_json_data(extra))
     return report
 
 
-_SECTION = {"check": "checks", "finding": "findings", "skipped": "skipped"}
+_SECTION = {"check": "checks", "finding": "findings", "measurement": "measurements",
+            "skipped": "skipped"}
 
 
 def _record(r: CheckResult) -> dict:
@@ -180,17 +199,21 @@ def _record(r: CheckResult) -> dict:
     claim, install = d.pop("claim"), d.pop("install")
     if kind == "finding":
         d = {"name": d.pop("name"), "claim": claim, "reproduced": d.pop("passed"), **d}
+    elif kind == "measurement":
+        d = {"name": d.pop("name"), "inside_band": d.pop("passed"), **d}
     elif kind == "skipped":
         d = {"name": r.name, "what": r.what, "missing": r.reason, "install": install}
     return d
 
 
 def _line(r: CheckResult) -> str:
-    """One console line: PASS / FAIL (checks), REPRODUCED / NOT REPRODUCED (findings), SKIP."""
+    """One console line: PASS / FAIL (checks), FINDING (not) reproduced, MEASURED (inside /
+    outside its band, not asserted), SKIP."""
     if r.kind == "skipped":
         return f"SKIP {r.name:48s} {r.reason}; install: {r.install}"
-    tag = ("PASS" if r.passed else "FAIL") if r.kind == "check" else \
-        ("FINDING reproduced" if r.passed else "FINDING not reproduced")
+    tag = {"check": "PASS" if r.passed else "FAIL",
+           "finding": "FINDING reproduced" if r.passed else "FINDING not reproduced",
+           "measurement": "MEASURED inside band" if r.passed else "MEASURED outside band"}[r.kind]
     return (f"{tag} {r.name:48s} measured {_fmt(r.measured):>14s}  reference "
             f"{_fmt(r.reference):>12s}  tol {_fmt(r.tolerance):>10s}  {r.wall_time:6.1f} s")
 
@@ -224,6 +247,7 @@ def write_report(report: dict, out: Path) -> None:
     checks = report["checks"]
     findings = report.get("findings", [])
     skips = report.get("skipped", [])
+    measured = report.get("measurements", [])
     passed = sum(c["passed"] for c in checks)
     reproduced = sum(f["reproduced"] for f in findings)
     lines = [
@@ -233,7 +257,8 @@ def write_report(report: dict, out: Path) -> None:
         + (f", commit {report['provenance']['commit']}, {report['provenance']['date']}"
            if "provenance" in report else "") + f". Checks: {passed} of {len(checks)} passed "
         f"(the exit status). Findings (claims of the paper tested on the model): {reproduced} of "
-        f"{len(findings)} reproduced. Skipped: {len(skips)}."
+        f"{len(findings)} reproduced. Measurements reported, not asserted: {len(measured)}. "
+        f"Skipped: {len(skips)}."
         + (f" Wall time {report['wall_time']:.0f} s." if "wall_time" in report else ""),
         "",
         "## checks",
@@ -253,6 +278,16 @@ def write_report(report: dict, out: Path) -> None:
             claim = f["claim"].replace("|", "\\|")
             lines.append(f"| {f['name']} | {claim} | {'yes' if f['reproduced'] else '**no**'} "
                          f"| {_fmt(f['measured'])} | {_fmt(f['reference'])} | {_fmt(f['tolerance'])} |")
+        lines.append("")
+    if measured:
+        lines += ["## measurements (reported beside their band, not asserted)", "",
+                  "| measurement | inside band | measured | reference | band | why not asserted |",
+                  "|---|---|---|---|---|---|"]
+        for m in measured:
+            why = m["reason"].replace("|", "\\|")
+            lines.append(f"| {m['name']} | {'yes' if m['inside_band'] else 'no'} "
+                         f"| {_fmt(m['measured'])} | {_fmt(m['reference'])} "
+                         f"| {_fmt(m['tolerance'])} | {why} |")
         lines.append("")
     if skips:
         lines += ["## skipped", "", "| record | what | missing | install with |", "|---|---|---|---|"]
@@ -279,13 +314,15 @@ def write_report(report: dict, out: Path) -> None:
     if report.get("stability_matrix"):
         lines += stability_table(report["stability_matrix"])
     for key in report:
-        if key not in ("checks", "findings", "skipped", "quick", "stability_matrix", "wall_time"):
+        if key not in ("checks", "findings", "measurements", "skipped", "quick",
+                       "stability_matrix", "wall_time"):
             lines += [f"## {key}", "", "```json", json.dumps(report[key], indent=1)[:20000], "```", ""]
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
 
 def exit_status(report: dict) -> int:
-    """1 if a check failed (findings and skipped records never fail the suite), else 0."""
+    """1 if a check failed (findings, measurements and skipped records never fail the suite),
+    else 0."""
     return 1 if any(not c["passed"] for c in report["checks"]) else 0
 
 
@@ -307,6 +344,7 @@ def main(argv=None) -> int:
     print(f"findings: {sum(f['reproduced'] for f in findings)} of {len(findings)} claims of the "
           "paper reproduced" + "".join(f"\n  {'reproduced' if f['reproduced'] else 'NOT reproduced'}: "
                                         f"{f['name']} -- {f['claim']}" for f in findings))
+    print(f"measurements (not asserted): {len(report['measurements'])}")
     print(f"skipped: {len(report['skipped'])}" + "".join(
         f"\n  {k['name']}: {k['missing']}; install: {k['install']}" for k in report["skipped"]))
     print(f"{report['wall_time']:.0f} s; report in {size.out}/report.md")
