@@ -241,6 +241,15 @@ def stability_table(matrix: list[dict]) -> list[str]:
     return lines + [""]
 
 
+def _md_table(title: str, header: list[str], rows: list[list[str]]) -> list[str]:
+    """A report section: ``## title`` and a Markdown table (nothing where there are no rows)."""
+    if not rows:
+        return []
+    cell = lambda c: str(c).replace("|", "\\|")  # noqa: E731  (a "|" inside a cell)
+    return ([f"## {title}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+            + ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows] + [""])
+
+
 def write_report(report: dict, out: Path) -> None:
     """``results.json`` and ``report.md`` into ``out``: checks, findings and skipped apart."""
     (out / "results.json").write_text(json.dumps(report, indent=1) + "\n")
@@ -261,39 +270,24 @@ def write_report(report: dict, out: Path) -> None:
         f"Skipped: {len(skips)}."
         + (f" Wall time {report['wall_time']:.0f} s." if "wall_time" in report else ""),
         "",
-        "## checks",
-        "",
-        "| check | passed | measured | reference | tolerance | wall (s) |",
-        "|---|---|---|---|---|---|",
     ]
-    for c in checks:
-        lines.append(f"| {c['name']} | {'yes' if c['passed'] else '**no**'} | {_fmt(c['measured'])} "
-                     f"| {_fmt(c['reference'])} | {_fmt(c['tolerance'])} | {c['wall_time']:.1f} |")
-    lines.append("")
-    if findings:
-        lines += ["## findings", "",
-                  "| finding | claim of the paper | reproduced | measured | reference | band |",
-                  "|---|---|---|---|---|---|"]
-        for f in findings:
-            claim = f["claim"].replace("|", "\\|")
-            lines.append(f"| {f['name']} | {claim} | {'yes' if f['reproduced'] else '**no**'} "
-                         f"| {_fmt(f['measured'])} | {_fmt(f['reference'])} | {_fmt(f['tolerance'])} |")
-        lines.append("")
-    if measured:
-        lines += ["## measurements (reported beside their band, not asserted)", "",
-                  "| measurement | inside band | measured | reference | band | why not asserted |",
-                  "|---|---|---|---|---|---|"]
-        for m in measured:
-            why = m["reason"].replace("|", "\\|")
-            lines.append(f"| {m['name']} | {'yes' if m['inside_band'] else 'no'} "
-                         f"| {_fmt(m['measured'])} | {_fmt(m['reference'])} "
-                         f"| {_fmt(m['tolerance'])} | {why} |")
-        lines.append("")
-    if skips:
-        lines += ["## skipped", "", "| record | what | missing | install with |", "|---|---|---|---|"]
-        for k in skips:
-            lines.append(f"| {k['name']} | {k['what']} | {k['missing']} | `{k['install']}` |")
-        lines.append("")
+    yes = {True: "yes", False: "**no**"}
+    lines += _md_table("checks", ["check", "passed", "measured", "reference", "tolerance",
+                                  "wall (s)"],
+                       [[c["name"], yes[c["passed"]], _fmt(c["measured"]), _fmt(c["reference"]),
+                         _fmt(c["tolerance"]), f"{c['wall_time']:.1f}"] for c in checks])
+    lines += _md_table("findings", ["finding", "claim of the paper", "reproduced", "measured",
+                                    "reference", "band"],
+                       [[f["name"], f["claim"], yes[f["reproduced"]], _fmt(f["measured"]),
+                         _fmt(f["reference"]), _fmt(f["tolerance"])] for f in findings])
+    lines += _md_table("measurements (reported beside their band, not asserted)",
+                       ["measurement", "inside band", "measured", "reference", "band",
+                        "why not asserted"],
+                       [[m["name"], "yes" if m["inside_band"] else "no", _fmt(m["measured"]),
+                         _fmt(m["reference"]), _fmt(m["tolerance"]), m["reason"]]
+                        for m in measured])
+    lines += _md_table("skipped", ["record", "what", "missing", "install with"],
+                       [[k["name"], k["what"], k["missing"], f"`{k['install']}`"] for k in skips])
     for c in checks:
         lines += [f"### check {c['name']}", "", f"- compared: {c['what']}",
                   f"- measured: {_fmt(c['measured'])}; reference: {_fmt(c['reference'])}",
