@@ -163,6 +163,8 @@ def accuracy_and_cost(snap: dict) -> str:
                   [[t["scene"], t["quantity"], t["target"], t["mc_wall"],
                     t["mc_wall_extrapolated"], t["fp_wall"], t["first"]]
                    for t in wp["targets"]])
+    if wp.get("targets_resolved"):
+        out += _targets_resolved(wp["targets_resolved"])
     out += ["The Fokker–Planck solves behind it:", ""]
     out += _table(["scene", "quantity", "grid", "unknowns", "method", "error", "wall s",
                    "CPU s", "peak RSS MB"],
@@ -202,6 +204,27 @@ def accuracy_and_cost(snap: dict) -> str:
                   [[p["name"], p["problem"], p["ours_wall_time"], p["peer_wall_time"],
                     p["ratio"], p["error_ours"], p["error_peer"]] for p in r["peers"]])
     return "\n".join(out).rstrip() + "\n"
+
+
+def _targets_resolved(rows: list[dict]) -> list[str]:
+    """The full model's targets by CPU time, each with the reference's own error (a target
+    below what the reference resolves is "not resolved")."""
+    out = ["The full model by CPU time (`reference error`: the reference's own estimated "
+           "error; a target below 3 × it is `not resolved`; `MC`: the least CPU time over the "
+           "time-step factors of the fitted error² = bias² + c²/T, `*` where that T is beyond "
+           "the longest run measured; `MC measured`: the cheapest measured level within the "
+           "target; `MC / FP`: the Monte Carlo's CPU time over the Fokker–Planck's, above 1 "
+           "where the Fokker–Planck is cheaper; see [validation.md](validation.md#which-solver-to-use-work-precision)):",
+           ""]
+    out += _table(["scene", "quantity", "target", "reference error", "MC CPU s",
+                   "MC dt factor", "MC simulated s", "MC measured CPU s", "FP CPU s", "FP grid",
+                   "MC / FP", "first"],
+                  [[t["scene"], t["quantity"], t["target"], t["reference_error"],
+                    (None if t["mc_cpu"] is None else
+                     f"{_num(t['mc_cpu'])}{'*' if t['mc_extrapolated'] else ''}"),
+                    t["mc_dt_factor"], t["mc_simulated_s"], t["mc_cpu_measured"], t["fp_cpu"],
+                    t["fp_grid"], t["mc_over_fp_cpu"], t["first"]] for t in rows])
+    return out
 
 
 def _monte_carlo_benchmark(bench: dict | None) -> list[str]:

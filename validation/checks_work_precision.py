@@ -10,13 +10,21 @@ Checks ``work_precision_abbm`` and ``work_precision_couette`` (and, by importing
      "orders":  [{"scene", "method", "quantity", "sweep", "slope", "band", ...}],
      "targets": [{"scene", "quantity", "target", "mc_wall", "fp_wall", "first"}],
      "targets_by_form": [the same for each full-model FP form alone, with "fp_form"],
+     "targets_resolved": [{"scene", "quantity", "target", "reference_error", "resolved",
+                           "mc_cpu", "mc_dt_factor", "mc_simulated_s", "mc_extrapolated",
+                           "mc_cpu_measured", "fp_cpu", "fp_grid", "mc_over_fp_cpu",
+                           "first"}],
+     "mc_cost_models": [{"scene", "quantity", "dt_factor", "bias", "c", "cpu_per_s", ...}],
      "references": {scene: what the errors are measured against}}
 
 Quantities: ``pdf_L1`` = sum over the logarithmic velocity bins of |density - reference| x width,
 plus the two atoms below v_min and above v_max (the stuck atom is the separate quantity
 ``stuck_fraction``, absolute error); ``median_T`` = relative error of the median slip duration
 (couette: slips of size >= 1e-4 rad, the experiment's angle resolution, as in
-bench_monte_carlo.py).
+bench_monte_carlo.py). Couette only (issue 21's measures): ``pdf_worst_bin`` = the largest
+|P(v) / reference - 1| over the bins from 1e-6 rad/s to the one above which 1 % of the moving
+time lies, ``pdf_far_tail`` = the same over the bins beyond, both on the Monte Carlo's bins (10
+a decade), the bins chosen once by independent fine-dt runs (``MonteCarloReference.bulk``).
 
 Monte Carlo errors are split in two sweeps: ``dt`` (large fixed simulated time, the time-step
 bias) and ``samples`` (fixed dt, simulated time x 4 per level, several independent seeds per
@@ -33,9 +41,11 @@ the imports, MB) belongs to that solve alone.
 
 References: abbm, the exact Gamma law (stuck fraction exactly 0; the median slip duration has no
 converged reference -- at the automatic threshold it is set by the step, ~ dt^1, shown as such);
-couette-2006 at V = 0.01, a long fine-dt Monte Carlo run, because the 3-D Fokker-Planck is not
-converged on grids this machine solves in minutes (its P(v) below 1e-4 rad/s still moves by a
-few per cent between the two finest grids, see the ``fokker_planck`` rows).
+couette-2006 at V = 0.01: for ``pdf_L1``, ``stuck_fraction`` and ``median_T`` a long fine-dt
+Monte Carlo run; for the two worst-bin measures the Hermite form extrapolated to zero cell size
+from its three finest ``fp.refine`` levels (``fp_reference``: its own error estimated, checked
+against independent fine-dt runs). A target below 1 / RESOLVED_SHARE times the reference's own
+error is "not resolved" (docs/validation.md).
 """
 
 from __future__ import annotations
@@ -66,14 +76,39 @@ S_RESOLVED = 1e-4
 #: observed-order bands (see the reasons in the checks)
 SAMPLING_BAND = (-0.65, -0.35)
 DT_BAND = (0.5, 2.5)
-TARGETS = (0.3, 0.1, 0.03, 0.01, 0.003, 0.001)
+TARGETS = (0.3, 0.1, 0.03, 0.02, 0.01, 0.003, 0.001)
 #: the full model's Fokker-Planck forms swept (by their grid["coords"] name, so each sweep
 #: refines that form's own automatic grid) and their labels
 FP_FORMS = ("xu", "hermite")
+#: the worst-bin measures: bins from this velocity (rad/s) up to this share of the moving time
+V_MIN_BINS = 1e-6
+MOVING_SHARE = 0.99
+#: a target is judged only where the reference's own error is at most this share of it, so an
+#: error measured at the target is the judged run's to within a third
+RESOLVED_SHARE = 1.0 / 3.0
+#: the observed order of the Fokker-Planck reference's levels is used within this band (first
+#: order upwind to the second-order corrected transport); outside it the check fails
+P_CLIP = (0.5, 3.0)
+#: the Monte-Carlo matrix's time-step factors (dt = automatic x factor): from the automatic
+#: step, whose small-v bias is ~10 %, down to where the bias is below the sampling noise
+MC_FACTORS_QUICK = (1.0, 0.5, 0.25, 0.125)
+MC_FACTORS_FULL = (1.0, 0.5, 0.25, 0.125, 0.0625)
+#: its simulated times (s) per run (quick, full) and independent seeds per level
+MC_DURATIONS = ((2.5e4, 1e5, 4e5), (2.5e4, 1e5, 4e5, 1.6e6))
+MC_SEEDS = (2, 3)
+#: the Hermite levels (fp.refine) of the quick and the full sweeps; the three finest make the
+#: reference of the worst-bin measures, the extra modes at refine 1 its truncation check
+HERMITE_REFINE = ((0.33, 0.5, 0.71, 1.0, 1.41), (0.33, 0.5, 0.71, 1.0, 1.41, 2.0))
+XU_REFINE = ((0.33, 0.5, 0.71, 1.0), (0.33, 0.5, 0.71, 1.0, 1.41, 2.0))
+EXTRA_MODES = 2
+TRUNCATION_REFINE = 1.0
+#: false-alarm rate of the Fokker-Planck reference's test against the independent runs
+AGREEMENT_ALPHA = 1e-3
 FP_LABELS = {"xu": "(v, x, u) finite volumes", "hermite": "Hermite in f"}
 
 SECTION: dict = {"monte_carlo": [], "fokker_planck": [], "orders": [], "targets": [],
-                 "targets_by_form": [], "references": {}, "figures": []}
+                 "targets_by_form": [], "targets_resolved": [], "references": {},
+                 "figures": []}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -97,19 +132,21 @@ _WARM: set = set()
 
 
 def mc_run(name, duration, dt_factor=1.0, seed=1, trajectories=None, **over) -> dict:
-    """One Monte-Carlo run (threads=2), timed; returns the observables and the costs."""
+    """One Monte-Carlo run (threads=2), timed; returns the observables and the costs (a run
+    whose ``observe`` override leaves out the slips has no slip statistics: NaN)."""
     import stickslip as ss
 
     if trajectories is not None:
         over["trajectories"] = int(trajectories)
     sc, auto = scene(name, duration, dt_factor, seed, **over)
-    if name not in _WARM:  # compile outside the timings
-        ss.simulate(scene(name, 1.0, dt_factor, seed)[0], threads=THREADS)
-        _WARM.add(name)
+    warm = (name, over.get("observe"))
+    if warm not in _WARM:  # compile outside the timings
+        ss.simulate(scene(name, 1.0, dt_factor, seed, **over)[0], threads=THREADS)
+        _WARM.add(warm)
     w0, c0 = time.perf_counter(), time.process_time()
     r = ss.simulate(sc, threads=THREADS).runs[0]
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-    rec = r.slips["records"]
+    rec = r.slips["records"] if r.slips is not None else np.zeros((0, 3))
     T, S = rec[:, 1], rec[:, 2]
     big = S >= S_RESOLVED
     pdf = r.velocity_pdf
@@ -306,10 +343,12 @@ def cost_to_reach(points, target):
     return min(ok) if ok else None
 
 
-def targets_table(scene_name, quantity, mc_pts, fp_pts, mc_fit=None):
+def targets_table(scene_name, quantity, mc_pts, fp_pts, mc_fit=None, ref_error=None):
     """For each target accuracy: which method reaches it first (measured points), and at what
     wall time; an MC cost extrapolated by the fitted sampling law wall ~ error^(1/slope) is
-    given separately (when the bias floor is below the target)."""
+    given separately (when the bias floor is below the target). With ``ref_error`` (the
+    reference's own error), a target it does not resolve (see RESOLVED_SHARE) has ``first``
+    "not resolved"."""
     rows = []
     for t in TARGETS:
         mc, fp = cost_to_reach(mc_pts, t), cost_to_reach(fp_pts, t)
@@ -318,14 +357,17 @@ def targets_table(scene_name, quantity, mc_pts, fp_pts, mc_fit=None):
             a, s = mc_fit["a"], mc_fit["slope"]  # error = a * wall^s
             if s < 0:
                 ext = (t / a) ** (1.0 / s)
-        if mc is None and fp is None:
+        if ref_error is not None and not ref_error <= RESOLVED_SHARE * t:
+            first = "not resolved"
+        elif mc is None and fp is None:
             first = None
         elif fp is None or (mc is not None and mc < fp):
             first = "monte_carlo"
         else:
             first = "fokker_planck"
         rows.append({"scene": scene_name, "quantity": quantity, "target": t, "mc_wall": mc,
-                     "fp_wall": fp, "mc_wall_extrapolated": ext, "first": first})
+                     "fp_wall": fp, "mc_wall_extrapolated": ext, "first": first,
+                     **({} if ref_error is None else {"reference_error": ref_error})})
     return rows
 
 
@@ -514,6 +556,256 @@ def couette_reference(size) -> dict:
     return _CACHE[key]
 
 
+# --- the worst bin: P(v) bin by bin over the range holding 99 % of the moving time (issue 21)
+#
+# Bins: the Monte Carlo's velocity_pdf bins (10 a decade, 1e-6 to 100 rad/s), the same for
+# every run and solve; the 99 % range and the far tail are chosen once, by the independent
+# Monte-Carlo reference (MonteCarloReference.bulk), and kept for every run judged.
+
+
+def couette_mc_reference(size):
+    """Independent fine-dt Monte-Carlo runs of couette-2006 at V = 0.01 (cached per process):
+    they choose the bins and check the Fokker-Planck reference, judging nothing else."""
+    from stickslip.fokker_planck import monte_carlo_reference
+
+    key = ("couette_mc_ref", size.quick)
+    if key not in _CACHE:
+        runs, T, div = size.pick((8, 5e4, 8), (16, 1e5, 16))
+        c0, w0 = time.process_time(), time.perf_counter()
+        ref = monte_carlo_reference(COUETTE, COUETTE_OVER["V"], runs=runs, duration=T,
+                                    effects=COUETTE_OVER["effects"], seed=70000,
+                                    dt_divisor=div, threads=THREADS)
+        _CACHE[key] = {"ref": ref, "cpu": time.process_time() - c0,
+                       "wall": time.perf_counter() - w0, "divisor": div}
+    return _CACHE[key]
+
+
+def bin_masks(mc_ref) -> dict:
+    """The bins of the two P(v) measures: ``bulk`` (from V_MIN_BINS up to the bin above which
+    1 - MOVING_SHARE of the moving time lies, resolved by the reference to 30 %) and ``tail``
+    (the resolved-to-30 % bins beyond it)."""
+    bulk = mc_ref.bulk(MOVING_SHARE, V_MIN_BINS)
+    last = int(np.flatnonzero(bulk)[-1])
+    tail = mc_ref.resolved(0.3) & (np.arange(bulk.size) > last)
+    return {"bulk": bulk, "tail": tail}
+
+
+def bin_errors(density, ref_density, masks) -> dict:
+    """Worst relative error |density / reference - 1| over the ``bulk`` and the ``tail`` bins."""
+    return {"pdf_worst_bin": worst_rel(density, ref_density, masks["bulk"]),
+            "pdf_far_tail": worst_rel(density, ref_density, masks["tail"])}
+
+
+def worst_rel(a, b, mask) -> float:
+    """Largest |a / b - 1| over the bins of ``mask`` (NaN for no bin)."""
+    a, b = np.asarray(a, float)[mask], np.asarray(b, float)[mask]
+    return float(np.abs(a / b - 1.0).max()) if a.size else math.nan
+
+
+def fp_reference(levels, truncation, masks) -> dict:
+    """The Hermite form extrapolated to the zero cell size from its three finest levels.
+
+    ``levels``: the Hermite sweep (``grid["refine"]`` increasing); ``truncation``: a solve at
+    more modes beside the level of equal refine. The observed order p comes from the worst-bin
+    changes between the three finest levels; the reference is the Richardson extrapolation of
+    the two finest with that p, bin by bin. Its own error, per measure, is the largest relative
+    change from the extrapolation of the two next-finest levels (the error of a coarser
+    estimate: an upper estimate) plus the change with the mode count."""
+    lv = sorted(levels, key=lambda x: x["grid"]["refine"])[-3:]
+    r = [x["grid"]["refine"] for x in lv]
+    P = [np.asarray(x["run"]["density"], float) for x in lv]
+    S = [float(x["run"]["stuck"]) for x in lv]
+    d_coarse = worst_rel(P[0], P[1], masks["bulk"])
+    d_fine = worst_rel(P[1], P[2], masks["bulk"])
+    p = observed_order(r, d_coarse, d_fine)
+    p_used = min(max(p, P_CLIP[0]), P_CLIP[1]) if math.isfinite(p) else 1.0
+    g_fine, g_coarse = (r[2] / r[1]) ** p_used - 1.0, (r[1] / r[0]) ** p_used - 1.0
+    ext = P[2] + (P[2] - P[1]) / g_fine
+    ext_coarse = P[1] + (P[1] - P[0]) / g_coarse
+    stuck = S[2] + (S[2] - S[1]) / g_fine
+    stuck_coarse = S[1] + (S[1] - S[0]) / g_coarse
+    same = next(x for x in levels if x["grid"]["refine"] == truncation["grid"]["refine"])
+    sel = masks["bulk"] | masks["tail"]
+    dN, e_ext = np.zeros_like(ext), np.zeros_like(ext)
+    dN[sel] = np.abs(np.asarray(truncation["run"]["density"])[sel]
+                     / np.asarray(same["run"]["density"])[sel] - 1.0)
+    e_ext[sel] = np.abs(ext_coarse[sel] / ext[sel] - 1.0)
+    err = {"pdf_worst_bin": float((e_ext + dN)[masks["bulk"]].max()),
+           "pdf_far_tail": float((e_ext + dN)[masks["tail"]].max()) if masks["tail"].any()
+           else math.nan,
+           "stuck_fraction": abs(stuck_coarse - stuck)
+           + abs(truncation["run"]["stuck"] - same["run"]["stuck"])}
+    return {"density": ext, "stuck": stuck, "edges": lv[0]["run"]["edges"], "order": p,
+            "order_used": p_used, "refine": r, "changes": [d_coarse, d_fine], "error": err,
+            "modes": [same["run"]["grid"].get("modes"), truncation["run"]["grid"].get("modes")],
+            "truncation_change": {"pdf_worst_bin": float(dN[masks["bulk"]].max()),
+                                  "pdf_far_tail": float(dN[masks["tail"]].max())
+                                  if masks["tail"].any() else math.nan},
+            "extrapolation_change": {"pdf_worst_bin": float(e_ext[masks["bulk"]].max())}}
+
+
+def observed_order(r, d_coarse, d_fine) -> float:
+    """The order p of changes d_coarse = C (r0^-p - r1^-p), d_fine = C (r1^-p - r2^-p) between
+    three refinements r0 < r1 < r2 (any ratios; NaN where no p > 0 fits)."""
+    from scipy.optimize import brentq
+
+    if not (d_coarse > 0 and d_fine > 0):
+        return math.nan
+
+    def g(p):
+        a, b, c = (x ** -p for x in r)
+        return math.log((a - b) / (b - c)) - math.log(d_coarse / d_fine)
+
+    lo, hi = 1e-3, 20.0
+    return brentq(g, lo, hi) if g(lo) * g(hi) < 0 else math.nan
+
+
+def mc_matrix(size, fpref, masks):
+    """Monte-Carlo runs of couette-2006 at each (dt factor, simulated time), several seeds
+    each (P(v) only observed), judged against the Fokker-Planck reference."""
+    factors = size.pick(MC_FACTORS_QUICK, MC_FACTORS_FULL)
+    durations = size.pick(*MC_DURATIONS)
+    R = size.pick(*MC_SEEDS)
+    levels = []
+    for i, f in enumerate(factors):
+        for j, T in enumerate(durations):
+            runs = [mc_run(COUETTE, T, f, seed=50000 + 1000 * i + 100 * j + k,
+                           observe="velocity_pdf") for k in range(R)]
+            errs = [bin_errors(r["density"], fpref["density"], masks) for r in runs]
+            lvl = {"factor": f, "T": T, "dt": runs[0]["dt"], "R": R,
+                   "densities": [r["density"] for r in runs],
+                   "cpu": float(np.mean([r["cpu"] for r in runs])),
+                   "wall": float(np.mean([r["wall"] for r in runs])),
+                   "errors": {q: float(np.sqrt(np.mean([e[q] ** 2 for e in errs])))
+                              for q in errs[0]},
+                   "stuck": [r["stuck"] for r in runs], "run": runs[0]}
+            levels.append(lvl)
+    return levels, factors, durations, R
+
+
+def mc_cost_model(levels, quantity) -> dict:
+    """Per dt factor, the fit error^2 = bias^2 + c^2 / T over its simulated times T (least
+    squares, both terms >= 0) and the CPU per simulated second; returns {factor: fit}."""
+    out = {}
+    for f in sorted({lv["factor"] for lv in levels}):
+        sel = [lv for lv in levels if lv["factor"] == f and math.isfinite(lv["errors"][quantity])]
+        if len(sel) < 2:
+            continue
+        x = np.array([1.0 / lv["T"] for lv in sel])
+        y = np.array([lv["errors"][quantity] ** 2 for lv in sel])
+        (c2, b2), *_ = np.linalg.lstsq(np.vstack([x, np.ones_like(x)]).T, y, rcond=None)
+        if b2 < 0:  # no measurable bias: sampling alone
+            b2, c2 = 0.0, float(np.sum(x * y) / np.sum(x * x))
+        if c2 < 0:  # no measurable sampling trend: the bias alone
+            c2, b2 = 0.0, float(np.mean(y))
+        out[f] = {"bias": math.sqrt(b2), "c": math.sqrt(c2),
+                  "cpu_per_s": float(np.mean([lv["cpu"] / lv["T"] for lv in sel])),
+                  "wall_per_s": float(np.mean([lv["wall"] / lv["T"] for lv in sel])),
+                  "T_range": [min(lv["T"] for lv in sel), max(lv["T"] for lv in sel)]}
+    return out
+
+
+def mc_bin_model(levels, ref_density, masks, draws=4000, seed=2006) -> dict:
+    """Per dt factor, the worst-bin errors predicted bin by bin: each bin's bias (the
+    simulated-time-weighted mean of the runs' relative errors, less its own sampling
+    variance) and sampling spread s_b (a run of T seconds scatters by s_b / sqrt(T)); the RMS
+    over ``draws`` normal draws of max_b |bias_b + s_b Z_b / sqrt(T)| on a grid of T gives
+    each measure's error against T. Returns {quantity: {factor: fit}} like mc_cost_model."""
+    rng = np.random.default_rng(seed)
+    T_grid = np.logspace(3, 11, 161)
+    out = {q: {} for q in BIN_QUANTITIES}
+    for f in sorted({lv["factor"] for lv in levels}):
+        sel = [lv for lv in levels if lv["factor"] == f]
+        T = np.array([lv["T"] for lv in sel for _ in lv["densities"]])
+        used = masks["bulk"] | masks["tail"]  # other bins stay 0: never judged
+        rel = np.zeros((len(T), used.size))
+        rel[:, used] = [np.asarray(d)[used] / ref_density[used] - 1.0
+                        for lv in sel for d in lv["densities"]]
+        if len(T) < 3:
+            continue
+        bias = np.sum(rel * T[:, None], axis=0) / T.sum()
+        s2 = np.sum((rel - bias) ** 2 * T[:, None], axis=0) / (len(T) - 1)
+        var_bias = s2 / T.sum()  # the sampling variance of the weighted mean
+        bias = np.sign(bias) * np.sqrt(np.maximum(bias ** 2 - var_bias, 0.0))
+        sb = np.sqrt(s2)
+        cpu = float(np.mean([lv["cpu"] / lv["T"] for lv in sel]))
+        wall = float(np.mean([lv["wall"] / lv["T"] for lv in sel]))
+        for q, mask in (("pdf_worst_bin", masks["bulk"]), ("pdf_far_tail", masks["tail"])):
+            if not mask.any():
+                continue
+            z = rng.standard_normal((draws, int(mask.sum())))
+            pred = [float(np.sqrt(np.mean(np.max(np.abs(bias[mask] + sb[mask] * z / math.sqrt(t)),
+                                                 axis=1) ** 2))) for t in T_grid]
+            out[q][f] = {"bias": float(np.abs(bias[mask]).max()),
+                         "bias_at": float(np.asarray(levels[0]["run"]["edges"])[:-1][mask][
+                             int(np.abs(bias[mask]).argmax())]),
+                         "spread": float(sb[mask].max()), "cpu_per_s": cpu, "wall_per_s": wall,
+                         "T_range": [float(T.min()), float(T.max())],
+                         "T_grid": T_grid.tolist(), "pred": pred}
+    return out
+
+
+def mc_model_cost(model, target):
+    """The least modelled CPU time to ``target`` over the dt factors: (cpu, wall, factor,
+    simulated s, extrapolated?) or None where every factor's bias is above the target."""
+    best = None
+    for f, m in model.items():
+        if "pred" in m:  # the bin-by-bin model: the shortest T predicted within the target
+            ok = [t for t, e in zip(m["T_grid"], m["pred"]) if e <= target]
+            if not ok:
+                continue
+            T = ok[0]
+        elif target <= m["bias"]:
+            continue
+        else:
+            T = m["c"] ** 2 / (target ** 2 - m["bias"] ** 2)
+        T = max(T, m["T_range"][0])  # no cheaper than the shortest run measured
+        cand = (m["cpu_per_s"] * T, m["wall_per_s"] * T, f, T, T > m["T_range"][1] * 1.0001)
+        if best is None or cand[0] < best[0]:
+            best = cand
+    return best
+
+
+def resolved_targets_table(scene_name, quantity, ref_error, mc_levels, mc_model, fp_points):
+    """Per target: is it resolved by the reference (its own error at most RESOLVED_SHARE of
+    the target), the Monte Carlo's least CPU time to it (measured levels, and the fitted
+    model, flagged where extrapolated), the Fokker-Planck's (measured solves), which is first
+    by CPU time and by what factor."""
+    rows = []
+    for t in TARGETS:
+        resolved = ref_error is not None and math.isfinite(ref_error) and \
+            ref_error <= RESOLVED_SHARE * t
+        meas = [lv for lv in mc_levels if lv["errors"][quantity] <= t]
+        mc_meas = min(meas, key=lambda lv: lv["cpu"]) if meas else None
+        mod = mc_model_cost(mc_model, t) if mc_model else None
+        fps = [p for p in fp_points if p["error"] <= t]
+        fp = min(fps, key=lambda p: p["cpu"]) if fps else None
+        mc_cpu = mod[0] if mod else (mc_meas["cpu"] if mc_meas else None)
+        if not resolved:
+            first = "not resolved"
+        elif mc_cpu is None and fp is None:
+            first = None
+        elif fp is None or (mc_cpu is not None and mc_cpu < fp["cpu"]):
+            first = "monte_carlo" + (" (extrapolated)" if mod and mod[4] else "")
+        else:
+            first = "fokker_planck"
+        margin = (mc_cpu / fp["cpu"]) if (mc_cpu and fp) else None
+        rows.append({"scene": scene_name, "quantity": quantity, "target": t,
+                     "reference_error": ref_error, "resolved": resolved,
+                     "mc_cpu_measured": mc_meas["cpu"] if mc_meas else None,
+                     "mc_measured_at": ({"dt_factor": mc_meas["factor"], "simulated_s": mc_meas["T"]}
+                                        if mc_meas else None),
+                     "mc_cpu": mc_cpu, "mc_wall": mod[1] if mod else
+                     (mc_meas["wall"] if mc_meas else None),
+                     "mc_dt_factor": mod[2] if mod else (mc_meas["factor"] if mc_meas else None),
+                     "mc_simulated_s": mod[3] if mod else (mc_meas["T"] if mc_meas else None),
+                     "mc_extrapolated": bool(mod and mod[4]),
+                     "fp_cpu": fp["cpu"] if fp else None, "fp_wall": fp["wall"] if fp else None,
+                     "fp_grid": fp["label"] if fp else None,
+                     "first": first, "mc_over_fp_cpu": margin})
+    return rows
+
+
 def couette_study(size) -> dict:
     key = ("couette", size.quick)
     if key in _CACHE:
@@ -531,16 +823,38 @@ def couette_study(size) -> dict:
     # each full-model form by name (its own automatic grid, whatever that is) refined by the
     # scene key fp.refine (every cell count times r, the graded u cells' growth to its root):
     # up to it (quick), past it to 8x its unknowns
-    refine = (0.33, 0.5, 0.71, 1.0, 1.41, 2.0)
-    grids = {form: [{"coords": form, "refine": r} for r in refine[: size.pick(4, 6)]]
-             for form in FP_FORMS}
+    refine = {"xu": size.pick(*XU_REFINE), "hermite": size.pick(*HERMITE_REFINE)}
+    grids = {form: [{"coords": form, "refine": r} for r in refine[form]] for form in FP_FORMS}
     fp_rows, fp_forms = [], {}
     for form in FP_FORMS:
         rows, fp_forms[form] = fp_sweep(COUETTE, grids[form], ref, form=form)
         fp_rows += rows
+    # the worst-bin measures: bins chosen by independent fine-dt runs, judged against the
+    # Hermite form extrapolated to zero cell size (its error estimated, see fp_reference)
+    from stickslip.fokker_planck.hermite import DEFAULT_HERMITE
+
+    mcref = couette_mc_reference(size)
+    masks = bin_masks(mcref["ref"])
+    modes = DEFAULT_HERMITE[2] + EXTRA_MODES
+    trunc_grid = {"coords": "hermite", "refine": TRUNCATION_REFINE, "modes": modes}
+    trunc = {"grid": trunc_grid, "run": fp_solve(COUETTE, trunc_grid, ref["edges"])}
+    fpref = fp_reference(fp_forms["hermite"], trunc, masks)
+    fpref["agreement"] = mcref["ref"].statistical_agreement(fpref["density"], fpref["stuck"],
+                                                           alpha=AGREEMENT_ALPHA)
+    matrix, factors, m_durations, m_R = mc_matrix(size, fpref, masks)
+    fp_bins = []
+    for form, levels in fp_forms.items():
+        for lv in levels:
+            e = bin_errors(lv["run"]["density"], fpref["density"], masks)
+            fp_bins.append({"form": form, "refine": lv["grid"]["refine"], "errors": e,
+                            "cpu": lv["run"]["cpu"], "wall": lv["run"]["wall"], "run": lv["run"],
+                            "label": f"{form} refine {lv['grid']['refine']:g}"})
     out = {"ref": ref, "period": period, "dt_rows": dt_rows, "dt_levels": dt_lvls,
            "s_rows": s_rows, "s_levels": s_lvls, "fp_rows": fp_rows, "fp_forms": fp_forms,
-           "T_dt": T_dt, "durations": durations, "R": R, "grids": grids}
+           "T_dt": T_dt, "durations": durations, "R": R, "grids": grids,
+           "mcref": mcref, "masks": masks, "fpref": fpref, "truncation": trunc,
+           "matrix": matrix, "m_factors": factors, "m_durations": m_durations, "m_R": m_R,
+           "fp_bins": fp_bins}
     _CACHE[key] = out
     return out
 
@@ -552,8 +866,9 @@ def work_precision_couette(size):
     ref = st["ref"]
     SECTION["references"][COUETTE] = (
         ref["what"] + f": stuck fraction {ref['stuck']:.5f}, median slip duration (S >= 1e-4 rad) "
-        f"{ref['median_T']:.4g} s. Not the Fokker-Planck: its P(v) below 1e-4 rad/s still moves "
-        "by a few per cent between the two finest grids solved here (see fokker_planck rows).")
+        f"{ref['median_T']:.4g} s; it judges the L1, the stuck fraction and the median slip "
+        f"duration, a target below {1 / RESOLVED_SHARE:g} x its own sampling error (from the "
+        "seeds' scatter scaled to its length) not resolved.")
     SECTION["monte_carlo"] += st["dt_rows"] + st["s_rows"]
     SECTION["fokker_planck"] += st["fp_rows"]
     results = []
@@ -581,14 +896,14 @@ def work_precision_couette(size):
     # dt bias: the error against the reference beyond the sampling noise of the level and of
     # the reference; fit the order on the levels where it is significant (> 2 sigma)
     dts = [lv["dt"] for lv in st["dt_levels"]]
+    ref_noise = {}  # the long run's own sampling error, per quantity (from the seeds' scatter)
     for q in ("pdf_L1", "stuck_fraction", "median_T"):
         sc_ = [lv["scatter"][q] for lv in st["s_levels"]]
         s_s, _ = slope(T, sc_)
         a = math.exp(np.mean([math.log(v) - s_s * math.log(t) for v, t in zip(sc_, T)]))
         sig = lambda t: a * t ** s_s  # noqa: E731
         noise = math.hypot(sig(st["T_dt"]), sig(ref["simulated_s"]))
-        if q == "median_T":
-            noise = noise  # relative, like the error
+        ref_noise[q] = sig(ref["simulated_s"])
         err = [lv["errors"][q] for lv in st["dt_levels"]]
         bias = [math.sqrt(max(e * e - noise * noise, 0.0)) for e in err]
         sel = [i for i, e in enumerate(err) if e > 2 * noise]
@@ -662,10 +977,24 @@ def work_precision_couette(size):
         # the Fokker-Planck's cost to a target: its cheaper form's (and each form's rows)
         fp_pts = [p for pts in fp_by_form.values() for p in pts]
         SECTION["targets"] += targets_table(COUETTE, q, allmc, fp_pts,
-                                            {"a": a, "slope": sw, "floor": floor})
+                                            {"a": a, "slope": sw, "floor": floor},
+                                            ref_error=ref_noise[q])
         for form, pts in fp_by_form.items():
             SECTION["targets_by_form"] += [dict(row, fp_form=form) for row in targets_table(
-                COUETTE, q, allmc, pts, {"a": a, "slope": sw, "floor": floor})]
+                COUETTE, q, allmc, pts, {"a": a, "slope": sw, "floor": floor},
+                ref_error=ref_noise[q])]
+        # the same by CPU time, with the reference's resolution (the long run's sampling error)
+        lv_old = ([dict(lv, factor=1.0) for lv in st["s_levels"]]
+                  + [{"factor": lv["factor"], "T": lv["run"]["simulated_s"],
+                      "cpu": lv["run"]["cpu"], "wall": lv["run"]["wall"],
+                      "errors": lv["errors"]} for lv in st["dt_levels"]])
+        fp_old = [{"error": lv["errors"][q], "cpu": lv["run"]["cpu"], "wall": lv["run"]["wall"],
+                   "label": f"{form} refine {lv['grid']['refine']:g}"}
+                  for form, levels in st["fp_forms"].items() for lv in levels
+                  if q != "median_T"]
+        SECTION["targets_resolved"] += resolved_targets_table(
+            COUETTE, q, ref_noise[q], lv_old, mc_cost_model(lv_old, q), fp_old)
+    results += couette_bins(size, st)
     fig = figure(Path(size.out) / "work_precision_couette-2006.png",
                  "couette-2006, V = 0.01 (reference: long fine-dt MC)", panels)
     SECTION["figures"].append(fig)
@@ -674,3 +1003,157 @@ def work_precision_couette(size):
         r.wall_time = (time.perf_counter() - t0) / len(results)
     return results, {"work_precision": SECTION}
 
+
+
+BIN_QUANTITIES = {"pdf_worst_bin": "P(v): worst bin over the 99 % range (rel.)",
+                  "pdf_far_tail": "P(v): worst bin of the far tail (rel.)"}
+
+
+def couette_bins(size, st) -> list:
+    """The worst-bin measures of couette-2006: checks of their reference, the rows, the
+    targets by CPU time and their figure."""
+    fpref, mcref, masks = st["fpref"], st["mcref"], st["masks"]
+    mc = mcref["ref"]
+    edges = np.asarray(mc.edges)
+    bulk_v = edges[:-1][masks["bulk"]]
+    tail_v = edges[:-1][masks["tail"]]
+    ag = fpref["agreement"]
+    SECTION["references"][f"{COUETTE} (P(v) bins)"] = (
+        f"Hermite form extrapolated to zero cell size from fp.refine = {fpref['refine']} (observed "
+        f"order {fpref['order']:.3g} of the worst-bin changes {fpref['changes'][0]:.3g}, "
+        f"{fpref['changes'][1]:.3g}), its own error estimated at "
+        f"{fpref['error']['pdf_worst_bin']:.2g} (worst bin), {fpref['error']['pdf_far_tail']:.2g} "
+        f"(far tail; with modes {fpref['modes'][0]} -> {fpref['modes'][1]} at refine {TRUNCATION_REFINE:g}) and "
+        f"{fpref['error']['stuck_fraction']:.2g} (stuck fraction {fpref['stuck']:.5f}); checked "
+        f"against {mc.runs} independent runs of {mc.duration:g} s at dt = auto / "
+        f"{mcref['divisor']:g}: max |z| {ag['max_z']:.3g} against {ag['critical']:.3g} over "
+        f"{ag['bins']} bins, stuck z {ag['stuck_z']:.2g}, largest difference "
+        f"{ag['max_rel']:.2g}. Bins: 10 a decade, the 99 % range {bulk_v[0]:.3g} to "
+        f"{edges[:-1][masks['bulk']][-1] * 10 ** 0.1:.3g} rad/s ({len(bulk_v)} bins), the far "
+        f"tail {len(tail_v)} bins above. The Monte-Carlo runs share nothing with it; the "
+        "Hermite levels do (their errors are the extrapolation's estimates of their own).")
+    results = [CheckResult(
+        "work_precision_couette_fp_reference_agreement", bool(ag["passed"]),
+        ag["max_z"], 0.0, ag["critical"],
+        f"the worst-bin measures' reference (Hermite form extrapolated from fp.refine = "
+        f"{fpref['refine']}) against {mc.runs} independent Monte-Carlo runs of {mc.duration:g} "
+        f"simulated s at dt = auto / {mcref['divisor']:g}: largest |z| over the {ag['bins']} "
+        f"bins of the 99 % range from {V_MIN_BINS:g} rad/s, and the stuck fraction's z "
+        f"({ag['stuck_z']:.3g}, bound {ag['stuck_critical']:.3g})",
+        f"statistical_agreement: Student-t bounds with {mc.runs - 1} degrees of freedom, "
+        f"Bonferroni over the bins, false alarm {AGREEMENT_ALPHA:g} for the bins and as much "
+        "for the stuck fraction: an exact reference fails with probability <= 2e-3 "
+        "(the runs' own dt bias, measured below their noise at this step, counts against it)",
+        details={"chi2_per_bin": ag["chi2_per_bin"], "max_rel": ag["max_rel"],
+                 "mc_cpu": mcref["cpu"], "mc_wall": mcref["wall"]})]
+    p = fpref["order"]
+    ok = math.isfinite(p) and P_CLIP[0] <= p <= P_CLIP[1]
+    order_row(COUETTE, "fokker_planck_hermite", "pdf_worst_bin", "grid (reference)", p, None,
+              P_CLIP, True, f"observed order of the worst-bin changes between fp.refine = "
+              f"{fpref['refine']}: the basis of the reference's error estimate")
+    results.append(CheckResult(
+        "work_precision_couette_fp_reference_order", ok, p, 1.0, list(P_CLIP),
+        f"observed order of the Hermite form's worst-bin changes over the 99 % range, "
+        f"fp.refine = {fpref['refine']} (changes {fpref['changes']})",
+        "the Richardson extrapolation and its error estimate hold in the asymptotic range: "
+        "first-order upwind transport with a limited second-order correction gives 1 to 2; "
+        "the band allows the limiter's mixture",
+        details={"reference_error": fpref["error"], "truncation_change":
+                 fpref["truncation_change"], "modes": fpref["modes"]}))
+    # rows
+    for lv in st["matrix"]:
+        for q in BIN_QUANTITIES:
+            SECTION["monte_carlo"].append(mc_row(
+                COUETTE, q, "dt x samples", {**lv["run"], "wall": lv["wall"], "cpu": lv["cpu"]},
+                lv["errors"][q], None, 1 / st["period"], replicates=lv["R"],
+                note="RMS over the seeds of the worst bin against the FP reference"))
+    for b in st["fp_bins"]:
+        row = next(r for r in st["fp_rows"] if r["quantity"] == "pdf_L1" and
+                   r.get("form") == b["form"] and r["cpu_time"] == b["cpu"])
+        for q in BIN_QUANTITIES:
+            SECTION["fokker_planck"].append(dict(row, quantity=q, error=b["errors"][q]))
+    trunc = st["truncation"]["run"]
+    for q in BIN_QUANTITIES:
+        SECTION["fokker_planck"].append({
+            "scene": COUETTE, "quantity": q, "form": "hermite",
+            "error": bin_errors(trunc["density"], fpref["density"], masks)[q],
+            "wall_time": trunc["wall"], "cpu_time": trunc["cpu"], "memory": trunc["memory"],
+            "peak_rss": trunc["peak_rss"], "grid": trunc["grid"],
+            "unknowns": trunc["stats"].get("active_unknowns", trunc["stats"].get("unknowns")),
+            "method": trunc["stats"].get("method"), "note": "truncation check (more modes)"})
+    # targets by CPU time
+    panels = []
+    models = mc_bin_model(st["matrix"], fpref["density"], masks)
+    for q, title in BIN_QUANTITIES.items():
+        model = models[q]
+        fp_pts = [{"error": b["errors"][q], "cpu": b["cpu"], "wall": b["wall"],
+                   "label": b["label"]} for b in st["fp_bins"]]
+        SECTION["targets_resolved"] += resolved_targets_table(
+            COUETTE, q, fpref["error"][q], st["matrix"], model, fp_pts)
+        SECTION["targets"] += targets_table(
+            COUETTE, q, [(lv["errors"][q], lv["wall"]) for lv in st["matrix"]],
+            [(b["errors"][q], b["wall"]) for b in st["fp_bins"]], ref_error=fpref["error"][q])
+        SECTION["mc_cost_models"] = SECTION.get("mc_cost_models", []) + [
+            {"scene": COUETTE, "quantity": q, "dt_factor": f,
+             **{k: v for k, v in m.items() if k not in ("T_grid", "pred")}}
+            for f, m in model.items()]
+        series = {}
+        for f in st["m_factors"]:
+            series[f"MC dt = auto x {f:g} ({st['m_R']} seeds, RMS)"] = [
+                (lv["errors"][q], lv["cpu"]) for lv in st["matrix"] if lv["factor"] == f]
+        for form in FP_FORMS:
+            series[f"FP {FP_LABELS[form]} (fp.refine sweep)"] = [
+                (b["errors"][q], b["cpu"]) for b in st["fp_bins"] if b["form"] == form]
+        panels.append((title, series, fpref["error"][q], model))
+    fig = figure_cpu(Path(size.out) / "work_precision_couette-2006_bins.png",
+                     "couette-2006, V = 0.01: P(v) bin by bin against the extrapolated Hermite "
+                     "form (dotted: the Monte Carlo's bin-by-bin model, x100 beyond its runs)",
+                     panels)
+    SECTION["figures"].append(fig)
+    results[0].figures.append(fig)
+    return results
+
+
+def figure_cpu(path, title, panels):
+    """panels: list of (title, {label: [(error, cpu), ...]}, reference error, Monte-Carlo
+    model {factor: fit}) -> one log-log PNG of error against CPU time, the model's predicted
+    curves (dotted), the reference's own error and the targets it resolves."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.0 * len(panels), 4.6), squeeze=False)
+    for ax, (sub, series, ref_err, model) in zip(axes[0], panels):
+        for i, (f, m) in enumerate(sorted(model.items(), reverse=True)):
+            T = np.asarray(m["T_grid"])
+            keep = (T >= m["T_range"][0]) & (T <= 100 * m["T_range"][1])
+            ax.loglog(T[keep] * m["cpu_per_s"], np.asarray(m["pred"])[keep], ":",
+                      color=plt.cm.viridis(i / 4.5), lw=1)
+        mc_i = 0
+        for label, pts in series.items():
+            pts = [(e, c) for e, c in pts if e and c and math.isfinite(e) and e > 0]
+            if not pts:
+                continue
+            e, c = zip(*sorted(pts, key=lambda x: x[1]))
+            if label.startswith("MC"):
+                ax.loglog(c, e, "o-", color=plt.cm.viridis(mc_i / 4.5), label=label, ms=4)
+                mc_i += 1
+            else:
+                ax.loglog(c, e, "^-" if "Hermite" in label else "v--",
+                          color="C3" if "Hermite" in label else "C1", label=label, ms=6)
+        for t in TARGETS:
+            ax.axhline(t, color="0.85", lw=0.6, zorder=0)
+        if ref_err and math.isfinite(ref_err):
+            ax.axhspan(ax.get_ylim()[0], ref_err / RESOLVED_SHARE, color="0.9", zorder=-1,
+                       label=f"not resolved (< {ref_err / RESOLVED_SHARE:.2g}: "
+                             f"{1 / RESOLVED_SHARE:g} x the reference's error)")
+        ax.set_xlabel("CPU s per run / solve (compile excluded)")
+        ax.set_ylabel("error")
+        ax.set_title(sub, fontsize=10)
+        ax.legend(fontsize=6.5)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)

@@ -1,0 +1,105 @@
+"""The work-precision diagram's worst-bin measures (validation/checks_work_precision.py): the
+Fokker-Planck reference's extrapolation and error estimate, the Monte Carlo's bin-by-bin cost
+model and the targets table's "not resolved", on synthetic data with known answers."""
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+VALIDATION = Path(__file__).resolve().parents[1] / "validation"
+sys.path.insert(0, str(VALIDATION))
+
+wp = pytest.importorskip("checks_work_precision")
+
+BINS = 40
+
+
+def masks():
+    bulk = np.zeros(BINS, bool)
+    bulk[2:30] = True
+    tail = np.zeros(BINS, bool)
+    tail[30:33] = True
+    return {"bulk": bulk, "tail": tail}
+
+
+def level(refine, density, stuck=0.75):
+    return {"grid": {"coords": "hermite", "refine": refine},
+            "run": {"density": np.asarray(density, float), "stuck": stuck,
+                    "edges": np.logspace(-6, 2, BINS + 1), "grid": {"modes": 6}}}
+
+
+def test_fp_reference_recovers_the_order_and_the_limit_of_a_power_law_convergence():
+    rng = np.random.default_rng(1)
+    limit = rng.uniform(0.5, 2.0, BINS)
+    C, p = rng.uniform(0.2e-3, 1e-3, BINS), 1.5
+    levels = [level(r, limit * (1 + C * r ** -p), 0.75 + 1e-4 * r ** -p)
+              for r in (0.5, 0.71, 1.0, 1.41, 2.0)]
+    trunc = level(1.0, levels[2]["run"]["density"])  # more modes, no change: no truncation
+    ref = wp.fp_reference(levels, trunc, masks())
+    assert ref["refine"] == [1.0, 1.41, 2.0]
+    # the worst-bin change is |(1 + C a^-p) / (1 + C b^-p) - 1|, a power law up to O(C) = 1e-3
+    assert ref["order"] == pytest.approx(p, rel=1e-2)
+    used = masks()["bulk"] | masks()["tail"]
+    # Richardson with the observed order: exact up to O(C x its error in p) ~ 1e-5
+    assert np.max(np.abs(ref["density"][used] / limit[used] - 1)) < 1e-5
+    assert ref["stuck"] == pytest.approx(0.75, abs=1e-7)
+    # the error estimate (change from the coarser extrapolation) is as small and not negative
+    assert 0.0 <= ref["error"]["pdf_worst_bin"] < 1e-5
+    assert ref["truncation_change"]["pdf_worst_bin"] == 0.0
+
+
+def test_fp_reference_error_includes_the_change_with_the_mode_count():
+    limit = np.ones(BINS)
+    levels = [level(r, limit * (1 + 1e-3 * r ** -1.0)) for r in (0.71, 1.0, 1.41)]
+    d = levels[1]["run"]["density"].copy()
+    d[31] *= 1.02  # two more modes move one far-tail bin by 2 %
+    ref = wp.fp_reference(levels, level(1.0, d), masks())
+    assert ref["truncation_change"]["pdf_far_tail"] == pytest.approx(0.02, rel=1e-9)
+    assert ref["error"]["pdf_far_tail"] >= 0.02
+    assert ref["error"]["pdf_worst_bin"] < 1e-3
+
+
+def test_mc_bin_model_predicts_the_worst_bin_of_runs_with_a_known_bias_and_spread():
+    """400 synthetic runs per level, each bin relative error bias_b + s_b Z / sqrt(T); the RMS
+    worst bin of 400 runs is known to ~1/sqrt(800) = 3.5 % (relative): the model's prediction
+    must match it within 15 % (4 of those)."""
+    rng = np.random.default_rng(7)
+    m = masks()
+    ref = np.ones(BINS)
+    bias = np.zeros(BINS)
+    bias[5] = 0.05  # one biased bin of the 99 % range, 5 %
+    s = np.full(BINS, 3.0)  # 3 / sqrt(T): 3 % a bin at T = 1e4 s
+    levels = []
+    for T in (1e4, 1e5, 1e6):
+        dens = [ref * (1 + bias + s * rng.standard_normal(BINS) / math.sqrt(T))
+                for _ in range(400)]
+        worst = [np.abs(d[m["bulk"]] - 1).max() for d in dens]
+        levels.append({"factor": 1.0, "T": T, "cpu": 1e-5 * T, "wall": 1e-5 * T,
+                       "densities": dens, "run": {"edges": np.logspace(-6, 2, BINS + 1)},
+                       "errors": {"pdf_worst_bin": float(np.sqrt(np.mean(np.square(worst))))}})
+    model = wp.mc_bin_model(levels, ref, m)["pdf_worst_bin"][1.0]
+    assert model["bias"] == pytest.approx(0.05, abs=0.002)  # the bias's own error ~3e-3/sqrt(400)
+    for lv in levels:
+        pred = np.interp(math.log(lv["T"]), np.log(model["T_grid"]), model["pred"])
+        assert pred == pytest.approx(lv["errors"]["pdf_worst_bin"], rel=0.15)
+    # the least cost to a target: none below the bias, the shortest T above it
+    assert wp.mc_model_cost({1.0: model}, 0.04) is None
+    cpu, wall, f, T, extrapolated = wp.mc_model_cost({1.0: model}, 0.06)
+    assert f == 1.0 and cpu == pytest.approx(1e-5 * T) and 1e4 <= T <= 1e6 and not extrapolated
+
+
+def test_targets_below_three_reference_errors_are_not_resolved_and_first_is_by_cpu():
+    levels = [{"factor": 1.0, "T": 1e5, "cpu": 2.0, "wall": 1.0,
+               "errors": {"pdf_worst_bin": 0.015}}]
+    fp = [{"error": 0.008, "cpu": 10.0, "wall": 20.0, "label": "hermite refine 1"},
+          {"error": 0.05, "cpu": 1.0, "wall": 2.0, "label": "hermite refine 0.5"}]
+    rows = {r["target"]: r for r in wp.resolved_targets_table(
+        "s", "pdf_worst_bin", 0.002, levels, {}, fp)}
+    assert rows[0.1]["first"] == "fokker_planck" and rows[0.1]["fp_cpu"] == 1.0
+    assert rows[0.02]["first"] == "monte_carlo" and rows[0.02]["mc_over_fp_cpu"] == 0.2
+    assert rows[0.01]["first"] == "fokker_planck" and rows[0.01]["mc_cpu"] is None
+    assert rows[0.003]["first"] == "not resolved" and not rows[0.003]["resolved"]
+    assert rows[0.01]["resolved"]  # 0.002 <= 0.01 / 3
