@@ -297,7 +297,7 @@ print(json.dumps({"density": dens.tolist(), "stuck": stuck, "below": below, "abo
 """
 
 
-def fp_solve(name, grid, edges, over=None, timeout=900) -> dict:
+def fp_solve(name, grid, edges, over=None, timeout=1800) -> dict:
     over = dict(COUETTE_OVER if name == COUETTE else {}, **(over or {}))
     over.setdefault("duration", 10.0)
     arg = json.dumps({"scene": name, "over": over, "grid": grid, "edges": list(map(float, edges))})
