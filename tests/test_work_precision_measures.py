@@ -103,3 +103,24 @@ def test_targets_below_three_reference_errors_are_not_resolved_and_first_is_by_c
     assert rows[0.01]["first"] == "fokker_planck" and rows[0.01]["mc_cpu"] is None
     assert rows[0.003]["first"] == "not resolved" and not rows[0.003]["resolved"]
     assert rows[0.01]["resolved"]  # 0.002 <= 0.01 / 3
+
+
+def test_the_generator_renders_the_targets_by_cpu_time_with_the_extrapolated_mark():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "generate.py"
+    spec = importlib.util.spec_from_file_location("docs_generate", path)
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    levels = [{"factor": 0.125, "T": 4e5, "cpu": 14.0, "wall": 30.0,
+               "errors": {"pdf_worst_bin": 0.014}}]
+    model = {0.125: {"bias": 0.005, "c": 8.0, "cpu_per_s": 3.5e-5, "wall_per_s": 9e-5,
+                     "T_range": [2.5e4, 4e5]}}
+    fp = [{"error": 0.007, "cpu": 39.0, "wall": 90.0, "label": "hermite refine 1.41"}]
+    rows = wp.resolved_targets_table("couette-2006", "pdf_worst_bin", 0.0028, levels, model, fp)
+    text = "\n".join(gen._targets_resolved(rows))
+    by_target = {r["target"]: r for r in rows}
+    assert by_target[0.01]["mc_extrapolated"]  # 8^2 / (1e-4 - 2.5e-5) = 8.5e5 s > 4e5 s
+    line = next(ln for ln in text.splitlines() if ln.startswith("| couette-2006 | pdf_worst_bin | 0.01 |"))
+    assert f"{by_target[0.01]['mc_cpu']:.4g}*" in line and "hermite refine 1.41" in line
+    assert "| not resolved |" in text  # 0.003 < 3 x 0.0028
