@@ -80,6 +80,7 @@ TARGETS = (0.3, 0.1, 0.03, 0.02, 0.01, 0.003, 0.001)
 #: the full model's Fokker-Planck forms swept (by their grid["coords"] name, so each sweep
 #: refines that form's own automatic grid) and their labels
 FP_FORMS = ("xu", "hermite")
+FP_LABELS = {"xu": "(v, x, u) finite volumes", "hermite": "Hermite in f"}
 #: the worst-bin measures: bins from this velocity (rad/s) up to this share of the moving time
 V_MIN_BINS = 1e-6
 MOVING_SHARE = 0.99
@@ -100,11 +101,11 @@ MC_SEEDS = (2, 3)
 #: reference of the worst-bin measures, the extra modes at refine 1 its truncation check
 HERMITE_REFINE = ((0.33, 0.5, 0.71, 1.0, 1.41), (0.33, 0.5, 0.71, 1.0, 1.41, 2.0))
 XU_REFINE = ((0.33, 0.5, 0.71, 1.0), (0.33, 0.5, 0.71, 1.0, 1.41, 2.0))
+#: the reference's truncation check: this many more Hermite modes, at this fp.refine
 EXTRA_MODES = 2
 TRUNCATION_REFINE = 1.0
 #: false-alarm rate of the Fokker-Planck reference's test against the independent runs
 AGREEMENT_ALPHA = 1e-3
-FP_LABELS = {"xu": "(v, x, u) finite volumes", "hermite": "Hermite in f"}
 
 SECTION: dict = {"monte_carlo": [], "fokker_planck": [], "orders": [], "targets": [],
                  "targets_by_form": [], "targets_resolved": [], "references": {},
