@@ -150,9 +150,9 @@ def accuracy_and_cost(snap: dict) -> str:
     if r.get("measurements"):
         out += ["## Measurements (reported beside their band, not asserted)", ""]
         out += _table(["measurement", "inside band", "measured", "reference", "band",
-                       "why not asserted"],
+                       "what (and why not asserted)"],
                       [[m["name"], m["inside_band"], m["measured"], m["reference"],
-                        m["tolerance"], m["reason"]] for m in r["measurements"]])
+                        m["tolerance"], m["what"]] for m in r["measurements"]])
     if r["skipped"]:
         out += ["## Skipped", ""]
         out += _table(["what", "why", "install"],

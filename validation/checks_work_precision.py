@@ -63,7 +63,7 @@ HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
-from suite import CheckResult, check  # noqa: E402
+from suite import CheckResult, check, measurement  # noqa: E402
 
 
 THREADS = 2
@@ -403,6 +403,16 @@ def figure(path, scene_name, panels):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return str(path)
+
+
+def order_record(row: dict, name, measured, reference, tolerance, what, reason, **kw):
+    """The suite record of an order row: a check where the row is asserted, else a
+    measurement (reported beside its band, never counted as a passed check)."""
+    if row["asserted"]:
+        return CheckResult(name, row["passed"], measured, reference, tolerance, what, reason, **kw)
+    s, band = row["slope"], row["band"]
+    inside = s is not None and band is not None and band[0] <= s <= band[1]
+    return measurement(name, inside, measured, reference, tolerance, what, reason, **kw)
 
 
 def order_row(scene_name, method, quantity, sweep, s, se, band, assert_it, note=""):
@@ -885,8 +895,8 @@ def work_precision_couette(size):
         o = order_row(COUETTE, "monte_carlo", q, "samples", s, se, SAMPLING_BAND, assert_it,
                       "slope of the seed-to-seed scatter (the sampling error) vs simulated time"
                       + ("" if assert_it else " (reported, not asserted in quick mode)"))
-        results.append(CheckResult(
-            f"work_precision_couette_mc_sampling_order_{name}", o["passed"], s, -0.5,
+        results.append(order_record(
+            o, f"work_precision_couette_mc_sampling_order_{name}", s, -0.5,
             list(SAMPLING_BAND),
             f"slope of log(sampling error of {q}) against log(simulated time), {st['R']} seeds "
             f"per level, T = {T} s, dt = auto",
@@ -920,8 +930,8 @@ def work_precision_couette(size):
                 if row["quantity"] == q and row["dt"] == lv["dt"]:
                     row["bias_estimate"] = b
                     row["noise"] = noise
-        results.append(CheckResult(
-            f"work_precision_couette_mc_dt_order_{'pdf' if q == 'pdf_L1' else q}", o["passed"], p,
+        results.append(order_record(
+            o, f"work_precision_couette_mc_dt_order_{'pdf' if q == 'pdf_L1' else q}", p,
             1.0, list(DT_BAND),
             f"observed order of the dt bias of {q} (error vs the reference minus the noise "
             f"{noise:.3g}, in quadrature), dt = auto x {[lv['factor'] for lv in st['dt_levels']]}, "

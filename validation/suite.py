@@ -115,8 +115,9 @@ def measurement(name: str, inside: bool, measured, reference, tolerance, what: s
                 **kw) -> CheckResult:
     """A figure reported beside its band but not asserted (``inside`` = within the band).
 
-    ``reason`` says why it is not asserted here (e.g. too few seeds in the quick mode to
-    resolve an order); it is listed apart from the checks and never sets the exit status.
+    ``what`` says what is measured and why it is not asserted here (e.g. too few seeds in the
+    quick mode to resolve an order), ``reason`` why the band is what it is; it is listed apart
+    from the checks and never sets the exit status.
     """
     return CheckResult(name, bool(inside), measured, reference, tolerance, what, reason,
                        kind="measurement", **kw)
@@ -282,9 +283,9 @@ def write_report(report: dict, out: Path) -> None:
                          _fmt(f["reference"]), _fmt(f["tolerance"])] for f in findings])
     lines += _md_table("measurements (reported beside their band, not asserted)",
                        ["measurement", "inside band", "measured", "reference", "band",
-                        "why not asserted"],
+                        "what (and why not asserted)"],
                        [[m["name"], "yes" if m["inside_band"] else "no", _fmt(m["measured"]),
-                         _fmt(m["reference"]), _fmt(m["tolerance"]), m["reason"]]
+                         _fmt(m["reference"]), _fmt(m["tolerance"]), m["what"]]
                         for m in measured])
     lines += _md_table("skipped", ["record", "what", "missing", "install with"],
                        [[k["name"], k["what"], k["missing"], f"`{k['install']}`"] for k in skips])
