@@ -15,7 +15,9 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
+from numba.extending import overload
 
+from .elementary import log1p_compiled as _log1p
 from .scene import Scene
 
 # indices into the parameter vector p (float64)
@@ -63,6 +65,35 @@ def one_minus_exp(y: float) -> float:
 _one_minus_exp = nb.njit(inline="always")(one_minus_exp)
 
 
+@overload(one_minus_exp)
+def _one_minus_exp_overload(y):  # so that compiled code calling the Python source compiles it
+    return lambda y: _one_minus_exp(y)
+
+# the series of sqrt((1 - e^{-2y}) / (2y)) to y^7 (truncation below 1e-19 at y < 1/64)
+_S1, _S2, _S3, _S4 = -1.0 / 2.0, 5.0 / 24.0, -1.0 / 16.0, 79.0 / 5760.0
+_S5, _S6, _S7 = -3.0 / 1280.0, 71.0 / 193536.0, -113.0 / 1935360.0
+
+
+def ou_coefficients(y: float) -> tuple[float, float]:
+    """(q, s) = (1 - e^{-y}, sqrt((1 - e^{-2y}) / (2y))) (dimensionless) for y >= 0.
+
+    The Ornstein-Uhlenbeck transition over an angle dθ with y = a dθ is
+    f' = f (1 - q) + sqrt(D dθ) s ξ: the standard deviation's square root sqrt(D dθ) does not
+    wait for the exponential's series, which shortens the kernel's critical path (the step's
+    mid force depends on v through dθ). Shared with :mod:`stickslip.reference` (same rounding).
+    """
+    q = one_minus_exp(y)
+    if y < Q_SERIES_MAX:
+        y2 = y * y
+        y4 = y2 * y2
+        return q, ((1.0 + _S1 * y) + y2 * (_S2 + _S3 * y)) + y4 * ((_S4 + _S5 * y)
+                                                                   + y2 * (_S6 + _S7 * y))
+    return q, math.sqrt(q * (2.0 - q) / (2.0 * y))
+
+
+_ou_coefficients = nb.njit(inline="always")(ou_coefficients)
+
+
 @dataclass(frozen=True)
 class Inertia:
     """The plate's inertia I (kg m^2): selects the inertial integrator (velocity is a state)."""
@@ -106,8 +137,9 @@ class MeanFriction:
                 g, v0 = p[P_GAMMA], p[P_V0]
                 if v < 0.0:  # C1 continuation: F0 - gamma v
                     return p[P_F0] - g * v, -g, 1.0
-                # v * (1/v0): 1/v0 does not depend on v, so it is off the critical path
-                return (p[P_F0] + g * (v - 2.0 * v0 * math.log1p(v * (1.0 / v0))),
+                # v * (1/v0): 1/v0 does not depend on v, so it is off the critical path; the
+                # package's log1p (stickslip.elementary) is shorter on it than libm's
+                return (p[P_F0] + g * (v - 2.0 * v0 * _log1p(v * (1.0 / v0))),
                         g * (v - v0), v + v0)
 
         return mean_friction
@@ -135,12 +167,9 @@ class RandomFriction:
 
             @nb.njit(inline="always")
             def force_step(f, dtheta, p, rng):
-                a, D = p[P_A], p[P_D]
-                # one exponential for both: q = 1 - e^{-a dθ}, 1 - e^{-2a dθ} = q (2 - q)
-                q = _one_minus_exp(a * dtheta)
-                # the stationary variance D/(2a) is a loop invariant: no division per step
-                var = (D / (2.0 * a)) * (q * (2.0 - q))
-                return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
+                # D/(2a) (1 - e^{-2a dθ}) = D dθ s^2: the square root of D dθ starts at once
+                q, s = _ou_coefficients(p[P_A] * dtheta)
+                return f * (1.0 - q) + (math.sqrt(p[P_D] * dtheta) * s) * rng.standard_normal()
 
         else:
 

@@ -56,13 +56,11 @@ def _time_to_reach(c, A, B):
 
 
 @nb.njit(inline="always")
-def _find_bin(acc, E, nbins, lmin, bpd, v, cache_slot):
+def _find_bin(acc, E, nbins, v, cache_slot):
     """Index of the bin [edge_j, edge_j+1) holding v (edge_0 <= v < edge_nbins), the edges
-    being the table acc[E:E + nbins + 1]: the cached bin if it holds v, else the logarithm's
-    guess checked against the table (so every bin decision uses the same edges)."""
-    if v >= acc[cache_slot] and v < acc[cache_slot + 1]:
-        return int(acc[cache_slot + 2])
-    j = max(min(int(math.floor((math.log10(v) - lmin) * bpd)), nbins - 1), 0)
+    being the table acc[E:E + nbins + 1]: walked from the cached bin (a step's ends lie within
+    a bin or two of the last step's end, so no logarithm), every decision on the table's edges."""
+    j = int(acc[cache_slot + 2])
     while j < nbins - 1 and v >= acc[E + j + 1]:
         j += 1
     while j > 0 and v < acc[E + j]:
@@ -76,8 +74,8 @@ def _set_cache(acc, E, j, cache_slot):
 
 
 @nb.njit
-def _deposit_walk(acc, base, E, nbins, lmin, bpd, v0, v1, a0, h, quadratic, below_slot,
-                  above_slot, cache_slot):
+def _deposit_walk(acc, base, E, nbins, v0, v1, a0, h, quadratic, below_slot, above_slot,
+                  cache_slot):
     """Spread time h over the bins crossed by the step's velocity path from v0 to v1.
 
     The path is v(tau) = v0 + a0 tau + B tau^2 through v(h) = v1 (``quadratic``: a0 the start
@@ -96,19 +94,21 @@ def _deposit_walk(acc, base, E, nbins, lmin, bpd, v0, v1, a0, h, quadratic, belo
         elif lo >= vmax:
             acc[above_slot] += h
         else:
-            j = _find_bin(acc, E, nbins, lmin, bpd, lo, cache_slot)
+            j = _find_bin(acc, E, nbins, lo, cache_slot)
             acc[base + j] += h
             _set_cache(acc, E, j, cache_slot)
         return
     sgn = 1.0 if v1 >= v0 else -1.0
-    A, Bs = width / h, 0.0  # the line
+    inv_h = 1.0 / h  # one division for the path's coefficients
+    A, Bs = width * inv_h, 0.0  # the line
     if quadratic:
+        inv_h2 = inv_h * inv_h
         Aq = sgn * a0
-        Bq = sgn * (v1 - v0 - a0 * h) / (h * h)
-        tol = 1e-9 * width / h  # a release has a0 = 0 only up to round-off
+        Bq = sgn * (v1 - v0 - a0 * h) * inv_h2
+        tol = 1e-9 * A  # a release has a0 = 0 only up to round-off
         if Aq >= -tol and Aq + 2.0 * Bq * h >= -tol:
             A = max(Aq, 0.0)
-            Bs = (width - A * h) / (h * h)  # still through v1
+            Bs = (width - A * h) * inv_h2  # still through v1
     # time of reaching level b along the branch, from v0 (rising) or back from v1 (falling)
     t_lo, t_hi = (0.0, h) if sgn > 0 else (h, 0.0)
     prev_v, prev_t = lo, t_lo
@@ -120,7 +120,7 @@ def _deposit_walk(acc, base, E, nbins, lmin, bpd, v0, v1, a0, h, quadratic, belo
         prev_v, prev_t = b, tb
         j = 0
     else:
-        j = _find_bin(acc, E, nbins, lmin, bpd, lo, cache_slot)
+        j = _find_bin(acc, E, nbins, lo, cache_slot)
     j_lo, j_hi = j, -1
     while prev_v < hi:
         if j >= nbins:
@@ -300,7 +300,7 @@ class VelocityHistogram(Observer):
                 F, _, _ = mean_friction(v0, p)
                 a0 = (p[P_K] * x0 - F - f0) / p[P_I]
                 n = int(acc[2])
-                _deposit_walk(acc, H, H + n, n, acc[0], acc[1], v0, v1, a0, h, True, 3, 4, 8)
+                _deposit_walk(acc, H, H + n, n, v0, v1, a0, h, True, 3, 4, 8)
                 return False
 
         return on_step, _no_stick

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import effects as E
+from .elementary import log1p
 from .observers import ForceSampler, SensorObserver, SlipRecorder, VelocityHistogram
 from .simulate import Problem
 
@@ -91,16 +92,15 @@ class Model:
         if v < 0.0:
             return self.F0 - self.gamma * v, -self.gamma, 1.0
         g, v0 = self.gamma, self.v0
-        return self.F0 + g * (v - 2.0 * v0 * math.log1p(v * (1.0 / v0))), g * (v - v0), v + v0
+        return self.F0 + g * (v - 2.0 * v0 * log1p(v * (1.0 / v0))), g * (v - v0), v + v0
 
     def force_step(self, f: float, dtheta: float, rng: np.random.Generator) -> float:
         """The exact transition of F_f over the angle ``dtheta`` (one normal drawn if random)."""
         if not self.brownian:
             return f
         if self.a > 0.0:
-            q = E.one_minus_exp(self.a * dtheta)  # 1 - e^{-a dθ}; 1 - e^{-2a dθ} = q (2 - q)
-            var = (self.D / (2.0 * self.a)) * (q * (2.0 - q))
-            return f * (1.0 - q) + math.sqrt(var) * rng.standard_normal()
+            q, s = E.ou_coefficients(self.a * dtheta)  # 1 - e^{-a dθ}, see effects
+            return f * (1.0 - q) + (math.sqrt(self.D * dtheta) * s) * rng.standard_normal()
         return f + math.sqrt(self.D * dtheta) * rng.standard_normal()
 
     def force_bridge(self, f0: float, fu: float, s: float, u: float,
