@@ -20,7 +20,9 @@ Prints figures, never asserts on time. Writes validation/report/bench_monte_carl
 
 ``--breakdown`` runs only the cost breakdown of section 1 (ns per moving step at V = 1e-3,
 1e-2, 0.1, the kernel beside the plain loop and beside its figures before issue 22's step work,
-:data:`BEFORE_NS`). ``--matched V [V ...]`` runs only the matched-accuracy study instead (:func:`matched_study`:
+:data:`BEFORE_NS`); ``--breakdown --against CHECKOUT`` also measures the kernel of another
+checkout of the package (e.g. ``git archive`` of an earlier commit), in fresh processes
+alternating with this tree's, each cell the minimum over the rounds. ``--matched V [V ...]`` runs only the matched-accuracy study instead (:func:`matched_study`:
 work-precision curves of the kernel and the plain loop at V = 1e-3, 1e-2, 0.1 against the
 kernel at auto dt/16), merged into the JSON's ``matched_accuracy`` section, with the figure
 ``report/work_precision_mc_vs_plain.png``; ``--redraw`` recomputes its ratios and the figure.
@@ -37,6 +39,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -242,14 +246,16 @@ BEFORE_NS = {1e-3: {"velocity_pdf,slips": 204.0, "none": 149.0},
 TARGET_NS = 100.0
 
 
-def breakdown(quick):
-    """Thread-CPU ns per step of each kernel with and without each observer (one thread)."""
-    print("  cost breakdown, one thread, thread cpu (ns per moving step | plain: per step incl. "
-          f"stuck steps), min of {1 if quick else 3}; {load()}:")
+BREAKDOWN_OBSERVE = ("velocity_pdf,slips", "velocity_pdf", "slips", None)
+
+
+def breakdown_rows(quick, repeats):
+    """Thread-CPU ns per step of each kernel with and without each observer (one thread), the
+    minimum over ``repeats`` runs of the same seed; no printing."""
     out = []
     for V in (1e-3, 1e-2, 1e-1):
         T = {1e-3: 1e5, 1e-2: 2e4, 1e-1: 1e4}[V] / (5 if quick else 1)
-        for observe in ("velocity_pdf,slips", "velocity_pdf", "slips", None):
+        for observe in BREAKDOWN_OBSERVE:
             over = {} if observe is None else {"observe": observe}
             scene = scene_for(V, T, **over) if observe else scene_for(V, T, observe="slips")
             problem = Problem.from_scene(scene, V, 0)
@@ -258,7 +264,7 @@ def breakdown(quick):
             for kind, factory in (("ours", make_kernel), ("plain", make_fixed_step_kernel)):
                 kernel = factory(scene, obs)
                 best = None
-                for _ in range(1 if quick else 3):  # same seed each time: the minimum CPU
+                for _ in range(repeats):  # same seed each time: the minimum CPU
                     rng = np.random.default_rng(1)
                     state = problem.initial_state(rng)
                     accs = tuple(o.allocate() for o in obs) or dummy_accumulators()
@@ -273,17 +279,58 @@ def breakdown(quick):
                 n = stats[0] + (stats[1] if kind == "plain" else 0)
                 row[kind] = {"ns_per_step": 1e9 * best / n, "steps": int(n),
                              "moving_steps": int(stats[0]), "events": int(stats[1])}
-            before = BEFORE_NS.get(V, {}).get(row["observe"])
-            row["ours_before_ns_per_step"] = before
-            row["ours_over_plain"] = row["ours"]["ns_per_step"] / row["plain"]["ns_per_step"]
             out.append(row)
-            print(f"    V={V:g} observe={row['observe']:<19} ours {row['ours']['ns_per_step']:6.0f}"
-                  + ("" if before is None else f" (before {before:.0f})")
-                  + f"   plain {row['plain']['ns_per_step']:6.0f}"
-                  f" ({row['plain']['moving_steps']} moving of {row['plain']['steps']})"
-                  + ("" if "velocity_pdf" not in row["observe"] else
-                     f"   target {TARGET_NS:.0f}: "
-                     f"{'met' if row['ours']['ns_per_step'] <= TARGET_NS else 'not met'}"))
+    return out
+
+
+def _rows_from(tree, quick):
+    """:func:`breakdown_rows` (one repeat) in a fresh process on the package of another
+    checkout ``tree`` (its ``src``), or of this one (None), measured by this script."""
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = str(Path(tree).resolve() / "src")
+    args = [sys.executable, str(Path(__file__).resolve()), "--breakdown-rows"]
+    done = subprocess.run(args + (["--quick"] if quick else []), env=env, check=True,
+                          capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def breakdown(quick, against=None):
+    """The cost breakdown, printed: min of 3 (1 quick) per cell. With ``against`` (a checkout
+    of the package, e.g. the commit before a change), that checkout's kernel is measured by the
+    same code in alternating fresh processes, this tree's and its, and printed beside."""
+    repeats = 1 if quick else 3
+    print("  cost breakdown, one thread, thread cpu (ns per moving step | plain: per step incl. "
+          f"stuck steps), min of {repeats}; {load()}:")
+    if against is None:
+        out = breakdown_rows(quick, repeats)
+        base = None
+    else:
+        runs = {"this": [], "against": []}
+        for _ in range(repeats):
+            runs["this"].append(_rows_from(None, quick))
+            runs["against"].append(_rows_from(against, quick))
+        out, base = ([min(rs, key=lambda r: r[kind]["ns_per_step"]) for rs in zip(*runs[key])]
+                     for key, kind in (("this", "ours"), ("against", "ours")))
+        for row, rs in zip(out, zip(*runs["this"])):  # the plain loop: min over this tree's runs
+            row["plain"] = min((r["plain"] for r in rs), key=lambda c: c["ns_per_step"])
+        print(f"    (alternating fresh processes, this tree and {against}; {load()})")
+    for i, row in enumerate(out):
+        V = row["V"]
+        before = BEFORE_NS.get(V, {}).get(row["observe"])
+        row["ours_before_ns_per_step"] = before
+        row["ours_over_plain"] = row["ours"]["ns_per_step"] / row["plain"]["ns_per_step"]
+        if base is not None:
+            row["against"] = str(against)
+            row["ours_against_ns_per_step"] = base[i]["ours"]["ns_per_step"]
+        print(f"    V={V:g} observe={row['observe']:<19} ours {row['ours']['ns_per_step']:6.0f}"
+              + ("" if base is None else f" (against {base[i]['ours']['ns_per_step']:.0f})")
+              + ("" if before is None else f" (before issue 22 {before:.0f})")
+              + f"   plain {row['plain']['ns_per_step']:6.0f}"
+              f" ({row['plain']['moving_steps']} moving of {row['plain']['steps']})"
+              + ("" if "velocity_pdf" not in row["observe"] else
+                 f"   target {TARGET_NS:.0f}: "
+                 f"{'met' if row['ours']['ns_per_step'] <= TARGET_NS else 'not met'}"))
     return out
 
 
@@ -597,15 +644,24 @@ def main(argv=None) -> int:
     ap.add_argument("--breakdown", action="store_true",
                     help="only the cost breakdown (ns per step, ours and the plain loop side by "
                     "side, with and without observers), merged into the JSON")
+    ap.add_argument("--against", metavar="CHECKOUT",
+                    help="with --breakdown: also measure the kernel of another checkout of the "
+                    "package (its src/), alternating fresh processes with this one")
+    ap.add_argument("--breakdown-rows", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--redraw", action="store_true",
                     help="recompute the matched-accuracy ratios from the JSON and redraw")
     args = ap.parse_args(argv)
     quick = args.quick
     if args.redraw:
         return main_matched([], quick)
+    if args.breakdown_rows:  # one repeat, as JSON on the last line (for --against)
+        print(json.dumps(to_json_data(breakdown_rows(quick, 1))))
+        return 0
+    if args.against and not args.breakdown:
+        ap.error("--against goes with --breakdown")
     if args.breakdown:
         report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
-        report["breakdown"] = breakdown(quick)
+        report["breakdown"] = breakdown(quick, args.against)
         REPORT.parent.mkdir(parents=True, exist_ok=True)
         REPORT.write_text(json.dumps(to_json_data(report), indent=1))
         print(f"  wrote {REPORT}")
