@@ -6,6 +6,7 @@ import numba as nb
 import numpy as np
 import pytest
 
+from stickslip.effects import Q_SERIES_MAX, _ou_coefficients, ou_coefficients
 from stickslip.elementary import bits_float, float_bits, fma, log1p, log1p_compiled
 
 
@@ -66,3 +67,27 @@ def test_fma_rounds_once_in_python_and_compiled():
 def test_bits_round_trip(x):
     assert float_bits(x) == np.array(x).view(np.int64)
     assert bits_float(float_bits(x)) == x
+
+
+@nb.njit
+def _ou_many(y):
+    q, s = np.empty(y.size), np.empty(y.size)
+    for j in range(y.size):
+        q[j], s[j] = _ou_coefficients(y[j])
+    return q, s
+
+
+def test_ou_coefficients_against_the_closed_form():
+    """q = 1 - e^{-y} and s = sqrt((1 - e^{-2y})/(2y)) of the confined force transition, both
+    sides of the series' range (y < 1/64), compiled and in Python alike."""
+    y = np.concatenate([[1e-300, 2.0**-60, Q_SERIES_MAX * (1 - 2.0**-52), Q_SERIES_MAX, 0.5,
+                         30.0], 10.0 ** np.random.default_rng(4).uniform(-14.0, 1.5, 10**6)])
+    q, s = _ou_many(y)
+    exact_q = -np.expm1(-y)
+    exact_s = np.sqrt(-np.expm1(-2.0 * y) / (2.0 * y))
+    # 1e-15 ~ 4.5 ulp: measured worst 3.2e-16 for s (the closed form rounds too)
+    assert np.max(np.abs(s - exact_s) / exact_s) < 1e-15
+    assert np.max(np.abs(q - exact_q) / exact_q) < 1e-15
+    assert _ou_many(np.zeros(1))[1][0] == 1.0  # the limit y -> 0: no 0/0
+    py = np.array([ou_coefficients(float(v)) for v in y[:2000]])
+    assert np.array_equal(py, np.stack([q[:2000], s[:2000]], axis=1))
