@@ -69,6 +69,7 @@ _one_minus_exp = nb.njit(inline="always")(one_minus_exp)
 def _one_minus_exp_overload(y):  # so that compiled code calling the Python source compiles it
     return lambda y: _one_minus_exp(y)
 
+
 # the series of sqrt((1 - e^{-2y}) / (2y)) to y^7 (truncation below 1e-19 at y < 1/64)
 _S1, _S2, _S3, _S4 = -1.0 / 2.0, 5.0 / 24.0, -1.0 / 16.0, 79.0 / 5760.0
 _S5, _S6, _S7 = -3.0 / 1280.0, 71.0 / 193536.0, -113.0 / 1935360.0
