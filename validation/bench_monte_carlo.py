@@ -35,8 +35,10 @@ which other processes on a shared machine do not inflate. The load average is pr
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -44,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stickslip import effects
 from stickslip.effects import automatic_dt
 from stickslip.jsondata import to_json_data
 from stickslip.fixed_step import make_fixed_step_kernel
@@ -299,9 +302,15 @@ PDF_RANGE = (0.005, 0.995)
 #: dt factors. Chosen so each V stays under ~3 min CPU at full size.
 #: dt / auto: coarse levels too, whose errors stand above the noise floors, so that each
 #: method's error-cost curve is measured where it is not hidden in noise.
-MATCHED = {1e-3: (2e6, 16, (16.0, 8.0, 4.0, 2.0, 1.0), (4.0, 2.0, 1.0, 0.25)),
-           1e-2: (4e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0), (4.0, 2.0, 1.0, 0.25)),
-           1e-1: (1e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0), (4.0, 2.0, 1.0, 0.25))}
+MATCHED = {1e-3: (2e6, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25)),
+           1e-2: (4e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25)),
+           1e-1: (1e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25))}
+#: the matched study runs MATCHED's simulated time times this: the plain loop's errors at
+#: auto/4 (0.002-0.004 in L1, 0.04-0.7 % in the stuck fraction) then stand above the noise
+MATCHED_SCALE = 6.0
+#: the reference's C_NOISE, relative to the default: the kernel's noise-limited steps do not
+#: shrink with dt, so a reference at dt/16 alone would share the levels' noise-limit error
+MATCHED_REF_C_NOISE = 0.25
 #: trajectories per level: also the groups of the quantiles' bootstrap
 MATCHED_TRAJECTORIES = 16
 
@@ -444,14 +453,20 @@ def add_plain_level_speedups(study):
 def matched_study(V, quick):
     """Work-precision curves of ours and the plain loop at one V (see :data:`MATCHED`)."""
     T, div, ours_f, plain_f = MATCHED[V]
-    T = T / 20 if quick else T
+    T = T * MATCHED_SCALE / (20 if quick else 1)
     N = MATCHED_TRAJECTORIES
     auto = automatic_dt(scene_for(V, 1e3), V)
     print(f"\n[matched accuracy] V={V:g}: auto dt {auto:.4g} s, {T:g} simulated s per level, {N} "
-          f"trajectories, reference = ours at auto/{div}; {load()}", flush=True)
+          f"trajectories, reference = ours at auto/{div} with C_NOISE x "
+          f"{MATCHED_REF_C_NOISE:g}; {load()}", flush=True)
     for kind in ("ours", "plain"):
         run(kind, V, auto, 10.0, 2)  # compile outside the timings
-    ref = run("ours", V, auto / div, T, N, seed=7000)
+    c_noise = effects.C_NOISE
+    try:  # read into the parameter vector when the run builds it: no recompilation
+        effects.C_NOISE = c_noise * MATCHED_REF_C_NOISE
+        ref = run("ours", V, auto / div, T, N, seed=7000)
+    finally:
+        effects.C_NOISE = c_noise
     ref_cpu = ref["result"].counters["thread_cpu"] * 1e5 / T
     print(f"  reference: cpu {ref_cpu:.2f} s per 1e5 s", flush=True)
     levels = []
@@ -492,7 +507,8 @@ def matched_study(V, quick):
                       f"{sp['plain_over_ours']:.2f}{' (extrapolated)' if sp['extrapolated'] else ''}"),
                   flush=True)
     return {"V": V, "auto_dt": auto, "simulated_s_per_level": T, "trajectories": N,
-            "reference": {"dt": auto / div, "cpu_per_1e5s": ref_cpu, "seed": 7000},
+            "reference": {"dt": auto / div, "cpu_per_1e5s": ref_cpu, "seed": 7000,
+                          "C_NOISE": effects.C_NOISE * MATCHED_REF_C_NOISE},
             "levels": levels, "speedup_at_matched_accuracy": st["speedup_at_matched_accuracy"],
             "speedup_L1_only": st["speedup_L1_only"],
             "at_plain_levels": st["at_plain_levels"],
@@ -555,14 +571,53 @@ def matched_figure(studies, path):
     plt.close(fig)
 
 
+def matched_path(V):
+    """The study of one V, written by the process that ran it (two ``--matched`` processes at
+    different V never write the same file)."""
+    return REPORT.parent / f"matched_V{V:g}.json"
+
+
+def write_atomic(path, data):
+    """``data`` as indented JSON at ``path``, replaced in one step (a reader never sees half)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(to_json_data(data), indent=1))
+    os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def report_lock():
+    """Exclusive lock around a read-modify-write of the shared JSON report."""
+    import fcntl
+
+    REPORT.parent.mkdir(parents=True, exist_ok=True)
+    with open(REPORT.with_name(REPORT.name + ".lock"), "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 def main_matched(Vs, quick) -> int:
-    """Run :func:`matched_study` for each V (none: only recompute the ratios and redraw from
-    the JSON); merge into the JSON report and draw the figure."""
+    """Run :func:`matched_study` for each V, each into its own file (:func:`matched_path`);
+    then, under :func:`report_lock`, merge every V's file (and older sections of the JSON for
+    a V without one) into the JSON's ``matched_accuracy`` and draw the figure. No V: only
+    recompute the ratios and redraw."""
+    for V in Vs:
+        st = matched_study(V, quick)
+        st["quick"] = quick
+        write_atomic(matched_path(V), st)
+    with report_lock():
+        return _merge_matched()
+
+
+def _merge_matched() -> int:
     report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
     section = {float(k): v for k, v in report.get("matched_accuracy", {}).items()}
-    for V in Vs:
-        section[V] = matched_study(V, quick)
-        section[V]["quick"] = quick
+    for path in REPORT.parent.glob("matched_V*.json"):
+        st = json.loads(path.read_text())
+        section[float(st["V"])] = st
     for st in section.values():
         for r in st["levels"]:  # rows from before the noise-subtracted quantile error
             if "max_quantile_bias" not in r:
@@ -575,8 +630,7 @@ def main_matched(Vs, quick) -> int:
         if all("stuck_bias" in r for r in st["levels"]):
             add_plain_level_speedups(st)
     report["matched_accuracy"] = {f"{k:g}": v for k, v in sorted(section.items())}
-    REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(json.dumps(to_json_data(report), indent=1))
+    write_atomic(REPORT, report)
     fig = REPORT.parent / "work_precision_mc_vs_plain.png"
     matched_figure([section[k] for k in sorted(section)], fig)
     print(f"\n  wrote {REPORT} and {fig}")
@@ -604,10 +658,11 @@ def main(argv=None) -> int:
     if args.redraw:
         return main_matched([], quick)
     if args.breakdown:
-        report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
-        report["breakdown"] = breakdown(quick)
-        REPORT.parent.mkdir(parents=True, exist_ok=True)
-        REPORT.write_text(json.dumps(to_json_data(report), indent=1))
+        bd = breakdown(quick)
+        with report_lock():
+            report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
+            report["breakdown"] = bd
+            write_atomic(REPORT, report)
         print(f"  wrote {REPORT}")
         return 0
     if args.matched:
@@ -867,8 +922,12 @@ def main(argv=None) -> int:
         print(f"  {a:<44} {b:>14}")
     report["load_end"] = load()
     report["total_wall_s"] = time.perf_counter() - t_all
-    REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(json.dumps(to_json_data(report), indent=1))
+    with report_lock():  # the matched study's section is kept, not overwritten
+        if REPORT.exists():
+            old = json.loads(REPORT.read_text())
+            if "matched_accuracy" in old:
+                report["matched_accuracy"] = old["matched_accuracy"]
+        write_atomic(REPORT, report)
     print(f"\n  wrote {REPORT} ({report['total_wall_s']:.0f} s total; {load()})")
     return 0
 
