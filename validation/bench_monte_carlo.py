@@ -554,6 +554,16 @@ def matched_figure(studies, path):
                                (axes[1, col], 100 * r["max_quantile"])):
                     ax_.annotate(f"{r['factor']:g}", (x, r["cpu_per_1e5s"]), fontsize=7,
                                  textcoords="offset points", xytext=(3, 3))
+        # the plain loop's errors at auto and auto/4: the ratios plain/ours are read there
+        for r in st["levels"]:
+            if r["kind"] != "plain" or r["factor"] not in (1.0, 0.25):
+                continue
+            ls = "-." if r["factor"] == 1.0 else (0, (1, 3))
+            lab = f"plain at auto x {r['factor']:g}"
+            axes[0, col].axvline(max(r["L1_99_bias"], 1e-4), ls=ls, c="C1", lw=0.8, label=lab)
+            axes[1, col].axvline(100 * r["max_quantile"], ls=ls, c="C1", lw=0.8, label=lab)
+            if "stuck_rel" in r:
+                axes[2, col].axvline(100 * abs(r["stuck_rel"]), ls=ls, c="C1", lw=0.8, label=lab)
         noise = float(np.median([r["L1_99_noise"] for r in st["levels"]]))
         axes[0, col].axvline(noise, ls=":", c="grey", label="L1 noise floor")
         axes[0, col].set_title(f"couette-2006, V = {st['V']:g} rad/s")
@@ -563,7 +573,9 @@ def matched_figure(studies, path):
         for r_ in (0, 1, 2):
             axes[r_, col].set_ylabel("CPU s per 1e5 simulated s")
             axes[r_, col].legend(fontsize=7)
-    fig.suptitle("dt / auto dt next to each point; reference: the kernel at auto dt / 16",
+    ref = studies[0].get("reference", {}) if studies else {}
+    fig.suptitle("dt / auto dt next to each point; reference: the kernel at auto dt / 16"
+                 + (f" with C_NOISE = {ref['C_NOISE']:g}" if "C_NOISE" in ref else ""),
                  fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
