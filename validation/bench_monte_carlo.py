@@ -37,6 +37,7 @@ which other processes on a shared machine do not inflate. The load average is pr
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -48,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stickslip import effects
 from stickslip.effects import automatic_dt
 from stickslip.jsondata import to_json_data
 from stickslip.fixed_step import make_fixed_step_kernel
@@ -346,9 +348,15 @@ PDF_RANGE = (0.005, 0.995)
 #: dt factors. Chosen so each V stays under ~3 min CPU at full size.
 #: dt / auto: coarse levels too, whose errors stand above the noise floors, so that each
 #: method's error-cost curve is measured where it is not hidden in noise.
-MATCHED = {1e-3: (2e6, 16, (16.0, 8.0, 4.0, 2.0, 1.0), (4.0, 2.0, 1.0, 0.25)),
-           1e-2: (4e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0), (4.0, 2.0, 1.0, 0.25)),
-           1e-1: (1e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0), (4.0, 2.0, 1.0, 0.25))}
+MATCHED = {1e-3: (2e6, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25)),
+           1e-2: (4e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25)),
+           1e-1: (1e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25))}
+#: the matched study runs MATCHED's simulated time times this: the plain loop's errors at
+#: auto/4 (0.002-0.004 in L1, 0.04-0.7 % in the stuck fraction) then stand above the noise
+MATCHED_SCALE = 6.0
+#: the reference's C_NOISE, relative to the default: the kernel's noise-limited steps do not
+#: shrink with dt, so a reference at dt/16 alone would share the levels' noise-limit error
+MATCHED_REF_C_NOISE = 0.25
 #: trajectories per level: also the groups of the quantiles' bootstrap
 MATCHED_TRAJECTORIES = 16
 
@@ -491,14 +499,20 @@ def add_plain_level_speedups(study):
 def matched_study(V, quick):
     """Work-precision curves of ours and the plain loop at one V (see :data:`MATCHED`)."""
     T, div, ours_f, plain_f = MATCHED[V]
-    T = T / 20 if quick else T
+    T = T * MATCHED_SCALE / (20 if quick else 1)
     N = MATCHED_TRAJECTORIES
     auto = automatic_dt(scene_for(V, 1e3), V)
     print(f"\n[matched accuracy] V={V:g}: auto dt {auto:.4g} s, {T:g} simulated s per level, {N} "
-          f"trajectories, reference = ours at auto/{div}; {load()}", flush=True)
+          f"trajectories, reference = ours at auto/{div} with C_NOISE x "
+          f"{MATCHED_REF_C_NOISE:g}; {load()}", flush=True)
     for kind in ("ours", "plain"):
         run(kind, V, auto, 10.0, 2)  # compile outside the timings
-    ref = run("ours", V, auto / div, T, N, seed=7000)
+    c_noise = effects.C_NOISE
+    try:  # read into the parameter vector when the run builds it: no recompilation
+        effects.C_NOISE = c_noise * MATCHED_REF_C_NOISE
+        ref = run("ours", V, auto / div, T, N, seed=7000)
+    finally:
+        effects.C_NOISE = c_noise
     ref_cpu = ref["result"].counters["thread_cpu"] * 1e5 / T
     print(f"  reference: cpu {ref_cpu:.2f} s per 1e5 s", flush=True)
     levels = []
@@ -539,7 +553,8 @@ def matched_study(V, quick):
                       f"{sp['plain_over_ours']:.2f}{' (extrapolated)' if sp['extrapolated'] else ''}"),
                   flush=True)
     return {"V": V, "auto_dt": auto, "simulated_s_per_level": T, "trajectories": N,
-            "reference": {"dt": auto / div, "cpu_per_1e5s": ref_cpu, "seed": 7000},
+            "reference": {"dt": auto / div, "cpu_per_1e5s": ref_cpu, "seed": 7000,
+                          "C_NOISE": effects.C_NOISE * MATCHED_REF_C_NOISE},
             "levels": levels, "speedup_at_matched_accuracy": st["speedup_at_matched_accuracy"],
             "speedup_L1_only": st["speedup_L1_only"],
             "at_plain_levels": st["at_plain_levels"],
@@ -585,6 +600,16 @@ def matched_figure(studies, path):
                                (axes[1, col], 100 * r["max_quantile"])):
                     ax_.annotate(f"{r['factor']:g}", (x, r["cpu_per_1e5s"]), fontsize=7,
                                  textcoords="offset points", xytext=(3, 3))
+        # the plain loop's errors at auto and auto/4: the ratios plain/ours are read there
+        for r in st["levels"]:
+            if r["kind"] != "plain" or r["factor"] not in (1.0, 0.25):
+                continue
+            ls = "-." if r["factor"] == 1.0 else (0, (1, 3))
+            lab = f"plain at auto x {r['factor']:g}"
+            axes[0, col].axvline(max(r["L1_99_bias"], 1e-4), ls=ls, c="C1", lw=0.8, label=lab)
+            axes[1, col].axvline(100 * r["max_quantile"], ls=ls, c="C1", lw=0.8, label=lab)
+            if "stuck_rel" in r:
+                axes[2, col].axvline(100 * abs(r["stuck_rel"]), ls=ls, c="C1", lw=0.8, label=lab)
         noise = float(np.median([r["L1_99_noise"] for r in st["levels"]]))
         axes[0, col].axvline(noise, ls=":", c="grey", label="L1 noise floor")
         axes[0, col].set_title(f"couette-2006, V = {st['V']:g} rad/s")
@@ -594,7 +619,9 @@ def matched_figure(studies, path):
         for r_ in (0, 1, 2):
             axes[r_, col].set_ylabel("CPU s per 1e5 simulated s")
             axes[r_, col].legend(fontsize=7)
-    fig.suptitle("dt / auto dt next to each point; reference: the kernel at auto dt / 16",
+    ref = studies[0].get("reference", {}) if studies else {}
+    fig.suptitle("dt / auto dt next to each point; reference: the kernel at auto dt / 16"
+                 + (f" with C_NOISE = {ref['C_NOISE']:g}" if "C_NOISE" in ref else ""),
                  fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -602,14 +629,53 @@ def matched_figure(studies, path):
     plt.close(fig)
 
 
+def matched_path(V):
+    """The study of one V, written by the process that ran it (two ``--matched`` processes at
+    different V never write the same file)."""
+    return REPORT.parent / f"matched_V{V:g}.json"
+
+
+def write_atomic(path, data):
+    """``data`` as indented JSON at ``path``, replaced in one step (a reader never sees half)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(to_json_data(data), indent=1))
+    os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def report_lock():
+    """Exclusive lock around a read-modify-write of the shared JSON report."""
+    import fcntl
+
+    REPORT.parent.mkdir(parents=True, exist_ok=True)
+    with open(REPORT.with_name(REPORT.name + ".lock"), "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 def main_matched(Vs, quick) -> int:
-    """Run :func:`matched_study` for each V (none: only recompute the ratios and redraw from
-    the JSON); merge into the JSON report and draw the figure."""
+    """Run :func:`matched_study` for each V, each into its own file (:func:`matched_path`);
+    then, under :func:`report_lock`, merge every V's file (and older sections of the JSON for
+    a V without one) into the JSON's ``matched_accuracy`` and draw the figure. No V: only
+    recompute the ratios and redraw."""
+    for V in Vs:
+        st = matched_study(V, quick)
+        st["quick"] = quick
+        write_atomic(matched_path(V), st)
+    with report_lock():
+        return _merge_matched()
+
+
+def _merge_matched() -> int:
     report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
     section = {float(k): v for k, v in report.get("matched_accuracy", {}).items()}
-    for V in Vs:
-        section[V] = matched_study(V, quick)
-        section[V]["quick"] = quick
+    for path in REPORT.parent.glob("matched_V*.json"):
+        st = json.loads(path.read_text())
+        section[float(st["V"])] = st
     for st in section.values():
         for r in st["levels"]:  # rows from before the noise-subtracted quantile error
             if "max_quantile_bias" not in r:
@@ -622,8 +688,7 @@ def main_matched(Vs, quick) -> int:
         if all("stuck_bias" in r for r in st["levels"]):
             add_plain_level_speedups(st)
     report["matched_accuracy"] = {f"{k:g}": v for k, v in sorted(section.items())}
-    REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(json.dumps(to_json_data(report), indent=1))
+    write_atomic(REPORT, report)
     fig = REPORT.parent / "work_precision_mc_vs_plain.png"
     matched_figure([section[k] for k in sorted(section)], fig)
     print(f"\n  wrote {REPORT} and {fig}")
@@ -660,10 +725,11 @@ def main(argv=None) -> int:
     if args.against and not args.breakdown:
         ap.error("--against goes with --breakdown")
     if args.breakdown:
-        report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
-        report["breakdown"] = breakdown(quick, args.against)
-        REPORT.parent.mkdir(parents=True, exist_ok=True)
-        REPORT.write_text(json.dumps(to_json_data(report), indent=1))
+        bd = breakdown(quick, args.against)
+        with report_lock():
+            report = json.loads(REPORT.read_text()) if REPORT.exists() else {}
+            report["breakdown"] = bd
+            write_atomic(REPORT, report)
         print(f"  wrote {REPORT}")
         return 0
     if args.matched:
@@ -923,8 +989,12 @@ def main(argv=None) -> int:
         print(f"  {a:<44} {b:>14}")
     report["load_end"] = load()
     report["total_wall_s"] = time.perf_counter() - t_all
-    REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(json.dumps(to_json_data(report), indent=1))
+    with report_lock():  # the matched study's section is kept, not overwritten
+        if REPORT.exists():
+            old = json.loads(REPORT.read_text())
+            if "matched_accuracy" in old:
+                report["matched_accuracy"] = old["matched_accuracy"]
+        write_atomic(REPORT, report)
     print(f"\n  wrote {REPORT} ({report['total_wall_s']:.0f} s total; {load()})")
     return 0
 
