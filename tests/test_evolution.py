@@ -130,3 +130,79 @@ def test_adaptive_step_tolerance_controls_the_error():
 def test_evolve_refuses_a_bad_stationary_tolerance():
     with pytest.raises(SceneError, match="stationary_tol"):
         evolve("abbm", 1.0, stationary_tol=-1.0)
+
+
+def test_hermite_until_stationary_by_default(hermite_stationary):
+    """``evolve(scene)`` without an end time runs until stationary: no step error control,
+    steps growing 16-fold from 2^-10 s, and ends on solve_stationary's answer (L1 <= 1e-7
+    over every mode, as the controlled run: the stop's 1e-9 estimate, optimistic by up to
+    ~10x, plus the defect correction's error) in a number of steps set by the growth (on this
+    grid 11; the bound 20 is 16^20 2^-10 s ~ 1e21 s of evolution, not a timing)."""
+    sol = hermite_stationary
+    res = evolve(_hermite_scene(), disc=sol.disc)
+    fin = res.final
+    assert fin.stats["stationary"] and fin.stats["t_end"] == np.inf
+    assert fin.stats["t_reached"] == fin.stats["t_stationary"] < np.inf
+    assert 3 <= fin.stats["steps"] <= 20
+    assert res.info["solver"]["rejected"] == 0
+    assert np.abs(fin.modes - sol.modes).sum() <= 1e-7
+    assert fin.stuck_fraction == pytest.approx(sol.stuck_fraction, abs=1e-7)
+    assert fin.stats["mass_error"] <= 1e-12
+    # stored: the start, then states at times growing as the steps do
+    assert res.times[0] == 0.0 and res.stuck_fraction[0] == 1.0
+    assert np.all(np.diff(res.times) > 0.0)
+
+
+def test_until_stationary_in_one_and_two_dimensions():
+    """The same default on the 1-D ABBM and the 2-D (v, u) form (small grid): stationary,
+    and equal to solve_stationary (L1 <= 1e-7, the stop's estimate with its ~10x optimism)."""
+    for preset, over, grid in (("abbm", {}, {}),
+                               ("couette-2006", {"effects": ["inertia", "friction", "brownian",
+                                                             "stick"]}, {"nv": 40, "nx": 40})):
+        scene = load_scene(preset, over)
+        sol = solve_stationary(scene, grid=grid)
+        res = evolve(scene, disc=sol.disc)
+        assert res.final.stats["stationary"], preset
+        assert np.abs(res.final.masses - sol.masses).sum() <= 1e-7, preset
+
+
+def test_step_solve_with_the_mass_row_is_exact_and_keeps_the_mass(hermite_stationary):
+    """The step solves replace the pinned equation by the mass (which I - dt G keeps): every
+    other equation holds (rate-scaled residual <= 1e-11, GMRES's stop; direct ~1e-15) and the
+    mass to 1e-12, at a moderate and at a very long step, by direct solves and GMRES alike.
+    The plain solve agrees at dt = 1 s to 1e-6 relative (its error: the rounding of G's
+    column sums, ~3e-5 /s here, times dt), which the pinned one does not have."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from stickslip.fokker_planck.evolution import _ShiftedSolves
+    from stickslip.fokker_planck.stationary import rate_scaled_residual
+
+    d = hermite_stationary.disc
+    eq = FokkerPlanckPDE(d)
+    n = eq.G.shape[0]
+    mass_pos = eq.positions[0:: d.modes + 1]
+    pin = int(eq.positions[d.pin])
+    b = np.zeros(n)
+    b[eq.positions] = hermite_stationary.modes.T.ravel()
+    b[mass_pos[:50]] += 1e-2  # off the stationary state: the step moves it
+    identity = sp.identity(n, format="csr")
+    for dt in (1.0, 1e12):
+        A = (identity - dt * eq.G).tocsr()
+        for limit in (None, 0):  # direct; GMRES with the incomplete LU
+            solves = _ShiftedSolves(eq.G, {}, direct_limit=limit, pin=pin, mass_pos=mass_pos)
+            y = solves(dt, b, b)
+            r = A @ y - b
+            r[pin] = 0.0
+            assert rate_scaled_residual(r, A.diagonal(), y) <= 1e-11, (dt, limit)
+            assert abs(y[mass_pos].sum() - b[mass_pos].sum()) <= 1e-12 * b[mass_pos].sum()
+            if dt == 1.0:
+                plain = spla.spsolve(A.tocsc(), b)
+                assert np.abs(y - plain).sum() <= 1e-6 * np.abs(plain).sum(), limit
+
+
+def test_until_stationary_refuses_what_it_cannot_do():
+    with pytest.raises(SceneError, match="t_range"):
+        evolve("abbm", method="implicit-euler", dt=0.1)
+    with pytest.raises(SceneError, match="stationary_tol"):
+        evolve("abbm", stationary_tol=None)

@@ -232,7 +232,13 @@ def evolve_arguments(scene, t_range, V, initial, grid, interval, steady_tol, met
                      dt, disc):
     """Arguments of :func:`~stickslip.fokker_planck.evolve`: (scene, (t0, t1), V, grid) with
     V resolved from the scene (or from ``disc``) where not given."""
-    t0, t1 = check_time_span(t_range)
+    if t_range is None:  # until stationary: no end time
+        if check_choice("method", method, EVOLVE_METHODS) != "auto":
+            raise SceneError(f"t_range = None: runs until stationary only with method 'auto' "
+                             f"(method = {method!r}); give an end time > 0 (s)", "t_range")
+        t0, t1 = 0.0, math.inf
+    else:
+        t0, t1 = check_time_span(t_range)
     if isinstance(initial, str):  # an array or a solution is checked against the grid later
         check_choice("initial", initial, EVOLVE_STARTS)
     check_positive("interval", interval, "s", optional=True)

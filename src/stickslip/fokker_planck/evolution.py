@@ -35,6 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..blas import single_blas_thread
+from ..errors import SceneError
 from ..inputs import check_positive, evolve_arguments
 from .discretisation import Discretisation, discretise
 from .hermite import HermiteDiscretisation, HermiteSolution
@@ -331,6 +332,9 @@ STEP_ACCEPT = 1e-11
 #: GMRES steps of one solve above which the incomplete LU (made at an earlier dt) is redone
 #: at the current dt.
 REFACTOR_STEPS = 20
+#: GMRES steps of one solve with the incomplete LU of another step size after which it is
+#: redone at the next solve's step size.
+STALE_STEPS = 40
 #: Default local-error tolerance of a step of :class:`AdaptiveEulerSolver`: L1 change of the
 #: masses (which sum to one) that the step's first-order error may reach.  Set for reaching
 #: the stationary state (steps ~ tol^-1/2: 108 / 233 steps at 5e-2 / 1e-2 on the small
@@ -344,8 +348,35 @@ STATIONARY_TOL = 1e-9
 #: Default first step of :class:`AdaptiveEulerSolver`, s (2^-10: the ladder's base; the
 #: error control shrinks or grows it from there).
 DT_FIRST = 2.0 ** -10
+#: First step without error control (s): the transient is not followed, and what costs is
+#: the number of steps from the first to the slowest relaxation time (1e3 .. 1e4 s in the
+#: couette scenes); from 2^-10 s three more steps (one each 16-fold growth).
+DT_FIRST_STATIONARY = 1.0
+#: Without error control, GMRES steps of a solve (one cycle, or in all) with the incomplete LU
+#: of another step size before it is redone: the long steps' systems differ little (measured
+#: on the Hermite default grid, one incomplete LU made at dt = 1 s served dt up to 4e9 s at
+#: 20-60 steps a solve).
+REFACTOR_STEPS_UNCONTROLLED = 60
+#: Without error control, the step stops growing once the estimated L1 distance from the
+#: stationary density is below this: the slow modes are damped, and on the Hermite default
+#: grid a fixed point at dt ~ 7e10 s did not converge where the ones at 4e9 s had.
+DT_HOLD_DISTANCE = 1e-6
 #: Largest growth of the step per accepted step (a power of two: the step ladder).
 DT_GROWTH_MAX = 4
+#: Growth of the step per step without error control (``tolerance=None``, the "until
+#: stationary" runs of :func:`evolve`; a power of two): implicit Euler damps every mode at
+#: any step, so only the number of steps to the slowest relaxation time matters.
+DT_GROWTH_STATIONARY = 16
+#: Fixed-point tolerance of the limited correction in a step without error control, before a
+#: change to scale it by exists (L1 of the masses).  Not looser: the semi-implicit step alone
+#: (the correction explicit) relaxes at the pace of an unaccelerated defect correction
+#: (L1 0.036 after 7 steps on the Hermite test grid, against 1.9e-4 with the fixed point).
+DC_TOL_UNCONTROLLED = 1e-3
+#: Without error control, the step solves stop at this many times the fixed point's
+#: tolerance in the rate-scaled residual, within [STEP_ACCEPT, STEP_ACCEPT_LOOSE].
+ACCEPT_PER_DC_TOL = 1e-3
+#: Loosest rate-scaled residual of a step solve (the first steps without error control).
+STEP_ACCEPT_LOOSE = 1e-6
 
 
 class _ShiftedSolves:
@@ -361,7 +392,8 @@ class _ShiftedSolves:
     """
 
     def __init__(self, G: sp.csr_matrix, info: dict, direct_limit: int | None = None,
-                 order: np.ndarray | None = None, single: bool = False):
+                 order: np.ndarray | None = None, single: bool = False,
+                 pin: int | None = None, mass_pos: np.ndarray | None = None):
         self.G = G.tocsr()
         self.n = G.shape[0]
         self.info = info
@@ -371,6 +403,13 @@ class _ShiftedSolves:
         self.ilu_dt = None
         self.order = None
         self.single = single
+        self.pin = pin
+        self.mass_pos = mass_pos
+        self._w: dict[float, np.ndarray] = {}
+        self.pin_scale = 1.0
+        self.accept = STEP_ACCEPT  # the rate-scaled residual a GMRES solve stops at
+        self.stale = False  # the incomplete LU is to be redone at the next solve
+        self.refactor_steps, self.stale_steps = REFACTOR_STEPS, STALE_STEPS
         if order is not None and not self.direct:
             rest = np.setdiff1d(np.arange(self.n), order)  # field entries of no unknown
             self.order = np.concatenate([np.asarray(order, np.int64), rest])
@@ -379,8 +418,17 @@ class _ShiftedSolves:
                     factor_time=0.0, solves=0, gmres_steps=0)
 
     def _matrix(self, dt: float) -> sp.csr_matrix:
+        """I - dt G, with equation ``pin`` (when given) replaced by ``s y[pin] = b[pin]``,
+        ``s`` its diagonal entry (so the row keeps the scale of the others)."""
         if self._A is None or self._A[0] != dt:  # the last step size's, kept
-            self._A = (dt, (sp.identity(self.n, format="csr") - dt * self.G).tocsr())
+            A = (sp.identity(self.n, format="csr") - dt * self.G).tocsr()
+            if self.pin is not None:
+                s = float(A[self.pin, self.pin])
+                A.data[A.indptr[self.pin]: A.indptr[self.pin + 1]] = 0.0
+                A = A + sp.csr_matrix(([s], ([self.pin], [self.pin])), shape=A.shape)
+                A.eliminate_zeros()
+                self.pin_scale = s
+            self._A = (dt, A.tocsr())
         return self._A[1]
 
     def _precond(self, y: np.ndarray) -> np.ndarray:
@@ -411,7 +459,9 @@ class _ShiftedSolves:
         self.info["factorisations"] += 1
         self.info["factor_time"] += time.perf_counter() - t0
 
-    def __call__(self, dt: float, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+    def _solve(self, dt: float, b: np.ndarray, x0: np.ndarray | None) -> np.ndarray:
+        """``A x = b`` for the (pinned) matrix of :meth:`_matrix` (direct), or with the pinned
+        equation the mass ``sum(x[mass_pos]) = b[pin]`` (GMRES, :class:`_MassRow`)."""
         self.info["solves"] += 1
         if self.direct:
             if dt not in self.lus:
@@ -419,20 +469,76 @@ class _ShiftedSolves:
             return self.lus[dt](b)
         from .stationary import gmres_rate_scaled
 
-        if self.ilu is None:
+        if self.ilu is None or (self.stale and self.ilu_dt != dt):
             self._factor(dt)
+        self.stale = False
         A = self._matrix(dt)
+        if self.pin is not None:
+            A = _MassRow(A, self.pin, self.mass_pos)
 
         def refactor(steps):
-            if steps > REFACTOR_STEPS and self.ilu_dt != dt:
+            if steps > self.refactor_steps and self.ilu_dt != dt:
                 self._factor(dt)  # the preconditioner of another step size no longer does
 
         x, steps, _ = gmres_rate_scaled(
-            A, b, b if x0 is None else x0, self._precond, STEP_ACCEPT,
+            A, b, b if x0 is None else x0, self._precond, self.accept,
             rtol=1e-6, tighten=1e-2, max_cycles=40, restart=60, on_cycle=refactor,
             what=f"I - dt G at dt = {dt:g} s", advice="use a smaller rtol or dt_max")
         self.info["gmres_steps"] += steps
+        # a preconditioner of another step size that needed many steps is redone next time
+        self.stale = steps > self.stale_steps and self.ilu_dt != dt
         return x
+
+    def __call__(self, dt: float, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+        """``(I - dt G) y = b`` (``x0``: a start for GMRES).
+
+        With ``pin``, the pinned equation is replaced by the mass (the sum over
+        ``mass_pos``), which ``I - dt G`` keeps: exact as the plain solve, but the rounding
+        of G's column sums (~1e-16 of rates up to ~1e11 /s) no longer acts as a leak ``dt``
+        times larger (the plain system's error grew with ``dt``: L1 1e-5 at dt = 4e6 s,
+        2e-2 at 4e12 s on the Hermite test grid).  GMRES takes the mass row as it is
+        (:class:`_MassRow`, preconditioned by the factor of the pinned matrix: a rank-one
+        difference); the direct solves write ``y = y' + c w`` with ``A y' = b'`` (``b'[pin]``
+        a guess of ``y[pin]``) and ``A w = e_pin`` (one more back-substitution per step size),
+        the other equations holding for every ``c`` and the mass fixing it.
+        """
+        if self.pin is None:
+            return self._solve(dt, b, x0)
+        pin, mp = self.pin, self.mass_pos
+        self._matrix(dt)  # (its pin_scale)
+        if not self.direct:
+            bm = b.copy()
+            bm[pin] = self.pin_scale * float(b[mp].sum())
+            return self._solve(dt, bm, x0)
+        start = b if x0 is None else x0
+        bp = b.copy()
+        bp[pin] = self.pin_scale * start[pin]
+        y = self._solve(dt, bp, x0)
+        if dt not in self._w:
+            e = np.zeros(self.n)
+            e[pin] = 1.0
+            if len(self._w) >= 2:
+                self._w.pop(next(iter(self._w)))
+            self._w[dt] = self._solve(dt, e, None)
+        w = self._w[dt]
+        return y + (float(b[mp].sum()) - float(y[mp].sum())) / float(w[mp].sum()) * w
+
+
+class _MassRow:
+    """The pinned matrix ``A`` (row ``pin`` a multiple of the unit row) with row ``pin`` that
+    multiple of the mass row (ones at ``mass_pos``) instead: ``@`` and ``diagonal()`` for :func:`~.stationary.gmres_rate_scaled`."""
+
+    def __init__(self, A: sp.csr_matrix, pin: int, mass_pos: np.ndarray):
+        self.A, self.pin, self.mass_pos = A, pin, mass_pos
+        self.scale = float(A[pin, pin])  # the row's scale, that of the pinned row
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        y = self.A @ x
+        y[self.pin] = self.scale * float(x[self.mass_pos].sum())
+        return y
+
+    def diagonal(self) -> np.ndarray:
+        return self.A.diagonal()
 
 
 class AdaptiveEulerSolver(_SolverBase):
@@ -483,12 +589,12 @@ class AdaptiveEulerSolver(_SolverBase):
     #: a list to append (t, dt, error estimate) of every accepted step to (diagnostics)
     trace: list | None = None
 
-    def __init__(self, pde, *, backend: str = "auto", tolerance: float = EULER_TOL,
+    def __init__(self, pde, *, backend: str = "auto", tolerance: float | None = EULER_TOL,
                  stationary_tol: float | None = STATIONARY_TOL, dt_max: float = math.inf,
                  t_final: float = math.inf):
         super().__init__(pde, backend=backend)
         self.t_final = float(t_final)
-        self.tolerance = float(tolerance)
+        self.tolerance = None if tolerance is None else float(tolerance)
         self.stationary_tol = stationary_tol
         self.dt_max = float(dt_max)
 
@@ -496,7 +602,7 @@ class AdaptiveEulerSolver(_SolverBase):
         from pde.trackers.base import FinishedSimulation
 
         from .discretisation import high_order_defect
-        from .stationary import anderson_fixed_point
+        from .stationary import DC_TOL, anderson_fixed_point
 
         eq = self.pde
         ho = eq._ho
@@ -507,25 +613,29 @@ class AdaptiveEulerSolver(_SolverBase):
                     dc_sweeps=0,
                     distance=math.inf, tolerance=self.tolerance)
         hermite = isinstance(eq.disc, HermiteDiscretisation)
+        stride = eq.disc.modes + 1 if hermite else 1
+        # the mass in the field layout: mode 0's plane for the Hermite form, else everything;
+        # the steps' solves replace the stationary solve's pinned equation by the mass
+        mass_pos = eq.positions[0::stride]
+        pin = int(eq.positions[eq.disc.pin])
         if hermite:  # the stationary solve's incomplete LU: its order and precision
             from .hermite import ILU_SINGLE, ilu_order
 
             order = ilu_order(eq.disc)
             solves = _ShiftedSolves(eq.G, info, single=ILU_SINGLE, order=eq.positions
-                                    if order is None else eq.positions[order])
+                                    if order is None else eq.positions[order],
+                                    pin=pin, mass_pos=mass_pos)
         else:
-            solves = _ShiftedSolves(eq.G, info)
+            solves = _ShiftedSolves(eq.G, info, pin=pin, mass_pos=mass_pos)
         # the step dt = dt_base 2^j, from the first step (given, or DT_FIRST): j an integer
         # (a ladder of powers of two) where each size is a factorisation (SuperLU); any real
         # where the incomplete LU of one size preconditions the others
-        dt_base = float(dt) if dt else DT_FIRST
+        dt_base = float(dt) if dt else DT_FIRST if self.tolerance is not None \
+            else DT_FIRST_STATIONARY
         ladder = solves.direct
         mass = 1.0
         run = {"j": 0, "t": None, "x": None, "t_prev": None, "x_prev": None, "dx": None}
 
-        stride = eq.disc.modes + 1 if hermite else 1
-        # the mass in the field layout: mode 0's plane for the Hermite form, else everything
-        mass_pos = eq.positions[0::stride]
 
         def mass_of(x):
             return float(x[mass_pos].sum())
@@ -534,16 +644,30 @@ class AdaptiveEulerSolver(_SolverBase):
         # (so the changes the stop compares are not its residue), within [a tenth of the
         # stationarity stop, 10 % of the step tolerance]
         dc_floor = 0.1 * (self.stationary_tol or EULER_DC_TOL * 10.0)
-        dc = {"tol": max(dc_floor, 0.1 * self.tolerance)}
+        if self.tolerance is None:  # the long steps' fixed point is the stationary one
+            dc_floor = max(dc_floor, DC_TOL)
+        # without error control: the fixed point to DC_TOL_UNCONTROLLED, then to 10 % of the
+        # last change (the stationarity stop compares the changes)
+        controlled = self.tolerance is not None
+        dc_cap = 0.1 * self.tolerance if controlled else DC_TOL_UNCONTROLLED
+        dc = {"tol": max(dc_floor, dc_cap)}
+        if not controlled:
+            solves.refactor_steps = solves.stale_steps = REFACTOR_STEPS_UNCONTROLLED
+            solves.accept = min(STEP_ACCEPT_LOOSE, max(STEP_ACCEPT, ACCEPT_PER_DC_TOL * dc["tol"]))
 
         def one_step(x, h):
             """(I - h G) y - h C(y) = x: None when its fixed point does not converge."""
             if ho is None:
                 return solves(h, x, x)
-            first = solves(h, x + h * high_order_defect(ho, x), x)
+
+            def sweep(m):
+                # each sweep keeps the mass: the rounding of G's column sums (~3e-5 /s on the
+                # Hermite test grid) times a long step would otherwise move the fixed point
+                y = solves(h, x + h * high_order_defect(ho, m), m)
+                return y * (mass / mass_of(y))
+
             y, sweeps, change = anderson_fixed_point(
-                lambda m, _accept: solves(h, x + h * high_order_defect(ho, m), m), first,
-                dc["tol"] * mass, EULER_DC_MAXITER)
+                lambda m, _accept: sweep(m), sweep(x), dc["tol"] * mass, EULER_DC_MAXITER)
             info["dc_sweeps"] += sweeps
             return y if change <= dc["tol"] * mass else None
 
@@ -566,7 +690,7 @@ class AdaptiveEulerSolver(_SolverBase):
                 else:
                     h0 = t - run["t_prev"]
                     err = h * h / (h + h0) * float(np.abs(dx / h - run["dx"] / h0).sum())
-                if err <= self.tolerance or h <= dt_base * 2.0 ** -60:
+                if not controlled or err <= self.tolerance or h <= dt_base * 2.0 ** -60:
                     break
                 info["rejected"] += 1
                 cut = 0.5 * math.log2(err / self.tolerance) + 0.15  # to ~0.8 of the tolerance
@@ -578,19 +702,26 @@ class AdaptiveEulerSolver(_SolverBase):
             change = float(np.abs(dx).sum())
             last = None if run["dx"] is None else float(np.abs(run["dx"]).sum())
             run.update(t_prev=t, x_prev=x, t=t + h, x=y, dx=dx)
-            dc["tol"] = min(0.1 * self.tolerance, max(dc_floor, 0.1 * change / mass))
-            # grow by the factor the error allows (error ~ dt^2), a power of two
-            ratio = max(err / self.tolerance, 1e-30)
-            grow = math.log2(0.9 / math.sqrt(ratio))
-            if ladder:
-                grow = math.floor(grow)
-            if h < self.dt_max:
-                run["j"] += min(max(grow, 0), math.log2(DT_GROWTH_MAX))
+            dc["tol"] = min(dc_cap, max(dc_floor, 0.1 * change / mass))
+            if not controlled:
+                solves.accept = min(STEP_ACCEPT_LOOSE,
+                                    max(STEP_ACCEPT, ACCEPT_PER_DC_TOL * dc["tol"]))
             if last is not None and last > 0.0 and change < last:
                 r = change / last
                 info["distance"] = change * r / (1.0 - r)
             else:
                 info["distance"] = math.inf
+            if not controlled:  # geometric steps: no error to keep them small, until the
+                # density is near stationary (longer steps only make the fixed point harder)
+                run["hold"] = run.get("hold", False) or info["distance"] <= DT_HOLD_DISTANCE
+                grow = 0.0 if run["hold"] else math.log2(DT_GROWTH_STATIONARY)
+            else:  # grow by the factor the error allows (error ~ dt^2), a power of two
+                ratio = max(err / self.tolerance, 1e-30)
+                grow = min(max(math.log2(0.9 / math.sqrt(ratio)), 0), math.log2(DT_GROWTH_MAX))
+                if ladder:
+                    grow = math.floor(grow)
+            if h < self.dt_max:
+                run["j"] += grow
             if (self.stationary_tol is not None and info["distance"] <= self.stationary_tol):
                 info.update(stationary=True, t_stationary=run["t"])
                 return True
@@ -687,7 +818,7 @@ def _solution(disc, m: np.ndarray) -> FokkerPlanckSolution:
 
 
 @single_blas_thread
-def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, *,
+def evolve(scene, t_range: float | tuple[float, float] | None = None, V: float | None = None, *,
            initial: str | np.ndarray | FokkerPlanckSolution = "stuck",
            grid: dict[str, Any] | None = None, interval: float | None = None,
            tracker: Any = None, steady_tol: float | None = None, method: str = "auto",
@@ -701,10 +832,12 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
     scene : stickslip.scene.Scene, str or Path
         The scene, or a preset name / TOML path (form and grid as in :func:`solve_stationary`,
         the Hermite form of the full model included: its modes evolve together).
-    t_range : float or (float, float)
+    t_range : float, (float, float) or None
         End time, or (start, end), in s.  With ``method = "auto"`` the run stops earlier
-        once the density is stationary (``stationary_tol``): a long end time (e.g. 1e6 s)
-        runs from the start to the stationary state.
+        once the density is stationary (``stationary_tol``).  None (the default): *until
+        stationary*, from t = 0 with no end time and, unless ``rtol`` is given, no step error
+        control: implicit Euler steps growing :data:`DT_GROWTH_STATIONARY`-fold a step (the
+        transient is not resolved; the stored states are the steps', at geometric times).
     V : float, optional
         Drive (rad/s), default the scene's first.
     initial : {"stuck", "uniform"}, ndarray or FokkerPlanckSolution
@@ -714,7 +847,8 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
     grid : dict, optional
         Grid overrides (ignored when ``disc`` is given).
     interval : float, optional
-        Storage/tracker interval, s (default: 1/50 of the time span).
+        Storage/tracker interval, s (default: 1/50 of the time span; until stationary: the
+        times ``dt 16^k``, ``dt`` the first step).
     tracker : py-pde tracker or list, optional
         Extra trackers (e.g. ``"progress"``).
     steady_tol : float, optional
@@ -731,7 +865,8 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
         tiny, non-stiff grids).
     rtol : float, optional
         ``"auto"``: the local error allowed per step (L1 change of the masses, default
-        :data:`EULER_TOL`); the ODE solvers: their relative tolerance (default 1e-6).
+        :data:`EULER_TOL`; until stationary, default none); the ODE solvers: their relative
+        tolerance (default 1e-6).  For a transient to plot, 1e-3.
     atol : float
         Absolute tolerance of the ODE solvers (mass units).
     dt : float, optional
@@ -763,6 +898,11 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
                                                steady_tol, method, rtol, atol, dt, disc)
     check_positive("stationary_tol", stationary_tol, "mass", optional=True)
     check_positive("dt_max", dt_max, "s", optional=True)
+    until_stationary = not math.isfinite(t_range[1])
+    if until_stationary and stationary_tol is None:
+        raise SceneError("stationary_tol = None: a run without an end time (t_range = None) "
+                         "stops on stationarity; give stationary_tol, a finite float > 0 "
+                         "(mass), or an end time", "stationary_tol")
     import pde
 
     if disc is None:
@@ -770,8 +910,14 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
     eq = FokkerPlanckPDE(disc)
     m0 = _start(disc, initial)
     state = eq.to_field(m0)
-    t0, t1 = (0.0, float(t_range)) if np.isscalar(t_range) else map(float, t_range)
-    interval = (t1 - t0) / 50.0 if interval is None else float(interval)
+    t0, t1 = t_range
+    if interval is not None:
+        interval = float(interval)
+    elif until_stationary:  # the start, then times growing as the steps do (to ~1e290 s)
+        first = float(dt) if dt else DT_FIRST if rtol is not None else DT_FIRST_STATIONARY
+        interval = [t0, *(first * float(DT_GROWTH_STATIONARY) ** np.arange(240.0))]
+    else:
+        interval = (t1 - t0) / 50.0
     storage = pde.MemoryStorage()
     trackers = [storage.tracker(interval)]
     if tracker is not None:
@@ -786,7 +932,8 @@ def evolve(scene, t_range: float | tuple[float, float], V: float | None = None, 
     if method == "auto":
         final, info = eq.solve(state, t_range=(t0, t1), dt=dt, tracker=trackers,
                                solver=AdaptiveEulerSolver, ret_info=True,
-                               tolerance=EULER_TOL if rtol is None else rtol,
+                               tolerance=(None if until_stationary else EULER_TOL)
+                               if rtol is None else rtol,
                                stationary_tol=stationary_tol,
                                dt_max=math.inf if dt_max is None else dt_max, t_final=t1)
     elif method == "implicit-euler":
