@@ -113,18 +113,28 @@ def test_hermite_stationary_start_stays_put(hermite_stationary):
     assert np.abs(res.final.modes - sol.modes).sum() <= 1e-8
 
 
-def test_adaptive_step_tolerance_controls_the_error():
-    """A tighter step tolerance (rtol) follows the fixed small-step implicit Euler more
-    closely: the L1 distance at t = 1 s to implicit Euler at dt = 1e-4 s falls with rtol
-    (both first order, so the reference's own error, ~1e-4 s x the rate, is below both)."""
+def test_adaptive_step_tolerance_controls_the_error_at_first_order():
+    """A transient where the user asks for one (an end time and rtol): the error at t = 1 s
+    against a reference falls with rtol, at first order in the mean step (fitted slope of
+    log error on log(1 s / steps) over rtol = 1e-2, 3e-3, 1e-3: measured 0.97; band 0.8-1.2
+    for the non-uniform step sequence), i.e. as rtol^(1/2) (local error control of a
+    first-order method).  The reference: fixed-step implicit Euler at dt = 1e-4 and 2e-4 s,
+    Richardson-extrapolated (below the dt = 1e-4 s run's own error, ~1e-4 in L1, itself 80x
+    below the smallest error measured; checked at >= 10x)."""
     scene = load_scene("couette-2006", {"effects": ["inertia", "friction", "brownian", "stick"]})
     sol = solve_stationary(scene, grid={"nv": 40, "nx": 40, "order": 1})
-    ref = evolve(scene, 1.0, disc=sol.disc, method="implicit-euler", dt=1e-4, interval=1.0)
-    errs = []
-    for rtol in (1e-2, 1e-3):
+    fine, coarse = (evolve(scene, 1.0, disc=sol.disc, method="implicit-euler", dt=dt,
+                           interval=1.0).final.masses for dt in (1e-4, 2e-4))
+    ref = 2.0 * fine - coarse
+    errs, steps = [], []
+    for rtol in (1e-2, 3e-3, 1e-3):
         r = evolve(scene, 1.0, disc=sol.disc, rtol=rtol, interval=1.0)
-        errs.append(np.abs(r.final.masses - ref.final.masses).sum())
-    assert errs[1] < 0.5 * errs[0], errs
+        errs.append(np.abs(r.final.masses - ref).sum())
+        steps.append(r.final.stats["steps"])
+    assert errs[2] < errs[1] < errs[0], errs
+    order = np.polyfit(np.log(1.0 / np.asarray(steps, float)), np.log(errs), 1)[0]
+    assert 0.8 <= order <= 1.2, (order, errs, steps)
+    assert errs[2] >= 10.0 * np.abs(fine - ref).sum()  # the reference is good enough here
 
 
 def test_evolve_refuses_a_bad_stationary_tolerance():
