@@ -144,10 +144,10 @@ def test_evolve_refuses_a_bad_stationary_tolerance():
 
 def test_hermite_until_stationary_by_default(hermite_stationary):
     """``evolve(scene)`` without an end time runs until stationary: no step error control,
-    steps growing 16-fold from 2^-10 s, and ends on solve_stationary's answer (L1 <= 1e-7
-    over every mode, as the controlled run: the stop's 1e-9 estimate, optimistic by up to
-    ~10x, plus the defect correction's error) in a number of steps set by the growth (on this
-    grid 11; the bound 20 is 16^20 2^-10 s ~ 1e21 s of evolution, not a timing)."""
+    steps growing 16-fold from 1 s, and ends on solve_stationary's answer (L1 <= 1e-7 over
+    every mode, as the controlled run: the stop's 1e-9 estimate, optimistic by up to ~10x,
+    plus the defect correction's error) in a number of steps set by the growth (on this grid
+    9; the bound 20 would be 16^20 s ~ 1e24 s of evolution: a count, not a timing)."""
     sol = hermite_stationary
     res = evolve(_hermite_scene(), disc=sol.disc)
     fin = res.final
@@ -161,6 +161,22 @@ def test_hermite_until_stationary_by_default(hermite_stationary):
     # stored: the start, then states at times growing as the steps do
     assert res.times[0] == 0.0 and res.stuck_fraction[0] == 1.0
     assert np.all(np.diff(res.times) > 0.0)
+
+
+def test_hermite_until_stationary_through_gmres(hermite_stationary, monkeypatch):
+    """The same run with the large grids' step solves (GMRES with the mass row, the
+    incomplete LU kept across step sizes), forced on the small grid: stationary, on
+    solve_stationary's answer (L1 <= 1e-7 as above), with fewer incomplete LUs than steps."""
+    from stickslip.fokker_planck import evolution
+
+    monkeypatch.setattr(evolution, "ADAPTIVE_DIRECT_LIMIT", 0)
+    sol = hermite_stationary
+    res = evolve(_hermite_scene(), disc=sol.disc)
+    si = res.info["solver"]
+    assert si["linear_solver"] == "krylov" and res.final.stats["stationary"]
+    assert si["factorisations"] < si["steps"]
+    assert np.abs(res.final.modes - sol.modes).sum() <= 1e-7
+    assert res.final.stuck_fraction == pytest.approx(sol.stuck_fraction, abs=1e-7)
 
 
 def test_until_stationary_in_one_and_two_dimensions():

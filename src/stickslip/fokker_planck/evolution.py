@@ -353,10 +353,10 @@ DT_FIRST = 2.0 ** -10
 #: couette scenes); from 2^-10 s three more steps (one each 16-fold growth).
 DT_FIRST_STATIONARY = 1.0
 #: Without error control, GMRES steps of a solve (one cycle, or in all) with the incomplete LU
-#: of another step size before it is redone: the long steps' systems differ little (measured
-#: on the Hermite default grid, one incomplete LU made at dt = 1 s served dt up to 4e9 s at
-#: 20-60 steps a solve).
-REFACTOR_STEPS_UNCONTROLLED = 60
+#: of another step size before it is redone (20 with error control): the long steps' systems
+#: differ little (Hermite default grids: 1-5 incomplete LUs a run; history in
+#: docs/fokker_planck.md).
+REFACTOR_STEPS_UNCONTROLLED = 40
 #: Without error control, the step stops growing once the estimated L1 distance from the
 #: stationary density is below this: the slow modes are damped, and on the Hermite default
 #: grid a fixed point at dt ~ 7e10 s did not converge where the ones at 4e9 s had.
