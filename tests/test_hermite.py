@@ -187,6 +187,26 @@ def test_mass_and_mean_velocity_identities(mode_sequence):
             assert np.sum(d * np.diff(e)) == pytest.approx(1.0, abs=1e-6)  # 6 sigma cut
 
 
+def test_spring_extension_marginal_keeps_the_mass_and_the_mean(mode_sequence):
+    """The x marginal (x = (u + f)/k from each u cell's modes, integrated over the cell) has
+    unit mass and the mean (<u> + <f>)/k, with <f> = sigma times the mode-1 mass (the only mode
+    with a first moment in f): both exact, so only the x grid's midpoint rule is left."""
+    for N in (0, 3, 7):
+        sol = mode_sequence[N]
+        d = sol.disc
+        e, rho = sol.marginal("x")
+        w, xc = np.diff(e), 0.5 * (e[1:] + e[:-1])
+        assert np.sum(rho * w) == pytest.approx(1.0, abs=1e-9)  # tails beyond 6 sigma: 2e-9
+        eu, ru = sol.marginal("u")
+        mean_u = np.sum(ru * np.diff(eu) * 0.5 * (eu[1:] + eu[:-1]))
+        mean_f = d.sigma * sol.modes[1].sum() if N >= 1 else 0.0
+        # the x cells' midpoint rule on a density integrated exactly over the u cells
+        assert np.sum(rho * w * xc) == pytest.approx((mean_u + mean_f) / d.params["k"],
+                                                     rel=1e-9)
+    with pytest.raises(KeyError, match="no coordinate 'z'"):
+        sol.marginal("z")
+
+
 def test_velocity_pdf_is_non_negative_and_the_joint_minimum_is_reported(mode_sequence):
     """P(v) is the mode-0 marginal: non-negative on the bins but for a far-tail dip (v above
     ~0.35 rad/s) of the truncation and the grid, whose mass falls with N to the grid's part

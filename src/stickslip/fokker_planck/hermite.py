@@ -42,6 +42,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy import special as scipy_special
 import scipy.sparse as sp
 
 from ..errors import ResolutionError, ResolutionWarning
@@ -371,14 +372,35 @@ class HermiteSolution(FokkerPlanckSolution):
         return np.tensordot(rho, phi, axes=(0, 0))
 
     def marginal(self, name: str):
-        """As :meth:`FokkerPlanckSolution.marginal`, and ``"f"`` (moving plus stuck, on
-        +-6 sigma in 240 cells, the mode masses' Hermite series)."""
-        if name != "f":
+        """As :meth:`FokkerPlanckSolution.marginal`, and ``"f"`` and ``"x"`` (moving plus
+        stuck, 240 cells: f on +-6 sigma, the mode masses' Hermite series; the spring extension
+        x = (u + f)/k on the u range widened by 6 sigma, each u cell's modes integrated exactly
+        over the cell)."""
+        if name not in ("f", "x"):
             return super().marginal(name)
         d = self.disc
-        e = np.linspace(-6.0 * d.sigma, 6.0 * d.sigma, 241)
-        fc = 0.5 * (e[1:] + e[:-1])
-        return e, self.modes.sum(axis=1) @ hermite_functions(fc, d.sigma, d.modes)
+        if name == "f":
+            e = np.linspace(-6.0 * d.sigma, 6.0 * d.sigma, 241)
+            fc = 0.5 * (e[1:] + e[:-1])
+            return e, self.modes.sum(axis=1) @ hermite_functions(fc, d.sigma, d.modes)
+        k = d.params["k"]
+        ue = d.axes["u"].edges
+        # each mode's mass per u cell, moving (summed over v) plus stuck
+        per_cell = np.empty((d.modes + 1, ue.size - 1))
+        for n in range(d.modes + 1):
+            moving, stuck = d.base.split(self.modes[n])
+            per_cell[n] = moving.sum(axis=0) + (0.0 if stuck is None else stuck)
+        e = np.linspace((ue[0] - 6.0 * d.sigma) / k, (ue[-1] + 6.0 * d.sigma) / k, 241)
+        xc = 0.5 * (e[1:] + e[:-1])
+        # int_{u_a}^{u_b} phi_n(k x - u) du / (u_b - u_a) = (G_n(k x - u_a) - G_n(k x - u_b)) / w
+        # with G_0 the normal law's CDF and G_n = -sigma phi_(n-1) (d phi_(n-1)/df = -phi_n/sigma)
+        f_lo = (k * xc[:, None] - ue[None, :]).ravel()
+        phi = hermite_functions(f_lo, d.sigma, d.modes).reshape(d.modes + 1, xc.size, ue.size)
+        G = np.empty_like(phi)
+        G[0] = 0.5 * scipy_special.erfc(-f_lo.reshape(xc.size, ue.size) / (d.sigma * math.sqrt(2.0)))
+        G[1:] = -d.sigma * phi[:-1]
+        box = (G[:, :, :-1] - G[:, :, 1:]) / np.diff(ue)[None, None, :]
+        return e, k * np.einsum("nj,nij->i", per_cell, box)
 
     @property
     def coords_f(self) -> tuple[str, ...]:

@@ -740,8 +740,8 @@ class FokkerPlanckSolution:
         name : str
             ``"v"`` (moving part only; the stuck atom is :attr:`stuck_fraction`), or one of
             :attr:`coords` (``"u"`` in 2-D, ``"x"`` or ``"u"`` in the 3-D (v, x, u) form); the
-            Hermite form's solution also gives ``"f"``. Another name raises ``KeyError``
-            naming the coordinates there are.
+            Hermite form's solution also gives ``"f"`` and ``"x"`` (from its modes). Another
+            name raises ``KeyError`` naming the coordinates there are.
 
         Returns
         -------
