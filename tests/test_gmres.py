@@ -95,3 +95,31 @@ def test_not_converging_is_a_one_line_error_naming_the_system():
         gmres_rate_scaled(A, b, None, lambda y: y, 1e-12, rtol=1e-3, tighten=1e-2,
                           max_cycles=2, restart=1, what="the test system", advice="do X")
     assert "\n" not in str(exc.value)
+
+
+def test_flexible_cycles_pass_the_rounding_floor_of_a_single_precision_preconditioner():
+    """A single-precision preconditioner (the inverse rounded to float32, applied in float32,
+    as the Hermite form's incomplete LU is) floors a plain cycle's true rate-scaled residual
+    near float32's rounding, so reaching 1e-12 takes restarts; flexible cycles (the
+    preconditioned basis kept as applied) follow the recurrence below it, reach 1e-12 within
+    their one cycle and stop there on the true residual, checked inside the cycle."""
+    n = 200
+    A = _birth_death(n, 40.0, 25.0)
+    x_true = 1.0 + np.sin(np.arange(n) / 7.0)
+    b = A @ x_true
+    inv32 = np.linalg.inv(A.toarray()).astype(np.float32)
+
+    def precond(y):
+        return (inv32 @ y.astype(np.float32)).astype(float)
+
+    x, steps = gmres_cycle(A, b, np.zeros(n), precond, 1e-14, n)
+    plain = rate_scaled_residual(A @ x - b, np.abs(A.diagonal()), x)
+    assert plain > 1e-10  # the rounding floor of the plain cycle
+    cycles = []
+    x, steps, scaled = gmres_rate_scaled(A, b, None, precond, 1e-12, rtol=1e-14, tighten=1.0,
+                                         max_cycles=4, restart=n, on_cycle=cycles.append,
+                                         flexible=np.float32)
+    assert not cycles and scaled <= 1e-12  # one cycle, ended by the in-cycle check
+    assert scaled == rate_scaled_residual(A @ x - b, np.abs(A.diagonal()), x)
+    assert steps <= 8  # an inverse to float32 rounding: a few steps
+    assert np.abs(x - x_true).max() <= 1e-7  # the residual bound times the condition (~1e3)

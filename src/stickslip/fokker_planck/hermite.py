@@ -408,6 +408,11 @@ ILU_SINGLE = True
 #: Order of the unknowns the incomplete LU is made in (:func:`ilu_order`): "u-major" or
 #: "built".
 ILU_ORDER = "u-major"
+#: Flexible GMRES cycles stopped on their true rate-scaled residual inside the cycle
+#: (:func:`~.stationary.gmres_cycle`): the single-precision ILU's rounding then no longer
+#: floors a cycle at ~5e-8, so no restart rebuilds the Krylov space (first solve at V = 1e-3:
+#: 58 steps instead of 149).
+KRYLOV_FLEXIBLE = True
 
 
 def ilu_order(disc: HermiteDiscretisation) -> np.ndarray | None:
@@ -452,9 +457,71 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
             out = np.empty_like(y)
             out[order] = ilu.solve(y[order])
             return out
-    solve = krylov_solver(A, info, precond, rtol=1e-3, tighten=1e-2, cycles=4,
-                          what="the Hermite system", advice="use fp.method = direct")
+    if KRYLOV_FLEXIBLE:  # a cycle runs to its accept (checked in the cycle) or its restart
+        solve = krylov_solver(A, info, precond, rtol=1e-14, tighten=1.0, cycles=4,
+                              what="the Hermite system", advice="use fp.method = direct",
+                              flexible=np.float32 if ILU_SINGLE else np.float64)
+    else:
+        solve = krylov_solver(A, info, precond, rtol=1e-3, tighten=1e-2, cycles=4,
+                              what="the Hermite system", advice="use fp.method = direct")
+    solve.precond = precond  # the incomplete LU, for other systems near this one (Newton)
     return solve, info
+
+
+#: How the Krylov solve finds the limited second-order solution (``G m + C(m) = 0``):
+#: "newton" (:func:`_newton`) or "defect-correction" (Anderson-mixed sweeps ``G m' = -C(m)``,
+#: as the direct solve does).
+HERMITE_NONLINEAR = "newton"
+#: Rate-scaled residual of ``G m + C(m)`` at which Newton stops: 10x the Krylov accept, where
+#: its iterates agree to ~2e-10 in the stuck fraction (V = 1e-3, default grid).
+NEWTON_TOL = 1e-11
+#: Each Newton step's linear solve is accepted at this fraction of the current residual
+#: (inexact Newton), floored at the Krylov accept.
+NEWTON_FORCING = 1e-2
+#: Most Newton steps before the defect correction takes over from the last iterate (a limiter
+#: switching at a few faces can stall the iteration).
+NEWTON_MAXITER = 12
+
+
+def _newton(G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve,
+            info: dict[str, Any]) -> tuple[np.ndarray, int, float]:
+    """The limited second-order stationary masses by Newton's method from ``m``.
+
+    The limited correction ``C`` is homogeneous of degree one in the masses (van Albada's
+    slope is), so ``C(m) = J(m) m`` with ``J`` its exact Jacobian
+    (:func:`~.discretisation.high_order_jacobian`), and the Newton step from ``m_k`` is the
+    null vector of ``G + J(m_k)``: the pinned system of that matrix, by flexible GMRES from
+    ``m_k`` preconditioned by the incomplete LU of ``G`` (reused; ``solve.precond``), to the
+    accept ``NEWTON_FORCING`` times the current residual.  Returns (m with unit mode-0 mass,
+    steps, final rate-scaled residual of ``G m + C(m)``)."""
+    from .discretisation import high_order_defect, high_order_jacobian
+    from .stationary import (KRYLOV_ACCEPT, KRYLOV_MAX_CYCLES, _pinned_system,
+                             gmres_rate_scaled)
+
+    G = G.tocsr()
+    diag = G.diagonal()
+    b = np.zeros(G.shape[0])
+    b[pin] = 1.0
+    flexible = np.float32 if ILU_SINGLE else np.float64
+
+    def residual(y):
+        return rate_scaled_residual(G @ y + high_order_defect(ho, y), diag, y)
+
+    r = residual(m)
+    it = 0
+    for it in range(1, NEWTON_MAXITER + 1):
+        Ak = _pinned_system((G + high_order_jacobian(ho, m)).tocsc(), pin)[0].tocsr()
+        x, steps, _ = gmres_rate_scaled(
+            Ak, b, m / m[pin], solve.precond, max(KRYLOV_ACCEPT, NEWTON_FORCING * r),
+            rtol=1e-14, tighten=1.0, max_cycles=4 * KRYLOV_MAX_CYCLES, flexible=flexible,
+            what="a Newton step of the Hermite system", advice="use fp.method = direct")
+        info["iterations"] += steps
+        info["solves"] = info.get("solves", 0) + 1
+        m = x / float(x[0::M].sum())
+        r = residual(m)
+        if r <= NEWTON_TOL:
+            break
+    return m, it, r
 
 
 def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndarray | None = None,
@@ -501,7 +568,16 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     m0 = x / mass0(x)
     m = m0
     ho = disc.high_order
-    if ho is not None:
+    sweeps = ho is not None
+    if sweeps and method == "krylov" and HERMITE_NONLINEAR == "newton":
+        m, info["dc_iterations"], info["newton_residual"] = _newton(
+            G, ho, disc.pin, M, m0, solve, info)
+        info["nonlinear"] = "newton"
+        sweeps = info["newton_residual"] > NEWTON_TOL  # stalled: sweeps from where it got
+        if sweeps:
+            info["nonlinear"] = "newton, then defect correction"
+    if sweeps:
+        info.setdefault("nonlinear", "defect correction")
         last = [None]
         pin = disc.pin
 
@@ -512,7 +588,7 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
             return z + (1.0 - mass0(z)) * m0  # the null direction fixed by unit mode-0 mass
 
         m, info["dc_iterations"], info["dc_change"] = anderson_fixed_point(
-            phi, m0, DC_TOL, 200, getattr(solve, "iterative", False))
+            phi, m, DC_TOL, 200, getattr(solve, "iterative", False))
         if info["dc_change"] > 1e3 * DC_TOL:
             warnings.warn(f"Fokker-Planck: defect correction stopped at a change "
                           f"{info['dc_change']:.2g} after {info['dc_iterations']} iterations",

@@ -190,12 +190,37 @@ class _SinglePrecisionFactor:
 REORTHOGONALISE = 0.7
 
 
-def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None = None):
+#: Steps of a flexible GMRES cycle after which its true rate-scaled residual is checked
+#: against ``accept``: every one of the first four (a warm start often needs one or two), then
+#: every fourth (a check costs a matrix-vector product, a tenth of a Hermite step).
+CHECK_EARLY, CHECK_EVERY = 4, 4
+
+
+def _combine(y: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """``y @ Z`` in double precision for a basis ``Z`` stored in any precision, in blocks of
+    rows (so a single-precision basis is not copied whole to double)."""
+    out = np.zeros(Z.shape[1])
+    for i in range(0, y.size, 8):
+        out += y[i:i + 8] @ Z[i:i + 8].astype(float, copy=False)
+    return out
+
+
+def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None = None, *,
+                flexible=None, stop=None):
     """One restarted cycle of right-preconditioned GMRES from ``x``: Arnoldi with classical
     Gram-Schmidt, repeated where the first pass cancels (:data:`REORTHOGONALISE`; matrix-vector
     products with the basis, so the cost of a step is the preconditioner, not Python loops),
     stopped at the residual ``rtol``
     times ``scale`` (default: the cycle's starting residual) or after ``restart`` steps.
+
+    ``flexible``: a dtype (``np.float32`` for a single-precision preconditioner, whose output
+    it holds exactly) in which the preconditioned vectors ``z_j = M^-1 v_j`` are kept, and
+    the update is ``Z y`` (flexible GMRES, Saad 1993): the Arnoldi relation then holds for the
+    ``z_j`` actually applied, so the true residual follows the recurrence's below the
+    preconditioner's own rounding (a single-precision ILU otherwise floors a cycle at a
+    rate-scaled residual ~5e-8, and each cycle after it restarts the Krylov space).
+    ``stop``: with ``flexible``, ``stop(x) -> bool`` is asked at the steps of
+    :data:`CHECK_EARLY` / :data:`CHECK_EVERY` and ends the cycle when true.
     Returns (x, steps)."""
     r = b - A @ x
     beta = float(np.linalg.norm(r))
@@ -204,6 +229,7 @@ def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None
         return x, 0
     n = b.size
     Vb = np.empty((restart + 1, n))
+    Z = None if flexible is None else np.empty((restart, n), flexible)
     H = np.zeros((restart + 1, restart))
     Vb[0] = r / beta
     cs, sn = np.zeros(restart), np.zeros(restart)
@@ -211,7 +237,11 @@ def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None
     g[0] = beta
     j = 0
     for j in range(restart):
-        w = A @ precond(Vb[j])
+        if Z is None:
+            w = A @ precond(Vb[j])
+        else:
+            Z[j] = precond(Vb[j])
+            w = A @ Z[j].astype(float)
         wn = float(np.linalg.norm(w))
         h = Vb[: j + 1] @ w
         w -= h @ Vb[: j + 1]
@@ -235,16 +265,24 @@ def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None
         g[j] *= cs[j]
         if hn == 0.0 or abs(g[j + 1]) <= target:
             break
+        k = j + 1
+        if stop is not None and Z is not None and k < restart and (
+                k <= CHECK_EARLY or k % CHECK_EVERY == 0):
+            xk = x + _combine(np.linalg.solve(np.triu(H[:k, :k]), g[:k]), Z[:k])
+            if stop(xk):
+                return xk, k
         Vb[j + 1] = w / hn
     k = j + 1
     y = np.linalg.solve(np.triu(H[:k, :k]), g[:k])
+    if Z is not None:
+        return x + _combine(y, Z[:k]), k
     return x + precond(y @ Vb[:k]), k
 
 
 def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten: float,
                       max_cycles: int, restart: int = KRYLOV_RESTART, adiag=None,
                       of_b: bool = False, on_cycle=None, what: str = "the pinned system",
-                      advice: str = "use fp.method = direct"):
+                      advice: str = "use fp.method = direct", flexible=None):
     """Restarted GMRES (:func:`gmres_cycle`) stopped on the rate-scaled residual.
 
     The one Krylov driver of the solver (the stationary solves of every form and the implicit
@@ -284,6 +322,10 @@ def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten:
         (e.g. to redo a preconditioner that no longer does).
     what, advice : str
         The system and the remedy, for the error message.
+    flexible : dtype, optional
+        Flexible cycles (see :func:`gmres_cycle`) keeping the preconditioned basis in this
+        dtype, each also ending as soon as its true rate-scaled residual is at most
+        ``accept``.
 
     Returns
     -------
@@ -304,8 +346,12 @@ def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten:
         adiag = np.abs(A.diagonal())
     scaled, steps = np.inf, 0
     bnorm = float(np.linalg.norm(b)) if of_b else None
+    def met(y):
+        return rate_scaled_residual(A @ y - b, adiag, y) <= accept
+
     for _ in range(max_cycles):
-        x, k = gmres_cycle(A, b, x, precond, rtol, restart, bnorm)
+        x, k = gmres_cycle(A, b, x, precond, rtol, restart, bnorm, flexible=flexible,
+                           stop=met if flexible is not None else None)
         steps += k
         scaled = rate_scaled_residual(A @ x - b, adiag, x)
         if scaled <= accept or k == 0:
@@ -321,13 +367,15 @@ def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten:
 
 
 def krylov_solver(A: sp.spmatrix, info: dict[str, Any], precond, *, rtol: float,
-                  tighten: float, cycles: int, what: str, advice: str, of_b: bool = False):
+                  tighten: float, cycles: int, what: str, advice: str, of_b: bool = False,
+                  flexible=None):
     """``solve(b, x0=None, accept=KRYLOV_ACCEPT)`` of the pinned system ``A`` by
     :func:`gmres_rate_scaled` with the preconditioner ``precond``, adding its steps and solves
     to ``info["iterations"]`` and ``info["solves"]``.  The restart policy: the first cycle
     aims at the relative residual ``max(rtol, accept)``, each further one ``tighten`` times
     lower (relative to each cycle's start, or with ``of_b`` to ``|b|``), at most ``cycles``
-    times :data:`KRYLOV_MAX_CYCLES` cycles (read at every solve)."""
+    times :data:`KRYLOV_MAX_CYCLES` cycles (read at every solve); ``flexible`` as for
+    :func:`gmres_rate_scaled`."""
     A = A.tocsr()
     adiag = np.abs(A.diagonal())
 
@@ -337,7 +385,7 @@ def krylov_solver(A: sp.spmatrix, info: dict[str, Any], precond, *, rtol: float,
         x, steps, _ = gmres_rate_scaled(
             A, b, x0, precond, accept, rtol=max(rtol, accept), tighten=tighten,
             max_cycles=cycles * KRYLOV_MAX_CYCLES, adiag=adiag, of_b=of_b, what=what,
-            advice=advice)
+            advice=advice, flexible=flexible)
         info["iterations"] += steps
         return x
 
