@@ -486,3 +486,47 @@ def test_paired_coupling_keeps_a_stability_corner_positive():
     auto = solve_stationary(scene.replace(**{"fp.form": "auto"}), grid=quick, check="off")
     assert auto.stats["form_answered"] == "hermite" and "hermite_attempt" not in auto.stats
     assert auto.stats["negative_mass"] == pytest.approx(st["negative_mass"], rel=1e-6)
+
+
+def test_the_automatic_mode_count_follows_the_decorrelation_during_a_slip():
+    """fp.modes unset: N = MODES_PER_DECORRELATION x (a times the deterministic slip), within
+    MIN_AUTO_MODES .. MAX_AUTO_MODES.  k = 0.12 slips 2.4x farther than k = 0.36 (a dtheta
+    0.60 against 0.25, measured), so it gets more modes (10 against 6), and the solution says
+    which rule chose them; a given fp.modes is kept."""
+    from stickslip.fokker_planck import hermite
+
+    base = discretise(load_scene("couette-2006", {"V": 0.01}), grid=SMALL)
+    far = discretise(load_scene("couette-2006-k0.12", {"V": 0.01}), grid=SMALL)
+    assert base.modes == hermite.MIN_AUTO_MODES
+    assert far.modes > base.modes
+    n, rule = hermite.auto_modes(far.params)
+    ad = float(rule.split("= ")[1].split(",")[0])  # the a dtheta it states
+    assert n == far.modes == round(hermite.MODES_PER_DECORRELATION * ad)
+    assert far.info["modes_auto"] and "automatic" in far.info["modes_rule"]
+    given = discretise(load_scene("couette-2006-k0.12", {"V": 0.01, "fp.modes": 4}), grid=SMALL)
+    assert given.modes == 4 and not given.info["modes_auto"]
+
+
+def test_the_a_posteriori_mode_check_raises_a_truncated_count(monkeypatch):
+    """A deliberately truncated automatic count (the a-priori rule scaled down so that
+    k = 0.12 starts at N = 6): the last mode's far-tail amplitude is above TAIL_MODE_TOL
+    (measured 0.15 on these 40 x 40 blocks), so the solve is repeated with MODES_STEP more
+    modes, whose amplitude is below it (0.022), and the answer is that of asking for those
+    modes (the same direct solve, to the defect correction's stop, 1e-9 a sweep); stats say
+    why.  With fp.modes given nothing is re-solved."""
+    from stickslip.fokker_planck import hermite
+
+    scene = load_scene("couette-2006-k0.12", {"V": 0.01})
+    monkeypatch.setattr(hermite, "MODES_PER_DECORRELATION", 1.0)
+    sol = solve_stationary(scene, grid=SMALL, method="direct", check="off")
+    st = sol.stats
+    assert st["modes"] == hermite.MIN_AUTO_MODES + hermite.MODES_STEP
+    assert f"raised to {st['modes']}" in st["modes_rule"]
+    assert st["tail_mode_amplitude"] <= hermite.TAIL_MODE_TOL
+    asked = solve_stationary(scene.replace(**{"fp.modes": str(st["modes"])}), grid=SMALL,
+                             method="direct", check="off")
+    assert np.abs(asked.modes - sol.modes).sum() <= 1e-8  # the same solve, to DC_TOL-level
+    six = solve_stationary(scene.replace(**{"fp.modes": "6"}), grid=SMALL, method="direct",
+                           check="off")
+    assert six.stats["modes"] == 6 and six.stats["tail_mode_amplitude"] > hermite.TAIL_MODE_TOL
+    assert "given" in six.stats["modes_rule"]

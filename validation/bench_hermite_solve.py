@@ -1,16 +1,16 @@
-"""Benchmark: the stationary solve of the Hermite form on its default grid (couette-2006,
-V = 0.01, 160 x 160 blocks, modes 0 .. 6, 2.7e5 unknowns) with the linear-algebra settings
+"""Benchmark: the stationary solve of the Hermite form on its default grid (couette-2006
+presets, 160 x 160 blocks, modes 0 .. 6, ~3.4e5 unknowns) with the linear-algebra settings
 side by side.
 
 Each setting runs in a fresh subprocess (so the peak memory is its own), alternating, ``--repeat``
-times; it prints the CPU time of the whole solve, of the incomplete LU, the ILU entries, the
-GMRES steps, the defect-correction sweeps, the peak resident memory, and the stuck fraction and
-P(v) (60 log bins from 1e-6 to 1 rad/s) against the first setting's first run: the largest
-relative P(v) difference over the bins holding more than 1e-5 of the moving time, and over all
-bins.  Usage::
+times; it prints the CPU time of the whole ``solve_hermite``, the ILU's, the ILU entries, the
+GMRES steps, the nonlinear iterations (Newton steps or defect-correction sweeps), the peak
+resident memory, and the stuck fraction and P(v) (60 log bins from 1e-6 to 1 rad/s) against
+the first setting's first run: the largest relative P(v) difference over the bins holding more
+than 1e-5 of the moving time, and over all bins.  Usage::
 
-    python validation/bench_hermite_solve.py [--settings built-double-cgs2,u-major-single]
-        [--repeat 2]
+    python validation/bench_hermite_solve.py [--settings before,default] [--repeat 2]
+        [--preset couette-2006] [--V 0.001] [--modes 6]
 """
 
 from __future__ import annotations
@@ -22,13 +22,27 @@ import sys
 
 import numpy as np
 
-SETTINGS = {  # name: (hermite.ILU_ORDER, hermite.ILU_SINGLE, stationary.REORTHOGONALISE)
-    # the settings before this benchmark: the built order, a double ILU, Gram-Schmidt twice
-    "built-double-cgs2": ("built", False, 2.0),
-    "built-double": ("built", False, 0.7),
-    "u-major-double": ("u-major", False, 0.7),
-    "u-major-single-cgs2": ("u-major", True, 2.0),
-    "u-major-single": ("u-major", True, 0.7),  # the defaults
+#: name: module attributes set in the child ("module.NAME": value)
+SETTINGS = {
+    # the solver before flexible GMRES and Newton: plain cycles, defect correction
+    "before": {"hermite.KRYLOV_FLEXIBLE": False, "hermite.HERMITE_NONLINEAR": "dc"},
+    # flexible cycles with the defect correction (its inner solves then stop when asked)
+    "flexible-dc": {"hermite.HERMITE_NONLINEAR": "dc"},
+    "flexible-dc-forcing1e-8": {"hermite.HERMITE_NONLINEAR": "dc",
+                                "stationary.DC_FORCING": 1e-8},
+    "default": {},
+    "newton-first1e-12": {"hermite.FIRST_ACCEPT": 1e-12},
+    "newton-first1e-10": {"hermite.FIRST_ACCEPT": 1e-10},
+    "newton-forcing1e-2": {"hermite.NEWTON_FORCING": 1e-2},
+    "newton-forcing1e-2-first1e-12": {"hermite.NEWTON_FORCING": 1e-2,
+                                      "hermite.FIRST_ACCEPT": 1e-12},
+    "newton-forcing1e-1": {"hermite.NEWTON_FORCING": 1e-1},
+    "newton-tol1e-10": {"hermite.NEWTON_TOL": 1e-10},
+    "double-ilu": {"hermite.ILU_SINGLE": False},
+    "drop2e-3": {"stationary.KRYLOV_DROP_TOL": 2e-3},
+    "drop5e-3": {"stationary.KRYLOV_DROP_TOL": 5e-3},
+    "restart-100": {"stationary.KRYLOV_RESTART": 100},
+    "restart-40": {"stationary.KRYLOV_RESTART": 40},
 }
 
 CHILD = r"""
@@ -38,10 +52,16 @@ warnings.simplefilter("ignore")
 from stickslip.scene import load_scene
 from stickslip.blas import single_blas_thread
 from stickslip.fokker_planck import discretise, hermite, stationary
-hermite.ILU_ORDER, hermite.ILU_SINGLE = sys.argv[1], sys.argv[2] == "1"
-stationary.REORTHOGONALISE = float(sys.argv[3])
-scene = load_scene("couette-2006", {"fp.form": "hermite"})
-disc = discretise(scene, 0.01)
+mods = {"hermite": hermite, "stationary": stationary}
+for key, value in json.loads(sys.argv[1]).items():
+    mod, name = key.split(".")
+    setattr(mods[mod], name, value)
+if "KRYLOV_RESTART" in sys.argv[1]:  # a default argument: read at import
+    d = stationary.gmres_rate_scaled.__kwdefaults__
+    d["restart"] = stationary.KRYLOV_RESTART
+preset, V, modes = sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
+scene = load_scene(preset, {"fp.form": "hermite", "fp.modes": modes})
+disc = discretise(scene, V)
 t = time.process_time()
 sol = single_blas_thread(hermite.solve_hermite)(disc)  # as solve_stationary runs it
 cpu = time.process_time() - t
@@ -49,6 +69,7 @@ st = sol.stats
 edges = np.geomspace(1e-6, 1.0, 61)
 print(json.dumps({"cpu": cpu, "ilu_wall": st["factor_time"], "ilu_nnz": st["ilu_nnz"],
                   "gmres": st["iterations"], "dc": st["dc_iterations"],
+                  "residual": st["residual"], "unknowns": st["unknowns"],
                   "rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
                   "stuck": sol.stuck_fraction, "pv": sol.velocity_pdf(edges).tolist(),
                   "moving_mass": (sol.velocity_pdf(edges) * np.diff(edges)).tolist()}))
@@ -57,18 +78,22 @@ print(json.dumps({"cpu": cpu, "ilu_wall": st["factor_time"], "ilu_nnz": st["ilu_
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--settings", default="built-double-cgs2,u-major-single")
+    ap.add_argument("--settings", default="before,default")
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--preset", default="couette-2006")
+    ap.add_argument("--V", type=float, default=1e-3)
+    ap.add_argument("--modes", type=int, default=6)
     args = ap.parse_args(argv)
     names = args.settings.split(",")
-    print(f"{'setting':16} {'CPU s':>6} {'ILU wall s':>10} {'ILU nnz':>8} {'GMRES':>6} "
-          f"{'DC':>4} {'RSS GB':>7} {'d stuck':>9} {'dP/P bulk':>9} {'dP/P all':>9}")
+    print(f"{args.preset}, V = {args.V:g}, modes {args.modes}")
+    print(f"{'setting':24} {'CPU s':>6} {'ILU wall s':>10} {'ILU nnz':>8} {'GMRES':>6} "
+          f"{'NL':>4} {'resid':>8} {'RSS GB':>7} {'d stuck':>9} {'dP/P bulk':>9} "
+          f"{'dP/P all':>9}")
     ref = None
     for _ in range(args.repeat):
         for name in names:
-            order, single, reorth = SETTINGS[name]
-            out = subprocess.run([sys.executable, "-c", CHILD, order, str(int(single)),
-                                  str(reorth)],
+            out = subprocess.run([sys.executable, "-c", CHILD, json.dumps(SETTINGS[name]),
+                                  args.preset, str(args.V), str(args.modes)],
                                  capture_output=True, text=True, check=True)
             r = json.loads(out.stdout.strip().splitlines()[-1])
             pv = np.array(r["pv"])
@@ -77,8 +102,8 @@ def main(argv=None) -> None:
             pr = np.array(ref["pv"])
             rel = np.abs(pv - pr) / np.where(pr > 0.0, pr, np.inf)
             bulk = np.array(ref["moving_mass"]) > 1e-5 * (1.0 - ref["stuck"])
-            print(f"{name:16} {r['cpu']:6.1f} {r['ilu_wall']:10.1f} {r['ilu_nnz']:8.2e} "
-                  f"{r['gmres']:6d} {r['dc']:4d} {r['rss_gb']:7.2f} "
+            print(f"{name:24} {r['cpu']:6.1f} {r['ilu_wall']:10.1f} {r['ilu_nnz']:8.2e} "
+                  f"{r['gmres']:6d} {r['dc']:4d} {r['residual']:8.1e} {r['rss_gb']:7.2f} "
                   f"{r['stuck'] - ref['stuck']:9.1e} {rel[bulk].max():9.1e} {rel.max():9.1e}",
                   flush=True)
 

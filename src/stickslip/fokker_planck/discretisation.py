@@ -453,12 +453,22 @@ def _build_form(dim, p, g, scaled, v_min_obs) -> Discretisation:
     if g.get("coords") == "hermite":
         from .hermite import DEFAULT_HERMITE, build_hermite
 
+        from .hermite import auto_modes
+
         modes = g.get("modes")
-        modes = (DEFAULT_HERMITE[2] if dim == 3 else 0) if modes is None else modes
+        rule = None
+        if modes is None and dim == 3:  # the mode count follows the scene (hermite.auto_modes)
+            modes, rule = auto_modes(p)
+        elif modes is None:
+            modes = 0
         # fp.refine: the v cells and the graded u cells (their growth's root), not the
         # uniform u spacing, which does not limit P(v) (docs/fokker_planck_hermite.md)
-        return build_hermite(p, scaled(g.get("nv") or DEFAULT_HERMITE[0]),
-                             int(g.get("nu") or DEFAULT_HERMITE[1]), modes, g, v_min_obs)
+        nv_, nu_ = scaled(g.get("nv") or DEFAULT_HERMITE[0]), int(g.get("nu") or DEFAULT_HERMITE[1])
+        disc = build_hermite(p, nv_, nu_, modes, g, v_min_obs)
+        disc.info["modes_rule"] = rule or f"fp.modes = {modes} (given)"
+        disc.info["modes_auto"] = rule is not None
+        disc.info["build"] = (p, nv_, nu_, g, v_min_obs)  # a rebuild with more modes
+        return disc
     if dim == 3:  # the (v, x, u) finite volumes
         nu_ = scaled(g.get("nu") or DEFAULT_XU[2])
         nx_ = scaled(g.get("nx") or 0)  # 0: from the resolution of f (see _build_xu)

@@ -74,6 +74,75 @@ F_CHECK_POINTS = 97
 NEGATIVE_MASS_TOL = 1e-4
 
 
+#: Automatic mode count: modes per unit of ``a`` times the deterministic slip (how far f
+#: decorrelates during one slip, ``a dtheta``); measured, the far tail (last 1 % of the moving
+#: time) is within ~1 % of N = 16 at N = 6 for a dtheta 0.15-0.39 and needs N = 10 at 0.60
+#: (k = 0.12), so N = 16 a dtheta rounded, within MIN_AUTO_MODES .. MAX_AUTO_MODES.
+MODES_PER_DECORRELATION = 16.0
+#: Fewest automatic modes: the stuck fraction and the 99 % range converge by N = 6 in the five
+#: couette cases (docs/fokker_planck_hermite.md).
+MIN_AUTO_MODES = 6
+#: Most automatic modes (the a-posteriori check stops raising N there).
+MAX_AUTO_MODES = 16
+#: Largest ``a dtheta`` the a-priori rule is used at (it was measured up to 0.6); beyond it f
+#: relaxes within a slip, its law at a (v, u) nears the stationary one, and N starts at
+#: MIN_AUTO_MODES, the a-posteriori check alone raising it.
+PRIOR_MAX_DECORRELATION = 1.0
+#: Largest far-tail amplitude of the last mode (:func:`tail_mode_amplitude`) of an automatic
+#: mode count; above it the solve is repeated with MODES_STEP more modes.  Measured on 80 x 80
+#: blocks: 0.04-0.11 where the far tail is within 2.2 % of N = 16, 0.15 / 0.32 at 6 / 18 %.
+TAIL_MODE_TOL = 0.12
+#: Modes added by one a-posteriori rerun.
+MODES_STEP = 4
+#: Share of the moving time in the top v rows over which the last mode is measured.
+TAIL_SHARE = 0.01
+
+
+def auto_modes(p: dict) -> tuple[int, str]:
+    """The automatic highest mode N of the Hermite form for the parameters ``p``:
+    :data:`MODES_PER_DECORRELATION` times ``a dtheta`` (``dtheta`` the slip of one
+    deterministic slip from release, rad), rounded, within :data:`MIN_AUTO_MODES` ..
+    :data:`MAX_AUTO_MODES`.  Returns (N, the rule as a sentence for ``stats["modes_rule"]``)."""
+    from .discretisation import _deterministic_cycle
+
+    cyc = _deterministic_cycle(p)
+    ad = p["a"] * max(cyc["x_max"] - cyc["x_min"], 0.0)
+    if ad > PRIOR_MAX_DECORRELATION:
+        return MIN_AUTO_MODES, (f"automatic: a x the deterministic slip = {ad:.3g} > "
+                                f"{PRIOR_MAX_DECORRELATION:g} (f relaxes within a slip): "
+                                f"N = {MIN_AUTO_MODES}")
+    N = int(min(MAX_AUTO_MODES, max(MIN_AUTO_MODES, round(MODES_PER_DECORRELATION * ad))))
+    return N, (f"automatic: a x the deterministic slip = {ad:.3g}, N = "
+               f"{MODES_PER_DECORRELATION:g} x that within {MIN_AUTO_MODES} .. "
+               f"{MAX_AUTO_MODES}: {N}")
+
+
+def tail_mode_amplitude(modes: np.ndarray, shape: tuple[int, int], share: float = TAIL_SHARE
+                        ) -> float:
+    """How much the last Hermite mode carries where the far tail is: ``sqrt(N!) sum |p_N|``
+    over the v rows holding the top ``share`` of the moving time, relative to ``sum |p_0|``
+    there (``sqrt(n!)`` is the size of ``phi_n`` against ``phi_0``); 0 for N = 0.
+
+    Parameters
+    ----------
+    modes : ndarray, shape (N + 1, n_block)
+        Mode masses (moving cells first, v-major on ``shape``).
+    shape : (nv, nu)
+        The block's moving cells.
+    """
+    N = modes.shape[0] - 1
+    if N == 0:
+        return 0.0
+    nm = shape[0] * shape[1]
+    rows0 = modes[0, :nm].reshape(shape)
+    pv = rows0.sum(axis=1)
+    above = np.cumsum(pv[::-1])[::-1]
+    tail = above <= share * max(pv.sum(), 1e-300)
+    tail[-1] = True
+    last = np.abs(modes[N, :nm].reshape(shape)[tail]).sum()
+    return float(math.sqrt(math.factorial(N)) * last / max(np.abs(rows0[tail]).sum(), 1e-300))
+
+
 def hermite_functions(f: np.ndarray, sigma: float, N: int) -> np.ndarray:
     """``phi_n(f) = He_n(f / sigma) N(f; 0, sigma^2)`` for n = 0 .. N (1/(N m)).
 
@@ -434,10 +503,11 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
     :func:`~.stationary.incomplete_lu` (no pivoting, in the order ``order`` of the unknowns,
     default as built; drop tolerance KRYLOV_DROP_TOL cut tenfold while singular; single
     precision with :data:`ILU_SINGLE`) preconditioning
-    :func:`~.stationary.gmres_rate_scaled`, whose first cycle aims at a relative residual of
-    1e-3 and each further one 100x lower, up to 4 KRYLOV_MAX_CYCLES cycles (the rates of this
-    system span more than the 3-D form's, where one aim for all cycles does).  Returns
-    (solve(b, x0, accept), info) as ``_factorise``."""
+    :func:`~.stationary.gmres_rate_scaled`, up to 4 KRYLOV_MAX_CYCLES cycles: with
+    :data:`KRYLOV_FLEXIBLE` flexible cycles, each running to the solve's accept (checked in
+    the cycle) or its restart; else plain ones, the first aiming at a relative residual of
+    1e-3 and each further one 100x lower.  Returns (solve(b, x0, accept), info) as
+    ``_factorise``; ``solve.precond`` is the preconditioner."""
     from .stationary import _pinned_system, incomplete_lu, krylov_solver
 
     A, _ = _pinned_system(G.tocsc(), pin)
@@ -472,12 +542,17 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
 #: "newton" (:func:`_newton`) or "defect-correction" (Anderson-mixed sweeps ``G m' = -C(m)``,
 #: as the direct solve does).
 HERMITE_NONLINEAR = "newton"
-#: Rate-scaled residual of ``G m + C(m)`` at which Newton stops: 10x the Krylov accept, where
-#: its iterates agree to ~2e-10 in the stuck fraction (V = 1e-3, default grid).
-NEWTON_TOL = 1e-11
+#: Rate-scaled residual of ``G m + C(m)`` at which Newton stops.  The rates of the slow
+#: stuck-phase cells count little in it: at 1e-12 the modes were still 1e-6 off in l1 (40 x 40
+#: blocks, N 4, against a direct solve to 8e-16), at 1e-13 within the direct solve's 1e-9.
+NEWTON_TOL = 1e-13
+#: Floor of a Newton step's linear accept (below KRYLOV_ACCEPT, which the other solves keep).
+NEWTON_ACCEPT_MIN = 1e-14
 #: Each Newton step's linear solve is accepted at this fraction of the current residual
 #: (inexact Newton), floored at the Krylov accept.
-NEWTON_FORCING = 1e-2
+NEWTON_FORCING = 1e-3
+#: Rate-scaled residual of the first-order solve that starts Newton: its steps refine it.
+FIRST_ACCEPT = 1e-8
 #: Most Newton steps before the defect correction takes over from the last iterate (a limiter
 #: switching at a few faces can stall the iteration).
 NEWTON_MAXITER = 12
@@ -495,8 +570,7 @@ def _newton(G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve,
     accept ``NEWTON_FORCING`` times the current residual.  Returns (m with unit mode-0 mass,
     steps, final rate-scaled residual of ``G m + C(m)``)."""
     from .discretisation import high_order_defect, high_order_jacobian
-    from .stationary import (KRYLOV_ACCEPT, KRYLOV_MAX_CYCLES, _pinned_system,
-                             gmres_rate_scaled)
+    from .stationary import KRYLOV_MAX_CYCLES, _pinned_system, gmres_rate_scaled
 
     G = G.tocsr()
     diag = G.diagonal()
@@ -512,7 +586,7 @@ def _newton(G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve,
     for it in range(1, NEWTON_MAXITER + 1):
         Ak = _pinned_system((G + high_order_jacobian(ho, m)).tocsc(), pin)[0].tocsr()
         x, steps, _ = gmres_rate_scaled(
-            Ak, b, m / m[pin], solve.precond, max(KRYLOV_ACCEPT, NEWTON_FORCING * r),
+            Ak, b, m / m[pin], solve.precond, max(NEWTON_ACCEPT_MIN, NEWTON_FORCING * r),
             rtol=1e-14, tighten=1.0, max_cycles=4 * KRYLOV_MAX_CYCLES, flexible=flexible,
             what="a Newton step of the Hermite system", advice="use fp.method = direct")
         info["iterations"] += steps
@@ -527,7 +601,8 @@ def _newton(G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve,
 def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndarray | None = None,
                   warn: bool = True):
     """Stationary solution of the Hermite form: the null vector of the coupled operator
-    (mode-0 mass 1), then the limited v correction of every block by defect correction.
+    (mode-0 mass 1), then the limited v correction of every block, by Newton's method
+    (:func:`_newton`) with the Krylov method, by defect correction with the direct one.
 
     Parameters
     ----------
@@ -561,7 +636,9 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
         _factorise(G, disc.pin, method)
     b = np.zeros(n)
     b[disc.pin] = 1.0
-    x = solve(b, x0) if x0 is not None else solve(b)
+    newton = disc.high_order is not None and method == "krylov" and \
+        HERMITE_NONLINEAR == "newton"
+    x = solve(b, x0, FIRST_ACCEPT) if newton else solve(b, x0)
     if not np.all(np.isfinite(x)):
         raise ResolutionError("Fokker-Planck: the pinned Hermite system is singular")
     mass0 = lambda y: float(y[0::M].sum())  # noqa: E731  (total mass: mode 0's)
@@ -569,7 +646,7 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     m = m0
     ho = disc.high_order
     sweeps = ho is not None
-    if sweeps and method == "krylov" and HERMITE_NONLINEAR == "newton":
+    if newton:
         m, info["dc_iterations"], info["newton_residual"] = _newton(
             G, ho, disc.pin, M, m0, solve, info)
         info["nonlinear"] = "newton"
@@ -634,6 +711,9 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
         "f_variance_error": float(2.0 * vw[2] / vw[0]) if disc.modes >= 2 else 0.0,
         "mode_velocity_moments": (vw[1:] / vw[0]).tolist(),
         "mode_masses": modes.sum(axis=1).tolist(),
+        "tail_mode_amplitude": tail_mode_amplitude(modes, disc.shape),
+        "modes": disc.modes,
+        "modes_rule": disc.info.get("modes_rule", f"fp.modes = {disc.modes}"),
         **{key: v for key, v in info.items() if key != "method"},
     }
     if warn and negative > NEGATIVE_MASS_TOL:
@@ -644,19 +724,67 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     return sol
 
 
-def solve_hermite_robust(disc: HermiteDiscretisation, method: str = "auto") -> HermiteSolution:
-    """:func:`solve_hermite` with the automatic coupling: the central one (the more accurate
-    at the paper's parameters), and where its density has negative parts above
-    :data:`NEGATIVE_MASS_TOL` (coarse v cells or a = 1000 at V = 1, where the central
-    coupling no longer cancels the u diffusion) the paired one (:func:`paired_coupling`),
-    which keeps that cancellation.  Warns if the answer is still negative
-    (``stats["central_negative_mass"]`` records the first solve); the automatic form of
-    :func:`~.stationary.solve_stationary` then answers with the (v, x, u) finite volumes."""
+def solve_hermite_robust(disc: HermiteDiscretisation, method: str = "auto",
+                         x0: np.ndarray | None = None) -> HermiteSolution:
+    """:func:`solve_hermite` with the automatic coupling and, where the mode count is the
+    automatic one (:func:`auto_modes`), its a-posteriori check.
+
+    The coupling: the central one (the more accurate at the paper's parameters), and where its
+    density has negative parts above :data:`NEGATIVE_MASS_TOL` (coarse v cells or a = 1000 at
+    V = 1, where the central coupling no longer cancels the u diffusion) the paired one
+    (:func:`paired_coupling`), which keeps that cancellation.  Warns if the answer is still
+    negative (``stats["central_negative_mass"]`` records the first solve); the automatic form
+    of :func:`~.stationary.solve_stationary` then answers with the (v, x, u) finite volumes.
+
+    The modes: while the last mode's far-tail amplitude (:func:`tail_mode_amplitude`) is above
+    :data:`TAIL_MODE_TOL` (and the density non-negative within :data:`NEGATIVE_MASS_TOL`), the
+    scene is solved again with :data:`MODES_STEP` more modes (up to :data:`MAX_AUTO_MODES`),
+    started from the last solution; ``stats["modes_rule"]`` says why
+    the answer has the modes it has.
+    """
+    sol = _solve_coupling(disc, method, x0)
+    info = disc.info
+    tried = []
+    # (a density negative beyond NEGATIVE_MASS_TOL is not the truncation: the grid, see the
+    # coupling above; more modes do not cure it, measured at a = 1000, V = 1)
+    while info.get("modes_auto") and sol.disc.modes < MAX_AUTO_MODES and \
+            sol.stats["tail_mode_amplitude"] > TAIL_MODE_TOL and \
+            sol.stats["negative_mass"] <= NEGATIVE_MASS_TOL:
+        tried.append((sol.disc.modes, sol.stats["tail_mode_amplitude"]))
+        p, nv, nu, g, v_min_obs = info["build"]
+        N = min(MAX_AUTO_MODES, sol.disc.modes + MODES_STEP)
+        new = build_hermite(p, nv, nu, N, g, v_min_obs)
+        new.info.update({key: info[key] for key in ("modes_rule", "modes_auto", "build",
+                                                      "refine") if key in info})
+        start = np.zeros((new.n_block, N + 1))
+        start[:, : sol.disc.modes + 1] = sol.modes.T
+        start = start.ravel()
+        sol = _solve_coupling(new, method, start / start[new.pin])
+        disc, info = new, new.info
+    if tried:
+        sol.stats["modes_rule"] = (
+            info["modes_rule"] + "; raised to " + str(sol.disc.modes) + " as the last mode's "
+            "far-tail amplitude was " + ", ".join(f"{a:.2g} at N = {n}" for n, a in tried)
+            + f" (> {TAIL_MODE_TOL:g})")
+    elif info.get("modes_auto"):
+        sol.stats["modes_rule"] = (info["modes_rule"] + "; the last mode's far-tail amplitude "
+                                   f"{sol.stats['tail_mode_amplitude']:.2g}"
+                                   + (f" <= {TAIL_MODE_TOL:g}"
+                                      if sol.stats["tail_mode_amplitude"] <= TAIL_MODE_TOL
+                                      else f" (> {TAIL_MODE_TOL:g}, at the most modes)"))
+    return sol
+
+
+def _solve_coupling(disc: HermiteDiscretisation, method: str, x0=None) -> HermiteSolution:
+    """:func:`solve_hermite` with the automatic coupling (see :func:`solve_hermite_robust`)."""
     rebuild = disc.info.get("rebuild")
-    sol = solve_hermite(disc, method, warn=rebuild is None)
+    sol = solve_hermite(disc, method, x0=x0, warn=rebuild is None)
     if rebuild is None or sol.stats["negative_mass"] <= NEGATIVE_MASS_TOL:
         return sol
     first = sol.stats["negative_mass"]
-    sol = solve_hermite(build_hermite(*rebuild), method)
+    paired = build_hermite(*rebuild)
+    paired.info.update({key: disc.info[key] for key in ("modes_rule", "modes_auto", "build",
+                                                          "refine") if key in disc.info})
+    sol = solve_hermite(paired, method)
     sol.stats["central_negative_mass"] = first
     return sol
