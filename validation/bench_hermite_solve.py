@@ -37,10 +37,12 @@ SETTINGS = {
     "newton-forcing1e-2-first1e-12": {"hermite.NEWTON_FORCING": 1e-2,
                                       "hermite.FIRST_ACCEPT": 1e-12},
     "newton-forcing1e-1": {"hermite.NEWTON_FORCING": 1e-1},
-    "newton-tol1e-10": {"hermite.NEWTON_TOL": 1e-10},
+    "newton-tol1e-11": {"hermite.NEWTON_TOL": 1e-11},
+    "newton-tol1e-12": {"hermite.NEWTON_TOL": 1e-12},
     "double-ilu": {"hermite.ILU_SINGLE": False},
     "drop2e-3": {"stationary.KRYLOV_DROP_TOL": 2e-3},
     "drop5e-3": {"stationary.KRYLOV_DROP_TOL": 5e-3},
+    "fill4": {"stationary.KRYLOV_FILL_FACTOR": 4},  # failed at k = 0.12, N 10
     "restart-100": {"stationary.KRYLOV_RESTART": 100},
     "restart-40": {"stationary.KRYLOV_RESTART": 40},
 }

@@ -530,12 +530,27 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
     if KRYLOV_FLEXIBLE:  # a cycle runs to its accept (checked in the cycle) or its restart
         solve = krylov_solver(A, info, precond, rtol=1e-14, tighten=1.0, cycles=4,
                               what="the Hermite system", advice="use fp.method = direct",
-                              flexible=np.float32 if ILU_SINGLE else np.float64)
+                              flexible=np.float32 if ILU_SINGLE else np.float64,
+                              restart=hermite_restart(A.shape[0]))
     else:
         solve = krylov_solver(A, info, precond, rtol=1e-3, tighten=1e-2, cycles=4,
                               what="the Hermite system", advice="use fp.method = direct")
     solve.precond = precond  # the incomplete LU, for other systems near this one (Newton)
     return solve, info
+
+
+#: Memory of the flexible GMRES basis (bytes: a double and a single vector a step) that
+#: shortens the restart below KRYLOV_RESTART: 60 steps up to 1.1e6 unknowns; at refine 2 and
+#: N 10 (1.6e6) the 60-step basis was 1.15 GB of a 3.14 GB peak.
+KRYLOV_BASIS_BYTES = 8e8
+
+
+def hermite_restart(n: int) -> int:
+    """GMRES restart of the Hermite system of ``n`` unknowns: KRYLOV_RESTART, or fewer steps
+    where their basis would exceed :data:`KRYLOV_BASIS_BYTES` (at least 20)."""
+    from .stationary import KRYLOV_RESTART
+
+    return int(max(20, min(KRYLOV_RESTART, KRYLOV_BASIS_BYTES // (12 * n))))
 
 
 #: How the Krylov solve finds the limited second-order solution (``G m + C(m) = 0``):
@@ -558,6 +573,22 @@ FIRST_ACCEPT = 1e-8
 NEWTON_MAXITER = 12
 
 
+def _pinned_in_place(A: sp.csr_matrix, pin: int) -> sp.csr_matrix:
+    """Row ``pin`` of the CSR matrix ``A`` replaced by ``m[pin] = 1`` in place (its entries
+    zeroed, the diagonal one set to 1), so that no copy of a large Newton matrix is made
+    (:func:`~.stationary._pinned_system` makes three); that function where the diagonal entry
+    is not stored."""
+    from .stationary import _pinned_system
+
+    start, end = A.indptr[pin], A.indptr[pin + 1]
+    hit = np.flatnonzero(A.indices[start:end] == pin)
+    if hit.size == 0:
+        return _pinned_system(A.tocsc(), pin)[0].tocsr()
+    A.data[start:end] = 0.0
+    A.data[start + hit[0]] = 1.0
+    return A
+
+
 def _newton(G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve,
             info: dict[str, Any]) -> tuple[np.ndarray, int, float]:
     """The limited second-order stationary masses by Newton's method from ``m``.
@@ -570,7 +601,7 @@ def _newton(G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve,
     accept ``NEWTON_FORCING`` times the current residual.  Returns (m with unit mode-0 mass,
     steps, final rate-scaled residual of ``G m + C(m)``)."""
     from .discretisation import high_order_defect, high_order_jacobian
-    from .stationary import KRYLOV_MAX_CYCLES, _pinned_system, gmres_rate_scaled
+    from .stationary import KRYLOV_MAX_CYCLES, gmres_rate_scaled
 
     G = G.tocsr()
     diag = G.diagonal()
@@ -584,10 +615,11 @@ def _newton(G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve,
     r = residual(m)
     it = 0
     for it in range(1, NEWTON_MAXITER + 1):
-        Ak = _pinned_system((G + high_order_jacobian(ho, m)).tocsc(), pin)[0].tocsr()
+        Ak = _pinned_in_place((G + high_order_jacobian(ho, m)).tocsr(), pin)
         x, steps, _ = gmres_rate_scaled(
             Ak, b, m / m[pin], solve.precond, max(NEWTON_ACCEPT_MIN, NEWTON_FORCING * r),
             rtol=1e-14, tighten=1.0, max_cycles=4 * KRYLOV_MAX_CYCLES, flexible=flexible,
+            restart=hermite_restart(G.shape[0]),
             what="a Newton step of the Hermite system", advice="use fp.method = direct")
         info["iterations"] += steps
         info["solves"] = info.get("solves", 0) + 1

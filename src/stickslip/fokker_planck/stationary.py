@@ -368,14 +368,14 @@ def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten:
 
 def krylov_solver(A: sp.spmatrix, info: dict[str, Any], precond, *, rtol: float,
                   tighten: float, cycles: int, what: str, advice: str, of_b: bool = False,
-                  flexible=None):
+                  flexible=None, restart: int | None = None):
     """``solve(b, x0=None, accept=KRYLOV_ACCEPT)`` of the pinned system ``A`` by
     :func:`gmres_rate_scaled` with the preconditioner ``precond``, adding its steps and solves
     to ``info["iterations"]`` and ``info["solves"]``.  The restart policy: the first cycle
     aims at the relative residual ``max(rtol, accept)``, each further one ``tighten`` times
     lower (relative to each cycle's start, or with ``of_b`` to ``|b|``), at most ``cycles``
-    times :data:`KRYLOV_MAX_CYCLES` cycles (read at every solve); ``flexible`` as for
-    :func:`gmres_rate_scaled`."""
+    times :data:`KRYLOV_MAX_CYCLES` cycles (read at every solve); ``flexible`` and
+    ``restart`` (default :data:`KRYLOV_RESTART`) as for :func:`gmres_rate_scaled`."""
     A = A.tocsr()
     adiag = np.abs(A.diagonal())
 
@@ -385,7 +385,8 @@ def krylov_solver(A: sp.spmatrix, info: dict[str, Any], precond, *, rtol: float,
         x, steps, _ = gmres_rate_scaled(
             A, b, x0, precond, accept, rtol=max(rtol, accept), tighten=tighten,
             max_cycles=cycles * KRYLOV_MAX_CYCLES, adiag=adiag, of_b=of_b, what=what,
-            advice=advice, flexible=flexible)
+            advice=advice, flexible=flexible,
+            restart=KRYLOV_RESTART if restart is None else restart)
         info["iterations"] += steps
         return x
 
