@@ -65,3 +65,26 @@ def test_snapshot_refresh_keeps_the_tables_data_and_records_its_origin(generate,
     assert json.loads(generate.SNAPSHOT.read_text())["benchmarks"]["bench_monte_carlo"] == bench
     with pytest.raises(SystemExit, match="no results.json"):
         generate.refresh_snapshot(tmp_path / "missing")
+
+
+def test_the_readme_python_example_runs():
+    """The README's "Python API" block, run as written (a Monte Carlo of 1e4 s at two drives, a
+    default Fokker-Planck solve and evolve until stationary on the full model: ~1 min, ~1 GB):
+    every name and call a new user copies from it exists and works."""
+    import warnings
+
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("## Python API", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    namespace: dict = {}
+    with warnings.catch_warnings():
+        # a ResolutionWarning of a grid is information for the reader, not a broken example
+        warnings.simplefilter("ignore")
+        exec(compile(block, "README.md (Python API)", "exec"), namespace)
+    sol, res = namespace["sol"], namespace["res"]
+    assert 0.0 < sol.stuck_fraction < 1.0
+    edges, density = namespace["edges"], namespace["density"]
+    # unit mass but for the x range's cut 6 sigma beyond the u range, where nothing lies
+    assert abs(float((density * (edges[1:] - edges[:-1])).sum()) - 1.0) < 1e-9
+    # evolve until stationary ends on the stationary solution of the same drive: the issue's
+    # 1e-4 (measured 2.5e-8 at its 1e-9 stationarity stop)
+    assert abs(res.final.stuck_fraction - sol.stuck_fraction) < 1e-4

@@ -196,7 +196,8 @@ def test_spring_extension_marginal_keeps_the_mass_and_the_mean(mode_sequence):
         d = sol.disc
         e, rho = sol.marginal("x")
         w, xc = np.diff(e), 0.5 * (e[1:] + e[:-1])
-        assert np.sum(rho * w) == pytest.approx(1.0, abs=1e-9)  # tails beyond 6 sigma: 2e-9
+        # unit mass but for the cut 6 sigma beyond the u range's ends, where nothing lies
+        assert np.sum(rho * w) == pytest.approx(1.0, abs=1e-9)
         eu, ru = sol.marginal("u")
         mean_u = np.sum(ru * np.diff(eu) * 0.5 * (eu[1:] + eu[:-1]))
         mean_f = d.sigma * sol.modes[1].sum() if N >= 1 else 0.0
