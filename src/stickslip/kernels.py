@@ -92,16 +92,10 @@ def make_kernel(scene, observers):
 
 
 def make_ros2_step(mean_friction):
-    """Compiled ROS2 steps of I v' = k x - F(v) - f, x' = V - v: ``ros2_step(v, x, f, h, p)
-    -> (v1, x1)``, and ``ros2_step_at(v, x, f, h, F, n, d, p)`` given F(v) and dF/dv(v) = n/d
-    already evaluated (the kernel needs them for the step size too: one logarithm fewer per
-    step)."""
+    """The compiled ROS2 step of I v' = k x - F(v) - f, x' = V - v:
+    ``ros2_step_at(v, x, f, h, F, n, d, p) -> (v1, x1)`` given F(v) and dF/dv(v) = n/d already
+    evaluated (the kernel needs them for the step size too: one logarithm fewer per step)."""
     G = ROS2_GAMMA
-
-    @nb.njit(inline="always")
-    def ros2_step(v, x, f, h, p):
-        F, n, d = mean_friction(v, p)
-        return ros2_step_at(v, x, f, h, F, n, d, p)
 
     @nb.njit(inline="always")
     def ros2_step_at(v, x, f, h, F, n, d, p):
@@ -122,7 +116,7 @@ def make_ros2_step(mean_friction):
         k2v, k2x = c11 * rv - c12 * rx, c22 * rx - c21 * rv
         return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
 
-    return ros2_step, ros2_step_at
+    return ros2_step_at
 
 
 def _uncounted(context, builder, ty, value):
@@ -169,7 +163,7 @@ def as_tuple(p):
 def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_limit,
                          noise_free_velocity, on_step, on_stick):
     """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
-    ros2_step_at = make_ros2_step(mean_friction)[1]
+    ros2_step_at = make_ros2_step(mean_friction)
 
     @nb.njit(inline="always")
     def step_size(v, n, d, t, t_end, v_quiet, p):
