@@ -496,6 +496,21 @@ def add_plain_level_speedups(study):
     study["at_plain_levels"] = out
 
 
+def with_constants(mult, fn, *args, **kw):
+    """Call ``fn`` with the effects' constants named in ``mult`` multiplied by its values,
+    restoring them after.  Only constants that a run copies into its parameter vector
+    (``C_INSTABILITY``, ``C_THETA``, ``C_NOISE``) take effect: the compiled kernels read no
+    other module constant at run time."""
+    saved = {name: getattr(effects, name) for name in mult}
+    try:
+        for name, m in mult.items():
+            setattr(effects, name, saved[name] * m)
+        return fn(*args, **kw)
+    finally:
+        for name, value in saved.items():
+            setattr(effects, name, value)
+
+
 def matched_study(V, quick):
     """Work-precision curves of ours and the plain loop at one V (see :data:`MATCHED`)."""
     T, div, ours_f, plain_f = MATCHED[V]
@@ -507,12 +522,8 @@ def matched_study(V, quick):
           f"{MATCHED_REF_C_NOISE:g}; {load()}", flush=True)
     for kind in ("ours", "plain"):
         run(kind, V, auto, 10.0, 2)  # compile outside the timings
-    c_noise = effects.C_NOISE
-    try:  # read into the parameter vector when the run builds it: no recompilation
-        effects.C_NOISE = c_noise * MATCHED_REF_C_NOISE
-        ref = run("ours", V, auto / div, T, N, seed=7000)
-    finally:
-        effects.C_NOISE = c_noise
+    ref = with_constants({"C_NOISE": MATCHED_REF_C_NOISE}, run, "ours", V, auto / div, T, N,
+                         seed=7000)
     ref_cpu = ref["result"].counters["thread_cpu"] * 1e5 / T
     print(f"  reference: cpu {ref_cpu:.2f} s per 1e5 s", flush=True)
     levels = []
@@ -636,11 +647,12 @@ def matched_path(V):
 
 
 def write_atomic(path, data):
-    """``data`` as indented JSON at ``path``, replaced in one step (a reader never sees half)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(to_json_data(data), indent=1))
-    os.replace(tmp, path)
+    """``data`` as indented JSON at ``path``, replaced in one step (a reader never sees half;
+    :func:`stickslip.sweep.write_atomic`)."""
+    from stickslip.sweep import write_atomic as replace_whole
+
+    text = json.dumps(to_json_data(data), indent=1)
+    replace_whole(path, lambda tmp: tmp.write_text(text))
 
 
 @contextlib.contextmanager

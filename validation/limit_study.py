@@ -21,6 +21,7 @@ import sys
 import stickslip.effects as E
 from stickslip.jsondata import to_json_data
 from bench_monte_carlo import (MATCHED, MATCHED_TRAJECTORIES, REPORT, matched_errors, run,
+                               with_constants,
                                scene_for)
 from benchlib import load
 
@@ -39,18 +40,6 @@ def levels():
             out += [(dtf, f"{key} x{f:g}", {name: f}) for f in factors]
         out.append((dtf, "all x8", every))
     return out
-
-
-def with_constants(mult, fn, *args, **kw):
-    """Call ``fn`` with the effects' limit constants multiplied by ``mult``, restoring them."""
-    saved = {name: getattr(E, name) for name in LIMITS.values()}
-    try:
-        for name, m in mult.items():
-            setattr(E, name, saved[name] * m)
-        return fn(*args, **kw)
-    finally:
-        for name, value in saved.items():
-            setattr(E, name, value)
 
 
 def main(argv=None) -> int:
