@@ -58,9 +58,6 @@ mods = {"hermite": hermite, "stationary": stationary}
 for key, value in json.loads(sys.argv[1]).items():
     mod, name = key.split(".")
     setattr(mods[mod], name, value)
-if "KRYLOV_RESTART" in sys.argv[1]:  # a default argument: read at import
-    d = stationary.gmres_rate_scaled.__kwdefaults__
-    d["restart"] = stationary.KRYLOV_RESTART
 preset, V, modes = sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
 scene = load_scene(preset, {"fp.form": "hermite", "fp.modes": modes})
 disc = discretise(scene, V)

@@ -280,7 +280,7 @@ def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None
 
 
 def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten: float,
-                      max_cycles: int, restart: int = KRYLOV_RESTART, adiag=None,
+                      max_cycles: int, restart: int | None = None, adiag=None,
                       of_b: bool = False, on_cycle=None, what: str = "the pinned system",
                       advice: str = "use fp.method = direct", flexible=None):
     """Restarted GMRES (:func:`gmres_cycle`) stopped on the rate-scaled residual.
@@ -313,8 +313,8 @@ def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten:
         keeps it.
     max_cycles : int
         Most cycles; a cycle of no step (GMRES's own test met at its start) ends the solve.
-    restart : int
-        Steps per cycle.
+    restart : int, optional
+        Steps per cycle (default :data:`KRYLOV_RESTART`, read at every call).
     adiag : ndarray, optional
         ``|diag A|`` (default: computed from ``A``).
     on_cycle : callable, optional
@@ -344,8 +344,11 @@ def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten:
     x = np.zeros_like(b) if x0 is None else np.array(x0, float)
     if adiag is None:
         adiag = np.abs(A.diagonal())
+    if restart is None:
+        restart = KRYLOV_RESTART
     scaled, steps = np.inf, 0
     bnorm = float(np.linalg.norm(b)) if of_b else None
+
     def met(y):
         return rate_scaled_residual(A @ y - b, adiag, y) <= accept
 
@@ -385,8 +388,7 @@ def krylov_solver(A: sp.spmatrix, info: dict[str, Any], precond, *, rtol: float,
         x, steps, _ = gmres_rate_scaled(
             A, b, x0, precond, accept, rtol=max(rtol, accept), tighten=tighten,
             max_cycles=cycles * KRYLOV_MAX_CYCLES, adiag=adiag, of_b=of_b, what=what,
-            advice=advice, flexible=flexible,
-            restart=KRYLOV_RESTART if restart is None else restart)
+            advice=advice, flexible=flexible, restart=restart)
         info["iterations"] += steps
         return x
 
