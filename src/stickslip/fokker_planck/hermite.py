@@ -501,8 +501,7 @@ ILU_SINGLE = True
 ILU_ORDER = "u-major"
 #: Flexible GMRES cycles stopped on their true rate-scaled residual inside the cycle
 #: (:func:`~.stationary.gmres_cycle`): the single-precision ILU's rounding then no longer
-#: floors a cycle at ~5e-8, so no restart rebuilds the Krylov space (first solve at V = 1e-3:
-#: 58 steps instead of 149).
+#: floors a cycle, so no restart rebuilds the Krylov space (docs/fokker_planck_hermite.md).
 KRYLOV_FLEXIBLE = True
 
 
@@ -561,9 +560,9 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
     return solve, info
 
 
-#: Memory of the flexible GMRES basis (bytes: a double and a single vector a step) that
-#: shortens the restart below KRYLOV_RESTART: 60 steps up to 1.1e6 unknowns; at refine 2 and
-#: N 10 (1.6e6) the 60-step basis was 1.15 GB of a 3.14 GB peak.
+#: Memory of the flexible GMRES basis (bytes: a double and a single vector a step) above
+#: which the restart is shortened below KRYLOV_RESTART, so that the strict refine-2 grids stay
+#: within 3 GB (the full KRYLOV_RESTART up to 1.1e6 unknowns).
 KRYLOV_BASIS_BYTES = 8e8
 
 
@@ -579,9 +578,9 @@ def hermite_restart(n: int) -> int:
 #: "newton" (:func:`_newton`) or "defect-correction" (Anderson-mixed sweeps ``G m' = -C(m)``,
 #: as the direct solve does).
 HERMITE_NONLINEAR = "newton"
-#: Rate-scaled residual of ``G m + C(m)`` at which Newton stops.  The rates of the slow
-#: stuck-phase cells count little in it: at 1e-12 the modes were still 1e-6 off in l1 (40 x 40
-#: blocks, N 4, against a direct solve to 8e-16), at 1e-13 within the direct solve's 1e-9.
+#: Rate-scaled residual of ``G m + C(m)`` at which Newton stops: the rates of the slow
+#: stuck-phase cells count little in it, so it must be this small for the modes to agree with
+#: the direct solve to its own 1e-9 in l1.
 NEWTON_TOL = 1e-13
 #: Floor of a Newton step's linear accept (below KRYLOV_ACCEPT, which the other solves keep).
 NEWTON_ACCEPT_MIN = 1e-14
@@ -808,13 +807,12 @@ def solve_hermite_robust(disc: HermiteDiscretisation, method: str = "auto",
         p, nv, nu, g, v_min_obs = info["build"]
         N = min(MAX_AUTO_MODES, sol.disc.modes + MODES_STEP)
         new = build_hermite(p, nv, nu, N, g, v_min_obs)
-        new.info.update({key: info[key] for key in ("modes_rule", "modes_auto", "build",
-                                                      "refine") if key in info})
+        _carry_build_info(new, info)
         start = np.zeros((new.n_block, N + 1))
         start[:, : sol.disc.modes + 1] = sol.modes.T
         start = start.ravel()
         sol = _solve_coupling(new, method, start / start[new.pin])
-        disc, info = new, new.info
+        info = new.info
     if tried:
         sol.stats["modes_rule"] = (
             info["modes_rule"] + "; raised to " + str(sol.disc.modes) + " as the last mode's "
@@ -829,6 +827,16 @@ def solve_hermite_robust(disc: HermiteDiscretisation, method: str = "auto",
     return sol
 
 
+#: What a rebuilt Hermite discretisation (more modes, or the paired coupling) keeps of the
+#: one it replaces: how its modes were chosen and how to build it again.
+_BUILD_INFO_KEYS = ("modes_rule", "modes_auto", "build", "refine")
+
+
+def _carry_build_info(new: HermiteDiscretisation, info: dict) -> None:
+    """Copy :data:`_BUILD_INFO_KEYS` of ``info`` into the rebuilt ``new.info``."""
+    new.info.update({key: info[key] for key in _BUILD_INFO_KEYS if key in info})
+
+
 def _solve_coupling(disc: HermiteDiscretisation, method: str, x0=None) -> HermiteSolution:
     """:func:`solve_hermite` with the automatic coupling (see :func:`solve_hermite_robust`)."""
     rebuild = disc.info.get("rebuild")
@@ -837,8 +845,7 @@ def _solve_coupling(disc: HermiteDiscretisation, method: str, x0=None) -> Hermit
         return sol
     first = sol.stats["negative_mass"]
     paired = build_hermite(*rebuild)
-    paired.info.update({key: disc.info[key] for key in ("modes_rule", "modes_auto", "build",
-                                                          "refine") if key in disc.info})
+    _carry_build_info(paired, disc.info)
     sol = solve_hermite(paired, method)
     sol.stats["central_negative_mass"] = first
     return sol
