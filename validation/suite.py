@@ -221,25 +221,23 @@ def _line(r: CheckResult) -> str:
 
 def stability_table(matrix: list[dict]) -> list[str]:
     """The stability matrix as a Markdown table (the full rows are in results.json)."""
-    lines = ["## stability matrix", "",
-             "| row | MC CPU s | finished | steps/dt of moving time (bound) | MC <v>/V (tol) "
-             "| MC stuck | FP | FP form (dropped Hermite's negative mass) | FP method | FP s "
-             "| FP stuck | FP <v>/V | FP warnings | failures |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    header = ["row", "MC CPU s", "finished", "steps/dt of moving time (bound)", "MC <v>/V (tol)",
+              "MC stuck", "FP", "FP form (dropped Hermite's negative mass)", "FP method", "FP s",
+              "FP stuck", "FP <v>/V", "FP warnings", "failures"]
+    rows = []
     for e in matrix:
         fails = "; ".join(e.get("mc_failures", []) + e.get("fp_failures", [])) or "none"
-        fails = fails.replace("|", "\\|").replace("\n", " ")  # (a cell of the table)
-        lines.append(
-            f"| {e['name']} | {_fmt(e.get('mc_cpu_time'))} | {e.get('finished')} "
-            f"| {_fmt(e.get('steps_per_moving_second_x_dt'))} ({_fmt(e.get('steps_bound_x_dt'))}) "
-            f"| {_fmt(e.get('mean_v_over_V'))} ({_fmt(e.get('mean_v_tol'))}) "
-            f"| {_fmt(e.get('stuck_fraction'))} | {e.get('fp_status')} | {e.get('fp_form')}"
-            + (f" ({_fmt(e['fp_hermite_negative_mass'])})" if e.get("fp_hermite_negative_mass")
-               else "")
-            + f" | {e.get('fp_method')} "
-            f"| {_fmt(e.get('fp_wall_time'))} | {_fmt(e.get('fp_stuck_fraction'))} "
-            f"| {_fmt(e.get('fp_mean_v_over_V'))} | {len(e.get('fp_warnings') or [])} | {fails} |")
-    return lines + [""]
+        form = str(e.get("fp_form")) + (f" ({_fmt(e['fp_hermite_negative_mass'])})"
+                                         if e.get("fp_hermite_negative_mass") else "")
+        rows.append([
+            e["name"], _fmt(e.get("mc_cpu_time")), e.get("finished"),
+            f"{_fmt(e.get('steps_per_moving_second_x_dt'))} ({_fmt(e.get('steps_bound_x_dt'))})",
+            f"{_fmt(e.get('mean_v_over_V'))} ({_fmt(e.get('mean_v_tol'))})",
+            _fmt(e.get("stuck_fraction")), e.get("fp_status"), form, e.get("fp_method"),
+            _fmt(e.get("fp_wall_time")), _fmt(e.get("fp_stuck_fraction")),
+            _fmt(e.get("fp_mean_v_over_V")), len(e.get("fp_warnings") or []),
+            fails.replace("\n", " ")])
+    return _md_table("stability matrix", header, rows)
 
 
 def _md_table(title: str, header: list[str], rows: list[list[str]]) -> list[str]:
@@ -310,7 +308,7 @@ def write_report(report: dict, out: Path) -> None:
         lines += stability_table(report["stability_matrix"])
     for key in report:
         if key not in ("checks", "findings", "measurements", "skipped", "quick",
-                       "stability_matrix", "wall_time"):
+                       "stability_matrix", "wall_time", "provenance"):
             lines += [f"## {key}", "", "```json", json.dumps(report[key], indent=1)[:20000], "```", ""]
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
