@@ -70,7 +70,8 @@ def test_snapshot_refresh_keeps_the_tables_data_and_records_its_origin(generate,
 def test_the_readme_python_example_runs():
     """The README's "Python API" block, run as written (a Monte Carlo of 1e4 s at two drives, a
     default Fokker-Planck solve and evolve until stationary on the full model: ~1 min, ~1 GB):
-    every name and call a new user copies from it exists and works."""
+    every name and call a new user copies from it exists and works. In the fast set, not
+    `slow`: the block is the first code a user runs, and it broke once unnoticed."""
     import warnings
 
     readme = (ROOT / "README.md").read_text()

@@ -12,7 +12,7 @@ import pytest
 VALIDATION = Path(__file__).resolve().parents[1] / "validation"
 sys.path.insert(0, str(VALIDATION))
 
-wp = pytest.importorskip("checks_work_precision")
+import checks_work_precision as wp  # noqa: E402  (a broken module must fail, not skip)
 
 BINS = 40
 
