@@ -272,7 +272,7 @@ def _monte_carlo_benchmark(bench: dict | None) -> list[str]:
     out += _table(["dt / automatic", "L1 P(v)", "L1 noise", "stuck", "median T",
                    "median T (S ≥ 1e-4 rad)", "slips"], rows)
     bl = b["baseline"]
-    out += [f"Against the plain fixed-step loop (`stickslip.fixed_step`) on the same problem: "
+    out += [f"Against the plain fixed-step loop (`stickslip.monte_carlo.fixed_step`) on the same problem: "
             f"wall time ours / plain {bl['ratio_wall_ours_over_plain']:.3g} on the 1e5 s "
             f"target, CPU ours / plain {bl['ratio_cpu_ours_over_plain']:.3g} over the dt sweep "
             f"(plain at dt = automatic × {bl['chosen_factor']:g}; worst error ours at the "
@@ -356,7 +356,7 @@ def api() -> str:
     out = [_NOTICE.format(source="the docstrings of stickslip.__all__"), "",
            "# The public API", "",
            "Everything `import stickslip` exports (`stickslip.__all__`), with its docstring. "
-           "Other modules (e.g. `stickslip.measured`, `stickslip.observers`) are documented "
+           "Other modules (e.g. `stickslip.measured`, `stickslip.monte_carlo.observers`) are documented "
            "where they are used.", ""]
     out += [f"- [`{n}`](#{n.lower()})" for n in stickslip.__all__] + [""]
     for name in stickslip.__all__:

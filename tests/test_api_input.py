@@ -12,7 +12,7 @@ from stickslip.cli import main
 from stickslip.errors import InputTypeError, SceneError
 from stickslip.fokker_planck import discretise, evolve, fp_summary, solve_stationary
 from stickslip.scene import scene_to_toml
-from stickslip.simulate import simulate, simulate_drive
+from stickslip.monte_carlo.simulation import simulate, simulate_drive
 
 
 @pytest.fixture(scope="module")

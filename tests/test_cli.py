@@ -158,7 +158,7 @@ def test_stop_flag_ends_a_run_at_the_next_kernel_call():
     # the SIGTERM handler's KeyboardInterrupt can be swallowed inside numba's compiler
     # (a ctypes callback); the flag it also sets must still stop the run
     import stickslip as ss
-    from stickslip.simulate import STOP
+    from stickslip.monte_carlo.simulation import STOP
 
     scene = ss.load_scene("abbm", {"duration": 1e9})
     STOP.set()

@@ -82,9 +82,9 @@ def test_run_imports_only_what_it_uses(tmp_path, figures):
 def _sensor_run(skip: bool, duration: float = 2e4, V: float = 1e-3):
     """One trajectory of couette-2006 with its sensor skipping quiet sticks or not: (detected
     slips, trace, samples taken, the sensor)."""
-    from stickslip.observers import SensorObserver
+    from stickslip.monte_carlo.observers import SensorObserver
     from stickslip.scene import load_scene
-    from stickslip.simulate import Problem, run_trajectory
+    from stickslip.monte_carlo.simulation import Problem, run_trajectory
 
     scene = load_scene("couette-2006", {"V": V, "duration": duration, "trajectories": 1})
     problem = Problem.from_scene(scene, V)
@@ -130,7 +130,7 @@ def test_a_noisy_sensor_samples_every_stick():
     noise from faking a slip: the bound is 5e-17 and the skip stays on.)"""
     from scipy.stats import norm
 
-    from stickslip.observers import SensorObserver
+    from stickslip.monte_carlo.observers import SensorObserver
 
     sigma_v = np.sqrt(2.0) * 1e-4 * 1000.0 / 100
     bare = SensorObserver(1000.0, 1e-4, 0.01, 100, 60.0, 0.005, 0.0)  # no minimum duration

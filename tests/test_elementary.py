@@ -1,4 +1,4 @@
-"""The kernels' own elementary functions (:mod:`stickslip.elementary`) against numpy's."""
+"""The kernels' own elementary functions (:mod:`stickslip.monte_carlo.elementary`) against numpy's."""
 
 import math
 
@@ -6,8 +6,8 @@ import numba as nb
 import numpy as np
 import pytest
 
-from stickslip.effects import Q_SERIES_MAX, _ou_coefficients, ou_coefficients
-from stickslip.elementary import bits_float, float_bits, fma, log1p, log1p_compiled
+from stickslip.monte_carlo.effects import Q_SERIES_MAX, _ou_coefficients, ou_coefficients
+from stickslip.monte_carlo.elementary import bits_float, float_bits, fma, log1p, log1p_compiled
 
 
 @nb.njit
@@ -45,7 +45,7 @@ def test_log1p_within_a_few_ulp_over_1e7_arguments():
 
 
 def test_log1p_python_and_compiled_agree_bit_for_bit():
-    """The replica (stickslip.reference) calls the Python source: it must round alike."""
+    """The replica (stickslip.monte_carlo.numpy_replica) calls the Python source: it must round alike."""
     z = _arguments(3000, 2)
     py = np.array([log1p(float(x)) for x in z])
     assert np.array_equal(py, _log1p_many(z))

@@ -1,4 +1,4 @@
-"""The on-disk kernel cache (:mod:`stickslip.cache`): a second process loads what the first
+"""The on-disk kernel cache (:mod:`stickslip.monte_carlo.kernel_cache`): a second process loads what the first
 compiled, a version change or a corrupted entry compiles again, two processes filling the cache
 at once both succeed, and the numbers are the same with and without the cache.
 
@@ -13,11 +13,11 @@ import sys
 
 import pytest
 
-from stickslip import cache
+from stickslip.monte_carlo import kernel_cache as cache
 from stickslip.cli import main
-from stickslip.kernels import make_kernel
+from stickslip.monte_carlo.kernels import make_kernel
 from stickslip.scene import load_scene
-from stickslip.simulate import Problem
+from stickslip.monte_carlo.simulation import Problem
 
 # a small kernel (inertial, no random friction, one observer) to keep each compilation short
 SCENE = ["deterministic", "duration=20", "trajectories=2", "observe=slips"]
@@ -26,7 +26,8 @@ CHILD = r"""
 import json, sys
 import numpy as np
 import stickslip, numba
-from stickslip import cache, load_scene, simulate
+from stickslip import load_scene, simulate
+from stickslip.monte_carlo import kernel_cache as cache
 args = json.loads(sys.argv[1])
 if args.get("stickslip_version"):
     stickslip.__version__ = args["stickslip_version"]
@@ -241,9 +242,10 @@ def test_the_command_line_says_when_it_compiles(tmp_path):
 FIXED_STEP_CHILD = r"""
 import json, sys
 import numpy as np
-from stickslip import cache, load_scene
-from stickslip.fixed_step import make_fixed_step_kernel
-from stickslip.simulate import Problem, run_trajectory
+from stickslip import load_scene
+from stickslip.monte_carlo import kernel_cache as cache
+from stickslip.monte_carlo.fixed_step import make_fixed_step_kernel
+from stickslip.monte_carlo.simulation import Problem, run_trajectory
 scene = load_scene(sys.argv[1], sys.argv[2:])
 problem = Problem.from_scene(scene, scene.drives[0])
 observers = problem.observers()
@@ -256,7 +258,7 @@ print(json.dumps({"numbers": tr.state.tolist() + tr.stats.tolist(), "same": agai
 
 
 def test_the_fixed_step_baseline_is_cached_on_disk_too(tmp_path):
-    """The plain fixed-step kernel (stickslip.fixed_step) goes through the same cache: the
+    """The plain fixed-step kernel (stickslip.monte_carlo.fixed_step) goes through the same cache: the
     first process compiles and saves it, a second loads it and gives the same numbers, and
     within a process one structure is one kernel."""
     env = dict(os.environ, STICKSLIP_CACHE_DIR=str(tmp_path / "kernels"))

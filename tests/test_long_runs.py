@@ -31,9 +31,9 @@ import numpy as np
 import pytest
 
 import stickslip as ss
-from stickslip.kernels import make_kernel
-from stickslip.observers import VelocityHistogram
-from stickslip.simulate import Problem
+from stickslip.monte_carlo.kernels import make_kernel
+from stickslip.monte_carlo.observers import VelocityHistogram
+from stickslip.monte_carlo.simulation import Problem
 
 EFFECTS = "inertia,friction,brownian,confinement,stick"
 PAGE = os.sysconf("SC_PAGE_SIZE")

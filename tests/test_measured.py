@@ -147,7 +147,7 @@ def sensed(tmp_path_factory):
 
 def _analyse(scene, signal):
     from stickslip.measured import analyse_signal
-    from stickslip.observers import log_edges
+    from stickslip.monte_carlo.observers import log_edges
 
     s, r = scene.sensor, scene.run
     return analyse_signal(signal, scene.parameters["I"], scene.parameters["k"], 0.1,
@@ -258,7 +258,7 @@ def test_the_sensor_writes_the_spring_torque(sensed):
     resid = signal.torque - p["k"] * (0.1 * (t - t[0]) - (th - th[0]))
     scatter = p["k"] * s["angle_noise"] * np.sqrt(2.0)
     assert np.std(resid) == pytest.approx(scatter, rel=0.05)
-    from stickslip.observers import detect_slips
+    from stickslip.detection import detect_slips
 
     slips = detect_slips(t, th, window=s["window"], threshold=s["velocity_threshold"],
                          low_threshold=s.get("velocity_threshold_low"),

@@ -396,8 +396,8 @@ def test_fresh_accumulators_hold_no_data():
     """Only the header of a new accumulator may be non-zero (a value written past it would be
     added to every trajectory's data); the velocity histogram's edge table, after its bins, is
     configuration too."""
-    from stickslip.observers import FrictionCurve, SlipRecorder, VelocityHistogram
-    from stickslip.simulate import Problem
+    from stickslip.monte_carlo.observers import FrictionCurve, SlipRecorder, VelocityHistogram
+    from stickslip.monte_carlo.simulation import Problem
 
     sc = load_scene("couette-2006", {"observe": "velocity_pdf,slips,friction_curve,spectrum"})
     for obs in Problem.from_scene(sc, sc.drives[0]).observers():
@@ -430,7 +430,7 @@ def test_one_minus_exp_is_expm1_to_rounding():
     expm1 on 2.2e5 points of [0, 0.1] (both sides of the switch, and tiny y down to 1e-300):
     within 2 ulp, and the compiled piece returns the Python function's value bit for bit (the
     replica test relies on both rounding alike)."""
-    from stickslip.effects import Q_SERIES_MAX, _one_minus_exp, one_minus_exp
+    from stickslip.monte_carlo.effects import Q_SERIES_MAX, _one_minus_exp, one_minus_exp
 
     y = np.concatenate([np.linspace(0.0, 0.1, 200001), np.geomspace(1e-300, 0.1, 20001),
                         np.nextafter(Q_SERIES_MAX, [0.0, 1.0])])
@@ -447,7 +447,7 @@ def test_mean_friction_slope_comes_as_a_fraction(v0):
     """make_mean_friction returns (F, n, d) with d > 0 and n / d = dF/dv: against the closed
     form gamma (v - v0)/(v + v0) (gamma for linear friction) and a central difference of F
     on v in [1e-6, 10] rad/s, and the continuation -gamma below 0."""
-    from stickslip.effects import N_PARAMS, P_F0, P_GAMMA, P_V0, MeanFriction
+    from stickslip.monte_carlo.effects import N_PARAMS, P_F0, P_GAMMA, P_V0, MeanFriction
 
     friction = MeanFriction(0.55, 0.2, v0).make_mean_friction()
     p = np.zeros(N_PARAMS)

@@ -16,8 +16,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import stickslip as ss
-from stickslip import effects as E
-from stickslip.simulate import Problem, run_trajectory
+from stickslip.monte_carlo import effects as E
+from stickslip.monte_carlo.simulation import Problem, run_trajectory
 
 FULL = "inertia,friction,brownian,confinement,stick"
 

@@ -10,9 +10,9 @@ import pytest
 
 from stickslip import load_scene, simulate
 from stickslip.errors import SceneError
-from stickslip.observers import detect_slips, sensor_resolution
+from stickslip.detection import detect_slips, sensor_resolution
 from stickslip.results import SLIP_MERGE_TIME, SLIP_MIN_SIZE, resolve_slips, slip_statistics
-from stickslip.simulate import Problem
+from stickslip.monte_carlo.simulation import Problem
 
 NO_SENSOR = "inertia,friction,brownian,confinement,stick"
 
@@ -179,7 +179,7 @@ def test_kernel_detector_is_the_plain_function(sensor_run):
 def test_sensor_settings_are_data_not_kernel_structure(sensor_run):
     """Another window and thresholds reuse the compiled kernel (cached by structure) and still
     detect as the plain function with those settings does."""
-    from stickslip.kernels import kernel_structure
+    from stickslip.monte_carlo.kernels import kernel_structure
 
     scene = load_scene("couette-2006", {
         "V": 0.1, "duration": 200.0, "trajectories": 1, "observe": "slips",
@@ -231,7 +231,7 @@ def test_slip_quantiles_at_the_default_dt_are_within_2_percent_of_dt_over_16():
     against gross departures; docs/slips_and_sensor.md gives the measurement on 6x the data."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "validation"))
     from slip_convergence import quantile_difference, resolved_groups, slip_samples
-    from stickslip.effects import automatic_dt
+    from stickslip.monte_carlo.effects import automatic_dt
 
     V, z = 1e-3, 3.48
     dt = automatic_dt(load_scene("couette-2006", {"effects": NO_SENSOR, "observe": "slips"}), V)

@@ -26,7 +26,7 @@ import cloudpickle  # noqa: E402  (installed with distributed)
 from stickslip.cli import main  # noqa: E402
 from stickslip.errors import SceneError  # noqa: E402
 from stickslip.scene import load_scene  # noqa: E402
-from stickslip.simulate import simulate_drive  # noqa: E402
+from stickslip.monte_carlo.simulation import simulate_drive  # noqa: E402
 from stickslip.sweep import plan_sweep, read_table, run_point, run_sweep, split_sets  # noqa: E402
 
 # the task wrappers below run on the workers, which cannot import this test module

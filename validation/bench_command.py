@@ -53,8 +53,8 @@ SPLIT_PROBE = r"""
 import json, sys, time
 import numpy as np
 from stickslip.scene import load_scene
-from stickslip.simulate import Problem, compile_kernel, run_trajectory
-from stickslip.observers import SensorObserver
+from stickslip.monte_carlo.simulation import Problem, compile_kernel, run_trajectory
+from stickslip.monte_carlo.observers import SensorObserver
 scene = load_scene("couette-2006", ["V=0.001", "duration=1e5"])
 problem = Problem.from_scene(scene, 0.001)
 out = {"samples_per_trajectory": problem.per_trajectory * scene.sensor["rate"]}

@@ -11,7 +11,7 @@ Every process below is a fresh interpreter with its own temporary cache folder
 1. ``numba``: numba's own ``cache=True`` (``enable_caching()``) on the assembled kernel, in two
    processes: cache hits, and the hash of the pickled closure cells that numba keys it by.
 2. ``floor``: numba's own cache loading a trivial module-level function (what a kernel written
-   as a generated module would go through), against :mod:`stickslip.cache` loading the
+   as a generated module would go through), against :mod:`stickslip.monte_carlo.kernel_cache` loading the
    couette-2006 kernel.
 3. ``cli``: ``stickslip run couette-2006 --set V=0.001 --set duration=1e5`` as the first command
    (empty cache) and as the next ones: wall and CPU of the whole command, the time from the
@@ -44,8 +44,8 @@ NUMBA_PROBE = r"""
 import hashlib, json, sys
 from numba.core.serialize import dumps
 from stickslip.scene import load_scene
-from stickslip.simulate import Problem, compile_kernel
-from stickslip.kernels import make_kernel
+from stickslip.monte_carlo.simulation import Problem, compile_kernel
+from stickslip.monte_carlo.kernels import make_kernel
 scene = load_scene(sys.argv[1], ["duration=1"])
 problem = Problem.from_scene(scene, scene.drives[0])
 observers = problem.observers()
@@ -84,10 +84,10 @@ print(json.dumps({"load_wall_s": w2 - w1, "load_cpu_s": c2 - c1,
 
 OURS_PROBE = r"""
 import json, time
-from stickslip import cache
+from stickslip.monte_carlo import kernel_cache as cache
 from stickslip.scene import load_scene
-from stickslip.simulate import Problem, compile_kernel
-from stickslip.kernels import make_kernel
+from stickslip.monte_carlo.simulation import Problem, compile_kernel
+from stickslip.monte_carlo.kernels import make_kernel
 scene = load_scene("couette-2006", ["V=0.001"])
 problem = Problem.from_scene(scene, 0.001)
 observers = problem.observers()
@@ -103,7 +103,7 @@ import json, resource, sys, time
 T0 = float(sys.argv[1])
 marks = {}
 import stickslip
-sim = sys.modules["stickslip.simulate"]  # (the package's name `simulate` is the function)
+import stickslip.monte_carlo.simulation as sim
 _run = sim.run_trajectory
 def cpu():
     r = resource.getrusage(resource.RUSAGE_SELF)
@@ -114,7 +114,7 @@ def run_trajectory(*args, **kwargs):
         marks["first_trajectory_cpu_s"] = cpu()
     return _run(*args, **kwargs)
 sim.run_trajectory = run_trajectory
-from stickslip import cache
+from stickslip.monte_carlo import kernel_cache as cache
 from stickslip.cli import main
 rc = main(sys.argv[2:])
 marks["end_s"] = time.time() - T0
@@ -162,13 +162,13 @@ def bench_numba(env: dict, scene: str) -> dict:
 
 def bench_floor(env: dict, folder: Path) -> dict:
     print("\n2. numba's own cache loading a trivial module-level function, against "
-          "stickslip.cache loading the couette-2006 kernel")
+          "stickslip.monte_carlo.kernel_cache loading the couette-2006 kernel")
     (folder / "floor_module.py").write_text(FLOOR_MODULE)
     child(FLOOR_PROBE, [str(folder)], env)  # fills numba's cache
     floor = [last_json(child(FLOOR_PROBE, [str(folder)], env)[0]) for _ in range(3)]
     child(OURS_PROBE, [], env)  # fills stickslip's cache
     ours = [last_json(child(OURS_PROBE, [], env)[0]) for _ in range(3)]
-    for name, rows in (("numba cache=True, trivial", floor), ("stickslip.cache, couette", ours)):
+    for name, rows in (("numba cache=True, trivial", floor), ("stickslip.monte_carlo.kernel_cache, couette", ours)):
         print(f"   {name:28s} load wall " + " ".join(f"{r['load_wall_s']:.3f}" for r in rows)
               + " s; CPU " + " ".join(f"{r['load_cpu_s']:.3f}" for r in rows) + " s")
     return {"numba_trivial": floor, "stickslip_couette": ours}

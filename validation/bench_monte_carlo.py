@@ -13,7 +13,7 @@ Prints figures, never asserts on time. Writes validation/report/bench_monte_carl
    fraction, the median slip duration (slips at threshold 0, and "resolved" slips of size
    >= S_RESOLVED), with statistical errors from the trajectory-to-trajectory scatter, and the
    observed order from a weighted fit Q(dt) = Q* + C dt^p.
-3. The plain fixed-step baseline (:mod:`stickslip.fixed_step`, semi-implicit Euler through the
+3. The plain fixed-step baseline (:mod:`stickslip.monte_carlo.fixed_step`, semi-implicit Euler through the
    stick phases) on the same problem and observers, its accuracy against the same reference, and
    the wall-time ratio ours/plain at comparable accuracy.
 4. A compact table, and the numbers as JSON.
@@ -49,14 +49,14 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip import effects
-from stickslip.effects import automatic_dt
+from stickslip.monte_carlo import effects
+from stickslip.monte_carlo.effects import automatic_dt
 from stickslip.jsondata import to_json_data
-from stickslip.fixed_step import make_fixed_step_kernel
-from stickslip.kernels import dummy_accumulators, make_kernel
-from stickslip.observers import VelocityHistogram, log_edges
+from stickslip.monte_carlo.fixed_step import make_fixed_step_kernel
+from stickslip.monte_carlo.kernels import dummy_accumulators, make_kernel
+from stickslip.monte_carlo.observers import VelocityHistogram, log_edges
 from stickslip.scene import load_scene
-from stickslip.simulate import Problem, Trajectory, combine, compile_kernel, run_trajectory, simulate
+from stickslip.monte_carlo.simulation import Problem, Trajectory, combine, compile_kernel, run_trajectory, simulate
 from benchlib import load
 
 PRESET = "couette-2006"
@@ -898,7 +898,7 @@ def main(argv=None) -> int:
               f"{f('resolved_slips')}", flush=True)
 
     # -- 3. plain fixed-step baseline ------------------------------------------------------
-    print(f"\n[3] plain fixed-step semi-implicit Euler (stickslip.fixed_step), same problem, "
+    print(f"\n[3] plain fixed-step semi-implicit Euler (stickslip.monte_carlo.fixed_step), same problem, "
           f"{plain_T:g} simulated s, {conv_N} trajectories, reference = ours at auto x "
           f"{DT_FACTORS[-1]:g}")
     scene = scene_for(V, 1e5)

@@ -191,7 +191,7 @@ def check_abbm_pdf_fp(size):
     except Exception as exc:  # the solver is being reworked
         return [CheckResult("abbm_pdf_fp", False, None, None, None, "1-D Fokker-Planck vs Gamma law",
                             f"import failed: {type(exc).__name__}: {exc}")]
-    from stickslip.observers import log_edges
+    from stickslip.monte_carlo.observers import log_edges
     edges = log_edges(1e-6, 100.0, 5)
     for V, k in cases:
         t0 = time.perf_counter()

@@ -75,13 +75,13 @@ import numba as nb
 import numpy as np
 
 import stickslip as ss
-from stickslip import effects as E
+from stickslip.monte_carlo import effects as E
 from stickslip.errors import ResolutionError, ResolutionWarning
 from stickslip.fokker_planck import solve_stationary
 from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
-from stickslip.kernels import make_kernel
-from stickslip.observers import Observer, VelocityHistogram
-from stickslip.simulate import Problem
+from stickslip.monte_carlo.kernels import make_kernel
+from stickslip.monte_carlo.observers import Observer, VelocityHistogram
+from stickslip.monte_carlo.simulation import Problem
 
 try:  # the validation suite
     from suite import CheckResult, check

@@ -118,7 +118,7 @@ SECTION: dict = {"monte_carlo": [], "fokker_planck": [], "orders": [], "targets"
 
 
 def scene(name, duration, dt_factor=1.0, seed=1, **over):
-    from stickslip.effects import automatic_dt
+    from stickslip.monte_carlo.effects import automatic_dt
     from stickslip.scene import load_scene
 
     base = dict(COUETTE_OVER) if name == COUETTE else {}

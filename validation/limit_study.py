@@ -3,7 +3,7 @@
 Run:  python validation/limit_study.py V [--quick]
 
 At one V, the kernel at auto dt x 16, 4 and 1 with one limit constant relaxed at a time
-(:data:`stickslip.effects.C_INSTABILITY`, ``C_THETA``, ``C_NOISE``; see :func:`levels`) and with
+(:data:`stickslip.monte_carlo.effects.C_INSTABILITY`, ``C_THETA``, ``C_NOISE``; see :func:`levels`) and with
 all three relaxed together, each against the kernel at auto dt/16 with the default constants
 (16 trajectories per level, independent seeds; the errors of
 ``bench_monte_carlo.matched_errors``: L1 of P(v | moving) over the central 99 %, the stuck
@@ -18,7 +18,7 @@ import argparse
 import json
 import sys
 
-import stickslip.effects as E
+import stickslip.monte_carlo.effects as E
 from stickslip.jsondata import to_json_data
 from bench_monte_carlo import (MATCHED, MATCHED_TRAJECTORIES, REPORT, matched_errors, run,
                                with_constants,

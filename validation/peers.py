@@ -10,7 +10,7 @@ Matched accuracy: the peer is run at its own settings, its error measured agains
 ``ours_extrapolated`` when only the fitted sampling law reaches it). ``error_ours`` is our error
 at that point.
 
-- Monte Carlo vs the plain fixed-step integrator (:mod:`stickslip.fixed_step`) on couette-2006,
+- Monte Carlo vs the plain fixed-step integrator (:mod:`stickslip.monte_carlo.fixed_step`) on couette-2006,
   V = 0.01, against the long fine-dt reference run; error = the worst of (L1 of P(v), |relative
   stuck fraction error|, |relative median slip duration error (S >= 1e-4 rad)|).
 - abbm (CIR) vs ``sdeint.itoEuler`` and ``torchsde`` (method "euler"), both Euler-Maruyama with
@@ -113,7 +113,7 @@ def peer_fixed_step(size):
     T = size.pick(1e5, 1e6)
     N = size.pick(4, 8)
     V = 0.01
-    from stickslip.effects import automatic_dt
+    from stickslip.monte_carlo.effects import automatic_dt
 
     auto = automatic_dt(bmc.scene_for(V, 1e3), V)
     rows = []
@@ -144,7 +144,7 @@ def peer_fixed_step(size):
         o = min((r for r in ours if r["worst"] <= p["worst"]), key=lambda r: r["wall"],
                 default=o_auto)
         note = "no plain level reaches our accuracy at auto dt; compared at plain's best"
-    row = _row(name="stickslip.fixed_step (semi-implicit Euler through the sticks)",
+    row = _row(name="stickslip.monte_carlo.fixed_step (semi-implicit Euler through the sticks)",
                problem=f"couette-2006, V = 0.01, {T:g} simulated s, {N} trajectories, 2 threads",
                ours_wall_time=o["wall"], peer_wall_time=p["wall"], error_ours=o["worst"],
                error_peer=p["worst"], ours_cpu_time=o["cpu"], peer_cpu_time=p["cpu"],

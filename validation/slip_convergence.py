@@ -46,10 +46,10 @@ from pathlib import Path
 
 import numpy as np
 
-from stickslip.effects import automatic_dt
+from stickslip.monte_carlo.effects import automatic_dt
 from stickslip.results import QUANTILES, slip_statistics
 from stickslip.scene import load_scene
-from stickslip.simulate import Problem, compile_kernel, run_trajectory
+from stickslip.monte_carlo.simulation import Problem, compile_kernel, run_trajectory
 
 HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:

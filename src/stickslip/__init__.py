@@ -1,14 +1,13 @@
 """stickslip: the stochastic stick-slip model of sheared granular matter (Baldassarri et al.,
 PRL 96, 118002, 2006) and its domain-wall (ABBM) limit.
 
-Monte Carlo: :func:`simulate` (numba kernels built from the scene's effects).
+Monte Carlo: :func:`simulate` (numba kernels built from the scene's effects), in
+:mod:`stickslip.monte_carlo`.
 Fokker-Planck: :func:`solve_stationary`, :func:`evolve` (py-pde), :func:`fp_summary`.
 Scenes: :func:`load_scene`, :func:`preset_names`.
 """
 
 import importlib
-import sys
-import types
 
 from .errors import ResolutionError, ResolutionWarning, SceneError
 from .scene import Scene, load_scene, preset_names
@@ -20,7 +19,7 @@ __version__ = "0.1.0"
 # `--help` and the scene functions do not need.
 _LAZY = {
     **dict.fromkeys(("DriveResult", "SimulationResult", "force_spectrum"), "results"),
-    **dict.fromkeys(("Problem", "simulate_drive"), "simulate"),
+    **dict.fromkeys(("Problem", "simulate", "simulate_drive"), "monte_carlo.simulation"),
     **dict.fromkeys(("EvolutionResult", "FokkerPlanckSolution", "MonteCarloReference",
                      "evolve", "fp_summary", "monte_carlo_reference", "solve_stationary"),
                     "fokker_planck"),
@@ -34,28 +33,6 @@ def __getattr__(name):
         return value
     raise AttributeError(f"module 'stickslip' has no attribute {name!r}")
 
-
-class _Package(types.ModuleType):
-    """The package's module type: ``stickslip.simulate`` is the function
-    :func:`stickslip.simulate.simulate` (loaded on first use), also after the submodule of the
-    same name was imported (the import system then sets the attribute to the submodule: that
-    assignment is ignored; ``sys.modules["stickslip.simulate"]`` is the module). Assigning
-    another value (a test's monkeypatch) replaces the function."""
-
-    @property
-    def simulate(self):
-        override = self.__dict__.get("_simulate_set")
-        if override is not None:
-            return override
-        return importlib.import_module(".simulate", __name__).simulate
-
-    @simulate.setter
-    def simulate(self, value):
-        if not isinstance(value, types.ModuleType):  # e.g. a test's monkeypatch
-            self.__dict__["_simulate_set"] = value
-
-
-sys.modules[__name__].__class__ = _Package
 
 __all__ = [
     "DriveResult", "EvolutionResult", "FokkerPlanckSolution", "MonteCarloReference", "Problem", "ResolutionError", "ResolutionWarning", "Scene", "SceneError", "SimulationResult",

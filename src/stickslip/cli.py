@@ -317,9 +317,9 @@ def _write_json(path: Path, obj) -> None:
 
 
 def cmd_run(args) -> int:
-    from . import cache
+    from .monte_carlo import kernel_cache as cache
     from .results import sensor_signal_name
-    from .simulate import Problem, compile_kernel, simulate
+    from .monte_carlo.simulation import Problem, compile_kernel, simulate
 
     phases = _Phases()
     phases.next("scene")
@@ -458,7 +458,7 @@ def cmd_fp(args) -> int:
 
 
 def cmd_cache(args) -> int:
-    from . import cache
+    from .monte_carlo import kernel_cache as cache
 
     folder = cache.cache_dir()
     if folder is None:
@@ -523,7 +523,7 @@ def _measured_inputs(args, command: str, suffix: str):
 
 def cmd_analyse(args) -> int:
     from .measured import analyse_signal
-    from .observers import log_edges
+    from .monte_carlo.observers import log_edges
 
     scene, sensor, out, signal_ = _measured_inputs(args, "analyse", "analysis")
     p, run = scene.parameters, scene.run
@@ -561,7 +561,7 @@ def cmd_fit(args) -> int:
         raise SceneError(f"--sim-ratio = {args.sim_ratio!r}: must be in [0.1, 100] simulated "
                          "s per s of signal", "--sim-ratio")
     p = scene.parameters
-    from . import cache
+    from .monte_carlo import kernel_cache as cache
 
     with cache.notify_compiles(_compile_notice):
         result = fit_signal(signal_, scene, I=p["I"], k=p["k"], V=scene.drives[0],

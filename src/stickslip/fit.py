@@ -11,7 +11,7 @@ statistics match the measured ones (indirect inference, with common random numbe
 
 The statistics (:func:`statistics`), per unit of signal so that any length compares:
 
-- slips (the sensor's detector, :func:`stickslip.observers.detect_slips`): their rate, the
+- slips (the sensor's detector, :func:`stickslip.detection.detect_slips`): their rate, the
   quantiles of ln duration and ln size;
 - the spring torque at each slip's start (the release torque, F0 + F_f there) and end, its
   quantiles (only with a measured torque: from theta alone k x, and so F0, is known only up to
@@ -167,7 +167,7 @@ def _kinematics(t, theta, rate, w):
 def chunk_record(t, theta, torque, design: FitDesign) -> ChunkRecord:
     """The raw quantities of one chunk of signal (see the module docstring)."""
     from .measured import _inside
-    from .observers import detect_slips
+    from .detection import detect_slips
 
     d = design
     w = d.window
@@ -354,7 +354,7 @@ def make_design(signal, I, k, V, sensor: dict, F0_fixed: float,
     from scipy.optimize import curve_fit
 
     from .measured import angle_noise
-    from .observers import detect_slips
+    from .detection import detect_slips
 
     rate = signal.rate
     w = int(sensor["window"])
@@ -441,9 +441,9 @@ def simulate_records(scene, V: float, values: dict, sensor: dict, seconds: float
     ``SeedSequence(seed)``: the same random numbers for any ``values``) and return their
     :class:`ChunkRecord` (``design`` given) or, with ``keep``, pass each (t, theta, torque)
     trace to ``keep(index, trace)`` in index order."""
-    from .kernels import make_kernel
-    from .observers import SensorObserver
-    from .simulate import Problem, compile_kernel, run_trajectory
+    from .monte_carlo.kernels import make_kernel
+    from .monte_carlo.observers import SensorObserver
+    from .monte_carlo.simulation import Problem, compile_kernel, run_trajectory
 
     sc = _sensor_scene(scene, values, sensor, seconds, chunks, seed, burn_in)
     problem = Problem.from_scene(sc, V, 0)

@@ -1,6 +1,6 @@
 """Checks of the arguments of the public functions, one per kind of argument.
 
-Each public entry (:func:`~stickslip.simulate.simulate`, :func:`~stickslip.simulate.simulate_drive`,
+Each public entry (:func:`~stickslip.monte_carlo.simulation.simulate`, :func:`~stickslip.monte_carlo.simulation.simulate_drive`,
 :func:`~stickslip.fokker_planck.solve_stationary`, :func:`~stickslip.fokker_planck.evolve`,
 :func:`~stickslip.fokker_planck.fp_summary`, :func:`~stickslip.fokker_planck.discretise`) calls
 one of the ``*_arguments`` bundles below first.  A bad value raises
@@ -195,13 +195,13 @@ def fp_method(scene: Scene, method: Any) -> str:
 
 
 def simulate_arguments(scene, threads, progress) -> tuple[Scene, int | None]:
-    """Arguments of :func:`~stickslip.simulate.simulate`."""
+    """Arguments of :func:`~stickslip.monte_carlo.simulation.simulate`."""
     check_flag("progress", progress)
     return check_scene(scene), check_count("threads", threads, optional=True)
 
 
 def drive_arguments(scene, V, index, threads) -> tuple[Scene, float, int, int | None]:
-    """Arguments of :func:`~stickslip.simulate.simulate_drive`."""
+    """Arguments of :func:`~stickslip.monte_carlo.simulation.simulate_drive`."""
     scene = check_scene(scene)
     return (scene, check_drive(V), check_count("index", index, low=0),
             check_count("threads", threads, optional=True))

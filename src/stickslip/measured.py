@@ -19,7 +19,7 @@ What is derived (:func:`analyse_signal`), with the conventions of ``summary.json
   deviation, which the few samples of fast acceleration do not move);
 - the velocity, the derivative of the ``window``-sample moving mean of theta (the one the slip
   detector uses), and its resolution sqrt(2) sigma_theta rate / window;
-- slips by the sensor's hysteresis detector (:func:`stickslip.observers.detect_slips`), the stuck
+- slips by the sensor's hysteresis detector (:func:`stickslip.detection.detect_slips`), the stuck
   fraction as the time outside them, and P(v) over the samples inside them;
 - the friction curve torque - I dv/dt binned in v (without a torque column, k (V t - theta), whose
   offset k x(0) is unknown and set to 0);
@@ -296,7 +296,7 @@ def analyse_signal(signal: MeasuredSignal, I: float, k: float, V: float, *, wind
     I, k, V : float
         Inertia (kg m^2), spring stiffness (N m/rad) and drive (rad/s) of the apparatus.
     window, threshold, low_threshold, min_duration
-        The slip detector's settings (see :func:`stickslip.observers.detect_slips`): samples of
+        The slip detector's settings (see :func:`stickslip.detection.detect_slips`): samples of
         the velocity's window, high and low velocity thresholds (rad/s), shortest slip (s).
     edges : ndarray
         Velocity-histogram edges, rad/s (those of the velocity distribution and friction curve).
@@ -310,7 +310,7 @@ def analyse_signal(signal: MeasuredSignal, I: float, k: float, V: float, *, wind
     """
     from scipy.signal import savgol_filter
 
-    from .observers import detect_slips, sensor_resolution
+    from .detection import detect_slips, sensor_resolution
     from .results import slip_statistics, slips_summary
 
     check_drive(signal, V)

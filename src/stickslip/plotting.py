@@ -157,7 +157,7 @@ def plot_summary(summary: dict, out_dir: Path | None, path_for=None) -> list[Pat
 def plot_trace(trace: np.ndarray, definition: dict, path: Path) -> Path:
     """The sensor's velocity (finite difference over its window) against time, with its two
     thresholds; ``trace`` columns are t (s) and measured theta (rad)."""
-    from .observers import sensor_velocity
+    from .detection import sensor_velocity
 
     t, v = sensor_velocity(trace[:, 0], trace[:, 1], definition["window"])
     fig, ax = _figure(figsize=(7, 3), left=0.11, bottom=0.17, right=0.98, top=0.95)

@@ -334,7 +334,7 @@ def signal_extent(sensor: dict) -> dict:
     return {"samples": n, "start": float(trace[0, 0]) if n else None, "seconds": seconds,
             "trajectory_seconds": total, "complete": bool(complete), "limit": limit,
             "note": "the first trajectory's measured signal (noise included), CSV with header "
-                    "t,theta,torque; stickslip.observers.detect_slips finds these slips in it"}
+                    "t,theta,torque; stickslip.detection.detect_slips finds these slips in it"}
 
 
 def slips_summary(s: dict) -> dict:

@@ -3,7 +3,7 @@
 A sweep is the Cartesian product of every list-valued key of the ``--set`` overrides
 (``V=1e-3,1e-2``, or the ranges ``V=log:1e-4:1e-1:7`` and ``k=lin:0.1:0.9:5``), the last key
 varying fastest.  Each point is one task: a Monte-Carlo run of the point's single drive, built
-exactly as ``stickslip run`` builds one (:func:`~stickslip.simulate.simulate_drive`, random streams
+exactly as ``stickslip run`` builds one (:func:`~stickslip.monte_carlo.simulation.simulate_drive`, random streams
 from ``SeedSequence(seed, spawn_key=(point index,))``), or a stationary Fokker-Planck solve as in
 ``stickslip fp`` (:func:`~stickslip.fokker_planck.fp_summary`).  A point's numbers therefore depend
 only on the scene, the point and the seed, never on the workers or the order they finish in.
@@ -240,7 +240,7 @@ def _summary_of_point(scene: Scene, solver: str, index: int) -> dict:
     V = scene.drives[0]
     if solver == "mc":
         from .results import SimulationResult
-        from .simulate import simulate_drive
+        from .monte_carlo.simulation import simulate_drive
 
         # spawn key (index,): the streams simulate() gives drive `index` of a scene
         result = simulate_drive(scene, V, index, threads=1)

@@ -273,7 +273,7 @@ def monte_carlo_reference(scene: str, V: float, *, runs: int, duration: float,
     for different scenes are built alike.
     """
     import stickslip as ss
-    from ..effects import automatic_dt
+    from ..monte_carlo.effects import automatic_dt
 
     V = reference_arguments(scene, V, runs, duration, dt_divisor, trajectories, threads)
     over = {"V": V} if effects is None else {"V": V, "effects": effects}

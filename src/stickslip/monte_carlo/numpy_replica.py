@@ -1,7 +1,7 @@
-"""A plain numpy / pure-Python reference of the Monte-Carlo kernels, for testing.
+"""A plain numpy / pure-Python replica of the Monte-Carlo kernels, for testing.
 
 This module re-implements, step by step and without numba, what the compiled kernels of
-:mod:`stickslip.kernels` and the observers of :mod:`stickslip.observers` do: the inertial
+:mod:`stickslip.monte_carlo.kernels` and the observers of :mod:`stickslip.monte_carlo.observers` do: the inertial
 integrator (ROS2 steps, the exact skipping of sticks, the Illinois location of stops) and the
 overdamped exact CIR transition, together with the velocity histogram, the slip recorder and the
 angle-grid force sampler. It branches on the scene with plain ``if`` statements and favours
@@ -15,8 +15,8 @@ run to rounding: numba's Generator methods return numpy's draws bit for bit.
 
 Not reproduced: the friction-curve and sensor observers. The friction curve draws no random
 numbers, so it does not matter; the sensor draws from the observation stream interleaved with the
-force sampler, so with a sensor in the scene the reference force samples are not comparable
-(:func:`reference_trajectory` then returns ``force_samples=None``). The dynamics, counters, slips
+force sampler, so with a sensor in the scene the replica's force samples are not comparable
+(:func:`replica_trajectory` then returns ``force_samples=None``). The dynamics, counters, slips
 and velocity histogram never depend on the observation stream.
 """
 
@@ -30,7 +30,7 @@ import numpy as np
 from . import effects as E
 from .elementary import log1p
 from .observers import ForceSampler, SensorObserver, SlipRecorder, VelocityHistogram
-from .simulate import Problem
+from .simulation import Problem
 
 #: gamma of the ROS2 scheme (Verwer et al. 1999), 1 + 1/sqrt(2).
 ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
@@ -52,7 +52,7 @@ class Model:
     dt : float
         Base time step, s.
     c_instability, c_theta : float
-        Step limits (see :mod:`stickslip.effects`).
+        Step limits (see :mod:`stickslip.monte_carlo.effects`).
     inertial, brownian : bool
         Whether the scene has inertia and random friction.
     """
@@ -226,7 +226,7 @@ class Model:
 # ---------------------------------------------------------------------------------------------
 
 
-class RefVelocityHistogram:
+class ReplicaVelocityHistogram:
     """Time per logarithmic velocity bin, below the first edge, above the last, and moving.
 
     Edges are ``10**(lmin + j / bpd)`` (as the kernel computes them). Within a step the time
@@ -303,7 +303,7 @@ class RefVelocityHistogram:
         self._spread(lambda b: h * min(max((b - lo) / width, 0.0), 1.0), h)
 
 
-class RefSlipRecorder:
+class ReplicaSlipRecorder:
     """Slips: maximal intervals with v above the threshold, as (start, T, S, peak velocity).
 
     Crossings of the threshold are placed by linear interpolation of v within the step. A slip
@@ -338,7 +338,7 @@ class RefSlipRecorder:
         return np.array(self.records, dtype=float).reshape(-1, 4)
 
 
-class RefForceSampler:
+class ReplicaForceSampler:
     """F_f on the angle grid next, next + dtheta, ... (at most ``points`` samples).
 
     A grid angle inside a step gets a draw from the exact bridge between the step's end values
@@ -377,12 +377,12 @@ class RefForceSampler:
 
 
 @dataclass
-class RefObservers:
-    """The reference observers of one run (any of them may be None)."""
+class ReplicaObservers:
+    """The replica observers of one run (any of them may be None)."""
 
-    velocity: RefVelocityHistogram | None = None
-    slips: RefSlipRecorder | None = None
-    force: RefForceSampler | None = None
+    velocity: ReplicaVelocityHistogram | None = None
+    slips: ReplicaSlipRecorder | None = None
+    force: ReplicaForceSampler | None = None
 
     def on_step(self, t, h, v0, v1, x0, x1, f0, f1, th0, dth, orng):
         args = (t, h, v0, v1, x0, x1, f0, f1, th0, dth)
@@ -394,8 +394,8 @@ class RefObservers:
             self.force.on_step(*args, orng)
 
 
-def reference_observers(problem: Problem, state: np.ndarray | None = None) -> RefObservers:
-    """Reference observers for the scene's velocity histogram, slips and force samples.
+def replica_observers(problem: Problem, state: np.ndarray | None = None) -> ReplicaObservers:
+    """Replica observers for the scene's velocity histogram, slips and force samples.
 
     Parameters
     ----------
@@ -406,20 +406,20 @@ def reference_observers(problem: Problem, state: np.ndarray | None = None) -> Re
 
     Returns
     -------
-    RefObservers
+    ReplicaObservers
         The force sampler is omitted when the scene also has a sensor (see the module docstring).
     """
     model = Model.from_problem(problem)
     obs = problem.observers()
-    out = RefObservers()
+    out = ReplicaObservers()
     has_sensor = any(isinstance(o, SensorObserver) for o in obs)
     for o in obs:
         if isinstance(o, VelocityHistogram):
-            out.velocity = RefVelocityHistogram(o, model)
+            out.velocity = ReplicaVelocityHistogram(o, model)
         elif isinstance(o, SlipRecorder):
-            out.slips = RefSlipRecorder(o, in_slip=state is not None and state[1] > o.threshold)
+            out.slips = ReplicaSlipRecorder(o, in_slip=state is not None and state[1] > o.threshold)
         elif isinstance(o, ForceSampler) and not has_sensor:
-            out.force = RefForceSampler(o, model, 0.0 if state is None else float(state[4]))
+            out.force = ReplicaForceSampler(o, model, 0.0 if state is None else float(state[4]))
     return out
 
 
@@ -428,9 +428,9 @@ def reference_observers(problem: Problem, state: np.ndarray | None = None) -> Re
 # ---------------------------------------------------------------------------------------------
 
 
-def reference_advance(problem: Problem, state: np.ndarray, t_end: float,
+def replica_advance(problem: Problem, state: np.ndarray, t_end: float,
                       rng: np.random.Generator, orng: np.random.Generator,
-                      observers: RefObservers | None = None,
+                      observers: ReplicaObservers | None = None,
                       stats: np.ndarray | None = None) -> np.ndarray:
     """Advance one trajectory to ``t_end``, in place, as the compiled kernel does.
 
@@ -444,7 +444,7 @@ def reference_advance(problem: Problem, state: np.ndarray, t_end: float,
         Time to stop at, s.
     rng, orng : numpy.random.Generator
         Dynamics stream and observation stream.
-    observers : RefObservers, optional
+    observers : ReplicaObservers, optional
         Called after every moving step.
     stats : ndarray of int64, optional
         Counters [moving steps, stick events, located stops, rest steps], incremented.
@@ -455,7 +455,7 @@ def reference_advance(problem: Problem, state: np.ndarray, t_end: float,
         The counters.
     """
     m = Model.from_problem(problem)
-    obs = observers if observers is not None else RefObservers()
+    obs = observers if observers is not None else ReplicaObservers()
     stats = stats if stats is not None else np.zeros(4, dtype=np.int64)
     t, v, x, f, th, stuck = (float(s) for s in state[:6])
     if m.inertial:
@@ -508,7 +508,7 @@ def reference_advance(problem: Problem, state: np.ndarray, t_end: float,
     return stats
 
 
-def reference_initial_state(problem: Problem, rng: np.random.Generator) -> np.ndarray:
+def replica_initial_state(problem: Problem, rng: np.random.Generator) -> np.ndarray:
     """At release (inertial) or at v = V (overdamped); F_f stationary (one normal if a > 0)."""
     m = Model.from_problem(problem)
     f = 0.0
@@ -520,8 +520,8 @@ def reference_initial_state(problem: Problem, rng: np.random.Generator) -> np.nd
 
 
 @dataclass
-class ReferenceTrajectory:
-    """What :func:`reference_trajectory` returns (compare with ``simulate.Trajectory``).
+class ReplicaTrajectory:
+    """What :func:`replica_trajectory` returns (compare with ``simulate.Trajectory``).
 
     Attributes
     ----------
@@ -548,8 +548,8 @@ class ReferenceTrajectory:
     force_samples: np.ndarray | None = field(default=None, repr=False)
 
 
-def reference_trajectory(problem: Problem, seed: np.random.SeedSequence | int) -> ReferenceTrajectory:
-    """One trajectory exactly as :func:`stickslip.simulate.run_trajectory` runs it.
+def replica_trajectory(problem: Problem, seed: np.random.SeedSequence | int) -> ReplicaTrajectory:
+    """One trajectory exactly as :func:`stickslip.monte_carlo.simulation.run_trajectory` runs it.
 
     Spawns the dynamics and observation streams from ``seed`` (``seed.spawn(2)``), draws the
     initial state, burns in until ``problem.burn_in`` with fresh observers (records discarded),
@@ -566,21 +566,21 @@ def reference_trajectory(problem: Problem, seed: np.random.SeedSequence | int) -
 
     Returns
     -------
-    ReferenceTrajectory
+    ReplicaTrajectory
     """
     if not isinstance(seed, np.random.SeedSequence):
         seed = np.random.SeedSequence(seed)
     dyn_seed, obs_seed = seed.spawn(2)
     rng, orng = np.random.default_rng(dyn_seed), np.random.default_rng(obs_seed)
-    state = reference_initial_state(problem, rng)
+    state = replica_initial_state(problem, rng)
     stats = np.zeros(4, dtype=np.int64)
-    reference_advance(problem, state, problem.burn_in, rng, orng,
-                      reference_observers(problem, None), stats)
+    replica_advance(problem, state, problem.burn_in, rng, orng,
+                      replica_observers(problem, None), stats)
     stats[:] = 0
     state0 = state.copy()
-    obs = reference_observers(problem, state0)
-    reference_advance(problem, state, state0[0] + problem.per_trajectory, rng, orng, obs, stats)
-    out = ReferenceTrajectory(state0, state, stats,
+    obs = replica_observers(problem, state0)
+    replica_advance(problem, state, state0[0] + problem.per_trajectory, rng, orng, obs, stats)
+    out = ReplicaTrajectory(state0, state, stats,
                               obs.slips.array() if obs.slips is not None else np.zeros((0, 4)))
     if obs.velocity is not None:
         out.velocity_times = obs.velocity.times
@@ -592,7 +592,7 @@ def reference_trajectory(problem: Problem, seed: np.random.SeedSequence | int) -
 
 
 __all__ = [
-    "Model", "RefForceSampler", "RefObservers", "RefSlipRecorder", "RefVelocityHistogram",
-    "ReferenceTrajectory", "reference_advance", "reference_initial_state",
-    "reference_observers", "reference_trajectory",
+    "Model", "ReplicaForceSampler", "ReplicaObservers", "ReplicaSlipRecorder", "ReplicaVelocityHistogram",
+    "ReplicaTrajectory", "replica_advance", "replica_initial_state",
+    "replica_observers", "replica_trajectory",
 ]

@@ -1,7 +1,7 @@
-"""The numba kernels against the plain-numpy reference (:mod:`stickslip.reference`).
+"""The numba kernels against the plain-numpy replica (:mod:`stickslip.monte_carlo.numpy_replica`).
 
 Both run the same algorithm on the same random streams (the same SeedSequence spawned the same
-way), so they must agree to rounding. Tolerance: 1e-12 relative. The reference performs the same
+way), so they must agree to rounding. Tolerance: 1e-12 relative. The replica performs the same
 floating-point operations in the same order, so the only possible differences are one-ulp
 differences between the transcendental functions of LLVM (numba) and of CPython's libm (exp,
 expm1, log1p), carried along by the dynamics over a few thousand steps and possibly moving an
@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from stickslip import load_scene
-from stickslip.observers import ForceSampler, SlipRecorder, VelocityHistogram
-from stickslip.reference import reference_trajectory
-from stickslip.simulate import Problem, run_trajectory
+from stickslip.monte_carlo.observers import ForceSampler, SlipRecorder, VelocityHistogram
+from stickslip.monte_carlo.numpy_replica import replica_trajectory
+from stickslip.monte_carlo.simulation import Problem, run_trajectory
 
 RTOL = 1e-12  # see the module docstring: ulp-level libm differences, amplified over ~1e4 steps
 
@@ -50,7 +50,7 @@ def pair(request):
     entropy = 20240611
     # two equal, fresh SeedSequences: spawn() counts children, so one object cannot be reused
     tr = run_trajectory(problem, observers, np.random.SeedSequence(entropy, spawn_key=(0,)))
-    ref = reference_trajectory(problem, np.random.SeedSequence(entropy, spawn_key=(0,)))
+    ref = replica_trajectory(problem, np.random.SeedSequence(entropy, spawn_key=(0,)))
     return request.param, problem, observers, tr, ref
 
 
@@ -91,7 +91,7 @@ def test_velocity_histogram_agrees(pair):
 def test_force_samples_agree(pair):
     name, problem, observers, tr, ref = pair
     slot = _slot(observers, ForceSampler)
-    if slot is None:  # no spectrum observed: the reference must not invent samples
+    if slot is None:  # no spectrum observed: the replica must not invent samples
         assert ref.force_samples is None
         return
     acc = tr.accs[slot]

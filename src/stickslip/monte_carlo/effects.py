@@ -1,7 +1,7 @@
 """Effects: small objects that say what they add to the equation of motion.
 
 Each effect turns its parameters into a compiled piece (a numba function made by a ``make_*``
-factory). :func:`stickslip.kernels.make_kernel` assembles the pieces of a scene's effects into one
+factory). :func:`stickslip.monte_carlo.kernels.make_kernel` assembles the pieces of a scene's effects into one
 kernel, so an absent effect costs nothing and the hot loop never branches on flags.
 
 Parameter values are not baked into the compiled pieces: they are read from the parameter vector
@@ -18,7 +18,7 @@ import numpy as np
 from numba.extending import overload
 
 from .elementary import log1p_compiled as _log1p
-from .scene import Scene
+from ..scene import Scene
 
 # indices into the parameter vector p (float64)
 P_I, P_K, P_V, P_F0, P_GAMMA, P_V0, P_A, P_D, P_DT, P_C_INST, P_C_THETA, P_C_NOISE = range(12)
@@ -52,7 +52,7 @@ def one_minus_exp(y: float) -> float:
     """1 - e^{-y} (dimensionless) for y >= 0, to rounding.
 
     Used by the compiled force transitions and, as the same Python code, by
-    :mod:`stickslip.reference`, so both round alike. Small y (the usual angle step times a)
+    :mod:`stickslip.monte_carlo.numpy_replica`, so both round alike. Small y (the usual angle step times a)
     takes the Taylor series in Estrin's form (fewer dependent multiplications than Horner's).
     """
     if y < Q_SERIES_MAX:
@@ -81,7 +81,7 @@ def ou_coefficients(y: float) -> tuple[float, float]:
     The Ornstein-Uhlenbeck transition over an angle dθ with y = a dθ is
     f' = f (1 - q) + sqrt(D dθ) s ξ: the standard deviation's square root sqrt(D dθ) does not
     wait for the exponential's series, which shortens the kernel's critical path (the step's
-    mid force depends on v through dθ). Shared with :mod:`stickslip.reference` (same rounding).
+    mid force depends on v through dθ). Shared with :mod:`stickslip.monte_carlo.numpy_replica` (same rounding).
     """
     q = one_minus_exp(y)
     if y < Q_SERIES_MAX:
@@ -139,7 +139,7 @@ class MeanFriction:
                 if v < 0.0:  # C1 continuation: F0 - gamma v
                     return p[P_F0] - g * v, -g, 1.0
                 # v * (1/v0): 1/v0 does not depend on v, so it is off the critical path; the
-                # package's log1p (stickslip.elementary) is shorter on it than libm's
+                # package's log1p (stickslip.monte_carlo.elementary) is shorter on it than libm's
                 return (p[P_F0] + g * (v - 2.0 * v0 * _log1p(v * (1.0 / v0))),
                         g * (v - v0), v + v0)
 
@@ -282,7 +282,7 @@ class StickRule:
 class Sensor:
     """A position sensor sampling theta at ``rate`` (Hz) with Gaussian error ``angle_noise``
     (rad); velocity by a finite difference over ``window`` samples, slips detected where it
-    exceeds ``velocity_threshold`` (rad/s). See :class:`stickslip.observers.SensorObserver`."""
+    exceeds ``velocity_threshold`` (rad/s). See :class:`stickslip.monte_carlo.observers.SensorObserver`."""
 
     rate: float
     angle_noise: float

@@ -24,12 +24,12 @@ from .kernels import dummy_accumulators, make_kernel
 from .observers import (
     ForceSampler, FrictionCurve, SensorObserver, SlipRecorder, VelocityHistogram, log_edges,
 )
-from .inputs import drive_arguments, simulate_arguments
-from .interrupt import STOP
-from .results import (
+from ..inputs import drive_arguments, simulate_arguments
+from ..interrupt import STOP
+from ..results import (
     SLIP_MERGE_TIME, SLIP_MIN_SIZE, DriveResult, SimulationResult, slip_statistics,
 )
-from .scene import Scene
+from ..scene import Scene
 
 @dataclass(frozen=True)
 class Problem:
@@ -52,7 +52,7 @@ class Problem:
         The slip definition's merge time (s) and minimum size (rad), see
         :func:`stickslip.results.slip_statistics`.
     p : ndarray
-        The parameter vector of :mod:`stickslip.effects`.
+        The parameter vector of :mod:`stickslip.monte_carlo.effects`.
     """
 
     scene: Scene
@@ -176,7 +176,7 @@ def run_trajectory(problem: Problem, observers: list, seed: np.random.SeedSequen
     """Burn in, then measure one trajectory; records are flushed whenever a buffer fills.
 
     ``kernel`` defaults to the scene's compiled kernel; any function with its calling convention
-    (e.g. the baseline of :mod:`stickslip.fixed_step`) runs with the same seeds and observers.
+    (e.g. the baseline of :mod:`stickslip.monte_carlo.fixed_step`) runs with the same seeds and observers.
     """
     kernel = kernel or make_kernel(problem.scene, observers)
     dyn_seed, obs_seed = seed.spawn(2)

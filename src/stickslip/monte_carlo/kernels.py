@@ -21,7 +21,7 @@ Inertial kernel (the ``inertia`` effect)
     The step is the base step ``dt``, shortened only where the friction
     weakens (h <= 0.1 I/|dF/dv|: the slip instability must be resolved) and where the plate would
     pass more than 0.1/a of the correlation angle, and at small velocity to the noise time
-    (:data:`stickslip.effects.C_NOISE`), so that creep and re-sticks after a release are resolved. A step that would end at v < 0 is cut at the
+    (:data:`stickslip.monte_carlo.effects.C_NOISE`), so that creep and re-sticks after a release are resolved. A step that would end at v < 0 is cut at the
     exact zero of the scheme's own v(h) (Illinois root finding, to 1e-13 of the step); there the
     stick rule decides: stuck if k x - f < F0, else the plate moves on. A stick is skipped in one
     event: release after (F0 + f - k x)/(k V), at k x - f = F0, with v = 0 and zero acceleration.
@@ -47,7 +47,7 @@ from .effects import (
     P_A, P_C_INST, P_C_THETA, P_D, P_DT, P_F0, P_GAMMA, P_I, P_K, P_V, RandomFriction,
     effects_of,
 )
-from . import cache as kernel_cache
+from . import kernel_cache
 from .observers import chain_hooks
 
 #: gamma of the ROS2 scheme, 1 + 1/sqrt(2): L-stable, second order.
@@ -69,7 +69,7 @@ def kernel_structure(scene, observers) -> tuple:
 def make_kernel(scene, observers):
     """The compiled kernel for a scene and its observers.
 
-    Kept per process, and on disk across processes (:mod:`stickslip.cache`), under the
+    Kept per process, and on disk across processes (:mod:`stickslip.monte_carlo.kernel_cache`), under the
     fingerprint of the assembled code: everything the closures bake in (observer slots, buffer
     layouts) is in the key, not only :func:`kernel_structure`.
     """
@@ -156,7 +156,7 @@ def borrowed(typingctx, obj):
 
 @nb.njit(inline="always")
 def as_tuple(p):
-    """The parameter vector ``p`` (length :data:`stickslip.effects.N_PARAMS`) as a tuple."""
+    """The parameter vector ``p`` (length :data:`stickslip.monte_carlo.effects.N_PARAMS`) as a tuple."""
     return (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11])
 
 

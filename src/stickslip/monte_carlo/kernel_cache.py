@@ -1,6 +1,6 @@
 """On-disk cache of the compiled Monte-Carlo kernels, shared by all processes of a user.
 
-A kernel is assembled per scene from closures (:func:`stickslip.kernels.make_kernel`), and
+A kernel is assembled per scene from closures (:func:`stickslip.monte_carlo.kernels.make_kernel`), and
 numba's own ``cache=True`` does not serve closures across processes: numba keys a closure by the
 pickle of its cell contents, and a pickled dispatcher carries a random uuid drawn anew in every
 process, so every process misses (and adds one more file to the same index). Here a kernel is
@@ -111,7 +111,7 @@ def versions() -> dict[str, str]:
     import llvmlite
     import numba
 
-    from . import __version__
+    from .. import __version__
 
     return {
         "format": str(FORMAT), "stickslip": __version__, "numba": numba.__version__,
@@ -247,8 +247,8 @@ _kernels_lock = threading.Lock()
 def shared_kernel(kernel, structure: tuple):
     """The process's one copy of a freshly assembled (not yet compiled) kernel, disk-cached.
 
-    Every kernel maker (:func:`stickslip.kernels.make_kernel`, the fixed-step baseline of
-    :mod:`stickslip.fixed_step`) ends here. Kernels with the same :func:`fingerprint` are the
+    Every kernel maker (:func:`stickslip.monte_carlo.kernels.make_kernel`, the fixed-step baseline of
+    :mod:`stickslip.monte_carlo.fixed_step`) ends here. Kernels with the same :func:`fingerprint` are the
     same kernel: the first one is kept for the process and given the disk entry of its
     fingerprint (:func:`attach`: loaded, or compiled and saved, at its first call). A kernel
     whose code graph has no fingerprint is kept per ``structure`` and compiled in every process.
@@ -258,7 +258,7 @@ def shared_kernel(kernel, structure: tuple):
     kernel : numba dispatcher
         The kernel just assembled.
     structure : tuple
-        What it was assembled for (e.g. :func:`stickslip.kernels.kernel_structure`), shown by
+        What it was assembled for (e.g. :func:`stickslip.monte_carlo.kernels.kernel_structure`), shown by
         ``stickslip cache info``.
 
     Returns

@@ -1,7 +1,7 @@
 """A plain fixed-step integrator of the inertial model: the reference point for the kernels.
 
 This is deliberately the loop one would write first, with none of the machinery of
-:mod:`stickslip.kernels`: semi-implicit (symplectic) Euler on
+:mod:`stickslip.monte_carlo.kernels`: semi-implicit (symplectic) Euler on
 
     I dv/dt = k x - F(v) - f,   dx/dt = V - v,   df = OU transition over the angle step,
 
@@ -13,7 +13,7 @@ frozen over the step.
 
 It uses the same compiled pieces (mean friction, exact OU transition of F_f) and the same observer
 hooks as the Monte-Carlo kernel, and has the same calling convention as the kernels of
-:func:`stickslip.kernels.make_kernel`, so the two can be run, observed and compared identically
+:func:`stickslip.monte_carlo.kernels.make_kernel`, so the two can be run, observed and compared identically
 (``validation/bench_monte_carlo.py``).
 """
 
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numba as nb
 
-from . import cache as kernel_cache
+from . import kernel_cache
 from .effects import P_DT, P_F0, P_I, P_K, P_V, effects_of
 from .observers import chain_hooks
 
@@ -30,11 +30,11 @@ def make_fixed_step_kernel(scene, observers):
     """The compiled fixed-step kernel for an inertial scene and its observers.
 
     Returns ``advance(state, t_end, p, rng, orng, accs, stats, max_steps) -> status`` with the
-    conventions of :mod:`stickslip.kernels` (``state`` = [t, v, x, f, theta, stuck_time]; status 0
+    conventions of :mod:`stickslip.monte_carlo.kernels` (``state`` = [t, v, x, f, theta, stuck_time]; status 0
     when ``t_end`` is reached, 1 when an observer buffer is full, 2 after ``max_steps`` steps),
     except for ``stats``: int64 [moving steps, stuck steps, stops (v clipped to 0), unused].
     Kept per process and on disk across processes, as the kernels are
-    (:func:`stickslip.cache.shared_kernel`).
+    (:func:`stickslip.monte_carlo.kernel_cache.shared_kernel`).
     """
     if not scene.inertial:
         raise ValueError("the fixed-step baseline integrates the inertial model only")

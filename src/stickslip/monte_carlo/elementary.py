@@ -5,7 +5,7 @@ once), :func:`float_bits` and :func:`bits_float` (the IEEE-754 bit pattern of a 
 back). In Python they are exact emulations (``fractions.Fraction`` for the fused multiply-add,
 ``struct`` for the bits); compiled by numba they are LLVM's ``llvm.fma.f64`` (one instruction on
 a CPU with FMA) and bit casts. The same source therefore gives the same bits in a kernel and in
-:mod:`stickslip.reference`, which calls the Python version.
+:mod:`stickslip.monte_carlo.numpy_replica`, which calls the Python version.
 """
 
 from __future__ import annotations
