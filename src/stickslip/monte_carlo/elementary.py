@@ -102,7 +102,7 @@ _A2, _A3, _A4, _A5, _A6, _A7 = -1.0 / 2.0, 1.0 / 3.0, -1.0 / 4.0, 1.0 / 5.0, -1.
 
 
 def log1p(z: float) -> float:
-    """ln(1 + z) for z >= 0 (dimensionless), within 3 ulp of numpy's (tests/test_elementary.py).
+    """ln(1 + z) for z >= 0 (dimensionless), within 3 ulp of numpy's (tests/monte_carlo/test_elementary.py).
 
     A table of 129 points and a degree-7 polynomial, its terms combined in Estrin's form with
     fused multiply-adds, for a shorter latency on the kernel's critical path than libm's

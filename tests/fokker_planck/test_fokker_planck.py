@@ -38,7 +38,7 @@ def _two_d(**over):
 
 def _three_d(**over):
     # the (v, x, u) finite-volume form (fp.form = "xu"), which these tests check; the Hermite
-    # form (fp.form = "hermite") has its own tests (tests/test_hermite.py)
+    # form (fp.form = "hermite") has its own tests (tests/fokker_planck/test_hermite.py)
     return load_scene("couette-2006", {"fp.form": "xu", **over})
 
 
@@ -145,7 +145,7 @@ def test_cir_matches_gamma_law_with_second_order():
         exact = np.diff(gammainc(c, e / vs))  # exact Gamma cell masses
         errs.append(np.abs(exact - sol.moving).sum())
         hs.append(np.log(e[2] / e[1]))
-        # <v> = V: a discrete identity (tests/test_fokker_planck_cir_mean_velocity.py), up to
+        # <v> = V: a discrete identity (tests/fokker_planck/test_fokker_planck_cir_mean_velocity.py), up to
         # the solve's residual
         assert abs(sol.mean_velocity / sol.V - 1.0) <= 1e-7
         assert sol.stuck_fraction == 0.0

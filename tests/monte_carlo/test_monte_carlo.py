@@ -1,7 +1,7 @@
 """Statistical and accuracy checks of the Monte Carlo against exact facts of the model.
 
 Compiling a kernel costs seconds per distinct structure, so the fast tests reuse three (all
-shared with tests/test_reference.py): the couette scenes without their sensor, the deterministic
+shared with tests/monte_carlo/test_numpy_replica.py): the couette scenes without their sensor, the deterministic
 preset and the ABBM preset. The sensor only reads its own observation stream, so removing it
 does not change a trajectory (checked, with the presets as shipped, in the slow tests).
 Long variants are marked ``slow`` (``--runslow``).

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "validation"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "validation"))
 import checks_stability as cs  # noqa: E402
 
 #: base steps and 1/(a-priori extension bound/(V T)) of the short runs

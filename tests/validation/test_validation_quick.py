@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-VALIDATION = Path(__file__).resolve().parents[1] / "validation"
+VALIDATION = Path(__file__).resolve().parents[2] / "validation"
 sys.path.insert(0, str(VALIDATION))
 
 suite = pytest.importorskip("suite")

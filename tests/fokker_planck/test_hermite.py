@@ -319,7 +319,7 @@ STRICT_REFINE = 2.0
 
 def _strict_reference(preset, V, duration):
     """16 independent runs of an eighth of ``duration`` each at dt/64 (as the strict tests of
-    tests/test_fokker_planck.py), 3-20 min of Monte Carlo a case."""
+    tests/fokker_planck/test_fokker_planck.py), 3-20 min of Monte Carlo a case."""
     from stickslip.fokker_planck import monte_carlo_reference
     from stickslip.fokker_planck.compare import MC_DT_DIVISOR_STRICT
 

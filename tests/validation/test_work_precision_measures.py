@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-VALIDATION = Path(__file__).resolve().parents[1] / "validation"
+VALIDATION = Path(__file__).resolve().parents[2] / "validation"
 sys.path.insert(0, str(VALIDATION))
 
 import checks_work_precision as wp  # noqa: E402  (a broken module must fail, not skip)
@@ -108,7 +108,7 @@ def test_targets_below_three_reference_errors_are_not_resolved_and_first_is_by_c
 def test_the_generator_renders_the_targets_by_cpu_time_with_the_extrapolated_mark():
     import importlib.util
 
-    path = Path(__file__).resolve().parents[1] / "docs" / "generate.py"
+    path = Path(__file__).resolve().parents[2] / "docs" / "generate.py"
     spec = importlib.util.spec_from_file_location("docs_generate", path)
     gen = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(gen)
