@@ -528,11 +528,10 @@ SLOW_CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
 SLOW_ALPHA = 1e-3
 
 
-@functools.lru_cache(maxsize=None)
-def _slow_reference(preset, V, duration):
-    """4 runs x 4 trajectories at dt/16, shared by the two slow tests (3-8 min per case)."""
-    return monte_carlo_reference(preset, V, runs=4, duration=duration, effects=_MC_EFFECTS,
-                                 dt_divisor=MC_DT_DIVISOR)
+def _slow_reference(mc_reference, preset, V, duration):
+    """4 runs x 4 trajectories at dt/16, shared by the slow tests (3-8 min per case)."""
+    return mc_reference(preset, V, runs=4, duration=duration, effects=_MC_EFFECTS,
+                        dt_divisor=MC_DT_DIVISOR)
 
 
 @functools.lru_cache(maxsize=None)
@@ -546,11 +545,11 @@ def _tq(mc):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
-def test_fp_stuck_fraction_against_monte_carlo(preset, V, duration):
+def test_fp_stuck_fraction_against_monte_carlo(preset, V, duration, mc_reference):
     """The issue's target at the automatic grid: stuck fraction within 0.01 of the Monte
     Carlo's, plus the Student-t multiple of its standard error (false alarm 1e-3).  Measured
     FP - MC: within 0.0018 (docs/fokker_planck.md)."""
-    mc = _slow_reference(preset, V, duration)
+    mc = _slow_reference(mc_reference, preset, V, duration)
     sol = _slow_solution(preset, V)
     assert abs(sol.stuck_fraction - mc.stuck_fraction) <= 0.01 + _tq(mc) * mc.stuck_fraction_sem
 
@@ -567,11 +566,11 @@ PDF_TOL = PDF_GRID_TOL  # the FP grid error at the automatic grid (measured, see
                "0.9 % MC standard error, at 0.95 of its allowance (re-measured at nx = 66)",
         strict=False))
     if c[0].endswith("k0.12") else c for c in SLOW_CASES])
-def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration):
+def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration, mc_reference):
     """P(v) against the dt/16 Monte Carlo on the bins from 1e-6 rad/s up to the velocity below
     which 99 % of the moving time lies: within PDF_TOL plus the Student-t multiple of the MC's
     standard error (false alarm 1e-3 per bin; relative standard errors there ~0.2 %)."""
-    mc = _slow_reference(preset, V, duration)
+    mc = _slow_reference(mc_reference, preset, V, duration)
     pdf = _slow_solution(preset, V).velocity_pdf(mc.edges)
     ok = mc.bulk(0.99)
     m, s = mc.velocity_pdf[ok], mc.velocity_pdf_sem[ok]
@@ -587,13 +586,13 @@ def _refined_solution(preset, V):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
-def test_fp_velocity_pdf_converges_to_monte_carlo_under_refinement(preset, V, duration):
+def test_fp_velocity_pdf_converges_to_monte_carlo_under_refinement(preset, V, duration, mc_reference):
     """At ``fp.refine = 2`` (8x the unknowns, 1.5-3 min a case) P(v) over the same range is
     within PDF_GRID_TOL_REFINED (8 %) plus the Student-t multiple of the MC's standard error
     (false alarm 1e-3 per bin), and its largest error is below half the automatic grid's:
     the FP converges towards the Monte Carlo, not to something else (measured: the largest
     error falls 2.4-4.5-fold, docs/fokker_planck.md)."""
-    mc = _slow_reference(preset, V, duration)
+    mc = _slow_reference(mc_reference, preset, V, duration)
     ok = mc.bulk(0.99)
     m, s = mc.velocity_pdf[ok], mc.velocity_pdf_sem[ok]
     fine = _refined_solution(preset, V)
@@ -620,10 +619,9 @@ STRICT_GRIDS = {"refine4": {"refine": 4.0},
                 "nv640_growth": {"nv": 640, "u_growth": round(1.25 ** 0.25, 4)}}
 
 
-@functools.lru_cache(maxsize=None)
-def _strict_reference(preset, V, duration, effects=_MC_EFFECTS_2D):
-    return monte_carlo_reference(preset, V, runs=STRICT_RUNS, duration=duration / 8.0,
-                                 effects=effects, dt_divisor=MC_DT_DIVISOR_STRICT)
+def _strict_reference(mc_reference, preset, V, duration, effects=_MC_EFFECTS_2D):
+    return mc_reference(preset, V, runs=STRICT_RUNS, duration=duration / 8.0, effects=effects,
+                        dt_divisor=MC_DT_DIVISOR_STRICT)
 
 
 def _strict_agreement(mc, sol):
@@ -643,13 +641,13 @@ def _assert_strict_pass(mc, sol):
 @pytest.mark.slow
 @pytest.mark.parametrize("grid", sorted(STRICT_GRIDS))
 @pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
-def test_fp_2d_within_the_monte_carlo_statistical_error(preset, V, duration, grid):
+def test_fp_2d_within_the_monte_carlo_statistical_error(preset, V, duration, grid, mc_reference):
     """The issue's target in the 2-D form (the five cases without confinement, a = 0): on
     either of STRICT_GRIDS P(v) on every bin from 1e-6 rad/s to the 99 % point, and the stuck
     fraction, agree with 16 dt/64 Monte-Carlo runs within their statistical error alone
     (Student-t bound, Bonferroni over the bins, false alarm 1e-3 per test; relative standard
     errors 0.2-0.7 % per bin).  1-8 min of Monte Carlo a case (shared), 0.2-4 min of FP."""
-    mc = _strict_reference(preset, V, duration)
+    mc = _strict_reference(mc_reference, preset, V, duration)
     sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D}),
                            grid=STRICT_GRIDS[grid])
     assert sol.dimension == 2
@@ -657,12 +655,12 @@ def test_fp_2d_within_the_monte_carlo_statistical_error(preset, V, duration, gri
 
 
 @pytest.mark.slow
-def test_fp_2d_statistical_agreement_rejects_first_order():
+def test_fp_2d_statistical_agreement_rejects_first_order(mc_reference):
     """Negative control of the test above: the first-order 2-D grid (the former default,
     P(v) off by 6.5 % and the stuck fraction by 20 standard errors at V = 1e-2, measured)
     must fail the same criterion against the same reference."""
     preset, V, duration = SLOW_CASES[1]
-    mc = _strict_reference(preset, V, duration)
+    mc = _strict_reference(mc_reference, preset, V, duration)
     sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D}),
                            grid={"order": 1})
     res = _strict_agreement(mc, sol)
@@ -684,7 +682,7 @@ STRICT_GRIDS_3D = {("couette-2006", 1e-3): {"refine": 2.5},
 @pytest.mark.huge  # 17-89 min and 2.4-12.9 GB a case
 @pytest.mark.parametrize("preset,V,duration",
                          [c for c in SLOW_CASES if (c[0], c[1]) in STRICT_GRIDS_3D])
-def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
+def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration, mc_reference):
     """The issue's target in the full model (3-D (v, x, u) form): on the grid of
     STRICT_GRIDS_3D, P(v) on every bin from 1e-6 rad/s to the 99 % point and the stuck fraction
     agree with 16 dt/64 Monte-Carlo runs within their statistical error alone (Student-t bound,
@@ -692,7 +690,7 @@ def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration):
     same test by far (the negative control: the test can tell).  The fine solves take 17-89
     min and 2.4-12.9 GB a case (huge: the k = 0.9 case needs ~13 GB and should run alone);
     the measured |z| of each case: docs/fokker_planck.md."""
-    mc = _strict_reference(preset, V, duration, _MC_EFFECTS)
+    mc = _strict_reference(mc_reference, preset, V, duration, _MC_EFFECTS)
     coarse = _slow_solution(preset, V)  # the automatic grid, shared with the other slow tests
     res = _strict_agreement(mc, coarse)
     assert res["max_z"] > 2.0 * res["critical"]  # measured 2.7-17x the bound (~6.2)
@@ -747,9 +745,9 @@ def test_statistical_agreement_has_its_false_alarm_rate_and_power():
                           "is 1.5-7x the Monte Carlo's: f's law is widened by the x grid, and "
                           "a Gaussian tail amplifies that (see f_variance_error)", strict=True,
                    raises=AssertionError)
-def test_fp_velocity_pdf_tail_against_monte_carlo():
+def test_fp_velocity_pdf_tail_against_monte_carlo(mc_reference):
     preset, V, duration = SLOW_CASES[1]
-    mc = _slow_reference(preset, V, duration)
+    mc = _slow_reference(mc_reference, preset, V, duration)
     pdf = _slow_solution(preset, V).velocity_pdf(mc.edges)
     tail = mc.resolved(0.3) & ~mc.bulk(0.99) & (mc.edges[:-1] > 1e-2)
     if tail.sum() < 2:  # a broken precondition must not pass as the expected failure

@@ -317,25 +317,25 @@ CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
 STRICT_REFINE = 2.0
 
 
-def _strict_reference(preset, V, duration):
-    """16 independent runs of an eighth of ``duration`` each at dt/64 (as the strict tests of
-    tests/fokker_planck/test_fokker_planck.py), 3-20 min of Monte Carlo a case."""
-    from stickslip.fokker_planck import monte_carlo_reference
+def _strict_reference(mc_reference, preset, V, duration):
+    """16 independent runs of an eighth of ``duration`` each at dt/64, the strict reference of
+    tests/fokker_planck/test_fokker_planck.py (the same runs, shared through the session's
+    ``mc_reference``), 3-20 min of Monte Carlo a case."""
     from stickslip.fokker_planck.compare import MC_DT_DIVISOR_STRICT
 
-    return monte_carlo_reference(preset, V, runs=16, duration=duration / 8.0, effects=_FULL,
-                                 dt_divisor=MC_DT_DIVISOR_STRICT)
+    return mc_reference(preset, V, runs=16, duration=duration / 8.0, effects=_FULL,
+                        dt_divisor=MC_DT_DIVISOR_STRICT)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,V,duration", CASES)
-def test_hermite_within_the_monte_carlo_statistical_error(preset, V, duration):
+def test_hermite_within_the_monte_carlo_statistical_error(preset, V, duration, mc_reference):
     """The issue's strict target for the full model: at fp.refine = STRICT_REFINE, P(v) on
     every bin from 1e-6 rad/s to the 99 % point and the stuck fraction agree with 16 dt/64
     Monte-Carlo runs within their statistical error alone (Student-t bound, Bonferroni over
     the bins, false alarm 1e-3 per test); the automatic grid is within 0.001 in the stuck
     fraction."""
-    mc = _strict_reference(preset, V, duration)
+    mc = _strict_reference(mc_reference, preset, V, duration)
     scene = load_scene(preset, {"V": V, "effects": _FULL, "fp.form": "hermite"})
     coarse = solve_stationary(scene)
     assert abs(coarse.stuck_fraction - mc.stuck_fraction) <= 0.001 + \
