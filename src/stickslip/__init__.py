@@ -7,9 +7,9 @@ Fokker-Planck: :func:`solve_stationary`, :func:`evolve` (py-pde), :func:`fp_summ
 Scenes: :func:`load_scene`, :func:`preset_names`.
 """
 
-import importlib
 
 from .errors import ResolutionError, ResolutionWarning, SceneError
+from .lazy import lazy_attributes
 from .scene import Scene, load_scene, preset_names
 
 __version__ = "0.1.0"
@@ -26,12 +26,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'stickslip' has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _LAZY)
 
 
 __all__ = [

@@ -18,7 +18,7 @@ The names below load on first use, so that ``stickslip cache`` and scene handlin
 numba.
 """
 
-import importlib
+from ..lazy import lazy_attributes
 
 _LAZY = {
     **dict.fromkeys(("Problem", "simulate", "simulate_drive", "run_trajectory", "compile_kernel"),
@@ -26,12 +26,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'stickslip.monte_carlo' has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _LAZY)
 
 
 __all__ = ["Problem", "compile_kernel", "run_trajectory", "simulate", "simulate_drive"]
