@@ -42,15 +42,15 @@ docs-figure: run
 
 validate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
-	$(BIN)/python validation/suite.py --out validation/report
+	$(BIN)/python -m validation.suite --out validation/report
 
 validate-quick: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
-	$(BIN)/python validation/suite.py --quick --out validation/report
+	$(BIN)/python -m validation.suite --quick --out validation/report
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
-	$(BIN)/python validation/bench.py
+	$(BIN)/python -m validation.benchmarks
 
 clean:
 	rm -rf out $(VENV) .pytest_cache

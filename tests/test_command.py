@@ -1,7 +1,7 @@
 """What keeps ``stickslip run`` fast without changing its numbers: the numpy Welch density that
 spares importing scipy.signal, the imports a run leaves out, the fast sensor-signal writer and
 the fixed-step baseline's kernels in the disk cache. No timings are asserted here; the times
-are measured by ``validation/bench_command.py``."""
+are measured by ``validation/benchmarks/command.py``."""
 
 import numpy as np
 import pytest

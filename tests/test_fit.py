@@ -121,7 +121,7 @@ def test_a_parameter_the_statistics_barely_see_is_not_determined():
 @pytest.fixture(scope="module")
 def quick_round_trip(scene):
     """1000 s of signal (about 200 slips) at the paper's parameters, fitted with the defaults
-    (the first seed of validation/fit_coverage.py: signal seed 1, simulation seed 100001)."""
+    (the first seed of validation/studies/fit_coverage.py: signal seed 1, simulation seed 100001)."""
     sig = synthetic_signal(scene, V, 1000.0, seed=1)
     return fit_signal(sig, scene, seed=100_001, threads=2, **_apparatus(scene))
 
@@ -177,7 +177,7 @@ def test_full_round_trip_at_1e5_s(scene, tmp_path):
 @pytest.mark.slow
 def test_stated_errors_match_the_spread_of_repeated_fits(scene):
     """Six independent 1000 s signals (signal seeds 1-6, simulation seeds 100001-100006: the
-    first six of validation/fit_coverage.py, so among the signals the error formula was chosen
+    first six of validation/studies/fit_coverage.py, so among the signals the error formula was chosen
     on), fitted with the defaults: the rms over the 30 standardised errors (fit - truth) /
     stderr lies within a factor 2.5 below and 2 above 1 (the errors are neither far too small
     nor far too large). For calibrated Gaussian errors the mean square is chi2(n)/n with n

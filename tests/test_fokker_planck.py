@@ -946,7 +946,7 @@ def test_f_smeared_from_the_start_is_not_widened_and_is_reported():
     leak = [m for m in messages if "hold back more than" in m]
     assert leak and "f_min" in leak[0] and "raise fp.nx" in leak[0], messages
     assert abs(sol.mean_velocity / sol.V - 1.0) < 0.5  # finite and bounded (measured 3e-4)
-    # the stability matrix's bounds (checks_stability.judge_fp); measured residual 3e-10, the
+    # the stability matrix's bounds (validation.checks.stability.judge_fp); measured residual 3e-10, the
     # exit rates of the active cells span 53 .. 1.8e13 /s
     assert sol.stats["residual"] <= 1e-8 and sol.stats["min_density"] >= -1e-10
 

@@ -2,8 +2,6 @@
 detector (two thresholds, a minimum duration, the size from the angle)."""
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -229,8 +227,8 @@ def test_slip_quantiles_at_the_default_dt_are_within_2_percent_of_dt_over_16():
     <= 5e-3 over the ten when every |d| <= 2 %), and if the count differs by more than 2 % + z
     Poisson sd. The size quantiles' errors are 0.7-2 % here (P(S) is broad), so this guards
     against gross departures; docs/slips_and_sensor.md gives the measurement on 6x the data."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "validation"))
-    from slip_convergence import quantile_difference, resolved_groups, slip_samples
+    from validation.studies.slip_convergence import (quantile_difference, resolved_groups,
+                                                     slip_samples)
     from stickslip.effects import automatic_dt
 
     V, z = 1e-3, 3.48

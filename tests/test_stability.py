@@ -1,6 +1,6 @@
 """Issue 6, fast CI variant: the hardest rows of the stability matrix stay numerically stable.
 
-Each test runs one short trajectory of a row of ``validation/checks_stability.py`` (couette-2006
+Each test runs one short trajectory of a row of ``validation/checks/stability.py`` (couette-2006
 with one or two parameters changed) through the inertial kernel with the probe observer that
 watches every step, and asserts the matrix's invariants (``judge_mc``):
 
@@ -20,13 +20,10 @@ after the one numba compile); the full-size matrix is the validation check.
 """
 
 import math
-import sys
-from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "validation"))
-import checks_stability as cs  # noqa: E402
+from validation.checks import stability as cs
 
 #: base steps and 1/(a-priori extension bound/(V T)) of the short runs
 N_BASE, N_X = 2e4, 2.0

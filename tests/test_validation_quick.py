@@ -2,16 +2,11 @@
 the suite's record kinds and the ABBM histogram test's own statistics."""
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-VALIDATION = Path(__file__).resolve().parents[1] / "validation"
-sys.path.insert(0, str(VALIDATION))
-
-suite = pytest.importorskip("suite")
+from validation import suite  # a broken suite must fail here, not skip
 
 
 @pytest.mark.parametrize("only", [["lorentzian"], ["abbm_pdf_fp"], ["abbm_exponents"], ["abbm_cutoff"], ["unconfined"],
@@ -98,7 +93,7 @@ def test_the_report_records_the_commit_it_was_run_on(tmp_path, monkeypatch):
 def test_abbm_replica_test_keeps_its_false_alarm_rate_with_correlated_bins():
     from scipy import stats
 
-    import checks_abbm
+    from validation.checks import abbm as checks_abbm
 
     n = 1500
     th, direction, sets = _correlated_replicas(np.random.default_rng(20), n)
@@ -115,7 +110,7 @@ def test_abbm_replica_test_keeps_its_false_alarm_rate_with_correlated_bins():
 
 
 def test_abbm_replica_test_rejects_a_shifted_law():
-    import checks_abbm
+    from validation.checks import abbm as checks_abbm
 
     n = 200
     th, direction, sets = _correlated_replicas(np.random.default_rng(21), n, shift=2.0)
@@ -141,7 +136,7 @@ def test_stability_fp_solve_is_judged_on_cpu_seconds(cpu, status):
     import multiprocessing as mp
     import time
 
-    import checks_stability
+    from validation.checks import stability as checks_stability
 
     parent, child = mp.Pipe(duplex=False)
     child.send({"status": "solved", "cpu": cpu, "wall": 10 * cpu})  # a loaded machine: wall >> cpu

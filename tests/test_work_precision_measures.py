@@ -1,18 +1,14 @@
-"""The work-precision diagram's worst-bin measures (validation/checks_work_precision.py): the
+"""The work-precision diagram's worst-bin measures (validation/checks/work_precision.py): the
 Fokker-Planck reference's extrapolation and error estimate, the Monte Carlo's bin-by-bin cost
 model and the targets table's "not resolved", on synthetic data with known answers."""
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-VALIDATION = Path(__file__).resolve().parents[1] / "validation"
-sys.path.insert(0, str(VALIDATION))
-
-import checks_work_precision as wp  # noqa: E402  (a broken module must fail, not skip)
+from validation.checks import work_precision as wp  # a broken module must fail, not skip
 
 BINS = 40
 

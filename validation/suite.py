@@ -3,7 +3,9 @@ results against each other, the paper's claims tested on the model, with a repor
 
 Run::
 
-    python validation/suite.py [--quick] [--only SUBSTRING ...] [--out validation/report]
+    python -m validation.suite [--quick] [--only SUBSTRING ...] [--out validation/report]
+
+from the repository root.
 
 Four kinds of record, kept apart in ``results.json`` and ``report.md``:
 
@@ -25,9 +27,10 @@ Four kinds of record, kept apart in ``results.json`` and ``report.md``:
 [{"name", "what", "missing", "install"}], ...}``. ``--quick`` runs everything at reduced size
 (the whole suite in under 10 minutes on 2 cores).
 
-A module (``validation/checks_*.py``) defines functions decorated with :func:`check`; each takes
-a :class:`Size` and returns a list of :class:`CheckResult` (one function may report several
-records, e.g. one per drive); :func:`finding`, :func:`measurement` and :func:`skipped` make the other three kinds.
+A module of :data:`CHECK_MODULES` (``validation/checks/*.py`` and the few elsewhere) defines
+functions decorated with :func:`check`; each takes a :class:`Size` and returns a list of
+:class:`CheckResult` (one function may report several records, e.g. one per drive);
+:func:`finding`, :func:`measurement` and :func:`skipped` make the other three kinds.
 """
 
 from __future__ import annotations
@@ -42,17 +45,18 @@ import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from benchlib import provenance  # noqa: E402 - validation/ is on the path from here on
 from stickslip.jsondata import to_json_data  # noqa: E402 - after the backend is chosen
+from validation import REPORT_DIR  # noqa: E402
+from validation.benchmarks.benchlib import provenance  # noqa: E402
 
-CHECK_MODULES = ("checks_spectrum", "checks_abbm", "checks_fokker", "checks_duration_peak",
-                 "checks_paper", "checks_stability", "checks_work_precision", "peers",
-                 "slip_convergence")
+#: the modules whose checks the suite runs, in this order (importing one registers its checks)
+CHECK_MODULES = ("validation.checks.spectrum", "validation.checks.abbm",
+                 "validation.checks.fokker_planck", "validation.checks.duration_peak",
+                 "validation.checks.paper", "validation.checks.stability",
+                 "validation.checks.work_precision", "validation.benchmarks.peers",
+                 "validation.studies.slip_convergence")
 
 _REGISTRY: list = []
 
@@ -155,7 +159,7 @@ def run_checks(size: Size, only: list[str] | None = None, modules=CHECK_MODULES)
                 raise
     chosen = [f for f in _REGISTRY if not only or any(s in f.__name__ for s in only)]
     if not chosen:
-        raise SystemExit(f"suite.py: --only {' '.join(only or [])}: no check's function name "
+        raise SystemExit(f"validation.suite: --only {' '.join(only or [])}: no check's function name "
                          f"contains it; the checks: {', '.join(f.__name__ for f in _REGISTRY)}")
     size.out.mkdir(parents=True, exist_ok=True)
     results: list[CheckResult] = []
@@ -320,10 +324,11 @@ def exit_status(report: dict) -> int:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m validation.suite",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="reduced sizes (< 10 min)")
     parser.add_argument("--only", nargs="*", help="run checks whose function name contains these")
-    parser.add_argument("--out", default=str(HERE / "report"), help="report folder")
+    parser.add_argument("--out", default=str(REPORT_DIR), help="report folder")
     args = parser.parse_args(argv)
     size = Size(quick=args.quick, out=Path(args.out))
     start = time.perf_counter()
@@ -346,7 +351,7 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     # run through the importable module, so that the checks' @check registers in the same
-    # registry that run_checks reads
-    import suite
+    # registry that run_checks reads (this file runs as __main__, a module apart)
+    from validation import suite
 
     sys.exit(suite.main())

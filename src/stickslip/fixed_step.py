@@ -14,7 +14,7 @@ frozen over the step.
 It uses the same compiled pieces (mean friction, exact OU transition of F_f) and the same observer
 hooks as the Monte-Carlo kernel, and has the same calling convention as the kernels of
 :func:`stickslip.kernels.make_kernel`, so the two can be run, observed and compared identically
-(``validation/bench_monte_carlo.py``).
+(``validation/benchmarks/monte_carlo.py``).
 """
 
 from __future__ import annotations

@@ -3,14 +3,18 @@ Fokker-Planck benchmark, the work-precision study and the peers, with a table at
 
 Run::
 
-    python validation/bench.py [--quick] [--out validation/report/bench] [--skip mc,fp,wp]
+    python -m validation.benchmarks [--quick] [--out validation/report/bench] [--skip mc,fp,wp]
+
+from the repository root.
 
 Parts (each in the order given, each timed):
 
-1. ``bench_monte_carlo.py`` (speed, dt convergence, plain fixed-step baseline), in a subprocess;
-2. ``bench_fokker_planck.py`` if present (wall time and peak memory against unknowns), in a
+1. :mod:`validation.benchmarks.monte_carlo` (speed, dt convergence, plain fixed-step baseline),
+   in a subprocess;
+2. :mod:`validation.benchmarks.fokker_planck` (wall time and peak memory against unknowns), in a
    subprocess;
-3. the work-precision checks and the peers (``checks_work_precision.py``, ``peers.py``) through
+3. the work-precision checks and the peers (:mod:`validation.checks.work_precision`,
+   :mod:`validation.benchmarks.peers`) through
    the validation suite, writing ``report.md``, ``results.json`` and the figures
    ``work_precision_abbm.png`` and ``work_precision_couette-2006.png`` into ``--out``.
 
@@ -28,18 +32,20 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from benchlib import load
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
+from validation import REPORT_DIR, ROOT
+from validation.benchmarks.benchlib import load
+
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
-def _sub(args, log: Path) -> tuple[int, float, str]:
+def _sub(module: str, args, log: Path) -> tuple[int, float, str]:
+    """Run ``python -m module args`` from the repository root (so that it imports as
+    ``validation.*``), its output echoed and written to ``log``: (exit status, wall s, output)."""
     t0 = time.perf_counter()
     with open(log, "w") as fh:
-        proc = subprocess.Popen([sys.executable, *args], stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True, cwd=str(HERE.parent))
+        proc = subprocess.Popen([sys.executable, "-m", module, *args], stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, cwd=str(ROOT))
         lines = []
         for line in proc.stdout:
             print("  | " + line, end="", flush=True)
@@ -54,9 +60,10 @@ def _f(x, fmt="{:.3g}"):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m validation.benchmarks",
+                                 description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="reduced sizes (< ~5 min)")
-    ap.add_argument("--out", default=str(HERE / "report" / "bench"), help="output folder")
+    ap.add_argument("--out", default=str(REPORT_DIR / "bench"), help="output folder")
     ap.add_argument("--skip", default="", help="comma list of parts to skip: mc, fp, wp")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -67,27 +74,30 @@ def main(argv=None) -> int:
     t_all = time.perf_counter()
 
     if "mc" not in skip:
-        print("\n== [1] Monte-Carlo benchmark (bench_monte_carlo.py)", flush=True)
-        rc, wall, _ = _sub([str(HERE / "bench_monte_carlo.py")] + (["--quick"] if args.quick else []),
-                           out / "bench_monte_carlo.log")
+        print("\n== [1] Monte-Carlo benchmark (validation.benchmarks.monte_carlo)", flush=True)
+        rc, wall, _ = _sub("validation.benchmarks.monte_carlo",
+                           ["--quick"] if args.quick else [], out / "bench_monte_carlo.log")
         parts.append(("bench_monte_carlo", rc, wall))
 
-    fp_bench = HERE / "bench_fokker_planck.py"
-    if "fp" not in skip and fp_bench.exists():
-        print("\n== [2] Fokker-Planck benchmark (bench_fokker_planck.py)", flush=True)
+    if "fp" not in skip:
+        print("\n== [2] Fokker-Planck benchmark (validation.benchmarks.fokker_planck)", flush=True)
         # quick: small grids against a Monte Carlo at the automatic dt (its small-v bias shows)
         sizes = ["--sizes", "24x24x12,32x32x16", "--mc-dt-divisor", "1"] if args.quick else []
-        rc, wall, _ = _sub([str(fp_bench), *sizes], out / "bench_fokker_planck.log")
+        rc, wall, _ = _sub("validation.benchmarks.fokker_planck", sizes,
+                           out / "bench_fokker_planck.log")
         parts.append(("bench_fokker_planck", rc, wall))
 
     report = None
     if "wp" not in skip:
-        print("\n== [3] work-precision and peers (checks_work_precision.py, peers.py)", flush=True)
-        import suite
+        print("\n== [3] work-precision and peers (validation.checks.work_precision, "
+              "validation.benchmarks.peers)", flush=True)
+        from validation import suite
 
         t0 = time.perf_counter()
         size = suite.Size(quick=args.quick, out=out)
-        report = suite.run_checks(size, ["work_precision", "peer"], modules=("checks_work_precision",))
+        report = suite.run_checks(size, ["work_precision", "peer"],
+                                  modules=("validation.checks.work_precision",
+                                           "validation.benchmarks.peers"))
         report["wall_time"] = time.perf_counter() - t0
         suite.write_report(report, out)
         failed = [c["name"] for c in report["checks"] if not c["passed"]]
@@ -98,7 +108,7 @@ def main(argv=None) -> int:
     print(f"  {'part':<28} {'status':>8} {'wall s':>9}")
     for name, rc, wall in parts:
         print(f"  {name:<28} {'ok' if rc == 0 else 'FAIL':>8} {wall:9.1f}")
-    mcj = HERE / "report" / "bench_monte_carlo.json"
+    mcj = REPORT_DIR / "bench_monte_carlo.json"
     if "mc" not in skip and mcj.exists():
         mc = json.loads(mcj.read_text())
         print("\n  Monte Carlo (couette-2006, 2 threads)")

@@ -1,7 +1,7 @@
 """Benchmark of ``stickslip sweep``: the overhead per task against task run times of ~0.1 s,
 1 s and 10 s on a local 2-worker cluster.
 
-Run:  python validation/bench_sweep.py [--workers 2] [--out validation/report/bench_sweep.json]
+Run:  python -m validation.benchmarks.sweep [--workers 2] [--out validation/report/bench_sweep.json]
 
 Each size is one sweep of M points over ``seed`` (abbm, the same cost a point, ``duration``
 calibrated on a worker to the target run time), through :func:`stickslip.sweep.run_sweep` on an
@@ -33,7 +33,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from benchlib import load
+
+from validation import REPORT_DIR
+from validation.benchmarks.benchlib import load
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -79,7 +81,7 @@ def _gaps(stream: list[dict]) -> tuple[float, float]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "report" / "bench_sweep.json"))
+    ap.add_argument("--out", default=str(REPORT_DIR / "bench_sweep.json"))
     args = ap.parse_args()
 
     from distributed import Client, LocalCluster

@@ -18,8 +18,8 @@ import numpy as np
 from scipy.optimize import curve_fit
 
 import stickslip as ss
-from checks_duration_peak import S_MIN, log_kde_mode
-from suite import CheckResult, check, finding
+from validation.checks.duration_peak import S_MIN, log_kde_mode
+from validation.suite import CheckResult, check, finding
 
 EFFECTS = "inertia,friction,brownian,confinement,stick"
 OBSERVE = "velocity_pdf,slips,friction_curve,spectrum"

@@ -12,7 +12,7 @@ import numpy as np
 
 import stickslip as ss
 from stickslip.measured import fit_lorentzian, lorentzian
-from suite import CheckResult, check
+from validation.suite import CheckResult, check
 
 Q_MIN, Q_MAX = 0.9, 60.0
 ALPHA = 1e-3  # family-wise false-alarm rate of the 7 band comparisons

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.special import gammainc
 
 import stickslip as ss
-from suite import CheckResult, check
+from validation.suite import CheckResult, check
 
 K0, GAMMA, D, F0 = 0.36, 0.20, 0.01, 0.55
 I_PAPER = 0.03

@@ -1,7 +1,7 @@
 """Work-precision: what accuracy costs in time (issue 5), for the Monte Carlo and the Fokker-Planck.
 
-Checks ``work_precision_abbm`` and ``work_precision_couette`` (and, by importing
-:mod:`peers`, the ``peer_*`` checks). Section ``work_precision`` of ``results.json``::
+Checks ``work_precision_abbm`` and ``work_precision_couette`` (the ``peer_*`` checks of
+:mod:`validation.benchmarks.peers` build on them). Section ``work_precision`` of ``results.json``::
 
     {"monte_carlo":   [{"scene", "quantity", "sweep", "error", "sampling_error", "wall_time",
                         "cpu_time", "dt", "samples", "simulated_s", ...}],
@@ -21,7 +21,7 @@ Quantities: ``pdf_L1`` = sum over the logarithmic velocity bins of |density - re
 plus the two atoms below v_min and above v_max (the stuck atom is the separate quantity
 ``stuck_fraction``, absolute error); ``median_T`` = relative error of the median slip duration
 (couette: slips of size >= 1e-4 rad, the experiment's angle resolution, as in
-bench_monte_carlo.py). Couette only (issue 21's measures): ``pdf_worst_bin`` = the largest
+validation/benchmarks/monte_carlo.py). Couette only (issue 21's measures): ``pdf_worst_bin`` = the largest
 |P(v) / reference - 1| over the bins from 1e-6 rad/s to the one above which 1 % of the moving
 time lies, ``pdf_far_tail`` = the same over the bins beyond, both on the Monte Carlo's bins (10
 a decade), the bins chosen once by independent fine-dt runs (``MonteCarloReference.bulk``).
@@ -59,11 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
-
-from suite import CheckResult, check, measurement  # noqa: E402
+from validation.suite import CheckResult, check, measurement
 
 
 THREADS = 2

@@ -58,7 +58,7 @@ the solver warned that the grid cannot resolve the scene (its warnings say what 
 a :class:`ResolutionError` whose message says what to change (recorded as
 ``resolution_error``, not a failure). Any other exception, a solve over its CPU budget or a
 hang is a failure of the row. The FP <v>/V and stuck fraction are recorded next to the MC values (not compared with
-them: the short quick runs and coarse grids are not accuracy checks; see checks_fokker).
+them: the short quick runs and coarse grids are not accuracy checks; see validation.checks.fokker_planck).
 
 Results: one CheckResult per row, ``measured`` = MC <v>/V, and a ``stability_matrix`` section.
 """
@@ -83,13 +83,7 @@ from stickslip.kernels import make_kernel
 from stickslip.observers import Observer, VelocityHistogram
 from stickslip.simulate import Problem
 
-try:  # the validation suite
-    from suite import CheckResult, check
-except ImportError:  # imported on its own (tests, probes)
-    CheckResult = None
-
-    def check(func):
-        return func
+from validation.suite import CheckResult, check
 
 BASE = "couette-2006"
 EFFECTS = "inertia,friction,brownian,confinement,stick"
@@ -637,7 +631,7 @@ def stability_matrix(size):
     return results, {"stability_matrix": matrix}
 
 
-if __name__ == "__main__":  # probe: python checks_stability.py [quick|full] [row names...]
+if __name__ == "__main__":  # probe: python -m validation.checks.stability [quick|full] [row names...]
     import sys
 
     quick = len(sys.argv) < 2 or sys.argv[1] != "full"

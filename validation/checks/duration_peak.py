@@ -26,7 +26,7 @@ from scipy.integrate import solve_ivp
 from scipy.stats import gaussian_kde
 
 import stickslip as ss
-from suite import check, finding
+from validation.suite import check, finding
 
 PAR = dict(F0=0.55, gamma=0.20, v0=0.03)
 I_P, K_P, V_LOW = 0.03, 0.36, 1e-3

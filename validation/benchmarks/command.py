@@ -3,7 +3,7 @@
 
 Run::
 
-    python validation/bench_command.py [--warm 2] [--no-split]
+    python -m validation.benchmarks.command [--warm 2] [--no-split]
 
 ``stickslip run couette-2006 --set V=0.001 --set duration=1e5 --timings`` in fresh processes
 sharing one temporary kernel cache (the user's is not touched): first with the cache empty
@@ -43,10 +43,10 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from benchlib import load, write_report
+from validation import REPORT_DIR
+from validation.benchmarks.benchlib import load, write_report
 
-HERE = Path(__file__).resolve().parent
-REPORT = HERE / "report" / "bench_command.json"
+REPORT = REPORT_DIR / "bench_command.json"
 COMMAND = ["run", "couette-2006", "--set", "V=0.001", "--set", "duration=1e5", "--timings"]
 
 SPLIT_PROBE = r"""

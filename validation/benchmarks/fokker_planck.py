@@ -11,7 +11,7 @@ the automatic time step the Monte Carlo's P(v) below ~3e-5 rad/s is ~10 % low (i
 time-step error); the default ``--mc-dt-divisor 16`` (MC_DT_DIVISOR) removes that at ~5-15x
 the cost (``--mc-dt-divisor 1`` for a quick look).  Usage::
 
-    python validation/bench_fokker_planck.py [--cases c36:0.01,c36:0.1] \
+    python -m validation.benchmarks.fokker_planck [--cases c36:0.01,c36:0.1] \
         [--sizes 32x32x16,48x48x24,64x64x24 | --refine 1,1.26,1.59,2] \
         [--method direct,krylov] [--order 2] [--mc-seeds 4] [--mc-dt-divisor 1] \
         [--form xu,hermite]

@@ -1,12 +1,12 @@
 """Work-precision study of the kernel's local step limits (issue 22).
 
-Run:  python validation/limit_study.py V [--quick]
+Run:  python -m validation.studies.step_limits V [--quick]
 
 At one V, the kernel at auto dt x 16, 4 and 1 with one limit constant relaxed at a time
 (:data:`stickslip.effects.C_INSTABILITY`, ``C_THETA``, ``C_NOISE``; see :func:`levels`) and with
 all three relaxed together, each against the kernel at auto dt/16 with the default constants
 (16 trajectories per level, independent seeds; the errors of
-``bench_monte_carlo.matched_errors``: L1 of P(v | moving) over the central 99 %, the stuck
+``validation.benchmarks.monte_carlo.matched_errors``: L1 of P(v | moving) over the central 99 %, the stuck
 fraction with its standard error, the slip quantiles). The constants are read from the
 parameter vector, so no level recompiles. Prints a table; writes
 ``report/limit_study_V{V}.json``. Prints figures, never asserts.
@@ -20,10 +20,10 @@ import sys
 
 import stickslip.effects as E
 from stickslip.jsondata import to_json_data
-from bench_monte_carlo import (MATCHED, MATCHED_TRAJECTORIES, REPORT, matched_errors, run,
+from validation.benchmarks.monte_carlo import (MATCHED, MATCHED_TRAJECTORIES, REPORT, matched_errors, run,
                                with_constants,
                                scene_for)
-from benchlib import load
+from validation.benchmarks.benchlib import load
 
 LIMITS = {"inst": "C_INSTABILITY", "theta": "C_THETA", "noise": "C_NOISE"}
 FACTORS = (2.0, 4.0, 8.0)

@@ -57,7 +57,8 @@ from stickslip.kernels import dummy_accumulators, make_kernel
 from stickslip.observers import VelocityHistogram, log_edges
 from stickslip.scene import load_scene
 from stickslip.simulate import Problem, Trajectory, combine, compile_kernel, run_trajectory, simulate
-from benchlib import load
+from validation import REPORT_DIR, ROOT
+from validation.benchmarks.benchlib import load
 
 PRESET = "couette-2006"
 EFFECTS = "inertia,friction,brownian,confinement,stick"
@@ -67,7 +68,7 @@ DT_FACTORS = (4.0, 2.0, 1.0, 0.5, 0.25)
 #: slips smaller than this (rad) are below the experiment's angle resolution (1e-4 rad)
 S_RESOLVED = 1e-4
 TARGET = 0.01  # the 1 % accuracy target
-REPORT = Path(__file__).resolve().parent / "report" / "bench_monte_carlo.json"
+REPORT = REPORT_DIR / "bench_monte_carlo.json"
 
 
 def scene_for(V, duration, **run):
@@ -291,9 +292,9 @@ def _rows_from(tree, quick):
     env = dict(os.environ)
     if tree is not None:
         env["PYTHONPATH"] = str(Path(tree).resolve() / "src")
-    args = [sys.executable, str(Path(__file__).resolve()), "--breakdown-rows"]
+    args = [sys.executable, "-m", "validation.benchmarks.monte_carlo", "--breakdown-rows"]
     done = subprocess.run(args + (["--quick"] if quick else []), env=env, check=True,
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, cwd=ROOT)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
@@ -384,7 +385,7 @@ def matched_errors(a, ref):
     ln-ratios of the slip duration and size quantiles (bootstrap standard errors over
     trajectories), the relative stuck-fraction error, and ``worst`` = the largest of the
     L1 bias and the |quantile ln-ratios|."""
-    from slip_convergence import quantile_difference, resolved_groups
+    from validation.studies.slip_convergence import quantile_difference, resolved_groups
 
     ca, pa, w = moving_pdf(a)
     cr, pr, _ = moving_pdf(ref)

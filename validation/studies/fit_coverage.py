@@ -1,7 +1,7 @@
 """Coverage of the fit's uncertainties: fit repeated synthetic signals with known parameters and
 count, per parameter, how often the stated 1-sigma and 2-sigma intervals hold the truth.
 
-    python validation/fit_coverage.py --seeds 20 --duration 1000 --out fit_coverage.json
+    python -m validation.studies.fit_coverage --seeds 20 --duration 1000 --out fit_coverage.json
 
 Each seed is an independent signal of the sensor model (couette-2006 at the drive given, the
 paper's parameters) fitted with its own simulation seed. The JSON is rewritten after every seed,

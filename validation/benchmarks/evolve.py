@@ -13,7 +13,7 @@ difference of P(v) over the v cells holding more than 1e-5 of the moving time.  
 fresh subprocess with a time limit (``--limit``, wall s; one that times out prints how far it
 got).  Usage::
 
-    python validation/bench_evolve.py [--cases 1d,2d,xu,hermite] [--modes until,t_end]
+    python -m validation.benchmarks.evolve [--cases 1d,2d,xu,hermite] [--modes until,t_end]
         [--limit 300]
 """
 

@@ -1,6 +1,6 @@
 """Convergence in the time step of the slip statistics (couette-2006 without its sensor).
 
-Run:  python validation/slip_convergence.py [--V 1e-3] [--duration 2e6] [--trajectories 16]
+Run:  python -m validation.studies.slip_convergence [--V 1e-3] [--duration 2e6] [--trajectories 16]
 
 For dt = automatic_dt x {1, 1/4, 1/16}, each with its own seed (independent samples), it
 simulates ``duration`` seconds in ``trajectories`` trajectories and reports, under the default
@@ -19,7 +19,7 @@ As a check of the validation suite (``slip_quantiles_dt16``, one record per V = 
 the default dt against dt/16 (independent seeds, :data:`CHECK_TRAJECTORIES` trajectories each;
 sizes in :data:`CHECK_DURATIONS`).
 
-- Full size (``python validation/suite.py --only slip_quantiles_dt16``): passes when every
+- Full size (``python -m validation.suite --only slip_quantiles_dt16``): passes when every
   quantile is *shown* within 2 %, |d| + 2 se <= 0.02. A quantile whose true bias is 2 % passes
   with probability <= 2.3 %; the false alarm, failing although no quantile is biased, is
   sum_i erfc((0.02 - 2 se_i) / (sqrt(2) se_i)) for the measured standard errors (reported with
@@ -51,15 +51,12 @@ from stickslip.results import QUANTILES, slip_statistics
 from stickslip.scene import load_scene
 from stickslip.simulate import Problem, compile_kernel, run_trajectory
 
-HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
-
-from suite import CheckResult, check  # noqa: E402
+from validation import REPORT_DIR
+from validation.suite import CheckResult, check
 
 EFFECTS = "inertia,friction,brownian,confinement,stick"
 DIVISORS = (1, 4, 16)
-REPORT = Path(__file__).resolve().parent / "report" / "slip_convergence.json"
+REPORT = REPORT_DIR / "slip_convergence.json"
 #: the quantiles of the 2 % criterion (issue 22)
 CHECK_QUANTILES = (0.25, 0.5, 0.75, 0.9)
 #: simulated s per dt level (quick, full) at each V: full sizes give standard errors of <= 0.5 %

@@ -3,7 +3,7 @@ asserts nothing; writes validation/report/bench_kernel_cache.json.
 
 Run::
 
-    python validation/bench_kernel_cache.py [--warm 3] [--skip numba,cli]
+    python -m validation.benchmarks.kernel_cache [--warm 3] [--skip numba,cli]
 
 Every process below is a fresh interpreter with its own temporary cache folder
 (``STICKSLIP_CACHE_DIR``, ``NUMBA_CACHE_DIR``); the user's cache is not touched.
@@ -17,7 +17,7 @@ Every process below is a fresh interpreter with its own temporary cache folder
    (empty cache) and as the next ones: wall and CPU of the whole command, the time from the
    process's start to its first trajectory (the simulation starting; printed cold and warm
    side by side, ``first_step`` in the JSON), the simulation's wall time and what follows it
-   (summary, figures). The phases of the command: ``validation/bench_command.py``.
+   (summary, figures). The phases of the command: ``validation/benchmarks/command.py``.
 
 Times: wall (perf_counter / time.time across processes) and CPU (user + system of the child);
 the machine may be shared, so the load average is printed with them.
@@ -34,10 +34,11 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from benchlib import load, write_report
 
-HERE = Path(__file__).resolve().parent
-REPORT = HERE / "report" / "bench_kernel_cache.json"
+from validation import REPORT_DIR
+from validation.benchmarks.benchlib import load, write_report
+
+REPORT = REPORT_DIR / "bench_kernel_cache.json"
 COMMAND = ["run", "couette-2006", "--set", "V=0.001", "--set", "duration=1e5"]
 
 NUMBA_PROBE = r"""

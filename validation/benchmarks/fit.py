@@ -2,7 +2,7 @@
 its CPU and wall time on the threads given, and the recovered parameters against the truth and
 the issue's targets (a, D, gamma within 10 %, F0 within 2 %).
 
-    python validation/bench_fit.py --duration 1e5 --threads 2
+    python -m validation.benchmarks.fit --duration 1e5 --threads 2
 
 The signal is written to a temporary .npy (2.4 GB at 1e5 s) and read memory-mapped, as
 `stickslip fit signal.npy` reads it. Quote CPU time on a loaded machine: wall time there is not

@@ -6,7 +6,7 @@ section ``peers`` of ``results.json``: ``[{"name", "problem", "ours_wall_time",
 
 Matched accuracy: the peer is run at its own settings, its error measured against the reference;
 ``ours_wall_time`` is the least wall time at which *our* method reached an error <= the peer's
-(from the work-precision sweeps of :mod:`checks_work_precision`, measured points; flagged
+(from the work-precision sweeps of :mod:`validation.checks.work_precision`, measured points; flagged
 ``ours_extrapolated`` when only the fitted sampling law reaches it). ``error_ours`` is our error
 at that point.
 
@@ -32,11 +32,11 @@ import time
 
 import numpy as np
 
-from checks_work_precision import (  # noqa: F401
+from validation.checks.work_precision import (  # noqa: F401
     ABBM, COUETTE, SECTION as WP, CheckResult, abbm_study, check, cost_to_reach,
     couette_reference, couette_study, errors_of, gamma_reference, mc_run, pdf_l1,
 )
-from suite import skipped
+from validation.suite import skipped
 
 #: how to install each optional peer (the bench extra holds sdeint and fplanck; torchsde is a
 #: large download and stays out of it)
@@ -73,7 +73,7 @@ def _matched(points, target, fit=None):
 
 
 def _fit(points):
-    from checks_work_precision import slope
+    from validation.checks.work_precision import slope
 
     e, w = zip(*points)
     s, _ = slope(w, e)
@@ -87,7 +87,7 @@ def _fit(points):
 
 
 def _from_drive(res, kind_wall, cpu) -> dict:
-    from checks_work_precision import S_RESOLVED
+    from validation.checks.work_precision import S_RESOLVED
 
     rec = res.slips["records"]
     T, S = rec[:, 1], rec[:, 2]
@@ -107,7 +107,7 @@ def _worst(run, ref):
 
 @check
 def peer_fixed_step(size):
-    import bench_monte_carlo as bmc
+    from validation.benchmarks import monte_carlo as bmc
 
     ref = couette_reference(size)
     T = size.pick(1e5, 1e6)
