@@ -101,6 +101,30 @@ def test_targets_below_three_reference_errors_are_not_resolved_and_first_is_by_c
     assert rows[0.01]["resolved"]  # 0.002 <= 0.01 / 3
 
 
+def test_both_target_tables_judge_resolution_and_the_first_method_alike():
+    """The wall-time table (targets_table) and the CPU-time one (resolved_targets_table) on
+    the same costs: the same "resolved" and "first" at every target."""
+    assert wp.resolves(None, 0.001)  # an exact reference resolves every target
+    assert wp.resolves(0.0099, 0.03) and not wp.resolves(0.0101, 0.03)  # RESOLVED_SHARE = 1/3
+    assert not wp.resolves(math.nan, 0.3) and not wp.resolves(math.inf, 0.3)
+    assert wp.first_to_target(True, 1.0, 1.0) == "fokker_planck"  # a tie
+    assert wp.first_to_target(True, 0.5, None, True) == "monte_carlo (extrapolated)"
+    assert wp.first_to_target(True, None, None) is None
+    assert wp.first_to_target(False, 0.5, 1.0) == "not resolved"
+    mc = [(0.05, 1.0), (0.015, 4.0)]  # (error, seconds)
+    fp = [(0.05, 2.0), (0.008, 10.0)]
+    wall = wp.targets_table("s", "q", mc, fp, ref_error=0.002)
+    levels = [{"factor": 1.0, "T": 1e4 * c, "cpu": c, "wall": c, "errors": {"q": e}}
+              for e, c in mc]
+    cpu = wp.resolved_targets_table("s", "q", 0.002, levels, {},
+                                    [{"error": e, "cpu": c, "wall": c, "label": str(c)}
+                                     for e, c in fp])
+    assert [(r["target"], r["first"]) for r in wall] == [(r["target"], r["first"]) for r in cpu]
+    assert {r["target"]: r["first"] for r in cpu} == {
+        0.3: "monte_carlo", 0.1: "monte_carlo", 0.03: "monte_carlo", 0.02: "monte_carlo",
+        0.01: "fokker_planck", 0.003: "not resolved", 0.001: "not resolved"}
+
+
 def test_the_generator_renders_the_targets_by_cpu_time_with_the_extrapolated_mark():
     import importlib.util
 

@@ -249,13 +249,16 @@ def sample_sweep(name, ref, ref_median, durations, replicates, dt_factor, sample
 
 
 def dt_sweep(name, ref, ref_median, duration, factors, samples_per_s):
+    """One run per dt factor: the rows (one per quantity) and the levels, each level holding
+    its own rows by quantity (``rows``)."""
     rows, levels = [], []
     for f in factors:
         r = mc_run(name, duration, f, seed=7)
         e = errors_of(r, ref, ref_median)
-        levels.append({"factor": f, "dt": r["dt"], "run": r, "errors": e})
-        for q, v in e.items():
-            rows.append(mc_row(name, q, "dt", r, v, None, samples_per_s))
+        lvl = {"factor": f, "dt": r["dt"], "run": r, "errors": e,
+               "rows": {q: mc_row(name, q, "dt", r, v, None, samples_per_s) for q, v in e.items()}}
+        levels.append(lvl)
+        rows += lvl["rows"].values()
     return rows, levels
 
 
@@ -312,20 +315,23 @@ def fp_solve(name, grid, edges, over=None, timeout=1800) -> dict:
 
 
 def fp_sweep(name, grids, ref, ref_median=None, form=None):
+    """One solve per grid: the rows (one per quantity) and the levels, each level holding its
+    own rows by quantity (``rows``)."""
     rows, levels = [], []
     for g in grids:
         r = fp_solve(name, g, ref["edges"])
         e = errors_of(r, ref, None)
-        lvl = {"grid": g, "run": r, "errors": e}
+        lvl = {"grid": g, "run": r, "errors": e, "rows": {}}
         levels.append(lvl)
         for q, v in e.items():
-            rows.append({"scene": name, "quantity": q, "error": v, "wall_time": r["wall"],
+            lvl["rows"][q] = {"scene": name, "quantity": q, "error": v, "wall_time": r["wall"],
                          **({"form": form} if form else {}),
                          "cpu_time": r["cpu"], "memory": r["memory"], "peak_rss": r["peak_rss"],
                          "unknowns": r["stats"].get("active_unknowns", r["stats"].get("unknowns")),
                          "grid": r["grid"] or g,
                          "stuck_fraction": r["stuck"], "mean_velocity_rel": r["mean_velocity_rel"],
-                         "method": r["stats"].get("method"), "warnings": r["warnings"][:2]})
+                         "method": r["stats"].get("method"), "warnings": r["warnings"][:2]}
+            rows.append(lvl["rows"][q])
     return rows, levels
 
 
@@ -340,12 +346,32 @@ def cost_to_reach(points, target):
     return min(ok) if ok else None
 
 
+def resolves(ref_error, target) -> bool:
+    """Whether a reference whose own error is ``ref_error`` (None: exact) can judge ``target``:
+    its error at most RESOLVED_SHARE of it (a NaN or infinite error resolves nothing)."""
+    return ref_error is None or (math.isfinite(ref_error) and ref_error <= RESOLVED_SHARE * target)
+
+
+def first_to_target(resolved: bool, mc_cost, fp_cost, mc_extrapolated=False):
+    """Which method reaches a target first, from the costs (s) of the two (None: not reached):
+    "monte_carlo" (with " (extrapolated)" where its cost is), "fokker_planck", None where
+    neither reaches it, "not resolved" where the reference cannot judge it; a tie goes to the
+    Fokker-Planck."""
+    if not resolved:
+        return "not resolved"
+    if mc_cost is None and fp_cost is None:
+        return None
+    if fp_cost is None or (mc_cost is not None and mc_cost < fp_cost):
+        return "monte_carlo" + (" (extrapolated)" if mc_extrapolated else "")
+    return "fokker_planck"
+
+
 def targets_table(scene_name, quantity, mc_pts, fp_pts, mc_fit=None, ref_error=None):
     """For each target accuracy: which method reaches it first (measured points), and at what
     wall time; an MC cost extrapolated by the fitted sampling law wall ~ error^(1/slope) is
     given separately (when the bias floor is below the target). With ``ref_error`` (the
-    reference's own error), a target it does not resolve (see RESOLVED_SHARE) has ``first``
-    "not resolved"."""
+    reference's own error), a target it does not resolve (see :func:`resolves`) has
+    ``first`` "not resolved"."""
     rows = []
     for t in TARGETS:
         mc, fp = cost_to_reach(mc_pts, t), cost_to_reach(fp_pts, t)
@@ -354,47 +380,68 @@ def targets_table(scene_name, quantity, mc_pts, fp_pts, mc_fit=None, ref_error=N
             a, s = mc_fit["a"], mc_fit["slope"]  # error = a * wall^s
             if s < 0:
                 ext = (t / a) ** (1.0 / s)
-        if ref_error is not None and not ref_error <= RESOLVED_SHARE * t:
-            first = "not resolved"
-        elif mc is None and fp is None:
-            first = None
-        elif fp is None or (mc is not None and mc < fp):
-            first = "monte_carlo"
-        else:
-            first = "fokker_planck"
+        first = first_to_target(resolves(ref_error, t), mc, fp)
         rows.append({"scene": scene_name, "quantity": quantity, "target": t, "mc_wall": mc,
                      "fp_wall": fp, "mc_wall_extrapolated": ext, "first": first,
                      **({} if ref_error is None else {"reference_error": ref_error})})
     return rows
 
 
-def figure(path, scene_name, panels):
-    """panels: list of (title, {label: [(error, wall), ...]}) -> one log-log PNG."""
+#: the time axis of each kind of work-precision figure: its label and one panel's size (in)
+CLOCKS = {"wall": ("wall time (s, 2 cores, shared)", (5.2, 4.2)),
+          "cpu": ("CPU s per run / solve (compile excluded)", (6.0, 4.6))}
+
+
+def figure(path, title, panels, clock="wall"):
+    """One log-log PNG of error against time (``clock``: a key of CLOCKS), a panel per entry
+    of ``panels``: (title, {label: [(error, seconds), ...]}) or (title, series, the
+    reference's own error, Monte-Carlo model {factor: fit}), the last two to shade the targets
+    the reference does not resolve and draw the model's predicted curves (dotted).
+
+    Series by label: "MC dt sweep ..." the dt sweep, the other "MC ..." a colour each (in the order
+    of the model's factors), "FP ...Hermite..." and the other Fokker-Planck forms."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.2), squeeze=False)
-    styles = {"MC": ("o-", "C0"), "MC dt": ("s--", "C2"), "FP": ("^-", "C3")}
-    for ax, (title, series) in zip(axes[0], panels):
+    xlabel, (width, height) = CLOCKS[clock]
+    fig, axes = plt.subplots(1, len(panels), figsize=(width * len(panels), height),
+                             squeeze=False)
+    for ax, panel in zip(axes[0], panels):
+        sub, series, ref_err, model = (*panel, None, None)[:4]
+        for i, (f, m) in enumerate(sorted((model or {}).items(), reverse=True)):
+            T = np.asarray(m["T_grid"])
+            keep = (T >= m["T_range"][0]) & (T <= 100 * m["T_range"][1])
+            ax.loglog(T[keep] * m["cpu_per_s"], np.asarray(m["pred"])[keep], ":",
+                      color=plt.cm.viridis(i / 4.5), lw=1)
+        mc_i = 0
         for label, pts in series.items():
-            pts = [(e, w) for e, w in pts if e and w and math.isfinite(e) and e > 0]
+            pts = [(e, t) for e, t in pts if e and t and math.isfinite(e) and e > 0]
             if not pts:
                 continue
-            key = next((k for k in styles if label.startswith(k)), "MC")
-            mk, col = styles[key]
-            if label.startswith("MC dt"):
-                mk, col = styles["MC dt"]
-            e, w = zip(*pts)
-            ax.loglog(w, e, mk, color=col, label=label, ms=5)
-        for t in TARGETS:
-            ax.axhline(t, color="0.85", lw=0.6, zorder=0)
-        ax.set_xlabel("wall time (s, 2 cores, shared)")
+            e, t = zip(*sorted(pts, key=lambda x: x[1]))
+            if label.startswith("MC dt sweep"):
+                fmt, color = "s--", "C2"
+            elif label.startswith("MC"):
+                fmt, color = "o-", plt.cm.viridis(mc_i / 4.5)
+                mc_i += 1
+            elif "Hermite" in label:
+                fmt, color = "^-", "C3"
+            else:
+                fmt, color = "v--", "C1"
+            ax.loglog(t, e, fmt, color=color, label=label, ms=5)
+        for target in TARGETS:
+            ax.axhline(target, color="0.85", lw=0.6, zorder=0)
+        if ref_err and math.isfinite(ref_err):
+            ax.axhspan(ax.get_ylim()[0], ref_err / RESOLVED_SHARE, color="0.9", zorder=-1,
+                       label=f"not resolved (< {ref_err / RESOLVED_SHARE:.2g}: "
+                             f"{1 / RESOLVED_SHARE:g} x the reference's error)")
+        ax.set_xlabel(xlabel)
         ax.set_ylabel("error")
-        ax.set_title(title, fontsize=10)
-        ax.legend(fontsize=7)
-    fig.suptitle(f"work-precision, {scene_name}: error against wall time (log-log)", fontsize=11)
+        ax.set_title(sub, fontsize=10)
+        ax.legend(fontsize=6.5)
+    fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -532,7 +579,8 @@ def work_precision_abbm(size):
     a = math.exp(np.mean([math.log(e_) - sw * math.log(w_) for e_, w_ in mc_pts]))
     SECTION["targets"] += targets_table(ABBM, "pdf_L1", mc_pts, fp_pts,
                                         {"a": a, "slope": sw, "floor": 0.0})
-    fig = figure(Path(size.out) / "work_precision_abbm.png", "abbm (V = 0.01, c = 0.144)", [
+    fig = figure(Path(size.out) / "work_precision_abbm.png", "work-precision, abbm (V = 0.01, "
+                 "c = 0.144): error against wall time (log-log)", [
         ("P(v): L1 error vs exact Gamma law", {"MC (samples sweep, dt = 16 auto)": mc_pts,
                                                "MC dt sweep (%g s)" % st["T_dt"]: dt_pts,
                                                "FP (nv sweep)": fp_pts}),
@@ -780,22 +828,15 @@ def resolved_targets_table(scene_name, quantity, ref_error, mc_levels, mc_model,
     by CPU time and by what factor."""
     rows = []
     for t in TARGETS:
-        resolved = ref_error is not None and math.isfinite(ref_error) and \
-            ref_error <= RESOLVED_SHARE * t
+        resolved = resolves(ref_error, t)
         meas = [lv for lv in mc_levels if lv["errors"][quantity] <= t]
         mc_meas = min(meas, key=lambda lv: lv["cpu"]) if meas else None
         mod = mc_model_cost(mc_model, t) if mc_model else None
         fps = [p for p in fp_points if p["error"] <= t]
         fp = min(fps, key=lambda p: p["cpu"]) if fps else None
         mc_cpu = mod[0] if mod else (mc_meas["cpu"] if mc_meas else None)
-        if not resolved:
-            first = "not resolved"
-        elif mc_cpu is None and fp is None:
-            first = None
-        elif fp is None or (mc_cpu is not None and mc_cpu < fp["cpu"]):
-            first = "monte_carlo" + (" (extrapolated)" if mod and mod[4] else "")
-        else:
-            first = "fokker_planck"
+        first = first_to_target(resolved, mc_cpu, fp["cpu"] if fp else None,
+                                bool(mod and mod[4]))
         margin = (mc_cpu / fp["cpu"]) if (mc_cpu and fp) else None
         rows.append({"scene": scene_name, "quantity": quantity, "target": t,
                      "reference_error": ref_error, "resolved": resolved,
@@ -855,7 +896,8 @@ def couette_study(size) -> dict:
             e = bin_errors(lv["run"]["density"], fpref["density"], masks)
             fp_bins.append({"form": form, "refine": lv["grid"]["refine"], "errors": e,
                             "cpu": lv["run"]["cpu"], "wall": lv["run"]["wall"], "run": lv["run"],
-                            "label": f"{form} refine {lv['grid']['refine']:g}"})
+                            "label": f"{form} refine {lv['grid']['refine']:g}",
+                            "pdf_L1_row": lv["rows"]["pdf_L1"]})
     out = {"ref": ref, "period": period, "dt_rows": dt_rows, "dt_levels": dt_lvls,
            "s_rows": s_rows, "s_levels": s_lvls, "fp_rows": fp_rows, "fp_forms": fp_forms,
            "T_dt": T_dt, "durations": durations, "R": R, "grids": grids,
@@ -922,10 +964,7 @@ def work_precision_couette(size):
         o = order_row(COUETTE, "monte_carlo", q, "dt", p, pse, DT_BAND, asserted,
                       f"levels above 2 sigma noise ({noise:.3g}): {[st['dt_levels'][i]['factor'] for i in sel]}")
         for lv, b in zip(st["dt_levels"], bias):
-            for row in st["dt_rows"]:
-                if row["quantity"] == q and row["dt"] == lv["dt"]:
-                    row["bias_estimate"] = b
-                    row["noise"] = noise
+            lv["rows"][q].update(bias_estimate=b, noise=noise)
         results.append(order_record(
             o, f"work_precision_couette_mc_dt_order_{'pdf' if q == 'pdf_L1' else q}", p,
             1.0, list(DT_BAND),
@@ -1003,7 +1042,8 @@ def work_precision_couette(size):
             COUETTE, q, ref_noise[q], lv_old, mc_cost_model(lv_old, q), fp_old)
     results += couette_bins(size, st)
     fig = figure(Path(size.out) / "work_precision_couette-2006.png",
-                 "couette-2006, V = 0.01 (reference: long fine-dt MC)", panels)
+                 "work-precision, couette-2006, V = 0.01 (reference: long fine-dt MC): error "
+                 "against wall time (log-log)", panels)
     SECTION["figures"].append(fig)
     results[0].figures.append(fig)
     for r in results:
@@ -1074,11 +1114,10 @@ def couette_bins(size, st) -> list:
                 COUETTE, q, "dt x samples", {**lv["run"], "wall": lv["wall"], "cpu": lv["cpu"]},
                 lv["errors"][q], None, 1 / st["period"], replicates=lv["R"],
                 note="RMS over the seeds of the worst bin against the FP reference"))
-    for b in st["fp_bins"]:
-        row = next(r for r in st["fp_rows"] if r["quantity"] == "pdf_L1" and
-                   r.get("form") == b["form"] and r["cpu_time"] == b["cpu"])
+    for b in st["fp_bins"]:  # each solve's worst-bin rows: its L1 row with the bin errors
         for q in BIN_QUANTITIES:
-            SECTION["fokker_planck"].append(dict(row, quantity=q, error=b["errors"][q]))
+            SECTION["fokker_planck"].append(dict(b["pdf_L1_row"], quantity=q,
+                                                 error=b["errors"][q]))
     trunc = st["truncation"]["run"]
     for q in BIN_QUANTITIES:
         SECTION["fokker_planck"].append({
@@ -1112,55 +1151,10 @@ def couette_bins(size, st) -> list:
             series[f"FP {FP_LABELS[form]} (fp.refine sweep)"] = [
                 (b["errors"][q], b["cpu"]) for b in st["fp_bins"] if b["form"] == form]
         panels.append((title, series, fpref["error"][q], model))
-    fig = figure_cpu(Path(size.out) / "work_precision_couette-2006_bins.png",
-                     "couette-2006, V = 0.01: P(v) bin by bin against the extrapolated Hermite "
-                     "form (dotted: the Monte Carlo's bin-by-bin model, x100 beyond its runs)",
-                     panels)
+    fig = figure(Path(size.out) / "work_precision_couette-2006_bins.png",
+                 "couette-2006, V = 0.01: P(v) bin by bin against the extrapolated Hermite "
+                 "form (dotted: the Monte Carlo's bin-by-bin model, x100 beyond its runs)",
+                 panels, clock="cpu")
     SECTION["figures"].append(fig)
     results[0].figures.append(fig)
     return results
-
-
-def figure_cpu(path, title, panels):
-    """panels: list of (title, {label: [(error, cpu), ...]}, reference error, Monte-Carlo
-    model {factor: fit}) -> one log-log PNG of error against CPU time, the model's predicted
-    curves (dotted), the reference's own error and the targets it resolves."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(panels), figsize=(6.0 * len(panels), 4.6), squeeze=False)
-    for ax, (sub, series, ref_err, model) in zip(axes[0], panels):
-        for i, (f, m) in enumerate(sorted(model.items(), reverse=True)):
-            T = np.asarray(m["T_grid"])
-            keep = (T >= m["T_range"][0]) & (T <= 100 * m["T_range"][1])
-            ax.loglog(T[keep] * m["cpu_per_s"], np.asarray(m["pred"])[keep], ":",
-                      color=plt.cm.viridis(i / 4.5), lw=1)
-        mc_i = 0
-        for label, pts in series.items():
-            pts = [(e, c) for e, c in pts if e and c and math.isfinite(e) and e > 0]
-            if not pts:
-                continue
-            e, c = zip(*sorted(pts, key=lambda x: x[1]))
-            if label.startswith("MC"):
-                ax.loglog(c, e, "o-", color=plt.cm.viridis(mc_i / 4.5), label=label, ms=4)
-                mc_i += 1
-            else:
-                ax.loglog(c, e, "^-" if "Hermite" in label else "v--",
-                          color="C3" if "Hermite" in label else "C1", label=label, ms=6)
-        for t in TARGETS:
-            ax.axhline(t, color="0.85", lw=0.6, zorder=0)
-        if ref_err and math.isfinite(ref_err):
-            ax.axhspan(ax.get_ylim()[0], ref_err / RESOLVED_SHARE, color="0.9", zorder=-1,
-                       label=f"not resolved (< {ref_err / RESOLVED_SHARE:.2g}: "
-                             f"{1 / RESOLVED_SHARE:g} x the reference's error)")
-        ax.set_xlabel("CPU s per run / solve (compile excluded)")
-        ax.set_ylabel("error")
-        ax.set_title(sub, fontsize=10)
-        ax.legend(fontsize=6.5)
-    fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return str(path)
