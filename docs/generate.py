@@ -21,7 +21,7 @@ from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
-if str(ROOT) not in sys.path:  # run as `python docs/generate.py`: the validation package is at the root
+if str(ROOT) not in sys.path:  # run as a script: the validation package is at the root
     sys.path.insert(0, str(ROOT))
 
 from validation.benchmarks.benchlib import commit, utc_date  # noqa: E402

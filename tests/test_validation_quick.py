@@ -1,12 +1,15 @@
 """A quick subset of the validation suite (validation/suite.py) runs in CI through pytest, with
 the suite's record kinds and the ABBM histogram test's own statistics."""
 
+import importlib
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from validation import suite  # a broken suite must fail here, not skip
+from validation import ROOT, suite  # a broken suite must fail here, not skip
 
 
 @pytest.mark.parametrize("only", [["lorentzian"], ["abbm_pdf_fp"], ["abbm_exponents"], ["abbm_cutoff"], ["unconfined"],
@@ -82,7 +85,29 @@ def test_a_selection_that_names_no_check_is_refused_before_anything_is_written(t
     assert not out.exists()
 
 
+@pytest.mark.parametrize("name", suite.CHECK_MODULES)
+def test_every_module_of_the_suite_table_imports_as_a_check_module(name):
+    """run_checks passes over a table entry that does not exist, so a misspelt one would
+    drop its checks silently."""
+    assert importlib.import_module(name).check is suite.check
+
+
+def test_the_suite_runs_as_a_module_from_the_repository_root(tmp_path):
+    """``python -m validation.suite`` (the Makefile's form): its table imports in a fresh
+    process with no path set up but the working folder, and a selection that names no check
+    is refused with the names of the checks before anything is written."""
+    out = tmp_path / "report"
+    proc = subprocess.run([sys.executable, "-m", "validation.suite", "--quick", "--only",
+                           "no_such_check", "--out", str(out)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "validation.suite: --only no_such_check: no check's function name" in proc.stderr
+    assert "work_precision_couette" in proc.stderr and not out.exists()
+
+
 def test_the_report_records_the_commit_it_was_run_on(tmp_path, monkeypatch):
+    for name in suite.CHECK_MODULES:  # imported first, main() would register them in the fake
+        importlib.import_module(name)  # registry, lost to the tests after this one
     monkeypatch.setattr(suite, "_REGISTRY", [_fake_module(True)])
     assert suite.main(["--quick", "--only", "fake", "--out", str(tmp_path)]) == 0
     prov = json.loads((tmp_path / "results.json").read_text())["provenance"]
