@@ -1,5 +1,7 @@
-"""What every benchmark script shares: the machine's load line, where its numbers come from
-(:func:`provenance`, also the suite's and docs/generate.py's) and writing its JSON report."""
+"""What every benchmark script shares: the machine's load line and writing its JSON report.
+
+Where a run's numbers come from (:func:`provenance`) is also the suite's and docs/generate.py's.
+"""
 
 from __future__ import annotations
 
@@ -23,34 +25,32 @@ def load() -> str:
         return "load average unknown"
 
 
-def _git(*args: str) -> str:
-    """The output of ``git args`` in the repository ("" where git is missing or fails)."""
-    try:
-        out = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)
-    except OSError:
-        return ""
-    return out.stdout.strip() if out.returncode == 0 else ""
-
-
 def commit() -> str:
-    """The short hash of the commit checked out (``"unknown"`` outside a git checkout),
-    marked when tracked files have uncommitted changes."""
-    out = _git("rev-parse", "--short", "HEAD") or "unknown"
-    if _git("status", "--porcelain", "--untracked-files=no"):
-        out += " (with uncommitted changes)"
-    return out
+    """The commit checked out (``"unknown"`` outside a git checkout; marked when tracked files
+    have uncommitted changes)."""
+    def git(*args: str) -> str:
+        try:
+            out = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)
+        except OSError:
+            return ""
+        return out.stdout.strip() if out.returncode == 0 else ""
 
-
-def utc_date(when: datetime.datetime | None = None) -> str:
-    """``when`` (default: now) as the reports write it, e.g. ``2026-12-18 20:02 UTC``."""
-    when = when or datetime.datetime.now(datetime.timezone.utc)
-    return when.astimezone(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    commit = git("rev-parse", "--short", "HEAD") or "unknown"
+    if git("status", "--porcelain", "--untracked-files=no"):
+        commit += " (with uncommitted changes)"
+    return commit
 
 
 def provenance() -> dict:
     """Where a run's numbers come from: the commit checked out (:func:`commit`), the start
     time (UTC) and the load line."""
-    return {"commit": commit(), "date": utc_date(), "load": load()}
+    now = datetime.datetime.now(datetime.timezone.utc)
+    return {"commit": commit(), "date": utc_date(now), "load": load()}
+
+
+def utc_date(when: datetime.datetime) -> str:
+    """``when`` as the reports write it, e.g. ``2026-12-18 20:02 UTC``."""
+    return when.astimezone(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
 
 
 def write_report(report: dict, path: Path) -> None:
