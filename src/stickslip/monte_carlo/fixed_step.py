@@ -14,14 +14,14 @@ frozen over the step.
 It uses the same compiled pieces (mean friction, exact OU transition of F_f) and the same observer
 hooks as the Monte-Carlo kernel, and has the same calling convention as the kernels of
 :func:`stickslip.monte_carlo.kernels.make_kernel`, so the two can be run, observed and compared identically
-(``validation/bench_monte_carlo.py``).
+(``validation/benchmarks/monte_carlo.py``).
 """
 
 from __future__ import annotations
 
 import numba as nb
 
-from . import kernel_cache
+from . import cache as kernel_cache
 from .effects import P_DT, P_F0, P_I, P_K, P_V, effects_of
 from .observers import chain_hooks
 

@@ -1,6 +1,6 @@
 """What every benchmark script shares: the machine's load line and writing its JSON report.
 
-The scripts run as ``python validation/NAME.py``, so this module imports as ``benchlib``.
+Where a run's numbers come from (:func:`provenance`) is also the suite's and docs/generate.py's.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import os
 import subprocess
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from validation import ROOT
 
 
 def load() -> str:
@@ -25,10 +25,9 @@ def load() -> str:
         return "load average unknown"
 
 
-def provenance() -> dict:
-    """Where a run's numbers come from: the commit checked out (``"unknown"`` outside a git
-    checkout; marked when tracked files have uncommitted changes), the start time (UTC) and the
-    load line."""
+def commit() -> str:
+    """The commit checked out (``"unknown"`` outside a git checkout; marked when tracked files
+    have uncommitted changes)."""
     def git(*args: str) -> str:
         try:
             out = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)
@@ -39,8 +38,19 @@ def provenance() -> dict:
     commit = git("rev-parse", "--short", "HEAD") or "unknown"
     if git("status", "--porcelain", "--untracked-files=no"):
         commit += " (with uncommitted changes)"
+    return commit
+
+
+def provenance() -> dict:
+    """Where a run's numbers come from: the commit checked out (:func:`commit`), the start
+    time (UTC) and the load line."""
     now = datetime.datetime.now(datetime.timezone.utc)
-    return {"commit": commit, "date": now.strftime("%Y-%m-%d %H:%M UTC"), "load": load()}
+    return {"commit": commit(), "date": utc_date(now), "load": load()}
+
+
+def utc_date(when: datetime.datetime) -> str:
+    """``when`` as the reports write it, e.g. ``2026-12-18 20:02 UTC``."""
+    return when.astimezone(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
 
 
 def write_report(report: dict, path: Path) -> None:
