@@ -15,7 +15,7 @@ from scipy import stats
 from scipy.integrate import solve_ivp
 
 from stickslip import load_scene, preset_names, simulate
-from stickslip.fokker_planck.discretisation import mean_friction
+from stickslip.model import mean_friction
 
 NO_SENSOR = {"effects": ["inertia", "friction", "brownian", "confinement", "stick"],
              "observe": ["velocity_pdf", "slips", "spectrum"]}

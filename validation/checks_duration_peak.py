@@ -22,10 +22,10 @@ import math
 import time
 
 import numpy as np
-from scipy.integrate import solve_ivp
 from scipy.stats import gaussian_kde
 
 import stickslip as ss
+from stickslip import model
 from suite import check, finding
 
 PAR = dict(F0=0.55, gamma=0.20, v0=0.03)
@@ -34,17 +34,11 @@ S_MIN = 1e-4  # rad
 EFFECTS = "inertia,friction,brownian,confinement,stick"
 
 
-def deterministic_slip(I, k, V, F0=0.55, gamma=0.20, v0=0.03):
-    """Slip from release (v = 0, k x = F0, zero acceleration) to the event v = 0: (T, S)."""
-    def rhs(t, y):
-        v, x = y
-        return [(k * x - F0 - gamma * (v - 2 * v0 * np.log1p(v / v0))) / I, V - v]
-    ev = lambda t, y: y[0]
-    ev.terminal, ev.direction = True, -1
-    s = solve_ivp(rhs, [0, 100 * math.sqrt(I / k) + 10 * gamma / k], [0.0, F0 / k], events=ev,
-                  rtol=1e-12, atol=1e-15, method="DOP853", max_step=0.01 * math.sqrt(I / k))
-    T = float(s.t_events[0][0])
-    return T, float(F0 / k - s.y_events[0][0][1] + V * T)
+def deterministic_slip(I, k, V):
+    """Duration T (s) and size S (rad) of the noise-free slip from release at the preset's
+    friction (:func:`stickslip.model.deterministic_slip`, to ~1e-10)."""
+    slip = model.deterministic_slip(I, k, V, rtol=1e-12, atol=1e-15, **PAR)
+    return slip.duration, slip.size
 
 
 def log_kde_mode(x, grid_n=400):

@@ -18,6 +18,7 @@ import numpy as np
 from scipy.optimize import curve_fit
 
 import stickslip as ss
+from stickslip.model import mean_friction, sigma_f
 from checks_duration_peak import S_MIN, log_kde_mode
 from suite import CheckResult, check, finding
 
@@ -25,7 +26,7 @@ EFFECTS = "inertia,friction,brownian,confinement,stick"
 OBSERVE = "velocity_pdf,slips,friction_curve,spectrum"
 TRUE = dict(F0=0.55, gamma=0.20, v0=0.03)
 D, A = 0.01, 15.0
-SIGMA_F = math.sqrt(D / (2 * A))  # N m, std of the random friction
+SIGMA_F = sigma_f(D, A)  # N m, std of the random friction
 VS = (1e-4, 1e-3, 1e-2, 1e-1)
 _CACHE: dict = {}
 
@@ -179,14 +180,12 @@ def check_paper_claims(size):
     # 4. fit Eq. 2 to the measured curve
     t1 = time.perf_counter()
 
-    def eq2(v, F0, g, v0):
-        return F0 + g * (v - 2 * v0 * np.log1p(v / v0))
     fit_ok = (cv > 1e-4) & (cv < 1.0)
     try:
-        p, cov = curve_fit(eq2, cv[fit_ok], Fv[fit_ok], p0=[0.5, 0.1, 0.01], sigma=Ev[fit_ok],
+        p, cov = curve_fit(mean_friction, cv[fit_ok], Fv[fit_ok], p0=[0.5, 0.1, 0.01], sigma=Ev[fit_ok],
                            absolute_sigma=True, bounds=([0, 0, 1e-5], [2, 2, 1]), maxfev=20000)
         perr = np.sqrt(np.diag(cov))
-        resid = eq2(cv[fit_ok], *p) - Fv[fit_ok]
+        resid = mean_friction(cv[fit_ok], *p) - Fv[fit_ok]
         chi2 = float(np.sum((resid / Ev[fit_ok]) ** 2) / max(fit_ok.sum() - 3, 1))
     except Exception as exc:  # noqa: BLE001
         p, perr, chi2 = [float("nan")] * 3, [float("nan")] * 3, float("nan")
@@ -276,7 +275,7 @@ def check_paper_figures(size):
         finite &= bool(ok.any())
         counts[f"friction V={V:g}"] = int(ok.sum())
         ax[0].semilogx(c[ok], m[ok], "o", ms=3, color=col, label=f"V = {V:g}")
-    ax[0].semilogx(vv, TRUE["F0"] + TRUE["gamma"] * (vv - 2 * TRUE["v0"] * np.log1p(vv / TRUE["v0"])), "k-",
+    ax[0].semilogx(vv, mean_friction(vv, **TRUE), "k-",
                    lw=1, label="F̄(v), Eq. 2")
     ax[0].set_xlabel("v (rad/s)"); ax[0].set_ylabel("<k x - I dv/dt | v> (N m)"); ax[0].legend(fontsize=7)
     ax[0].set_title("Fig. 4a: mean friction", fontsize=9)

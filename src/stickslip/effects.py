@@ -106,7 +106,9 @@ class Inertia:
 class MeanFriction:
     """Rate-dependent mean friction F(v) = F0 + gamma (v - 2 v0 ln(1 + v/v0)), in N m.
 
-    ``v0 = 0`` is linear friction F0 + gamma v, compiled without the logarithm.
+    ``v0 = 0`` is linear friction F0 + gamma v, compiled without the logarithm.  The compiled
+    twin of :func:`stickslip.model.mean_friction` (and of its slope,
+    :func:`stickslip.model.mean_friction_slope`).
     """
 
     F0: float

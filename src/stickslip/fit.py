@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import SignalError
+from .model import mean_friction
 
 __all__ = ["FIT_PARAMETERS", "FitDesign", "ChunkRecord", "chunk_record", "statistics",
            "fit_signal", "synthetic_signal", "signal_chunks", "MIN_FIT_SLIPS"]
@@ -395,9 +396,8 @@ def make_design(signal, I, k, V, sensor: dict, F0_fixed: float,
     centres = np.sqrt(f_edges[:-1] * f_edges[1:])[seen]
     v0 = float(centres[int(np.argmin(fc))])
     try:
-        (c, g, v0f), _ = curve_fit(lambda v, c, g, v0_: c + g * (v - 2 * v0_ * np.log1p(v / v0_)),
-                                   centres, fc, p0=(F0, 0.1, v0), bounds=([-np.inf, 1e-6, 1e-6],
-                                                                          [np.inf, np.inf, 10.0]))
+        (c, g, v0f), _ = curve_fit(mean_friction, centres, fc, p0=(F0, 0.1, v0),
+                                   bounds=([-np.inf, 1e-6, 1e-6], [np.inf, np.inf, 10.0]))
         gamma = float(g)
     except (RuntimeError, ValueError):
         gamma = float(np.ptp(fc) / max(np.ptp(centres), 1e-12))

@@ -86,7 +86,8 @@ class Model:
 
     def mean_friction(self, v: float) -> tuple[float, float, float]:
         """F(v) and dF/dv = n / d as (F, n, d), as the kernel's piece; below v = 0
-        (Runge-Kutta stages only) continued as F0 - gamma v."""
+        (Runge-Kutta stages only) continued as F0 - gamma v.  The kernel's arithmetic
+        (``v * (1/v0)``) replicated; the law itself is :func:`stickslip.model.mean_friction`."""
         if self.v0 == 0.0:
             return self.F0 + self.gamma * v, self.gamma, 1.0
         if v < 0.0:

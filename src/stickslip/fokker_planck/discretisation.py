@@ -64,6 +64,7 @@ import scipy.sparse as sp
 
 from ..errors import ResolutionError, SceneError
 from ..inputs import discretise_arguments
+from ..model import deterministic_slip, mean_friction, mean_friction_slope, sigma_f
 from ..scene import FP_SPECS
 
 __all__ = ["Axis", "Discretisation", "bernoulli", "discretise"]
@@ -114,14 +115,6 @@ def sg_coefficients(b: np.ndarray, d: np.ndarray, h: np.ndarray | float):
         fwd[pos] = g * bernoulli(-pe)
         bwd[pos] = g * bernoulli(pe)
     return fwd, bwd
-
-
-def mean_friction(v: np.ndarray, F0: float, gamma: float, v0: float) -> np.ndarray:
-    """``F(v) = F0 + gamma (v - 2 v0 ln(1 + v/v0))`` in N m; linear when v0 = 0."""
-    v = np.asarray(v, float)
-    if v0 > 0.0:
-        return F0 + gamma * (v - 2.0 * v0 * np.log1p(v / v0))
-    return F0 + gamma * v
 
 
 @dataclass(frozen=True)
@@ -272,38 +265,9 @@ def mapped_v_edges(n: int, v_lo: float, v_hi: float, linear_share: float = 0.4) 
     return edges
 
 
-def _deterministic_cycle(p: dict[str, float], F_shift: float = 0.0) -> dict[str, float]:
-    """Integrate one deterministic slip from release; returns its x range and max velocity.
-
-    ``F_shift`` offsets the static threshold (a frozen random friction f).  If the plate does
-    not stop (steady sliding) the range of the settled trajectory is returned.
-    """
-    from scipy.integrate import solve_ivp
-
-    I, k, V, F0, g, v0 = p["I"], p["k"], p["V"], p["F0"] + F_shift, p["gamma"], p["v0"]
-    x_rel = F0 / k
-    t_slip = math.sqrt(I / k)
-
-    def rhs(t, y):
-        v, x = y
-        return [(k * x - float(mean_friction(max(v, 0.0), F0, g, v0))) / I, V - v]
-
-    t0 = 1e-3 * t_slip
-    y0 = [0.5 * k * V / I * t0 * t0, x_rel + V * t0]
-
-    def stop(t, y):
-        return y[0]
-
-    stop.terminal = True
-    stop.direction = -1
-    # the slow time scale bounds the step (as the Monte Carlo's automatic dt does); LSODA
-    # switches to an implicit method where the damping I/gamma is stiff (tiny I)
-    t_scale = max(t_slip, g / k)
-    sol = solve_ivp(rhs, (0.0, 200.0 * t_slip + 50.0 / max(k, 1e-12)), y0, events=stop,
-                    method="LSODA", max_step=t_scale / 20.0, rtol=1e-8, atol=1e-12)
-    v, x = sol.y
-    return {"x_min": float(x.min()), "x_max": float(max(x.max(), x_rel)),
-            "v_max": float(v.max()), "stops": bool(sol.status == 1)}
+def _deterministic_cycle(p: dict[str, float]):
+    """The noise-free slip from release at the parameters ``p`` (:func:`~stickslip.model.deterministic_slip`)."""
+    return deterministic_slip(p["I"], p["k"], p["V"], p["F0"], p["gamma"], p["v0"])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -455,16 +419,17 @@ def _build_form(dim, p, g, scaled, v_min_obs) -> Discretisation:
 
         from .hermite import auto_modes
 
+        cycle = _deterministic_cycle(p)  # once: the mode count and both bounds use it
         modes = g.get("modes")
         rule = None
         if modes is None and dim == 3:  # the mode count follows the scene (hermite.auto_modes)
-            modes, rule = auto_modes(p)
+            modes, rule = auto_modes(p, cycle)
         elif modes is None:
             modes = 0
         # fp.refine: the v cells and the graded u cells (their growth's root), not the
         # uniform u spacing, which does not limit P(v) (docs/fokker_planck_hermite.md)
         nv_, nu_ = scaled(g.get("nv") or DEFAULT_HERMITE[0]), int(g.get("nu") or DEFAULT_HERMITE[1])
-        disc = build_hermite(p, nv_, nu_, modes, g, v_min_obs)
+        disc = build_hermite(p, nv_, nu_, modes, g, v_min_obs, cycle=cycle)
         disc.info["modes_rule"] = rule or f"fp.modes = {modes} (given)"
         disc.info["modes_auto"] = rule is not None
         disc.info["build"] = (p, nv_, nu_, g, v_min_obs)  # a rebuild with more modes
@@ -529,11 +494,11 @@ def _build_cir(p, nv, g, v_min_obs) -> Discretisation:
     )
 
 
-def _auto_bounds(p) -> dict[str, float]:
-    """Automatic domain bounds of the 2-D (v, u) form (a = 0) from one deterministic slip and
-    the noise amplitude over it."""
+def _auto_bounds(p, cycle=None) -> dict[str, float]:
+    """Automatic domain bounds of the 2-D (v, u) form (a = 0) from one deterministic slip
+    (``cycle``, computed if not given) and the noise amplitude over it."""
     k, V, D, gam = p["k"], p["V"], p["D"], p["gamma"]
-    cyc = _deterministic_cycle(p)
+    cyc = _deterministic_cycle(p) if cycle is None else cycle
     span = max(cyc["x_max"] - cyc["x_min"], 1e-6)  # rad
     sig_f = math.sqrt(D * max(span, V * math.sqrt(p["I"] / k)))  # noise over one slip
     out = {"f_max": 0.0}
@@ -571,14 +536,15 @@ def mean_velocity_identity_defect(disc: Discretisation, m: np.ndarray) -> float:
 # ---------------------------------------------------------------------------------------------
 
 
-def _auto_bounds_fu(p) -> dict[str, float]:
+def _auto_bounds_fu(p, cycle=None) -> dict[str, float]:
     """Automatic bounds of the full model (a > 0) in f and u = k x - f: f within 6 stationary
-    standard deviations, u from below the largest stress drop up to a little above the release
-    line u = F0 (the name is that of the (v, f, u) form they were made for)."""
+    standard deviations, u from below the largest stress drop (of the deterministic slip
+    ``cycle``, computed if not given) up to a little above the release line u = F0 (the name
+    is that of the (v, f, u) form they were made for)."""
     k, D, a, gam, F0 = p["k"], p["D"], p["a"], p["gamma"], p["F0"]
-    cyc = _deterministic_cycle(p)
+    cyc = _deterministic_cycle(p) if cycle is None else cycle
     span = max(cyc["x_max"] - cyc["x_min"], 1e-6)  # rad slipped in one deterministic slip
-    sig_f = math.sqrt(D / (2.0 * a))
+    sig_f = sigma_f(D, a)
     # noise on u over one slip, plus the confinement drift a f dtheta at 3 sigma_f
     drop = k * span + 3.0 * a * sig_f * span
     # measured (couette-2006, V = 1e-3 .. 0.1): the u marginal has 1e-6 tails at F0 - 0.10 and
@@ -587,7 +553,7 @@ def _auto_bounds_fu(p) -> dict[str, float]:
     # re-solve; a wider v range is also less accurate: stuck fraction +0.0015 at 1.3x v_max)
     u_range = (F0 - 1.5 * drop - 6.5 * sig_f, F0 + drop + 5.5 * sig_f)
     V, v0 = p["V"], p["v0"]
-    slope = gam * (V - v0) / (V + v0) if v0 > 0.0 else gam  # dF/dv at V
+    slope = mean_friction_slope(V, gam, v0)  # dF/dv at V
     if not cyc["stops"] and slope > 0.0 and V > 8.0 * sig_f / slope:
         # steady sliding that the noise cannot stop (velocity fluctuations ~ sigma_f / F'(V)):
         # u = k x - f stays near the friction at V, and the deterministic transient from the
@@ -849,7 +815,7 @@ def _graded_u_axis(g: dict, auto: dict, F0: float, nu: int, default_growth: floa
     return uax, u_lo, u_hi, h, h_min, growth
 
 
-def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
+def _build_vu(p, nv, nu, g, v_min_obs, cycle=None) -> Discretisation:
     """2-D generator in (v, u = k x - f), a = 0, on a u grid graded towards u = F0.
 
     * u edges: F0 is an edge; geometric widths from ``grid["u_fine"]`` (default
@@ -867,7 +833,7 @@ def _build_vu(p, nv, nu, g, v_min_obs) -> Discretisation:
     if nv < 8 or nu < 8:
         raise ResolutionError(
             f"Fokker-Planck grid nv={nv}, nx={nu} too coarse: need nv >= 8, nx >= 8")
-    auto = _auto_bounds(p)
+    auto = _auto_bounds(p, cycle)
     v_hi = float(g.get("v_max") or auto["v_max"])
     v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
     vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi), "rad/s")
@@ -1059,7 +1025,7 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
         # widened or given), or finer where that would not resolve f's law along the band
         # (X_CELLS_PER_SIGMA_F)
         s = float(g.get("_refine", 1.0))
-        resolve = int(math.ceil(s * X_CELLS_PER_SIGMA_F * k * span / math.sqrt(D / (2.0 * a))))
+        resolve = int(math.ceil(s * X_CELLS_PER_SIGMA_F * k * span / sigma_f(D, a)))
         nx = min(NX_AUTO_MAX, max(keep_spacing(int(round(DEFAULT_XU[1] * s))), resolve))
     elif widened:  # a given nx is the count over the automatic range; widening keeps spacing
         nx = keep_spacing(nx)

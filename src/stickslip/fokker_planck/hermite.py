@@ -99,14 +99,15 @@ MODES_STEP = 4
 TAIL_SHARE = 0.01
 
 
-def auto_modes(p: dict) -> tuple[int, str]:
+def auto_modes(p: dict, cycle=None) -> tuple[int, str]:
     """The automatic highest mode N of the Hermite form for the parameters ``p``:
     :data:`MODES_PER_DECORRELATION` times ``a dtheta`` (``dtheta`` the slip of one
     deterministic slip from release, rad), rounded, within :data:`MIN_AUTO_MODES` ..
-    :data:`MAX_AUTO_MODES`.  Returns (N, the rule as a sentence for ``stats["modes_rule"]``)."""
+    :data:`MAX_AUTO_MODES`; ``cycle`` that slip (:func:`~stickslip.model.deterministic_slip`),
+    computed if not given.  Returns (N, the rule as a sentence for ``stats["modes_rule"]``)."""
     from .discretisation import _deterministic_cycle
 
-    cyc = _deterministic_cycle(p)
+    cyc = _deterministic_cycle(p) if cycle is None else cycle
     ad = p["a"] * max(cyc["x_max"] - cyc["x_min"], 0.0)
     if ad > PRIOR_MAX_DECORRELATION:
         return MIN_AUTO_MODES, (f"automatic: a x the deterministic slip = {ad:.3g} > "
@@ -338,14 +339,15 @@ class HermiteDiscretisation:
         return np.asarray(x).reshape(self.n_block, self.modes + 1).T
 
 
-def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: float
-                  ) -> HermiteDiscretisation:
+def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: float,
+                  cycle=None) -> HermiteDiscretisation:
     """The Hermite form of the full model on (nv, nu) blocks with modes 0 .. ``modes``.
 
     ``g`` as for the 2-D form (``v_max``, ``v_lo``, ``u_range``, ``u_fine``, ``u_growth``,
     ``order``) and ``coupling`` (``"auto"``: central, then paired where that density is
     negative, see :func:`solve_hermite_robust`; ``"central"``; ``"paired"``); the automatic v and u ranges are those of the full model (the (v, x, u) form's
-    :func:`~.discretisation._auto_bounds_fu`), which hold f's spread, not the a = 0 ones.
+    :func:`~.discretisation._auto_bounds_fu`), which hold f's spread, not the a = 0 ones;
+    ``cycle`` the deterministic slip they start from (computed if not given).
     """
     from .discretisation import _auto_bounds_fu, _build_vu
 
@@ -362,12 +364,12 @@ def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: flo
     gb = dict(g, _u_growth_default=HERMITE_U_GROWTH,
               _u_growth_below_default=HERMITE_U_GROWTH_BELOW)
     if a > 0.0:  # else the a = 0 bounds of the 2-D block
-        auto = _auto_bounds_fu(p)
+        auto = _auto_bounds_fu(p, cycle)
         if not gb.get("u_range"):
             gb["u_range"] = auto["u_range"]
         if not gb.get("v_max"):
             gb["v_max"] = auto["v_max"]
-    base = _build_vu(p, nv, nu, gb, v_min_obs)
+    base = _build_vu(p, nv, nu, gb, v_min_obs, cycle=cycle)
     sigma = math.sqrt(D / (2.0 * a)) if a > 0.0 else math.inf
     c = math.sqrt(a * D / 2.0)  # a sigma
     n, M = base.n_unknowns, modes + 1
