@@ -9,7 +9,7 @@ import pytest
 from stickslip.errors import SceneError
 from stickslip.fokker_planck import evolve, solve_stationary
 from stickslip.fokker_planck.evolution import FokkerPlanckPDE
-from stickslip.fokker_planck.hermite import HermiteSolution
+from stickslip.fokker_planck.forms.hermite import HermiteSolution
 from stickslip.scene import load_scene
 
 #: a small Hermite grid: 24 x 24 (v, u) blocks (graded u: ~3e3 cells), modes 0 .. 4 (1.5e4

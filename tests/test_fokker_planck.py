@@ -329,10 +329,11 @@ def test_stationary_solve_is_the_same_for_any_blas_thread_count(method):
 def test_automatic_method_falls_back_on_the_direct_solve(monkeypatch):
     """Above the direct limit the automatic method is GMRES; if that fails, the automatic
     choice solves directly and records why, while an explicit Krylov request raises."""
-    from stickslip.fokker_planck import discretisation, stationary
+    from stickslip.fokker_planck import stationary
+    from stickslip.fokker_planck.forms import xu
 
     scene = _three_d()
-    monkeypatch.setattr(discretisation, "XU_DIRECT_LIMIT", 0)  # every grid is "large"
+    monkeypatch.setattr(xu, "XU_DIRECT_LIMIT", 0)  # every grid is "large"
     ok = solve_stationary(scene, grid=SMALL[3], check="off")
     assert ok.stats["method"] == "krylov" and "krylov_failure" not in ok.stats
     monkeypatch.setattr(stationary, "KRYLOV_MAX_CYCLES", 0)  # GMRES can no longer converge
@@ -463,7 +464,7 @@ def test_3d_second_order_defect_correction(grid):
 
 
 def test_numba_defect_matches_numpy_reference():
-    from stickslip.fokker_planck.discretisation import high_order_defect
+    from stickslip.fokker_planck.fluxes import high_order_defect
     from stickslip.fokker_planck.evolution import _make_defect
 
     disc = discretise(_full(), grid=SMALL[3])

@@ -1,4 +1,4 @@
-"""Tests of the Hermite-in-f form of the full model (stickslip.fokker_planck.hermite)."""
+"""Tests of the Hermite-in-f form of the full model (stickslip.fokker_planck.forms.hermite)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 from stickslip.errors import ResolutionError, ResolutionWarning, SceneError
 from stickslip.fokker_planck import discretise, log_edges, solve_stationary
-from stickslip.fokker_planck.hermite import (
+from stickslip.fokker_planck.forms.hermite import (
     DEFAULT_HERMITE, HERMITE_U_GROWTH, HERMITE_U_GROWTH_BELOW, HermiteDiscretisation,
     hermite_functions,
 )
@@ -258,7 +258,7 @@ def test_the_ilu_settings_do_not_change_the_answer(order, single, monkeypatch):
     against direct above; the stuck fraction within issue 21's 1e-7: a stop at a change of
     1e-9 leaves 0.9-1.5e-7 in l1 and up to 1.8e-8 in the stuck fraction from the direct
     solve, measured for all four settings)."""
-    from stickslip.fokker_planck import hermite
+    from stickslip.fokker_planck.forms import hermite
 
     scene = _scene()
     grid = {**SMALL, "modes": 4}
@@ -361,7 +361,7 @@ def test_negative_parts_beyond_the_tolerance_are_warned_of():
     coarse grid has negative parts far above NEGATIVE_MASS_TOL (measured: 6.9e-4 after the
     paired coupling on the quick stability grid); with fp.form = hermite asked for, the solve
     keeps that answer, says so and names the keys to change."""
-    from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
+    from stickslip.fokker_planck.forms.hermite import NEGATIVE_MASS_TOL
 
     with pytest.warns(ResolutionWarning, match="negative parts .* fp.form = xu"):
         sol = solve_stationary(_scene(V=1.0, **{"fp.nv": 24, "fp.nu": 48}))
@@ -386,7 +386,7 @@ def _check_automatic_answer(scene):
     grid are the user's; the discarded solve's are not).  Returns the solution."""
     import warnings
 
-    from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
+    from stickslip.fokker_planck.forms.hermite import NEGATIVE_MASS_TOL
     from stickslip.fokker_planck.stationary import FALLBACK_NOTE
 
     with warnings.catch_warnings(record=True) as caught:
@@ -446,7 +446,7 @@ def test_automatic_form_falls_back_on_the_finite_volumes_where_the_hermite_solve
     """A Hermite solve that raises ResolutionError (seen: GMRES stalling at a = 1000, V = 1 on
     the 24 x 48 grid with the default u growth) is not the user's error: the automatic form
     answers with the (v, x, u) finite volumes and says why; fp.form = hermite still raises."""
-    from stickslip.fokker_planck import hermite
+    from stickslip.fokker_planck.forms import hermite
 
     def failing(disc, method="auto"):
         raise ResolutionError("Fokker-Planck: GMRES did not converge on the Hermite system")
@@ -481,7 +481,7 @@ def test_paired_coupling_keeps_a_stability_corner_positive():
     to its u-end leak."""
     import warnings
 
-    from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
+    from stickslip.fokker_planck.forms.hermite import NEGATIVE_MASS_TOL
 
     scene = _scene(V=1.0, a=1000.0, **{"fp.nv": 24, "fp.nu": 48})
     # the quick grid's u growth as measured (1.25 both sides; at the default 1.09 above F0 the
@@ -514,7 +514,7 @@ def test_the_automatic_mode_count_follows_the_decorrelation_during_a_slip():
     MIN_AUTO_MODES .. MAX_AUTO_MODES.  k = 0.12 slips 2.4x farther than k = 0.36 (a dtheta
     0.60 against 0.25, measured), so it gets more modes (10 against 6), and the solution says
     which rule chose them; a given fp.modes is kept."""
-    from stickslip.fokker_planck import hermite
+    from stickslip.fokker_planck.forms import hermite
 
     base = discretise(load_scene("couette-2006", {"V": 0.01}), grid=SMALL)
     far = discretise(load_scene("couette-2006-k0.12", {"V": 0.01}), grid=SMALL)
@@ -535,7 +535,7 @@ def test_the_a_posteriori_mode_check_raises_a_truncated_count(monkeypatch):
     modes, whose amplitude is below it (0.022), and the answer is that of asking for those
     modes (the same direct solve, to the defect correction's stop, 1e-9 a sweep); stats say
     why.  With fp.modes given nothing is re-solved."""
-    from stickslip.fokker_planck import hermite
+    from stickslip.fokker_planck.forms import hermite
 
     scene = load_scene("couette-2006-k0.12", {"V": 0.01})
     monkeypatch.setattr(hermite, "MODES_PER_DECORRELATION", 1.0)

@@ -78,8 +78,9 @@ import stickslip as ss
 from stickslip import effects as E
 from stickslip.errors import ResolutionError, ResolutionWarning
 from stickslip.fokker_planck import solve_stationary
-from stickslip.fokker_planck.hermite import NEGATIVE_MASS_TOL
+from stickslip.fokker_planck.forms.hermite import NEGATIVE_MASS_TOL
 from stickslip.kernels import make_kernel
+from stickslip.model import sigma_f
 from stickslip.observers import Observer, VelocityHistogram
 from stickslip.simulate import Problem
 
@@ -221,10 +222,6 @@ class StabilityProbe(Observer):
 # ---------------------------------------------------------------------------------------------
 
 
-def sigma_f(vals) -> float:
-    return math.sqrt(vals["D"] / (2 * vals["a"])) if vals["a"] > 0 else math.inf
-
-
 def extension_bound(vals, T: float, v_peak: float) -> float:
     """A-priori bound (rad) on the range of the spring extension x over a run of length T.
 
@@ -234,7 +231,7 @@ def extension_bound(vals, T: float, v_peak: float) -> float:
     side) or 10 sqrt(D V T) (a = 0: Brownian in theta over the angle V T).
     """
     k, F0, g = vals["k"], vals["F0"], vals["gamma"]
-    noise = 16 * sigma_f(vals) if vals["a"] > 0 else 10 * math.sqrt(vals["D"] * vals["V"] * T)
+    noise = 16 * sigma_f(vals["D"], vals["a"]) if vals["a"] > 0 else 10 * math.sqrt(vals["D"] * vals["V"] * T)
     return (3 * F0 + 2 * g * max(vals["V"], vals["v0"], v_peak) + noise) / k
 
 

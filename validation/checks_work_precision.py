@@ -842,7 +842,7 @@ def couette_study(size) -> dict:
         fp_rows += rows
     # the worst-bin measures: bins chosen by independent fine-dt runs, judged against the
     # Hermite form extrapolated to zero cell size (its error estimated, see fp_reference)
-    from stickslip.fokker_planck.hermite import DEFAULT_HERMITE
+    from stickslip.fokker_planck.forms.hermite import DEFAULT_HERMITE
 
     mcref = couette_mc_reference(size)
     masks = bin_masks(mcref["ref"])

@@ -11,11 +11,13 @@ The form follows the scene (recorded as ``stats["dimension"]``):
 * the full model (a > 0): by default the 3-D (v, x, u = k x - f) finite volumes, u graded at
   the release line (``fp.form = "xu"``); with ``fp.form = "hermite"`` Hermite modes in f,
   each a 2-D (v, u) block of the a = 0 form, coupled through the confinement
-  (:mod:`.hermite`, modes ``fp.modes``): the accurate form at the paper's parameters, not
+  (:mod:`.forms.hermite`, modes ``fp.modes``): the accurate form at the paper's parameters, not
   positive by construction elsewhere (``stats["negative_mass"]``).  Both stationary and in
   time (:func:`evolve`).
 
-See :mod:`.discretisation` for the scheme and :mod:`.evolution` for the py-pde evolution.
+See :mod:`.discretisation` for the scheme (the forms in :mod:`.forms`, one module each, over
+:mod:`.grids`, :mod:`.fluxes` and :mod:`.bounds`) and :mod:`.evolution` for the py-pde
+evolution.
 
 Public API: :func:`solve_stationary`, :class:`FokkerPlanckSolution`, :func:`evolve`,
 :class:`EvolutionResult`, :class:`FokkerPlanckPDE`, :func:`fp_summary`, :func:`plot_fp`,

@@ -38,7 +38,7 @@ from ..blas import single_blas_thread
 from ..errors import SceneError
 from ..inputs import check_positive, evolve_arguments
 from .discretisation import Discretisation, discretise
-from .hermite import HermiteDiscretisation, HermiteSolution
+from .forms.hermite import HermiteDiscretisation, HermiteSolution
 from .stationary import FokkerPlanckSolution
 
 __all__ = ["FokkerPlanckPDE", "EvolutionResult", "GeneratorEulerSolver", "AdaptiveEulerSolver",
@@ -100,7 +100,7 @@ def _make_csr_matvec(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, 
 
 
 def _make_defect(ho: dict[str, np.ndarray], n: int):
-    """numba twin of :func:`~stickslip.fokker_planck.discretisation.high_order_defect` on
+    """numba twin of :func:`~stickslip.fokker_planck.fluxes.high_order_defect` on
     vectors of length ``n`` (the face lists index them): the limited second-order flux
     corrections, van Albada limiter."""
     up, dn, uu = ho["up"], ho["dn"], ho["uu"]
@@ -164,10 +164,10 @@ class FokkerPlanckPDE(_PDEBase):
     def jacobian(self):
         """Jacobian of the rate in the field layout, 1/s: the generator (a constant sparse
         matrix) for the first-order rate; with the limited correction, a callable
-        ``jac(t, y) = G + dC/dm(y)`` (exact, :func:`~.discretisation.high_order_jacobian`)."""
+        ``jac(t, y) = G + dC/dm(y)`` (exact, :func:`~.fluxes.high_order_jacobian`)."""
         if self._ho is None:
             return self.G.tocsc()
-        from .discretisation import high_order_jacobian
+        from .fluxes import high_order_jacobian
 
         G, ho = self.G, self._ho
 
@@ -178,7 +178,7 @@ class FokkerPlanckPDE(_PDEBase):
 
     def rate_data(self, data: np.ndarray) -> np.ndarray:
         """numpy rate ``G m + C(m)`` on flat field data."""
-        from .discretisation import high_order_defect
+        from .fluxes import high_order_defect
 
         x = np.ravel(data)
         y = self.G @ x
@@ -289,7 +289,7 @@ class GeneratorEulerSolver(_SolverBase):
         if ho is None:
             step = solve
         else:
-            from .discretisation import high_order_defect
+            from .fluxes import high_order_defect
             from .stationary import anderson_fixed_point
 
             self.info.update(dc_sweeps=0, dc_sweeps_max=0, dc_change_max=0.0)
@@ -601,7 +601,7 @@ class AdaptiveEulerSolver(_SolverBase):
     def make_stepper(self, state, dt: float | None = None):
         from pde.trackers.base import FinishedSimulation
 
-        from .discretisation import high_order_defect
+        from .fluxes import high_order_defect
         from .stationary import DC_TOL, anderson_fixed_point
 
         eq = self.pde
@@ -619,7 +619,7 @@ class AdaptiveEulerSolver(_SolverBase):
         mass_pos = eq.positions[0::stride]
         pin = int(eq.positions[eq.disc.pin])
         if hermite:  # the stationary solve's incomplete LU: its order and precision
-            from .hermite import ILU_SINGLE, ilu_order
+            from .forms.hermite import ILU_SINGLE, ilu_order
 
             order = ilu_order(eq.disc)
             solves = _ShiftedSolves(eq.G, info, single=ILU_SINGLE, order=eq.positions

@@ -577,7 +577,7 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
     slow contraction (80-200 iterations on the 3-D grids); Anderson mixing cuts that to a few
     tens.  Returns (m, iterations, last change |Phi(m) - m|_1).
     """
-    from .discretisation import high_order_defect
+    from .fluxes import high_order_defect
 
     last = [None]
 
@@ -863,7 +863,7 @@ class FokkerPlanckSolution:
 
 
 def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
-    from .hermite import HermiteDiscretisation, solve_hermite_robust
+    from .forms.hermite import HermiteDiscretisation, solve_hermite_robust
 
     if isinstance(disc, HermiteDiscretisation):
         return solve_hermite_robust(disc, method)
@@ -905,7 +905,7 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
     wall = time.perf_counter() - t0
     Gm = G @ m
     if ho is not None:
-        from .discretisation import high_order_defect
+        from .fluxes import high_order_defect
 
         Gm = Gm + high_order_defect(ho, m)
     resid = rate_scaled_residual(Gm, G.diagonal(), m)
@@ -1019,7 +1019,7 @@ def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolutio
     import dataclasses
     from types import MappingProxyType
 
-    from .hermite import NEGATIVE_MASS_TOL
+    from .forms.hermite import NEGATIVE_MASS_TOL
 
     c0, w0 = time.process_time(), time.perf_counter()
     asked = dict(grid or {})  # the boundary check widens the bounds of the grid it is given
@@ -1142,7 +1142,7 @@ def _solve_checked(scene, V, grid, method, check) -> FokkerPlanckSolution:
 
 def _form_name(disc) -> str:
     """Short name of a solution's form: "cir", "vu", "xu" or "hermite"."""
-    from .hermite import HermiteDiscretisation
+    from .forms.hermite import HermiteDiscretisation
 
     if isinstance(disc, HermiteDiscretisation):
         return "hermite"

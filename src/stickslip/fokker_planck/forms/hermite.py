@@ -10,7 +10,7 @@ the stuck transport do not depend on f.  Writing the moving and the stuck densit
 
     A_0 p_m - m a v p_m - c T p_{m-1} + c (m + 1) T p_{m+1} = 0,      c = a sigma,
 
-where ``A_0`` is the generator of the a = 0 form (:func:`~.discretisation._build_vu`: v
+where ``A_0`` is the generator of the a = 0 form (:func:`~.vu._build_vu`: v
 transport, u drift k (V - v), u diffusion D v / 2, sticking and release, with its limited
 second-order v correction applied to every block), and ``T = -d_u(v .)`` (``v d_u p = -T p``)
 carries the restoring drift ``a f v`` in u and the f-u cross-diffusion of the shared noise.
@@ -45,8 +45,8 @@ import numpy as np
 from scipy import special as scipy_special
 import scipy.sparse as sp
 
-from ..errors import ResolutionError, ResolutionWarning
-from .stationary import FokkerPlanckSolution, rate_scaled_residual
+from ...errors import ResolutionError, ResolutionWarning
+from ..stationary import FokkerPlanckSolution, rate_scaled_residual
 
 __all__ = ["HermiteDiscretisation", "HermiteSolution", "build_hermite", "hermite_functions",
            "DEFAULT_HERMITE"]
@@ -105,7 +105,7 @@ def auto_modes(p: dict, cycle=None) -> tuple[int, str]:
     deterministic slip from release, rad), rounded, within :data:`MIN_AUTO_MODES` ..
     :data:`MAX_AUTO_MODES`; ``cycle`` that slip (:func:`~stickslip.model.deterministic_slip`),
     computed if not given.  Returns (N, the rule as a sentence for ``stats["modes_rule"]``)."""
-    from .discretisation import _deterministic_cycle
+    from ..bounds import _deterministic_cycle
 
     cyc = _deterministic_cycle(p) if cycle is None else cycle
     ad = p["a"] * max(cyc["x_max"] - cyc["x_min"], 0.0)
@@ -200,7 +200,7 @@ def paired_coupling(base) -> tuple[sp.csr_matrix, sp.csr_matrix, np.ndarray]:
     (1/s, moving cells only) whose product is the block's own u diffusion.
 
     With the block densities ``P_j = m_j / w_j`` (``w`` the SG fitted control widths of the
-    block, :func:`~.discretisation._fitted_sg_u`) and the node gaps ``D_j = xi_{j+1} - xi_j``,
+    block, :func:`~..fluxes._fitted_sg_u`) and the node gaps ``D_j = xi_{j+1} - xi_j``,
     ``R`` is the forward gradient ``v w_j (P_{j+1} - P_j) / D_j`` (zero in the last u cell) and
     ``L`` the backward divergence ``v (q_j / w_j - q_{j-1} / w_{j-1})`` over the faces that
     exist.  ``L R / v`` is then exactly the physical-diffusion part ``(P_{j+1} - P_j) / D_j -
@@ -346,10 +346,11 @@ def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: flo
     ``g`` as for the 2-D form (``v_max``, ``v_lo``, ``u_range``, ``u_fine``, ``u_growth``,
     ``order``) and ``coupling`` (``"auto"``: central, then paired where that density is
     negative, see :func:`solve_hermite_robust`; ``"central"``; ``"paired"``); the automatic v and u ranges are those of the full model (the (v, x, u) form's
-    :func:`~.discretisation._auto_bounds_fu`), which hold f's spread, not the a = 0 ones;
+    :func:`~..bounds._auto_bounds_fu`), which hold f's spread, not the a = 0 ones;
     ``cycle`` the deterministic slip they start from (computed if not given).
     """
-    from .discretisation import _auto_bounds_fu, _build_vu
+    from ..bounds import _auto_bounds_fu
+    from .vu import _build_vu
 
     a, D, k = p["a"], p["D"], p["k"]
     if D <= 0.0:
@@ -531,7 +532,7 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
     the cycle) or its restart; else plain ones, the first aiming at a relative residual of
     1e-3 and each further one 100x lower.  Returns (solve(b, x0, accept), info) as
     ``_factorise``; ``solve.precond`` is the preconditioner."""
-    from .stationary import _pinned_system, incomplete_lu, krylov_solver
+    from ..stationary import _pinned_system, incomplete_lu, krylov_solver
 
     A, _ = _pinned_system(G.tocsc(), pin)
     info: dict[str, Any] = {"method": "krylov", "iterations": 0}
@@ -571,7 +572,7 @@ KRYLOV_BASIS_BYTES = 8e8
 def hermite_restart(n: int) -> int:
     """GMRES restart of the Hermite system of ``n`` unknowns: KRYLOV_RESTART, or fewer steps
     where their basis would exceed :data:`KRYLOV_BASIS_BYTES` (at least 20)."""
-    from .stationary import KRYLOV_RESTART
+    from ..stationary import KRYLOV_RESTART
 
     return int(max(20, min(KRYLOV_RESTART, KRYLOV_BASIS_BYTES // (12 * n))))
 
@@ -601,7 +602,7 @@ def _pinned_in_place(A: sp.csr_matrix, pin: int) -> sp.csr_matrix:
     zeroed, the diagonal one set to 1), so that no copy of a large Newton matrix is made
     (:func:`~.stationary._pinned_system` makes three); that function where the diagonal entry
     is not stored."""
-    from .stationary import _pinned_system
+    from ..stationary import _pinned_system
 
     start, end = A.indptr[pin], A.indptr[pin + 1]
     hit = np.flatnonzero(A.indices[start:end] == pin)
@@ -618,13 +619,13 @@ def _newton(G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve,
 
     The limited correction ``C`` is homogeneous of degree one in the masses (van Albada's
     slope is), so ``C(m) = J(m) m`` with ``J`` its exact Jacobian
-    (:func:`~.discretisation.high_order_jacobian`), and the Newton step from ``m_k`` is the
+    (:func:`~..fluxes.high_order_jacobian`), and the Newton step from ``m_k`` is the
     null vector of ``G + J(m_k)``: the pinned system of that matrix, by flexible GMRES from
     ``m_k`` preconditioned by the incomplete LU of ``G`` (reused; ``solve.precond``), to the
     accept ``NEWTON_FORCING`` times the current residual.  Returns (m with unit mode-0 mass,
     steps, final rate-scaled residual of ``G m + C(m)``)."""
-    from .discretisation import high_order_defect, high_order_jacobian
-    from .stationary import KRYLOV_MAX_CYCLES, gmres_rate_scaled
+    from ..fluxes import high_order_defect, high_order_jacobian
+    from ..stationary import KRYLOV_MAX_CYCLES, gmres_rate_scaled
 
     G = G.tocsr()
     diag = G.diagonal()
@@ -678,8 +679,8 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     -------
     HermiteSolution
     """
-    from .discretisation import high_order_defect
-    from .stationary import DC_TOL, _factorise, anderson_fixed_point
+    from ..fluxes import high_order_defect
+    from ..stationary import DC_TOL, _factorise, anderson_fixed_point
 
     G = disc.generator
     n = G.shape[0]
