@@ -441,6 +441,27 @@ def test_2d_graded_release_layer_against_monte_carlo():
     assert pdf[10] == pytest.approx(225.0, rel=0.15)
 
 
+@SMEARED_F_OK
+@pytest.mark.parametrize("form", [1, 2, "xu", "hermite"])
+def test_each_form_builds_what_its_registry_entry_declares(form):
+    """forms.FORMS is the contract: the form's discretisation has the coordinates its entry
+    declares, and the solution gives the marginals it lists."""
+    from stickslip.fokker_planck.forms import FORMS
+
+    scenes = {1: (_abbm(), SMALL[1]), 2: (_two_d(), SMALL[2]), "xu": (_three_d(), SMALL[3]),
+              "hermite": (load_scene("couette-2006", {"fp.form": "hermite", "V": 0.01}),
+                          {"nv": 16, "nu": 16})}
+    scene, grid = scenes[form]
+    disc = discretise(scene, grid=grid)
+    assert getattr(disc, "base", disc).coords == FORMS[form].coords
+    sol = solve_stationary(scene, grid=grid, check="off")
+    for name in FORMS[form].marginals:
+        edges, density = sol.marginal(name)
+        assert edges.size == density.size + 1 and np.all(np.isfinite(density))
+    with pytest.raises(KeyError):
+        sol.marginal("w")  # a coordinate no form has
+
+
 def test_3d_default_form_is_v_x_u_second_order_in_v():
     disc = discretise(_three_d(), grid=SMALL[3])
     assert disc.coords == ("v", "x", "u")
