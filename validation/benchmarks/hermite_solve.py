@@ -9,7 +9,7 @@ resident memory, and the stuck fraction and P(v) (60 log bins from 1e-6 to 1 rad
 the first setting's first run: the largest relative P(v) difference over the bins holding more
 than 1e-5 of the moving time, and over all bins.  Usage::
 
-    python validation/bench_hermite_solve.py [--settings before,default] [--repeat 2]
+    python -m validation.benchmarks.hermite_solve [--settings before,default] [--repeat 2]
         [--preset couette-2006] [--V 0.001] [--modes 6]
 """
 

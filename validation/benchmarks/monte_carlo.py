@@ -1,6 +1,6 @@
 """Benchmark of the inertial Monte-Carlo kernel on couette-2006: speed, dt convergence, baseline.
 
-Run:  python validation/bench_monte_carlo.py [--quick]
+Run:  python -m validation.benchmarks.monte_carlo [--quick]
 
 Prints figures, never asserts on time. Writes validation/report/bench_monte_carlo.json.
 
