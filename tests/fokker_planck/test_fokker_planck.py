@@ -14,10 +14,9 @@ from stickslip.errors import ResolutionError, ResolutionWarning, SceneError
 from stickslip.fokker_planck import (
     discretise, evolve, fp_summary, log_edges, monte_carlo_reference, plot_fp, solve_stationary,
 )
-from stickslip.fokker_planck.compare import (
-    MC_DT_DIVISOR, MC_DT_DIVISOR_STRICT, PDF_GRID_TOL, PDF_GRID_TOL_REFINED, MonteCarloReference,
-)
+from stickslip.fokker_planck.compare import MC_DT_DIVISOR, MC_DT_DIVISOR_STRICT, MonteCarloReference
 from stickslip.scene import load_scene
+from validation.tolerances import PDF_GRID_TOL, PDF_GRID_TOL_REFINED
 
 
 @pytest.fixture(autouse=True)

@@ -19,10 +19,9 @@ import time
 import numpy as np
 
 import stickslip as ss
-from stickslip.fokker_planck.compare import (
-    MC_DT_DIVISOR, MC_DT_DIVISOR_STRICT, PDF_GRID_TOL, PDF_GRID_TOL_2D, PDF_GRID_TOL_HERMITE,
-)
+from stickslip.fokker_planck.compare import MC_DT_DIVISOR, MC_DT_DIVISOR_STRICT
 from validation.suite import CheckResult, check
+from validation.tolerances import PDF_GRID_TOL, PDF_GRID_TOL_2D, PDF_GRID_TOL_HERMITE
 
 FULL = "inertia,friction,brownian,confinement,stick"
 UNCONFINED = "inertia,friction,brownian,stick"  # a = 0: the 2-D (v, u) form

@@ -18,19 +18,6 @@ __all__ = ["MonteCarloReference", "monte_carlo_reference", "MC_DT_DIVISOR",
            "MC_DT_DIVISOR_STRICT"]
 
 
-#: Allowance (relative) for the Fokker-Planck grid error in P(v) at the automatic (v, x, u)
-#: grid over the range holding 99 % of the moving time: the largest error measured in the five
-#: slow-test cases, k = 0.12 excepted (docs/fokker_planck.md, "Tolerances").
-PDF_GRID_TOL = 0.15
-#: The same at ``fp.refine = 2``: above its measured errors by the references' own dt error.
-PDF_GRID_TOL_REFINED = 0.08
-#: The same for the 2-D (v, u) form (a = 0) at its automatic grid, limited v correction on.
-PDF_GRID_TOL_2D = 0.10
-#: The same for the Hermite form (the automatic full-model form) at its automatic grid: its
-#: measured error is 2.2-2.4 % (V = 0.01, k = 0.9, against 16 dt/64 runs), plus the dt/16
-#: references' own time-step error (<= 1.3 % a bin) and room for the three cases measured only
-#: against the quick 8-run check (docs/fokker_planck_hermite.md).
-PDF_GRID_TOL_HERMITE = 0.05
 #: Time-step divisor of the Monte-Carlo references the Fokker-Planck is compared with (tests,
 #: validation, benchmark): the automatic dt biases the Monte Carlo's small-v P(v) by ~10 %.
 MC_DT_DIVISOR = 16
