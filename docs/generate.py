@@ -356,7 +356,7 @@ def api() -> str:
     out = [_NOTICE.format(source="the docstrings of stickslip.__all__"), "",
            "# The public API", "",
            "Everything `import stickslip` exports (`stickslip.__all__`), with its docstring. "
-           "Other modules (e.g. `stickslip.measured`, `stickslip.monte_carlo.observers`) are documented "
+           "Other modules (e.g. `stickslip.analysis`, `stickslip.monte_carlo.observers`) are documented "
            "where they are used.", ""]
     out += [f"- [`{n}`](#{n.lower()})" for n in stickslip.__all__] + [""]
     for name in stickslip.__all__:

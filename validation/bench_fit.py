@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import stickslip as ss
-from stickslip.fit import FIT_PARAMETERS, fit_signal, synthetic_signal
+from stickslip.analysis import FIT_PARAMETERS, fit_signal, synthetic_signal
 
 TARGETS = {"a": 0.10, "D": 0.10, "F0": 0.02, "gamma": 0.10}
 

@@ -648,8 +648,8 @@ def matched_path(V):
 
 def write_atomic(path, data):
     """``data`` as indented JSON at ``path``, replaced in one step (a reader never sees half;
-    :func:`stickslip.sweep.write_atomic`)."""
-    from stickslip.sweep import write_atomic as replace_whole
+    :func:`stickslip.cli.output.write_atomic`)."""
+    from stickslip.cli.output import write_atomic as replace_whole
 
     text = json.dumps(to_json_data(data), indent=1)
     replace_whole(path, lambda tmp: tmp.write_text(text))

@@ -4,7 +4,7 @@
 Run:  python validation/bench_sweep.py [--workers 2] [--out validation/report/bench_sweep.json]
 
 Each size is one sweep of M points over ``seed`` (abbm, the same cost a point, ``duration``
-calibrated on a worker to the target run time), through :func:`stickslip.sweep.run_sweep` on an
+calibrated on a worker to the target run time), through :func:`stickslip.sweeps.run_sweep` on an
 already running cluster whose workers have compiled the kernel (compilation is a once-per-process
 cost, reported separately).  Measured:
 
@@ -44,14 +44,14 @@ CALIBRATION_DURATION = 400.0  # simulated s of the calibration point
 
 
 def _payload(duration: float) -> dict:
-    from stickslip.sweep import plan_sweep
+    from stickslip.sweeps import plan_sweep
 
     return plan_sweep(SCENE, [f"duration={duration!r}"]).payload(0)
 
 
 def _warm(duration: float) -> float:
     """Compile the kernel in this worker process; returns the seconds it took."""
-    from stickslip.sweep import run_point
+    from stickslip.sweeps import run_point
 
     start = time.perf_counter()
     run_point(_payload(duration))
@@ -84,7 +84,7 @@ def main() -> int:
 
     from distributed import Client, LocalCluster
 
-    from stickslip.sweep import run_point, run_sweep
+    from stickslip.sweeps import run_point, run_sweep
 
     print(load())
     start = time.perf_counter()

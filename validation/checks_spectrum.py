@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 import stickslip as ss
-from stickslip.measured import fit_lorentzian, lorentzian
+from stickslip.analysis import fit_lorentzian, lorentzian
 from suite import CheckResult, check
 
 Q_MIN, Q_MAX = 0.9, 60.0

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 import stickslip as ss
-from stickslip.fit import FIT_PARAMETERS, fit_signal, synthetic_signal
+from stickslip.analysis import FIT_PARAMETERS, fit_signal, synthetic_signal
 
 
 def _z(r, p, method):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import stickslip as ss
-from stickslip.fit import FIT_PARAMETERS, fit_signal, synthetic_signal
+from stickslip.analysis import FIT_PARAMETERS, fit_signal, synthetic_signal
 
 V = 0.01
 
@@ -58,7 +58,7 @@ def test_fit_is_the_same_whatever_the_threads(scene, short_signal):
 
 def test_without_torque_F0_is_held_at_the_scene_value(scene, short_signal):
     """From theta alone F0 is not identifiable: it is reported fixed, without a stderr."""
-    from stickslip.measured import MeasuredSignal
+    from stickslip.analysis import MeasuredSignal
 
     sig = MeasuredSignal.from_arrays(short_signal.t, short_signal.theta)
     res = fit_signal(sig, scene, seed=9, sim_ratio=2.0, max_iterations=1, pilot_iterations=0,
@@ -74,7 +74,7 @@ def test_jacobian_noise_term_is_the_covariance_of_the_step_it_adds():
     A^-1 dJ' z with dJ drawn from batch deviations and z from its covariance: 4000 draws of a
     3-parameter, 12-statistic problem; the Monte Carlo variance of each diagonal has a relative
     standard error sqrt(2 / 4000) = 2.2 %, so 10 % is a 4.5-sigma bound (false alarm < 1e-5)."""
-    from stickslip.fit import _error_variants
+    from stickslip.analysis.uncertainty import error_variants
 
     rng = np.random.default_rng(4)
     n_stat, n_par, n_b = 12, 3, 40
@@ -82,9 +82,9 @@ def test_jacobian_noise_term_is_the_covariance_of_the_step_it_adds():
     L = rng.normal(size=(n_stat, n_stat)) / 3
     cov_sw = L @ L.T + np.eye(n_stat)
     dw = rng.normal(size=(n_par, n_b, n_stat)) * 0.5
-    dw -= dw.mean(axis=1, keepdims=True)  # batch deviations, as _difference_deviations gives
+    dw -= dw.mean(axis=1, keepdims=True)  # batch deviations, as difference_deviations gives
     c = 1.0 / (n_b * (n_b - 1))
-    res = _error_variants(Jw, cov_sw, dw, c, np.zeros(n_stat))
+    res = error_variants(Jw, cov_sw, dw, c, np.zeros(n_stat))
     extra = res["covariances"]["sandwich+jacobian"] - res["covariances"]["sandwich"]
     # the pooled difference's noise: a sum over batches of deviations with weights of the
     # batch-means covariance c, i.e. dJ = sqrt(c) * sum_b g_b dw[:, b, :] with g_b ~ N(0, 1)
@@ -96,7 +96,7 @@ def test_jacobian_noise_term_is_the_covariance_of_the_step_it_adds():
     steps = np.einsum("ij,nkj,nk->ni", Ainv, dJ, z)
     np.testing.assert_allclose(np.var(steps, axis=0), np.diag(extra), rtol=0.10)
     # without Jacobian noise every formula is the sandwich
-    quiet = _error_variants(Jw, cov_sw, np.zeros_like(dw), c, np.ones(n_stat))
+    quiet = error_variants(Jw, cov_sw, np.zeros_like(dw), c, np.ones(n_stat))
     for m, cov in quiet["covariances"].items():
         np.testing.assert_allclose(cov, quiet["covariances"]["sandwich"], rtol=1e-12, err_msg=m)
 
@@ -104,17 +104,18 @@ def test_jacobian_noise_term_is_the_covariance_of_the_step_it_adds():
 def test_a_parameter_the_statistics_barely_see_is_not_determined():
     """A Jacobian column 100 times weaker than the others: its stated error is > 50 % and it
     is the weakest singular direction, so it is flagged with both reasons; the others not."""
-    from stickslip.fit import _determined
+    from stickslip.analysis.uncertainty import determined
 
     Jw = np.zeros((6, 3))
     Jw[0, 0], Jw[1, 1], Jw[2, 2] = 20.0, 30.0, 0.2
     su = 1.0 / np.abs(np.diag(Jw[:3]))  # identity covariance of the statistics
-    out = _determined(["gamma", "a", "D"], su, np.array([0.1, 0.1, 0.1]), Jw)
+    svd = np.linalg.svd(Jw, full_matrices=False)[1:]
+    out = determined(["gamma", "a", "D"], su, np.array([0.1, 0.1, 0.1]), *svd)
     assert out["gamma"] == {"determined": True} and out["a"] == {"determined": True}
     assert not out["D"]["determined"]
     assert "relative error 500.0% > 50%" in out["D"]["why"]
     assert "weakest direction" in out["D"]["why"]
-    noisy = _determined(["gamma", "a", "D"], su, np.array([0.1, 1.5, 0.1]), Jw)
+    noisy = determined(["gamma", "a", "D"], su, np.array([0.1, 1.5, 0.1]), *svd)
     assert "within the simulation's noise" in noisy["a"]["why"]
 
 
@@ -252,7 +253,7 @@ def test_cli_fit_writes_fit_json_and_the_figure(short_signal, tmp_path, capsys):
     for v in res["parameters"].values():
         assert v["value"] > 0 and v["stderr"] > 0
         assert isinstance(v["determined"], bool) and (v["determined"] or v["why"])
-    from stickslip.fit import ERROR_METHOD, ERROR_METHODS
+    from stickslip.analysis import ERROR_METHOD, ERROR_METHODS
 
     errors = res["errors"]
     assert errors["method"] == ERROR_METHOD and set(errors["ln_stderr"]) == set(ERROR_METHODS)

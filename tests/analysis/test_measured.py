@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from stickslip.errors import SignalError
-from stickslip.measured import (
+from stickslip.analysis import (
     DRIVE_TOLERANCE, MIN_SAMPLES, MeasuredSignal, angle_noise, check_drive, read_signal,
 )
 
@@ -135,7 +135,7 @@ def sensed(tmp_path_factory):
     """couette-2006 at V = 0.1 for 400 s (about 140 slips), its sensor's signal written by the
     command line's writer and read back, with the true run."""
     import stickslip as ss
-    from stickslip.cli import write_signal
+    from stickslip.cli.output import write_signal
 
     scene = ss.load_scene("couette-2006", {"V": 0.1, "duration": RUN_SECONDS, "trajectories": 1,
                                            "sensor.record": RUN_SECONDS})
@@ -146,7 +146,7 @@ def sensed(tmp_path_factory):
 
 
 def _analyse(scene, signal):
-    from stickslip.measured import analyse_signal
+    from stickslip.analysis import analyse_signal
     from stickslip.monte_carlo.observers import log_edges
 
     s, r = scene.sensor, scene.run
@@ -203,7 +203,7 @@ def test_lorentzian_fit_recovers_an_exact_ornstein_uhlenbeck_law():
     """An exact OU sequence along theta (a = 15 1/rad, D = 0.01 N^2 m^2/rad, 2^18 steps of
     0.005 rad: ~2600 correlation angles), fitted as the analysis fits: a and D within 5 %
     (their standard errors from the Welch average of ~500 segments are ~1-2 %)."""
-    from stickslip.measured import fit_lorentzian
+    from stickslip.analysis import fit_lorentzian
     from stickslip.results import force_spectrum
 
     a, D, h, n = 15.0, 0.01, 0.005, 2**18

@@ -27,7 +27,7 @@ from stickslip.cli import main  # noqa: E402
 from stickslip.errors import SceneError  # noqa: E402
 from stickslip.scene import load_scene  # noqa: E402
 from stickslip.monte_carlo.simulation import simulate_drive  # noqa: E402
-from stickslip.sweep import plan_sweep, read_table, run_point, run_sweep, split_sets  # noqa: E402
+from stickslip.sweeps import plan_sweep, read_table, run_point, run_sweep, split_sets  # noqa: E402
 
 # the task wrappers below run on the workers, which cannot import this test module
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -318,7 +318,7 @@ def test_the_grid_is_the_cartesian_product_of_the_lists():
 
 
 def test_the_package_does_not_import_dask():
-    code = ("import sys, stickslip, stickslip.cli, stickslip.sweep; "
+    code = ("import sys, stickslip, stickslip.cli, stickslip.sweeps; "
             "stickslip.cli.build_parser(); "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed', 'pandas')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -27,8 +27,8 @@ def test_the_signal_file_reads_back_exactly(tmp_path):
     """write_signal's CSV reads back bit for bit through stickslip analyse's reader and numpy;
     its header is the one column list (results.SENSOR_COLUMNS); a trace with another number
     of columns is refused, an empty one is a header alone."""
-    from stickslip.cli import write_signal
-    from stickslip.measured import read_signal
+    from stickslip.cli.output import write_signal
+    from stickslip.analysis import read_signal
     from stickslip.results import SENSOR_COLUMNS
 
     rng = np.random.default_rng(3)
