@@ -220,6 +220,20 @@ def test_lorentzian_fit_recovers_an_exact_ornstein_uhlenbeck_law():
     assert a_fit == pytest.approx(a, rel=0.05) and D_fit == pytest.approx(D, rel=0.05)
 
 
+def test_a_spectrum_too_short_for_the_block_fits_is_reported_without_them():
+    """600 angle samples: enough for the spectrum (8 blocks of 64), too few for the blocks'
+    Lorentzian fits (one spectrum point each in the fit range); the spectrum is reported and
+    the fit left out, where scipy's curve_fit raised TypeError."""
+    from stickslip.analysis.analyse import _fluctuation_spectrum
+
+    n = 600
+    friction = np.random.default_rng(1).normal(size=n)
+    out = _fluctuation_spectrum(np.arange(n) * 1e-3, friction, np.zeros(n, int),
+                                np.ones(n, bool), np.array([0.0]), np.array([n]), 1)
+    assert out is not None and len(out["density"]) == len(out["q"]) > 0
+    assert "lorentzian_fit" not in out
+
+
 def test_cli_analyse_writes_a_run_summary_and_refuses_bad_input(sensed, tmp_path, capsys):
     import json
 

@@ -30,6 +30,9 @@ __all__ = ["analyse_signal", "lorentzian", "fit_lorentzian", "SPECTRUM_BLOCKS",
 SPECTRUM_BLOCKS = 8
 #: Fewest velocity samples in a bin for its mean friction to be reported.
 FRICTION_MIN_COUNT = 20
+#: Fewest spectrum points of a block in the fit range: one more than the Lorentzian's two
+#: parameters, so that the least squares has a residual (and a covariance).
+MIN_FIT_POINTS = 3
 
 
 def lorentzian(q, D, a):
@@ -210,6 +213,8 @@ def _block_lorentzians(blocks, dtheta, qmax, var):
     for blk in blocks:
         qb, Sb, _ = force_spectrum([blk], dtheta, nperseg=len(blocks[-1]) // 4)
         sel = (qb > 0) & (qb <= qmax)
+        if sel.sum() < MIN_FIT_POINTS:  # a block too short to resolve the fit range
+            continue
         a0 = 2.0 * np.pi / (len(blk) * dtheta) * 10
         try:
             est.append(fit_lorentzian(qb[sel], Sb[sel], (2 * a0 * var, a0)))
