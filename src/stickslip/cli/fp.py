@@ -36,8 +36,22 @@ def _mean_mc_runs(matched: dict | None) -> dict | None:
                      for V, runs in matched.items()]}
 
 
+def fp_run_summary(scene, keep: bool = False) -> dict:
+    """The summary ``stickslip fp`` (and a sweep's Fokker-Planck point) writes:
+    :func:`~stickslip.fokker_planck.fp_summary` with every run's ``wall_time`` (s: the
+    solver's own, else the time since the solves began); ``keep`` keeps the solutions."""
+    from ..fokker_planck import fp_summary
+
+    start = time.perf_counter()
+    summary = fp_summary(scene, keep=keep)
+    for run in summary["runs"]:
+        run.setdefault("wall_time", run.get("solver", {}).get("wall_time",
+                                                               time.perf_counter() - start))
+    return summary
+
+
 def cmd_fp(args) -> int:
-    from ..fokker_planck import fp_summary, plot_fp
+    from ..fokker_planck import plot_fp
     from ..fokker_planck.mc_summary import compare_runs, match_monte_carlo
     from ..plotting import plot_velocity_comparison
 
@@ -55,11 +69,8 @@ def cmd_fp(args) -> int:
                 f"{','.join(f'{V:g}' for V in matched)} only (to compare all, run the Monte "
                 f"Carlo with --set V={','.join(f'{V:g}' for V in scene.drives)})",
                 UserWarning, stacklevel=2)
-    start = time.perf_counter()
-    summary = fp_summary(scene, keep=not args.no_figures)
+    summary = fp_run_summary(scene, keep=not args.no_figures)
     solutions = summary.pop("solutions", [])
-    for run in summary["runs"]:
-        run.setdefault("wall_time", run.get("solver", {}).get("wall_time", time.perf_counter() - start))
     if matched is not None:
         compare_runs(summary, matched)
         summary["monte_carlo"] = {"source": str(args.mc), "scene": mc["scene"].get("name"),

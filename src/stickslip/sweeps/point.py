@@ -30,14 +30,9 @@ def _summary_of_point(scene: Scene, solver: str, index: int) -> dict:
         # spawn key (index,): the streams simulate() gives drive `index` of a scene
         result = simulate_drive(scene, V, index, threads=1)
         return SimulationResult(scene, [result]).to_summary()
-    from ..fokker_planck import fp_summary
+    from ..cli.fp import fp_run_summary
 
-    start = time.perf_counter()
-    summary = fp_summary(scene)
-    for run in summary["runs"]:
-        run.setdefault("wall_time", run.get("solver", {}).get("wall_time",
-                                                               time.perf_counter() - start))
-    return summary
+    return fp_run_summary(scene)
 
 
 def _worker_name() -> str:
