@@ -464,3 +464,61 @@ def test_mean_friction_slope_comes_as_a_fraction(v0):
     F, n, d = friction(-1e-3, p)
     # below 0: the C1 continuation F0 - gamma v (weakening), the straight line (linear)
     assert (F, n / d) == pytest.approx((0.55 + 0.2e-3, -0.2) if v0 else (0.55 - 0.2e-3, 0.2))
+
+
+# ---------------------------------------------------------------------------------------------
+# the lowest velocity bins at the default step (effects.C_NOISE_RELEASE and the release floor)
+# ---------------------------------------------------------------------------------------------
+
+#: the accuracy asked of the default step's P(v) bin by bin (docs/monte_carlo.md)
+LOW_BAND = 0.02
+#: standard errors allowed beyond the band: 20 bins, Student t with ~30 degrees of freedom, a
+#: false alarm of 1e-4 per bin, below 2e-3 in all (Bonferroni)
+LOW_Z = 4.5
+LOW_V, LOW_RUNS, LOW_DURATION = 0.1, 16, 2500.0  # 16 runs x 2500 s: 4e4 simulated s, ~5e6 steps
+
+
+def _low_bins(dt_divisor, seed):
+    """P(v) per bin from 1e-6 to 1e-4 rad/s at V = 0.1 (mean and standard error over 16 runs)."""
+    from stickslip.monte_carlo.effects import automatic_dt
+
+    base = _scene("couette-2006", V=LOW_V)
+    scene = _scene("couette-2006", V=",".join([repr(LOW_V)] * LOW_RUNS), duration=LOW_DURATION,
+                   trajectories=1, seed=seed, dt=automatic_dt(base, LOW_V) / dt_divisor)
+    runs = simulate(scene, threads=2).runs
+    e = np.asarray(runs[0].velocity_pdf["edges"])
+    low = np.sqrt(e[1:] * e[:-1]) < 1e-4
+    d = np.array([r.velocity_pdf["density"] for r in runs])[:, low]
+    return d.mean(0), d.std(0, ddof=1) / math.sqrt(LOW_RUNS)
+
+
+def _beyond_band(run, ref):
+    """The largest |P/P_ref - 1| beyond LOW_BAND + LOW_Z standard errors (> 0: rejected)."""
+    (m, se), (mr, ser) = run, ref
+    rel = m / mr - 1.0
+    return float(np.max(np.abs(rel) - LOW_BAND - LOW_Z * np.hypot(se, ser) / mr))
+
+
+@pytest.fixture(scope="module")
+def low_bins_fine():
+    """The reference: the same kernel at 1/8 of the automatic step (its own seeds)."""
+    return _low_bins(8.0, seed=501)
+
+
+def test_lowest_velocity_bins_at_default_step(low_bins_fine):
+    """At V = 0.1 and the default step, every P(v) bin from 1e-6 to 1e-4 rad/s is within 2 % of
+    the run at dt/8, up to 4.5 standard errors (20 bins; false alarm < 2e-3)."""
+    assert _beyond_band(_low_bins(1.0, seed=502), low_bins_fine) <= 0.0
+
+
+def test_lowest_velocity_bins_reject_the_old_release_floor(low_bins_fine, monkeypatch):
+    """Negative control: the floor eps min(I k V/D, I/gamma) at every small velocity after any
+    release (C_NOISE_RELEASE = C_RELEASE_FLOOR = 0.2 for all time: the kernel before this
+    limit) puts the bins near the first step's end velocity ~6 % high at V = 0.1; the test above
+    must reject it (5.7-6.3 standard errors beyond the band with seeds 502-504)."""
+    from stickslip.monte_carlo import effects as E
+
+    monkeypatch.setattr(E, "C_NOISE_RELEASE", 0.2)
+    monkeypatch.setattr(E, "C_RELEASE_FLOOR", 0.2)
+    monkeypatch.setattr(E, "C_DRIVE", math.inf)
+    assert _beyond_band(_low_bins(1.0, seed=502), low_bins_fine) > 0.0

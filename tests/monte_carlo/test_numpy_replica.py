@@ -60,7 +60,7 @@ def test_states_and_counters_agree(pair):
     np.testing.assert_array_equal(tr.stats, ref.stats)  # integer counters: exact
     np.testing.assert_allclose(tr.state0, ref.state0, rtol=RTOL, atol=0)  # see RTOL
     # stuck time and v may be exactly 0 at the end; atol is 1e-12 of the scale of each entry
-    scale = np.maximum(np.abs(tr.state), [1.0, problem.V, 1.0, 1e-2, 1.0, 1.0])
+    scale = np.maximum(np.abs(tr.state), [1.0, problem.V, 1.0, 1e-2, 1.0, 1.0, 1.0])
     np.testing.assert_array_less(np.abs(tr.state - ref.state), RTOL * scale)
     if problem.scene.inertial:
         assert tr.stats[1] > 5, "the comparison must include several stick events"

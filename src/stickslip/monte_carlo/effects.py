@@ -21,8 +21,9 @@ from .elementary import log1p_compiled as _log1p
 from ..scene import Scene
 
 # indices into the parameter vector p (float64)
-P_I, P_K, P_V, P_F0, P_GAMMA, P_V0, P_A, P_D, P_DT, P_C_INST, P_C_THETA, P_C_NOISE = range(12)
-N_PARAMS = 12
+(P_I, P_K, P_V, P_F0, P_GAMMA, P_V0, P_A, P_D, P_DT, P_C_INST, P_C_THETA, P_C_NOISE,
+ P_C_RELEASE, P_C_DRIVE, P_C_RELEASE_FLOOR) = range(15)
+N_PARAMS = 15
 
 #: Largest fraction of the local instability time I/|dF/dv| one step may span where the friction
 #: weakens (v < v0): the growth of the slip must be resolved, it cannot be stepped over.
@@ -33,13 +34,22 @@ C_THETA = 0.1
 #: Relative velocity error allowed from freezing the random force over a step. Over a step h
 #: at velocity v the force moves by sqrt(D v h); the velocity answers with h/I of it when
 #: h < I/gamma (inertial) and 1/gamma of it beyond (overdamped), so the step is limited to
-#: (eps I)^{2/3} (v/D)^{1/3}, or eps^2 gamma^2 v/D in the overdamped regime. Just after a
-#: release v -> 0, where noise overtakes the drive k V t after ~ I k V/D: the limit never goes
-#: below eps min(I k V/D, I/gamma). Creep and re-sticks at small velocity are then resolved.
+#: (eps I)^{2/3} (v/D)^{1/3}, or eps^2 gamma^2 v/D in the overdamped regime.
 C_NOISE = 0.2
-#: ... and never below NOISE_FLOOR times the base step: where noise dominates at every scale
-#: (c = 2 gamma k V/D -> 0) the limit would shrink with v towards 0; the floor bounds the cost
-#: at 1/NOISE_FLOOR times the base step count (accuracy there is then set by ``dt``).
+#: The tolerance instead of C_NOISE within C_DRIVE T of a release, T = min(I k V/D, I/gamma)
+#: (the drive k V t dominates the noise that long): the velocity's passage from drive- to
+#: noise-dominated growth needs the tighter one (docs/monte_carlo.md, "after a release").
+C_NOISE_RELEASE = 0.1
+#: The window after a release in which C_NOISE_RELEASE holds, in units of T.
+C_DRIVE = 4.0
+#: The noise limit's floor in that window, in units of T: eps^2/2 (eps = C_NOISE_RELEASE), the
+#: step from rest whose end velocity's own limit is that step; the first step's missing noise
+#: biases P(v) below its end velocity by ~ h/T, so the floor must stay well below T.
+C_RELEASE_FLOOR = 0.5 * C_NOISE_RELEASE**2
+#: The noise limit never goes below NOISE_FLOOR times the base step: where noise dominates at
+#: every scale (c = 2 gamma k V/D -> 0) the limit would shrink with v towards 0; the floor
+#: bounds the cost at 1/NOISE_FLOOR times the base step count (accuracy there is then set
+#: by ``dt``).
 NOISE_FLOOR = 0.01
 #: Below this y, 1 - e^{-y} is summed from its Taylor series to y^7 (truncation below 1e-17
 #: of it: under one rounding) instead of calling libm's expm1, ~3x slower on the step's path.
@@ -208,30 +218,43 @@ class RandomFriction:
         return force_bridge
 
     def make_noise_step_limit(self):
-        """Compiled ``(v, p) -> h_max`` (s): the noise time scale limit, see :data:`C_NOISE`."""
+        """Compiled ``(v, released, p) -> h_max`` (s): the noise time scale limit at velocity v
+        (rad/s); ``released``: within the window after a release (see :data:`C_NOISE`,
+        :data:`C_NOISE_RELEASE`, :meth:`make_noise_free_velocity`)."""
 
         @nb.njit(inline="always")
-        def noise_step_limit(v, p):
-            I, D, g, eps = p[P_I], p[P_D], p[P_GAMMA], p[P_C_NOISE]
+        def noise_step_limit(v, released, p):
+            I, D, g = p[P_I], p[P_D], p[P_GAMMA]
             relax = I / g
+            eps, lo = p[P_C_NOISE], NOISE_FLOOR * p[P_DT]
+            if released:
+                eps = p[P_C_RELEASE]
+                lo = max(lo, p[P_C_RELEASE_FLOOR] * min(I * p[P_K] * p[P_V] / D, relax))
             h = np.cbrt(eps * eps * I * I * v / D)  # inertial response, (eps I)^2/3 (v/D)^1/3
             if h > relax:  # overdamped response: the velocity follows the force, dv = df/gamma
                 h = eps * eps * g * g * v / D
-            return max(h, eps * min(I * p[P_K] * p[P_V] / D, relax), NOISE_FLOOR * p[P_DT])
+            return max(h, lo)
 
         return noise_step_limit
 
     def make_noise_free_velocity(self):
-        """Compiled ``p -> v_quiet`` (rad/s): at v >= v_quiet the noise limit is at least the
-        base step ``dt``, so a kernel need not evaluate it (both branches of
-        :meth:`make_noise_step_limit` are increasing in v; 1e-6 above their crossing of dt
-        covers the rounding of the cube root)."""
+        """Compiled ``p -> (v_quiet, v_quiet_release, window)``: at v >= v_quiet (rad/s) the
+        noise limit is at least the base step ``dt``, so a kernel need not evaluate it
+        (v_quiet_release: the same within the window after a release); ``window`` (s) is that
+        window, C_DRIVE min(I k V/D, I/gamma). Both branches of :meth:`make_noise_step_limit`
+        are increasing in v; 1e-6 above their crossing of dt covers the cube root's rounding."""
+
+        @nb.njit(inline="always")
+        def quiet(eps, p):
+            I, D, g, dt = p[P_I], p[P_D], p[P_GAMMA], p[P_DT]
+            return (1.0 + 1e-6) * max(dt * dt * dt * D / (eps * eps * I * I),
+                                      dt * D / (eps * eps * g * g))
 
         @nb.njit(inline="always")
         def noise_free_velocity(p):
-            I, D, g, eps, dt = p[P_I], p[P_D], p[P_GAMMA], p[P_C_NOISE], p[P_DT]
-            return (1.0 + 1e-6) * max(dt * dt * dt * D / (eps * eps * I * I),
-                                      dt * D / (eps * eps * g * g))
+            I, D = p[P_I], p[P_D]
+            window = p[P_C_DRIVE] * min(I * p[P_K] * p[P_V] / D, I / p[P_GAMMA])
+            return quiet(p[P_C_NOISE], p), quiet(p[P_C_RELEASE], p), window
 
         return noise_free_velocity
 
@@ -256,7 +279,7 @@ class NoRandomFriction:
 
     def make_noise_step_limit(self):
         @nb.njit(inline="always")
-        def noise_step_limit(v, p):
+        def noise_step_limit(v, released, p):
             return np.inf
 
         return noise_step_limit
@@ -264,7 +287,7 @@ class NoRandomFriction:
     def make_noise_free_velocity(self):
         @nb.njit(inline="always")
         def noise_free_velocity(p):
-            return -np.inf  # no noise limit at any velocity
+            return -np.inf, -np.inf, -np.inf  # no noise limit at any velocity, no window
 
         return noise_free_velocity
 
@@ -334,4 +357,5 @@ def parameter_vector(scene: Scene, V: float, dt: float) -> np.ndarray:
     p[P_I], p[P_K], p[P_V], p[P_F0], p[P_GAMMA] = v["I"], v["k"], V, v["F0"], v["gamma"]
     p[P_V0], p[P_A], p[P_D], p[P_DT] = v["v0"], v["a"], v["D"], dt
     p[P_C_INST], p[P_C_THETA], p[P_C_NOISE] = C_INSTABILITY, C_THETA, C_NOISE
+    p[P_C_RELEASE], p[P_C_DRIVE], p[P_C_RELEASE_FLOOR] = C_NOISE_RELEASE, C_DRIVE, C_RELEASE_FLOOR
     return p

@@ -7,7 +7,8 @@ full (returns 1), or after ``max_events`` moving steps and stick events (returns
 early never cuts a step: only ``t_end`` does, so how a run is split into calls (progress,
 cancellation) does not change the trajectory.
 
-``state`` = [t (s), v (rad/s), x (rad), f (N m), theta (rad), stuck_time (s)];
+``state`` = [t (s), v (rad/s), x (rad), f (N m), theta (rad), stuck_time (s), t_release (s),
+the time of the last release: inertial kernels only];
 ``stats`` = int64 [moving steps, stick events, located stops, grazes].
 
 Inertial kernel (the ``inertia`` effect)
@@ -157,7 +158,8 @@ def borrowed(typingctx, obj):
 @nb.njit(inline="always")
 def as_tuple(p):
     """The parameter vector ``p`` (length :data:`stickslip.monte_carlo.effects.N_PARAMS`) as a tuple."""
-    return (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11])
+    return (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11], p[12],
+            p[13], p[14])
 
 
 def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_limit,
@@ -166,9 +168,10 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
     ros2_step_at = make_ros2_step(mean_friction)
 
     @nb.njit(inline="always")
-    def step_size(v, n, d, t, t_end, v_quiet, p):
-        """The step at velocity v (dF/dv = n/d there, d > 0); above v_quiet the noise limit
-        is known to exceed the base step and is not evaluated (a cube root per step saved)."""
+    def step_size(v, n, d, t, t_end, t_rel, quiet, p):
+        """The step at velocity v (dF/dv = n/d there, d > 0), t_rel the last release; above
+        the velocity where the noise limit is known to exceed the base step (``quiet``, from
+        ``noise_free_velocity``) it is not evaluated (a cube root per step saved)."""
         h = p[P_DT]
         # each limit divides only where it binds (the division is on the critical path)
         if n < 0.0 and p[P_C_INST] * p[P_I] * d < -n * h:
@@ -176,8 +179,12 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
         av = p[P_A] * v
         if av > 0.0 and p[P_C_THETA] < av * h:
             h = p[P_C_THETA] / av
-        if v < v_quiet:
-            h = min(h, noise_step_limit(v, p))
+        v_quiet, v_quiet_release, window = quiet
+        if t - t_rel < window:
+            if v < v_quiet_release:
+                h = min(h, noise_step_limit(v, True, p))
+        elif v < v_quiet:
+            h = min(h, noise_step_limit(v, False, p))
         return min(h, t_end - t)
 
     @nb.njit
@@ -209,13 +216,14 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
     @nb.njit(nogil=True)
     def advance(state, t_end, p_array, rng, orng_counted, accs_counted, stats, max_events):
         t, v, x, f, th, stuck = state[0], state[1], state[2], state[3], state[4], state[5]
+        t_rel = state[6]
         # the parameters as a tuple of registers: read from the array, every piece would reload
         # them after each store to an accumulator (numba cannot tell the arrays apart) and
         # recompute their reciprocals and products in every step
         p = as_tuple(p_array)
         accs, orng = borrowed(accs_counted), borrowed(orng_counted)
         k, V, F0 = p[P_K], p[P_V], p[P_F0]
-        v_quiet = noise_free_velocity(p)
+        quiet = noise_free_velocity(p)
         status = 0
         events = 0
         while t < t_end:
@@ -238,6 +246,7 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
                 t += wait
                 stuck += wait
                 x = (F0 + f) / k  # release exactly on k x - f = F0
+                t_rel = t
                 stats[1] += 1
                 if full:
                     status = 1
@@ -246,7 +255,7 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
                 # the stick condition would then release again forever; the released plate
                 # takes its first moving step now
             F, n, d = mean_friction(v, p)
-            h = step_size(v, n, d, t, t_end, v_quiet, p)
+            h = step_size(v, n, d, t, t_end, t_rel, quiet, p)
             # symmetric splitting: F_f moves to the step's predicted mid-angle, the mechanics
             # runs with it frozen, then F_f moves on to the step's end angle
             half = 0.5 * v * h
@@ -276,6 +285,7 @@ def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_lim
                 status = 1
                 break
         state[0], state[1], state[2], state[3], state[4], state[5] = t, v, x, f, th, stuck
+        state[6] = t_rel
         return status
 
     return advance

@@ -51,7 +51,7 @@ class Model:
         Parameters in SI units (absent effects as 0).
     dt : float
         Base time step, s.
-    c_instability, c_theta : float
+    c_instability, c_theta, c_noise, c_release, c_drive, c_release_floor : float
         Step limits (see :mod:`stickslip.monte_carlo.effects`).
     inertial, brownian : bool
         Whether the scene has inertia and random friction.
@@ -69,6 +69,9 @@ class Model:
     c_instability: float
     c_theta: float
     c_noise: float
+    c_release: float
+    c_drive: float
+    c_release_floor: float
     inertial: bool
     brownian: bool
 
@@ -81,7 +84,8 @@ class Model:
         return cls(I=p[E.P_I], k=p[E.P_K], V=p[E.P_V], F0=p[E.P_F0], gamma=p[E.P_GAMMA],
                    v0=p[E.P_V0], D=p[E.P_D], a=p[E.P_A], dt=p[E.P_DT],
                    c_instability=p[E.P_C_INST], c_theta=p[E.P_C_THETA],
-                   c_noise=p[E.P_C_NOISE],
+                   c_noise=p[E.P_C_NOISE], c_release=p[E.P_C_RELEASE], c_drive=p[E.P_C_DRIVE],
+                   c_release_floor=p[E.P_C_RELEASE_FLOOR],
                    inertial=problem.scene.inertial, brownian=problem.scene.has("brownian"))
 
     def mean_friction(self, v: float) -> tuple[float, float, float]:
@@ -150,8 +154,9 @@ class Model:
         k2v, k2x = c11 * rv2 - c12 * rx2, c22 * rx2 - c21 * rv2
         return v + h * (1.5 * k1v + 0.5 * k2v), x + h * (1.5 * k1x + 0.5 * k2x)
 
-    def step_size(self, v: float, t: float, t_end: float) -> float:
-        """Base step, limited on the weakening branch, by the correlation angle and the noise."""
+    def step_size(self, v: float, t: float, t_end: float, t_rel: float) -> float:
+        """Base step, limited on the weakening branch, by the correlation angle and the noise
+        (``t_rel``: the time of the last release, s)."""
         h = self.dt
         _, n, d = self.mean_friction(v)  # dF/dv = n / d, d > 0
         if n < 0.0 and self.c_instability * self.I * d < -n * h:  # as the kernel: divide
@@ -160,12 +165,16 @@ class Model:
         if av > 0.0 and self.c_theta < av * h:
             h = self.c_theta / av
         if self.brownian:  # the noise time at small velocity (see effects.C_NOISE)
-            eps, relax = self.c_noise, self.I / self.gamma
+            relax = self.I / self.gamma
+            drive = min(self.I * self.k * self.V / self.D, relax)  # drive-dominated time T
+            eps, lo = self.c_noise, E.NOISE_FLOOR * self.dt
+            if t - t_rel < self.c_drive * drive:  # just after a release
+                eps = self.c_release
+                lo = max(lo, self.c_release_floor * drive)
             hn = math.cbrt(eps * eps * self.I * self.I * v / self.D)  # as the kernel: one root
             if hn > relax:
                 hn = eps * eps * self.gamma**2 * v / self.D
-            h = min(h, max(hn, eps * min(self.I * self.k * self.V / self.D, relax),
-                           E.NOISE_FLOOR * self.dt))
+            h = min(h, max(hn, lo))
         return min(h, t_end - t)
 
     def locate_stop(self, v: float, x: float, f: float, h: float, v_end: float):
@@ -439,7 +448,7 @@ def replica_advance(problem: Problem, state: np.ndarray, t_end: float,
     problem : Problem
         The drive to simulate (parameters, step, scene effects).
     state : ndarray
-        ``[t, v, x, f, theta, stuck_time]``, modified in place.
+        ``[t, v, x, f, theta, stuck_time, t_release]``, modified in place.
     t_end : float
         Time to stop at, s.
     rng, orng : numpy.random.Generator
@@ -457,7 +466,7 @@ def replica_advance(problem: Problem, state: np.ndarray, t_end: float,
     m = Model.from_problem(problem)
     obs = observers if observers is not None else ReplicaObservers()
     stats = stats if stats is not None else np.zeros(4, dtype=np.int64)
-    t, v, x, f, th, stuck = (float(s) for s in state[:6])
+    t, v, x, f, th, stuck, t_rel = (float(s) for s in state[:7])
     if m.inertial:
         while t < t_end:
             if v == 0.0 and m.k * x - f < m.F0:  # stuck: theta, f frozen, x grows at V
@@ -471,8 +480,9 @@ def replica_advance(problem: Problem, state: np.ndarray, t_end: float,
                 t += wait
                 stuck += wait
                 x = (m.F0 + f) / m.k  # released on k x - f = F0; its first step follows now
+                t_rel = t
                 stats[1] += 1
-            h = m.step_size(v, t, t_end)
+            h = m.step_size(v, t, t_end, t_rel)
             half = 0.5 * v * h  # symmetric splitting: F_f at the predicted mid-angle
             fm = m.force_step(f, half, rng)
             v1, x1 = m.ros2(v, x, fm, h)
@@ -504,7 +514,7 @@ def replica_advance(problem: Problem, state: np.ndarray, t_end: float,
             stats[0] += 1
     state[0], state[1], state[2], state[3], state[4] = t, v, x, f, th
     if m.inertial:
-        state[5] = stuck
+        state[5], state[6] = stuck, t_rel
     return stats
 
 
@@ -515,8 +525,8 @@ def replica_initial_state(problem: Problem, rng: np.random.Generator) -> np.ndar
     if m.D > 0 and m.a > 0:
         f = rng.normal(0.0, math.sqrt(m.D / (2 * m.a)))
     if m.inertial:
-        return np.array([0.0, 0.0, (m.F0 + f) / m.k, f, 0.0, 0.0])
-    return np.array([0.0, m.V, (m.F0 + f + m.gamma * m.V) / m.k, f, 0.0, 0.0])
+        return np.array([0.0, 0.0, (m.F0 + f) / m.k, f, 0.0, 0.0, 0.0])
+    return np.array([0.0, m.V, (m.F0 + f + m.gamma * m.V) / m.k, f, 0.0, 0.0, 0.0])
 
 
 @dataclass

@@ -113,14 +113,17 @@ class Problem:
         return obs
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:
-        """Start: at release (inertial) or at v = V (overdamped), F_f from its stationary law."""
+        """Start: at release (inertial) or at v = V (overdamped), F_f from its stationary law.
+
+        ``[t, v, x, f, theta, stuck_time, t_release]`` (see :mod:`stickslip.monte_carlo.kernels`)."""
         v = self.scene.values(self.V)
         f = 0.0
         if v["D"] > 0 and v["a"] > 0:
             f = rng.normal(0.0, math.sqrt(v["D"] / (2 * v["a"])))
         if self.scene.inertial:
-            return np.array([0.0, 0.0, (v["F0"] + f) / v["k"], f, 0.0, 0.0])
-        return np.array([0.0, self.V, (v["F0"] + f + v["gamma"] * self.V) / v["k"], f, 0.0, 0.0])
+            return np.array([0.0, 0.0, (v["F0"] + f) / v["k"], f, 0.0, 0.0, 0.0])
+        return np.array([0.0, self.V, (v["F0"] + f + v["gamma"] * self.V) / v["k"], f, 0.0, 0.0,
+                         0.0])
 
 
 @dataclass
