@@ -354,11 +354,18 @@ MATCHED = {1e-3: (2e6, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25
 #: the matched study runs MATCHED's simulated time times this: the plain loop's errors at
 #: auto/4 (0.002-0.004 in L1, 0.04-0.7 % in the stuck fraction) then stand above the noise
 MATCHED_SCALE = 6.0
-#: the reference's C_NOISE, relative to the default: the kernel's noise-limited steps do not
-#: shrink with dt, so a reference at dt/16 alone would share the levels' noise-limit error
+#: the reference's C_NOISE and C_NOISE_RELEASE, relative to the default (the release floor
+#: with their square): the kernel's noise-limited steps do not shrink with dt, so a reference
+#: at dt/16 alone would share the levels' noise-limit error
 MATCHED_REF_C_NOISE = 0.25
 #: trajectories per level: also the groups of the quantiles' bootstrap
 MATCHED_TRAJECTORIES = 16
+
+
+def reference_constants():
+    """The constants of the matched study's reference (see :data:`MATCHED_REF_C_NOISE`)."""
+    return {"C_NOISE": MATCHED_REF_C_NOISE, "C_NOISE_RELEASE": MATCHED_REF_C_NOISE,
+            "C_RELEASE_FLOOR": MATCHED_REF_C_NOISE ** 2}
 
 
 def moving_pdf(out):
@@ -378,11 +385,40 @@ def pdf_range_mask(ref_pdf, w, lo=PDF_RANGE[0], hi=PDF_RANGE[1]):
     return (c_hi > lo) & (c_lo < hi)
 
 
+def worst_bin(a, ref):
+    """The largest |P(v) / P_ref(v) - 1| bin by bin over the bins from 1e-6 rad/s up to the one
+    above which 1 % of the reference's moving time lies (``MonteCarloReference.bulk``, the
+    bins of checks_work_precision's ``pdf_worst_bin``), P(v) unconditional, trajectories as
+    independent runs. Returns the raw worst bin (its velocity and z with both runs' standard
+    errors) and the worst bias part sqrt(max(d^2 - sigma^2, 0)) with its bin's sigma."""
+    from stickslip.fokker_planck.compare import MonteCarloReference
+
+    (pa, _), (pr, _) = a["per_traj"], ref["per_traj"]
+    da, dr = np.asarray(pa["density"]), np.asarray(pr["density"])
+    run_ = ref["problem"].scene.run
+    edges = log_edges(run_["v_min"], run_["v_max"], run_["bins_per_decade"])
+    mref = MonteCarloReference(V=ref["problem"].V, dt=ref["dt"], duration=0.0,
+                               stuck_fractions=np.asarray(pr["stuck_fraction"]),
+                               densities=dr, edges=edges)
+    mask = mref.bulk()
+    ma, mr = da.mean(0)[mask], dr.mean(0)[mask]
+    sig = np.hypot(da.std(0, ddof=1)[mask] / math.sqrt(len(da)), mref.velocity_pdf_sem[mask]) / mr
+    rel = ma / mr - 1.0
+    mid = np.sqrt(edges[1:] * edges[:-1])[mask]
+    i = int(np.argmax(np.abs(rel)))
+    bias = np.sqrt(np.maximum(rel * rel - sig * sig, 0.0))
+    j = int(np.argmax(bias))
+    return {"worst_bin": float(abs(rel[i])), "worst_bin_signed": float(rel[i]),
+            "worst_bin_v": float(mid[i]), "worst_bin_z": float(rel[i] / sig[i]),
+            "worst_bin_bias": float(bias[j]), "worst_bin_bias_v": float(mid[j]),
+            "worst_bin_se": float(sig[j])}
+
+
 def matched_errors(a, ref):
     """Errors of run ``a`` against ``ref`` (independent seeds): L1 of P(v | moving) over the
     99 % range (its noise floor and bias estimate, from the per-trajectory scatter of both),
-    ln-ratios of the slip duration and size quantiles (bootstrap standard errors over
-    trajectories), the relative stuck-fraction error, and ``worst`` = the largest of the
+    the worst P(v) bin from 1e-6 rad/s (:func:`worst_bin`), ln-ratios of the slip duration and
+    size quantiles (bootstrap standard errors over trajectories), the relative stuck-fraction error, and ``worst`` = the largest of the
     L1 bias and the |quantile ln-ratios|."""
     from slip_convergence import quantile_difference, resolved_groups
 
@@ -417,6 +453,7 @@ def matched_errors(a, ref):
             "stuck_rel": (sa - sr) / sr, "stuck_rel_se": stuck_se,
             "stuck_bias": math.sqrt(max(((sa - sr) / sr) ** 2 - stuck_se ** 2, 0.0)),
             "slips": int(sum(map(len, ga))), "ref_slips": int(sum(map(len, gr))),
+            **worst_bin(a, ref),
             "worst": max(bias, float(np.max(qbias)))}
 
 
@@ -449,9 +486,11 @@ def cost_at(points, error):
 def add_speedups(study):
     """The plain loop's CPU at each of our levels' error, over ours: on the worst error
     (``speedup_at_matched_accuracy``) and on the P(v) L1 bias alone (``speedup_L1_only``;
-    the slip quantiles' errors are often at their noise)."""
+    the slip quantiles' errors are often at their noise) and on the worst P(v) bin's bias
+    (``speedup_worst_bin``)."""
     lv = study["levels"]
-    for key, err in (("speedup_at_matched_accuracy", "worst"), ("speedup_L1_only", "L1_99_bias")):
+    for key, err in (("speedup_at_matched_accuracy", "worst"), ("speedup_L1_only", "L1_99_bias"),
+                     ("speedup_worst_bin", "worst_bin_bias")):
         plain = [(r[err], r["cpu_per_1e5s"]) for r in lv if r["kind"] == "plain"]
         out = []
         for r in lv:
@@ -469,6 +508,7 @@ def add_speedups(study):
 #: measured). The L1 bias counts once it reaches the L1 noise floor (the expected L1 of pure
 #: noise); the stuck-fraction and quantile biases at 2 standard errors.
 ERROR_MEASURES = {"L1 P(v)": ("L1_99_bias", "L1_99_noise", 1.0),
+                  "worst bin P(v)": ("worst_bin_bias", "worst_bin_se", 2.0),
                   "stuck fraction": ("stuck_bias", "stuck_rel_se", 2.0),
                   "slip quantiles": ("max_quantile_bias", "max_quantile_se", 2.0)}
 
@@ -499,7 +539,8 @@ def add_plain_level_speedups(study):
 def with_constants(mult, fn, *args, **kw):
     """Call ``fn`` with the effects' constants named in ``mult`` multiplied by its values,
     restoring them after.  Only constants that a run copies into its parameter vector
-    (``C_INSTABILITY``, ``C_THETA``, ``C_NOISE``) take effect: the compiled kernels read no
+    (``C_INSTABILITY``, ``C_THETA``, ``C_NOISE``, ``C_NOISE_RELEASE``, ``C_DRIVE``,
+    ``C_RELEASE_FLOOR``) take effect: the compiled kernels read no
     other module constant at run time."""
     saved = {name: getattr(effects, name) for name in mult}
     try:
@@ -518,12 +559,11 @@ def matched_study(V, quick):
     N = MATCHED_TRAJECTORIES
     auto = automatic_dt(scene_for(V, 1e3), V)
     print(f"\n[matched accuracy] V={V:g}: auto dt {auto:.4g} s, {T:g} simulated s per level, {N} "
-          f"trajectories, reference = ours at auto/{div} with C_NOISE x "
+          f"trajectories, reference = ours at auto/{div} with C_NOISE and C_NOISE_RELEASE x "
           f"{MATCHED_REF_C_NOISE:g}; {load()}", flush=True)
     for kind in ("ours", "plain"):
         run(kind, V, auto, 10.0, 2)  # compile outside the timings
-    ref = with_constants({"C_NOISE": MATCHED_REF_C_NOISE}, run, "ours", V, auto / div, T, N,
-                         seed=7000)
+    ref = with_constants(reference_constants(), run, "ours", V, auto / div, T, N, seed=7000)
     ref_cpu = ref["result"].counters["thread_cpu"] * 1e5 / T
     print(f"  reference: cpu {ref_cpu:.2f} s per 1e5 s", flush=True)
     levels = []
@@ -541,7 +581,9 @@ def matched_study(V, quick):
         print(f"  {kind:<5} dt=auto x {f:<7g} cpu/1e5 s {row['cpu_per_1e5s']:7.2f}  L1_99 "
               f"{e['L1_99']:.4f} (noise {e['L1_99_noise']:.4f}, bias~ {e['L1_99_bias']:.4f})  "
               f"max|dq| {100 * e['max_quantile']:.2f}+-{100 * e['max_quantile_se']:.2f} %  stuck "
-              f"{100 * e['stuck_rel']:+.3f}+-{100 * e['stuck_rel_se']:.3f} %  worst "
+              f"{100 * e['stuck_rel']:+.3f}+-{100 * e['stuck_rel_se']:.3f} %  worst bin "
+              f"{100 * e['worst_bin_signed']:+.2f} % at {e['worst_bin_v']:.2g} (z "
+              f"{e['worst_bin_z']:+.1f}; bias~ {100 * e['worst_bin_bias']:.2f} %)  worst "
               f"{100 * e['worst']:.2f} %", flush=True)
     st = {"levels": levels}
     add_speedups(st)
@@ -555,7 +597,8 @@ def matched_study(V, quick):
                   f"{a['plain_cpu']:.2f} s, ours " + ("n/a" if c is None else
                   f"{c:.2f} s per 1e5 s -> plain/ours {a['plain_over_ours']:.2f}"
                   f"{' (extrapolated)' if a['extrapolated'] else ''}"), flush=True)
-    for key, label in (("speedup_at_matched_accuracy", "worst"), ("speedup_L1_only", "L1")):
+    for key, label in (("speedup_at_matched_accuracy", "worst"), ("speedup_L1_only", "L1"),
+                       ("speedup_worst_bin", "worst bin")):
         for sp in st[key]:
             c = sp["plain_cpu_per_1e5s"]
             print(f"  matched ({label}) at ours auto x {sp['factor']:g} (error "
@@ -565,14 +608,16 @@ def matched_study(V, quick):
                   flush=True)
     return {"V": V, "auto_dt": auto, "simulated_s_per_level": T, "trajectories": N,
             "reference": {"dt": auto / div, "cpu_per_1e5s": ref_cpu, "seed": 7000,
-                          "C_NOISE": effects.C_NOISE * MATCHED_REF_C_NOISE},
+                          **{k: getattr(effects, k) * m for k, m in reference_constants().items()}},
             "levels": levels, "speedup_at_matched_accuracy": st["speedup_at_matched_accuracy"],
-            "speedup_L1_only": st["speedup_L1_only"],
+            "speedup_L1_only": st["speedup_L1_only"], "speedup_worst_bin": st["speedup_worst_bin"],
             "at_plain_levels": st["at_plain_levels"],
             "error_definition": "worst of: L1 of P(v | moving) over the central 99 % of the "
             "reference's moving time (bias part, sqrt(max(d^2 - sigma^2, 0)) per bin), and the "
             "|ln ratio| of the slip duration and size quantiles "
-            + ", ".join(f"{q:g}" for q in SLIP_QUANTILES) + " (default slip definition)",
+            + ", ".join(f"{q:g}" for q in SLIP_QUANTILES) + " (default slip definition); "
+            "beside it, the worst P(v) bin from 1e-6 rad/s (worst_bin*, relative, unconditional "
+            "P(v)) and each measure at the plain loop's levels (at_plain_levels)",
             "load": load()}
 
 

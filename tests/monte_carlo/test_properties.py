@@ -86,8 +86,8 @@ def test_invariants_over_random_scenes(p):
     prob = Problem.from_scene(scene, V)
     obs = prob.observers()
     tr = run_trajectory(prob, obs, np.random.SeedSequence(11))
-    t0, v0_, x0, f0, th0, st0 = tr.state0
-    t1, v1_, x1, f1, th1, st1 = tr.state
+    t0, v0_, x0, f0, th0, st0 = tr.state0[:6]  # [6]: the last release time
+    t1, v1_, x1, f1, th1, st1 = tr.state[:6]
     T = t1 - t0
     assert np.all(np.isfinite(tr.state))
     assert v1_ >= 0.0
