@@ -78,7 +78,7 @@ def test_the_fokker_planck_bounds_start_from_this_slip():
 
     scene = load_scene("couette-2006", {"effects": ["inertia", "friction", "brownian", "stick"],
                                         "V": 0.01})
-    disc = discretise(scene, grid={"nv": 16, "nx": 16})
+    disc = discretise(scene, grid={"nv": 16, "nu": 16})
     p = scene.values(0.01)
     assert disc.info["cycle"] == deterministic_slip(p["I"], p["k"], 0.01, p["F0"], p["gamma"],
                                                     p["v0"])

@@ -155,11 +155,16 @@ def check_flag(key: str, value: Any) -> bool:
     return bool(value)
 
 
-def check_grid(grid: Any, key: str = "grid") -> dict[str, Any]:
+def check_grid(grid: Any, key: str = "grid", spec: bool = False) -> Any:
     """Grid overrides: ``None`` or a mapping with string keys (its values are checked by the
-    discretisation)."""
+    discretisation); with ``spec``, also a :class:`~stickslip.fokker_planck.grids.GridSpec`
+    (kept)."""
+    from .fokker_planck.grids import GridSpec
+
     if grid is None:
         return {}
+    if spec and isinstance(grid, GridSpec):
+        return grid
     if not isinstance(grid, Mapping) or not all(isinstance(k, str) for k in grid):
         raise InputTypeError(f"{key} = {show(grid)}: must be None or a dict of grid keys "
                              "(see stickslip.fokker_planck.discretise)", key)
@@ -207,16 +212,17 @@ def drive_arguments(scene, V, index, threads) -> tuple[Scene, float, int, int | 
             check_count("threads", threads, optional=True))
 
 
-def discretise_arguments(scene, V, grid) -> tuple[Scene, float, dict[str, Any]]:
-    """Arguments of :func:`~stickslip.fokker_planck.discretise`."""
+def discretise_arguments(scene, V, grid, spec: bool = True) -> tuple[Scene, float, Any]:
+    """Arguments of :func:`~stickslip.fokker_planck.discretise` (``grid`` a mapping or, with
+    ``spec``, a :class:`~stickslip.fokker_planck.grids.GridSpec`)."""
     scene = check_scene(scene)
-    return scene, check_drive(V, scene), check_grid(grid)
+    return scene, check_drive(V, scene), check_grid(grid, spec=spec)
 
 
 def stationary_arguments(scene, V, grid, method, check):
     """Arguments of :func:`~stickslip.fokker_planck.solve_stationary`: (scene, V, grid,
     method) with V and the method resolved from the scene where not given."""
-    scene, V, grid = discretise_arguments(scene, V, grid)
+    scene, V, grid = discretise_arguments(scene, V, grid, spec=False)
     check_choice("check", check, STATIONARY_CHECKS)
     return scene, V, grid, fp_method(scene, method)
 

@@ -207,11 +207,13 @@ FP_SPECS: Mapping[str, KeySpec] = MappingProxyType(
                           "files load; a non-zero value is refused)",
                       optional=True, default=0),
         "nx": KeySpec("int", 0, False, high=100000,
-                      doc="cells in x (3-D) or in u (2-D) (0 = auto)", optional=True, default=0),
+                      doc="cells in x of the 3-D (v, x, u) form, the only form with an x axis "
+                          "(0 = auto; refused by the others)", optional=True, default=0),
         "nu": KeySpec("int", 0, False, high=100000,
-                      doc="cells of the uniform u spacing of the 3-D (v, x, u) form, graded "
-                          "cells at the release line on top; u cells of the Hermite form's "
-                          "(v, u) blocks (0 = auto)",
+                      doc="cells in u in every form with u (2-D (v, u), the Hermite form's "
+                          "(v, u) blocks, 3-D (v, x, u)): the cells of the uniform u spacing "
+                          "over the u range; the graded cells at the release line come on "
+                          "top, so the u axis has more (0 = auto)",
                       optional=True, default=0),
         "refine": KeySpec("float", 0.25, False, high=8.0,
                           doc="grid refinement: every cell count (automatic or given) times "

@@ -93,6 +93,10 @@ BAD_ARGS = [
      "fp.nf = 12 is not used by the Hermite-in-f (v, u) form"),
     (["fp", "couette-2006", "--set", "fp.nx=48"], "(fp.form = xu takes fp.nx and fp.x_order)"),
     (["fp", "abbm", "--set", "fp.nx=40"], "fp.nx = 40 is not used by the 1-D (v) form"),
+    # fp.nx is x cells; the 2-D (v, u) form's u cells are fp.nu
+    (["fp", "couette-2006", "--set", "effects=inertia,friction,brownian,stick", "--set",
+      "fp.nx=40"], "fp.nx = 40 sets the x cells of the (v, x, u) form; the 2-D (v, u) form "
+     "has no x axis: its u cells are fp.nu"),
     (["run", "abbm", "--set", "V=0.01,,0.1"], "V = '0.01,,0.1': an empty item"),
     (["run", "abbm", "--set", "V=0.01,"], "V = '0.01,': an empty item"),
     (["run", "abbm", "--set", "V=0.01", "--set", "V=0.1"], "'V' is already set by --set 'V=0.01'"),

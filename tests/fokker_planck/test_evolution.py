@@ -122,7 +122,7 @@ def test_adaptive_step_tolerance_controls_the_error_at_first_order():
     Richardson-extrapolated (below the dt = 1e-4 s run's own error, ~1e-4 in L1, itself 80x
     below the smallest error measured; checked at >= 10x)."""
     scene = load_scene("couette-2006", {"effects": ["inertia", "friction", "brownian", "stick"]})
-    sol = solve_stationary(scene, grid={"nv": 40, "nx": 40, "order": 1})
+    sol = solve_stationary(scene, grid={"nv": 40, "nu": 40, "order": 1})
     fine, coarse = (evolve(scene, 1.0, disc=sol.disc, method="implicit-euler", dt=dt,
                            interval=1.0).final.masses for dt in (1e-4, 2e-4))
     ref = 2.0 * fine - coarse
@@ -184,7 +184,7 @@ def test_until_stationary_in_one_and_two_dimensions():
     and equal to solve_stationary (L1 <= 1e-7, the stop's estimate with its ~10x optimism)."""
     for preset, over, grid in (("abbm", {}, {}),
                                ("couette-2006", {"effects": ["inertia", "friction", "brownian",
-                                                             "stick"]}, {"nv": 40, "nx": 40})):
+                                                             "stick"]}, {"nv": 40, "nu": 40})):
         scene = load_scene(preset, over)
         sol = solve_stationary(scene, grid=grid)
         res = evolve(scene, disc=sol.disc)

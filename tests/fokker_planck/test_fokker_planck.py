@@ -42,7 +42,7 @@ def _three_d(**over):
     return load_scene("couette-2006", {"fp.form": "xu", **over})
 
 
-SMALL = {1: {"nv": 200}, 2: {"nv": 40, "nx": 40}, 3: {"nv": 16, "nx": 16, "nu": 12}}
+SMALL = {1: {"nv": 200}, 2: {"nv": 40, "nu": 40}, 3: {"nv": 16, "nx": 16, "nu": 12}}
 SCENES = {1: _abbm, 2: _two_d, 3: _three_d}
 #: the tiny 3-D test grid smears f (nx = 16): those warnings are expected there,
 #: these tests check the solver's invariants
@@ -372,7 +372,7 @@ def test_singular_incomplete_factor_keeps_more_fill(monkeypatch):
 
 
 def test_fp_summary_and_plot(tmp_path):
-    scene = _two_d(V=[0.01, 0.1], **{"fp.nv": 40, "fp.nx": 40})
+    scene = _two_d(V=[0.01, 0.1], **{"fp.nv": 40, "fp.nu": 40})
     out = fp_summary(scene)
     json.dumps(out)
     assert [r["V"] for r in out["runs"]] == [0.01, 0.1]
@@ -394,7 +394,7 @@ def test_fp_summary_and_plot(tmp_path):
 
 
 def test_deterministic_scene_is_handled_as_2d():
-    scene = load_scene("deterministic", {"fp.nv": 40, "fp.nx": 40})
+    scene = load_scene("deterministic", {"fp.nv": 40, "fp.nu": 40})
     sol = solve_stationary(scene)
     assert sol.dimension == 2
     assert 0.0 < sol.stuck_fraction < 1.0

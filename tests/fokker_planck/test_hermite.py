@@ -114,7 +114,7 @@ def test_a0_at_n0_reproduces_the_2d_form_exactly():
     scene = _scene(_A0)
     growths = {"u_growth": HERMITE_U_GROWTH, "u_growth_below": HERMITE_U_GROWTH_BELOW}
     for order in (1, 2):
-        two = solve_stationary(scene, grid={"nv": 40, "nx": 40, "order": order, **growths},
+        two = solve_stationary(scene, grid={"nv": 40, "nu": 40, "order": order, **growths},
                                method="direct", check="off")
         her = solve_stationary(scene, grid={"coords": "hermite", "nu": 40, "nv": 40,
                                             "modes": 0, "order": order},

@@ -534,12 +534,13 @@ FULL_LENGTH_FACTOR = 10.0
 
 def quick_fp_grid(scene) -> dict:
     """The coarse grid of a quick row's Fokker-Planck solve, in the keys of the scene's form:
-    24 v cells and 48 u cells (the Hermite blocks' ``nu``, the automatic form of the full
-    model, whose (v, x, u) fallback keeps nv 24 on its own automatic x and u cells; ``nx``, the
-    u cells in 2-D and the x cells of the (v, x, u) form, otherwise)."""
+    24 v cells, and 48 u cells (``nu``: the 2-D form and the Hermite blocks, the automatic
+    form of the full model, whose (v, x, u) fallback keeps nv 24 on its own automatic x and u
+    cells) or, in the (v, x, u) form, 48 x cells (``nx``)."""
     from stickslip.fokker_planck.discretisation import choose_dimension, full_model_form
 
-    if choose_dimension(scene) == 3 and full_model_form(scene) == "hermite":
+    dim = choose_dimension(scene)
+    if dim == 2 or (dim == 3 and full_model_form(scene) == "hermite"):
         return {"nv": 24, "nu": 48}
     return {"nv": 24, "nx": 48}
 

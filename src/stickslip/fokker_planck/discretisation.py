@@ -35,6 +35,8 @@ satisfies ``sum_cells v_i m_i = V`` exactly, up to the mass in the outermost x (
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,10 +46,10 @@ import scipy.sparse as sp
 from ..errors import ResolutionError, SceneError
 from ..inputs import discretise_arguments
 from ..scene import FP_SPECS
-from .grids import Axis
+from .grids import GRID_KEYS, Axis, GridSpec
 
-__all__ = ["Discretisation", "choose_dimension", "discretise", "full_model_form",
-           "mean_velocity_identity_defect"]
+__all__ = ["Discretisation", "GridSpec", "choose_dimension", "discretise", "full_model_form",
+           "grid_spec", "mean_velocity_identity_defect"]
 
 
 @dataclass
@@ -181,7 +183,106 @@ def full_model_form(scene, grid: dict[str, Any] | None = None) -> str:
     return _FORM_BY_KEY[scene.fp.get("form") or "auto"]
 
 
-def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None) -> Discretisation:
+def _value(key: str, value: Any):
+    """A grid mapping's value as its :class:`GridSpec` field takes it (one-line SceneError)."""
+    kind = GRID_KEYS[key]
+    try:
+        if kind == "count":
+            if isinstance(value, bool) or not float(value).is_integer() or value < 0:
+                raise ValueError
+            return int(value)
+        if kind == "flag":
+            return bool(value)
+        if kind == "range":
+            lo, hi = (float(x) for x in value)
+            if not (math.isfinite(lo) and math.isfinite(hi)):
+                raise ValueError
+            return lo, hi
+        if kind == "name":
+            return str(value)
+        x = float(value)
+        if isinstance(value, bool) or not math.isfinite(x):
+            raise ValueError
+        return x
+    except (TypeError, ValueError):
+        raise SceneError(f"grid {key} = {value!r}: must be {_KIND_ALLOWED[kind]}",
+                         key=key) from None
+
+
+#: What each kind of grid value takes (the errors of :func:`grid_spec`).
+_KIND_ALLOWED = {"count": "an integer >= 0", "flag": "True or False",
+                 "range": "a pair (low, high) of finite floats", "name": "a string",
+                 "float": "a finite float"}
+
+
+def _unused_key(form, dim: int, key: str, value, prefix: str) -> SceneError:
+    """The error for a cell-count key ``key`` (scene ``fp.*`` or grid) the form does not read."""
+    from .forms import FORMS
+
+    used = FORMS[form].scene_keys
+    name = f"{prefix}{key}"
+    hint = " (fp.form = xu takes fp.nx and fp.x_order)" if form == "hermite" and dim == 3 else ""
+    if key == "nx" and "nu" in used:  # x cells: only the (v, x, u) form has an x axis
+        return SceneError(
+            f"{name} = {value} sets the x cells of the (v, x, u) form; the {FORMS[form].name} "
+            f"form has no x axis: its u cells are {prefix}nu{hint}", key=name)
+    return SceneError(
+        f"{name} = {value} is not used by the {FORMS[form].name} form of this scene; its "
+        "grid keys are " + ", ".join(f"{prefix}{k}" for k in used) + hint, key=name)
+
+
+def grid_spec(scene, grid: Mapping[str, Any] | GridSpec | None = None) -> GridSpec:
+    """The grid of a scene's discretisation: its ``fp`` cell counts with the overrides of
+    ``grid`` (keys :data:`~.grids.GRID_KEYS`, None values ignored), checked and resolved.
+
+    A :class:`~.grids.GridSpec` is returned as it is.
+
+    Raises
+    ------
+    SceneError
+        For an unknown grid key, a value of the wrong kind, ``refine`` outside
+        :data:`REFINE_RANGE`, another ``coords`` than the scene's forms, or a cell count
+        (scene or grid) the chosen form does not read.
+    ResolutionError
+        If the scene has no Fokker-Planck form (:func:`choose_dimension`).
+    """
+    if isinstance(grid, GridSpec):
+        return grid
+    given = {k: v for k, v in (grid or {}).items() if v is not None}
+    for key in given:
+        if key not in GRID_KEYS:
+            raise SceneError(f"grid key {key!r} is unknown; the grid keys are "
+                             + ", ".join(GRID_KEYS), key=key)
+    dim = choose_dimension(scene)
+    g = {k: scene.fp.get(k, 0) for k in ("nv", "nf", "nx", "nu")}
+    if scene.fp.get("modes") is not None:
+        g["modes"] = int(scene.fp["modes"])
+    if int(scene.fp.get("x_order", 0) or 0):
+        g["order_x"] = int(scene.fp["x_order"]) == 2
+    g.update({k: _value(k, v) for k, v in given.items()})
+    s = float(g.pop("refine", None) or scene.fp.get("refine") or 1.0)
+    if not REFINE_RANGE[0] <= s <= REFINE_RANGE[1]:
+        raise SceneError(f"fp.refine = {s:g}: must be {FP_SPECS['refine'].allowed()}",
+                         key="fp.refine")
+    if dim == 3:
+        form = full_model_form(scene, g)
+    else:  # the a = 0 model as the Hermite form's mode 0 (a check of that form), on request
+        form = "hermite" if dim == 2 and g.get("coords") == "hermite" else dim
+    g.pop("coords", None)
+    from .forms import FORMS
+
+    used = FORMS[form].scene_keys
+    for key in _FP_GRID_KEYS:
+        if scene.fp.get(key) and key not in used:  # a key the chosen form would ignore
+            raise _unused_key(form, dim, key, scene.fp[key], "fp.")
+    for key in ("nv", "nf", "nx", "nu", "modes"):
+        if given.get(key) and key not in used:
+            raise _unused_key(form, dim, key, given[key], "grid ")
+    return GridSpec(form=form, dimension=dim, refine=s, **g)
+
+
+def discretise(scene, V: float | None = None,
+               grid: Mapping[str, Any] | GridSpec | None = None) -> Discretisation:
     """Build the discrete generator for one drive of a scene.
 
     Parameters
@@ -190,63 +291,42 @@ def discretise(scene, V: float | None = None, grid: dict[str, Any] | None = None
         The scene.
     V : float, optional
         Drive velocity (rad/s); default the scene's first drive.
-    grid : dict, optional
-        Overrides: ``nv``, ``nx`` (cells; 0 = automatic) and domain bounds ``v_max``
-        (rad/s), ``v_lo`` (upper edge of the first v cell, rad/s), ``f_max`` (N m),
-        ``x_range`` (rad, 3-D) / ``u_range`` (N m, 2-D).  2-D only: ``u_fine`` (smallest u cell at
-        F0, N m; 0 = uniform legacy grid) and ``u_growth`` (cell growth factor), with ``nx`` the
-        number of cells of the uniform spacing over ``u_range``.  3-D: ``coords`` ``"hermite"``
+    grid : dict or GridSpec, optional
+        Overrides of the scene's ``fp`` keys (:data:`~.grids.GRID_KEYS`; None values ignored;
+        a :class:`~.grids.GridSpec` is used as it is).  Cells (0 = automatic): ``nv``,
+        ``nu`` (u cells of the uniform u spacing over the u range, the graded cells at
+        u = F0 on top: the 2-D, Hermite and (v, x, u) forms) and ``nx`` (x cells: the (v, x, u)
+        form only).  Domain bounds: ``v_max`` (rad/s), ``v_lo`` (upper edge of the first v
+        cell, rad/s), ``f_max`` (N m), ``u_range`` (N m), ``x_range`` (rad, (v, x, u)).  The
+        graded u cells: ``u_fine`` (smallest u cell at F0, N m) and ``u_growth`` (cell
+        growth; ``u_growth_below`` on the stuck side u < F0).  3-D: ``coords`` ``"hermite"``
         (default, see ``scene.fp["form"]``; ``nv``, ``nu``, ``modes``, ``coupling``;
-        ``u_growth`` on the release side u > F0, default 1.09, ``u_growth_below`` on the stuck
-        side, default 1.25) or ``"xu"`` (graded (v, x, u) form: ``nv``, ``nx``, ``nu``,
-        ``u_fine``, ``u_growth``, ``f_max``, ``u_range``, ``x_range``, ``q_ratio``, ``order``,
-        ``order_x``).  Every form: ``refine`` (> 0; default ``scene.fp["refine"]``, 1): the cell
-        counts, automatic or given, times it and the u-cell growths to its root (see
-        :data:`REFINE_RANGE`), the one knob that trades cost for accuracy; the Hermite form
-        keeps ``nu``, the uniform u spacing, which does not limit its P(v).
-        Defaults come from ``scene.fp``.
+        ``u_growth`` default 1.09, ``u_growth_below`` default 1.25) or ``"xu"`` (graded
+        (v, x, u) form: ``nv``, ``nx``, ``nu``, ``u_fine``, ``u_growth``, ``f_max``,
+        ``u_range``, ``x_range``, ``q_ratio``, ``order``, ``order_x``).  Every form:
+        ``refine`` (> 0; default ``scene.fp["refine"]``, 1): the cell counts, automatic or
+        given, times it and the u-cell growths to its root (see :data:`REFINE_RANGE`), the
+        one knob that trades cost for accuracy; the Hermite form keeps ``nu``, the uniform u
+        spacing, which does not limit its P(v).  Defaults come from ``scene.fp``.
 
     Returns
     -------
     Discretisation
+
+    Raises
+    ------
+    SceneError
+        For a bad grid key or value (see :func:`grid_spec`), e.g. ``nx`` on a scene whose form
+        has no x axis.
     """
     scene, V, grid = discretise_arguments(scene, V, grid)
     p = scene.values(V)
-    dim = choose_dimension(scene)
-    g = {k: scene.fp.get(k, 0) for k in ("nv", "nf", "nx", "nu")}
-    if scene.fp.get("modes") is not None:
-        g["modes"] = int(scene.fp["modes"])
-    if int(scene.fp.get("x_order", 0) or 0):
-        g["order_x"] = int(scene.fp["x_order"]) == 2
-    g.update({k: v for k, v in (grid or {}).items() if v is not None})
-    s = float(g.get("refine") or scene.fp.get("refine") or 1.0)
-    if not REFINE_RANGE[0] <= s <= REFINE_RANGE[1]:
-        raise SceneError(f"fp.refine = {s:g}: must be {FP_SPECS['refine'].allowed()}",
-                         key="fp.refine")
-    g["_refine"] = s
-
-    def scaled(n):  # a cell count after refinement (0 stays automatic)
-        return int(round(int(n) * s)) if n else 0
-
-    if dim == 3:
-        form = full_model_form(scene, g)
-    else:  # the a = 0 model as the Hermite form's mode 0 (a check of that form), on request
-        form = "hermite" if dim == 2 and g.get("coords") == "hermite" else dim
-    g["coords"] = form if isinstance(form, str) else None
+    spec = grid_spec(scene, grid)
     from .forms import FORMS
 
-    used = FORMS[form].scene_keys
-    for key in _FP_GRID_KEYS:
-        if scene.fp.get(key) and key not in used:  # a key the chosen form would ignore
-            raise SceneError(
-                f"fp.{key} = {scene.fp[key]} is not used by the {FORMS[form].name} "
-                f"form of this scene; its grid keys are "
-                + ", ".join(f"fp.{k}" for k in used)
-                + (" (fp.form = xu takes fp.nx and fp.x_order)" if form == "hermite" and dim == 3
-                   else ""), key=f"fp.{key}")
     v_min_obs = float(scene.run.get("v_min", 1e-6))
-    disc = FORMS[form].build(p, g, scaled, v_min_obs, dim)
-    disc.info["refine"] = s
+    disc = FORMS[spec.form].build(p, spec, v_min_obs)
+    disc.info["refine"] = spec.refine
     return disc
 
 

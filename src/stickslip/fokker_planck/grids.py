@@ -92,23 +92,126 @@ def graded_u_edges(u_lo: float, u_hi: float, F0: float, h: float, h_min: float,
     return np.concatenate([F0 - below[::-1], F0 + above[1:]])
 
 
-def _graded_u_axis(g: dict, auto: dict, F0: float, nu: int, default_growth: float = U_GROWTH,
-                   default_below: float | None = None):
+def _graded_u_axis(g: GridSpec, auto: dict, F0: float, nu: int,
+                   default_growth: float = U_GROWTH, default_below: float | None = None):
     """The u axis graded towards the release line F0 (a cell edge) of the 2-D and (v, x, u)
     forms: ``nu`` cells at the uniform spacing h = (u_hi - u_lo)/nu, widths shrinking by
     ``u_growth`` towards F0 down to ``u_fine`` (N m); on the stuck side u < F0 by
     ``u_growth_below`` (default ``default_below``, else ``u_growth``).  ``fp.refine`` = s takes
     both growths to their s-th root.  Returns (axis, u_lo, u_hi, h, u_fine, u_growth)."""
-    ur = g.get("u_range") or auto["u_range"]
+    ur = g.u_range or auto["u_range"]
     u_lo, u_hi = float(ur[0]), float(ur[1])
     h = (u_hi - u_lo) / nu
-    h_min = float(g.get("u_fine", U_FINE))
-    growth = float(g.get("u_growth") or default_growth)
-    below = float(g.get("u_growth_below") or default_below or growth)
+    h_min = float(g.u_fine)
+    growth = float(g.u_growth or default_growth)
+    below = float(g.u_growth_below or default_below or growth)
     for key, val in (("u_growth", growth), ("u_growth_below", below)):
         if not val > 1.0:
             raise ResolutionError(f"Fokker-Planck: {key} = {val} must exceed 1")
-    root = 1.0 / float(g.get("_refine", 1.0))  # refinement: as many more graded cells
+    root = 1.0 / g.refine  # refinement: as many more graded cells
     growth, below = growth ** root, below ** root
     uax = Axis("u", graded_u_edges(u_lo, u_hi, F0, h, h_min, growth, below), "N m")
     return uax, u_lo, u_hi, h, h_min, growth
+
+
+#: The keys of a grid mapping (``discretise(..., grid=...)``, ``solve_stationary(...,
+#: grid=...)``) and the kind of value each takes.
+GRID_KEYS = {
+    "nv": "count", "nx": "count", "nu": "count", "nf": "count", "modes": "count",
+    "order": "count", "order_x": "flag", "refine": "float", "v_max": "float",
+    "v_lo": "float", "f_max": "float", "u_fine": "float", "u_growth": "float",
+    "u_growth_below": "float", "linear_share": "float", "q_ratio": "float",
+    "u_range": "range", "x_range": "range", "coupling": "name", "coords": "name",
+}
+#: The bounds the boundary check of the stationary solve may widen (``GridSpec.widened``).
+WIDENABLE = ("v_max", "f_max", "x_range", "u_range")
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """The grid of one discretisation: the scene's ``fp`` cell counts with the overrides of a
+    grid mapping, resolved once by :func:`~.discretisation.grid_spec`.
+
+    ``None`` (a bound, a growth) or 0 (a cell count) means automatic: the form's own default.
+
+    Attributes
+    ----------
+    form : int or str
+        The form's key in :data:`~.forms.FORMS`: 1, 2, ``"xu"`` or ``"hermite"``.
+    dimension : int
+        The scene's dimension (1, 2 or 3, :func:`~.discretisation.choose_dimension`).
+    refine : float
+        Refinement factor (fp.refine, grid ``refine``): cell counts times it, the growths of
+        the graded u cells to its root.
+    nv : int
+        v cells before refinement (0 = automatic).
+    nu : int
+        u cells: the cells of the uniform u spacing over the u range, the graded cells at the
+        release line u = F0 on top (0 = automatic; 2-D, Hermite and (v, x, u) forms).
+    nx : int
+        x cells of the (v, x, u) form (0 = automatic).
+    nf : int
+        Cells in f (no form reads it; a non-zero value is refused).
+    modes : int or None
+        Highest Hermite mode in f (None = automatic).
+    order : int
+        1: first-order upwind v (and x) fluxes; 2: with limited second-order corrections.
+    order_x : bool
+        The (v, x, u) form's limited second-order x flux (fp.x_order = 2; False: first order).
+    v_max : float or None
+        Upper end of the v axis, rad/s.
+    v_lo : float or None
+        Upper edge of the first v cell, rad/s.
+    f_max : float or None
+        Half-width of the (v, x, u) form's f band, N m.
+    u_range : tuple of float or None
+        (u_lo, u_hi) of the u axis, N m.
+    x_range : tuple of float or None
+        (x_lo, x_hi) of the (v, x, u) form's x axis, rad.
+    u_fine : float
+        Smallest u cell at the release line, N m (0: no graded cells, (v, x, u) form only).
+    u_growth, u_growth_below : float or None
+        Growth factors (> 1) of the graded u cells on the release side u > F0 and on the
+        stuck side u < F0 (None: the form's default; below: ``u_growth``'s).
+    linear_share : float or None
+        Share of the (v, x, u) form's v cells spaced uniformly near v_max (None: 0.25).
+    q_ratio : float or None
+        x cells per stuck f node of the (v, x, u) form (None: 2).
+    coupling : str
+        The Hermite form's mode coupling: ``"auto"``, ``"central"`` or ``"paired"``.
+    widened : frozenset of str
+        The bounds (of :data:`WIDENABLE`) the stationary solve's boundary check has set: they
+        stay automatic (widened again if needed); the others, if not None, are the user's.
+    """
+
+    form: int | str
+    dimension: int
+    refine: float = 1.0
+    nv: int = 0
+    nu: int = 0
+    nx: int = 0
+    nf: int = 0
+    modes: int | None = None
+    order: int = 2
+    order_x: bool = True
+    v_max: float | None = None
+    v_lo: float | None = None
+    f_max: float | None = None
+    u_range: tuple[float, float] | None = None
+    x_range: tuple[float, float] | None = None
+    u_fine: float = U_FINE
+    u_growth: float | None = None
+    u_growth_below: float | None = None
+    linear_share: float | None = None
+    q_ratio: float | None = None
+    coupling: str = "auto"
+    widened: frozenset[str] = frozenset()
+
+    def scaled(self, n: int) -> int:
+        """A cell count after refinement (0 stays automatic)."""
+        return int(round(int(n) * self.refine)) if n else 0
+
+    def automatic(self, bound: str) -> bool:
+        """Whether ``bound`` (one of :data:`WIDENABLE`) is automatic: not given, or set by the
+        boundary check's widening."""
+        return getattr(self, bound) is None or bound in self.widened

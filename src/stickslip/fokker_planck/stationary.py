@@ -15,7 +15,8 @@ import scipy.sparse.linalg as spla
 from ..blas import single_blas_thread
 from ..errors import ResolutionError, ResolutionWarning
 from ..inputs import stationary_arguments
-from .discretisation import Discretisation, discretise, mean_velocity_identity_defect
+from .discretisation import Discretisation, discretise, grid_spec, mean_velocity_identity_defect
+from .grids import GridSpec
 
 __all__ = ["FokkerPlanckSolution", "solve_stationary", "stationary_masses", "log_edges",
            "BOUNDARY_MASS_TOL"]
@@ -1022,7 +1023,7 @@ def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolutio
     from .forms.hermite import NEGATIVE_MASS_TOL
 
     c0, w0 = time.process_time(), time.perf_counter()
-    asked = dict(grid or {})  # the boundary check widens the bounds of the grid it is given
+    asked = dict(grid or {})
     failure = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -1071,6 +1072,7 @@ def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolutio
 
 def _solve_checked(scene, V, grid, method, check) -> FokkerPlanckSolution:
     """One form's stationary solve with the boundary checks of :func:`solve_stationary`."""
+    grid = grid_spec(scene, grid)  # the checked grid, which the widening replaces
     disc = discretise(scene, V, grid)
     sol = _run(disc, method)
     if check != "off":
@@ -1096,9 +1098,11 @@ def _solve_checked(scene, V, grid, method, check) -> FokkerPlanckSolution:
             if not bad:
                 break
             f_widened = _f_sum(bad)
-            before = (disc, sol, dict(grid))
-            if check != "auto" or not _widen(disc, grid, bad):
+            before = (disc, sol, grid)
+            wider = _widen(disc, grid, bad) if check == "auto" else None
+            if wider is None:
                 break
+            grid = wider
             disc = discretise(scene, V, grid)
             sol = _run(disc, method)
         bad, smeared = _boundary_excess(sol)
@@ -1155,10 +1159,10 @@ def _smearing(sol: FokkerPlanckSolution) -> tuple[str, str]:
     flux, ``k^2 |V - v_s| h_x / 2``, and the Scharfetter-Gummel u chain at Peclet number
     ``Pe = b h_u / d`` (drift ``b = k |V - v_s| + a sigma_f v_s``, diffusion ``d = D v_s / 2``),
     ``d (Pe/2 coth(Pe/2) - 1)``.  Returns (a description, the scene key(s) to raise:
-    ``fp.nx`` and/or ``fp.nu``; ``fp.nx`` for the other forms)."""
+    ``fp.nx`` and/or ``fp.nu``; ``fp.nu`` for the other forms)."""
     d = sol.disc
     if d.coords[1:] != ("x", "u"):
-        return "the grid", "fp.nx"
+        return "the grid", "fp.nu"
     p = d.params
     k, V, D, a = p["k"], p["V"], p["D"], p["a"]
     w = sol.moving.reshape(d.shape[0], -1).sum(axis=1)
@@ -1256,35 +1260,37 @@ def _leaky_sides(sol: FokkerPlanckSolution) -> dict[str, float]:
     return out
 
 
-def _widen(disc: Discretisation, grid: dict[str, Any], bad: dict[str, float]) -> bool:
-    """Widen the automatic bounds on the offending sides in ``grid`` (in place)."""
-    changed = False
+def _widen(disc: Discretisation, grid: GridSpec, bad: dict[str, float]) -> GridSpec | None:
+    """``grid`` with its automatic bounds widened on the offending sides ``bad`` (a bound the
+    user gave stays); None if there is none to widen."""
+    import dataclasses
+
+    new: dict[str, Any] = {}
     for side in bad:
         if side == "v_max":
-            if "v_max" in grid and not grid.get("_auto_v"):
-                continue
-            grid["v_max"] = 1.5 * disc.axes["v"].edges[-1]
-            grid["_auto_v"] = True
-            changed = True
+            if grid.automatic("v_max"):
+                new["v_max"] = 1.5 * disc.axes["v"].edges[-1]
         elif side.startswith("f_"):
-            if "f_max" in grid and not grid.get("_auto_f"):
-                continue
-            fm = disc.axes["f"].edges[-1] if "f" in disc.axes else disc.info["f_max"]
-            grid["f_max"] = 1.3 * fm
-            grid["_auto_f"] = True
-            changed = True
+            if grid.automatic("f_max"):
+                fm = disc.axes["f"].edges[-1] if "f" in disc.axes else disc.info["f_max"]
+                new["f_max"] = 1.3 * fm
         else:
             key = "x_range" if side.startswith("x_") else "u_range"
-            if key in grid and not grid.get("_auto_x"):
+            if not grid.automatic(key):
                 continue
-            e = disc.axes[side[0] if side[0] in disc.axes else disc.coords[-1]].edges
-            lo, hi = e[0], e[-1]
+            lo, hi = _axis_range(disc, side)
             span = hi - lo
             if side.endswith("_min"):
                 lo -= 0.3 * span
             else:
                 hi += 0.3 * span
-            grid[key] = (lo, hi)
-            grid["_auto_x"] = True
-            changed = True
-    return changed
+            new[key] = (lo, hi)
+    if not new:
+        return None
+    return dataclasses.replace(grid, widened=grid.widened | set(new), **new)
+
+
+def _axis_range(disc: Discretisation, side: str) -> tuple[float, float]:
+    """The (low, high) edges of the axis of a boundary side (``"u_min"`` -> the u axis)."""
+    e = disc.axes[side[0] if side[0] in disc.axes else disc.coords[-1]].edges
+    return float(e[0]), float(e[-1])

@@ -3,7 +3,7 @@ through the :data:`FORMS` table.
 
 A form is the finite-volume (or spectral) layout of one class of scenes: its coordinates, its
 grid and its generator.  The table's key is the form's ``dimension`` (1, 2) or its
-``grid["coords"]`` name (``"xu"``, ``"hermite"``); :func:`~..discretisation.discretise` picks
+grid ``coords`` name (``"xu"``, ``"hermite"``); :func:`~..discretisation.discretise` picks
 it from the scene (:func:`~..discretisation.choose_dimension`,
 :func:`~..discretisation.full_model_form`), refuses the scene's grid keys the form does not
 read, and calls its ``build``.
@@ -17,12 +17,12 @@ The contract a form fulfils (a :class:`Form` record):
 ``scene_keys``
     The scene's ``fp.*`` grid keys it reads (of ``nv``, ``nf``, ``nx``, ``nu``, ``x_order``,
     ``modes``); a scene setting another is refused with a :class:`~stickslip.errors.SceneError`.
-``build(p, g, scaled, v_min_obs, dim)``
+``build(p, g, v_min_obs)``
     The discretisation: ``p`` the scene's physical values at the drive (``scene.values(V)``),
-    ``g`` the grid (the scene's ``fp`` keys with the overrides, ``g["_refine"]`` the refinement
-    factor), ``scaled(n)`` a cell count after refinement (0 stays automatic), ``v_min_obs``
-    the smallest velocity observed (rad/s, the first v cell lies below it), ``dim`` the scene's
-    dimension (1, 2 or 3).  Returns a :class:`~..discretisation.Discretisation` (its generator,
+    ``g`` the grid, a :class:`~..grids.GridSpec` (the scene's ``fp`` keys with the overrides,
+    its refinement factor, ``g.scaled(n)`` a cell count after refinement, the scene's
+    ``g.dimension``), ``v_min_obs`` the smallest velocity observed (rad/s, the first v cell lies
+    below it).  Returns a :class:`~..discretisation.Discretisation` (its generator,
     the layout of moving and stuck unknowns, ``pin``, ``boundary``, ``v_mean``, ``leak``,
     ``info["form"]``) or, for the Hermite form, a
     :class:`~.hermite.HermiteDiscretisation`.
@@ -55,22 +55,22 @@ class Form:
     marginals: tuple[str, ...]
 
 
-def _build_hermite(p, g, scaled, v_min_obs, dim):
+def _build_hermite(p, g, v_min_obs):
     """The Hermite form's build: ``nv`` (refined) and ``nu`` (the uniform u spacing, which
     does not limit P(v), so not refined: docs/fokker_planck_hermite.md) cells, modes
-    ``g["modes"]`` or, in 3-D, from the scene (:func:`~.hermite.auto_modes`); the deterministic
+    ``g.modes`` or, in 3-D, from the scene (:func:`~.hermite.auto_modes`); the deterministic
     slip is integrated once for the mode count and both automatic bounds."""
     from ..bounds import _deterministic_cycle
 
     cycle = _deterministic_cycle(p)
-    modes = g.get("modes")
+    modes = g.modes
     rule = None
-    if modes is None and dim == 3:  # the mode count follows the scene (hermite.auto_modes)
+    if modes is None and g.dimension == 3:  # the mode count follows the scene (hermite.auto_modes)
         modes, rule = hermite.auto_modes(p, cycle)
     elif modes is None:
         modes = 0
-    nv_ = scaled(g.get("nv") or hermite.DEFAULT_HERMITE[0])
-    nu_ = int(g.get("nu") or hermite.DEFAULT_HERMITE[1])
+    nv_ = g.scaled(g.nv or hermite.DEFAULT_HERMITE[0])
+    nu_ = int(g.nu or hermite.DEFAULT_HERMITE[1])
     disc = hermite.build_hermite(p, nv_, nu_, modes, g, v_min_obs, cycle=cycle)
     disc.info["modes_rule"] = rule or f"fp.modes = {modes} (given)"
     disc.info["modes_auto"] = rule is not None
@@ -78,10 +78,10 @@ def _build_hermite(p, g, scaled, v_min_obs, dim):
     return disc
 
 
-#: The forms by dimension (1, 2) or ``grid["coords"]`` name.
+#: The forms by dimension (1, 2) or grid ``coords`` name.
 FORMS: dict[int | str, Form] = {
     1: Form("1-D (v)", ("v",), ("nv",), cir.build, ("v",)),
-    2: Form("2-D (v, u)", ("v", "u"), ("nv", "nx"), vu.build, ("v", "u")),
+    2: Form("2-D (v, u)", ("v", "u"), ("nv", "nu"), vu.build, ("v", "u")),
     "xu": Form("3-D (v, x, u)", ("v", "x", "u"), ("nv", "nx", "nu", "x_order"), xu.build,
                ("v", "x", "u")),
     "hermite": Form("Hermite-in-f (v, u)", ("v", "u"), ("nv", "nu", "modes"), _build_hermite,

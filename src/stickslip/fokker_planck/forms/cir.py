@@ -15,25 +15,25 @@ import numpy as np
 from ...errors import ResolutionError
 from ..discretisation import Discretisation
 from ..fluxes import _Transitions, sg_coefficients
-from ..grids import Axis
+from ..grids import Axis, GridSpec
 
 #: Automatic number of v cells.
 DEFAULT_NV = 400
 
 
-def build(p, g, scaled, v_min_obs, dim) -> Discretisation:
+def build(p, g: GridSpec, v_min_obs) -> Discretisation:
     """The form's build (see :mod:`stickslip.fokker_planck.forms`): ``nv`` cells."""
-    return _build_cir(p, scaled(g.get("nv") or DEFAULT_NV), g, v_min_obs)
+    return _build_cir(p, g.scaled(g.nv or DEFAULT_NV), g, v_min_obs)
 
 
-def _build_cir(p, nv, g, v_min_obs) -> Discretisation:
+def _build_cir(p, nv, g: GridSpec, v_min_obs) -> Discretisation:
     k, V, gam, D = p["k"], p["V"], p["gamma"], p["D"]
     c = 2.0 * gam * k * V / D
     vstar = D / (2.0 * k * gam)
     if nv < 8:
         raise ResolutionError(f"fp.nv = {nv}: the 1-D solver needs at least 8 cells")
-    v_lo = float(g.get("v_lo") or min(1e-10, v_min_obs * 1e-4))
-    v_hi = float(g.get("v_max") or vstar * (c + 40.0 + 10.0 * math.sqrt(c)))
+    v_lo = float(g.v_lo or min(1e-10, v_min_obs * 1e-4))
+    v_hi = float(g.v_max or vstar * (c + 40.0 + 10.0 * math.sqrt(c)))
     edges = np.concatenate([[0.0], np.geomspace(v_lo, v_hi, nv)])
     ax = Axis("v", edges, "rad/s")
     # nodes: geometric centres; node 0 continues the geometric progression below v_lo

@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -46,6 +46,7 @@ from scipy import special as scipy_special
 import scipy.sparse as sp
 
 from ...errors import ResolutionError, ResolutionWarning
+from ..grids import GridSpec
 from ..stationary import FokkerPlanckSolution, rate_scaled_residual
 
 __all__ = ["HermiteDiscretisation", "HermiteSolution", "build_hermite", "hermite_functions",
@@ -339,13 +340,15 @@ class HermiteDiscretisation:
         return np.asarray(x).reshape(self.n_block, self.modes + 1).T
 
 
-def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: float,
+def build_hermite(p: dict, nv: int, nu: int, modes: int, g: GridSpec, v_min_obs: float,
                   cycle=None) -> HermiteDiscretisation:
     """The Hermite form of the full model on (nv, nu) blocks with modes 0 .. ``modes``.
 
-    ``g`` as for the 2-D form (``v_max``, ``v_lo``, ``u_range``, ``u_fine``, ``u_growth``,
-    ``order``) and ``coupling`` (``"auto"``: central, then paired where that density is
-    negative, see :func:`solve_hermite_robust`; ``"central"``; ``"paired"``); the automatic v and u ranges are those of the full model (the (v, x, u) form's
+    ``g`` the grid (:class:`~..grids.GridSpec`): as for the 2-D form (``v_max``, ``v_lo``,
+    ``u_range``, ``u_fine``, ``u_growth``, ``order``) and ``coupling`` (``"auto"``: central,
+    then paired where that density is negative, see :func:`solve_hermite_robust`;
+    ``"central"``; ``"paired"``); the automatic v and u ranges are those of the full model (the
+    (v, x, u) form's
     :func:`~..bounds._auto_bounds_fu`), which hold f's spread, not the a = 0 ones;
     ``cycle`` the deterministic slip they start from (computed if not given).
     """
@@ -362,19 +365,16 @@ def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: flo
     if a <= 0.0 and modes > 0:  # f is a Brownian motion in theta: no stationary law to expand
         raise ResolutionError(f"Fokker-Planck: fp.modes = {modes} needs confinement a > 0; "
                               "with a = 0 only modes = 0 (the 2-D (v, u) form) exists")
-    gb = dict(g, _u_growth_default=HERMITE_U_GROWTH,
-              _u_growth_below_default=HERMITE_U_GROWTH_BELOW)
+    gb = g
     if a > 0.0:  # else the a = 0 bounds of the 2-D block
         auto = _auto_bounds_fu(p, cycle)
-        if not gb.get("u_range"):
-            gb["u_range"] = auto["u_range"]
-        if not gb.get("v_max"):
-            gb["v_max"] = auto["v_max"]
-    base = _build_vu(p, nv, nu, gb, v_min_obs, cycle=cycle)
+        gb = replace(g, u_range=g.u_range or auto["u_range"], v_max=g.v_max or auto["v_max"])
+    base = _build_vu(p, nv, nu, gb, v_min_obs, cycle=cycle, u_growth=HERMITE_U_GROWTH,
+                     u_growth_below=HERMITE_U_GROWTH_BELOW)
     sigma = math.sqrt(D / (2.0 * a)) if a > 0.0 else math.inf
     c = math.sqrt(a * D / 2.0)  # a sigma
     n, M = base.n_unknowns, modes + 1
-    asked = g.get("coupling") or "auto"
+    asked = g.coupling or "auto"
     coupling = "central" if asked == "auto" else asked
     if coupling == "central":
         T, t_deficit = node_coupling(base)
@@ -415,8 +415,8 @@ def build_hermite(p: dict, nv: int, nu: int, modes: int, g: dict, v_min_obs: flo
     info["coupling"] = coupling
     info["coupling_end"] = r_end
     # "auto": central, re-solved with the paired coupling if its density is negative
-    info["rebuild"] = None if asked != "auto" else (p, nv, nu, modes, {**g, "coupling": "paired"},
-                                                      v_min_obs)
+    info["rebuild"] = None if asked != "auto" else (p, nv, nu, modes,
+                                                      replace(g, coupling="paired"), v_min_obs)
     return HermiteDiscretisation(base=base, modes=modes, generator=G, sigma=sigma, c=c,
                                  pin=int(base.pin * M), high_order=ho, leak_modes=leak, info=info)
 

@@ -5,7 +5,7 @@ u cells graded geometrically towards the release line ``u = F0`` (an edge; fines
 ``grid["u_growth"]``), so the post-release ridge ``u - F0 ~ sqrt(2 I k V v)`` is resolved at
 small v; upwind transport in v (with a limited second-order correction, ``grid["order"]``,
 default 2), a fitted Scharfetter-Gummel chain in u (drift ``k (V - v)``, diffusion ``D v / 2``)
-with exact node drift, stuck density ``q(u)`` on ``u < F0``.  Grid keys: ``nv`` and ``nx``
+with exact node drift, stuck density ``q(u)`` on ``u < F0``.  Grid keys: ``nv`` and ``nu``
 (the u cells of the uniform spacing; the graded cells come on top).  The Hermite form's blocks
 are this form.
 """
@@ -21,20 +21,20 @@ from ...model import mean_friction
 from ..bounds import _auto_bounds
 from ..discretisation import Discretisation
 from ..fluxes import _fitted_sg_u, _high_order_faces, _Transitions
-from ..grids import U_FINE, U_GROWTH, Axis, _graded_u_axis, mapped_v_edges
+from ..grids import U_GROWTH, Axis, GridSpec, _graded_u_axis, mapped_v_edges
 
 #: Automatic grid: (nv, nu), nu the cells of the uniform u spacing over the u range.
 DEFAULT_VU = (160, 160)
 
 
-def build(p, g, scaled, v_min_obs, dim) -> Discretisation:
-    """The form's build (see :mod:`stickslip.fokker_planck.forms`): ``nv`` and ``nx`` cells
-    (``nx`` the u cells); a ``u_fine`` that is not > 0 is refused."""
-    if not float(g.get("u_fine", U_FINE)) > 0.0:
-        raise SceneError(f"grid u_fine = {g['u_fine']!r}: must be a finite float > 0 (N m; the "
+def build(p, g: GridSpec, v_min_obs) -> Discretisation:
+    """The form's build (see :mod:`stickslip.fokker_planck.forms`): ``nv`` and ``nu`` cells;
+    a ``u_fine`` that is not > 0 is refused."""
+    if not g.u_fine > 0.0:
+        raise SceneError(f"grid u_fine = {g.u_fine!r}: must be a finite float > 0 (N m; the "
                          "uniform u grid of u_fine = 0 was removed)", key="u_fine")
-    return _build_vu(p, scaled(g.get("nv") or DEFAULT_VU[0]),
-                     scaled(g.get("nx") or DEFAULT_VU[1]), g, v_min_obs)
+    return _build_vu(p, g.scaled(g.nv or DEFAULT_VU[0]), g.scaled(g.nu or DEFAULT_VU[1]), g,
+                     v_min_obs)
 
 
 def _vu_transitions(T: _Transitions, p, vax: Axis, xi, idx, qidx, n_below: int):
@@ -62,7 +62,8 @@ def _vu_transitions(T: _Transitions, p, vax: Axis, xi, idx, qidx, n_below: int):
     return A, bu, (up, dn, wcell)
 
 
-def _build_vu(p, nv, nu, g, v_min_obs, cycle=None) -> Discretisation:
+def _build_vu(p, nv, nu, g: GridSpec, v_min_obs, cycle=None, u_growth=U_GROWTH,
+              u_growth_below=None) -> Discretisation:
     """2-D generator in (v, u = k x - f), a = 0, on a u grid graded towards u = F0.
 
     * u edges: F0 is an edge; geometric widths from ``grid["u_fine"]`` (default
@@ -77,19 +78,21 @@ def _build_vu(p, nv, nu, g, v_min_obs, cycle=None) -> Discretisation:
     * q: upwind chain at ``k V`` on the nodes (rate ``k V / (xi_{j+1} - xi_j)``), released from
       the last cell below F0 into the first v cell just above F0.
 
-    ``cycle``: the deterministic slip the automatic bounds start from (computed if not given).
+    ``cycle``: the deterministic slip the automatic bounds start from (computed if not given);
+    ``u_growth``, ``u_growth_below``: the growths where ``g`` leaves them automatic (the
+    Hermite form's own).
     """
     k, F0 = p["k"], p["F0"]
     if nv < 8 or nu < 8:
         raise ResolutionError(
-            f"Fokker-Planck grid nv={nv}, nx={nu} too coarse: need nv >= 8, nx >= 8")
+            f"Fokker-Planck grid nv={nv}, nu={nu} too coarse: need nv >= 8, nu >= 8")
     auto = _auto_bounds(p, cycle)
-    v_hi = float(g.get("v_max") or auto["v_max"])
-    v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
+    v_hi = float(g.v_max or auto["v_max"])
+    v_lo = float(g.v_lo or min(1e-8, v_min_obs * 1e-2))
     vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi), "rad/s")
     vc, wv = vax.centers, vax.widths
-    uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(
-        g, auto, F0, nu, g.get("_u_growth_default", U_GROWTH), g.get("_u_growth_below_default"))
+    uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(g, auto, F0, nu, u_growth,
+                                                       u_growth_below)
     nu = uax.n
     xi = uax.centers
     n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
@@ -106,7 +109,7 @@ def _build_vu(p, nv, nu, g, v_min_obs, cycle=None) -> Discretisation:
     # limited second-order v transport (defect correction) in the mapped v coordinate; the
     # u drift stays exact, so the identity below is kept (measured: docs/fokker_planck_forms.md)
     ho = None
-    if int(g.get("order", 2)) >= 2:
+    if g.order >= 2:
         ho = _high_order_faces(idx[:, None, :], A[:, None, :], wv, np.zeros((nv, 1, nu - 1)),
                                1.0, max_ratio=math.inf)
     # boundary leakage: (b - drift of xi)/k in the two end columns, exactly V - <v> = leak . m

@@ -29,7 +29,7 @@ from ...model import mean_friction, sigma_f
 from ..bounds import _auto_bounds_fu
 from ..discretisation import Discretisation
 from ..fluxes import _fitted_widths, _high_order_faces, _Transitions, sg_coefficients
-from ..grids import Axis, _graded_u_axis, mapped_v_edges
+from ..grids import Axis, GridSpec, _graded_u_axis, mapped_v_edges
 
 #: Automatic 3-D (v, x, u) grid: (nv, nx, nu), nu the cells of the uniform u spacing over the
 #: u range (the graded cells at F0 come on top).
@@ -47,12 +47,12 @@ NX_AUTO_MAX = 2000
 U_GROWTH_XU = 1.5
 
 
-def build(p, g, scaled, v_min_obs, dim) -> Discretisation:
+def build(p, g: GridSpec, v_min_obs) -> Discretisation:
     """The form's build (see :mod:`stickslip.fokker_planck.forms`): ``nv``, ``nx`` (0: from
     the resolution of f, see :func:`_x_cells`) and ``nu`` cells."""
-    nu_ = scaled(g.get("nu") or DEFAULT_XU[2])
-    nx_ = scaled(g.get("nx") or 0)
-    nv_ = scaled(g.get("nv") or DEFAULT_XU[0])
+    nu_ = g.scaled(g.nu or DEFAULT_XU[2])
+    nx_ = g.scaled(g.nx)
+    nv_ = g.scaled(g.nv or DEFAULT_XU[0])
     return _build_xu(p, nv_, nx_, nu_, g, v_min_obs)
 
 
@@ -90,21 +90,21 @@ class _XuGrid:
         return self.qidx.size
 
 
-def _x_cells(g, auto, p, nx, span, u_lo, u_hi) -> int:
+def _x_cells(g: GridSpec, auto, p, nx, span, u_lo, u_hi) -> int:
     """The number of x cells: ``nx`` as given, kept at its spacing over the automatic range
     when the bounds were widened; ``nx = 0``: the spacing of DEFAULT_XU[1] cells over the
     automatic range, or finer where that would not resolve f's law along the band
     (:data:`X_CELLS_PER_SIGMA_F`), at most :data:`NX_AUTO_MAX`."""
     k, D, a = p["k"], p["D"], p["a"]
     span0 = (u_hi - u_lo + 2.0 * float(auto["f_max"])) / k  # x range at the automatic f band
-    widened = bool(g.get("_auto_f") or g.get("_auto_x"))
-    ranged = widened or g.get("x_range") is not None  # not the automatic range
+    widened = bool(g.widened & {"f_max", "x_range", "u_range"})
+    ranged = widened or g.x_range is not None  # not the automatic range
 
     def keep_spacing(n):  # the x spacing of n cells over span0, over the actual range
         return max(n, int(math.ceil(n * span / span0 - 1e-9))) if ranged else n
 
     if nx <= 0:
-        s = float(g.get("_refine", 1.0))
+        s = g.refine
         resolve = int(math.ceil(s * X_CELLS_PER_SIGMA_F * k * span / sigma_f(D, a)))
         nx = min(NX_AUTO_MAX, max(keep_spacing(int(round(DEFAULT_XU[1] * s))), resolve))
     elif widened:  # a given nx is the count over the automatic range; widening keeps spacing
@@ -112,7 +112,7 @@ def _x_cells(g, auto, p, nx, span, u_lo, u_hi) -> int:
     return nx
 
 
-def _xu_grid(p, nv, nx, nu, g, v_min_obs) -> _XuGrid:
+def _xu_grid(p, nv, nx, nu, g: GridSpec, v_min_obs) -> _XuGrid:
     """The axes (automatic bounds unless given), the f band and the stuck (f, u) nodes."""
     k, F0, D = p["k"], p["F0"], p["D"]
     if nv < 8 or nu < 8 or 0 < nx < 8:
@@ -121,16 +121,16 @@ def _xu_grid(p, nv, nx, nu, g, v_min_obs) -> _XuGrid:
     if D <= 0.0:
         raise ResolutionError("Fokker-Planck: the (v, x, u) form needs D > 0")
     auto = _auto_bounds_fu(p)
-    v_hi = float(g.get("v_max") or auto["v_max"])
-    v_lo = float(g.get("v_lo") or min(1e-8, v_min_obs * 1e-2))
-    vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi, float(g.get("linear_share", 0.25))),
-               "rad/s")
-    fm = float(g.get("f_max") or auto["f_max"])
+    v_hi = float(g.v_max or auto["v_max"])
+    v_lo = float(g.v_lo or min(1e-8, v_min_obs * 1e-2))
+    share = 0.25 if g.linear_share is None else g.linear_share
+    vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi, float(share)), "rad/s")
+    fm = float(g.f_max or auto["f_max"])
     uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(g, auto, F0, nu, U_GROWTH_XU)
     nu = uax.n
     xi = uax.centers
     n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
-    xr = g.get("x_range") or ((uax.edges[0] - fm) / k, (uax.edges[-1] + fm) / k)
+    xr = g.x_range or ((uax.edges[0] - fm) / k, (uax.edges[-1] + fm) / k)
     span = float(xr[1]) - float(xr[0])
     nx = _x_cells(g, auto, p, nx, span, u_lo, u_hi)
     xax = Axis("x", np.linspace(float(xr[0]), float(xr[1]), nx + 1), "rad")
@@ -143,7 +143,7 @@ def _xu_grid(p, nv, nx, nu, g, v_min_obs) -> _XuGrid:
     stuck = band.copy()
     stuck[:, n_below:] = False  # where the stuck density can be (x, u cells)
     # stuck unknowns on their own (f, u) grid: f is frozen while stuck, so q moves along u only
-    q_ratio = float(g.get("q_ratio") or 2.0)
+    q_ratio = float(g.q_ratio or 2.0)
     nq = max(4, int(math.ceil(2.0 * fm / (k * hx / q_ratio))))
     fq = np.linspace(-fm, fm, nq + 1)  # stuck f nodes
     hq = fq[1] - fq[0]
@@ -239,7 +239,7 @@ def _stuck_transitions(T: _Transitions, gr: _XuGrid, p) -> None:
     T.add(qidx[:, -1], idx[0][il + 1, n_below], rr * wx)
 
 
-def _xu_high_order(gr: _XuGrid, A, okv, p, g):
+def _xu_high_order(gr: _XuGrid, A, okv, p, g: GridSpec):
     """Limited second-order faces: v (in-band faces, in the mapped coordinate of the v grid,
     so on every face) and, with ``order_x`` (default), x (uniform h_x, speed V - v, all three
     cells of the stencil in the band); None for ``order`` 1."""
@@ -248,11 +248,11 @@ def _xu_high_order(gr: _XuGrid, A, okv, p, g):
     nv, nx, nu = gr.shape
     vc, wv = gr.vax.centers, gr.vax.widths
     hx = gr.xax.widths[0]
-    if int(g.get("order", 2)) < 2:
+    if g.order < 2:
         return None
     ho = _high_order_faces(idx, np.where(okv, A, 0.0), wv, np.zeros((nv, nx, nu - 1)), 1.0,
                            max_ratio=math.inf)
-    if not bool(g.get("order_x", True)):
+    if not g.order_x:
         return ho
     hx_uu, hx_up, hx_dn, hx_c = [], [], [], []
     for i in range(nx - 1):
@@ -332,7 +332,7 @@ def _xu_stuck_map(gr: _XuGrid, p) -> sp.csr_matrix:
                            np.concatenate([col.ravel(), col.ravel()]))), shape=(nx * nu, n_st))
 
 
-def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
+def _build_xu(p, nv, nx, nu, g: GridSpec, v_min_obs) -> Discretisation:
     """3-D generator in (v, x, u = k x - f), a > 0, u graded towards u = F0.
 
     In these coordinates the random friction changes u at fixed x (``du = -df``), so the noise
@@ -370,7 +370,7 @@ def _build_xu(p, nv, nx, nu, g, v_min_obs) -> Discretisation:
     _stuck_transitions(T, gr, p)
     G = T.matrix()
     ho = _xu_high_order(gr, A, okv, p, g)
-    order_x = bool(g.get("order_x", True))
+    order_x = g.order_x
     inband = np.broadcast_to(band[None, :, :], (nv, nx, nu)).ravel()
     # masked cells without a neighbour towards the band (user x range): send them to the pin
     pin = int(qidx[gr.fq.size // 2, gr.n_below - 1])
