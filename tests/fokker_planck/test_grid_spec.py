@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from stickslip.errors import SceneError
-from stickslip.fokker_planck import discretise
+from stickslip.errors import InputTypeError, SceneError
+from stickslip.fokker_planck import discretise, solve_stationary
 from stickslip.fokker_planck.discretisation import grid_spec
 from stickslip.fokker_planck.grids import GridSpec
 from stickslip.fokker_planck.stationary import _widen
@@ -35,6 +35,9 @@ def test_a_mapping_is_resolved_once_into_typed_fields():
     assert grid_spec(_two_d(), spec) is spec  # a GridSpec is used as it is
     with pytest.raises(dataclasses.FrozenInstanceError):
         spec.nv = 3  # type: ignore[misc]
+    # the public solve takes a mapping (its automatic full-model form edits the keys)
+    with pytest.raises(InputTypeError, match="must be None or a dict of grid keys"):
+        solve_stationary(_two_d(), grid=spec)
 
 
 @pytest.mark.parametrize("scene,grid", [(_two_d, {"nv": 24, "nu": 24}),

@@ -16,7 +16,9 @@ The contract a form fulfils (a :class:`Form` record):
     The axis names of its moving density, in the order of ``Discretisation.shape``.
 ``scene_keys``
     The scene's ``fp.*`` grid keys it reads (of ``nv``, ``nf``, ``nx``, ``nu``, ``x_order``,
-    ``modes``); a scene setting another is refused with a :class:`~stickslip.errors.SceneError`.
+    ``modes``); a scene (or a grid mapping's cell count) setting another is refused with a
+    one-line :class:`~stickslip.errors.SceneError` (``nx`` where there is no x axis names
+    ``nu``).
 ``build(p, g, v_min_obs)``
     The discretisation: ``p`` the scene's physical values at the drive (``scene.values(V)``),
     ``g`` the grid, a :class:`~..grids.GridSpec` (the scene's ``fp`` keys with the overrides,
