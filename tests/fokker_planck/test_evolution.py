@@ -1,4 +1,4 @@
-"""Tests of the time evolution (stickslip.fokker_planck.evolution) on the Hermite form of the
+"""Tests of the time evolution (stickslip.fokker_planck.evolve) on the Hermite form of the
 full model and of the default adaptive solver's stop and counters."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import pytest
 
 from stickslip.errors import SceneError
 from stickslip.fokker_planck import evolve, solve_stationary
-from stickslip.fokker_planck.evolution import FokkerPlanckPDE
+from stickslip.fokker_planck import FokkerPlanckPDE
 from stickslip.fokker_planck.forms.hermite import HermiteSolution
 from stickslip.scene import load_scene
 
@@ -88,9 +88,9 @@ def test_hermite_evolution_through_gmres_ends_on_the_stationary_solution(hermite
     stationary solve's u-major order, single precision), forced on the small grid: from rest
     to the stationary state, which equals solve_stationary's (L1 <= 1e-7 over every mode, as
     with the direct steps: the stop's 1e-9 estimate plus the defect correction's error)."""
-    from stickslip.fokker_planck import evolution
+    from stickslip.fokker_planck import shifted
 
-    monkeypatch.setattr(evolution, "ADAPTIVE_DIRECT_LIMIT", 0)
+    monkeypatch.setattr(shifted, "ADAPTIVE_DIRECT_LIMIT", 0)
     sol = hermite_stationary
     res = evolve(_hermite_scene(), 1e6, disc=sol.disc, interval=1e5)
     si = res.info["solver"]
@@ -167,9 +167,9 @@ def test_hermite_until_stationary_through_gmres(hermite_stationary, monkeypatch)
     """The same run with the large grids' step solves (GMRES with the mass row, the
     incomplete LU kept across step sizes), forced on the small grid: stationary, on
     solve_stationary's answer (L1 <= 1e-7 as above), with fewer incomplete LUs than steps."""
-    from stickslip.fokker_planck import evolution
+    from stickslip.fokker_planck import shifted
 
-    monkeypatch.setattr(evolution, "ADAPTIVE_DIRECT_LIMIT", 0)
+    monkeypatch.setattr(shifted, "ADAPTIVE_DIRECT_LIMIT", 0)
     sol = hermite_stationary
     res = evolve(_hermite_scene(), disc=sol.disc)
     si = res.info["solver"]
@@ -201,7 +201,7 @@ def test_step_solve_with_the_mass_row_is_exact_and_keeps_the_mass(hermite_statio
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    from stickslip.fokker_planck.evolution import _ShiftedSolves
+    from stickslip.fokker_planck.shifted import ShiftedSolves
     from stickslip.fokker_planck.stationary import rate_scaled_residual
 
     d = hermite_stationary.disc
@@ -216,7 +216,7 @@ def test_step_solve_with_the_mass_row_is_exact_and_keeps_the_mass(hermite_statio
     for dt in (1.0, 1e12):
         A = (identity - dt * eq.G).tocsr()
         for limit in (None, 0):  # direct; GMRES with the incomplete LU
-            solves = _ShiftedSolves(eq.G, {}, direct_limit=limit, pin=pin, mass_pos=mass_pos)
+            solves = ShiftedSolves(eq.G, {}, direct_limit=limit, pin=pin, mass_pos=mass_pos)
             y = solves(dt, b, b)
             r = A @ y - b
             r[pin] = 0.0

@@ -486,7 +486,7 @@ def test_3d_second_order_defect_correction(grid):
 
 def test_numba_defect_matches_numpy_reference():
     from stickslip.fokker_planck.fluxes import high_order_defect
-    from stickslip.fokker_planck.evolution import _make_defect
+    from stickslip.fokker_planck.equation import _make_defect
 
     disc = discretise(_full(), grid=SMALL[3])
     ho = disc.info["high_order"]
@@ -832,7 +832,7 @@ def test_xu_stationary_solution_and_mean_velocity_identity():
 
 
 def test_xu_evolution_layout_and_invariants():
-    from stickslip.fokker_planck.evolution import FokkerPlanckPDE
+    from stickslip.fokker_planck import FokkerPlanckPDE
 
     sol = solve_stationary(_full(), grid={**XU_SMALL, "order": 1}, check="off")
     eq = FokkerPlanckPDE(sol.disc)

@@ -37,7 +37,7 @@ import numpy as np
 warnings.simplefilter("ignore")
 from stickslip.scene import load_scene
 from stickslip.fokker_planck import evolve, solve_stationary
-from stickslip.fokker_planck import evolution
+from stickslip.fokker_planck.steppers import AdaptiveEulerSolver
 preset, over, mode = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
 
 
@@ -50,7 +50,7 @@ class Progress(list):  # every 10th accepted step to stderr: how far a run that 
                   file=sys.stderr, flush=True)
 
 
-evolution.AdaptiveEulerSolver.trace = Progress()
+AdaptiveEulerSolver.trace = Progress()
 scene = load_scene(preset, over)
 t = time.process_time()
 sol = solve_stationary(scene, check="off")

@@ -17,7 +17,8 @@ The form follows the scene (recorded as ``stats["dimension"]``):
 
 See :mod:`.discretisation` for the scheme (the forms in :mod:`.forms`, one module each, over
 :mod:`.grids`, :mod:`.fluxes` and :mod:`.bounds`) and :mod:`.evolution` for the py-pde
-evolution.
+evolution (the equation in :mod:`.equation`, the implicit-Euler steppers in :mod:`.steppers`,
+their linear solves in :mod:`.shifted` over the pinned system of :mod:`.linear`).
 
 Public API: :func:`solve_stationary`, :class:`FokkerPlanckSolution`, :func:`evolve`,
 :class:`EvolutionResult`, :class:`FokkerPlanckPDE`, :func:`fp_summary`, :func:`plot_fp`,
@@ -28,7 +29,8 @@ the solutions are checked against, :func:`monte_carlo_reference` (a
 
 from .compare import MonteCarloReference, monte_carlo_reference
 from .discretisation import Discretisation, choose_dimension, discretise
-from .evolution import EvolutionResult, FokkerPlanckPDE, evolve
+from .equation import FokkerPlanckPDE
+from .evolution import EvolutionResult, evolve
 from .stationary import FokkerPlanckSolution, log_edges, solve_stationary
 from .summary import fp_summary, plot_fp
 

@@ -43,23 +43,12 @@ def log_edges(v_min: float, v_max: float, bins_per_decade: int) -> np.ndarray:
 
 
 def _pinned_system(G: sp.csc_matrix, pin: int) -> tuple[sp.csc_matrix, np.ndarray]:
-    """Replace equation ``pin`` of ``G m = 0`` by ``m[pin] = 1``."""
-    n = G.shape[0]
-    A = G.tolil(copy=True) if n < 2000 else None
-    if A is not None:
-        A[pin, :] = 0.0
-        A[pin, pin] = 1.0
-        A = A.tocsc()
-    else:
-        Gr = G.tocsr(copy=True)
-        start, end = Gr.indptr[pin], Gr.indptr[pin + 1]
-        Gr.data[start:end] = 0.0
-        Gr = Gr + sp.csr_matrix(([1.0], ([pin], [pin])), shape=(n, n))
-        Gr.eliminate_zeros()
-        A = Gr.tocsc()
-    b = np.zeros(n)
+    """Replace equation ``pin`` of ``G m = 0`` by ``m[pin] = 1`` (:func:`~.linear.pinned_matrix`)."""
+    from .linear import pinned_matrix
+
+    b = np.zeros(G.shape[0])
     b[pin] = 1.0
-    return A, b
+    return pinned_matrix(G, pin).tocsc(), b
 
 
 #: Drop tolerance of the incomplete LU preconditioner of the Krylov method (divided by 10 while
