@@ -78,8 +78,8 @@ def step_accept(dc_tol: float) -> float:
     return min(STEP_ACCEPT_LOOSE, max(STEP_ACCEPT, ACCEPT_PER_DC_TOL * dc_tol))
 
 
-def corrected_step(solve, x: np.ndarray, dt: float, ho: dict, tol: float,
-                   keep_mass=None) -> tuple[np.ndarray, int, float]:
+def corrected_step(solve, x: np.ndarray, dt: float, ho: dict,
+                   tol: float) -> tuple[np.ndarray, int, float]:
     """One implicit-Euler step with the limited correction: ``(I - dt G) m - dt C(m) = x``.
 
     The fixed point ``m = solve(x + dt C(m), m)`` (``solve(b, start)`` applies
@@ -99,8 +99,6 @@ def corrected_step(solve, x: np.ndarray, dt: float, ho: dict, tol: float,
         The limited second-order faces (:func:`~.fluxes.high_order_defect`).
     tol : float
         Stop at this L1 change, mass units.
-    keep_mass : callable, optional
-        Applied to each sweep's result.
 
     Returns
     -------
@@ -111,8 +109,7 @@ def corrected_step(solve, x: np.ndarray, dt: float, ho: dict, tol: float,
     from .stationary import anderson_fixed_point
 
     def sweep(m):
-        y = solve(x + dt * high_order_defect(ho, m), m)
-        return y if keep_mass is None else keep_mass(y)
+        return solve(x + dt * high_order_defect(ho, m), m)
 
     return anderson_fixed_point(lambda m, _accept: sweep(m), sweep(x), tol, EULER_DC_MAXITER)
 
@@ -205,8 +202,10 @@ class AdaptiveEulerSolver(_SolverBase):
     semi-implicit step stalls near the stationary state at ~1e-6 in L1, the limiter's cycle).
     Its stationary point is ``G m + C(m) = 0``, the one
     :func:`~stickslip.fokker_planck.solve_stationary` finds; with ``C = 0`` and a Markov
-    generator every step keeps the sign of the density; the solves keep the mass
-    (:class:`~.shifted.ShiftedSolves`, the pinned equation replaced by the mass).
+    generator every step keeps the sign of the density.  The mass: the solves replace the
+    pinned equation by it (:class:`~.shifted.ShiftedSolves`: the state then does not drift
+    with the rounding of G's column sums times dt), and each step is rescaled to the mass it
+    started with (against the rounding of ``h C(m)`` and the GMRES stop).
     The local error ``dt^2 |m''| / 2`` is estimated from the last two changes (no extra solve);
     a step with an error above ``tolerance`` is redone smaller, and the size grows
     by powers of two (at most :data:`DT_GROWTH_MAX` per step) while the error is small, so
@@ -319,9 +318,8 @@ class _AdaptiveRun:
         if self.ho is None:
             return self.solves(h, x, x)
         tol = self.dc_tol * self.mass
-        y, sweeps, change = corrected_step(
-            lambda b, m: self.solves(h, b, m), x, h, self.ho, tol,
-            keep_mass=lambda y: y * (self.mass / self.mass_of(y)))
+        y, sweeps, change = corrected_step(lambda b, m: self.solves(h, b, m), x, h, self.ho,
+                                           tol)
         self.info["dc_sweeps"] += sweeps
         return y if change <= tol else None
 
@@ -336,8 +334,8 @@ class _AdaptiveRun:
                 self.info["rejected"] += 1
                 self.j -= 1
                 continue
-            # the rounding of the generator's column sums (~1e-16 of rates up to 1e11 /s)
-            # leaks mass at long steps: the step keeps the mass it started with
+            # the solves keep their right side's mass, which h C(m) moves by h times its
+            # rounding (and GMRES by its stop): the step keeps the mass it started with
             y *= self.mass / self.mass_of(y)
             dx = y - x
             if self.dx is None:  # the first step: no previous change to compare with
