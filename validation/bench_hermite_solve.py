@@ -9,7 +9,7 @@ resident memory, and the stuck fraction and P(v) (60 log bins from 1e-6 to 1 rad
 the first setting's first run: the largest relative P(v) difference over the bins holding more
 than 1e-5 of the moving time, and over all bins.  Usage::
 
-    python validation/bench_hermite_solve.py [--settings before,default] [--repeat 2]
+    python validation/bench_hermite_solve.py [--settings superlu-solve,default] [--repeat 2]
         [--preset couette-2006] [--V 0.001] [--modes 6]
 """
 
@@ -45,6 +45,13 @@ SETTINGS = {
     "fill4": {"stationary.KRYLOV_FILL_FACTOR": 4},  # failed at k = 0.12, N 10
     "restart-100": {"stationary.KRYLOV_RESTART": 100},
     "restart-40": {"stationary.KRYLOV_RESTART": 40},
+    # the incomplete LU applied by SuperLU's own triangular solves (before CompiledFactor)
+    "superlu-solve": {"hermite.ILU_COMPILED": False},
+    # classical Gram-Schmidt with a second pass where the first cancels (before MGS)
+    "cgs2": {"stationary.GRAM_SCHMIDT": "classical"},
+    "cgs2-superlu-solve": {"stationary.GRAM_SCHMIDT": "classical",
+                           "hermite.ILU_COMPILED": False},
+    "superlu-solve-drop2e-3": {"hermite.ILU_COMPILED": False, "stationary.KRYLOV_DROP_TOL": 2e-3},
 }
 
 CHILD = r"""
@@ -77,7 +84,7 @@ print(json.dumps({"cpu": cpu, "ilu_wall": st["factor_time"], "ilu_nnz": st["ilu_
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--settings", default="before,default")
+    ap.add_argument("--settings", default="superlu-solve,default")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--preset", default="couette-2006")
     ap.add_argument("--V", type=float, default=1e-3)

@@ -496,6 +496,9 @@ def joint_density_minimum(sol, points: int = F_CHECK_POINTS) -> tuple[float, flo
 #: The incomplete LU of the Hermite system in single precision (see
 #: :func:`~.stationary.incomplete_lu`); measured on the default grid: same GMRES steps.
 ILU_SINGLE = True
+#: The incomplete LU applied by compiled triangular solves (:class:`~.stationary.
+#: CompiledFactor`) instead of SuperLU's own: faster, and one copy of the factor.
+ILU_COMPILED = True
 #: Order of the unknowns the incomplete LU is made in (:func:`ilu_order`): "u-major" or
 #: "built".
 ILU_ORDER = "u-major"
@@ -535,14 +538,16 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
     info: dict[str, Any] = {"method": "krylov", "iterations": 0}
     t0 = time.perf_counter()
     Ap = A if order is None else A[order][:, order].tocsc()
-    ilu, drop = incomplete_lu(Ap, "the incomplete LU of the Hermite system", ILU_SINGLE)
+    ilu, drop = incomplete_lu(Ap, "the incomplete LU of the Hermite system", ILU_SINGLE,
+                              compiled=ILU_COMPILED)
     del Ap
-    info.update(factor_time=time.perf_counter() - t0, ilu_nnz=int(ilu.L.nnz + ilu.U.nnz),
+    nnz = ilu.nnz if ILU_COMPILED else ilu.L.nnz + ilu.U.nnz
+    info.update(factor_time=time.perf_counter() - t0, ilu_nnz=int(nnz),
                 ilu_drop_tol=drop, ilu_precision="single" if ILU_SINGLE else "double",
                 ordering="as built (v-major, mode innermost)"
                 if order is None else "u-major, mode innermost")
-    if order is None:
-        precond = ilu.solve
+    if order is None or ILU_COMPILED:
+        precond = ilu.solve if order is None else (lambda y: ilu.solve(y, order))
     else:
         def precond(y):
             out = np.empty_like(y)
