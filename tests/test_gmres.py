@@ -123,3 +123,66 @@ def test_flexible_cycles_pass_the_rounding_floor_of_a_single_precision_precondit
     assert scaled == rate_scaled_residual(A @ x - b, np.abs(A.diagonal()), x)
     assert steps <= 8  # an inverse to float32 rounding: a few steps
     assert np.abs(x - x_true).max() <= 1e-7  # the residual bound times the condition (~1e3)
+
+
+def _convection_diffusion(n: int) -> sp.csc_matrix:
+    """A non-symmetric M-matrix (upwind convection plus diffusion on a ring cut open, unit
+    diagonal shift), whose incomplete LU without pivoting exists."""
+    up = np.full(n - 1, 3.0)
+    down = np.full(n - 1, 1.0)
+    return sp.diags([-up, np.full(n, 6.0), -down], [-1, 0, 1], format="csc")
+
+
+@pytest.mark.parametrize("single", [False, True])
+def test_the_compiled_factor_applies_superlus_incomplete_lu(single):
+    """CompiledFactor's triangular solves apply the same factor as SuperLU's own solve: to
+    double rounding for a double factor, and for a float32 factor to float32's rounding of
+    SuperLU's float32 arithmetic (the compiled solve accumulates in double); in a permuted
+    order it is the factor of the permuted matrix, unpermuted."""
+    import scipy.sparse.linalg as spla
+
+    from stickslip.fokker_planck.stationary import CompiledFactor, incomplete_lu
+
+    n = 300
+    rng = np.random.default_rng(7)
+    A = (_convection_diffusion(n) + sp.random(n, n, 0.01, random_state=rng) * 0.1).tocsc()
+    order = rng.permutation(n)
+    Ap = A[order][:, order].tocsc()
+    dtype = np.float32 if single else np.float64
+    lu = spla.spilu(Ap.astype(dtype), drop_tol=1e-3, fill_factor=10, permc_spec="NATURAL",
+                    diag_pivot_thresh=0.0)
+    fac = CompiledFactor(lu.L, lu.U, lu.perm_r, lu.perm_c)
+    assert fac.nnz == lu.L.nnz + lu.U.nnz
+    b = rng.random(n)
+    ref = lu.solve(b.astype(dtype)).astype(float)
+    got = fac.solve(b)
+    tol = 1e-5 if single else 1e-12  # float32 / float64 rounding over ~10 entries a row
+    assert np.abs(got - ref).max() <= tol * np.abs(ref).max()
+    out = fac.solve(b, order)
+    want = np.empty(n)
+    want[order] = lu.solve(b[order].astype(dtype)).astype(float)
+    assert np.abs(out - want).max() <= tol * np.abs(want).max()
+    # the package's own entry point gives the same factor
+    mine, drop = incomplete_lu(Ap, single=single, compiled=True)
+    assert drop == pytest.approx(1e-3) and mine.nnz == fac.nnz
+    assert np.array_equal(mine.solve(b), got)
+
+
+def test_modified_and_classical_gram_schmidt_give_the_same_cycle(monkeypatch):
+    """The two orthogonalisations of a GMRES step (GRAM_SCHMIDT) span the same Krylov space:
+    one restarted-free cycle on a non-symmetric system reaches the same solution to rounding
+    in the same number of steps."""
+    from stickslip.fokker_planck import stationary
+
+    n = 120
+    A = _convection_diffusion(n).tocsr()
+    x_true = np.cos(np.arange(n) / 5.0)
+    b = A @ x_true
+    out = {}
+    for gs in ("classical", "modified"):
+        monkeypatch.setattr(stationary, "GRAM_SCHMIDT", gs)
+        out[gs] = gmres_cycle(A, b, np.zeros(n), lambda y: y, 1e-13, n)
+    assert out["modified"][1] == out["classical"][1]
+    # a 1e-13 relative residual and a condition number ~3: the solutions agree to ~1e-12
+    assert np.abs(out["modified"][0] - out["classical"][0]).max() <= 1e-11
+    assert np.abs(out["modified"][0] - x_true).max() <= 1e-11

@@ -9,7 +9,7 @@ resident memory, and the stuck fraction and P(v) (60 log bins from 1e-6 to 1 rad
 the first setting's first run: the largest relative P(v) difference over the bins holding more
 than 1e-5 of the moving time, and over all bins.  Usage::
 
-    python validation/bench_hermite_solve.py [--settings superlu-solve,default] [--repeat 2]
+    python validation/bench_hermite_solve.py [--settings before-round3,default] [--repeat 2]
         [--preset couette-2006] [--V 0.001] [--modes 6]
 """
 
@@ -47,6 +47,14 @@ SETTINGS = {
     "restart-40": {"stationary.KRYLOV_RESTART": 40},
     # the incomplete LU applied by SuperLU's own triangular solves (before CompiledFactor)
     "superlu-solve": {"hermite.ILU_COMPILED": False},
+    # the solver before the compiled ILU solves, MGS, the N >= 8 drop tolerance, the 0.3 GB
+    # basis cap
+    "before-round3": {"hermite.ILU_COMPILED": False, "stationary.GRAM_SCHMIDT": "classical",
+                      "hermite.HERMITE_DROP_TOL_MANY": 1e-3,
+                      "hermite.KRYLOV_BASIS_BYTES": 8e8},
+    "basis-8e8": {"hermite.KRYLOV_BASIS_BYTES": 8e8},
+    "basis-8e8-drop1e-3": {"hermite.KRYLOV_BASIS_BYTES": 8e8,
+                           "hermite.HERMITE_DROP_TOL_MANY": 1e-3},
     # classical Gram-Schmidt with a second pass where the first cancels (before MGS)
     "cgs2": {"stationary.GRAM_SCHMIDT": "classical"},
     "cgs2-superlu-solve": {"stationary.GRAM_SCHMIDT": "classical",
@@ -84,7 +92,7 @@ print(json.dumps({"cpu": cpu, "ilu_wall": st["factor_time"], "ilu_nnz": st["ilu_
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--settings", default="superlu-solve,default")
+    ap.add_argument("--settings", default="before-round3,default")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--preset", default="couette-2006")
     ap.add_argument("--V", type=float, default=1e-3)

@@ -522,10 +522,26 @@ def ilu_order(disc: HermiteDiscretisation) -> np.ndarray | None:
     return (cells[:, None] * M + np.arange(M)[None, :]).ravel()
 
 
-def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
+#: Drop tolerance of the Hermite system's incomplete LU from MANY_MODES modes up: the fill
+#: between the modes of a cell grows with their number, and at N = 10 the factor at 2e-3
+#: (1.3e7 entries against 2.1e7) is cheaper to make than its extra GMRES steps cost.
+HERMITE_DROP_TOL_MANY = 2e-3
+MANY_MODES = 8
+
+
+def hermite_drop_tol(modes: int) -> float:
+    """The first drop tolerance of the incomplete LU at ``modes`` (N): KRYLOV_DROP_TOL, or
+    :data:`HERMITE_DROP_TOL_MANY` from :data:`MANY_MODES` modes up."""
+    from .stationary import KRYLOV_DROP_TOL
+
+    return HERMITE_DROP_TOL_MANY if modes >= MANY_MODES else KRYLOV_DROP_TOL
+
+
+def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None, modes: int = 0):
     """The Krylov solver of the pinned Hermite system: the incomplete LU of
     :func:`~.stationary.incomplete_lu` (no pivoting, in the order ``order`` of the unknowns,
-    default as built; drop tolerance KRYLOV_DROP_TOL cut tenfold while singular; single
+    default as built; drop tolerance :func:`hermite_drop_tol` of the highest mode ``modes``,
+    cut tenfold while singular; applied by compiled solves with :data:`ILU_COMPILED`; single
     precision with :data:`ILU_SINGLE`) preconditioning
     :func:`~.stationary.gmres_rate_scaled`, up to 4 KRYLOV_MAX_CYCLES cycles: with
     :data:`KRYLOV_FLEXIBLE` flexible cycles, each running to the solve's accept (checked in
@@ -539,7 +555,7 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
     t0 = time.perf_counter()
     Ap = A if order is None else A[order][:, order].tocsc()
     ilu, drop = incomplete_lu(Ap, "the incomplete LU of the Hermite system", ILU_SINGLE,
-                              compiled=ILU_COMPILED)
+                              compiled=ILU_COMPILED, drop_tol=hermite_drop_tol(modes))
     del Ap
     nnz = ilu.nnz if ILU_COMPILED else ilu.L.nnz + ilu.U.nnz
     info.update(factor_time=time.perf_counter() - t0, ilu_nnz=int(nnz),
@@ -566,17 +582,21 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
 
 
 #: Memory of the flexible GMRES basis (bytes: a double and a single vector a step) above
-#: which the restart is shortened below KRYLOV_RESTART, so that the strict refine-2 grids stay
-#: within 3 GB (the full KRYLOV_RESTART up to 1.1e6 unknowns).
-KRYLOV_BASIS_BYTES = 8e8
+#: which the restart is shortened below KRYLOV_RESTART, so that the default grid at N = 10
+#: stays within 1 GB (the full KRYLOV_RESTART up to 4.2e5 unknowns).
+KRYLOV_BASIS_BYTES = 3e8
+#: Shortest restart the basis cap gives: shorter cycles restart the plateau too often.
+KRYLOV_MIN_RESTART = 40
 
 
 def hermite_restart(n: int) -> int:
     """GMRES restart of the Hermite system of ``n`` unknowns: KRYLOV_RESTART, or fewer steps
-    where their basis would exceed :data:`KRYLOV_BASIS_BYTES` (at least 20)."""
+    where their basis would exceed :data:`KRYLOV_BASIS_BYTES` (at least
+    :data:`KRYLOV_MIN_RESTART`)."""
     from .stationary import KRYLOV_RESTART
 
-    return int(max(20, min(KRYLOV_RESTART, KRYLOV_BASIS_BYTES // (12 * n))))
+    return int(max(min(KRYLOV_MIN_RESTART, KRYLOV_RESTART),
+                   min(KRYLOV_RESTART, KRYLOV_BASIS_BYTES // (12 * n))))
 
 
 #: How the Krylov solve finds the limited second-order solution (``G m + C(m) = 0``):
@@ -690,7 +710,7 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     if method == "auto":
         method = "direct" if n <= HERMITE_DIRECT_LIMIT else "krylov"
     t0 = time.perf_counter()
-    solve, info = _krylov(G, disc.pin, ilu_order(disc)) if method == "krylov" else \
+    solve, info = _krylov(G, disc.pin, ilu_order(disc), disc.modes) if method == "krylov" else \
         _factorise(G, disc.pin, method)
     b = np.zeros(n)
     b[disc.pin] = 1.0

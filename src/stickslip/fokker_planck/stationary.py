@@ -140,7 +140,7 @@ def rate_scaled_residual(r: np.ndarray, diag: np.ndarray, x: np.ndarray) -> floa
 
 
 def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU", single: bool = False,
-                  compiled: bool = False):
+                  compiled: bool = False, drop_tol: float | None = None):
     """ILU of a pinned generator in its own order, without pivoting, at drop tolerance
     :data:`KRYLOV_DROP_TOL`, cut tenfold while a zero pivot appears.  Returns (ilu, drop).
 
@@ -152,14 +152,15 @@ def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU", single: boo
     solves; a preconditioner dropping at 1e-3 loses nothing to rounding at 6e-8), its
     ``solve`` taking and giving double.  ``compiled``: the factor as a
     :class:`CompiledFactor` (its triangular solves compiled, in double precision, the
-    SuperLU object freed).
+    SuperLU object freed).  ``drop_tol``: the first drop tolerance (default
+    :data:`KRYLOV_DROP_TOL`).
 
     Raises
     ------
     ResolutionError
         Still singular below :data:`KRYLOV_DROP_MIN`.
     """
-    drop = KRYLOV_DROP_TOL
+    drop = KRYLOV_DROP_TOL if drop_tol is None else drop_tol
     if single:
         A = A.astype(np.float32)
     while True:
@@ -173,16 +174,18 @@ def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU", single: boo
                     f"Fokker-Planck: {what} is singular down to drop tolerance "
                     f"{drop * 10:g} ({exc}); use fp.method = direct") from None
             continue
-        if compiled:
-            ilu = CompiledFactor(ilu)
-        elif single:
+        if compiled:  # L and U copied out, then SuperLU's own copy freed before CSC work
+            L, U, perm_r, perm_c = ilu.L, ilu.U, ilu.perm_r, ilu.perm_c
+            del ilu
+            return CompiledFactor(L, U, perm_r, perm_c), drop
+        if single:
             ilu = _SinglePrecisionFactor(ilu)
         return ilu, drop
 
 
 def _lu_solve(Lp, Li, Lx, Up, Ui, Ux, Ud, order, b, out):  # pragma: no cover (compiled)
-    """``out[order] = U^-1 L^-1 b[order]``: L unit lower triangular without its diagonal, U
-    strictly upper with its diagonal ``Ud`` apart, both CSC; accumulated in double."""
+    """``out[order] = U^-1 L^-1 b[order]``: L unit lower triangular, U upper with its
+    diagonal ``Ud``, both CSC (their diagonal entries skipped); accumulated in double."""
     n = b.size
     x = np.empty(n)
     for i in range(n):
@@ -191,13 +194,17 @@ def _lu_solve(Lp, Li, Lx, Up, Ui, Ux, Ud, order, b, out):  # pragma: no cover (c
         xj = x[j]
         if xj != 0.0:
             for k in range(Lp[j], Lp[j + 1]):
-                x[Li[k]] -= Lx[k] * xj
+                i = Li[k]
+                if i != j:
+                    x[i] -= Lx[k] * xj
     for j in range(n - 1, -1, -1):
         xj = x[j] / Ud[j]
         x[j] = xj
         if xj != 0.0:
             for k in range(Up[j], Up[j + 1]):
-                x[Ui[k]] -= Ux[k] * xj
+                i = Ui[k]
+                if i != j:
+                    x[i] -= Ux[k] * xj
     for i in range(n):
         out[order[i]] = x[i]
     return out
@@ -231,21 +238,15 @@ class CompiledFactor:
         Entries of L and U (L's unit diagonal included, as SuperLU counts it).
     """
 
-    def __init__(self, lu):
-        n = lu.shape[0]
+    def __init__(self, L: sp.csc_matrix, U: sp.csc_matrix, perm_r: np.ndarray,
+                 perm_c: np.ndarray):
+        n = L.shape[0]
         ident = np.arange(n)
-        if not (np.array_equal(lu.perm_r, ident) and np.array_equal(lu.perm_c, ident)):
+        if not (np.array_equal(perm_r, ident) and np.array_equal(perm_c, ident)):
             raise ValueError("CompiledFactor: the factor has a row or column permutation")
-        L, U = lu.L, lu.U
         self.nnz = int(L.nnz + U.nnz)
-        Ls = sp.tril(L, k=-1, format="csc")
-        del L
-        self._Ud = U.diagonal()
-        Us = sp.triu(U, k=1, format="csc")
-        del U
-        self._arrays = (Ls.indptr.astype(np.int64), Ls.indices.astype(np.int32), Ls.data,
-                        Us.indptr.astype(np.int64), Us.indices.astype(np.int32), Us.data,
-                        self._Ud)
+        self._arrays = (L.indptr, L.indices, L.data, U.indptr, U.indices, U.data,
+                        U.diagonal())
         self._ident = ident
         self.n = n
 
