@@ -522,19 +522,24 @@ def ilu_order(disc: HermiteDiscretisation) -> np.ndarray | None:
     return (cells[:, None] * M + np.arange(M)[None, :]).ravel()
 
 
-#: Drop tolerance of the Hermite system's incomplete LU from MANY_MODES modes up: the fill
-#: between the modes of a cell grows with their number, and at N = 10 the factor at 2e-3
-#: (1.3e7 entries against 2.1e7) is cheaper to make than its extra GMRES steps cost.
+#: Drop tolerance of the Hermite system's incomplete LU from MANY_MODES modes up, on systems
+#: of at most MANY_MODES_MAX_UNKNOWNS: the fill between the modes of a cell grows with their
+#: number, and at N = 10 on the default grid the factor at 2e-3 (1.3e7 entries against 2.1e7)
+#: is cheaper to make than its extra GMRES steps cost; on the refine-2 grid it is not.
 HERMITE_DROP_TOL_MANY = 2e-3
 MANY_MODES = 8
+MANY_MODES_MAX_UNKNOWNS = 1_000_000
 
 
-def hermite_drop_tol(modes: int) -> float:
-    """The first drop tolerance of the incomplete LU at ``modes`` (N): KRYLOV_DROP_TOL, or
-    :data:`HERMITE_DROP_TOL_MANY` from :data:`MANY_MODES` modes up."""
+def hermite_drop_tol(modes: int, n: int = 0) -> float:
+    """The first drop tolerance of the incomplete LU at ``modes`` (N) on ``n`` unknowns:
+    KRYLOV_DROP_TOL, or :data:`HERMITE_DROP_TOL_MANY` from :data:`MANY_MODES` modes up on at
+    most :data:`MANY_MODES_MAX_UNKNOWNS` unknowns."""
     from .stationary import KRYLOV_DROP_TOL
 
-    return HERMITE_DROP_TOL_MANY if modes >= MANY_MODES else KRYLOV_DROP_TOL
+    if modes >= MANY_MODES and n <= MANY_MODES_MAX_UNKNOWNS:
+        return HERMITE_DROP_TOL_MANY
+    return KRYLOV_DROP_TOL
 
 
 def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None, modes: int = 0):
@@ -555,7 +560,8 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None, modes: in
     t0 = time.perf_counter()
     Ap = A if order is None else A[order][:, order].tocsc()
     ilu, drop = incomplete_lu(Ap, "the incomplete LU of the Hermite system", ILU_SINGLE,
-                              compiled=ILU_COMPILED, drop_tol=hermite_drop_tol(modes))
+                              compiled=ILU_COMPILED,
+                              drop_tol=hermite_drop_tol(modes, A.shape[0]))
     del Ap
     nnz = ilu.nnz if ILU_COMPILED else ilu.L.nnz + ilu.U.nnz
     info.update(factor_time=time.perf_counter() - t0, ilu_nnz=int(nnz),
