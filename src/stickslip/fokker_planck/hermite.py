@@ -588,21 +588,29 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None, modes: in
 
 
 #: Memory of the flexible GMRES basis (bytes: a double and a single vector a step) above
-#: which the restart is shortened below KRYLOV_RESTART, so that the default grid at N = 10
-#: stays within 1 GB (the full KRYLOV_RESTART up to 4.2e5 unknowns).
+#: which the restart is shortened below KRYLOV_RESTART on systems of at most
+#: KRYLOV_BASIS_LARGE unknowns, so that the default grid at N = 10 stays within 1 GB (the
+#: full KRYLOV_RESTART up to 4.2e5 unknowns).
 KRYLOV_BASIS_BYTES = 3e8
+#: Above this many unknowns (the refine-2 grids, 3 GB target) the basis cap is
+#: KRYLOV_BASIS_BYTES_LARGE: at k = 0.12, N 10 (1.6e6 unknowns) the first solve stalled at
+#: restart 40 and passes at 42.
+KRYLOV_BASIS_LARGE = 1_000_000
+KRYLOV_BASIS_BYTES_LARGE = 8e8
 #: Shortest restart the basis cap gives: shorter cycles restart the plateau too often.
 KRYLOV_MIN_RESTART = 40
 
 
 def hermite_restart(n: int) -> int:
     """GMRES restart of the Hermite system of ``n`` unknowns: KRYLOV_RESTART, or fewer steps
-    where their basis would exceed :data:`KRYLOV_BASIS_BYTES` (at least
-    :data:`KRYLOV_MIN_RESTART`)."""
+    where their basis would exceed :data:`KRYLOV_BASIS_BYTES` (above
+    :data:`KRYLOV_BASIS_LARGE` unknowns :data:`KRYLOV_BASIS_BYTES_LARGE`), at least
+    :data:`KRYLOV_MIN_RESTART`."""
     from .stationary import KRYLOV_RESTART
 
+    cap = KRYLOV_BASIS_BYTES if n <= KRYLOV_BASIS_LARGE else KRYLOV_BASIS_BYTES_LARGE
     return int(max(min(KRYLOV_MIN_RESTART, KRYLOV_RESTART),
-                   min(KRYLOV_RESTART, KRYLOV_BASIS_BYTES // (12 * n))))
+                   min(KRYLOV_RESTART, cap // (12 * n))))
 
 
 #: How the Krylov solve finds the limited second-order solution (``G m + C(m) = 0``):
