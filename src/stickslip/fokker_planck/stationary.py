@@ -129,7 +129,8 @@ def rate_scaled_residual(r: np.ndarray, diag: np.ndarray, x: np.ndarray) -> floa
     return float(np.abs(r).sum() / max(np.abs(diag * x).sum(), 1e-300))
 
 
-def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU", single: bool = False):
+def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU", single: bool = False,
+                  compiled: bool = False, drop_tol: float | None = None):
     """ILU of a pinned generator in its own order, without pivoting, at drop tolerance
     :data:`KRYLOV_DROP_TOL`, cut tenfold while a zero pivot appears.  Returns (ilu, drop).
 
@@ -139,14 +140,17 @@ def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU", single: boo
     SuperLU's threshold pivoting instead met exact zero pivots after dropping.
     ``single``: the factor in single precision (half the memory traffic of its triangular
     solves; a preconditioner dropping at 1e-3 loses nothing to rounding at 6e-8), its
-    ``solve`` taking and giving double.
+    ``solve`` taking and giving double.  ``compiled``: the factor as a
+    :class:`CompiledFactor` (its triangular solves compiled, in double precision, the
+    SuperLU object freed).  ``drop_tol``: the first drop tolerance (default
+    :data:`KRYLOV_DROP_TOL`).
 
     Raises
     ------
     ResolutionError
         Still singular below :data:`KRYLOV_DROP_MIN`.
     """
-    drop = KRYLOV_DROP_TOL
+    drop = KRYLOV_DROP_TOL if drop_tol is None else drop_tol
     if single:
         A = A.astype(np.float32)
     while True:
@@ -160,9 +164,88 @@ def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU", single: boo
                     f"Fokker-Planck: {what} is singular down to drop tolerance "
                     f"{drop * 10:g} ({exc}); use fp.method = direct") from None
             continue
+        if compiled:  # L and U copied out, then SuperLU's own copy freed before CSC work
+            L, U, perm_r, perm_c = ilu.L, ilu.U, ilu.perm_r, ilu.perm_c
+            del ilu
+            return CompiledFactor(L, U, perm_r, perm_c), drop
         if single:
             ilu = _SinglePrecisionFactor(ilu)
         return ilu, drop
+
+
+def _lu_solve(Lp, Li, Lx, Up, Ui, Ux, Ud, order, b, out):  # pragma: no cover (compiled)
+    """``out[order] = U^-1 L^-1 b[order]``: L unit lower triangular, U upper with its
+    diagonal ``Ud``, both CSC (their diagonal entries skipped); accumulated in double."""
+    n = b.size
+    x = np.empty(n)
+    for i in range(n):
+        x[i] = b[order[i]]
+    for j in range(n):
+        xj = x[j]
+        if xj != 0.0:
+            for k in range(Lp[j], Lp[j + 1]):
+                i = Li[k]
+                if i != j:
+                    x[i] -= Lx[k] * xj
+    for j in range(n - 1, -1, -1):
+        xj = x[j] / Ud[j]
+        x[j] = xj
+        if xj != 0.0:
+            for k in range(Up[j], Up[j + 1]):
+                i = Ui[k]
+                if i != j:
+                    x[i] -= Ux[k] * xj
+    for i in range(n):
+        out[order[i]] = x[i]
+    return out
+
+
+_lu_solve_compiled = None
+
+
+def _compiled_lu_solve():
+    """The compiled :func:`_lu_solve` of this process (disk-cached as the kernels are)."""
+    global _lu_solve_compiled
+    if _lu_solve_compiled is None:
+        import numba
+
+        from .. import cache as kernel_cache
+
+        _lu_solve_compiled = kernel_cache.shared_kernel(numba.njit(_lu_solve),
+                                                        ("incomplete LU solve",))
+    return _lu_solve_compiled
+
+
+class CompiledFactor:
+    """An incomplete LU factor (SuperLU's, made without row or column permutation) applied by
+    compiled triangular solves: the entries in the factor's own precision, the arithmetic in
+    double, one sequential pass each way (so the same numbers whatever the threads), about
+    1.6x faster than SuperLU's own solve and without its second copy of the factor.
+
+    Attributes
+    ----------
+    nnz : int
+        Entries of L and U (L's unit diagonal included, as SuperLU counts it).
+    """
+
+    def __init__(self, L: sp.csc_matrix, U: sp.csc_matrix, perm_r: np.ndarray,
+                 perm_c: np.ndarray):
+        n = L.shape[0]
+        ident = np.arange(n)
+        if not (np.array_equal(perm_r, ident) and np.array_equal(perm_c, ident)):
+            raise ValueError("CompiledFactor: the factor has a row or column permutation")
+        self.nnz = int(L.nnz + U.nnz)
+        self._arrays = (L.indptr, L.indices, L.data, U.indptr, U.indices, U.data,
+                        U.diagonal())
+        self._ident = ident
+        self.n = n
+
+    def solve(self, b: np.ndarray, order: np.ndarray | None = None) -> np.ndarray:
+        """``(L U)^-1 b`` (double); with ``order``, of the factor made in the order ``order``
+        of the unknowns: ``out[order] = (L U)^-1 b[order]``."""
+        out = np.empty(self.n)
+        return _compiled_lu_solve()(*self._arrays, self._ident if order is None else order,
+                                    np.asarray(b, float), out)
 
 
 class _SinglePrecisionFactor:
@@ -184,6 +267,26 @@ REORTHOGONALISE = 0.7
 #: against ``accept``: every one of the first four (a warm start often needs one or two), then
 #: every fourth (a check costs a matrix-vector product, a tenth of a Hermite step).
 CHECK_EARLY, CHECK_EVERY = 4, 4
+
+
+#: Orthogonalisation of a GMRES step: "modified" (MGS, one vector of the basis at a time,
+#: each read once while it is in cache; backward stable for GMRES without a second pass,
+#: Paige, Rozloznik & Strakos 2006) or "classical" (two passes over the whole basis where
+#: the first cancels, :data:`REORTHOGONALISE`).
+GRAM_SCHMIDT = "modified"
+
+
+def _modified_gram_schmidt(Vb: np.ndarray, k: int, w: np.ndarray) -> np.ndarray:
+    """``w`` made orthogonal to the rows ``Vb[:k]`` in place, one row at a time; returns the
+    k coefficients."""
+    from scipy.linalg.blas import daxpy, ddot
+
+    h = np.empty(k)
+    for i in range(k):
+        v = Vb[i]
+        h[i] = ddot(v, w)
+        daxpy(v, w, a=-h[i])
+    return h
 
 
 def _combine(y: np.ndarray, Z: np.ndarray) -> np.ndarray:
@@ -232,15 +335,19 @@ def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None
         else:
             Z[j] = precond(Vb[j])
             w = A @ Z[j].astype(float)
-        wn = float(np.linalg.norm(w))
-        h = Vb[: j + 1] @ w
-        w -= h @ Vb[: j + 1]
-        hn = float(np.linalg.norm(w))
-        if hn < REORTHOGONALISE * wn:  # cancellation: a second pass restores orthogonality
-            h2 = Vb[: j + 1] @ w
-            w -= h2 @ Vb[: j + 1]
-            h += h2
+        if GRAM_SCHMIDT == "modified":
+            h = _modified_gram_schmidt(Vb, j + 1, w)
             hn = float(np.linalg.norm(w))
+        else:
+            wn = float(np.linalg.norm(w))
+            h = Vb[: j + 1] @ w
+            w -= h @ Vb[: j + 1]
+            hn = float(np.linalg.norm(w))
+            if hn < REORTHOGONALISE * wn:  # cancellation: a second pass restores orthogonality
+                h2 = Vb[: j + 1] @ w
+                w -= h2 @ Vb[: j + 1]
+                h += h2
+                hn = float(np.linalg.norm(w))
         H[: j + 1, j] = h
         H[j + 1, j] = hn
         for i in range(j):  # the previous Givens rotations on the new column

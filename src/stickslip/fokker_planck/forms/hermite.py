@@ -499,6 +499,9 @@ def joint_density_minimum(sol, points: int = F_CHECK_POINTS) -> tuple[float, flo
 #: The incomplete LU of the Hermite system in single precision (see
 #: :func:`~.stationary.incomplete_lu`); measured on the default grid: same GMRES steps.
 ILU_SINGLE = True
+#: The incomplete LU applied by compiled triangular solves (:class:`~.stationary.
+#: CompiledFactor`) instead of SuperLU's own: faster, and one copy of the factor.
+ILU_COMPILED = True
 #: Order of the unknowns the incomplete LU is made in (:func:`ilu_order`): "u-major" or
 #: "built".
 ILU_ORDER = "u-major"
@@ -522,10 +525,31 @@ def ilu_order(disc: HermiteDiscretisation) -> np.ndarray | None:
     return (cells[:, None] * M + np.arange(M)[None, :]).ravel()
 
 
-def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
+#: Drop tolerance of the Hermite system's incomplete LU from MANY_MODES modes up, on systems
+#: of at most MANY_MODES_MAX_UNKNOWNS: the fill between the modes of a cell grows with their
+#: number, and at N = 10 on the default grid the factor at 2e-3 (1.3e7 entries against 2.1e7)
+#: is cheaper to make than its extra GMRES steps cost; on the refine-2 grid it is not.
+HERMITE_DROP_TOL_MANY = 2e-3
+MANY_MODES = 8
+MANY_MODES_MAX_UNKNOWNS = 1_000_000
+
+
+def hermite_drop_tol(modes: int, n: int = 0) -> float:
+    """The first drop tolerance of the incomplete LU at ``modes`` (N) on ``n`` unknowns:
+    KRYLOV_DROP_TOL, or :data:`HERMITE_DROP_TOL_MANY` from :data:`MANY_MODES` modes up on at
+    most :data:`MANY_MODES_MAX_UNKNOWNS` unknowns."""
+    from ..stationary import KRYLOV_DROP_TOL
+
+    if modes >= MANY_MODES and n <= MANY_MODES_MAX_UNKNOWNS:
+        return HERMITE_DROP_TOL_MANY
+    return KRYLOV_DROP_TOL
+
+
+def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None, modes: int = 0):
     """The Krylov solver of the pinned Hermite system: the incomplete LU of
     :func:`~.stationary.incomplete_lu` (no pivoting, in the order ``order`` of the unknowns,
-    default as built; drop tolerance KRYLOV_DROP_TOL cut tenfold while singular; single
+    default as built; drop tolerance :func:`hermite_drop_tol` of the highest mode ``modes``,
+    cut tenfold while singular; applied by compiled solves with :data:`ILU_COMPILED`; single
     precision with :data:`ILU_SINGLE`) preconditioning
     :func:`~.stationary.gmres_rate_scaled`, up to 4 KRYLOV_MAX_CYCLES cycles: with
     :data:`KRYLOV_FLEXIBLE` flexible cycles, each running to the solve's accept (checked in
@@ -538,14 +562,17 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
     info: dict[str, Any] = {"method": "krylov", "iterations": 0}
     t0 = time.perf_counter()
     Ap = A if order is None else A[order][:, order].tocsc()
-    ilu, drop = incomplete_lu(Ap, "the incomplete LU of the Hermite system", ILU_SINGLE)
+    ilu, drop = incomplete_lu(Ap, "the incomplete LU of the Hermite system", ILU_SINGLE,
+                              compiled=ILU_COMPILED,
+                              drop_tol=hermite_drop_tol(modes, A.shape[0]))
     del Ap
-    info.update(factor_time=time.perf_counter() - t0, ilu_nnz=int(ilu.L.nnz + ilu.U.nnz),
+    nnz = ilu.nnz if ILU_COMPILED else ilu.L.nnz + ilu.U.nnz
+    info.update(factor_time=time.perf_counter() - t0, ilu_nnz=int(nnz),
                 ilu_drop_tol=drop, ilu_precision="single" if ILU_SINGLE else "double",
                 ordering="as built (v-major, mode innermost)"
                 if order is None else "u-major, mode innermost")
-    if order is None:
-        precond = ilu.solve
+    if order is None or ILU_COMPILED:
+        precond = ilu.solve if order is None else (lambda y: ilu.solve(y, order))
     else:
         def precond(y):
             out = np.empty_like(y)
@@ -564,17 +591,29 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None):
 
 
 #: Memory of the flexible GMRES basis (bytes: a double and a single vector a step) above
-#: which the restart is shortened below KRYLOV_RESTART, so that the strict refine-2 grids stay
-#: within 3 GB (the full KRYLOV_RESTART up to 1.1e6 unknowns).
-KRYLOV_BASIS_BYTES = 8e8
+#: which the restart is shortened below KRYLOV_RESTART on systems of at most
+#: KRYLOV_BASIS_LARGE unknowns, so that the default grid at N = 10 stays within 1 GB (the
+#: full KRYLOV_RESTART up to 4.2e5 unknowns).
+KRYLOV_BASIS_BYTES = 3e8
+#: Above this many unknowns (the refine-2 grids, 3 GB target) the basis cap is
+#: KRYLOV_BASIS_BYTES_LARGE: at k = 0.12, N 10 (1.6e6 unknowns) the first solve stalled at
+#: restart 40 and passes at 42.
+KRYLOV_BASIS_LARGE = 1_000_000
+KRYLOV_BASIS_BYTES_LARGE = 8e8
+#: Shortest restart the basis cap gives: shorter cycles restart the plateau too often.
+KRYLOV_MIN_RESTART = 40
 
 
 def hermite_restart(n: int) -> int:
     """GMRES restart of the Hermite system of ``n`` unknowns: KRYLOV_RESTART, or fewer steps
-    where their basis would exceed :data:`KRYLOV_BASIS_BYTES` (at least 20)."""
+    where their basis would exceed :data:`KRYLOV_BASIS_BYTES` (above
+    :data:`KRYLOV_BASIS_LARGE` unknowns :data:`KRYLOV_BASIS_BYTES_LARGE`), at least
+    :data:`KRYLOV_MIN_RESTART`."""
     from ..stationary import KRYLOV_RESTART
 
-    return int(max(20, min(KRYLOV_RESTART, KRYLOV_BASIS_BYTES // (12 * n))))
+    cap = KRYLOV_BASIS_BYTES if n <= KRYLOV_BASIS_LARGE else KRYLOV_BASIS_BYTES_LARGE
+    return int(max(min(KRYLOV_MIN_RESTART, KRYLOV_RESTART),
+                   min(KRYLOV_RESTART, cap // (12 * n))))
 
 
 #: How the Krylov solve finds the limited second-order solution (``G m + C(m) = 0``):
@@ -688,7 +727,7 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     if method == "auto":
         method = "direct" if n <= HERMITE_DIRECT_LIMIT else "krylov"
     t0 = time.perf_counter()
-    solve, info = _krylov(G, disc.pin, ilu_order(disc)) if method == "krylov" else \
+    solve, info = _krylov(G, disc.pin, ilu_order(disc), disc.modes) if method == "krylov" else \
         _factorise(G, disc.pin, method)
     b = np.zeros(n)
     b[disc.pin] = 1.0
