@@ -202,7 +202,7 @@ def test_step_solve_with_the_mass_row_is_exact_and_keeps_the_mass(hermite_statio
     import scipy.sparse.linalg as spla
 
     from stickslip.fokker_planck.shifted import ShiftedSolves
-    from stickslip.fokker_planck.stationary import rate_scaled_residual
+    from stickslip.fokker_planck.krylov import rate_scaled_residual
 
     d = hermite_stationary.disc
     eq = FokkerPlanckPDE(d)

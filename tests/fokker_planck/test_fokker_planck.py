@@ -109,7 +109,7 @@ def test_stationary_solution_is_a_probability(dim):
 def test_mean_velocity_identity(dim):
     # 3-D: with first-order x fluxes (the limited x correction gives the identity up, see
     # test_3d_limited_x_flux_trades_the_identity_for_less_f_smearing)
-    from stickslip.fokker_planck.stationary import LEAK_TOL, _leaky_sides
+    from stickslip.fokker_planck.widening import LEAK_TOL, _leaky_sides
 
     grid = {**SMALL[dim], "order_x": False} if dim == 3 else SMALL[dim]
     with warnings.catch_warnings(record=True) as record:
@@ -328,14 +328,14 @@ def test_stationary_solve_is_the_same_for_any_blas_thread_count(method):
 def test_automatic_method_falls_back_on_the_direct_solve(monkeypatch):
     """Above the direct limit the automatic method is GMRES; if that fails, the automatic
     choice solves directly and records why, while an explicit Krylov request raises."""
-    from stickslip.fokker_planck import stationary
+    from stickslip.fokker_planck import krylov
     from stickslip.fokker_planck.forms import xu
 
     scene = _three_d()
     monkeypatch.setattr(xu, "XU_DIRECT_LIMIT", 0)  # every grid is "large"
     ok = solve_stationary(scene, grid=SMALL[3], check="off")
     assert ok.stats["method"] == "krylov" and "krylov_failure" not in ok.stats
-    monkeypatch.setattr(stationary, "KRYLOV_MAX_CYCLES", 0)  # GMRES can no longer converge
+    monkeypatch.setattr(krylov, "KRYLOV_MAX_CYCLES", 0)  # GMRES can no longer converge
     with pytest.warns(RuntimeWarning, match="solving directly instead"):
         sol = solve_stationary(scene, grid=SMALL[3], check="off")
     assert sol.stats["method"] == "direct"
@@ -351,7 +351,7 @@ def test_singular_incomplete_factor_keeps_more_fill(monkeypatch):
     with a 10x smaller drop tolerance; the answer is the direct solve's."""
     import scipy.sparse.linalg as spla
 
-    from stickslip.fokker_planck import stationary
+    from stickslip.fokker_planck import linear
 
     real, calls = spla.spilu, []
 
@@ -361,10 +361,10 @@ def test_singular_incomplete_factor_keeps_more_fill(monkeypatch):
             raise RuntimeError("Factor is exactly singular")
         return real(A, **kw)
 
-    monkeypatch.setattr(stationary.spla, "spilu", spilu_once_singular)
+    monkeypatch.setattr(linear.spla, "spilu", spilu_once_singular)
     scene = _three_d()
     b = solve_stationary(scene, grid=SMALL[3], method="krylov", check="off")
-    assert calls[:2] == [stationary.KRYLOV_DROP_TOL, stationary.KRYLOV_DROP_TOL * 0.1]
+    assert calls[:2] == [linear.KRYLOV_DROP_TOL, linear.KRYLOV_DROP_TOL * 0.1]
     assert b.stats["ilu_drop_tol"] == calls[1]
     a = solve_stationary(scene, grid=SMALL[3], method="direct", check="off")
     assert np.abs(a.masses - b.masses).sum() <= 1e-9
@@ -953,7 +953,7 @@ def test_f_smeared_from_the_start_is_not_widened_and_is_reported():
     The band is not widened (four widenings cost 22x and changed the stuck fraction by 1e-4),
     and the warnings say that the grid cannot resolve the scene, including the mean-velocity
     defect the band edges leave (measured 2.9 % and 2.8 % of V)."""
-    from stickslip.fokker_planck.stationary import F_WIDEN_FUTILE
+    from stickslip.fokker_planck.widening import F_WIDEN_FUTILE
 
     sc = _full(k=100.0, I=3e-7)
     with pytest.warns(ResolutionWarning) as record:

@@ -1,5 +1,5 @@
 """Tests of the one restarted-GMRES driver of the Fokker-Planck solver
-(stickslip.fokker_planck.stationary.gmres_cycle / gmres_rate_scaled)."""
+(stickslip.fokker_planck.krylov.gmres_cycle / gmres_rate_scaled)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,7 @@ import pytest
 import scipy.sparse as sp
 
 from stickslip.errors import ResolutionError
-from stickslip.fokker_planck.stationary import (
-    gmres_cycle, gmres_rate_scaled, rate_scaled_residual,
-)
+from stickslip.fokker_planck.krylov import gmres_cycle, gmres_rate_scaled, rate_scaled_residual
 
 
 def _birth_death(n: int, up: float, down: float) -> sp.csr_matrix:
@@ -141,7 +139,7 @@ def test_the_compiled_factor_applies_superlus_incomplete_lu(single):
     order it is the factor of the permuted matrix, unpermuted."""
     import scipy.sparse.linalg as spla
 
-    from stickslip.fokker_planck.stationary import CompiledFactor, incomplete_lu
+    from stickslip.fokker_planck.linear import CompiledFactor, incomplete_lu
 
     n = 300
     rng = np.random.default_rng(7)
@@ -172,7 +170,7 @@ def test_modified_and_classical_gram_schmidt_give_the_same_cycle(monkeypatch):
     """The two orthogonalisations of a GMRES step (GRAM_SCHMIDT) span the same Krylov space:
     one restarted-free cycle on a non-symmetric system reaches the same solution to rounding
     in the same number of steps."""
-    from stickslip.fokker_planck import stationary
+    from stickslip.fokker_planck import krylov
 
     n = 120
     A = _convection_diffusion(n).tocsr()
@@ -180,7 +178,7 @@ def test_modified_and_classical_gram_schmidt_give_the_same_cycle(monkeypatch):
     b = A @ x_true
     out = {}
     for gs in ("classical", "modified"):
-        monkeypatch.setattr(stationary, "GRAM_SCHMIDT", gs)
+        monkeypatch.setattr(krylov, "GRAM_SCHMIDT", gs)
         out[gs] = gmres_cycle(A, b, np.zeros(n), lambda y: y, 1e-13, n)
     assert out["modified"][1] == out["classical"][1]
     # a 1e-13 relative residual and a condition number ~3: the solutions agree to ~1e-12

@@ -11,7 +11,7 @@ from stickslip.errors import InputTypeError, SceneError
 from stickslip.fokker_planck import discretise, solve_stationary
 from stickslip.fokker_planck.discretisation import grid_spec
 from stickslip.fokker_planck.grids import GridSpec
-from stickslip.fokker_planck.stationary import _widen
+from stickslip.fokker_planck.widening import _widen
 from stickslip.scene import load_scene
 
 _A0 = ["inertia", "friction", "brownian", "stick"]

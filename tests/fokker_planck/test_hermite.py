@@ -7,10 +7,7 @@ import pytest
 
 from stickslip.errors import ResolutionError, ResolutionWarning, SceneError
 from stickslip.fokker_planck import discretise, log_edges, solve_stationary
-from stickslip.fokker_planck.forms.hermite import (
-    DEFAULT_HERMITE, HERMITE_U_GROWTH, HERMITE_U_GROWTH_BELOW, HermiteDiscretisation,
-    hermite_functions,
-)
+from stickslip.fokker_planck.forms.hermite import DEFAULT_HERMITE, HERMITE_U_GROWTH, HERMITE_U_GROWTH_BELOW, HermiteDiscretisation, hermite_functions
 from stickslip.scene import load_scene
 
 _FULL = "inertia,friction,brownian,confinement,stick"
@@ -258,14 +255,14 @@ def test_the_ilu_settings_do_not_change_the_answer(order, single, monkeypatch):
     against direct above; the stuck fraction within issue 21's 1e-7: a stop at a change of
     1e-9 leaves 0.9-1.5e-7 in l1 and up to 1.8e-8 in the stuck fraction from the direct
     solve, measured for all four settings)."""
-    from stickslip.fokker_planck.forms import hermite
+    from stickslip.fokker_planck.forms import hermite_solve
 
     scene = _scene()
     grid = {**SMALL, "modes": 4}
-    assert (hermite.ILU_ORDER, hermite.ILU_SINGLE) == ("u-major", True)
+    assert (hermite_solve.ILU_ORDER, hermite_solve.ILU_SINGLE) == ("u-major", True)
     new = solve_stationary(scene, grid=grid, method="krylov", check="off")
-    monkeypatch.setattr(hermite, "ILU_ORDER", order)
-    monkeypatch.setattr(hermite, "ILU_SINGLE", single)
+    monkeypatch.setattr(hermite_solve, "ILU_ORDER", order)
+    monkeypatch.setattr(hermite_solve, "ILU_SINGLE", single)
     old = solve_stationary(scene, grid=grid, method="krylov", check="off")
     assert old.stats["ordering"] != new.stats["ordering"] or not single  # the settings took
     assert old.stats["ilu_precision"] == ("single" if single else "double")
@@ -446,12 +443,12 @@ def test_automatic_form_falls_back_on_the_finite_volumes_where_the_hermite_solve
     """A Hermite solve that raises ResolutionError (seen: GMRES stalling at a = 1000, V = 1 on
     the 24 x 48 grid with the default u growth) is not the user's error: the automatic form
     answers with the (v, x, u) finite volumes and says why; fp.form = hermite still raises."""
-    from stickslip.fokker_planck.forms import hermite
+    from stickslip.fokker_planck.forms import hermite_solve
 
     def failing(disc, method="auto"):
         raise ResolutionError("Fokker-Planck: GMRES did not converge on the Hermite system")
 
-    monkeypatch.setattr(hermite, "solve_hermite_robust", failing)
+    monkeypatch.setattr(hermite_solve, "solve_hermite_robust", failing)
     scene = _auto_scene()
     sol = solve_stationary(scene, check="off")
     assert sol.stats["form_answered"] == "xu"

@@ -25,41 +25,41 @@ import numpy as np
 #: name: module attributes set in the child ("module.NAME": value)
 SETTINGS = {
     # the solver before flexible GMRES and Newton: plain cycles, defect correction
-    "before": {"hermite.KRYLOV_FLEXIBLE": False, "hermite.HERMITE_NONLINEAR": "dc"},
+    "before": {"hermite_solve.KRYLOV_FLEXIBLE": False, "hermite_solve.HERMITE_NONLINEAR": "dc"},
     # flexible cycles with the defect correction (its inner solves then stop when asked)
-    "flexible-dc": {"hermite.HERMITE_NONLINEAR": "dc"},
-    "flexible-dc-forcing1e-8": {"hermite.HERMITE_NONLINEAR": "dc",
+    "flexible-dc": {"hermite_solve.HERMITE_NONLINEAR": "dc"},
+    "flexible-dc-forcing1e-8": {"hermite_solve.HERMITE_NONLINEAR": "dc",
                                 "stationary.DC_FORCING": 1e-8},
     "default": {},
-    "newton-first1e-12": {"hermite.FIRST_ACCEPT": 1e-12},
-    "newton-first1e-10": {"hermite.FIRST_ACCEPT": 1e-10},
-    "newton-forcing1e-2": {"hermite.NEWTON_FORCING": 1e-2},
-    "newton-forcing1e-2-first1e-12": {"hermite.NEWTON_FORCING": 1e-2,
-                                      "hermite.FIRST_ACCEPT": 1e-12},
-    "newton-forcing1e-1": {"hermite.NEWTON_FORCING": 1e-1},
-    "newton-tol1e-11": {"hermite.NEWTON_TOL": 1e-11},
-    "newton-tol1e-12": {"hermite.NEWTON_TOL": 1e-12},
-    "double-ilu": {"hermite.ILU_SINGLE": False},
-    "drop2e-3": {"stationary.KRYLOV_DROP_TOL": 2e-3},
-    "drop5e-3": {"stationary.KRYLOV_DROP_TOL": 5e-3},
-    "fill4": {"stationary.KRYLOV_FILL_FACTOR": 4},  # failed at k = 0.12, N 10
-    "restart-100": {"stationary.KRYLOV_RESTART": 100},
-    "restart-40": {"stationary.KRYLOV_RESTART": 40},
+    "newton-first1e-12": {"hermite_solve.FIRST_ACCEPT": 1e-12},
+    "newton-first1e-10": {"hermite_solve.FIRST_ACCEPT": 1e-10},
+    "newton-forcing1e-2": {"hermite_solve.NEWTON_FORCING": 1e-2},
+    "newton-forcing1e-2-first1e-12": {"hermite_solve.NEWTON_FORCING": 1e-2,
+                                      "hermite_solve.FIRST_ACCEPT": 1e-12},
+    "newton-forcing1e-1": {"hermite_solve.NEWTON_FORCING": 1e-1},
+    "newton-tol1e-11": {"hermite_solve.NEWTON_TOL": 1e-11},
+    "newton-tol1e-12": {"hermite_solve.NEWTON_TOL": 1e-12},
+    "double-ilu": {"hermite_solve.ILU_SINGLE": False},
+    "drop2e-3": {"linear.KRYLOV_DROP_TOL": 2e-3},
+    "drop5e-3": {"linear.KRYLOV_DROP_TOL": 5e-3},
+    "fill4": {"linear.KRYLOV_FILL_FACTOR": 4},  # failed at k = 0.12, N 10
+    "restart-100": {"krylov.KRYLOV_RESTART": 100},
+    "restart-40": {"krylov.KRYLOV_RESTART": 40},
     # the incomplete LU applied by SuperLU's own triangular solves (before CompiledFactor)
-    "superlu-solve": {"hermite.ILU_COMPILED": False},
+    "superlu-solve": {"hermite_solve.ILU_COMPILED": False},
     # the solver before the compiled ILU solves, MGS, the N >= 8 drop tolerance, the 0.3 GB
     # basis cap
-    "before-round3": {"hermite.ILU_COMPILED": False, "stationary.GRAM_SCHMIDT": "classical",
-                      "hermite.HERMITE_DROP_TOL_MANY": 1e-3,
-                      "hermite.KRYLOV_BASIS_BYTES": 8e8},
-    "basis-8e8": {"hermite.KRYLOV_BASIS_BYTES": 8e8},
-    "basis-8e8-drop1e-3": {"hermite.KRYLOV_BASIS_BYTES": 8e8,
-                           "hermite.HERMITE_DROP_TOL_MANY": 1e-3},
+    "before-round3": {"hermite_solve.ILU_COMPILED": False, "krylov.GRAM_SCHMIDT": "classical",
+                      "hermite_solve.HERMITE_DROP_TOL_MANY": 1e-3,
+                      "hermite_solve.KRYLOV_BASIS_BYTES": 8e8},
+    "basis-8e8": {"hermite_solve.KRYLOV_BASIS_BYTES": 8e8},
+    "basis-8e8-drop1e-3": {"hermite_solve.KRYLOV_BASIS_BYTES": 8e8,
+                           "hermite_solve.HERMITE_DROP_TOL_MANY": 1e-3},
     # classical Gram-Schmidt with a second pass where the first cancels (before MGS)
-    "cgs2": {"stationary.GRAM_SCHMIDT": "classical"},
-    "cgs2-superlu-solve": {"stationary.GRAM_SCHMIDT": "classical",
-                           "hermite.ILU_COMPILED": False},
-    "superlu-solve-drop2e-3": {"hermite.ILU_COMPILED": False, "stationary.KRYLOV_DROP_TOL": 2e-3},
+    "cgs2": {"krylov.GRAM_SCHMIDT": "classical"},
+    "cgs2-superlu-solve": {"krylov.GRAM_SCHMIDT": "classical",
+                           "hermite_solve.ILU_COMPILED": False},
+    "superlu-solve-drop2e-3": {"hermite_solve.ILU_COMPILED": False, "linear.KRYLOV_DROP_TOL": 2e-3},
 }
 
 CHILD = r"""
@@ -68,8 +68,9 @@ import numpy as np
 warnings.simplefilter("ignore")
 from stickslip.scene import load_scene
 from stickslip.blas import single_blas_thread
-from stickslip.fokker_planck import discretise, hermite, stationary
-mods = {"hermite": hermite, "stationary": stationary}
+from stickslip.fokker_planck import discretise, krylov, linear, stationary
+from stickslip.fokker_planck.forms import hermite_solve
+mods = {"hermite_solve": hermite_solve, "krylov": krylov, "linear": linear, "stationary": stationary}
 for key, value in json.loads(sys.argv[1]).items():
     mod, name = key.split(".")
     setattr(mods[mod], name, value)
@@ -77,7 +78,7 @@ preset, V, modes = sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
 scene = load_scene(preset, {"fp.form": "hermite", "fp.modes": modes})
 disc = discretise(scene, V)
 t = time.process_time()
-sol = single_blas_thread(hermite.solve_hermite)(disc)  # as solve_stationary runs it
+sol = single_blas_thread(hermite_solve.solve_hermite)(disc)  # as solve_stationary runs it
 cpu = time.process_time() - t
 st = sol.stats
 edges = np.geomspace(1e-6, 1.0, 61)

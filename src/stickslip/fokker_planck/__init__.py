@@ -31,7 +31,8 @@ from .compare import MonteCarloReference, monte_carlo_reference
 from .discretisation import Discretisation, choose_dimension, discretise
 from .equation import FokkerPlanckPDE
 from .evolution import EvolutionResult, evolve
-from .stationary import FokkerPlanckSolution, log_edges, solve_stationary
+from .solution import FokkerPlanckSolution, log_edges
+from .stationary import solve_stationary
 from .summary import fp_summary, plot_fp
 
 __all__ = [

@@ -3,7 +3,7 @@
 The slip from release (:func:`stickslip.model.deterministic_slip`) sets the x (u) range a
 stick-slip cycle sweeps and its largest velocity; the noise over one slip (a = 0) or f's
 stationary spread sigma_f (a > 0) widens them.  The stationary solve checks the mass in the
-outermost cells and widens a bound the density reaches (``stationary._widen``).
+outermost cells and widens a bound the density reaches (``widening._widen``).
 """
 
 from __future__ import annotations

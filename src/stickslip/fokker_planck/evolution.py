@@ -22,7 +22,7 @@ from ..inputs import check_positive, evolve_arguments
 from .discretisation import Discretisation, discretise
 from .equation import FokkerPlanckPDE, field_layout
 from .forms.hermite import HermiteDiscretisation, HermiteSolution
-from .stationary import FokkerPlanckSolution
+from .solution import FokkerPlanckSolution
 from .steppers import (DT_GROWTH_STATIONARY, EULER_TOL, STATIONARY_TOL, AdaptiveEulerSolver,
                        GeneratorEulerSolver, first_step)
 

@@ -33,8 +33,8 @@ class ShiftedSolves:
     """Solves of ``(I - dt G) x = b`` for the steps ``dt`` of a ladder.
 
     Up to :data:`ADAPTIVE_DIRECT_LIMIT` unknowns one SuperLU per step size (the last two kept);
-    above it, GMRES (:func:`~.stationary.gmres_rate_scaled`) preconditioned by an incomplete LU
-    (:func:`~.stationary.incomplete_lu`) made at one step size and kept for the others while
+    above it, GMRES (:func:`~.krylov.gmres_rate_scaled`) preconditioned by an incomplete LU
+    (:func:`~.linear.incomplete_lu`) made at one step size and kept for the others while
     a solve takes at most :data:`REFACTOR_STEPS` GMRES steps a cycle.
 
     Parameters
@@ -104,14 +104,14 @@ class ShiftedSolves:
         t0 = time.perf_counter()
         A = self._matrix(dt).tocsc()
         if self.direct:
-            from .stationary import _direct
+            from .linear import _direct
 
             solve, _ = _direct(A, {})
             if len(self.lus) >= 2:  # keep memory bounded: the current and one other size
                 self.lus.pop(next(iter(self.lus)))
             self.lus[dt] = solve
         else:
-            from .stationary import incomplete_lu
+            from .linear import incomplete_lu
 
             if self.order is not None:
                 A = A[self.order][:, self.order].tocsc()
@@ -129,7 +129,7 @@ class ShiftedSolves:
             if dt not in self.lus:
                 self._factor(dt)
             return self.lus[dt](b)
-        from .stationary import gmres_rate_scaled
+        from .krylov import gmres_rate_scaled
 
         if self.ilu is None or (self.stale and self.ilu_dt != dt):
             self._factor(dt)

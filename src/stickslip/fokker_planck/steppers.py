@@ -144,7 +144,7 @@ class GeneratorEulerSolver(_SolverBase):
 
     def make_stepper(self, state, dt: float | None = None):
         """The py-pde stepper: whole steps of ``dt`` (s) from ``t_start`` to ``t_end``."""
-        from .stationary import _direct
+        from .linear import _direct
 
         if dt is None or not dt > 0.0:
             raise ValueError(f"dt = {dt}: implicit Euler needs a fixed step dt > 0 (s)")
@@ -270,7 +270,7 @@ def _step_solves(eq, info: dict) -> ShiftedSolves:
     pin = int(eq.positions[eq.disc.pin])
     if not isinstance(eq.disc, HermiteDiscretisation):
         return ShiftedSolves(eq.G, info, pin=pin, mass_pos=eq.mass_positions)
-    from .forms.hermite import ILU_SINGLE, ilu_order
+    from .forms.hermite_solve import ILU_SINGLE, ilu_order
 
     order = ilu_order(eq.disc)
     return ShiftedSolves(eq.G, info, single=ILU_SINGLE,

@@ -9,7 +9,8 @@ import numpy as np
 
 from ..inputs import summary_arguments
 from ..jsondata import to_json_data
-from .stationary import FokkerPlanckSolution, log_edges, solve_stationary
+from .solution import FokkerPlanckSolution, log_edges
+from .stationary import solve_stationary
 
 __all__ = ["fp_summary", "plot_fp"]
 

@@ -29,7 +29,7 @@ The contract a form fulfils (a :class:`Form` record):
     ``info["form"]``) or, for the Hermite form, a
     :class:`~.hermite.HermiteDiscretisation`.
 ``marginals``
-    The coordinates :meth:`~..stationary.FokkerPlanckSolution.marginal` gives for it.
+    The coordinates :meth:`~..solution.FokkerPlanckSolution.marginal` gives for it.
 
 Modules: :mod:`.cir` (1-D CIR in v), :mod:`.vu` (2-D (v, u = k x - f), a = 0), :mod:`.xu`
 (3-D (v, x, u) finite volumes of the full model), :mod:`.hermite` (the full model as Hermite
