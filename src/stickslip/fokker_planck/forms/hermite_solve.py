@@ -228,7 +228,6 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     """
     from ..fluxes import high_order_defect
     from ..linear import _factorise
-    from ..stationary import DC_TOL, anderson_fixed_point
 
     G = disc.generator
     n = G.shape[0]
@@ -258,27 +257,58 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
         if sweeps:
             info["nonlinear"] = "newton, then defect correction"
     if sweeps:
-        info.setdefault("nonlinear", "defect correction")
-        last = [None]
-        pin = disc.pin
-
-        def phi(y, accept):
-            rhs = -high_order_defect(ho, y)
-            rhs[pin] = 0.0
-            z = last[0] = solve(rhs, last[0], accept)
-            return z + (1.0 - mass0(z)) * m0  # the null direction fixed by unit mode-0 mass
-
-        m, info["dc_iterations"], info["dc_change"] = anderson_fixed_point(
-            phi, m, DC_TOL, 200, getattr(solve, "iterative", False))
-        if info["dc_change"] > 1e3 * DC_TOL:
-            warnings.warn(f"Fokker-Planck: defect correction stopped at a change "
-                          f"{info['dc_change']:.2g} after {info['dc_iterations']} iterations",
-                          RuntimeWarning, stacklevel=3)
+        m = _defect_correction_sweeps(disc, solve, m, m0, info)
     wall = time.perf_counter() - t0
     Gm = G @ m
     if ho is not None:
         Gm = Gm + high_order_defect(ho, m)
     resid = rate_scaled_residual(Gm, G.diagonal(), m)
+    sol, negative = _hermite_solution(disc, m, method, wall, resid, info)
+    if warn and negative > NEGATIVE_MASS_TOL:
+        warnings.warn(f"Fokker-Planck: the Hermite form's density has negative parts of mass "
+                      f"{negative:.2g} (limit {NEGATIVE_MASS_TOL:g}): this grid does not resolve "
+                      f"the scene; raise fp.nv and fp.nu, or use "
+                      f"fp.form = xu", ResolutionWarning, stacklevel=5)
+    return sol
+
+
+def _defect_correction_sweeps(disc: HermiteDiscretisation, solve, m: np.ndarray, m0: np.ndarray,
+                              info: dict) -> np.ndarray:
+    """The limited v correction by defect correction (Anderson-accelerated) from ``m``: the
+    direct method's way, and the Krylov method's where Newton stalled.  ``m0`` is the
+    first-order null vector (unit mode-0 mass); records its counts in ``info``."""
+    from ..fluxes import high_order_defect
+    from ..stationary import DC_TOL, anderson_fixed_point
+
+    M = disc.modes + 1
+    mass0 = lambda y: float(y[0::M].sum())  # noqa: E731  (total mass: mode 0's)
+    ho = disc.high_order
+    info.setdefault("nonlinear", "defect correction")
+    last = [None]
+    pin = disc.pin
+
+    def phi(y, accept):
+        rhs = -high_order_defect(ho, y)
+        rhs[pin] = 0.0
+        z = last[0] = solve(rhs, last[0], accept)
+        return z + (1.0 - mass0(z)) * m0  # the null direction fixed by unit mode-0 mass
+
+    m, info["dc_iterations"], info["dc_change"] = anderson_fixed_point(
+        phi, m, DC_TOL, 200, getattr(solve, "iterative", False))
+    if info["dc_change"] > 1e3 * DC_TOL:
+        warnings.warn(f"Fokker-Planck: defect correction stopped at a change "
+                      f"{info['dc_change']:.2g} after {info['dc_iterations']} iterations",
+                      RuntimeWarning, stacklevel=4)
+    return m
+
+
+def _hermite_solution(disc: HermiteDiscretisation, m: np.ndarray, method: str, wall: float,
+                      resid: float, info: dict) -> tuple[HermiteSolution, float]:
+    """The solution object of the interleaved unknowns ``m`` with its ``stats`` (the solve's
+    counters ``info``, wall time s, rate-scaled residual) and its negative mode-0 mass."""
+    G = disc.generator
+    n = G.shape[0]
+    M = disc.modes + 1
     modes = disc.mode_masses(m).copy()
     modes /= modes[0].sum()
     m_phys = modes[0].copy()
@@ -320,12 +350,7 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
         "modes_rule": disc.info.get("modes_rule", f"fp.modes = {disc.modes}"),
         **{key: v for key, v in info.items() if key != "method"},
     }
-    if warn and negative > NEGATIVE_MASS_TOL:
-        warnings.warn(f"Fokker-Planck: the Hermite form's density has negative parts of mass "
-                      f"{negative:.2g} (limit {NEGATIVE_MASS_TOL:g}): this grid does not resolve "
-                      f"the scene; raise fp.nv and fp.nu, or use "
-                      f"fp.form = xu", ResolutionWarning, stacklevel=5)
-    return sol
+    return sol, negative
 
 
 def solve_hermite_robust(disc: HermiteDiscretisation, method: str = "auto",
