@@ -78,9 +78,14 @@ def test_stiff_spring_k_100():
 
 
 def test_short_correlation_a_1e3():
-    # a = 1e3: the correlation-angle limit 0.1/(a v) sets the step during fast slips
+    # a = 1e3: the correlation-angle limit 0.1/(a v) sets the step during fast slips; just after
+    # a release the noise limit may go lower, down to its floor NOISE_FLOOR dt, and no step
+    # goes below the smaller of the two
+    from stickslip.monte_carlo.effects import NOISE_FLOOR
+
     scene, r, d = _run({"a": 1e3})
-    assert r["min_h"] >= 0.1 / (1e3 * r["v_peak"]) * (1 - 1e-9)
+    floor = min(0.1 / (1e3 * r["v_peak"]), NOISE_FLOOR * r["dt"])
+    assert r["min_h"] >= floor * (1 - 1e-9)
     assert r["sticks"] > 100
 
 
