@@ -1,4 +1,4 @@
-"""The work-precision diagram's worst-bin measures (validation/checks/work_precision.py): the
+"""The work-precision diagram's worst-bin measures (validation/checks/work_precision/): the
 Fokker-Planck reference's extrapolation and error estimate, the Monte Carlo's bin-by-bin cost
 model and the targets table's "not resolved", on synthetic data with known answers."""
 

@@ -33,10 +33,10 @@ import time
 import numpy as np
 
 from validation.checks.work_precision import (  # noqa: F401
-    ABBM, COUETTE, SECTION as WP, CheckResult, abbm_study, check, cost_to_reach,
-    couette_reference, couette_study, errors_of, gamma_reference, mc_run, pdf_l1,
+    ABBM, COUETTE, SECTION as WP, abbm_study, cost_to_reach, couette_reference, couette_study,
+    errors_of, gamma_reference, mc_run, pdf_l1,
 )
-from validation.suite import skipped
+from validation.suite import CheckResult, check, skipped
 
 #: how to install each optional peer (the bench extra holds sdeint and fplanck; torchsde is a
 #: large download and stays out of it)
