@@ -230,7 +230,7 @@ def _targets_resolved(rows: list[dict]) -> list[str]:
 
 
 def _monte_carlo_benchmark(bench: dict | None) -> list[str]:
-    """The section of validation/benchmarks/monte_carlo.py's report (``None``: not in the
+    """The section of the report of validation.benchmarks.monte_carlo (``None``: not in the
     snapshot)."""
     out = ["## Monte-Carlo cost (validation/benchmarks/monte_carlo.py)", ""]
     if bench is None:

@@ -21,7 +21,7 @@ Quantities: ``pdf_L1`` = sum over the logarithmic velocity bins of |density - re
 plus the two atoms below v_min and above v_max (the stuck atom is the separate quantity
 ``stuck_fraction``, absolute error); ``median_T`` = relative error of the median slip duration
 (couette: slips of size >= 1e-4 rad, the experiment's angle resolution, as in
-validation/benchmarks/monte_carlo.py). Couette only (issue 21's measures): ``pdf_worst_bin`` = the largest
+validation.benchmarks.monte_carlo). Couette only (issue 21's measures): ``pdf_worst_bin`` = the largest
 |P(v) / reference - 1| over the bins from 1e-6 rad/s to the one above which 1 % of the moving
 time lies, ``pdf_far_tail`` = the same over the bins beyond, both on the Monte Carlo's bins (10
 a decade), the bins chosen once by independent fine-dt runs (``MonteCarloReference.bulk``).
