@@ -79,12 +79,18 @@ def _records(runs):
 
 @check
 def check_paper_claims(size):
+    """The paper's four claims tested on the model's runs, a finding each."""
     t0 = time.perf_counter()
     runs, dur, nrun = _runs(size)
     sim_wall = time.perf_counter() - t0
-    out = []
+    out = [claim_pv_span(runs, dur, nrun, sim_wall), claim_peaks_fixed(size, runs, sim_wall)]
+    friction, curve = claim_friction_shape(runs)
+    out += [friction, claim_friction_fit(*curve)]
+    return out
 
-    # 1. P(v) at low V spans > 2 decades of v
+
+def claim_pv_span(runs, dur, nrun, sim_wall):
+    """1. P(v) at low V spans more than two decades of v."""
     t1 = time.perf_counter()
     V = 1e-3
     e, d, s = _pooled_pdf(runs[V])
@@ -102,7 +108,7 @@ def check_paper_claims(size):
     above = res & (c >= 1e-3)  # a 1 kHz sensor with 1e-4 rad noise and a 100-sample window resolves ~1e-3 rad/s
     span_sensor = float(np.log10(e[np.flatnonzero(above).max() + 1] / max(e[np.flatnonzero(above).min()], 1e-3))) \
         if above.any() else 0.0
-    out.append(finding(
+    return finding(
         "pv_spans_two_decades", span > 2.0, round(span, 3), 2.0, "> 2 decades",
         f"decades of v covered by the longest contiguous range of resolved log bins (relative run-to-run "
         f"error < 30 %, {nrun} runs of {dur[V]:g} s) of P(v), couette-2006, V = {V}; range "
@@ -112,9 +118,11 @@ def check_paper_claims(size):
         "so a bin counted in the span is a measured value, not noise",
         "at low drive the velocity distribution spans more than two decades of v",
         wall_time=time.perf_counter() - t1 + sim_wall / 4,
-        details={"resolved_range": [float(e[best[0]]), float(e[best[1] + 1])], "span_above_1e-3": span_sensor}))
+        details={"resolved_range": [float(e[best[0]]), float(e[best[1] + 1])], "span_above_1e-3": span_sensor})
 
-    # 2. peaks of P(T), P(S) fixed at low drive
+
+def claim_peaks_fixed(size, runs, sim_wall):
+    """2. The peaks of P(T) and P(S) do not move with the drive at low V."""
     t1 = time.perf_counter()
     rng = np.random.default_rng(9)
     nboot = size.pick(100, 300)
@@ -134,7 +142,7 @@ def check_paper_claims(size):
         (m1, e1, _), (m2, e2, _) = peaks[1e-4][lab], peaks[1e-3][lab]
         zs[lab] = math.log(m1 / m2) / math.hypot(e1, e2)
     zmax = max(abs(z) for z in zs.values())
-    out.append(finding(
+    return finding(
         "peaks_fixed_at_low_drive", zmax < 3.0, [round(zs["T"], 3), round(zs["S"], 3)], 0.0, 3.0,
         f"z of ln(peak at V=1e-4 / peak at V=1e-3) for P(T) and P(S) (log-KDE modes over slips S > {S_MIN} rad): "
         f"T_p = {peaks[1e-4]['T'][0]:.4g} / {peaks[1e-3]['T'][0]:.4g} s, "
@@ -142,9 +150,12 @@ def check_paper_claims(size):
         "agreement within 3 combined bootstrap errors (over slips) of the log-peak positions",
         "the peaks of P(T) and P(S) do not move with the drive at low V",
         wall_time=time.perf_counter() - t1 + sim_wall / 4,
-        details={str(V): {k: list(v) for k, v in pk.items()} for V, pk in peaks.items()}))
+        details={str(V): {k: list(v) for k, v in pk.items()} for V, pk in peaks.items()})
 
-    # 3. friction weakening then strengthening: pooled over all V (time-weighted)
+
+def claim_friction_shape(runs):
+    """3. The mean friction weakens, has its minimum near v0, then strengthens: pooled over all
+    V (time-weighted). Returns the finding and the pooled curve (v, F, its error)."""
     t1 = time.perf_counter()
     curves = {V: _pooled_friction(runs[V]) for V in VS}
     e = curves[VS[0]][0]
@@ -166,7 +177,7 @@ def check_paper_claims(size):
     rise_hi = float(np.max((Fv[hi] - Fv[jmin]) / np.hypot(Ev[hi], Ev[jmin]))) if hi.any() else float("nan")
     near = abs(math.log(vmin / TRUE["v0"])) <= math.log(3.0)
     passed = bool(near and rise_lo > 3 and rise_hi > 3)
-    out.append(finding(
+    return finding(
         "friction_weakening_then_strengthening", passed, [round(vmin, 5), round(rise_lo, 2), round(rise_hi, 2)],
         [TRUE["v0"], "> 3", "> 3"], ["factor 3", 3.0, 3.0],
         "mean of k x - I dv/dt in log velocity bins, pooled (time-weighted) over V = 1e-4..1e-1: [velocity of "
@@ -175,9 +186,11 @@ def check_paper_claims(size):
         "minimum, depth gamma v0 (2 ln 2 - 1) = 2.3 mN m); rises significant at 3 sigma of the run scatter",
         "the measured mean friction weakens with v, has its minimum near v0, then strengthens",
         wall_time=time.perf_counter() - t1,
-        details={"v": cv.tolist(), "F": Fv.tolist(), "err": Ev.tolist()}))
+        details={"v": cv.tolist(), "F": Fv.tolist(), "err": Ev.tolist()}), (cv, Fv, Ev)
 
-    # 4. fit Eq. 2 to the measured curve
+
+def claim_friction_fit(cv, Fv, Ev):
+    """4. Eq. 2 fitted to the pooled measured curve recovers (F0, gamma, v0)."""
     t1 = time.perf_counter()
 
     fit_ok = (cv > 1e-4) & (cv < 1.0)
@@ -200,7 +213,7 @@ def check_paper_claims(size):
     okF0 = abs(p[0] - TRUE["F0"]) <= tolF0 + 3 * perr[0]
     okg = abs(p[1] - TRUE["gamma"]) <= tolg + 3 * perr[1]
     okv0 = bool(np.isfinite(p[2]) and abs(math.log(p[2] / TRUE["v0"])) <= math.log(2) + 3 * perr[2] / p[2])
-    out.append(finding(
+    return finding(
         "friction_fit_recovers_parameters", bool(okF0 and okg and okv0),
         [round(float(x), 5) for x in p], [TRUE["F0"], TRUE["gamma"], TRUE["v0"]],
         [round(tolF0, 4), round(tolg, 4), "factor 2"],
@@ -214,12 +227,13 @@ def check_paper_claims(size):
         "(F0, gamma, v0)",
         wall_time=time.perf_counter() - t1,
         details={"fit": list(map(float, p)), "fit_errors": list(map(float, perr)), "reduced_chi2": chi2,
-                 "recovered": {"F0": bool(okF0), "gamma": bool(okg), "v0": bool(okv0)}}))
-    return out
+                 "recovered": {"F0": bool(okF0), "gamma": bool(okg), "v0": bool(okv0)}})
 
 
 @check
 def check_paper_figures(size):
+    """Figs. 1-4 drawn from the model's runs: a check that every curve is finite and
+    non-empty."""
     t0 = time.perf_counter()
     import matplotlib
     matplotlib.use("Agg")
@@ -227,11 +241,31 @@ def check_paper_figures(size):
 
     runs, dur, nrun = _runs(size)
     size.out.mkdir(parents=True, exist_ok=True)
-    figs, finite = [], True
     counts = {}
     cols = plt.cm.viridis(np.linspace(0, 0.85, len(VS)))
+    figs, finite = [], True
+    for draw in (figure_velocity_pdf, figure_slip_pdfs, figure_friction_spectrum):
+        paths, ok = draw(size, runs, cols, counts)
+        figs += paths
+        finite &= ok
+    nonempty = all(v > 0 for v in counts.values())
+    return [CheckResult(
+        "paper_figures", bool(finite and nonempty), counts, "all finite, non-empty", None,
+        f"Figs. 1-4 (P(v), P(S), P(T) shifted per V, mean friction, one-sided force spectrum) for V = "
+        f"{list(VS)}, k = 0.36, I = 0.03; {nrun} runs per V of {[dur[V] for V in VS]} s",
+        "a figure check: every curve must be finite and non-empty (its content is checked elsewhere)",
+        wall_time=time.perf_counter() - t0, figures=[str(f) for f in figs],
+        details={"stuck_fraction": {str(V): float(np.mean([r.stuck_fraction for r in runs[V]])) for V in VS},
+                 "mean_velocity": {str(V): float(np.mean([r.mean_velocity for r in runs[V]])) for V in VS},
+                 "slips": {str(V): int(sum(r.slips["count"] for r in runs[V])) for V in VS}})]
 
-    # Fig. 1: P(v)
+
+def figure_velocity_pdf(size, runs, cols, counts):
+    """Fig. 1: P(v) per V, shifted; returns ([its path], every curve finite and non-empty),
+    the bins drawn into ``counts``."""
+    import matplotlib.pyplot as plt
+
+    figs, finite = [], True
     fig, ax = plt.subplots(figsize=(5, 4))
     for j, (V, col) in enumerate(zip(VS, cols)):
         e, d, s = _pooled_pdf(runs[V])
@@ -244,8 +278,15 @@ def check_paper_figures(size):
     ax.set_title("Fig. 1: velocity PDF (time-weighted, moving part)", fontsize=9)
     figs.append(size.out / "paper_fig1_velocity_pdf.png"); fig.tight_layout(); fig.savefig(figs[-1], dpi=110)
     plt.close(fig)
+    return figs, finite
 
-    # Figs. 2, 3: P(S), P(T)
+
+def figure_slip_pdfs(size, runs, cols, counts):
+    """Figs. 2 and 3: P(S) and P(T) per V, shifted; returns (their paths, every curve finite
+    and non-empty), the slips counted into ``counts``."""
+    import matplotlib.pyplot as plt
+
+    figs, finite = [], True
     for col_i, lab, unit, fname in ((2, "S", "rad", "paper_fig2_size_pdf.png"),
                                     (1, "T", "s", "paper_fig3_duration_pdf.png")):
         fig, ax = plt.subplots(figsize=(5, 4))
@@ -264,8 +305,15 @@ def check_paper_figures(size):
         ax.set_title(f"Fig. {2 if lab == 'S' else 3}: slip {'size' if lab == 'S' else 'duration'} PDF", fontsize=9)
         figs.append(size.out / fname); fig.tight_layout(); fig.savefig(figs[-1], dpi=110)
         plt.close(fig)
+    return figs, finite
 
-    # Fig. 4: friction curve and force spectrum
+
+def figure_friction_spectrum(size, runs, cols, counts):
+    """Fig. 4: the mean friction curve beside Eq. 2 and the one-sided force spectrum beside
+    Eq. 4; returns ([its path], every curve finite and non-empty), the points into ``counts``."""
+    import matplotlib.pyplot as plt
+
+    figs, finite = [], True
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     vv = np.geomspace(1e-5, 1, 300)
     for V, col in zip(VS, cols):
@@ -298,14 +346,4 @@ def check_paper_figures(size):
     ax[1].legend(fontsize=7); ax[1].set_title("Fig. 4b: force spectrum (one-sided, along θ)", fontsize=9)
     figs.append(size.out / "paper_fig4_friction_spectrum.png"); fig.tight_layout(); fig.savefig(figs[-1], dpi=110)
     plt.close(fig)
-
-    nonempty = all(v > 0 for v in counts.values())
-    return [CheckResult(
-        "paper_figures", bool(finite and nonempty), counts, "all finite, non-empty", None,
-        f"Figs. 1-4 (P(v), P(S), P(T) shifted per V, mean friction, one-sided force spectrum) for V = "
-        f"{list(VS)}, k = 0.36, I = 0.03; {nrun} runs per V of {[dur[V] for V in VS]} s",
-        "a figure check: every curve must be finite and non-empty (its content is checked elsewhere)",
-        wall_time=time.perf_counter() - t0, figures=[str(f) for f in figs],
-        details={"stuck_fraction": {str(V): float(np.mean([r.stuck_fraction for r in runs[V]])) for V in VS},
-                 "mean_velocity": {str(V): float(np.mean([r.mean_velocity for r in runs[V]])) for V in VS},
-                 "slips": {str(V): int(sum(r.slips["count"] for r in runs[V])) for V in VS}})]
+    return figs, finite
