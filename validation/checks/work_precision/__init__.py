@@ -55,6 +55,7 @@ target tables), :mod:`.figures`, :mod:`.records` (the order rows) and the two ch
 :mod:`.abbm` and :mod:`.couette` (importing this package registers both, in that order).
 """
 
+from validation.suite import check  # noqa: F401 - a CHECK_MODULES entry exposes the registrar
 from validation.checks.work_precision.settings import *  # noqa: F401,F403
 from validation.checks.work_precision.settings import _CACHE  # noqa: F401
 from validation.checks.work_precision.measures import (  # noqa: F401
