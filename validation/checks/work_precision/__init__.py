@@ -21,8 +21,8 @@ Quantities: ``pdf_L1`` = sum over the logarithmic velocity bins of |density - re
 plus the two atoms below v_min and above v_max (the stuck atom is the separate quantity
 ``stuck_fraction``, absolute error); ``median_T`` = relative error of the median slip duration
 (couette: slips of size >= 1e-4 rad, the experiment's angle resolution, as in
-validation.benchmarks.monte_carlo). Couette only (issue 21's measures): ``pdf_worst_bin`` = the largest
-|P(v) / reference - 1| over the bins from 1e-6 rad/s to the one above which 1 % of the moving
+validation.benchmarks.monte_carlo). Couette only (issue 21's measures): ``pdf_worst_bin`` = the
+largest |P(v) / reference - 1| over the bins from 1e-6 rad/s to the one above which 1 % of the moving
 time lies, ``pdf_far_tail`` = the same over the bins beyond, both on the Monte Carlo's bins (10
 a decade), the bins chosen once by independent fine-dt runs (``MonteCarloReference.bulk``).
 
@@ -55,17 +55,21 @@ target tables), :mod:`.figures`, :mod:`.records` (the order rows) and the two ch
 :mod:`.abbm` and :mod:`.couette` (importing this package registers both, in that order).
 """
 
-from validation.suite import check  # noqa: F401 - a CHECK_MODULES entry exposes the registrar
-from validation.checks.work_precision.settings import *  # noqa: F401,F403
-from validation.checks.work_precision.settings import _CACHE  # noqa: F401
+# a CHECK_MODULES entry exposes the suite's registrar
+from validation.suite import check  # noqa: F401
+from validation.checks.work_precision.settings import (  # noqa: F401
+    _CACHE, ABBM, AGREEMENT_ALPHA, BIN_QUANTITIES, COUETTE, COUETTE_OVER, DT_BAND, EXTRA_MODES,
+    FP_FORMS, FP_LABELS, HERMITE_REFINE, MC_DURATIONS, MC_FACTORS_FULL, MC_FACTORS_QUICK,
+    MC_SEEDS, MOVING_SHARE, P_CLIP, RESOLVED_SHARE, S_RESOLVED, SAMPLING_BAND, SECTION, TARGETS,
+    THREADS, TRUNCATION_REFINE, V_MIN_BINS, XU_REFINE)
 from validation.checks.work_precision.measures import (  # noqa: F401
     bin_errors, bin_masks, errors_of, gamma_reference, observed_order, pdf_l1, sampling_scatter,
     slope, worst_rel)
 from validation.checks.work_precision.sweeps import (  # noqa: F401
     dt_sweep, fp_solve, fp_sweep, mc_matrix, mc_row, mc_run, sample_sweep, scene)
 from validation.checks.work_precision.targets import (  # noqa: F401
-    cost_to_reach, first_to_target, mc_bin_model, mc_cost_model, mc_model_cost, resolved_targets_table,
-    resolves, targets_table)
+    cost_to_reach, first_to_target, mc_bin_model, mc_cost_model, mc_model_cost,
+    resolved_targets_table, resolves, targets_table)
 from validation.checks.work_precision.figures import CLOCKS, figure  # noqa: F401
 from validation.checks.work_precision.records import order_record, order_row  # noqa: F401
 from validation.checks.work_precision.reference import (  # noqa: F401
