@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -255,7 +257,10 @@ def test_cli_analyse_writes_a_run_summary_and_refuses_bad_input(sensed, tmp_path
     assert "k not given" in capsys.readouterr().err
     assert main(["analyse", str(src), "--set", "I=0.03", "--set", "k=0.36", "--set", "V=1",
                  "--out", str(bad)]) == 2
-    assert "mean slope is 0.1" in capsys.readouterr().err
+    # the message names the signal's measured slope: within 2 % of its drive 0.1 rad/s (the
+    # spring's extension changes by about a slip's size over this 400 s; measured 0.09984)
+    slope = re.search(r"mean slope is ([0-9.e+-]+) rad/s", capsys.readouterr().err)
+    assert slope and abs(float(slope.group(1)) - 0.1) <= 0.002
     assert not bad.exists()
 
 

@@ -99,7 +99,7 @@ def _sensor_run(skip: bool, duration: float = 2e4, V: float = 1e-3):
 
 
 def test_skipping_quiet_sticks_keeps_what_the_sensor_detects():
-    """couette-2006, V = 1e-3, one trajectory of 2e4 s (~120 detected slips, 96 % of the time
+    """couette-2006, V = 1e-3, one trajectory of 2e4 s (~470 detected slips, 96 % of the time
     at rest), the same dynamics with and without skipping the middle of quiet sticks.
 
     Exact: the sample times and their number (the noise differs: the burn-in's sticks skip
@@ -107,8 +107,9 @@ def test_skipping_quiet_sticks_keeps_what_the_sensor_detects():
     a slip of one run without a partner starting within 0.2 s in the other is a borderline one
     that the other noise did not push over the threshold (peak velocities measured 0.0103 to
     0.0133 rad/s for a threshold of 0.01); they were 13 of 1166 (1.1 % of a run's slips) over
-    1e5 s. The test fails above 12 unmatched in both runs together: for a Poisson count of
-    mean 2.6 the false alarm is ~1e-5."""
+    1e5 s, and 5-13 (mean 8.5) in both runs together over 2e4 s for 11 seeds. The test fails
+    above 26 unmatched in both runs together: for a Poisson count of mean 10.3 (1.1 % of the
+    ~940 slips) the false alarm is ~1e-5."""
     plain, trace0, n0, sensor = _sensor_run(False)
     quick, trace1, n1, _ = _sensor_run(True)
     assert sensor.false_slip_probability() < sensor.QUIET_STICK_P  # the default skips
@@ -119,7 +120,7 @@ def test_skipping_quiet_sticks_keeps_what_the_sensor_detects():
     def unmatched(a, b):
         return int(sum(np.min(np.abs(b[:, 0] - s)) > 0.2 for s in a[:, 0]))
 
-    assert unmatched(plain, quick) + unmatched(quick, plain) <= 12
+    assert unmatched(plain, quick) + unmatched(quick, plain) <= 26
 
 
 def test_a_noisy_sensor_samples_every_stick():
