@@ -25,6 +25,7 @@ os.environ.pop("STICKSLIP_NO_CACHE", None)
 def pytest_sessionfinish(session, exitstatus):
     shutil.rmtree(_KERNEL_CACHE, ignore_errors=True)
 
+
 #: s; the heartbeat waits at most ``time_to_dead`` (1-3 s) between checks of its exit flag,
 #: so a thread that can exit does so well within this
 HEARTBEAT_JOIN_TIMEOUT = 10.0

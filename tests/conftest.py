@@ -22,10 +22,18 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 def pytest_addoption(parser):
-    parser.addoption("--runslow", action="store_true", default=False,
-                     help="also run tests marked slow (long statistical runs)")
-    parser.addoption("--runhuge", action="store_true", default=False,
-                     help="also run tests marked huge (over 10 min or 4 GB each)")
+    parser.addoption(
+        "--runslow",
+        action="store_true",
+        default=False,
+        help="also run tests marked slow (long statistical runs)",
+    )
+    parser.addoption(
+        "--runhuge",
+        action="store_true",
+        default=False,
+        help="also run tests marked huge (over 10 min or 4 GB each)",
+    )
 
 
 def pytest_collection_modifyitems(config, items):

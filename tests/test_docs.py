@@ -42,8 +42,9 @@ def test_api_lists_every_public_name(generate):
         assert f"\n## {name}\n" in text
 
 
-def test_snapshot_refresh_keeps_the_tables_data_and_records_its_origin(generate, tmp_path,
-                                                                       monkeypatch):
+def test_snapshot_refresh_keeps_the_tables_data_and_records_its_origin(
+    generate, tmp_path, monkeypatch
+):
     report = tmp_path / "report"
     report.mkdir()
     results = {"quick": False, "checks": [{"name": "c", "passed": True, "details": [1, 2]}]}

@@ -25,21 +25,39 @@ def test_huge():
 '''
 
 
-@pytest.mark.parametrize("options,ran", [
-    ([], {"test_plain"}),
-    (["--runslow"], {"test_plain", "test_slow"}),
-    (["--runhuge"], {"test_plain", "test_huge"}),
-    (["--runslow", "--runhuge"], {"test_plain", "test_slow", "test_huge"}),
-])
+@pytest.mark.parametrize(
+    "options,ran",
+    [
+        ([], {"test_plain"}),
+        (["--runslow"], {"test_plain", "test_slow"}),
+        (["--runhuge"], {"test_plain", "test_huge"}),
+        (["--runslow", "--runhuge"], {"test_plain", "test_slow", "test_huge"}),
+    ],
+)
 def test_slow_and_huge_are_opt_in_apart(tmp_path, options, ran):
     shutil.copy(Path(__file__).with_name("conftest.py"), tmp_path / "conftest.py")
-    (tmp_path / "pytest.ini").write_text("[pytest]\naddopts = --strict-markers\nmarkers =\n"
-                                         "    slow: slow\n    huge: huge\n")
+    (tmp_path / "pytest.ini").write_text(
+        "[pytest]\naddopts = --strict-markers\nmarkers =\n    slow: slow\n    huge: huge\n"
+    )
     (tmp_path / "test_cases.py").write_text(_CASES)
-    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rA", "-p", "no:cacheprovider",
-                          *options, str(tmp_path)], capture_output=True, text=True,
-                         cwd=tmp_path)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-rA",
+            "-p",
+            "no:cacheprovider",
+            *options,
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert out.returncode == 0, out.stdout + out.stderr
-    passed = {line.rsplit("::", 1)[1] for line in out.stdout.splitlines()
-              if line.startswith("PASSED")}
+    passed = {
+        line.rsplit("::", 1)[1] for line in out.stdout.splitlines() if line.startswith("PASSED")
+    }
     assert passed == ran, out.stdout

@@ -13,14 +13,23 @@ FRICTION = dict(F0=0.55, gamma=0.20, v0=0.03)
 
 def _slip_from_release(I, k, V, F0, gamma, v0):
     """An independent integration: DOP853 started exactly at release (v = 0, k x = F0)."""
+
     def rhs(t, y):
         v, x = y
         return [(k * x - F0 - gamma * (v - 2 * v0 * np.log1p(v / v0))) / I, V - v]
 
     ev = lambda t, y: y[0]  # noqa: E731
     ev.terminal, ev.direction = True, -1
-    s = solve_ivp(rhs, [0, 100 * math.sqrt(I / k) + 10 * gamma / k], [0.0, F0 / k], events=ev,
-                  rtol=1e-12, atol=1e-15, method="DOP853", max_step=0.01 * math.sqrt(I / k))
+    s = solve_ivp(
+        rhs,
+        [0, 100 * math.sqrt(I / k) + 10 * gamma / k],
+        [0.0, F0 / k],
+        events=ev,
+        rtol=1e-12,
+        atol=1e-15,
+        method="DOP853",
+        max_step=0.01 * math.sqrt(I / k),
+    )
     T = float(s.t_events[0][0])
     return T, F0 / k - float(s.y_events[0][0][1]) + V * T
 
@@ -76,9 +85,11 @@ def test_the_fokker_planck_bounds_start_from_this_slip():
     from stickslip.fokker_planck import discretise
     from stickslip.scene import load_scene
 
-    scene = load_scene("couette-2006", {"effects": ["inertia", "friction", "brownian", "stick"],
-                                        "V": 0.01})
+    scene = load_scene(
+        "couette-2006", {"effects": ["inertia", "friction", "brownian", "stick"], "V": 0.01}
+    )
     disc = discretise(scene, grid={"nv": 16, "nu": 16})
     p = scene.values(0.01)
-    assert disc.info["cycle"] == deterministic_slip(p["I"], p["k"], 0.01, p["F0"], p["gamma"],
-                                                    p["v0"])
+    assert disc.info["cycle"] == deterministic_slip(
+        p["I"], p["k"], 0.01, p["F0"], p["gamma"], p["v0"]
+    )

@@ -52,11 +52,17 @@ from validation import REPORT_DIR  # noqa: E402
 from validation.benchmarks.benchlib import provenance  # noqa: E402
 
 #: the modules whose checks the suite runs, in this order (importing one registers its checks)
-CHECK_MODULES = ("validation.checks.spectrum", "validation.checks.abbm",
-                 "validation.checks.fokker_planck", "validation.checks.duration_peak",
-                 "validation.checks.paper", "validation.checks.stability",
-                 "validation.checks.work_precision", "validation.benchmarks.peers",
-                 "validation.studies.slip_convergence")
+CHECK_MODULES = (
+    "validation.checks.spectrum",
+    "validation.checks.abbm",
+    "validation.checks.fokker_planck",
+    "validation.checks.duration_peak",
+    "validation.checks.paper",
+    "validation.checks.stability",
+    "validation.checks.work_precision",
+    "validation.benchmarks.peers",
+    "validation.studies.slip_convergence",
+)
 
 _REGISTRY: list = []
 
@@ -104,34 +110,56 @@ class CheckResult:
 KINDS = ("check", "finding", "measurement", "skipped")
 
 
-def finding(name: str, reproduced: bool, measured, reference, tolerance, what: str, reason: str,
-            claim: str, **kw) -> CheckResult:
+def finding(
+    name: str,
+    reproduced: bool,
+    measured,
+    reference,
+    tolerance,
+    what: str,
+    reason: str,
+    claim: str,
+    **kw,
+) -> CheckResult:
     """A claim of the paper tested on the model: ``reproduced`` or not, with the evidence.
 
     ``claim`` states the paper's claim in a line; ``measured``, ``reference``, ``tolerance``
     and ``details`` are the evidence; ``reason`` says why the band is what it is.
     """
-    return CheckResult(name, bool(reproduced), measured, reference, tolerance, what, reason,
-                       kind="finding", claim=claim, **kw)
+    return CheckResult(
+        name,
+        bool(reproduced),
+        measured,
+        reference,
+        tolerance,
+        what,
+        reason,
+        kind="finding",
+        claim=claim,
+        **kw,
+    )
 
 
-def measurement(name: str, inside: bool, measured, reference, tolerance, what: str, reason: str,
-                **kw) -> CheckResult:
+def measurement(
+    name: str, inside: bool, measured, reference, tolerance, what: str, reason: str, **kw
+) -> CheckResult:
     """A figure reported beside its band but not asserted (``inside`` = within the band).
 
     ``what`` says what is measured and why it is not asserted here (e.g. too few seeds in the
     quick mode to resolve an order), ``reason`` why the band is what it is; it is listed apart
     from the checks and never sets the exit status.
     """
-    return CheckResult(name, bool(inside), measured, reference, tolerance, what, reason,
-                       kind="measurement", **kw)
+    return CheckResult(
+        name, bool(inside), measured, reference, tolerance, what, reason, kind="measurement", **kw
+    )
 
 
 def skipped(name: str, what: str, missing: str, install: str) -> CheckResult:
     """A record that could not run: ``missing`` (e.g. the ImportError) and the ``install``
     command that provides it."""
-    return CheckResult(name, False, None, None, None, what, missing, kind="skipped",
-                       install=install)
+    return CheckResult(
+        name, False, None, None, None, what, missing, kind="skipped", install=install
+    )
 
 
 def check(func):
@@ -159,8 +187,10 @@ def run_checks(size: Size, only: list[str] | None = None, modules=CHECK_MODULES)
                 raise
     chosen = [f for f in _REGISTRY if not only or any(s in f.__name__ for s in only)]
     if not chosen:
-        raise SystemExit(f"validation.suite: --only {' '.join(only or [])}: no check's function name "
-                         f"contains it; the checks: {', '.join(f.__name__ for f in _REGISTRY)}")
+        raise SystemExit(
+            f"validation.suite: --only {' '.join(only or [])}: no check's function name "
+            f"contains it; the checks: {', '.join(f.__name__ for f in _REGISTRY)}"
+        )
     size.out.mkdir(parents=True, exist_ok=True)
     results: list[CheckResult] = []
     extra: dict = {}
@@ -169,10 +199,18 @@ def run_checks(size: Size, only: list[str] | None = None, modules=CHECK_MODULES)
         try:
             out = func(size)
         except Exception as exc:  # a crashed check is a failed check, reported with its error
-            out = [CheckResult(func.__name__, False, None, None, None,
-                               f"{func.__module__}.{func.__name__}",
-                               f"raised {type(exc).__name__}: {exc}",
-                               details={"traceback": traceback.format_exc()})]
+            out = [
+                CheckResult(
+                    func.__name__,
+                    False,
+                    None,
+                    None,
+                    None,
+                    f"{func.__module__}.{func.__name__}",
+                    f"raised {type(exc).__name__}: {exc}",
+                    details={"traceback": traceback.format_exc()},
+                )
+            ]
         elapsed = time.perf_counter() - start
         if isinstance(out, tuple):  # (results, extra sections for results.json)
             out, more = out
@@ -185,16 +223,19 @@ def run_checks(size: Size, only: list[str] | None = None, modules=CHECK_MODULES)
         results.extend(out)
         for r in out:
             print(_line(r), flush=True)
-    report = {"quick": size.quick, "checks": [], "findings": [], "measurements": [],
-              "skipped": []}
+    report = {"quick": size.quick, "checks": [], "findings": [], "measurements": [], "skipped": []}
     for r in results:
         report[_SECTION[r.kind]].append(_record(r))
     report.update(to_json_data(extra))
     return report
 
 
-_SECTION = {"check": "checks", "finding": "findings", "measurement": "measurements",
-            "skipped": "skipped"}
+_SECTION = {
+    "check": "checks",
+    "finding": "findings",
+    "measurement": "measurements",
+    "skipped": "skipped",
+}
 
 
 def _record(r: CheckResult) -> dict:
@@ -216,31 +257,59 @@ def _line(r: CheckResult) -> str:
     outside its band, not asserted), SKIP."""
     if r.kind == "skipped":
         return f"SKIP {r.name:48s} {r.reason}; install: {r.install}"
-    tag = {"check": "PASS" if r.passed else "FAIL",
-           "finding": "FINDING reproduced" if r.passed else "FINDING not reproduced",
-           "measurement": "MEASURED inside band" if r.passed else "MEASURED outside band"}[r.kind]
-    return (f"{tag} {r.name:48s} measured {_fmt(r.measured):>14s}  reference "
-            f"{_fmt(r.reference):>12s}  tol {_fmt(r.tolerance):>10s}  {r.wall_time:6.1f} s")
+    tag = {
+        "check": "PASS" if r.passed else "FAIL",
+        "finding": "FINDING reproduced" if r.passed else "FINDING not reproduced",
+        "measurement": "MEASURED inside band" if r.passed else "MEASURED outside band",
+    }[r.kind]
+    return (
+        f"{tag} {r.name:48s} measured {_fmt(r.measured):>14s}  reference "
+        f"{_fmt(r.reference):>12s}  tol {_fmt(r.tolerance):>10s}  {r.wall_time:6.1f} s"
+    )
 
 
 def stability_table(matrix: list[dict]) -> list[str]:
     """The stability matrix as a Markdown table (the full rows are in results.json)."""
-    header = ["row", "MC CPU s", "finished", "steps/dt of moving time (bound)", "MC <v>/V (tol)",
-              "MC stuck", "FP", "FP form (dropped Hermite's negative mass)", "FP method", "FP s",
-              "FP stuck", "FP <v>/V", "FP warnings", "failures"]
+    header = [
+        "row",
+        "MC CPU s",
+        "finished",
+        "steps/dt of moving time (bound)",
+        "MC <v>/V (tol)",
+        "MC stuck",
+        "FP",
+        "FP form (dropped Hermite's negative mass)",
+        "FP method",
+        "FP s",
+        "FP stuck",
+        "FP <v>/V",
+        "FP warnings",
+        "failures",
+    ]
     rows = []
     for e in matrix:
         fails = "; ".join(e.get("mc_failures", []) + e.get("fp_failures", [])) or "none"
-        form = str(e.get("fp_form")) + (f" ({_fmt(e['fp_hermite_negative_mass'])})"
-                                         if e.get("fp_hermite_negative_mass") else "")
-        rows.append([
-            e["name"], _fmt(e.get("mc_cpu_time")), e.get("finished"),
-            f"{_fmt(e.get('steps_per_moving_second_x_dt'))} ({_fmt(e.get('steps_bound_x_dt'))})",
-            f"{_fmt(e.get('mean_v_over_V'))} ({_fmt(e.get('mean_v_tol'))})",
-            _fmt(e.get("stuck_fraction")), e.get("fp_status"), form, e.get("fp_method"),
-            _fmt(e.get("fp_wall_time")), _fmt(e.get("fp_stuck_fraction")),
-            _fmt(e.get("fp_mean_v_over_V")), len(e.get("fp_warnings") or []),
-            fails.replace("\n", " ")])
+        form = str(e.get("fp_form")) + (
+            f" ({_fmt(e['fp_hermite_negative_mass'])})" if e.get("fp_hermite_negative_mass") else ""
+        )
+        rows.append(
+            [
+                e["name"],
+                _fmt(e.get("mc_cpu_time")),
+                e.get("finished"),
+                f"{_fmt(e.get('steps_per_moving_second_x_dt'))} ({_fmt(e.get('steps_bound_x_dt'))})",
+                f"{_fmt(e.get('mean_v_over_V'))} ({_fmt(e.get('mean_v_tol'))})",
+                _fmt(e.get("stuck_fraction")),
+                e.get("fp_status"),
+                form,
+                e.get("fp_method"),
+                _fmt(e.get("fp_wall_time")),
+                _fmt(e.get("fp_stuck_fraction")),
+                _fmt(e.get("fp_mean_v_over_V")),
+                len(e.get("fp_warnings") or []),
+                fails.replace("\n", " "),
+            ]
+        )
     return _md_table("stability matrix", header, rows)
 
 
@@ -249,8 +318,11 @@ def _md_table(title: str, header: list[str], rows: list[list[str]]) -> list[str]
     if not rows:
         return []
     cell = lambda c: str(c).replace("|", "\\|")  # noqa: E731  (a "|" inside a cell)
-    return ([f"## {title}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-            + ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows] + [""])
+    return (
+        [f"## {title}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        + ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows]
+        + [""]
+    )
 
 
 def write_report(report: dict, out: Path) -> None:
@@ -266,8 +338,12 @@ def write_report(report: dict, out: Path) -> None:
         "# stickslip validation report",
         "",
         f"Mode: {'quick' if report['quick'] else 'full'}"
-        + (f", commit {report['provenance']['commit']}, {report['provenance']['date']}"
-           if "provenance" in report else "") + f". Checks: {passed} of {len(checks)} passed "
+        + (
+            f", commit {report['provenance']['commit']}, {report['provenance']['date']}"
+            if "provenance" in report
+            else ""
+        )
+        + f". Checks: {passed} of {len(checks)} passed "
         f"(the exit status). Findings (claims of the paper tested on the model): {reproduced} of "
         f"{len(findings)} reproduced. Measurements reported, not asserted: {len(measured)}. "
         f"Skipped: {len(skips)}."
@@ -275,45 +351,109 @@ def write_report(report: dict, out: Path) -> None:
         "",
     ]
     yes = {True: "yes", False: "**no**"}
-    lines += _md_table("checks", ["check", "passed", "measured", "reference", "tolerance",
-                                  "wall (s)"],
-                       [[c["name"], yes[c["passed"]], _fmt(c["measured"]), _fmt(c["reference"]),
-                         _fmt(c["tolerance"]), f"{c['wall_time']:.1f}"] for c in checks])
-    lines += _md_table("findings", ["finding", "claim of the paper", "reproduced", "measured",
-                                    "reference", "band"],
-                       [[f["name"], f["claim"], yes[f["reproduced"]], _fmt(f["measured"]),
-                         _fmt(f["reference"]), _fmt(f["tolerance"])] for f in findings])
-    lines += _md_table("measurements (reported beside their band, not asserted)",
-                       ["measurement", "inside band", "measured", "reference", "band",
-                        "what (and why not asserted)"],
-                       [[m["name"], "yes" if m["inside_band"] else "no", _fmt(m["measured"]),
-                         _fmt(m["reference"]), _fmt(m["tolerance"]), m["what"]]
-                        for m in measured])
-    lines += _md_table("skipped", ["record", "what", "missing", "install with"],
-                       [[k["name"], k["what"], k["missing"], f"`{k['install']}`"] for k in skips])
+    lines += _md_table(
+        "checks",
+        ["check", "passed", "measured", "reference", "tolerance", "wall (s)"],
+        [
+            [
+                c["name"],
+                yes[c["passed"]],
+                _fmt(c["measured"]),
+                _fmt(c["reference"]),
+                _fmt(c["tolerance"]),
+                f"{c['wall_time']:.1f}",
+            ]
+            for c in checks
+        ],
+    )
+    lines += _md_table(
+        "findings",
+        ["finding", "claim of the paper", "reproduced", "measured", "reference", "band"],
+        [
+            [
+                f["name"],
+                f["claim"],
+                yes[f["reproduced"]],
+                _fmt(f["measured"]),
+                _fmt(f["reference"]),
+                _fmt(f["tolerance"]),
+            ]
+            for f in findings
+        ],
+    )
+    lines += _md_table(
+        "measurements (reported beside their band, not asserted)",
+        [
+            "measurement",
+            "inside band",
+            "measured",
+            "reference",
+            "band",
+            "what (and why not asserted)",
+        ],
+        [
+            [
+                m["name"],
+                "yes" if m["inside_band"] else "no",
+                _fmt(m["measured"]),
+                _fmt(m["reference"]),
+                _fmt(m["tolerance"]),
+                m["what"],
+            ]
+            for m in measured
+        ],
+    )
+    lines += _md_table(
+        "skipped",
+        ["record", "what", "missing", "install with"],
+        [[k["name"], k["what"], k["missing"], f"`{k['install']}`"] for k in skips],
+    )
     for c in checks:
-        lines += [f"### check {c['name']}", "", f"- compared: {c['what']}",
-                  f"- measured: {_fmt(c['measured'])}; reference: {_fmt(c['reference'])}",
-                  f"- tolerance: {_fmt(c['tolerance'])} — {c['reason']}",
-                  f"- result: {'pass' if c['passed'] else 'FAIL'} ({c['wall_time']:.1f} s)"]
+        lines += [
+            f"### check {c['name']}",
+            "",
+            f"- compared: {c['what']}",
+            f"- measured: {_fmt(c['measured'])}; reference: {_fmt(c['reference'])}",
+            f"- tolerance: {_fmt(c['tolerance'])} — {c['reason']}",
+            f"- result: {'pass' if c['passed'] else 'FAIL'} ({c['wall_time']:.1f} s)",
+        ]
         for fig in c.get("figures") or []:
             lines.append(f"\n![{c['name']}]({Path(fig).name})")
         lines.append("")
     for f in findings:
-        lines += [f"### finding {f['name']}", "", f"- claim: {f['claim']}",
-                  f"- tested: {f['what']}",
-                  f"- measured: {_fmt(f['measured'])}; reference: {_fmt(f['reference'])}",
-                  f"- band: {_fmt(f['tolerance'])} — {f['reason']}",
-                  f"- {'reproduced' if f['reproduced'] else 'NOT reproduced'} ({f['wall_time']:.1f} s)"]
+        lines += [
+            f"### finding {f['name']}",
+            "",
+            f"- claim: {f['claim']}",
+            f"- tested: {f['what']}",
+            f"- measured: {_fmt(f['measured'])}; reference: {_fmt(f['reference'])}",
+            f"- band: {_fmt(f['tolerance'])} — {f['reason']}",
+            f"- {'reproduced' if f['reproduced'] else 'NOT reproduced'} ({f['wall_time']:.1f} s)",
+        ]
         for fig in f.get("figures") or []:
             lines.append(f"\n![{f['name']}]({Path(fig).name})")
         lines.append("")
     if report.get("stability_matrix"):
         lines += stability_table(report["stability_matrix"])
     for key in report:
-        if key not in ("checks", "findings", "measurements", "skipped", "quick",
-                       "stability_matrix", "wall_time", "provenance"):
-            lines += [f"## {key}", "", "```json", json.dumps(report[key], indent=1)[:20000], "```", ""]
+        if key not in (
+            "checks",
+            "findings",
+            "measurements",
+            "skipped",
+            "quick",
+            "stability_matrix",
+            "wall_time",
+            "provenance",
+        ):
+            lines += [
+                f"## {key}",
+                "",
+                "```json",
+                json.dumps(report[key], indent=1)[:20000],
+                "```",
+                "",
+            ]
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
 
@@ -324,8 +464,9 @@ def exit_status(report: dict) -> int:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m validation.suite",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m validation.suite", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--quick", action="store_true", help="reduced sizes (< 10 min)")
     parser.add_argument("--only", nargs="*", help="run checks whose function name contains these")
     parser.add_argument("--out", default=str(REPORT_DIR), help="report folder")
@@ -337,14 +478,26 @@ def main(argv=None) -> int:
     write_report(report, size.out)
     failed = [c["name"] for c in report["checks"] if not c["passed"]]
     findings = report["findings"]
-    print(f"checks: {len(report['checks']) - len(failed)} passed, {len(failed)} failed"
-          + (f" ({', '.join(failed)})" if failed else ""))
-    print(f"findings: {sum(f['reproduced'] for f in findings)} of {len(findings)} claims of the "
-          "paper reproduced" + "".join(f"\n  {'reproduced' if f['reproduced'] else 'NOT reproduced'}: "
-                                        f"{f['name']} -- {f['claim']}" for f in findings))
+    print(
+        f"checks: {len(report['checks']) - len(failed)} passed, {len(failed)} failed"
+        + (f" ({', '.join(failed)})" if failed else "")
+    )
+    print(
+        f"findings: {sum(f['reproduced'] for f in findings)} of {len(findings)} claims of the "
+        "paper reproduced"
+        + "".join(
+            f"\n  {'reproduced' if f['reproduced'] else 'NOT reproduced'}: "
+            f"{f['name']} -- {f['claim']}"
+            for f in findings
+        )
+    )
     print(f"measurements (not asserted): {len(report['measurements'])}")
-    print(f"skipped: {len(report['skipped'])}" + "".join(
-        f"\n  {k['name']}: {k['missing']}; install: {k['install']}" for k in report["skipped"]))
+    print(
+        f"skipped: {len(report['skipped'])}"
+        + "".join(
+            f"\n  {k['name']}: {k['missing']}; install: {k['install']}" for k in report["skipped"]
+        )
+    )
     print(f"{report['wall_time']:.0f} s; report in {size.out}/report.md")
     return exit_status(report)
 

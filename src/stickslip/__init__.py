@@ -7,7 +7,6 @@ Fokker-Planck: :func:`solve_stationary`, :func:`evolve` (py-pde), :func:`fp_summ
 Scenes: :func:`load_scene`, :func:`preset_names`.
 """
 
-
 from .errors import ResolutionError, ResolutionWarning, SceneError
 from .lazy import lazy_attributes
 from .scene import Scene, load_scene, preset_names
@@ -20,9 +19,18 @@ __version__ = "0.1.0"
 _LAZY = {
     **dict.fromkeys(("DriveResult", "SimulationResult", "force_spectrum"), "results"),
     **dict.fromkeys(("Problem", "simulate", "simulate_drive"), "monte_carlo.simulation"),
-    **dict.fromkeys(("EvolutionResult", "FokkerPlanckSolution", "MonteCarloReference",
-                     "evolve", "fp_summary", "monte_carlo_reference", "solve_stationary"),
-                    "fokker_planck"),
+    **dict.fromkeys(
+        (
+            "EvolutionResult",
+            "FokkerPlanckSolution",
+            "MonteCarloReference",
+            "evolve",
+            "fp_summary",
+            "monte_carlo_reference",
+            "solve_stationary",
+        ),
+        "fokker_planck",
+    ),
 }
 
 
@@ -30,7 +38,23 @@ __getattr__ = lazy_attributes(__name__, _LAZY)
 
 
 __all__ = [
-    "DriveResult", "EvolutionResult", "FokkerPlanckSolution", "MonteCarloReference", "Problem", "ResolutionError", "ResolutionWarning", "Scene", "SceneError", "SimulationResult",
-    "evolve", "force_spectrum", "fp_summary", "load_scene", "monte_carlo_reference", "preset_names", "simulate", "simulate_drive",
+    "DriveResult",
+    "EvolutionResult",
+    "FokkerPlanckSolution",
+    "MonteCarloReference",
+    "Problem",
+    "ResolutionError",
+    "ResolutionWarning",
+    "Scene",
+    "SceneError",
+    "SimulationResult",
+    "evolve",
+    "force_spectrum",
+    "fp_summary",
+    "load_scene",
+    "monte_carlo_reference",
+    "preset_names",
+    "simulate",
+    "simulate_drive",
     "solve_stationary",
 ]

@@ -23,8 +23,9 @@ TRACE_COLUMNS = len(SENSOR_COLUMNS)
 IDLE, _ARMED, _TRIGGERED, _CENSORED = 0.0, 1.0, 2.0, 3.0
 
 
-def detector_state(rate: float, window: int, threshold: float, low_threshold: float,
-                   min_duration: float) -> np.ndarray:
+def detector_state(
+    rate: float, window: int, threshold: float, low_threshold: float, min_duration: float
+) -> np.ndarray:
     """A fresh detector state for :func:`detect_slips` (see :data:`DET_N`)."""
     st = np.zeros(DET_N)
     st[0], st[1], st[2], st[3], st[4] = rate, window, threshold, low_threshold, min_duration
@@ -96,14 +97,19 @@ def _uniform_rate(t: np.ndarray) -> float:
     dt = np.diff(t)
     step = float(np.median(dt))
     if not step > 0 or np.max(np.abs(dt - step)) > 1e-6 * step + 1e-9 * np.max(np.abs(t)):
-        raise SceneError("t must be uniformly spaced and increasing (one sample per "
-                         "1/rate s)", "t")
+        raise SceneError("t must be uniformly spaced and increasing (one sample per 1/rate s)", "t")
     return 1.0 / step
 
 
-def detect_slips(t, theta, window: int = 100, threshold: float = 0.01,
-                 low_threshold: float | None = None, min_duration: float = 0.05,
-                 rate: float | None = None) -> np.ndarray:
+def detect_slips(
+    t,
+    theta,
+    window: int = 100,
+    threshold: float = 0.01,
+    low_threshold: float | None = None,
+    min_duration: float = 0.05,
+    rate: float | None = None,
+) -> np.ndarray:
     """Slips in a sampled angle signal, detected as the sensor of the ``sensor`` effect does.
 
     The same code runs inside the Monte-Carlo kernel, sample by sample, and on any measured
@@ -147,15 +153,18 @@ def detect_slips(t, theta, window: int = 100, threshold: float = 0.01,
     theta = np.ascontiguousarray(theta, dtype=float)
     low = threshold / 2 if low_threshold is None else low_threshold
     if t.ndim != 1 or theta.shape != t.shape:
-        raise SceneError(f"t and theta must be 1-D of equal length (got {t.shape}, "
-                         f"{theta.shape})", "theta")
+        raise SceneError(
+            f"t and theta must be 1-D of equal length (got {t.shape}, {theta.shape})", "theta"
+        )
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(theta))):
         raise SceneError("t and theta must be finite (no NaN or infinity)", "theta")
     if int(window) != window or window < 1:
         raise SceneError(f"window = {window!r}: must be an integer >= 1", "window")
     if not 0 < low <= threshold:
-        raise SceneError(f"low_threshold = {low!r}: must be > 0 and <= threshold = "
-                         f"{threshold!r} (rad/s)", "low_threshold")
+        raise SceneError(
+            f"low_threshold = {low!r}: must be > 0 and <= threshold = {threshold!r} (rad/s)",
+            "low_threshold",
+        )
     if not min_duration >= 0:
         raise SceneError(f"min_duration = {min_duration!r}: must be >= 0 (s)", "min_duration")
     if len(t) <= window:
@@ -182,8 +191,14 @@ def sensor_velocity(t, theta, window: int = 100) -> tuple[np.ndarray, np.ndarray
     return 0.5 * (t[window:] + t[:-window]), (theta[window:] - theta[:-window]) * rate / window
 
 
-def sensor_resolution(rate: float, angle_noise: float, window: int, threshold: float,
-                      low_threshold: float, min_duration: float) -> dict:
+def sensor_resolution(
+    rate: float,
+    angle_noise: float,
+    window: int,
+    threshold: float,
+    low_threshold: float,
+    min_duration: float,
+) -> dict:
     """What a sensor with these settings resolves (SI units).
 
     Returns
@@ -196,6 +211,12 @@ def sensor_resolution(rate: float, angle_noise: float, window: int, threshold: f
         angle error alone, sqrt(2) angle_noise rate / window; ``min_duration`` (s).
     """
     span = window / rate
-    return {"time": span, "size": threshold * span, "velocity": low_threshold,
-            "velocity_noise": math.sqrt(2.0) * angle_noise / span, "min_duration": min_duration,
-            "threshold": threshold, "low_threshold": low_threshold}
+    return {
+        "time": span,
+        "size": threshold * span,
+        "velocity": low_threshold,
+        "velocity_noise": math.sqrt(2.0) * angle_noise / span,
+        "min_duration": min_duration,
+        "threshold": threshold,
+        "low_threshold": low_threshold,
+    }

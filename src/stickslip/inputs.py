@@ -37,8 +37,11 @@ EVOLVE_STARTS = ("stuck", "uniform")
 def show(value: Any, width: int = 60) -> str:
     """A one-line, bounded ``repr`` of a value for an error message."""
     if isinstance(value, np.ndarray):
-        text = "array(" + np.array2string(value, separator=", ", threshold=6,
-                                          max_line_width=10**6) + ")"
+        text = (
+            "array("
+            + np.array2string(value, separator=", ", threshold=6, max_line_width=10**6)
+            + ")"
+        )
     else:
         text = repr(value)
     text = " ".join(text.split())
@@ -73,7 +76,9 @@ def check_scene(scene: Any, key: str = "scene") -> Scene:
         return load_scene(scene)
     raise InputTypeError(
         f"{key} = {show(scene)}: must be a Scene (stickslip.load_scene), a preset name "
-        f"({', '.join(preset_names())}) or a .toml path", key)
+        f"({', '.join(preset_names())}) or a .toml path",
+        key,
+    )
 
 
 def check_drive(V: Any, scene: Scene | None = None, key: str = "V") -> float:
@@ -108,7 +113,8 @@ def check_drive(V: Any, scene: Scene | None = None, key: str = "V") -> float:
         raise InputTypeError(
             f"{key} = {show(V)}: must be one drive velocity, {spec.allowed()}; a sweep is "
             f"the scene's list of drives (load_scene(scene, {{'V': [...]}})), one call per V",
-            key)
+            key,
+        )
     if isinstance(V, bool) or not isinstance(V, numbers.Real):
         raise InputTypeError(f"{key} = {show(V)}: must be {spec.allowed()}", key)
     return float(_check_number(key, float(V), spec))
@@ -166,8 +172,11 @@ def check_grid(grid: Any, key: str = "grid", spec: bool = False) -> Any:
     if spec and isinstance(grid, GridSpec):
         return grid
     if not isinstance(grid, Mapping) or not all(isinstance(k, str) for k in grid):
-        raise InputTypeError(f"{key} = {show(grid)}: must be None or a dict of grid keys "
-                             "(see stickslip.fokker_planck.discretise)", key)
+        raise InputTypeError(
+            f"{key} = {show(grid)}: must be None or a dict of grid keys "
+            "(see stickslip.fokker_planck.discretise)",
+            key,
+        )
     return dict(grid)
 
 
@@ -180,8 +189,11 @@ def check_time_span(t_range: Any, key: str = "t_range") -> tuple[float, float]:
         if not (math.isfinite(t_range) and t_range > 0):
             raise SceneError(f"{key} = {show(t_range)}: must be {allowed}", key)
         return 0.0, float(t_range)
-    if (isinstance(t_range, (tuple, list, np.ndarray)) and len(t_range) == 2
-            and all(isinstance(t, numbers.Real) and not isinstance(t, bool) for t in t_range)):
+    if (
+        isinstance(t_range, (tuple, list, np.ndarray))
+        and len(t_range) == 2
+        and all(isinstance(t, numbers.Real) and not isinstance(t, bool) for t in t_range)
+    ):
         t0, t1 = float(t_range[0]), float(t_range[1])
         if not (math.isfinite(t0) and math.isfinite(t1) and t0 < t1):
             raise SceneError(f"{key} = {show(t_range)}: must be {allowed}", key)
@@ -208,8 +220,12 @@ def simulate_arguments(scene, threads, progress) -> tuple[Scene, int | None]:
 def drive_arguments(scene, V, index, threads) -> tuple[Scene, float, int, int | None]:
     """Arguments of :func:`~stickslip.monte_carlo.simulation.simulate_drive`."""
     scene = check_scene(scene)
-    return (scene, check_drive(V), check_count("index", index, low=0),
-            check_count("threads", threads, optional=True))
+    return (
+        scene,
+        check_drive(V),
+        check_count("index", index, low=0),
+        check_count("threads", threads, optional=True),
+    )
 
 
 def discretise_arguments(scene, V, grid, spec: bool = True) -> tuple[Scene, float, Any]:
@@ -234,14 +250,18 @@ def summary_arguments(scene, grid, keep) -> tuple[Scene, dict[str, Any]]:
     return scene, check_grid(grid)
 
 
-def evolve_arguments(scene, t_range, V, initial, grid, interval, steady_tol, method, rtol, atol,
-                     dt, disc):
+def evolve_arguments(
+    scene, t_range, V, initial, grid, interval, steady_tol, method, rtol, atol, dt, disc
+):
     """Arguments of :func:`~stickslip.fokker_planck.evolve`: (scene, (t0, t1), V, grid) with
     V resolved from the scene (or from ``disc``) where not given."""
     if t_range is None:  # until stationary: no end time
         if check_choice("method", method, EVOLVE_METHODS) != "auto":
-            raise SceneError(f"t_range = None: runs until stationary only with method 'auto' "
-                             f"(method = {method!r}); give an end time > 0 (s)", "t_range")
+            raise SceneError(
+                f"t_range = None: runs until stationary only with method 'auto' "
+                f"(method = {method!r}); give an end time > 0 (s)",
+                "t_range",
+            )
         t0, t1 = 0.0, math.inf
     else:
         t0, t1 = check_time_span(t_range)
@@ -253,15 +273,18 @@ def evolve_arguments(scene, t_range, V, initial, grid, interval, steady_tol, met
     check_positive("rtol", rtol, optional=True)
     check_positive("atol", atol, "mass")
     if method == "implicit-euler" and dt is None:
-        raise SceneError("dt = None: method 'implicit-euler' takes fixed steps; give dt, a "
-                         "finite float > 0 (s)", "dt")
+        raise SceneError(
+            "dt = None: method 'implicit-euler' takes fixed steps; give dt, a finite float > 0 (s)",
+            "dt",
+        )
     check_positive("dt", dt, "s", optional=True)
     if disc is not None:
         # the discretisation fixes the drive; a V given as well must be the same
         disc_V = float(disc.params["V"])
         if V is not None and check_drive(V) != disc_V:
-            raise SceneError(f"V = {V!r}: the discretisation given (disc) is at V = {disc_V!r}",
-                             "V")
+            raise SceneError(
+                f"V = {V!r}: the discretisation given (disc) is at V = {disc_V!r}", "V"
+            )
         return check_scene(scene), (t0, t1), disc_V, check_grid(grid)
     scene, V, grid = discretise_arguments(scene, V, grid)
     return scene, (t0, t1), V, grid
@@ -270,13 +293,17 @@ def evolve_arguments(scene, t_range, V, initial, grid, interval, steady_tol, met
 def reference_arguments(scene, V, runs, duration, dt_divisor, trajectories, threads) -> float:
     """Arguments of :func:`~stickslip.fokker_planck.monte_carlo_reference`; returns V."""
     if not isinstance(scene, (str, os.PathLike)):
-        raise InputTypeError(f"scene = {show(scene)}: must be a preset name "
-                             f"({', '.join(preset_names())}) or a .toml path", "scene")
+        raise InputTypeError(
+            f"scene = {show(scene)}: must be a preset name "
+            f"({', '.join(preset_names())}) or a .toml path",
+            "scene",
+        )
     check_count("runs", runs)
     check_positive("duration", duration, "s")
     if not check_positive("dt_divisor", dt_divisor) >= 1.0:
-        raise SceneError(f"dt_divisor = {show(dt_divisor)}: must be a finite float >= 1",
-                         "dt_divisor")
+        raise SceneError(
+            f"dt_divisor = {show(dt_divisor)}: must be a finite float >= 1", "dt_divisor"
+        )
     check_count("trajectories", trajectories, optional=True)
     check_count("threads", threads)
     return check_drive(V)

@@ -14,8 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DeterministicSlip", "deterministic_slip", "mean_friction", "mean_friction_slope",
-           "sigma_f"]
+__all__ = [
+    "DeterministicSlip",
+    "deterministic_slip",
+    "mean_friction",
+    "mean_friction_slope",
+    "sigma_f",
+]
 
 
 def mean_friction(v, F0: float, gamma: float, v0: float):
@@ -138,9 +143,18 @@ class DeterministicSlip:
         return getattr(self, key)
 
 
-def deterministic_slip(I: float, k: float, V: float, F0: float, gamma: float, v0: float,
-                       f_shift: float = 0.0, *, rtol: float = 1e-8,
-                       atol: float = 1e-12) -> DeterministicSlip:
+def deterministic_slip(
+    I: float,
+    k: float,
+    V: float,
+    F0: float,
+    gamma: float,
+    v0: float,
+    f_shift: float = 0.0,
+    *,
+    rtol: float = 1e-8,
+    atol: float = 1e-12,
+) -> DeterministicSlip:
     """Integrate one noise-free slip from release to the next stop (scipy LSODA).
 
     The motion ``I dv/dt = k x - F(v)``, ``dx/dt = V - v`` (:func:`mean_friction`) starts at
@@ -189,8 +203,16 @@ def deterministic_slip(I: float, k: float, V: float, F0: float, gamma: float, v0
     stop.terminal = True
     stop.direction = -1
     t_scale = max(t_slip, gamma / k)
-    sol = solve_ivp(rhs, (0.0, 200.0 * t_slip + 50.0 / max(k, 1e-12)), y0, events=stop,
-                    method="LSODA", max_step=t_scale / 20.0, rtol=rtol, atol=atol)
+    sol = solve_ivp(
+        rhs,
+        (0.0, 200.0 * t_slip + 50.0 / max(k, 1e-12)),
+        y0,
+        events=stop,
+        method="LSODA",
+        max_step=t_scale / 20.0,
+        rtol=rtol,
+        atol=atol,
+    )
     v, x = sol.y
     stops = bool(sol.status == 1)
     if stops:
@@ -200,6 +222,15 @@ def deterministic_slip(I: float, k: float, V: float, F0: float, gamma: float, v0
     else:
         T = S = math.inf
         x_end = float(x[-1])
-    return DeterministicSlip(duration=T, size=S, x_min=float(x.min()),
-                             x_max=float(max(x.max(), x_rel)), x_end=x_end,
-                             v_max=float(v.max()), stops=stops, threshold=F0, k=k, V=V)
+    return DeterministicSlip(
+        duration=T,
+        size=S,
+        x_min=float(x.min()),
+        x_max=float(max(x.max(), x_rel)),
+        x_end=x_end,
+        v_max=float(v.max()),
+        stops=stops,
+        threshold=F0,
+        k=k,
+        V=V,
+    )

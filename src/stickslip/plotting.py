@@ -21,7 +21,9 @@ FIGSIZE, DPI = (5.5, 4.5), 120
 #: time for files ~15 % larger (~40 kB each).
 PNG_OPTIONS = {"pil_kwargs": {"compress_level": 1}}
 
-_SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079")
+_SUPERSCRIPT = str.maketrans(
+    "-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079"
+)
 
 
 class _LogLabels(LogFormatter):
@@ -79,8 +81,14 @@ def _shifted_pdf(ax, curves, xlabel, ylabel, title):
         if not keep.any():
             continue
         x = _centers(edges)[keep]
-        ax.loglog(x, density[keep] * SHIFT**i, "o-", ms=3, lw=1,
-                  label=f"{label}" + (f" (×{SHIFT:g}$^{i}$)" if i else ""))
+        ax.loglog(
+            x,
+            density[keep] * SHIFT**i,
+            "o-",
+            ms=3,
+            lw=1,
+            label=f"{label}" + (f" (×{SHIFT:g}$^{i}$)" if i else ""),
+        )
     _log_labels(ax)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
@@ -104,9 +112,17 @@ def plot_summary(summary: dict, out_dir: Path | None, path_for=None) -> list[Pat
 
     if any("velocity_pdf" in r for r in runs):
         fig, ax = _figure()
-        _shifted_pdf(ax, [(f"V = {r['V']:g} rad/s", r["velocity_pdf"]["edges"],
-                           r["velocity_pdf"]["density"]) for r in runs if "velocity_pdf" in r],
-                     "v (rad/s)", "P(v) (s/rad), moving part", "Velocity distribution")
+        _shifted_pdf(
+            ax,
+            [
+                (f"V = {r['V']:g} rad/s", r["velocity_pdf"]["edges"], r["velocity_pdf"]["density"])
+                for r in runs
+                if "velocity_pdf" in r
+            ],
+            "v (rad/s)",
+            "P(v) (s/rad), moving part",
+            "Velocity distribution",
+        )
         save(fig, "velocity_pdf.png")
     if any("slips" in r for r in runs):
         for key, xlabel, name, title in (
@@ -114,9 +130,17 @@ def plot_summary(summary: dict, out_dir: Path | None, path_for=None) -> list[Pat
             ("duration_pdf", "T (s)", "duration_pdf.png", "Slip durations"),
         ):
             fig, ax = _figure()
-            _shifted_pdf(ax, [(f"V = {r['V']:g} rad/s", r["slips"][key]["edges"],
-                               r["slips"][key]["density"]) for r in runs if "slips" in r],
-                         xlabel, f"P({xlabel[0]})", title)
+            _shifted_pdf(
+                ax,
+                [
+                    (f"V = {r['V']:g} rad/s", r["slips"][key]["edges"], r["slips"][key]["density"])
+                    for r in runs
+                    if "slips" in r
+                ],
+                xlabel,
+                f"P({xlabel[0]})",
+                title,
+            )
             save(fig, name)
     if any("friction_curve" in r for r in runs):
         fig, ax = _figure()
@@ -179,14 +203,27 @@ def plot_velocity_comparison(fp_summary: dict, mc_summary: dict | None, path: Pa
     for i, r in enumerate(fp_summary["runs"]):
         e, d = np.asarray(r["velocity_pdf"]["edges"]), np.asarray(r["velocity_pdf"]["density"])
         keep = d > 0
-        line, = ax.loglog(_centers(e)[keep], d[keep] * SHIFT**i, "-",
-                          label=f"FP V = {r['V']:g} (stuck {r['stuck_fraction']:.3f})")
+        (line,) = ax.loglog(
+            _centers(e)[keep],
+            d[keep] * SHIFT**i,
+            "-",
+            label=f"FP V = {r['V']:g} (stuck {r['stuck_fraction']:.3f})",
+        )
         if r["V"] in mc_runs:
             m = mc_runs[r["V"]]
-            me, md = np.asarray(m["velocity_pdf"]["edges"]), np.asarray(m["velocity_pdf"]["density"])
+            me, md = (
+                np.asarray(m["velocity_pdf"]["edges"]),
+                np.asarray(m["velocity_pdf"]["density"]),
+            )
             k = md > 0
-            ax.loglog(_centers(me)[k], md[k] * SHIFT**i, "o", ms=3, color=line.get_color(),
-                      label=f"MC (stuck {m['stuck_fraction']:.3f})")
+            ax.loglog(
+                _centers(me)[k],
+                md[k] * SHIFT**i,
+                "o",
+                ms=3,
+                color=line.get_color(),
+                label=f"MC (stuck {m['stuck_fraction']:.3f})",
+            )
     ax.set_xlabel("v (rad/s)")
     ax.set_ylabel("P(v) (s/rad), moving part, shifted ×10 per V")
     _title(ax, "Velocity distribution: Fokker–Planck and Monte Carlo")

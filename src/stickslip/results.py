@@ -50,13 +50,16 @@ SLIP_MERGE_TIME = 0.1
 #: (0.01 rad/s over 0.1 s), ten times the experiment's angle error
 SLIP_MIN_SIZE = 1e-3
 
-SLIP_DEFINITION = ("a slip is a maximal interval with v > threshold, re-sticks shorter than "
-                   "merge_time (s) inside it merged (its duration spans them, its size sums "
-                   "the parts); slips smaller than min_size (rad) are counted as micro-slips")
+SLIP_DEFINITION = (
+    "a slip is a maximal interval with v > threshold, re-sticks shorter than "
+    "merge_time (s) inside it merged (its duration spans them, its size sums "
+    "the parts); slips smaller than min_size (rad) are counted as micro-slips"
+)
 
 
-def resolve_slips(records: np.ndarray, merge_time: float = 0.0,
-                  min_size: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def resolve_slips(
+    records: np.ndarray, merge_time: float = 0.0, min_size: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Merge re-sticks shorter than ``merge_time`` and split off slips below ``min_size``.
 
     Parameters
@@ -81,16 +84,21 @@ def resolve_slips(records: np.ndarray, merge_time: float = 0.0,
         new = np.r_[True, start[1:] - end[:-1] >= merge_time]
         first = np.flatnonzero(new)
         last = np.r_[first[1:], len(records)] - 1
-        records = np.column_stack([
-            start[first], end[last] - start[first],
-            np.add.reduceat(records[:, 2], first), np.maximum.reduceat(records[:, 3], first),
-        ])
+        records = np.column_stack(
+            [
+                start[first],
+                end[last] - start[first],
+                np.add.reduceat(records[:, 2], first),
+                np.maximum.reduceat(records[:, 3], first),
+            ]
+        )
     keep = records[:, 2] >= min_size
     return records[keep], records[~keep]
 
 
-def slip_statistics(records, threshold: float, merge_time: float = 0.0,
-                    min_size: float = 0.0) -> dict:
+def slip_statistics(
+    records, threshold: float, merge_time: float = 0.0, min_size: float = 0.0
+) -> dict:
     """Count, PDFs and quantiles of slips under the definition :data:`SLIP_DEFINITION`.
 
     Parameters
@@ -118,11 +126,18 @@ def slip_statistics(records, threshold: float, merge_time: float = 0.0,
     out = {
         "count": int(len(slips)),
         "threshold": float(threshold),
-        "definition": {"text": SLIP_DEFINITION, "threshold": float(threshold),
-                       "merge_time": float(merge_time), "min_size": float(min_size)},
+        "definition": {
+            "text": SLIP_DEFINITION,
+            "threshold": float(threshold),
+            "merge_time": float(merge_time),
+            "min_size": float(min_size),
+        },
         "excursions": int(sum(len(np.reshape(r, (-1, 4))) for r in parts)),
-        "micro_slips": {"count": int(len(micro)), "records": micro,
-                        "total_size": float(micro[:, 2].sum())},
+        "micro_slips": {
+            "count": int(len(micro)),
+            "records": micro,
+            "total_size": float(micro[:, 2].sum()),
+        },
         "records": slips,
         "duration_pdf": log_density(T, DURATION_EDGES),
         "size_pdf": log_density(S, SIZE_EDGES),
@@ -199,7 +214,7 @@ def welch_density(x: np.ndarray, fs: float, nperseg: int) -> tuple[np.ndarray, n
     segs = np.lib.stride_tricks.sliding_window_view(x, nperseg)[::step]
     spec = np.fft.rfft(window * (segs - segs.mean(axis=1, keepdims=True)), axis=1)
     p = (spec.real**2 + spec.imag**2).mean(axis=0) / (fs * np.sum(window**2))
-    p[1:-1 if nperseg % 2 == 0 else None] *= 2  # one-sided: all but 0 (and Nyquist) twice
+    p[1 : -1 if nperseg % 2 == 0 else None] *= 2  # one-sided: all but 0 (and Nyquist) twice
     return np.fft.rfftfreq(nperseg, 1.0 / fs), p
 
 
@@ -266,10 +281,12 @@ class DriveResult:
         if self.velocity_pdf is not None:
             vp = self.velocity_pdf
             out["velocity_pdf"] = {
-                "edges": vp["edges"].tolist(), "density": vp["density"].tolist(),
-                "mass_below": vp["mass_below"], "mass_above": vp["mass_above"],
+                "edges": vp["edges"].tolist(),
+                "density": vp["density"].tolist(),
+                "mass_below": vp["mass_below"],
+                "mass_above": vp["mass_above"],
                 "convention": "density per unit v (s/rad) as a fraction of all time; "
-                              "sum(density*width) + stuck_fraction + mass outside edges = 1",
+                "sum(density*width) + stuck_fraction + mass outside edges = 1",
             }
         if self.slips is not None:
             out["slips"] = slips_summary(self.slips)
@@ -283,17 +300,23 @@ class DriveResult:
         if self.force_samples is not None:
             q, S, nseg = self.force_spectrum()
             out["force_spectrum"] = {
-                "q": q.tolist(), "density": S.tolist(), "segments": nseg,
+                "q": q.tolist(),
+                "density": S.tolist(),
+                "segments": nseg,
                 "convention": "two-sided along theta: D/(a^2+q^2); one-sided (paper Eq. 4) is twice",
                 "variance": float(np.mean([np.var(s) for s in self.force_samples["samples"]])),
             }
         if self.sensor is not None:
             sn = self.sensor
             out["sensor"] = {
-                "slips": slips_summary(sn["slips"]), "dropped_slips": sn["dropped"],
-                "rate": sn["rate"], "angle_noise": sn["angle_noise"],
-                "signal": dict({"file": sensor_signal_name(self.V),
-                                "columns": list(SENSOR_COLUMNS)}, **signal_extent(sn)),
+                "slips": slips_summary(sn["slips"]),
+                "dropped_slips": sn["dropped"],
+                "rate": sn["rate"],
+                "angle_noise": sn["angle_noise"],
+                "signal": dict(
+                    {"file": sensor_signal_name(self.V), "columns": list(SENSOR_COLUMNS)},
+                    **signal_extent(sn),
+                ),
             }
         return out
 
@@ -325,16 +348,26 @@ def signal_extent(sensor: dict) -> dict:
     if total is not None:
         of += f" ({total:g} s measured)"
     if complete:
-        limit = (f"the whole measured part of {of}: sensor.record = {record:g} s covers it; one "
-                 "signal of the whole run needs trajectories = 1")
+        limit = (
+            f"the whole measured part of {of}: sensor.record = {record:g} s covers it; one "
+            "signal of the whole run needs trajectories = 1"
+        )
     else:
-        limit = (f"the first {seconds:g} s of {of}: sensor.record = {record:g} s; a larger "
-                 f"sensor.record keeps more, up to the trajectory's end or "
-                 f"{MAX_SIGNAL_SAMPLES:.0e} samples")
-    return {"samples": n, "start": float(trace[0, 0]) if n else None, "seconds": seconds,
-            "trajectory_seconds": total, "complete": bool(complete), "limit": limit,
-            "note": "the first trajectory's measured signal (noise included), CSV with header "
-                    "t,theta,torque; stickslip.detection.detect_slips finds these slips in it"}
+        limit = (
+            f"the first {seconds:g} s of {of}: sensor.record = {record:g} s; a larger "
+            f"sensor.record keeps more, up to the trajectory's end or "
+            f"{MAX_SIGNAL_SAMPLES:.0e} samples"
+        )
+    return {
+        "samples": n,
+        "start": float(trace[0, 0]) if n else None,
+        "seconds": seconds,
+        "trajectory_seconds": total,
+        "complete": bool(complete),
+        "limit": limit,
+        "note": "the first trajectory's measured signal (noise included), CSV with header "
+        "t,theta,torque; stickslip.detection.detect_slips finds these slips in it",
+    }
 
 
 def slips_summary(s: dict) -> dict:
@@ -342,10 +375,14 @@ def slips_summary(s: dict) -> dict:
     out = {
         "count": s["count"],
         "threshold": s["threshold"],
-        "duration_pdf": {"edges": s["duration_pdf"]["edges"].tolist(),
-                         "density": s["duration_pdf"]["density"].tolist()},
-        "size_pdf": {"edges": s["size_pdf"]["edges"].tolist(),
-                     "density": s["size_pdf"]["density"].tolist()},
+        "duration_pdf": {
+            "edges": s["duration_pdf"]["edges"].tolist(),
+            "density": s["duration_pdf"]["density"].tolist(),
+        },
+        "size_pdf": {
+            "edges": s["size_pdf"]["edges"].tolist(),
+            "density": s["size_pdf"]["density"].tolist(),
+        },
         "duration_quantiles": s["duration_quantiles"],
         "size_quantiles": s["size_quantiles"],
     }
@@ -355,11 +392,12 @@ def slips_summary(s: dict) -> dict:
     if "micro_slips" in s:
         m = s["micro_slips"]
         out["micro_slips"] = {
-            "count": m["count"], "total_size": m["total_size"],
+            "count": m["count"],
+            "total_size": m["total_size"],
             "depends_on": "min_size (their number grows with it), merge_time (unmerged, the "
-                          "re-sticks of a noisy start from rest multiply as dt shrinks), the "
-                          "threshold and, less, dt (the smallest are not all resolved at the "
-                          "default step)",
+            "re-sticks of a noisy start from rest multiply as dt shrinks), the "
+            "threshold and, less, dt (the smallest are not all resolved at the "
+            "default step)",
         }
     return out
 

@@ -40,19 +40,53 @@ from types import MappingProxyType
 from typing import Any, Mapping
 
 from .errors import SceneError
-from .scene_keys import (DRIVE_PARAMETERS, EFFECT_PARAMETERS, EFFECT_REQUIRES, EFFECTS,
-                         FP_SPECS, MAX_SIGNAL_SAMPLES, OBSERVABLE_REQUIRES, OBSERVABLES,
-                         PARAMETER_OWNER, PARAMETER_SPECS, REQUIRED_EFFECTS, RUN_SPECS,
-                         SENSOR_SPECS, SIGNAL_BYTES_PER_SAMPLE, TABLES, TOP_KEYS, KeySpec,
-                         key_help)
+from .scene_keys import (
+    DRIVE_PARAMETERS,
+    EFFECT_PARAMETERS,
+    EFFECT_REQUIRES,
+    EFFECTS,
+    FP_SPECS,
+    MAX_SIGNAL_SAMPLES,
+    OBSERVABLE_REQUIRES,
+    OBSERVABLES,
+    PARAMETER_OWNER,
+    PARAMETER_SPECS,
+    REQUIRED_EFFECTS,
+    RUN_SPECS,
+    SENSOR_SPECS,
+    SIGNAL_BYTES_PER_SAMPLE,
+    TABLES,
+    TOP_KEYS,
+    KeySpec,
+    key_help,
+)
 
 # the vocabulary (stickslip.scene_keys) is importable from here too, where it always was
-__all__ = ["Scene", "load_scene", "preset_names", "parse_assignments", "scene_to_toml",
-           "EFFECT_PARAMETERS", "EFFECTS", "REQUIRED_EFFECTS", "EFFECT_REQUIRES",
-           "OBSERVABLES", "OBSERVABLE_REQUIRES", "KeySpec", "PARAMETER_SPECS",
-           "DRIVE_PARAMETERS", "PARAMETER_OWNER", "RUN_SPECS", "MAX_SIGNAL_SAMPLES",
-           "SIGNAL_BYTES_PER_SAMPLE", "SENSOR_SPECS", "FP_SPECS", "key_help", "TABLES",
-           "TOP_KEYS"]
+__all__ = [
+    "Scene",
+    "load_scene",
+    "preset_names",
+    "parse_assignments",
+    "scene_to_toml",
+    "EFFECT_PARAMETERS",
+    "EFFECTS",
+    "REQUIRED_EFFECTS",
+    "EFFECT_REQUIRES",
+    "OBSERVABLES",
+    "OBSERVABLE_REQUIRES",
+    "KeySpec",
+    "PARAMETER_SPECS",
+    "DRIVE_PARAMETERS",
+    "PARAMETER_OWNER",
+    "RUN_SPECS",
+    "MAX_SIGNAL_SAMPLES",
+    "SIGNAL_BYTES_PER_SAMPLE",
+    "SENSOR_SPECS",
+    "FP_SPECS",
+    "key_help",
+    "TABLES",
+    "TOP_KEYS",
+]
 
 # ---------------------------------------------------------------------------------------------
 # The scene object
@@ -124,8 +158,11 @@ class Scene:
     @property
     def is_abbm(self) -> bool:
         """The domain-wall (ABBM) limit: no inertia, linear friction, a = 0, with noise."""
-        return (not self.inertial) and self.linear_friction and self.confinement == 0.0 and (
-            "brownian" in self.effects
+        return (
+            (not self.inertial)
+            and self.linear_friction
+            and self.confinement == 0.0
+            and ("brownian" in self.effects)
         )
 
     def values(self, V: float) -> dict[str, float]:
@@ -186,7 +223,9 @@ def _read_toml(text: str, source: str) -> dict[str, Any]:
         raise SceneError(f"{source}: TOML syntax error: {exc}") from None
 
 
-def load_scene(scene: str | Path | Mapping[str, Any], overrides: Mapping[str, Any] | list[str] | None = None) -> Scene:
+def load_scene(
+    scene: str | Path | Mapping[str, Any], overrides: Mapping[str, Any] | list[str] | None = None
+) -> Scene:
     """Build a validated scene from a preset name, a TOML path or a mapping.
 
     Parameters
@@ -248,9 +287,12 @@ def parse_assignments(items: list[str]) -> dict[str, Any]:
             raise SceneError(f"--set {item!r}: expected name=value, e.g. V=0.01")
         where = _resolve_override_key(name)
         if where in given:
-            raise SceneError(f"--set {item!r}: {name!r} is already set by --set "
-                             f"{given[where]!r}; give each key once (a sweep is one comma "
-                             f"list, e.g. V=0.001,0.01)", name)
+            raise SceneError(
+                f"--set {item!r}: {name!r} is already set by --set "
+                f"{given[where]!r}; give each key once (a sweep is one comma "
+                f"list, e.g. V=0.001,0.01)",
+                name,
+            )
         given[where] = item
         out[name] = value.strip()
     return out
@@ -261,8 +303,11 @@ def _parse_text_value(key: str, text: str) -> Any:
     if "," in text and not text.lstrip().startswith("["):
         parts = text.split(",")
         if any(not part.strip() for part in parts):
-            raise SceneError(f"{key} = {text!r}: an empty item in the comma list; write the "
-                             f"values between single commas, e.g. {key}=0.001,0.01", key)
+            raise SceneError(
+                f"{key} = {text!r}: an empty item in the comma list; write the "
+                f"values between single commas, e.g. {key}=0.001,0.01",
+                key,
+            )
         return [_parse_text_value(key, part) for part in parts]
     lowered = text.strip().lower()
     if lowered in {"nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity"}:
@@ -310,8 +355,9 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]) -> dict
             if eff == "sensor":
                 data.pop("sensor", None)
         if "observe" not in overrides and isinstance(data.get("observe"), list):
-            data["observe"] = [o for o in data["observe"]
-                               if OBSERVABLE_REQUIRES.get(o) not in removed]
+            data["observe"] = [
+                o for o in data["observe"] if OBSERVABLE_REQUIRES.get(o) not in removed
+            ]
     for key, value in overrides.items():
         if isinstance(value, str):
             value = _parse_text_value(key, value)
@@ -361,7 +407,9 @@ def _check_number(key: str, value: Any, spec: KeySpec) -> float | int | str:
 
 def _check_names(key: str, value: Any, allowed: tuple[str, ...]) -> tuple[str, ...]:
     if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-        raise SceneError(f"{key} = {value!r}: must be a list of names from {', '.join(allowed)}", key)
+        raise SceneError(
+            f"{key} = {value!r}: must be a list of names from {', '.join(allowed)}", key
+        )
     for v in value:
         if v not in allowed:
             raise SceneError(f"{key}: unknown name {v!r}; allowed are {', '.join(allowed)}", key)
@@ -370,7 +418,9 @@ def _check_names(key: str, value: Any, allowed: tuple[str, ...]) -> tuple[str, .
     return tuple(name for name in allowed if name in value)  # canonical order
 
 
-def _check_table(table: str, given: Any, specs: Mapping[str, KeySpec], present: bool) -> dict[str, Any]:
+def _check_table(
+    table: str, given: Any, specs: Mapping[str, KeySpec], present: bool
+) -> dict[str, Any]:
     if given is None:
         given = {}
     if not isinstance(given, Mapping):
@@ -383,7 +433,9 @@ def _check_table(table: str, given: Any, specs: Mapping[str, KeySpec], present: 
     out: dict[str, Any] = {}
     for key, spec in specs.items():
         if key in given:
-            out[key] = _check_number(f"{table}.{key}" if table not in ("run",) else key, given[key], spec)
+            out[key] = _check_number(
+                f"{table}.{key}" if table not in ("run",) else key, given[key], spec
+            )
         else:
             out[key] = spec.default
     return out
@@ -395,16 +447,16 @@ def _from_mapping(data: Mapping[str, Any], name: str, overrides: Mapping[str, An
     data = _apply_overrides(dict(data), overrides)
     for key in data:
         if key not in TOP_KEYS:
-            raise SceneError(f"unknown key {key!r}: allowed top-level keys are {', '.join(TOP_KEYS)}", key)
+            raise SceneError(
+                f"unknown key {key!r}: allowed top-level keys are {', '.join(TOP_KEYS)}", key
+            )
     effects, observe = _check_effects(data)
     params, drives = _check_parameters(data.get("parameters", {}) or {}, effects)
     run = _check_table("run", data.get("run"), RUN_SPECS, True)
     if "duration" not in (data.get("run") or {}):
         raise SceneError("missing run key 'duration': must be > 0 (simulated seconds)", "duration")
     if run["v_max"] <= run["v_min"]:
-        raise SceneError(
-            f"v_max = {run['v_max']!r}: must be > v_min = {run['v_min']!r}", "v_max"
-        )
+        raise SceneError(f"v_max = {run['v_max']!r}: must be > v_min = {run['v_min']!r}", "v_max")
     sensor = _check_sensor(data.get("sensor"), effects, run)
     fp = _check_table("fp", data.get("fp"), FP_SPECS, True)
     _check_overdamped(effects, params, run, observe)
@@ -439,7 +491,9 @@ def _check_effects(data: Mapping[str, Any]) -> tuple[tuple[str, ...], tuple[str,
     return effects, observe
 
 
-def _check_parameters(given: Any, effects: tuple[str, ...]) -> tuple[dict[str, float], tuple[float, ...]]:
+def _check_parameters(
+    given: Any, effects: tuple[str, ...]
+) -> tuple[dict[str, float], tuple[float, ...]]:
     """The physical parameters (SI) and the drives V (rad/s) of ``[parameters]``."""
     # parameters: each must belong to an included effect (or the drive), each included effect
     # must have its non-optional parameters
@@ -449,7 +503,9 @@ def _check_parameters(given: Any, effects: tuple[str, ...]) -> tuple[dict[str, f
     drives: tuple[float, ...] = ()
     for key, value in given.items():
         if key not in PARAMETER_SPECS:
-            raise SceneError(f"unknown parameter {key!r}: allowed are {', '.join(PARAMETER_SPECS)}", key)
+            raise SceneError(
+                f"unknown parameter {key!r}: allowed are {', '.join(PARAMETER_SPECS)}", key
+            )
         owner = PARAMETER_OWNER[key]
         if owner != "drive" and owner not in effects:
             raise SceneError(
@@ -486,7 +542,9 @@ def _check_parameters(given: Any, effects: tuple[str, ...]) -> tuple[dict[str, f
     return params, drives
 
 
-def _check_sensor(sensor_given: Any, effects: tuple[str, ...], run: Mapping[str, Any]) -> dict[str, Any] | None:
+def _check_sensor(
+    sensor_given: Any, effects: tuple[str, ...], run: Mapping[str, Any]
+) -> dict[str, Any] | None:
     """The ``[sensor]`` table (None without the ``sensor`` effect), its thresholds, the kept
     signal's length and the velocity window checked against the run."""
     if sensor_given is not None and "sensor" not in effects:
@@ -500,7 +558,9 @@ def _check_sensor(sensor_given: Any, effects: tuple[str, ...], run: Mapping[str,
         if low > sensor["velocity_threshold"]:
             raise SceneError(
                 f"sensor.velocity_threshold_low = {low!r}: must be <= sensor.velocity_threshold "
-                f"= {sensor['velocity_threshold']!r}", "sensor.velocity_threshold_low")
+                f"= {sensor['velocity_threshold']!r}",
+                "sensor.velocity_threshold_low",
+            )
         span = sensor["window"] / sensor["rate"]
         per_traj = run["duration"] / run["trajectories"]
         kept = min(sensor["record"], per_traj) * sensor["rate"]
@@ -512,7 +572,9 @@ def _check_sensor(sensor_given: Any, effects: tuple[str, ...], run: Mapping[str,
                 f"~{kept * SIGNAL_BYTES_PER_SAMPLE / 1e6:.0f} MB of sensor_V*.csv); at most "
                 f"{MAX_SIGNAL_SAMPLES:.0e} samples (~"
                 f"{MAX_SIGNAL_SAMPLES * SIGNAL_BYTES_PER_SAMPLE / 1e6:.0f} MB): "
-                f"sensor.record <= {most:g} s", "sensor.record")
+                f"sensor.record <= {most:g} s",
+                "sensor.record",
+            )
         if span >= per_traj:
             raise SceneError(
                 f"sensor.window = {sensor['window']}: the window ({span:g} s) must be shorter "

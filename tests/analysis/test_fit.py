@@ -32,8 +32,7 @@ def _apparatus(scene):
 
 def test_synthetic_signal_is_the_same_whatever_the_threads_and_on_disk(scene, tmp_path):
     a = synthetic_signal(scene, V, 400.0, seed=5, chunk=200.0, threads=1)
-    b = synthetic_signal(scene, V, 400.0, seed=5, chunk=200.0, threads=2,
-                         path=tmp_path / "s.npy")
+    b = synthetic_signal(scene, V, 400.0, seed=5, chunk=200.0, threads=2, path=tmp_path / "s.npy")
     for col in ("t", "theta", "torque"):
         np.testing.assert_array_equal(getattr(a, col), getattr(b, col))
     assert len(a.t) == 400_000 and a.rate == pytest.approx(1000.0)
@@ -52,8 +51,11 @@ def test_fit_is_the_same_whatever_the_threads(scene, short_signal):
     assert [r["name"] for r in sa] == [r["name"] for r in sb]
     # a statistic the short signal cannot give (no residual samples) is NaN on both sides
     for ra, rb in zip(sa, sb):
-        np.testing.assert_array_equal([ra["data"], ra["model"], ra["z"]],
-                                      [rb["data"], rb["model"], rb["z"]], err_msg=ra["name"])
+        np.testing.assert_array_equal(
+            [ra["data"], ra["model"], ra["z"]],
+            [rb["data"], rb["model"], rb["z"]],
+            err_msg=ra["name"],
+        )
 
 
 def test_without_torque_F0_is_held_at_the_scene_value(scene, short_signal):
@@ -61,8 +63,16 @@ def test_without_torque_F0_is_held_at_the_scene_value(scene, short_signal):
     from stickslip.analysis import MeasuredSignal
 
     sig = MeasuredSignal.from_arrays(short_signal.t, short_signal.theta)
-    res = fit_signal(sig, scene, seed=9, sim_ratio=2.0, max_iterations=1, pilot_iterations=0,
-                     threads=1, **_apparatus(scene))
+    res = fit_signal(
+        sig,
+        scene,
+        seed=9,
+        sim_ratio=2.0,
+        max_iterations=1,
+        pilot_iterations=0,
+        threads=1,
+        **_apparatus(scene),
+    )
     F0 = res["parameters"]["F0"]
     assert F0["fixed"] and F0["stderr"] is None and F0["value"] == scene.parameters["F0"]
     assert all(res["parameters"][p]["stderr"] > 0 for p in FIT_PARAMETERS if p != "F0")
@@ -163,9 +173,11 @@ def test_full_round_trip_at_1e5_s(scene, tmp_path):
     sig = synthetic_signal(scene, V, 1e5, seed=21, threads=2, path=tmp_path / "long.npy")
     cpu, wall = time.process_time(), time.perf_counter()
     res = fit_signal(sig, scene, seed=22, threads=2, **_apparatus(scene))
-    print(f"fit of {sig.duration:.3g} s: {time.process_time() - cpu:.0f} s CPU, "
-          f"{time.perf_counter() - wall:.0f} s wall, {res['simulation']['evaluations']} "
-          f"simulations of {res['simulation']['seconds_per_evaluation']:.3g} s")
+    print(
+        f"fit of {sig.duration:.3g} s: {time.process_time() - cpu:.0f} s CPU, "
+        f"{time.perf_counter() - wall:.0f} s wall, {res['simulation']['evaluations']} "
+        f"simulations of {res['simulation']['seconds_per_evaluation']:.3g} s"
+    )
     for name in FIT_PARAMETERS:
         est, true = res["parameters"][name], scene.parameters[name]
         print(f"{name}: {est['value']:.5g} +- {est['stderr']:.2g} (truth {true:g})")
@@ -209,14 +221,20 @@ def _save(path, sig):
     return path
 
 
-@pytest.mark.parametrize("extra,words", [
-    (["--set", "I=0.03", "--set", f"V={V}"], "k not given"),
-    (["--set", "I=0.03", "--set", "k=0.36", "--set", "V=1"],
-     "V = 1 rad/s: the signal's mean slope is {slope:.4g} rad/s"),
-    (APPARATUS + ["--sim-ratio", "0"], "--sim-ratio = 0.0: must be in [0.1, 100]"),
-])
-def test_cli_fit_refuses_bad_input_with_one_line_and_writes_nothing(short_signal, tmp_path,
-                                                                    capsys, extra, words):
+@pytest.mark.parametrize(
+    "extra,words",
+    [
+        (["--set", "I=0.03", "--set", f"V={V}"], "k not given"),
+        (
+            ["--set", "I=0.03", "--set", "k=0.36", "--set", "V=1"],
+            "V = 1 rad/s: the signal's mean slope is {slope:.4g} rad/s",
+        ),
+        (APPARATUS + ["--sim-ratio", "0"], "--sim-ratio = 0.0: must be in [0.1, 100]"),
+    ],
+)
+def test_cli_fit_refuses_bad_input_with_one_line_and_writes_nothing(
+    short_signal, tmp_path, capsys, extra, words
+):
     from stickslip.cli import main
 
     src = _save(tmp_path / "s.npy", short_signal)
@@ -258,8 +276,9 @@ def test_cli_fit_writes_fit_json_and_the_figure(short_signal, tmp_path, capsys):
     errors = res["errors"]
     assert errors["method"] == ERROR_METHOD and set(errors["ln_stderr"]) == set(ERROR_METHODS)
     for name, v in res["parameters"].items():  # the stated error is the method's
-        assert v["stderr"] == pytest.approx(v["value"] * errors["ln_stderr"][ERROR_METHOD][name],
-                                            rel=1e-12)
+        assert v["stderr"] == pytest.approx(
+            v["value"] * errors["ln_stderr"][ERROR_METHOD][name], rel=1e-12
+        )
     assert {"method", "goodness_of_fit", "simulation", "signal"} <= set(res)
     assert (out / "fit.png").stat().st_size > 10_000
     assert (out / "mine.txt").read_text() == "a user's file"

@@ -9,7 +9,12 @@ import pytest
 
 from stickslip.errors import SignalError
 from stickslip.analysis import (
-    DRIVE_TOLERANCE, MIN_SAMPLES, MeasuredSignal, angle_noise, check_drive, read_signal,
+    DRIVE_TOLERANCE,
+    MIN_SAMPLES,
+    MeasuredSignal,
+    angle_noise,
+    check_drive,
+    read_signal,
 )
 
 
@@ -26,8 +31,9 @@ def _ramp(n=MIN_SAMPLES, rate=1000.0, V=0.01):
 def test_reads_what_it_was_given(tmp_path):
     t, th = _ramp()
     torque = 0.5 + 0.0 * t
-    path = _write(tmp_path / "s.csv", zip(t.tolist(), th.tolist(), torque.tolist()),
-                  header="t,theta,torque")
+    path = _write(
+        tmp_path / "s.csv", zip(t.tolist(), th.tolist(), torque.tolist()), header="t,theta,torque"
+    )
     sig = read_signal(path)
     assert np.array_equal(sig.t, t) and np.array_equal(sig.theta, th)
     assert np.array_equal(sig.torque, torque)
@@ -36,16 +42,20 @@ def test_reads_what_it_was_given(tmp_path):
 
 def test_column_order_and_extra_columns_do_not_matter(tmp_path):
     t, th = _ramp()
-    path = _write(tmp_path / "s.csv", zip(th.tolist(), [7] * len(t), t.tolist()),
-                  header="theta,channel,t")
+    path = _write(
+        tmp_path / "s.csv", zip(th.tolist(), [7] * len(t), t.tolist()), header="theta,channel,t"
+    )
     sig = read_signal(path)
     assert np.array_equal(sig.t, t) and sig.torque is None
 
 
-@pytest.mark.parametrize("header,match", [
-    ("time,theta", r"line 1: header 'time,theta' has no column t"),
-    ("t,angle", r"has no column theta"),
-])
+@pytest.mark.parametrize(
+    "header,match",
+    [
+        ("time,theta", r"line 1: header 'time,theta' has no column t"),
+        ("t,angle", r"has no column theta"),
+    ],
+)
 def test_a_missing_column_is_named(tmp_path, header, match):
     t, th = _ramp()
     path = _write(tmp_path / "s.csv", zip(t.tolist(), th.tolist()), header=header)
@@ -53,11 +63,14 @@ def test_a_missing_column_is_named(tmp_path, header, match):
         read_signal(path)
 
 
-@pytest.mark.parametrize("entry,match", [
-    ("abc", r"line 12: theta = 'abc' is not a number"),
-    ("nan", r"line 12: theta = nan is not a finite number"),
-    ("inf", r"line 12: theta = inf is not a finite number"),
-])
+@pytest.mark.parametrize(
+    "entry,match",
+    [
+        ("abc", r"line 12: theta = 'abc' is not a number"),
+        ("nan", r"line 12: theta = nan is not a finite number"),
+        ("inf", r"line 12: theta = inf is not a finite number"),
+    ],
+)
 def test_a_bad_entry_is_named_by_its_line(tmp_path, entry, match):
     t, th = _ramp()
     rows = [list(r) for r in zip(t.tolist(), th.tolist())]
@@ -139,8 +152,10 @@ def sensed(tmp_path_factory):
     import stickslip as ss
     from stickslip.cli.output import write_signal
 
-    scene = ss.load_scene("couette-2006", {"V": 0.1, "duration": RUN_SECONDS, "trajectories": 1,
-                                           "sensor.record": RUN_SECONDS})
+    scene = ss.load_scene(
+        "couette-2006",
+        {"V": 0.1, "duration": RUN_SECONDS, "trajectories": 1, "sensor.record": RUN_SECONDS},
+    )
     run = ss.simulate(scene, threads=1).runs[0]
     path = tmp_path_factory.mktemp("signal") / "sensor.csv"
     write_signal(path, run.sensor["trace"])
@@ -152,11 +167,17 @@ def _analyse(scene, signal):
     from stickslip.monte_carlo.observers import log_edges
 
     s, r = scene.sensor, scene.run
-    return analyse_signal(signal, scene.parameters["I"], scene.parameters["k"], 0.1,
-                          window=s["window"], threshold=s["velocity_threshold"],
-                          low_threshold=s.get("velocity_threshold_low"),
-                          min_duration=s["min_duration"],
-                          edges=log_edges(r["v_min"], r["v_max"], r["bins_per_decade"]))
+    return analyse_signal(
+        signal,
+        scene.parameters["I"],
+        scene.parameters["k"],
+        0.1,
+        window=s["window"],
+        threshold=s["velocity_threshold"],
+        low_threshold=s.get("velocity_threshold_low"),
+        min_duration=s["min_duration"],
+        edges=log_edges(r["v_min"], r["v_max"], r["bins_per_decade"]),
+    )
 
 
 def test_the_file_holds_the_sensor_signal_exactly(sensed):
@@ -230,8 +251,15 @@ def test_a_spectrum_too_short_for_the_block_fits_is_reported_without_them():
 
     n = 600
     friction = np.random.default_rng(1).normal(size=n)
-    out = _fluctuation_spectrum(np.arange(n) * 1e-3, friction, np.zeros(n, int),
-                                np.ones(n, bool), np.array([0.0]), np.array([n]), 1)
+    out = _fluctuation_spectrum(
+        np.arange(n) * 1e-3,
+        friction,
+        np.zeros(n, int),
+        np.ones(n, bool),
+        np.array([0.0]),
+        np.array([n]),
+        1,
+    )
     assert out is not None and len(out["density"]) == len(out["q"]) > 0
     assert "lorentzian_fit" not in out
 
@@ -245,18 +273,48 @@ def test_cli_analyse_writes_a_run_summary_and_refuses_bad_input(sensed, tmp_path
     src = tmp_path / "signal.csv"
     _write(src, zip(signal.t.tolist(), signal.theta.tolist()))
     out = tmp_path / "out"
-    assert main(["analyse", str(src), "--set", "I=0.03", "--set", "k=0.36", "--set", "V=0.1",
-                 "--out", str(out), "--no-figures"]) == 0
+    assert (
+        main(
+            [
+                "analyse",
+                str(src),
+                "--set",
+                "I=0.03",
+                "--set",
+                "k=0.36",
+                "--set",
+                "V=0.1",
+                "--out",
+                str(out),
+                "--no-figures",
+            ]
+        )
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     (r,) = summary["runs"]
     assert {"velocity_pdf", "slips", "friction_curve", "stuck_fraction", "signal"} <= set(r)
     capsys.readouterr()
     bad = tmp_path / "bad"
-    assert main(["analyse", str(src), "--set", "I=0.03", "--set", "V=0.1",
-                 "--out", str(bad)]) == 2
+    assert main(["analyse", str(src), "--set", "I=0.03", "--set", "V=0.1", "--out", str(bad)]) == 2
     assert "k not given" in capsys.readouterr().err
-    assert main(["analyse", str(src), "--set", "I=0.03", "--set", "k=0.36", "--set", "V=1",
-                 "--out", str(bad)]) == 2
+    assert (
+        main(
+            [
+                "analyse",
+                str(src),
+                "--set",
+                "I=0.03",
+                "--set",
+                "k=0.36",
+                "--set",
+                "V=1",
+                "--out",
+                str(bad),
+            ]
+        )
+        == 2
+    )
     # the message names the signal's measured slope: within 2 % of its drive 0.1 rad/s (the
     # spring's extension changes by about a slip's size over this 400 s; measured 0.09984)
     slope = re.search(r"mean slope is ([0-9.e+-]+) rad/s", capsys.readouterr().err)
@@ -279,9 +337,15 @@ def test_the_sensor_writes_the_spring_torque(sensed):
     assert np.std(resid) == pytest.approx(scatter, rel=0.05)
     from stickslip.detection import detect_slips
 
-    slips = detect_slips(t, th, window=s["window"], threshold=s["velocity_threshold"],
-                         low_threshold=s.get("velocity_threshold_low"),
-                         min_duration=s["min_duration"], rate=signal.rate)
+    slips = detect_slips(
+        t,
+        th,
+        window=s["window"],
+        threshold=s["velocity_threshold"],
+        low_threshold=s.get("velocity_threshold_low"),
+        min_duration=s["min_duration"],
+        rate=signal.rate,
+    )
     starts = np.searchsorted(t, slips[:, 0])
     spread = np.sqrt(p["D"] / (2 * p["a"]))
     assert len(starts) > 50
@@ -303,8 +367,11 @@ def test_binary_signals_read_as_csv_does(tmp_path):
     with pytest.raises(SignalError, match=r"bad.npz: has no array t \(it holds time, theta\)"):
         read_signal(tmp_path / "bad.npz")
     np.save(tmp_path / "bad.npy", np.column_stack([t, th, th, th]))
-    with pytest.raises(SignalError, match=r"bad.npy: a .npy signal must be a float array of "
-                                          r"shape \(n, 2\) or \(n, 3\)"):
+    with pytest.raises(
+        SignalError,
+        match=r"bad.npy: a .npy signal must be a float array of "
+        r"shape \(n, 2\) or \(n, 3\)",
+    ):
         read_signal(tmp_path / "bad.npy")
     bad = np.column_stack([t, th])
     bad[7, 1] = np.nan

@@ -99,10 +99,11 @@ def test_a_scene_argument_may_be_a_preset_name_or_a_path(abbm, tmp_path):
     b = solve_stationary("abbm", V=0.02)
     assert np.array_equal(a.masses, b.masses)
     path = tmp_path / "short.toml"
-    path.write_text(scene_to_toml(ss.load_scene("abbm", {"duration": 20,
-                                                             "trajectories": 2})))
-    by_path, by_scene = simulate(path, threads=1).runs[0], simulate(ss.load_scene(path),
-                                                                    threads=1).runs[0]
+    path.write_text(scene_to_toml(ss.load_scene("abbm", {"duration": 20, "trajectories": 2})))
+    by_path, by_scene = (
+        simulate(path, threads=1).runs[0],
+        simulate(ss.load_scene(path), threads=1).runs[0],
+    )
     assert by_path.stuck_fraction == by_scene.stuck_fraction
     assert by_path.mean_velocity == by_scene.mean_velocity
     assert np.array_equal(by_path.velocity_pdf["density"], by_scene.velocity_pdf["density"])
@@ -152,6 +153,7 @@ def test_evolve_with_a_discretisation_at_another_drive(abbm):
 
 # -- scene values: comma lists, repeated keys, fp.method by name ------------------------------
 
+
 def test_an_empty_item_in_a_comma_list():
     for text in ("0.01,,0.1", "0.01,", ",0.01"):
         with pytest.raises(SceneError, match="an empty item in the comma list"):
@@ -169,9 +171,18 @@ def test_a_repeated_override_is_an_error():
     assert parse_assignments(["V=0.01", "k=1"]) == {"V": "0.01", "k": "1"}
 
 
-@pytest.mark.parametrize("given,name", [("auto", "auto"), ("direct", "direct"),
-                                        ("krylov", "krylov"), (0, "auto"), (1, "direct"),
-                                        (2, "krylov"), ("2", "krylov")])
+@pytest.mark.parametrize(
+    "given,name",
+    [
+        ("auto", "auto"),
+        ("direct", "direct"),
+        ("krylov", "krylov"),
+        (0, "auto"),
+        (1, "direct"),
+        (2, "krylov"),
+        ("2", "krylov"),
+    ],
+)
 def test_fp_method_names_and_their_integers(given, name):
     scene = ss.load_scene("abbm", {"fp.method": given})
     assert scene.fp["method"] == name
@@ -195,12 +206,14 @@ def test_monte_carlo_reference_arguments():
     from stickslip.fokker_planck import monte_carlo_reference
 
     good = dict(V=0.01, runs=2, duration=10.0)
-    for bad, words in [({"V": 0.0}, "V = 0.0: must be a finite float > 0 (rad/s)"),
-                       ({"runs": 0}, "runs = 0: must be an integer >= 1"),
-                       ({"duration": math.nan}, "duration = nan: must be a finite float > 0 (s)"),
-                       ({"dt_divisor": 0.5}, "dt_divisor = 0.5: must be a finite float >= 1"),
-                       ({"trajectories": 0}, "trajectories = 0"),
-                       ({"threads": 0}, "threads = 0")]:
+    for bad, words in [
+        ({"V": 0.0}, "V = 0.0: must be a finite float > 0 (rad/s)"),
+        ({"runs": 0}, "runs = 0: must be an integer >= 1"),
+        ({"duration": math.nan}, "duration = nan: must be a finite float > 0 (s)"),
+        ({"dt_divisor": 0.5}, "dt_divisor = 0.5: must be a finite float >= 1"),
+        ({"trajectories": 0}, "trajectories = 0"),
+        ({"threads": 0}, "threads = 0"),
+    ]:
         with pytest.raises(SceneError) as exc:
             monte_carlo_reference("abbm", **{**good, **bad})
         _one_line(exc, words)

@@ -40,20 +40,33 @@ def test_scenes_and_show(capsys):
 
 def test_run_writes_the_contract(tmp_path, capsys):
     out_dir = tmp_path / "res"
-    code, out, _ = _run_cli(["run", "couette-2006", "--set", "V=0.01,0.1", *QUICK,
-                             "--out", str(out_dir)], capsys)
+    code, out, _ = _run_cli(
+        ["run", "couette-2006", "--set", "V=0.01,0.1", *QUICK, "--out", str(out_dir)], capsys
+    )
     assert code == 0, out
     summary = json.loads((out_dir / "summary.json").read_text())
     assert summary["scene"]["name"] == "couette-2006"
     assert [r["V"] for r in summary["runs"]] == [0.01, 0.1]
     for r in summary["runs"]:
-        for key in ("V", "simulated_time", "wall_time", "stuck_fraction", "mean_velocity",
-                    "velocity_pdf", "slips"):
+        for key in (
+            "V",
+            "simulated_time",
+            "wall_time",
+            "stuck_fraction",
+            "mean_velocity",
+            "velocity_pdf",
+            "slips",
+        ):
             assert key in r
         vp = r["velocity_pdf"]
         edges, dens = np.array(vp["edges"]), np.array(vp["density"])
         assert len(edges) == len(dens) + 1
-        total = (dens * np.diff(edges)).sum() + r["stuck_fraction"] + vp["mass_below"] + vp["mass_above"]
+        total = (
+            (dens * np.diff(edges)).sum()
+            + r["stuck_fraction"]
+            + vp["mass_below"]
+            + vp["mass_above"]
+        )
         assert abs(total - 1) < 1e-9  # a partition of the simulated time, up to round-off
         sl = r["slips"]
         assert set(sl["duration_quantiles"]) == {"0.1", "0.25", "0.5", "0.75", "0.9"}
@@ -89,32 +102,50 @@ BAD_ARGS = [
     (["run", "abbm", "--threads", "0"], "--threads"),
     (["show", "couette-2006", "--set", "sensor.rate=-5"], "sensor.rate"),
     # a grid key the scene's Fokker-Planck form would ignore
-    (["fp", "couette-2006", "--set", "fp.nf=12"],
-     "fp.nf = 12 is not used by the Hermite-in-f (v, u) form"),
+    (
+        ["fp", "couette-2006", "--set", "fp.nf=12"],
+        "fp.nf = 12 is not used by the Hermite-in-f (v, u) form",
+    ),
     (["fp", "couette-2006", "--set", "fp.nx=48"], "(fp.form = xu takes fp.nx and fp.x_order)"),
     (["fp", "abbm", "--set", "fp.nx=40"], "fp.nx = 40 is not used by the 1-D (v) form"),
     # fp.nx is x cells; the 2-D (v, u) form's u cells are fp.nu
-    (["fp", "couette-2006", "--set", "effects=inertia,friction,brownian,stick", "--set",
-      "fp.nx=40"], "fp.nx = 40 sets the x cells of the (v, x, u) form; the 2-D (v, u) form "
-     "has no x axis: its u cells are fp.nu"),
+    (
+        [
+            "fp",
+            "couette-2006",
+            "--set",
+            "effects=inertia,friction,brownian,stick",
+            "--set",
+            "fp.nx=40",
+        ],
+        "fp.nx = 40 sets the x cells of the (v, x, u) form; the 2-D (v, u) form "
+        "has no x axis: its u cells are fp.nu",
+    ),
     (["run", "abbm", "--set", "V=0.01,,0.1"], "V = '0.01,,0.1': an empty item"),
     (["run", "abbm", "--set", "V=0.01,"], "V = '0.01,': an empty item"),
     (["run", "abbm", "--set", "V=0.01", "--set", "V=0.1"], "'V' is already set by --set 'V=0.01'"),
-    (["run", "abbm", "--set", "duration=5", "--set", "run.duration=6"],
-     "'run.duration' is already set by --set 'duration=5'"),
-    (["fp", "abbm", "--set", "fp.method=fast"],
-     "fp.method = 'fast': must be one of auto, direct, krylov (or 0, 1, 2)"),
+    (
+        ["run", "abbm", "--set", "duration=5", "--set", "run.duration=6"],
+        "'run.duration' is already set by --set 'duration=5'",
+    ),
+    (
+        ["fp", "abbm", "--set", "fp.method=fast"],
+        "fp.method = 'fast': must be one of auto, direct, krylov (or 0, 1, 2)",
+    ),
     (["fp", "abbm", "--set", "fp.method=3"], "fp.method = 3: must be one of auto, direct"),
-    (["run", "couette-2006", "--set", "sensor.record=1e9"],
-     "sensor.record = 1000000000.0: the signal kept would be 2.5e+07 samples (25000 s at 1000 "
-     "Hz, ~1150 MB of sensor_V*.csv); at most 2e+06 samples (~92 MB): sensor.record <= 2000 s"),
+    (
+        ["run", "couette-2006", "--set", "sensor.record=1e9"],
+        "sensor.record = 1000000000.0: the signal kept would be 2.5e+07 samples (25000 s at 1000 "
+        "Hz, ~1150 MB of sensor_V*.csv); at most 2e+06 samples (~92 MB): sensor.record <= 2000 s",
+    ),
 ]
 
 
 @pytest.mark.parametrize("args,words", BAD_ARGS, ids=[" ".join(a[0]) for a in BAD_ARGS])
 def test_bad_input_exit_2_one_line(args, words, capsys, tmp_path):
     code, out, err = _run_cli(
-        args + (["--out", str(tmp_path / "o")] if args[0] in ("run", "fp") else []), capsys)
+        args + (["--out", str(tmp_path / "o")] if args[0] in ("run", "fp") else []), capsys
+    )
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and words in lines[0], err
@@ -175,10 +206,12 @@ def test_stop_flag_ends_a_run_at_the_next_kernel_call():
 
 # -- the --out contract: only the command's own files, each replaced whole, nothing removed ------
 
+
 def _tree(folder):
     """Every file under ``folder`` with its bytes (hidden ones included)."""
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
-            if p.is_file()}
+    return {
+        str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()
+    }
 
 
 def _user_files(folder):
@@ -191,14 +224,17 @@ def test_out_keeps_user_files_and_replaces_its_own(tmp_path, capsys):
     out_dir = tmp_path / "res"
     _user_files(out_dir)
     (out_dir / "summary.json").write_text("an earlier summary")
-    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
-                            capsys)
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)], capsys)
     assert code == 0, err
     assert (out_dir / "NOTES.txt").read_text() == "my notes\n"
     assert (out_dir / "mydata" / "keep.csv").read_text() == "a,b\n1,2\n"
     assert json.loads((out_dir / "summary.json").read_text())["scene"]["name"] == "abbm"
-    assert sorted(_tree(out_dir)) == ["NOTES.txt", "mydata/keep.csv", "slips.csv",
-                                      "summary.json"]  # no temporary file left
+    assert sorted(_tree(out_dir)) == [
+        "NOTES.txt",
+        "mydata/keep.csv",
+        "slips.csv",
+        "summary.json",
+    ]  # no temporary file left
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]  # nothing beside it
     assert (out_dir / "summary.json").stat().st_mode & 0o077 != 0  # not mkstemp's 0600
 
@@ -208,24 +244,23 @@ def test_out_dot_is_the_current_folder(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     code, out, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", "."], capsys)
     assert code == 0 and "Traceback" not in err, err
-    assert sorted(_tree(tmp_path)) == ["NOTES.txt", "mydata/keep.csv", "slips.csv",
-                                       "summary.json"]
+    assert sorted(_tree(tmp_path)) == ["NOTES.txt", "mydata/keep.csv", "slips.csv", "summary.json"]
     assert (tmp_path / "NOTES.txt").read_text() == "my notes\n"
     assert json.loads((tmp_path / "summary.json").read_text())["runs"]
 
 
 def test_out_nested_new_folders(tmp_path, capsys):
     out_dir = tmp_path / "a" / "b" / "c"
-    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
-                            capsys)
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)], capsys)
     assert code == 0, err
     assert sorted(_tree(tmp_path)) == ["a/b/c/slips.csv", "a/b/c/summary.json"]
 
 
 def test_out_below_a_file_is_refused(tmp_path, capsys):
     (tmp_path / "file.txt").write_text("keep me")
-    code, _, err = _run_cli(["run", "abbm", *QUICK, "--out", str(tmp_path / "file.txt" / "x")],
-                            capsys)
+    code, _, err = _run_cli(
+        ["run", "abbm", *QUICK, "--out", str(tmp_path / "file.txt" / "x")], capsys
+    )
     assert code == 2 and "is a file, not a folder" in err and len(err.strip().splitlines()) == 1
     assert _tree(tmp_path) == {"file.txt": b"keep me"}
 
@@ -241,24 +276,22 @@ def test_interrupt_while_writing_keeps_earlier_outputs(tmp_path, capsys, monkeyp
 
     out_dir = tmp_path / "res"
     _user_files(out_dir)
-    code, _, _ = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
-                          capsys)
+    code, _, _ = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)], capsys)
     assert code == 0
     before = _tree(out_dir)
     monkeypatch.setattr(stickslip.plotting, "plot_summary", _interrupt)
-    code, _, err = _run_cli(["run", "abbm", *QUICK, "--set", "seed=7", "--out", str(out_dir)],
-                            capsys)
+    code, _, err = _run_cli(
+        ["run", "abbm", *QUICK, "--set", "seed=7", "--out", str(out_dir)], capsys
+    )
     assert code == 130 and "nothing written" in err, err
     assert _tree(out_dir) == before
 
 
-def test_interrupt_while_writing_into_a_new_folder_leaves_nothing(tmp_path, capsys,
-                                                                  monkeypatch):
+def test_interrupt_while_writing_into_a_new_folder_leaves_nothing(tmp_path, capsys, monkeypatch):
     import stickslip.plotting
 
     monkeypatch.setattr(stickslip.plotting, "plot_summary", _interrupt)
-    code, _, _ = _run_cli(["run", "abbm", *QUICK, "--out", str(tmp_path / "new" / "res")],
-                          capsys)
+    code, _, _ = _run_cli(["run", "abbm", *QUICK, "--out", str(tmp_path / "new" / "res")], capsys)
     assert code == 130
     assert list(tmp_path.iterdir()) == []  # the folders it made are gone too
 
@@ -281,8 +314,7 @@ def test_failed_write_leaves_nothing(tmp_path, capsys, monkeypatch):
 def test_an_output_name_that_is_a_folder(tmp_path, capsys):
     out_dir = tmp_path / "res"
     (out_dir / "summary.json").mkdir(parents=True)
-    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
-                            capsys)
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)], capsys)
     assert code == 2 and "'summary.json' there is a folder" in err
     assert sorted(p.name for p in out_dir.iterdir()) == ["summary.json"]  # nothing renamed
 
@@ -293,8 +325,7 @@ def test_signal_during_the_renames_is_held_until_all_are_done(tmp_path, capsys, 
     import stickslip.cli as cli
 
     out_dir = tmp_path / "res"
-    code, _, _ = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
-                          capsys)
+    code, _, _ = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)], capsys)
     assert code == 0
     before = _tree(out_dir)
     real_replace, calls = os.replace, []
@@ -306,8 +337,9 @@ def test_signal_during_the_renames_is_held_until_all_are_done(tmp_path, capsys, 
             os.kill(os.getpid(), signal.SIGTERM)
 
     monkeypatch.setattr(cli.os, "replace", replace_then_signal)
-    code, _, err = _run_cli(["run", "abbm", *QUICK, "--set", "seed=7", "--no-figures",
-                             "--out", str(out_dir)], capsys)
+    code, _, err = _run_cli(
+        ["run", "abbm", *QUICK, "--set", "seed=7", "--no-figures", "--out", str(out_dir)], capsys
+    )
     assert code == 143 and "were complete before it" in err, err
     assert len(calls) == 2
     after = _tree(out_dir)
@@ -325,8 +357,9 @@ def _caught_signals(pid):
 
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs Linux /proc")
-@pytest.mark.parametrize("signum,status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)],
-                         ids=["SIGTERM", "SIGINT"])
+@pytest.mark.parametrize(
+    "signum,status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)], ids=["SIGTERM", "SIGINT"]
+)
 def test_signal_mid_run_exit_status_and_folder_unchanged(tmp_path, signum, status):
     """A signal in the middle of a run: exit 128 + signal, the folder as it was."""
     out_dir = tmp_path / "res"
@@ -335,9 +368,21 @@ def test_signal_mid_run_exit_status_and_folder_unchanged(tmp_path, signum, statu
     before = _tree(out_dir)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "stickslip.cli", "run", "abbm", "--set", "duration=1e9",
-         "--out", str(out_dir)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+        [
+            sys.executable,
+            "-m",
+            "stickslip.cli",
+            "run",
+            "abbm",
+            "--set",
+            "duration=1e9",
+            "--out",
+            str(out_dir),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+    )
     try:
         # the command's handlers are in place once SIGTERM is caught; a second more puts the
         # signal inside the compilation or the simulation
@@ -354,8 +399,11 @@ def test_signal_mid_run_exit_status_and_folder_unchanged(tmp_path, signum, statu
             proc.communicate()
     err = err.decode()
     assert proc.returncode == status, err
-    assert err.strip().splitlines()[-1].startswith(
-        f"stickslip: interrupted ({signal.Signals(signum).name}); nothing written"), err
+    assert (
+        err.strip()
+        .splitlines()[-1]
+        .startswith(f"stickslip: interrupted ({signal.Signals(signum).name}); nothing written")
+    ), err
     assert "Traceback" not in err, err
     assert _tree(out_dir) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
@@ -363,14 +411,17 @@ def test_signal_mid_run_exit_status_and_folder_unchanged(tmp_path, signum, statu
 
 # -- the command line's messages -------------------------------------------------------------
 
+
 def test_show_and_help_explain_every_fp_key(capsys):
     from stickslip.scene import FP_SPECS
 
     code, out, _ = _run_cli(["show", "couette-2006", "--set", "fp.method=2"], capsys)
     assert code == 0
     # every key has its line, an unset one commented out ("# modes = (not set)  # ...")
-    lines = {ln.removeprefix("# ").split("=")[0].strip(): ln
-             for ln in out.split("[fp]")[1].strip().splitlines()}
+    lines = {
+        ln.removeprefix("# ").split("=")[0].strip(): ln
+        for ln in out.split("[fp]")[1].strip().splitlines()
+    }
     assert set(lines) == set(FP_SPECS)
     for key, spec in FP_SPECS.items():
         assert f"# {spec.doc}" in lines[key], lines[key]
@@ -383,8 +434,10 @@ def test_show_and_help_explain_every_fp_key(capsys):
 
 
 def test_fp_method_by_name(tmp_path, capsys):
-    code, _, err = _run_cli(["fp", "abbm", "--set", "fp.method=krylov", "--no-figures",
-                             "--out", str(tmp_path / "o")], capsys)
+    code, _, err = _run_cli(
+        ["fp", "abbm", "--set", "fp.method=krylov", "--no-figures", "--out", str(tmp_path / "o")],
+        capsys,
+    )
     assert code == 0, err
     run = json.loads((tmp_path / "o" / "summary.json").read_text())["runs"][0]
     assert run["solver"]["method"] == "krylov"
@@ -402,16 +455,22 @@ def test_a_solver_warning_is_one_line(tmp_path, capsys, monkeypatch):
     real = fpk.fp_summary
 
     def warning_summary(*args, **kwargs):
-        warnings.warn("Fokker-Planck: mass near the domain boundary\n   exceeds 1e-05: "
-                      "v_max 2e-05; raise fp.refine", ResolutionWarning, stacklevel=2)
+        warnings.warn(
+            "Fokker-Planck: mass near the domain boundary\n   exceeds 1e-05: "
+            "v_max 2e-05; raise fp.refine",
+            ResolutionWarning,
+            stacklevel=2,
+        )
         return real(*args, **kwargs)
 
     monkeypatch.setattr(fpk, "fp_summary", warning_summary)
     before = warnings.showwarning
     code, _, err = _run_cli(["fp", "abbm", "--no-figures", "--out", str(tmp_path / "o")], capsys)
     assert code == 0
-    assert err.splitlines() == ["stickslip: warning: Fokker-Planck: mass near the domain "
-                                "boundary exceeds 1e-05: v_max 2e-05; raise fp.refine"]
+    assert err.splitlines() == [
+        "stickslip: warning: Fokker-Planck: mass near the domain "
+        "boundary exceeds 1e-05: v_max 2e-05; raise fp.refine"
+    ]
     assert warnings.showwarning is before
 
 
@@ -425,20 +484,39 @@ COUETTE_2D = ["--set", "effects=inertia,friction,brownian,stick"]
 def mc_summary(tmp_path_factory):
     """Four independent Monte-Carlo runs at V = 0.01 (one drive repeated: its own streams)."""
     out_dir = tmp_path_factory.mktemp("mc") / "mc"
-    code = main(["run", "couette-2006", *COUETTE_2D, "--set", "V=0.01,0.01,0.01,0.01",
-                 "--set", "duration=200", "--set", "trajectories=2", "--no-figures",
-                 "--out", str(out_dir)])
+    code = main(
+        [
+            "run",
+            "couette-2006",
+            *COUETTE_2D,
+            "--set",
+            "V=0.01,0.01,0.01,0.01",
+            "--set",
+            "duration=200",
+            "--set",
+            "trajectories=2",
+            "--no-figures",
+            "--out",
+            str(out_dir),
+        ]
+    )
     assert code == 0
     return out_dir
 
 
 MC_MISMATCH = [
-    (["--set", "V=0.01", "--set", "k=0.5"], "the Monte Carlo is of another scene: k = 0.36 "
-                                            "there, 0.5 here"),
-    (["--set", "V=0.01", "--set", "effects=inertia,friction,stick"],
-     "the Monte Carlo is of another scene: effects"),
-    (["--set", "V=0.02,0.1"], "the Monte Carlo has no run at the drives here (V = 0.02,0.1); "
-                              "its drives are V = 0.01"),
+    (
+        ["--set", "V=0.01", "--set", "k=0.5"],
+        "the Monte Carlo is of another scene: k = 0.36 there, 0.5 here",
+    ),
+    (
+        ["--set", "V=0.01", "--set", "effects=inertia,friction,stick"],
+        "the Monte Carlo is of another scene: effects",
+    ),
+    (
+        ["--set", "V=0.02,0.1"],
+        "the Monte Carlo has no run at the drives here (V = 0.02,0.1); its drives are V = 0.01",
+    ),
     (["--set", "V=0.01", "--set", "bins_per_decade=5"], "other velocity bins: bins_per_decade"),
 ]
 
@@ -446,8 +524,10 @@ MC_MISMATCH = [
 @pytest.mark.parametrize("extra,words", MC_MISMATCH, ids=["parameter", "effects", "drives", "bins"])
 def test_fp_mc_of_another_scene_or_drives_is_an_error(mc_summary, tmp_path, capsys, extra, words):
     extra = extra if "effects=" in " ".join(extra) else COUETTE_2D + extra
-    code, _, err = _run_cli(["fp", "couette-2006", *extra, "--mc", str(mc_summary),
-                             "--out", str(tmp_path / "o")], capsys)
+    code, _, err = _run_cli(
+        ["fp", "couette-2006", *extra, "--mc", str(mc_summary), "--out", str(tmp_path / "o")],
+        capsys,
+    )
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and words in lines[0], err
@@ -459,9 +539,21 @@ def test_fp_mc_comparison_numbers(mc_summary, tmp_path, capsys):
     """A subset of the drives: one warning line naming the key; the matched drive carries the
     comparison in summary.json and the table."""
     out_dir = tmp_path / "o"
-    code, out, err = _run_cli(["fp", "couette-2006", *COUETTE_2D, "--set", "V=0.01,0.1",
-                               "--mc", str(mc_summary), "--no-figures", "--out", str(out_dir)],
-                              capsys)
+    code, out, err = _run_cli(
+        [
+            "fp",
+            "couette-2006",
+            *COUETTE_2D,
+            "--set",
+            "V=0.01,0.1",
+            "--mc",
+            str(mc_summary),
+            "--no-figures",
+            "--out",
+            str(out_dir),
+        ],
+        capsys,
+    )
     assert code == 0, err
     warns = [ln for ln in err.splitlines() if ln.startswith("stickslip: warning:")]
     assert len(warns) == 1 and "no run at V = 0.1" in warns[0] and "--set V=0.01,0.1" in warns[0]
@@ -474,10 +566,12 @@ def test_fp_mc_comparison_numbers(mc_summary, tmp_path, capsys):
     mc = json.loads((mc_summary / "summary.json").read_text())["runs"]
     sf = np.array([r["stuck_fraction"] for r in mc])
     assert c["runs"] == 4 and c["stuck_fraction"] == pytest.approx(sf.mean(), rel=1e-12)
-    assert c["stuck_fraction_difference"] == pytest.approx(fp01["stuck_fraction"] - sf.mean(),
-                                                           abs=1e-12)
+    assert c["stuck_fraction_difference"] == pytest.approx(
+        fp01["stuck_fraction"] - sf.mean(), abs=1e-12
+    )
     assert c["stuck_z"] == pytest.approx(
-        c["stuck_fraction_difference"] / (sf.std(ddof=1) / 2), rel=1e-9)
+        c["stuck_fraction_difference"] / (sf.std(ddof=1) / 2), rel=1e-9
+    )
     dens = np.array([r["velocity_pdf"]["density"] for r in mc])
     w = np.diff(fp01["velocity_pdf"]["edges"])
     l1 = np.sum(np.abs(np.array(fp01["velocity_pdf"]["density"]) - dens.mean(axis=0)) * w)
@@ -485,13 +579,27 @@ def test_fp_mc_comparison_numbers(mc_summary, tmp_path, capsys):
     assert c["pdf_bins"] > 0 and np.isfinite(c["pdf_max_z"]) and c["z_bound"] > 3
     row = [ln for ln in out.splitlines() if ln.split() and ln.split()[0] == "0.01"][0]
     assert f"{c['stuck_fraction_difference']:+.4f}" in row and f"{c['pdf_l1']:.4f}" in row
-    assert "no Monte-Carlo run at this V" in [ln for ln in out.splitlines()
-                                              if ln.split() and ln.split()[0] == "0.1"][0]
+    assert (
+        "no Monte-Carlo run at this V"
+        in [ln for ln in out.splitlines() if ln.split() and ln.split()[0] == "0.1"][0]
+    )
 
 
 def test_fp_mc_figure(mc_summary, tmp_path, capsys):
-    code, _, err = _run_cli(["fp", "couette-2006", *COUETTE_2D, "--set", "V=0.01",
-                             "--mc", str(mc_summary), "--out", str(tmp_path / "o")], capsys)
+    code, _, err = _run_cli(
+        [
+            "fp",
+            "couette-2006",
+            *COUETTE_2D,
+            "--set",
+            "V=0.01",
+            "--mc",
+            str(mc_summary),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert (tmp_path / "o" / "velocity_pdf.png").stat().st_size > 1000
 
@@ -516,8 +624,9 @@ def test_a_signal_lost_in_a_callback_still_ends_the_command(tmp_path, capsys, mo
     monkeypatch.setattr(fpk, "fp_summary", summary_with_a_lost_signal)
     code, _, err = _run_cli(["fp", "abbm", "--no-figures", "--out", str(tmp_path / "o")], capsys)
     assert code == 143
-    assert err.splitlines() == ["stickslip: interrupted (SIGTERM); nothing written, the output "
-                                "folder as it was"]
+    assert err.splitlines() == [
+        "stickslip: interrupted (SIGTERM); nothing written, the output folder as it was"
+    ]
     assert list(tmp_path.iterdir()) == []
 
 
@@ -536,8 +645,7 @@ def test_a_rename_failing_part_way_is_reported(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(cli.os, "replace", replace_once)
     out_dir = tmp_path / "res"
-    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)],
-                            capsys)
+    code, _, err = _run_cli(["run", "abbm", *QUICK, "--no-figures", "--out", str(out_dir)], capsys)
     assert code == 1 and len(err.strip().splitlines()) == 1
     assert "1 outputs in" in err and "replaced before it: summary.json" in err, err
     assert sorted(_tree(out_dir)) == ["summary.json"]
@@ -548,8 +656,19 @@ def test_the_signal_file_says_how_much_it_holds_and_why(tmp_path, capsys, record
     """sensor.record seconds of the first trajectory (20 s measured here) are written, or the
     whole trajectory when record covers it; summary.json and the command's output say which."""
     out_dir = tmp_path / "res"
-    code, out, _ = _run_cli(["run", "couette-2006", *QUICK, "--set", f"sensor.record={record}",
-                             "--no-figures", "--out", str(out_dir)], capsys)
+    code, out, _ = _run_cli(
+        [
+            "run",
+            "couette-2006",
+            *QUICK,
+            "--set",
+            f"sensor.record={record}",
+            "--no-figures",
+            "--out",
+            str(out_dir),
+        ],
+        capsys,
+    )
     assert code == 0, out
     sig = json.loads((out_dir / "summary.json").read_text())["runs"][0]["sensor"]["signal"]
     data = np.loadtxt(out_dir / sig["file"], delimiter=",", skiprows=1)
@@ -563,15 +682,17 @@ def test_the_signal_file_says_how_much_it_holds_and_why(tmp_path, capsys, record
     assert f"{sig['file']}: {sig['limit']}" in out.splitlines()
 
 
-@pytest.mark.parametrize("args", [["--help"], ["show", "couette-2006"], ["scenes"]],
-                         ids=["help", "show", "scenes"])
+@pytest.mark.parametrize(
+    "args", [["--help"], ["show", "couette-2006"], ["scenes"]], ids=["help", "show", "scenes"]
+)
 def test_commands_without_a_kernel_do_not_import_numba(args):
     """numba (~0.3 s CPU of import) is loaded only by the commands that run a kernel."""
-    code = ("import sys\nfrom stickslip.cli import main\ntry:\n    main(%r)\n"
-            "except SystemExit:\n    pass\nprint(sorted(m for m in ('numba', 'matplotlib') "
-            "if m in sys.modules))" % (args,))
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120)
+    code = (
+        "import sys\nfrom stickslip.cli import main\ntry:\n    main(%r)\n"
+        "except SystemExit:\n    pass\nprint(sorted(m for m in ('numba', 'matplotlib') "
+        "if m in sys.modules))" % (args,)
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-1] == "[]"
 
@@ -581,9 +702,22 @@ def test_fp_says_which_full_model_form_answered(tmp_path, capsys):
     form answers; at V = 1 its density stays negative (6.9e-4 after the paired coupling,
     measured), and the output says that the (v, x, u) finite volumes answered and why."""
     out_dir = tmp_path / "o"
-    code, out, err = _run_cli(["fp", "couette-2006", "--set", "V=0.01,1", "--set", "fp.nv=24",
-                               "--set", "fp.nu=48", "--no-figures", "--out", str(out_dir)],
-                              capsys)
+    code, out, err = _run_cli(
+        [
+            "fp",
+            "couette-2006",
+            "--set",
+            "V=0.01,1",
+            "--set",
+            "fp.nv=24",
+            "--set",
+            "fp.nu=48",
+            "--no-figures",
+            "--out",
+            str(out_dir),
+        ],
+        capsys,
+    )
     assert code == 0, err
     rows = [ln.split() for ln in out.splitlines() if ln.strip()[:1].isdigit()]
     assert [r[3] for r in rows] == ["hermite", "xu"]

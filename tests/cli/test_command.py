@@ -69,10 +69,23 @@ def test_run_imports_only_what_it_uses(tmp_path, figures):
     import subprocess
     import sys
 
-    args = ["run", "couette-2006", "--set", "duration=200", "--set", "trajectories=1",
-            "--out", str(tmp_path / "out")] + ([] if figures else ["--no-figures"])
-    proc = subprocess.run([sys.executable, "-c", IMPORTS_PROBE, *args], capture_output=True,
-                          text=True, env=dict(os.environ), timeout=600)
+    args = [
+        "run",
+        "couette-2006",
+        "--set",
+        "duration=200",
+        "--set",
+        "trajectories=1",
+        "--out",
+        str(tmp_path / "out"),
+    ] + ([] if figures else ["--no-figures"])
+    proc = subprocess.run(
+        [sys.executable, "-c", IMPORTS_PROBE, *args],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ),
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout.strip().splitlines()[-1])
     assert res["rc"] == 0
@@ -94,8 +107,7 @@ def _sensor_run(skip: bool, duration: float = 2e4, V: float = 1e-3):
     tr = run_trajectory(problem, observers, np.random.SeedSequence(11))
     acc = tr.accs[observers.index(sensor)]
     found = tr.records["sensor"]
-    return (np.concatenate(found) if found else np.zeros((0, 4)), sensor.trace(acc), acc[3],
-            sensor)
+    return (np.concatenate(found) if found else np.zeros((0, 4)), sensor.trace(acc), acc[3], sensor)
 
 
 def test_skipping_quiet_sticks_keeps_what_the_sensor_detects():
@@ -140,7 +152,8 @@ def test_a_noisy_sensor_samples_every_stick():
     assert not bare.skip_quiet_sticks  # 7.7e-13 a sample: too likely to skip
     quiet = SensorObserver(1000.0, 1e-4, 0.01, 100, 60.0, 0.005, 0.05)  # the defaults
     assert quiet.false_slip_probability() == pytest.approx(
-        norm.sf(0.01 / sigma_v) * norm.sf(0.005 / sigma_v) ** 49, rel=1e-10)
+        norm.sf(0.01 / sigma_v) * norm.sf(0.005 / sigma_v) ** 49, rel=1e-10
+    )
     assert quiet.skip_quiet_sticks
     noisy = SensorObserver(1000.0, 1e-3, 0.01, 100, 60.0, 0.005, 0.0)
     assert noisy.false_slip_probability() > SensorObserver.QUIET_STICK_P
@@ -152,13 +165,40 @@ def test_timings_name_every_phase(tmp_path, capsys):
     numbers; no values are asserted) and the time to the first step, on stderr."""
     from stickslip.cli import main
 
-    assert main(["run", "deterministic", "--set", "duration=20", "--set", "trajectories=1",
-                 "--no-figures", "--timings", "--out", str(tmp_path / "out")]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "deterministic",
+                "--set",
+                "duration=20",
+                "--set",
+                "trajectories=1",
+                "--no-figures",
+                "--timings",
+                "--out",
+                str(tmp_path / "out"),
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err.splitlines()
-    rows = {ln.split()[0]: ln.split()[1:] for ln in err[err.index(next(
-        ln for ln in err if ln.startswith("phase "))) + 1:] if not ln.startswith("first")}
-    assert list(rows) == ["import", "scene", "compile", "simulate", "summary", "write",
-                          "signal", "commit", "total"]
+    rows = {
+        ln.split()[0]: ln.split()[1:]
+        for ln in err[err.index(next(ln for ln in err if ln.startswith("phase "))) + 1 :]
+        if not ln.startswith("first")
+    }
+    assert list(rows) == [
+        "import",
+        "scene",
+        "compile",
+        "simulate",
+        "summary",
+        "write",
+        "signal",
+        "commit",
+        "total",
+    ]
     for name, (cpu, wall) in rows.items():
         assert float(cpu) >= 0 and (wall == "-" or float(wall) >= 0), name
     assert any(ln.startswith("first step: ") for ln in err)

@@ -23,7 +23,14 @@ def test_couette_has_all_effects_and_paper_parameters():
     assert set(s.effects) >= {"inertia", "friction", "brownian", "confinement", "stick"}
     p = s.parameters
     assert (p["I"], p["k"], p["F0"], p["gamma"], p["v0"], p["D"], p["a"]) == (
-        1.5 * 0.02, 0.36, 0.55, 0.20, 0.03, 0.01, 15.0)
+        1.5 * 0.02,
+        0.36,
+        0.55,
+        0.20,
+        0.03,
+        0.01,
+        15.0,
+    )
     assert s.drives == (0.01,)
     assert load_scene("couette-2006-k0.12").parameters["k"] == 0.12
     assert load_scene("couette-2006-k0.9").parameters["k"] == 0.9
@@ -115,8 +122,13 @@ def test_overdamped_weakening_is_refused():
 
 def test_missing_parameter_of_an_effect():
     with pytest.raises(SceneError, match="missing parameter 'I'"):
-        load_scene({"effects": ["inertia", "friction", "stick"], "parameters": {
-            "k": 1.0, "V": 0.1, "F0": 0.5, "gamma": 0.2}, "run": {"duration": 1.0, "seed": 0}})
+        load_scene(
+            {
+                "effects": ["inertia", "friction", "stick"],
+                "parameters": {"k": 1.0, "V": 0.1, "F0": 0.5, "gamma": 0.2},
+                "run": {"duration": 1.0, "seed": 0},
+            }
+        )
 
 
 def test_unknown_scene_and_files(tmp_path):

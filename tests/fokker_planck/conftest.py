@@ -16,8 +16,9 @@ def mc_reference():
     def get(preset, V, *, runs, duration, effects, dt_divisor):
         key = (preset, float(V), int(runs), float(duration), effects, float(dt_divisor))
         if key not in built:
-            built[key] = monte_carlo_reference(preset, V, runs=runs, duration=duration,
-                                               effects=effects, dt_divisor=dt_divisor)
+            built[key] = monte_carlo_reference(
+                preset, V, runs=runs, duration=duration, effects=effects, dt_divisor=dt_divisor
+            )
         return built[key]
 
     return get

@@ -70,8 +70,12 @@ def test_hermite_evolution_from_rest_ends_on_the_stationary_solution(hermite_sta
     assert fin.mean_velocity == pytest.approx(sol.mean_velocity, rel=1e-6)
     # the joint density in (v, u, f) and the marginals, as for the stationary solution
     f = np.linspace(-3.0, 3.0, 7) * sol.disc.sigma
-    assert np.allclose(fin.joint_density_f(f), sol.joint_density_f(f), rtol=0.0,
-                       atol=1e-6 * np.abs(sol.joint_density_f(f)).max())
+    assert np.allclose(
+        fin.joint_density_f(f),
+        sol.joint_density_f(f),
+        rtol=0.0,
+        atol=1e-6 * np.abs(sol.joint_density_f(f)).max(),
+    )
     for name in ("v", "f"):
         e1, p1 = fin.marginal(name)
         e0, p0 = sol.marginal(name)
@@ -82,8 +86,9 @@ def test_hermite_evolution_from_rest_ends_on_the_stationary_solution(hermite_sta
     assert si["factorisations"] <= si["steps"] and si["solves"] >= si["steps"]
 
 
-def test_hermite_evolution_through_gmres_ends_on_the_stationary_solution(hermite_stationary,
-                                                                        monkeypatch):
+def test_hermite_evolution_through_gmres_ends_on_the_stationary_solution(
+    hermite_stationary, monkeypatch
+):
     """The step solves of the large grids (GMRES with the incomplete LU of I - dt G in the
     stationary solve's u-major order, single precision), forced on the small grid: from rest
     to the stationary state, which equals solve_stationary's (L1 <= 1e-7 over every mode, as
@@ -105,8 +110,9 @@ def test_hermite_stationary_start_stays_put(hermite_stationary):
     """The stationary modes as the start: every step keeps them (L1 <= 1e-8: the step's
     fixed-point tolerance, 1e-10, amplified by its slow contraction), and a run without the stationarity stop reaches its end time."""
     sol = hermite_stationary
-    res = evolve(_hermite_scene(), 5.0, disc=sol.disc, initial=sol, interval=1.0,
-                 stationary_tol=None)
+    res = evolve(
+        _hermite_scene(), 5.0, disc=sol.disc, initial=sol, interval=1.0, stationary_tol=None
+    )
     assert not res.final.stats["stationary"]
     assert res.final.stats["t_reached"] == pytest.approx(5.0)
     assert np.allclose(res.times, np.arange(6.0))  # dense output at the tracker times
@@ -123,8 +129,10 @@ def test_adaptive_step_tolerance_controls_the_error_at_first_order():
     below the smallest error measured; checked at >= 10x)."""
     scene = load_scene("couette-2006", {"effects": ["inertia", "friction", "brownian", "stick"]})
     sol = solve_stationary(scene, grid={"nv": 40, "nu": 40, "order": 1})
-    fine, coarse = (evolve(scene, 1.0, disc=sol.disc, method="implicit-euler", dt=dt,
-                           interval=1.0).final.masses for dt in (1e-4, 2e-4))
+    fine, coarse = (
+        evolve(scene, 1.0, disc=sol.disc, method="implicit-euler", dt=dt, interval=1.0).final.masses
+        for dt in (1e-4, 2e-4)
+    )
     ref = 2.0 * fine - coarse
     errs, steps = [], []
     for rtol in (1e-2, 3e-3, 1e-3):
@@ -182,9 +190,14 @@ def test_hermite_until_stationary_through_gmres(hermite_stationary, monkeypatch)
 def test_until_stationary_in_one_and_two_dimensions():
     """The same default on the 1-D ABBM and the 2-D (v, u) form (small grid): stationary,
     and equal to solve_stationary (L1 <= 1e-7, the stop's estimate with its ~10x optimism)."""
-    for preset, over, grid in (("abbm", {}, {}),
-                               ("couette-2006", {"effects": ["inertia", "friction", "brownian",
-                                                             "stick"]}, {"nv": 40, "nu": 40})):
+    for preset, over, grid in (
+        ("abbm", {}, {}),
+        (
+            "couette-2006",
+            {"effects": ["inertia", "friction", "brownian", "stick"]},
+            {"nv": 40, "nu": 40},
+        ),
+    ):
         scene = load_scene(preset, over)
         sol = solve_stationary(scene, grid=grid)
         res = evolve(scene, disc=sol.disc)
@@ -207,7 +220,7 @@ def test_step_solve_with_the_mass_row_is_exact_and_keeps_the_mass(hermite_statio
     d = hermite_stationary.disc
     eq = FokkerPlanckPDE(d)
     n = eq.G.shape[0]
-    mass_pos = eq.positions[0:: d.modes + 1]
+    mass_pos = eq.positions[0 :: d.modes + 1]
     pin = int(eq.positions[d.pin])
     b = np.zeros(n)
     b[eq.positions] = hermite_stationary.modes.T.ravel()

@@ -12,7 +12,13 @@ from scipy.special import gammainc
 
 from stickslip.errors import ResolutionError, ResolutionWarning, SceneError
 from stickslip.fokker_planck import (
-    discretise, evolve, fp_summary, log_edges, monte_carlo_reference, plot_fp, solve_stationary,
+    discretise,
+    evolve,
+    fp_summary,
+    log_edges,
+    monte_carlo_reference,
+    plot_fp,
+    solve_stationary,
 )
 from stickslip.fokker_planck.compare import MC_DT_DIVISOR, MC_DT_DIVISOR_STRICT, MonteCarloReference
 from stickslip.scene import load_scene
@@ -31,8 +37,9 @@ def _abbm():
 
 
 def _two_d(**over):
-    return load_scene("couette-2006", {"effects": ["inertia", "friction", "brownian", "stick"],
-                                       **over})
+    return load_scene(
+        "couette-2006", {"effects": ["inertia", "friction", "brownian", "stick"], **over}
+    )
 
 
 def _three_d(**over):
@@ -46,7 +53,8 @@ SCENES = {1: _abbm, 2: _two_d, 3: _three_d}
 #: the tiny 3-D test grid smears f (nx = 16): those warnings are expected there,
 #: these tests check the solver's invariants
 SMEARED_F_OK = pytest.mark.filterwarnings(
-    "ignore:.*f is smeared by:stickslip.errors.ResolutionWarning")
+    "ignore:.*f is smeared by:stickslip.errors.ResolutionWarning"
+)
 
 
 @pytest.mark.parametrize("dim", [1, 2, 3])
@@ -117,8 +125,7 @@ def test_mean_velocity_identity(dim):
         sol = solve_stationary(SCENES[dim](), grid=grid)
     V = sol.V
     # discrete identity V - <v> = boundary leakage, exact up to the solve's round-off
-    assert V - sol.mean_velocity == pytest.approx(sol.stats["mean_velocity_defect"],
-                                                  abs=1e-11 * V)
+    assert V - sol.mean_velocity == pytest.approx(sol.stats["mean_velocity_defect"], abs=1e-11 * V)
     # the automatic domain keeps the leakage below LEAK_TOL = 1e-4 per leaking side (2-D:
     # u_min, u_max; (v, x, u): x, u and f band ends), or says which sides hold back more: the
     # tiny 3-D grid smears f onto its band edge (variance error 1.6 -> 2.8), which widening
@@ -160,8 +167,9 @@ def test_cir_matches_gamma_law_with_second_order():
 
 
 def test_overdamped_confined_is_refused():
-    scene = load_scene("abbm", {"effects": ["friction", "brownian", "confinement", "stick"],
-                                "a": 15.0})
+    scene = load_scene(
+        "abbm", {"effects": ["friction", "brownian", "confinement", "stick"], "a": 15.0}
+    )
     with pytest.raises(ResolutionError, match="not 1-D"):
         solve_stationary(scene)
 
@@ -195,8 +203,10 @@ def test_implicit_euler_evolution_is_first_order_and_keeps_mass_and_sign():
     scene = _two_d()
     sol = solve_stationary(scene, grid={**SMALL[2], "order": 1})
     dts = [0.04, 0.02, 0.01, 0.005, 0.0025]
-    runs = [evolve(scene, 2.0, disc=sol.disc, method="implicit-euler", dt=dt, interval=2.0)
-            for dt in dts]
+    runs = [
+        evolve(scene, 2.0, disc=sol.disc, method="implicit-euler", dt=dt, interval=2.0)
+        for dt in dts
+    ]
     for r in runs:
         assert r.final.masses.min() >= 0.0
         assert r.final.stats["mass_error"] <= 1e-10
@@ -213,8 +223,7 @@ def test_implicit_euler_evolution_reaches_the_stationary_3d_density():
     (measured L1 1.3e-9 on 5.4e4 unknowns, 2 s; BDF through scipy needed > 2 min for 0.01 s
     on this grid, refactorising with COLAMD as its step changed)."""
     scene = _three_d(V=0.01)
-    sol = solve_stationary(scene, grid={"nv": 24, "nx": 32, "nu": 12, "order": 1},
-                           check="off")
+    sol = solve_stationary(scene, grid={"nv": 24, "nx": 32, "nu": 12, "order": 1}, check="off")
     res = evolve(scene, 200.0, disc=sol.disc, method="implicit-euler", dt=0.5, interval=20.0)
     fin = res.final
     assert fin.masses.min() >= 0.0 and fin.stats["mass_error"] <= 1e-9
@@ -241,8 +250,10 @@ def test_implicit_euler_with_the_limited_correction_is_first_order_and_keeps_mas
     sol = solve_stationary(scene, grid={**SMALL[2], "order": 2})
     assert sol.disc.info.get("high_order") is not None
     dts = [0.04, 0.02, 0.01, 0.005]
-    runs = [evolve(scene, 2.0, disc=sol.disc, method="implicit-euler", dt=dt, interval=2.0)
-            for dt in dts]
+    runs = [
+        evolve(scene, 2.0, disc=sol.disc, method="implicit-euler", dt=dt, interval=2.0)
+        for dt in dts
+    ]
     for r in runs:
         assert r.final.masses.min() >= -1e-14
         assert r.final.stats["mass_error"] <= 1e-10
@@ -260,8 +271,9 @@ def test_implicit_euler_keeps_the_second_order_3d_stationary_density():
     scene = _three_d(V=0.01)
     sol = solve_stationary(scene, grid=SMALL[3], check="off")
     assert sol.disc.info["order"] == 2
-    res = evolve(scene, 10.0, disc=sol.disc, initial=sol, method="implicit-euler", dt=0.5,
-                 interval=10.0)
+    res = evolve(
+        scene, 10.0, disc=sol.disc, initial=sol, method="implicit-euler", dt=0.5, interval=10.0
+    )
     assert np.abs(res.final.masses - sol.masses).sum() <= 1e-8
     assert res.final.stats["mass_error"] <= 1e-10 and res.final.masses.min() >= -1e-14
 
@@ -377,7 +389,8 @@ def test_fp_summary_and_plot(tmp_path):
     assert [r["V"] for r in out["runs"]] == [0.01, 0.1]
     edges = np.asarray(out["runs"][0]["velocity_pdf"]["edges"])
     assert edges[0] == pytest.approx(scene.run["v_min"]) and edges[-1] == pytest.approx(
-        scene.run["v_max"])
+        scene.run["v_max"]
+    )
     assert len(edges) - 1 == 80  # 8 decades x 10 bins per decade
     for r in out["runs"]:
         assert 0.0 <= r["stuck_fraction"] <= 1.0
@@ -397,8 +410,9 @@ def test_deterministic_scene_is_handled_as_2d():
     sol = solve_stationary(scene)
     assert sol.dimension == 2
     assert 0.0 < sol.stuck_fraction < 1.0
-    assert sol.V - sol.mean_velocity == pytest.approx(sol.stats["mean_velocity_defect"],
-                                                      abs=1e-11 * sol.V)  # exact identity
+    assert sol.V - sol.mean_velocity == pytest.approx(
+        sol.stats["mean_velocity_defect"], abs=1e-11 * sol.V
+    )  # exact identity
 
 
 def test_2d_graded_u_grid_and_exact_node_drift():
@@ -417,10 +431,12 @@ def test_2d_graded_u_grid_and_exact_node_drift():
     xi = np.concatenate([np.tile(disc.axes["u"].centers, nv), disc.axes["u"].centers[:nb]])
     G = disc.generator.tocoo()
     off = G.row != G.col  # drift of cell c: sum over its transitions of rate * (xi_dst - xi_c)
-    drift = np.bincount(G.col[off], weights=G.data[off] * (xi[G.row[off]] - xi[G.col[off]]),
-                        minlength=xi.size)
-    want = np.concatenate([np.repeat(p["k"] * (p["V"] - disc.v_mean), nu),
-                           np.full(nb, p["k"] * p["V"])])
+    drift = np.bincount(
+        G.col[off], weights=G.data[off] * (xi[G.row[off]] - xi[G.col[off]]), minlength=xi.size
+    )
+    want = np.concatenate(
+        [np.repeat(p["k"] * (p["V"] - disc.v_mean), nu), np.full(nb, p["k"] * p["V"])]
+    )
     inner = np.ones((nv, nu), bool)
     inner[:, [0, -1]] = False
     ok = np.concatenate([inner.ravel(), np.ones(nb, bool)])
@@ -447,9 +463,15 @@ def test_each_form_builds_what_its_registry_entry_declares(form):
     declares, and the solution gives the marginals it lists."""
     from stickslip.fokker_planck.forms import FORMS
 
-    scenes = {1: (_abbm(), SMALL[1]), 2: (_two_d(), SMALL[2]), "xu": (_three_d(), SMALL[3]),
-              "hermite": (load_scene("couette-2006", {"fp.form": "hermite", "V": 0.01}),
-                          {"nv": 16, "nu": 16})}
+    scenes = {
+        1: (_abbm(), SMALL[1]),
+        2: (_two_d(), SMALL[2]),
+        "xu": (_three_d(), SMALL[3]),
+        "hermite": (
+            load_scene("couette-2006", {"fp.form": "hermite", "V": 0.01}),
+            {"nv": 16, "nu": 16},
+        ),
+    }
     scene, grid = scenes[form]
     disc = discretise(scene, grid=grid)
     assert getattr(disc, "base", disc).coords == FORMS[form].coords
@@ -527,8 +549,9 @@ def test_fp_against_monte_carlo_quick():
     moving time against the dt/16 reference, see the slow test below).
     """
     mc = monte_carlo_reference("couette-2006", 0.1, runs=4, duration=5e3, effects=_MC_EFFECTS)
-    sol = solve_stationary(load_scene("couette-2006", {"V": 0.1, "effects": _MC_EFFECTS,
-                                                       "fp.form": "xu"}))
+    sol = solve_stationary(
+        load_scene("couette-2006", {"V": 0.1, "effects": _MC_EFFECTS, "fp.form": "xu"})
+    )
     assert sol.stats["grid"]["v"] == 48 and sol.stats["active_unknowns"] > 9e4
     assert sol.stats["method"] == "krylov"  # the automatic choice at this size
     bias = sol.stuck_fraction - mc.stuck_fraction
@@ -541,9 +564,13 @@ def test_fp_against_monte_carlo_quick():
     assert np.all(np.abs(pdf[bulk] / pdf_mc[bulk] - 1.0) <= 0.15)
 
 
-SLOW_CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
-              ("couette-2006", 1e-1, 4e4), ("couette-2006-k0.12", 1e-2, 2e5),
-              ("couette-2006-k0.9", 1e-2, 2e5)]
+SLOW_CASES = [
+    ("couette-2006", 1e-3, 1.5e6),
+    ("couette-2006", 1e-2, 2e5),
+    ("couette-2006", 1e-1, 4e4),
+    ("couette-2006-k0.12", 1e-2, 2e5),
+    ("couette-2006-k0.9", 1e-2, 2e5),
+]
 #: false-alarm rate of each statistical bound of the Monte-Carlo comparisons (Student-t, 3 dof;
 #: the slow tests' Monte Carlo runs at dt / MC_DT_DIVISOR, 16, see compare.py)
 SLOW_ALPHA = 1e-3
@@ -551,8 +578,9 @@ SLOW_ALPHA = 1e-3
 
 def _slow_reference(mc_reference, preset, V, duration):
     """4 runs x 4 trajectories at dt/16, shared by the slow tests (3-8 min per case)."""
-    return mc_reference(preset, V, runs=4, duration=duration, effects=_MC_EFFECTS,
-                        dt_divisor=MC_DT_DIVISOR)
+    return mc_reference(
+        preset, V, runs=4, duration=duration, effects=_MC_EFFECTS, dt_divisor=MC_DT_DIVISOR
+    )
 
 
 @functools.lru_cache(maxsize=None)
@@ -579,14 +607,24 @@ PDF_TOL = PDF_GRID_TOL  # the FP grid error at the automatic grid (measured, see
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("preset,V,duration", [
-    pytest.param(*c, marks=pytest.mark.xfail(
-        reason="k = 0.12: +25.5 % in the last bin of the 99 % range (0.32-0.40 rad/s), from f "
-               "smeared by the x grid (f_variance_error 0.057 at nx = 66; nx = 128 gives "
-               "+13 %); it passes only through the Student-t multiple (12.9) of that bin's "
-               "0.9 % MC standard error, at 0.95 of its allowance (re-measured at nx = 66)",
-        strict=False))
-    if c[0].endswith("k0.12") else c for c in SLOW_CASES])
+@pytest.mark.parametrize(
+    "preset,V,duration",
+    [
+        pytest.param(
+            *c,
+            marks=pytest.mark.xfail(
+                reason="k = 0.12: +25.5 % in the last bin of the 99 % range (0.32-0.40 rad/s), from f "
+                "smeared by the x grid (f_variance_error 0.057 at nx = 66; nx = 128 gives "
+                "+13 %); it passes only through the Student-t multiple (12.9) of that bin's "
+                "0.9 % MC standard error, at 0.95 of its allowance (re-measured at nx = 66)",
+                strict=False,
+            ),
+        )
+        if c[0].endswith("k0.12")
+        else c
+        for c in SLOW_CASES
+    ],
+)
 def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration, mc_reference):
     """P(v) against the dt/16 Monte Carlo on the bins from 1e-6 rad/s up to the velocity below
     which 99 % of the moving time lies: within PDF_TOL plus the Student-t multiple of the MC's
@@ -601,13 +639,16 @@ def test_fp_velocity_pdf_against_monte_carlo(preset, V, duration, mc_reference):
 
 @functools.lru_cache(maxsize=None)
 def _refined_solution(preset, V):
-    return solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS,
-                                                "fp.refine": 2.0, "fp.form": "xu"}))
+    return solve_stationary(
+        load_scene(preset, {"V": V, "effects": _MC_EFFECTS, "fp.refine": 2.0, "fp.form": "xu"})
+    )
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,V,duration", SLOW_CASES)
-def test_fp_velocity_pdf_converges_to_monte_carlo_under_refinement(preset, V, duration, mc_reference):
+def test_fp_velocity_pdf_converges_to_monte_carlo_under_refinement(
+    preset, V, duration, mc_reference
+):
     """At ``fp.refine = 2`` (8x the unknowns, 1.5-3 min a case) P(v) over the same range is
     within PDF_GRID_TOL_REFINED (8 %) plus the Student-t multiple of the MC's standard error
     (false alarm 1e-3 per bin), and its largest error is below half the automatic grid's:
@@ -636,13 +677,21 @@ STRICT_RUNS = 16
 #: the FP grids at which all five 2-D cases are within the Monte Carlo's statistical error:
 #: ``fp.refine = 4``, and only what carries that error refined as much (nv x 4, the graded u
 #: cells' growth 1.25^(1/4)), ~9x faster; measured: docs/fokker_planck.md, (2-D) section
-STRICT_GRIDS = {"refine4": {"refine": 4.0},
-                "nv640_growth": {"nv": 640, "u_growth": round(1.25 ** 0.25, 4)}}
+STRICT_GRIDS = {
+    "refine4": {"refine": 4.0},
+    "nv640_growth": {"nv": 640, "u_growth": round(1.25**0.25, 4)},
+}
 
 
 def _strict_reference(mc_reference, preset, V, duration, effects=_MC_EFFECTS_2D):
-    return mc_reference(preset, V, runs=STRICT_RUNS, duration=duration / 8.0, effects=effects,
-                        dt_divisor=MC_DT_DIVISOR_STRICT)
+    return mc_reference(
+        preset,
+        V,
+        runs=STRICT_RUNS,
+        duration=duration / 8.0,
+        effects=effects,
+        dt_divisor=MC_DT_DIVISOR_STRICT,
+    )
 
 
 def _strict_agreement(mc, sol):
@@ -669,8 +718,9 @@ def test_fp_2d_within_the_monte_carlo_statistical_error(preset, V, duration, gri
     (Student-t bound, Bonferroni over the bins, false alarm 1e-3 per test; relative standard
     errors 0.2-0.7 % per bin).  1-8 min of Monte Carlo a case (shared), 0.2-4 min of FP."""
     mc = _strict_reference(mc_reference, preset, V, duration)
-    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D}),
-                           grid=STRICT_GRIDS[grid])
+    sol = solve_stationary(
+        load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D}), grid=STRICT_GRIDS[grid]
+    )
     assert sol.dimension == 2
     _assert_strict_pass(mc, sol)
 
@@ -682,8 +732,9 @@ def test_fp_2d_statistical_agreement_rejects_first_order(mc_reference):
     must fail the same criterion against the same reference."""
     preset, V, duration = SLOW_CASES[1]
     mc = _strict_reference(mc_reference, preset, V, duration)
-    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D}),
-                           grid={"order": 1})
+    sol = solve_stationary(
+        load_scene(preset, {"V": V, "effects": _MC_EFFECTS_2D}), grid={"order": 1}
+    )
     res = _strict_agreement(mc, sol)
     assert not res["passed"]
     assert res["max_z"] > 2.0 * res["critical"]  # by far, not by a hair (measured 24 vs 6.2)
@@ -692,17 +743,20 @@ def test_fp_2d_statistical_agreement_rejects_first_order(mc_reference):
 #: the 3-D (full-model) cases with the grid on which each reaches the strict target, the
 #: cheapest found (its measurements and the grids that failed: docs/fokker_planck.md,
 #: "Within the Monte Carlo's statistical error (3-D)" and "Which cells to add first (3-D)")
-STRICT_GRIDS_3D = {("couette-2006", 1e-3): {"refine": 2.5},
-                   ("couette-2006", 1e-2): {"refine": 3.2},
-                   ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.0746, "nx": 96},
-                   ("couette-2006-k0.12", 1e-2): {"nv": 320, "u_growth": 1.0746, "nx": 128},
-                   ("couette-2006-k0.9", 1e-2): {"nv": 384, "u_growth": 1.0574, "nx": 128}}
+STRICT_GRIDS_3D = {
+    ("couette-2006", 1e-3): {"refine": 2.5},
+    ("couette-2006", 1e-2): {"refine": 3.2},
+    ("couette-2006", 1e-1): {"nv": 320, "u_growth": 1.0746, "nx": 96},
+    ("couette-2006-k0.12", 1e-2): {"nv": 320, "u_growth": 1.0746, "nx": 128},
+    ("couette-2006-k0.9", 1e-2): {"nv": 384, "u_growth": 1.0574, "nx": 128},
+}
 
 
 @pytest.mark.slow
 @pytest.mark.huge  # 17-89 min and 2.4-12.9 GB a case
-@pytest.mark.parametrize("preset,V,duration",
-                         [c for c in SLOW_CASES if (c[0], c[1]) in STRICT_GRIDS_3D])
+@pytest.mark.parametrize(
+    "preset,V,duration", [c for c in SLOW_CASES if (c[0], c[1]) in STRICT_GRIDS_3D]
+)
 def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration, mc_reference):
     """The issue's target in the full model (3-D (v, x, u) form): on the grid of
     STRICT_GRIDS_3D, P(v) on every bin from 1e-6 rad/s to the 99 % point and the stuck fraction
@@ -715,8 +769,10 @@ def test_fp_3d_within_the_monte_carlo_statistical_error(preset, V, duration, mc_
     coarse = _slow_solution(preset, V)  # the automatic grid, shared with the other slow tests
     res = _strict_agreement(mc, coarse)
     assert res["max_z"] > 2.0 * res["critical"]  # measured 2.7-17x the bound (~6.2)
-    sol = solve_stationary(load_scene(preset, {"V": V, "effects": _MC_EFFECTS, "fp.form": "xu"}),
-                           grid=STRICT_GRIDS_3D[(preset, V)])
+    sol = solve_stationary(
+        load_scene(preset, {"V": V, "effects": _MC_EFFECTS, "fp.form": "xu"}),
+        grid=STRICT_GRIDS_3D[(preset, V)],
+    )
     assert sol.dimension == 3
     _assert_strict_pass(mc, sol)
 
@@ -742,12 +798,14 @@ def test_statistical_agreement_has_its_false_alarm_rate_and_power():
     for _ in range(n):
         dens = mu * (1.0 + 0.02 * rng.standard_normal((16, mu.size)))
         sf = 0.5 + 0.01 * rng.standard_normal(16)
-        ref = MonteCarloReference(V=0.01, dt=1e-3, duration=1.0, stuck_fractions=sf,
-                                  densities=dens, edges=edges)
+        ref = MonteCarloReference(
+            V=0.01, dt=1e-3, duration=1.0, stuck_fractions=sf, densities=dens, edges=edges
+        )
         res = ref.statistical_agreement(mu, 0.5, alpha=alpha, moving_share=1.0)
         assert res["bins"] == mu.size
-        assert res["passed"] == (res["max_z"] <= res["critical"]
-                                 and abs(res["stuck_z"]) <= res["stuck_critical"])
+        assert res["passed"] == (
+            res["max_z"] <= res["critical"] and abs(res["stuck_z"]) <= res["stuck_critical"]
+        )
         bins_failed += res["max_z"] > res["critical"]
         stuck_failed += abs(res["stuck_z"]) > res["stuck_critical"]
         shifted = ref.statistical_agreement(1.05 * mu, 0.5, alpha=alpha, moving_share=1.0)
@@ -755,17 +813,21 @@ def test_statistical_agreement_has_its_false_alarm_rate_and_power():
     lo, hi = stats.binom.ppf(1e-4, n, alpha), stats.binom.ppf(1.0 - 1e-4, n, alpha)
     assert lo <= bins_failed <= hi and lo <= stuck_failed <= hi, (bins_failed, stuck_failed)
     with pytest.raises(ValueError, match="runs"):
-        MonteCarloReference(V=0.01, dt=1e-3, duration=1.0, stuck_fractions=sf[:3],
-                            densities=dens[:3], edges=edges).statistical_agreement(mu, 0.5)
+        MonteCarloReference(
+            V=0.01, dt=1e-3, duration=1.0, stuck_fractions=sf[:3], densities=dens[:3], edges=edges
+        ).statistical_agreement(mu, 0.5)
     with pytest.raises(ValueError, match="alpha"):
         ref.statistical_agreement(mu, 0.5, alpha=0.0)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="the far tail of P(v) (the last 1 % of the moving time, 0.3-0.5 rad/s) "
-                          "is 1.5-7x the Monte Carlo's: f's law is widened by the x grid, and "
-                          "a Gaussian tail amplifies that (see f_variance_error)", strict=True,
-                   raises=AssertionError)
+@pytest.mark.xfail(
+    reason="the far tail of P(v) (the last 1 % of the moving time, 0.3-0.5 rad/s) "
+    "is 1.5-7x the Monte Carlo's: f's law is widened by the x grid, and "
+    "a Gaussian tail amplifies that (see f_variance_error)",
+    strict=True,
+    raises=AssertionError,
+)
 def test_fp_velocity_pdf_tail_against_monte_carlo(mc_reference):
     preset, V, duration = SLOW_CASES[1]
     mc = _slow_reference(mc_reference, preset, V, duration)
@@ -854,13 +916,17 @@ def test_sliding_f_law_is_exact_up_to_first_order_x_smearing():
     0.388, 0.255, 0.191 at nx = 32, 48, 64 (orders 1.04, 1.00)."""
     scene = _full(V=0.1)
     nxs = np.array([32, 48, 64])
-    err = np.array([solve_stationary(scene, grid={"nv": 32, "nx": int(n), "nu": 16,
-                                                  "order_x": False},
-                                     check="off").stats["f_variance_error"] for n in nxs])
+    err = np.array(
+        [
+            solve_stationary(
+                scene, grid={"nv": 32, "nx": int(n), "nu": 16, "order_x": False}, check="off"
+            ).stats["f_variance_error"]
+            for n in nxs
+        ]
+    )
     assert np.all(err > 0.0)  # numerical diffusion only adds variance
     order = np.polyfit(np.log(1.0 / nxs), np.log(err), 1)[0]  # slope of log err vs log h_x
     assert 0.8 <= order <= 1.2  # first-order upwind in x
-
 
 
 def test_3d_limited_x_flux_trades_the_identity_for_less_f_smearing():
@@ -871,8 +937,9 @@ def test_3d_limited_x_flux_trades_the_identity_for_less_f_smearing():
     -1.86e-3, -1.85e-3, -1.31e-3; -6.7e-4 at nx = 96)."""
     scene = _full(V=0.1)
     nxs = np.array([32, 48, 64])
-    sols = [solve_stationary(scene, grid={"nv": 32, "nx": int(n), "nu": 16}, check="off")
-            for n in nxs]
+    sols = [
+        solve_stationary(scene, grid={"nv": 32, "nx": int(n), "nu": 16}, check="off") for n in nxs
+    ]
     assert all(s.disc.info["order_x"] == 2 for s in sols)
     err = np.array([s.stats["f_variance_error"] for s in sols])
     assert np.all(err > 0.0)
@@ -897,8 +964,11 @@ def test_automatic_nx_resolves_f_whatever_its_width():
 def test_removed_full_model_forms_are_refused_by_name(coords):
     """The (v, f, u) and (v, f, x) forms were removed: the error names the key and the forms
     there are."""
-    with pytest.raises(SceneError, match=r"grid coords = '\w+': the full model's forms are "
-                                         r"'xu', 'hermite'") as exc:
+    with pytest.raises(
+        SceneError,
+        match=r"grid coords = '\w+': the full model's forms are "
+        r"'xu', 'hermite'",
+    ) as exc:
         discretise(_three_d(), grid={"coords": coords, "nv": 16, "nx": 24})
     assert exc.value.key == "coords" and "\n" not in str(exc.value)
 
@@ -971,10 +1041,12 @@ def test_f_smeared_from_the_start_is_not_widened_and_is_reported():
 
 
 def test_monte_carlo_reference_is_reproducible_and_checks_its_input():
-    mc = monte_carlo_reference("couette-2006", 0.1, runs=2, duration=200.0, effects=_MC_EFFECTS,
-                               trajectories=1)
-    again = monte_carlo_reference("couette-2006", 0.1, runs=2, duration=200.0,
-                                  effects=_MC_EFFECTS, trajectories=1, threads=1)
+    mc = monte_carlo_reference(
+        "couette-2006", 0.1, runs=2, duration=200.0, effects=_MC_EFFECTS, trajectories=1
+    )
+    again = monte_carlo_reference(
+        "couette-2006", 0.1, runs=2, duration=200.0, effects=_MC_EFFECTS, trajectories=1, threads=1
+    )
     assert np.array_equal(mc.stuck_fractions, again.stuck_fractions)  # seeded, any threads
     assert np.array_equal(mc.densities, again.densities)
     assert mc.stuck_fractions[0] != mc.stuck_fractions[1]  # independent streams per run
@@ -997,8 +1069,9 @@ def test_scene_key_x_order_selects_the_x_flux():
     assert discretise(_full(), grid=SMALL[3]).info["order_x"] == 2
     assert discretise(scene, grid={**SMALL[3], "order_x": True}).info["order_x"] == 2
     sol = solve_stationary(scene, grid=SMALL[3], check="off")
-    assert sol.V - sol.mean_velocity == pytest.approx(sol.stats["mean_velocity_defect"],
-                                                      abs=1e-11 * sol.V)  # exact identity
+    assert sol.V - sol.mean_velocity == pytest.approx(
+        sol.stats["mean_velocity_defect"], abs=1e-11 * sol.V
+    )  # exact identity
     with pytest.raises(SceneError, match="x_order"):
         load_scene("couette-2006", {"fp.x_order": 3})
 
@@ -1009,20 +1082,22 @@ def test_scene_key_refine_scales_every_form():
     the grid argument overrides the scene; out of range is a SceneError naming the key."""
     full = _full(V=0.01)
     base, fine = discretise(full), discretise(full, grid={"refine": 2})
-    assert np.array_equal(discretise(full, grid={"refine": 1}).generator.data,
-                          base.generator.data)
+    assert np.array_equal(discretise(full, grid={"refine": 1}).generator.data, base.generator.data)
     assert fine.axes["v"].n == 2 * base.axes["v"].n
     assert fine.axes["x"].n == 2 * base.axes["x"].n
     assert fine.info["u_growth"] == pytest.approx(base.info["u_growth"] ** 0.5, rel=1e-12)
     assert fine.info["refine"] == 2.0 and base.info["refine"] == 1.0
     # a given count is scaled too, and the scene key acts like the grid key
-    scene = load_scene("couette-2006", {"effects": _MC_EFFECTS, "V": 0.01, "fp.refine": 0.5, "fp.form": "xu"})
+    scene = load_scene(
+        "couette-2006", {"effects": _MC_EFFECTS, "V": 0.01, "fp.refine": 0.5, "fp.form": "xu"}
+    )
     assert discretise(scene, grid={"nv": 40}).axes["v"].n == 20
     assert discretise(scene, grid={"refine": 1.0}).axes["v"].n == base.axes["v"].n
     # the 1-D and 2-D forms
     abbm = load_scene("abbm")
-    assert discretise(abbm, grid={"refine": 1.5}).axes["v"].n == \
-        round(1.5 * discretise(abbm).axes["v"].n)
+    assert discretise(abbm, grid={"refine": 1.5}).axes["v"].n == round(
+        1.5 * discretise(abbm).axes["v"].n
+    )
     two = _two_d(V=0.01)
     assert discretise(two, grid={"refine": 2}).axes["v"].n == 2 * discretise(two).axes["v"].n
     for bad in (0.1, 9.0):

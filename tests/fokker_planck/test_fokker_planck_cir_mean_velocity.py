@@ -22,8 +22,11 @@ def _drift_of_nodes(disc):
     G = disc.generator.tocoo()
     nodes = disc.info["nodes"]
     off = G.row != G.col
-    return np.bincount(G.col[off], weights=G.data[off] * (nodes[G.row[off]] - nodes[G.col[off]]),
-                       minlength=nodes.size)
+    return np.bincount(
+        G.col[off],
+        weights=G.data[off] * (nodes[G.row[off]] - nodes[G.col[off]]),
+        minlength=nodes.size,
+    )
 
 
 @pytest.mark.parametrize("V, nv", [(0.02, 400), (0.003, 100), (0.1, 1600)])
@@ -34,8 +37,9 @@ def test_cir_mean_velocity_is_V_as_a_discrete_identity(V, nv):
     k, gam = p["k"], p["gamma"]
     nodes, m = disc.info["nodes"], sol.masses
     # the cell velocities are those of the spring's drift: gamma dv/dt = k (V - v_i) per cell
-    assert np.allclose(k * (V - disc.v_mean), gam * _drift_of_nodes(disc), rtol=0.0,
-                       atol=1e-12 * k * V)
+    assert np.allclose(
+        k * (V - disc.v_mean), gam * _drift_of_nodes(disc), rtol=0.0, atol=1e-12 * k * V
+    )
     # hence V - <v> = (gamma/k) node . (G m), the stationary solve's residual, to round-off of
     # the rates (which span 1e-1 .. 1e9 1/s on the geometric grid)
     resid = gam / k * float(nodes @ (disc.generator @ m))

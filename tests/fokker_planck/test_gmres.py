@@ -43,8 +43,9 @@ def test_an_exact_preconditioner_solves_in_one_step():
     Ad = A.toarray()
     x_true = np.cos(np.arange(n))
     b = A @ x_true
-    x, steps, scaled = gmres_rate_scaled(A, b, None, lambda y: np.linalg.solve(Ad, y), 1e-12,
-                                         rtol=1e-3, tighten=1e-2, max_cycles=4)
+    x, steps, scaled = gmres_rate_scaled(
+        A, b, None, lambda y: np.linalg.solve(Ad, y), 1e-12, rtol=1e-3, tighten=1e-2, max_cycles=4
+    )
     assert steps == 1
     assert scaled <= 1e-12
     assert np.abs(x - x_true).max() <= 1e-12  # a dense solve of condition ~1e2
@@ -60,9 +61,18 @@ def test_restarted_cycles_stop_on_the_rate_scaled_residual():
     b = A @ x_true
     dinv = 1.0 / A.diagonal()
     seen = []
-    x, steps, scaled = gmres_rate_scaled(A, b, None, lambda y: dinv * y, 1e-12, rtol=1e-3,
-                                         tighten=1e-2, max_cycles=400, restart=3,
-                                         on_cycle=seen.append)
+    x, steps, scaled = gmres_rate_scaled(
+        A,
+        b,
+        None,
+        lambda y: dinv * y,
+        1e-12,
+        rtol=1e-3,
+        tighten=1e-2,
+        max_cycles=400,
+        restart=3,
+        on_cycle=seen.append,
+    )
     assert scaled <= 1e-12
     assert scaled == rate_scaled_residual(A @ x - b, np.abs(A.diagonal()), x)
     assert len(seen) >= 1 and seen[-1] < steps <= 3 * (len(seen) + 1)
@@ -76,8 +86,9 @@ def test_a_warm_start_at_the_solution_takes_no_further_cycle():
     A = _birth_death(n, 2.0, 1.0)
     x_true = np.arange(1.0, n + 1.0)
     b = A @ x_true
-    x, steps, scaled = gmres_rate_scaled(A, b, x_true, lambda y: y, 1e-12, rtol=1e-3,
-                                         tighten=1e-2, max_cycles=4)
+    x, steps, scaled = gmres_rate_scaled(
+        A, b, x_true, lambda y: y, 1e-12, rtol=1e-3, tighten=1e-2, max_cycles=4
+    )
     assert steps == 0 and scaled == 0.0
     assert np.array_equal(x, x_true)
 
@@ -88,10 +99,24 @@ def test_not_converging_is_a_one_line_error_naming_the_system():
     n = 200
     A = _birth_death(n, 40.0, 25.0)
     b = np.ones(n)
-    with pytest.raises(ResolutionError, match=r"GMRES did not converge on the test system "
-                                              r"\(scaled residual .* after 2 steps\); do X") as exc:
-        gmres_rate_scaled(A, b, None, lambda y: y, 1e-12, rtol=1e-3, tighten=1e-2,
-                          max_cycles=2, restart=1, what="the test system", advice="do X")
+    with pytest.raises(
+        ResolutionError,
+        match=r"GMRES did not converge on the test system "
+        r"\(scaled residual .* after 2 steps\); do X",
+    ) as exc:
+        gmres_rate_scaled(
+            A,
+            b,
+            None,
+            lambda y: y,
+            1e-12,
+            rtol=1e-3,
+            tighten=1e-2,
+            max_cycles=2,
+            restart=1,
+            what="the test system",
+            advice="do X",
+        )
     assert "\n" not in str(exc.value)
 
 
@@ -114,9 +139,19 @@ def test_flexible_cycles_pass_the_rounding_floor_of_a_single_precision_precondit
     plain = rate_scaled_residual(A @ x - b, np.abs(A.diagonal()), x)
     assert plain > 1e-10  # the rounding floor of the plain cycle
     cycles = []
-    x, steps, scaled = gmres_rate_scaled(A, b, None, precond, 1e-12, rtol=1e-14, tighten=1.0,
-                                         max_cycles=4, restart=n, on_cycle=cycles.append,
-                                         flexible=np.float32)
+    x, steps, scaled = gmres_rate_scaled(
+        A,
+        b,
+        None,
+        precond,
+        1e-12,
+        rtol=1e-14,
+        tighten=1.0,
+        max_cycles=4,
+        restart=n,
+        on_cycle=cycles.append,
+        flexible=np.float32,
+    )
     assert not cycles and scaled <= 1e-12  # one cycle, ended by the in-cycle check
     assert scaled == rate_scaled_residual(A @ x - b, np.abs(A.diagonal()), x)
     assert steps <= 8  # an inverse to float32 rounding: a few steps
@@ -147,8 +182,9 @@ def test_the_compiled_factor_applies_superlus_incomplete_lu(single):
     order = rng.permutation(n)
     Ap = A[order][:, order].tocsc()
     dtype = np.float32 if single else np.float64
-    lu = spla.spilu(Ap.astype(dtype), drop_tol=1e-3, fill_factor=10, permc_spec="NATURAL",
-                    diag_pivot_thresh=0.0)
+    lu = spla.spilu(
+        Ap.astype(dtype), drop_tol=1e-3, fill_factor=10, permc_spec="NATURAL", diag_pivot_thresh=0.0
+    )
     fac = CompiledFactor(lu.L, lu.U, lu.perm_r, lu.perm_c)
     assert fac.nnz == lu.L.nnz + lu.U.nnz
     b = rng.random(n)

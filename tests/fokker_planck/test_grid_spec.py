@@ -26,8 +26,10 @@ def _xu(**over):
 
 
 def test_a_mapping_is_resolved_once_into_typed_fields():
-    spec = grid_spec(_two_d(**{"fp.nv": 30, "fp.refine": 1.5}),
-                     {"nu": 36, "u_range": [0.1, 0.5], "order": 1, "v_max": None})
+    spec = grid_spec(
+        _two_d(**{"fp.nv": 30, "fp.refine": 1.5}),
+        {"nu": 36, "u_range": [0.1, 0.5], "order": 1, "v_max": None},
+    )
     assert isinstance(spec, GridSpec) and spec.form == 2 and spec.dimension == 2
     assert (spec.nv, spec.nu, spec.nx, spec.refine, spec.order) == (30, 36, 0, 1.5, 1)
     assert spec.u_range == (0.1, 0.5) and spec.v_max is None and spec.widened == frozenset()
@@ -40,9 +42,11 @@ def test_a_mapping_is_resolved_once_into_typed_fields():
         solve_stationary(_two_d(), grid=spec)
 
 
-@pytest.mark.parametrize("scene,grid", [(_two_d, {"nv": 24, "nu": 24}),
-                                        (_xu, {"nv": 16, "nx": 16, "nu": 12, "q_ratio": 3.0})],
-                         ids=["2-D", "xu"])
+@pytest.mark.parametrize(
+    "scene,grid",
+    [(_two_d, {"nv": 24, "nu": 24}), (_xu, {"nv": 16, "nx": 16, "nu": 12, "q_ratio": 3.0})],
+    ids=["2-D", "xu"],
+)
 def test_a_grid_spec_gives_the_generator_of_its_mapping(scene, grid):
     sc = scene()
     a = discretise(sc, grid=grid)
@@ -54,10 +58,11 @@ def test_nu_is_the_u_cells_of_the_uniform_spacing_in_every_form_with_u():
     """fp.nu = n: the uniform u spacing is the (automatic) u range over n in the 2-D, Hermite
     and (v, x, u) forms, so 2n halves it; the graded cells at the release line come on top
     (more u cells than n)."""
-    scenes = {"2-D": lambda n: _two_d(**{"fp.nu": n}),
-              "hermite": lambda n: load_scene("couette-2006", {"fp.form": "hermite",
-                                                               "fp.nu": n}),
-              "xu": lambda n: _xu(**{"fp.nu": n, "fp.nv": 16, "fp.nx": 16})}
+    scenes = {
+        "2-D": lambda n: _two_d(**{"fp.nu": n}),
+        "hermite": lambda n: load_scene("couette-2006", {"fp.form": "hermite", "fp.nu": n}),
+        "xu": lambda n: _xu(**{"fp.nu": n, "fp.nv": 16, "fp.nx": 16}),
+    }
     for name, scene in scenes.items():
         d30, d60 = (discretise(scene(n)) for n in (30, 60))
         d30, d60 = (getattr(d, "base", d) for d in (d30, d60))  # the Hermite form's block
@@ -66,22 +71,43 @@ def test_nu_is_the_u_cells_of_the_uniform_spacing_in_every_form_with_u():
         assert d30.axes["u"].n > 30 and d60.axes["u"].n > 60, name
 
 
-@pytest.mark.parametrize("scene,grid,words", [
-    (lambda: _two_d(**{"fp.nx": 40}), None,
-     "fp.nx = 40 sets the x cells of the (v, x, u) form; the 2-D (v, u) form has no x axis: "
-     "its u cells are fp.nu"),
-    (_two_d, {"nv": 40, "nx": 40},
-     "grid nx = 40 sets the x cells of the (v, x, u) form; the 2-D (v, u) form has no x axis: "
-     "its u cells are grid nu"),
-    (_two_d, {"coords": "hermite", "nx": 40}, "Hermite-in-f (v, u) form has no x axis"),
-    (lambda: load_scene("abbm"), {"nu": 40},
-     "grid nu = 40 is not used by the 1-D (v) form of this scene; its grid keys are grid nv"),
-    (_two_d, {"nv": 40, "nz": 4}, "grid key 'nz' is unknown; the grid keys are nv, nx, nu"),
-    (_two_d, {"nv": 40.5}, "grid nv = 40.5: must be an integer >= 0"),
-    (_two_d, {"u_range": (0.1,)}, "grid u_range = (0.1,): must be a pair (low, high)"),
-    (_two_d, {"v_max": "big"}, "grid v_max = 'big': must be a finite float"),
-], ids=["fp.nx 2-D", "grid nx 2-D", "grid nx 2-D Hermite", "grid nu 1-D", "unknown key",
-        "count", "range", "float"])
+@pytest.mark.parametrize(
+    "scene,grid,words",
+    [
+        (
+            lambda: _two_d(**{"fp.nx": 40}),
+            None,
+            "fp.nx = 40 sets the x cells of the (v, x, u) form; the 2-D (v, u) form has no x axis: "
+            "its u cells are fp.nu",
+        ),
+        (
+            _two_d,
+            {"nv": 40, "nx": 40},
+            "grid nx = 40 sets the x cells of the (v, x, u) form; the 2-D (v, u) form has no x axis: "
+            "its u cells are grid nu",
+        ),
+        (_two_d, {"coords": "hermite", "nx": 40}, "Hermite-in-f (v, u) form has no x axis"),
+        (
+            lambda: load_scene("abbm"),
+            {"nu": 40},
+            "grid nu = 40 is not used by the 1-D (v) form of this scene; its grid keys are grid nv",
+        ),
+        (_two_d, {"nv": 40, "nz": 4}, "grid key 'nz' is unknown; the grid keys are nv, nx, nu"),
+        (_two_d, {"nv": 40.5}, "grid nv = 40.5: must be an integer >= 0"),
+        (_two_d, {"u_range": (0.1,)}, "grid u_range = (0.1,): must be a pair (low, high)"),
+        (_two_d, {"v_max": "big"}, "grid v_max = 'big': must be a finite float"),
+    ],
+    ids=[
+        "fp.nx 2-D",
+        "grid nx 2-D",
+        "grid nx 2-D Hermite",
+        "grid nu 1-D",
+        "unknown key",
+        "count",
+        "range",
+        "float",
+    ],
+)
 def test_bad_grid_keys_are_one_line_scene_errors(scene, grid, words):
     with pytest.raises(SceneError) as err:
         discretise(scene(), grid=grid)

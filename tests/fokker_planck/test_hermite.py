@@ -7,7 +7,13 @@ import pytest
 
 from stickslip.errors import ResolutionError, ResolutionWarning, SceneError
 from stickslip.fokker_planck import discretise, log_edges, solve_stationary
-from stickslip.fokker_planck.forms.hermite import DEFAULT_HERMITE, HERMITE_U_GROWTH, HERMITE_U_GROWTH_BELOW, HermiteDiscretisation, hermite_functions
+from stickslip.fokker_planck.forms.hermite import (
+    DEFAULT_HERMITE,
+    HERMITE_U_GROWTH,
+    HERMITE_U_GROWTH_BELOW,
+    HermiteDiscretisation,
+    hermite_functions,
+)
 from stickslip.scene import load_scene
 
 _FULL = "inertia,friction,brownian,confinement,stick"
@@ -24,8 +30,7 @@ def _fp_errors():
 
 
 def _scene(effects=_FULL, **over):
-    return load_scene("couette-2006", {"effects": effects, "V": 0.01, "fp.form": "hermite",
-                                       **over})
+    return load_scene("couette-2006", {"effects": effects, "V": 0.01, "fp.form": "hermite", **over})
 
 
 def test_hermite_form_is_chosen_by_its_key():
@@ -33,17 +38,24 @@ def test_hermite_form_is_chosen_by_its_key():
     (fp.form = auto, or absent); the (v, x, u) finite volumes stay selectable."""
     auto = load_scene("couette-2006", {"effects": _FULL, "V": 0.01})
     assert isinstance(discretise(auto, grid=SMALL), HermiteDiscretisation)
-    assert isinstance(discretise(auto.replace(**{"fp.form": "auto"}), grid=SMALL),
-                      HermiteDiscretisation)
+    assert isinstance(
+        discretise(auto.replace(**{"fp.form": "auto"}), grid=SMALL), HermiteDiscretisation
+    )
     disc = discretise(_scene())
     assert isinstance(disc, HermiteDiscretisation)
     assert disc.shape[0] == DEFAULT_HERMITE[0] and disc.modes == DEFAULT_HERMITE[2]
     assert disc.n_unknowns == disc.n_block * (DEFAULT_HERMITE[2] + 1)
     # the (v, x, u) finite volumes stay selectable, by the scene key or the grid
-    assert discretise(_scene(**{"fp.form": "xu"}), grid={"nv": 16, "nx": 16, "nu": 12}).coords \
-        == ("v", "x", "u")
-    assert discretise(_scene(), grid={"coords": "xu", "nv": 16, "nx": 16, "nu": 12}).coords \
-        == ("v", "x", "u")
+    assert discretise(_scene(**{"fp.form": "xu"}), grid={"nv": 16, "nx": 16, "nu": 12}).coords == (
+        "v",
+        "x",
+        "u",
+    )
+    assert discretise(_scene(), grid={"coords": "xu", "nv": 16, "nx": 16, "nu": 12}).coords == (
+        "v",
+        "x",
+        "u",
+    )
     assert discretise(_scene(**{"fp.modes": 3}), grid=SMALL).modes == 3
 
 
@@ -56,15 +68,16 @@ def test_refine_scales_the_v_cells_and_the_graded_u_cells_only():
     assert fine.info["refine"] == 2.0
     for d, root in ((base, 1.0), (fine, 0.5)):
         info = d.base.info
-        assert info["u_growth"] == pytest.approx(HERMITE_U_GROWTH ** root, rel=1e-12)
-        assert info["u_growth_below"] == pytest.approx(HERMITE_U_GROWTH_BELOW ** root,
-                                                       rel=1e-7)  # a ratio of cell widths
+        assert info["u_growth"] == pytest.approx(HERMITE_U_GROWTH**root, rel=1e-12)
+        assert info["u_growth_below"] == pytest.approx(
+            HERMITE_U_GROWTH_BELOW**root, rel=1e-7
+        )  # a ratio of cell widths
     assert fine.base.info["h_u"] == base.base.info["h_u"]  # the uniform spacing is kept
     w, n0 = fine.axes["u"].widths, fine.base.info["n_below"]
     # the graded cells next to F0 grow by the release-side growth above and the stuck-side one
     # below (widths of 1e-7 N m as differences of edges near F0 = 0.55 N m: round-off ~1e-9)
-    assert w[n0 + 1] / w[n0] == pytest.approx(HERMITE_U_GROWTH ** 0.5, rel=1e-7)
-    assert w[n0 - 2] / w[n0 - 1] == pytest.approx(HERMITE_U_GROWTH_BELOW ** 0.5, rel=1e-7)
+    assert w[n0 + 1] / w[n0] == pytest.approx(HERMITE_U_GROWTH**0.5, rel=1e-7)
+    assert w[n0 - 2] / w[n0 - 1] == pytest.approx(HERMITE_U_GROWTH_BELOW**0.5, rel=1e-7)
     with pytest.raises(ResolutionError, match="u_growth_below = 1"):
         discretise(_scene(), grid={**SMALL, "u_growth_below": 1.0})
 
@@ -78,9 +91,15 @@ def test_refine_converges_at_second_order_in_the_velocity_pdf():
     scene = _scene(_A0)
     edges = log_edges(1e-6, 1.0, 10)
     w = np.diff(edges)
-    sols = {s: solve_stationary(scene, grid={"coords": "hermite", "modes": 0, "nv": 40,
-                                             "refine": s}, method="direct", check="off")
-            for s in (1, 2, 4, 8)}
+    sols = {
+        s: solve_stationary(
+            scene,
+            grid={"coords": "hermite", "modes": 0, "nv": 40, "refine": s},
+            method="direct",
+            check="off",
+        )
+        for s in (1, 2, 4, 8)
+    }
     pdf = {s: sol.velocity_pdf(edges) for s, sol in sols.items()}
     ref = pdf[8]
     above = np.cumsum((ref * w)[::-1])[::-1]
@@ -111,11 +130,18 @@ def test_a0_at_n0_reproduces_the_2d_form_exactly():
     scene = _scene(_A0)
     growths = {"u_growth": HERMITE_U_GROWTH, "u_growth_below": HERMITE_U_GROWTH_BELOW}
     for order in (1, 2):
-        two = solve_stationary(scene, grid={"nv": 40, "nu": 40, "order": order, **growths},
-                               method="direct", check="off")
-        her = solve_stationary(scene, grid={"coords": "hermite", "nu": 40, "nv": 40,
-                                            "modes": 0, "order": order},
-                               method="direct", check="off")
+        two = solve_stationary(
+            scene,
+            grid={"nv": 40, "nu": 40, "order": order, **growths},
+            method="direct",
+            check="off",
+        )
+        her = solve_stationary(
+            scene,
+            grid={"coords": "hermite", "nu": 40, "nv": 40, "modes": 0, "order": order},
+            method="direct",
+            check="off",
+        )
         assert her.disc.axes["u"].n == two.disc.axes["u"].n
         assert two.dimension == 2 and her.stats["grid"]["modes"] == 0
         assert her.masses.shape == two.masses.shape
@@ -136,8 +162,10 @@ def mode_sequence():
         # the low truncations of a convergence study are unresolved by design: their negative
         # parts are what the scan measures (test_velocity_pdf_is_non_negative...), not a failure
         warnings.simplefilter("ignore", ResolutionWarning)
-        sols = {N: solve_stationary(scene, grid={**SMALL, "modes": N}, method="direct",
-                                    check="off") for N in range(8)}
+        sols = {
+            N: solve_stationary(scene, grid={**SMALL, "modes": N}, method="direct", check="off")
+            for N in range(8)
+        }
     return sols
 
 
@@ -164,8 +192,9 @@ def test_mass_and_mean_velocity_identities(mode_sequence):
         st = sol.stats
         assert st["mass_error"] <= 1e-12
         # to the round-off of the coupled solve (measured up to 1.2e-11 V at N = 3)
-        assert sol.V - sol.mean_velocity == pytest.approx(st["mean_velocity_defect"],
-                                                          abs=1e-10 * sol.V)
+        assert sol.V - sol.mean_velocity == pytest.approx(
+            st["mean_velocity_defect"], abs=1e-10 * sol.V
+        )
         assert abs(sol.mean_velocity / sol.V - 1.0) <= 1e-3  # the leak itself is small
         d = sol.disc
         end_rate = d.info["coupling_end"]
@@ -199,8 +228,7 @@ def test_spring_extension_marginal_keeps_the_mass_and_the_mean(mode_sequence):
         mean_u = np.sum(ru * np.diff(eu) * 0.5 * (eu[1:] + eu[:-1]))
         mean_f = d.sigma * sol.modes[1].sum() if N >= 1 else 0.0
         # the x cells' midpoint rule on a density integrated exactly over the u cells
-        assert np.sum(rho * w * xc) == pytest.approx((mean_u + mean_f) / d.params["k"],
-                                                     rel=1e-9)
+        assert np.sum(rho * w * xc) == pytest.approx((mean_u + mean_f) / d.params["k"], rel=1e-9)
     with pytest.raises(KeyError, match="no coordinate 'z'"):
         sol.marginal("z")
 
@@ -246,8 +274,7 @@ def test_krylov_and_direct_solves_agree():
     assert k.stuck_fraction == pytest.approx(d.stuck_fraction, abs=1e-8)
 
 
-@pytest.mark.parametrize("order,single", [("built", False), ("u-major", False),
-                                          ("built", True)])
+@pytest.mark.parametrize("order,single", [("built", False), ("u-major", False), ("built", True)])
 def test_the_ilu_settings_do_not_change_the_answer(order, single, monkeypatch):
     """The speed settings of the Krylov solve (the ILU's u-major order, its single precision)
     give the answer of the settings before them: each against the default (u-major, single)
@@ -281,8 +308,7 @@ def test_fp_summary_and_plot_use_the_hermite_form(tmp_path):
     out = fp_summary(scene, keep=True)
     json.dumps({k: v for k, v in out.items() if k != "solutions"})
     run = out["runs"][0]
-    assert run["solver"]["grid"] == {"v": 40, "u": out["solutions"][0].disc.shape[1],
-                                     "modes": 3}
+    assert run["solver"]["grid"] == {"v": 40, "u": out["solutions"][0].disc.shape[1], "modes": 3}
     assert run["solver"]["form"].startswith("full model, Hermite")
     assert 0.0 < run["stuck_fraction"] < 1.0
     plot_fp(out["solutions"][0], tmp_path / "joint.png")
@@ -305,9 +331,13 @@ def test_scene_keys_of_the_hermite_form():
 # --- against the Monte Carlo, within its statistical error ---------------------------------
 
 #: the five couette cases (preset, V in rad/s, the slow tests' MC duration in s)
-CASES = [("couette-2006", 1e-3, 1.5e6), ("couette-2006", 1e-2, 2e5),
-         ("couette-2006", 1e-1, 4e4), ("couette-2006-k0.12", 1e-2, 2e5),
-         ("couette-2006-k0.9", 1e-2, 2e5)]
+CASES = [
+    ("couette-2006", 1e-3, 1.5e6),
+    ("couette-2006", 1e-2, 2e5),
+    ("couette-2006", 1e-1, 4e4),
+    ("couette-2006-k0.12", 1e-2, 2e5),
+    ("couette-2006-k0.9", 1e-2, 2e5),
+]
 #: The one refinement of the strict test, fp.refine = 2 in all five cases (nv 320, the graded
 #: u cells' growths to their square root; 8.9e5 unknowns, ~100 CPU s, 1.4 GB at k = 0.9):
 #: measured in docs/fokker_planck_hermite.md.
@@ -320,8 +350,9 @@ def _strict_reference(mc_reference, preset, V, duration):
     ``mc_reference``), 3-20 min of Monte Carlo a case."""
     from stickslip.fokker_planck.compare import MC_DT_DIVISOR_STRICT
 
-    return mc_reference(preset, V, runs=16, duration=duration / 8.0, effects=_FULL,
-                        dt_divisor=MC_DT_DIVISOR_STRICT)
+    return mc_reference(
+        preset, V, runs=16, duration=duration / 8.0, effects=_FULL, dt_divisor=MC_DT_DIVISOR_STRICT
+    )
 
 
 @pytest.mark.slow
@@ -335,8 +366,10 @@ def test_hermite_within_the_monte_carlo_statistical_error(preset, V, duration, m
     mc = _strict_reference(mc_reference, preset, V, duration)
     scene = load_scene(preset, {"V": V, "effects": _FULL, "fp.form": "hermite"})
     coarse = solve_stationary(scene)
-    assert abs(coarse.stuck_fraction - mc.stuck_fraction) <= 0.001 + \
-        mc.t_bound(1e-3) * mc.stuck_fraction_sem
+    assert (
+        abs(coarse.stuck_fraction - mc.stuck_fraction)
+        <= 0.001 + mc.t_bound(1e-3) * mc.stuck_fraction_sem
+    )
     # the default grid's P(v) targets: 2 % over the 99 % range, 10 % on the far tail's bins
     # resolved to 30 %, each plus the Student-t multiple of the bin's standard error
     # (Bonferroni over the bins, false alarm 1e-3)
@@ -345,8 +378,10 @@ def test_hermite_within_the_monte_carlo_statistical_error(preset, V, duration, m
     tail = mc.resolved(0.3) & ~bulk & (mc.edges[:-1] >= 1e-6)
     for mask, tol in ((bulk, 0.02), (tail, 0.10)):
         t = mc.t_bound(1e-3, max(int(mask.sum()), 1))
-        assert np.all(np.abs(fp - m)[mask] <= tol * m[mask] + t * se[mask]), \
-            (tol, np.abs(fp / m - 1.0)[mask].max())
+        assert np.all(np.abs(fp - m)[mask] <= tol * m[mask] + t * se[mask]), (
+            tol,
+            np.abs(fp / m - 1.0)[mask].max(),
+        )
     sol = solve_stationary(scene, grid={"refine": STRICT_REFINE})
     res = mc.statistical_agreement(sol.velocity_pdf(mc.edges), sol.stuck_fraction)
     assert res["bins"] >= 40  # 1e-6 rad/s to the cut-off at 10 bins per decade
@@ -370,8 +405,16 @@ def test_negative_parts_beyond_the_tolerance_are_warned_of():
 def _auto_scene(**over):
     """A full-model scene in the automatic form (no fp.form key), on the quick stability
     grid (24 v cells, 48 u cells of the Hermite blocks)."""
-    return load_scene("couette-2006", {"effects": _FULL, "V": 0.01, "fp.nv": 24, "fp.nu": 48,
-                                       **{k: repr(float(v)) for k, v in over.items()}})
+    return load_scene(
+        "couette-2006",
+        {
+            "effects": _FULL,
+            "V": 0.01,
+            "fp.nv": 24,
+            "fp.nu": 48,
+            **{k: repr(float(v)) for k, v in over.items()},
+        },
+    )
 
 
 def _check_automatic_answer(scene):
@@ -410,8 +453,11 @@ def _check_automatic_answer(scene):
         assert "(v, x, u) finite volumes answered" in st["form_reason"]
         # fp.nv is kept, the Hermite form's nu is not passed on
         assert st["grid"]["v"] == 24 and st["hermite_attempt"]["grid"]["v"] == 24
-        fp = {f"fp.{k}": str(v) for k, v in scene.fp.items()
-              if k not in ("nu", "form") and v is not None}
+        fp = {
+            f"fp.{k}": str(v)
+            for k, v in scene.fp.items()
+            if k not in ("nu", "form") and v is not None
+        }
         with warnings.catch_warnings(record=True) as direct:
             warnings.simplefilter("always")
             xu = solve_stationary(scene.replace(**fp, **{"fp.form": "xu", "fp.nu": "0"}))
@@ -437,9 +483,7 @@ def test_automatic_form_falls_back_on_the_finite_volumes_where_hermite_is_negati
     assert sol.mean_velocity / sol.V == pytest.approx(1.0, abs=1e-3)  # measured 0.99993
 
 
-
-def test_automatic_form_falls_back_on_the_finite_volumes_where_the_hermite_solve_fails(
-        monkeypatch):
+def test_automatic_form_falls_back_on_the_finite_volumes_where_the_hermite_solve_fails(monkeypatch):
     """A Hermite solve that raises ResolutionError (seen: GMRES stalling at a = 1000, V = 1 on
     the 24 x 48 grid with the default u growth) is not the user's error: the automatic form
     answers with the (v, x, u) finite volumes and says why; fp.form = hermite still raises."""
@@ -457,10 +501,13 @@ def test_automatic_form_falls_back_on_the_finite_volumes_where_the_hermite_solve
     with pytest.raises(ResolutionError, match="GMRES did not converge"):
         solve_stationary(scene.replace(**{"fp.form": "hermite"}), check="off")
 
+
 @pytest.mark.slow
-@pytest.mark.parametrize("over", [{"a": 1e3}, {"k": 0.01}, {"I": 3e-7, "V": 1.0},
-                                  {"a": 1e3, "V": 1.0}, {"I": 30.0}, {"D": 1.0}],
-                         ids=lambda o: "_".join(f"{k}{v:g}" for k, v in o.items()))
+@pytest.mark.parametrize(
+    "over",
+    [{"a": 1e3}, {"k": 0.01}, {"I": 3e-7, "V": 1.0}, {"a": 1e3, "V": 1.0}, {"I": 30.0}, {"D": 1.0}],
+    ids=lambda o: "_".join(f"{k}{v:g}" for k, v in o.items()),
+)
 def test_automatic_form_is_non_negative_at_the_stability_corners(over):
     """The other hard rows of the quick stability matrix (the Hermite negative mass after the
     paired coupling, measured: a = 1000 2.9e-3, k = 0.01 1.7e-3, I = 3e-7 with V = 1 5.4e-3,
@@ -491,15 +538,20 @@ def test_paired_coupling_keeps_a_stability_corner_positive():
         warnings.simplefilter("error", ResolutionWarning)
         sol = solve_stationary(scene, grid=quick, check="off")
     st = sol.stats
-    assert st["central_negative_mass"] == pytest.approx(central.stats["negative_mass"],
-                                                        rel=1e-6)  # the same first solve
+    assert st["central_negative_mass"] == pytest.approx(
+        central.stats["negative_mass"], rel=1e-6
+    )  # the same first solve
     assert sol.disc.info["coupling"] == "paired"
     assert st["negative_mass"] <= NEGATIVE_MASS_TOL
     assert st["negative_mass"] < 1e-2 * central.stats["negative_mass"]
-    assert st["joint_density_min"] <= 0.0 <= st["joint_density_min"] + 1e-2 * \
-        sol.joint_density_f(np.zeros(1)).max()  # reported, and small against the peak
-    assert sol.V - sol.mean_velocity == pytest.approx(st["mean_velocity_defect"],
-                                                      abs=1e-9 * sol.V)  # round-off
+    assert (
+        st["joint_density_min"]
+        <= 0.0
+        <= st["joint_density_min"] + 1e-2 * sol.joint_density_f(np.zeros(1)).max()
+    )  # reported, and small against the peak
+    assert sol.V - sol.mean_velocity == pytest.approx(
+        st["mean_velocity_defect"], abs=1e-9 * sol.V
+    )  # round-off
     # the automatic form (no fp.form key) takes this paired answer: no fallback needed
     auto = solve_stationary(scene.replace(**{"fp.form": "auto"}), grid=quick, check="off")
     assert auto.stats["form_answered"] == "hermite" and "hermite_attempt" not in auto.stats
@@ -541,10 +593,12 @@ def test_the_a_posteriori_mode_check_raises_a_truncated_count(monkeypatch):
     assert st["modes"] == hermite.MIN_AUTO_MODES + hermite.MODES_STEP
     assert f"raised to {st['modes']}" in st["modes_rule"]
     assert st["tail_mode_amplitude"] <= hermite.TAIL_MODE_TOL
-    asked = solve_stationary(scene.replace(**{"fp.modes": str(st["modes"])}), grid=SMALL,
-                             method="direct", check="off")
+    asked = solve_stationary(
+        scene.replace(**{"fp.modes": str(st["modes"])}), grid=SMALL, method="direct", check="off"
+    )
     assert np.abs(asked.modes - sol.modes).sum() <= 1e-8  # the same solve, to DC_TOL-level
-    six = solve_stationary(scene.replace(**{"fp.modes": "6"}), grid=SMALL, method="direct",
-                           check="off")
+    six = solve_stationary(
+        scene.replace(**{"fp.modes": "6"}), grid=SMALL, method="direct", check="off"
+    )
     assert six.stats["modes"] == 6 and six.stats["tail_mode_amplitude"] > hermite.TAIL_MODE_TOL
     assert "given" in six.stats["modes_rule"]

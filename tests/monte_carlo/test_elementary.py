@@ -29,8 +29,21 @@ def _fma_many(a, b, c):
 def _arguments(n, seed):
     """z log-uniform over the friction's range v/v0 in [1e-18, 1e3], with exact edge cases."""
     z = 10.0 ** np.random.default_rng(seed).uniform(-18.0, 3.0, n)
-    edges = [0.0, 5e-324, 2.0**-60, 2.0**-53, 2.0**-52, 1e-8, 2.0**-8, 0.5, 1.0, 2.0 - 2.0**-52,
-             3.0, 1000.0, 1023.0]
+    edges = [
+        0.0,
+        5e-324,
+        2.0**-60,
+        2.0**-53,
+        2.0**-52,
+        1e-8,
+        2.0**-8,
+        0.5,
+        1.0,
+        2.0 - 2.0**-52,
+        3.0,
+        1000.0,
+        1023.0,
+    ]
     return np.concatenate([edges, z])
 
 
@@ -80,8 +93,12 @@ def _ou_many(y):
 def test_ou_coefficients_against_the_closed_form():
     """q = 1 - e^{-y} and s = sqrt((1 - e^{-2y})/(2y)) of the confined force transition, both
     sides of the series' range (y < 1/64), compiled and in Python alike."""
-    y = np.concatenate([[1e-300, 2.0**-60, Q_SERIES_MAX * (1 - 2.0**-52), Q_SERIES_MAX, 0.5,
-                         30.0], 10.0 ** np.random.default_rng(4).uniform(-14.0, 1.5, 10**6)])
+    y = np.concatenate(
+        [
+            [1e-300, 2.0**-60, Q_SERIES_MAX * (1 - 2.0**-52), Q_SERIES_MAX, 0.5, 30.0],
+            10.0 ** np.random.default_rng(4).uniform(-14.0, 1.5, 10**6),
+        ]
+    )
     q, s = _ou_many(y)
     exact_q = -np.expm1(-y)
     exact_s = np.sqrt(-np.expm1(-2.0 * y) / (2.0 * y))

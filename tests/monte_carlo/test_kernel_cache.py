@@ -56,8 +56,7 @@ def _child(folder, env=None, wait=True, **args):
     env.pop("STICKSLIP_NO_CACHE", None)
     env.update(extra)
     cmd = [sys.executable, "-c", CHILD, json.dumps(dict(args, scene=SCENE))]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
-                            text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
     return proc if not wait else _result(proc)
 
 
@@ -227,12 +226,24 @@ def test_the_command_line_says_when_it_compiles(tmp_path):
     the kernel is kept; the next one, which loads it, says nothing of it."""
     env = dict(os.environ, STICKSLIP_CACHE_DIR=str(tmp_path / "kernels"))
     env.pop("STICKSLIP_NO_CACHE", None)
-    cmd = [sys.executable, "-m", "stickslip.cli", "run", SCENE[0], *[
-        a for s in SCENE[1:] for a in ("--set", s)], "--no-figures"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "stickslip.cli",
+        "run",
+        SCENE[0],
+        *[a for s in SCENE[1:] for a in ("--set", s)],
+        "--no-figures",
+    ]
     errs = []
     for i in range(2):
-        proc = subprocess.run([*cmd, "--out", str(tmp_path / f"out{i}")], capture_output=True,
-                              text=True, env=env, timeout=240)
+        proc = subprocess.run(
+            [*cmd, "--out", str(tmp_path / f"out{i}")],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=240,
+        )
         assert proc.returncode == 0, proc.stderr
         errs.append(proc.stderr)
     assert "compiling the kernel" in errs[0] and str(tmp_path / "kernels") in errs[0]
@@ -265,8 +276,13 @@ def test_the_fixed_step_baseline_is_cached_on_disk_too(tmp_path):
     env.pop("STICKSLIP_NO_CACHE", None)
     runs = []
     for _ in range(2):
-        proc = subprocess.run([sys.executable, "-c", FIXED_STEP_CHILD, *SCENE], env=env,
-                              capture_output=True, text=True, timeout=240)
+        proc = subprocess.run(
+            [sys.executable, "-c", FIXED_STEP_CHILD, *SCENE],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=240,
+        )
         assert proc.returncode == 0, proc.stderr
         runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
     first, second = runs

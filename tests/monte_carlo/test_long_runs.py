@@ -45,8 +45,16 @@ def _rss() -> int:
 
 
 def _problem(V=0.01):
-    scene = ss.load_scene("couette-2006", {"effects": EFFECTS, "observe": "velocity_pdf",
-                                           "trajectories": "1", "duration": "1.0", "V": repr(V)})
+    scene = ss.load_scene(
+        "couette-2006",
+        {
+            "effects": EFFECTS,
+            "observe": "velocity_pdf",
+            "trajectories": "1",
+            "duration": "1.0",
+            "V": repr(V),
+        },
+    )
     return scene, Problem.from_scene(scene, V)
 
 
@@ -83,33 +91,46 @@ def chunked_run(moving_steps: float, chunks: int, seed: int = 7, V: float = 0.01
             heap.append(tracemalloc.get_traced_memory()[0])
     finally:
         tracemalloc.stop()
-    return {"bins": np.array(bins), "stuck": np.array(stuck), "piece": piece, "rss": rss,
-            "heap": heap, "stats": stats, "acc": acc, "state": state, "t0": t0,
-            "edges": hist.edges}
+    return {
+        "bins": np.array(bins),
+        "stuck": np.array(stuck),
+        "piece": piece,
+        "rss": rss,
+        "heap": heap,
+        "stats": stats,
+        "acc": acc,
+        "state": state,
+        "t0": t0,
+        "edges": hist.edges,
+    }
 
 
 def _halves_agree(run, z_max=5.0):
     """First against second half: stuck fraction and P(v) bins (batch-means errors)."""
     n = len(run["stuck"]) // 2
     frac = run["stuck"] / run["piece"]
-    a, b = frac[:n], frac[n:2 * n]
+    a, b = frac[:n], frac[n : 2 * n]
     se = math.sqrt(a.var(ddof=1) / n + b.var(ddof=1) / n)
     z_stuck = abs(a.mean() - b.mean()) / se
     dens = run["bins"] / run["piece"]  # fraction of time per bin, per batch
-    A, B = dens[:n], dens[n:2 * n]
+    A, B = dens[:n], dens[n : 2 * n]
     m = A.mean(0) + B.mean(0)
     use = m > 1e-3 * m.max()  # bins with enough mass for a batch error
     seb = np.sqrt(A[:, use].var(0, ddof=1) / n + B[:, use].var(0, ddof=1) / n)
     z = np.abs(A[:, use].mean(0) - B[:, use].mean(0)) / seb
-    chi2 = float(np.mean(z ** 2))
+    chi2 = float(np.mean(z**2))
     return z_stuck, float(z.max()), chi2, int(use.sum()), (a.mean(), b.mean(), se)
 
 
 def _memory_flat(run, rss_slack=8 << 20, heap_slack=1 << 20):
     # the first chunk may still fault in pages; after it nothing may grow
     rss, heap = run["rss"], run["heap"]
-    assert max(rss[1:]) - rss[1] <= rss_slack, f"RSS grew by {(max(rss[1:]) - rss[1]) / 2**20:.1f} MiB"
-    assert max(heap[1:]) - heap[1] <= heap_slack, f"heap grew by {(max(heap[1:]) - heap[1]) / 2**20:.2f} MiB"
+    assert max(rss[1:]) - rss[1] <= rss_slack, (
+        f"RSS grew by {(max(rss[1:]) - rss[1]) / 2**20:.1f} MiB"
+    )
+    assert max(heap[1:]) - heap[1] <= heap_slack, (
+        f"heap grew by {(max(heap[1:]) - heap[1]) / 2**20:.2f} MiB"
+    )
 
 
 def test_chunked_run_memory_and_counters():
@@ -147,11 +168,13 @@ def test_long_run_does_not_drift():
     assert run["stats"][0] >= 0.9 * steps
     _memory_flat(run)
     z_stuck, z_bins, chi2, nbins, (s1, s2, se) = _halves_agree(run)
-    print(f"\nlong run: {run['stats'][0]:.3g} moving steps, {run['stats'][1]} sticks, "
-          f"T = {run['state'][0] - run['t0']:.4g} s; stuck fraction halves {s1:.6f} / {s2:.6f} "
-          f"(se {se:.2g}, z {z_stuck:.2f}); P(v): {nbins} bins, max |z| {z_bins:.2f}, "
-          f"mean z^2 {chi2:.2f}; RSS {run['rss'][0] / 2**20:.1f} -> {run['rss'][-1] / 2**20:.1f} "
-          f"MiB, heap {run['heap'][0]} -> {run['heap'][-1]} B")
+    print(
+        f"\nlong run: {run['stats'][0]:.3g} moving steps, {run['stats'][1]} sticks, "
+        f"T = {run['state'][0] - run['t0']:.4g} s; stuck fraction halves {s1:.6f} / {s2:.6f} "
+        f"(se {se:.2g}, z {z_stuck:.2f}); P(v): {nbins} bins, max |z| {z_bins:.2f}, "
+        f"mean z^2 {chi2:.2f}; RSS {run['rss'][0] / 2**20:.1f} -> {run['rss'][-1] / 2**20:.1f} "
+        f"MiB, heap {run['heap'][0]} -> {run['heap'][-1]} B"
+    )
     assert z_stuck < 4.0
     assert z_bins < z_max_for(nbins)
     assert chi2 < 2.0
@@ -170,8 +193,9 @@ def _sum_constant(h, n):
     return s
 
 
-@pytest.mark.parametrize("n", [pytest.param(10**8, id="1e8"),
-                               pytest.param(10**9, id="1e9", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "n", [pytest.param(10**8, id="1e8"), pytest.param(10**9, id="1e9", marks=pytest.mark.slow)]
+)
 def test_float_accumulation_precision(n):
     for h in (5.555555555555556e-03, 1.5e-07, 1e-3):
         s = _sum_constant(h, n)

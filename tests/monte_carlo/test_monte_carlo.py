@@ -17,8 +17,10 @@ from scipy.integrate import solve_ivp
 from stickslip import load_scene, preset_names, simulate
 from stickslip.model import mean_friction
 
-NO_SENSOR = {"effects": ["inertia", "friction", "brownian", "confinement", "stick"],
-             "observe": ["velocity_pdf", "slips", "spectrum"]}
+NO_SENSOR = {
+    "effects": ["inertia", "friction", "brownian", "confinement", "stick"],
+    "observe": ["velocity_pdf", "slips", "spectrum"],
+}
 ALPHA = 1e-3  # false-alarm rate of the distribution tests
 Z = 5.0  # tolerance in standard errors for Gaussian estimates: two-sided false alarm 5.7e-7
 
@@ -55,8 +57,13 @@ def _abbm_counts(result, dt):
     """Sample counts in (below v_min, log bins, above v_max) from the point-deposit histogram."""
     vp = result.velocity_pdf
     times = vp["density"] * np.diff(vp["edges"]) * result.simulated_time
-    cells = np.concatenate([[vp["mass_below"] * result.simulated_time], times,
-                            [vp["mass_above"] * result.simulated_time]])
+    cells = np.concatenate(
+        [
+            [vp["mass_below"] * result.simulated_time],
+            times,
+            [vp["mass_above"] * result.simulated_time],
+        ]
+    )
     return cells / dt, vp["edges"]
 
 
@@ -102,9 +109,17 @@ def _check_gamma_law(n_samples, spacing_in_tau):
     dt = spacing_in_tau * tau
     trajectories = 2
     per = n_samples // trajectories
-    scene = load_scene("abbm", {"dt": dt, "duration": trajectories * per * dt,
-                                "burn_in": 10 * dt, "trajectories": trajectories,
-                                "v_min": 1e-8, "v_max": 10.0})
+    scene = load_scene(
+        "abbm",
+        {
+            "dt": dt,
+            "duration": trajectories * per * dt,
+            "burn_in": 10 * dt,
+            "trajectories": trajectories,
+            "v_min": 1e-8,
+            "v_max": 10.0,
+        },
+    )
     counts, edges = _abbm_counts(simulate(scene, threads=2).runs[0], dt)
     assert counts.sum() == pytest.approx(trajectories * per, rel=1e-9)  # one sample per step
     # the CIR spectral gap is k/gamma: any function of v decorrelates at least as
@@ -281,8 +296,9 @@ def _ode_slip(scene, method):
         return y[0]
 
     stop.terminal, stop.direction = True, -1
-    sol = solve_ivp(rhs, (0.0, 100.0), [0.0, F0 / k, 0.0], method=method, rtol=1e-12,
-                    atol=1e-15, events=stop)
+    sol = solve_ivp(
+        rhs, (0.0, 100.0), [0.0, F0 / k, 0.0], method=method, rtol=1e-12, atol=1e-15, events=stop
+    )
     T = sol.t_events[0][0]
     v, x, S = sol.y_events[0][0]
     assert k * x < F0  # the plate sticks at the end of the slip
@@ -332,11 +348,23 @@ def test_deterministic_slip_converges_at_second_order(ode_slip):
 
 def _numbers(run):
     vp, sl = run.velocity_pdf, run.slips
-    return [np.array([run.simulated_time, run.stuck_fraction, run.mean_velocity,
-                      vp["mass_below"], vp["mass_above"]]),
-            np.array([run.counters[k] for k in ("moving_steps", "sticks", "located_stops",
-                                                 "rest_steps")]),
-            vp["density"], sl["records"], *run.force_samples["samples"]]
+    return [
+        np.array(
+            [
+                run.simulated_time,
+                run.stuck_fraction,
+                run.mean_velocity,
+                vp["mass_below"],
+                vp["mass_above"],
+            ]
+        ),
+        np.array(
+            [run.counters[k] for k in ("moving_steps", "sticks", "located_stops", "rest_steps")]
+        ),
+        vp["density"],
+        sl["records"],
+        *run.force_samples["samples"],
+    ]
 
 
 def test_threads_do_not_change_numbers():
@@ -354,9 +382,15 @@ def test_sensor_does_not_change_trajectory():
     """The sensor reads its own stream: with and without it the dynamics are identical."""
     with_sensor = load_scene("couette-2006", {"duration": 400.0, "trajectories": 2})
     a = simulate(with_sensor, threads=2).runs[0]
-    b = simulate(_scene("couette-2006", duration=400.0, trajectories=2,
-                        observe=["velocity_pdf", "slips", "friction_curve", "spectrum"]),
-                 threads=1).runs[0]
+    b = simulate(
+        _scene(
+            "couette-2006",
+            duration=400.0,
+            trajectories=2,
+            observe=["velocity_pdf", "slips", "friction_curve", "spectrum"],
+        ),
+        threads=1,
+    ).runs[0]
     np.testing.assert_array_equal(a.slips["records"], b.slips["records"])
     assert a.mean_velocity == b.mean_velocity
     a2 = simulate(with_sensor, threads=1).runs[0]
@@ -381,8 +415,9 @@ def test_friction_curve_is_the_mean_friction_law_without_noise(deterministic):
 def test_friction_curve_with_noise_stays_within_the_random_friction():
     """couette-2006: the measured friction is F(v) + <F_f | v>, so in every visited bin it lies
     within 6 sigma_f of F(v) (measured: 1.9 sigma_f over 57 bins, from 1e-6 rad/s)."""
-    sc = _scene("couette-2006", duration=4000.0, trajectories=2,
-                observe=["velocity_pdf", "friction_curve"])
+    sc = _scene(
+        "couette-2006", duration=4000.0, trajectories=2, observe=["velocity_pdf", "friction_curve"]
+    )
     fc = simulate(sc, threads=2).runs[0].friction_curve
     e, mean, t = fc["edges"], fc["mean_friction"], fc["time"]
     p = sc.values(sc.drives[0])
@@ -403,11 +438,14 @@ def test_fresh_accumulators_hold_no_data():
     for obs in Problem.from_scene(sc, sc.drives[0]).observers():
         if isinstance(obs, (FrictionCurve, SlipRecorder, VelocityHistogram)):
             acc = obs.allocate()
-            data = (VelocityHistogram.times(acc)[0] if isinstance(obs, VelocityHistogram)
-                    else acc[type(obs).HEADER:])
+            data = (
+                VelocityHistogram.times(acc)[0]
+                if isinstance(obs, VelocityHistogram)
+                else acc[type(obs).HEADER :]
+            )
             assert not np.any(data), type(obs).__name__
             if isinstance(obs, VelocityHistogram):  # the edge table, increasing, ends at v_max
-                table = acc[VelocityHistogram.HEADER + len(data):]
+                table = acc[VelocityHistogram.HEADER + len(data) :]
                 assert len(table) == len(data) + 1 and np.all(np.diff(table) > 0)
                 np.testing.assert_allclose(table, obs.edges, rtol=1e-12)
 
@@ -432,8 +470,13 @@ def test_one_minus_exp_is_expm1_to_rounding():
     replica test relies on both rounding alike)."""
     from stickslip.monte_carlo.effects import Q_SERIES_MAX, _one_minus_exp, one_minus_exp
 
-    y = np.concatenate([np.linspace(0.0, 0.1, 200001), np.geomspace(1e-300, 0.1, 20001),
-                        np.nextafter(Q_SERIES_MAX, [0.0, 1.0])])
+    y = np.concatenate(
+        [
+            np.linspace(0.0, 0.1, 200001),
+            np.geomspace(1e-300, 0.1, 20001),
+            np.nextafter(Q_SERIES_MAX, [0.0, 1.0]),
+        ]
+    )
     got = np.array([one_minus_exp(float(t)) for t in y])
     want = -np.expm1(-y)
     ulp = np.spacing(np.maximum(want, np.finfo(float).tiny))
@@ -483,8 +526,14 @@ def _low_bins(dt_divisor, seed):
     from stickslip.monte_carlo.effects import automatic_dt
 
     base = _scene("couette-2006", V=LOW_V)
-    scene = _scene("couette-2006", V=",".join([repr(LOW_V)] * LOW_RUNS), duration=LOW_DURATION,
-                   trajectories=1, seed=seed, dt=automatic_dt(base, LOW_V) / dt_divisor)
+    scene = _scene(
+        "couette-2006",
+        V=",".join([repr(LOW_V)] * LOW_RUNS),
+        duration=LOW_DURATION,
+        trajectories=1,
+        seed=seed,
+        dt=automatic_dt(base, LOW_V) / dt_divisor,
+    )
     runs = simulate(scene, threads=2).runs
     e = np.asarray(runs[0].velocity_pdf["edges"])
     low = np.sqrt(e[1:] * e[:-1]) < 1e-4

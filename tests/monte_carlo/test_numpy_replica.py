@@ -23,13 +23,25 @@ RTOL = 1e-12  # see the module docstring: ulp-level libm differences, amplified 
 NO_SENSOR = ["inertia", "friction", "brownian", "confinement", "stick"]
 CASES = {
     # ~2000 moving steps and ~14 sticks in 40 s
-    "couette-confined": ("couette-2006", {"effects": NO_SENSOR,
-                                          "observe": ["velocity_pdf", "slips", "spectrum"],
-                                          "duration": 40.0, "trajectories": 1}),
+    "couette-confined": (
+        "couette-2006",
+        {
+            "effects": NO_SENSOR,
+            "observe": ["velocity_pdf", "slips", "spectrum"],
+            "duration": 40.0,
+            "trajectories": 1,
+        },
+    ),
     # a = 0: Brownian random friction; spectrum on a 1e-3 rad grid (the Brownian bridge)
-    "couette-unconfined": ("couette-2006", {"effects": ["inertia", "friction", "brownian", "stick"],
-                                            "observe": ["velocity_pdf", "slips", "spectrum"],
-                                            "duration": 40.0, "trajectories": 1}),
+    "couette-unconfined": (
+        "couette-2006",
+        {
+            "effects": ["inertia", "friction", "brownian", "stick"],
+            "observe": ["velocity_pdf", "slips", "spectrum"],
+            "duration": 40.0,
+            "trajectories": 1,
+        },
+    ),
     # ~3400 moving steps, ~15 identical slips
     "deterministic": ("deterministic", {"duration": 40.0, "trajectories": 1}),
     # overdamped exact CIR: ~3600 steps of gamma/k/1000
@@ -95,9 +107,10 @@ def test_force_samples_agree(pair):
         assert ref.force_samples is None
         return
     acc = tr.accs[slot]
-    samples = acc[ForceSampler.HEADER:ForceSampler.HEADER + int(acc[2])]
+    samples = acc[ForceSampler.HEADER : ForceSampler.HEADER + int(acc[2])]
     assert len(samples) > 100
     assert ref.force_samples is not None and len(ref.force_samples) == len(samples)
     # bridge draws from the observation stream: same draws, same arithmetic (see RTOL)
-    np.testing.assert_allclose(samples, ref.force_samples, rtol=RTOL,
-                               atol=RTOL * np.abs(samples).max())
+    np.testing.assert_allclose(
+        samples, ref.force_samples, rtol=RTOL, atol=RTOL * np.abs(samples).max()
+    )

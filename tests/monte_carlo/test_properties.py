@@ -28,15 +28,17 @@ def log_uniform(lo, hi):
 
 # ranges of issue 6's matrix: I 1e-5..1e3 x paper, V 1e-5..1, k 0.01..100, D 1e-6..1,
 # a 0..1e3, gamma 1e-3..10, v0 0..1
-scenes = st.fixed_dictionaries({
-    "I": log_uniform(0.03e-5, 0.03e3),
-    "V": log_uniform(1e-5, 1.0),
-    "k": log_uniform(0.01, 100.0),
-    "D": log_uniform(1e-6, 1.0),
-    "a": st.one_of(st.just(0.0), log_uniform(1e-2, 1e3)),
-    "gamma": log_uniform(1e-3, 10.0),
-    "v0": st.one_of(st.just(0.0), log_uniform(1e-4, 1.0)),
-})
+scenes = st.fixed_dictionaries(
+    {
+        "I": log_uniform(0.03e-5, 0.03e3),
+        "V": log_uniform(1e-5, 1.0),
+        "k": log_uniform(0.01, 100.0),
+        "D": log_uniform(1e-6, 1.0),
+        "a": st.one_of(st.just(0.0), log_uniform(1e-2, 1e3)),
+        "gamma": log_uniform(1e-3, 10.0),
+        "v0": st.one_of(st.just(0.0), log_uniform(1e-4, 1.0)),
+    }
+)
 
 
 def _vmax(vals):
@@ -70,8 +72,16 @@ EVENTS = 10000
 
 def _scene(p, events=EVENTS):
     ov = {key: repr(val) for key, val in p.items()}
-    ov.update({"effects": FULL, "observe": "velocity_pdf,slips", "trajectories": "1",
-               "seed": "3", "duration": "1.0", "burn_in": "0"})
+    ov.update(
+        {
+            "effects": FULL,
+            "observe": "velocity_pdf,slips",
+            "trajectories": "1",
+            "seed": "3",
+            "duration": "1.0",
+            "burn_in": "0",
+        }
+    )
     scene = ss.load_scene("couette-2006", ov)
     prob = Problem.from_scene(scene, scene.drives[0])
     h = _h_limits(scene.values(scene.drives[0]), prob.dt)

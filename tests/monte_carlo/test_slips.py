@@ -46,8 +46,10 @@ def test_statistics_never_merge_across_trajectories():
 
 
 def test_summary_states_the_definition_and_the_micro_slips():
-    scene = load_scene("couette-2006", {"duration": 400.0, "effects": NO_SENSOR,
-                                        "observe": "slips", "trajectories": 2})
+    scene = load_scene(
+        "couette-2006",
+        {"duration": 400.0, "effects": NO_SENSOR, "observe": "slips", "trajectories": 2},
+    )
     run = simulate(scene, threads=2).runs[0]
     sl = run.to_summary()["slips"]
     d = sl["definition"]
@@ -155,12 +157,25 @@ def sensor_run():
     sampled signal kept whole; the true slips at the sensor's resolution: threshold = its low
     threshold, rests shorter than its window merged, sizes from threshold x window."""
     res = sensor_resolution(RATE, NOISE, WINDOW, HIGH, LOW, MIN_T)
-    scene = load_scene("couette-2006", {
-        "V": 0.1, "duration": 1000.0, "trajectories": 1, "observe": "slips",
-        "slip_threshold": res["velocity"], "slip_merge_time": res["time"],
-        "slip_min_size": res["size"], "sensor.record": 1000.0, "sensor.rate": RATE,
-        "sensor.angle_noise": NOISE, "sensor.window": WINDOW, "sensor.velocity_threshold": HIGH,
-        "sensor.velocity_threshold_low": LOW, "sensor.min_duration": MIN_T})
+    scene = load_scene(
+        "couette-2006",
+        {
+            "V": 0.1,
+            "duration": 1000.0,
+            "trajectories": 1,
+            "observe": "slips",
+            "slip_threshold": res["velocity"],
+            "slip_merge_time": res["time"],
+            "slip_min_size": res["size"],
+            "sensor.record": 1000.0,
+            "sensor.rate": RATE,
+            "sensor.angle_noise": NOISE,
+            "sensor.window": WINDOW,
+            "sensor.velocity_threshold": HIGH,
+            "sensor.velocity_threshold_low": LOW,
+            "sensor.min_duration": MIN_T,
+        },
+    )
     return simulate(scene, threads=1).runs[0], res
 
 
@@ -179,12 +194,23 @@ def test_sensor_settings_are_data_not_kernel_structure(sensor_run):
     detect as the plain function with those settings does."""
     from stickslip.monte_carlo.kernels import kernel_structure
 
-    scene = load_scene("couette-2006", {
-        "V": 0.1, "duration": 200.0, "trajectories": 1, "observe": "slips",
-        "sensor.record": 200.0, "sensor.window": 40, "sensor.velocity_threshold": 0.03,
-        "sensor.velocity_threshold_low": 0.01, "sensor.min_duration": 0.02})
-    first = load_scene("couette-2006", {"V": 0.1, "duration": 1000.0, "trajectories": 1,
-                                        "observe": "slips"})
+    scene = load_scene(
+        "couette-2006",
+        {
+            "V": 0.1,
+            "duration": 200.0,
+            "trajectories": 1,
+            "observe": "slips",
+            "sensor.record": 200.0,
+            "sensor.window": 40,
+            "sensor.velocity_threshold": 0.03,
+            "sensor.velocity_threshold_low": 0.01,
+            "sensor.min_duration": 0.02,
+        },
+    )
+    first = load_scene(
+        "couette-2006", {"V": 0.1, "duration": 1000.0, "trajectories": 1, "observe": "slips"}
+    )
     obs = [Problem.from_scene(sc, 0.1).observers() for sc in (scene, first)]
     assert kernel_structure(scene, obs[0]) == kernel_structure(first, obs[1])  # one kernel
     run = simulate(scene, threads=1).runs[0]
@@ -227,8 +253,11 @@ def test_slip_quantiles_at_the_default_dt_are_within_2_percent_of_dt_over_16():
     <= 5e-3 over the ten when every |d| <= 2 %), and if the count differs by more than 2 % + z
     Poisson sd. The size quantiles' errors are 0.7-2 % here (P(S) is broad), so this guards
     against gross departures; docs/slips_and_sensor.md gives the measurement on 6x the data."""
-    from validation.studies.slip_convergence import (quantile_difference, resolved_groups,
-                                                     slip_samples)
+    from validation.studies.slip_convergence import (
+        quantile_difference,
+        resolved_groups,
+        slip_samples,
+    )
     from stickslip.monte_carlo.effects import automatic_dt
 
     V, z = 1e-3, 3.48

@@ -94,12 +94,18 @@ def test_stiff_plate_and_spring_corner():
     assert r["sticks"] > 100
 
 
-@pytest.mark.parametrize("over", [
-    {"I": 3e-7}, {"k": 100.0},
-    # (v, x, u) form: f is smeared onto the band edge at this grid; one widening of the band
-    # raises the edge's leak (3.3 % -> 5.8 % of V), so the solver stops widening f there and
-    # warns (measured 7-12 s; four widenings took 47 s before)
-    {"V": 1e-5}], ids=lambda o: cs.row_name(o))
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"I": 3e-7},
+        {"k": 100.0},
+        # (v, x, u) form: f is smeared onto the band edge at this grid; one widening of the band
+        # raises the edge's leak (3.3 % -> 5.8 % of V), so the solver stops widening f there and
+        # warns (measured 7-12 s; four widenings took 47 s before)
+        {"V": 1e-5},
+    ],
+    ids=lambda o: cs.row_name(o),
+)
 def test_fokker_planck_hard_rows(over):
     # coarse grid: the solver must either give a positive, normalised null vector with a small
     # residual (and <v> = V within FP_MEAN_V_TOL unless it warned that it cannot resolve the

@@ -12,13 +12,25 @@ import pytest
 from validation import ROOT, suite  # a broken suite must fail here, not skip
 
 
-@pytest.mark.parametrize("only", [["lorentzian"], ["abbm_pdf_fp"], ["abbm_exponents"], ["abbm_cutoff"], ["unconfined"],
-                                  ["within_statistical_error"]])
+@pytest.mark.parametrize(
+    "only",
+    [
+        ["lorentzian"],
+        ["abbm_pdf_fp"],
+        ["abbm_exponents"],
+        ["abbm_cutoff"],
+        ["unconfined"],
+        ["within_statistical_error"],
+    ],
+)
 def test_quick_checks_pass(only, tmp_path):
     report = suite.run_checks(suite.Size(quick=True, out=tmp_path), only)
     assert report["checks"], f"no check matched {only}"
-    failed = [(c["name"], c["measured"], c["tolerance"], c["reason"])
-              for c in report["checks"] if not c["passed"]]
+    failed = [
+        (c["name"], c["measured"], c["tolerance"], c["reason"])
+        for c in report["checks"]
+        if not c["passed"]
+    ]
     assert not failed, failed
     suite.write_report(report, tmp_path)
     assert (tmp_path / "report.md").exists() and (tmp_path / "results.json").exists()
@@ -26,16 +38,27 @@ def test_quick_checks_pass(only, tmp_path):
 
 def _fake_module(passed_check):
     """A check function reporting one record of each kind."""
+
     def check_fake_kinds(size):
         return [
             suite.CheckResult("fake_check", passed_check, 1.0, 1.0, 0.1, "a check", "why"),
-            suite.finding("fake_claim", False, 0.28, -0.5, 0.44, "an exponent", "band",
-                          "T_p ~ sqrt(I/k)"),
-            suite.skipped("fake_peer", "a peer", "not installed: No module named 'fake'",
-                          "pip install fake"),
-            suite.measurement("fake_slope", False, -0.9, -0.5, [-0.65, -0.35], "a slope",
-                              "4 seeds cannot resolve it"),
+            suite.finding(
+                "fake_claim", False, 0.28, -0.5, 0.44, "an exponent", "band", "T_p ~ sqrt(I/k)"
+            ),
+            suite.skipped(
+                "fake_peer", "a peer", "not installed: No module named 'fake'", "pip install fake"
+            ),
+            suite.measurement(
+                "fake_slope",
+                False,
+                -0.9,
+                -0.5,
+                [-0.65, -0.35],
+                "a slope",
+                "4 seeds cannot resolve it",
+            ),
         ]
+
     return check_fake_kinds
 
 
@@ -45,11 +68,20 @@ def test_checks_alone_decide_the_exit_status(passed_check, tmp_path, monkeypatch
     report = suite.run_checks(suite.Size(quick=True, out=tmp_path), modules=())
     assert [c["name"] for c in report["checks"]] == ["fake_check"]
     (f,) = report["findings"]
-    assert (f["name"], f["claim"], f["reproduced"], f["measured"]) == \
-        ("fake_claim", "T_p ~ sqrt(I/k)", False, 0.28)
-    assert report["skipped"] == [{"name": "fake_peer", "what": "a peer",
-                                  "missing": "not installed: No module named 'fake'",
-                                  "install": "pip install fake"}]
+    assert (f["name"], f["claim"], f["reproduced"], f["measured"]) == (
+        "fake_claim",
+        "T_p ~ sqrt(I/k)",
+        False,
+        0.28,
+    )
+    assert report["skipped"] == [
+        {
+            "name": "fake_peer",
+            "what": "a peer",
+            "missing": "not installed: No module named 'fake'",
+            "install": "pip install fake",
+        }
+    ]
     (m,) = report["measurements"]
     assert (m["name"], m["inside_band"], m["measured"]) == ("fake_slope", False, -0.9)
     # a finding that is not reproduced, a measurement outside its band and a skipped peer
@@ -75,8 +107,9 @@ def _correlated_replicas(rng, n_sets, R=12, B=30, rho=0.9, shift=0.0):
     return th, direction, [mean + rng.standard_normal((R, B)) @ L.T for _ in range(n_sets)]
 
 
-def test_a_selection_that_names_no_check_is_refused_before_anything_is_written(tmp_path,
-                                                                               monkeypatch):
+def test_a_selection_that_names_no_check_is_refused_before_anything_is_written(
+    tmp_path, monkeypatch
+):
     """``--only`` matching no check would give a report of 0 of 0 checks that exits 0."""
     monkeypatch.setattr(suite, "_REGISTRY", [_fake_module(True)])
     out = tmp_path / "report"
@@ -97,9 +130,22 @@ def test_the_suite_runs_as_a_module_from_the_repository_root(tmp_path):
     process with no path set up but the working folder, and a selection that names no check
     is refused with the names of the checks before anything is written."""
     out = tmp_path / "report"
-    proc = subprocess.run([sys.executable, "-m", "validation.suite", "--quick", "--only",
-                           "no_such_check", "--out", str(out)], cwd=ROOT, capture_output=True,
-                          text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "validation.suite",
+            "--quick",
+            "--only",
+            "no_such_check",
+            "--out",
+            str(out),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 1, proc.stderr[-2000:]
     assert "validation.suite: --only no_such_check: no check's function name" in proc.stderr
     assert "work_precision_couette" in proc.stderr and not out.exists()

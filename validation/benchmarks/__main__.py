@@ -44,8 +44,13 @@ def _sub(module: str, args, log: Path) -> tuple[int, float, str]:
     ``validation.*``), its output echoed and written to ``log``: (exit status, wall s, output)."""
     t0 = time.perf_counter()
     with open(log, "w") as fh:
-        proc = subprocess.Popen([sys.executable, "-m", module, *args], stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True, cwd=str(ROOT))
+        proc = subprocess.Popen(
+            [sys.executable, "-m", module, *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=str(ROOT),
+        )
         lines = []
         for line in proc.stdout:
             print("  | " + line, end="", flush=True)
@@ -61,8 +66,9 @@ def _f(x, fmt="{:.3g}"):
 
 def parser() -> argparse.ArgumentParser:
     """The options of ``python -m validation.benchmarks``."""
-    ap = argparse.ArgumentParser(prog="python -m validation.benchmarks",
-                                 description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m validation.benchmarks", description=__doc__.splitlines()[0]
+    )
     ap.add_argument("--quick", action="store_true", help="reduced sizes (< ~5 min)")
     ap.add_argument("--out", default=str(REPORT_DIR / "bench"), help="output folder")
     ap.add_argument("--skip", default="", help="comma list of parts to skip: mc, fp, wp")
@@ -101,8 +107,11 @@ def main(argv=None) -> int:
 def run_monte_carlo(quick, out) -> tuple:
     """[1] The Monte-Carlo benchmark in a child process: (name, exit status, wall s)."""
     print("\n== [1] Monte-Carlo benchmark (validation.benchmarks.monte_carlo)", flush=True)
-    rc, wall, _ = _sub("validation.benchmarks.monte_carlo",
-                       ["--quick"] if quick else [], out / "bench_monte_carlo.log")
+    rc, wall, _ = _sub(
+        "validation.benchmarks.monte_carlo",
+        ["--quick"] if quick else [],
+        out / "bench_monte_carlo.log",
+    )
     return "bench_monte_carlo", rc, wall
 
 
@@ -111,23 +120,29 @@ def run_fokker_planck(quick, out) -> tuple:
     print("\n== [2] Fokker-Planck benchmark (validation.benchmarks.fokker_planck)", flush=True)
     # quick: small grids against a Monte Carlo at the automatic dt (its small-v bias shows)
     sizes = ["--sizes", "24x24x12,32x32x16", "--mc-dt-divisor", "1"] if quick else []
-    rc, wall, _ = _sub("validation.benchmarks.fokker_planck", sizes,
-                       out / "bench_fokker_planck.log")
+    rc, wall, _ = _sub(
+        "validation.benchmarks.fokker_planck", sizes, out / "bench_fokker_planck.log"
+    )
     return "bench_fokker_planck", rc, wall
 
 
 def run_work_precision(quick, out) -> tuple:
     """[3] The work-precision checks and the peers through the suite, their report into
     ``out``: (the report, (name, exit status, wall s))."""
-    print("\n== [3] work-precision and peers (validation.checks.work_precision, "
-          "validation.benchmarks.peers)", flush=True)
+    print(
+        "\n== [3] work-precision and peers (validation.checks.work_precision, "
+        "validation.benchmarks.peers)",
+        flush=True,
+    )
     from validation import suite
 
     t0 = time.perf_counter()
     size = suite.Size(quick=quick, out=out)
-    report = suite.run_checks(size, ["work_precision", "peer"],
-                              modules=("validation.checks.work_precision",
-                                       "validation.benchmarks.peers"))
+    report = suite.run_checks(
+        size,
+        ["work_precision", "peer"],
+        modules=("validation.checks.work_precision", "validation.benchmarks.peers"),
+    )
     report["wall_time"] = time.perf_counter() - t0
     suite.write_report(report, out)
     failed = [c["name"] for c in report["checks"] if not c["passed"]]
@@ -141,43 +156,60 @@ def print_monte_carlo(mcj: Path) -> None:
     mc = json.loads(mcj.read_text())
     print("\n  Monte Carlo (couette-2006, 2 threads)")
     for s in mc.get("speed", []):
-        print(f"    V={s['V']:<6g} wall {s['wall_s']:7.3f} s  cpu {s['process_cpu_s']:7.3f} s  "
-              f"{s['ns_per_step_process_cpu']:6.0f} ns/step (process cpu)")
+        print(
+            f"    V={s['V']:<6g} wall {s['wall_s']:7.3f} s  cpu {s['process_cpu_s']:7.3f} s  "
+            f"{s['ns_per_step_process_cpu']:6.0f} ns/step (process cpu)"
+        )
     b = mc.get("baseline", {})
     if b:
-        print(f"    ours/plain fixed-step wall ratio {_f(b.get('ratio_wall_ours_over_plain'))}, "
-              f"cpu ratio {_f(b.get('ratio_cpu_ours_over_plain'))}")
+        print(
+            f"    ours/plain fixed-step wall ratio {_f(b.get('ratio_wall_ours_over_plain'))}, "
+            f"cpu ratio {_f(b.get('ratio_cpu_ours_over_plain'))}"
+        )
 
 
 def print_work_precision(report: dict) -> None:
     """The observed orders, the targets, the peers and the checks of the work-precision part."""
     wp = report.get("work_precision", {})
-    print("\n  observed orders (slope of log error; samples: vs simulated time, dt: vs dt, "
-          "grid: vs cells)")
-    print(f"    {'scene':<14} {'method':<14} {'quantity':<16} {'sweep':<8} {'slope':>8} "
-          f"{'band':>16} {'ok':>4}")
+    print(
+        "\n  observed orders (slope of log error; samples: vs simulated time, dt: vs dt, "
+        "grid: vs cells)"
+    )
+    print(
+        f"    {'scene':<14} {'method':<14} {'quantity':<16} {'sweep':<8} {'slope':>8} "
+        f"{'band':>16} {'ok':>4}"
+    )
     for o in wp.get("orders", []):
         band = "-" if not o.get("band") else f"[{o['band'][0]:g}, {o['band'][1]:g}]"
-        print(f"    {o['scene']:<14} {o['method']:<14} {o['quantity']:<16} {o['sweep']:<8} "
-              f"{_f(o['slope'], '{:+.3f}'):>8} {band:>16} "
-              f"{('yes' if o['passed'] else 'NO') if o['asserted'] else 'n/a':>4}")
+        print(
+            f"    {o['scene']:<14} {o['method']:<14} {o['quantity']:<16} {o['sweep']:<8} "
+            f"{_f(o['slope'], '{:+.3f}'):>8} {band:>16} "
+            f"{('yes' if o['passed'] else 'NO') if o['asserted'] else 'n/a':>4}"
+        )
     print("\n  which method reaches a target accuracy first (wall s, measured points)")
     print(f"    {'scene':<14} {'quantity':<16} {'target':>8} {'MC':>9} {'FP':>9} {'first':>14}")
     for t in wp.get("targets", []):
-        print(f"    {t['scene']:<14} {t['quantity']:<16} {t['target']:>8g} "
-              f"{_f(t['mc_wall']):>9} {_f(t['fp_wall']):>9} {t['first'] or 'neither':>14}")
+        print(
+            f"    {t['scene']:<14} {t['quantity']:<16} {t['target']:>8g} "
+            f"{_f(t['mc_wall']):>9} {_f(t['fp_wall']):>9} {t['first'] or 'neither':>14}"
+        )
     print("\n  peers (ratio = ours / peer wall time at matched accuracy; < 1: ours faster)")
-    print(f"    {'peer':<44} {'ours s':>9} {'peer s':>9} {'ratio':>8} {'err ours':>9} "
-          f"{'err peer':>9}")
+    print(
+        f"    {'peer':<44} {'ours s':>9} {'peer s':>9} {'ratio':>8} {'err ours':>9} {'err peer':>9}"
+    )
     for p in report.get("peers", []):
-        print(f"    {p['name'][:44]:<44} {_f(p['ours_wall_time']):>9} "
-              f"{_f(p['peer_wall_time']):>9} {_f(p['ratio']):>8} {_f(p['error_ours']):>9} "
-              f"{_f(p['error_peer']):>9}")
+        print(
+            f"    {p['name'][:44]:<44} {_f(p['ours_wall_time']):>9} "
+            f"{_f(p['peer_wall_time']):>9} {_f(p['ratio']):>8} {_f(p['error_ours']):>9} "
+            f"{_f(p['error_peer']):>9}"
+        )
     for fig in wp.get("figures", []):
         print(f"  figure: {fig}")
     failed = [c["name"] for c in report["checks"] if not c["passed"]]
-    print(f"\n  checks: {len(report['checks']) - len(failed)} passed, {len(failed)} failed"
-          + (f" ({', '.join(failed)})" if failed else ""))
+    print(
+        f"\n  checks: {len(report['checks']) - len(failed)} passed, {len(failed)} failed"
+        + (f" ({', '.join(failed)})" if failed else "")
+    )
     for k in report.get("skipped", []):
         print(f"  skipped {k['name']}: {k['missing']}; install: {k['install']}")
 

@@ -28,6 +28,7 @@ def load() -> str:
 def commit() -> str:
     """The commit checked out (``"unknown"`` outside a git checkout; marked when tracked files
     have uncommitted changes)."""
+
     def git(*args: str) -> str:
         try:
             out = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)

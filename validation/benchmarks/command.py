@@ -69,12 +69,11 @@ print(json.dumps(out))
 """
 
 
-
 def parse_timings(stderr: str) -> dict:
     """The ``--timings`` table: {phase: (cpu, wall)}, plus ``first_step`` (wall, cpu)."""
     rows, lines = {}, stderr.splitlines()
     start = max(i for i, ln in enumerate(lines) if ln.startswith("phase "))
-    for ln in lines[start + 1:]:
+    for ln in lines[start + 1 :]:
         parts = ln.split()
         if ln.startswith("first step:"):
             rows["first_step"] = (None if parts[2] == "-" else float(parts[2]), float(parts[5]))
@@ -86,21 +85,35 @@ def parse_timings(stderr: str) -> dict:
 def run_command(env: dict, out: Path, extra: list[str]) -> dict:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "stickslip.cli", *COMMAND, "--out", str(out),
-                           *extra], capture_output=True, text=True, env=env, timeout=900)
+    proc = subprocess.run(
+        [sys.executable, "-m", "stickslip.cli", *COMMAND, "--out", str(out), *extra],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+    )
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise RuntimeError(proc.stderr[-2000:])
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return {"wall_s": wall, "cpu_s": cpu, "phases": parse_timings(proc.stderr),
-            "compiled": "compiling the kernel" in proc.stderr, "load": load(),
-            "extra": extra}
+    return {
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "phases": parse_timings(proc.stderr),
+        "compiled": "compiling the kernel" in proc.stderr,
+        "load": load(),
+        "extra": extra,
+    }
 
 
 #: The commands without a kernel, timed for their imports (``--help`` exits 0 after printing).
-LIGHT_COMMANDS = {"interpreter only": None, "--help": ["--help"],
-                  "show couette-2006": ["show", "couette-2006"], "scenes": ["scenes"]}
+LIGHT_COMMANDS = {
+    "interpreter only": None,
+    "--help": ["--help"],
+    "show couette-2006": ["show", "couette-2006"],
+    "scenes": ["scenes"],
+}
 
 
 def run_light(env: dict, args: list[str] | None) -> dict:
@@ -114,31 +127,42 @@ def run_light(env: dict, args: list[str] | None) -> dict:
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise RuntimeError(proc.stderr[-2000:])
-    imported = {ln.rsplit("|", 1)[-1].strip() for ln in proc.stderr.splitlines()
-                if ln.startswith("import time:")}
-    return {"wall_s": wall, "cpu_s": (after.ru_utime - before.ru_utime)
-            + (after.ru_stime - before.ru_stime), "load": load(),
-            "imports": {m: m in imported for m in ("numpy", "numba", "matplotlib", "scipy")}}
+    imported = {
+        ln.rsplit("|", 1)[-1].strip()
+        for ln in proc.stderr.splitlines()
+        if ln.startswith("import time:")
+    }
+    return {
+        "wall_s": wall,
+        "cpu_s": (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
+        "load": load(),
+        "imports": {m: m in imported for m in ("numpy", "numba", "matplotlib", "scipy")},
+    }
 
 
 def compare_trees(env: dict, tmp: Path, src: str, repeats: int) -> dict:
     """The warm command of the tree at ``src`` and of this one, alternately ``repeats`` times
     each (same kernel cache); prints the mean CPU per phase side by side and the ratio."""
-    other = dict(env, PYTHONPATH=os.pathsep.join([src, env.get("PYTHONPATH", "")]).rstrip(
-        os.pathsep))
+    other = dict(
+        env, PYTHONPATH=os.pathsep.join([src, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    )
     run_command(other, tmp / "against-fill", [])  # its kernels, if its cache key differs
     runs: dict = {"against": [], "this": []}
     for j in range(repeats):
         for label, e in (("against", other), ("this", env)):
             runs[label].append(run_command(e, tmp / f"{label}{j}", []))
     names = [n for n in runs["this"][0]["phases"] if n not in ("first_step", "total")]
-    mean = {label: {n: sum(r["phases"][n][0] for r in rs) / len(rs) for n in names}
-            for label, rs in runs.items()}
+    mean = {
+        label: {n: sum(r["phases"][n][0] for r in rs) / len(rs) for n in names}
+        for label, rs in runs.items()
+    }
     for label, rs in runs.items():
         mean[label]["process"] = sum(r["cpu_s"] for r in rs) / len(rs)
         mean[label]["process wall"] = sum(r["wall_s"] for r in rs) / len(rs)
-    print(f"\nwarm command, mean CPU s over {repeats} alternate runs each: {src} against "
-          f"this tree; {load()}")
+    print(
+        f"\nwarm command, mean CPU s over {repeats} alternate runs each: {src} against "
+        f"this tree; {load()}"
+    )
     print(f"{'phase':14s} {'against':>8s} {'this':>8s} {'ratio':>6s}")
     for n in mean["this"]:
         a, b = mean["against"][n], mean["this"][n]
@@ -169,25 +193,43 @@ def print_side_by_side(runs: list[dict]) -> None:
     print(head)
     print("           " + "".join(f" {'CPU':>8s} {'wall':>8s}" for _ in runs))
     for n in names:
-        cells = "".join(f" {fmt(r['phases'].get(n, (None, None))[0]):>8s} "
-                        f"{fmt(r['phases'].get(n, (None, None))[1]):>8s}" for r in runs)
+        cells = "".join(
+            f" {fmt(r['phases'].get(n, (None, None))[0]):>8s} "
+            f"{fmt(r['phases'].get(n, (None, None))[1]):>8s}"
+            for r in runs
+        )
         print(f"{n:10s} {cells}")
-    print("first step " + "".join(f" {fmt(r['phases']['first_step'][1]):>8s} "
-                                  f"{fmt(r['phases']['first_step'][0]):>8s}" for r in runs))
-    print("process    " + "".join(f" {r['cpu_s']:8.3f} {r['wall_s']:8.3f}" for r in runs)
-          + "   (CPU: user + system of the child; wall: spawn to exit)")
+    print(
+        "first step "
+        + "".join(
+            f" {fmt(r['phases']['first_step'][1]):>8s} {fmt(r['phases']['first_step'][0]):>8s}"
+            for r in runs
+        )
+    )
+    print(
+        "process    "
+        + "".join(f" {r['cpu_s']:8.3f} {r['wall_s']:8.3f}" for r in runs)
+        + "   (CPU: user + system of the child; wall: spawn to exit)"
+    )
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--warm", type=int, default=2, help="warm commands with figures (default 2)")
     ap.add_argument("--no-split", action="store_true", help="skip the sensor's share")
-    ap.add_argument("--against", metavar="SRC", default=None,
-                    help="another tree's src folder: its warm command and ours alternately, "
-                         "--warm times each (one untimed run of it first fills its kernels)")
-    ap.add_argument("--only-against", action="store_true",
-                    help="with --against: only the alternate runs, in the kernel cache of the "
-                         "environment (STICKSLIP_CACHE_DIR or the user's), no cold run")
+    ap.add_argument(
+        "--against",
+        metavar="SRC",
+        default=None,
+        help="another tree's src folder: its warm command and ours alternately, "
+        "--warm times each (one untimed run of it first fills its kernels)",
+    )
+    ap.add_argument(
+        "--only-against",
+        action="store_true",
+        help="with --against: only the alternate runs, in the kernel cache of the "
+        "environment (STICKSLIP_CACHE_DIR or the user's), no cold run",
+    )
     args = ap.parse_args(argv)
     report: dict = {"command": ["stickslip", *COMMAND], "load_start": load()}
     print(load())
@@ -203,22 +245,30 @@ def main(argv=None) -> int:
         env.pop("STICKSLIP_NO_CACHE", None)
         runs = []
         for i, (label, extra) in enumerate(
-                [("cold", [])] + [(f"warm {j + 1}", []) for j in range(args.warm)]
-                + [("warm, no fig", ["--no-figures"])]):
+            [("cold", [])]
+            + [(f"warm {j + 1}", []) for j in range(args.warm)]
+            + [("warm, no fig", ["--no-figures"])]
+        ):
             r = run_command(env, tmp / f"out{i}", extra)
             r["label"] = label
             runs.append(r)
-            print(f"{label}: {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, kernel "
-                  f"{'compiled' if r['compiled'] else 'loaded'}; {r['load']}")
-        print(f"\nstickslip {' '.join(COMMAND)}: phases, seconds (first step: wall and CPU "
-              "from the process's start to the kernel's first step)")
+            print(
+                f"{label}: {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, kernel "
+                f"{'compiled' if r['compiled'] else 'loaded'}; {r['load']}"
+            )
+        print(
+            f"\nstickslip {' '.join(COMMAND)}: phases, seconds (first step: wall and CPU "
+            "from the process's start to the kernel's first step)"
+        )
         print_side_by_side(runs)
         report["runs"] = runs
         warm = [r for r in runs if r["label"].startswith("warm ")]
         est = idle_estimate(min(warm, key=lambda r: r["cpu_s"]))
         report["idle_estimate"] = est
-        print("\nidle 2-core estimate of the warm command (its least-CPU run), s: "
-              + ", ".join(f"{k} {v:.2f}" for k, v in est.items()))
+        print(
+            "\nidle 2-core estimate of the warm command (its least-CPU run), s: "
+            + ", ".join(f"{k} {v:.2f}" for k, v in est.items())
+        )
         if args.against:
             report["against"] = compare_trees(env, tmp, args.against, args.warm)
         light = {}
@@ -230,16 +280,23 @@ def main(argv=None) -> int:
             got = ", ".join(m for m, yes in r["imports"].items() if yes) or "-"
             print(f"{label:22s} {r['cpu_s']:7.3f} {r['wall_s']:7.3f}  {got}")
         if not args.no_split:
-            proc = subprocess.run([sys.executable, "-c", SPLIT_PROBE], capture_output=True,
-                                  text=True, env=env, timeout=900)
+            proc = subprocess.run(
+                [sys.executable, "-c", SPLIT_PROBE],
+                capture_output=True,
+                text=True,
+                env=env,
+                timeout=900,
+            )
             if proc.returncode != 0:
                 raise RuntimeError(proc.stderr[-2000:])
             split = json.loads(proc.stdout.strip().splitlines()[-1])
             w, wo = split["with sensor"], split["without sensor"]
             per_sample = (w["cpu_s"] - wo["cpu_s"]) / split["samples_per_trajectory"]
-            print(f"\none trajectory ({split['samples_per_trajectory']:.3g} sensor samples, "
-                  f"{w['moving_steps']} moving steps), CPU: with the sensor {w['cpu_s']:.3f} s,"
-                  f" without {wo['cpu_s']:.3f} s: the sensor {1e9 * per_sample:.1f} ns a sample")
+            print(
+                f"\none trajectory ({split['samples_per_trajectory']:.3g} sensor samples, "
+                f"{w['moving_steps']} moving steps), CPU: with the sensor {w['cpu_s']:.3f} s,"
+                f" without {wo['cpu_s']:.3f} s: the sensor {1e9 * per_sample:.1f} ns a sample"
+            )
             report["sensor_split"] = dict(split, sensor_ns_per_sample=1e9 * per_sample)
     report["load_end"] = load()
     print(load())

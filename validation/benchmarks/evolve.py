@@ -84,34 +84,48 @@ print(json.dumps({"unknowns": sol.disc.n_unknowns, "stationary_cpu_s": t_stat,
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default=",".join(CASES))
-    ap.add_argument("--modes", default="until,t_end",
-                    help="until (evolve(scene)), t_end (evolve(scene, 1e6)), rtol=R")
+    ap.add_argument(
+        "--modes",
+        default="until,t_end",
+        help="until (evolve(scene)), t_end (evolve(scene, 1e6)), rtol=R",
+    )
     ap.add_argument("--limit", type=float, default=300.0, help="time limit per run, s")
     args = ap.parse_args(argv)
-    print(f"{'case':8} {'call':9} {'unknowns':>9} {'evolve CPU s':>12} {'stationary CPU s':>16} "
-          f"{'steps':>6} {'rej':>4} {'fact':>5} {'solves':>6} {'gmres':>6} {'t_stat s':>9} "
-          f"{'L1':>8} {'d stuck':>8} {'P(v) rel':>8}")
+    print(
+        f"{'case':8} {'call':9} {'unknowns':>9} {'evolve CPU s':>12} {'stationary CPU s':>16} "
+        f"{'steps':>6} {'rej':>4} {'fact':>5} {'solves':>6} {'gmres':>6} {'t_stat s':>9} "
+        f"{'L1':>8} {'d stuck':>8} {'P(v) rel':>8}"
+    )
     for case in args.cases.split(","):
         preset, over = CASES[case]
         for mode in args.modes.split(","):
             try:
-                out = subprocess.run([sys.executable, "-c", CHILD, preset, json.dumps(over), mode],
-                                     capture_output=True, text=True, timeout=args.limit)
+                out = subprocess.run(
+                    [sys.executable, "-c", CHILD, preset, json.dumps(over), mode],
+                    capture_output=True,
+                    text=True,
+                    timeout=args.limit,
+                )
             except subprocess.TimeoutExpired as exc:
                 err = exc.stderr.decode() if isinstance(exc.stderr, bytes) else (exc.stderr or "")
                 last = (err.strip().splitlines() or ["no step done"])[-1]
-                print(f"{case:8} {mode:9} did not finish in {args.limit:g} s (wall); reached "
-                      f"{last}", flush=True)
+                print(
+                    f"{case:8} {mode:9} did not finish in {args.limit:g} s (wall); reached {last}",
+                    flush=True,
+                )
                 continue
             if out.returncode:
                 print(f"{case:8} {mode:9} failed: {out.stderr.strip().splitlines()[-1]}")
                 continue
             r = json.loads(out.stdout.strip().splitlines()[-1])
-            print(f"{case:8} {mode:9} {r['unknowns']:9d} {r['evolve_cpu_s']:12.2f} "
-                  f"{r['stationary_cpu_s']:16.2f} {r['steps']:6d} {r['rejected']:4d} "
-                  f"{r['factorisations']:5d} {r['solves']:6d} {r['gmres_steps']:6d} "
-                  f"{r['t_stationary'] or float('nan'):9.3g} {r['L1_to_stationary']:8.1e} "
-                  f"{r['stuck_difference']:8.1e} {r['pv_relative']:8.1e}", flush=True)
+            print(
+                f"{case:8} {mode:9} {r['unknowns']:9d} {r['evolve_cpu_s']:12.2f} "
+                f"{r['stationary_cpu_s']:16.2f} {r['steps']:6d} {r['rejected']:4d} "
+                f"{r['factorisations']:5d} {r['solves']:6d} {r['gmres_steps']:6d} "
+                f"{r['t_stationary'] or float('nan'):9.3g} {r['L1_to_stationary']:8.1e} "
+                f"{r['stuck_difference']:8.1e} {r['pv_relative']:8.1e}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

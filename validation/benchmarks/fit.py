@@ -36,49 +36,87 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "signal.npy"
         cpu, wall = time.process_time(), time.perf_counter()
-        signal = synthetic_signal(scene, 0.01, args.duration, seed=args.seed,
-                                  threads=args.threads, path=path)
-        print(f"signal: {signal.duration:.3g} s, {len(signal.t)} samples, "
-              f"{path.stat().st_size / 1e9:.2f} GB; made in {time.process_time() - cpu:.0f} s "
-              f"CPU, {time.perf_counter() - wall:.0f} s wall", flush=True)
+        signal = synthetic_signal(
+            scene, 0.01, args.duration, seed=args.seed, threads=args.threads, path=path
+        )
+        print(
+            f"signal: {signal.duration:.3g} s, {len(signal.t)} samples, "
+            f"{path.stat().st_size / 1e9:.2f} GB; made in {time.process_time() - cpu:.0f} s "
+            f"CPU, {time.perf_counter() - wall:.0f} s wall",
+            flush=True,
+        )
         load = os.getloadavg()[0]
         cpu, wall = time.process_time(), time.perf_counter()
-        res = fit_signal(signal, scene, I=p["I"], k=p["k"], V=0.01, sensor=dict(scene.sensor),
-                         seed=args.seed + 1, threads=args.threads, progress=True)
+        res = fit_signal(
+            signal,
+            scene,
+            I=p["I"],
+            k=p["k"],
+            V=0.01,
+            sensor=dict(scene.sensor),
+            seed=args.seed + 1,
+            threads=args.threads,
+            progress=True,
+        )
         cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
         del signal
     res.pop("_figure")
     sim = res["simulation"]
-    print(f"fit: {cpu:.0f} s CPU, {wall:.0f} s wall on {args.threads} threads (load average "
-          f"{load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end); "
-          f"{sim['evaluations']} simulations of {sim['seconds_per_evaluation']:.3g} s; "
-          f"errors: {res['errors']['method']}")
+    print(
+        f"fit: {cpu:.0f} s CPU, {wall:.0f} s wall on {args.threads} threads (load average "
+        f"{load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end); "
+        f"{sim['evaluations']} simulations of {sim['seconds_per_evaluation']:.3g} s; "
+        f"errors: {res['errors']['method']}"
+    )
     rows = {}
     for name in FIT_PARAMETERS:
         est, true = res["parameters"][name], p[name]
         rel = est["value"] / true - 1
         z = (est["value"] - true) / est["stderr"]
         target = TARGETS.get(name)
-        rows[name] = {"value": est["value"], "stderr": est["stderr"], "truth": true,
-                      "relative_error": rel, "z": z, "target": target,
-                      "determined": est["determined"], "why": est.get("why"),
-                      "ln_stderr": {m: v[name] for m, v in res["errors"]["ln_stderr"].items()}}
-        print(f"{name:>6}: {est['value']:.5g} +- {est['stderr']:.2g} (truth {true:g}, "
-              f"{rel:+.1%}, z = {z:+.1f}" + (f", target {target:.0%})" if target else ")")
-              + ("" if est["determined"] else f" not determined: {est['why']}"))
-    print("ln stderr by formula: " + "; ".join(
-        f"{m} " + " ".join(f"{q} {v:.3g}" for q, v in errs.items())
-        for m, errs in res["errors"]["ln_stderr"].items()))
+        rows[name] = {
+            "value": est["value"],
+            "stderr": est["stderr"],
+            "truth": true,
+            "relative_error": rel,
+            "z": z,
+            "target": target,
+            "determined": est["determined"],
+            "why": est.get("why"),
+            "ln_stderr": {m: v[name] for m, v in res["errors"]["ln_stderr"].items()},
+        }
+        print(
+            f"{name:>6}: {est['value']:.5g} +- {est['stderr']:.2g} (truth {true:g}, "
+            f"{rel:+.1%}, z = {z:+.1f}"
+            + (f", target {target:.0%})" if target else ")")
+            + ("" if est["determined"] else f" not determined: {est['why']}")
+        )
+    print(
+        "ln stderr by formula: "
+        + "; ".join(
+            f"{m} " + " ".join(f"{q} {v:.3g}" for q, v in errs.items())
+            for m, errs in res["errors"]["ln_stderr"].items()
+        )
+    )
     if args.out:
-        Path(args.out).write_text(json.dumps({"duration": args.duration, "cpu_time": cpu,
-                                              "wall_time": wall, "threads": args.threads,
-                                              "parameters": rows, "simulation": sim,
-                                             "errors": {k: v for k, v in res["errors"].items()
-                                                        if k != "ln_stderr"},
-                                              "goodness_of_fit": {k: v for k, v in
-                                                                  res["goodness_of_fit"].items()
-                                                                  if k != "statistics"}},
-                                             indent=1) + "\n")
+        Path(args.out).write_text(
+            json.dumps(
+                {
+                    "duration": args.duration,
+                    "cpu_time": cpu,
+                    "wall_time": wall,
+                    "threads": args.threads,
+                    "parameters": rows,
+                    "simulation": sim,
+                    "errors": {k: v for k, v in res["errors"].items() if k != "ln_stderr"},
+                    "goodness_of_fit": {
+                        k: v for k, v in res["goodness_of_fit"].items() if k != "statistics"
+                    },
+                },
+                indent=1,
+            )
+            + "\n"
+        )
     return 0
 
 

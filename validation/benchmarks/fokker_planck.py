@@ -46,7 +46,8 @@ PRESETS = {"c36": "couette-2006", "k012": "couette-2006-k0.12", "k09": "couette-
 MC_DURATION = {1e-3: 1.5e6, 1e-2: 2e5, 1e-1: 4e4}
 EFFECTS = "inertia,friction,brownian,confinement,stick"
 
-CHILD = r"""
+CHILD = (
+    r"""
 import json, resource, sys, time, warnings
 import numpy as np
 warnings.simplefilter("ignore")
@@ -67,7 +68,9 @@ print(json.dumps({"grid": list(st["grid"].values()), "unknowns": st["active_unkn
                   "residual": st["residual"], "stuck_fraction": sol.stuck_fraction,
                   "mean_velocity_rel": sol.mean_velocity / sol.V - 1.0,
                   "pdf": sol.velocity_pdf(edges).tolist()}))
-""" % EFFECTS
+"""
+    % EFFECTS
+)
 
 
 def compare(mc, pdf: np.ndarray) -> dict:
@@ -77,27 +80,43 @@ def compare(mc, pdf: np.ndarray) -> dict:
     c = mc.compare_pdf(pdf, max_rel_sem=0.3)
     ok = mc.bulk(0.99)
     rel99 = pdf[ok] / mc.velocity_pdf[ok] - 1.0
-    return {"max_z": float(c["z"].max()), "l1": c["l1"], "max_rel": float(np.abs(c["rel"]).max()),
-            "max_rel_99": float(np.abs(rel99).max())}
+    return {
+        "max_z": float(c["z"].max()),
+        "l1": c["l1"],
+        "max_rel": float(np.abs(c["rel"]).max()),
+        "max_rel_99": float(np.abs(rel99).max()),
+    }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default="c36:0.01")
     ap.add_argument("--sizes", default="32x32x16,48x48x24,48x64x24,64x80x24,96x96x32")
-    ap.add_argument("--refine", default=None,
-                    help="comma-separated refinement factors of the automatic grid (replaces "
-                         "--sizes)")
+    ap.add_argument(
+        "--refine",
+        default=None,
+        help="comma-separated refinement factors of the automatic grid (replaces --sizes)",
+    )
     ap.add_argument("--order", type=int, default=2)
-    ap.add_argument("--method", default="auto",
-                    help="auto, direct or krylov, or several comma-separated: each size is "
-                         "solved by each, and 'x first' is the total time over that of the "
-                         "first method that solved it")
-    ap.add_argument("--form", default="xu,hermite",
-                    help="full-model forms by name (grid coords), comma-separated")
+    ap.add_argument(
+        "--method",
+        default="auto",
+        help="auto, direct or krylov, or several comma-separated: each size is "
+        "solved by each, and 'x first' is the total time over that of the "
+        "first method that solved it",
+    )
+    ap.add_argument(
+        "--form",
+        default="xu,hermite",
+        help="full-model forms by name (grid coords), comma-separated",
+    )
     ap.add_argument("--mc-seeds", type=int, default=4)
-    ap.add_argument("--mc-dt-divisor", type=float, default=MC_DT_DIVISOR,
-                    help="MC base step = automatic / this (16 removes its small-v bias)")
+    ap.add_argument(
+        "--mc-dt-divisor",
+        type=float,
+        default=MC_DT_DIVISOR,
+        help="MC base step = automatic / this (16 removes its small-v bias)",
+    )
     args = ap.parse_args()
     methods = args.method.split(",")
     bad = [m for m in methods if m not in ("auto", "direct", "krylov")]
@@ -112,9 +131,10 @@ def main() -> None:
     for form in forms:
         if args.refine is not None:
             try:
-                grids += [(form, f"refine {r}", {"coords": form, "refine": float(r),
-                                                 "order": args.order})
-                          for r in args.refine.split(",")]
+                grids += [
+                    (form, f"refine {r}", {"coords": form, "refine": float(r), "order": args.order})
+                    for r in args.refine.split(",")
+                ]
             except ValueError as err:
                 ap.error(f"--refine {args.refine!r}: {err}")
             continue
@@ -124,26 +144,47 @@ def main() -> None:
                 assert len(counts) == 3
             except (ValueError, AssertionError):
                 ap.error(f"--sizes {size!r}: need " + " x ".join(keys[form]) + f" for {form}")
-            grids.append((form, size, {"coords": form, "order": args.order,
-                                       **dict(zip(keys[form], counts))}))
+            grids.append(
+                (form, size, {"coords": form, "order": args.order, **dict(zip(keys[form], counts))})
+            )
     for case in args.cases.split(","):
         key, V = case.split(":")
         preset, V = PRESETS[key], float(V)
-        mc = ss.monte_carlo_reference(preset, V, runs=args.mc_seeds, effects=EFFECTS,
-                                      duration=MC_DURATION.get(V, 2e5),
-                                      dt_divisor=args.mc_dt_divisor)
-        print(f"\n{preset} V = {V:g}: MC stuck fraction {mc.stuck_fraction:.4f} +- "
-              f"{mc.stuck_fraction_sem:.4f} (standard error, {mc.runs} runs x 4 trajectories, "
-              f"dt {mc.dt:.3g} s)")
-        print(f"{'form':>7} {'grid':>14} {'unknowns':>9} {'method':>7} {'factor s':>8} {'solve s':>8} "
-              f"{'total s':>8} {'x first':>7} {'RSS MB':>7} {'stuck':>7} {'d stuck':>8} "
-              f"{'P max z':>8} {'P max rel':>9} {'P99 rel':>7} {'P L1':>7} {'<v>/V-1':>9}")
+        mc = ss.monte_carlo_reference(
+            preset,
+            V,
+            runs=args.mc_seeds,
+            effects=EFFECTS,
+            duration=MC_DURATION.get(V, 2e5),
+            dt_divisor=args.mc_dt_divisor,
+        )
+        print(
+            f"\n{preset} V = {V:g}: MC stuck fraction {mc.stuck_fraction:.4f} +- "
+            f"{mc.stuck_fraction_sem:.4f} (standard error, {mc.runs} runs x 4 trajectories, "
+            f"dt {mc.dt:.3g} s)"
+        )
+        print(
+            f"{'form':>7} {'grid':>14} {'unknowns':>9} {'method':>7} {'factor s':>8} {'solve s':>8} "
+            f"{'total s':>8} {'x first':>7} {'RSS MB':>7} {'stuck':>7} {'d stuck':>8} "
+            f"{'P max z':>8} {'P max rel':>9} {'P99 rel':>7} {'P L1':>7} {'<v>/V-1':>9}"
+        )
         for form, size, grid in grids:
             first = None
             for method in methods:
-                out = subprocess.run([sys.executable, "-c", CHILD, preset, str(V),
-                                      json.dumps(grid), method, json.dumps(mc.edges.tolist())],
-                                     capture_output=True, text=True)
+                out = subprocess.run(
+                    [
+                        sys.executable,
+                        "-c",
+                        CHILD,
+                        preset,
+                        str(V),
+                        json.dumps(grid),
+                        method,
+                        json.dumps(mc.edges.tolist()),
+                    ],
+                    capture_output=True,
+                    text=True,
+                )
                 if out.returncode != 0:  # (no stderr: killed, e.g. out of memory)
                     why = (out.stderr.strip().splitlines() or [f"exit {out.returncode}"])[-1]
                     print(f"{form:>7} {size:>14} {method} failed: {why}")
@@ -152,13 +193,15 @@ def main() -> None:
                 first = first or r["total_s"]
                 e = compare(mc, np.asarray(r["pdf"]))
                 g = "x".join(map(str, r["grid"]))
-                print(f"{form:>7} {g:>14} {r['unknowns']:>9d} {r['method']:>7} {r['factor_s']:>8.2f} "
-                      f"{r['solve_s']:>8.2f} {r['total_s']:>8.2f} {r['total_s'] / first:>7.2f} "
-                      f"{r['peak_rss_MB']:>7.0f} {r['stuck_fraction']:>7.4f} "
-                      f"{r['stuck_fraction'] - mc.stuck_fraction:>+8.4f} {e['max_z']:>8.1f} "
-                      f"{e['max_rel']:>9.2f} {e['max_rel_99']:>7.3f} {e['l1']:>7.4f} "
-                      f"{r['mean_velocity_rel']:>9.1e}",
-                      flush=True)
+                print(
+                    f"{form:>7} {g:>14} {r['unknowns']:>9d} {r['method']:>7} {r['factor_s']:>8.2f} "
+                    f"{r['solve_s']:>8.2f} {r['total_s']:>8.2f} {r['total_s'] / first:>7.2f} "
+                    f"{r['peak_rss_MB']:>7.0f} {r['stuck_fraction']:>7.4f} "
+                    f"{r['stuck_fraction'] - mc.stuck_fraction:>+8.4f} {e['max_z']:>8.1f} "
+                    f"{e['max_rel']:>9.2f} {e['max_rel_99']:>7.3f} {e['l1']:>7.4f} "
+                    f"{r['mean_velocity_rel']:>9.1e}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

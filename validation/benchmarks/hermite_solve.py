@@ -28,14 +28,18 @@ SETTINGS = {
     "before": {"hermite_solve.KRYLOV_FLEXIBLE": False, "hermite_solve.HERMITE_NONLINEAR": "dc"},
     # flexible cycles with the defect correction (its inner solves then stop when asked)
     "flexible-dc": {"hermite_solve.HERMITE_NONLINEAR": "dc"},
-    "flexible-dc-forcing1e-8": {"hermite_solve.HERMITE_NONLINEAR": "dc",
-                                "stationary.DC_FORCING": 1e-8},
+    "flexible-dc-forcing1e-8": {
+        "hermite_solve.HERMITE_NONLINEAR": "dc",
+        "stationary.DC_FORCING": 1e-8,
+    },
     "default": {},
     "newton-first1e-12": {"hermite_solve.FIRST_ACCEPT": 1e-12},
     "newton-first1e-10": {"hermite_solve.FIRST_ACCEPT": 1e-10},
     "newton-forcing1e-2": {"hermite_solve.NEWTON_FORCING": 1e-2},
-    "newton-forcing1e-2-first1e-12": {"hermite_solve.NEWTON_FORCING": 1e-2,
-                                      "hermite_solve.FIRST_ACCEPT": 1e-12},
+    "newton-forcing1e-2-first1e-12": {
+        "hermite_solve.NEWTON_FORCING": 1e-2,
+        "hermite_solve.FIRST_ACCEPT": 1e-12,
+    },
     "newton-forcing1e-1": {"hermite_solve.NEWTON_FORCING": 1e-1},
     "newton-tol1e-11": {"hermite_solve.NEWTON_TOL": 1e-11},
     "newton-tol1e-12": {"hermite_solve.NEWTON_TOL": 1e-12},
@@ -49,16 +53,20 @@ SETTINGS = {
     "superlu-solve": {"hermite_solve.ILU_COMPILED": False},
     # the solver before the compiled ILU solves, MGS, the N >= 8 drop tolerance, the 0.3 GB
     # basis cap
-    "before-round3": {"hermite_solve.ILU_COMPILED": False, "krylov.GRAM_SCHMIDT": "classical",
-                      "hermite_solve.HERMITE_DROP_TOL_MANY": 1e-3,
-                      "hermite_solve.KRYLOV_BASIS_BYTES": 8e8},
+    "before-round3": {
+        "hermite_solve.ILU_COMPILED": False,
+        "krylov.GRAM_SCHMIDT": "classical",
+        "hermite_solve.HERMITE_DROP_TOL_MANY": 1e-3,
+        "hermite_solve.KRYLOV_BASIS_BYTES": 8e8,
+    },
     "basis-8e8": {"hermite_solve.KRYLOV_BASIS_BYTES": 8e8},
-    "basis-8e8-drop1e-3": {"hermite_solve.KRYLOV_BASIS_BYTES": 8e8,
-                           "hermite_solve.HERMITE_DROP_TOL_MANY": 1e-3},
+    "basis-8e8-drop1e-3": {
+        "hermite_solve.KRYLOV_BASIS_BYTES": 8e8,
+        "hermite_solve.HERMITE_DROP_TOL_MANY": 1e-3,
+    },
     # classical Gram-Schmidt with a second pass where the first cancels (before MGS)
     "cgs2": {"krylov.GRAM_SCHMIDT": "classical"},
-    "cgs2-superlu-solve": {"krylov.GRAM_SCHMIDT": "classical",
-                           "hermite_solve.ILU_COMPILED": False},
+    "cgs2-superlu-solve": {"krylov.GRAM_SCHMIDT": "classical", "hermite_solve.ILU_COMPILED": False},
     "superlu-solve-drop2e-3": {"hermite_solve.ILU_COMPILED": False, "linear.KRYLOV_DROP_TOL": 2e-3},
 }
 
@@ -101,15 +109,28 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     names = args.settings.split(",")
     print(f"{args.preset}, V = {args.V:g}, modes {args.modes}")
-    print(f"{'setting':24} {'CPU s':>6} {'ILU wall s':>10} {'ILU nnz':>8} {'GMRES':>6} "
-          f"{'NL':>4} {'resid':>8} {'RSS GB':>7} {'d stuck':>9} {'dP/P bulk':>9} "
-          f"{'dP/P all':>9}")
+    print(
+        f"{'setting':24} {'CPU s':>6} {'ILU wall s':>10} {'ILU nnz':>8} {'GMRES':>6} "
+        f"{'NL':>4} {'resid':>8} {'RSS GB':>7} {'d stuck':>9} {'dP/P bulk':>9} "
+        f"{'dP/P all':>9}"
+    )
     ref = None
     for _ in range(args.repeat):
         for name in names:
-            out = subprocess.run([sys.executable, "-c", CHILD, json.dumps(SETTINGS[name]),
-                                  args.preset, str(args.V), str(args.modes)],
-                                 capture_output=True, text=True, check=True)
+            out = subprocess.run(
+                [
+                    sys.executable,
+                    "-c",
+                    CHILD,
+                    json.dumps(SETTINGS[name]),
+                    args.preset,
+                    str(args.V),
+                    str(args.modes),
+                ],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
             r = json.loads(out.stdout.strip().splitlines()[-1])
             pv = np.array(r["pv"])
             if ref is None:
@@ -117,10 +138,12 @@ def main(argv=None) -> None:
             pr = np.array(ref["pv"])
             rel = np.abs(pv - pr) / np.where(pr > 0.0, pr, np.inf)
             bulk = np.array(ref["moving_mass"]) > 1e-5 * (1.0 - ref["stuck"])
-            print(f"{name:24} {r['cpu']:6.1f} {r['ilu_wall']:10.1f} {r['ilu_nnz']:8.2e} "
-                  f"{r['gmres']:6d} {r['dc']:4d} {r['residual']:8.1e} {r['rss_gb']:7.2f} "
-                  f"{r['stuck'] - ref['stuck']:9.1e} {rel[bulk].max():9.1e} {rel.max():9.1e}",
-                  flush=True)
+            print(
+                f"{name:24} {r['cpu']:6.1f} {r['ilu_wall']:10.1f} {r['ilu_nnz']:8.2e} "
+                f"{r['gmres']:6d} {r['dc']:4d} {r['residual']:8.1e} {r['rss_gb']:7.2f} "
+                f"{r['stuck'] - ref['stuck']:9.1e} {rel[bulk].max():9.1e} {rel.max():9.1e}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

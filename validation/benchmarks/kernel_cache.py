@@ -126,13 +126,13 @@ print("PROBE " + json.dumps(marks))
 """
 
 
-
 def child(code: str, args: list[str], env: dict) -> tuple[str, float, float]:
     """Run ``python -c code args``: (stdout, wall s, CPU s of the child)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
-                          env=env, timeout=900)
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, env=env, timeout=900
+    )
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -143,7 +143,7 @@ def child(code: str, args: list[str], env: dict) -> tuple[str, float, float]:
 
 def last_json(out: str, prefix: str = "") -> dict:
     line = [ln for ln in out.splitlines() if ln.startswith(prefix)][-1]
-    return json.loads(line[len(prefix):])
+    return json.loads(line[len(prefix) :])
 
 
 def bench_numba(env: dict, scene: str) -> dict:
@@ -153,31 +153,45 @@ def bench_numba(env: dict, scene: str) -> dict:
         out, wall, cpu = child(NUMBA_PROBE, [scene], env)
         r = last_json(out)
         rows.append(r)
-        print(f"   process {i + 1}: hits {r['hits']} misses {r['misses']}, compile/load "
-              f"{r['compile_or_load_s']:.1f} s, pickled closure sha256 "
-              f"{r['closure_pickle_sha256']}, first cell's uuid {r['first_cell_uuid']}")
+        print(
+            f"   process {i + 1}: hits {r['hits']} misses {r['misses']}, compile/load "
+            f"{r['compile_or_load_s']:.1f} s, pickled closure sha256 "
+            f"{r['closure_pickle_sha256']}, first cell's uuid {r['first_cell_uuid']}"
+        )
     files = sorted(p.name for p in Path(env["NUMBA_CACHE_DIR"]).rglob("*.nb*"))
     print(f"   numba cache files after two processes: {files}")
     return {"processes": rows, "files": files}
 
 
 def bench_floor(env: dict, folder: Path) -> dict:
-    print("\n2. numba's own cache loading a trivial module-level function, against "
-          "stickslip.monte_carlo.kernel_cache loading the couette-2006 kernel")
+    print(
+        "\n2. numba's own cache loading a trivial module-level function, against "
+        "stickslip.monte_carlo.kernel_cache loading the couette-2006 kernel"
+    )
     (folder / "floor_module.py").write_text(FLOOR_MODULE)
     child(FLOOR_PROBE, [str(folder)], env)  # fills numba's cache
     floor = [last_json(child(FLOOR_PROBE, [str(folder)], env)[0]) for _ in range(3)]
     child(OURS_PROBE, [], env)  # fills stickslip's cache
     ours = [last_json(child(OURS_PROBE, [], env)[0]) for _ in range(3)]
-    for name, rows in (("numba cache=True, trivial", floor), ("stickslip.monte_carlo.kernel_cache, couette", ours)):
-        print(f"   {name:28s} load wall " + " ".join(f"{r['load_wall_s']:.3f}" for r in rows)
-              + " s; CPU " + " ".join(f"{r['load_cpu_s']:.3f}" for r in rows) + " s")
+    for name, rows in (
+        ("numba cache=True, trivial", floor),
+        ("stickslip.monte_carlo.kernel_cache, couette", ours),
+    ):
+        print(
+            f"   {name:28s} load wall "
+            + " ".join(f"{r['load_wall_s']:.3f}" for r in rows)
+            + " s; CPU "
+            + " ".join(f"{r['load_cpu_s']:.3f}" for r in rows)
+            + " s"
+        )
     return {"numba_trivial": floor, "stickslip_couette": ours}
 
 
 def bench_cli(env: dict, out_dir: Path, warm: int) -> dict:
-    print(f"\n3. stickslip {' '.join(COMMAND)}  (first: empty cache; then {warm} more, and one "
-          "with --no-figures)")
+    print(
+        f"\n3. stickslip {' '.join(COMMAND)}  (first: empty cache; then {warm} more, and one "
+        "with --no-figures)"
+    )
     rows = []
     for i in range(2 + warm):
         figures = i <= warm
@@ -189,29 +203,44 @@ def bench_cli(env: dict, out_dir: Path, warm: int) -> dict:
         sim_wall = summary["runs"][0]["wall_time"]
         sim_cpu = summary["runs"][0]["counters"]["cpu_time"]
         after_cpu = marks["cpu_s"] - marks["first_trajectory_cpu_s"] - sim_cpu
-        row = dict(marks, wall_s=wall, child_cpu_s=cpu, figures=figures,
-                   simulation_wall_s=sim_wall, simulation_cpu_s=sim_cpu,
-                   after_simulation_s=marks["end_s"] - marks["first_trajectory_s"] - sim_wall,
-                   after_simulation_cpu_s=after_cpu, load=load())
+        row = dict(
+            marks,
+            wall_s=wall,
+            child_cpu_s=cpu,
+            figures=figures,
+            simulation_wall_s=sim_wall,
+            simulation_cpu_s=sim_cpu,
+            after_simulation_s=marks["end_s"] - marks["first_trajectory_s"] - sim_wall,
+            after_simulation_cpu_s=after_cpu,
+            load=load(),
+        )
         rows.append(row)
         kind = "first" if i == 0 else "next " if figures else "next, --no-figures"
         st = marks["stats"]
-        print(f"   {kind}: wall {wall:6.2f} s (CPU {cpu:5.2f} s) | simulating from "
-              f"{marks['first_trajectory_s']:5.2f} s (CPU {marks['first_trajectory_cpu_s']:.2f} s)"
-              f" | simulation {sim_wall:5.2f} s wall ({sim_cpu:.2f} s CPU) | after it "
-              f"{row['after_simulation_s']:5.2f} s (CPU {after_cpu:.2f} s) | kernel "
-              f"{'loaded' if st['hits'] else 'compiled' if st['saved'] else st} | {row['load']}")
+        print(
+            f"   {kind}: wall {wall:6.2f} s (CPU {cpu:5.2f} s) | simulating from "
+            f"{marks['first_trajectory_s']:5.2f} s (CPU {marks['first_trajectory_cpu_s']:.2f} s)"
+            f" | simulation {sim_wall:5.2f} s wall ({sim_cpu:.2f} s CPU) | after it "
+            f"{row['after_simulation_s']:5.2f} s (CPU {after_cpu:.2f} s) | kernel "
+            f"{'loaded' if st['hits'] else 'compiled' if st['saved'] else st} | {row['load']}"
+        )
     cold, warm = rows[0], rows[1:]
     first_step = {
         "cold": {"wall_s": cold["first_trajectory_s"], "cpu_s": cold["first_trajectory_cpu_s"]},
-        "warm": [{"wall_s": r["first_trajectory_s"], "cpu_s": r["first_trajectory_cpu_s"]}
-                 for r in warm]}
-    print("   time from the process's start to the first step (the first trajectory), cold | "
-          "warm: wall " + f"{cold['first_trajectory_s']:.2f} | "
-          + " ".join(f"{r['first_trajectory_s']:.2f}" for r in warm)
-          + " s; CPU " + f"{cold['first_trajectory_cpu_s']:.2f} | "
-          + " ".join(f"{r['first_trajectory_cpu_s']:.2f}" for r in warm)
-          + " s (target: warm within 1 s)")
+        "warm": [
+            {"wall_s": r["first_trajectory_s"], "cpu_s": r["first_trajectory_cpu_s"]} for r in warm
+        ],
+    }
+    print(
+        "   time from the process's start to the first step (the first trajectory), cold | "
+        "warm: wall "
+        + f"{cold['first_trajectory_s']:.2f} | "
+        + " ".join(f"{r['first_trajectory_s']:.2f}" for r in warm)
+        + " s; CPU "
+        + f"{cold['first_trajectory_cpu_s']:.2f} | "
+        + " ".join(f"{r['first_trajectory_cpu_s']:.2f}" for r in warm)
+        + " s (target: warm within 1 s)"
+    )
     return {"command": COMMAND, "runs": rows, "first_step": first_step}
 
 
@@ -219,16 +248,23 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--warm", type=int, default=3, help="commands after the first (default 3)")
     ap.add_argument("--skip", default="", help="comma list of parts to skip: numba,floor,cli")
-    ap.add_argument("--numba-scene", default="couette-2006",
-                    help="scene of part 1 (default couette-2006; 'deterministic' is quicker)")
+    ap.add_argument(
+        "--numba-scene",
+        default="couette-2006",
+        help="scene of part 1 (default couette-2006; 'deterministic' is quicker)",
+    )
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
     print(load())
     report: dict = {"load_start": load()}
     with tempfile.TemporaryDirectory(prefix="bench-kernel-cache-") as tmp:
         tmp = Path(tmp)
-        env = dict(os.environ, MPLBACKEND="Agg", STICKSLIP_CACHE_DIR=str(tmp / "stickslip"),
-                   NUMBA_CACHE_DIR=str(tmp / "numba"))
+        env = dict(
+            os.environ,
+            MPLBACKEND="Agg",
+            STICKSLIP_CACHE_DIR=str(tmp / "stickslip"),
+            NUMBA_CACHE_DIR=str(tmp / "numba"),
+        )
         env.pop("STICKSLIP_NO_CACHE", None)
         if "numba" not in skip:
             report["numba_cache_true"] = bench_numba(env, args.numba_scene)

@@ -33,8 +33,17 @@ import time
 import numpy as np
 
 from validation.checks.work_precision import (  # noqa: F401
-    ABBM, COUETTE, SECTION as WP, abbm_study, cost_to_reach, couette_reference, couette_study,
-    errors_of, gamma_reference, mc_run, pdf_l1,
+    ABBM,
+    COUETTE,
+    SECTION as WP,
+    abbm_study,
+    cost_to_reach,
+    couette_reference,
+    couette_study,
+    errors_of,
+    gamma_reference,
+    mc_run,
+    pdf_l1,
 )
 from validation.suite import CheckResult, check, skipped
 
@@ -50,8 +59,11 @@ PEERS: list = []
 
 
 def _row(**kw):
-    kw["ratio"] = (kw["ours_wall_time"] / kw["peer_wall_time"]
-                   if kw.get("ours_wall_time") and kw.get("peer_wall_time") else None)
+    kw["ratio"] = (
+        kw["ours_wall_time"] / kw["peer_wall_time"]
+        if kw.get("ours_wall_time") and kw.get("peer_wall_time")
+        else None
+    )
     PEERS.append(kw)
     return kw
 
@@ -93,11 +105,18 @@ def _from_drive(res, kind_wall, cpu) -> dict:
     T, S = rec[:, 1], rec[:, 2]
     big = S >= S_RESOLVED
     pdf = res.velocity_pdf
-    return {"edges": np.asarray(pdf["edges"]), "density": np.asarray(pdf["density"]),
-            "below": float(pdf["mass_below"]), "above": float(pdf["mass_above"]),
-            "stuck": float(res.stuck_fraction),
-            "median_T": float(np.median(T[big])) if big.any() else math.nan,
-            "wall": kind_wall, "cpu": cpu, "dt": res.dt, "simulated_s": float(res.simulated_time)}
+    return {
+        "edges": np.asarray(pdf["edges"]),
+        "density": np.asarray(pdf["density"]),
+        "below": float(pdf["mass_below"]),
+        "above": float(pdf["mass_above"]),
+        "stuck": float(res.stuck_fraction),
+        "median_T": float(np.median(T[big])) if big.any() else math.nan,
+        "wall": kind_wall,
+        "cpu": cpu,
+        "dt": res.dt,
+        "simulated_s": float(res.simulated_time),
+    }
 
 
 def _worst(run, ref):
@@ -117,8 +136,10 @@ def peer_fixed_step(size):
 
     auto = automatic_dt(bmc.scene_for(V, 1e3), V)
     rows = []
-    for kind, factors in (("ours", size.pick((4.0, 1.0), (4.0, 1.0, 0.25))),
-                          ("plain", size.pick((1.0, 0.25), (1.0, 0.25, 1 / 16)))):
+    for kind, factors in (
+        ("ours", size.pick((4.0, 1.0), (4.0, 1.0, 0.25))),
+        ("plain", size.pick((1.0, 0.25), (1.0, 0.25, 1 / 16))),
+    ):
         for f in factors:
             bmc.run(kind, V, auto * f, 10.0, 2)  # compile outside the timing
             c0 = time.process_time()
@@ -126,8 +147,17 @@ def peer_fixed_step(size):
             cpu = time.process_time() - c0
             r = _from_drive(out["result"], out["result"].wall_time, cpu)
             w, e = _worst(r, ref)
-            rows.append({"kind": kind, "factor": f, "dt": auto * f, "wall": r["wall"], "cpu": cpu,
-                         "worst": w, "errors": e})
+            rows.append(
+                {
+                    "kind": kind,
+                    "factor": f,
+                    "dt": auto * f,
+                    "wall": r["wall"],
+                    "cpu": cpu,
+                    "worst": w,
+                    "errors": e,
+                }
+            )
     ours = [r for r in rows if r["kind"] == "ours"]
     plain = [r for r in rows if r["kind"] == "plain"]
     # matched accuracy: the cheapest plain level at least as accurate as ours at auto dt, else
@@ -136,32 +166,46 @@ def peer_fixed_step(size):
     ok = [p for p in plain if p["worst"] <= o_auto["worst"]]
     if ok:
         p = min(ok, key=lambda r: r["wall"])
-        o = min((r for r in ours if r["worst"] <= p["worst"]), key=lambda r: r["wall"],
-                default=o_auto)
+        o = min(
+            (r for r in ours if r["worst"] <= p["worst"]), key=lambda r: r["wall"], default=o_auto
+        )
         note = "plain reaches ours at auto dt"
     else:
         p = min(plain, key=lambda r: r["worst"])
-        o = min((r for r in ours if r["worst"] <= p["worst"]), key=lambda r: r["wall"],
-                default=o_auto)
+        o = min(
+            (r for r in ours if r["worst"] <= p["worst"]), key=lambda r: r["wall"], default=o_auto
+        )
         note = "no plain level reaches our accuracy at auto dt; compared at plain's best"
-    row = _row(name="stickslip.monte_carlo.fixed_step (semi-implicit Euler through the sticks)",
-               problem=f"couette-2006, V = 0.01, {T:g} simulated s, {N} trajectories, 2 threads",
-               ours_wall_time=o["wall"], peer_wall_time=p["wall"], error_ours=o["worst"],
-               error_peer=p["worst"], ours_cpu_time=o["cpu"], peer_cpu_time=p["cpu"],
-               ours_dt=o["dt"], peer_dt=p["dt"], note=note,
-               error_metric="max(L1 P(v), |rel stuck|, |rel median T(S>=1e-4)|) vs long fine MC",
-               levels=rows)
+    row = _row(
+        name="stickslip.monte_carlo.fixed_step (semi-implicit Euler through the sticks)",
+        problem=f"couette-2006, V = 0.01, {T:g} simulated s, {N} trajectories, 2 threads",
+        ours_wall_time=o["wall"],
+        peer_wall_time=p["wall"],
+        error_ours=o["worst"],
+        error_peer=p["worst"],
+        ours_cpu_time=o["cpu"],
+        peer_cpu_time=p["cpu"],
+        ours_dt=o["dt"],
+        peer_dt=p["dt"],
+        note=note,
+        error_metric="max(L1 P(v), |rel stuck|, |rel median T(S>=1e-4)|) vs long fine MC",
+        levels=rows,
+    )
     cpu_ratio = o["cpu"] / p["cpu"] if p["cpu"] else None
     row["cpu_ratio"] = cpu_ratio
     res = CheckResult(
-        "peer_fixed_step", bool(row["ratio"] is not None and o["worst"] <= max(p["worst"], 0.02)),
-        row["ratio"], None, "reported",
+        "peer_fixed_step",
+        bool(row["ratio"] is not None and o["worst"] <= max(p["worst"], 0.02)),
+        row["ratio"],
+        None,
+        "reported",
         "wall time ours / plain fixed-step at matched accuracy on couette-2006 V = 0.01 "
         f"(ours dt = {o['dt']:.3g}, plain dt = {p['dt']:.3g}; errors {o['worst']:.3g} / "
         f"{p['worst']:.3g}; cpu ratio {cpu_ratio if cpu_ratio is None else round(cpu_ratio, 3)})",
         "a speed figure, not a pass/fail criterion on time (shared machine); passes when our "
         "method is compared at an accuracy at least as good as the peer's (or within 2 %)",
-        details={"levels": rows})
+        details={"levels": rows},
+    )
     return [res], _section()
 
 
@@ -182,9 +226,12 @@ def _hist(v, edges):
     v = np.asarray(v, float).ravel()
     n = v.size
     counts, _ = np.histogram(v, bins=edges)
-    return {"edges": edges, "density": counts / (n * np.diff(edges)),
-            "below": float(np.count_nonzero(v < edges[0]) / n),
-            "above": float(np.count_nonzero(v >= edges[-1]) / n)}
+    return {
+        "edges": edges,
+        "density": counts / (n * np.diff(edges)),
+        "below": float(np.count_nonzero(v < edges[0]) / n),
+        "above": float(np.count_nonzero(v >= edges[-1]) / n),
+    }
 
 
 def _abbm_ours(size):
@@ -202,25 +249,45 @@ def _euler_peer(name, runner, size, settings):
         v = runner(dt, T)
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
         h = _hist(v, ref["edges"])
-        levels.append({"dt": dt, "simulated_s": T, "wall": wall, "cpu": cpu,
-                       "error": pdf_l1(h, ref), "samples": int(np.size(v))})
+        levels.append(
+            {
+                "dt": dt,
+                "simulated_s": T,
+                "wall": wall,
+                "cpu": cpu,
+                "error": pdf_l1(h, ref),
+                "samples": int(np.size(v)),
+            }
+        )
     best = min(levels, key=lambda r: r["error"])
     ow, oe, ext = _matched(pts, best["error"], _fit(pts))
-    row = _row(name=name, problem="abbm (CIR, c = 0.144): stationary P(v), L1 vs exact Gamma law",
-               ours_wall_time=ow, peer_wall_time=best["wall"], error_ours=oe,
-               error_peer=best["error"], ours_extrapolated=ext, peer_dt=best["dt"],
-               peer_simulated_s=best["simulated_s"], peer_cpu_time=best["cpu"],
-               positivity="full truncation (drift and diffusion at v+ = max(v,0); observed v+)",
-               levels=levels)
+    row = _row(
+        name=name,
+        problem="abbm (CIR, c = 0.144): stationary P(v), L1 vs exact Gamma law",
+        ours_wall_time=ow,
+        peer_wall_time=best["wall"],
+        error_ours=oe,
+        error_peer=best["error"],
+        ours_extrapolated=ext,
+        peer_dt=best["dt"],
+        peer_simulated_s=best["simulated_s"],
+        peer_cpu_time=best["cpu"],
+        positivity="full truncation (drift and diffusion at v+ = max(v,0); observed v+)",
+        levels=levels,
+    )
     res = CheckResult(
-        f"peer_{name.split()[0].split('.')[0]}", row["ratio"] is not None, row["ratio"], None,
+        f"peer_{name.split()[0].split('.')[0]}",
+        row["ratio"] is not None,
+        row["ratio"],
+        None,
         "reported",
         f"wall time ours (MC, exact CIR transition) / {name} at the peer's best error "
         f"{best['error']:.3g} (dt = {best['dt']:g}, {best['simulated_s']:g} s)"
         + (" -- ours extrapolated by its fitted sampling law" if ext else ""),
         "a speed figure at matched accuracy; EM has a dt bias near v = 0 (c < 1) that ours does "
         "not have, so ours reaches any error the peer reaches",
-        details={"levels": levels})
+        details={"levels": levels},
+    )
     return [res], _section()
 
 
@@ -229,8 +296,14 @@ def peer_sdeint(size):
     try:
         import sdeint
     except ImportError as exc:
-        return [skipped("peer_sdeint", "abbm (CIR) vs sdeint.itoEuler", f"not installed: {exc}",
-                        INSTALL["sdeint"])], _section()
+        return [
+            skipped(
+                "peer_sdeint",
+                "abbm (CIR) vs sdeint.itoEuler",
+                f"not installed: {exc}",
+                INSTALL["sdeint"],
+            )
+        ], _section()
     from scipy import stats
 
     k, V, g, D = _cir_params()
@@ -245,8 +318,9 @@ def peer_sdeint(size):
         y = sdeint.itoEuler(f, G, np.array([v0]), tspan, generator=rng)
         return np.maximum(y[1:, 0], 0.0)
 
-    settings = size.pick([(0.02, 500.0), (0.005, 500.0)], [(0.02, 4000.0), (0.005, 4000.0),
-                                                           (0.00125, 4000.0)])
+    settings = size.pick(
+        [(0.02, 500.0), (0.005, 500.0)], [(0.02, 4000.0), (0.005, 4000.0), (0.00125, 4000.0)]
+    )
     return _euler_peer("sdeint.itoEuler", runner, size, settings)
 
 
@@ -256,8 +330,14 @@ def peer_torchsde(size):
         import torch
         import torchsde
     except ImportError as exc:
-        return [skipped("peer_torchsde", "abbm (CIR) vs torchsde (euler)", f"not installed: {exc}",
-                        INSTALL["torchsde"])], _section()
+        return [
+            skipped(
+                "peer_torchsde",
+                "abbm (CIR) vs torchsde (euler)",
+                f"not installed: {exc}",
+                INSTALL["torchsde"],
+            )
+        ], _section()
     from scipy import stats
 
     torch.set_num_threads(2)
@@ -277,16 +357,18 @@ def peer_torchsde(size):
         B = paths or 256
         Tp = T / B
         rng = np.random.default_rng(12)
-        y0 = torch.tensor(stats.gamma(c, scale=vstar).rvs(size=(B, 1), random_state=rng),
-                          dtype=torch.float64)
+        y0 = torch.tensor(
+            stats.gamma(c, scale=vstar).rvs(size=(B, 1), random_state=rng), dtype=torch.float64
+        )
         torch.manual_seed(12)
         ts = torch.arange(0.0, Tp + 0.5 * dt, dt, dtype=torch.float64)
         with torch.no_grad():
             ys = torchsde.sdeint(CIR(), y0, ts, method="euler", dt=dt)
         return torch.clamp(ys[1:], min=0.0).numpy()
 
-    settings = size.pick([(0.02, 1280.0), (0.01, 1280.0)], [(0.02, 12800.0), (0.005, 12800.0),
-                                                             (0.00125, 12800.0)])
+    settings = size.pick(
+        [(0.02, 1280.0), (0.01, 1280.0)], [(0.02, 12800.0), (0.005, 12800.0), (0.00125, 12800.0)]
+    )
     return _euler_peer("torchsde (euler, 256 paths)", runner, size, settings)
 
 
@@ -304,8 +386,12 @@ def _cdf_cells(edges_x, mass, at):
 def _pdf_from_cdf(F, ref):
     e = ref["edges"]
     Fe = F(e)
-    return {"edges": e, "density": np.diff(Fe) / np.diff(e), "below": float(Fe[0]),
-            "above": float(1.0 - Fe[-1])}
+    return {
+        "edges": e,
+        "density": np.diff(Fe) / np.diff(e),
+        "below": float(Fe[0]),
+        "above": float(1.0 - Fe[-1]),
+    }
 
 
 def _fp_ours_points(size):
@@ -325,16 +411,28 @@ def _fp_peer(name, solver, size, settings, problem):
     ow, oe, ext = _matched(pts, best["error"])
     if ow is None:  # the peer is more accurate than all of our grids: compare at our best
         ow, oe = min(pts, key=lambda p: p[0])[1], min(p[0] for p in pts)
-    row = _row(name=name, problem=problem, ours_wall_time=ow, peer_wall_time=best["wall"],
-               error_ours=oe, error_peer=best["error"], peer_cpu_time=best["cpu"],
-               peer_setting=best["setting"], levels=levels)
+    row = _row(
+        name=name,
+        problem=problem,
+        ours_wall_time=ow,
+        peer_wall_time=best["wall"],
+        error_ours=oe,
+        error_peer=best["error"],
+        peer_cpu_time=best["cpu"],
+        peer_setting=best["setting"],
+        levels=levels,
+    )
     res = CheckResult(
-        f"peer_{name.split()[0].replace('-', '')}", row["ratio"] is not None, row["ratio"], None,
+        f"peer_{name.split()[0].replace('-', '')}",
+        row["ratio"] is not None,
+        row["ratio"],
+        None,
         "reported",
         f"wall time ours (FP, SG fluxes on a geometric grid, sparse null vector) / {name} at the "
         f"peer's best error {best['error']:.3g} ({best['setting']}); ours {oe:.3g}",
         "a speed figure at matched accuracy (our least wall time reaching the peer's best error)",
-        details={"levels": levels, "ours": pts})
+        details={"levels": levels, "ours": pts},
+    )
     return [res], _section()
 
 
@@ -349,9 +447,11 @@ def peer_pypde(size):
         grid = pde.CartesianGrid([[0.0, vmax]], [N])
         x = grid.axes_coords[0]
         state = pde.ScalarField(grid, np.exp(-x / 0.1) / 0.1)  # any positive start
-        eq = pde.PDE({"p": "-d_dx(kg * (V - x) * p) + laplace(dd * x * p)"},
-                     bc={"derivative": 0.0},
-                     consts={"kg": k / g, "V": V, "dd": D / (2 * g * g)})
+        eq = pde.PDE(
+            {"p": "-d_dx(kg * (V - x) * p) + laplace(dd * x * p)"},
+            bc={"derivative": 0.0},
+            consts={"kg": k / g, "V": V, "dd": D / (2 * g * g)},
+        )
         h = vmax / N
         dt = 0.4 * h * h / (D * vmax / (2 * g * g))  # explicit stability, 0.8 of the limit
         t_end = 20.0 * g / k  # 20 relaxation times
@@ -365,13 +465,23 @@ def peer_pypde(size):
         mass = mass / mass.sum()
         ex = np.linspace(0.0, vmax, N + 1)
         pdf = _pdf_from_cdf(lambda e: _cdf_cells(ex, mass, e), ref)
-        return {"setting": f"N = {N}, dt = {dt:.3g}, {t_end:.3g} s, mass drift {drift:+.3g}",
-                "wall": wall, "cpu": cpu,
-                "pdf": pdf, "mass_drift": drift, "steps": int(round(t_end / dt))}
+        return {
+            "setting": f"N = {N}, dt = {dt:.3g}, {t_end:.3g} s, mass drift {drift:+.3g}",
+            "wall": wall,
+            "cpu": cpu,
+            "pdf": pdf,
+            "mass_drift": drift,
+            "steps": int(round(t_end / dt)),
+        }
 
     settings = size.pick((50,), (50, 100, 200, 400))
-    return _fp_peer("py-pde (explicit, central differences)", solver, size, settings,
-                    "abbm (CIR, c = 0.144) stationary P(v), L1 vs exact Gamma law")
+    return _fp_peer(
+        "py-pde (explicit, central differences)",
+        solver,
+        size,
+        settings,
+        "abbm (CIR, c = 0.144) stationary P(v), L1 vs exact Gamma law",
+    )
 
 
 @check
@@ -379,8 +489,14 @@ def peer_fplanck(size):
     try:
         import fplanck
     except ImportError as exc:
-        return [skipped("peer_fplanck", "abbm (CIR) Fokker-Planck vs fplanck", f"not installed: {exc}",
-                        INSTALL["fplanck"])], _section()
+        return [
+            skipped(
+                "peer_fplanck",
+                "abbm (CIR) Fokker-Planck vs fplanck",
+                f"not installed: {exc}",
+                INSTALL["fplanck"],
+            )
+        ], _section()
     from scipy import constants
 
     k, V, g, D = _cir_params()
@@ -401,9 +517,14 @@ def peer_fplanck(size):
             np.product = np.prod
         try:
             w0, c0 = time.perf_counter(), time.process_time()
-            sim = fplanck.fokker_planck(temperature=0.5 / constants.k, drag=1.0, extent=[ymax],
-                                        resolution=h, boundary=fplanck.boundary.reflecting,
-                                        force=force)
+            sim = fplanck.fokker_planck(
+                temperature=0.5 / constants.k,
+                drag=1.0,
+                extent=[ymax],
+                resolution=h,
+                boundary=fplanck.boundary.reflecting,
+                force=force,
+            )
             p = np.abs(np.real(sim.steady_state()))
             wall, cpu = time.perf_counter() - w0, time.process_time() - c0
         finally:
@@ -416,10 +537,19 @@ def peer_fplanck(size):
         def F(e):
             return _cdf_cells(ey, mass, 2 * np.sqrt(e) / sigma)
 
-        return {"setting": f"N = {n} cells in y = 2 sqrt(v)/sigma", "wall": wall, "cpu": cpu,
-                "pdf": _pdf_from_cdf(F, ref)}
+        return {
+            "setting": f"N = {n} cells in y = 2 sqrt(v)/sigma",
+            "wall": wall,
+            "cpu": cpu,
+            "pdf": _pdf_from_cdf(F, ref),
+        }
 
     settings = size.pick((100, 200, 400), (100, 200, 400, 800, 1600))
-    return _fp_peer("fplanck 0.2.2 (Lamperti form)", solver, size, settings,
-                    "abbm (CIR, c = 0.144) stationary P(v), L1 vs exact Gamma law; fplanck in "
-                    "y = 2 sqrt(v)/sigma (constant diffusion)")
+    return _fp_peer(
+        "fplanck 0.2.2 (Lamperti form)",
+        solver,
+        size,
+        settings,
+        "abbm (CIR, c = 0.144) stationary P(v), L1 vs exact Gamma law; fplanck in "
+        "y = 2 sqrt(v)/sigma (constant diffusion)",
+    )

@@ -44,7 +44,6 @@ SCENE = "abbm"
 CALIBRATION_DURATION = 400.0  # simulated s of the calibration point
 
 
-
 def _payload(duration: float) -> dict:
     from stickslip.sweeps import plan_sweep
 
@@ -90,18 +89,22 @@ def main() -> int:
 
     print(load())
     start = time.perf_counter()
-    cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                           dashboard_address=":0")
+    cluster = LocalCluster(
+        n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=":0"
+    )
     client = Client(cluster)
     startup = time.perf_counter() - start
     compile_s = client.run(_warm, 1.0)  # on every worker, outside the task threads
     # cost of a simulated second, measured on a worker (the conditions the points run in)
-    wall = client.submit(run_point, _payload(CALIBRATION_DURATION), pure=False).result()[
-        "point"]["wall_time"]
+    wall = client.submit(run_point, _payload(CALIBRATION_DURATION), pure=False).result()["point"][
+        "wall_time"
+    ]
     per_second = wall / CALIBRATION_DURATION
-    print(f"cluster of {args.workers} started in {startup:.1f} s; kernel compile per worker "
-          f"{', '.join(f'{v:.1f}' for v in compile_s.values())} s; "
-          f"{per_second * 1e3:.3f} ms of wall per simulated second ({SCENE})")
+    print(
+        f"cluster of {args.workers} started in {startup:.1f} s; kernel compile per worker "
+        f"{', '.join(f'{v:.1f}' for v in compile_s.values())} s; "
+        f"{per_second * 1e3:.3f} ms of wall per simulated second ({SCENE})"
+    )
 
     client.get_task_stream()  # installs the scheduler's task-stream plugin, which records from now on
     rows = []
@@ -111,13 +114,25 @@ def main() -> int:
         with tempfile.TemporaryDirectory() as tmp:
             stream_start = time.time()
             t0 = time.perf_counter()
-            first = run_sweep(SCENE, grid, scheduler=cluster.scheduler_address, out=tmp,
-                              figures=False, progress=False)
+            first = run_sweep(
+                SCENE,
+                grid,
+                scheduler=cluster.scheduler_address,
+                out=tmp,
+                figures=False,
+                progress=False,
+            )
             t_wall = time.perf_counter() - t0
             gap, gap_mean = _gaps(client.get_task_stream(start=stream_start))
             t0 = time.perf_counter()
-            run_sweep(SCENE, grid, scheduler=cluster.scheduler_address, out=tmp, figures=False,
-                      progress=False)
+            run_sweep(
+                SCENE,
+                grid,
+                scheduler=cluster.scheduler_address,
+                out=tmp,
+                figures=False,
+                progress=False,
+            )
             t_fixed = time.perf_counter() - t0
         assert (first.table["status"] == "ok").all(), first.table["error"].dropna().tolist()
         in_task = float(first.table["wall_time"].sum())
@@ -126,32 +141,54 @@ def main() -> int:
         client.gather(client.map(time.sleep, [target] * m, pure=False))
         t_sleep = time.perf_counter() - t0
         over_sleep = (args.workers * t_sleep - target * m) / m
-        rows.append({
-            "target_s": target, "tasks": m, "duration": duration,
-            "mean_task_s": in_task / m, "wall_s": t_wall, "fixed_s": t_fixed,
-            "overhead_per_task_s": over, "overhead_fraction": over / (in_task / m),
-            "efficiency": in_task / (args.workers * t_wall),
-            "sleep_wall_s": t_sleep, "sleep_overhead_per_task_s": over_sleep,
-            "gap_s": gap, "gap_mean_s": gap_mean,
-        })
+        rows.append(
+            {
+                "target_s": target,
+                "tasks": m,
+                "duration": duration,
+                "mean_task_s": in_task / m,
+                "wall_s": t_wall,
+                "fixed_s": t_fixed,
+                "overhead_per_task_s": over,
+                "overhead_fraction": over / (in_task / m),
+                "efficiency": in_task / (args.workers * t_wall),
+                "sleep_wall_s": t_sleep,
+                "sleep_overhead_per_task_s": over_sleep,
+                "gap_s": gap,
+                "gap_mean_s": gap_mean,
+            }
+        )
         print(f"  {target:g} s tasks done ({load()})", flush=True)
 
     client.close()
     cluster.close()
-    print(f"\n{'target':>7} {'tasks':>6} {'task s':>8} {'wall s':>8} {'fixed s':>8} "
-          f"{'overhead/task s':>16} {'of task':>8} {'efficiency':>10} {'gap s':>7} "
-          f"{'mean gap s':>10} {'dask alone/task s':>18}")
+    print(
+        f"\n{'target':>7} {'tasks':>6} {'task s':>8} {'wall s':>8} {'fixed s':>8} "
+        f"{'overhead/task s':>16} {'of task':>8} {'efficiency':>10} {'gap s':>7} "
+        f"{'mean gap s':>10} {'dask alone/task s':>18}"
+    )
     for r in rows:
-        print(f"{r['target_s']:7g} {r['tasks']:6d} {r['mean_task_s']:8.3f} {r['wall_s']:8.2f} "
-              f"{r['fixed_s']:8.2f} {r['overhead_per_task_s']:16.3f} "
-              f"{100 * r['overhead_fraction']:7.1f}% {100 * r['efficiency']:9.1f}% "
-              f"{r['gap_s']:7.3f} {r['gap_mean_s']:10.3f} {r['sleep_overhead_per_task_s']:18.4f}")
+        print(
+            f"{r['target_s']:7g} {r['tasks']:6d} {r['mean_task_s']:8.3f} {r['wall_s']:8.2f} "
+            f"{r['fixed_s']:8.2f} {r['overhead_per_task_s']:16.3f} "
+            f"{100 * r['overhead_fraction']:7.1f}% {100 * r['efficiency']:9.1f}% "
+            f"{r['gap_s']:7.3f} {r['gap_mean_s']:10.3f} {r['sleep_overhead_per_task_s']:18.4f}"
+        )
     print(load())
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"workers": args.workers, "startup_s": startup,
-                               "compile_s": list(compile_s.values()),
-                               "wall_per_simulated_s": per_second, "rows": rows}, indent=1))
+    out.write_text(
+        json.dumps(
+            {
+                "workers": args.workers,
+                "startup_s": startup,
+                "compile_s": list(compile_s.values()),
+                "wall_per_simulated_s": per_second,
+                "rows": rows,
+            },
+            indent=1,
+        )
+    )
     print(f"wrote {out}")
     return 0
 

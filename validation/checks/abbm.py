@@ -35,13 +35,20 @@ def gamma_cdf(v, c, vs):
     return gammainc(c, np.asarray(v, float) / vs)
 
 
-def abbm_runs(V, k, nrun, duration, threshold=1e-5, bins=5, observe="velocity_pdf,slips", seed=1990,
-              dt=None):
+def abbm_runs(
+    V, k, nrun, duration, threshold=1e-5, bins=5, observe="velocity_pdf,slips", seed=1990, dt=None
+):
     """``nrun`` independent one-trajectory runs of the abbm preset (a sweep of equal V)."""
-    ov = {"V": ",".join([repr(float(V))] * nrun), "k": k,
-          "trajectories": 1, "duration": float(duration),
-          "bins_per_decade": bins, "slip_threshold": float(threshold),
-          "observe": observe, "seed": seed}
+    ov = {
+        "V": ",".join([repr(float(V))] * nrun),
+        "k": k,
+        "trajectories": 1,
+        "duration": float(duration),
+        "bins_per_decade": bins,
+        "slip_threshold": float(threshold),
+        "observe": observe,
+        "seed": seed,
+    }
     if dt is not None:
         ov["dt"] = float(dt)
     scene = ss.load_scene("abbm", ov)
@@ -52,7 +59,9 @@ def bin_masses(run):
     """[mass below v_min incl. stuck, mass per bin..., mass above v_max] of one run."""
     vp = run.velocity_pdf
     e = vp["edges"]
-    return np.r_[vp["mass_below"] + run.stuck_fraction, vp["density"] * np.diff(e), vp["mass_above"]]
+    return np.r_[
+        vp["mass_below"] + run.stuck_fraction, vp["density"] * np.diff(e), vp["mass_above"]
+    ]
 
 
 def gamma_masses(edges, c, vs):
@@ -107,18 +116,28 @@ def replica_law_test(m, th, min_mass, zlim, alpha_proj=ALPHA_PROJ, direction=Non
     y = (m - th) @ w
     t_proj = float(y.mean() / (y.std(ddof=1) / math.sqrt(R))) if np.any(w) else 0.0
     t_proj_lim = float(stats.t.isf(alpha_proj / 2, R - 1))
-    return {"replicas": R, "bins": int(use.sum()), "max_t": max_t, "t_lim": zlim,
-            "t_proj": t_proj, "t_proj_lim": t_proj_lim, "alpha_bins": alpha_bins,
-            "alpha_proj": alpha_proj, "alpha": alpha_bins + alpha_proj,
-            "rejected": bool(max_t >= zlim or abs(t_proj) >= t_proj_lim),
-            "t": t_bins.round(3).tolist(),
-            # the criterion this test replaces, for the record (its null law is unknown)
-            "mean_t2": float(np.mean(t_bins ** 2))}
+    return {
+        "replicas": R,
+        "bins": int(use.sum()),
+        "max_t": max_t,
+        "t_lim": zlim,
+        "t_proj": t_proj,
+        "t_proj_lim": t_proj_lim,
+        "alpha_bins": alpha_bins,
+        "alpha_proj": alpha_proj,
+        "alpha": alpha_bins + alpha_proj,
+        "rejected": bool(max_t >= zlim or abs(t_proj) >= t_proj_lim),
+        "t": t_bins.round(3).tolist(),
+        # the criterion this test replaces, for the record (its null law is unknown)
+        "mean_t2": float(np.mean(t_bins**2)),
+    }
 
 
 def gamma_exponent_direction(edges, c, vs, rel=1e-6):
     """d(masses)/dc of Gamma(c, v*) on the bins of :func:`bin_masses` (central difference)."""
-    return (gamma_masses(edges, c * (1 + rel), vs) - gamma_masses(edges, c * (1 - rel), vs)) / (2 * rel * c)
+    return (gamma_masses(edges, c * (1 + rel), vs) - gamma_masses(edges, c * (1 - rel), vs)) / (
+        2 * rel * c
+    )
 
 
 @check
@@ -147,33 +166,53 @@ def check_abbm_pdf_mc(size):
             res = replica_law_test(m, gamma_masses(edges, c, vs), mth, zlim, direction=direction)
             # negative control: the same replicas against a 5 % wrong exponent must be rejected
             cw = c * (1 + WRONG_C)
-            wrong = replica_law_test(m, gamma_masses(edges, cw, vs), mth, zlim,
-                                     direction=gamma_exponent_direction(edges, cw, vs))
+            wrong = replica_law_test(
+                m,
+                gamma_masses(edges, cw, vs),
+                mth,
+                zlim,
+                direction=gamma_exponent_direction(edges, cw, vs),
+            )
             mv = np.array([r.mean_velocity for r in runs])
             passed = not res["rejected"] and wrong["rejected"]
-            out.append(CheckResult(
-                f"abbm_pdf_mc_V{V:g}_k{k:g}", passed,
-                [round(res["max_t"], 3), round(abs(res["t_proj"]), 3)], [0.0, 0.0],
-                [zlim, round(res["t_proj_lim"], 3)],
-                f"time fraction per log bin (5/decade, lowest bin [0, 1e-6) incl. stuck time) of the "
-                f"abbm MC vs Gamma(c={c:.3f}, v*={vs:.4f}), {nrun} independent runs of {dur:g} s "
-                f"({dur * k / GAMMA:g} relaxation times) each: measured [max|t| over {res['bins']} bins "
-                f"holding > {mth:.1e} of the time, |t| of the projection on dP/dc]; negative control "
-                f"Gamma({cw:.4f}, v*) (exponent {100 * WRONG_C:g} % off): max|t| {wrong['max_t']:.2f}, "
-                f"|t_proj| {abs(wrong['t_proj']):.2f}, {'rejected' if wrong['rejected'] else 'NOT rejected'}",
-                f"both statistics are over the {nrun} independent runs, so the correlation between bins "
-                f"does not enter their t_{nrun - 1} null laws: false-alarm rate <= {res['alpha']:.2%} "
-                f"(Bonferroni over {res['bins']} bins {res['alpha_bins']:.2%} + projection "
-                f"{res['alpha_proj']:.1%}); passes if the Gamma law is accepted and the wrong "
-                f"exponent rejected",
-                wall_time=time.perf_counter() - t0,
-                details={"c": c, "vstar": vs, "runs": nrun, "duration_per_run": dur,
-                         "sample_size": {"runs": nrun, "duration_per_run_s": dur,
-                                         "relaxation_times_per_run": dur * k / GAMMA},
-                         "false_alarm_rate": res["alpha"], "test": res,
-                         "negative_control": {"c": cw, **wrong},
-                         "mean_velocity": float(mv.mean()), "mean_velocity_sem": float(mv.std(ddof=1) / math.sqrt(nrun)),
-                         "stuck_fraction_max": float(max(r.stuck_fraction for r in runs))}))
+            out.append(
+                CheckResult(
+                    f"abbm_pdf_mc_V{V:g}_k{k:g}",
+                    passed,
+                    [round(res["max_t"], 3), round(abs(res["t_proj"]), 3)],
+                    [0.0, 0.0],
+                    [zlim, round(res["t_proj_lim"], 3)],
+                    f"time fraction per log bin (5/decade, lowest bin [0, 1e-6) incl. stuck time) of the "
+                    f"abbm MC vs Gamma(c={c:.3f}, v*={vs:.4f}), {nrun} independent runs of {dur:g} s "
+                    f"({dur * k / GAMMA:g} relaxation times) each: measured [max|t| over {res['bins']} bins "
+                    f"holding > {mth:.1e} of the time, |t| of the projection on dP/dc]; negative control "
+                    f"Gamma({cw:.4f}, v*) (exponent {100 * WRONG_C:g} % off): max|t| {wrong['max_t']:.2f}, "
+                    f"|t_proj| {abs(wrong['t_proj']):.2f}, {'rejected' if wrong['rejected'] else 'NOT rejected'}",
+                    f"both statistics are over the {nrun} independent runs, so the correlation between bins "
+                    f"does not enter their t_{nrun - 1} null laws: false-alarm rate <= {res['alpha']:.2%} "
+                    f"(Bonferroni over {res['bins']} bins {res['alpha_bins']:.2%} + projection "
+                    f"{res['alpha_proj']:.1%}); passes if the Gamma law is accepted and the wrong "
+                    f"exponent rejected",
+                    wall_time=time.perf_counter() - t0,
+                    details={
+                        "c": c,
+                        "vstar": vs,
+                        "runs": nrun,
+                        "duration_per_run": dur,
+                        "sample_size": {
+                            "runs": nrun,
+                            "duration_per_run_s": dur,
+                            "relaxation_times_per_run": dur * k / GAMMA,
+                        },
+                        "false_alarm_rate": res["alpha"],
+                        "test": res,
+                        "negative_control": {"c": cw, **wrong},
+                        "mean_velocity": float(mv.mean()),
+                        "mean_velocity_sem": float(mv.std(ddof=1) / math.sqrt(nrun)),
+                        "stuck_fraction_max": float(max(r.stuck_fraction for r in runs)),
+                    },
+                )
+            )
     return out
 
 
@@ -181,17 +220,31 @@ def check_abbm_pdf_mc(size):
 # 2. P(v): the 1-D Fokker-Planck solver against the Gamma law
 # -------------------------------------------------------------------------------------------
 
+
 @check
 def check_abbm_pdf_fp(size):
     out = []
-    cases = [(0.003, 0.36), (0.01, 0.36), (0.03, 1.0)] if size.quick else \
-        [(V, k) for k in (0.36, 1.0) for V in (0.003, 0.01, 0.03)]
+    cases = (
+        [(0.003, 0.36), (0.01, 0.36), (0.03, 1.0)]
+        if size.quick
+        else [(V, k) for k in (0.36, 1.0) for V in (0.003, 0.01, 0.03)]
+    )
     try:
         from stickslip.fokker_planck import solve_stationary
     except Exception as exc:  # the solver is being reworked
-        return [CheckResult("abbm_pdf_fp", False, None, None, None, "1-D Fokker-Planck vs Gamma law",
-                            f"import failed: {type(exc).__name__}: {exc}")]
+        return [
+            CheckResult(
+                "abbm_pdf_fp",
+                False,
+                None,
+                None,
+                None,
+                "1-D Fokker-Planck vs Gamma law",
+                f"import failed: {type(exc).__name__}: {exc}",
+            )
+        ]
     from stickslip.monte_carlo.observers import log_edges
+
     edges = log_edges(1e-6, 100.0, 5)
     for V, k in cases:
         t0 = time.perf_counter()
@@ -208,25 +261,48 @@ def check_abbm_pdf_fp(size):
                 errs[nv] = float(np.max(np.abs(dens[use] / th[use] - 1)))
                 sols[nv] = (float(sol.stuck_fraction), float(sol.mean_velocity))
         except Exception as exc:
-            out.append(CheckResult(name, False, None, 0.0, None, "1-D Fokker-Planck vs Gamma law",
-                                   f"solver raised {type(exc).__name__}: {exc}",
-                                   wall_time=time.perf_counter() - t0))
+            out.append(
+                CheckResult(
+                    name,
+                    False,
+                    None,
+                    0.0,
+                    None,
+                    "1-D Fokker-Planck vs Gamma law",
+                    f"solver raised {type(exc).__name__}: {exc}",
+                    wall_time=time.perf_counter() - t0,
+                )
+            )
             continue
-        order = math.log2(errs[200] / errs[400]) if errs[400] > 0 and errs[200] > 0 else float("nan")
+        order = (
+            math.log2(errs[200] / errs[400]) if errs[400] > 0 and errs[200] > 0 else float("nan")
+        )
         # tolerance: the observed O(h^2) error at nv=400, extrapolated from the coarser grids,
         # i.e. the nv=200 error / 4 (second order), with a factor 2 for the pre-asymptotic range
         tol = max(2 * errs[200] / 4.0, 1e-6)
         passed = errs[400] <= tol and abs(sols[400][0]) < 1e-3
-        out.append(CheckResult(
-            name, passed, errs[400], 0.0, tol,
-            f"max relative error of the bin-averaged FP density (nv=400, log bins 5/decade holding "
-            f"> 1e-4 of the mass) against Gamma(c={c:.3f}, v*={vs:.4f}); errors at nv=100/200/400 "
-            f"{errs[100]:.2e}/{errs[200]:.2e}/{errs[400]:.2e}, observed order {order:.2f}",
-            "second-order scheme: the nv=400 error should be ~1/4 of the nv=200 error; tolerance "
-            "= 2x that extrapolation (pre-asymptotic margin); stuck fraction must be 0 (no stick phase)",
-            wall_time=time.perf_counter() - t0,
-            details={"errors": errs, "observed_order": order,
-                     "stuck_fraction": sols[400][0], "mean_velocity": sols[400][1], "V": V}))
+        out.append(
+            CheckResult(
+                name,
+                passed,
+                errs[400],
+                0.0,
+                tol,
+                f"max relative error of the bin-averaged FP density (nv=400, log bins 5/decade holding "
+                f"> 1e-4 of the mass) against Gamma(c={c:.3f}, v*={vs:.4f}); errors at nv=100/200/400 "
+                f"{errs[100]:.2e}/{errs[200]:.2e}/{errs[400]:.2e}, observed order {order:.2f}",
+                "second-order scheme: the nv=400 error should be ~1/4 of the nv=200 error; tolerance "
+                "= 2x that extrapolation (pre-asymptotic margin); stuck fraction must be 0 (no stick phase)",
+                wall_time=time.perf_counter() - t0,
+                details={
+                    "errors": errs,
+                    "observed_order": order,
+                    "stuck_fraction": sols[400][0],
+                    "mean_velocity": sols[400][1],
+                    "V": V,
+                },
+            )
+        )
     return out
 
 
@@ -234,7 +310,10 @@ def check_abbm_pdf_fp(size):
 # 3. Small-scale exponents of P(T) and P(S), and their linear decrease with the drive
 # -------------------------------------------------------------------------------------------
 
-T_WIN, S_WIN = (2e-3, 0.2), (1e-6, 1e-2)  # s, rad at k = 0.36 (notebook 03): between dt/threshold and the cut-offs
+T_WIN, S_WIN = (
+    (2e-3, 0.2),
+    (1e-6, 1e-2),
+)  # s, rad at k = 0.36 (notebook 03): between dt/threshold and the cut-offs
 
 
 def _slope(x, win, nb=20, min_count=20):
@@ -286,17 +365,34 @@ def check_abbm_exponents(size):
         rows.append((c, aT, eT, aS, eS))
         wall = (time.perf_counter() - t0) / 2
         tolT, tolS = sysT + 3 * eT, sysS + 3 * eS
-        out.append(CheckResult(
-            f"abbm_exponent_T_V{V:.3g}", abs(aT - (2 - c)) <= tolT, aT, 2 - c, tolT,
-            f"exponent of P(T) (weighted log-log fit, T in {T_WIN} s, {nslip} slips above 1e-5 rad/s, "
-            f"{nrun} runs) vs ABBM 2 - c, c = {c:.3f}",
-            f"cut-off systematic of a straight fit over the window <= {sysT} plus 3 jackknife errors "
-            f"over runs ({eT:.3f})", wall_time=wall, details={"c": c, "V": V, "jackknife_error": eT}))
-        out.append(CheckResult(
-            f"abbm_exponent_S_V{V:.3g}", abs(aS - (3 - c) / 2) <= tolS, aS, (3 - c) / 2, tolS,
-            f"exponent of P(S) (fit over S in {S_WIN} rad) vs ABBM (3 - c)/2, c = {c:.3f}",
-            f"cut-off systematic <= {sysS} plus 3 jackknife errors over runs ({eS:.3f})",
-            wall_time=wall, details={"c": c, "V": V, "jackknife_error": eS}))
+        out.append(
+            CheckResult(
+                f"abbm_exponent_T_V{V:.3g}",
+                abs(aT - (2 - c)) <= tolT,
+                aT,
+                2 - c,
+                tolT,
+                f"exponent of P(T) (weighted log-log fit, T in {T_WIN} s, {nslip} slips above 1e-5 rad/s, "
+                f"{nrun} runs) vs ABBM 2 - c, c = {c:.3f}",
+                f"cut-off systematic of a straight fit over the window <= {sysT} plus 3 jackknife errors "
+                f"over runs ({eT:.3f})",
+                wall_time=wall,
+                details={"c": c, "V": V, "jackknife_error": eT},
+            )
+        )
+        out.append(
+            CheckResult(
+                f"abbm_exponent_S_V{V:.3g}",
+                abs(aS - (3 - c) / 2) <= tolS,
+                aS,
+                (3 - c) / 2,
+                tolS,
+                f"exponent of P(S) (fit over S in {S_WIN} rad) vs ABBM (3 - c)/2, c = {c:.3f}",
+                f"cut-off systematic <= {sysS} plus 3 jackknife errors over runs ({eS:.3f})",
+                wall_time=wall,
+                details={"c": c, "V": V, "jackknife_error": eS},
+            )
+        )
     rows = np.array(rows)
     t0 = time.perf_counter()
     res = []
@@ -312,19 +408,27 @@ def check_abbm_exponents(size):
     # the systematic tilt can differ between drives by at most ~half its size: 0.5*sys/Δc
     tol = [0.5 * sysT / dc + 3 * errs[0], 0.5 * sysS / dc + 3 * errs[1]]
     passed = all(abs(r[1] - r[3]) <= t for r, t in zip(res, tol))
-    out.append(CheckResult(
-        "abbm_exponent_linear_in_drive", passed, meas, [-1.0, -0.5], [round(t, 4) for t in tol],
-        f"slopes d(alpha_T)/dc and d(tau_S)/dc of the fitted exponents against c over c = {list(cs)}",
-        "a c-dependent part of the window systematic of at most half the exponent band over the c range "
-        "(0.5*sys/Δc), plus 3 standard errors of the weighted linear fit (jackknife exponent errors)",
-        wall_time=time.perf_counter() - t0,
-        details={"rows_c_aT_eT_aS_eS": rows.round(4).tolist(), "slope_errors": errs}))
+    out.append(
+        CheckResult(
+            "abbm_exponent_linear_in_drive",
+            passed,
+            meas,
+            [-1.0, -0.5],
+            [round(t, 4) for t in tol],
+            f"slopes d(alpha_T)/dc and d(tau_S)/dc of the fitted exponents against c over c = {list(cs)}",
+            "a c-dependent part of the window systematic of at most half the exponent band over the c range "
+            "(0.5*sys/Δc), plus 3 standard errors of the weighted linear fit (jackknife exponent errors)",
+            wall_time=time.perf_counter() - t0,
+            details={"rows_c_aT_eT_aS_eS": rows.round(4).tolist(), "slope_errors": errs},
+        )
+    )
     return out
 
 
 # -------------------------------------------------------------------------------------------
 # 4. Cut-off scaling with k at fixed c
 # -------------------------------------------------------------------------------------------
+
 
 @check
 def check_abbm_cutoff_scaling_k(size):
@@ -362,21 +466,34 @@ def check_abbm_cutoff_scaling_k(size):
     zmax = float(np.max(np.abs(zs)))
     # 12 pairwise comparisons (correlated), each ~ t_{n-1}: |z| < 4 has ~1 % false alarms
     zlim = 4.0
-    return [CheckResult(
-        "abbm_cutoff_scaling_k", zmax < zlim, round(zmax, 3), 0.0, zlim,
-        f"quantiles 0.5/0.9 of T k/gamma and S k/(gamma v*) at c = {c} for k = {list(ks)} "
-        f"(V = c D/(2 gamma k), threshold 1e-5 v*/v*(0.36), dt = 1e-3 gamma/k): max |z| of the "
-        f"pairwise differences, errors from the scatter of {nrun} runs per k",
-        "the scaled CIR (and its discretisation) is k-independent, so differences are pure sampling "
-        "noise; 12 correlated t-deviates, |z| < 4 gives ~1 % false alarms",
-        wall_time=time.perf_counter() - t0,
-        details={"labels": labels, "per_k": {str(k): [m.round(6).tolist(), s.round(6).tolist()]
-                                             for k, (m, s) in per.items()}, "z": np.round(zs, 3).tolist()})]
+    return [
+        CheckResult(
+            "abbm_cutoff_scaling_k",
+            zmax < zlim,
+            round(zmax, 3),
+            0.0,
+            zlim,
+            f"quantiles 0.5/0.9 of T k/gamma and S k/(gamma v*) at c = {c} for k = {list(ks)} "
+            f"(V = c D/(2 gamma k), threshold 1e-5 v*/v*(0.36), dt = 1e-3 gamma/k): max |z| of the "
+            f"pairwise differences, errors from the scatter of {nrun} runs per k",
+            "the scaled CIR (and its discretisation) is k-independent, so differences are pure sampling "
+            "noise; 12 correlated t-deviates, |z| < 4 gives ~1 % false alarms",
+            wall_time=time.perf_counter() - t0,
+            details={
+                "labels": labels,
+                "per_k": {
+                    str(k): [m.round(6).tolist(), s.round(6).tolist()] for k, (m, s) in per.items()
+                },
+                "z": np.round(zs, 3).tolist(),
+            },
+        )
+    ]
 
 
 # -------------------------------------------------------------------------------------------
 # 5. The full inertial model approaches ABBM as I, v0, a -> 0
 # -------------------------------------------------------------------------------------------
+
 
 @check
 def check_abbm_limit_approach(size):
@@ -398,10 +515,21 @@ def check_abbm_limit_approach(size):
     for fac in factors:
         I = fac * I_PAPER
         dt = min(0.01 * max(math.sqrt(I / k), GAMMA / k), 0.2 * I / GAMMA)
-        scene = ss.load_scene("couette-2006", {
-            "effects": "inertia,friction,brownian,stick", "observe": "velocity_pdf",
-            "I": I, "v0": 0.0, "V": ",".join([repr(V)] * ntraj), "trajectories": 1,
-            "duration": dur, "dt": dt, "bins_per_decade": 5, "seed": 5})
+        scene = ss.load_scene(
+            "couette-2006",
+            {
+                "effects": "inertia,friction,brownian,stick",
+                "observe": "velocity_pdf",
+                "I": I,
+                "v0": 0.0,
+                "V": ",".join([repr(V)] * ntraj),
+                "trajectories": 1,
+                "duration": dur,
+                "dt": dt,
+                "bins_per_decade": 5,
+                "seed": 5,
+            },
+        )
         runs = ss.simulate(scene, threads=2).runs
         edges = runs[0].velocity_pdf["edges"]
         m = np.array([bin_masses(r) for r in runs])
@@ -412,11 +540,20 @@ def check_abbm_limit_approach(size):
         # jackknife error of L1 over runs
         jk = [np.abs(np.delete(m, i, 0).mean(0) - th).sum() for i in range(ntraj)]
         eL1 = float(math.sqrt((ntraj - 1) / ntraj * np.sum((np.array(jk) - np.mean(jk)) ** 2)))
-        vc = D * I / GAMMA ** 3
-        rows.append(dict(I=I, dt=dt, L1=L1, L1_err=eL1, noise_floor=floor,
-                         stuck=float(np.mean([r.stuck_fraction for r in runs])),
-                         mean_v=float(np.mean([r.mean_velocity for r in runs])),
-                         v_c=vc, gamma_mass_below_vc=float(gamma_cdf(vc, c, vs))))
+        vc = D * I / GAMMA**3
+        rows.append(
+            dict(
+                I=I,
+                dt=dt,
+                L1=L1,
+                L1_err=eL1,
+                noise_floor=floor,
+                stuck=float(np.mean([r.stuck_fraction for r in runs])),
+                mean_v=float(np.mean([r.mean_velocity for r in runs])),
+                v_c=vc,
+                gamma_mass_below_vc=float(gamma_cdf(vc, c, vs)),
+            )
+        )
     L1s = [r["L1"] for r in rows]
     mono = all(L1s[i + 1] < L1s[i] for i in range(len(L1s) - 1))
     last = rows[-1]
@@ -424,10 +561,18 @@ def check_abbm_limit_approach(size):
     # elsewhere, counted twice in L1), plus 3 noise floors of the finite sampling
     tol = 2 * last["gamma_mass_below_vc"] + 3 * last["noise_floor"]
     passed = mono and last["L1"] < tol
-    return [CheckResult(
-        "abbm_limit_approach", passed, [round(x, 4) for x in L1s], "decreasing; last < tol", round(tol, 4),
-        f"L1 distance of P(v) (stuck atom + time per log bin, lowest bin [0, 1e-6)) of the inertial model "
-        f"(linear friction, a = 0, V = {V}, c = {c:.3f}) to Gamma(c, v*) for I = {[f'{f:g}' for f in factors]} x 0.03",
-        "monotonic decrease required; smallest I: L1 < 2 F_Gamma(v_c = D I/gamma^3) (the mass the inertial "
-        "stop can displace) + 3 x the expected L1 of sampling noise (from the run scatter)",
-        wall_time=time.perf_counter() - t0, details={"rows": rows})]
+    return [
+        CheckResult(
+            "abbm_limit_approach",
+            passed,
+            [round(x, 4) for x in L1s],
+            "decreasing; last < tol",
+            round(tol, 4),
+            f"L1 distance of P(v) (stuck atom + time per log bin, lowest bin [0, 1e-6)) of the inertial model "
+            f"(linear friction, a = 0, V = {V}, c = {c:.3f}) to Gamma(c, v*) for I = {[f'{f:g}' for f in factors]} x 0.03",
+            "monotonic decrease required; smallest I: L1 < 2 F_Gamma(v_c = D I/gamma^3) (the mass the inertial "
+            "stop can displace) + 3 x the expected L1 of sampling noise (from the run scatter)",
+            wall_time=time.perf_counter() - t0,
+            details={"rows": rows},
+        )
+    ]

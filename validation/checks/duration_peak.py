@@ -55,9 +55,19 @@ def peak_with_error(T, nboot, rng):
 
 
 def noisy_slips(I, k, duration, seed):
-    scene = ss.load_scene("couette-2006", {"effects": EFFECTS, "observe": "slips", "I": I, "k": k,
-                                           "V": V_LOW, "duration": duration, "trajectories": 2,
-                                           "seed": seed})
+    scene = ss.load_scene(
+        "couette-2006",
+        {
+            "effects": EFFECTS,
+            "observe": "slips",
+            "I": I,
+            "k": k,
+            "V": V_LOW,
+            "duration": duration,
+            "trajectories": 2,
+            "seed": seed,
+        },
+    )
     run = ss.simulate(scene, threads=2).runs[0]
     rec = run.slips["records"]
     return rec[rec[:, 2] > S_MIN]
@@ -98,8 +108,9 @@ def _measure(size):
             continue
         Tp, e = peak_with_error(T, nboot, rng)
         Td, Sd = deterministic_slip(I, k, V_LOW)
-        points[(I, k)] = dict(n=int(len(T)), Tp=Tp, err=e, T_det=Td, S_det=Sd,
-                              median_T=float(np.median(T)))
+        points[(I, k)] = dict(
+            n=int(len(T)), Tp=Tp, err=e, T_det=Td, S_det=Sd, median_T=float(np.median(T))
+        )
     _CACHE[key] = (Is, ks, points, dur)
     return _CACHE[key]
 
@@ -113,27 +124,52 @@ def _scaling(size, which):
         xs, pts, ref = ks, [points[(I_P, k)] for k in ks], -0.5
     Tp = np.array([p["Tp"] for p in pts])
     err = np.array([p["err"] for p in pts])
-    Td = np.array([deterministic_slip(x, K_P, V_LOW)[0] if which == "I" else
-                   deterministic_slip(I_P, x, V_LOW)[0] for x in xs])
+    Td = np.array(
+        [
+            deterministic_slip(x, K_P, V_LOW)[0]
+            if which == "I"
+            else deterministic_slip(I_P, x, V_LOW)[0]
+            for x in xs
+        ]
+    )
     det_exp = float(np.polyfit(np.log(xs), np.log(Td), 1)[0])
     if not np.all(np.isfinite(Tp)) or not np.all(err > 0):
-        return finding(f"t_p_scaling_{which}", False, None, ref, None, "T_p exponent",
-                       f"too few slips above {S_MIN} rad at some point: {[p['n'] for p in pts]}",
-                       CLAIM_SCALING[which])
+        return finding(
+            f"t_p_scaling_{which}",
+            False,
+            None,
+            ref,
+            None,
+            "T_p exponent",
+            f"too few slips above {S_MIN} rad at some point: {[p['n'] for p in pts]}",
+            CLAIM_SCALING[which],
+        )
     expo, eexp = _fit_exponent(xs, np.log(Tp), err)
     tol = abs(det_exp - ref) + 3 * eexp
     return finding(
-        f"t_p_scaling_{which}", abs(expo - ref) <= tol, round(expo, 4), ref, round(tol, 4),
+        f"t_p_scaling_{which}",
+        abs(expo - ref) <= tol,
+        round(expo, 4),
+        ref,
+        round(tol, 4),
         f"exponent of the noisy model's P(T) peak T_p (couette-2006 effects without sensor, V = {V_LOW}, "
         f"{dur:g} s per point, slips S > {S_MIN} rad) against {which} = {[round(x, 4) for x in xs]}; "
         f"T_p = {Tp.round(4).tolist()} s; deterministic exponent {det_exp:.4f}",
         f"band = |deterministic exponent - {ref}| (T = sqrt(I/k) Phi(beta, eps): beta = gamma/sqrt(Ik) "
         f"varies along the family, so even the noise-free slip deviates from {ref} by that much) + 3 "
         f"standard errors of the weighted fit (bootstrap errors of ln T_p, {eexp:.3f})",
-        CLAIM_SCALING[which], wall_time=time.perf_counter() - t0,
-        details={"x": xs, "T_p": Tp.tolist(), "ln_T_p_err": err.tolist(), "T_det": Td.tolist(),
-                 "deterministic_exponent": det_exp, "slips": [p["n"] for p in pts],
-                 "median_T": [p["median_T"] for p in pts]})
+        CLAIM_SCALING[which],
+        wall_time=time.perf_counter() - t0,
+        details={
+            "x": xs,
+            "T_p": Tp.tolist(),
+            "ln_T_p_err": err.tolist(),
+            "T_det": Td.tolist(),
+            "deterministic_exponent": det_exp,
+            "slips": [p["n"] for p in pts],
+            "median_T": [p["median_T"] for p in pts],
+        },
+    )
 
 
 @check
@@ -157,21 +193,38 @@ def check_t_p_vs_deterministic(size):
         r = math.log(p["Tp"] / p["T_det"])
         tol = lim + 3 * p["err"]
         ok &= abs(r) <= tol
-        rows.append(dict(I=I, k=k, T_p=p["Tp"], T_det=p["T_det"], ratio=p["Tp"] / p["T_det"],
-                         ln_ratio=r, tol=tol, n=p["n"]))
+        rows.append(
+            dict(
+                I=I,
+                k=k,
+                T_p=p["Tp"],
+                T_det=p["T_det"],
+                ratio=p["Tp"] / p["T_det"],
+                ln_ratio=r,
+                tol=tol,
+                n=p["n"],
+            )
+        )
     ratios = [round(r["ratio"], 3) for r in rows]
     worst = max(rows, key=lambda r: abs(r["ln_ratio"]) - r["tol"]) if rows else None
-    return [finding(
-        "t_p_vs_deterministic", bool(ok and rows), ratios, 1.0,
-        round(worst["tol"], 3) if worst else None,
-        f"T_p / T_det for (I, k) = {[(round(r['I'], 3), r['k']) for r in rows]} at V = {V_LOW}; T_det from "
-        f"solve_ivp from release (v = 0, k x = F0) to v = 0; pass if |ln ratio| <= tol for all",
-        "tol = ln 2 + 3 bootstrap errors of ln T_p: the random friction's change over a slip "
-        "(sqrt(D S_det) ~ 0.01 N m) is comparable to the weakening force gamma v0 = 0.006 N m, so only "
-        "order-unity agreement with the noise-free slip can be claimed",
-        "the peak of P(T) is the duration of the inertial slip with velocity weakening (the "
-        "deterministic slip from release to arrest)",
-        wall_time=time.perf_counter() - t0, details={"rows": rows})]
+    return [
+        finding(
+            "t_p_vs_deterministic",
+            bool(ok and rows),
+            ratios,
+            1.0,
+            round(worst["tol"], 3) if worst else None,
+            f"T_p / T_det for (I, k) = {[(round(r['I'], 3), r['k']) for r in rows]} at V = {V_LOW}; T_det from "
+            f"solve_ivp from release (v = 0, k x = F0) to v = 0; pass if |ln ratio| <= tol for all",
+            "tol = ln 2 + 3 bootstrap errors of ln T_p: the random friction's change over a slip "
+            "(sqrt(D S_det) ~ 0.01 N m) is comparable to the weakening force gamma v0 = 0.006 N m, so only "
+            "order-unity agreement with the noise-free slip can be claimed",
+            "the peak of P(T) is the duration of the inertial slip with velocity weakening (the "
+            "deterministic slip from release to arrest)",
+            wall_time=time.perf_counter() - t0,
+            details={"rows": rows},
+        )
+    ]
 
 
 # -------------------------------------------------------------------------------------------
@@ -193,9 +246,18 @@ def check_duration_quantiles_k(size):
     dur = size.pick(3000.0, 10000.0)  # s per run
     per_k = {}
     for j, k in enumerate(ks):
-        scene = ss.load_scene("couette-2006", {
-            "effects": EFFECTS, "observe": "slips", "k": k, "V": ",".join([repr(V_MID)] * nrun),
-            "trajectories": 1, "duration": dur * nrun, "seed": 300 + j})
+        scene = ss.load_scene(
+            "couette-2006",
+            {
+                "effects": EFFECTS,
+                "observe": "slips",
+                "k": k,
+                "V": ",".join([repr(V_MID)] * nrun),
+                "trajectories": 1,
+                "duration": dur * nrun,
+                "seed": 300 + j,
+            },
+        )
         qs, counts = [], []
         for r in ss.simulate(scene, threads=2).runs:
             rec = r.slips["records"]
@@ -213,19 +275,31 @@ def check_duration_quantiles_k(size):
         errs.append(s)
     band = [abs(det_exp + 0.5) + 3 * s for s in errs]
     ok = all(abs(e + 0.5) <= b for e, b in zip(expo, band))
-    return [finding(
-        "duration_quantiles_k", ok, [round(e, 4) for e in expo], -0.5, [round(b, 4) for b in band],
-        f"exponents in k of the slip-duration quantiles {list(QUANTILES)} (slips S > {S_MIN} rad, "
-        f"couette-2006 effects without sensor, I = {I_P}, V = {V_MID}) over k = {list(ks)}; quantiles "
-        f"(s) {[np.exp(per_k[k][0]).round(4).tolist() for k in ks]}; {nrun} runs of {dur:g} s per k; "
-        f"deterministic slip exponent {det_exp:.4f}",
-        "band per quantile = |deterministic exponent + 1/2| (the noise-free slip's own departure at "
-        "beta = gamma/sqrt(I k) ~ 1-3) + 3 standard errors of the weighted fit (run scatter of ln q)",
-        "slip durations scale as sqrt(I/k) (the paper's T_p ~ sqrt(I/k)): the quantiles of T fall "
-        "as k^-1/2", wall_time=time.perf_counter() - t0,
-        details={"k": list(ks), "quantiles": list(QUANTILES),
-                 "ln_quantiles": {str(k): v[0].tolist() for k, v in per_k.items()},
-                 "ln_quantile_errors": {str(k): v[1].tolist() for k, v in per_k.items()},
-                 "slips_per_run": {str(k): v[2] for k, v in per_k.items()},
-                 "exponent_errors": errs, "deterministic_exponent": det_exp,
-                 "T_det": Td.tolist()})]
+    return [
+        finding(
+            "duration_quantiles_k",
+            ok,
+            [round(e, 4) for e in expo],
+            -0.5,
+            [round(b, 4) for b in band],
+            f"exponents in k of the slip-duration quantiles {list(QUANTILES)} (slips S > {S_MIN} rad, "
+            f"couette-2006 effects without sensor, I = {I_P}, V = {V_MID}) over k = {list(ks)}; quantiles "
+            f"(s) {[np.exp(per_k[k][0]).round(4).tolist() for k in ks]}; {nrun} runs of {dur:g} s per k; "
+            f"deterministic slip exponent {det_exp:.4f}",
+            "band per quantile = |deterministic exponent + 1/2| (the noise-free slip's own departure at "
+            "beta = gamma/sqrt(I k) ~ 1-3) + 3 standard errors of the weighted fit (run scatter of ln q)",
+            "slip durations scale as sqrt(I/k) (the paper's T_p ~ sqrt(I/k)): the quantiles of T fall "
+            "as k^-1/2",
+            wall_time=time.perf_counter() - t0,
+            details={
+                "k": list(ks),
+                "quantiles": list(QUANTILES),
+                "ln_quantiles": {str(k): v[0].tolist() for k, v in per_k.items()},
+                "ln_quantile_errors": {str(k): v[1].tolist() for k, v in per_k.items()},
+                "slips_per_run": {str(k): v[2] for k, v in per_k.items()},
+                "exponent_errors": errs,
+                "deterministic_exponent": det_exp,
+                "T_det": Td.tolist(),
+            },
+        )
+    ]

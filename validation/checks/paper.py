@@ -37,13 +37,25 @@ def _runs(size):
     nrun = size.pick(4, 6)
     # V = 1e-4: sticks last ~F0-scale force drops / (k V); stuck time is free (closed form), so
     # long durations cost only the moving steps
-    dur = {1e-4: size.pick(60000.0, 400000.0), 1e-3: size.pick(12000.0, 80000.0),
-           1e-2: size.pick(3000.0, 20000.0), 1e-1: size.pick(800.0, 5000.0)}
+    dur = {
+        1e-4: size.pick(60000.0, 400000.0),
+        1e-3: size.pick(12000.0, 80000.0),
+        1e-2: size.pick(3000.0, 20000.0),
+        1e-1: size.pick(800.0, 5000.0),
+    }
     out = {}
     for i, V in enumerate(VS):
-        scene = ss.load_scene("couette-2006", {"effects": EFFECTS, "observe": OBSERVE,
-                                               "V": ",".join([repr(V)] * nrun), "trajectories": 1,
-                                               "duration": dur[V] * nrun, "seed": 2006 + 17 * i})
+        scene = ss.load_scene(
+            "couette-2006",
+            {
+                "effects": EFFECTS,
+                "observe": OBSERVE,
+                "V": ",".join([repr(V)] * nrun),
+                "trajectories": 1,
+                "duration": dur[V] * nrun,
+                "seed": 2006 + 17 * i,
+            },
+        )
         out[V] = ss.simulate(scene, threads=2).runs
     _CACHE[size.quick] = (out, dur, nrun)
     return _CACHE[size.quick]
@@ -77,6 +89,7 @@ def _records(runs):
 
 # -------------------------------------------------------------------------------------------
 
+
 @check
 def check_paper_claims(size):
     """The paper's four claims tested on the model's runs, a finding each."""
@@ -105,11 +118,22 @@ def claim_pv_span(runs, dur, nrun, sim_wall):
         if cur[1] - cur[0] > best[1] - best[0]:
             best = cur
     span = float(np.log10(e[best[1] + 1] / e[best[0]])) if best[1] >= best[0] else 0.0
-    above = res & (c >= 1e-3)  # a 1 kHz sensor with 1e-4 rad noise and a 100-sample window resolves ~1e-3 rad/s
-    span_sensor = float(np.log10(e[np.flatnonzero(above).max() + 1] / max(e[np.flatnonzero(above).min()], 1e-3))) \
-        if above.any() else 0.0
+    above = res & (
+        c >= 1e-3
+    )  # a 1 kHz sensor with 1e-4 rad noise and a 100-sample window resolves ~1e-3 rad/s
+    span_sensor = (
+        float(
+            np.log10(e[np.flatnonzero(above).max() + 1] / max(e[np.flatnonzero(above).min()], 1e-3))
+        )
+        if above.any()
+        else 0.0
+    )
     return finding(
-        "pv_spans_two_decades", span > 2.0, round(span, 3), 2.0, "> 2 decades",
+        "pv_spans_two_decades",
+        span > 2.0,
+        round(span, 3),
+        2.0,
+        "> 2 decades",
         f"decades of v covered by the longest contiguous range of resolved log bins (relative run-to-run "
         f"error < 30 %, {nrun} runs of {dur[V]:g} s) of P(v), couette-2006, V = {V}; range "
         f"[{e[best[0]]:.2e}, {e[best[1] + 1]:.2e}] rad/s; above the sensor resolution 1e-3 rad/s: "
@@ -118,7 +142,11 @@ def claim_pv_span(runs, dur, nrun, sim_wall):
         "so a bin counted in the span is a measured value, not noise",
         "at low drive the velocity distribution spans more than two decades of v",
         wall_time=time.perf_counter() - t1 + sim_wall / 4,
-        details={"resolved_range": [float(e[best[0]]), float(e[best[1] + 1])], "span_above_1e-3": span_sensor})
+        details={
+            "resolved_range": [float(e[best[0]]), float(e[best[1] + 1])],
+            "span_above_1e-3": span_sensor,
+        },
+    )
 
 
 def claim_peaks_fixed(size, runs, sim_wall):
@@ -143,14 +171,19 @@ def claim_peaks_fixed(size, runs, sim_wall):
         zs[lab] = math.log(m1 / m2) / math.hypot(e1, e2)
     zmax = max(abs(z) for z in zs.values())
     return finding(
-        "peaks_fixed_at_low_drive", zmax < 3.0, [round(zs["T"], 3), round(zs["S"], 3)], 0.0, 3.0,
+        "peaks_fixed_at_low_drive",
+        zmax < 3.0,
+        [round(zs["T"], 3), round(zs["S"], 3)],
+        0.0,
+        3.0,
         f"z of ln(peak at V=1e-4 / peak at V=1e-3) for P(T) and P(S) (log-KDE modes over slips S > {S_MIN} rad): "
         f"T_p = {peaks[1e-4]['T'][0]:.4g} / {peaks[1e-3]['T'][0]:.4g} s, "
         f"S_p = {peaks[1e-4]['S'][0]:.4g} / {peaks[1e-3]['S'][0]:.4g} rad",
         "agreement within 3 combined bootstrap errors (over slips) of the log-peak positions",
         "the peaks of P(T) and P(S) do not move with the drive at low V",
         wall_time=time.perf_counter() - t1 + sim_wall / 4,
-        details={str(V): {k: list(v) for k, v in pk.items()} for V, pk in peaks.items()})
+        details={str(V): {k: list(v) for k, v in pk.items()} for V, pk in peaks.items()},
+    )
 
 
 def claim_friction_shape(runs):
@@ -171,22 +204,34 @@ def claim_friction_shape(runs):
     cv, Fv, Ev = c[ok], Fm[ok], Fe[ok]
     jmin = int(np.argmin(Fv))
     vmin = float(cv[jmin])
-    lo = (cv < vmin / 3)
-    hi = (cv > vmin * 3)
-    rise_lo = float(np.max((Fv[lo] - Fv[jmin]) / np.hypot(Ev[lo], Ev[jmin]))) if lo.any() else float("nan")
-    rise_hi = float(np.max((Fv[hi] - Fv[jmin]) / np.hypot(Ev[hi], Ev[jmin]))) if hi.any() else float("nan")
+    lo = cv < vmin / 3
+    hi = cv > vmin * 3
+    rise_lo = (
+        float(np.max((Fv[lo] - Fv[jmin]) / np.hypot(Ev[lo], Ev[jmin])))
+        if lo.any()
+        else float("nan")
+    )
+    rise_hi = (
+        float(np.max((Fv[hi] - Fv[jmin]) / np.hypot(Ev[hi], Ev[jmin])))
+        if hi.any()
+        else float("nan")
+    )
     near = abs(math.log(vmin / TRUE["v0"])) <= math.log(3.0)
     passed = bool(near and rise_lo > 3 and rise_hi > 3)
     return finding(
-        "friction_weakening_then_strengthening", passed, [round(vmin, 5), round(rise_lo, 2), round(rise_hi, 2)],
-        [TRUE["v0"], "> 3", "> 3"], ["factor 3", 3.0, 3.0],
+        "friction_weakening_then_strengthening",
+        passed,
+        [round(vmin, 5), round(rise_lo, 2), round(rise_hi, 2)],
+        [TRUE["v0"], "> 3", "> 3"],
+        ["factor 3", 3.0, 3.0],
         "mean of k x - I dv/dt in log velocity bins, pooled (time-weighted) over V = 1e-4..1e-1: [velocity of "
         "the minimum, max z of the rise below v_min/3, max z of the rise above 3 v_min]",
         "minimum within a factor 3 of v0 (the curve is F̄(v) + <F_f | v>, whose bias can move the shallow "
         "minimum, depth gamma v0 (2 ln 2 - 1) = 2.3 mN m); rises significant at 3 sigma of the run scatter",
         "the measured mean friction weakens with v, has its minimum near v0, then strengthens",
         wall_time=time.perf_counter() - t1,
-        details={"v": cv.tolist(), "F": Fv.tolist(), "err": Ev.tolist()}), (cv, Fv, Ev)
+        details={"v": cv.tolist(), "F": Fv.tolist(), "err": Ev.tolist()},
+    ), (cv, Fv, Ev)
 
 
 def claim_friction_fit(cv, Fv, Ev):
@@ -195,8 +240,16 @@ def claim_friction_fit(cv, Fv, Ev):
 
     fit_ok = (cv > 1e-4) & (cv < 1.0)
     try:
-        p, cov = curve_fit(mean_friction, cv[fit_ok], Fv[fit_ok], p0=[0.5, 0.1, 0.01], sigma=Ev[fit_ok],
-                           absolute_sigma=True, bounds=([0, 0, 1e-5], [2, 2, 1]), maxfev=20000)
+        p, cov = curve_fit(
+            mean_friction,
+            cv[fit_ok],
+            Fv[fit_ok],
+            p0=[0.5, 0.1, 0.01],
+            sigma=Ev[fit_ok],
+            absolute_sigma=True,
+            bounds=([0, 0, 1e-5], [2, 2, 1]),
+            maxfev=20000,
+        )
         perr = np.sqrt(np.diag(cov))
         resid = mean_friction(cv[fit_ok], *p) - Fv[fit_ok]
         chi2 = float(np.sum((resid / Ev[fit_ok]) ** 2) / max(fit_ok.sum() - 3, 1))
@@ -212,10 +265,14 @@ def claim_friction_fit(cv, Fv, Ev):
     tolF0, tolg = 2 * SIGMA_F, 2 * SIGMA_F / dv
     okF0 = abs(p[0] - TRUE["F0"]) <= tolF0 + 3 * perr[0]
     okg = abs(p[1] - TRUE["gamma"]) <= tolg + 3 * perr[1]
-    okv0 = bool(np.isfinite(p[2]) and abs(math.log(p[2] / TRUE["v0"])) <= math.log(2) + 3 * perr[2] / p[2])
+    okv0 = bool(
+        np.isfinite(p[2]) and abs(math.log(p[2] / TRUE["v0"])) <= math.log(2) + 3 * perr[2] / p[2]
+    )
     return finding(
-        "friction_fit_recovers_parameters", bool(okF0 and okg and okv0),
-        [round(float(x), 5) for x in p], [TRUE["F0"], TRUE["gamma"], TRUE["v0"]],
+        "friction_fit_recovers_parameters",
+        bool(okF0 and okg and okv0),
+        [round(float(x), 5) for x in p],
+        [TRUE["F0"], TRUE["gamma"], TRUE["v0"]],
         [round(tolF0, 4), round(tolg, 4), "factor 2"],
         f"Eq. 2 fitted (weighted by the run scatter, v in (1e-4, 1) rad/s) to the pooled measured friction "
         f"curve: recovered [F0, gamma, v0] (fit errors {np.round(perr, 5).tolist()}, reduced chi2 {chi2:.2f}); "
@@ -226,8 +283,13 @@ def claim_friction_fit(cv, Fv, Ev):
         "Eq. 2 fitted to the measured mean friction curve gives the friction law's parameters "
         "(F0, gamma, v0)",
         wall_time=time.perf_counter() - t1,
-        details={"fit": list(map(float, p)), "fit_errors": list(map(float, perr)), "reduced_chi2": chi2,
-                 "recovered": {"F0": bool(okF0), "gamma": bool(okg), "v0": bool(okv0)}})
+        details={
+            "fit": list(map(float, p)),
+            "fit_errors": list(map(float, perr)),
+            "reduced_chi2": chi2,
+            "recovered": {"F0": bool(okF0), "gamma": bool(okg), "v0": bool(okv0)},
+        },
+    )
 
 
 @check
@@ -236,6 +298,7 @@ def check_paper_figures(size):
     non-empty."""
     t0 = time.perf_counter()
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -249,15 +312,29 @@ def check_paper_figures(size):
         figs += paths
         finite &= ok
     nonempty = all(v > 0 for v in counts.values())
-    return [CheckResult(
-        "paper_figures", bool(finite and nonempty), counts, "all finite, non-empty", None,
-        f"Figs. 1-4 (P(v), P(S), P(T) shifted per V, mean friction, one-sided force spectrum) for V = "
-        f"{list(VS)}, k = 0.36, I = 0.03; {nrun} runs per V of {[dur[V] for V in VS]} s",
-        "a figure check: every curve must be finite and non-empty (its content is checked elsewhere)",
-        wall_time=time.perf_counter() - t0, figures=[str(f) for f in figs],
-        details={"stuck_fraction": {str(V): float(np.mean([r.stuck_fraction for r in runs[V]])) for V in VS},
-                 "mean_velocity": {str(V): float(np.mean([r.mean_velocity for r in runs[V]])) for V in VS},
-                 "slips": {str(V): int(sum(r.slips["count"] for r in runs[V])) for V in VS}})]
+    return [
+        CheckResult(
+            "paper_figures",
+            bool(finite and nonempty),
+            counts,
+            "all finite, non-empty",
+            None,
+            f"Figs. 1-4 (P(v), P(S), P(T) shifted per V, mean friction, one-sided force spectrum) for V = "
+            f"{list(VS)}, k = 0.36, I = 0.03; {nrun} runs per V of {[dur[V] for V in VS]} s",
+            "a figure check: every curve must be finite and non-empty (its content is checked elsewhere)",
+            wall_time=time.perf_counter() - t0,
+            figures=[str(f) for f in figs],
+            details={
+                "stuck_fraction": {
+                    str(V): float(np.mean([r.stuck_fraction for r in runs[V]])) for V in VS
+                },
+                "mean_velocity": {
+                    str(V): float(np.mean([r.mean_velocity for r in runs[V]])) for V in VS
+                },
+                "slips": {str(V): int(sum(r.slips["count"] for r in runs[V])) for V in VS},
+            },
+        )
+    ]
 
 
 def figure_velocity_pdf(size, runs, cols, counts):
@@ -273,10 +350,14 @@ def figure_velocity_pdf(size, runs, cols, counts):
         ok = d > 0
         finite &= bool(ok.any() and np.all(np.isfinite(d)))
         counts[f"P(v) V={V:g}"] = int(ok.sum())
-        ax.loglog(c[ok], d[ok] * 10.0 ** j, "o-", ms=3, color=col, label=f"V = {V:g} (x$10^{j}$)")
-    ax.set_xlabel("v (rad/s)"); ax.set_ylabel("P(v), shifted"); ax.legend(fontsize=7)
+        ax.loglog(c[ok], d[ok] * 10.0**j, "o-", ms=3, color=col, label=f"V = {V:g} (x$10^{j}$)")
+    ax.set_xlabel("v (rad/s)")
+    ax.set_ylabel("P(v), shifted")
+    ax.legend(fontsize=7)
     ax.set_title("Fig. 1: velocity PDF (time-weighted, moving part)", fontsize=9)
-    figs.append(size.out / "paper_fig1_velocity_pdf.png"); fig.tight_layout(); fig.savefig(figs[-1], dpi=110)
+    figs.append(size.out / "paper_fig1_velocity_pdf.png")
+    fig.tight_layout()
+    fig.savefig(figs[-1], dpi=110)
     plt.close(fig)
     return figs, finite
 
@@ -287,8 +368,10 @@ def figure_slip_pdfs(size, runs, cols, counts):
     import matplotlib.pyplot as plt
 
     figs, finite = [], True
-    for col_i, lab, unit, fname in ((2, "S", "rad", "paper_fig2_size_pdf.png"),
-                                    (1, "T", "s", "paper_fig3_duration_pdf.png")):
+    for col_i, lab, unit, fname in (
+        (2, "S", "rad", "paper_fig2_size_pdf.png"),
+        (1, "T", "s", "paper_fig3_duration_pdf.png"),
+    ):
         fig, ax = plt.subplots(figsize=(5, 4))
         for j, (V, col) in enumerate(zip(VS, cols)):
             x = _records(runs[V])[:, col_i]
@@ -300,10 +383,23 @@ def figure_slip_pdfs(size, runs, cols, counts):
             ok = h > 0
             finite &= bool(ok.any() and np.all(np.isfinite(pdf)))
             counts[f"P({lab}) V={V:g}"] = int(len(x))
-            ax.loglog(c[ok], pdf[ok] * 10.0 ** (2 * j), ".-", color=col, label=f"V = {V:g} (x$10^{{{2 * j}}}$)")
-        ax.set_xlabel(f"{lab} ({unit})"); ax.set_ylabel(f"P({lab}), shifted"); ax.legend(fontsize=7)
-        ax.set_title(f"Fig. {2 if lab == 'S' else 3}: slip {'size' if lab == 'S' else 'duration'} PDF", fontsize=9)
-        figs.append(size.out / fname); fig.tight_layout(); fig.savefig(figs[-1], dpi=110)
+            ax.loglog(
+                c[ok],
+                pdf[ok] * 10.0 ** (2 * j),
+                ".-",
+                color=col,
+                label=f"V = {V:g} (x$10^{{{2 * j}}}$)",
+            )
+        ax.set_xlabel(f"{lab} ({unit})")
+        ax.set_ylabel(f"P({lab}), shifted")
+        ax.legend(fontsize=7)
+        ax.set_title(
+            f"Fig. {2 if lab == 'S' else 3}: slip {'size' if lab == 'S' else 'duration'} PDF",
+            fontsize=9,
+        )
+        figs.append(size.out / fname)
+        fig.tight_layout()
+        fig.savefig(figs[-1], dpi=110)
         plt.close(fig)
     return figs, finite
 
@@ -323,9 +419,10 @@ def figure_friction_spectrum(size, runs, cols, counts):
         finite &= bool(ok.any())
         counts[f"friction V={V:g}"] = int(ok.sum())
         ax[0].semilogx(c[ok], m[ok], "o", ms=3, color=col, label=f"V = {V:g}")
-    ax[0].semilogx(vv, mean_friction(vv, **TRUE), "k-",
-                   lw=1, label="F̄(v), Eq. 2")
-    ax[0].set_xlabel("v (rad/s)"); ax[0].set_ylabel("<k x - I dv/dt | v> (N m)"); ax[0].legend(fontsize=7)
+    ax[0].semilogx(vv, mean_friction(vv, **TRUE), "k-", lw=1, label="F̄(v), Eq. 2")
+    ax[0].set_xlabel("v (rad/s)")
+    ax[0].set_ylabel("<k x - I dv/dt | v> (N m)")
+    ax[0].legend(fontsize=7)
     ax[0].set_title("Fig. 4a: mean friction", fontsize=9)
     for V, col in zip(VS, cols):
         spec = [r.force_spectrum() for r in runs[V]]
@@ -341,9 +438,13 @@ def figure_friction_spectrum(size, runs, cols, counts):
         counts[f"spectrum V={V:g}"] = int(okq.sum())
         ax[1].loglog(q[okq], 2 * S[okq], "-", color=col, lw=0.8, label=f"V = {V:g}")
     qq = np.geomspace(0.1, 1e4, 200)
-    ax[1].loglog(qq, 2 * D / (A ** 2 + qq ** 2), "k--", label="one-sided 2D/(a²+q²) (Eq. 4)")
-    ax[1].set_xlabel("q (1/rad)"); ax[1].set_ylabel("one-sided S(q) of F_f along θ (N² m² rad)")
-    ax[1].legend(fontsize=7); ax[1].set_title("Fig. 4b: force spectrum (one-sided, along θ)", fontsize=9)
-    figs.append(size.out / "paper_fig4_friction_spectrum.png"); fig.tight_layout(); fig.savefig(figs[-1], dpi=110)
+    ax[1].loglog(qq, 2 * D / (A**2 + qq**2), "k--", label="one-sided 2D/(a²+q²) (Eq. 4)")
+    ax[1].set_xlabel("q (1/rad)")
+    ax[1].set_ylabel("one-sided S(q) of F_f along θ (N² m² rad)")
+    ax[1].legend(fontsize=7)
+    ax[1].set_title("Fig. 4b: force spectrum (one-sided, along θ)", fontsize=9)
+    figs.append(size.out / "paper_fig4_friction_spectrum.png")
+    fig.tight_layout()
+    fig.savefig(figs[-1], dpi=110)
     plt.close(fig)
     return figs, finite

@@ -21,10 +21,16 @@ ALPHA = 1e-3  # family-wise false-alarm rate of the 7 band comparisons
 @check
 def check_lorentzian_spectrum(size):
     runs = size.pick(16, 32)
-    scene = ss.load_scene("couette-2006", {
-        "effects": "inertia,friction,brownian,confinement,stick", "observe": "spectrum",
-        "V": ",".join(["0.01"] * runs), "trajectories": 1,
-        "duration": size.pick(8000.0, 30000.0)})
+    scene = ss.load_scene(
+        "couette-2006",
+        {
+            "effects": "inertia,friction,brownian,confinement,stick",
+            "observe": "spectrum",
+            "V": ",".join(["0.01"] * runs),
+            "trajectories": 1,
+            "duration": size.pick(8000.0, 30000.0),
+        },
+    )
     D, a = scene.parameters["D"], scene.parameters["a"]
     res = ss.simulate(scene, threads=2)
     spectra = [r.force_spectrum() for r in res.runs]
@@ -45,29 +51,42 @@ def check_lorentzian_spectrum(size):
         mu, err = per_run.mean(), per_run.std(ddof=1) / np.sqrt(runs)
         ratios.append(float(mu))
         worst = max(worst, abs(mu - 1) / err)
-    out.append(CheckResult(
-        "lorentzian_spectrum_bands", worst <= Z, float(worst), 0.0, Z,
-        f"MC two-sided spectrum of F_f along theta / D/(a^2+q^2), averaged in 7 log bands of "
-        f"q in [{Q_MIN}, {Q_MAX}] 1/rad, {runs} independent runs at V = 0.01; measured = largest "
-        f"|ratio - 1| in standard errors (band ratios {np.round(ratios, 4).tolist()})",
-        f"Student-t quantile for {runs - 1} degrees of freedom (standard error from the run "
-        f"scatter), Bonferroni over 7 bands: family-wise false alarm {ALPHA:g}; aliasing of the "
-        f"0.05/a grid adds < 0.4 % below q = 60",
-        details={"band_edges": edges, "band_ratios": ratios}))
+    out.append(
+        CheckResult(
+            "lorentzian_spectrum_bands",
+            worst <= Z,
+            float(worst),
+            0.0,
+            Z,
+            f"MC two-sided spectrum of F_f along theta / D/(a^2+q^2), averaged in 7 log bands of "
+            f"q in [{Q_MIN}, {Q_MAX}] 1/rad, {runs} independent runs at V = 0.01; measured = largest "
+            f"|ratio - 1| in standard errors (band ratios {np.round(ratios, 4).tolist()})",
+            f"Student-t quantile for {runs - 1} degrees of freedom (standard error from the run "
+            f"scatter), Bonferroni over 7 bands: family-wise false alarm {ALPHA:g}; aliasing of the "
+            f"0.05/a grid adds < 0.4 % below q = 60",
+            details={"band_edges": edges, "band_ratios": ratios},
+        )
+    )
 
     fit = (q >= Q_MIN) & (q <= Q_MAX)
     est = np.array([fit_lorentzian(q[fit], s[fit], (D, a)) for s in S_runs])
     mean, err = est.mean(0), est.std(0, ddof=1) / np.sqrt(runs)
     for i, (name, true) in enumerate((("D", D), ("a", a))):
         dev = abs(mean[i] - true)
-        out.append(CheckResult(
-            f"lorentzian_fit_recovers_{name}", bool(dev <= Z * err[i]), float(mean[i]), true,
-            float(Z * err[i]),
-            f"{name} from a Lorentzian fit (IRLS, relative weights) of each run's spectrum over "
-            f"q in [{Q_MIN}, {Q_MAX}], mean over {runs} runs",
-            f"{Z:.2f} standard errors of the mean of the per-run fits (Student-t, false alarm "
-            f"{ALPHA / 7:.1e}; run-to-run scatter, since the fit's own covariance underestimates "
-            f"it: neighbouring Welch bins are correlated)"))
+        out.append(
+            CheckResult(
+                f"lorentzian_fit_recovers_{name}",
+                bool(dev <= Z * err[i]),
+                float(mean[i]),
+                true,
+                float(Z * err[i]),
+                f"{name} from a Lorentzian fit (IRLS, relative weights) of each run's spectrum over "
+                f"q in [{Q_MIN}, {Q_MAX}], mean over {runs} runs",
+                f"{Z:.2f} standard errors of the mean of the per-run fits (Student-t, false alarm "
+                f"{ALPHA / 7:.1e}; run-to-run scatter, since the fit's own covariance underestimates "
+                f"it: neighbouring Welch bins are correlated)",
+            )
+        )
 
     # figure: mean spectrum with the Lorentzian, two-sided convention
     import matplotlib.pyplot as plt

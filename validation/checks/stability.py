@@ -120,7 +120,7 @@ def row_name(over: dict) -> str:
     if not over:
         return "stability_base"
     if len(over) == 1:
-        (k, v), = over.items()
+        ((k, v),) = over.items()
         return f"stability_{k}_{v:g}"
     return "stability_corner_" + "_".join(f"{k}{v:g}" for k, v in over.items())
 
@@ -136,8 +136,15 @@ def matrix_rows(quick: bool) -> list[dict]:
 
 def make_scene(over: dict, duration: float = 1.0, seed: int = 6, fp: dict | None = None):
     ov = {key: repr(float(v)) for key, v in over.items()}
-    ov.update({"effects": EFFECTS, "observe": "velocity_pdf", "trajectories": "1",
-               "seed": str(seed), "duration": repr(float(duration))})
+    ov.update(
+        {
+            "effects": EFFECTS,
+            "observe": "velocity_pdf",
+            "trajectories": "1",
+            "seed": str(seed),
+            "duration": repr(float(duration)),
+        }
+    )
     for key, v in (fp or {}).items():
         ov[f"fp.{key}"] = str(v)
     return ss.load_scene(BASE, ov)
@@ -148,8 +155,24 @@ def make_scene(over: dict, duration: float = 1.0, seed: int = 6, fp: dict | None
 # ---------------------------------------------------------------------------------------------
 
 # accumulator slots
-_T_END, _MIN_H, _MIN_V, _NONFINITE, _X_MIN, _X_MAX, _V_MAX, _IN_SLIP_STEPS, _MAX_SLIP_STEPS, \
-    _NEG_V, _SLIPS, _STICKS, _MAX_STICK, _STICK_MIN_DUR, _MOVING_TIME, _MIN_H_ANY = range(16)
+(
+    _T_END,
+    _MIN_H,
+    _MIN_V,
+    _NONFINITE,
+    _X_MIN,
+    _X_MAX,
+    _V_MAX,
+    _IN_SLIP_STEPS,
+    _MAX_SLIP_STEPS,
+    _NEG_V,
+    _SLIPS,
+    _STICKS,
+    _MAX_STICK,
+    _STICK_MIN_DUR,
+    _MOVING_TIME,
+    _MIN_H_ANY,
+) = range(16)
 _PROBE_SIZE = 16
 
 
@@ -174,8 +197,13 @@ class StabilityProbe(Observer):
         @nb.njit
         def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
             acc = accs[slot]
-            if not (math.isfinite(v1) and math.isfinite(x1) and math.isfinite(f1)
-                    and math.isfinite(h) and math.isfinite(dth)):
+            if not (
+                math.isfinite(v1)
+                and math.isfinite(x1)
+                and math.isfinite(f1)
+                and math.isfinite(h)
+                and math.isfinite(dth)
+            ):
                 acc[_NONFINITE] += 1.0
             if v1 < 0.0:
                 acc[_NEG_V] += 1.0
@@ -225,7 +253,11 @@ def extension_bound(vals, T: float, v_peak: float) -> float:
     side) or 10 sqrt(D V T) (a = 0: Brownian in theta over the angle V T).
     """
     k, F0, g = vals["k"], vals["F0"], vals["gamma"]
-    noise = 16 * sigma_f(vals["D"], vals["a"]) if vals["a"] > 0 else 10 * math.sqrt(vals["D"] * vals["V"] * T)
+    noise = (
+        16 * sigma_f(vals["D"], vals["a"])
+        if vals["a"] > 0
+        else 10 * math.sqrt(vals["D"] * vals["V"] * T)
+    )
     return (3 * F0 + 2 * g * max(vals["V"], vals["v0"], v_peak) + noise) / k
 
 
@@ -271,8 +303,16 @@ def run_mc(scene, cpu_budget: float, seed: int = 11, burn_fraction: float = 0.02
     T = prob.per_trajectory
     burn = burn_fraction * T
     # compile outside the timing: a zero-length call
-    kernel(state.copy(), state[0], prob.p, np.random.default_rng(0), orng,
-           (hist.allocate(), probe.allocate()), np.zeros(4, dtype=np.int64), 1)
+    kernel(
+        state.copy(),
+        state[0],
+        prob.p,
+        np.random.default_rng(0),
+        orng,
+        (hist.allocate(), probe.allocate()),
+        np.zeros(4, dtype=np.int64),
+        1,
+    )
     c0 = time.thread_time()
     w0 = time.perf_counter()
 
@@ -307,21 +347,38 @@ def run_mc(scene, cpu_budget: float, seed: int = 11, burn_fraction: float = 0.02
     th = state[4] - s0[4]
     dx = state[2] - s0[2]
     return {
-        "finished": bool(done), "T": float(T), "T_reached": float(Tm), "burn_in": burn,
-        "dt": prob.dt, "cpu": cpu, "wall": wall,
-        "state0": s0.tolist(), "state": state.tolist(),
-        "mean_v": th / Tm if Tm > 0 else math.nan, "dx": float(dx),
+        "finished": bool(done),
+        "T": float(T),
+        "T_reached": float(Tm),
+        "burn_in": burn,
+        "dt": prob.dt,
+        "cpu": cpu,
+        "wall": wall,
+        "state0": s0.tolist(),
+        "state": state.tolist(),
+        "mean_v": th / Tm if Tm > 0 else math.nan,
+        "dx": float(dx),
         "stuck_fraction": (state[5] - s0[5]) / Tm if Tm > 0 else math.nan,
-        "moving_steps": int(stats[0]), "sticks": int(stats[1]),
-        "located_stops": int(stats[2]), "rest_steps": int(stats[3]),
-        "hist_sum": float(times.sum() + below + above), "moving_time": float(moving),
+        "moving_steps": int(stats[0]),
+        "sticks": int(stats[1]),
+        "located_stops": int(stats[2]),
+        "rest_steps": int(stats[3]),
+        "hist_sum": float(times.sum() + below + above),
+        "moving_time": float(moving),
         "hist_min": float(times.min()) if len(times) else 0.0,
-        "min_h": float(pr[_MIN_H]), "min_h_any": float(pr[_MIN_H_ANY]),
-        "min_v": float(pr[_MIN_V]), "neg_v": int(pr[_NEG_V]),
-        "nonfinite": int(pr[_NONFINITE]), "x_min": float(pr[_X_MIN]), "x_max": float(pr[_X_MAX]),
-        "v_peak": float(pr[_V_MAX]), "max_slip_steps": int(pr[_MAX_SLIP_STEPS]),
-        "slips": int(pr[_SLIPS]), "probe_sticks": int(pr[_STICKS]),
-        "max_stick": float(pr[_MAX_STICK]), "min_stick": float(pr[_STICK_MIN_DUR]),
+        "min_h": float(pr[_MIN_H]),
+        "min_h_any": float(pr[_MIN_H_ANY]),
+        "min_v": float(pr[_MIN_V]),
+        "neg_v": int(pr[_NEG_V]),
+        "nonfinite": int(pr[_NONFINITE]),
+        "x_min": float(pr[_X_MIN]),
+        "x_max": float(pr[_X_MAX]),
+        "v_peak": float(pr[_V_MAX]),
+        "max_slip_steps": int(pr[_MAX_SLIP_STEPS]),
+        "slips": int(pr[_SLIPS]),
+        "probe_sticks": int(pr[_STICKS]),
+        "max_stick": float(pr[_MAX_STICK]),
+        "min_stick": float(pr[_STICK_MIN_DUR]),
     }
 
 
@@ -332,8 +389,10 @@ def judge_mc(scene, r: dict) -> tuple[list[str], dict]:
     fails = []
     d: dict = {}
     if not r["finished"]:
-        fails.append(f"did not finish: {r['T_reached']:.3g} of {r['T']:.3g} s in "
-                     f"{r['cpu']:.1f} CPU s ({r['moving_steps']} moving steps)")
+        fails.append(
+            f"did not finish: {r['T_reached']:.3g} of {r['T']:.3g} s in "
+            f"{r['cpu']:.1f} CPU s ({r['moving_steps']} moving steps)"
+        )
     if not all(math.isfinite(x) for x in r["state"]) or r["nonfinite"]:
         fails.append(f"non-finite state/steps ({r['nonfinite']} steps)")
     if r["neg_v"] or r["state"][1] < 0 or r["min_v"] < 0:
@@ -361,8 +420,9 @@ def judge_mc(scene, r: dict) -> tuple[list[str], dict]:
     d["mean_v_rel_err"] = rel
     d["mean_v_tol"] = x_range / (V * T)
     if not rel <= x_range / (V * T) * (1 + 1e-9) + 1e-12:
-        fails.append(f"|<v>/V - 1| = {rel:.3g} > measured extension range/(V T) = "
-                     f"{x_range / (V * T):.3g}")
+        fails.append(
+            f"|<v>/V - 1| = {rel:.3g} > measured extension range/(V T) = {x_range / (V * T):.3g}"
+        )
     if not x_range <= X:
         fails.append(f"extension range {x_range:.3g} rad above the bound {X:.3g}")
     if r["finished"] and not rel <= X / (V * T):
@@ -371,12 +431,16 @@ def judge_mc(scene, r: dict) -> tuple[list[str], dict]:
     if not (-1e-12 <= sf <= 1 + 1e-12):
         fails.append(f"stuck fraction {sf} outside [0, 1]")
     moving = r["moving_time"]
-    if not math.isclose(r["hist_sum"], moving, rel_tol=rel_sum, abs_tol=1e-12 * T) \
-            or r["hist_min"] < 0:
+    if (
+        not math.isclose(r["hist_sum"], moving, rel_tol=rel_sum, abs_tol=1e-12 * T)
+        or r["hist_min"] < 0
+    ):
         fails.append(f"velocity histogram holds {r['hist_sum']:.6g} s of {moving:.6g} s moving")
     if not math.isclose(moving + (r["state"][5] - r["state0"][5]), T, rel_tol=rel_sum):
-        fails.append(f"moving + stuck time = {moving + (r['state'][5] - r['state0'][5]):.12g} "
-                     f"!= T = {T:.12g} (rel tol {rel_sum:.2g})")
+        fails.append(
+            f"moving + stuck time = {moving + (r['state'][5] - r['state0'][5]):.12g} "
+            f"!= T = {T:.12g} (rel tol {rel_sum:.2g})"
+        )
     # step collapse
     hf = h_floor(vals, r["dt"], max(r["v_peak"], V))
     d["h_floor"] = hf
@@ -386,8 +450,9 @@ def judge_mc(scene, r: dict) -> tuple[list[str], dict]:
         fails.append(f"step collapse: smallest full step {r['min_h']:.3g} s < floor {hf:.3g} s")
     n_allowed = moving / hf + r["located_stops"] + 2 * r["sticks"] + 10
     if r["moving_steps"] > n_allowed:
-        fails.append(f"{r['moving_steps']} moving steps > moving time/h_floor + stops = "
-                     f"{n_allowed:.3g}")
+        fails.append(
+            f"{r['moving_steps']} moving steps > moving time/h_floor + stops = {n_allowed:.3g}"
+        )
     # stepping through sticks: every slip ends at a located stop (v = 0 inside a step), where
     # the stick rule either sticks (one event to the release) or, if k x - f >= F0 with the
     # force updated over the step, lets the plate move on (a zero-length stop); a stick never
@@ -417,29 +482,42 @@ def _fp_child(over, fp, conn):
             warnings.simplefilter("always")
             sol = solve_stationary(scene)
         st = sol.stats
-        conn.send({
-            "status": "solved", "wall": time.perf_counter() - t0,
-            "cpu": time.process_time() - c0,
-            "stuck_fraction": float(sol.stuck_fraction),
-            "mean_v_over_V": float(sol.mean_velocity / scene.drives[0]),
-            "mass_error": float(st["mass_error"]), "residual": float(st["residual"]),
-            "min_density": float(st["min_density"]), "unknowns": int(st["unknowns"]),
-            "grid": {k: int(v) for k, v in st["grid"].items()}, "dimension": st["dimension"],
-            "boundary_mass": {k: float(v) for k, v in st["boundary_mass"].items()},
-            "warnings": [str(x.message) for x in w],
-            "resolution_warnings": sum(issubclass(x.category, ResolutionWarning) for x in w),
-            "method": st["method"], "krylov_failure": st.get("krylov_failure"),
-            "form": st.get("form_answered"), "form_reason": st.get("form_reason"),
-            "negative_mass": float(st.get("negative_mass", 0.0)),
-            "joint_density_min_relative": st.get("joint_density_min_relative"),
-            "hermite_negative_mass": (st.get("hermite_attempt") or {}).get("negative_mass"),
-            "hermite_cpu": (st.get("hermite_attempt") or {}).get("cpu_time"),
-        })
+        conn.send(
+            {
+                "status": "solved",
+                "wall": time.perf_counter() - t0,
+                "cpu": time.process_time() - c0,
+                "stuck_fraction": float(sol.stuck_fraction),
+                "mean_v_over_V": float(sol.mean_velocity / scene.drives[0]),
+                "mass_error": float(st["mass_error"]),
+                "residual": float(st["residual"]),
+                "min_density": float(st["min_density"]),
+                "unknowns": int(st["unknowns"]),
+                "grid": {k: int(v) for k, v in st["grid"].items()},
+                "dimension": st["dimension"],
+                "boundary_mass": {k: float(v) for k, v in st["boundary_mass"].items()},
+                "warnings": [str(x.message) for x in w],
+                "resolution_warnings": sum(issubclass(x.category, ResolutionWarning) for x in w),
+                "method": st["method"],
+                "krylov_failure": st.get("krylov_failure"),
+                "form": st.get("form_answered"),
+                "form_reason": st.get("form_reason"),
+                "negative_mass": float(st.get("negative_mass", 0.0)),
+                "joint_density_min_relative": st.get("joint_density_min_relative"),
+                "hermite_negative_mass": (st.get("hermite_attempt") or {}).get("negative_mass"),
+                "hermite_cpu": (st.get("hermite_attempt") or {}).get("cpu_time"),
+            }
+        )
     except ResolutionError as exc:
         conn.send({"status": "resolution_error", "message": str(exc)})
     except BaseException as exc:  # noqa: BLE001 - any crash is a finding
-        conn.send({"status": "crash", "message": f"{type(exc).__name__}: {exc}",
-                   "traceback": traceback.format_exc()[-3000:]})
+        conn.send(
+            {
+                "status": "crash",
+                "message": f"{type(exc).__name__}: {exc}",
+                "traceback": traceback.format_exc()[-3000:],
+            }
+        )
     finally:
         conn.close()
 
@@ -471,11 +549,17 @@ def finish_fp(handle, cpu_budget: float) -> dict:
         except EOFError:
             out = {"status": "crash", "message": f"child died (exit code {proc.exitcode})"}
         if out.get("status") == "solved" and not out["cpu"] <= cpu_budget:
-            out = {**out, "status": "over budget",
-                   "message": f"{out['cpu']:.1f} CPU s, budget {cpu_budget:g} s"}
+            out = {
+                **out,
+                "status": "over budget",
+                "message": f"{out['cpu']:.1f} CPU s, budget {cpu_budget:g} s",
+            }
     else:
-        out = {"status": "timeout", "message": f"no answer within {guard:g} s of wall time "
-               f"({FP_WALL_GUARD:g} x the CPU budget {cpu_budget:g} s): hung"}
+        out = {
+            "status": "timeout",
+            "message": f"no answer within {guard:g} s of wall time "
+            f"({FP_WALL_GUARD:g} x the CPU budget {cpu_budget:g} s): hung",
+        }
     if proc.is_alive():
         proc.terminate()
     proc.join(5)
@@ -498,8 +582,9 @@ def judge_fp(fp: dict) -> list[str]:
         # the truncated Hermite expansion is not non-negative by construction: its negative
         # mode-0 mass is what the solver bounds (the automatic form falls back on (v, x, u) above it)
         if not fp["negative_mass"] <= NEGATIVE_MASS_TOL:
-            fails.append(f"FP (Hermite) negative mass {fp['negative_mass']:.3g} > "
-                         f"{NEGATIVE_MASS_TOL:g}")
+            fails.append(
+                f"FP (Hermite) negative mass {fp['negative_mass']:.3g} > {NEGATIVE_MASS_TOL:g}"
+            )
     elif not fp["min_density"] >= -1e-10:
         fails.append(f"FP negative density {fp['min_density']:.3g}")
     if not fp["mass_error"] <= 1e-9:
@@ -513,8 +598,10 @@ def judge_fp(fp: dict) -> list[str]:
     # widen: any ResolutionWarning (f smeared, drift held back at an edge, or mass at an edge)
     told = fp.get("resolution_warnings", 0) > 0
     if abs(fp["mean_v_over_V"] - 1.0) > FP_MEAN_V_TOL and not told:
-        fails.append(f"FP <v>/V = {fp['mean_v_over_V']:.4g} off by more than {FP_MEAN_V_TOL:g} "
-                     "without a resolution warning")
+        fails.append(
+            f"FP <v>/V = {fp['mean_v_over_V']:.4g} off by more than {FP_MEAN_V_TOL:g} "
+            "without a resolution warning"
+        )
     return fails
 
 
@@ -563,41 +650,65 @@ def run_row(over: dict, quick: bool) -> dict:
         fails = [f"MC raised {type(exc).__name__}: {exc}"]
     fp = finish_fp(handle, fp_budget)
     fp_fails = judge_fp(fp)
-    return {"overrides": over, "mc": mc, "derived": derived, "fp": fp,
-            "mc_failures": fails, "fp_failures": fp_fails}
+    return {
+        "overrides": over,
+        "mc": mc,
+        "derived": derived,
+        "fp": fp,
+        "mc_failures": fails,
+        "fp_failures": fp_fails,
+    }
 
 
 def matrix_entry(name: str, row: dict) -> dict:
     mc, fp, d = row["mc"], row["fp"], row["derived"]
     V = make_scene(row["overrides"]).drives[0]
     return {
-        "name": name, "overrides": row["overrides"],
-        "mc_wall_time": mc.get("wall"), "mc_cpu_time": mc.get("cpu"),
-        "simulated_time": mc.get("T_reached"), "finished": mc.get("finished"),
-        "dt": mc.get("dt"), "moving_steps": mc.get("moving_steps"), "sticks": mc.get("sticks"),
-        "slips": mc.get("slips"), "located_stops": mc.get("located_stops"),
-        "zero_length_stops": d.get("zero_length_stops"), "rest_steps": mc.get("rest_steps"),
+        "name": name,
+        "overrides": row["overrides"],
+        "mc_wall_time": mc.get("wall"),
+        "mc_cpu_time": mc.get("cpu"),
+        "simulated_time": mc.get("T_reached"),
+        "finished": mc.get("finished"),
+        "dt": mc.get("dt"),
+        "moving_steps": mc.get("moving_steps"),
+        "sticks": mc.get("sticks"),
+        "slips": mc.get("slips"),
+        "located_stops": mc.get("located_stops"),
+        "zero_length_stops": d.get("zero_length_stops"),
+        "rest_steps": mc.get("rest_steps"),
         "max_steps_in_one_slip": mc.get("max_slip_steps"),
         "steps_per_moving_second_x_dt": d.get("steps_per_moving_second_x_dt"),
         "steps_bound_x_dt": d.get("steps_bound_x_dt"),
         "min_step_over_dt": (mc["min_h"] / mc["dt"]) if "min_h" in mc else None,
         "mean_v_over_V": (mc["mean_v"] / V) if "mean_v" in mc else None,
-        "mean_v_tol": d.get("mean_v_tol"), "x_range": d.get("x_range"),
-        "x_bound": d.get("x_bound"), "stuck_fraction": mc.get("stuck_fraction"),
-        "v_peak": mc.get("v_peak"), "max_stick_s": mc.get("max_stick"),
-        "fp_status": fp["status"], "fp_message": fp.get("message"),
-        "fp_mass_error": fp.get("mass_error"), "fp_min_density": fp.get("min_density"),
-        "fp_residual": fp.get("residual"), "fp_stuck_fraction": fp.get("stuck_fraction"),
+        "mean_v_tol": d.get("mean_v_tol"),
+        "x_range": d.get("x_range"),
+        "x_bound": d.get("x_bound"),
+        "stuck_fraction": mc.get("stuck_fraction"),
+        "v_peak": mc.get("v_peak"),
+        "max_stick_s": mc.get("max_stick"),
+        "fp_status": fp["status"],
+        "fp_message": fp.get("message"),
+        "fp_mass_error": fp.get("mass_error"),
+        "fp_min_density": fp.get("min_density"),
+        "fp_residual": fp.get("residual"),
+        "fp_stuck_fraction": fp.get("stuck_fraction"),
         "fp_cpu_time": fp.get("cpu"),
-        "fp_mean_v_over_V": fp.get("mean_v_over_V"), "fp_wall_time": fp.get("wall"),
-        "fp_grid": fp.get("grid"), "fp_warnings": fp.get("warnings"),
-        "fp_method": fp.get("method"), "fp_krylov_failure": fp.get("krylov_failure"),
-        "fp_form": fp.get("form"), "fp_form_reason": fp.get("form_reason"),
+        "fp_mean_v_over_V": fp.get("mean_v_over_V"),
+        "fp_wall_time": fp.get("wall"),
+        "fp_grid": fp.get("grid"),
+        "fp_warnings": fp.get("warnings"),
+        "fp_method": fp.get("method"),
+        "fp_krylov_failure": fp.get("krylov_failure"),
+        "fp_form": fp.get("form"),
+        "fp_form_reason": fp.get("form_reason"),
         "fp_negative_mass": fp.get("negative_mass"),
         "fp_joint_density_min_relative": fp.get("joint_density_min_relative"),
         "fp_hermite_negative_mass": fp.get("hermite_negative_mass"),
         "fp_hermite_cpu_time": fp.get("hermite_cpu"),
-        "mc_failures": row["mc_failures"], "fp_failures": row["fp_failures"],
+        "mc_failures": row["mc_failures"],
+        "fp_failures": row["fp_failures"],
     }
 
 
@@ -612,24 +723,36 @@ def stability_matrix(size):
         entry = matrix_entry(name, row)
         matrix.append(entry)
         fails = row["mc_failures"] + row["fp_failures"]
-        results.append(CheckResult(
-            name=name, passed=not fails,
-            measured=entry["mean_v_over_V"], reference=1.0, tolerance=entry["mean_v_tol"],
-            what=(f"couette-2006 with {over or 'no change'}: MC finite, v >= 0, <v> = V - dx/T, "
-                  "|<v>/V - 1| within the measured extension range/(V T) and the a-priori bound, "
-                  "stuck fraction in [0, 1], no step collapse, one event per stick, bounded CPU; "
-                  "FP positive, mass-conserving, small residual, or a ResolutionError"),
-            reason=("<v> = V - dx/T is exact, so the tolerance on <v>/V is the measured range of "
+        results.append(
+            CheckResult(
+                name=name,
+                passed=not fails,
+                measured=entry["mean_v_over_V"],
+                reference=1.0,
+                tolerance=entry["mean_v_tol"],
+                what=(
+                    f"couette-2006 with {over or 'no change'}: MC finite, v >= 0, <v> = V - dx/T, "
+                    "|<v>/V - 1| within the measured extension range/(V T) and the a-priori bound, "
+                    "stuck fraction in [0, 1], no step collapse, one event per stick, bounded CPU; "
+                    "FP positive, mass-conserving, small residual, or a ResolutionError"
+                ),
+                reason=(
+                    "<v> = V - dx/T is exact, so the tolerance on <v>/V is the measured range of "
                     "the spring extension over V T; step floor from the design's local limits; "
-                    f"FP: {entry['fp_status']}" + (f" ({entry['fp_message']})"
-                                                   if entry["fp_message"] else "")
-                    + ("; failures: " + "; ".join(fails) if fails else "")),
-            wall_time=wall, details=entry,
-        ))
+                    f"FP: {entry['fp_status']}"
+                    + (f" ({entry['fp_message']})" if entry["fp_message"] else "")
+                    + ("; failures: " + "; ".join(fails) if fails else "")
+                ),
+                wall_time=wall,
+                details=entry,
+            )
+        )
     return results, {"stability_matrix": matrix}
 
 
-if __name__ == "__main__":  # probe: python -m validation.checks.stability [quick|full] [row names...]
+if (
+    __name__ == "__main__"
+):  # probe: python -m validation.checks.stability [quick|full] [row names...]
     import sys
 
     quick = len(sys.argv) < 2 or sys.argv[1] != "full"
@@ -641,21 +764,25 @@ if __name__ == "__main__":  # probe: python -m validation.checks.stability [quic
         t0 = time.perf_counter()
         row = run_row(over, quick)
         e = matrix_entry(name, row)
-        e = {k: (math.nan if v is None and k not in ('fp_message', 'fp_krylov_failure') else v)
-             for k, v in e.items()}
-        print(f"{name:36s} {time.perf_counter() - t0:6.1f}s T={e['simulated_time']:.3g} "
-              f"cpu={e['mc_cpu_time']:.2f} steps={e['moving_steps']} sticks={e['sticks']} "
-              f"slips={e['slips']} zero={e['zero_length_stops']} rest={e['rest_steps']} maxslip={e['max_steps_in_one_slip']} "
-              f"r={e['steps_per_moving_second_x_dt']:.3g}/{e['steps_bound_x_dt']:.3g} "
-              f"hmin/dt={e['min_step_over_dt']:.3g} v/V={e['mean_v_over_V']:.6f}"
-              f"±{e['mean_v_tol']:.2g} sf={e['stuck_fraction']:.3f} | FP {e['fp_status']} "
-              f"sf={e['fp_stuck_fraction']} v/V={e['fp_mean_v_over_V']} "
-              f"{(e['fp_message'] or '')[:150]} {e['fp_wall_time']} {e['fp_method']} "
-              f"form={e['fp_form']} neg={e['fp_negative_mass']} "
-              f"jrel={e['fp_joint_density_min_relative']} herm_neg={e['fp_hermite_negative_mass']} "
-              f"herm_cpu={e['fp_hermite_cpu_time']} fp_cpu={e['fp_cpu_time']} "
-              f"{'krylov failed ' if e['fp_krylov_failure'] else ''}"
-              f"warnings={len(w) if isinstance(w := e['fp_warnings'], list) else 0}",
-              flush=True)
+        e = {
+            k: (math.nan if v is None and k not in ('fp_message', 'fp_krylov_failure') else v)
+            for k, v in e.items()
+        }
+        print(
+            f"{name:36s} {time.perf_counter() - t0:6.1f}s T={e['simulated_time']:.3g} "
+            f"cpu={e['mc_cpu_time']:.2f} steps={e['moving_steps']} sticks={e['sticks']} "
+            f"slips={e['slips']} zero={e['zero_length_stops']} rest={e['rest_steps']} maxslip={e['max_steps_in_one_slip']} "
+            f"r={e['steps_per_moving_second_x_dt']:.3g}/{e['steps_bound_x_dt']:.3g} "
+            f"hmin/dt={e['min_step_over_dt']:.3g} v/V={e['mean_v_over_V']:.6f}"
+            f"±{e['mean_v_tol']:.2g} sf={e['stuck_fraction']:.3f} | FP {e['fp_status']} "
+            f"sf={e['fp_stuck_fraction']} v/V={e['fp_mean_v_over_V']} "
+            f"{(e['fp_message'] or '')[:150]} {e['fp_wall_time']} {e['fp_method']} "
+            f"form={e['fp_form']} neg={e['fp_negative_mass']} "
+            f"jrel={e['fp_joint_density_min_relative']} herm_neg={e['fp_hermite_negative_mass']} "
+            f"herm_cpu={e['fp_hermite_cpu_time']} fp_cpu={e['fp_cpu_time']} "
+            f"{'krylov failed ' if e['fp_krylov_failure'] else ''}"
+            f"warnings={len(w) if isinstance(w := e['fp_warnings'], list) else 0}",
+            flush=True,
+        )
         for f in e["mc_failures"] + e["fp_failures"]:
             print("    FAIL", f, flush=True)

@@ -43,17 +43,27 @@ def summarise(rows: list[dict], method: str | None = None) -> dict:
         z = np.array([x for x in (_z(r, p, method) for r in rows) if x is not None])
         rel = np.array([r["fit"][p]["value"] / r["truth"][p] - 1 for r in rows])
         det = [r["fit"][p]["determined"] for r in rows if "determined" in r["fit"][p]]
-        out[p] = {"n": int(len(z)),
-                  "inside_1_sigma": float(np.mean(np.abs(z) <= 1)) if len(z) else None,
-                  "inside_2_sigma": float(np.mean(np.abs(z) <= 2)) if len(z) else None,
-                  "z_mean": float(np.mean(z)) if len(z) else None,
-                  "z_std": float(np.std(z, ddof=1)) if len(z) > 1 else None,
-                  "relative_error_mean": float(np.mean(rel)),
-                  "relative_error_rms": float(np.sqrt(np.mean(rel**2))),
-                  "stated_relative_stderr_median": float(np.median(
-                      [r["fit"][p]["stderr"] / r["fit"][p]["value"] for r in rows
-                       if r["fit"][p]["stderr"]])) if len(z) else None,
-                  "determined_fraction": float(np.mean(det)) if det else None}
+        out[p] = {
+            "n": int(len(z)),
+            "inside_1_sigma": float(np.mean(np.abs(z) <= 1)) if len(z) else None,
+            "inside_2_sigma": float(np.mean(np.abs(z) <= 2)) if len(z) else None,
+            "z_mean": float(np.mean(z)) if len(z) else None,
+            "z_std": float(np.std(z, ddof=1)) if len(z) > 1 else None,
+            "relative_error_mean": float(np.mean(rel)),
+            "relative_error_rms": float(np.sqrt(np.mean(rel**2))),
+            "stated_relative_stderr_median": float(
+                np.median(
+                    [
+                        r["fit"][p]["stderr"] / r["fit"][p]["value"]
+                        for r in rows
+                        if r["fit"][p]["stderr"]
+                    ]
+                )
+            )
+            if len(z)
+            else None,
+            "determined_fraction": float(np.mean(det)) if det else None,
+        }
     return out
 
 
@@ -80,32 +90,65 @@ def main(argv=None) -> int:
         seed = args.first_seed + i
         cpu = time.process_time()
         signal = synthetic_signal(scene, args.V, args.duration, seed=seed, threads=args.threads)
-        res = fit_signal(signal, scene, I=p["I"], k=p["k"], V=args.V, sensor=sensor,
-                         seed=100_000 + seed, threads=args.threads)
+        res = fit_signal(
+            signal,
+            scene,
+            I=p["I"],
+            k=p["k"],
+            V=args.V,
+            sensor=sensor,
+            seed=100_000 + seed,
+            threads=args.threads,
+        )
         res.pop("_figure")
-        rows.append({"seed": seed, "truth": truth, "converged": res["converged"],
-                     "fit": {q: {k: v[k] for k in ("value", "stderr", "determined", "why")
-                                 if k in v}
-                             for q, v in res["parameters"].items()},
-                     "error_method": res["errors"]["method"],
-                     "ln_stderr": res["errors"]["ln_stderr"],
-                     "jacobian_singular_values": res["errors"]["jacobian_singular_values"],
-                     "jacobian_noise": res["jacobian_noise"]["fraction_of_information"],
-                     "chi2_diagonal": res["goodness_of_fit"]["chi2_diagonal"],
-                     "dof": res["goodness_of_fit"]["dof"],
-                     "evaluations": res["simulation"]["evaluations"],
-                     "cpu_time": time.process_time() - cpu})
-        doc = {"scene": "couette-2006", "V": args.V, "signal_seconds": args.duration,
-               "seeds": [r["seed"] for r in rows], "summary": summarise(rows),
-               "by_error_method": summarise_methods(rows), "runs": rows}
+        rows.append(
+            {
+                "seed": seed,
+                "truth": truth,
+                "converged": res["converged"],
+                "fit": {
+                    q: {k: v[k] for k in ("value", "stderr", "determined", "why") if k in v}
+                    for q, v in res["parameters"].items()
+                },
+                "error_method": res["errors"]["method"],
+                "ln_stderr": res["errors"]["ln_stderr"],
+                "jacobian_singular_values": res["errors"]["jacobian_singular_values"],
+                "jacobian_noise": res["jacobian_noise"]["fraction_of_information"],
+                "chi2_diagonal": res["goodness_of_fit"]["chi2_diagonal"],
+                "dof": res["goodness_of_fit"]["dof"],
+                "evaluations": res["simulation"]["evaluations"],
+                "cpu_time": time.process_time() - cpu,
+            }
+        )
+        doc = {
+            "scene": "couette-2006",
+            "V": args.V,
+            "signal_seconds": args.duration,
+            "seeds": [r["seed"] for r in rows],
+            "summary": summarise(rows),
+            "by_error_method": summarise_methods(rows),
+            "runs": rows,
+        }
         Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
-        print(f"seed {seed}: " + ", ".join(
-            f"{q} {v['value']:.4g}+-{v['stderr'] or 0:.2g}" for q, v in rows[-1]["fit"].items())
-            + f" ({rows[-1]['cpu_time']:.0f} s CPU)", flush=True)
+        print(
+            f"seed {seed}: "
+            + ", ".join(
+                f"{q} {v['value']:.4g}+-{v['stderr'] or 0:.2g}" for q, v in rows[-1]["fit"].items()
+            )
+            + f" ({rows[-1]['cpu_time']:.0f} s CPU)",
+            flush=True,
+        )
     for m, summ in summarise_methods(rows).items():
-        print(m + ": " + "; ".join(
-            f"{q} 1s {v['inside_1_sigma']:.2f} 2s {v['inside_2_sigma']:.2f} "
-            f"zstd {v['z_std'] or float('nan'):.2f}" for q, v in summ.items() if v["n"]))
+        print(
+            m
+            + ": "
+            + "; ".join(
+                f"{q} 1s {v['inside_1_sigma']:.2f} 2s {v['inside_2_sigma']:.2f} "
+                f"zstd {v['z_std'] or float('nan'):.2f}"
+                for q, v in summ.items()
+                if v["n"]
+            )
+        )
     print(json.dumps(summarise(rows), indent=1))
     return 0
 

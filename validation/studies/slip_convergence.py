@@ -75,17 +75,29 @@ def slip_samples(V, dt, duration, trajectories, seed, threads=2, **run):
     -------
     list of ndarray, Problem
     """
-    scene = load_scene("couette-2006", {"V": V, "duration": duration, "effects": EFFECTS,
-                                        "observe": "slips", "dt": dt, "seed": seed,
-                                        "trajectories": trajectories, **run})
+    scene = load_scene(
+        "couette-2006",
+        {
+            "V": V,
+            "duration": duration,
+            "effects": EFFECTS,
+            "observe": "slips",
+            "dt": dt,
+            "seed": seed,
+            "trajectories": trajectories,
+            **run,
+        },
+    )
     problem = Problem.from_scene(scene, V, 0)
     observers = problem.observers()
     compile_kernel(problem, observers)
     seeds = np.random.SeedSequence(seed, spawn_key=(0,)).spawn(trajectories)
     with ThreadPoolExecutor(max_workers=threads) as pool:
         trajs = list(pool.map(lambda s: run_trajectory(problem, observers, s), seeds))
-    raw = [np.concatenate(t.records["slips"]) if t.records["slips"] else np.zeros((0, 4))
-           for t in trajs]
+    raw = [
+        np.concatenate(t.records["slips"]) if t.records["slips"] else np.zeros((0, 4))
+        for t in trajs
+    ]
     return raw, problem
 
 
@@ -118,20 +130,22 @@ def quantile_difference(groups_a, groups_b, quantiles=QUANTILES, n_boot=200, see
     for _ in range(n_boot):
         ia = rng.integers(0, len(groups_a), len(groups_a))
         ib = rng.integers(0, len(groups_b), len(groups_b))
-        boot.append(log_quantiles([groups_a[i] for i in ia], quantiles)
-                    - log_quantiles([groups_b[i] for i in ib], quantiles))
+        boot.append(
+            log_quantiles([groups_a[i] for i in ia], quantiles)
+            - log_quantiles([groups_b[i] for i in ib], quantiles)
+        )
     return d, np.std(boot, axis=0, ddof=1)
 
 
-def quantile_check(V, duration, trajectories=CHECK_TRAJECTORIES, seed=31, full=True,
-                   save_raw=None):
+def quantile_check(V, duration, trajectories=CHECK_TRAJECTORIES, seed=31, full=True, save_raw=None):
     """The 2 % check at one V: ln(q(dt)/q(dt/16)) of :data:`CHECK_QUANTILES` (durations then
     sizes), bootstrap standard errors, and the verdict (see the module docstring).
 
     ``save_raw``: a folder to keep each level's raw excursions in (``.npz``, one array per
     trajectory), for analyses of other definitions without simulating again."""
-    dt0 = automatic_dt(load_scene("couette-2006", {"V": V, "effects": EFFECTS,
-                                                   "observe": "slips"}), V)
+    dt0 = automatic_dt(
+        load_scene("couette-2006", {"V": V, "effects": EFFECTS, "observe": "slips"}), V
+    )
     groups, cpu = [], []
     for j, div in enumerate((1, 16)):
         c0 = time.process_time()
@@ -139,8 +153,10 @@ def quantile_check(V, duration, trajectories=CHECK_TRAJECTORIES, seed=31, full=T
         cpu.append(time.process_time() - c0)
         if save_raw is not None:
             Path(save_raw).mkdir(parents=True, exist_ok=True)
-            np.savez(Path(save_raw) / f"raw_V{V:g}_dt{div}.npz",
-                     **{f"t{i}": r for i, r in enumerate(raw)})
+            np.savez(
+                Path(save_raw) / f"raw_V{V:g}_dt{div}.npz",
+                **{f"t{i}": r for i, r in enumerate(raw)},
+            )
         groups.append(resolved_groups(raw, problem.slip_merge_time, problem.slip_min_size))
     d, se = quantile_difference(*groups, quantiles=CHECK_QUANTILES)
     names = [f"T{q:g}" for q in CHECK_QUANTILES] + [f"S{q:g}" for q in CHECK_QUANTILES]
@@ -148,17 +164,24 @@ def quantile_check(V, duration, trajectories=CHECK_TRAJECTORIES, seed=31, full=T
         bound = np.abs(d) + 2.0 * se
         passed = bool(np.all(bound <= CHECK_BOUND))
         # P(fail) with every true bias 0: |d_i| > CHECK_BOUND - 2 se_i for some i
-        false_alarm = sum(math.erfc(max(CHECK_BOUND - 2 * e, 0.0) / (math.sqrt(2) * e))
-                          for e in se)
+        false_alarm = sum(math.erfc(max(CHECK_BOUND - 2 * e, 0.0) / (math.sqrt(2) * e)) for e in se)
     else:
         bound = np.abs(d) / se
         passed = bool(np.all(bound <= QUICK_Z))
         false_alarm = len(se) * math.erfc(QUICK_Z / math.sqrt(2))
-    return {"V": V, "dt": dt0, "duration": duration, "trajectories": trajectories,
-            "slips": [int(sum(map(len, g))) for g in groups], "cpu_s": cpu,
-            "log_ratio": dict(zip(names, d.tolist())), "se": dict(zip(names, se.tolist())),
-            "bound": dict(zip(names, bound.tolist())), "passed": passed,
-            "false_alarm": min(1.0, false_alarm)}
+    return {
+        "V": V,
+        "dt": dt0,
+        "duration": duration,
+        "trajectories": trajectories,
+        "slips": [int(sum(map(len, g))) for g in groups],
+        "cpu_s": cpu,
+        "log_ratio": dict(zip(names, d.tolist())),
+        "se": dict(zip(names, se.tolist())),
+        "bound": dict(zip(names, bound.tolist())),
+        "passed": passed,
+        "false_alarm": min(1.0, false_alarm),
+    }
 
 
 @check
@@ -170,24 +193,44 @@ def slip_quantiles_dt16(size):
         r = quantile_check(V, size.pick(tq, tf), full=not size.quick)
         worst = max(r["bound"], key=r["bound"].get)
         if size.quick:
-            tol, what = QUICK_Z, ("max over the quantiles of |ln(q(dt)/q(dt/16))| / se (quick: "
-                                  "no bias beyond 4 standard errors)")
-            reason = (f"quick samples cannot resolve 2 %; {QUICK_Z:g} se per quantile: false "
-                      f"alarm {r['false_alarm']:.1g} per V over 8 quantiles for normal errors")
+            tol, what = (
+                QUICK_Z,
+                (
+                    "max over the quantiles of |ln(q(dt)/q(dt/16))| / se (quick: "
+                    "no bias beyond 4 standard errors)"
+                ),
+            )
+            reason = (
+                f"quick samples cannot resolve 2 %; {QUICK_Z:g} se per quantile: false "
+                f"alarm {r['false_alarm']:.1g} per V over 8 quantiles for normal errors"
+            )
         else:
-            tol, what = CHECK_BOUND, ("max over the quantiles of |ln(q(dt)/q(dt/16))| + 2 se "
-                                      "(shown within 2 %)")
-            reason = ("the 2 % criterion of issue 22, shown with a one-sided 97.7 % bound per "
-                      f"quantile (bootstrap se over {r['trajectories']} independent trajectories "
-                      f"per level); false alarm {r['false_alarm']:.1g} for the measured se")
-        out.append(CheckResult(
-            f"slip_quantiles_dt16_V{V:g}", r["passed"], round(r["bound"][worst], 4), 0.0, tol,
-            f"couette-2006 (no sensor), V = {V:g}: duration and size quantiles "
-            f"{', '.join(f'{q:g}' for q in CHECK_QUANTILES)} at dt = {r['dt']:.4g} s vs dt/16, "
-            f"{r['duration']:g} s x 2 levels, {r['slips'][0]} and {r['slips'][1]} slips; {what}; "
-            f"worst {worst}: d = {100 * r['log_ratio'][worst]:+.2f} +- "
-            f"{100 * r['se'][worst]:.2f} %", reason, time.perf_counter() - start,
-            details=r))
+            tol, what = (
+                CHECK_BOUND,
+                ("max over the quantiles of |ln(q(dt)/q(dt/16))| + 2 se (shown within 2 %)"),
+            )
+            reason = (
+                "the 2 % criterion of issue 22, shown with a one-sided 97.7 % bound per "
+                f"quantile (bootstrap se over {r['trajectories']} independent trajectories "
+                f"per level); false alarm {r['false_alarm']:.1g} for the measured se"
+            )
+        out.append(
+            CheckResult(
+                f"slip_quantiles_dt16_V{V:g}",
+                r["passed"],
+                round(r["bound"][worst], 4),
+                0.0,
+                tol,
+                f"couette-2006 (no sensor), V = {V:g}: duration and size quantiles "
+                f"{', '.join(f'{q:g}' for q in CHECK_QUANTILES)} at dt = {r['dt']:.4g} s vs dt/16, "
+                f"{r['duration']:g} s x 2 levels, {r['slips'][0]} and {r['slips'][1]} slips; {what}; "
+                f"worst {worst}: d = {100 * r['log_ratio'][worst]:+.2f} +- "
+                f"{100 * r['se'][worst]:.2f} %",
+                reason,
+                time.perf_counter() - start,
+                details=r,
+            )
+        )
     return out
 
 
@@ -198,11 +241,18 @@ def main(argv=None):
     ap.add_argument("--trajectories", type=int, default=16)
     ap.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--out", type=Path, default=REPORT)
-    ap.add_argument("--check", action="store_true",
-                    help="only the 2 %% check (dt against dt/16, full-size verdict) at --V with "
-                         "--duration and --trajectories")
-    ap.add_argument("--save-raw", type=Path, default=None,
-                    help="with --check: a folder for the raw excursions of each level")
+    ap.add_argument(
+        "--check",
+        action="store_true",
+        help="only the 2 %% check (dt against dt/16, full-size verdict) at --V with "
+        "--duration and --trajectories",
+    )
+    ap.add_argument(
+        "--save-raw",
+        type=Path,
+        default=None,
+        help="with --check: a folder for the raw excursions of each level",
+    )
     args = ap.parse_args(argv)
     V = args.V
     if args.check:
@@ -210,41 +260,59 @@ def main(argv=None):
         r = quantile_check(V, args.duration, args.trajectories, save_raw=args.save_raw)
         r.update(wall_s=time.perf_counter() - start, load_average=os.getloadavg()[0])
         for name in r["log_ratio"]:
-            print(f"{name}: {100 * r['log_ratio'][name]:+.2f} +- {100 * r['se'][name]:.2f} % "
-                  f"(bound {100 * r['bound'][name]:.2f} %)")
+            print(
+                f"{name}: {100 * r['log_ratio'][name]:+.2f} +- {100 * r['se'][name]:.2f} % "
+                f"(bound {100 * r['bound'][name]:.2f} %)"
+            )
         print(f"slips {r['slips']}, CPU {r['cpu_s']}, passed {r['passed']}")
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(r, indent=1) + "\n")
         return 0
-    dt0 = automatic_dt(load_scene("couette-2006", {"V": V, "effects": EFFECTS,
-                                                   "observe": "slips"}), V)
+    dt0 = automatic_dt(
+        load_scene("couette-2006", {"V": V, "effects": EFFECTS, "observe": "slips"}), V
+    )
     per_1e5 = 1e5 / args.duration
-    out = {"V": V, "dt": dt0, "duration": args.duration, "trajectories": args.trajectories,
-           "load_average": os.getloadavg()[0], "runs": {}}
+    out = {
+        "V": V,
+        "dt": dt0,
+        "duration": args.duration,
+        "trajectories": args.trajectories,
+        "load_average": os.getloadavg()[0],
+        "runs": {},
+    }
     samples = {}
     for j, div in enumerate(DIVISORS):
         start = time.perf_counter()
-        raw, problem = slip_samples(V, dt0 / div, args.duration, args.trajectories,
-                                    seed=1000 + j, threads=args.threads)
-        st = slip_statistics(raw, problem.slip_threshold, problem.slip_merge_time,
-                             problem.slip_min_size)
+        raw, problem = slip_samples(
+            V, dt0 / div, args.duration, args.trajectories, seed=1000 + j, threads=args.threads
+        )
+        st = slip_statistics(
+            raw, problem.slip_threshold, problem.slip_merge_time, problem.slip_min_size
+        )
         samples[div] = (raw, problem)
         out["runs"][str(div)] = {
-            "dt": dt0 / div, "wall": time.perf_counter() - start,
+            "dt": dt0 / div,
+            "wall": time.perf_counter() - start,
             "definition": st["definition"],
             "slips_per_1e5s": st["count"] * per_1e5,
             "micro_slips_per_1e5s": st["micro_slips"]["count"] * per_1e5,
             "excursions_per_1e5s": st["excursions"] * per_1e5,
-            "duration_quantiles": st["duration_quantiles"], "size_quantiles": st["size_quantiles"],
+            "duration_quantiles": st["duration_quantiles"],
+            "size_quantiles": st["size_quantiles"],
         }
-        print(f"dt/{div}: {out['runs'][str(div)]['slips_per_1e5s']:.0f} slips, "
-              f"{out['runs'][str(div)]['micro_slips_per_1e5s']:.0f} micro-slips, "
-              f"{out['runs'][str(div)]['excursions_per_1e5s']:.0f} excursions per 1e5 s "
-              f"({out['runs'][str(div)]['wall']:.0f} s wall)", flush=True)
+        print(
+            f"dt/{div}: {out['runs'][str(div)]['slips_per_1e5s']:.0f} slips, "
+            f"{out['runs'][str(div)]['micro_slips_per_1e5s']:.0f} micro-slips, "
+            f"{out['runs'][str(div)]['excursions_per_1e5s']:.0f} excursions per 1e5 s "
+            f"({out['runs'][str(div)]['wall']:.0f} s wall)",
+            flush=True,
+        )
     ref_raw, ref_problem = samples[DIVISORS[-1]]
     names = [f"T{q}" for q in QUANTILES] + [f"S{q}" for q in QUANTILES]
-    for label, merge, smin in (("default", ref_problem.slip_merge_time, ref_problem.slip_min_size),
-                               ("threshold_only", 0.0, 0.0)):
+    for label, merge, smin in (
+        ("default", ref_problem.slip_merge_time, ref_problem.slip_min_size),
+        ("threshold_only", 0.0, 0.0),
+    ):
         ref = resolved_groups(ref_raw, merge, smin)
         n_ref = sum(map(len, ref))
         for div in DIVISORS[:-1]:
@@ -254,13 +322,20 @@ def main(argv=None):
             dn = n / n_ref - 1
             dn_se = np.sqrt(1 / max(n, 1) + 1 / max(n_ref, 1))  # Poisson counts
             key = f"{label}_dt/{div}_vs_dt/{DIVISORS[-1]}"
-            out[key] = {"quantile_log_ratio": dict(zip(names, d.tolist())),
-                        "standard_error": dict(zip(names, se.tolist())),
-                        "count_ratio_minus_1": dn, "count_ratio_se": dn_se,
-                        "slips": [n, n_ref]}
+            out[key] = {
+                "quantile_log_ratio": dict(zip(names, d.tolist())),
+                "standard_error": dict(zip(names, se.tolist())),
+                "count_ratio_minus_1": dn,
+                "count_ratio_se": dn_se,
+                "slips": [n, n_ref],
+            }
             print(f"\n{key}: slips {n} / {n_ref} ({100 * dn:+.1f} +- {100 * dn_se:.1f} %)")
-            print("   " + "  ".join(f"{nm} {100 * a:+.1f}+-{100 * b:.1f}%"
-                                    for nm, a, b in zip(names, d, se)))
+            print(
+                "   "
+                + "  ".join(
+                    f"{nm} {100 * a:+.1f}+-{100 * b:.1f}%" for nm, a, b in zip(names, d, se)
+                )
+            )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1) + "\n")
     print(f"\nwrote {args.out}")

@@ -20,9 +20,15 @@ import sys
 
 import stickslip.monte_carlo.effects as E
 from stickslip.jsondata import to_json_data
-from validation.benchmarks.monte_carlo import (MATCHED, MATCHED_TRAJECTORIES, REPORT, matched_errors, run,
-                               with_constants,
-                               scene_for)
+from validation.benchmarks.monte_carlo import (
+    MATCHED,
+    MATCHED_TRAJECTORIES,
+    REPORT,
+    matched_errors,
+    run,
+    with_constants,
+    scene_for,
+)
 from validation.benchmarks.benchlib import load
 
 LIMITS = {"inst": "C_INSTABILITY", "theta": "C_THETA", "noise": "C_NOISE"}
@@ -46,16 +52,24 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("V", type=float)
     ap.add_argument("--quick", action="store_true", help="1/20 of the simulated time")
-    ap.add_argument("--dt-factors", type=float, nargs="*", default=None,
-                    help="run only the levels at these dt / auto (default: all)")
+    ap.add_argument(
+        "--dt-factors",
+        type=float,
+        nargs="*",
+        default=None,
+        help="run only the levels at these dt / auto (default: all)",
+    )
     a = ap.parse_args(argv)
     V = a.V
     T, div = MATCHED[V][0], MATCHED[V][1]
     T = T / 20 if a.quick else T
     N = MATCHED_TRAJECTORIES
     auto = E.automatic_dt(scene_for(V, 1e3), V)
-    print(f"[limit study] V={V:g}: auto dt {auto:.4g} s, {T:g} s per level, {N} trajectories, "
-          f"reference = default constants at auto/{div}; {load()}", flush=True)
+    print(
+        f"[limit study] V={V:g}: auto dt {auto:.4g} s, {T:g} s per level, {N} trajectories, "
+        f"reference = default constants at auto/{div}; {load()}",
+        flush=True,
+    )
     run("ours", V, auto, 10.0, 2)  # compile outside the timings
     ref = run("ours", V, auto / div, T, N, seed=7000)
     rows = []
@@ -66,31 +80,59 @@ def main(argv=None) -> int:
         r = out["result"]
         if min(map(len, out["raw"])) == 0:  # a trajectory without any slip: the scheme has
             # stepped over the weakening branch's instability into steady sliding
-            row = {"dt_factor": dtf, "label": label, "multipliers": mult, "failed": True,
-                   "stuck_fraction": r.stuck_fraction, "slips_per_trajectory":
-                   [len(x) for x in out["raw"]], "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T}
+            row = {
+                "dt_factor": dtf,
+                "label": label,
+                "multipliers": mult,
+                "failed": True,
+                "stuck_fraction": r.stuck_fraction,
+                "slips_per_trajectory": [len(x) for x in out["raw"]],
+                "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
+            }
             rows.append(row)
-            print(f"  dt x{dtf:<3g} {label:<9} no slip in {row['slips_per_trajectory'].count(0)} "
-                  f"of {N} trajectories: steady sliding (stuck fraction {r.stuck_fraction:.2g})",
-                  flush=True)
+            print(
+                f"  dt x{dtf:<3g} {label:<9} no slip in {row['slips_per_trajectory'].count(0)} "
+                f"of {N} trajectories: steady sliding (stuck fraction {r.stuck_fraction:.2g})",
+                flush=True,
+            )
             continue
         e = matched_errors(out, ref)
-        row = {"dt_factor": dtf, "label": label, "multipliers": mult,
-               "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
-               "moving_steps_per_1e5s": r.counters["moving_steps"] * 1e5 / T,
-               "sticks_per_1e5s": r.counters["sticks"] * 1e5 / T, **e}
+        row = {
+            "dt_factor": dtf,
+            "label": label,
+            "multipliers": mult,
+            "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
+            "moving_steps_per_1e5s": r.counters["moving_steps"] * 1e5 / T,
+            "sticks_per_1e5s": r.counters["sticks"] * 1e5 / T,
+            **e,
+        }
         rows.append(row)
-        print(f"  dt x{dtf:<3g} {label:<9} cpu/1e5 s {row['cpu_per_1e5s']:6.3f}  steps/1e5 s "
-              f"{row['moving_steps_per_1e5s']:.3g}  L1_99 bias {e['L1_99_bias']:.4f} (noise "
-              f"{e['L1_99_noise']:.4f})  stuck {100 * e['stuck_rel']:+.3f}+-"
-              f"{100 * e['stuck_rel_se']:.3f} %  max|dq| {100 * e['max_quantile']:.2f}+-"
-              f"{100 * e['max_quantile_se']:.2f} % (bias {100 * e['max_quantile_bias']:.2f})",
-              flush=True)
+        print(
+            f"  dt x{dtf:<3g} {label:<9} cpu/1e5 s {row['cpu_per_1e5s']:6.3f}  steps/1e5 s "
+            f"{row['moving_steps_per_1e5s']:.3g}  L1_99 bias {e['L1_99_bias']:.4f} (noise "
+            f"{e['L1_99_noise']:.4f})  stuck {100 * e['stuck_rel']:+.3f}+-"
+            f"{100 * e['stuck_rel_se']:.3f} %  max|dq| {100 * e['max_quantile']:.2f}+-"
+            f"{100 * e['max_quantile_se']:.2f} % (bias {100 * e['max_quantile_bias']:.2f})",
+            flush=True,
+        )
     tag = "" if not a.dt_factors else "_dt" + "_".join(f"{f:g}" for f in a.dt_factors)
     path = REPORT.parent / f"limit_study_V{V:g}{tag}.json"
-    path.write_text(json.dumps(to_json_data({"V": V, "auto_dt": auto, "simulated_s_per_level": T,
-                                          "trajectories": N, "reference_dt": auto / div,
-                                          "levels": rows, "load": load()}), indent=1))
+    path.write_text(
+        json.dumps(
+            to_json_data(
+                {
+                    "V": V,
+                    "auto_dt": auto,
+                    "simulated_s_per_level": T,
+                    "trajectories": N,
+                    "reference_dt": auto / div,
+                    "levels": rows,
+                    "load": load(),
+                }
+            ),
+            indent=1,
+        )
+    )
     print(f"  wrote {path.name}; {load()}")
     return 0
 

@@ -30,8 +30,27 @@ from .simulate import synthetic_signal
 from .statistics import ChunkRecord, FitDesign, chunk_record, statistics
 from .uncertainty import ERROR_METHOD, ERROR_METHODS
 
-__all__ = ["MeasuredSignal", "read_signal", "check_drive", "angle_noise", "window_velocity",
-           "analyse_signal", "lorentzian", "fit_lorentzian", "MIN_SAMPLES", "DRIVE_TOLERANCE",
-           "FIT_PARAMETERS", "UNITS", "MIN_FIT_SLIPS", "FitDesign", "ChunkRecord",
-           "chunk_record", "statistics", "fit_signal", "synthetic_signal", "plot_fit",
-           "ERROR_METHOD", "ERROR_METHODS"]
+__all__ = [
+    "MeasuredSignal",
+    "read_signal",
+    "check_drive",
+    "angle_noise",
+    "window_velocity",
+    "analyse_signal",
+    "lorentzian",
+    "fit_lorentzian",
+    "MIN_SAMPLES",
+    "DRIVE_TOLERANCE",
+    "FIT_PARAMETERS",
+    "UNITS",
+    "MIN_FIT_SLIPS",
+    "FitDesign",
+    "ChunkRecord",
+    "chunk_record",
+    "statistics",
+    "fit_signal",
+    "synthetic_signal",
+    "plot_fit",
+    "ERROR_METHOD",
+    "ERROR_METHODS",
+]

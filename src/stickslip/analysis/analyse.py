@@ -23,8 +23,13 @@ import numpy as np
 from .kinematics import angle_noise, inside_slips, window_velocity
 from .signal import MeasuredSignal, check_drive
 
-__all__ = ["analyse_signal", "lorentzian", "fit_lorentzian", "SPECTRUM_BLOCKS",
-           "FRICTION_MIN_COUNT"]
+__all__ = [
+    "analyse_signal",
+    "lorentzian",
+    "fit_lorentzian",
+    "SPECTRUM_BLOCKS",
+    "FRICTION_MIN_COUNT",
+]
 
 #: Independent blocks of the angle axis whose Lorentzian fits give the standard errors.
 SPECTRUM_BLOCKS = 8
@@ -53,9 +58,18 @@ def fit_lorentzian(q: np.ndarray, S: np.ndarray, p0: tuple[float, float]) -> np.
     return np.abs(p)  # the law depends on a^2 only
 
 
-def analyse_signal(signal: MeasuredSignal, I: float, k: float, V: float, *, window: int,
-                   threshold: float, low_threshold: float | None, min_duration: float,
-                   edges: np.ndarray) -> dict:
+def analyse_signal(
+    signal: MeasuredSignal,
+    I: float,
+    k: float,
+    V: float,
+    *,
+    window: int,
+    threshold: float,
+    low_threshold: float | None,
+    min_duration: float,
+    edges: np.ndarray,
+) -> dict:
     """What a run reports, from a measured signal: one ``runs`` entry of ``summary.json``.
 
     Parameters
@@ -87,12 +101,18 @@ def analyse_signal(signal: MeasuredSignal, I: float, k: float, V: float, *, wind
     resolved = sensor_resolution(rate, sigma, w, threshold, low, min_duration)
     resolution = resolved["velocity_noise"]
     tc, v = window_velocity(signal, w)
-    slips = detect_slips(signal.t, signal.theta, window=w, threshold=threshold,
-                         low_threshold=low, min_duration=min_duration, rate=rate)
+    slips = detect_slips(
+        signal.t,
+        signal.theta,
+        window=w,
+        threshold=threshold,
+        low_threshold=low,
+        min_duration=min_duration,
+        rate=rate,
+    )
     inside = inside_slips(tc, slips)
     edges = np.asarray(edges, float)
-    friction_curve, spectrum = _friction_and_spectrum(signal, I, k, V, w, slips, resolution,
-                                                      edges)
+    friction_curve, spectrum = _friction_and_spectrum(signal, I, k, V, w, slips, resolution, edges)
     out = {
         "V": float(V),
         "simulated_time": signal.duration,
@@ -106,11 +126,14 @@ def analyse_signal(signal: MeasuredSignal, I: float, k: float, V: float, *, wind
         "slips": dict(slips_summary(slip_statistics(slips, low)), resolution=resolved),
         "friction_curve": friction_curve,
         "signal": {
-            "source": signal.source, "samples": len(signal.t), "rate": rate,
-            "duration": signal.duration, "torque_measured": signal.torque is not None,
+            "source": signal.source,
+            "samples": len(signal.t),
+            "rate": rate,
+            "duration": signal.duration,
+            "torque_measured": signal.torque is not None,
             "angle_noise": sigma,
             "velocity": f"derivative of the {w}-sample moving mean of theta "
-                        f"({w / rate:g} s window)",
+            f"({w / rate:g} s window)",
             "velocity_noise": resolution,
             "resolution": resolved,
         },
@@ -127,12 +150,13 @@ def _velocity_pdf(v: np.ndarray, inside: np.ndarray, edges: np.ndarray) -> dict:
     moving = v[inside]
     counts, _ = np.histogram(moving, bins=edges)
     return {
-        "edges": edges.tolist(), "density": (counts / (n * np.diff(edges))).tolist(),
+        "edges": edges.tolist(),
+        "density": (counts / (n * np.diff(edges))).tolist(),
         "mass_below": float((moving < edges[0]).sum() / n),
         "mass_above": float((moving >= edges[-1]).sum() / n),
         "convention": "density per unit v (s/rad) as a fraction of all time over the samples "
-                      "inside detected slips; sum(density*width) + stuck_fraction + mass "
-                      "outside edges = 1",
+        "inside detected slips; sum(density*width) + stuck_fraction + mass "
+        "outside edges = 1",
     }
 
 
@@ -193,11 +217,17 @@ def _fluctuation_spectrum(theta, friction, b, ok, mean_friction, nb, w):
     qmax = 0.2 * np.pi / dtheta  # below the smoothing's roll-off
     fit = (q > 0) & (q <= qmax)
     var = float(np.var(samples))
-    out = {"q": q.tolist(), "density": S.tolist(), "segments": segments, "dtheta": dtheta,
-           "variance": var, "fit_range": [float(q[fit][0]), float(qmax)],
-           "convention": "two-sided along theta: D/(a^2+q^2); the friction minus its mean at "
-                         "the same velocity (the mean friction removed), so it is F_f less "
-                         "its conditional mean <F_f | v>"}
+    out = {
+        "q": q.tolist(),
+        "density": S.tolist(),
+        "segments": segments,
+        "dtheta": dtheta,
+        "variance": var,
+        "fit_range": [float(q[fit][0]), float(qmax)],
+        "convention": "two-sided along theta: D/(a^2+q^2); the friction minus its mean at "
+        "the same velocity (the mean friction removed), so it is F_f less "
+        "its conditional mean <F_f | v>",
+    }
     fit_ = _block_lorentzians(blocks, dtheta, qmax, var)
     if fit_ is not None:
         out["lorentzian_fit"] = fit_
@@ -224,6 +254,8 @@ def _block_lorentzians(blocks, dtheta, qmax, var):
         return None
     est = np.array(est)
     mean, err = est.mean(0), est.std(0, ddof=1) / np.sqrt(len(est))
-    return {"D": {"value": float(mean[0]), "stderr": float(err[0])},
-            "a": {"value": float(mean[1]), "stderr": float(err[1])},
-            "blocks": len(est)}
+    return {
+        "D": {"value": float(mean[0]), "stderr": float(err[0])},
+        "a": {"value": float(mean[1]), "stderr": float(err[1])},
+        "blocks": len(est),
+    }

@@ -51,11 +51,13 @@ def plot_fit(figure: dict, path) -> None:
         q, S = residual_spectrum(rec, design.dtheta)
         ok = S > 0
         axes[4].loglog(q[ok], S[ok], style, label=label)
-    titles = [("v (rad/s)", "P(v) (s/rad, of all time)", "velocity in slips"),
-              ("T (s)", "P(T) (1/s)", "slip duration"), ("S (rad)", "P(S) (1/rad)", "slip size"),
-              ("v (rad/s)", "torque - I dv/dt (N m)", "friction curve"),
-              ("q (1/rad)", "S(q) (N^2 m^2 rad, two-sided)",
-               "friction less its mean at v, along theta")]
+    titles = [
+        ("v (rad/s)", "P(v) (s/rad, of all time)", "velocity in slips"),
+        ("T (s)", "P(T) (1/s)", "slip duration"),
+        ("S (rad)", "P(S) (1/rad)", "slip size"),
+        ("v (rad/s)", "torque - I dv/dt (N m)", "friction curve"),
+        ("q (1/rad)", "S(q) (N^2 m^2 rad, two-sided)", "friction less its mean at v, along theta"),
+    ]
     for ax, (xl, yl, t) in zip(axes, titles):
         ax.set_xlabel(xl)
         ax.set_ylabel(yl)

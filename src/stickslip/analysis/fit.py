@@ -38,8 +38,16 @@ from ..errors import SignalError
 from .design import FIT_PARAMETERS, MAX_CHUNK_SECONDS, MIN_FIT_SLIPS, UNITS, make_design
 from .signal import check_drive, signal_chunks
 from .simulate import simulate_records
-from .statistics import (BATCH_MIN_SLIPS, FitDesign, batch_covariance, chunk_record,
-                         difference_deviations, pool, statistic_names, statistics)
+from .statistics import (
+    BATCH_MIN_SLIPS,
+    FitDesign,
+    batch_covariance,
+    chunk_record,
+    difference_deviations,
+    pool,
+    statistic_names,
+    statistics,
+)
 from .uncertainty import ERROR_METHOD, ERROR_METHODS, determined, error_variants
 
 __all__ = ["fit_signal", "default_sim_ratio", "LOG_STEPS", "PILOT_ITERATIONS", "MIN_BATCHES"]
@@ -91,29 +99,51 @@ class _Setup:
 def _setup(signal, scene, I, k, V, sensor, sim_ratio) -> _Setup:
     """The design, the data's statistics and covariance, and the simulation's size."""
     F0_fixed = float(scene.parameters["F0"])
-    design, pilot = make_design(signal, I, k, V, sensor, F0_fixed,
-                                {p: scene.parameters[p] for p in FIT_PARAMETERS})
+    design, pilot = make_design(
+        signal, I, k, V, sensor, F0_fixed, {p: scene.parameters[p] for p in FIT_PARAMETERS}
+    )
     chunk = min(MAX_CHUNK_SECONDS, signal.duration / 8)
     data_records = [chunk_record(t, th, tq, design) for t, th, tq in signal_chunks(signal, chunk)]
     n_slips = sum(len(r.durations) for r in data_records)
     if n_slips < MIN_FIT_SLIPS:
-        raise SignalError(f"{signal.source}: {n_slips} slips detected; the fit needs at least "
-                          f"{MIN_FIT_SLIPS} (a longer signal, or a drive with more slips)")
+        raise SignalError(
+            f"{signal.source}: {n_slips} slips detected; the fit needs at least "
+            f"{MIN_FIT_SLIPS} (a longer signal, or a drive with more slips)"
+        )
     ratio = default_sim_ratio(signal.duration) if sim_ratio is None else float(sim_ratio)
     # at least MIN_BATCHES batches of BATCH_MIN_SLIPS slips, for the covariance
     per_chunk = n_slips * chunk / signal.duration
-    sim_chunks = max(8, int(round(ratio * signal.duration / chunk)),
-                     int(math.ceil(MIN_BATCHES * BATCH_MIN_SLIPS / max(per_chunk, 1e-9))))
-    sensor_sim = {"rate": signal.rate, "angle_noise": pilot["angle_noise"],
-                  "window": design.window, "velocity_threshold": design.threshold,
-                  "velocity_threshold_low": design.low_threshold,
-                  "min_duration": design.min_duration}
+    sim_chunks = max(
+        8,
+        int(round(ratio * signal.duration / chunk)),
+        int(math.ceil(MIN_BATCHES * BATCH_MIN_SLIPS / max(per_chunk, 1e-9))),
+    )
+    sensor_sim = {
+        "rate": signal.rate,
+        "angle_noise": pilot["angle_noise"],
+        "window": design.window,
+        "velocity_threshold": design.threshold,
+        "velocity_threshold_low": design.low_threshold,
+        "min_duration": design.min_duration,
+    }
     # the simulated chunks start at a release: burn in over about five slip cycles
     burn_in = float(min(chunk / 2, max(0.02 * chunk, 5 * signal.duration / n_slips)))
-    return _Setup(design, pilot, F0_fixed, chunk, data_records, n_slips,
-                  statistics(data_records, design), batch_covariance(data_records, design),
-                  [p for p in FIT_PARAMETERS if design.torque or p != "F0"], sim_chunks,
-                  sim_chunks * chunk, sensor_sim, burn_in, signal.duration)
+    return _Setup(
+        design,
+        pilot,
+        F0_fixed,
+        chunk,
+        data_records,
+        n_slips,
+        statistics(data_records, design),
+        batch_covariance(data_records, design),
+        [p for p in FIT_PARAMETERS if design.torque or p != "F0"],
+        sim_chunks,
+        sim_chunks * chunk,
+        sensor_sim,
+        burn_in,
+        signal.duration,
+    )
 
 
 class _GaussNewton:
@@ -125,7 +155,13 @@ class _GaussNewton:
 
     def __init__(self, setup: _Setup, scene, V, seed, threads, bar):
         self.s, self.scene, self.V, self.seed, self.threads, self.bar = (
-            setup, scene, V, seed, threads, bar)
+            setup,
+            scene,
+            V,
+            seed,
+            threads,
+            bar,
+        )
         sd = np.sqrt(np.maximum(np.diag(setup.cov_data), 0))
         self.good = np.isfinite(setup.s_data) & (sd > 0)
         self.wgt = np.where(self.good, 1.0 / np.where(self.good, sd, 1.0), 0.0)
@@ -136,10 +172,22 @@ class _GaussNewton:
     def simulate_at(self, uu, chunks):
         """(chunk records, statistics) of the simulation at u = ``uu`` over ``chunks``."""
         s = self.s
-        values = {p: (math.exp(uu[s.fitted.index(p)]) if p in s.fitted else s.F0_fixed)
-                  for p in FIT_PARAMETERS}
-        recs = simulate_records(self.scene, self.V, values, s.sensor_sim, s.chunk, chunks,
-                                self.seed, s.design, self.threads, burn_in=s.burn_in)
+        values = {
+            p: (math.exp(uu[s.fitted.index(p)]) if p in s.fitted else s.F0_fixed)
+            for p in FIT_PARAMETERS
+        }
+        recs = simulate_records(
+            self.scene,
+            self.V,
+            values,
+            s.sensor_sim,
+            s.chunk,
+            chunks,
+            self.seed,
+            s.design,
+            self.threads,
+            burn_in=s.burn_in,
+        )
         self.evaluations.append(values)
         if self.bar is not None:
             self.bar.update(1)
@@ -150,7 +198,7 @@ class _GaussNewton:
         z = np.where(self.good, (self.s.s_data - stats) * self.wgt, 0.0)
         # a statistic the simulation cannot form (no slips, say) counts as far off
         z = np.where(np.isfinite(z), z, 1e3)
-        return float(np.sum(z ** 2)), z
+        return float(np.sum(z**2)), z
 
     def weighted(self, J):
         """The Jacobian of z (statistics, parameters), non-finite entries 0."""
@@ -158,9 +206,13 @@ class _GaussNewton:
         return np.where(np.isfinite(Jw), Jw, 0.0)
 
     def note(self, stage, u, obj):
-        self.history.append({"stage": stage,
-                             "parameters": dict(zip(self.s.fitted, np.exp(u).tolist())),
-                             "objective": obj})
+        self.history.append(
+            {
+                "stage": stage,
+                "parameters": dict(zip(self.s.fitted, np.exp(u).tolist())),
+                "objective": obj,
+            }
+        )
 
     def jacobian(self, u, recs, s_now, chunks):
         """Forward differences, with the chunk records of each (for their noise)."""
@@ -185,8 +237,9 @@ class _GaussNewton:
             J, jac = self.jacobian(u, recs, s_now, chunks)
             Jw = self.weighted(J)
             A = Jw.T @ Jw
-            step = np.linalg.solve(A + 1e-6 * np.diag(np.diag(A))
-                                   + 1e-12 * np.eye(len(self.s.fitted)), Jw.T @ z)
+            step = np.linalg.solve(
+                A + 1e-6 * np.diag(np.diag(A)) + 1e-12 * np.eye(len(self.s.fitted)), Jw.T @ z
+            )
             step = step * min(1.0, MAX_LOG_STEP / max(np.max(np.abs(step)), 1e-300))
             accepted = False
             for _ in range(3):
@@ -212,16 +265,29 @@ class _GaussNewton:
         """Weights from the pilot simulation's standard errors for the signal's length (batch
         means over more chunks than the signal has is the steadier estimate)."""
         s = self.s
-        sd_p = np.sqrt(np.maximum(np.diag(batch_covariance(recs_p, s.design)), 0)
-                       * (pilot_chunks * s.chunk / s.duration))
+        sd_p = np.sqrt(
+            np.maximum(np.diag(batch_covariance(recs_p, s.design)), 0)
+            * (pilot_chunks * s.chunk / s.duration)
+        )
         ok = self.good & (sd_p > 0)
         self.wgt[:] = np.where(ok, 1.0 / np.where(ok, sd_p, 1.0), 0.0)
 
 
-def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
-               seed: int = 2006, sim_ratio: float | None = None, threads: int | None = None,
-               max_iterations: int = 3, pilot_iterations: int | None = None,
-               progress: bool = False) -> dict:
+def fit_signal(
+    signal,
+    scene,
+    *,
+    I: float,
+    k: float,
+    V: float,
+    sensor: dict,
+    seed: int = 2006,
+    sim_ratio: float | None = None,
+    threads: int | None = None,
+    max_iterations: int = 3,
+    pilot_iterations: int | None = None,
+    progress: bool = False,
+) -> dict:
     """Fit F0, gamma, v0, a and D to a measured signal (see the module docstring).
 
     Parameters
@@ -286,8 +352,7 @@ def fit_signal(signal, scene, *, I: float, k: float, V: float, sensor: dict,
     out = _result(signal, setup, gn, est, u, s_now, converged, u - u_last, (I, k, V), seed)
     out["cpu_time"] = time.process_time() - cpu0
     out["wall_time"] = time.perf_counter() - wall0
-    out["_figure"] = {"data": pool(setup.data_records), "model": pool(recs),
-                      "design": setup.design}
+    out["_figure"] = {"data": pool(setup.data_records), "model": pool(recs), "design": setup.design}
     return out
 
 
@@ -295,9 +360,15 @@ def _progress_bar(setup: _Setup, max_iterations: int):
     """A tqdm bar counting the simulations (at most this many are run)."""
     from tqdm import tqdm
 
-    return tqdm(total=(max_iterations + PILOT_ITERATIONS) * (len(setup.fitted) + 1) + 3,
-                unit="simulation", leave=False, dynamic_ncols=True, file=None, disable=None,
-                desc=f"fit ({setup.sim_seconds:.3g} simulated s each)")
+    return tqdm(
+        total=(max_iterations + PILOT_ITERATIONS) * (len(setup.fitted) + 1) + 3,
+        unit="simulation",
+        leave=False,
+        dynamic_ncols=True,
+        file=None,
+        disable=None,
+        desc=f"fit ({setup.sim_seconds:.3g} simulated s each)",
+    )
 
 
 def _error_estimates(gn: _GaussNewton, recs, s_now, J, jac) -> dict:
@@ -322,8 +393,15 @@ def _error_estimates(gn: _GaussNewton, recs, s_now, J, jac) -> dict:
     su = np.sqrt(np.maximum(np.diag(errors["covariances"][ERROR_METHOD]), 0))
     dA = np.diag(Jw.T @ Jw)
     noise_share = np.diag(errors["noise_A"]) / np.where(dA > 0, dA, 1.0)
-    return {"cov_s": cov_s, "Jw": Jw, "z": z, "errors": errors, "Ainv": errors["Ainv"],
-            "su": su, "noise_share": noise_share}
+    return {
+        "cov_s": cov_s,
+        "Jw": Jw,
+        "z": z,
+        "errors": errors,
+        "Ainv": errors["Ainv"],
+        "su": su,
+        "noise_share": noise_share,
+    }
 
 
 def _parameters(setup: _Setup, u, su, det) -> dict:
@@ -334,23 +412,34 @@ def _parameters(setup: _Setup, u, su, det) -> dict:
     for p in FIT_PARAMETERS:
         if p in setup.fitted:
             j = setup.fitted.index(p)
-            params[p] = {"value": float(theta_hat[j]), "stderr": float(theta_hat[j] * su[j]),
-                         "unit": UNITS[p], "pilot": float(setup.pilot[p]), "fixed": False,
-                         **det[p]}
+            params[p] = {
+                "value": float(theta_hat[j]),
+                "stderr": float(theta_hat[j] * su[j]),
+                "unit": UNITS[p],
+                "pilot": float(setup.pilot[p]),
+                "fixed": False,
+                **det[p],
+            }
         else:
-            params[p] = {"value": setup.F0_fixed, "stderr": None, "unit": UNITS[p],
-                         "fixed": True, "determined": False,
-                         "why": "no torque column: from theta alone the spring extension, and "
-                                "so F0, is known only up to the initial extension; held at the "
-                                "scene's value"}
+            params[p] = {
+                "value": setup.F0_fixed,
+                "stderr": None,
+                "unit": UNITS[p],
+                "fixed": True,
+                "determined": False,
+                "why": "no torque column: from theta alone the spring extension, and "
+                "so F0, is known only up to the initial extension; held at the "
+                "scene's value",
+            }
     return params
 
 
 def _goodness_of_fit(setup: _Setup, good, s_now, cov_s) -> dict:
     """``fit.json``'s "goodness_of_fit": each statistic's z in the total standard error."""
     sd_total = np.sqrt(np.maximum(np.diag(cov_s), 0))
-    zfin = np.where(good & (sd_total > 0),
-                    (setup.s_data - s_now) / np.where(sd_total > 0, sd_total, 1), np.nan)
+    zfin = np.where(
+        good & (sd_total > 0), (setup.s_data - s_now) / np.where(sd_total > 0, sd_total, 1), np.nan
+    )
     names = statistic_names(setup.design)
     return {
         "chi2_diagonal": float(np.nansum(zfin**2)),
@@ -358,24 +447,38 @@ def _goodness_of_fit(setup: _Setup, good, s_now, cov_s) -> dict:
         "dof": int(np.sum(np.isfinite(zfin))) - len(setup.fitted),
         "max_abs_z": float(np.nanmax(np.abs(zfin))),
         "note": "chi2_diagonal sums the squared z of each statistic alone; the statistics "
-                "are correlated, so it is a guide (about dof when the model fits), not a "
-                "chi-square test",
-        "statistics": [{"name": n, "data": float(a), "model": float(b), "z": float(c)}
-                       for n, a, b, c in zip(names, setup.s_data, s_now, zfin)],
+        "are correlated, so it is a guide (about dof when the model fits), not a "
+        "chi-square test",
+        "statistics": [
+            {"name": n, "data": float(a), "model": float(b), "z": float(c)}
+            for n, a, b, c in zip(names, setup.s_data, s_now, zfin)
+        ],
     }
 
 
 #: ``fit.json``'s "method".
-METHOD = ("minimum distance (indirect inference): Gauss-Newton on ln(parameters) matching "
-          "summary statistics of the signal (slip rate and duration/size quantiles, release "
-          "and re-stick torque quantiles, stuck fraction, ln v quantiles, binned friction "
-          "curve, the friction residual's variance and correlation along theta) to those of "
-          "sensor-model simulations with common random numbers (a fixed SeedSequence), "
-          "weighted by batch-means standard errors; stderr: ")
+METHOD = (
+    "minimum distance (indirect inference): Gauss-Newton on ln(parameters) matching "
+    "summary statistics of the signal (slip rate and duration/size quantiles, release "
+    "and re-stick torque quantiles, stuck fraction, ln v quantiles, binned friction "
+    "curve, the friction residual's variance and correlation along theta) to those of "
+    "sensor-model simulations with common random numbers (a fixed SeedSequence), "
+    "weighted by batch-means standard errors; stderr: "
+)
 
 
-def _result(signal, setup: _Setup, gn: _GaussNewton, est: dict, u, s_now, converged,
-            final_step, apparatus, seed) -> dict:
+def _result(
+    signal,
+    setup: _Setup,
+    gn: _GaussNewton,
+    est: dict,
+    u,
+    s_now,
+    converged,
+    final_step,
+    apparatus,
+    seed,
+) -> dict:
     """The content of ``fit.json`` (without the timings and the figure's records)."""
     fitted, errors, su = setup.fitted, est["errors"], est["su"]
     cov_u = errors["covariances"][ERROR_METHOD]
@@ -386,31 +489,49 @@ def _result(signal, setup: _Setup, gn: _GaussNewton, est: dict, u, s_now, conver
         "parameters": _parameters(setup, u, su, det),
         "method": METHOD + ERROR_METHODS[ERROR_METHOD],
         "goodness_of_fit": _goodness_of_fit(setup, gn.good, s_now, est["cov_s"]),
-        "correlation": {"parameters": fitted,
-                        "matrix": (cov_u / np.outer(su_safe, su_safe)).tolist()},
-        "errors": {"method": ERROR_METHOD, "description": ERROR_METHODS[ERROR_METHOD],
-                   "ln_stderr": {m: dict(zip(fitted, np.sqrt(np.maximum(np.diag(cv), 0))
-                                             .tolist()))
-                                 for m, cv in errors["covariances"].items()},
-                   "jacobian_singular_values": errors["singular_values"],
-                   "weakest_direction": dict(zip(fitted, errors["weakest"])),
-                   "note": "ln_stderr: the standard error of ln(parameter) by each formula "
-                           "(stderr in 'parameters' is the one of 'method' times the value); "
-                           "singular values of the weighted Jacobian d z / d ln(parameter)"},
+        "correlation": {
+            "parameters": fitted,
+            "matrix": (cov_u / np.outer(su_safe, su_safe)).tolist(),
+        },
+        "errors": {
+            "method": ERROR_METHOD,
+            "description": ERROR_METHODS[ERROR_METHOD],
+            "ln_stderr": {
+                m: dict(zip(fitted, np.sqrt(np.maximum(np.diag(cv), 0)).tolist()))
+                for m, cv in errors["covariances"].items()
+            },
+            "jacobian_singular_values": errors["singular_values"],
+            "weakest_direction": dict(zip(fitted, errors["weakest"])),
+            "note": "ln_stderr: the standard error of ln(parameter) by each formula "
+            "(stderr in 'parameters' is the one of 'method' times the value); "
+            "singular values of the weighted Jacobian d z / d ln(parameter)",
+        },
         "jacobian_noise": {
             "fraction_of_information": est["noise_share"].tolist(),
             "note": "share of each diagonal of J'WJ that is the finite differences' simulation "
-                    "noise (large shares make the errors optimistic)"},
+            "noise (large shares make the errors optimistic)",
+        },
         "converged": bool(converged),
         "final_step": dict(zip(fitted, final_step.tolist())),
         "iterations": gn.history,
-        "simulation": {"seconds_per_evaluation": setup.sim_seconds, "chunk_seconds": setup.chunk,
-                       "burn_in": setup.burn_in, "chunks": setup.sim_chunks, "seed": int(seed),
-                       "evaluations": len(gn.evaluations), "sensor": setup.sensor_sim},
-        "signal": {"source": signal.source, "duration": signal.duration, "rate": signal.rate,
-                   "samples": len(signal.t), "slips": setup.n_slips,
-                   "torque_measured": setup.design.torque,
-                   "angle_noise": setup.pilot["angle_noise"],
-                   "chunks": len(setup.data_records)},
+        "simulation": {
+            "seconds_per_evaluation": setup.sim_seconds,
+            "chunk_seconds": setup.chunk,
+            "burn_in": setup.burn_in,
+            "chunks": setup.sim_chunks,
+            "seed": int(seed),
+            "evaluations": len(gn.evaluations),
+            "sensor": setup.sensor_sim,
+        },
+        "signal": {
+            "source": signal.source,
+            "duration": signal.duration,
+            "rate": signal.rate,
+            "samples": len(signal.t),
+            "slips": setup.n_slips,
+            "torque_measured": setup.design.torque,
+            "angle_noise": setup.pilot["angle_noise"],
+            "chunks": len(setup.data_records),
+        },
         "apparatus": {"I": I, "k": k, "V": V},
     }

@@ -37,8 +37,8 @@ def central_kinematics(theta: np.ndarray, rate: float, w: int) -> tuple[np.ndarr
     """Central velocity (theta_{i+w} - theta_{i-w}) rate / 2w (rad/s) and acceleration
     (theta_{i+w} - 2 theta_i + theta_{i-w}) (rate / w)^2 (rad/s^2) at samples w .. n-w-1
     (``rate`` in Hz, ``w`` in samples)."""
-    d_plus = theta[2 * w:] - theta[w:-w]
-    d_minus = theta[w:-w] - theta[:-2 * w]
+    d_plus = theta[2 * w :] - theta[w:-w]
+    d_minus = theta[w:-w] - theta[: -2 * w]
     v = (d_plus + d_minus) * (rate / (2 * w))
     acc = (d_plus - d_minus) * (rate / w) ** 2
     return v, acc

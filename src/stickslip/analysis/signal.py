@@ -23,8 +23,14 @@ import numpy as np
 
 from ..errors import SignalError
 
-__all__ = ["MeasuredSignal", "read_signal", "check_drive", "signal_chunks", "MIN_SAMPLES",
-           "DRIVE_TOLERANCE"]
+__all__ = [
+    "MeasuredSignal",
+    "read_signal",
+    "check_drive",
+    "signal_chunks",
+    "MIN_SAMPLES",
+    "DRIVE_TOLERANCE",
+]
 
 #: Fewest samples a signal must have: the detector's window, the velocity histogram and the
 #: spectrum's blocks need several thousand to say anything.
@@ -93,8 +99,10 @@ def _checked(cols: dict[str, np.ndarray], source: str, first_line: int, unit: st
     for name, col in cols.items():
         bad = np.flatnonzero(~np.isfinite(col))
         if bad.size:
-            raise SignalError(f"{source}: {unit} {bad[0] + first_line}: {name} = "
-                              f"{float(col[bad[0]])!r} is not a finite number")
+            raise SignalError(
+                f"{source}: {unit} {bad[0] + first_line}: {name} = "
+                f"{float(col[bad[0]])!r} is not a finite number"
+            )
     t = cols["t"]
     n = len(t)
     if n < MIN_SAMPLES:
@@ -103,16 +111,20 @@ def _checked(cols: dict[str, np.ndarray], source: str, first_line: int, unit: st
     bad = np.flatnonzero(~(dt > 0))
     if bad.size:
         i = bad[0] + 1
-        raise SignalError(f"{source}: {unit} {i + first_line}: t = {float(t[i])!r} does not increase "
-                          f"(previous {float(t[i - 1])!r}); t must be strictly increasing")
+        raise SignalError(
+            f"{source}: {unit} {i + first_line}: t = {float(t[i])!r} does not increase "
+            f"(previous {float(t[i - 1])!r}); t must be strictly increasing"
+        )
     step = np.median(dt)
     jitter = np.abs(dt - step)
     bad = np.flatnonzero(jitter > UNIFORM_JITTER * step + 4 * np.spacing(np.abs(t[1:])))
     if bad.size:
         i = bad[0] + 1
-        raise SignalError(f"{source}: {unit} {i + first_line}: spacing {float(dt[i - 1]):.6g} s differs "
-                          f"from the median {float(step):.6g} s; the samples must be uniformly spaced "
-                          f"(relative jitter <= {UNIFORM_JITTER:g})")
+        raise SignalError(
+            f"{source}: {unit} {i + first_line}: spacing {float(dt[i - 1]):.6g} s differs "
+            f"from the median {float(step):.6g} s; the samples must be uniformly spaced "
+            f"(relative jitter <= {UNIFORM_JITTER:g})"
+        )
     return MeasuredSignal(t, cols["theta"], cols.get("torque"), source)
 
 
@@ -139,14 +151,17 @@ def read_signal(path: str | Path) -> MeasuredSignal:
     names = [h.strip() for h in header.strip().split(",")]
     missing = [c for c in REQUIRED_COLUMNS if c not in names]
     if missing:
-        raise SignalError(f"{src}: line 1: header {header.strip()!r} has no column "
-                          f"{', '.join(missing)}; columns t (s) and theta (rad) are required, "
-                          f"torque (N m) is optional")
+        raise SignalError(
+            f"{src}: line 1: header {header.strip()!r} has no column "
+            f"{', '.join(missing)}; columns t (s) and theta (rad) are required, "
+            f"torque (N m) is optional"
+        )
     wanted = [c for c in (*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS) if c in names]
     usecols = [names.index(c) for c in wanted]
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=usecols, ndmin=2,
-                          encoding="utf-8")
+        data = np.loadtxt(
+            path, delimiter=",", skiprows=1, usecols=usecols, ndmin=2, encoding="utf-8"
+        )
     except ValueError:
         raise SignalError(_first_bad_line(path, usecols, wanted, len(names))) from None
     cols = {name: data[:, j].copy() for j, name in enumerate(wanted)}
@@ -162,24 +177,31 @@ def _read_numpy(path: Path) -> MeasuredSignal:
         if path.suffix.lower() == ".npy":
             data = np.load(path, mmap_mode="r", allow_pickle=False)
             if data.ndim != 2 or data.shape[1] not in (2, 3) or data.dtype.kind != "f":
-                raise SignalError(f"{src}: a .npy signal must be a float array of shape (n, 2) "
-                                  f"or (n, 3) (columns t, theta[, torque]); it is "
-                                  f"{data.dtype} {data.shape}")
-            cols = {name: data[:, j] for j, name in
-                    enumerate((*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS)[:data.shape[1]])}
+                raise SignalError(
+                    f"{src}: a .npy signal must be a float array of shape (n, 2) "
+                    f"or (n, 3) (columns t, theta[, torque]); it is "
+                    f"{data.dtype} {data.shape}"
+                )
+            cols = {
+                name: data[:, j]
+                for j, name in enumerate((*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS)[: data.shape[1]])
+            }
         else:
             with np.load(path, allow_pickle=False) as z:
                 missing = [c for c in REQUIRED_COLUMNS if c not in z.files]
                 if missing:
-                    raise SignalError(f"{src}: has no array {', '.join(missing)} (it holds "
-                                      f"{', '.join(z.files) or 'none'}); t (s) and theta (rad) "
-                                      "are required, torque (N m) is optional")
-                cols = {c: np.asarray(z[c], float) for c in (*REQUIRED_COLUMNS,
-                                                             *OPTIONAL_COLUMNS) if c in z.files}
-            if len({len(c) for c in cols.values()}) != 1 or any(c.ndim != 1
-                                                                 for c in cols.values()):
-                raise SignalError(f"{src}: t, theta (and torque) must be 1-D arrays of one "
-                                  "length")
+                    raise SignalError(
+                        f"{src}: has no array {', '.join(missing)} (it holds "
+                        f"{', '.join(z.files) or 'none'}); t (s) and theta (rad) "
+                        "are required, torque (N m) is optional"
+                    )
+                cols = {
+                    c: np.asarray(z[c], float)
+                    for c in (*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS)
+                    if c in z.files
+                }
+            if len({len(c) for c in cols.values()}) != 1 or any(c.ndim != 1 for c in cols.values()):
+                raise SignalError(f"{src}: t, theta (and torque) must be 1-D arrays of one length")
     except OSError as exc:
         raise SignalError(f"{src}: cannot be read ({exc.strerror or exc})") from None
     except ValueError as exc:
@@ -196,13 +218,12 @@ def _first_bad_line(path: Path, usecols: list[int], wanted: list[str], width: in
         for lineno, line in enumerate(fh, start=2):
             fields = line.rstrip("\r\n").split(",")
             if len(fields) != width:
-                return (f"{path}: line {lineno}: {len(fields)} fields, the header has {width}")
+                return f"{path}: line {lineno}: {len(fields)} fields, the header has {width}"
             for j, name in zip(usecols, wanted):
                 try:
                     float(fields[j])
                 except ValueError:
-                    return (f"{path}: line {lineno}: {name} = {fields[j].strip()!r} is not a "
-                            f"number")
+                    return f"{path}: line {lineno}: {name} = {fields[j].strip()!r} is not a number"
     return f"{path}: not readable as comma-separated numbers"
 
 
@@ -212,7 +233,8 @@ def check_drive(signal: MeasuredSignal, V: float) -> None:
     if not abs(slope - V) <= DRIVE_TOLERANCE * V:
         raise SignalError(
             f"V = {V:g} rad/s: the signal's mean slope is {slope:.4g} rad/s; they must agree "
-            f"within {DRIVE_TOLERANCE:.0%} (is V the drive of this signal?)", )
+            f"within {DRIVE_TOLERANCE:.0%} (is V the drive of this signal?)",
+        )
 
 
 def signal_chunks(signal: MeasuredSignal, seconds: float):
@@ -225,5 +247,8 @@ def signal_chunks(signal: MeasuredSignal, seconds: float):
     if len(bounds) > 2 and bounds[-1] - bounds[-2] < m // 2:
         del bounds[-2]
     for i0, i1 in zip(bounds[:-1], bounds[1:]):
-        yield (signal.t[i0:i1], signal.theta[i0:i1],
-               None if signal.torque is None else signal.torque[i0:i1])
+        yield (
+            signal.t[i0:i1],
+            signal.theta[i0:i1],
+            None if signal.torque is None else signal.torque[i0:i1],
+        )

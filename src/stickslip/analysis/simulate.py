@@ -17,8 +17,15 @@ from .statistics import FitDesign, chunk_record
 __all__ = ["simulate_records", "synthetic_signal"]
 
 
-def _sensor_scene(scene, values: dict, sensor: dict, seconds: float, chunks: int, seed: int,
-                  burn_in: float | None = None):
+def _sensor_scene(
+    scene,
+    values: dict,
+    sensor: dict,
+    seconds: float,
+    chunks: int,
+    seed: int,
+    burn_in: float | None = None,
+):
     """The scene simulating ``chunks`` trajectories of ``seconds`` each (after ``burn_in`` s,
     default the scene's) at the parameters ``values``, every one recorded by the sensor with
     the measured signal's settings."""
@@ -30,17 +37,32 @@ def _sensor_scene(scene, values: dict, sensor: dict, seconds: float, chunks: int
         effects.append("sensor")
     data["effects"] = effects
     data["observe"] = []
-    over = {**{k: float(v) for k, v in values.items()}, "duration": seconds * chunks,
-            "trajectories": int(chunks), "seed": int(seed), "sensor.record": float(seconds)}
+    over = {
+        **{k: float(v) for k, v in values.items()},
+        "duration": seconds * chunks,
+        "trajectories": int(chunks),
+        "seed": int(seed),
+        "sensor.record": float(seconds),
+    }
     if burn_in is not None:
         over["burn_in"] = float(burn_in)
     over.update({f"sensor.{k}": v for k, v in sensor.items() if v is not None})
     return load_scene(data, over)
 
 
-def simulate_records(scene, V: float, values: dict, sensor: dict, seconds: float, chunks: int,
-                     seed: int, design: FitDesign | None, threads: int = 1, keep=None,
-                     burn_in: float | None = None):
+def simulate_records(
+    scene,
+    V: float,
+    values: dict,
+    sensor: dict,
+    seconds: float,
+    chunks: int,
+    seed: int,
+    design: FitDesign | None,
+    threads: int = 1,
+    keep=None,
+    burn_in: float | None = None,
+):
     """Simulate ``chunks`` sensor signals of ``seconds`` each (trajectories of one
     ``SeedSequence(seed)``: the same random numbers for any ``values``) and return their
     :class:`ChunkRecord` (``design`` given) or, with ``keep``, pass each (t, theta, torque)
@@ -52,9 +74,17 @@ def simulate_records(scene, V: float, values: dict, sensor: dict, seconds: float
     sc = _sensor_scene(scene, values, sensor, seconds, chunks, seed, burn_in)
     problem = Problem.from_scene(sc, V, 0)
     sn = sc.sensor
-    observers = [SensorObserver(sn["rate"], sn["angle_noise"], sn["velocity_threshold"],
-                                sn["window"], sn["record"], sn["velocity_threshold_low"],
-                                sn["min_duration"])]
+    observers = [
+        SensorObserver(
+            sn["rate"],
+            sn["angle_noise"],
+            sn["velocity_threshold"],
+            sn["window"],
+            sn["record"],
+            sn["velocity_threshold_low"],
+            sn["min_duration"],
+        )
+    ]
     kernel = make_kernel(sc, observers)
     compile_kernel(problem, observers, kernel)
     seeds = np.random.SeedSequence(int(seed)).spawn(int(chunks))
@@ -79,8 +109,16 @@ def simulate_records(scene, V: float, values: dict, sensor: dict, seconds: float
     return None if keep is not None else out
 
 
-def synthetic_signal(scene, V: float, seconds: float, seed: int, chunk: float = MAX_CHUNK_SECONDS,
-                     sensor: dict | None = None, threads: int = 1, path=None):
+def synthetic_signal(
+    scene,
+    V: float,
+    seconds: float,
+    seed: int,
+    chunk: float = MAX_CHUNK_SECONDS,
+    sensor: dict | None = None,
+    threads: int = 1,
+    path=None,
+):
     """A measured signal the sensor model writes: independent stationary pieces of ``chunk``
     seconds joined end to end (t continued, theta shifted to continue), as a
     :class:`~stickslip.analysis.MeasuredSignal` with columns t, theta, torque.
@@ -108,7 +146,7 @@ def synthetic_signal(scene, V: float, seconds: float, seed: int, chunk: float = 
         tr = tr[:m]
         if len(tr) != m:
             raise RuntimeError(f"piece {i}: {len(tr)} samples, expected {m}")
-        rows = out[i * m:(i + 1) * m]
+        rows = out[i * m : (i + 1) * m]
         rows[:, 0] = (i * m + np.arange(m)) / rate
         rows[:, 1] = tr[:, 1] - tr[0, 1] + state["th_off"]
         rows[:, 2] = tr[:, 2]

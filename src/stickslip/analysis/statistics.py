@@ -25,8 +25,17 @@ import numpy as np
 
 from .kinematics import central_kinematics, inside_slips
 
-__all__ = ["FitDesign", "ChunkRecord", "chunk_record", "pool", "statistic_names", "statistics",
-           "batches", "batch_covariance", "difference_deviations"]
+__all__ = [
+    "FitDesign",
+    "ChunkRecord",
+    "chunk_record",
+    "pool",
+    "statistic_names",
+    "statistics",
+    "batches",
+    "batch_covariance",
+    "difference_deviations",
+]
 
 #: Quantile levels of the slip and velocity statistics.
 LEVELS = (0.1, 0.25, 0.5, 0.75, 0.9)
@@ -117,8 +126,15 @@ def chunk_record(t, theta, torque, design: FitDesign) -> ChunkRecord:
     d = design
     w = d.window
     theta = np.asarray(theta, float)
-    slips = detect_slips(t, theta, window=w, threshold=d.threshold,
-                         low_threshold=d.low_threshold, min_duration=d.min_duration, rate=d.rate)
+    slips = detect_slips(
+        t,
+        theta,
+        window=w,
+        threshold=d.threshold,
+        low_threshold=d.low_threshold,
+        min_duration=d.min_duration,
+        rate=d.rate,
+    )
     start = np.clip(np.searchsorted(t, slips[:, 0]), 0, len(t) - 1)
     end = np.clip(np.searchsorted(t, slips[:, 0] + slips[:, 1]), 0, len(t) - 1)
     if d.torque:
@@ -155,14 +171,24 @@ def chunk_record(t, theta, torque, design: FitDesign) -> ChunkRecord:
         if len(grid) > 2 * d.max_lag:
             rg = np.interp(grid, th, r)
             for m in range(d.max_lag + 1):
-                r_sums[m] = rg[:len(rg) - m] @ rg[m:]
+                r_sums[m] = rg[: len(rg) - m] @ rg[m:]
                 r_counts[m] = len(rg) - m
     return ChunkRecord(
-        seconds=float(len(t) / d.rate), samples=len(t), durations=slips[:, 1].copy(),
-        sizes=slips[:, 2].copy(), release=spring[start].copy(), restick=spring[end].copy(),
-        moving_samples=int(inside.sum()), lnv_counts=lnv_counts,
-        friction_sums=friction_sums, friction_counts=friction_counts, r_sums=r_sums,
-        r_counts=r_counts, fine_sums=fsum, fine_counts=cnt)
+        seconds=float(len(t) / d.rate),
+        samples=len(t),
+        durations=slips[:, 1].copy(),
+        sizes=slips[:, 2].copy(),
+        release=spring[start].copy(),
+        restick=spring[end].copy(),
+        moving_samples=int(inside.sum()),
+        lnv_counts=lnv_counts,
+        friction_sums=friction_sums,
+        friction_counts=friction_counts,
+        r_sums=r_sums,
+        r_counts=r_counts,
+        fine_sums=fsum,
+        fine_counts=cnt,
+    )
 
 
 def pool(records: list[ChunkRecord]) -> ChunkRecord:
@@ -170,12 +196,21 @@ def pool(records: list[ChunkRecord]) -> ChunkRecord:
     cat = lambda name: np.concatenate([getattr(r, name) for r in records])  # noqa: E731
     add = lambda name: np.sum([getattr(r, name) for r in records], axis=0)  # noqa: E731
     return ChunkRecord(
-        seconds=sum(r.seconds for r in records), samples=sum(r.samples for r in records),
-        durations=cat("durations"), sizes=cat("sizes"), release=cat("release"),
-        restick=cat("restick"), moving_samples=sum(r.moving_samples for r in records),
-        lnv_counts=add("lnv_counts"), friction_sums=add("friction_sums"),
-        friction_counts=add("friction_counts"), r_sums=add("r_sums"), r_counts=add("r_counts"),
-        fine_sums=add("fine_sums"), fine_counts=add("fine_counts"))
+        seconds=sum(r.seconds for r in records),
+        samples=sum(r.samples for r in records),
+        durations=cat("durations"),
+        sizes=cat("sizes"),
+        release=cat("release"),
+        restick=cat("restick"),
+        moving_samples=sum(r.moving_samples for r in records),
+        lnv_counts=add("lnv_counts"),
+        friction_sums=add("friction_sums"),
+        friction_counts=add("friction_counts"),
+        r_sums=add("r_sums"),
+        r_counts=add("r_counts"),
+        fine_sums=add("fine_sums"),
+        fine_counts=add("fine_counts"),
+    )
 
 
 def _hist_quantiles(counts, levels):
@@ -207,10 +242,16 @@ def statistics(records: list[ChunkRecord], design: FitDesign) -> np.ndarray:
     p = pool(records)
     s = [math.log(max(len(p.durations), 0.5) / p.seconds)]
     with np.errstate(divide="ignore"):
-        s += list(np.quantile(np.log(p.durations), LEVELS)) if len(p.durations) else \
-            [np.nan] * len(LEVELS)
-        s += list(np.quantile(np.log(np.maximum(p.sizes, 1e-300)), LEVELS)) if len(p.sizes) \
+        s += (
+            list(np.quantile(np.log(p.durations), LEVELS))
+            if len(p.durations)
             else [np.nan] * len(LEVELS)
+        )
+        s += (
+            list(np.quantile(np.log(np.maximum(p.sizes, 1e-300)), LEVELS))
+            if len(p.sizes)
+            else [np.nan] * len(LEVELS)
+        )
     if design.torque:
         for x in (p.release, p.restick):
             s += list(np.quantile(x, TORQUE_LEVELS)) if len(x) else [np.nan] * 3
@@ -272,5 +313,3 @@ def batch_covariance(records: list[ChunkRecord], design: FitDesign) -> np.ndarra
     mean = np.where(ok, per, 0.0).sum(0) / np.maximum(ok.sum(0), 1)
     dev = np.where(ok, per - mean, 0.0)  # a statistic a batch lacks: no deviation
     return dev.T @ dev / ((len(per) - 1) * len(per))
-
-

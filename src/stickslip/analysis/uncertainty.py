@@ -8,24 +8,29 @@ import math
 
 import numpy as np
 
-__all__ = ["ERROR_METHODS", "ERROR_METHOD", "UNDETERMINED_RELATIVE_ERROR", "error_variants",
-           "determined"]
+__all__ = [
+    "ERROR_METHODS",
+    "ERROR_METHOD",
+    "UNDETERMINED_RELATIVE_ERROR",
+    "error_variants",
+    "determined",
+]
 
 
 #: The standard-error formulas the fit computes (``fit.json`` "errors"), by name.
 ERROR_METHODS = {
     "sandwich": "(J'WJ)^-1 J'W S W J (J'WJ)^-1, S the batch-means covariance of the simulated "
-                "statistics at the estimate scaled to the signal's length, times "
-                "(1 + signal s / simulated s) for the simulation's own noise",
+    "statistics at the estimate scaled to the signal's length, times "
+    "(1 + signal s / simulated s) for the simulation's own noise",
     "sandwich+jacobian": "the sandwich with the finite-difference Jacobian's simulation noise "
-                         "added to its middle: J'W S W J + E[dJ'W z z'W dJ], the expectation "
-                         "over the residual z (covariance W S W) of the paired differences' "
-                         "batch-means covariance",
+    "added to its middle: J'W S W J + E[dJ'W z z'W dJ], the expectation "
+    "over the residual z (covariance W S W) of the paired differences' "
+    "batch-means covariance",
     "sandwich+jacobian_observed": "as sandwich+jacobian with the observed last residual z in "
-                                  "place of its expectation",
+    "place of its expectation",
     "sandwich+jacobian_debiased": "as sandwich+jacobian with the noise's expected share "
-                                  "removed from J'WJ (kept as it is when that would leave it "
-                                  "not positive definite)",
+    "removed from J'WJ (kept as it is when that would leave it "
+    "not positive definite)",
 }
 #: The formula whose errors ``fit.json`` states (chosen by the coverage, docs/measured_data.md).
 ERROR_METHOD = "sandwich+jacobian"
@@ -53,13 +58,21 @@ def error_variants(Jw, cov_sw, dw, c, z) -> dict:
     n_obs = c * (y @ y.T)
     Ac = A - noise_A
     Acinv = np.linalg.inv(Ac) if np.all(np.linalg.eigvalsh(Ac) > 0) else Ainv
-    cov = {"sandwich": Ainv @ M @ Ainv,
-           "sandwich+jacobian": Ainv @ (M + n_exp) @ Ainv,
-           "sandwich+jacobian_observed": Ainv @ (M + n_obs) @ Ainv,
-           "sandwich+jacobian_debiased": Acinv @ (M + n_exp) @ Acinv}
+    cov = {
+        "sandwich": Ainv @ M @ Ainv,
+        "sandwich+jacobian": Ainv @ (M + n_exp) @ Ainv,
+        "sandwich+jacobian_observed": Ainv @ (M + n_obs) @ Ainv,
+        "sandwich+jacobian_debiased": Acinv @ (M + n_exp) @ Acinv,
+    }
     _, sv, vt = np.linalg.svd(Jw, full_matrices=False)
-    return {"covariances": cov, "singular_values": sv.tolist(), "weakest": vt[-1].tolist(),
-            "vt": vt, "Ainv": Ainv, "noise_A": noise_A}
+    return {
+        "covariances": cov,
+        "singular_values": sv.tolist(),
+        "weakest": vt[-1].tolist(),
+        "vt": vt,
+        "Ainv": Ainv,
+        "noise_A": noise_A,
+    }
 
 
 def determined(fitted, su, noise_share, singular_values, vt) -> dict:
@@ -79,13 +92,16 @@ def determined(fitted, su, noise_share, singular_values, vt) -> dict:
     for j, p in enumerate(fitted):
         why = []
         if su[j] > UNDETERMINED_RELATIVE_ERROR:
-            why.append(f"stated relative error {su[j]:.1%} > "
-                       f"{UNDETERMINED_RELATIVE_ERROR:.0%}")
+            why.append(f"stated relative error {su[j]:.1%} > {UNDETERMINED_RELATIVE_ERROR:.0%}")
         if noise_share[j] >= 1.0:
-            why.append(f"the statistics' response to {p} is within the simulation's noise "
-                       f"(noise share of J'WJ {noise_share[j]:.2f})")
+            why.append(
+                f"the statistics' response to {p} is within the simulation's noise "
+                f"(noise share of J'WJ {noise_share[j]:.2f})"
+            )
         if weak > UNDETERMINED_RELATIVE_ERROR and abs(vt[-1, j]) > 0.5:
-            why.append(f"{p} is {abs(vt[-1, j]):.0%} of the weighted Jacobian's weakest "
-                       f"direction, known only to {weak:.2f} in ln units")
+            why.append(
+                f"{p} is {abs(vt[-1, j]):.0%} of the weighted Jacobian's weakest "
+                f"direction, known only to {weak:.2f} in ln units"
+            )
         out[p] = {"determined": not why} | ({"why": "; ".join(why)} if why else {})
     return out

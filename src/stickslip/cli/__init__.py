@@ -43,8 +43,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 #: The ``--out`` help of the commands that write, with the default folder to fill in.
-OUT_HELP = ("output folder (default %s, made if missing); the command writes only its own "
-            "files there, each replaced whole at the end, and removes nothing")
+OUT_HELP = (
+    "output folder (default %s, made if missing); the command writes only its own "
+    "files there, each replaced whole at the end, and removes nothing"
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -76,8 +78,10 @@ def _outcome(args) -> str:
     if staged is not None and staged.committed:
         return f"its outputs in {staged.folder}/ were complete before it"
     if staged is not None and staged.replaced:  # a rename failed part way (e.g. permissions)
-        return (f"{len(staged.replaced)} outputs in {staged.folder}/ were replaced before it: "
-                + ", ".join(p.name for p in staged.replaced))
+        return (
+            f"{len(staged.replaced)} outputs in {staged.folder}/ were replaced before it: "
+            + ", ".join(p.name for p in staged.replaced)
+        )
     return "nothing written, the output folder as it was"
 
 
@@ -85,10 +89,12 @@ def _quiet_lost_interrupts(previous):
     """A ``sys.unraisablehook`` that drops the KeyboardInterrupt of our signal handler when it
     is raised inside a callback that cannot pass it on (numba's compiler calls Python through
     ctypes): ``STOP`` was set with it and ends the command; other reports go to ``previous``."""
+
     def hook(unraisable):
         if issubclass(unraisable.exc_type, KeyboardInterrupt) and STOP.is_set():
             return
         previous(unraisable)
+
     return hook
 
 
@@ -156,13 +162,14 @@ def _main(args, argv) -> int:
         print(f"stickslip: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     except OSError as exc:  # e.g. a full disk while writing: the folder is left as it was
-        print(f"stickslip: error: {' '.join(str(exc).split())}; {_outcome(args)}",
-              file=sys.stderr)
+        print(f"stickslip: error: {' '.join(str(exc).split())}; {_outcome(args)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         signum = received[0] if received else signal.SIGINT
-        print(f"stickslip: interrupted ({signal.Signals(signum).name}); {_outcome(args)}",
-              file=sys.stderr)
+        print(
+            f"stickslip: interrupted ({signal.Signals(signum).name}); {_outcome(args)}",
+            file=sys.stderr,
+        )
         status = INTERRUPT_STATUS.get(signum, 128 + int(signum))
         if argv is None:
             # the process's own command line: end here, so that the interpreter's shutdown

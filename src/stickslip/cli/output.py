@@ -23,8 +23,15 @@ from ..interrupt import STOP
 if TYPE_CHECKING:
     import numpy as np
 
-__all__ = ["check_out_dir", "StagedOutput", "staged_output", "write_atomic", "write_json",
-           "json_text", "write_signal"]
+__all__ = [
+    "check_out_dir",
+    "StagedOutput",
+    "staged_output",
+    "write_atomic",
+    "write_json",
+    "json_text",
+    "write_signal",
+]
 
 
 def check_out_dir(out: Path) -> None:
@@ -34,17 +41,18 @@ def check_out_dir(out: Path) -> None:
     written); the nearest existing folder on its path must be writable.
     """
     if out.exists() and not out.is_dir():
-        raise SceneError(f"--out {str(out)!r} is a file: it must be a folder (new or existing)",
-                         "--out")
+        raise SceneError(
+            f"--out {str(out)!r} is a file: it must be a folder (new or existing)", "--out"
+        )
     here = out.absolute()
     while not here.exists():
         here = here.parent
     if not here.is_dir():
-        raise SceneError(f"--out {str(out)!r}: {str(here)!r} on its path is a file, not a folder",
-                         "--out")
+        raise SceneError(
+            f"--out {str(out)!r}: {str(here)!r} on its path is a file, not a folder", "--out"
+        )
     if not os.access(here, os.W_OK | os.X_OK):
-        raise SceneError(f"--out {str(out)!r}: the folder {str(here)!r} is not writable",
-                         "--out")
+        raise SceneError(f"--out {str(out)!r}: the folder {str(here)!r} is not writable", "--out")
 
 
 class _Hold:
@@ -98,8 +106,7 @@ class StagedOutput:
         if name in self._temps or Path(name).name != name or name.startswith("."):
             raise ValueError(f"output name {name!r}: must be a new plain file name")
         stem, suffix = os.path.splitext(name)
-        fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".partial{suffix}",
-                                   dir=self.folder)
+        fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".partial{suffix}", dir=self.folder)
         os.close(fd)
         self._temps[name] = Path(tmp)
         return Path(tmp)
@@ -115,8 +122,11 @@ class StagedOutput:
         for name in self._temps:
             target = self.folder / name
             if target.is_dir() and not target.is_symlink():
-                raise SceneError(f"--out {str(self.folder)!r}: {name!r} there is a folder; "
-                                 "move it away or choose another --out", "--out")
+                raise SceneError(
+                    f"--out {str(self.folder)!r}: {name!r} there is a folder; "
+                    "move it away or choose another --out",
+                    "--out",
+                )
         mode = _file_mode()
         for tmp in self._temps.values():
             os.chmod(tmp, mode)  # mkstemp makes 0600; an output gets the usual permissions
@@ -216,8 +226,9 @@ def write_signal(path: Path, trace: np.ndarray, columns=None) -> None:
         from ..results import SENSOR_COLUMNS as columns
     trace = np.asarray(trace, dtype=float)
     if trace.ndim != 2 or trace.shape[1] != len(columns):
-        raise ValueError(f"trace of shape {trace.shape}: must have one column per name in "
-                         f"{list(columns)}")
+        raise ValueError(
+            f"trace of shape {trace.shape}: must have one column per name in {list(columns)}"
+        )
     cells = [map(repr, trace[:, j].tolist()) for j in range(len(columns))]
     with open(path, "w", newline="") as fh:
         fh.write(",".join(columns) + "\n")

@@ -22,18 +22,25 @@ def print_table(runs: list[dict]) -> None:
         sl = r.get("slips", {})
         t50 = (sl.get("duration_quantiles") or {}).get("0.5")
         s50 = (sl.get("size_quantiles") or {}).get("0.5")
-        print(f"{r['V']:10.3g} {r.get('simulated_time', float('nan')):10.4g} "
-              f"{r.get('wall_time', float('nan')):9.3f} {r['stuck_fraction']:7.4f} "
-              f"{r['mean_velocity'] / r['V']:7.4f} {sl.get('count', 0):7d} "
-              f"{t50 if t50 is not None else float('nan'):9.3g} "
-              f"{s50 if s50 is not None else float('nan'):10.3g}")
+        print(
+            f"{r['V']:10.3g} {r.get('simulated_time', float('nan')):10.4g} "
+            f"{r.get('wall_time', float('nan')):9.3f} {r['stuck_fraction']:7.4f} "
+            f"{r['mean_velocity'] / r['V']:7.4f} {sl.get('count', 0):7d} "
+            f"{t50 if t50 is not None else float('nan'):9.3g} "
+            f"{s50 if s50 is not None else float('nan'):10.3g}"
+        )
 
 
 def compile_notice(reason, folder):
-    why = ("its cached copy did not load" if reason == "unreadable"
-           else "first run of this scene structure")
-    print(f"stickslip: compiling the kernel ({why}); it is kept in {folder} for the next runs",
-          file=sys.stderr)
+    why = (
+        "its cached copy did not load"
+        if reason == "unreadable"
+        else "first run of this scene structure"
+    )
+    print(
+        f"stickslip: compiling the kernel ({why}); it is kept in {folder} for the next runs",
+        file=sys.stderr,
+    )
 
 
 def _since_process_start() -> float | None:
@@ -56,7 +63,8 @@ class _Phases:
 
     def __init__(self):
         self.rows: list[tuple[str, float, float | None]] = [
-            ("import", time.process_time(), _since_process_start())]
+            ("import", time.process_time(), _since_process_start())
+        ]
         self._name = None
         self.first_step: tuple[float, float | None] | None = None
 
@@ -82,14 +90,18 @@ class _Phases:
         print(f"{'total':10s} {time.process_time():8.3f} {_fmt(total, '9.3f'):>9s}", file=file)
         if self.first_step is not None:
             cpu, wall = self.first_step
-            print(f"first step: {_fmt(wall, '.3f')} s wall, {cpu:.3f} s CPU after the process "
-                  "started", file=file)
+            print(
+                f"first step: {_fmt(wall, '.3f')} s wall, {cpu:.3f} s CPU after the process "
+                "started",
+                file=file,
+            )
 
 
 def _import_in_background(name: str) -> None:
     """Start importing the module ``name`` in a daemon thread: the kernels release the GIL, so
     the import runs while they simulate instead of after them. A failure is left to the
     import that needs the module (it raises there)."""
+
     def target():
         try:
             importlib.import_module(name)
@@ -144,8 +156,11 @@ def cmd_run(args) -> int:
             plot_summary(summary, None, path_for=staged.path)
             for run in result.runs:
                 if run.sensor is not None and len(run.sensor["trace"]) > 1:
-                    plot_trace(run.sensor["trace"], run.sensor["slips"]["definition"],
-                               staged.path(f"sensor_trace_V{run.V:g}.png"))
+                    plot_trace(
+                        run.sensor["trace"],
+                        run.sensor["slips"]["definition"],
+                        staged.path(f"sensor_trace_V{run.V:g}.png"),
+                    )
         phases.next("commit")
     phases.next(None)
     print_table(summary["runs"])
@@ -170,8 +185,11 @@ def register(sub, out_help: str) -> None:
     run.add_argument("--out", help=out_help % "out/SCENE")
     run.add_argument("--threads", type=int, default=None, help="worker threads (default: all)")
     run.add_argument("--no-figures", action="store_true", help="write no figures")
-    run.add_argument("--timings", action="store_true",
-                     help="print the CPU and wall seconds of each phase (import, scene, "
-                          "compile, simulate, summary, write, signal, figures, commit) to "
-                          "stderr")
+    run.add_argument(
+        "--timings",
+        action="store_true",
+        help="print the CPU and wall seconds of each phase (import, scene, "
+        "compile, simulate, summary, write, signal, figures, commit) to "
+        "stderr",
+    )
     run.set_defaults(func=cmd_run)

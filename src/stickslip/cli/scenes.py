@@ -16,9 +16,12 @@ def load(args):
 def scene_args(p) -> None:
     """The ``scene`` argument and ``--set`` of the commands that take a scene."""
     p.add_argument("scene", help="a preset name (see `stickslip scenes`) or a TOML path")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE",
-                   help="override a key, each key once; a comma list is a sweep "
-                        "(V=0.001,0.01)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="override a key, each key once; a comma list is a sweep (V=0.001,0.01)",
+    )
 
 
 def cmd_scenes(args) -> int:
@@ -34,8 +37,9 @@ def cmd_show(args) -> int:
 
 
 def fp_keys_help() -> str:
-    lines = ["Fokker-Planck keys (--set fp.KEY=VALUE; `stickslip show` prints them with their "
-             "values):"]
+    lines = [
+        "Fokker-Planck keys (--set fp.KEY=VALUE; `stickslip show` prints them with their values):"
+    ]
     for key, spec in FP_SPECS.items():
         lines.append(f"  fp.{key:<8} {key_help(spec)}; default {spec.default!r}")
     return "\n".join(lines)
@@ -44,7 +48,11 @@ def fp_keys_help() -> str:
 def register(sub) -> None:
     """Add ``scenes`` and ``show`` to the command line's subparsers."""
     sub.add_parser("scenes", help="list the built-in scenes").set_defaults(func=cmd_scenes)
-    show = sub.add_parser("show", help="print a scene resolved, as TOML, every key explained",
-                          epilog=fp_keys_help(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    show = sub.add_parser(
+        "show",
+        help="print a scene resolved, as TOML, every key explained",
+        epilog=fp_keys_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     scene_args(show)
     show.set_defaults(func=cmd_show)

@@ -36,7 +36,17 @@ from .stationary import solve_stationary
 from .summary import fp_summary, plot_fp
 
 __all__ = [
-    "Discretisation", "EvolutionResult", "FokkerPlanckPDE", "FokkerPlanckSolution",
-    "MonteCarloReference", "choose_dimension", "discretise", "evolve", "fp_summary", "log_edges",
-    "monte_carlo_reference", "plot_fp", "solve_stationary",
+    "Discretisation",
+    "EvolutionResult",
+    "FokkerPlanckPDE",
+    "FokkerPlanckSolution",
+    "MonteCarloReference",
+    "choose_dimension",
+    "discretise",
+    "evolve",
+    "fp_summary",
+    "log_edges",
+    "monte_carlo_reference",
+    "plot_fp",
+    "solve_stationary",
 ]

@@ -14,8 +14,7 @@ import numpy as np
 
 from ..inputs import reference_arguments
 
-__all__ = ["MonteCarloReference", "monte_carlo_reference", "MC_DT_DIVISOR",
-           "MC_DT_DIVISOR_STRICT"]
+__all__ = ["MonteCarloReference", "monte_carlo_reference", "MC_DT_DIVISOR", "MC_DT_DIVISOR_STRICT"]
 
 
 #: Time-step divisor of the Monte-Carlo references the Fokker-Planck is compared with (tests,
@@ -88,15 +87,19 @@ class MonteCarloReference:
         m, s = self.velocity_pdf, self.velocity_pdf_sem
         return (m > 0) & (s > 0) & (s < max_rel_sem * m)
 
-    def bulk(self, moving_share: float = 0.99, v_min: float = 1e-6,
-             max_rel_sem: float = 0.3) -> np.ndarray:
+    def bulk(
+        self, moving_share: float = 0.99, v_min: float = 1e-6, max_rel_sem: float = 0.3
+    ) -> np.ndarray:
         """Bins from ``v_min`` (rad/s) that the runs resolve to ``max_rel_sem``, up to the bin
         above which less than ``1 - moving_share`` of the moving time lies (the far tail
         beyond holds the rest)."""
         w = np.diff(self.edges)
         above = np.cumsum((self.velocity_pdf * w)[::-1])[::-1]
-        return (self.resolved(max_rel_sem) & (self.edges[:-1] >= v_min)
-                & (above >= (1.0 - moving_share) * above[0]))
+        return (
+            self.resolved(max_rel_sem)
+            & (self.edges[:-1] >= v_min)
+            & (above >= (1.0 - moving_share) * above[0])
+        )
 
     def t_bound(self, alpha: float, tests: int = 1) -> float:
         """Bound on ``|estimate - mean| / sem`` that an exact value exceeds with probability at
@@ -119,8 +122,9 @@ class MonteCarloReference:
     def _check_pdf(self, pdf) -> np.ndarray:
         pdf = np.asarray(pdf, float)
         if pdf.shape != (self.edges.size - 1,):
-            raise ValueError(f"pdf has shape {pdf.shape}; the reference has "
-                             f"{self.edges.size - 1} bins")
+            raise ValueError(
+                f"pdf has shape {pdf.shape}; the reference has {self.edges.size - 1} bins"
+            )
         return pdf
 
     def compare_pdf(self, pdf: np.ndarray, max_rel_sem: float = 0.2) -> dict:
@@ -151,15 +155,26 @@ class MonteCarloReference:
         pdf = self._check_pdf(pdf)
         ok = self.resolved(max_rel_sem)
         if not ok.any():
-            raise ValueError(f"no bin is resolved to a relative standard error "
-                             f"{max_rel_sem:g}: run the reference longer")
+            raise ValueError(
+                f"no bin is resolved to a relative standard error "
+                f"{max_rel_sem:g}: run the reference longer"
+            )
         m, s = self.velocity_pdf[ok], self.velocity_pdf_sem[ok]
         w = np.diff(self.edges)[ok]
-        return {"mask": ok, "z": np.abs(pdf[ok] - m) / s, "rel": pdf[ok] / m - 1.0,
-                "l1": float(np.sum(np.abs(pdf[ok] - m) * w))}
+        return {
+            "mask": ok,
+            "z": np.abs(pdf[ok] - m) / s,
+            "rel": pdf[ok] / m - 1.0,
+            "l1": float(np.sum(np.abs(pdf[ok] - m) * w)),
+        }
 
-    def statistical_agreement(self, pdf: np.ndarray, stuck_fraction: float,
-                              alpha: float = 1e-3, moving_share: float = 0.99) -> dict:
+    def statistical_agreement(
+        self,
+        pdf: np.ndarray,
+        stuck_fraction: float,
+        alpha: float = 1e-3,
+        moving_share: float = 0.99,
+    ) -> dict:
         """Whether a P(v) and a stuck fraction agree with the reference *within its
         statistical error*, with no allowance for anything else.
 
@@ -199,8 +214,9 @@ class MonteCarloReference:
             raise ValueError(f"statistical_agreement needs >= 4 runs, not {self.runs}")
         pdf = self._check_pdf(pdf)
         if not self.stuck_fraction_sem > 0.0:
-            raise ValueError("the runs' stuck fractions are all equal: no standard error to "
-                             "test against")
+            raise ValueError(
+                "the runs' stuck fractions are all equal: no standard error to test against"
+            )
         ok = self.bulk(moving_share)
         n = int(ok.sum())
         if n == 0:
@@ -210,16 +226,31 @@ class MonteCarloReference:
         crit, crit1 = self.t_bound(alpha, n), self.t_bound(alpha)
         zs = float((stuck_fraction - self.stuck_fraction) / self.stuck_fraction_sem)
         max_z = float(np.abs(z).max())
-        return {"passed": bool(max_z <= crit and abs(zs) <= crit1), "z": z, "max_z": max_z,
-                "critical": crit, "chi2_per_bin": float(np.mean(z * z)), "bins": n,
-                "stuck_z": zs, "stuck_critical": crit1,
-                "max_rel": float(np.abs(pdf[ok] / m - 1.0).max())}
+        return {
+            "passed": bool(max_z <= crit and abs(zs) <= crit1),
+            "z": z,
+            "max_z": max_z,
+            "critical": crit,
+            "chi2_per_bin": float(np.mean(z * z)),
+            "bins": n,
+            "stuck_z": zs,
+            "stuck_critical": crit1,
+            "max_rel": float(np.abs(pdf[ok] / m - 1.0).max()),
+        }
 
 
-def monte_carlo_reference(scene: str, V: float, *, runs: int, duration: float,
-                          effects: str | None = None, seed: int = 1000,
-                          dt_divisor: float = 1.0, trajectories: int | None = None,
-                          threads: int = 2) -> MonteCarloReference:
+def monte_carlo_reference(
+    scene: str,
+    V: float,
+    *,
+    runs: int,
+    duration: float,
+    effects: str | None = None,
+    seed: int = 1000,
+    dt_divisor: float = 1.0,
+    trajectories: int | None = None,
+    threads: int = 2,
+) -> MonteCarloReference:
     """Run ``runs`` independent Monte-Carlo runs of a scene at drive ``V``.
 
     Parameters
@@ -265,8 +296,15 @@ def monte_carlo_reference(scene: str, V: float, *, runs: int, duration: float,
     V = reference_arguments(scene, V, runs, duration, dt_divisor, trajectories, threads)
     over = {"V": V} if effects is None else {"V": V, "effects": effects}
     dt = automatic_dt(ss.load_scene(scene, over), V) / dt_divisor
-    over.update({"V": ",".join([repr(float(V))] * runs), "duration": duration, "seed": seed,
-                 "dt": dt, "observe": "velocity_pdf"})
+    over.update(
+        {
+            "V": ",".join([repr(float(V))] * runs),
+            "duration": duration,
+            "seed": seed,
+            "dt": dt,
+            "observe": "velocity_pdf",
+        }
+    )
     if trajectories is not None:
         over["trajectories"] = trajectories
     res = ss.simulate(ss.load_scene(scene, over), threads=threads)
@@ -274,7 +312,10 @@ def monte_carlo_reference(scene: str, V: float, *, runs: int, duration: float,
     if any(not np.array_equal(e, edges[0]) for e in edges):
         raise AssertionError("runs of one scene with different velocity bins")  # a bug
     return MonteCarloReference(
-        V=float(V), dt=float(dt), duration=float(duration),
+        V=float(V),
+        dt=float(dt),
+        duration=float(duration),
         stuck_fractions=np.array([r.stuck_fraction for r in res.runs]),
         densities=np.array([r.velocity_pdf["density"] for r in res.runs]),
-        edges=edges[0])
+        edges=edges[0],
+    )

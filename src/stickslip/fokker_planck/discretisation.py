@@ -48,8 +48,15 @@ from ..inputs import discretise_arguments
 from ..scene import FP_SPECS
 from .grids import GRID_KEYS, Axis, GridSpec
 
-__all__ = ["Discretisation", "GridSpec", "choose_dimension", "discretise", "full_model_form",
-           "grid_spec", "mean_velocity_identity_defect"]
+__all__ = [
+    "Discretisation",
+    "GridSpec",
+    "choose_dimension",
+    "discretise",
+    "full_model_form",
+    "grid_spec",
+    "mean_velocity_identity_defect",
+]
 
 
 @dataclass
@@ -114,8 +121,7 @@ class Discretisation:
         if self.stuck_mask is None:
             return p, None
         if self.stuck_map is not None:
-            return p, np.asarray(self.stuck_map @ m[self.n_moving :]).reshape(
-                self.stuck_mask.shape)
+            return p, np.asarray(self.stuck_map @ m[self.n_moving :]).reshape(self.stuck_mask.shape)
         q = np.zeros(self.stuck_mask.shape)
         q[self.stuck_mask] = m[self.n_moving :]
         return p, q
@@ -177,8 +183,11 @@ def full_model_form(scene, grid: dict[str, Any] | None = None) -> str:
     if grid and grid.get("coords"):
         form = str(grid["coords"])
         if form not in FULL_MODEL_FORMS:
-            raise SceneError(f"grid coords = {grid['coords']!r}: the full model's forms are "
-                             + ", ".join(repr(f) for f in FULL_MODEL_FORMS), key="coords")
+            raise SceneError(
+                f"grid coords = {grid['coords']!r}: the full model's forms are "
+                + ", ".join(repr(f) for f in FULL_MODEL_FORMS),
+                key="coords",
+            )
         return form
     return _FORM_BY_KEY[scene.fp.get("form") or "auto"]
 
@@ -205,14 +214,19 @@ def _value(key: str, value: Any):
             raise ValueError
         return x
     except (TypeError, ValueError):
-        raise SceneError(f"grid {key} = {value!r}: must be {_KIND_ALLOWED[kind]}",
-                         key=key) from None
+        raise SceneError(
+            f"grid {key} = {value!r}: must be {_KIND_ALLOWED[kind]}", key=key
+        ) from None
 
 
 #: What each kind of grid value takes (the errors of :func:`grid_spec`).
-_KIND_ALLOWED = {"count": "an integer >= 0", "flag": "True or False",
-                 "range": "a pair (low, high) of finite floats", "name": "a string",
-                 "float": "a finite float"}
+_KIND_ALLOWED = {
+    "count": "an integer >= 0",
+    "flag": "True or False",
+    "range": "a pair (low, high) of finite floats",
+    "name": "a string",
+    "float": "a finite float",
+}
 
 
 def _unused_key(form, dim: int, key: str, value, prefix: str) -> SceneError:
@@ -225,10 +239,14 @@ def _unused_key(form, dim: int, key: str, value, prefix: str) -> SceneError:
     if key == "nx" and "nu" in used:  # x cells: only the (v, x, u) form has an x axis
         return SceneError(
             f"{name} = {value} sets the x cells of the (v, x, u) form; the {FORMS[form].name} "
-            f"form has no x axis: its u cells are {prefix}nu{hint}", key=name)
+            f"form has no x axis: its u cells are {prefix}nu{hint}",
+            key=name,
+        )
     return SceneError(
         f"{name} = {value} is not used by the {FORMS[form].name} form of this scene; its "
-        "grid keys are " + ", ".join(f"{prefix}{k}" for k in used) + hint, key=name)
+        "grid keys are " + ", ".join(f"{prefix}{k}" for k in used) + hint,
+        key=name,
+    )
 
 
 def grid_spec(scene, grid: Mapping[str, Any] | GridSpec | None = None) -> GridSpec:
@@ -251,8 +269,9 @@ def grid_spec(scene, grid: Mapping[str, Any] | GridSpec | None = None) -> GridSp
     given = {k: v for k, v in (grid or {}).items() if v is not None}
     for key in given:
         if key not in GRID_KEYS:
-            raise SceneError(f"grid key {key!r} is unknown; the grid keys are "
-                             + ", ".join(GRID_KEYS), key=key)
+            raise SceneError(
+                f"grid key {key!r} is unknown; the grid keys are " + ", ".join(GRID_KEYS), key=key
+            )
     dim = choose_dimension(scene)
     g = {k: scene.fp.get(k, 0) for k in ("nv", "nf", "nx", "nu")}
     if scene.fp.get("modes") is not None:
@@ -262,8 +281,9 @@ def grid_spec(scene, grid: Mapping[str, Any] | GridSpec | None = None) -> GridSp
     g.update({k: _value(k, v) for k, v in given.items()})
     s = float(g.pop("refine", None) or scene.fp.get("refine") or 1.0)
     if not REFINE_RANGE[0] <= s <= REFINE_RANGE[1]:
-        raise SceneError(f"fp.refine = {s:g}: must be {FP_SPECS['refine'].allowed()}",
-                         key="fp.refine")
+        raise SceneError(
+            f"fp.refine = {s:g}: must be {FP_SPECS['refine'].allowed()}", key="fp.refine"
+        )
     if dim == 3:
         form = full_model_form(scene, g)
     else:  # the a = 0 model as the Hermite form's mode 0 (a check of that form), on request
@@ -281,8 +301,9 @@ def grid_spec(scene, grid: Mapping[str, Any] | GridSpec | None = None) -> GridSp
     return GridSpec(form=form, dimension=dim, refine=s, **g)
 
 
-def discretise(scene, V: float | None = None,
-               grid: Mapping[str, Any] | GridSpec | None = None) -> Discretisation:
+def discretise(
+    scene, V: float | None = None, grid: Mapping[str, Any] | GridSpec | None = None
+) -> Discretisation:
     """Build the discrete generator for one drive of a scene.
 
     Parameters

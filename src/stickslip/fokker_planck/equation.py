@@ -141,9 +141,15 @@ class FokkerPlanckPDE(_PDEBase):
         self.disc = disc
         self.field_shape, self.positions, self.G = _embed(disc)
         ho = _high_order(disc)
-        self._ho = None if ho is None else {
-            **{k: self.positions[ho[k]] for k in ("up", "dn", "uu")},
-            "c1": ho["c1"], "c2": ho["c2"]}
+        self._ho = (
+            None
+            if ho is None
+            else {
+                **{k: self.positions[ho[k]] for k in ("up", "dn", "uu")},
+                "c1": ho["c1"],
+                "c2": ho["c2"],
+            }
+        )
 
     @property
     def jacobian(self):
@@ -180,9 +186,12 @@ class FokkerPlanckPDE(_PDEBase):
     def make_evolution_rate(self, state, backend):
         """numba rate for py-pde's numba backend: a CSR mat-vec with the generator, plus the
         limited correction when the discretisation has one."""
-        matvec = _make_csr_matvec(self.G.indptr.astype(np.int64),
-                                  self.G.indices.astype(np.int64),
-                                  self.G.data.astype(float), self.field_shape)
+        matvec = _make_csr_matvec(
+            self.G.indptr.astype(np.int64),
+            self.G.indices.astype(np.int64),
+            self.G.data.astype(float),
+            self.field_shape,
+        )
         if self._ho is None:
             return matvec
         defect = _make_defect(self._ho, self.G.shape[0])  # faces already in field positions
@@ -206,7 +215,9 @@ class FokkerPlanckPDE(_PDEBase):
         """A CartesianGrid in cell-index coordinates with the field shape."""
         import pde
 
-        return pde.CartesianGrid([(0.0, float(n)) for n in self.field_shape], list(self.field_shape))
+        return pde.CartesianGrid(
+            [(0.0, float(n)) for n in self.field_shape], list(self.field_shape)
+        )
 
     def to_field(self, masses: np.ndarray):
         """ScalarField holding the unknowns ``masses`` in the field layout."""
@@ -219,4 +230,3 @@ class FokkerPlanckPDE(_PDEBase):
     def from_field(self, fld) -> np.ndarray:
         """Unknown vector from a field (masses)."""
         return np.asarray(fld.data).ravel()[self.positions].copy()
-

@@ -23,15 +23,30 @@ from .discretisation import Discretisation, discretise
 from .equation import FokkerPlanckPDE, field_layout
 from .forms.hermite import HermiteDiscretisation, HermiteSolution
 from .solution import FokkerPlanckSolution
-from .steppers import (DT_GROWTH_STATIONARY, EULER_TOL, STATIONARY_TOL, AdaptiveEulerSolver,
-                       GeneratorEulerSolver, first_step)
+from .steppers import (
+    DT_GROWTH_STATIONARY,
+    EULER_TOL,
+    STATIONARY_TOL,
+    AdaptiveEulerSolver,
+    GeneratorEulerSolver,
+    first_step,
+)
 
-__all__ = ["FokkerPlanckPDE", "EvolutionResult", "GeneratorEulerSolver", "AdaptiveEulerSolver",
-           "evolve", "field_layout"]
+__all__ = [
+    "FokkerPlanckPDE",
+    "EvolutionResult",
+    "GeneratorEulerSolver",
+    "AdaptiveEulerSolver",
+    "evolve",
+    "field_layout",
+]
 
 #: The solver named in ``final.stats["solver"]`` for each method (the others: py-pde scipy).
-SOLVER_NAMES = {"auto": "py-pde AdaptiveEulerSolver", "explicit": "py-pde explicit",
-                "implicit-euler": "py-pde GeneratorEulerSolver"}
+SOLVER_NAMES = {
+    "auto": "py-pde AdaptiveEulerSolver",
+    "explicit": "py-pde explicit",
+    "implicit-euler": "py-pde GeneratorEulerSolver",
+}
 
 
 @dataclass
@@ -70,7 +85,7 @@ def _start(disc, initial) -> np.ndarray:
         m0 = np.asarray(initial.masses, float).copy()
         if hermite and m0.size == disc.n_block:  # the (v, u) marginal: f at its stationary law
             full = np.zeros(n)
-            full[0:: disc.modes + 1] = m0
+            full[0 :: disc.modes + 1] = m0
             m0 = full
     elif isinstance(initial, str):
         m0 = np.zeros(n)
@@ -89,7 +104,7 @@ def _start(disc, initial) -> np.ndarray:
 def _mass(disc, m: np.ndarray) -> float:
     """Total mass of the unknowns ``m`` (the Hermite form's: mode 0's)."""
     if isinstance(disc, HermiteDiscretisation):
-        return float(m[0:: disc.modes + 1].sum())
+        return float(m[0 :: disc.modes + 1].sum())
     return float(m.sum())
 
 
@@ -102,13 +117,24 @@ def _solution(disc, m: np.ndarray) -> FokkerPlanckSolution:
 
 
 @single_blas_thread
-def evolve(scene, t_range: float | tuple[float, float] | None = None, V: float | None = None, *,
-           initial: str | np.ndarray | FokkerPlanckSolution = "stuck",
-           grid: dict[str, Any] | None = None, interval: float | None = None,
-           tracker: Any = None, steady_tol: float | None = None, method: str = "auto",
-           rtol: float | None = None, atol: float = 1e-10, dt: float | None = None,
-           stationary_tol: float | None = STATIONARY_TOL, dt_max: float | None = None,
-           disc: Discretisation | None = None) -> EvolutionResult:
+def evolve(
+    scene,
+    t_range: float | tuple[float, float] | None = None,
+    V: float | None = None,
+    *,
+    initial: str | np.ndarray | FokkerPlanckSolution = "stuck",
+    grid: dict[str, Any] | None = None,
+    interval: float | None = None,
+    tracker: Any = None,
+    steady_tol: float | None = None,
+    method: str = "auto",
+    rtol: float | None = None,
+    atol: float = 1e-10,
+    dt: float | None = None,
+    stationary_tol: float | None = STATIONARY_TOL,
+    dt_max: float | None = None,
+    disc: Discretisation | None = None,
+) -> EvolutionResult:
     """Evolve the Fokker-Planck density from a start with py-pde.
 
     Parameters
@@ -178,15 +204,19 @@ def evolve(scene, t_range: float | tuple[float, float] | None = None, V: float |
         see :mod:`stickslip.inputs`; ``method`` must be one of
         :data:`stickslip.inputs.EVOLVE_METHODS`.
     """
-    scene, t_range, V, grid = evolve_arguments(scene, t_range, V, initial, grid, interval,
-                                               steady_tol, method, rtol, atol, dt, disc)
+    scene, t_range, V, grid = evolve_arguments(
+        scene, t_range, V, initial, grid, interval, steady_tol, method, rtol, atol, dt, disc
+    )
     check_positive("stationary_tol", stationary_tol, "mass", optional=True)
     check_positive("dt_max", dt_max, "s", optional=True)
     until_stationary = not math.isfinite(t_range[1])
     if until_stationary and stationary_tol is None:
-        raise SceneError("stationary_tol = None: a run without an end time (t_range = None) "
-                         "stops on stationarity; give stationary_tol, a finite float > 0 "
-                         "(mass), or an end time", "stationary_tol")
+        raise SceneError(
+            "stationary_tol = None: a run without an end time (t_range = None) "
+            "stops on stationarity; give stationary_tol, a finite float > 0 "
+            "(mass), or an end time",
+            "stationary_tol",
+        )
     import pde
 
     if disc is None:
@@ -204,18 +234,32 @@ def evolve(scene, t_range: float | tuple[float, float] | None = None, V: float |
     storage = pde.MemoryStorage()
     trackers = _trackers(eq, storage, interval, tracker, steady_tol)
     if method == "auto":
-        options = dict(solver=AdaptiveEulerSolver, dt=dt, stationary_tol=stationary_tol,
-                       tolerance=(None if until_stationary else EULER_TOL)
-                       if rtol is None else rtol,
-                       dt_max=math.inf if dt_max is None else dt_max, t_final=t1)
+        options = dict(
+            solver=AdaptiveEulerSolver,
+            dt=dt,
+            stationary_tol=stationary_tol,
+            tolerance=(None if until_stationary else EULER_TOL) if rtol is None else rtol,
+            dt_max=math.inf if dt_max is None else dt_max,
+            t_final=t1,
+        )
     elif method == "implicit-euler":
         options = dict(solver=GeneratorEulerSolver, dt=dt)
     elif method == "explicit":
-        options = dict(backend="numba", solver="explicit", adaptive=True,
-                       tolerance=1e-6 if rtol is None else rtol)
+        options = dict(
+            backend="numba",
+            solver="explicit",
+            adaptive=True,
+            tolerance=1e-6 if rtol is None else rtol,
+        )
     else:
-        options = dict(backend="numba", solver="scipy", method=method, jac=eq.jacobian,
-                       rtol=1e-6 if rtol is None else rtol, atol=atol)
+        options = dict(
+            backend="numba",
+            solver="scipy",
+            method=method,
+            jac=eq.jacobian,
+            rtol=1e-6 if rtol is None else rtol,
+            atol=atol,
+        )
     wall, cpu = time.perf_counter(), time.process_time()
     final, info = eq.solve(state, t_range=(t0, t1), tracker=trackers, ret_info=True, **options)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
@@ -231,22 +275,26 @@ def _trackers(eq: FokkerPlanckPDE, storage, interval, tracker, steady_tol) -> li
     if tracker is not None:
         trackers += list(tracker) if isinstance(tracker, (list, tuple)) else [tracker]
     if steady_tol is not None:
+
         def exact_rate(data, t):
             return eq.rate_data(data)
 
-        trackers.append(pde.SteadyStateTracker(interval, atol=float(steady_tol), rtol=0.0,
-                                               evolution_rate=exact_rate))
+        trackers.append(
+            pde.SteadyStateTracker(
+                interval, atol=float(steady_tol), rtol=0.0, evolution_rate=exact_rate
+            )
+        )
     return trackers
 
 
-def _result(eq: FokkerPlanckPDE, final, storage, info: dict, method: str, t1: float,
-            wall: float, cpu: float) -> EvolutionResult:
+def _result(
+    eq: FokkerPlanckPDE, final, storage, info: dict, method: str, t1: float, wall: float, cpu: float
+) -> EvolutionResult:
     """The :class:`EvolutionResult` of a py-pde run (``wall``, ``cpu``: its times, s)."""
     disc = eq.disc
     solver_info = info.get("solver", {})
     m = eq.from_field(final)
-    t_reached = float(solver_info.get("t_reached", info.get("controller", {}).get(
-        "t_final", t1)))
+    t_reached = float(solver_info.get("t_reached", info.get("controller", {}).get("t_final", t1)))
     times = np.asarray(storage.times, float)
     sf, mv = [], []
     for fld in storage:
@@ -255,16 +303,26 @@ def _result(eq: FokkerPlanckPDE, final, storage, info: dict, method: str, t1: fl
         mv.append(s.mean_velocity)
     out = _solution(disc, m)
     out.stats = {
-        "dimension": disc.dimension, "unknowns": disc.n_unknowns, "t_end": float(t1),
-        "wall_time": wall, "cpu_time": cpu, "mass_error": float(abs(_mass(disc, m) - 1.0)),
+        "dimension": disc.dimension,
+        "unknowns": disc.n_unknowns,
+        "t_end": float(t1),
+        "wall_time": wall,
+        "cpu_time": cpu,
+        "mass_error": float(abs(_mass(disc, m) - 1.0)),
         "min_density": float(out.masses.min()),
-        "t_reached": t_reached, "stationary": bool(solver_info.get("stationary", False)),
+        "t_reached": t_reached,
+        "stationary": bool(solver_info.get("stationary", False)),
         "t_stationary": solver_info.get("t_stationary"),
         "steps": int(solver_info.get("steps", 0) or solver_info.get("steps_total", 0) or 0),
         "solver": SOLVER_NAMES.get(method, "py-pde scipy/" + method),
     }
     if isinstance(disc, HermiteDiscretisation):
         out.stats["form"] = disc.info["form"]
-    return EvolutionResult(final=out, storage=storage, times=times,
-                           stuck_fraction=np.asarray(sf), mean_velocity=np.asarray(mv),
-                           info=info)
+    return EvolutionResult(
+        final=out,
+        storage=storage,
+        times=times,
+        stuck_fraction=np.asarray(sf),
+        mean_velocity=np.asarray(mv),
+        info=info,
+    )

@@ -19,8 +19,13 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["bernoulli", "high_order_defect", "high_order_jacobian", "limited_slope",
-           "sg_coefficients"]
+__all__ = [
+    "bernoulli",
+    "high_order_defect",
+    "high_order_jacobian",
+    "limited_slope",
+    "sg_coefficients",
+]
 
 
 def bernoulli(z: np.ndarray) -> np.ndarray:
@@ -96,7 +101,7 @@ def _fitted_sg_u(b: np.ndarray, d: np.ndarray, xi: np.ndarray):
     # divided difference of B on [pl, pr] to O(pe^5): B(z) = 1 - z/2 + z^2/12 - z^4/720 + ...
     series = Dr - (Dr - Dl) * (0.5 - s / 12.0 + s * (pr * pr + pl * pl) / 720.0)
     wfit = np.where(small, series, direct)
-    zero = (bI == 0.0)
+    zero = bI == 0.0
     wfit = np.where(zero & (dI > 0.0), 0.5 * (Dl + Dr), wfit)
     wfit = np.where(zero & (dI <= 0.0), Dr, wfit)  # no transport: any width
     wfit = np.where((dI <= 0.0) & (bI > 0.0), Dr, wfit)
@@ -212,8 +217,11 @@ def _high_order_faces(idx, A, wv, c, hu, max_ratio: float = 1.5) -> dict[str, np
                 continue
             wf = math.sqrt(wu * wd)
             sp_ = np.abs(a_f[mask])
-            uu.append(idx[iuu][mask]); up.append(idx[iu][mask]); dn.append(idx[idn][mask])
-            c1.append(sp_ / wu); c2.append(sp_ / wf)
+            uu.append(idx[iuu][mask])
+            up.append(idx[iu][mask])
+            dn.append(idx[idn][mask])
+            c1.append(sp_ / wu)
+            c2.append(sp_ / wf)
     # u faces j+1/2 between j and j+1, speed c (nv, nf, nu-1)
     nu = idx.shape[2]
     pos = c > 0.0
@@ -221,14 +229,25 @@ def _high_order_faces(idx, A, wv, c, hu, max_ratio: float = 1.5) -> dict[str, np
     j = np.arange(nu - 1)[None, None, :] * np.ones(c.shape, np.int64)
     base = idx[:, :, :1] * np.ones(c.shape, np.int64)  # index of (v, f, 0)
     m1 = pos & (j >= 1)
-    uu.append((base + j - 1)[m1]); up.append((base + j)[m1]); dn.append((base + j + 1)[m1])
-    c1.append(c[m1] / hu); c2.append(c[m1] / hu)
+    uu.append((base + j - 1)[m1])
+    up.append((base + j)[m1])
+    dn.append((base + j + 1)[m1])
+    c1.append(c[m1] / hu)
+    c2.append(c[m1] / hu)
     m2 = neg & (j + 2 <= nu - 1)
-    uu.append((base + j + 2)[m2]); up.append((base + j + 1)[m2]); dn.append((base + j)[m2])
-    c1.append(-c[m2] / hu); c2.append(-c[m2] / hu)
+    uu.append((base + j + 2)[m2])
+    up.append((base + j + 1)[m2])
+    dn.append((base + j)[m2])
+    c1.append(-c[m2] / hu)
+    c2.append(-c[m2] / hu)
     cat = lambda xs, t: np.concatenate([np.ravel(x) for x in xs]).astype(t)  # noqa: E731
-    return {"uu": cat(uu, np.int64), "up": cat(up, np.int64), "dn": cat(dn, np.int64),
-            "c1": cat(c1, float), "c2": cat(c2, float)}
+    return {
+        "uu": cat(uu, np.int64),
+        "up": cat(up, np.int64),
+        "dn": cat(dn, np.int64),
+        "c1": cat(c1, float),
+        "c2": cat(c2, float),
+    }
 
 
 def limited_slope(du: np.ndarray, dd: np.ndarray) -> np.ndarray:
@@ -250,8 +269,9 @@ def high_order_defect(ho: dict[str, np.ndarray], m: np.ndarray) -> np.ndarray:
     du = mu - muu
     corr = ho["c2"] * (mu + 0.5 * limited_slope(du, dd)) - ho["c1"] * mu
     n = m.size
-    return (np.bincount(ho["dn"], weights=corr, minlength=n)
-            - np.bincount(ho["up"], weights=corr, minlength=n))
+    return np.bincount(ho["dn"], weights=corr, minlength=n) - np.bincount(
+        ho["up"], weights=corr, minlength=n
+    )
 
 
 def high_order_jacobian(ho: dict[str, np.ndarray], m: np.ndarray) -> sp.csr_matrix:
@@ -282,6 +302,10 @@ def high_order_jacobian(ho: dict[str, np.ndarray], m: np.ndarray) -> sp.csr_matr
     rows_dn = np.concatenate([ho["dn"]] * 3)
     rows_up = np.concatenate([ho["up"]] * 3)
     n = m.size
-    return sp.csr_matrix((np.concatenate([grads, -grads]),
-                          (np.concatenate([rows_dn, rows_up]), np.concatenate([cols, cols]))),
-                         shape=(n, n))
+    return sp.csr_matrix(
+        (
+            np.concatenate([grads, -grads]),
+            (np.concatenate([rows_dn, rows_up]), np.concatenate([cols, cols])),
+        ),
+        shape=(n, n),
+    )

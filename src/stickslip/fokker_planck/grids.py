@@ -64,8 +64,15 @@ U_FINE = 1e-7
 U_GROWTH = 1.25
 
 
-def graded_u_edges(u_lo: float, u_hi: float, F0: float, h: float, h_min: float,
-                   growth: float, growth_below: float | None = None) -> np.ndarray:
+def graded_u_edges(
+    u_lo: float,
+    u_hi: float,
+    F0: float,
+    h: float,
+    h_min: float,
+    growth: float,
+    growth_below: float | None = None,
+) -> np.ndarray:
     """u edges with F0 an edge: geometric widths ``h_min, h_min g, ...`` on both sides of F0
     up to the uniform spacing ``h``, then uniform ``h`` out to (at least) ``[u_lo, u_hi]``;
     ``growth_below`` (default ``growth``) is the growth on the stuck side u < F0."""
@@ -92,8 +99,14 @@ def graded_u_edges(u_lo: float, u_hi: float, F0: float, h: float, h_min: float,
     return np.concatenate([F0 - below[::-1], F0 + above[1:]])
 
 
-def _graded_u_axis(g: GridSpec, auto: dict, F0: float, nu: int,
-                   default_growth: float = U_GROWTH, default_below: float | None = None):
+def _graded_u_axis(
+    g: GridSpec,
+    auto: dict,
+    F0: float,
+    nu: int,
+    default_growth: float = U_GROWTH,
+    default_below: float | None = None,
+):
     """The u axis graded towards the release line F0 (a cell edge) of the 2-D and (v, x, u)
     forms: ``nu`` cells at the uniform spacing h = (u_hi - u_lo)/nu, widths shrinking by
     ``u_growth`` towards F0 down to ``u_fine`` (N m); on the stuck side u < F0 by
@@ -109,7 +122,7 @@ def _graded_u_axis(g: GridSpec, auto: dict, F0: float, nu: int,
         if not val > 1.0:
             raise ResolutionError(f"Fokker-Planck: {key} = {val} must exceed 1")
     root = 1.0 / g.refine  # refinement: as many more graded cells
-    growth, below = growth ** root, below ** root
+    growth, below = growth**root, below**root
     uax = Axis("u", graded_u_edges(u_lo, u_hi, F0, h, h_min, growth, below), "N m")
     return uax, u_lo, u_hi, h, h_min, growth
 
@@ -117,11 +130,26 @@ def _graded_u_axis(g: GridSpec, auto: dict, F0: float, nu: int,
 #: The keys of a grid mapping (``discretise(..., grid=...)``, ``solve_stationary(...,
 #: grid=...)``) and the kind of value each takes.
 GRID_KEYS = {
-    "nv": "count", "nx": "count", "nu": "count", "nf": "count", "modes": "count",
-    "order": "count", "order_x": "flag", "refine": "float", "v_max": "float",
-    "v_lo": "float", "f_max": "float", "u_fine": "float", "u_growth": "float",
-    "u_growth_below": "float", "linear_share": "float", "q_ratio": "float",
-    "u_range": "range", "x_range": "range", "coupling": "name", "coords": "name",
+    "nv": "count",
+    "nx": "count",
+    "nu": "count",
+    "nf": "count",
+    "modes": "count",
+    "order": "count",
+    "order_x": "flag",
+    "refine": "float",
+    "v_max": "float",
+    "v_lo": "float",
+    "f_max": "float",
+    "u_fine": "float",
+    "u_growth": "float",
+    "u_growth_below": "float",
+    "linear_share": "float",
+    "q_ratio": "float",
+    "u_range": "range",
+    "x_range": "range",
+    "coupling": "name",
+    "coords": "name",
 }
 #: The bounds the boundary check of the stationary solve may widen (``GridSpec.widened``).
 WIDENABLE = ("v_max", "f_max", "x_range", "u_range")

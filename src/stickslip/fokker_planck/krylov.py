@@ -69,12 +69,22 @@ def _combine(y: np.ndarray, Z: np.ndarray) -> np.ndarray:
     rows (so a single-precision basis is not copied whole to double)."""
     out = np.zeros(Z.shape[1])
     for i in range(0, y.size, 8):
-        out += y[i:i + 8] @ Z[i:i + 8].astype(float, copy=False)
+        out += y[i : i + 8] @ Z[i : i + 8].astype(float, copy=False)
     return out
 
 
-def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None = None, *,
-                flexible=None, stop=None):
+def gmres_cycle(
+    A,
+    b,
+    x,
+    precond,
+    rtol: float,
+    restart: int,
+    scale: float | None = None,
+    *,
+    flexible=None,
+    stop=None,
+):
     """One restarted cycle of right-preconditioned GMRES from ``x``: Arnoldi with classical
     Gram-Schmidt, repeated where the first pass cancels (:data:`REORTHOGONALISE`; matrix-vector
     products with the basis, so the cost of a step is the preconditioner, not Python loops),
@@ -138,8 +148,12 @@ def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None
         if hn == 0.0 or abs(g[j + 1]) <= target:
             break
         k = j + 1
-        if stop is not None and Z is not None and k < restart and (
-                k <= CHECK_EARLY or k % CHECK_EVERY == 0):
+        if (
+            stop is not None
+            and Z is not None
+            and k < restart
+            and (k <= CHECK_EARLY or k % CHECK_EVERY == 0)
+        ):
             xk = x + _combine(np.linalg.solve(np.triu(H[:k, :k]), g[:k]), Z[:k])
             if stop(xk):
                 return xk, k
@@ -151,10 +165,24 @@ def gmres_cycle(A, b, x, precond, rtol: float, restart: int, scale: float | None
     return x + precond(y @ Vb[:k]), k
 
 
-def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten: float,
-                      max_cycles: int, restart: int | None = None, adiag=None,
-                      of_b: bool = False, on_cycle=None, what: str = "the pinned system",
-                      advice: str = "use fp.method = direct", flexible=None):
+def gmres_rate_scaled(
+    A,
+    b,
+    x0,
+    precond,
+    accept: float,
+    *,
+    rtol: float,
+    tighten: float,
+    max_cycles: int,
+    restart: int | None = None,
+    adiag=None,
+    of_b: bool = False,
+    on_cycle=None,
+    what: str = "the pinned system",
+    advice: str = "use fp.method = direct",
+    flexible=None,
+):
     """Restarted GMRES (:func:`gmres_cycle`) stopped on the rate-scaled residual.
 
     The one Krylov driver of the solver (the stationary solves of every form and the implicit
@@ -225,8 +253,17 @@ def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten:
         return rate_scaled_residual(A @ y - b, adiag, y) <= accept
 
     for _ in range(max_cycles):
-        x, k = gmres_cycle(A, b, x, precond, rtol, restart, bnorm, flexible=flexible,
-                           stop=met if flexible is not None else None)
+        x, k = gmres_cycle(
+            A,
+            b,
+            x,
+            precond,
+            rtol,
+            restart,
+            bnorm,
+            flexible=flexible,
+            stop=met if flexible is not None else None,
+        )
         steps += k
         scaled = rate_scaled_residual(A @ x - b, adiag, x)
         if scaled <= accept or k == 0:
@@ -237,13 +274,25 @@ def gmres_rate_scaled(A, b, x0, precond, accept: float, *, rtol: float, tighten:
     if not scaled <= accept:
         raise ResolutionError(
             f"Fokker-Planck: GMRES did not converge on {what} (scaled residual {scaled:.2g} "
-            f"after {steps} steps); {advice}")
+            f"after {steps} steps); {advice}"
+        )
     return x, steps, scaled
 
 
-def krylov_solver(A: sp.spmatrix, info: dict[str, Any], precond, *, rtol: float,
-                  tighten: float, cycles: int, what: str, advice: str, of_b: bool = False,
-                  flexible=None, restart: int | None = None):
+def krylov_solver(
+    A: sp.spmatrix,
+    info: dict[str, Any],
+    precond,
+    *,
+    rtol: float,
+    tighten: float,
+    cycles: int,
+    what: str,
+    advice: str,
+    of_b: bool = False,
+    flexible=None,
+    restart: int | None = None,
+):
     """``solve(b, x0=None, accept=KRYLOV_ACCEPT)`` of the pinned system ``A`` by
     :func:`gmres_rate_scaled` with the preconditioner ``precond``, adding its steps and solves
     to ``info["iterations"]`` and ``info["solves"]``.  The restart policy: the first cycle
@@ -258,9 +307,21 @@ def krylov_solver(A: sp.spmatrix, info: dict[str, Any], precond, *, rtol: float,
         accept = max(accept, KRYLOV_ACCEPT)
         info["solves"] = info.get("solves", 0) + 1
         x, steps, _ = gmres_rate_scaled(
-            A, b, x0, precond, accept, rtol=max(rtol, accept), tighten=tighten,
-            max_cycles=cycles * KRYLOV_MAX_CYCLES, adiag=adiag, of_b=of_b, what=what,
-            advice=advice, flexible=flexible, restart=restart)
+            A,
+            b,
+            x0,
+            precond,
+            accept,
+            rtol=max(rtol, accept),
+            tighten=tighten,
+            max_cycles=cycles * KRYLOV_MAX_CYCLES,
+            adiag=adiag,
+            of_b=of_b,
+            what=what,
+            advice=advice,
+            flexible=flexible,
+            restart=restart,
+        )
         info["iterations"] += steps
         return x
 

@@ -23,8 +23,9 @@ from .krylov import krylov_solver
 __all__ = ["CompiledFactor", "MassRow", "fill_reducing_order", "incomplete_lu", "pinned_matrix"]
 
 
-def pinned_matrix(A: sp.spmatrix, pin: int, scale: float = 1.0, *,
-                  in_place: bool = False) -> sp.csr_matrix:
+def pinned_matrix(
+    A: sp.spmatrix, pin: int, scale: float = 1.0, *, in_place: bool = False
+) -> sp.csr_matrix:
     """``A`` with row ``pin`` replaced by ``scale`` times the unit row ``e_pin``.
 
     Parameters
@@ -54,7 +55,7 @@ def pinned_matrix(A: sp.spmatrix, pin: int, scale: float = 1.0, *,
             A.data[start + hit[0]] = scale
             return A
     A = A.tocsr(copy=True)
-    A.data[A.indptr[pin]: A.indptr[pin + 1]] = 0.0
+    A.data[A.indptr[pin] : A.indptr[pin + 1]] = 0.0
     A = A + sp.csr_matrix(([scale], ([pin], [pin])), shape=A.shape)
     A.eliminate_zeros()
     return A
@@ -162,8 +163,13 @@ def _direct(A: sp.csc_matrix, info: dict[str, Any]):
     return solve, info
 
 
-def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU", single: bool = False,
-                  compiled: bool = False, drop_tol: float | None = None):
+def incomplete_lu(
+    A: sp.csc_matrix,
+    what: str = "the incomplete LU",
+    single: bool = False,
+    compiled: bool = False,
+    drop_tol: float | None = None,
+):
     """ILU of a pinned generator in its own order, without pivoting, at drop tolerance
     :data:`KRYLOV_DROP_TOL`, cut tenfold while a zero pivot appears.  Returns (ilu, drop).
 
@@ -188,14 +194,20 @@ def incomplete_lu(A: sp.csc_matrix, what: str = "the incomplete LU", single: boo
         A = A.astype(np.float32)
     while True:
         try:
-            ilu = spla.spilu(A, drop_tol=drop, fill_factor=KRYLOV_FILL_FACTOR,
-                             permc_spec="NATURAL", diag_pivot_thresh=0.0)
+            ilu = spla.spilu(
+                A,
+                drop_tol=drop,
+                fill_factor=KRYLOV_FILL_FACTOR,
+                permc_spec="NATURAL",
+                diag_pivot_thresh=0.0,
+            )
         except RuntimeError as exc:  # a zero pivot after dropping: keep more of the fill
             drop *= 0.1
             if drop < KRYLOV_DROP_MIN:
                 raise ResolutionError(
                     f"Fokker-Planck: {what} is singular down to drop tolerance "
-                    f"{drop * 10:g} ({exc}); use fp.method = direct") from None
+                    f"{drop * 10:g} ({exc}); use fp.method = direct"
+                ) from None
             continue
         if compiled:  # L and U copied out, then SuperLU's own copy freed before CSC work
             L, U, perm_r, perm_c = ilu.L, ilu.U, ilu.perm_r, ilu.perm_c
@@ -245,8 +257,9 @@ def _compiled_lu_solve():
 
         from ..monte_carlo import kernel_cache
 
-        _lu_solve_compiled = kernel_cache.shared_kernel(numba.njit(_lu_solve),
-                                                        ("incomplete LU solve",))
+        _lu_solve_compiled = kernel_cache.shared_kernel(
+            numba.njit(_lu_solve), ("incomplete LU solve",)
+        )
     return _lu_solve_compiled
 
 
@@ -262,15 +275,13 @@ class CompiledFactor:
         Entries of L and U (L's unit diagonal included, as SuperLU counts it).
     """
 
-    def __init__(self, L: sp.csc_matrix, U: sp.csc_matrix, perm_r: np.ndarray,
-                 perm_c: np.ndarray):
+    def __init__(self, L: sp.csc_matrix, U: sp.csc_matrix, perm_r: np.ndarray, perm_c: np.ndarray):
         n = L.shape[0]
         ident = np.arange(n)
         if not (np.array_equal(perm_r, ident) and np.array_equal(perm_c, ident)):
             raise ValueError("CompiledFactor: the factor has a row or column permutation")
         self.nnz = int(L.nnz + U.nnz)
-        self._arrays = (L.indptr, L.indices, L.data, U.indptr, U.indices, U.data,
-                        U.diagonal())
+        self._arrays = (L.indptr, L.indices, L.data, U.indptr, U.indices, U.data, U.diagonal())
         self._ident = ident
         self.n = n
 
@@ -278,8 +289,9 @@ class CompiledFactor:
         """``(L U)^-1 b`` (double); with ``order``, of the factor made in the order ``order``
         of the unknowns: ``out[order] = (L U)^-1 b[order]``."""
         out = np.empty(self.n)
-        return _compiled_lu_solve()(*self._arrays, self._ident if order is None else order,
-                                    np.asarray(b, float), out)
+        return _compiled_lu_solve()(
+            *self._arrays, self._ident if order is None else order, np.asarray(b, float), out
+        )
 
 
 class _SinglePrecisionFactor:
@@ -313,7 +325,15 @@ def _factorise(G: sp.spmatrix, pin: int, method: str, tol: float = 1e-12):
     info["ordering"] = "natural"
     # the accuracy asked for (floored at tol) relative to |b|, as scipy's GMRES did here: a
     # warm start near the solution needs few steps; 1000x lower in a cycle after a miss
-    solve = krylov_solver(A, info, ilu.solve, rtol=tol, tighten=1e-3, cycles=1, of_b=True,
-                          what="the pinned system",
-                          advice="use fp.method = direct or a coarser grid")
+    solve = krylov_solver(
+        A,
+        info,
+        ilu.solve,
+        rtol=tol,
+        tighten=1e-3,
+        cycles=1,
+        of_b=True,
+        what="the pinned system",
+        advice="use fp.method = direct or a coarser grid",
+    )
     return solve, info

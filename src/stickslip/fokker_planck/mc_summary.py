@@ -62,29 +62,40 @@ def match_monte_carlo(scene, mc: dict, source: str) -> tuple[dict[float, list[di
     """
     theirs = mc.get("scene") if isinstance(mc, dict) else None
     if not isinstance(theirs, dict) or not isinstance(mc.get("runs"), list):
-        raise SceneError(f"{source}: not a Monte-Carlo summary.json (no 'scene' and 'runs')",
-                         "--mc")
+        raise SceneError(
+            f"{source}: not a Monte-Carlo summary.json (no 'scene' and 'runs')", "--mc"
+        )
     ours = scene.to_dict()
     if list(theirs.get("effects", [])) != list(ours["effects"]):
-        raise SceneError(f"{source}: the Monte Carlo is of another scene: effects "
-                         f"{theirs.get('effects')} there, {ours['effects']} here", "--mc")
+        raise SceneError(
+            f"{source}: the Monte Carlo is of another scene: effects "
+            f"{theirs.get('effects')} there, {ours['effects']} here",
+            "--mc",
+        )
     p_ours = {k: v for k, v in ours["parameters"].items() if k != "V"}
     p_theirs = {k: v for k, v in (theirs.get("parameters") or {}).items() if k != "V"}
     diff = _differences(p_ours, p_theirs, sorted(set(p_ours) | set(p_theirs)))
     if diff:
-        raise SceneError(f"{source}: the Monte Carlo is of another scene: " + "; ".join(diff),
-                         "--mc")
+        raise SceneError(
+            f"{source}: the Monte Carlo is of another scene: " + "; ".join(diff), "--mc"
+        )
     diff = _differences(ours["run"], theirs.get("run") or {}, _BIN_KEYS)
     if diff:
-        raise SceneError(f"{source}: the Monte Carlo has other velocity bins: " + "; ".join(diff)
-                         + "; set the same run keys for both", "--mc")
+        raise SceneError(
+            f"{source}: the Monte Carlo has other velocity bins: "
+            + "; ".join(diff)
+            + "; set the same run keys for both",
+            "--mc",
+        )
     by_V: dict[float, list[dict]] = {}
     for run in mc["runs"]:
         if isinstance(run, dict) and "velocity_pdf" in run and "V" in run:
             by_V.setdefault(float(run["V"]), []).append(run)
     if mc["runs"] and not by_V:
-        raise SceneError(f"{source}: the Monte Carlo has no velocity_pdf (run it with "
-                         "velocity_pdf in observe)", "--mc")
+        raise SceneError(
+            f"{source}: the Monte Carlo has no velocity_pdf (run it with velocity_pdf in observe)",
+            "--mc",
+        )
     matched = {float(V): by_V[float(V)] for V in scene.drives if float(V) in by_V}
     missing = [float(V) for V in scene.drives if float(V) not in by_V]
     if not matched:
@@ -92,18 +103,21 @@ def match_monte_carlo(scene, mc: dict, source: str) -> tuple[dict[float, list[di
         raise SceneError(
             f"{source}: the Monte Carlo has no run at the drives here "
             f"(V = {','.join(f'{V:g}' for V in scene.drives)}); its drives are V = {have}",
-            "--mc")
+            "--mc",
+        )
     return matched, missing
 
 
 def _reference(V: float, runs: list[dict]) -> MonteCarloReference:
     edges = np.asarray(runs[0]["velocity_pdf"]["edges"], float)
     return MonteCarloReference(
-        V=V, dt=float(runs[0].get("dt", math.nan)),
+        V=V,
+        dt=float(runs[0].get("dt", math.nan)),
         duration=float(runs[0].get("simulated_time", math.nan)),
         stuck_fractions=np.array([float(r["stuck_fraction"]) for r in runs]),
         densities=np.array([np.asarray(r["velocity_pdf"]["density"], float) for r in runs]),
-        edges=edges)
+        edges=edges,
+    )
 
 
 def compare_runs(summary: dict[str, Any], matched: dict[float, list[dict]]) -> None:
@@ -136,11 +150,15 @@ def compare_runs(summary: dict[str, Any], matched: dict[float, list[dict]]) -> N
             "stuck_fraction_difference": diff,
             "stuck_z": diff / sem if ref.runs > 1 and sem > 0 else None,
             "pdf_l1": float(np.sum(np.abs(pdf - ref.velocity_pdf) * np.diff(ref.edges))),
-            "pdf_max_z": None, "pdf_bins": 0, "z_bound": None,
+            "pdf_max_z": None,
+            "pdf_bins": 0,
+            "z_bound": None,
         }
         if ref.runs < 2:
-            entry["note"] = ("one Monte-Carlo run at this drive: no standard error; repeat "
-                             "the drive in the Monte Carlo (--set V=v,v,v,v) for z")
+            entry["note"] = (
+                "one Monte-Carlo run at this drive: no standard error; repeat "
+                "the drive in the Monte Carlo (--set V=v,v,v,v) for z"
+            )
         else:
             try:
                 cmp = ref.compare_pdf(pdf)

@@ -56,9 +56,16 @@ class ShiftedSolves:
         The equation replaced by the mass, and the field indices whose sum is the mass.
     """
 
-    def __init__(self, G: sp.csr_matrix, info: dict, direct_limit: int | None = None,
-                 order: np.ndarray | None = None, single: bool = False,
-                 pin: int | None = None, mass_pos: np.ndarray | None = None):
+    def __init__(
+        self,
+        G: sp.csr_matrix,
+        info: dict,
+        direct_limit: int | None = None,
+        order: np.ndarray | None = None,
+        single: bool = False,
+        pin: int | None = None,
+        mass_pos: np.ndarray | None = None,
+    ):
         self.G = G.tocsr()
         self.n = G.shape[0]
         self.info = info
@@ -79,8 +86,13 @@ class ShiftedSolves:
             rest = np.setdiff1d(np.arange(self.n), order)  # field entries of no unknown
             self.order = np.concatenate([np.asarray(order, np.int64), rest])
         self._A: tuple[float, sp.csr_matrix] | None = None
-        info.update(linear_solver="direct" if self.direct else "krylov", factorisations=0,
-                    factor_time=0.0, solves=0, gmres_steps=0)
+        info.update(
+            linear_solver="direct" if self.direct else "krylov",
+            factorisations=0,
+            factor_time=0.0,
+            solves=0,
+            gmres_steps=0,
+        )
 
     def _matrix(self, dt: float) -> sp.csr_matrix:
         """I - dt G, with equation ``pin`` (when given) replaced by ``s y[pin] = b[pin]``,
@@ -115,8 +127,9 @@ class ShiftedSolves:
 
             if self.order is not None:
                 A = A[self.order][:, self.order].tocsc()
-            self.ilu, _ = incomplete_lu(A, f"the incomplete LU of I - dt G (dt = {dt:g} s)",
-                                        self.single)
+            self.ilu, _ = incomplete_lu(
+                A, f"the incomplete LU of I - dt G (dt = {dt:g} s)", self.single
+            )
             self.ilu_dt = dt
         self.info["factorisations"] += 1
         self.info["factor_time"] += time.perf_counter() - t0
@@ -143,9 +156,19 @@ class ShiftedSolves:
                 self._factor(dt)  # the preconditioner of another step size no longer does
 
         x, steps, _ = gmres_rate_scaled(
-            A, b, b if x0 is None else x0, self._precond, self.accept,
-            rtol=1e-6, tighten=1e-2, max_cycles=40, restart=60, on_cycle=refactor,
-            what=f"I - dt G at dt = {dt:g} s", advice="use a smaller rtol or dt_max")
+            A,
+            b,
+            b if x0 is None else x0,
+            self._precond,
+            self.accept,
+            rtol=1e-6,
+            tighten=1e-2,
+            max_cycles=40,
+            restart=60,
+            on_cycle=refactor,
+            what=f"I - dt G at dt = {dt:g} s",
+            advice="use a smaller rtol or dt_max",
+        )
         self.info["gmres_steps"] += steps
         # a preconditioner of another step size that needed many steps is redone next time
         self.stale = steps > self.stale_steps and self.ilu_dt != dt

@@ -168,8 +168,10 @@ class FokkerPlanckSolution:
             the stuck fraction).
         """
         if name not in self.coords:
-            raise KeyError(f"no coordinate {name!r}; this {self.dimension}-D solution has "
-                           f"{', '.join(self.coords)}")
+            raise KeyError(
+                f"no coordinate {name!r}; this {self.dimension}-D solution has "
+                f"{', '.join(self.coords)}"
+            )
         i = self.coords.index(name)
         p = self.moving
         axes = tuple(j for j in range(p.ndim) if j != i)
@@ -212,12 +214,14 @@ class FokkerPlanckSolution:
         """
         d = self.disc
         if not _has_sliding_f_law(d):
-            raise ValueError(f"sliding_f_moments needs a 3-D (v, x, u) solution, "
-                             f"not {d.coords}")
+            raise ValueError(f"sliding_f_moments needs a 3-D (v, x, u) solution, not {d.coords}")
         k, D, a = d.params["k"], d.params["D"], d.params["a"]
         c1, c2 = d.axes[d.coords[1]].centers, d.axes["u"].centers
-        f = k * c1[:, None] - c2[None, :] if d.coords[1] == "x" else \
-            np.broadcast_to(c1[:, None], (c1.size, c2.size))
+        f = (
+            k * c1[:, None] - c2[None, :]
+            if d.coords[1] == "x"
+            else np.broadcast_to(c1[:, None], (c1.size, c2.size))
+        )
         w = np.tensordot(d.axes["v"].centers, self.moving, axes=(0, 0))  # v-weighted, (n1, n2)
         W = w.sum()
         mean = float((w * f).sum() / W)

@@ -16,7 +16,20 @@ from .discretisation import Discretisation, discretise, grid_spec, mean_velocity
 from .linear import _factorise
 from .krylov import KRYLOV_ACCEPT, rate_scaled_residual
 from .solution import FokkerPlanckSolution, _has_sliding_f_law
-from .widening import BOUNDARY_MASS_TOL, F_EDGE_TOL, F_VARIANCE_TOL, F_WIDEN_FUTILE, F_WIDEN_GAIN, LEAK_TOL, _boundary_excess, _edge_excess, _f_sum, _leaky_sides, _smearing, _widen
+from .widening import (
+    BOUNDARY_MASS_TOL,
+    F_EDGE_TOL,
+    F_VARIANCE_TOL,
+    F_WIDEN_FUTILE,
+    F_WIDEN_GAIN,
+    LEAK_TOL,
+    _boundary_excess,
+    _edge_excess,
+    _f_sum,
+    _leaky_sides,
+    _smearing,
+    _widen,
+)
 
 
 __all__ = ["solve_stationary", "stationary_masses"]
@@ -62,11 +75,16 @@ def _restrict(G: sp.spmatrix, pin: int, high_order: dict | None, active: np.ndar
 
 
 @single_blas_thread
-def stationary_masses(G: sp.spmatrix, pin: int, method: str = "direct",
-                      tol: float = 1e-12, high_order: dict | None = None,
-                      dc_tol: float = DC_TOL, dc_maxiter: int = 200,
-                      active: np.ndarray | None = None
-                      ) -> tuple[np.ndarray, dict[str, Any]]:
+def stationary_masses(
+    G: sp.spmatrix,
+    pin: int,
+    method: str = "direct",
+    tol: float = 1e-12,
+    high_order: dict | None = None,
+    dc_tol: float = DC_TOL,
+    dc_maxiter: int = 200,
+    active: np.ndarray | None = None,
+) -> tuple[np.ndarray, dict[str, Any]]:
     """Null vector of the generator, normalised to unit mass.
 
     Parameters
@@ -118,17 +136,23 @@ def _null_vector(G, pin, method, tol, high_order, dc_tol, dc_maxiter):
     b[pin] = 1.0
     m = solve(b)
     if not np.all(np.isfinite(m)):
-        raise ResolutionError("Fokker-Planck: the pinned system is singular (no recurrent "
-                              "pinned cell); try a different grid")
+        raise ResolutionError(
+            "Fokker-Planck: the pinned system is singular (no recurrent "
+            "pinned cell); try a different grid"
+        )
     m0 = m / m.sum()
     m = m0
     if high_order is not None:
         m, info["dc_iterations"], info["dc_change"] = _defect_correction(
-            solve, high_order, m0, pin, dc_tol, dc_maxiter)
+            solve, high_order, m0, pin, dc_tol, dc_maxiter
+        )
         if info["dc_change"] > 1e3 * dc_tol:
-            warnings.warn(f"Fokker-Planck: defect correction stopped at a change "
-                          f"{info['dc_change']:.2g} after {info['dc_iterations']} iterations",
-                          RuntimeWarning, stacklevel=4)
+            warnings.warn(
+                f"Fokker-Planck: defect correction stopped at a change "
+                f"{info['dc_change']:.2g} after {info['dc_iterations']} iterations",
+                RuntimeWarning,
+                stacklevel=4,
+            )
     info["min_raw"] = float(m.min())
     return m, info
 
@@ -168,11 +192,13 @@ def clip_negative_masses(m: np.ndarray, limited: bool) -> tuple[np.ndarray, floa
             raise ResolutionError(
                 f"Fokker-Planck: the limited (second-order) stationary solution has a negative "
                 f"mass {negative_mass:.3g} in total, above its convergence tolerance {DC_TOL:.0e} "
-                f"(the first-order grid, grid['order'] = 1, is non-negative exactly)")
+                f"(the first-order grid, grid['order'] = 1, is non-negative exactly)"
+            )
     elif m.min() < -1e-10 * m.max():
         raise ResolutionError(
             f"Fokker-Planck: stationary solve gave a negative mass {m.min():.3g} (max "
-            f"{m.max():.3g}); the linear solve is inaccurate (try fp.method = direct)")
+            f"{m.max():.3g}); the linear solve is inaccurate (try fp.method = direct)"
+        )
     return np.maximum(m, 0.0), negative_mass
 
 
@@ -209,8 +235,7 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
     return anderson_fixed_point(phi, m0, tol, maxiter, getattr(solve, "iterative", False))
 
 
-def anderson_fixed_point(phi, m0: np.ndarray, tol: float, maxiter: int,
-                         iterative: bool = False):
+def anderson_fixed_point(phi, m0: np.ndarray, tol: float, maxiter: int, iterative: bool = False):
     """Fixed point ``m = phi(m)`` by Anderson mixing (Walker & Ni 2011, type II) of the last
     :data:`ANDERSON_DEPTH` iterates, stopped at ``|phi(m) - m|_1 <= tol``.
 
@@ -299,8 +324,9 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
             # the automatic choice falls back on the direct solve, which cannot fail this way
             # (but needs far more memory on large grids, hence the warning)
             method, failure = "direct", str(exc)
-            warnings.warn(f"{exc}; solving directly instead (SuperLU)", RuntimeWarning,
-                          stacklevel=5)
+            warnings.warn(
+                f"{exc}; solving directly instead (SuperLU)", RuntimeWarning, stacklevel=5
+            )
             return stationary_masses(G, disc.pin, method, high_order=ho, active=disc.active)
 
     m, info = masses()
@@ -351,8 +377,13 @@ def _run(disc: Discretisation, method: str) -> FokkerPlanckSolution:
 
 
 @single_blas_thread
-def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None = None,
-                     method: str | None = None, check: str = "auto") -> FokkerPlanckSolution:
+def solve_stationary(
+    scene,
+    V: float | None = None,
+    grid: dict[str, Any] | None = None,
+    method: str | None = None,
+    check: str = "auto",
+) -> FokkerPlanckSolution:
     """Stationary Fokker-Planck density of a scene at one drive.
 
     Parameters
@@ -400,12 +431,17 @@ def solve_stationary(scene, V: float | None = None, grid: dict[str, Any] | None 
 
     scene, V, grid, method = stationary_arguments(scene, V, grid, method, check)
     t0 = time.perf_counter()
-    auto_form = (choose_dimension(scene) == 3 and not (grid or {}).get("coords")
-                 and (scene.fp.get("form") or "auto") == "auto")
+    auto_form = (
+        choose_dimension(scene) == 3
+        and not (grid or {}).get("coords")
+        and (scene.fp.get("form") or "auto") == "auto"
+    )
     if not auto_form:
         sol = _solve_checked(scene, V, grid, method, check)
-        sol.stats.setdefault("form_reason", "the form asked for (fp.form, grid coords) or "
-                                            "the only form of the scene's effects")
+        sol.stats.setdefault(
+            "form_reason",
+            "the form asked for (fp.form, grid coords) or the only form of the scene's effects",
+        )
     else:
         sol = _solve_auto_full_model(scene, V, grid, method, check)
     sol.stats["total_time"] = time.perf_counter() - t0
@@ -418,8 +454,10 @@ _HERMITE_ONLY_KEYS = ("nu", "modes", "coupling")
 
 
 #: Appended to the warnings of the automatic form's (v, x, u) fallback, whose keys they name.
-FALLBACK_NOTE = (" (in the (v, x, u) finite volumes that answered for the automatic form, "
-                 "whose Hermite density was negative; set fp.form = xu to use their keys)")
+FALLBACK_NOTE = (
+    " (in the (v, x, u) finite volumes that answered for the automatic form, "
+    "whose Hermite density was negative; set fp.form = xu to use their keys)"
+)
 
 
 def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolution:
@@ -449,17 +487,22 @@ def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolutio
         sol.stats["form_reason"] = (
             "automatic: the Hermite form, its negative mode-0 mass "
             f"{negative:.2g} within {NEGATIVE_MASS_TOL:g}"
-            + (f" (paired coupling; the central one gave {first:.2g})" if first is not None
-               else ""))
+            + (f" (paired coupling; the central one gave {first:.2g})" if first is not None else "")
+        )
         return sol
     if failure is None:
-        attempt = {"negative_mass": negative,
-                   "central_negative_mass": sol.stats.get("central_negative_mass"),
-                   "coupling": sol.disc.info.get("coupling"),
-                   "joint_density_min_relative": sol.stats.get("joint_density_min_relative"),
-                   "unknowns": sol.stats["unknowns"], "grid": sol.stats["grid"]}
-        why = (f"the Hermite form's density stayed negative (mode-0 mass {negative:.2g} > "
-               f"{NEGATIVE_MASS_TOL:g}, {attempt['coupling']} coupling)")
+        attempt = {
+            "negative_mass": negative,
+            "central_negative_mass": sol.stats.get("central_negative_mass"),
+            "coupling": sol.disc.info.get("coupling"),
+            "joint_density_min_relative": sol.stats.get("joint_density_min_relative"),
+            "unknowns": sol.stats["unknowns"],
+            "grid": sol.stats["grid"],
+        }
+        why = (
+            f"the Hermite form's density stayed negative (mode-0 mass {negative:.2g} > "
+            f"{NEGATIVE_MASS_TOL:g}, {attempt['coupling']} coupling)"
+        )
     else:
         attempt = {"error": failure}
         why = f"the Hermite solve failed ({failure})"
@@ -475,8 +518,9 @@ def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolutio
     for w in caught:  # the fallback's own warnings name the (v, x, u) keys: say whose they are
         warnings.warn_explicit(f"{w.message}{FALLBACK_NOTE}", w.category, w.filename, w.lineno)
     sol.stats["hermite_attempt"] = attempt
-    sol.stats["form_reason"] = (f"automatic: {why}, so the (v, x, u) finite volumes answered "
-                                "(non-negative by construction)")
+    sol.stats["form_reason"] = (
+        f"automatic: {why}, so the (v, x, u) finite volumes answered (non-negative by construction)"
+    )
     return sol
 
 
@@ -519,9 +563,11 @@ def _solve_checked(scene, V, grid, method, check) -> FokkerPlanckSolution:
         if bad:
             warnings.warn(
                 "Fokker-Planck: mass near the domain boundary exceeds "
-                f"{BOUNDARY_MASS_TOL:g}: " + ", ".join(f"{s} {m:.2g}" for s, m in bad.items())
+                f"{BOUNDARY_MASS_TOL:g}: "
+                + ", ".join(f"{s} {m:.2g}" for s, m in bad.items())
                 + "; widen the domain (grid v_max / f_max / x_range / u_range)",
-                ResolutionWarning, stacklevel=4,
+                ResolutionWarning,
+                stacklevel=4,
             )
         leaky = _leaky_sides(sol)
         fvar = sol.stats.get("f_variance_error")
@@ -532,23 +578,37 @@ def _solve_checked(scene, V, grid, method, check) -> FokkerPlanckSolution:
         if leaky:
             warnings.warn(
                 f"Fokker-Planck: the closed domain edges hold back more than {LEAK_TOL:g} of "
-                "the mean velocity V: " + ", ".join(f"{s} {m:.2g}" for s, m in leaky.items())
-                + ("; f is smeared by " + by + " onto its band edge: raise " + knob
-                   if f_leak else "")
-                + ("; widen the domain (grid x_range / u_range)"
-                   if any(not s.startswith("f_") for s in leaky) else ""),
-                ResolutionWarning, stacklevel=4)
+                "the mean velocity V: "
+                + ", ".join(f"{s} {m:.2g}" for s, m in leaky.items())
+                + (
+                    "; f is smeared by " + by + " onto its band edge: raise " + knob
+                    if f_leak
+                    else ""
+                )
+                + (
+                    "; widen the domain (grid x_range / u_range)"
+                    if any(not s.startswith("f_") for s in leaky)
+                    else ""
+                ),
+                ResolutionWarning,
+                stacklevel=4,
+            )
         if unresolved:
             warnings.warn(
                 f"Fokker-Planck: the random friction per unit slip has {1.0 + fvar:.3g} times "
                 f"its exact variance D/2a (limit {1.0 + F_VARIANCE_TOL:g}): f is smeared by "
                 f"{by}; this grid cannot resolve the scene: raise {knob}",
-                ResolutionWarning, stacklevel=4)
+                ResolutionWarning,
+                stacklevel=4,
+            )
         if smeared:
             warnings.warn(
                 "Fokker-Planck: mass at the f band edge exceeds "
-                f"{F_EDGE_TOL:g}: " + ", ".join(f"{s} {m:.2g}" for s, m in smeared.items())
-                + f"; f is smeared by {by}: raise {knob}", ResolutionWarning, stacklevel=4,
+                f"{F_EDGE_TOL:g}: "
+                + ", ".join(f"{s} {m:.2g}" for s, m in smeared.items())
+                + f"; f is smeared by {by}: raise {knob}",
+                ResolutionWarning,
+                stacklevel=4,
             )
     sol.stats["form_answered"] = _form_name(sol.disc)
     return sol

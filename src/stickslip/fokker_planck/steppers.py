@@ -39,7 +39,7 @@ EULER_TOL = 5e-2
 #: from the contraction of successive changes (optimistic by up to ~10x, so 1e-9 for 1e-8).
 STATIONARY_TOL = 1e-9
 #: Default first step with error control, s (2^-10: the ladder's base).
-DT_FIRST = 2.0 ** -10
+DT_FIRST = 2.0**-10
 #: Default first step without error control, s: the transient is not followed, and steps
 #: from it to the slowest relaxation time (1e3 .. 1e4 s) are what costs.
 DT_FIRST_STATIONARY = 1.0
@@ -78,8 +78,9 @@ def step_accept(dc_tol: float) -> float:
     return min(STEP_ACCEPT_LOOSE, max(STEP_ACCEPT, ACCEPT_PER_DC_TOL * dc_tol))
 
 
-def corrected_step(solve, x: np.ndarray, dt: float, ho: dict,
-                   tol: float) -> tuple[np.ndarray, int, float]:
+def corrected_step(
+    solve, x: np.ndarray, dt: float, ho: dict, tol: float
+) -> tuple[np.ndarray, int, float]:
     """One implicit-Euler step with the limited correction: ``(I - dt G) m - dt C(m) = x``.
 
     The fixed point ``m = solve(x + dt C(m), m)`` (``solve(b, start)`` applies
@@ -153,8 +154,14 @@ class GeneratorEulerSolver(_SolverBase):
         t0 = time.perf_counter()
         A = (sp.identity(n, format="csc") - dt * self.pde.G).tocsc()
         solve, lu_info = _direct(A, {})
-        self.info.update(dt=dt, steps=0, dt_adaptive=False, stochastic=False,
-                         factor_time=time.perf_counter() - t0, lu_nnz=lu_info["lu_nnz"])
+        self.info.update(
+            dt=dt,
+            steps=0,
+            dt_adaptive=False,
+            stochastic=False,
+            factor_time=time.perf_counter() - t0,
+            lu_nnz=lu_info["lu_nnz"],
+        )
         shape = state.data.shape
         ho = getattr(self.pde, "_ho", None)
         step = solve if ho is None else self._corrected(solve, dt, ho)
@@ -183,7 +190,8 @@ class GeneratorEulerSolver(_SolverBase):
                 raise RuntimeError(
                     f"implicit Euler with the limited correction: the step's fixed point "
                     f"stopped at a change {change:.2g} > {tol:.2g} after {sweeps} sweeps; "
-                    f"use a smaller dt (now {dt:g} s) or a grid with order = 1")
+                    f"use a smaller dt (now {dt:g} s) or a grid with order = 1"
+                )
             self.info["dc_sweeps"] += sweeps
             self.info["dc_sweeps_max"] = max(self.info["dc_sweeps_max"], sweeps)
             self.info["dc_change_max"] = max(self.info["dc_change_max"], change)
@@ -244,9 +252,16 @@ class AdaptiveEulerSolver(_SolverBase):
     #: a list to append (t, dt, error estimate) of every accepted step to (diagnostics)
     trace: list | None = None
 
-    def __init__(self, pde, *, backend: str = "auto", tolerance: float | None = EULER_TOL,
-                 stationary_tol: float | None = STATIONARY_TOL, dt_max: float = math.inf,
-                 t_final: float = math.inf):
+    def __init__(
+        self,
+        pde,
+        *,
+        backend: str = "auto",
+        tolerance: float | None = EULER_TOL,
+        stationary_tol: float | None = STATIONARY_TOL,
+        dt_max: float = math.inf,
+        t_final: float = math.inf,
+    ):
         super().__init__(pde, backend=backend)
         self.t_final = float(t_final)
         self.tolerance = None if tolerance is None else float(tolerance)
@@ -256,9 +271,16 @@ class AdaptiveEulerSolver(_SolverBase):
     def make_stepper(self, state, dt: float | None = None):
         """The py-pde stepper: adaptive steps from ``t_start`` to ``t_end`` (``dt``: the
         first step, s, default :func:`first_step`)."""
-        self.info.update(dt_adaptive=True, stochastic=False, steps=0, rejected=0,
-                         stationary=False, dc_sweeps=0, distance=math.inf,
-                         tolerance=self.tolerance)
+        self.info.update(
+            dt_adaptive=True,
+            stochastic=False,
+            steps=0,
+            rejected=0,
+            stationary=False,
+            dc_sweeps=0,
+            distance=math.inf,
+            tolerance=self.tolerance,
+        )
         return _AdaptiveRun(self, state.data.shape, dt).stepper
 
 
@@ -273,9 +295,14 @@ def _step_solves(eq, info: dict) -> ShiftedSolves:
     from .forms.hermite_solve import ILU_SINGLE, ilu_order
 
     order = ilu_order(eq.disc)
-    return ShiftedSolves(eq.G, info, single=ILU_SINGLE,
-                         order=eq.positions if order is None else eq.positions[order],
-                         pin=pin, mass_pos=eq.mass_positions)
+    return ShiftedSolves(
+        eq.G,
+        info,
+        single=ILU_SINGLE,
+        order=eq.positions if order is None else eq.positions[order],
+        pin=pin,
+        mass_pos=eq.mass_positions,
+    )
 
 
 class _AdaptiveRun:
@@ -318,8 +345,7 @@ class _AdaptiveRun:
         if self.ho is None:
             return self.solves(h, x, x)
         tol = self.dc_tol * self.mass
-        y, sweeps, change = corrected_step(lambda b, m: self.solves(h, b, m), x, h, self.ho,
-                                           tol)
+        y, sweeps, change = corrected_step(lambda b, m: self.solves(h, b, m), x, h, self.ho, tol)
         self.info["dc_sweeps"] += sweeps
         return y if change <= tol else None
 
@@ -328,7 +354,7 @@ class _AdaptiveRun:
         redone smaller): its size, the new state, the change and the error estimate."""
         x, t, solver = self.x, self.t, self.solver
         while True:
-            h = min(self.dt_base * 2.0 ** self.j, solver.dt_max)
+            h = min(self.dt_base * 2.0**self.j, solver.dt_max)
             y = self.one_step(x, h)
             if y is None:  # the limited correction's fixed point did not converge
                 self.info["rejected"] += 1
@@ -343,8 +369,7 @@ class _AdaptiveRun:
             else:
                 h0 = t - self.t_prev
                 err = h * h / (h + h0) * float(np.abs(dx / h - self.dx / h0).sum())
-            if (not self.controlled or err <= solver.tolerance
-                    or h <= self.dt_base * 2.0 ** -60):
+            if not self.controlled or err <= solver.tolerance or h <= self.dt_base * 2.0**-60:
                 return h, y, dx, err
             self.info["rejected"] += 1
             cut = 0.5 * math.log2(err / solver.tolerance) + 0.15  # to ~0.8 of the tolerance

@@ -42,13 +42,18 @@ def fp_summary(scene, grid: dict[str, Any] | None = None, keep: bool = False) ->
     runs, sols = [], []
     for V in scene.drives:
         sol = solve_stationary(scene, V, grid)
-        runs.append({
-            "V": float(V),
-            "stuck_fraction": sol.stuck_fraction,
-            "mean_velocity": sol.mean_velocity,
-            "velocity_pdf": {"edges": edges.tolist(), "density": sol.velocity_pdf(edges).tolist()},
-            "solver": to_json_data(sol.stats),
-        })
+        runs.append(
+            {
+                "V": float(V),
+                "stuck_fraction": sol.stuck_fraction,
+                "mean_velocity": sol.mean_velocity,
+                "velocity_pdf": {
+                    "edges": edges.tolist(),
+                    "density": sol.velocity_pdf(edges).tolist(),
+                },
+                "solver": to_json_data(sol.stats),
+            }
+        )
         sols.append(sol)
     out: dict[str, Any] = {"scene": scene.to_dict(), "runs": runs}
     if keep:
@@ -56,8 +61,11 @@ def fp_summary(scene, grid: dict[str, Any] | None = None, keep: bool = False) ->
     return out
 
 
-def plot_fp(result: FokkerPlanckSolution | Sequence[FokkerPlanckSolution] | dict[str, Any],
-            path: str | Path | None = None, edges: np.ndarray | None = None):
+def plot_fp(
+    result: FokkerPlanckSolution | Sequence[FokkerPlanckSolution] | dict[str, Any],
+    path: str | Path | None = None,
+    edges: np.ndarray | None = None,
+):
     """Figure of P(v) on log axes and, for solutions, projections of the joint density.
 
     Parameters
@@ -79,9 +87,15 @@ def plot_fp(result: FokkerPlanckSolution | Sequence[FokkerPlanckSolution] | dict
     import matplotlib.pyplot as plt
 
     if isinstance(result, dict):
-        curves = [(r["V"], np.asarray(r["velocity_pdf"]["edges"]),
-                   np.asarray(r["velocity_pdf"]["density"]), r["stuck_fraction"])
-                  for r in result["runs"]]
+        curves = [
+            (
+                r["V"],
+                np.asarray(r["velocity_pdf"]["edges"]),
+                np.asarray(r["velocity_pdf"]["density"]),
+                r["stuck_fraction"],
+            )
+            for r in result["runs"]
+        ]
         sols: list[FokkerPlanckSolution] = []
     else:
         sols = [result] if isinstance(result, FokkerPlanckSolution) else list(result)
@@ -109,8 +123,9 @@ def plot_fp(result: FokkerPlanckSolution | Sequence[FokkerPlanckSolution] | dict
         wv, wx = np.diff(s.edges("v")), np.diff(s.edges(other))
         img = pvx / wv[:, None] / wx[None, :]
         ax = axs[0, 1]
-        pc = ax.pcolormesh(s.edges(other), vm, np.log10(np.maximum(img, 1e-12)),
-                           shading="flat", cmap="viridis")
+        pc = ax.pcolormesh(
+            s.edges(other), vm, np.log10(np.maximum(img, 1e-12)), shading="flat", cmap="viridis"
+        )
         ax.set_yscale("log")
         ax.set_xlabel(f"{other} ({s.disc.axes[other].unit})")
         ax.set_ylabel("v (rad/s)")

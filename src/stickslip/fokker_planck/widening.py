@@ -114,8 +114,11 @@ def _leaky_sides(sol: FokkerPlanckSolution) -> dict[str, float]:
     if disc.leak is None:
         return {}
     out = {}
-    sides = [s for s in disc.boundary if s != "v_max"] if disc.coords == ("v", "x", "u") \
+    sides = (
+        [s for s in disc.boundary if s != "v_max"]
+        if disc.coords == ("v", "x", "u")
         else (f"{disc.coords[-1]}_min", f"{disc.coords[-1]}_max")
+    )
     for side in sides:
         ix = disc.boundary[side]
         d = abs(float(disc.leak[ix] @ sol.masses[ix])) / sol.V

@@ -21,8 +21,9 @@ numba.
 from ..lazy import lazy_attributes
 
 _LAZY = {
-    **dict.fromkeys(("Problem", "simulate", "simulate_drive", "run_trajectory", "compile_kernel"),
-                    "simulation"),
+    **dict.fromkeys(
+        ("Problem", "simulate", "simulate_drive", "run_trajectory", "compile_kernel"), "simulation"
+    ),
 }
 
 

@@ -21,8 +21,23 @@ from .elementary import log1p_compiled as _log1p
 from ..scene import Scene
 
 # indices into the parameter vector p (float64)
-(P_I, P_K, P_V, P_F0, P_GAMMA, P_V0, P_A, P_D, P_DT, P_C_INST, P_C_THETA, P_C_NOISE,
- P_C_RELEASE, P_C_DRIVE, P_C_RELEASE_FLOOR) = range(15)
+(
+    P_I,
+    P_K,
+    P_V,
+    P_F0,
+    P_GAMMA,
+    P_V0,
+    P_A,
+    P_D,
+    P_DT,
+    P_C_INST,
+    P_C_THETA,
+    P_C_NOISE,
+    P_C_RELEASE,
+    P_C_DRIVE,
+    P_C_RELEASE_FLOOR,
+) = range(15)
 N_PARAMS = 15
 
 #: Largest fraction of the local instability time I/|dF/dv| one step may span where the friction
@@ -55,7 +70,14 @@ NOISE_FLOOR = 0.01
 #: of it: under one rounding) instead of calling libm's expm1, ~3x slower on the step's path.
 Q_SERIES_MAX = 1.0 / 64.0
 # the series' coefficients (-1)^(n+1)/n!, n = 1..7
-_C2, _C3, _C4, _C5, _C6, _C7 = -1.0 / 2.0, 1.0 / 6.0, -1.0 / 24.0, 1.0 / 120.0, -1.0 / 720.0, 1.0 / 5040.0
+_C2, _C3, _C4, _C5, _C6, _C7 = (
+    -1.0 / 2.0,
+    1.0 / 6.0,
+    -1.0 / 24.0,
+    1.0 / 120.0,
+    -1.0 / 720.0,
+    1.0 / 5040.0,
+)
 
 
 def one_minus_exp(y: float) -> float:
@@ -67,8 +89,9 @@ def one_minus_exp(y: float) -> float:
     """
     if y < Q_SERIES_MAX:
         y2 = y * y
-        return y * ((1.0 + _C2 * y) + y2 * (_C3 + _C4 * y)
-                    + (y2 * y2) * ((_C5 + _C6 * y) + y2 * _C7))
+        return y * (
+            (1.0 + _C2 * y) + y2 * (_C3 + _C4 * y) + (y2 * y2) * ((_C5 + _C6 * y) + y2 * _C7)
+        )
     return -math.expm1(-y)
 
 
@@ -97,8 +120,9 @@ def ou_coefficients(y: float) -> tuple[float, float]:
     if y < Q_SERIES_MAX:
         y2 = y * y
         y4 = y2 * y2
-        return q, ((1.0 + _S1 * y) + y2 * (_S2 + _S3 * y)) + y4 * ((_S4 + _S5 * y)
-                                                                   + y2 * (_S6 + _S7 * y))
+        return q, ((1.0 + _S1 * y) + y2 * (_S2 + _S3 * y)) + y4 * (
+            (_S4 + _S5 * y) + y2 * (_S6 + _S7 * y)
+        )
     return q, math.sqrt(q * (2.0 - q) / (2.0 * y))
 
 
@@ -152,8 +176,7 @@ class MeanFriction:
                     return p[P_F0] - g * v, -g, 1.0
                 # v * (1/v0): 1/v0 does not depend on v, so it is off the critical path; the
                 # package's log1p (stickslip.monte_carlo.elementary) is shorter on it than libm's
-                return (p[P_F0] + g * (v - 2.0 * v0 * _log1p(v * (1.0 / v0))),
-                        g * (v - v0), v + v0)
+                return (p[P_F0] + g * (v - 2.0 * v0 * _log1p(v * (1.0 / v0))), g * (v - v0), v + v0)
 
         return mean_friction
 
@@ -249,8 +272,9 @@ class RandomFriction:
         @nb.njit(inline="always")
         def quiet(eps, p):
             I, D, g, dt = p[P_I], p[P_D], p[P_GAMMA], p[P_DT]
-            return (1.0 + 1e-6) * max(dt * dt * dt * D / (eps * eps * I * I),
-                                      dt * D / (eps * eps * g * g))
+            return (1.0 + 1e-6) * max(
+                dt * dt * dt * D / (eps * eps * I * I), dt * D / (eps * eps * g * g)
+            )
 
         @nb.njit(inline="always")
         def noise_free_velocity(p):
@@ -330,8 +354,9 @@ def effects_of(scene: Scene) -> dict[str, object]:
         out["inertia"] = Inertia(p["I"])
     if scene.sensor is not None:
         s = scene.sensor
-        out["sensor"] = Sensor(s["rate"], s["angle_noise"], s["velocity_threshold"], s["window"],
-                               s["record"])
+        out["sensor"] = Sensor(
+            s["rate"], s["angle_noise"], s["velocity_threshold"], s["window"], s["record"]
+        )
     return out
 
 

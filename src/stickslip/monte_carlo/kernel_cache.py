@@ -114,8 +114,11 @@ def versions() -> dict[str, str]:
     from .. import __version__
 
     return {
-        "format": str(FORMAT), "stickslip": __version__, "numba": numba.__version__,
-        "llvmlite": llvmlite.__version__, "numpy": np.__version__,
+        "format": str(FORMAT),
+        "stickslip": __version__,
+        "numba": numba.__version__,
+        "llvmlite": llvmlite.__version__,
+        "numpy": np.__version__,
         "python": f"{sys.implementation.cache_tag}{getattr(sys, 'abiflags', '')}",
     }
 
@@ -186,9 +189,18 @@ def _walk(obj, h, seen: dict) -> None:
             _walk(obj.locals, h, seen)
             _walk(obj.py_func, h, seen)
         elif isinstance(obj, types.CodeType):
-            _token(h, "code", obj.co_code, obj.co_argcount, obj.co_kwonlyargcount,
-                   obj.co_flags & _SEMANTIC_FLAGS,
-                   obj.co_names, obj.co_varnames, obj.co_freevars, obj.co_cellvars)
+            _token(
+                h,
+                "code",
+                obj.co_code,
+                obj.co_argcount,
+                obj.co_kwonlyargcount,
+                obj.co_flags & _SEMANTIC_FLAGS,
+                obj.co_names,
+                obj.co_varnames,
+                obj.co_freevars,
+                obj.co_cellvars,
+            )
             _walk(obj.co_consts, h, seen)
         else:
             _token(h, "function", obj.__module__, obj.__qualname__)
@@ -222,9 +234,14 @@ def _walk(obj, h, seen: dict) -> None:
 #: The code flags that change what a function means (varargs, generators, coroutines). The
 #: others are left out: CO_OPTIMIZED and CO_FUTURE_ANNOTATIONS of a kernel's code were seen to
 #: change within one process (under cProfile), which would only cost a needless compilation.
-_SEMANTIC_FLAGS = (inspect.CO_VARARGS | inspect.CO_VARKEYWORDS | inspect.CO_GENERATOR
-                   | inspect.CO_COROUTINE | inspect.CO_ITERABLE_COROUTINE
-                   | inspect.CO_ASYNC_GENERATOR)
+_SEMANTIC_FLAGS = (
+    inspect.CO_VARARGS
+    | inspect.CO_VARKEYWORDS
+    | inspect.CO_GENERATOR
+    | inspect.CO_COROUTINE
+    | inspect.CO_ITERABLE_COROUTINE
+    | inspect.CO_ASYNC_GENERATOR
+)
 
 
 def _global_names(code) -> list[str]:
@@ -306,11 +323,20 @@ def _entry_name(key: str, sig, magic_tuple) -> str:
 
     h = hashlib.sha256()
     # numba settings that change the generated code (NUMBA_OPT, NUMBA_BOUNDSCHECK, ...)
-    settings = [getattr(config, name, None) for name in
-                ("OPT", "BOUNDSCHECK", "DEBUGINFO_DEFAULT", "ENABLE_AVX", "CPU_NAME",
-                 "CPU_FEATURES")]
-    _token(h, key, str(sig), repr(magic_tuple), json.dumps(versions(), sort_keys=True),
-           repr(settings))
+    settings = [
+        getattr(config, name, None)
+        for name in (
+            "OPT",
+            "BOUNDSCHECK",
+            "DEBUGINFO_DEFAULT",
+            "ENABLE_AVX",
+            "CPU_NAME",
+            "CPU_FEATURES",
+        )
+    ]
+    _token(
+        h, key, str(sig), repr(magic_tuple), json.dumps(versions(), sort_keys=True), repr(settings)
+    )
     return f"kernel-{h.hexdigest()[:40]}{SUFFIX}"
 
 
@@ -320,8 +346,8 @@ def _read_entry(path: Path) -> tuple[dict, bytes]:
     if not data.startswith(MAGIC):
         raise ValueError("not a stickslip kernel cache entry")
     line_end = data.index(b"\n", len(MAGIC))
-    header = json.loads(data[len(MAGIC):line_end])
-    payload = data[line_end + 1:]
+    header = json.loads(data[len(MAGIC) : line_end])
+    payload = data[line_end + 1 :]
     if len(payload) != header["size"] or hashlib.sha256(payload).hexdigest() != header["sha256"]:
         raise ValueError("payload does not match its checksum")
     return header, payload
@@ -390,10 +416,15 @@ class KernelCache:
             _count("uncachable")
             return
         payload = dumps(cres._reduce())
-        header = dict(versions(), fingerprint=self._key,
-                      created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                      structure=self._description, signature=str(sig),
-                      size=len(payload), sha256=hashlib.sha256(payload).hexdigest())
+        header = dict(
+            versions(),
+            fingerprint=self._key,
+            created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            structure=self._description,
+            signature=str(sig),
+            size=len(payload),
+            sha256=hashlib.sha256(payload).hexdigest(),
+        )
         path = self._folder / _entry_name(self._key, sig, cres.codegen.magic_tuple())
         tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
         try:
@@ -409,9 +440,13 @@ class KernelCache:
             _count("save_errors")
             if not _warned_save:
                 _warned_save = True
-                warnings.warn(f"kernel cache {str(self._folder)!r} not written ({exc}); kernels "
-                              f"are compiled in every process (set {ENV_DIR} to a writable "
-                              "folder)", CacheWarning, stacklevel=2)
+                warnings.warn(
+                    f"kernel cache {str(self._folder)!r} not written ({exc}); kernels "
+                    f"are compiled in every process (set {ENV_DIR} to a writable "
+                    "folder)",
+                    CacheWarning,
+                    stacklevel=2,
+                )
             return
         _count("saved")
 

@@ -45,7 +45,17 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from .effects import (
-    P_A, P_C_INST, P_C_THETA, P_D, P_DT, P_F0, P_GAMMA, P_I, P_K, P_V, RandomFriction,
+    P_A,
+    P_C_INST,
+    P_C_THETA,
+    P_D,
+    P_DT,
+    P_F0,
+    P_GAMMA,
+    P_I,
+    P_K,
+    P_V,
+    RandomFriction,
     effects_of,
 )
 from . import kernel_cache
@@ -53,6 +63,7 @@ from .observers import chain_hooks
 
 #: gamma of the ROS2 scheme, 1 + 1/sqrt(2): L-stable, second order.
 ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+
 
 def kernel_structure(scene, observers) -> tuple:
     """What the compiled kernel depends on: effect kinds and observer structure, not values."""
@@ -78,10 +89,15 @@ def make_kernel(scene, observers):
     on_step, on_stick = chain_hooks([o.make_hooks(i) for i, o in enumerate(observers)])
     if scene.inertial:
         rnd = eff["random"]
-        kernel = make_inertial_kernel(eff["friction"].make_mean_friction(),
-                                      rnd.make_force_step(), rnd.make_force_bridge(),
-                                      rnd.make_noise_step_limit(),
-                                      rnd.make_noise_free_velocity(), on_step, on_stick)
+        kernel = make_inertial_kernel(
+            eff["friction"].make_mean_friction(),
+            rnd.make_force_step(),
+            rnd.make_force_bridge(),
+            rnd.make_noise_step_limit(),
+            rnd.make_noise_free_velocity(),
+            on_step,
+            on_stick,
+        )
     else:
         kernel = make_overdamped_kernel(make_overdamped_velocity_step(eff["random"]), on_step)
     return kernel_cache.shared_kernel(kernel, kernel_structure(scene, observers))
@@ -144,26 +160,51 @@ def borrowed(typingctx, obj):
     if isinstance(obj, nb.types.BaseTuple) and all(_countable(t) for t in obj):
 
         def codegen(context, builder, sig, args):
-            out = [_uncounted(context, builder, ty, builder.extract_value(args[0], i))
-                   for i, ty in enumerate(sig.args[0])]
+            out = [
+                _uncounted(context, builder, ty, builder.extract_value(args[0], i))
+                for i, ty in enumerate(sig.args[0])
+            ]
             return context.make_tuple(builder, sig.return_type, out)
 
         return obj(obj), codegen
     if _countable(obj):
         return obj(obj), lambda context, builder, sig, args: _uncounted(
-            context, builder, sig.args[0], args[0])
+            context, builder, sig.args[0], args[0]
+        )
     return None
 
 
 @nb.njit(inline="always")
 def as_tuple(p):
     """The parameter vector ``p`` (length :data:`stickslip.monte_carlo.effects.N_PARAMS`) as a tuple."""
-    return (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11], p[12],
-            p[13], p[14])
+    return (
+        p[0],
+        p[1],
+        p[2],
+        p[3],
+        p[4],
+        p[5],
+        p[6],
+        p[7],
+        p[8],
+        p[9],
+        p[10],
+        p[11],
+        p[12],
+        p[13],
+        p[14],
+    )
 
 
-def make_inertial_kernel(mean_friction, force_step, force_bridge, noise_step_limit,
-                         noise_free_velocity, on_step, on_stick):
+def make_inertial_kernel(
+    mean_friction,
+    force_step,
+    force_bridge,
+    noise_step_limit,
+    noise_free_velocity,
+    on_step,
+    on_stick,
+):
     """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
     ros2_step_at = make_ros2_step(mean_friction)
 

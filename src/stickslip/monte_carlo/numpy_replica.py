@@ -81,12 +81,25 @@ class Model:
         from . import effects as E
 
         p = problem.p
-        return cls(I=p[E.P_I], k=p[E.P_K], V=p[E.P_V], F0=p[E.P_F0], gamma=p[E.P_GAMMA],
-                   v0=p[E.P_V0], D=p[E.P_D], a=p[E.P_A], dt=p[E.P_DT],
-                   c_instability=p[E.P_C_INST], c_theta=p[E.P_C_THETA],
-                   c_noise=p[E.P_C_NOISE], c_release=p[E.P_C_RELEASE], c_drive=p[E.P_C_DRIVE],
-                   c_release_floor=p[E.P_C_RELEASE_FLOOR],
-                   inertial=problem.scene.inertial, brownian=problem.scene.has("brownian"))
+        return cls(
+            I=p[E.P_I],
+            k=p[E.P_K],
+            V=p[E.P_V],
+            F0=p[E.P_F0],
+            gamma=p[E.P_GAMMA],
+            v0=p[E.P_V0],
+            D=p[E.P_D],
+            a=p[E.P_A],
+            dt=p[E.P_DT],
+            c_instability=p[E.P_C_INST],
+            c_theta=p[E.P_C_THETA],
+            c_noise=p[E.P_C_NOISE],
+            c_release=p[E.P_C_RELEASE],
+            c_drive=p[E.P_C_DRIVE],
+            c_release_floor=p[E.P_C_RELEASE_FLOOR],
+            inertial=problem.scene.inertial,
+            brownian=problem.scene.has("brownian"),
+        )
 
     def mean_friction(self, v: float) -> tuple[float, float, float]:
         """F(v) and dF/dv = n / d as (F, n, d), as the kernel's piece; below v = 0
@@ -108,8 +121,9 @@ class Model:
             return f * (1.0 - q) + (math.sqrt(self.D * dtheta) * s) * rng.standard_normal()
         return f + math.sqrt(self.D * dtheta) * rng.standard_normal()
 
-    def force_bridge(self, f0: float, fu: float, s: float, u: float,
-                     rng: np.random.Generator) -> float:
+    def force_bridge(
+        self, f0: float, fu: float, s: float, u: float, rng: np.random.Generator
+    ) -> float:
         """F_f at angle s in [0, u] given f(0) = f0, f(u) = fu: the exact Gaussian bridge."""
         if not self.brownian:
             return f0
@@ -161,7 +175,7 @@ class Model:
         h = self.dt
         _, n, d = self.mean_friction(v)  # dF/dv = n / d, d > 0
         if n < 0.0 and self.c_instability * self.I * d < -n * h:  # as the kernel: divide
-            h = self.c_instability * self.I * d / -n                  # where the limit binds
+            h = self.c_instability * self.I * d / -n  # where the limit binds
         av = self.a * v
         if av > 0.0 and self.c_theta < av * h:
             h = self.c_theta / av
@@ -438,10 +452,15 @@ def replica_observers(problem: Problem, state: np.ndarray | None = None) -> Repl
 # ---------------------------------------------------------------------------------------------
 
 
-def replica_advance(problem: Problem, state: np.ndarray, t_end: float,
-                      rng: np.random.Generator, orng: np.random.Generator,
-                      observers: ReplicaObservers | None = None,
-                      stats: np.ndarray | None = None) -> np.ndarray:
+def replica_advance(
+    problem: Problem,
+    state: np.ndarray,
+    t_end: float,
+    rng: np.random.Generator,
+    orng: np.random.Generator,
+    observers: ReplicaObservers | None = None,
+    stats: np.ndarray | None = None,
+) -> np.ndarray:
     """Advance one trajectory to ``t_end``, in place, as the compiled kernel does.
 
     Parameters
@@ -585,14 +604,16 @@ def replica_trajectory(problem: Problem, seed: np.random.SeedSequence | int) -> 
     rng, orng = np.random.default_rng(dyn_seed), np.random.default_rng(obs_seed)
     state = replica_initial_state(problem, rng)
     stats = np.zeros(4, dtype=np.int64)
-    replica_advance(problem, state, problem.burn_in, rng, orng,
-                      replica_observers(problem, None), stats)
+    replica_advance(
+        problem, state, problem.burn_in, rng, orng, replica_observers(problem, None), stats
+    )
     stats[:] = 0
     state0 = state.copy()
     obs = replica_observers(problem, state0)
     replica_advance(problem, state, state0[0] + problem.per_trajectory, rng, orng, obs, stats)
-    out = ReplicaTrajectory(state0, state, stats,
-                              obs.slips.array() if obs.slips is not None else np.zeros((0, 4)))
+    out = ReplicaTrajectory(
+        state0, state, stats, obs.slips.array() if obs.slips is not None else np.zeros((0, 4))
+    )
     if obs.velocity is not None:
         out.velocity_times = obs.velocity.times
         out.velocity_below, out.velocity_above = obs.velocity.below, obs.velocity.above
@@ -603,7 +624,14 @@ def replica_trajectory(problem: Problem, seed: np.random.SeedSequence | int) -> 
 
 
 __all__ = [
-    "Model", "ReplicaForceSampler", "ReplicaObservers", "ReplicaSlipRecorder", "ReplicaVelocityHistogram",
-    "ReplicaTrajectory", "replica_advance", "replica_initial_state",
-    "replica_observers", "replica_trajectory",
+    "Model",
+    "ReplicaForceSampler",
+    "ReplicaObservers",
+    "ReplicaSlipRecorder",
+    "ReplicaVelocityHistogram",
+    "ReplicaTrajectory",
+    "replica_advance",
+    "replica_initial_state",
+    "replica_observers",
+    "replica_trajectory",
 ]

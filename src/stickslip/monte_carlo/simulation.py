@@ -22,14 +22,24 @@ import numpy as np
 from .effects import automatic_dt, effects_of, parameter_vector
 from .kernels import dummy_accumulators, make_kernel
 from .observers import (
-    ForceSampler, FrictionCurve, SensorObserver, SlipRecorder, VelocityHistogram, log_edges,
+    ForceSampler,
+    FrictionCurve,
+    SensorObserver,
+    SlipRecorder,
+    VelocityHistogram,
+    log_edges,
 )
 from ..inputs import drive_arguments, simulate_arguments
 from ..interrupt import STOP
 from ..results import (
-    SLIP_MERGE_TIME, SLIP_MIN_SIZE, DriveResult, SimulationResult, slip_statistics,
+    SLIP_MERGE_TIME,
+    SLIP_MIN_SIZE,
+    DriveResult,
+    SimulationResult,
+    slip_statistics,
 )
 from ..scene import Scene
+
 
 @dataclass(frozen=True)
 class Problem:
@@ -86,8 +96,18 @@ class Problem:
             merge = SLIP_MERGE_TIME if scene.inertial else 0.0
         if smin is None:
             smin = SLIP_MIN_SIZE if scene.inertial else 0.0
-        return cls(scene, float(V), index, float(dt), per, burn, float(thr), float(merge),
-                   float(smin), parameter_vector(scene, V, dt))
+        return cls(
+            scene,
+            float(V),
+            index,
+            float(dt),
+            per,
+            burn,
+            float(thr),
+            float(merge),
+            float(smin),
+            parameter_vector(scene, V, dt),
+        )
 
     def observers(self) -> list:
         """The observers the scene asks for, in a fixed order."""
@@ -95,8 +115,14 @@ class Problem:
         edges = log_edges(run["v_min"], run["v_max"], run["bins_per_decade"])
         obs = []
         if s.observes("velocity_pdf"):
-            obs.append(VelocityHistogram(edges, run["bins_per_decade"], point=not s.inertial,
-                                         friction=effects_of(s)["friction"]))
+            obs.append(
+                VelocityHistogram(
+                    edges,
+                    run["bins_per_decade"],
+                    point=not s.inertial,
+                    friction=effects_of(s)["friction"],
+                )
+            )
         if s.observes("slips"):
             obs.append(SlipRecorder(self.slip_threshold))
         if s.observes("friction_curve"):
@@ -107,9 +133,17 @@ class Problem:
             obs.append(ForceSampler(dtheta, run["spectrum_points"], confined=a > 0))
         if s.sensor is not None:
             sn = s.sensor
-            obs.append(SensorObserver(sn["rate"], sn["angle_noise"], sn["velocity_threshold"],
-                                      sn["window"], sn["record"], sn["velocity_threshold_low"],
-                                      sn["min_duration"]))
+            obs.append(
+                SensorObserver(
+                    sn["rate"],
+                    sn["angle_noise"],
+                    sn["velocity_threshold"],
+                    sn["window"],
+                    sn["record"],
+                    sn["velocity_threshold_low"],
+                    sn["min_duration"],
+                )
+            )
         return obs
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:
@@ -122,8 +156,9 @@ class Problem:
             f = rng.normal(0.0, math.sqrt(v["D"] / (2 * v["a"])))
         if self.scene.inertial:
             return np.array([0.0, 0.0, (v["F0"] + f) / v["k"], f, 0.0, 0.0, 0.0])
-        return np.array([0.0, self.V, (v["F0"] + f + v["gamma"] * self.V) / v["k"], f, 0.0, 0.0,
-                         0.0])
+        return np.array(
+            [0.0, self.V, (v["F0"] + f + v["gamma"] * self.V) / v["k"], f, 0.0, 0.0, 0.0]
+        )
 
 
 @dataclass
@@ -142,9 +177,9 @@ class Trajectory:
 CALL_SECONDS = 0.25
 
 
-
-def _drive(kernel, state, t_end, problem, rng, orng, accs, stats, observers, records,
-           progress, cancel):
+def _drive(
+    kernel, state, t_end, problem, rng, orng, accs, stats, observers, records, progress, cancel
+):
     """Call the kernel until ``t_end``; flush full buffers; budget events per call by wall time.
 
     The event budget only decides when the kernel returns (it never cuts a step), so the
@@ -174,8 +209,14 @@ def _drive(kernel, state, t_end, problem, rng, orng, accs, stats, observers, rec
             return
 
 
-def run_trajectory(problem: Problem, observers: list, seed: np.random.SeedSequence,
-                   progress=None, cancel=None, kernel=None) -> Trajectory:
+def run_trajectory(
+    problem: Problem,
+    observers: list,
+    seed: np.random.SeedSequence,
+    progress=None,
+    cancel=None,
+    kernel=None,
+) -> Trajectory:
     """Burn in, then measure one trajectory; records are flushed whenever a buffer fills.
 
     ``kernel`` defaults to the scene's compiled kernel; any function with its calling convention
@@ -189,8 +230,20 @@ def run_trajectory(problem: Problem, observers: list, seed: np.random.SeedSequen
     start = time.thread_time()  # CPU time of this thread: not inflated by a loaded machine
     # burn-in: into scratch accumulators, records discarded
     scratch = tuple(o.allocate() for o in observers) or dummy_accumulators()
-    _drive(kernel, state, problem.burn_in, problem, rng, orng, scratch, stats, observers, None,
-           None, cancel)
+    _drive(
+        kernel,
+        state,
+        problem.burn_in,
+        problem,
+        rng,
+        orng,
+        scratch,
+        stats,
+        observers,
+        None,
+        None,
+        cancel,
+    )
     del scratch
     stats[:] = 0
     state0 = state.copy()
@@ -198,8 +251,20 @@ def run_trajectory(problem: Problem, observers: list, seed: np.random.SeedSequen
     for o, acc in zip(observers, accs):
         o.start(acc, state)
     records: dict = {o.name: [] for o in observers}
-    _drive(kernel, state, state0[0] + problem.per_trajectory, problem, rng, orng, accs, stats,
-           observers, records, progress, cancel)
+    _drive(
+        kernel,
+        state,
+        state0[0] + problem.per_trajectory,
+        problem,
+        rng,
+        orng,
+        accs,
+        stats,
+        observers,
+        records,
+        progress,
+        cancel,
+    )
     for o, acc in zip(observers, accs):
         rec = o.flush(acc)
         if rec is not None and len(rec):
@@ -236,8 +301,15 @@ def simulate(scene: Scene, threads: int | None = None, progress: bool = False) -
         from tqdm import tqdm
 
         total = scene.run["duration"] * len(scene.drives)
-        bar = tqdm(total=total, disable=None, unit="sim s", delay=1.0, leave=False, dynamic_ncols=True,
-                   bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} simulated s [{elapsed}<{remaining}]")
+        bar = tqdm(
+            total=total,
+            disable=None,
+            unit="sim s",
+            delay=1.0,
+            leave=False,
+            dynamic_ncols=True,
+            bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} simulated s [{elapsed}<{remaining}]",
+        )
     runs = []
     try:
         for index, V in enumerate(scene.drives):
@@ -259,8 +331,9 @@ def compile_kernel(problem: Problem, observers: list, kernel=None) -> float:
     return time.perf_counter() - start
 
 
-def simulate_drive(scene: Scene, V: float, index: int = 0, threads: int | None = None,
-                   progress=None) -> DriveResult:
+def simulate_drive(
+    scene: Scene, V: float, index: int = 0, threads: int | None = None, progress=None
+) -> DriveResult:
     """Run all trajectories of one drive and combine them (see :func:`simulate`).
 
     ``V`` is one drive (rad/s, finite, > 0), ``index`` (>= 0) picks the drive's random
@@ -271,7 +344,8 @@ def simulate_drive(scene: Scene, V: float, index: int = 0, threads: int | None =
     observers = problem.observers()
     compile_kernel(problem, observers)  # compile once, outside the timed threads
     seeds = np.random.SeedSequence(scene.run["seed"], spawn_key=(index,)).spawn(
-        scene.run["trajectories"])
+        scene.run["trajectories"]
+    )
     start = time.perf_counter()
     threads = threads or os.cpu_count() or 1
     if threads == 1:
@@ -279,8 +353,9 @@ def simulate_drive(scene: Scene, V: float, index: int = 0, threads: int | None =
     else:
         cancel = threading.Event()
         with ThreadPoolExecutor(max_workers=threads) as pool:
-            futures = [pool.submit(run_trajectory, problem, observers, s, progress, cancel)
-                       for s in seeds]
+            futures = [
+                pool.submit(run_trajectory, problem, observers, s, progress, cancel) for s in seeds
+            ]
             try:
                 trajs = [f.result() for f in futures]
             except BaseException:
@@ -309,8 +384,10 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
         mean_velocity=angle / sim_time,
         trajectories=len(trajs),
         counters={
-            "moving_steps": int(stats[0]), "sticks": int(stats[1]),
-            "located_stops": int(stats[2]), "rest_steps": int(stats[3]),
+            "moving_steps": int(stats[0]),
+            "sticks": int(stats[1]),
+            "located_stops": int(stats[2]),
+            "rest_steps": int(stats[3]),
             "cpu_time": sum(tr.cpu_time for tr in trajs),
         },
     )
@@ -321,23 +398,30 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
             below = sum(VelocityHistogram.times(a)[1] for a in accs)
             above = sum(VelocityHistogram.times(a)[2] for a in accs)
             result.velocity_pdf = {
-                "edges": edges, "density": times / (np.diff(edges) * sim_time),
-                "mass_below": below / sim_time, "mass_above": above / sim_time,
+                "edges": edges,
+                "density": times / (np.diff(edges) * sim_time),
+                "mass_below": below / sim_time,
+                "mass_above": above / sim_time,
             }
         elif isinstance(o, SlipRecorder):
-            per_traj = [np.concatenate(tr.records[o.name]) if tr.records[o.name]
-                        else np.zeros((0, 4)) for tr in trajs]
-            result.slips = slip_statistics(per_traj, problem.slip_threshold,
-                                           problem.slip_merge_time, problem.slip_min_size)
+            per_traj = [
+                np.concatenate(tr.records[o.name]) if tr.records[o.name] else np.zeros((0, 4))
+                for tr in trajs
+            ]
+            result.slips = slip_statistics(
+                per_traj, problem.slip_threshold, problem.slip_merge_time, problem.slip_min_size
+            )
         elif isinstance(o, FrictionCurve):
             n = len(edges) - 1
-            sums = np.sum([a[FrictionCurve.HEADER:FrictionCurve.HEADER + n] for a in accs], axis=0)
-            weights = np.sum([a[FrictionCurve.HEADER + n:] for a in accs], axis=0)
+            sums = np.sum(
+                [a[FrictionCurve.HEADER : FrictionCurve.HEADER + n] for a in accs], axis=0
+            )
+            weights = np.sum([a[FrictionCurve.HEADER + n :] for a in accs], axis=0)
             with np.errstate(invalid="ignore", divide="ignore"):
                 mean = np.where(weights > 0, sums / np.where(weights > 0, weights, 1.0), np.nan)
             result.friction_curve = {"edges": edges, "mean_friction": mean, "time": weights}
         elif isinstance(o, ForceSampler):
-            samples = [a[ForceSampler.HEADER:ForceSampler.HEADER + int(a[2])] for a in accs]
+            samples = [a[ForceSampler.HEADER : ForceSampler.HEADER + int(a[2])] for a in accs]
             result.force_samples = {"dtheta": o.dtheta, "samples": samples}
         elif isinstance(o, SensorObserver):
             recs = [r for tr in trajs for r in tr.records[o.name]]
@@ -346,10 +430,13 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
             del slips["micro_slips"], slips["excursions"]  # the detector defines its slips
             slips["definition"] = {
                 "text": "detect_slips: runs of the measured velocity (finite difference over "
-                        "window samples) at or above low_threshold that reach threshold and "
-                        "last min_duration; size = rise of the window's moving mean of theta",
-                "window": o.window, "threshold": o.thr, "low_threshold": o.low,
-                "min_duration": o.min_duration}
+                "window samples) at or above low_threshold that reach threshold and "
+                "last min_duration; size = rise of the window's moving mean of theta",
+                "window": o.window,
+                "threshold": o.thr,
+                "low_threshold": o.low,
+                "min_duration": o.min_duration,
+            }
             slips["resolution"] = o.resolution()
             result.sensor = {
                 "slips": slips,
@@ -357,7 +444,8 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
                 "record": problem.scene.sensor["record"],
                 "trajectory_seconds": trajs[0].state[0] - trajs[0].state0[0],
                 "trajectories": len(trajs),
-                "rate": o.rate, "angle_noise": o.noise,
+                "rate": o.rate,
+                "angle_noise": o.noise,
                 "dropped": int(sum(a[8] for a in accs)),
             }
     return result

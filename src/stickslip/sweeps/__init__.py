@@ -32,5 +32,13 @@ from .point import run_point
 from .run import SweepOutcome, run_sweep
 from .table import plot_sweep, read_table
 
-__all__ = ["SweepPlan", "SweepOutcome", "plan_sweep", "run_sweep", "run_point", "read_table",
-           "plot_sweep", "split_sets"]
+__all__ = [
+    "SweepPlan",
+    "SweepOutcome",
+    "plan_sweep",
+    "run_sweep",
+    "run_point",
+    "read_table",
+    "plot_sweep",
+    "split_sets",
+]

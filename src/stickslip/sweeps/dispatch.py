@@ -38,18 +38,25 @@ def connect(scheduler: str | None, workers: int | None, timeout: float):
         n = workers or os.cpu_count() or 1
         # one single-threaded process per core: a point runs on one thread (numbers do not
         # depend on it) and the numba kernels compile once per process
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=":0")
+        cluster = LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
+        )
         return Client(cluster), cluster
     try:
         client = Client(scheduler, timeout=timeout)
     except ValueError as exc:
-        raise SceneError(f"--scheduler {scheduler!r}: not an address ({_first_line(exc)}): "
-                         "allowed are tcp://HOST:PORT (or another dask address), local and "
-                         "sequential", "scheduler") from None
+        raise SceneError(
+            f"--scheduler {scheduler!r}: not an address ({_first_line(exc)}): "
+            "allowed are tcp://HOST:PORT (or another dask address), local and "
+            "sequential",
+            "scheduler",
+        ) from None
     except (OSError, TimeoutError) as exc:
-        raise SceneError(f"--scheduler {scheduler!r}: cannot reach the scheduler within "
-                         f"{timeout:g} s ({_first_line(exc)})", "scheduler") from None
+        raise SceneError(
+            f"--scheduler {scheduler!r}: cannot reach the scheduler within "
+            f"{timeout:g} s ({_first_line(exc)})",
+            "scheduler",
+        ) from None
     try:
         _check_workers(client, scheduler)
     except BaseException:
@@ -77,14 +84,20 @@ def _check_workers(client, scheduler: str) -> None:
     try:
         versions = client.run(_stickslip_version)
     except Exception as exc:
-        raise SceneError(f"--scheduler {scheduler!r}: a worker cannot run stickslip "
-                         f"({type(exc).__name__}: {_first_line(exc)}); "
-                         "install stickslip[distributed] on every worker", "scheduler") from None
+        raise SceneError(
+            f"--scheduler {scheduler!r}: a worker cannot run stickslip "
+            f"({type(exc).__name__}: {_first_line(exc)}); "
+            "install stickslip[distributed] on every worker",
+            "scheduler",
+        ) from None
     other = {w: v for w, v in versions.items() if v != __version__}
     if other:
         w, v = next(iter(other.items()))
-        raise SceneError(f"--scheduler {scheduler!r}: worker {w} runs stickslip {v}, this is "
-                         f"{__version__}: install the same version on every worker", "scheduler")
+        raise SceneError(
+            f"--scheduler {scheduler!r}: worker {w} runs stickslip {v}, this is "
+            f"{__version__}: install the same version on every worker",
+            "scheduler",
+        )
 
 
 def dispatch_local(todo, plan, task, on_record):
@@ -121,8 +134,9 @@ def dispatch_dask(todo, plan, task, on_record, client):
             if index is None:
                 return
             # pure=False: every submission runs; the key names the point on the dashboard
-            fut = client.submit(task, plan.payload(index), key=f"stickslip-point-{index}-{token}",
-                                pure=False)
+            fut = client.submit(
+                task, plan.payload(index), key=f"stickslip-point-{index}-{token}", pure=False
+            )
             running[fut] = index
             done.add(fut)
 

@@ -51,7 +51,9 @@ def _expand_range(key: str, text: str) -> list[float]:
     return [float(v) for v in values]
 
 
-def split_sets(sets: Sequence[str] | Mapping[str, Any] | None) -> tuple[dict[str, Any], dict[str, list]]:
+def split_sets(
+    sets: Sequence[str] | Mapping[str, Any] | None,
+) -> tuple[dict[str, Any], dict[str, list]]:
     """Split overrides into fixed values and swept lists.
 
     Parameters
@@ -134,15 +136,24 @@ class SweepPlan:
 
     def manifest(self) -> dict:
         """What ``sweep.json`` holds: a re-run into the same folder must match it."""
-        return {"version": MANIFEST_VERSION, "solver": self.solver, "keys": list(self.keys),
-                "values": {k: list(v) for k, v in self.values.items()},
-                "points": len(self.points), "scene": self.base.to_dict()}
+        return {
+            "version": MANIFEST_VERSION,
+            "solver": self.solver,
+            "keys": list(self.keys),
+            "values": {k: list(v) for k, v in self.values.items()},
+            "points": len(self.points),
+            "scene": self.base.to_dict(),
+        }
 
     def payload(self, index: int) -> dict:
         """What a task receives for point ``index`` (plain data: a remote worker has no scene file)."""
         p = self.points[index]
-        return {"index": index, "solver": self.solver, "parameters": dict(p["parameters"]),
-                "scene": p["scene"].to_dict()}
+        return {
+            "index": index,
+            "solver": self.solver,
+            "parameters": dict(p["parameters"]),
+            "scene": p["scene"].to_dict(),
+        }
 
 
 def _describe(parameters: Mapping[str, Any]) -> str:
@@ -150,9 +161,11 @@ def _describe(parameters: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={v!r}" for k, v in parameters.items()) or "no swept key"
 
 
-def plan_sweep(scene: str | Path | Mapping[str, Any] | Scene,
-               sets: Sequence[str] | Mapping[str, Any] | None = None,
-               solver: str = "mc") -> SweepPlan:
+def plan_sweep(
+    scene: str | Path | Mapping[str, Any] | Scene,
+    sets: Sequence[str] | Mapping[str, Any] | None = None,
+    solver: str = "mc",
+) -> SweepPlan:
     """Expand and validate every point of a sweep, before anything runs.
 
     Parameters
@@ -186,8 +199,10 @@ def plan_sweep(scene: str | Path | Mapping[str, Any] | Scene,
     keys = tuple(swept)
     count = math.prod(len(v) for v in swept.values())
     if count > MAX_POINTS:
-        raise SceneError(f"the sweep has {count} points: at most {MAX_POINTS} are allowed "
-                         "(split it into several sweeps)")
+        raise SceneError(
+            f"the sweep has {count} points: at most {MAX_POINTS} are allowed "
+            "(split it into several sweeps)"
+        )
     points = []
     for index, combo in enumerate(itertools.product(*swept.values())):
         parameters = dict(zip(keys, combo))

@@ -40,18 +40,28 @@ def _worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def error_record(payload: Mapping[str, Any], exc: BaseException, wall_time: float = float("nan"),
-                 where: str | None = None) -> dict:
+def error_record(
+    payload: Mapping[str, Any],
+    exc: BaseException,
+    wall_time: float = float("nan"),
+    where: str | None = None,
+) -> dict:
     """The summary.json of a point that failed: its parameters, the error and its traceback."""
     return {
         "point": {
-            "index": payload["index"], "parameters": dict(payload["parameters"]),
-            "solver": payload["solver"], "status": "error",
+            "index": payload["index"],
+            "parameters": dict(payload["parameters"]),
+            "solver": payload["solver"],
+            "status": "error",
             "error": f"{type(exc).__name__}: {exc}".splitlines()[0],
             "traceback": "".join(traceback.format_exception(exc)),
-            "wall_time": wall_time, "worker": where or _worker_name(), "warnings": [],
-            "seed": {"entropy": payload["scene"].get("run", {}).get("seed"),
-                     "spawn_key": [payload["index"]]},
+            "wall_time": wall_time,
+            "worker": where or _worker_name(),
+            "warnings": [],
+            "seed": {
+                "entropy": payload["scene"].get("run", {}).get("seed"),
+                "spawn_key": [payload["index"]],
+            },
         },
         "scene": payload["scene"],
         "runs": [],
@@ -76,8 +86,10 @@ def run_point(payload: Mapping[str, Any]) -> dict:
     """
     start = time.perf_counter()
     try:
-        with warnings.catch_warnings(record=True) as caught, \
-                np.errstate(all="warn", under="ignore"):
+        with (
+            warnings.catch_warnings(record=True) as caught,
+            np.errstate(all="warn", under="ignore"),
+        ):
             # the same floating-point and warning rules in this process as on any worker
             warnings.simplefilter("always")
             scene = load_scene(payload["scene"])
@@ -86,9 +98,13 @@ def run_point(payload: Mapping[str, Any]) -> dict:
         return error_record(payload, exc, time.perf_counter() - start)
     messages = list(dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught))
     point = {
-        "index": payload["index"], "parameters": dict(payload["parameters"]),
-        "solver": payload["solver"], "status": "ok", "error": None,
-        "wall_time": time.perf_counter() - start, "worker": _worker_name(),
+        "index": payload["index"],
+        "parameters": dict(payload["parameters"]),
+        "solver": payload["solver"],
+        "status": "ok",
+        "error": None,
+        "wall_time": time.perf_counter() - start,
+        "worker": _worker_name(),
         "warnings": messages,
         "seed": {"entropy": scene.run["seed"], "spawn_key": [payload["index"]]},
     }

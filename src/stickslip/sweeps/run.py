@@ -57,11 +57,14 @@ def _prepare_out(out: Path, plan: SweepPlan) -> None:
             what = [k for k in manifest if old.get(k) != manifest[k]]
             raise SceneError(
                 f"--out {str(out)!r} holds another sweep (its {', '.join(what)} differ): "
-                "give the same scene, --set and --solver to resume it, or a new --out")
+                "give the same scene, --set and --solver to resume it, or a new --out"
+            )
         return
     if out.exists() and any(out.iterdir()):
-        raise SceneError(f"--out {str(out)!r} is a folder with files and no sweep.json: "
-                         "give a new or empty folder")
+        raise SceneError(
+            f"--out {str(out)!r} is a folder with files and no sweep.json: "
+            "give a new or empty folder"
+        )
     _write_json(mpath, manifest)
 
 
@@ -93,16 +96,30 @@ def _progress_bar(total: int, progress: bool):
     """A tqdm bar of the points (shown on a terminal when ``progress``)."""
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="point", disable=None if progress else True, leave=False,
-                dynamic_ncols=True, desc="sweep",
-                bar_format="{l_bar}{bar}| {n}/{total} points [{elapsed}<{remaining}]{postfix}")
+    return tqdm(
+        total=total,
+        unit="point",
+        disable=None if progress else True,
+        leave=False,
+        dynamic_ncols=True,
+        desc="sweep",
+        bar_format="{l_bar}{bar}| {n}/{total} points [{elapsed}<{remaining}]{postfix}",
+    )
 
 
-def run_sweep(scene: str | Path | Mapping[str, Any] | Scene,
-              grid: Sequence[str] | Mapping[str, Any] | None = None, *,
-              solver: str = "mc", scheduler: str | None = None, workers: int | None = None,
-              out: str | Path, timeout: float = 10.0, figures: bool = True,
-              progress: bool = True, task: Callable[[dict], dict] | None = None) -> SweepOutcome:
+def run_sweep(
+    scene: str | Path | Mapping[str, Any] | Scene,
+    grid: Sequence[str] | Mapping[str, Any] | None = None,
+    *,
+    solver: str = "mc",
+    scheduler: str | None = None,
+    workers: int | None = None,
+    out: str | Path,
+    timeout: float = 10.0,
+    figures: bool = True,
+    progress: bool = True,
+    task: Callable[[dict], dict] | None = None,
+) -> SweepOutcome:
     """Run every point of a sweep, one task each, and write the table and figure.
 
     Parameters
@@ -141,12 +158,16 @@ def run_sweep(scene: str | Path | Mapping[str, Any] | Scene,
         Before any task: invalid keys or values, a bad ``workers``, an ``out`` that holds other
         files or another sweep, missing libraries, or an unreachable scheduler.
     """
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
-                                or workers < 1):
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+    ):
         raise SceneError(f"--workers = {workers!r}: must be an integer >= 1", "workers")
     if workers is not None and scheduler not in (None, "local"):
-        raise SceneError("--workers applies to the local cluster only: a remote scheduler's "
-                         "workers are started with `dask worker`", "workers")
+        raise SceneError(
+            "--workers applies to the local cluster only: a remote scheduler's "
+            "workers are started with `dask worker`",
+            "workers",
+        )
     if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
         raise SceneError(f"--timeout = {timeout!r}: must be a number of seconds > 0", "timeout")
     plan = plan_sweep(scene, grid, solver)
@@ -155,8 +176,9 @@ def run_sweep(scene: str | Path | Mapping[str, Any] | Scene,
     remote = scheduler not in (None, "local", "sequential")
     connection = connect(scheduler, None, timeout) if remote else None  # before any file
     try:
-        return _run(plan, out, task or run_point, scheduler, workers, timeout, figures, progress,
-                    connection)
+        return _run(
+            plan, out, task or run_point, scheduler, workers, timeout, figures, progress, connection
+        )
     finally:
         if connection is not None:
             connection[0].close()
@@ -166,8 +188,11 @@ def _run(plan, out, task, scheduler, workers, timeout, figures, progress, connec
     """Dispatch the points not yet finished into ``out``, then write the table and figure
     (also after an interrupt: every finished point is kept)."""
     _prepare_out(out, plan)
-    done = [i for i in range(len(plan.points))
-            if (read_point(out, i) or {}).get("point", {}).get("status") == "ok"]
+    done = [
+        i
+        for i in range(len(plan.points))
+        if (read_point(out, i) or {}).get("point", {}).get("status") == "ok"
+    ]
     finished = set(done)
     todo = [i for i in range(len(plan.points)) if i not in finished]
     counts = {"computed": 0, "failed": 0}

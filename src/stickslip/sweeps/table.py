@@ -16,9 +16,15 @@ __all__ = ["TABLE_SCALARS", "build_table", "write_table", "read_table", "plot_sw
 QUANTILE_KEYS = ("0.1", "0.25", "0.5", "0.75", "0.9")
 #: The summary scalars of a row.
 TABLE_SCALARS = (
-    "stuck_fraction", "mean_velocity", "mean_velocity_over_V", "simulated_time",
-    "slip_count", *(f"slip_duration_q{q}" for q in QUANTILE_KEYS),
-    *(f"slip_size_q{q}" for q in QUANTILE_KEYS), "solver_unknowns", "solver_residual",
+    "stuck_fraction",
+    "mean_velocity",
+    "mean_velocity_over_V",
+    "simulated_time",
+    "slip_count",
+    *(f"slip_duration_q{q}" for q in QUANTILE_KEYS),
+    *(f"slip_size_q{q}" for q in QUANTILE_KEYS),
+    "solver_unknowns",
+    "solver_residual",
     "solver_wall_time",
 )
 
@@ -29,14 +35,27 @@ def _row(record: dict | None, index: int, plan: SweepPlan) -> dict:
     row: dict[str, Any] = {"index": index, **params}
     if "V" not in params:
         row["V"] = plan.points[index]["scene"].drives[0]
-    row.update({"status": "pending", "error": None, "wall_time": math.nan, "worker": None,
-                "solver_form": None, "warnings": 0})
+    row.update(
+        {
+            "status": "pending",
+            "error": None,
+            "wall_time": math.nan,
+            "worker": None,
+            "solver_form": None,
+            "warnings": 0,
+        }
+    )
     row.update({k: math.nan for k in TABLE_SCALARS})
     if record is None:
         return row
     point = record["point"]
-    row.update(status=point["status"], error=point["error"], worker=point.get("worker"),
-               wall_time=_num(point.get("wall_time")), warnings=len(point.get("warnings", [])))
+    row.update(
+        status=point["status"],
+        error=point["error"],
+        worker=point.get("worker"),
+        wall_time=_num(point.get("wall_time")),
+        warnings=len(point.get("warnings", [])),
+    )
     if not record.get("runs"):
         return row
     run = record["runs"][0]
@@ -95,8 +114,12 @@ def read_table(out: str | Path):
 
 
 #: The scalars of the figure, with their axis labels.
-FIGURE_SCALARS = (("stuck_fraction", "stuck fraction"), ("mean_velocity_over_V", "<v>/V"),
-                  ("slip_count", "slips"), ("slip_duration_q0.5", "median slip duration (s)"))
+FIGURE_SCALARS = (
+    ("stuck_fraction", "stuck fraction"),
+    ("mean_velocity_over_V", "<v>/V"),
+    ("slip_count", "slips"),
+    ("slip_duration_q0.5", "median slip duration (s)"),
+)
 
 
 def _label(key: str) -> str:
@@ -141,11 +164,18 @@ def plot_sweep(table, keys: Sequence[str], path: str | Path | None = None):
     for ax, (col, label) in zip(axs[0], scalars):
         for name, group in groups:
             name = name if isinstance(name, tuple) else (name,)
-            lab = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
-                            for k, v in zip(others, name))
+            lab = ", ".join(
+                f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in zip(others, name)
+            )
             group = group.sort_values(xkey)
-            ax.plot(group[xkey].astype(float), group[col].astype(float), "o-", ms=3, lw=1,
-                    label=lab or None)
+            ax.plot(
+                group[xkey].astype(float),
+                group[col].astype(float),
+                "o-",
+                ms=3,
+                lw=1,
+                label=lab or None,
+            )
         if logx:
             ax.set_xscale("log")
         if col.startswith("slip_duration") and (table[col].astype(float) > 0).any():
@@ -155,8 +185,9 @@ def plot_sweep(table, keys: Sequence[str], path: str | Path | None = None):
     if others and len(groups) <= 12:
         axs[0, -1].legend(fontsize=7)
     failed = int((table["status"] != "ok").sum())
-    fig.suptitle(f"{len(table)} points" + (f", {failed} not ok (gaps)" if failed else ""),
-                 fontsize=9)
+    fig.suptitle(
+        f"{len(table)} points" + (f", {failed} not ok (gaps)" if failed else ""), fontsize=9
+    )
     fig.tight_layout()
     if path is not None:
         write_atomic(Path(path), lambda tmp: fig.savefig(tmp, dpi=110, format="png"))

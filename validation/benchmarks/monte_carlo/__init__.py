@@ -40,12 +40,41 @@ matched-accuracy study), :mod:`.report` (the JSON report and the matched figure)
 """
 
 from validation.benchmarks.monte_carlo.runs import (  # noqa: F401
-    DT_FACTORS, EFFECTS, OBSERVE, PRESET, REPORT, S_RESOLVED, SCALARS, TARGET, THREADS, compare,
-    compile_fixed, fit_l1_order, fit_order, metrics_of, per_trajectory, run, scene_for)
+    DT_FACTORS,
+    EFFECTS,
+    OBSERVE,
+    PRESET,
+    REPORT,
+    S_RESOLVED,
+    SCALARS,
+    TARGET,
+    THREADS,
+    compare,
+    compile_fixed,
+    fit_l1_order,
+    fit_order,
+    metrics_of,
+    per_trajectory,
+    run,
+    scene_for,
+)
 from validation.benchmarks.monte_carlo.breakdown import (  # noqa: F401
-    BEFORE_NS, TARGET_NS, breakdown, breakdown_rows)
+    BEFORE_NS,
+    TARGET_NS,
+    breakdown,
+    breakdown_rows,
+)
 from validation.benchmarks.monte_carlo.matched import (  # noqa: F401
-    MATCHED, MATCHED_TRAJECTORIES, matched_errors, matched_study, with_constants)
+    MATCHED,
+    MATCHED_TRAJECTORIES,
+    matched_errors,
+    matched_study,
+    with_constants,
+)
 from validation.benchmarks.monte_carlo.report import (  # noqa: F401
-    main_matched, matched_figure, report_lock, write_atomic)
+    main_matched,
+    matched_figure,
+    report_lock,
+    write_atomic,
+)
 from validation.benchmarks.monte_carlo.full import run_full  # noqa: F401

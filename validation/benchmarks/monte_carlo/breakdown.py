@@ -21,9 +21,11 @@ from validation.benchmarks.benchlib import load
 from validation.benchmarks.monte_carlo.runs import scene_for
 
 
-BEFORE_NS = {1e-3: {"velocity_pdf,slips": 204.0, "none": 149.0},
-             1e-2: {"velocity_pdf,slips": 196.0, "none": 142.0},
-             1e-1: {"velocity_pdf,slips": 176.0, "none": 130.0}}
+BEFORE_NS = {
+    1e-3: {"velocity_pdf,slips": 204.0, "none": 149.0},
+    1e-2: {"velocity_pdf,slips": 196.0, "none": 142.0},
+    1e-1: {"velocity_pdf,slips": 176.0, "none": 130.0},
+}
 #: the target of issue 22: ns CPU per moving step with the velocity histogram on
 TARGET_NS = 100.0
 
@@ -59,8 +61,12 @@ def breakdown_rows(quick, repeats):
                     cpu = time.thread_time() - c0
                     best = cpu if best is None else min(best, cpu)
                 n = stats[0] + (stats[1] if kind == "plain" else 0)
-                row[kind] = {"ns_per_step": 1e9 * best / n, "steps": int(n),
-                             "moving_steps": int(stats[0]), "events": int(stats[1])}
+                row[kind] = {
+                    "ns_per_step": 1e9 * best / n,
+                    "steps": int(n),
+                    "moving_steps": int(stats[0]),
+                    "events": int(stats[1]),
+                }
             out.append(row)
     return out
 
@@ -72,8 +78,14 @@ def _rows_from(tree, quick):
     if tree is not None:
         env["PYTHONPATH"] = str(Path(tree).resolve() / "src")
     args = [sys.executable, "-m", "validation.benchmarks.monte_carlo", "--breakdown-rows"]
-    done = subprocess.run(args + (["--quick"] if quick else []), env=env, check=True,
-                          capture_output=True, text=True, cwd=ROOT)
+    done = subprocess.run(
+        args + (["--quick"] if quick else []),
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
@@ -82,8 +94,10 @@ def breakdown(quick, against=None):
     of the package, e.g. the commit before a change), that checkout's kernel is measured by the
     same code in alternating fresh processes, this tree's and its, and printed beside."""
     repeats = 1 if quick else 3
-    print("  cost breakdown, one thread, thread cpu (ns per moving step | plain: per step incl. "
-          f"stuck steps), min of {repeats}; {load()}:")
+    print(
+        "  cost breakdown, one thread, thread cpu (ns per moving step | plain: per step incl. "
+        f"stuck steps), min of {repeats}; {load()}:"
+    )
     if against is None:
         out = breakdown_rows(quick, repeats)
         base = None
@@ -92,8 +106,10 @@ def breakdown(quick, against=None):
         for _ in range(repeats):
             runs["this"].append(_rows_from(None, quick))
             runs["against"].append(_rows_from(against, quick))
-        out, base = ([min(rs, key=lambda r: r[kind]["ns_per_step"]) for rs in zip(*runs[key])]
-                     for key, kind in (("this", "ours"), ("against", "ours")))
+        out, base = (
+            [min(rs, key=lambda r: r[kind]["ns_per_step"]) for rs in zip(*runs[key])]
+            for key, kind in (("this", "ours"), ("against", "ours"))
+        )
         for row, rs in zip(out, zip(*runs["this"])):  # the plain loop: min over this tree's runs
             row["plain"] = min((r["plain"] for r in rs), key=lambda c: c["ns_per_step"])
         print(f"    (alternating fresh processes, this tree and {against}; {load()})")
@@ -105,14 +121,19 @@ def breakdown(quick, against=None):
         if base is not None:
             row["against"] = str(against)
             row["ours_against_ns_per_step"] = base[i]["ours"]["ns_per_step"]
-        print(f"    V={V:g} observe={row['observe']:<19} ours {row['ours']['ns_per_step']:6.0f}"
-              + ("" if base is None else f" (against {base[i]['ours']['ns_per_step']:.0f})")
-              + ("" if before is None else f" (before issue 22 {before:.0f})")
-              + f"   plain {row['plain']['ns_per_step']:6.0f}"
-              f" ({row['plain']['moving_steps']} moving of {row['plain']['steps']})"
-              + ("" if "velocity_pdf" not in row["observe"] else
-                 f"   target {TARGET_NS:.0f}: "
-                 f"{'met' if row['ours']['ns_per_step'] <= TARGET_NS else 'not met'}"))
+        print(
+            f"    V={V:g} observe={row['observe']:<19} ours {row['ours']['ns_per_step']:6.0f}"
+            + ("" if base is None else f" (against {base[i]['ours']['ns_per_step']:.0f})")
+            + ("" if before is None else f" (before issue 22 {before:.0f})")
+            + f"   plain {row['plain']['ns_per_step']:6.0f}"
+            f" ({row['plain']['moving_steps']} moving of {row['plain']['steps']})"
+            + (
+                ""
+                if "velocity_pdf" not in row["observe"]
+                else f"   target {TARGET_NS:.0f}: "
+                f"{'met' if row['ours']['ns_per_step'] <= TARGET_NS else 'not met'}"
+            )
+        )
     return out
 
 

@@ -17,21 +17,36 @@ from validation.benchmarks.monte_carlo.runs import REPORT
 
 def parser() -> argparse.ArgumentParser:
     """The benchmark's options."""
-    ap = argparse.ArgumentParser(prog="python -m validation.benchmarks.monte_carlo",
-                                 description=DOC.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m validation.benchmarks.monte_carlo", description=DOC.splitlines()[0]
+    )
     ap.add_argument("--quick", action="store_true", help="short runs (< ~2 min)")
-    ap.add_argument("--matched", type=float, nargs="+", metavar="V",
-                    help="only the matched-accuracy work-precision study at these V "
-                    f"(of {', '.join(f'{v:g}' for v in MATCHED)}), merged into the JSON")
-    ap.add_argument("--breakdown", action="store_true",
-                    help="only the cost breakdown (ns per step, ours and the plain loop side by "
-                    "side, with and without observers), merged into the JSON")
-    ap.add_argument("--against", metavar="CHECKOUT",
-                    help="with --breakdown: also measure the kernel of another checkout of the "
-                    "package (its src/), alternating fresh processes with this one")
+    ap.add_argument(
+        "--matched",
+        type=float,
+        nargs="+",
+        metavar="V",
+        help="only the matched-accuracy work-precision study at these V "
+        f"(of {', '.join(f'{v:g}' for v in MATCHED)}), merged into the JSON",
+    )
+    ap.add_argument(
+        "--breakdown",
+        action="store_true",
+        help="only the cost breakdown (ns per step, ours and the plain loop side by "
+        "side, with and without observers), merged into the JSON",
+    )
+    ap.add_argument(
+        "--against",
+        metavar="CHECKOUT",
+        help="with --breakdown: also measure the kernel of another checkout of the "
+        "package (its src/), alternating fresh processes with this one",
+    )
     ap.add_argument("--breakdown-rows", action="store_true", help=argparse.SUPPRESS)
-    ap.add_argument("--redraw", action="store_true",
-                    help="recompute the matched-accuracy ratios from the JSON and redraw")
+    ap.add_argument(
+        "--redraw",
+        action="store_true",
+        help="recompute the matched-accuracy ratios from the JSON and redraw",
+    )
     return ap
 
 
@@ -51,7 +66,9 @@ def main(argv=None) -> int:
     if args.matched:
         bad = [v for v in args.matched if v not in MATCHED]
         if bad:
-            ap.error(f"--matched {bad[0]:g}: V must be one of {', '.join(f'{v:g}' for v in MATCHED)}")
+            ap.error(
+                f"--matched {bad[0]:g}: V must be one of {', '.join(f'{v:g}' for v in MATCHED)}"
+            )
         return main_matched(args.matched, quick)
     return run_full(quick)
 
@@ -71,4 +88,3 @@ def run_breakdown(quick, against) -> int:
         write_atomic(REPORT, report)
     print(f"  wrote {REPORT}")
     return 0
-

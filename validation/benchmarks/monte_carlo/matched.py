@@ -21,9 +21,11 @@ PDF_RANGE = (0.005, 0.995)
 #: dt factors. Chosen so each V stays under ~3 min CPU at full size.
 #: dt / auto: coarse levels too, whose errors stand above the noise floors, so that each
 #: method's error-cost curve is measured where it is not hidden in noise.
-MATCHED = {1e-3: (2e6, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25)),
-           1e-2: (4e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25)),
-           1e-1: (1e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25))}
+MATCHED = {
+    1e-3: (2e6, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25)),
+    1e-2: (4e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25)),
+    1e-1: (1e5, 16, (16.0, 8.0, 4.0, 2.0, 1.0, 0.5), (4.0, 2.0, 1.0, 0.25)),
+}
 #: the matched study runs MATCHED's simulated time times this: the plain loop's errors at
 #: auto/4 (0.002-0.004 in L1, 0.04-0.7 % in the stuck fraction) then stand above the noise
 MATCHED_SCALE = 6.0
@@ -37,8 +39,11 @@ MATCHED_TRAJECTORIES = 16
 
 def reference_constants():
     """The constants of the matched study's reference (see :data:`MATCHED_REF_C_NOISE`)."""
-    return {"C_NOISE": MATCHED_REF_C_NOISE, "C_NOISE_RELEASE": MATCHED_REF_C_NOISE,
-            "C_RELEASE_FLOOR": MATCHED_REF_C_NOISE ** 2}
+    return {
+        "C_NOISE": MATCHED_REF_C_NOISE,
+        "C_NOISE_RELEASE": MATCHED_REF_C_NOISE,
+        "C_RELEASE_FLOOR": MATCHED_REF_C_NOISE**2,
+    }
 
 
 def moving_pdf(out):
@@ -70,9 +75,14 @@ def worst_bin(a, ref):
     da, dr = np.asarray(pa["density"]), np.asarray(pr["density"])
     run_ = ref["problem"].scene.run
     edges = log_edges(run_["v_min"], run_["v_max"], run_["bins_per_decade"])
-    mref = MonteCarloReference(V=ref["problem"].V, dt=ref["dt"], duration=0.0,
-                               stuck_fractions=np.asarray(pr["stuck_fraction"]),
-                               densities=dr, edges=edges)
+    mref = MonteCarloReference(
+        V=ref["problem"].V,
+        dt=ref["dt"],
+        duration=0.0,
+        stuck_fractions=np.asarray(pr["stuck_fraction"]),
+        densities=dr,
+        edges=edges,
+    )
     mask = mref.bulk()
     ma, mr = da.mean(0)[mask], dr.mean(0)[mask]
     sig = np.hypot(da.std(0, ddof=1)[mask] / math.sqrt(len(da)), mref.velocity_pdf_sem[mask]) / mr
@@ -81,10 +91,15 @@ def worst_bin(a, ref):
     i = int(np.argmax(np.abs(rel)))
     bias = np.sqrt(np.maximum(rel * rel - sig * sig, 0.0))
     j = int(np.argmax(bias))
-    return {"worst_bin": float(abs(rel[i])), "worst_bin_signed": float(rel[i]),
-            "worst_bin_v": float(mid[i]), "worst_bin_z": float(rel[i] / sig[i]),
-            "worst_bin_bias": float(bias[j]), "worst_bin_bias_v": float(mid[j]),
-            "worst_bin_se": float(sig[j])}
+    return {
+        "worst_bin": float(abs(rel[i])),
+        "worst_bin_signed": float(rel[i]),
+        "worst_bin_v": float(mid[i]),
+        "worst_bin_z": float(rel[i] / sig[i]),
+        "worst_bin_bias": float(bias[j]),
+        "worst_bin_bias_v": float(mid[j]),
+        "worst_bin_se": float(sig[j]),
+    }
 
 
 def matched_errors(a, ref):
@@ -111,23 +126,32 @@ def matched_errors(a, ref):
     names = [f"T{q:g}" for q in SLIP_QUANTILES] + [f"S{q:g}" for q in SLIP_QUANTILES]
     sa, sr = a["total"]["stuck_fraction"], ref["total"]["stuck_fraction"]
     # standard error of the relative stuck-fraction difference, independent runs
-    ssa, ssr = (np.std(x["per_traj"][0]["stuck_fraction"], ddof=1)
-                / math.sqrt(len(x["per_traj"][0]["stuck_fraction"])) for x in (a, ref))
+    ssa, ssr = (
+        np.std(x["per_traj"][0]["stuck_fraction"], ddof=1)
+        / math.sqrt(len(x["per_traj"][0]["stuck_fraction"]))
+        for x in (a, ref)
+    )
     stuck_se = math.hypot(ssa, ssr) / sr
     # the part of each quantile difference above its noise, as for the L1 (the largest of 8
     # noisy differences is mostly noise)
     qbias = np.sqrt(np.maximum(dq * dq - se * se, 0.0))
-    return {"L1_99": l1, "L1_99_noise": floor, "L1_99_bias": bias,
-            "quantile_log_ratio": dict(zip(names, dq.tolist())),
-            "quantile_se": dict(zip(names, se.tolist())),
-            "max_quantile": float(np.max(np.abs(dq))),
-            "max_quantile_se": float(se[int(np.argmax(np.abs(dq)))]),
-            "max_quantile_bias": float(np.max(qbias)),
-            "stuck_rel": (sa - sr) / sr, "stuck_rel_se": stuck_se,
-            "stuck_bias": math.sqrt(max(((sa - sr) / sr) ** 2 - stuck_se ** 2, 0.0)),
-            "slips": int(sum(map(len, ga))), "ref_slips": int(sum(map(len, gr))),
-            **worst_bin(a, ref),
-            "worst": max(bias, float(np.max(qbias)))}
+    return {
+        "L1_99": l1,
+        "L1_99_noise": floor,
+        "L1_99_bias": bias,
+        "quantile_log_ratio": dict(zip(names, dq.tolist())),
+        "quantile_se": dict(zip(names, se.tolist())),
+        "max_quantile": float(np.max(np.abs(dq))),
+        "max_quantile_se": float(se[int(np.argmax(np.abs(dq)))]),
+        "max_quantile_bias": float(np.max(qbias)),
+        "stuck_rel": (sa - sr) / sr,
+        "stuck_rel_se": stuck_se,
+        "stuck_bias": math.sqrt(max(((sa - sr) / sr) ** 2 - stuck_se**2, 0.0)),
+        "slips": int(sum(map(len, ga))),
+        "ref_slips": int(sum(map(len, gr))),
+        **worst_bin(a, ref),
+        "worst": max(bias, float(np.max(qbias))),
+    }
 
 
 def cost_at(points, error):
@@ -162,28 +186,39 @@ def add_speedups(study):
     the slip quantiles' errors are often at their noise) and on the worst P(v) bin's bias
     (``speedup_worst_bin``)."""
     lv = study["levels"]
-    for key, err in (("speedup_at_matched_accuracy", "worst"), ("speedup_L1_only", "L1_99_bias"),
-                     ("speedup_worst_bin", "worst_bin_bias")):
+    for key, err in (
+        ("speedup_at_matched_accuracy", "worst"),
+        ("speedup_L1_only", "L1_99_bias"),
+        ("speedup_worst_bin", "worst_bin_bias"),
+    ):
         plain = [(r[err], r["cpu_per_1e5s"]) for r in lv if r["kind"] == "plain"]
         out = []
         for r in lv:
             if r["kind"] != "ours":
                 continue
             c, extra = cost_at(plain, r[err])
-            out.append({"factor": r["factor"], "error": r[err],
-                        "ours_cpu_per_1e5s": r["cpu_per_1e5s"], "plain_cpu_per_1e5s": c,
-                        "plain_over_ours": None if c is None else c / r["cpu_per_1e5s"],
-                        "extrapolated": extra})
+            out.append(
+                {
+                    "factor": r["factor"],
+                    "error": r[err],
+                    "ours_cpu_per_1e5s": r["cpu_per_1e5s"],
+                    "plain_cpu_per_1e5s": c,
+                    "plain_over_ours": None if c is None else c / r["cpu_per_1e5s"],
+                    "extrapolated": extra,
+                }
+            )
         study[key] = out
 
 
 #: the error measures of the matched comparison: (error, its noise, how many noises make it
 #: measured). The L1 bias counts once it reaches the L1 noise floor (the expected L1 of pure
 #: noise); the stuck-fraction and quantile biases at 2 standard errors.
-ERROR_MEASURES = {"L1 P(v)": ("L1_99_bias", "L1_99_noise", 1.0),
-                  "worst bin P(v)": ("worst_bin_bias", "worst_bin_se", 2.0),
-                  "stuck fraction": ("stuck_bias", "stuck_rel_se", 2.0),
-                  "slip quantiles": ("max_quantile_bias", "max_quantile_se", 2.0)}
+ERROR_MEASURES = {
+    "L1 P(v)": ("L1_99_bias", "L1_99_noise", 1.0),
+    "worst bin P(v)": ("worst_bin_bias", "worst_bin_se", 2.0),
+    "stuck fraction": ("stuck_bias", "stuck_rel_se", 2.0),
+    "slip quantiles": ("max_quantile_bias", "max_quantile_se", 2.0),
+}
 
 
 def add_plain_level_speedups(study):
@@ -200,11 +235,18 @@ def add_plain_level_speedups(study):
             if r["kind"] != "plain" or r["factor"] not in (1.0, 0.25):
                 continue
             c, extra = cost_at(ours, r[err])
-            rows.append({"plain_factor": r["factor"], "error": r[err], "noise": r[noise],
-                         "resolved": bool(r[err] >= n_sig * r[noise] and r[err] > 0),
-                         "plain_cpu": r["cpu_per_1e5s"], "ours_cpu": c,
-                         "plain_over_ours": None if c is None else r["cpu_per_1e5s"] / c,
-                         "extrapolated": extra})
+            rows.append(
+                {
+                    "plain_factor": r["factor"],
+                    "error": r[err],
+                    "noise": r[noise],
+                    "resolved": bool(r[err] >= n_sig * r[noise] and r[err] > 0),
+                    "plain_cpu": r["cpu_per_1e5s"],
+                    "ours_cpu": c,
+                    "plain_over_ours": None if c is None else r["cpu_per_1e5s"] / c,
+                    "extrapolated": extra,
+                }
+            )
         out[measure] = rows
     study["at_plain_levels"] = out
 
@@ -231,9 +273,12 @@ def matched_study(V, quick):
     T = T * MATCHED_SCALE / (20 if quick else 1)
     N = MATCHED_TRAJECTORIES
     auto = automatic_dt(scene_for(V, 1e3), V)
-    print(f"\n[matched accuracy] V={V:g}: auto dt {auto:.4g} s, {T:g} simulated s per level, {N} "
-          f"trajectories, reference = ours at auto/{div} with C_NOISE and C_NOISE_RELEASE x "
-          f"{MATCHED_REF_C_NOISE:g}; {load()}", flush=True)
+    print(
+        f"\n[matched accuracy] V={V:g}: auto dt {auto:.4g} s, {T:g} simulated s per level, {N} "
+        f"trajectories, reference = ours at auto/{div} with C_NOISE and C_NOISE_RELEASE x "
+        f"{MATCHED_REF_C_NOISE:g}; {load()}",
+        flush=True,
+    )
     for kind in ("ours", "plain"):
         run(kind, V, auto, 10.0, 2)  # compile outside the timings
     ref = with_constants(reference_constants(), run, "ours", V, auto / div, T, N, seed=7000)
@@ -244,52 +289,87 @@ def matched_study(V, quick):
         out = run(kind, V, auto * f, T, N, seed=7001 + j)
         r = out["result"]
         e = matched_errors(out, ref)
-        row = {"kind": kind, "factor": f, "dt": auto * f,
-               "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
-               "moving_steps": int(r.counters["moving_steps"]),
-               "ns_per_step": 1e9 * r.counters["thread_cpu"] / max(
-                   r.counters["moving_steps"] + (r.counters["sticks"] if kind == "plain" else 0), 1),
-               **e}
+        row = {
+            "kind": kind,
+            "factor": f,
+            "dt": auto * f,
+            "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
+            "moving_steps": int(r.counters["moving_steps"]),
+            "ns_per_step": 1e9
+            * r.counters["thread_cpu"]
+            / max(r.counters["moving_steps"] + (r.counters["sticks"] if kind == "plain" else 0), 1),
+            **e,
+        }
         levels.append(row)
-        print(f"  {kind:<5} dt=auto x {f:<7g} cpu/1e5 s {row['cpu_per_1e5s']:7.2f}  L1_99 "
-              f"{e['L1_99']:.4f} (noise {e['L1_99_noise']:.4f}, bias~ {e['L1_99_bias']:.4f})  "
-              f"max|dq| {100 * e['max_quantile']:.2f}+-{100 * e['max_quantile_se']:.2f} %  stuck "
-              f"{100 * e['stuck_rel']:+.3f}+-{100 * e['stuck_rel_se']:.3f} %  worst bin "
-              f"{100 * e['worst_bin_signed']:+.2f} % at {e['worst_bin_v']:.2g} (z "
-              f"{e['worst_bin_z']:+.1f}; bias~ {100 * e['worst_bin_bias']:.2f} %)  worst "
-              f"{100 * e['worst']:.2f} %", flush=True)
+        print(
+            f"  {kind:<5} dt=auto x {f:<7g} cpu/1e5 s {row['cpu_per_1e5s']:7.2f}  L1_99 "
+            f"{e['L1_99']:.4f} (noise {e['L1_99_noise']:.4f}, bias~ {e['L1_99_bias']:.4f})  "
+            f"max|dq| {100 * e['max_quantile']:.2f}+-{100 * e['max_quantile_se']:.2f} %  stuck "
+            f"{100 * e['stuck_rel']:+.3f}+-{100 * e['stuck_rel_se']:.3f} %  worst bin "
+            f"{100 * e['worst_bin_signed']:+.2f} % at {e['worst_bin_v']:.2g} (z "
+            f"{e['worst_bin_z']:+.1f}; bias~ {100 * e['worst_bin_bias']:.2f} %)  worst "
+            f"{100 * e['worst']:.2f} %",
+            flush=True,
+        )
     st = {"levels": levels}
     add_speedups(st)
     add_plain_level_speedups(st)
     for measure, rows in st["at_plain_levels"].items():
         for a in rows:
             c = a["ours_cpu"]
-            print(f"  [{measure}] at the plain loop's error at dt/auto {a['plain_factor']:g} "
-                  f"({a['error']:.3g}, noise {a['noise']:.2g}"
-                  f"{'' if a['resolved'] else ', not resolved: an upper bound'}): plain "
-                  f"{a['plain_cpu']:.2f} s, ours " + ("n/a" if c is None else
-                  f"{c:.2f} s per 1e5 s -> plain/ours {a['plain_over_ours']:.2f}"
-                  f"{' (extrapolated)' if a['extrapolated'] else ''}"), flush=True)
-    for key, label in (("speedup_at_matched_accuracy", "worst"), ("speedup_L1_only", "L1"),
-                       ("speedup_worst_bin", "worst bin")):
+            print(
+                f"  [{measure}] at the plain loop's error at dt/auto {a['plain_factor']:g} "
+                f"({a['error']:.3g}, noise {a['noise']:.2g}"
+                f"{'' if a['resolved'] else ', not resolved: an upper bound'}): plain "
+                f"{a['plain_cpu']:.2f} s, ours "
+                + (
+                    "n/a"
+                    if c is None
+                    else f"{c:.2f} s per 1e5 s -> plain/ours {a['plain_over_ours']:.2f}"
+                    f"{' (extrapolated)' if a['extrapolated'] else ''}"
+                ),
+                flush=True,
+            )
+    for key, label in (
+        ("speedup_at_matched_accuracy", "worst"),
+        ("speedup_L1_only", "L1"),
+        ("speedup_worst_bin", "worst bin"),
+    ):
         for sp in st[key]:
             c = sp["plain_cpu_per_1e5s"]
-            print(f"  matched ({label}) at ours auto x {sp['factor']:g} (error "
-                  f"{100 * sp['error']:.2f} %): plain " + (
-                      "n/a" if c is None else f"{c:.2f} s per 1e5 s -> plain/ours = "
-                      f"{sp['plain_over_ours']:.2f}{' (extrapolated)' if sp['extrapolated'] else ''}"),
-                  flush=True)
-    return {"V": V, "auto_dt": auto, "simulated_s_per_level": T, "trajectories": N,
-            "reference": {"dt": auto / div, "cpu_per_1e5s": ref_cpu, "seed": 7000,
-                          **{k: getattr(effects, k) * m for k, m in reference_constants().items()}},
-            "levels": levels, "speedup_at_matched_accuracy": st["speedup_at_matched_accuracy"],
-            "speedup_L1_only": st["speedup_L1_only"], "speedup_worst_bin": st["speedup_worst_bin"],
-            "at_plain_levels": st["at_plain_levels"],
-            "error_definition": "worst of: L1 of P(v | moving) over the central 99 % of the "
-            "reference's moving time (bias part, sqrt(max(d^2 - sigma^2, 0)) per bin), and the "
-            "|ln ratio| of the slip duration and size quantiles "
-            + ", ".join(f"{q:g}" for q in SLIP_QUANTILES) + " (default slip definition); "
-            "beside it, the worst P(v) bin from 1e-6 rad/s (worst_bin*, relative, unconditional "
-            "P(v)) and each measure at the plain loop's levels (at_plain_levels)",
-            "load": load()}
-
+            print(
+                f"  matched ({label}) at ours auto x {sp['factor']:g} (error "
+                f"{100 * sp['error']:.2f} %): plain "
+                + (
+                    "n/a"
+                    if c is None
+                    else f"{c:.2f} s per 1e5 s -> plain/ours = "
+                    f"{sp['plain_over_ours']:.2f}{' (extrapolated)' if sp['extrapolated'] else ''}"
+                ),
+                flush=True,
+            )
+    return {
+        "V": V,
+        "auto_dt": auto,
+        "simulated_s_per_level": T,
+        "trajectories": N,
+        "reference": {
+            "dt": auto / div,
+            "cpu_per_1e5s": ref_cpu,
+            "seed": 7000,
+            **{k: getattr(effects, k) * m for k, m in reference_constants().items()},
+        },
+        "levels": levels,
+        "speedup_at_matched_accuracy": st["speedup_at_matched_accuracy"],
+        "speedup_L1_only": st["speedup_L1_only"],
+        "speedup_worst_bin": st["speedup_worst_bin"],
+        "at_plain_levels": st["at_plain_levels"],
+        "error_definition": "worst of: L1 of P(v | moving) over the central 99 % of the "
+        "reference's moving time (bias part, sqrt(max(d^2 - sigma^2, 0)) per bin), and the "
+        "|ln ratio| of the slip duration and size quantiles "
+        + ", ".join(f"{q:g}" for q in SLIP_QUANTILES)
+        + " (default slip definition); "
+        "beside it, the worst P(v) bin from 1e-6 rad/s (worst_bin*, relative, unconditional "
+        "P(v)) and each measure at the plain loop's levels (at_plain_levels)",
+        "load": load(),
+    }

@@ -9,8 +9,11 @@ import json
 import numpy as np
 
 from stickslip.jsondata import to_json_data
-from validation.benchmarks.monte_carlo.matched import (add_plain_level_speedups, add_speedups,
-                                                       matched_study)
+from validation.benchmarks.monte_carlo.matched import (
+    add_plain_level_speedups,
+    add_speedups,
+    matched_study,
+)
 from validation.benchmarks.monte_carlo.runs import REPORT
 
 
@@ -33,22 +36,39 @@ def matched_figure(studies, path):
             ax = axes[0, col]
             ax.loglog([max(r["L1_99_bias"], 1e-4) for r in rows], cpu, style, label=label)
             ax = axes[1, col]
-            ax.errorbar([100 * r["max_quantile"] for r in rows], cpu,
-                        xerr=[100 * r["max_quantile_se"] for r in rows], fmt=style, label=label,
-                        capsize=2)
+            ax.errorbar(
+                [100 * r["max_quantile"] for r in rows],
+                cpu,
+                xerr=[100 * r["max_quantile_se"] for r in rows],
+                fmt=style,
+                label=label,
+                capsize=2,
+            )
             ax.set_yscale("log")
             if all("stuck_rel_se" in r for r in rows):  # the stuck fraction's relative error
                 ax = axes[2, col]
-                ax.errorbar([100 * abs(r["stuck_rel"]) for r in rows], cpu,
-                            xerr=[100 * r["stuck_rel_se"] for r in rows], fmt=style,
-                            label=label, capsize=2)
+                ax.errorbar(
+                    [100 * abs(r["stuck_rel"]) for r in rows],
+                    cpu,
+                    xerr=[100 * r["stuck_rel_se"] for r in rows],
+                    fmt=style,
+                    label=label,
+                    capsize=2,
+                )
                 ax.set_xscale("symlog", linthresh=0.01)
                 ax.set_yscale("log")
             for r in rows:
-                for ax_, x in ((axes[0, col], max(r["L1_99_bias"], 1e-4)),
-                               (axes[1, col], 100 * r["max_quantile"])):
-                    ax_.annotate(f"{r['factor']:g}", (x, r["cpu_per_1e5s"]), fontsize=7,
-                                 textcoords="offset points", xytext=(3, 3))
+                for ax_, x in (
+                    (axes[0, col], max(r["L1_99_bias"], 1e-4)),
+                    (axes[1, col], 100 * r["max_quantile"]),
+                ):
+                    ax_.annotate(
+                        f"{r['factor']:g}",
+                        (x, r["cpu_per_1e5s"]),
+                        fontsize=7,
+                        textcoords="offset points",
+                        xytext=(3, 3),
+                    )
         # the plain loop's errors at auto and auto/4: the ratios plain/ours are read there
         for r in st["levels"]:
             if r["kind"] != "plain" or r["factor"] not in (1.0, 0.25):
@@ -69,9 +89,11 @@ def matched_figure(studies, path):
             axes[r_, col].set_ylabel("CPU s per 1e5 simulated s")
             axes[r_, col].legend(fontsize=7)
     ref = studies[0].get("reference", {}) if studies else {}
-    fig.suptitle("dt / auto dt next to each point; reference: the kernel at auto dt / 16"
-                 + (f" with C_NOISE = {ref['C_NOISE']:g}" if "C_NOISE" in ref else ""),
-                 fontsize=9)
+    fig.suptitle(
+        "dt / auto dt next to each point; reference: the kernel at auto dt / 16"
+        + (f" with C_NOISE = {ref['C_NOISE']:g}" if "C_NOISE" in ref else ""),
+        fontsize=9,
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -143,5 +165,3 @@ def _merge_matched() -> int:
     matched_figure([section[k] for k in sorted(section)], fig)
     print(f"\n  wrote {REPORT} and {fig}")
     return 0
-
-

@@ -12,8 +12,13 @@ import numpy as np
 
 from stickslip.monte_carlo.fixed_step import make_fixed_step_kernel
 from stickslip.monte_carlo.observers import VelocityHistogram, log_edges
-from stickslip.monte_carlo.simulation import (Problem, Trajectory, combine, compile_kernel,
-                                              run_trajectory)
+from stickslip.monte_carlo.simulation import (
+    Problem,
+    Trajectory,
+    combine,
+    compile_kernel,
+    run_trajectory,
+)
 from stickslip.scene import load_scene
 from validation import REPORT_DIR
 
@@ -70,10 +75,19 @@ def run(kind, V, dt, duration, trajectories, seed=2006):
     trajs = [tr for tr, _ in out]
     res = combine(problem, observers, trajs, wall)
     res.counters["thread_cpu"] = sum(c for _, c in out)
-    raw = [np.concatenate(tr.records["slips"]) if tr.records["slips"] else np.zeros((0, 4))
-           for tr in trajs]
-    return {"kind": kind, "dt": dt, "result": res, "per_traj": per_trajectory(problem, trajs),
-            "total": metrics_of(res), "raw": raw, "problem": problem}
+    raw = [
+        np.concatenate(tr.records["slips"]) if tr.records["slips"] else np.zeros((0, 4))
+        for tr in trajs
+    ]
+    return {
+        "kind": kind,
+        "dt": dt,
+        "result": res,
+        "per_traj": per_trajectory(problem, trajs),
+        "total": metrics_of(res),
+        "raw": raw,
+        "problem": problem,
+    }
 
 
 def _slip_metrics(records):
@@ -106,8 +120,15 @@ def per_trajectory(problem, trajs):
     run_ = problem.scene.run
     e = log_edges(run_["v_min"], run_["v_max"], run_["bins_per_decade"])
     w = np.diff(e)
-    out = {"density": [], "stuck_fraction": [], "median_T": [], "median_T_resolved": [],
-           "slips": [], "resolved_slips": [], "median_S_resolved": []}
+    out = {
+        "density": [],
+        "stuck_fraction": [],
+        "median_T": [],
+        "median_T_resolved": [],
+        "slips": [],
+        "resolved_slips": [],
+        "median_S_resolved": [],
+    }
     for tr in trajs:
         T = tr.state[0] - tr.state0[0]
         bins = VelocityHistogram.times(tr.accs[0])[0]
@@ -165,10 +186,16 @@ def fit_order(h, q, se):
         return None, None, None
     try:
         c0 = (q[0] - q[-1]) / (h[0] - h[-1])
-        popt, pcov = curve_fit(lambda x, q0, c, p: q0 + c * x**p, h / h.max(), q,
-                               p0=(q[-1], c0 * h.max(), 1.0), sigma=se, absolute_sigma=True,
-                               bounds=([-np.inf, -np.inf, 0.2], [np.inf, np.inf, 6.0]),
-                               maxfev=20000)
+        popt, pcov = curve_fit(
+            lambda x, q0, c, p: q0 + c * x**p,
+            h / h.max(),
+            q,
+            p0=(q[-1], c0 * h.max(), 1.0),
+            sigma=se,
+            absolute_sigma=True,
+            bounds=([-np.inf, -np.inf, 0.2], [np.inf, np.inf, 6.0]),
+            maxfev=20000,
+        )
         return float(popt[2]), float(math.sqrt(pcov[2, 2])), float(popt[0])
     except Exception:  # noqa: BLE001 - a fit failing is a figure, not an error
         return None, None, None
@@ -183,8 +210,13 @@ def fit_l1_order(h, l1, h_ref):
     warnings.simplefilter("ignore", OptimizeWarning)
     h, l1 = np.asarray(h), np.asarray(l1)
     try:
-        popt, pcov = curve_fit(lambda x, c, p: c * (x**p - (h_ref / h.max()) ** p), h / h.max(),
-                               l1, p0=(l1[0], 1.0), bounds=([0, 0.2], [np.inf, 6.0]))
+        popt, pcov = curve_fit(
+            lambda x, c, p: c * (x**p - (h_ref / h.max()) ** p),
+            h / h.max(),
+            l1,
+            p0=(l1[0], 1.0),
+            bounds=([0, 0.2], [np.inf, 6.0]),
+        )
         pse = float(math.sqrt(pcov[1, 1])) if np.isfinite(pcov[1, 1]) else None
         return float(popt[1]), pse
     except Exception:  # noqa: BLE001

@@ -58,22 +58,74 @@ target tables), :mod:`.figures`, :mod:`.records` (the order rows) and the two ch
 # a CHECK_MODULES entry exposes the suite's registrar
 from validation.suite import check  # noqa: F401
 from validation.checks.work_precision.settings import (  # noqa: F401
-    _CACHE, ABBM, AGREEMENT_ALPHA, BIN_QUANTITIES, COUETTE, COUETTE_OVER, DT_BAND, EXTRA_MODES,
-    FP_FORMS, FP_LABELS, HERMITE_REFINE, MC_DURATIONS, MC_FACTORS_FULL, MC_FACTORS_QUICK,
-    MC_SEEDS, MOVING_SHARE, P_CLIP, RESOLVED_SHARE, S_RESOLVED, SAMPLING_BAND, SECTION, TARGETS,
-    THREADS, TRUNCATION_REFINE, V_MIN_BINS, XU_REFINE)
+    _CACHE,
+    ABBM,
+    AGREEMENT_ALPHA,
+    BIN_QUANTITIES,
+    COUETTE,
+    COUETTE_OVER,
+    DT_BAND,
+    EXTRA_MODES,
+    FP_FORMS,
+    FP_LABELS,
+    HERMITE_REFINE,
+    MC_DURATIONS,
+    MC_FACTORS_FULL,
+    MC_FACTORS_QUICK,
+    MC_SEEDS,
+    MOVING_SHARE,
+    P_CLIP,
+    RESOLVED_SHARE,
+    S_RESOLVED,
+    SAMPLING_BAND,
+    SECTION,
+    TARGETS,
+    THREADS,
+    TRUNCATION_REFINE,
+    V_MIN_BINS,
+    XU_REFINE,
+)
 from validation.checks.work_precision.measures import (  # noqa: F401
-    bin_errors, bin_masks, errors_of, gamma_reference, observed_order, pdf_l1, sampling_scatter,
-    slope, worst_rel)
+    bin_errors,
+    bin_masks,
+    errors_of,
+    gamma_reference,
+    observed_order,
+    pdf_l1,
+    sampling_scatter,
+    slope,
+    worst_rel,
+)
 from validation.checks.work_precision.sweeps import (  # noqa: F401
-    dt_sweep, fp_solve, fp_sweep, mc_matrix, mc_row, mc_run, sample_sweep, scene)
+    dt_sweep,
+    fp_solve,
+    fp_sweep,
+    mc_matrix,
+    mc_row,
+    mc_run,
+    sample_sweep,
+    scene,
+)
 from validation.checks.work_precision.targets import (  # noqa: F401
-    cost_to_reach, first_to_target, mc_bin_model, mc_cost_model, mc_model_cost,
-    resolved_targets_table, resolves, targets_table)
+    cost_to_reach,
+    first_to_target,
+    mc_bin_model,
+    mc_cost_model,
+    mc_model_cost,
+    resolved_targets_table,
+    resolves,
+    targets_table,
+)
 from validation.checks.work_precision.figures import CLOCKS, figure  # noqa: F401
 from validation.checks.work_precision.records import order_record, order_row  # noqa: F401
 from validation.checks.work_precision.reference import (  # noqa: F401
-    couette_mc_reference, couette_reference, fp_reference)
+    couette_mc_reference,
+    couette_reference,
+    fp_reference,
+)
 from validation.checks.work_precision.abbm import abbm_study, work_precision_abbm  # noqa: F401
 from validation.checks.work_precision.couette import (  # noqa: F401
-    couette_bins, couette_study, work_precision_couette)
+    couette_bins,
+    couette_study,
+    work_precision_couette,
+)

@@ -14,8 +14,11 @@ from validation.checks.work_precision.settings import ABBM, MOVING_SHARE, V_MIN_
 def pdf_l1(a: dict, ref: dict) -> float:
     """L1 distance of two velocity distributions on the same bins, atoms below/above included."""
     w = np.diff(a["edges"])
-    return float(np.sum(np.abs(a["density"] - ref["density"]) * w)
-                 + abs(a["below"] - ref["below"]) + abs(a["above"] - ref["above"]))
+    return float(
+        np.sum(np.abs(a["density"] - ref["density"]) * w)
+        + abs(a["below"] - ref["below"])
+        + abs(a["above"] - ref["above"])
+    )
 
 
 def gamma_reference(edges, V=None) -> dict:
@@ -29,8 +32,15 @@ def gamma_reference(edges, V=None) -> dict:
     vstar = p["D"] / (2 * p["k"] * p["gamma"])
     g = stats.gamma(c, scale=vstar)
     e = np.asarray(edges, float)
-    return {"edges": e, "density": np.diff(g.cdf(e)) / np.diff(e), "below": float(g.cdf(e[0])),
-            "above": float(g.sf(e[-1])), "stuck": 0.0, "c": c, "v_star": vstar}
+    return {
+        "edges": e,
+        "density": np.diff(g.cdf(e)) / np.diff(e),
+        "below": float(g.cdf(e[0])),
+        "above": float(g.sf(e[-1])),
+        "stuck": 0.0,
+        "c": c,
+        "v_star": vstar,
+    }
 
 
 def slope(x, y):
@@ -61,16 +71,20 @@ def sampling_scatter(runs: list[dict]) -> dict:
     """The sampling error of one run, from the scatter of independent runs of the same size."""
     R = len(runs)
     dens = np.array([r["density"] for r in runs])
-    mean = {"edges": runs[0]["edges"], "density": dens.mean(axis=0),
-            "below": np.mean([r["below"] for r in runs]),
-            "above": np.mean([r["above"] for r in runs])}
+    mean = {
+        "edges": runs[0]["edges"],
+        "density": dens.mean(axis=0),
+        "below": np.mean([r["below"] for r in runs]),
+        "above": np.mean([r["above"] for r in runs]),
+    }
     corr = math.sqrt(R / (R - 1))
-    out = {"pdf_L1": corr * float(np.mean([pdf_l1(r, mean) for r in runs])),
-           "stuck_fraction": float(np.std([r["stuck"] for r in runs], ddof=1))}
+    out = {
+        "pdf_L1": corr * float(np.mean([pdf_l1(r, mean) for r in runs])),
+        "stuck_fraction": float(np.std([r["stuck"] for r in runs], ddof=1)),
+    }
     med = np.array([r["median_T"] for r in runs])
     out["median_T"] = float(np.std(med, ddof=1) / np.mean(med))
     return out
-
 
 
 def bin_masks(mc_ref) -> dict:
@@ -85,15 +99,16 @@ def bin_masks(mc_ref) -> dict:
 
 def bin_errors(density, ref_density, masks) -> dict:
     """Worst relative error |density / reference - 1| over the ``bulk`` and the ``tail`` bins."""
-    return {"pdf_worst_bin": worst_rel(density, ref_density, masks["bulk"]),
-            "pdf_far_tail": worst_rel(density, ref_density, masks["tail"])}
+    return {
+        "pdf_worst_bin": worst_rel(density, ref_density, masks["bulk"]),
+        "pdf_far_tail": worst_rel(density, ref_density, masks["tail"]),
+    }
 
 
 def worst_rel(a, b, mask) -> float:
     """Largest |a / b - 1| over the bins of ``mask`` (NaN for no bin)."""
     a, b = np.asarray(a, float)[mask], np.asarray(b, float)[mask]
     return float(np.abs(a / b - 1.0).max()) if a.size else math.nan
-
 
 
 def observed_order(r, d_coarse, d_fine) -> float:
@@ -105,10 +120,8 @@ def observed_order(r, d_coarse, d_fine) -> float:
         return math.nan
 
     def g(p):
-        a, b, c = (x ** -p for x in r)
+        a, b, c = (x**-p for x in r)
         return math.log((a - b) / (b - c)) - math.log(d_coarse / d_fine)
 
     lo, hi = 1e-3, 20.0
     return brentq(g, lo, hi) if g(lo) * g(hi) < 0 else math.nan
-
-

@@ -17,11 +17,17 @@ def order_record(row: dict, name, measured, reference, tolerance, what, reason, 
 
 
 def order_row(scene_name, method, quantity, sweep, s, se, band, assert_it, note=""):
-    row = {"scene": scene_name, "method": method, "quantity": quantity, "sweep": sweep,
-           "slope": s, "slope_se": se, "band": list(band) if band else None,
-           "asserted": bool(assert_it), "note": note}
+    row = {
+        "scene": scene_name,
+        "method": method,
+        "quantity": quantity,
+        "sweep": sweep,
+        "slope": s,
+        "slope_se": se,
+        "band": list(band) if band else None,
+        "asserted": bool(assert_it),
+        "note": note,
+    }
     row["passed"] = (not assert_it) or (s is not None and band[0] <= s <= band[1])
     SECTION["orders"].append(row)
     return row
-
-

@@ -10,8 +10,7 @@ import time
 import numpy as np
 
 from validation.checks.work_precision.measures import observed_order, worst_rel
-from validation.checks.work_precision.settings import (_CACHE, COUETTE, COUETTE_OVER, P_CLIP,
-                                                       THREADS)
+from validation.checks.work_precision.settings import _CACHE, COUETTE, COUETTE_OVER, P_CLIP, THREADS
 from validation.checks.work_precision.sweeps import mc_run
 
 
@@ -21,11 +20,12 @@ def couette_reference(size) -> dict:
     if key not in _CACHE:
         T, f, traj = size.pick((4e5, 0.5, 8), (4e6, 0.25, 16))
         r = mc_run(COUETTE, T, f, seed=20060, trajectories=traj)
-        r["what"] = (f"Monte Carlo, dt = auto x {f:g} = {r['dt']:.3g} s, {T:g} simulated s, "
-                     f"{traj} trajectories (seed 20060)")
+        r["what"] = (
+            f"Monte Carlo, dt = auto x {f:g} = {r['dt']:.3g} s, {T:g} simulated s, "
+            f"{traj} trajectories (seed 20060)"
+        )
         _CACHE[key] = r
     return _CACHE[key]
-
 
 
 # --- the worst bin: P(v) bin by bin over the range holding 99 % of the moving time (issue 21)
@@ -44,11 +44,22 @@ def couette_mc_reference(size):
     if key not in _CACHE:
         runs, T, div = size.pick((8, 5e4, 8), (16, 1e5, 16))
         c0, w0 = time.process_time(), time.perf_counter()
-        ref = monte_carlo_reference(COUETTE, COUETTE_OVER["V"], runs=runs, duration=T,
-                                    effects=COUETTE_OVER["effects"], seed=70000,
-                                    dt_divisor=div, threads=THREADS)
-        _CACHE[key] = {"ref": ref, "cpu": time.process_time() - c0,
-                       "wall": time.perf_counter() - w0, "divisor": div}
+        ref = monte_carlo_reference(
+            COUETTE,
+            COUETTE_OVER["V"],
+            runs=runs,
+            duration=T,
+            effects=COUETTE_OVER["effects"],
+            seed=70000,
+            dt_divisor=div,
+            threads=THREADS,
+        )
+        _CACHE[key] = {
+            "ref": ref,
+            "cpu": time.process_time() - c0,
+            "wall": time.perf_counter() - w0,
+            "divisor": div,
+        }
     return _CACHE[key]
 
 
@@ -77,20 +88,32 @@ def fp_reference(levels, truncation, masks) -> dict:
     same = next(x for x in levels if x["grid"]["refine"] == truncation["grid"]["refine"])
     sel = masks["bulk"] | masks["tail"]
     dN, e_ext = np.zeros_like(ext), np.zeros_like(ext)
-    dN[sel] = np.abs(np.asarray(truncation["run"]["density"])[sel]
-                     / np.asarray(same["run"]["density"])[sel] - 1.0)
+    dN[sel] = np.abs(
+        np.asarray(truncation["run"]["density"])[sel] / np.asarray(same["run"]["density"])[sel]
+        - 1.0
+    )
     e_ext[sel] = np.abs(ext_coarse[sel] / ext[sel] - 1.0)
-    err = {"pdf_worst_bin": float((e_ext + dN)[masks["bulk"]].max()),
-           "pdf_far_tail": float((e_ext + dN)[masks["tail"]].max()) if masks["tail"].any()
-           else math.nan,
-           "stuck_fraction": abs(stuck_coarse - stuck)
-           + abs(truncation["run"]["stuck"] - same["run"]["stuck"])}
-    return {"density": ext, "stuck": stuck, "edges": lv[0]["run"]["edges"], "order": p,
-            "order_used": p_used, "refine": r, "changes": [d_coarse, d_fine], "error": err,
-            "modes": [same["run"]["grid"].get("modes"), truncation["run"]["grid"].get("modes")],
-            "truncation_change": {"pdf_worst_bin": float(dN[masks["bulk"]].max()),
-                                  "pdf_far_tail": float(dN[masks["tail"]].max())
-                                  if masks["tail"].any() else math.nan},
-            "extrapolation_change": {"pdf_worst_bin": float(e_ext[masks["bulk"]].max())}}
-
-
+    err = {
+        "pdf_worst_bin": float((e_ext + dN)[masks["bulk"]].max()),
+        "pdf_far_tail": float((e_ext + dN)[masks["tail"]].max())
+        if masks["tail"].any()
+        else math.nan,
+        "stuck_fraction": abs(stuck_coarse - stuck)
+        + abs(truncation["run"]["stuck"] - same["run"]["stuck"]),
+    }
+    return {
+        "density": ext,
+        "stuck": stuck,
+        "edges": lv[0]["run"]["edges"],
+        "order": p,
+        "order_used": p_used,
+        "refine": r,
+        "changes": [d_coarse, d_fine],
+        "error": err,
+        "modes": [same["run"]["grid"].get("modes"), truncation["run"]["grid"].get("modes")],
+        "truncation_change": {
+            "pdf_worst_bin": float(dN[masks["bulk"]].max()),
+            "pdf_far_tail": float(dN[masks["tail"]].max()) if masks["tail"].any() else math.nan,
+        },
+        "extrapolation_change": {"pdf_worst_bin": float(e_ext[masks["bulk"]].max())},
+    }

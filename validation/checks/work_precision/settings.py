@@ -5,8 +5,11 @@ from __future__ import annotations
 
 THREADS = 2
 COUETTE = "couette-2006"
-COUETTE_OVER = {"effects": "inertia,friction,brownian,confinement,stick",
-                "observe": "velocity_pdf,slips", "V": 0.01}
+COUETTE_OVER = {
+    "effects": "inertia,friction,brownian,confinement,stick",
+    "observe": "velocity_pdf,slips",
+    "V": 0.01,
+}
 ABBM = "abbm"
 #: slips smaller than this (rad) are below the experiment's angle resolution
 S_RESOLVED = 1e-4
@@ -44,14 +47,23 @@ TRUNCATION_REFINE = 1.0
 #: false-alarm rate of the Fokker-Planck reference's test against the independent runs
 AGREEMENT_ALPHA = 1e-3
 
-SECTION: dict = {"monte_carlo": [], "fokker_planck": [], "orders": [], "targets": [],
-                 "targets_by_form": [], "targets_resolved": [], "references": {},
-                 "figures": []}
+SECTION: dict = {
+    "monte_carlo": [],
+    "fokker_planck": [],
+    "orders": [],
+    "targets": [],
+    "targets_by_form": [],
+    "targets_resolved": [],
+    "references": {},
+    "figures": [],
+}
 
 
 #: the worst-bin measures by name, and their panel titles
-BIN_QUANTITIES = {"pdf_worst_bin": "P(v): worst bin over the 99 % range (rel.)",
-                  "pdf_far_tail": "P(v): worst bin of the far tail (rel.)"}
+BIN_QUANTITIES = {
+    "pdf_worst_bin": "P(v): worst bin over the 99 % range (rel.)",
+    "pdf_far_tail": "P(v): worst bin of the far tail (rel.)",
+}
 
 #: the studies' results, computed once per process and mode (peers reuse them)
 _CACHE: dict = {}

@@ -52,11 +52,19 @@ def targets_table(scene_name, quantity, mc_pts, fp_pts, mc_fit=None, ref_error=N
             if s < 0:
                 ext = (t / a) ** (1.0 / s)
         first = first_to_target(resolves(ref_error, t), mc, fp)
-        rows.append({"scene": scene_name, "quantity": quantity, "target": t, "mc_wall": mc,
-                     "fp_wall": fp, "mc_wall_extrapolated": ext, "first": first,
-                     **({} if ref_error is None else {"reference_error": ref_error})})
+        rows.append(
+            {
+                "scene": scene_name,
+                "quantity": quantity,
+                "target": t,
+                "mc_wall": mc,
+                "fp_wall": fp,
+                "mc_wall_extrapolated": ext,
+                "first": first,
+                **({} if ref_error is None else {"reference_error": ref_error}),
+            }
+        )
     return rows
-
 
 
 def mc_cost_model(levels, quantity) -> dict:
@@ -74,10 +82,13 @@ def mc_cost_model(levels, quantity) -> dict:
             b2, c2 = 0.0, float(np.sum(x * y) / np.sum(x * x))
         if c2 < 0:  # no measurable sampling trend: the bias alone
             c2, b2 = 0.0, float(np.mean(y))
-        out[f] = {"bias": math.sqrt(b2), "c": math.sqrt(c2),
-                  "cpu_per_s": float(np.mean([lv["cpu"] / lv["T"] for lv in sel])),
-                  "wall_per_s": float(np.mean([lv["wall"] / lv["T"] for lv in sel])),
-                  "T_range": [min(lv["T"] for lv in sel), max(lv["T"] for lv in sel)]}
+        out[f] = {
+            "bias": math.sqrt(b2),
+            "c": math.sqrt(c2),
+            "cpu_per_s": float(np.mean([lv["cpu"] / lv["T"] for lv in sel])),
+            "wall_per_s": float(np.mean([lv["wall"] / lv["T"] for lv in sel])),
+            "T_range": [min(lv["T"] for lv in sel), max(lv["T"] for lv in sel)],
+        }
     return out
 
 
@@ -95,14 +106,15 @@ def mc_bin_model(levels, ref_density, masks, draws=4000, seed=2006) -> dict:
         T = np.array([lv["T"] for lv in sel for _ in lv["densities"]])
         used = masks["bulk"] | masks["tail"]  # other bins stay 0: never judged
         rel = np.zeros((len(T), used.size))
-        rel[:, used] = [np.asarray(d)[used] / ref_density[used] - 1.0
-                        for lv in sel for d in lv["densities"]]
+        rel[:, used] = [
+            np.asarray(d)[used] / ref_density[used] - 1.0 for lv in sel for d in lv["densities"]
+        ]
         if len(T) < 3:
             continue
         bias = np.sum(rel * T[:, None], axis=0) / T.sum()
         s2 = np.sum((rel - bias) ** 2 * T[:, None], axis=0) / (len(T) - 1)
         var_bias = s2 / T.sum()  # the sampling variance of the weighted mean
-        bias = np.sign(bias) * np.sqrt(np.maximum(bias ** 2 - var_bias, 0.0))
+        bias = np.sign(bias) * np.sqrt(np.maximum(bias**2 - var_bias, 0.0))
         sb = np.sqrt(s2)
         cpu = float(np.mean([lv["cpu"] / lv["T"] for lv in sel]))
         wall = float(np.mean([lv["wall"] / lv["T"] for lv in sel]))
@@ -110,14 +122,30 @@ def mc_bin_model(levels, ref_density, masks, draws=4000, seed=2006) -> dict:
             if not mask.any():
                 continue
             z = rng.standard_normal((draws, int(mask.sum())))
-            pred = [float(np.sqrt(np.mean(np.max(np.abs(bias[mask] + sb[mask] * z / math.sqrt(t)),
-                                                 axis=1) ** 2))) for t in T_grid]
-            out[q][f] = {"bias": float(np.abs(bias[mask]).max()),
-                         "bias_at": float(np.asarray(levels[0]["run"]["edges"])[:-1][mask][
-                             int(np.abs(bias[mask]).argmax())]),
-                         "spread": float(sb[mask].max()), "cpu_per_s": cpu, "wall_per_s": wall,
-                         "T_range": [float(T.min()), float(T.max())],
-                         "T_grid": T_grid.tolist(), "pred": pred}
+            pred = [
+                float(
+                    np.sqrt(
+                        np.mean(
+                            np.max(np.abs(bias[mask] + sb[mask] * z / math.sqrt(t)), axis=1) ** 2
+                        )
+                    )
+                )
+                for t in T_grid
+            ]
+            out[q][f] = {
+                "bias": float(np.abs(bias[mask]).max()),
+                "bias_at": float(
+                    np.asarray(levels[0]["run"]["edges"])[:-1][mask][
+                        int(np.abs(bias[mask]).argmax())
+                    ]
+                ),
+                "spread": float(sb[mask].max()),
+                "cpu_per_s": cpu,
+                "wall_per_s": wall,
+                "T_range": [float(T.min()), float(T.max())],
+                "T_grid": T_grid.tolist(),
+                "pred": pred,
+            }
     return out
 
 
@@ -134,7 +162,7 @@ def mc_model_cost(model, target):
         elif target <= m["bias"]:
             continue
         else:
-            T = m["c"] ** 2 / (target ** 2 - m["bias"] ** 2)
+            T = m["c"] ** 2 / (target**2 - m["bias"] ** 2)
         T = max(T, m["T_range"][0])  # no cheaper than the shortest run measured
         cand = (m["cpu_per_s"] * T, m["wall_per_s"] * T, f, T, T > m["T_range"][1] * 1.0001)
         if best is None or cand[0] < best[0]:
@@ -156,22 +184,31 @@ def resolved_targets_table(scene_name, quantity, ref_error, mc_levels, mc_model,
         fps = [p for p in fp_points if p["error"] <= t]
         fp = min(fps, key=lambda p: p["cpu"]) if fps else None
         mc_cpu = mod[0] if mod else (mc_meas["cpu"] if mc_meas else None)
-        first = first_to_target(resolved, mc_cpu, fp["cpu"] if fp else None,
-                                bool(mod and mod[4]))
+        first = first_to_target(resolved, mc_cpu, fp["cpu"] if fp else None, bool(mod and mod[4]))
         margin = (mc_cpu / fp["cpu"]) if (mc_cpu and fp) else None
-        rows.append({"scene": scene_name, "quantity": quantity, "target": t,
-                     "reference_error": ref_error, "resolved": resolved,
-                     "mc_cpu_measured": mc_meas["cpu"] if mc_meas else None,
-                     "mc_measured_at": ({"dt_factor": mc_meas["factor"], "simulated_s": mc_meas["T"]}
-                                        if mc_meas else None),
-                     "mc_cpu": mc_cpu, "mc_wall": mod[1] if mod else
-                     (mc_meas["wall"] if mc_meas else None),
-                     "mc_dt_factor": mod[2] if mod else (mc_meas["factor"] if mc_meas else None),
-                     "mc_simulated_s": mod[3] if mod else (mc_meas["T"] if mc_meas else None),
-                     "mc_extrapolated": bool(mod and mod[4]),
-                     "fp_cpu": fp["cpu"] if fp else None, "fp_wall": fp["wall"] if fp else None,
-                     "fp_grid": fp["label"] if fp else None,
-                     "first": first, "mc_over_fp_cpu": margin})
+        rows.append(
+            {
+                "scene": scene_name,
+                "quantity": quantity,
+                "target": t,
+                "reference_error": ref_error,
+                "resolved": resolved,
+                "mc_cpu_measured": mc_meas["cpu"] if mc_meas else None,
+                "mc_measured_at": (
+                    {"dt_factor": mc_meas["factor"], "simulated_s": mc_meas["T"]}
+                    if mc_meas
+                    else None
+                ),
+                "mc_cpu": mc_cpu,
+                "mc_wall": mod[1] if mod else (mc_meas["wall"] if mc_meas else None),
+                "mc_dt_factor": mod[2] if mod else (mc_meas["factor"] if mc_meas else None),
+                "mc_simulated_s": mod[3] if mod else (mc_meas["T"] if mc_meas else None),
+                "mc_extrapolated": bool(mod and mod[4]),
+                "fp_cpu": fp["cpu"] if fp else None,
+                "fp_wall": fp["wall"] if fp else None,
+                "fp_grid": fp["label"] if fp else None,
+                "first": first,
+                "mc_over_fp_cpu": margin,
+            }
+        )
     return rows
-
-

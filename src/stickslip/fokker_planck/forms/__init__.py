@@ -84,8 +84,14 @@ def _build_hermite(p, g, v_min_obs):
 FORMS: dict[int | str, Form] = {
     1: Form("1-D (v)", ("v",), ("nv",), cir.build, ("v",)),
     2: Form("2-D (v, u)", ("v", "u"), ("nv", "nu"), vu.build, ("v", "u")),
-    "xu": Form("3-D (v, x, u)", ("v", "x", "u"), ("nv", "nx", "nu", "x_order"), xu.build,
-               ("v", "x", "u")),
-    "hermite": Form("Hermite-in-f (v, u)", ("v", "u"), ("nv", "nu", "modes"), _build_hermite,
-                    ("v", "u", "f", "x")),
+    "xu": Form(
+        "3-D (v, x, u)", ("v", "x", "u"), ("nv", "nx", "nu", "x_order"), xu.build, ("v", "x", "u")
+    ),
+    "hermite": Form(
+        "Hermite-in-f (v, u)",
+        ("v", "u"),
+        ("nv", "nu", "modes"),
+        _build_hermite,
+        ("v", "u", "f", "x"),
+    ),
 }

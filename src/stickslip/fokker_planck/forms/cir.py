@@ -67,8 +67,17 @@ def _build_cir(p, nv, g: GridSpec, v_min_obs) -> Discretisation:
     v_mean = V - (gam / k) * drift
     pin = int(np.argmin(np.abs(nodes - V)))
     return Discretisation(
-        dimension=1, coords=("v",), axes={"v": ax}, shape=(nv,), stuck_mask=None, generator=G,
-        n_moving=nv, n_stuck=0, v_mean=v_mean, pin=pin,
-        boundary={"v_max": np.array([nv - 1])}, params=dict(p),
+        dimension=1,
+        coords=("v",),
+        axes={"v": ax},
+        shape=(nv,),
+        stuck_mask=None,
+        generator=G,
+        n_moving=nv,
+        n_stuck=0,
+        v_mean=v_mean,
+        pin=pin,
+        boundary={"v_max": np.array([nv - 1])},
+        params=dict(p),
         info={"form": "CIR (v)", "c": c, "v_star": vstar, "nodes": nodes, "w_eff": w_eff},
     )

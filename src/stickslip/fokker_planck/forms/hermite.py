@@ -47,8 +47,13 @@ from ...errors import ResolutionError
 from ..grids import GridSpec
 from ..solution import FokkerPlanckSolution
 
-__all__ = ["HermiteDiscretisation", "HermiteSolution", "build_hermite", "hermite_functions",
-           "DEFAULT_HERMITE"]
+__all__ = [
+    "HermiteDiscretisation",
+    "HermiteSolution",
+    "build_hermite",
+    "hermite_functions",
+    "DEFAULT_HERMITE",
+]
 
 #: Automatic grid of the Hermite form: (nv, nu, modes N); the blocks are the 2-D (v, u) grid
 #: of the a = 0 form at (nv, nu), the f expansion has modes 0 .. N.
@@ -109,17 +114,22 @@ def auto_modes(p: dict, cycle=None) -> tuple[int, str]:
     cyc = _deterministic_cycle(p) if cycle is None else cycle
     ad = p["a"] * max(cyc["x_max"] - cyc["x_min"], 0.0)
     if ad > PRIOR_MAX_DECORRELATION:
-        return MIN_AUTO_MODES, (f"automatic: a x the deterministic slip = {ad:.3g} > "
-                                f"{PRIOR_MAX_DECORRELATION:g} (f relaxes within a slip): "
-                                f"N = {MIN_AUTO_MODES}")
+        return MIN_AUTO_MODES, (
+            f"automatic: a x the deterministic slip = {ad:.3g} > "
+            f"{PRIOR_MAX_DECORRELATION:g} (f relaxes within a slip): "
+            f"N = {MIN_AUTO_MODES}"
+        )
     N = int(min(MAX_AUTO_MODES, max(MIN_AUTO_MODES, round(MODES_PER_DECORRELATION * ad))))
-    return N, (f"automatic: a x the deterministic slip = {ad:.3g}, N = "
-               f"{MODES_PER_DECORRELATION:g} x that within {MIN_AUTO_MODES} .. "
-               f"{MAX_AUTO_MODES}: {N}")
+    return N, (
+        f"automatic: a x the deterministic slip = {ad:.3g}, N = "
+        f"{MODES_PER_DECORRELATION:g} x that within {MIN_AUTO_MODES} .. "
+        f"{MAX_AUTO_MODES}: {N}"
+    )
 
 
-def tail_mode_amplitude(modes: np.ndarray, shape: tuple[int, int], share: float = TAIL_SHARE
-                        ) -> float:
+def tail_mode_amplitude(
+    modes: np.ndarray, shape: tuple[int, int], share: float = TAIL_SHARE
+) -> float:
     """How much the last Hermite mode carries where the far tail is: ``sqrt(N!) sum |p_N|``
     over the v rows holding the top ``share`` of the moving time, relative to ``sum |p_0|``
     there (``sqrt(n!)`` is the size of ``phi_n`` against ``phi_0``); 0 for N = 0.
@@ -222,12 +232,16 @@ def paired_coupling(base) -> tuple[sp.csr_matrix, sp.csr_matrix, np.ndarray]:
     # R: row lo (face j+1/2 stored in cell j), columns lo and hi
     r_hi = (vr / w[:, 1:]).ravel()
     r_lo = (vr / w[:, :-1]).ravel()
-    R = sp.csr_matrix((np.concatenate([r_hi, -r_lo]),
-                       (np.concatenate([lo, lo]), np.concatenate([hi, lo]))), shape=(n, n))
+    R = sp.csr_matrix(
+        (np.concatenate([r_hi, -r_lo]), (np.concatenate([lo, lo]), np.concatenate([hi, lo]))),
+        shape=(n, n),
+    )
     # L: the face of cell j (j < nu - 1) adds to cell j, removes from cell j + 1
     l_v = (vr / Dj[None, :]).ravel()
-    L = sp.csr_matrix((np.concatenate([l_v, -l_v]),
-                       (np.concatenate([lo, hi]), np.concatenate([lo, lo]))), shape=(n, n))
+    L = sp.csr_matrix(
+        (np.concatenate([l_v, -l_v]), (np.concatenate([lo, hi]), np.concatenate([lo, lo]))),
+        shape=(n, n),
+    )
     xnode = np.concatenate([np.tile(xi, nv), np.zeros(base.n_stuck)])
     want = np.concatenate([np.repeat(vc, nu), np.zeros(base.n_stuck)])
     return R, L, want - np.asarray((-L).T @ xnode).ravel()
@@ -338,8 +352,9 @@ class HermiteDiscretisation:
         return np.asarray(x).reshape(self.n_block, self.modes + 1).T
 
 
-def build_hermite(p: dict, nv: int, nu: int, modes: int, g: GridSpec, v_min_obs: float,
-                  cycle=None) -> HermiteDiscretisation:
+def build_hermite(
+    p: dict, nv: int, nu: int, modes: int, g: GridSpec, v_min_obs: float, cycle=None
+) -> HermiteDiscretisation:
     """The Hermite form of the full model on (nv, nu) blocks with modes 0 .. ``modes``.
 
     ``g`` the grid (:class:`~..grids.GridSpec`): as for the 2-D form (``v_max``, ``v_lo``,
@@ -357,18 +372,29 @@ def build_hermite(p: dict, nv: int, nu: int, modes: int, g: GridSpec, v_min_obs:
     if D <= 0.0:
         raise ResolutionError("Fokker-Planck: the Hermite form needs D > 0")
     if int(modes) != modes or not 0 <= modes <= MAX_MODES:
-        raise ResolutionError(f"Fokker-Planck: fp.modes = {modes}: need an integer 0 .. "
-                              f"{MAX_MODES}")
+        raise ResolutionError(
+            f"Fokker-Planck: fp.modes = {modes}: need an integer 0 .. {MAX_MODES}"
+        )
     modes = int(modes)
     if a <= 0.0 and modes > 0:  # f is a Brownian motion in theta: no stationary law to expand
-        raise ResolutionError(f"Fokker-Planck: fp.modes = {modes} needs confinement a > 0; "
-                              "with a = 0 only modes = 0 (the 2-D (v, u) form) exists")
+        raise ResolutionError(
+            f"Fokker-Planck: fp.modes = {modes} needs confinement a > 0; "
+            "with a = 0 only modes = 0 (the 2-D (v, u) form) exists"
+        )
     gb = g
     if a > 0.0:  # else the a = 0 bounds of the 2-D block
         auto = _auto_bounds_fu(p, cycle)
         gb = replace(g, u_range=g.u_range or auto["u_range"], v_max=g.v_max or auto["v_max"])
-    base = _build_vu(p, nv, nu, gb, v_min_obs, cycle=cycle, u_growth=HERMITE_U_GROWTH,
-                     u_growth_below=HERMITE_U_GROWTH_BELOW)
+    base = _build_vu(
+        p,
+        nv,
+        nu,
+        gb,
+        v_min_obs,
+        cycle=cycle,
+        u_growth=HERMITE_U_GROWTH,
+        u_growth_below=HERMITE_U_GROWTH_BELOW,
+    )
     sigma = math.sqrt(D / (2.0 * a)) if a > 0.0 else math.inf
     c = math.sqrt(a * D / 2.0)  # a sigma
     n, M = base.n_unknowns, modes + 1
@@ -380,23 +406,29 @@ def build_hermite(p: dict, nv: int, nu: int, modes: int, g: GridSpec, v_min_obs:
     elif coupling == "paired":
         R, L, t_deficit = paired_coupling(base)
     else:
-        raise ResolutionError(f"Fokker-Planck: grid coupling = {asked!r}: need 'auto', "
-                              "'central' or 'paired'")
-    vdiag = np.concatenate([np.repeat(base.axes["v"].centers, base.shape[1]),
-                            np.zeros(base.n_stuck)])
+        raise ResolutionError(
+            f"Fokker-Planck: grid coupling = {asked!r}: need 'auto', 'central' or 'paired'"
+        )
+    vdiag = np.concatenate(
+        [np.repeat(base.axes["v"].centers, base.shape[1]), np.zeros(base.n_stuck)]
+    )
     lower = sp.diags([np.ones(modes)], [-1], shape=(M, M))  # (m, m-1): + c R
     upper = sp.diags([np.arange(1.0, M)], [1], shape=(M, M))  # (m, m+1): - c (m+1) L
     # interleaved order: kron(cell operator, mode operator), index cell * M + mode; mode m
     # gets A_0 p_m - m a v p_m + c R p_{m-1} - c (m+1) L p_{m+1}
-    G = (sp.kron(base.generator, sp.identity(M))
-         - a * sp.kron(sp.diags(vdiag), sp.diags(np.arange(M, dtype=float)))
-         + c * sp.kron(R, lower) - c * sp.kron(L, upper)).tocsc()
+    G = (
+        sp.kron(base.generator, sp.identity(M))
+        - a * sp.kron(sp.diags(vdiag), sp.diags(np.arange(M, dtype=float)))
+        + c * sp.kron(R, lower)
+        - c * sp.kron(L, upper)
+    ).tocsc()
     G.eliminate_zeros()
     ho = None
     bho = base.info.get("high_order")
     if bho is not None:
-        ho = {key: np.concatenate([bho[key] * M + m for m in range(M)])
-              for key in ("uu", "up", "dn")}
+        ho = {
+            key: np.concatenate([bho[key] * M + m for m in range(M)]) for key in ("uu", "up", "dn")
+        }
         ho.update({key: np.tile(bho[key], M) for key in ("c1", "c2")})
     r_end = np.asarray(R.sum(axis=0)).ravel()  # 1.R per block unknown (0 for central T)
     leak = np.zeros(n * M)
@@ -406,17 +438,32 @@ def build_hermite(p: dict, nv: int, nu: int, modes: int, g: GridSpec, v_min_obs:
         # the paired R is not conservative at the u ends: a sum v m_1 = c 1.R m_0 there
         # (mode 1's mass balance; central T: 0), and V - <v> holds -c/k sum v m_1 of it
         leak[0::M] -= c * c / (a * k) * r_end
-    info = {"form": "full model, Hermite modes in f x 2-D (v, u = k x - f) blocks, u graded "
-                    "at F0",
-            "modes": modes, "block": base.info, "sigma_f": sigma, "coupling": c,
-            "order": base.info.get("order", 1), "direct_limit": HERMITE_DIRECT_LIMIT}
+    info = {
+        "form": "full model, Hermite modes in f x 2-D (v, u = k x - f) blocks, u graded at F0",
+        "modes": modes,
+        "block": base.info,
+        "sigma_f": sigma,
+        "coupling": c,
+        "order": base.info.get("order", 1),
+        "direct_limit": HERMITE_DIRECT_LIMIT,
+    }
     info["coupling"] = coupling
     info["coupling_end"] = r_end
     # "auto": central, re-solved with the paired coupling if its density is negative
-    info["rebuild"] = None if asked != "auto" else (p, nv, nu, modes,
-                                                      replace(g, coupling="paired"), v_min_obs)
-    return HermiteDiscretisation(base=base, modes=modes, generator=G, sigma=sigma, c=c,
-                                 pin=int(base.pin * M), high_order=ho, leak_modes=leak, info=info)
+    info["rebuild"] = (
+        None if asked != "auto" else (p, nv, nu, modes, replace(g, coupling="paired"), v_min_obs)
+    )
+    return HermiteDiscretisation(
+        base=base,
+        modes=modes,
+        generator=G,
+        sigma=sigma,
+        c=c,
+        pin=int(base.pin * M),
+        high_order=ho,
+        leak_modes=leak,
+        info=info,
+    )
 
 
 @dataclass
@@ -467,7 +514,9 @@ class HermiteSolution(FokkerPlanckSolution):
         f_lo = (k * xc[:, None] - ue[None, :]).ravel()
         phi = hermite_functions(f_lo, d.sigma, d.modes).reshape(d.modes + 1, xc.size, ue.size)
         G = np.empty_like(phi)
-        G[0] = 0.5 * scipy_special.erfc(-f_lo.reshape(xc.size, ue.size) / (d.sigma * math.sqrt(2.0)))
+        G[0] = 0.5 * scipy_special.erfc(
+            -f_lo.reshape(xc.size, ue.size) / (d.sigma * math.sqrt(2.0))
+        )
         G[1:] = -d.sigma * phi[:-1]
         box = (G[:, :, :-1] - G[:, :, 1:]) / np.diff(ue)[None, None, :]
         return e, k * np.einsum("nj,nij->i", per_cell, box)
@@ -476,7 +525,6 @@ class HermiteSolution(FokkerPlanckSolution):
     def coords_f(self) -> tuple[str, ...]:
         """Coordinates of the reconstructed joint density."""
         return ("v", "u", "f")
-
 
 
 def joint_density_minimum(sol, points: int = F_CHECK_POINTS) -> tuple[float, float]:

@@ -15,7 +15,18 @@ import scipy.sparse as sp
 
 from ...errors import ResolutionError, ResolutionWarning
 from ..krylov import rate_scaled_residual
-from .hermite import HERMITE_DIRECT_LIMIT, HermiteDiscretisation, HermiteSolution, MAX_AUTO_MODES, MODES_STEP, NEGATIVE_MASS_TOL, TAIL_MODE_TOL, build_hermite, joint_density_minimum, tail_mode_amplitude
+from .hermite import (
+    HERMITE_DIRECT_LIMIT,
+    HermiteDiscretisation,
+    HermiteSolution,
+    MAX_AUTO_MODES,
+    MODES_STEP,
+    NEGATIVE_MASS_TOL,
+    TAIL_MODE_TOL,
+    build_hermite,
+    joint_density_minimum,
+    tail_mode_amplitude,
+)
 
 
 #: The incomplete LU of the Hermite system in single precision (see
@@ -41,8 +52,9 @@ def ilu_order(disc: HermiteDiscretisation) -> np.ndarray | None:
         return None
     nv, nu = disc.shape
     M = disc.modes + 1
-    cells = np.concatenate([np.arange(nv * nu).reshape(nv, nu).T.ravel(),
-                            np.arange(nv * nu, disc.n_block)])
+    cells = np.concatenate(
+        [np.arange(nv * nu).reshape(nv, nu).T.ravel(), np.arange(nv * nu, disc.n_block)]
+    )
     return (cells[:, None] * M + np.arange(M)[None, :]).ravel()
 
 
@@ -84,30 +96,57 @@ def _krylov(G: sp.spmatrix, pin: int, order: np.ndarray | None = None, modes: in
     info: dict[str, Any] = {"method": "krylov", "iterations": 0}
     t0 = time.perf_counter()
     Ap = A if order is None else A[order][:, order].tocsc()
-    ilu, drop = incomplete_lu(Ap, "the incomplete LU of the Hermite system", ILU_SINGLE,
-                              compiled=ILU_COMPILED,
-                              drop_tol=hermite_drop_tol(modes, A.shape[0]))
+    ilu, drop = incomplete_lu(
+        Ap,
+        "the incomplete LU of the Hermite system",
+        ILU_SINGLE,
+        compiled=ILU_COMPILED,
+        drop_tol=hermite_drop_tol(modes, A.shape[0]),
+    )
     del Ap
     nnz = ilu.nnz if ILU_COMPILED else ilu.L.nnz + ilu.U.nnz
-    info.update(factor_time=time.perf_counter() - t0, ilu_nnz=int(nnz),
-                ilu_drop_tol=drop, ilu_precision="single" if ILU_SINGLE else "double",
-                ordering="as built (v-major, mode innermost)"
-                if order is None else "u-major, mode innermost")
+    info.update(
+        factor_time=time.perf_counter() - t0,
+        ilu_nnz=int(nnz),
+        ilu_drop_tol=drop,
+        ilu_precision="single" if ILU_SINGLE else "double",
+        ordering="as built (v-major, mode innermost)"
+        if order is None
+        else "u-major, mode innermost",
+    )
     if order is None or ILU_COMPILED:
         precond = ilu.solve if order is None else (lambda y: ilu.solve(y, order))
     else:
+
         def precond(y):
             out = np.empty_like(y)
             out[order] = ilu.solve(y[order])
             return out
+
     if KRYLOV_FLEXIBLE:  # a cycle runs to its accept (checked in the cycle) or its restart
-        solve = krylov_solver(A, info, precond, rtol=1e-14, tighten=1.0, cycles=4,
-                              what="the Hermite system", advice="use fp.method = direct",
-                              flexible=np.float32 if ILU_SINGLE else np.float64,
-                              restart=hermite_restart(A.shape[0]))
+        solve = krylov_solver(
+            A,
+            info,
+            precond,
+            rtol=1e-14,
+            tighten=1.0,
+            cycles=4,
+            what="the Hermite system",
+            advice="use fp.method = direct",
+            flexible=np.float32 if ILU_SINGLE else np.float64,
+            restart=hermite_restart(A.shape[0]),
+        )
     else:
-        solve = krylov_solver(A, info, precond, rtol=1e-3, tighten=1e-2, cycles=4,
-                              what="the Hermite system", advice="use fp.method = direct")
+        solve = krylov_solver(
+            A,
+            info,
+            precond,
+            rtol=1e-3,
+            tighten=1e-2,
+            cycles=4,
+            what="the Hermite system",
+            advice="use fp.method = direct",
+        )
     solve.precond = precond  # the incomplete LU, for other systems near this one (Newton)
     return solve, info
 
@@ -134,8 +173,7 @@ def hermite_restart(n: int) -> int:
     from ..krylov import KRYLOV_RESTART
 
     cap = KRYLOV_BASIS_BYTES if n <= KRYLOV_BASIS_LARGE else KRYLOV_BASIS_BYTES_LARGE
-    return int(max(min(KRYLOV_MIN_RESTART, KRYLOV_RESTART),
-                   min(KRYLOV_RESTART, cap // (12 * n))))
+    return int(max(min(KRYLOV_MIN_RESTART, KRYLOV_RESTART), min(KRYLOV_RESTART, cap // (12 * n))))
 
 
 #: How the Krylov solve finds the limited second-order solution (``G m + C(m) = 0``):
@@ -158,8 +196,9 @@ FIRST_ACCEPT = 1e-8
 NEWTON_MAXITER = 12
 
 
-def _newton(G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve,
-            info: dict[str, Any]) -> tuple[np.ndarray, int, float]:
+def _newton(
+    G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve, info: dict[str, Any]
+) -> tuple[np.ndarray, int, float]:
     """The limited second-order stationary masses by Newton's method from ``m``.
 
     The limited correction ``C`` is homogeneous of degree one in the masses (van Albada's
@@ -188,10 +227,19 @@ def _newton(G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve,
         # pinned in place: no copy of a large Newton matrix
         Ak = pinned_matrix((G + high_order_jacobian(ho, m)).tocsr(), pin, in_place=True)
         x, steps, _ = gmres_rate_scaled(
-            Ak, b, m / m[pin], solve.precond, max(NEWTON_ACCEPT_MIN, NEWTON_FORCING * r),
-            rtol=1e-14, tighten=1.0, max_cycles=4 * KRYLOV_MAX_CYCLES, flexible=flexible,
+            Ak,
+            b,
+            m / m[pin],
+            solve.precond,
+            max(NEWTON_ACCEPT_MIN, NEWTON_FORCING * r),
+            rtol=1e-14,
+            tighten=1.0,
+            max_cycles=4 * KRYLOV_MAX_CYCLES,
+            flexible=flexible,
             restart=hermite_restart(G.shape[0]),
-            what="a Newton step of the Hermite system", advice="use fp.method = direct")
+            what="a Newton step of the Hermite system",
+            advice="use fp.method = direct",
+        )
         info["iterations"] += steps
         info["solves"] = info.get("solves", 0) + 1
         m = x / float(x[0::M].sum())
@@ -201,8 +249,12 @@ def _newton(G: sp.spmatrix, ho: dict, pin: int, M: int, m: np.ndarray, solve,
     return m, it, r
 
 
-def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndarray | None = None,
-                  warn: bool = True):
+def solve_hermite(
+    disc: HermiteDiscretisation,
+    method: str = "auto",
+    x0: np.ndarray | None = None,
+    warn: bool = True,
+):
     """Stationary solution of the Hermite form: the null vector of the coupled operator
     (mode-0 mass 1), then the limited v correction of every block, by Newton's method
     (:func:`_newton`) with the Krylov method, by defect correction with the direct one.
@@ -235,12 +287,14 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     if method == "auto":
         method = "direct" if n <= HERMITE_DIRECT_LIMIT else "krylov"
     t0 = time.perf_counter()
-    solve, info = _krylov(G, disc.pin, ilu_order(disc), disc.modes) if method == "krylov" else \
-        _factorise(G, disc.pin, method)
+    solve, info = (
+        _krylov(G, disc.pin, ilu_order(disc), disc.modes)
+        if method == "krylov"
+        else _factorise(G, disc.pin, method)
+    )
     b = np.zeros(n)
     b[disc.pin] = 1.0
-    newton = disc.high_order is not None and method == "krylov" and \
-        HERMITE_NONLINEAR == "newton"
+    newton = disc.high_order is not None and method == "krylov" and HERMITE_NONLINEAR == "newton"
     x = solve(b, x0, FIRST_ACCEPT) if newton else solve(b, x0)
     if not np.all(np.isfinite(x)):
         raise ResolutionError("Fokker-Planck: the pinned Hermite system is singular")
@@ -251,7 +305,8 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     sweeps = ho is not None
     if newton:
         m, info["dc_iterations"], info["newton_residual"] = _newton(
-            G, ho, disc.pin, M, m0, solve, info)
+            G, ho, disc.pin, M, m0, solve, info
+        )
         info["nonlinear"] = "newton"
         sweeps = info["newton_residual"] > NEWTON_TOL  # stalled: sweeps from where it got
         if sweeps:
@@ -265,15 +320,20 @@ def solve_hermite(disc: HermiteDiscretisation, method: str = "auto", x0: np.ndar
     resid = rate_scaled_residual(Gm, G.diagonal(), m)
     sol, negative = _hermite_solution(disc, m, method, wall, resid, info)
     if warn and negative > NEGATIVE_MASS_TOL:
-        warnings.warn(f"Fokker-Planck: the Hermite form's density has negative parts of mass "
-                      f"{negative:.2g} (limit {NEGATIVE_MASS_TOL:g}): this grid does not resolve "
-                      f"the scene; raise fp.nv and fp.nu, or use "
-                      f"fp.form = xu", ResolutionWarning, stacklevel=5)
+        warnings.warn(
+            f"Fokker-Planck: the Hermite form's density has negative parts of mass "
+            f"{negative:.2g} (limit {NEGATIVE_MASS_TOL:g}): this grid does not resolve "
+            f"the scene; raise fp.nv and fp.nu, or use "
+            f"fp.form = xu",
+            ResolutionWarning,
+            stacklevel=5,
+        )
     return sol
 
 
-def _defect_correction_sweeps(disc: HermiteDiscretisation, solve, m: np.ndarray, m0: np.ndarray,
-                              info: dict) -> np.ndarray:
+def _defect_correction_sweeps(
+    disc: HermiteDiscretisation, solve, m: np.ndarray, m0: np.ndarray, info: dict
+) -> np.ndarray:
     """The limited v correction by defect correction (Anderson-accelerated) from ``m``: the
     direct method's way, and the Krylov method's where Newton stalled.  ``m0`` is the
     first-order null vector (unit mode-0 mass); records its counts in ``info``."""
@@ -294,16 +354,21 @@ def _defect_correction_sweeps(disc: HermiteDiscretisation, solve, m: np.ndarray,
         return z + (1.0 - mass0(z)) * m0  # the null direction fixed by unit mode-0 mass
 
     m, info["dc_iterations"], info["dc_change"] = anderson_fixed_point(
-        phi, m, DC_TOL, 200, getattr(solve, "iterative", False))
+        phi, m, DC_TOL, 200, getattr(solve, "iterative", False)
+    )
     if info["dc_change"] > 1e3 * DC_TOL:
-        warnings.warn(f"Fokker-Planck: defect correction stopped at a change "
-                      f"{info['dc_change']:.2g} after {info['dc_iterations']} iterations",
-                      RuntimeWarning, stacklevel=4)
+        warnings.warn(
+            f"Fokker-Planck: defect correction stopped at a change "
+            f"{info['dc_change']:.2g} after {info['dc_iterations']} iterations",
+            RuntimeWarning,
+            stacklevel=4,
+        )
     return m
 
 
-def _hermite_solution(disc: HermiteDiscretisation, m: np.ndarray, method: str, wall: float,
-                      resid: float, info: dict) -> tuple[HermiteSolution, float]:
+def _hermite_solution(
+    disc: HermiteDiscretisation, m: np.ndarray, method: str, wall: float, resid: float, info: dict
+) -> tuple[HermiteSolution, float]:
     """The solution object of the interleaved unknowns ``m`` with its ``stats`` (the solve's
     counters ``info``, wall time s, rate-scaled residual) and its negative mode-0 mass."""
     G = disc.generator
@@ -319,8 +384,9 @@ def _hermite_solution(disc: HermiteDiscretisation, m: np.ndarray, method: str, w
     vrow = np.repeat(vc, disc.shape[1])
     vw = modes[:, :nm] @ vrow  # sum v m_n per mode: 0 for n >= 1 (f's law per slip exact)
     pv = m_phys[:nm].reshape(disc.shape).sum(axis=1)
-    jmin, jrel = joint_density_minimum(sol) if math.isfinite(disc.sigma) \
-        else (float("nan"), float("nan"))
+    jmin, jrel = (
+        joint_density_minimum(sol) if math.isfinite(disc.sigma) else (float("nan"), float("nan"))
+    )
     sol.stats = {
         "dimension": 3,
         "form": disc.info["form"],
@@ -353,8 +419,9 @@ def _hermite_solution(disc: HermiteDiscretisation, m: np.ndarray, method: str, w
     return sol, negative
 
 
-def solve_hermite_robust(disc: HermiteDiscretisation, method: str = "auto",
-                         x0: np.ndarray | None = None) -> HermiteSolution:
+def solve_hermite_robust(
+    disc: HermiteDiscretisation, method: str = "auto", x0: np.ndarray | None = None
+) -> HermiteSolution:
     """:func:`solve_hermite` with the automatic coupling and, where the mode count is the
     automatic one (:func:`auto_modes`), its a-posteriori check.
 
@@ -376,9 +443,12 @@ def solve_hermite_robust(disc: HermiteDiscretisation, method: str = "auto",
     tried = []
     # (a density negative beyond NEGATIVE_MASS_TOL is not the truncation: the grid, see the
     # coupling above; more modes do not cure it, measured at a = 1000, V = 1)
-    while info.get("modes_auto") and sol.disc.modes < MAX_AUTO_MODES and \
-            sol.stats["tail_mode_amplitude"] > TAIL_MODE_TOL and \
-            sol.stats["negative_mass"] <= NEGATIVE_MASS_TOL:
+    while (
+        info.get("modes_auto")
+        and sol.disc.modes < MAX_AUTO_MODES
+        and sol.stats["tail_mode_amplitude"] > TAIL_MODE_TOL
+        and sol.stats["negative_mass"] <= NEGATIVE_MASS_TOL
+    ):
         tried.append((sol.disc.modes, sol.stats["tail_mode_amplitude"]))
         p, nv, nu, g, v_min_obs = info["build"]
         N = min(MAX_AUTO_MODES, sol.disc.modes + MODES_STEP)
@@ -392,14 +462,20 @@ def solve_hermite_robust(disc: HermiteDiscretisation, method: str = "auto",
     if tried:
         sol.stats["modes_rule"] = (
             info["modes_rule"] + "; raised to " + str(sol.disc.modes) + " as the last mode's "
-            "far-tail amplitude was " + ", ".join(f"{a:.2g} at N = {n}" for n, a in tried)
-            + f" (> {TAIL_MODE_TOL:g})")
+            "far-tail amplitude was "
+            + ", ".join(f"{a:.2g} at N = {n}" for n, a in tried)
+            + f" (> {TAIL_MODE_TOL:g})"
+        )
     elif info.get("modes_auto"):
-        sol.stats["modes_rule"] = (info["modes_rule"] + "; the last mode's far-tail amplitude "
-                                   f"{sol.stats['tail_mode_amplitude']:.2g}"
-                                   + (f" <= {TAIL_MODE_TOL:g}"
-                                      if sol.stats["tail_mode_amplitude"] <= TAIL_MODE_TOL
-                                      else f" (> {TAIL_MODE_TOL:g}, at the most modes)"))
+        sol.stats["modes_rule"] = (
+            info["modes_rule"] + "; the last mode's far-tail amplitude "
+            f"{sol.stats['tail_mode_amplitude']:.2g}"
+            + (
+                f" <= {TAIL_MODE_TOL:g}"
+                if sol.stats["tail_mode_amplitude"] <= TAIL_MODE_TOL
+                else f" (> {TAIL_MODE_TOL:g}, at the most modes)"
+            )
+        )
     return sol
 
 

@@ -31,10 +31,14 @@ def build(p, g: GridSpec, v_min_obs) -> Discretisation:
     """The form's build (see :mod:`stickslip.fokker_planck.forms`): ``nv`` and ``nu`` cells;
     a ``u_fine`` that is not > 0 is refused."""
     if not g.u_fine > 0.0:
-        raise SceneError(f"grid u_fine = {g.u_fine!r}: must be a finite float > 0 (N m; the "
-                         "uniform u grid of u_fine = 0 was removed)", key="u_fine")
-    return _build_vu(p, g.scaled(g.nv or DEFAULT_VU[0]), g.scaled(g.nu or DEFAULT_VU[1]), g,
-                     v_min_obs)
+        raise SceneError(
+            f"grid u_fine = {g.u_fine!r}: must be a finite float > 0 (N m; the "
+            "uniform u grid of u_fine = 0 was removed)",
+            key="u_fine",
+        )
+    return _build_vu(
+        p, g.scaled(g.nv or DEFAULT_VU[0]), g.scaled(g.nu or DEFAULT_VU[1]), g, v_min_obs
+    )
 
 
 def _vu_transitions(T: _Transitions, p, vax: Axis, xi, idx, qidx, n_below: int):
@@ -62,8 +66,9 @@ def _vu_transitions(T: _Transitions, p, vax: Axis, xi, idx, qidx, n_below: int):
     return A, bu, (up, dn, wcell)
 
 
-def _build_vu(p, nv, nu, g: GridSpec, v_min_obs, cycle=None, u_growth=U_GROWTH,
-              u_growth_below=None) -> Discretisation:
+def _build_vu(
+    p, nv, nu, g: GridSpec, v_min_obs, cycle=None, u_growth=U_GROWTH, u_growth_below=None
+) -> Discretisation:
     """2-D generator in (v, u = k x - f), a = 0, on a u grid graded towards u = F0.
 
     * u edges: F0 is an edge; geometric widths from ``grid["u_fine"]`` (default
@@ -85,14 +90,14 @@ def _build_vu(p, nv, nu, g: GridSpec, v_min_obs, cycle=None, u_growth=U_GROWTH,
     k, F0 = p["k"], p["F0"]
     if nv < 8 or nu < 8:
         raise ResolutionError(
-            f"Fokker-Planck grid nv={nv}, nu={nu} too coarse: need nv >= 8, nu >= 8")
+            f"Fokker-Planck grid nv={nv}, nu={nu} too coarse: need nv >= 8, nu >= 8"
+        )
     auto = _auto_bounds(p, cycle)
     v_hi = float(g.v_max or auto["v_max"])
     v_lo = float(g.v_lo or min(1e-8, v_min_obs * 1e-2))
     vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi), "rad/s")
     vc, wv = vax.centers, vax.widths
-    uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(g, auto, F0, nu, u_growth,
-                                                       u_growth_below)
+    uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(g, auto, F0, nu, u_growth, u_growth_below)
     nu = uax.n
     xi = uax.centers
     n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
@@ -110,8 +115,9 @@ def _build_vu(p, nv, nu, g: GridSpec, v_min_obs, cycle=None, u_growth=U_GROWTH,
     # u drift stays exact, so the identity below is kept (measured: docs/fokker_planck_forms.md)
     ho = None
     if g.order >= 2:
-        ho = _high_order_faces(idx[:, None, :], A[:, None, :], wv, np.zeros((nv, 1, nu - 1)),
-                               1.0, max_ratio=math.inf)
+        ho = _high_order_faces(
+            idx[:, None, :], A[:, None, :], wv, np.zeros((nv, 1, nu - 1)), 1.0, max_ratio=math.inf
+        )
     # boundary leakage: (b - drift of xi)/k in the two end columns, exactly V - <v> = leak . m
     Dj = np.diff(xi)
     leak = np.zeros(n_mov + n_st)
@@ -126,15 +132,31 @@ def _build_vu(p, nv, nu, g: GridSpec, v_min_obs, cycle=None, u_growth=U_GROWTH,
     info = {
         "form": "inertial, a = 0 (v, u = k x - f), u graded at F0",
         "auto_bounds": {kk: vv for kk, vv in auto.items() if kk != "cycle"},
-        "cycle": auto["cycle"], "h_u": h, "u_fine": h_min, "u_growth": growth,
+        "cycle": auto["cycle"],
+        "h_u": h,
+        "u_fine": h_min,
+        "u_growth": growth,
         "u_growth_below": float(uax.widths[n_below - 2] / uax.widths[n_below - 1]),
-        "n_below": n_below, "trapped_stuck_rows": 0, "u_fitted_width": wcell,
+        "n_below": n_below,
+        "trapped_stuck_rows": 0,
+        "u_fitted_width": wcell,
         "order": 2 if ho is not None else 1,
     }
     if ho is not None:
         info["high_order"] = ho
     return Discretisation(
-        dimension=2, coords=("v", "u"), axes={"v": vax, "u": uax}, shape=(nv, nu),
-        stuck_mask=stuck, generator=G, n_moving=n_mov, n_stuck=n_st, v_mean=vc.copy(),
-        pin=pin, boundary=bnd, params=dict(p), info=info, leak=leak,
+        dimension=2,
+        coords=("v", "u"),
+        axes={"v": vax, "u": uax},
+        shape=(nv, nu),
+        stuck_mask=stuck,
+        generator=G,
+        n_moving=n_mov,
+        n_stuck=n_st,
+        v_mean=vc.copy(),
+        pin=pin,
+        boundary=bnd,
+        params=dict(p),
+        info=info,
+        leak=leak,
     )

@@ -117,7 +117,8 @@ def _xu_grid(p, nv, nx, nu, g: GridSpec, v_min_obs) -> _XuGrid:
     k, F0, D = p["k"], p["F0"], p["D"]
     if nv < 8 or nu < 8 or 0 < nx < 8:
         raise ResolutionError(
-            f"Fokker-Planck grid nv={nv}, nx={nx}, nu={nu} too coarse: need nv, nx, nu >= 8")
+            f"Fokker-Planck grid nv={nv}, nx={nx}, nu={nu} too coarse: need nv, nx, nu >= 8"
+        )
     if D <= 0.0:
         raise ResolutionError("Fokker-Planck: the (v, x, u) form needs D > 0")
     auto = _auto_bounds_fu(p)
@@ -150,16 +151,32 @@ def _xu_grid(p, nv, nx, nu, g: GridSpec, v_min_obs) -> _XuGrid:
     nq = fq.size
     n_st = nq * n_below
     qidx = n_mov + np.arange(n_st).reshape(nq, n_below)
-    return _XuGrid(auto=auto, vax=vax, xax=xax, uax=uax, h=h, h_min=h_min, growth=growth,
-                   n_below=n_below, fm=fm, fc=fc, band=band, stuck=stuck, idx=idx, fq=fq,
-                   hq=hq, qidx=qidx)
+    return _XuGrid(
+        auto=auto,
+        vax=vax,
+        xax=xax,
+        uax=uax,
+        h=h,
+        h_min=h_min,
+        growth=growth,
+        n_below=n_below,
+        fm=fm,
+        fc=fc,
+        band=band,
+        stuck=stuck,
+        idx=idx,
+        fq=fq,
+        hq=hq,
+        qidx=qidx,
+    )
 
 
 def _add_where(T: _Transitions, src, dst, rate, ok) -> None:
     """``T.add`` of the transitions where ``ok`` (broadcast to the rates' shape)."""
     ok = np.broadcast_to(ok, np.shape(rate))
-    T.add(np.broadcast_to(src, ok.shape)[ok], np.broadcast_to(dst, ok.shape)[ok],
-          np.asarray(rate)[ok])
+    T.add(
+        np.broadcast_to(src, ok.shape)[ok], np.broadcast_to(dst, ok.shape)[ok], np.asarray(rate)[ok]
+    )
 
 
 def _moving_transitions(T: _Transitions, gr: _XuGrid, p):
@@ -195,12 +212,14 @@ def _moving_transitions(T: _Transitions, gr: _XuGrid, p):
     Dj = np.diff(xi)
     ue = gr.uax.edges[1:-1]
     d3 = (D * vc / 2.0)[:, None, None]
-    bface = (k * (V - vc))[:, None, None] + a * (k * xc[None, :, None] - ue[None, None, :]) \
-        * vc[:, None, None]  # (nv, nx, nu-1)
+    bface = (k * (V - vc))[:, None, None] + a * (k * xc[None, :, None] - ue[None, None, :]) * vc[
+        :, None, None
+    ]  # (nv, nx, nu-1)
     bnode = (k * (V - vc))[:, None, None] + a * fc[None, :, :] * vc[:, None, None]
     wcell = _fitted_widths(bnode, d3, xi)
-    fwd, bwd = sg_coefficients(bface, np.broadcast_to(d3, bface.shape),
-                               np.broadcast_to(Dj, bface.shape))
+    fwd, bwd = sg_coefficients(
+        bface, np.broadcast_to(d3, bface.shape), np.broadcast_to(Dj, bface.shape)
+    )
     oku = np.broadcast_to(band[None, :, :-1] & band[None, :, 1:], bface.shape)
     _add_where(T, idx[:, :, :-1], idx[:, :, 1:], fwd / wcell[:, :, :-1], oku)
     _add_where(T, idx[:, :, 1:], idx[:, :, :-1], bwd / wcell[:, :, 1:], oku)
@@ -250,8 +269,9 @@ def _xu_high_order(gr: _XuGrid, A, okv, p, g: GridSpec):
     hx = gr.xax.widths[0]
     if g.order < 2:
         return None
-    ho = _high_order_faces(idx, np.where(okv, A, 0.0), wv, np.zeros((nv, nx, nu - 1)), 1.0,
-                           max_ratio=math.inf)
+    ho = _high_order_faces(
+        idx, np.where(okv, A, 0.0), wv, np.zeros((nv, nx, nu - 1)), 1.0, max_ratio=math.inf
+    )
     if not g.order_x:
         return ho
     hx_uu, hx_up, hx_dn, hx_c = [], [], [], []
@@ -264,15 +284,19 @@ def _xu_high_order(gr: _XuGrid, A, okv, p, g: GridSpec):
             sel = vsel[:, None] & usel[None, :]
             if not np.any(sel):
                 continue
-            hx_uu.append(idx[:, iuu][sel]); hx_up.append(idx[:, iu][sel])
+            hx_uu.append(idx[:, iuu][sel])
+            hx_up.append(idx[:, iu][sel])
             hx_dn.append(idx[:, idn][sel])
             hx_c.append((np.abs(V - vc)[:, None] * np.ones((1, nu)))[sel] / hx)
     if hx_c:
         cc = np.concatenate(hx_c)
-        ho = {"uu": np.concatenate([ho["uu"], *hx_uu]),
-              "up": np.concatenate([ho["up"], *hx_up]),
-              "dn": np.concatenate([ho["dn"], *hx_dn]),
-              "c1": np.concatenate([ho["c1"], cc]), "c2": np.concatenate([ho["c2"], cc])}
+        ho = {
+            "uu": np.concatenate([ho["uu"], *hx_uu]),
+            "up": np.concatenate([ho["up"], *hx_up]),
+            "dn": np.concatenate([ho["dn"], *hx_dn]),
+            "c1": np.concatenate([ho["c1"], cc]),
+            "c2": np.concatenate([ho["c2"], cc]),
+        }
     return ho
 
 
@@ -283,15 +307,18 @@ def _xu_leak(G, gr: _XuGrid, p) -> np.ndarray:
     nv, nx, nu = gr.shape
     n_mov, n_st = gr.n_mov, gr.n_st
     vc, xc, xi = gr.vax.centers, gr.xax.centers, gr.uax.centers
-    xq = (gr.fq[:, None] + xi[None, :gr.n_below]) / k  # x of the stuck nodes
-    xnode = np.concatenate([np.broadcast_to(xc[None, :, None], (nv, nx, nu)).ravel(),
-                            xq.ravel()])
+    xq = (gr.fq[:, None] + xi[None, : gr.n_below]) / k  # x of the stuck nodes
+    xnode = np.concatenate([np.broadcast_to(xc[None, :, None], (nv, nx, nu)).ravel(), xq.ravel()])
     Gc = G.tocoo()
     off = Gc.row != Gc.col
-    drift = np.bincount(Gc.col[off], minlength=n_mov + n_st,
-                        weights=Gc.data[off] * (xnode[Gc.row[off]] - xnode[Gc.col[off]]))
-    want = np.concatenate([np.broadcast_to((V - vc)[:, None, None], (nv, nx, nu)).ravel(),
-                           np.full(n_st, V)])
+    drift = np.bincount(
+        Gc.col[off],
+        minlength=n_mov + n_st,
+        weights=Gc.data[off] * (xnode[Gc.row[off]] - xnode[Gc.col[off]]),
+    )
+    want = np.concatenate(
+        [np.broadcast_to((V - vc)[:, None, None], (nv, nx, nu)).ravel(), np.full(n_st, V)]
+    )
     leak = want - drift
     leak[:n_mov][~np.broadcast_to(gr.band[None, :, :], (nv, nx, nu)).ravel()] = 0.0
     return leak
@@ -327,9 +354,16 @@ def _xu_stuck_map(gr: _XuGrid, p) -> sp.csr_matrix:
     wq = tq - lq
     jq = np.broadcast_to(np.arange(n_below)[None, :], xq.shape)
     col = np.arange(n_st).reshape(nq, n_below)
-    return sp.csr_matrix((np.concatenate([(1.0 - wq).ravel(), wq.ravel()]),
-                          (np.concatenate([(lq * nu + jq).ravel(), ((lq + 1) * nu + jq).ravel()]),
-                           np.concatenate([col.ravel(), col.ravel()]))), shape=(nx * nu, n_st))
+    return sp.csr_matrix(
+        (
+            np.concatenate([(1.0 - wq).ravel(), wq.ravel()]),
+            (
+                np.concatenate([(lq * nu + jq).ravel(), ((lq + 1) * nu + jq).ravel()]),
+                np.concatenate([col.ravel(), col.ravel()]),
+            ),
+        ),
+        shape=(nx * nu, n_st),
+    )
 
 
 def _build_xu(p, nv, nx, nu, g: GridSpec, v_min_obs) -> Discretisation:
@@ -382,25 +416,46 @@ def _build_xu(p, nv, nx, nu, g: GridSpec, v_min_obs) -> Discretisation:
         G = T.matrix()
     # a stuck cell with no way out would trap mass
     if np.any(-G.diagonal()[n_mov:] <= 0.0):
-        raise ResolutionError("Fokker-Planck: (v, x, u) grid has trapped stuck cells; widen "
-                              "x_range / f_max")
+        raise ResolutionError(
+            "Fokker-Planck: (v, x, u) grid has trapped stuck cells; widen x_range / f_max"
+        )
     region = np.zeros((nx, nu), bool)
-    region[:, :gr.n_below] = True
+    region[:, : gr.n_below] = True
     info = {
         "form": "inertial (v, x, u = k x - f), u graded at F0",
         "auto_bounds": {kk: vv for kk, vv in gr.auto.items() if kk != "cycle"},
-        "cycle": gr.auto["cycle"], "h_u": gr.h, "h_x": gr.xax.widths[0], "u_fine": gr.h_min,
-        "u_growth": gr.growth, "n_below": gr.n_below, "f_max": gr.fm, "stuck_f": gr.fq,
-        "band": band, "band_cells": int(band.sum()), "trapped_stuck_rows": 0,
-        "direct_limit": XU_DIRECT_LIMIT, "order": 2 if ho is not None else 1,
+        "cycle": gr.auto["cycle"],
+        "h_u": gr.h,
+        "h_x": gr.xax.widths[0],
+        "u_fine": gr.h_min,
+        "u_growth": gr.growth,
+        "n_below": gr.n_below,
+        "f_max": gr.fm,
+        "stuck_f": gr.fq,
+        "band": band,
+        "band_cells": int(band.sum()),
+        "trapped_stuck_rows": 0,
+        "direct_limit": XU_DIRECT_LIMIT,
+        "order": 2 if ho is not None else 1,
         "order_x": 2 if (ho is not None and order_x) else 1,
     }
     if ho is not None:
         info["high_order"] = ho
     return Discretisation(
-        dimension=3, coords=("v", "x", "u"), axes={"v": gr.vax, "x": gr.xax, "u": gr.uax},
-        shape=(nv, nx, nu), stuck_mask=region, generator=G, n_moving=n_mov, n_stuck=n_st,
-        v_mean=gr.vax.centers.copy(), pin=pin, boundary=_xu_boundary(gr, p), params=dict(p),
-        info=info, leak=_xu_leak(G, gr, p), stuck_map=_xu_stuck_map(gr, p),
+        dimension=3,
+        coords=("v", "x", "u"),
+        axes={"v": gr.vax, "x": gr.xax, "u": gr.uax},
+        shape=(nv, nx, nu),
+        stuck_mask=region,
+        generator=G,
+        n_moving=n_mov,
+        n_stuck=n_st,
+        v_mean=gr.vax.centers.copy(),
+        pin=pin,
+        boundary=_xu_boundary(gr, p),
+        params=dict(p),
+        info=info,
+        leak=_xu_leak(G, gr, p),
+        stuck_map=_xu_stuck_map(gr, p),
         active=np.concatenate([np.flatnonzero(inband), np.arange(n_mov, n_mov + n_st)]),
     )

@@ -27,6 +27,12 @@ from .sensor import SensorObserver
 from .slips import SlipRecorder
 
 __all__ = [
-    "Observer", "VelocityHistogram", "SlipRecorder", "FrictionCurve", "ForceSampler",
-    "SensorObserver", "chain_hooks", "log_edges",
+    "Observer",
+    "VelocityHistogram",
+    "SlipRecorder",
+    "FrictionCurve",
+    "ForceSampler",
+    "SensorObserver",
+    "chain_hooks",
+    "log_edges",
 ]

@@ -51,7 +51,6 @@ def _chain2_stick(a, b):
     return stick
 
 
-
 class Observer:
     """Base class: an accumulator, compiled hooks and a finaliser.
 

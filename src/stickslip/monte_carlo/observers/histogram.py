@@ -52,8 +52,9 @@ def _set_cache(acc, E, j, cache_slot):
 
 
 @nb.njit
-def _deposit_walk(acc, base, E, nbins, v0, v1, a0, h, quadratic, below_slot, above_slot,
-                  cache_slot):
+def _deposit_walk(
+    acc, base, E, nbins, v0, v1, a0, h, quadratic, below_slot, above_slot, cache_slot
+):
     """Spread time h over the bins crossed by the step's velocity path from v0 to v1.
 
     The path is v(tau) = v0 + a0 tau + B tau^2 through v(h) = v1 (``quadratic``: a0 the start
@@ -92,8 +93,11 @@ def _deposit_walk(acc, base, E, nbins, v0, v1, a0, h, quadratic, below_slot, abo
     prev_v, prev_t = lo, t_lo
     if lo < vmin:
         b = min(hi, vmin)
-        tb = t_hi if b == hi else (
-            _time_to_reach(b - v0, A, Bs) if sgn > 0 else _time_to_reach(v0 - b, A, Bs))
+        tb = (
+            t_hi
+            if b == hi
+            else (_time_to_reach(b - v0, A, Bs) if sgn > 0 else _time_to_reach(v0 - b, A, Bs))
+        )
         acc[below_slot] += abs(tb - prev_t)
         prev_v, prev_t = b, tb
         j = 0
@@ -132,7 +136,6 @@ def _deposit_point(acc, base, nbins, lmin, bpd, vmin, v, h, below_slot, above_sl
         acc[base + max(j, 0)] += h
 
 
-
 class VelocityHistogram(Observer):
     """Time spent in logarithmic velocity bins while moving (s).
 
@@ -153,7 +156,11 @@ class VelocityHistogram(Observer):
         self.friction = friction  # MeanFriction effect: the start acceleration of a step
 
     def structure(self):
-        return (type(self).__name__, self.point, None if self.friction is None else self.friction.linear)
+        return (
+            type(self).__name__,
+            self.point,
+            None if self.friction is None else self.friction.linear,
+        )
 
     def allocate(self):
         n = len(self.edges) - 1
@@ -162,7 +169,7 @@ class VelocityHistogram(Observer):
         # after the bins, the table of the n + 1 edges 10**(lmin + j/bpd) that every bin
         # decision uses (a power per crossed edge cost as much as the rest of the deposit)
         table = 10.0 ** (acc[0] + np.arange(n + 1) / self.bpd)
-        acc[self.HEADER + n:] = table
+        acc[self.HEADER + n :] = table
         acc[6], acc[7] = table[0], table[n]
         return acc
 
@@ -209,13 +216,12 @@ class VelocityHistogram(Observer):
         """(time per bin, time below, time above, moving time), seconds."""
         n = int(acc[2])
         H = VelocityHistogram.HEADER
-        return acc[H:H + n], acc[3], acc[4], acc[5]
+        return acc[H : H + n], acc[3], acc[4], acc[5]
 
 
 # ---------------------------------------------------------------------------------------------
 # slips
 # ---------------------------------------------------------------------------------------------
-
 
 
 class FrictionCurve(Observer):

@@ -9,7 +9,14 @@ import numba as nb
 import numpy as np
 
 from ..effects import P_K, P_V
-from ...detection import DET_N, IDLE, TRACE_COLUMNS, detector_push, detector_state, sensor_resolution
+from ...detection import (
+    DET_N,
+    IDLE,
+    TRACE_COLUMNS,
+    detector_push,
+    detector_state,
+    sensor_resolution,
+)
 from ...scene import MAX_SIGNAL_SAMPLES
 from .base import Observer
 
@@ -36,8 +43,17 @@ class SensorObserver(Observer):
     #: false slips in 1e12 samples (30 years at 1 kHz).
     QUIET_STICK_P = 1e-15
 
-    def __init__(self, rate, angle_noise, threshold, window, record, low_threshold=None,
-                 min_duration=0.0, capacity: int = 8192):
+    def __init__(
+        self,
+        rate,
+        angle_noise,
+        threshold,
+        window,
+        record,
+        low_threshold=None,
+        min_duration=0.0,
+        capacity: int = 8192,
+    ):
         self.rate, self.noise, self.thr = rate, angle_noise, threshold
         self.low = threshold / 2 if low_threshold is None else low_threshold
         self.min_duration = min_duration
@@ -61,8 +77,9 @@ class SensorObserver(Observer):
 
     def resolution(self) -> dict:
         """:func:`sensor_resolution` of this sensor."""
-        return sensor_resolution(self.rate, self.noise, self.window, self.thr, self.low,
-                                 self.min_duration)
+        return sensor_resolution(
+            self.rate, self.noise, self.window, self.thr, self.low, self.min_duration
+        )
 
     def _layout(self):
         ring = self.HEADER + DET_N
@@ -77,21 +94,23 @@ class SensorObserver(Observer):
         acc[9], acc[10], acc[11] = ring, det, trace
         acc[12] = 1.0 if self.skip_quiet_sticks else 0.0
         H = self.HEADER
-        acc[H:H + DET_N] = detector_state(self.rate, self.window, self.thr, self.low,
-                                          self.min_duration)
+        acc[H : H + DET_N] = detector_state(
+            self.rate, self.window, self.thr, self.low, self.min_duration
+        )
         return acc
 
     def start(self, acc, state):
         H = self.HEADER
         acc[2], acc[3] = state[0], 0.0
         acc[5] = acc[6] = acc[8] = 0.0
-        acc[H:H + DET_N] = detector_state(self.rate, self.window, self.thr, self.low,
-                                          self.min_duration)
+        acc[H : H + DET_N] = detector_state(
+            self.rate, self.window, self.thr, self.low, self.min_duration
+        )
 
     def flush(self, acc):
         ring, det, trace = self._layout()
         n = int(acc[6])
-        rec = acc[det: det + 4 * n].reshape(n, 4).copy()
+        rec = acc[det : det + 4 * n].reshape(n, 4).copy()
         acc[6] = 0
         return rec
 
@@ -99,7 +118,7 @@ class SensorObserver(Observer):
         """The recorded signal: columns t (s), measured theta (rad), measured torque k x (N m)."""
         ring, det, trace = self._layout()
         n = int(acc[5])
-        return acc[trace: trace + TRACE_COLUMNS * n].reshape(n, TRACE_COLUMNS).copy()
+        return acc[trace : trace + TRACE_COLUMNS * n].reshape(n, TRACE_COLUMNS).copy()
 
     def make_hooks(self, slot):
         H = self.HEADER
@@ -129,8 +148,8 @@ class SensorObserver(Observer):
                 return False
             ring, det, trace = int(acc[9]), int(acc[10]), int(acc[11])
             w = int(acc[H + 1])
-            st = acc[H:H + DET_N]
-            ringv = acc[ring:ring + w + 1]
+            st = acc[H : H + DET_N]
+            ringv = acc[ring : ring + w + 1]
             nt, tcap = int(acc[5]), int(acc[4])
             full = False
             skip = acc[12] > 0.0 and h == 0.0
@@ -153,8 +172,12 @@ class SensorObserver(Observer):
                 if h > 0.0:
                     s = (ts - t) / h
                     s2, s3 = s * s, s * s * s
-                    theta = ((2 * s3 - 3 * s2 + 1) * th0 + (s3 - 2 * s2 + s) * h * v0
-                             + (-2 * s3 + 3 * s2) * th1 + (s3 - s2) * h * v1)
+                    theta = (
+                        (2 * s3 - 3 * s2 + 1) * th0
+                        + (s3 - 2 * s2 + s) * h * v0
+                        + (-2 * s3 + 3 * s2) * th1
+                        + (s3 - s2) * h * v1
+                    )
                 measured = theta + noise * orng.standard_normal()
                 if detector_push(st, ringv, ts, measured):
                     n = int(acc[6])
@@ -179,12 +202,12 @@ class SensorObserver(Observer):
 
         @nb.njit
         def on_step(accs, t, h, v0, v1, x0, x1, f0, f1, th0, dth, p, orng):
-            return samples(accs[slot], t + h, t, h, th0, v0, th0 + dth, v1, x0, p[P_V], p[P_K],
-                           orng)
+            return samples(
+                accs[slot], t + h, t, h, th0, v0, th0 + dth, v1, x0, p[P_V], p[P_K], orng
+            )
 
         @nb.njit
         def on_stick(accs, t, dur, x, f, th, p, orng):
-            return samples(accs[slot], t + dur, t, 0.0, th, 0.0, th, 0.0, x, p[P_V], p[P_K],
-                           orng)
+            return samples(accs[slot], t + dur, t, 0.0, th, 0.0, th, 0.0, x, p[P_V], p[P_K], orng)
 
         return on_step, on_stick

@@ -39,7 +39,7 @@ class SlipRecorder(Observer):
 
     def flush(self, acc):
         n = int(acc[6])
-        rec = acc[self.HEADER: self.HEADER + 4 * n].reshape(n, 4).copy()
+        rec = acc[self.HEADER : self.HEADER + 4 * n].reshape(n, 4).copy()
         acc[6] = 0
         return rec
 
