@@ -39,6 +39,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
+from . import scene_keys as _scene_keys
 from .errors import SceneError
 from .scene_keys import (
     DRIVE_PARAMETERS,
@@ -68,25 +69,8 @@ __all__ = [
     "preset_names",
     "parse_assignments",
     "scene_to_toml",
-    "EFFECT_PARAMETERS",
-    "EFFECTS",
-    "REQUIRED_EFFECTS",
-    "EFFECT_REQUIRES",
-    "OBSERVABLES",
-    "OBSERVABLE_REQUIRES",
-    "KeySpec",
-    "PARAMETER_SPECS",
-    "DRIVE_PARAMETERS",
-    "PARAMETER_OWNER",
-    "RUN_SPECS",
-    "MAX_SIGNAL_SAMPLES",
-    "SIGNAL_BYTES_PER_SAMPLE",
-    "SENSOR_SPECS",
-    "FP_SPECS",
-    "key_help",
-    "TABLES",
-    "TOP_KEYS",
 ]
+__all__ += _scene_keys.__all__
 
 # ---------------------------------------------------------------------------------------------
 # The scene object

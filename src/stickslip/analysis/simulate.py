@@ -74,17 +74,7 @@ def simulate_records(
     sc = _sensor_scene(scene, values, sensor, seconds, chunks, seed, burn_in)
     problem = Problem.from_scene(sc, V, 0)
     sn = sc.sensor
-    observers = [
-        SensorObserver(
-            sn["rate"],
-            sn["angle_noise"],
-            sn["velocity_threshold"],
-            sn["window"],
-            sn["record"],
-            sn["velocity_threshold_low"],
-            sn["min_duration"],
-        )
-    ]
+    observers = [SensorObserver.from_settings(sn)]
     kernel = make_kernel(sc, observers)
     compile_kernel(problem, observers, kernel)
     seeds = np.random.SeedSequence(int(seed)).spawn(int(chunks))

@@ -133,17 +133,7 @@ class Problem:
             obs.append(ForceSampler(dtheta, run["spectrum_points"], confined=a > 0))
         if s.sensor is not None:
             sn = s.sensor
-            obs.append(
-                SensorObserver(
-                    sn["rate"],
-                    sn["angle_noise"],
-                    sn["velocity_threshold"],
-                    sn["window"],
-                    sn["record"],
-                    sn["velocity_threshold_low"],
-                    sn["min_duration"],
-                )
-            )
+            obs.append(SensorObserver.from_settings(sn))
         return obs
 
     def initial_state(self, rng: np.random.Generator) -> np.ndarray:

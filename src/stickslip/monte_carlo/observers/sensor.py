@@ -33,6 +33,21 @@ class SensorObserver(Observer):
     """
 
     name = "sensor"
+
+    @classmethod
+    def from_settings(cls, sensor) -> "SensorObserver":
+        """The sensor of a scene's ``[sensor]`` table (``scene.sensor``: rate Hz, angle noise
+        rad, thresholds rad/s, window samples, record s, min duration s)."""
+        return cls(
+            sensor["rate"],
+            sensor["angle_noise"],
+            sensor["velocity_threshold"],
+            sensor["window"],
+            sensor["record"],
+            sensor["velocity_threshold_low"],
+            sensor["min_duration"],
+        )
+
     # header: rate, noise, t0, next sample index, trace capacity, trace count, detected count,
     # detected capacity, dropped, offsets of the ring, records and trace, skip quiet sticks
     # (1/0), -, -, -; then the detector state (DET_N), the ring (window + 1), records, trace
