@@ -196,17 +196,9 @@ def as_tuple(p):
     )
 
 
-def make_inertial_kernel(
-    mean_friction,
-    force_step,
-    force_bridge,
-    noise_step_limit,
-    noise_free_velocity,
-    on_step,
-    on_stick,
-):
-    """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
-    ros2_step_at = make_ros2_step(mean_friction)
+def make_step_size(noise_step_limit):
+    """The compiled step-size rule of the inertial kernel: the base step, the instability and
+    correlation-angle limits, and the noise limit where it can bind."""
 
     @nb.njit(inline="always")
     def step_size(v, n, d, t, t_end, t_rel, quiet, p):
@@ -227,6 +219,12 @@ def make_inertial_kernel(
         elif v < v_quiet:
             h = min(h, noise_step_limit(v, False, p))
         return min(h, t_end - t)
+
+    return step_size
+
+
+def make_locate_stop(ros2_step_at):
+    """The compiled location of a stop inside a step (Illinois on the scheme's own v(tau))."""
 
     @nb.njit
     def locate_stop(v, x, f, h, v_end, F, n, d, p):
@@ -253,6 +251,23 @@ def make_inertial_kernel(
             if b - a <= 1e-13 * h:
                 break
         return c, xc
+
+    return locate_stop
+
+
+def make_inertial_kernel(
+    mean_friction,
+    force_step,
+    force_bridge,
+    noise_step_limit,
+    noise_free_velocity,
+    on_step,
+    on_stick,
+):
+    """Assemble the inertial kernel from compiled pieces (see the module docstring)."""
+    ros2_step_at = make_ros2_step(mean_friction)
+    step_size = make_step_size(noise_step_limit)
+    locate_stop = make_locate_stop(ros2_step_at)
 
     @nb.njit(nogil=True)
     def advance(state, t_end, p_array, rng, orng_counted, accs_counted, stats, max_events):
