@@ -73,6 +73,42 @@ def _combine(y: np.ndarray, Z: np.ndarray) -> np.ndarray:
     return out
 
 
+def _orthogonalise(Vb: np.ndarray, k: int, w: np.ndarray) -> tuple[np.ndarray, float]:
+    """``w`` orthogonalised in place against the first ``k`` basis vectors ``Vb[:k]``
+    (:data:`GRAM_SCHMIDT`; classical repeated where it cancels); returns (h, |w|)."""
+    if GRAM_SCHMIDT == "modified":
+        h = _modified_gram_schmidt(Vb, k, w)
+        return h, float(np.linalg.norm(w))
+    wn = float(np.linalg.norm(w))
+    h = Vb[:k] @ w
+    w -= h @ Vb[:k]
+    hn = float(np.linalg.norm(w))
+    if hn < REORTHOGONALISE * wn:  # cancellation: a second pass restores orthogonality
+        h2 = Vb[:k] @ w
+        w -= h2 @ Vb[:k]
+        h += h2
+        hn = float(np.linalg.norm(w))
+    return h, hn
+
+
+def _givens_column(H, cs, sn, g, j: int, h: np.ndarray, hn: float) -> None:
+    """Column ``j`` of the Hessenberg matrix ``H`` set to (h, hn) and reduced to upper triangular
+    in place: the previous Givens rotations ``cs, sn`` applied, the new one made, and the
+    least-squares right-hand side ``g`` rotated (``|g[j + 1]|`` the new residual norm)."""
+    H[: j + 1, j] = h
+    H[j + 1, j] = hn
+    for i in range(j):  # the previous Givens rotations on the new column
+        t = cs[i] * H[i, j] + sn[i] * H[i + 1, j]
+        H[i + 1, j] = -sn[i] * H[i, j] + cs[i] * H[i + 1, j]
+        H[i, j] = t
+    den = math.hypot(H[j, j], hn)
+    cs[j], sn[j] = (H[j, j] / den, hn / den) if den > 0.0 else (1.0, 0.0)
+    H[j, j] = den
+    H[j + 1, j] = 0.0
+    g[j + 1] = -sn[j] * g[j]
+    g[j] *= cs[j]
+
+
 def gmres_cycle(
     A,
     b,
@@ -120,31 +156,8 @@ def gmres_cycle(
         else:
             Z[j] = precond(Vb[j])
             w = A @ Z[j].astype(float)
-        if GRAM_SCHMIDT == "modified":
-            h = _modified_gram_schmidt(Vb, j + 1, w)
-            hn = float(np.linalg.norm(w))
-        else:
-            wn = float(np.linalg.norm(w))
-            h = Vb[: j + 1] @ w
-            w -= h @ Vb[: j + 1]
-            hn = float(np.linalg.norm(w))
-            if hn < REORTHOGONALISE * wn:  # cancellation: a second pass restores orthogonality
-                h2 = Vb[: j + 1] @ w
-                w -= h2 @ Vb[: j + 1]
-                h += h2
-                hn = float(np.linalg.norm(w))
-        H[: j + 1, j] = h
-        H[j + 1, j] = hn
-        for i in range(j):  # the previous Givens rotations on the new column
-            t = cs[i] * H[i, j] + sn[i] * H[i + 1, j]
-            H[i + 1, j] = -sn[i] * H[i, j] + cs[i] * H[i + 1, j]
-            H[i, j] = t
-        den = math.hypot(H[j, j], hn)
-        cs[j], sn[j] = (H[j, j] / den, hn / den) if den > 0.0 else (1.0, 0.0)
-        H[j, j] = den
-        H[j + 1, j] = 0.0
-        g[j + 1] = -sn[j] * g[j]
-        g[j] *= cs[j]
+        h, hn = _orthogonalise(Vb, j + 1, w)
+        _givens_column(H, cs, sn, g, j, h, hn)
         if hn == 0.0 or abs(g[j + 1]) <= target:
             break
         k = j + 1
@@ -163,6 +176,38 @@ def gmres_cycle(
     if Z is not None:
         return x + _combine(y, Z[:k]), k
     return x + precond(y @ Vb[:k]), k
+
+
+def _rate_scaled_cycles(
+    A, b, x, precond, accept, rtol, tighten, max_cycles, restart, adiag, bnorm, on_cycle, flexible
+):
+    """The cycles of :func:`gmres_rate_scaled` from ``x``, until the rate-scaled residual is at
+    most ``accept``, a cycle does no step, or ``max_cycles``; returns (x, steps, scaled)."""
+    scaled, steps = np.inf, 0
+
+    def met(y):
+        return rate_scaled_residual(A @ y - b, adiag, y) <= accept
+
+    for _ in range(max_cycles):
+        x, k = gmres_cycle(
+            A,
+            b,
+            x,
+            precond,
+            rtol,
+            restart,
+            bnorm,
+            flexible=flexible,
+            stop=met if flexible is not None else None,
+        )
+        steps += k
+        scaled = rate_scaled_residual(A @ x - b, adiag, x)
+        if scaled <= accept or k == 0:
+            break
+        if on_cycle is not None:
+            on_cycle(steps)
+        rtol = max(rtol * tighten, 1e-14)
+    return x, steps, scaled
 
 
 def gmres_rate_scaled(
@@ -246,31 +291,22 @@ def gmres_rate_scaled(
         adiag = np.abs(A.diagonal())
     if restart is None:
         restart = KRYLOV_RESTART
-    scaled, steps = np.inf, 0
     bnorm = float(np.linalg.norm(b)) if of_b else None
-
-    def met(y):
-        return rate_scaled_residual(A @ y - b, adiag, y) <= accept
-
-    for _ in range(max_cycles):
-        x, k = gmres_cycle(
-            A,
-            b,
-            x,
-            precond,
-            rtol,
-            restart,
-            bnorm,
-            flexible=flexible,
-            stop=met if flexible is not None else None,
-        )
-        steps += k
-        scaled = rate_scaled_residual(A @ x - b, adiag, x)
-        if scaled <= accept or k == 0:
-            break
-        if on_cycle is not None:
-            on_cycle(steps)
-        rtol = max(rtol * tighten, 1e-14)
+    x, steps, scaled = _rate_scaled_cycles(
+        A,
+        b,
+        x,
+        precond,
+        accept,
+        rtol,
+        tighten,
+        max_cycles,
+        restart,
+        adiag,
+        bnorm,
+        on_cycle,
+        flexible,
+    )
     if not scaled <= accept:
         raise ResolutionError(
             f"Fokker-Planck: GMRES did not converge on {what} (scaled residual {scaled:.2g} "
