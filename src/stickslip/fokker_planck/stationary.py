@@ -524,92 +524,101 @@ def _solve_auto_full_model(scene, V, grid, method, check) -> FokkerPlanckSolutio
     return sol
 
 
+def _widened(scene, V, grid, method, check, disc, sol) -> FokkerPlanckSolution:
+    """The solve after up to 4 widenings of the bounds its density reaches (``check="auto"``;
+    ``"warn"``: ``sol`` itself)."""
+    # the f band of the (v, x, u) form: not widened for an f law smeared from the start
+    # (F_WIDEN_FUTILE), nor once a widening of it did not cut the f sides' excess
+    # F_WIDEN_GAIN-fold (smearing, not truncation); a widening of it that raised that
+    # excess is undone (V = 1e-5 on the stability grid: f_min leak 3.3 % -> 5.8 % of V)
+    band = disc.coords == ("v", "x", "u")
+    fvar0 = sol.stats.get("f_variance_error")
+    keep_f = band and fvar0 is not None and fvar0 > F_WIDEN_FUTILE
+    f_widened = 0.0  # the f excess before a widening of the f band (0: none)
+    before = None
+    for attempt in range(4):
+        bad = _edge_excess(sol)
+        f_now = _f_sum(bad)
+        if band and f_widened > 0.0 and f_now > f_widened / F_WIDEN_GAIN:
+            keep_f = True
+            if f_now > f_widened:  # worse: back to the solve before that widening
+                disc, sol, grid = before
+                bad = _edge_excess(sol)
+        if keep_f:
+            bad = {s: m for s, m in bad.items() if not s.startswith("f_")}
+        if not bad:
+            break
+        f_widened = _f_sum(bad)
+        before = (disc, sol, grid)
+        wider = _widen(disc, grid, bad) if check == "auto" else None
+        if wider is None:
+            break
+        grid = wider
+        disc = discretise(scene, V, grid)
+        sol = _run(disc, method)
+    return sol
+
+
+def _warn_unresolved(sol) -> None:
+    """The :class:`ResolutionWarning` of a solve's mass at the domain boundary, its leaks of the
+    mean velocity and its smeared f."""
+    bad, smeared = _boundary_excess(sol)
+    if bad:
+        warnings.warn(
+            "Fokker-Planck: mass near the domain boundary exceeds "
+            f"{BOUNDARY_MASS_TOL:g}: "
+            + ", ".join(f"{s} {m:.2g}" for s, m in bad.items())
+            + "; widen the domain (grid v_max / f_max / x_range / u_range)",
+            ResolutionWarning,
+            stacklevel=5,
+        )
+    leaky = _leaky_sides(sol)
+    fvar = sol.stats.get("f_variance_error")
+    unresolved = fvar is not None and fvar > F_VARIANCE_TOL
+    f_leak = any(s.startswith("f_") for s in leaky)
+    if unresolved or smeared or f_leak:
+        by, knob = _smearing(sol)
+    if leaky:
+        warnings.warn(
+            f"Fokker-Planck: the closed domain edges hold back more than {LEAK_TOL:g} of "
+            "the mean velocity V: "
+            + ", ".join(f"{s} {m:.2g}" for s, m in leaky.items())
+            + ("; f is smeared by " + by + " onto its band edge: raise " + knob if f_leak else "")
+            + (
+                "; widen the domain (grid x_range / u_range)"
+                if any(not s.startswith("f_") for s in leaky)
+                else ""
+            ),
+            ResolutionWarning,
+            stacklevel=5,
+        )
+    if unresolved:
+        warnings.warn(
+            f"Fokker-Planck: the random friction per unit slip has {1.0 + fvar:.3g} times "
+            f"its exact variance D/2a (limit {1.0 + F_VARIANCE_TOL:g}): f is smeared by "
+            f"{by}; this grid cannot resolve the scene: raise {knob}",
+            ResolutionWarning,
+            stacklevel=5,
+        )
+    if smeared:
+        warnings.warn(
+            "Fokker-Planck: mass at the f band edge exceeds "
+            f"{F_EDGE_TOL:g}: "
+            + ", ".join(f"{s} {m:.2g}" for s, m in smeared.items())
+            + f"; f is smeared by {by}: raise {knob}",
+            ResolutionWarning,
+            stacklevel=5,
+        )
+
+
 def _solve_checked(scene, V, grid, method, check) -> FokkerPlanckSolution:
     """One form's stationary solve with the boundary checks of :func:`solve_stationary`."""
     grid = grid_spec(scene, grid)  # the checked grid, which the widening replaces
     disc = discretise(scene, V, grid)
     sol = _run(disc, method)
     if check != "off":
-        # the f band of the (v, x, u) form: not widened for an f law smeared from the start
-        # (F_WIDEN_FUTILE), nor once a widening of it did not cut the f sides' excess
-        # F_WIDEN_GAIN-fold (smearing, not truncation); a widening of it that raised that
-        # excess is undone (V = 1e-5 on the stability grid: f_min leak 3.3 % -> 5.8 % of V)
-        band = disc.coords == ("v", "x", "u")
-        fvar0 = sol.stats.get("f_variance_error")
-        keep_f = band and fvar0 is not None and fvar0 > F_WIDEN_FUTILE
-        f_widened = 0.0  # the f excess before a widening of the f band (0: none)
-        before = None
-        for attempt in range(4):
-            bad = _edge_excess(sol)
-            f_now = _f_sum(bad)
-            if band and f_widened > 0.0 and f_now > f_widened / F_WIDEN_GAIN:
-                keep_f = True
-                if f_now > f_widened:  # worse: back to the solve before that widening
-                    disc, sol, grid = before
-                    bad = _edge_excess(sol)
-            if keep_f:
-                bad = {s: m for s, m in bad.items() if not s.startswith("f_")}
-            if not bad:
-                break
-            f_widened = _f_sum(bad)
-            before = (disc, sol, grid)
-            wider = _widen(disc, grid, bad) if check == "auto" else None
-            if wider is None:
-                break
-            grid = wider
-            disc = discretise(scene, V, grid)
-            sol = _run(disc, method)
-        bad, smeared = _boundary_excess(sol)
-        if bad:
-            warnings.warn(
-                "Fokker-Planck: mass near the domain boundary exceeds "
-                f"{BOUNDARY_MASS_TOL:g}: "
-                + ", ".join(f"{s} {m:.2g}" for s, m in bad.items())
-                + "; widen the domain (grid v_max / f_max / x_range / u_range)",
-                ResolutionWarning,
-                stacklevel=4,
-            )
-        leaky = _leaky_sides(sol)
-        fvar = sol.stats.get("f_variance_error")
-        unresolved = fvar is not None and fvar > F_VARIANCE_TOL
-        f_leak = any(s.startswith("f_") for s in leaky)
-        if unresolved or smeared or f_leak:
-            by, knob = _smearing(sol)
-        if leaky:
-            warnings.warn(
-                f"Fokker-Planck: the closed domain edges hold back more than {LEAK_TOL:g} of "
-                "the mean velocity V: "
-                + ", ".join(f"{s} {m:.2g}" for s, m in leaky.items())
-                + (
-                    "; f is smeared by " + by + " onto its band edge: raise " + knob
-                    if f_leak
-                    else ""
-                )
-                + (
-                    "; widen the domain (grid x_range / u_range)"
-                    if any(not s.startswith("f_") for s in leaky)
-                    else ""
-                ),
-                ResolutionWarning,
-                stacklevel=4,
-            )
-        if unresolved:
-            warnings.warn(
-                f"Fokker-Planck: the random friction per unit slip has {1.0 + fvar:.3g} times "
-                f"its exact variance D/2a (limit {1.0 + F_VARIANCE_TOL:g}): f is smeared by "
-                f"{by}; this grid cannot resolve the scene: raise {knob}",
-                ResolutionWarning,
-                stacklevel=4,
-            )
-        if smeared:
-            warnings.warn(
-                "Fokker-Planck: mass at the f band edge exceeds "
-                f"{F_EDGE_TOL:g}: "
-                + ", ".join(f"{s} {m:.2g}" for s, m in smeared.items())
-                + f"; f is smeared by {by}: raise {knob}",
-                ResolutionWarning,
-                stacklevel=4,
-            )
+        sol = _widened(scene, V, grid, method, check, disc, sol)
+        _warn_unresolved(sol)
     sol.stats["form_answered"] = _form_name(sol.disc)
     return sol
 

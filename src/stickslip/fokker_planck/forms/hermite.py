@@ -352,23 +352,8 @@ class HermiteDiscretisation:
         return np.asarray(x).reshape(self.n_block, self.modes + 1).T
 
 
-def build_hermite(
-    p: dict, nv: int, nu: int, modes: int, g: GridSpec, v_min_obs: float, cycle=None
-) -> HermiteDiscretisation:
-    """The Hermite form of the full model on (nv, nu) blocks with modes 0 .. ``modes``.
-
-    ``g`` the grid (:class:`~..grids.GridSpec`): as for the 2-D form (``v_max``, ``v_lo``,
-    ``u_range``, ``u_fine``, ``u_growth``, ``order``) and ``coupling`` (``"auto"``: central,
-    then paired where that density is negative, see :func:`solve_hermite_robust`;
-    ``"central"``; ``"paired"``); the automatic v and u ranges are those of the full model (the
-    (v, x, u) form's
-    :func:`~..bounds._auto_bounds_fu`), which hold f's spread, not the a = 0 ones;
-    ``cycle`` the deterministic slip they start from (computed if not given).
-    """
-    from ..bounds import _auto_bounds_fu
-    from .vu import _build_vu
-
-    a, D, k = p["a"], p["D"], p["k"]
+def _checked_modes(a: float, D: float, modes) -> int:
+    """``fp.modes`` as an int, checked against the noise ``D`` and confinement ``a`` of f."""
     if D <= 0.0:
         raise ResolutionError("Fokker-Planck: the Hermite form needs D > 0")
     if int(modes) != modes or not 0 <= modes <= MAX_MODES:
@@ -381,11 +366,19 @@ def build_hermite(
             f"Fokker-Planck: fp.modes = {modes} needs confinement a > 0; "
             "with a = 0 only modes = 0 (the 2-D (v, u) form) exists"
         )
+    return modes
+
+
+def _hermite_block(p: dict, nv: int, nu: int, g: GridSpec, v_min_obs: float, cycle):
+    """The 2-D (v, u) block of the Hermite form, on the full model's automatic ranges if a > 0."""
+    from ..bounds import _auto_bounds_fu
+    from .vu import _build_vu
+
     gb = g
-    if a > 0.0:  # else the a = 0 bounds of the 2-D block
+    if p["a"] > 0.0:  # else the a = 0 bounds of the 2-D block
         auto = _auto_bounds_fu(p, cycle)
         gb = replace(g, u_range=g.u_range or auto["u_range"], v_max=g.v_max or auto["v_max"])
-    base = _build_vu(
+    return _build_vu(
         p,
         nv,
         nu,
@@ -395,10 +388,11 @@ def build_hermite(
         u_growth=HERMITE_U_GROWTH,
         u_growth_below=HERMITE_U_GROWTH_BELOW,
     )
-    sigma = math.sqrt(D / (2.0 * a)) if a > 0.0 else math.inf
-    c = math.sqrt(a * D / 2.0)  # a sigma
-    n, M = base.n_unknowns, modes + 1
-    asked = g.coupling or "auto"
+
+
+def _mode_coupling(base, asked: str):
+    """The coupling of neighbouring modes for the grid's ``coupling`` ``asked``: (the coupling
+    used, R, L, the u-end deficit of the transport), see :func:`node_coupling`."""
     coupling = "central" if asked == "auto" else asked
     if coupling == "central":
         T, t_deficit = node_coupling(base)
@@ -409,6 +403,12 @@ def build_hermite(
         raise ResolutionError(
             f"Fokker-Planck: grid coupling = {asked!r}: need 'auto', 'central' or 'paired'"
         )
+    return coupling, R, L, t_deficit
+
+
+def _mode_generator(base, a: float, c: float, R, L, modes: int) -> sp.csc_matrix:
+    """The generator (1/s) of the interleaved mode masses from the block's and the couplings."""
+    M = modes + 1
     vdiag = np.concatenate(
         [np.repeat(base.axes["v"].centers, base.shape[1]), np.zeros(base.n_stuck)]
     )
@@ -423,21 +423,57 @@ def build_hermite(
         - c * sp.kron(L, upper)
     ).tocsc()
     G.eliminate_zeros()
-    ho = None
-    bho = base.info.get("high_order")
-    if bho is not None:
-        ho = {
-            key: np.concatenate([bho[key] * M + m for m in range(M)]) for key in ("uu", "up", "dn")
-        }
-        ho.update({key: np.tile(bho[key], M) for key in ("c1", "c2")})
+    return G
+
+
+def _mode_high_order(bho: dict | None, M: int) -> dict | None:
+    """The block's limited second-order face lists repeated for each of the ``M`` modes."""
+    if bho is None:
+        return None
+    ho = {key: np.concatenate([bho[key] * M + m for m in range(M)]) for key in ("uu", "up", "dn")}
+    ho.update({key: np.tile(bho[key], M) for key in ("c1", "c2")})
+    return ho
+
+
+def _mode_leak(base, a: float, c: float, k: float, R, t_deficit, modes: int):
+    """The leak vector of the mode masses (for the mean-velocity identity) and 1.R per block
+    unknown (0 for the central coupling)."""
+    M = modes + 1
     r_end = np.asarray(R.sum(axis=0)).ravel()  # 1.R per block unknown (0 for central T)
-    leak = np.zeros(n * M)
+    leak = np.zeros(base.n_unknowns * M)
     leak[0::M] = base.leak
     if modes >= 1:
         leak[1::M] = c / k * t_deficit
         # the paired R is not conservative at the u ends: a sum v m_1 = c 1.R m_0 there
         # (mode 1's mass balance; central T: 0), and V - <v> holds -c/k sum v m_1 of it
         leak[0::M] -= c * c / (a * k) * r_end
+    return leak, r_end
+
+
+def build_hermite(
+    p: dict, nv: int, nu: int, modes: int, g: GridSpec, v_min_obs: float, cycle=None
+) -> HermiteDiscretisation:
+    """The Hermite form of the full model on (nv, nu) blocks with modes 0 .. ``modes``.
+
+    ``g`` the grid (:class:`~..grids.GridSpec`): as for the 2-D form (``v_max``, ``v_lo``,
+    ``u_range``, ``u_fine``, ``u_growth``, ``order``) and ``coupling`` (``"auto"``: central,
+    then paired where that density is negative, see :func:`solve_hermite_robust`;
+    ``"central"``; ``"paired"``); the automatic v and u ranges are those of the full model (the
+    (v, x, u) form's
+    :func:`~..bounds._auto_bounds_fu`), which hold f's spread, not the a = 0 ones;
+    ``cycle`` the deterministic slip they start from (computed if not given).
+    """
+    a, D, k = p["a"], p["D"], p["k"]
+    modes = _checked_modes(a, D, modes)
+    base = _hermite_block(p, nv, nu, g, v_min_obs, cycle)
+    sigma = math.sqrt(D / (2.0 * a)) if a > 0.0 else math.inf
+    c = math.sqrt(a * D / 2.0)  # a sigma
+    M = modes + 1
+    asked = g.coupling or "auto"
+    coupling, R, L, t_deficit = _mode_coupling(base, asked)
+    G = _mode_generator(base, a, c, R, L, modes)
+    ho = _mode_high_order(base.info.get("high_order"), M)
+    leak, r_end = _mode_leak(base, a, c, k, R, t_deficit, modes)
     info = {
         "form": "full model, Hermite modes in f x 2-D (v, u = k x - f) blocks, u graded at F0",
         "modes": modes,

@@ -66,6 +66,39 @@ def _vu_transitions(T: _Transitions, p, vax: Axis, xi, idx, qidx, n_below: int):
     return A, bu, (up, dn, wcell)
 
 
+def _vu_axes(p, nv, nu, g: GridSpec, v_min_obs, cycle, u_growth, u_growth_below):
+    """The automatic bounds, the v axis (rad/s) and the graded u axis (N m) with its
+    spacings (:func:`~..grids._graded_u_axis`) of the 2-D (v, u) form."""
+    auto = _auto_bounds(p, cycle)
+    v_hi = float(g.v_max or auto["v_max"])
+    v_lo = float(g.v_lo or min(1e-8, v_min_obs * 1e-2))
+    vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi), "rad/s")
+    return auto, vax, _graded_u_axis(g, auto, p["F0"], nu, u_growth, u_growth_below)
+
+
+def _vu_ends(xi, idx, qidx, bu, up, dn, k, n):
+    """The leak vector of the u ends (``V - <v> = leak . m``, rad/s) and the boundary cells."""
+    Dj = np.diff(xi)
+    leak = np.zeros(n)
+    leak[idx[:, 0]] = (bu - up[:, 0] * Dj[0]) / k
+    leak[idx[:, -1]] = (bu + dn[:, -1] * Dj[-1]) / k
+    bnd = {
+        "v_max": idx[-2:].ravel(),
+        "u_min": np.concatenate([idx[:, :2].ravel(), qidx[:2]]),
+        "u_max": idx[:, -2:].ravel(),
+    }
+    return leak, bnd
+
+
+def _vu_high_order(idx, A, wv) -> dict:
+    """The limited second-order v faces of the (nv, nu) cells ``idx`` at v drifts ``A`` (rad/s^2)
+    on v widths ``wv`` (rad/s), see :func:`~..fluxes._high_order_faces`."""
+    nv, nu = idx.shape
+    return _high_order_faces(
+        idx[:, None, :], A[:, None, :], wv, np.zeros((nv, 1, nu - 1)), 1.0, max_ratio=math.inf
+    )
+
+
 def _build_vu(
     p, nv, nu, g: GridSpec, v_min_obs, cycle=None, u_growth=U_GROWTH, u_growth_below=None
 ) -> Discretisation:
@@ -92,12 +125,10 @@ def _build_vu(
         raise ResolutionError(
             f"Fokker-Planck grid nv={nv}, nu={nu} too coarse: need nv >= 8, nu >= 8"
         )
-    auto = _auto_bounds(p, cycle)
-    v_hi = float(g.v_max or auto["v_max"])
-    v_lo = float(g.v_lo or min(1e-8, v_min_obs * 1e-2))
-    vax = Axis("v", mapped_v_edges(nv, v_lo, v_hi), "rad/s")
+    auto, vax, (uax, u_lo, u_hi, h, h_min, growth) = _vu_axes(
+        p, nv, nu, g, v_min_obs, cycle, u_growth, u_growth_below
+    )
     vc, wv = vax.centers, vax.widths
-    uax, u_lo, u_hi, h, h_min, growth = _graded_u_axis(g, auto, F0, nu, u_growth, u_growth_below)
     nu = uax.n
     xi = uax.centers
     n_below = int(np.searchsorted(uax.edges, F0))  # F0 = edges[n_below]
@@ -113,22 +144,10 @@ def _build_vu(
     G = T.matrix()
     # limited second-order v transport (defect correction) in the mapped v coordinate; the
     # u drift stays exact, so the identity below is kept (measured: docs/fokker_planck_forms.md)
-    ho = None
-    if g.order >= 2:
-        ho = _high_order_faces(
-            idx[:, None, :], A[:, None, :], wv, np.zeros((nv, 1, nu - 1)), 1.0, max_ratio=math.inf
-        )
+    ho = _vu_high_order(idx, A, wv) if g.order >= 2 else None
     # boundary leakage: (b - drift of xi)/k in the two end columns, exactly V - <v> = leak . m
-    Dj = np.diff(xi)
-    leak = np.zeros(n_mov + n_st)
-    leak[idx[:, 0]] = (bu - up[:, 0] * Dj[0]) / k
-    leak[idx[:, -1]] = (bu + dn[:, -1] * Dj[-1]) / k
+    leak, bnd = _vu_ends(xi, idx, qidx, bu, up, dn, k, n_mov + n_st)
     pin = int(qidx[n_below - 1])
-    bnd = {
-        "v_max": idx[-2:].ravel(),
-        "u_min": np.concatenate([idx[:, :2].ravel(), qidx[:2]]),
-        "u_max": idx[:, -2:].ravel(),
-    }
     info = {
         "form": "inertial, a = 0 (v, u = k x - f), u graded at F0",
         "auto_bounds": {kk: vv for kk, vv in auto.items() if kk != "cycle"},

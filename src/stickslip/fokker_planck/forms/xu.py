@@ -366,6 +366,49 @@ def _xu_stuck_map(gr: _XuGrid, p) -> sp.csr_matrix:
     )
 
 
+def _xu_close(T: _Transitions, G, gr, p, inband, pin: int):
+    """The generator with masked cells that have no neighbour towards the band sent to the
+    ``pin`` (a user x range), checked for stuck cells with no way out (they would trap mass)."""
+    n_mov = gr.n_mov
+    dead = np.nonzero(G.diagonal()[:n_mov] == 0.0)[0]
+    if dead.size:
+        if np.any(inband[dead]):
+            raise AssertionError("in-band cell without transitions")  # a bug, not input
+        T.add(dead, np.full(dead.size, pin), np.full(dead.size, p["V"] / gr.xax.widths[0]))
+        G = T.matrix()
+    # a stuck cell with no way out would trap mass
+    if np.any(-G.diagonal()[n_mov:] <= 0.0):
+        raise ResolutionError(
+            "Fokker-Planck: (v, x, u) grid has trapped stuck cells; widen x_range / f_max"
+        )
+    return G
+
+
+def _xu_info(gr, ho, band, order_x) -> dict:
+    """The ``info`` of the (v, x, u) discretisation: its grid, band and transport order."""
+    info = {
+        "form": "inertial (v, x, u = k x - f), u graded at F0",
+        "auto_bounds": {kk: vv for kk, vv in gr.auto.items() if kk != "cycle"},
+        "cycle": gr.auto["cycle"],
+        "h_u": gr.h,
+        "h_x": gr.xax.widths[0],
+        "u_fine": gr.h_min,
+        "u_growth": gr.growth,
+        "n_below": gr.n_below,
+        "f_max": gr.fm,
+        "stuck_f": gr.fq,
+        "band": band,
+        "band_cells": int(band.sum()),
+        "trapped_stuck_rows": 0,
+        "direct_limit": XU_DIRECT_LIMIT,
+        "order": 2 if ho is not None else 1,
+        "order_x": 2 if (ho is not None and order_x) else 1,
+    }
+    if ho is not None:
+        info["high_order"] = ho
+    return info
+
+
 def _build_xu(p, nv, nx, nu, g: GridSpec, v_min_obs) -> Discretisation:
     """3-D generator in (v, x, u = k x - f), a > 0, u graded towards u = F0.
 
@@ -408,39 +451,10 @@ def _build_xu(p, nv, nx, nu, g: GridSpec, v_min_obs) -> Discretisation:
     inband = np.broadcast_to(band[None, :, :], (nv, nx, nu)).ravel()
     # masked cells without a neighbour towards the band (user x range): send them to the pin
     pin = int(qidx[gr.fq.size // 2, gr.n_below - 1])
-    dead = np.nonzero(G.diagonal()[:n_mov] == 0.0)[0]
-    if dead.size:
-        if np.any(inband[dead]):
-            raise AssertionError("in-band cell without transitions")  # a bug, not input
-        T.add(dead, np.full(dead.size, pin), np.full(dead.size, p["V"] / gr.xax.widths[0]))
-        G = T.matrix()
-    # a stuck cell with no way out would trap mass
-    if np.any(-G.diagonal()[n_mov:] <= 0.0):
-        raise ResolutionError(
-            "Fokker-Planck: (v, x, u) grid has trapped stuck cells; widen x_range / f_max"
-        )
+    G = _xu_close(T, G, gr, p, inband, pin)
     region = np.zeros((nx, nu), bool)
     region[:, : gr.n_below] = True
-    info = {
-        "form": "inertial (v, x, u = k x - f), u graded at F0",
-        "auto_bounds": {kk: vv for kk, vv in gr.auto.items() if kk != "cycle"},
-        "cycle": gr.auto["cycle"],
-        "h_u": gr.h,
-        "h_x": gr.xax.widths[0],
-        "u_fine": gr.h_min,
-        "u_growth": gr.growth,
-        "n_below": gr.n_below,
-        "f_max": gr.fm,
-        "stuck_f": gr.fq,
-        "band": band,
-        "band_cells": int(band.sum()),
-        "trapped_stuck_rows": 0,
-        "direct_limit": XU_DIRECT_LIMIT,
-        "order": 2 if ho is not None else 1,
-        "order_x": 2 if (ho is not None and order_x) else 1,
-    }
-    if ho is not None:
-        info["high_order"] = ho
+    info = _xu_info(gr, ho, band, order_x)
     return Discretisation(
         dimension=3,
         coords=("v", "x", "u"),
