@@ -143,6 +143,38 @@ class DeterministicSlip:
         return getattr(self, key)
 
 
+def _integrate_slip(I, k, V, F0, gamma, v0, t0, rtol, atol):
+    """The LSODA solution of :func:`deterministic_slip`'s motion from the series start at ``t0``
+    (s) to the stop event v = 0 (falling), for the shifted threshold ``F0`` (N m)."""
+    from scipy.integrate import solve_ivp
+
+    x_rel = F0 / k
+    t_slip = math.sqrt(I / k)
+
+    def rhs(t, y):
+        v, x = y
+        return [(k * x - float(mean_friction(max(v, 0.0), F0, gamma, v0))) / I, V - v]
+
+    y0 = [0.5 * k * V / I * t0 * t0, x_rel + V * t0]
+
+    def stop(t, y):
+        return y[0]
+
+    stop.terminal = True
+    stop.direction = -1
+    t_scale = max(t_slip, gamma / k)
+    return solve_ivp(
+        rhs,
+        (0.0, 200.0 * t_slip + 50.0 / max(k, 1e-12)),
+        y0,
+        events=stop,
+        method="LSODA",
+        max_step=t_scale / 20.0,
+        rtol=rtol,
+        atol=atol,
+    )
+
+
 def deterministic_slip(
     I: float,
     k: float,
@@ -184,35 +216,11 @@ def deterministic_slip(
     -------
     DeterministicSlip
     """
-    from scipy.integrate import solve_ivp
-
     F0 = F0 + f_shift
     x_rel = F0 / k
     t_slip = math.sqrt(I / k)
-
-    def rhs(t, y):
-        v, x = y
-        return [(k * x - float(mean_friction(max(v, 0.0), F0, gamma, v0))) / I, V - v]
-
     t0 = 1e-3 * t_slip
-    y0 = [0.5 * k * V / I * t0 * t0, x_rel + V * t0]
-
-    def stop(t, y):
-        return y[0]
-
-    stop.terminal = True
-    stop.direction = -1
-    t_scale = max(t_slip, gamma / k)
-    sol = solve_ivp(
-        rhs,
-        (0.0, 200.0 * t_slip + 50.0 / max(k, 1e-12)),
-        y0,
-        events=stop,
-        method="LSODA",
-        max_step=t_scale / 20.0,
-        rtol=rtol,
-        atol=atol,
-    )
+    sol = _integrate_slip(I, k, V, F0, gamma, v0, t0, rtol, atol)
     v, x = sol.y
     stops = bool(sol.status == 1)
     if stops:
