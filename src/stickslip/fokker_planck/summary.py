@@ -61,6 +61,57 @@ def fp_summary(scene, grid: dict[str, Any] | None = None, keep: bool = False) ->
     return out
 
 
+def _fp_curves(result, edges):
+    """The solutions of :func:`plot_fp`'s ``result`` and its P(v) curves, as (V, edges, density,
+    stuck fraction) in rad/s, rad/s, s/rad and a fraction of time."""
+    if isinstance(result, dict):
+        curves = [
+            (
+                r["V"],
+                np.asarray(r["velocity_pdf"]["edges"]),
+                np.asarray(r["velocity_pdf"]["density"]),
+                r["stuck_fraction"],
+            )
+            for r in result["runs"]
+        ]
+        sols: list[FokkerPlanckSolution] = []
+    else:
+        sols = [result] if isinstance(result, FokkerPlanckSolution) else list(result)
+        curves = []
+        for s in sols:
+            e = edges if edges is not None else log_edges(1e-6, s.edges("v")[-1], 10)
+            curves.append((s.V, np.asarray(e), s.velocity_pdf(e), s.stuck_fraction))
+    return sols, curves
+
+
+def _plot_joint(fig, axs, s: FokkerPlanckSolution) -> None:
+    """The joint density in (v, last coordinate) and the marginals of ``s`` on ``axs[0, 1:]``."""
+    dens = s.moving
+    other = s.coords[-1]
+    vm = np.concatenate([[s.edges("v")[1] * 0.5], s.edges("v")[1:]])
+    pvx = dens.sum(axis=1) if dens.ndim == 3 else dens
+    wv, wx = np.diff(s.edges("v")), np.diff(s.edges(other))
+    img = pvx / wv[:, None] / wx[None, :]
+    ax = axs[0, 1]
+    pc = ax.pcolormesh(
+        s.edges(other), vm, np.log10(np.maximum(img, 1e-12)), shading="flat", cmap="viridis"
+    )
+    ax.set_yscale("log")
+    ax.set_xlabel(f"{other} ({s.disc.axes[other].unit})")
+    ax.set_ylabel("v (rad/s)")
+    ax.set_title(f"log10 density, (v, {other}), V = {s.V:g}")
+    fig.colorbar(pc, ax=ax)
+    ax = axs[0, 2]
+    for name in s.coords[1:]:
+        e, d = s.marginal(name)
+        ax.plot(0.5 * (e[1:] + e[:-1]), d, label=f"{name} (all)")
+        e, d = s.stuck_marginal(name)
+        ax.plot(0.5 * (e[1:] + e[:-1]), d, "--", label=f"{name} (stuck)")
+    ax.set_xlabel("coordinate")
+    ax.set_ylabel("marginal density")
+    ax.legend(fontsize=7)
+
+
 def plot_fp(
     result: FokkerPlanckSolution | Sequence[FokkerPlanckSolution] | dict[str, Any],
     path: str | Path | None = None,
@@ -86,23 +137,7 @@ def plot_fp(
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    if isinstance(result, dict):
-        curves = [
-            (
-                r["V"],
-                np.asarray(r["velocity_pdf"]["edges"]),
-                np.asarray(r["velocity_pdf"]["density"]),
-                r["stuck_fraction"],
-            )
-            for r in result["runs"]
-        ]
-        sols: list[FokkerPlanckSolution] = []
-    else:
-        sols = [result] if isinstance(result, FokkerPlanckSolution) else list(result)
-        curves = []
-        for s in sols:
-            e = edges if edges is not None else log_edges(1e-6, s.edges("v")[-1], 10)
-            curves.append((s.V, np.asarray(e), s.velocity_pdf(e), s.stuck_fraction))
+    sols, curves = _fp_curves(result, edges)
     ncol = 1 + (2 if sols and sols[0].dimension > 1 else 0)
     fig, axs = plt.subplots(1, ncol, figsize=(4.5 * ncol, 3.8), squeeze=False)
     ax = axs[0, 0]
@@ -115,31 +150,7 @@ def plot_fp(
     ax.set_title("Fokker-Planck velocity PDF")
     ax.legend(fontsize=7)
     if ncol > 1:
-        s = sols[0]
-        dens = s.moving
-        other = s.coords[-1]
-        vm = np.concatenate([[s.edges("v")[1] * 0.5], s.edges("v")[1:]])
-        pvx = dens.sum(axis=1) if dens.ndim == 3 else dens
-        wv, wx = np.diff(s.edges("v")), np.diff(s.edges(other))
-        img = pvx / wv[:, None] / wx[None, :]
-        ax = axs[0, 1]
-        pc = ax.pcolormesh(
-            s.edges(other), vm, np.log10(np.maximum(img, 1e-12)), shading="flat", cmap="viridis"
-        )
-        ax.set_yscale("log")
-        ax.set_xlabel(f"{other} ({s.disc.axes[other].unit})")
-        ax.set_ylabel("v (rad/s)")
-        ax.set_title(f"log10 density, (v, {other}), V = {s.V:g}")
-        fig.colorbar(pc, ax=ax)
-        ax = axs[0, 2]
-        for name in s.coords[1:]:
-            e, d = s.marginal(name)
-            ax.plot(0.5 * (e[1:] + e[:-1]), d, label=f"{name} (all)")
-            e, d = s.stuck_marginal(name)
-            ax.plot(0.5 * (e[1:] + e[:-1]), d, "--", label=f"{name} (stuck)")
-        ax.set_xlabel("coordinate")
-        ax.set_ylabel("marginal density")
-        ax.legend(fontsize=7)
+        _plot_joint(fig, axs, sols[0])
     fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=120)
