@@ -452,6 +452,61 @@ def replica_observers(problem: Problem, state: np.ndarray | None = None) -> Repl
 # ---------------------------------------------------------------------------------------------
 
 
+def _inertial_steps(m, t_end, rng, orng, obs, stats, t, v, x, f, th, stuck, t_rel):
+    """The inertial model's steps and stick waits of :func:`replica_advance` from the state
+    ``t, v, x, f, th, stuck, t_rel`` to ``t_end`` (s); returns that state at ``t_end``."""
+    while t < t_end:
+        if v == 0.0 and m.k * x - f < m.F0:  # stuck: theta, f frozen, x grows at V
+            wait = (m.F0 + f - m.k * x) / (m.k * m.V)
+            if t + wait >= t_end:  # still stuck at t_end
+                dur = t_end - t
+                x += m.V * dur
+                stuck += dur
+                t = t_end
+                break
+            t += wait
+            stuck += wait
+            x = (m.F0 + f) / m.k  # released on k x - f = F0; its first step follows now
+            t_rel = t
+            stats[1] += 1
+        h = m.step_size(v, t, t_end, t_rel)
+        half = 0.5 * v * h  # symmetric splitting: F_f at the predicted mid-angle
+        fm = m.force_step(f, half, rng)
+        v1, x1 = m.ros2(v, x, fm, h)
+        if v1 < 0.0:
+            if v == 0.0:  # at rest with k x - f >= F0 but the step would go back: wait
+                v1, x1 = 0.0, x + m.V * h
+                stats[3] += 1
+            else:  # the plate stops inside the step: cut it there
+                h, x1 = m.locate_stop(v, x, fm, h, v1)
+                v1 = 0.0
+                stats[2] += 1
+        dth = m.V * h - (x1 - x)  # theta = V t - x exactly
+        dthp = max(dth, 0.0)  # a located stop may leave dth ~ -ulp
+        if dthp >= half:
+            f1 = m.force_step(fm, dthp - half, rng)
+        else:  # slipped less than predicted: F_f on the bridge from f to fm
+            f1 = m.force_bridge(f, fm, dthp, half, rng)
+        obs.on_step(t, h, v, v1, x, x1, f, f1, th, dth, orng)
+        t += h
+        v, x, f, th = v1, x1, f1, th + dth
+        stats[0] += 1
+    return t, v, x, f, th, stuck, t_rel
+
+
+def _overdamped_steps(m, t_end, rng, orng, obs, stats, t, v, x, f, th):
+    """The overdamped model's fixed steps of :func:`replica_advance` from ``t, v, x, f, th`` to
+    ``t_end`` (s); returns that state at ``t_end``."""
+    while t < t_end:
+        h = min(m.dt, t_end - t)
+        v1, x1, f1, dth = m.overdamped_step(v, x, f, h, rng)
+        obs.on_step(t, h, v, v1, x, x1, f, f1, th, dth, orng)
+        t += h
+        v, x, f, th = v1, x1, f1, th + dth
+        stats[0] += 1
+    return t, v, x, f, th
+
+
 def replica_advance(
     problem: Problem,
     state: np.ndarray,
@@ -488,50 +543,11 @@ def replica_advance(
     stats = stats if stats is not None else np.zeros(4, dtype=np.int64)
     t, v, x, f, th, stuck, t_rel = (float(s) for s in state[:7])
     if m.inertial:
-        while t < t_end:
-            if v == 0.0 and m.k * x - f < m.F0:  # stuck: theta, f frozen, x grows at V
-                wait = (m.F0 + f - m.k * x) / (m.k * m.V)
-                if t + wait >= t_end:  # still stuck at t_end
-                    dur = t_end - t
-                    x += m.V * dur
-                    stuck += dur
-                    t = t_end
-                    break
-                t += wait
-                stuck += wait
-                x = (m.F0 + f) / m.k  # released on k x - f = F0; its first step follows now
-                t_rel = t
-                stats[1] += 1
-            h = m.step_size(v, t, t_end, t_rel)
-            half = 0.5 * v * h  # symmetric splitting: F_f at the predicted mid-angle
-            fm = m.force_step(f, half, rng)
-            v1, x1 = m.ros2(v, x, fm, h)
-            if v1 < 0.0:
-                if v == 0.0:  # at rest with k x - f >= F0 but the step would go back: wait
-                    v1, x1 = 0.0, x + m.V * h
-                    stats[3] += 1
-                else:  # the plate stops inside the step: cut it there
-                    h, x1 = m.locate_stop(v, x, fm, h, v1)
-                    v1 = 0.0
-                    stats[2] += 1
-            dth = m.V * h - (x1 - x)  # theta = V t - x exactly
-            dthp = max(dth, 0.0)  # a located stop may leave dth ~ -ulp
-            if dthp >= half:
-                f1 = m.force_step(fm, dthp - half, rng)
-            else:  # slipped less than predicted: F_f on the bridge from f to fm
-                f1 = m.force_bridge(f, fm, dthp, half, rng)
-            obs.on_step(t, h, v, v1, x, x1, f, f1, th, dth, orng)
-            t += h
-            v, x, f, th = v1, x1, f1, th + dth
-            stats[0] += 1
+        t, v, x, f, th, stuck, t_rel = _inertial_steps(
+            m, t_end, rng, orng, obs, stats, t, v, x, f, th, stuck, t_rel
+        )
     else:
-        while t < t_end:
-            h = min(m.dt, t_end - t)
-            v1, x1, f1, dth = m.overdamped_step(v, x, f, h, rng)
-            obs.on_step(t, h, v, v1, x, x1, f, f1, th, dth, orng)
-            t += h
-            v, x, f, th = v1, x1, f1, th + dth
-            stats[0] += 1
+        t, v, x, f, th = _overdamped_steps(m, t_end, rng, orng, obs, stats, t, v, x, f, th)
     state[0], state[1], state[2], state[3], state[4] = t, v, x, f, th
     if m.inertial:
         state[5], state[6] = stuck, t_rel

@@ -357,6 +357,46 @@ def simulate_drive(
     return combine(problem, observers, trajs, wall)
 
 
+def _friction_curve(accs: list, edges: np.ndarray) -> dict:
+    """The mean friction per velocity bin (N m) and the time in it (s), from the
+    :class:`FrictionCurve` accumulators of all trajectories."""
+    n = len(edges) - 1
+    sums = np.sum([a[FrictionCurve.HEADER : FrictionCurve.HEADER + n] for a in accs], axis=0)
+    weights = np.sum([a[FrictionCurve.HEADER + n :] for a in accs], axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(weights > 0, sums / np.where(weights > 0, weights, 1.0), np.nan)
+    return {"edges": edges, "mean_friction": mean, "time": weights}
+
+
+def _sensor_result(o, problem: Problem, trajs: list[Trajectory], accs: list) -> dict:
+    """The sensor's detected slips, trace and settings, from the :class:`SensorObserver`
+    records and accumulators of all trajectories."""
+    recs = [r for tr in trajs for r in tr.records[o.name]]
+    records = np.concatenate(recs) if recs else np.zeros((0, 4))
+    slips = slip_statistics(records, o.thr)
+    del slips["micro_slips"], slips["excursions"]  # the detector defines its slips
+    slips["definition"] = {
+        "text": "detect_slips: runs of the measured velocity (finite difference over "
+        "window samples) at or above low_threshold that reach threshold and "
+        "last min_duration; size = rise of the window's moving mean of theta",
+        "window": o.window,
+        "threshold": o.thr,
+        "low_threshold": o.low,
+        "min_duration": o.min_duration,
+    }
+    slips["resolution"] = o.resolution()
+    return {
+        "slips": slips,
+        "trace": o.trace(accs[0]),
+        "record": problem.scene.sensor["record"],
+        "trajectory_seconds": trajs[0].state[0] - trajs[0].state0[0],
+        "trajectories": len(trajs),
+        "rate": o.rate,
+        "angle_noise": o.noise,
+        "dropped": int(sum(a[8] for a in accs)),
+    }
+
+
 def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: float) -> DriveResult:
     """Merge trajectories, in index order, into one :class:`DriveResult`."""
     sim_time = sum(tr.state[0] - tr.state0[0] for tr in trajs)
@@ -402,40 +442,10 @@ def combine(problem: Problem, observers: list, trajs: list[Trajectory], wall: fl
                 per_traj, problem.slip_threshold, problem.slip_merge_time, problem.slip_min_size
             )
         elif isinstance(o, FrictionCurve):
-            n = len(edges) - 1
-            sums = np.sum(
-                [a[FrictionCurve.HEADER : FrictionCurve.HEADER + n] for a in accs], axis=0
-            )
-            weights = np.sum([a[FrictionCurve.HEADER + n :] for a in accs], axis=0)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                mean = np.where(weights > 0, sums / np.where(weights > 0, weights, 1.0), np.nan)
-            result.friction_curve = {"edges": edges, "mean_friction": mean, "time": weights}
+            result.friction_curve = _friction_curve(accs, edges)
         elif isinstance(o, ForceSampler):
             samples = [a[ForceSampler.HEADER : ForceSampler.HEADER + int(a[2])] for a in accs]
             result.force_samples = {"dtheta": o.dtheta, "samples": samples}
         elif isinstance(o, SensorObserver):
-            recs = [r for tr in trajs for r in tr.records[o.name]]
-            records = np.concatenate(recs) if recs else np.zeros((0, 4))
-            slips = slip_statistics(records, o.thr)
-            del slips["micro_slips"], slips["excursions"]  # the detector defines its slips
-            slips["definition"] = {
-                "text": "detect_slips: runs of the measured velocity (finite difference over "
-                "window samples) at or above low_threshold that reach threshold and "
-                "last min_duration; size = rise of the window's moving mean of theta",
-                "window": o.window,
-                "threshold": o.thr,
-                "low_threshold": o.low,
-                "min_duration": o.min_duration,
-            }
-            slips["resolution"] = o.resolution()
-            result.sensor = {
-                "slips": slips,
-                "trace": o.trace(accs[0]),
-                "record": problem.scene.sensor["record"],
-                "trajectory_seconds": trajs[0].state[0] - trajs[0].state0[0],
-                "trajectories": len(trajs),
-                "rate": o.rate,
-                "angle_noise": o.noise,
-                "dropped": int(sum(a[8] for a in accs)),
-            }
+            result.sensor = _sensor_result(o, problem, trajs, accs)
     return result
