@@ -58,6 +58,23 @@ def fit_lorentzian(q: np.ndarray, S: np.ndarray, p0: tuple[float, float]) -> np.
     return np.abs(p)  # the law depends on a^2 only
 
 
+def _signal_info(signal: MeasuredSignal, w: int, sigma: float, resolved: dict) -> dict:
+    """How a signal was measured and what it resolves: the ``signal`` entry of
+    :func:`analyse_signal` (``sigma`` the angle noise, rad; ``w`` the velocity window, samples)."""
+    rate = signal.rate
+    return {
+        "source": signal.source,
+        "samples": len(signal.t),
+        "rate": rate,
+        "duration": signal.duration,
+        "torque_measured": signal.torque is not None,
+        "angle_noise": sigma,
+        "velocity": f"derivative of the {w}-sample moving mean of theta ({w / rate:g} s window)",
+        "velocity_noise": resolved["velocity_noise"],
+        "resolution": resolved,
+    }
+
+
 def analyse_signal(
     signal: MeasuredSignal,
     I: float,
@@ -125,18 +142,7 @@ def analyse_signal(
         "velocity_pdf": _velocity_pdf(v, inside, edges),
         "slips": dict(slips_summary(slip_statistics(slips, low)), resolution=resolved),
         "friction_curve": friction_curve,
-        "signal": {
-            "source": signal.source,
-            "samples": len(signal.t),
-            "rate": rate,
-            "duration": signal.duration,
-            "torque_measured": signal.torque is not None,
-            "angle_noise": sigma,
-            "velocity": f"derivative of the {w}-sample moving mean of theta "
-            f"({w / rate:g} s window)",
-            "velocity_noise": resolution,
-            "resolution": resolved,
-        },
+        "signal": _signal_info(signal, w, sigma, resolved),
     }
     if spectrum is not None:
         out["force_spectrum"] = spectrum

@@ -273,6 +273,23 @@ class _GaussNewton:
         self.wgt[:] = np.where(ok, 1.0 / np.where(ok, sd_p, 1.0), 0.0)
 
 
+def _iterate_stages(gn, setup, max_iterations: int, pilot_iterations: int | None):
+    """The Gauss-Newton stages of :func:`fit_signal` from ``gn.u0``: (u, records, statistics,
+    Jacobian, converged, its simulations) at the end of the full stage."""
+    # a cheap pilot stage on a quarter of the simulated time, then the full one from there,
+    # weighted by the pilot simulation's standard errors
+    u = gn.u0
+    pilot_chunks = max(8, setup.sim_chunks // 4)
+    pilot_iterations = PILOT_ITERATIONS if pilot_iterations is None else int(pilot_iterations)
+    if pilot_chunks < setup.sim_chunks and pilot_iterations > 0:
+        u, recs_p = gn.iterate(u, pilot_chunks, pilot_iterations, "pilot")[:2]
+        gn.reweight(recs_p, pilot_chunks)
+    u, recs, s_now, J, converged, jac = gn.iterate(u, setup.sim_chunks, max_iterations, "full")
+    if J is None:  # no iteration asked for: the Jacobian at the start, for the errors
+        J, jac = gn.jacobian(u, recs, s_now, setup.sim_chunks)
+    return u, recs, s_now, J, converged, jac
+
+
 def fit_signal(
     signal,
     scene,
@@ -327,17 +344,7 @@ def fit_signal(
     setup = _setup(signal, scene, I, k, V, sensor, sim_ratio)
     bar = _progress_bar(setup, max_iterations) if progress else None
     gn = _GaussNewton(setup, scene, V, seed, threads, bar)
-    # a cheap pilot stage on a quarter of the simulated time, then the full one from there,
-    # weighted by the pilot simulation's standard errors
-    u = gn.u0
-    pilot_chunks = max(8, setup.sim_chunks // 4)
-    pilot_iterations = PILOT_ITERATIONS if pilot_iterations is None else int(pilot_iterations)
-    if pilot_chunks < setup.sim_chunks and pilot_iterations > 0:
-        u, recs_p = gn.iterate(u, pilot_chunks, pilot_iterations, "pilot")[:2]
-        gn.reweight(recs_p, pilot_chunks)
-    u, recs, s_now, J, converged, jac = gn.iterate(u, setup.sim_chunks, max_iterations, "full")
-    if J is None:  # no iteration asked for: the Jacobian at the start, for the errors
-        J, jac = gn.jacobian(u, recs, s_now, setup.sim_chunks)
+    u, recs, s_now, J, converged, jac = _iterate_stages(gn, setup, max_iterations, pilot_iterations)
     if bar is not None:
         bar.close()
     est = _error_estimates(gn, recs, s_now, J, jac)
