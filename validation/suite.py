@@ -325,16 +325,15 @@ def _md_table(title: str, header: list[str], rows: list[list[str]]) -> list[str]
     )
 
 
-def write_report(report: dict, out: Path) -> None:
-    """``results.json`` and ``report.md`` into ``out``: checks, findings and skipped apart."""
-    (out / "results.json").write_text(json.dumps(report, indent=1) + "\n")
+def _report_header(report: dict) -> list[str]:
+    """The title and the one-paragraph summary (counts, mode, provenance) of ``report.md``."""
     checks = report["checks"]
     findings = report.get("findings", [])
     skips = report.get("skipped", [])
     measured = report.get("measurements", [])
     passed = sum(c["passed"] for c in checks)
     reproduced = sum(f["reproduced"] for f in findings)
-    lines = [
+    return [
         "# stickslip validation report",
         "",
         f"Mode: {'quick' if report['quick'] else 'full'}"
@@ -350,6 +349,11 @@ def write_report(report: dict, out: Path) -> None:
         + (f" Wall time {report['wall_time']:.0f} s." if "wall_time" in report else ""),
         "",
     ]
+
+
+def _summary_tables(checks: list, findings: list, measured: list, skips: list) -> list[str]:
+    """The four overview tables of ``report.md``: checks, findings, measurements, skipped."""
+    lines: list[str] = []
     yes = {True: "yes", False: "**no**"}
     lines += _md_table(
         "checks",
@@ -408,6 +412,12 @@ def write_report(report: dict, out: Path) -> None:
         ["record", "what", "missing", "install with"],
         [[k["name"], k["what"], k["missing"], f"`{k['install']}`"] for k in skips],
     )
+    return lines
+
+
+def _detail_sections(checks: list, findings: list) -> list[str]:
+    """One ``###`` section per check and per finding, with its figures."""
+    lines: list[str] = []
     for c in checks:
         lines += [
             f"### check {c['name']}",
@@ -433,6 +443,12 @@ def write_report(report: dict, out: Path) -> None:
         for fig in f.get("figures") or []:
             lines.append(f"\n![{f['name']}]({Path(fig).name})")
         lines.append("")
+    return lines
+
+
+def _extra_sections(report: dict) -> list[str]:
+    """The stability matrix table and every other top-level record as a JSON block."""
+    lines: list[str] = []
     if report.get("stability_matrix"):
         lines += stability_table(report["stability_matrix"])
     for key in report:
@@ -454,6 +470,20 @@ def write_report(report: dict, out: Path) -> None:
                 "```",
                 "",
             ]
+    return lines
+
+
+def write_report(report: dict, out: Path) -> None:
+    """``results.json`` and ``report.md`` into ``out``: checks, findings and skipped apart."""
+    (out / "results.json").write_text(json.dumps(report, indent=1) + "\n")
+    checks = report["checks"]
+    findings = report.get("findings", [])
+    skips = report.get("skipped", [])
+    measured = report.get("measurements", [])
+    lines = _report_header(report)
+    lines += _summary_tables(checks, findings, measured, skips)
+    lines += _detail_sections(checks, findings)
+    lines += _extra_sections(report)
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
 
