@@ -88,7 +88,8 @@ def compare(mc, pdf: np.ndarray) -> dict:
     }
 
 
-def main() -> None:
+def _parse_args() -> tuple[argparse.ArgumentParser, argparse.Namespace, list[str], list[str]]:
+    """The command line, with the methods and forms checked against the allowed names."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default="c36:0.01")
     ap.add_argument("--sizes", default="32x32x16,48x48x24,48x64x24,64x80x24,96x96x32")
@@ -126,6 +127,11 @@ def main() -> None:
     bad = [f for f in forms if f not in FULL_MODEL_FORMS]
     if bad:
         ap.error(f"--form {bad[0]!r}: allowed {', '.join(FULL_MODEL_FORMS)}")
+    return ap, args, methods, forms
+
+
+def _grids(ap: argparse.ArgumentParser, args: argparse.Namespace, forms: list[str]) -> list:
+    """(form, label, grid keywords) for each form and each size or refinement factor."""
     keys = {"xu": ("nv", "nx", "nu"), "hermite": ("nv", "nu", "modes")}
     grids = []
     for form in forms:
@@ -147,61 +153,72 @@ def main() -> None:
             grids.append(
                 (form, size, {"coords": form, "order": args.order, **dict(zip(keys[form], counts))})
             )
+    return grids
+
+
+def _run_case(case: str, args: argparse.Namespace, grids: list, methods: list[str]) -> None:
+    """One ``preset:V`` case: its MC reference, then one table row per grid and method."""
+    key, V = case.split(":")
+    preset, V = PRESETS[key], float(V)
+    mc = ss.monte_carlo_reference(
+        preset,
+        V,
+        runs=args.mc_seeds,
+        effects=EFFECTS,
+        duration=MC_DURATION.get(V, 2e5),
+        dt_divisor=args.mc_dt_divisor,
+    )
+    print(
+        f"\n{preset} V = {V:g}: MC stuck fraction {mc.stuck_fraction:.4f} +- "
+        f"{mc.stuck_fraction_sem:.4f} (standard error, {mc.runs} runs x 4 trajectories, "
+        f"dt {mc.dt:.3g} s)"
+    )
+    print(
+        f"{'form':>7} {'grid':>14} {'unknowns':>9} {'method':>7} {'factor s':>8} {'solve s':>8} "
+        f"{'total s':>8} {'x first':>7} {'RSS MB':>7} {'stuck':>7} {'d stuck':>8} "
+        f"{'P max z':>8} {'P max rel':>9} {'P99 rel':>7} {'P L1':>7} {'<v>/V-1':>9}"
+    )
+    for form, size, grid in grids:
+        first = None
+        for method in methods:
+            out = subprocess.run(
+                [
+                    sys.executable,
+                    "-c",
+                    CHILD,
+                    preset,
+                    str(V),
+                    json.dumps(grid),
+                    method,
+                    json.dumps(mc.edges.tolist()),
+                ],
+                capture_output=True,
+                text=True,
+            )
+            if out.returncode != 0:  # (no stderr: killed, e.g. out of memory)
+                why = (out.stderr.strip().splitlines() or [f"exit {out.returncode}"])[-1]
+                print(f"{form:>7} {size:>14} {method} failed: {why}")
+                continue
+            r = json.loads(out.stdout.strip().splitlines()[-1])
+            first = first or r["total_s"]
+            e = compare(mc, np.asarray(r["pdf"]))
+            g = "x".join(map(str, r["grid"]))
+            print(
+                f"{form:>7} {g:>14} {r['unknowns']:>9d} {r['method']:>7} {r['factor_s']:>8.2f} "
+                f"{r['solve_s']:>8.2f} {r['total_s']:>8.2f} {r['total_s'] / first:>7.2f} "
+                f"{r['peak_rss_MB']:>7.0f} {r['stuck_fraction']:>7.4f} "
+                f"{r['stuck_fraction'] - mc.stuck_fraction:>+8.4f} {e['max_z']:>8.1f} "
+                f"{e['max_rel']:>9.2f} {e['max_rel_99']:>7.3f} {e['l1']:>7.4f} "
+                f"{r['mean_velocity_rel']:>9.1e}",
+                flush=True,
+            )
+
+
+def main() -> None:
+    ap, args, methods, forms = _parse_args()
+    grids = _grids(ap, args, forms)
     for case in args.cases.split(","):
-        key, V = case.split(":")
-        preset, V = PRESETS[key], float(V)
-        mc = ss.monte_carlo_reference(
-            preset,
-            V,
-            runs=args.mc_seeds,
-            effects=EFFECTS,
-            duration=MC_DURATION.get(V, 2e5),
-            dt_divisor=args.mc_dt_divisor,
-        )
-        print(
-            f"\n{preset} V = {V:g}: MC stuck fraction {mc.stuck_fraction:.4f} +- "
-            f"{mc.stuck_fraction_sem:.4f} (standard error, {mc.runs} runs x 4 trajectories, "
-            f"dt {mc.dt:.3g} s)"
-        )
-        print(
-            f"{'form':>7} {'grid':>14} {'unknowns':>9} {'method':>7} {'factor s':>8} {'solve s':>8} "
-            f"{'total s':>8} {'x first':>7} {'RSS MB':>7} {'stuck':>7} {'d stuck':>8} "
-            f"{'P max z':>8} {'P max rel':>9} {'P99 rel':>7} {'P L1':>7} {'<v>/V-1':>9}"
-        )
-        for form, size, grid in grids:
-            first = None
-            for method in methods:
-                out = subprocess.run(
-                    [
-                        sys.executable,
-                        "-c",
-                        CHILD,
-                        preset,
-                        str(V),
-                        json.dumps(grid),
-                        method,
-                        json.dumps(mc.edges.tolist()),
-                    ],
-                    capture_output=True,
-                    text=True,
-                )
-                if out.returncode != 0:  # (no stderr: killed, e.g. out of memory)
-                    why = (out.stderr.strip().splitlines() or [f"exit {out.returncode}"])[-1]
-                    print(f"{form:>7} {size:>14} {method} failed: {why}")
-                    continue
-                r = json.loads(out.stdout.strip().splitlines()[-1])
-                first = first or r["total_s"]
-                e = compare(mc, np.asarray(r["pdf"]))
-                g = "x".join(map(str, r["grid"]))
-                print(
-                    f"{form:>7} {g:>14} {r['unknowns']:>9d} {r['method']:>7} {r['factor_s']:>8.2f} "
-                    f"{r['solve_s']:>8.2f} {r['total_s']:>8.2f} {r['total_s'] / first:>7.2f} "
-                    f"{r['peak_rss_MB']:>7.0f} {r['stuck_fraction']:>7.4f} "
-                    f"{r['stuck_fraction'] - mc.stuck_fraction:>+8.4f} {e['max_z']:>8.1f} "
-                    f"{e['max_rel']:>9.2f} {e['max_rel_99']:>7.3f} {e['l1']:>7.4f} "
-                    f"{r['mean_velocity_rel']:>9.1e}",
-                    flush=True,
-                )
+        _run_case(case, args, grids, methods)
 
 
 if __name__ == "__main__":
