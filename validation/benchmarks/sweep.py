@@ -77,15 +77,20 @@ def _gaps(stream: list[dict]) -> tuple[float, float]:
     return statistics.median(gaps), statistics.fmean(gaps)
 
 
-def main() -> int:
+def _parse_args() -> argparse.Namespace:
+    """The command line: workers and the output JSON."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=str(REPORT_DIR / "bench_sweep.json"))
     args = ap.parse_args()
+    return args
 
+
+def _start(args: argparse.Namespace):
+    """A local cluster, its start-up and compile times, and the wall per simulated second."""
     from distributed import Client, LocalCluster
 
-    from stickslip.sweeps import run_point, run_sweep
+    from stickslip.sweeps import run_point
 
     print(load())
     start = time.perf_counter()
@@ -105,63 +110,64 @@ def main() -> int:
         f"{', '.join(f'{v:.1f}' for v in compile_s.values())} s; "
         f"{per_second * 1e3:.3f} ms of wall per simulated second ({SCENE})"
     )
+    return cluster, client, startup, compile_s, per_second
 
-    client.get_task_stream()  # installs the scheduler's task-stream plugin, which records from now on
-    rows = []
-    for target, m in SIZES:
-        duration = max(target / per_second, 1.0)
-        grid = [f"duration={duration:.6g}", "seed=" + ",".join(str(s) for s in range(1, m + 1))]
-        with tempfile.TemporaryDirectory() as tmp:
-            stream_start = time.time()
-            t0 = time.perf_counter()
-            first = run_sweep(
-                SCENE,
-                grid,
-                scheduler=cluster.scheduler_address,
-                out=tmp,
-                figures=False,
-                progress=False,
-            )
-            t_wall = time.perf_counter() - t0
-            gap, gap_mean = _gaps(client.get_task_stream(start=stream_start))
-            t0 = time.perf_counter()
-            run_sweep(
-                SCENE,
-                grid,
-                scheduler=cluster.scheduler_address,
-                out=tmp,
-                figures=False,
-                progress=False,
-            )
-            t_fixed = time.perf_counter() - t0
-        assert (first.table["status"] == "ok").all(), first.table["error"].dropna().tolist()
-        in_task = float(first.table["wall_time"].sum())
-        over = (args.workers * (t_wall - t_fixed) - in_task) / m
+
+def _measure_size(client, cluster, workers: int, target: float, m: int, per_second: float) -> dict:
+    """One row: ``m`` tasks of about ``target`` s, swept twice (fresh, then all points fixed)."""
+    from stickslip.sweeps import run_sweep
+
+    duration = max(target / per_second, 1.0)
+    grid = [f"duration={duration:.6g}", "seed=" + ",".join(str(s) for s in range(1, m + 1))]
+    with tempfile.TemporaryDirectory() as tmp:
+        stream_start = time.time()
         t0 = time.perf_counter()
-        client.gather(client.map(time.sleep, [target] * m, pure=False))
-        t_sleep = time.perf_counter() - t0
-        over_sleep = (args.workers * t_sleep - target * m) / m
-        rows.append(
-            {
-                "target_s": target,
-                "tasks": m,
-                "duration": duration,
-                "mean_task_s": in_task / m,
-                "wall_s": t_wall,
-                "fixed_s": t_fixed,
-                "overhead_per_task_s": over,
-                "overhead_fraction": over / (in_task / m),
-                "efficiency": in_task / (args.workers * t_wall),
-                "sleep_wall_s": t_sleep,
-                "sleep_overhead_per_task_s": over_sleep,
-                "gap_s": gap,
-                "gap_mean_s": gap_mean,
-            }
+        first = run_sweep(
+            SCENE,
+            grid,
+            scheduler=cluster.scheduler_address,
+            out=tmp,
+            figures=False,
+            progress=False,
         )
-        print(f"  {target:g} s tasks done ({load()})", flush=True)
+        t_wall = time.perf_counter() - t0
+        gap, gap_mean = _gaps(client.get_task_stream(start=stream_start))
+        t0 = time.perf_counter()
+        run_sweep(
+            SCENE,
+            grid,
+            scheduler=cluster.scheduler_address,
+            out=tmp,
+            figures=False,
+            progress=False,
+        )
+        t_fixed = time.perf_counter() - t0
+    assert (first.table["status"] == "ok").all(), first.table["error"].dropna().tolist()
+    in_task = float(first.table["wall_time"].sum())
+    over = (workers * (t_wall - t_fixed) - in_task) / m
+    t0 = time.perf_counter()
+    client.gather(client.map(time.sleep, [target] * m, pure=False))
+    t_sleep = time.perf_counter() - t0
+    over_sleep = (workers * t_sleep - target * m) / m
+    return {
+        "target_s": target,
+        "tasks": m,
+        "duration": duration,
+        "mean_task_s": in_task / m,
+        "wall_s": t_wall,
+        "fixed_s": t_fixed,
+        "overhead_per_task_s": over,
+        "overhead_fraction": over / (in_task / m),
+        "efficiency": in_task / (workers * t_wall),
+        "sleep_wall_s": t_sleep,
+        "sleep_overhead_per_task_s": over_sleep,
+        "gap_s": gap,
+        "gap_mean_s": gap_mean,
+    }
 
-    client.close()
-    cluster.close()
+
+def _print_table(rows: list[dict]) -> None:
+    """The overhead table, one line per task size."""
     print(
         f"\n{'target':>7} {'tasks':>6} {'task s':>8} {'wall s':>8} {'fixed s':>8} "
         f"{'overhead/task s':>16} {'of task':>8} {'efficiency':>10} {'gap s':>7} "
@@ -174,6 +180,21 @@ def main() -> int:
             f"{100 * r['overhead_fraction']:7.1f}% {100 * r['efficiency']:9.1f}% "
             f"{r['gap_s']:7.3f} {r['gap_mean_s']:10.3f} {r['sleep_overhead_per_task_s']:18.4f}"
         )
+
+
+def main() -> int:
+    args = _parse_args()
+    cluster, client, startup, compile_s, per_second = _start(args)
+
+    client.get_task_stream()  # installs the scheduler's task-stream plugin, which records from now on
+    rows = []
+    for target, m in SIZES:
+        rows.append(_measure_size(client, cluster, args.workers, target, m, per_second))
+        print(f"  {target:g} s tasks done ({load()})", flush=True)
+
+    client.close()
+    cluster.close()
+    _print_table(rows)
     print(load())
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
