@@ -234,7 +234,8 @@ def slip_quantiles_dt16(size):
     return out
 
 
-def main(argv=None):
+def _parse_args(argv):
+    """The command line (see the module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--V", type=float, default=1e-3)
     ap.add_argument("--duration", type=float, default=2e6, help="simulated s per time step")
@@ -254,20 +255,28 @@ def main(argv=None):
         help="with --check: a folder for the raw excursions of each level",
     )
     args = ap.parse_args(argv)
+    return args
+
+
+def _run_check(args):
+    """``--check``: the 2 % quantile check at ``--V``, printed and written to ``--out``."""
     V = args.V
-    if args.check:
-        start = time.perf_counter()
-        r = quantile_check(V, args.duration, args.trajectories, save_raw=args.save_raw)
-        r.update(wall_s=time.perf_counter() - start, load_average=os.getloadavg()[0])
-        for name in r["log_ratio"]:
-            print(
-                f"{name}: {100 * r['log_ratio'][name]:+.2f} +- {100 * r['se'][name]:.2f} % "
-                f"(bound {100 * r['bound'][name]:.2f} %)"
-            )
-        print(f"slips {r['slips']}, CPU {r['cpu_s']}, passed {r['passed']}")
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(r, indent=1) + "\n")
-        return 0
+    start = time.perf_counter()
+    r = quantile_check(V, args.duration, args.trajectories, save_raw=args.save_raw)
+    r.update(wall_s=time.perf_counter() - start, load_average=os.getloadavg()[0])
+    for name in r["log_ratio"]:
+        print(
+            f"{name}: {100 * r['log_ratio'][name]:+.2f} +- {100 * r['se'][name]:.2f} % "
+            f"(bound {100 * r['bound'][name]:.2f} %)"
+        )
+    print(f"slips {r['slips']}, CPU {r['cpu_s']}, passed {r['passed']}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(r, indent=1) + "\n")
+
+
+def _run_levels(args):
+    """One Monte-Carlo run per step divisor; returns the record and each level's excursions."""
+    V = args.V
     dt0 = automatic_dt(
         load_scene("couette-2006", {"V": V, "effects": EFFECTS, "observe": "slips"}), V
     )
@@ -307,6 +316,11 @@ def main(argv=None):
             f"({out['runs'][str(div)]['wall']:.0f} s wall)",
             flush=True,
         )
+    return out, samples
+
+
+def _compare_levels(out, samples):
+    """Each coarser level's slip quantiles and counts against the finest, added to ``out``."""
     ref_raw, ref_problem = samples[DIVISORS[-1]]
     names = [f"T{q}" for q in QUANTILES] + [f"S{q}" for q in QUANTILES]
     for label, merge, smin in (
@@ -336,6 +350,15 @@ def main(argv=None):
                     f"{nm} {100 * a:+.1f}+-{100 * b:.1f}%" for nm, a, b in zip(names, d, se)
                 )
             )
+
+
+def main(argv=None):
+    args = _parse_args(argv)
+    if args.check:
+        _run_check(args)
+        return 0
+    out, samples = _run_levels(args)
+    _compare_levels(out, samples)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1) + "\n")
     print(f"\nwrote {args.out}")
