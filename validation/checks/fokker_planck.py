@@ -116,124 +116,137 @@ def check_fokker_2d_within_statistical_error(size):
     return out
 
 
+def _stuck_check(mc, sol, tag, runs, duration, t0, out):
+    """The stuck-fraction record of one case; returns its form and the case's wall time (s)."""
+    form = sol.stats["form_answered"]
+    stuck_target = STUCK_TOL_HERMITE if form == "hermite" else STUCK_TOL
+    se = mc.stuck_fraction_sem
+    zq = mc.t_bound(ALPHA)
+    tol = stuck_target + zq * se
+    diff = sol.stuck_fraction - mc.stuck_fraction
+    wall = time.perf_counter() - t0
+    out.append(
+        CheckResult(
+            f"fokker_stuck_fraction_{tag}",
+            bool(abs(diff) <= tol),
+            float(sol.stuck_fraction),
+            mc.stuck_fraction,
+            float(tol),
+            f"stuck fraction, Fokker-Planck ({form} form, "
+            f"{sol.stats.get('unknowns')} unknowns, {sol.stats.get('wall_time', 0):.1f} s) against "
+            f"the Monte Carlo ({runs} runs of {duration:g} s at dt/{MC_DT_DIVISOR:g})",
+            f"the target {stuck_target:g} plus the Student-t ({runs - 1} dof, alpha {ALPHA:g}) multiple of the "
+            f"Monte Carlo's standard error {se:.2g}",
+            wall_time=wall / 2,
+        )
+    )
+    return form, wall
+
+
+def _pdf_check(mc, sol, tag, runs, form, wall, out):
+    """The P(v) record of one case: the bulk against the grid allowance plus MC error."""
+    edges = mc.edges
+    fp = sol.velocity_pdf(edges)
+    # 1e-6 rad/s to the velocity holding 99 % of the moving time, with the grid allowance
+    # measured for the form that answered; the far tail beyond is reported
+    ok, grid_tol, where = (
+        mc.bulk(0.99),
+        PDF_TOL_BY_FORM[form],
+        "from 1e-6 rad/s to the velocity holding 99 % of the moving time",
+    )
+    nb = int(ok.sum())
+    if nb == 0:  # no resolved bin: the check cannot pass
+        out.append(
+            CheckResult(
+                f"fokker_velocity_pdf_{tag}",
+                False,
+                None,
+                0.0,
+                None,
+                "P(v) moving part, Fokker-Planck against Monte Carlo",
+                "no bin resolved by the Monte Carlo: run it longer",
+                wall_time=wall / 2,
+            )
+        )
+        return
+    m, s = mc.velocity_pdf[ok], mc.velocity_pdf_sem[ok]
+    zq_bin = mc.t_bound(ALPHA, nb)
+    # excess over the grid allowance, in units of the bin's allowance + MC error
+    allow = grid_tol * m + zq_bin * s
+    ratio = np.abs(fp[ok] - m) / allow
+    rel = np.abs(fp[ok] / m - 1.0)
+    tail = mc.resolved(0.3) & ~ok & (edges[:-1] >= 1e-6)
+    tail_rel = float(np.abs(fp[tail] / mc.velocity_pdf[tail] - 1.0).max()) if tail.any() else None
+    out.append(
+        CheckResult(
+            f"fokker_velocity_pdf_{tag}",
+            bool(ratio.max() <= 1.0),
+            float(ratio.max()),
+            0.0,
+            1.0,
+            f"P(v) moving part, Fokker-Planck against Monte Carlo on the {nb} log bins {where}: "
+            f"largest |difference| over its allowance (largest relative difference "
+            f"{rel.max():.2f}"
+            + (
+                f"; the far tail beyond the range, resolved to 30 %: {tail_rel:.2f})"
+                if tail_rel is not None
+                else ")"
+            ),
+            f"the Fokker-Planck grid allowance {grid_tol:g} (the {form} form's measured error "
+            f"at the automatic grid) plus the Student-t ({runs - 1} dof, Bonferroni over {nb} bins, "
+            f"family-wise false alarm {ALPHA:g}) multiple of the Monte Carlo's standard error",
+            wall_time=wall / 2,
+            details={
+                "edges": edges,
+                "fp": fp,
+                "mc_mean": mc.velocity_pdf,
+                "mc_se": mc.velocity_pdf_sem,
+                "bulk": ok,
+                "far_tail_max_rel": tail_rel,
+            },
+        )
+    )
+
+
+def _compare_case(size, runs, name, V, effects, prefix, out):
+    """The MC reference and FP solve of one (scene, V) case; its records appended to ``out``."""
+    t0 = time.perf_counter()
+    # long enough for a few hundred slips of size >= 1e-4 rad per run
+    duration = size.pick(2000.0, 10000.0) * max(1.0, (1e-2 / V) ** 0.5)
+    # at dt/16: the automatic step's own small-v bias (~10 %) is not the FP's error
+    mc = ss.monte_carlo_reference(
+        name,
+        V,
+        runs=runs,
+        duration=duration,
+        effects=effects,
+        trajectories=1,
+        dt_divisor=MC_DT_DIVISOR,
+    )
+    scene = ss.load_scene(name, {"effects": effects, "V": V})
+    tag = prefix + f"{name.replace('couette-2006', 'couette').replace('-k', '_k')}_V{V:g}"
+    try:
+        sol = ss.solve_stationary(scene, V)
+    except ss.ResolutionError as exc:
+        out.append(
+            CheckResult(
+                f"fokker_{tag}",
+                False,
+                None,
+                None,
+                None,
+                "Fokker-Planck stationary solve",
+                f"ResolutionError: {exc}",
+            )
+        )
+        return
+    form, wall = _stuck_check(mc, sol, tag, runs, duration, t0, out)
+    _pdf_check(mc, sol, tag, runs, form, wall, out)
+
+
 def _compare(size, cases, effects, prefix):
     runs = size.pick(8, 16)
     out = []
     for name, V in cases:
-        t0 = time.perf_counter()
-        # long enough for a few hundred slips of size >= 1e-4 rad per run
-        duration = size.pick(2000.0, 10000.0) * max(1.0, (1e-2 / V) ** 0.5)
-        # at dt/16: the automatic step's own small-v bias (~10 %) is not the FP's error
-        mc = ss.monte_carlo_reference(
-            name,
-            V,
-            runs=runs,
-            duration=duration,
-            effects=effects,
-            trajectories=1,
-            dt_divisor=MC_DT_DIVISOR,
-        )
-        scene = ss.load_scene(name, {"effects": effects, "V": V})
-        tag = prefix + f"{name.replace('couette-2006', 'couette').replace('-k', '_k')}_V{V:g}"
-        try:
-            sol = ss.solve_stationary(scene, V)
-        except ss.ResolutionError as exc:
-            out.append(
-                CheckResult(
-                    f"fokker_{tag}",
-                    False,
-                    None,
-                    None,
-                    None,
-                    "Fokker-Planck stationary solve",
-                    f"ResolutionError: {exc}",
-                )
-            )
-            continue
-        form = sol.stats["form_answered"]
-        stuck_target = STUCK_TOL_HERMITE if form == "hermite" else STUCK_TOL
-        se = mc.stuck_fraction_sem
-        zq = mc.t_bound(ALPHA)
-        tol = stuck_target + zq * se
-        diff = sol.stuck_fraction - mc.stuck_fraction
-        wall = time.perf_counter() - t0
-        out.append(
-            CheckResult(
-                f"fokker_stuck_fraction_{tag}",
-                bool(abs(diff) <= tol),
-                float(sol.stuck_fraction),
-                mc.stuck_fraction,
-                float(tol),
-                f"stuck fraction, Fokker-Planck ({form} form, "
-                f"{sol.stats.get('unknowns')} unknowns, {sol.stats.get('wall_time', 0):.1f} s) against "
-                f"the Monte Carlo ({runs} runs of {duration:g} s at dt/{MC_DT_DIVISOR:g})",
-                f"the target {stuck_target:g} plus the Student-t ({runs - 1} dof, alpha {ALPHA:g}) multiple of the "
-                f"Monte Carlo's standard error {se:.2g}",
-                wall_time=wall / 2,
-            )
-        )
-
-        edges = mc.edges
-        fp = sol.velocity_pdf(edges)
-        # 1e-6 rad/s to the velocity holding 99 % of the moving time, with the grid allowance
-        # measured for the form that answered; the far tail beyond is reported
-        ok, grid_tol, where = (
-            mc.bulk(0.99),
-            PDF_TOL_BY_FORM[form],
-            "from 1e-6 rad/s to the velocity holding 99 % of the moving time",
-        )
-        nb = int(ok.sum())
-        if nb == 0:  # no resolved bin: the check cannot pass
-            out.append(
-                CheckResult(
-                    f"fokker_velocity_pdf_{tag}",
-                    False,
-                    None,
-                    0.0,
-                    None,
-                    "P(v) moving part, Fokker-Planck against Monte Carlo",
-                    "no bin resolved by the Monte Carlo: run it longer",
-                    wall_time=wall / 2,
-                )
-            )
-            continue
-        m, s = mc.velocity_pdf[ok], mc.velocity_pdf_sem[ok]
-        zq_bin = mc.t_bound(ALPHA, nb)
-        # excess over the grid allowance, in units of the bin's allowance + MC error
-        allow = grid_tol * m + zq_bin * s
-        ratio = np.abs(fp[ok] - m) / allow
-        rel = np.abs(fp[ok] / m - 1.0)
-        tail = mc.resolved(0.3) & ~ok & (edges[:-1] >= 1e-6)
-        tail_rel = (
-            float(np.abs(fp[tail] / mc.velocity_pdf[tail] - 1.0).max()) if tail.any() else None
-        )
-        out.append(
-            CheckResult(
-                f"fokker_velocity_pdf_{tag}",
-                bool(ratio.max() <= 1.0),
-                float(ratio.max()),
-                0.0,
-                1.0,
-                f"P(v) moving part, Fokker-Planck against Monte Carlo on the {nb} log bins {where}: "
-                f"largest |difference| over its allowance (largest relative difference "
-                f"{rel.max():.2f}"
-                + (
-                    f"; the far tail beyond the range, resolved to 30 %: {tail_rel:.2f})"
-                    if tail_rel is not None
-                    else ")"
-                ),
-                f"the Fokker-Planck grid allowance {grid_tol:g} (the {form} form's measured error "
-                f"at the automatic grid) plus the Student-t ({runs - 1} dof, Bonferroni over {nb} bins, "
-                f"family-wise false alarm {ALPHA:g}) multiple of the Monte Carlo's standard error",
-                wall_time=wall / 2,
-                details={
-                    "edges": edges,
-                    "fp": fp,
-                    "mc_mean": mc.velocity_pdf,
-                    "mc_se": mc.velocity_pdf_sem,
-                    "bulk": ok,
-                    "far_tail_max_rel": tail_rel,
-                },
-            )
-        )
+        _compare_case(size, runs, name, V, effects, prefix, out)
     return out
