@@ -213,7 +213,8 @@ def print_side_by_side(runs: list[dict]) -> None:
     )
 
 
-def main(argv=None) -> int:
+def _parse_args(argv):
+    """The command line (see the module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--warm", type=int, default=2, help="warm commands with figures (default 2)")
     ap.add_argument("--no-split", action="store_true", help="skip the sensor's share")
@@ -231,6 +232,75 @@ def main(argv=None) -> int:
         "environment (STICKSLIP_CACHE_DIR or the user's), no cold run",
     )
     args = ap.parse_args(argv)
+    return args
+
+
+def _timed_runs(env, tmp: Path, n_warm: int, report: dict) -> None:
+    """The cold, warm and no-figure runs, their phases and the idle estimate, into ``report``."""
+    runs = []
+    for i, (label, extra) in enumerate(
+        [("cold", [])]
+        + [(f"warm {j + 1}", []) for j in range(n_warm)]
+        + [("warm, no fig", ["--no-figures"])]
+    ):
+        r = run_command(env, tmp / f"out{i}", extra)
+        r["label"] = label
+        runs.append(r)
+        print(
+            f"{label}: {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, kernel "
+            f"{'compiled' if r['compiled'] else 'loaded'}; {r['load']}"
+        )
+    print(
+        f"\nstickslip {' '.join(COMMAND)}: phases, seconds (first step: wall and CPU "
+        "from the process's start to the kernel's first step)"
+    )
+    print_side_by_side(runs)
+    report["runs"] = runs
+    warm = [r for r in runs if r["label"].startswith("warm ")]
+    est = idle_estimate(min(warm, key=lambda r: r["cpu_s"]))
+    report["idle_estimate"] = est
+    print(
+        "\nidle 2-core estimate of the warm command (its least-CPU run), s: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in est.items())
+    )
+
+
+def _light_commands(env, report: dict) -> None:
+    """The light commands' CPU, wall and heavy imports, printed and into ``report``."""
+    light = {}
+    for label, args_ in LIGHT_COMMANDS.items():
+        light[label] = run_light(env, args_)
+    report["light_commands"] = light
+    print(f"\n{'command':22s} {'CPU':>7s} {'wall':>7s}  imports")
+    for label, r in light.items():
+        got = ", ".join(m for m, yes in r["imports"].items() if yes) or "-"
+        print(f"{label:22s} {r['cpu_s']:7.3f} {r['wall_s']:7.3f}  {got}")
+
+
+def _sensor_split(env, report: dict) -> None:
+    """One trajectory with and without the sensor: the sensor's cost a sample, into ``report``."""
+    proc = subprocess.run(
+        [sys.executable, "-c", SPLIT_PROBE],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(proc.stderr[-2000:])
+    split = json.loads(proc.stdout.strip().splitlines()[-1])
+    w, wo = split["with sensor"], split["without sensor"]
+    per_sample = (w["cpu_s"] - wo["cpu_s"]) / split["samples_per_trajectory"]
+    print(
+        f"\none trajectory ({split['samples_per_trajectory']:.3g} sensor samples, "
+        f"{w['moving_steps']} moving steps), CPU: with the sensor {w['cpu_s']:.3f} s,"
+        f" without {wo['cpu_s']:.3f} s: the sensor {1e9 * per_sample:.1f} ns a sample"
+    )
+    report["sensor_split"] = dict(split, sensor_ns_per_sample=1e9 * per_sample)
+
+
+def main(argv=None) -> int:
+    args = _parse_args(argv)
     report: dict = {"command": ["stickslip", *COMMAND], "load_start": load()}
     print(load())
     with tempfile.TemporaryDirectory(prefix="bench-command-") as tmp:
@@ -243,61 +313,12 @@ def main(argv=None) -> int:
             return 0
         env = dict(os.environ, MPLBACKEND="Agg", STICKSLIP_CACHE_DIR=str(tmp / "kernels"))
         env.pop("STICKSLIP_NO_CACHE", None)
-        runs = []
-        for i, (label, extra) in enumerate(
-            [("cold", [])]
-            + [(f"warm {j + 1}", []) for j in range(args.warm)]
-            + [("warm, no fig", ["--no-figures"])]
-        ):
-            r = run_command(env, tmp / f"out{i}", extra)
-            r["label"] = label
-            runs.append(r)
-            print(
-                f"{label}: {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, kernel "
-                f"{'compiled' if r['compiled'] else 'loaded'}; {r['load']}"
-            )
-        print(
-            f"\nstickslip {' '.join(COMMAND)}: phases, seconds (first step: wall and CPU "
-            "from the process's start to the kernel's first step)"
-        )
-        print_side_by_side(runs)
-        report["runs"] = runs
-        warm = [r for r in runs if r["label"].startswith("warm ")]
-        est = idle_estimate(min(warm, key=lambda r: r["cpu_s"]))
-        report["idle_estimate"] = est
-        print(
-            "\nidle 2-core estimate of the warm command (its least-CPU run), s: "
-            + ", ".join(f"{k} {v:.2f}" for k, v in est.items())
-        )
+        _timed_runs(env, tmp, args.warm, report)
         if args.against:
             report["against"] = compare_trees(env, tmp, args.against, args.warm)
-        light = {}
-        for label, args_ in LIGHT_COMMANDS.items():
-            light[label] = run_light(env, args_)
-        report["light_commands"] = light
-        print(f"\n{'command':22s} {'CPU':>7s} {'wall':>7s}  imports")
-        for label, r in light.items():
-            got = ", ".join(m for m, yes in r["imports"].items() if yes) or "-"
-            print(f"{label:22s} {r['cpu_s']:7.3f} {r['wall_s']:7.3f}  {got}")
+        _light_commands(env, report)
         if not args.no_split:
-            proc = subprocess.run(
-                [sys.executable, "-c", SPLIT_PROBE],
-                capture_output=True,
-                text=True,
-                env=env,
-                timeout=900,
-            )
-            if proc.returncode != 0:
-                raise RuntimeError(proc.stderr[-2000:])
-            split = json.loads(proc.stdout.strip().splitlines()[-1])
-            w, wo = split["with sensor"], split["without sensor"]
-            per_sample = (w["cpu_s"] - wo["cpu_s"]) / split["samples_per_trajectory"]
-            print(
-                f"\none trajectory ({split['samples_per_trajectory']:.3g} sensor samples, "
-                f"{w['moving_steps']} moving steps), CPU: with the sensor {w['cpu_s']:.3f} s,"
-                f" without {wo['cpu_s']:.3f} s: the sensor {1e9 * per_sample:.1f} ns a sample"
-            )
-            report["sensor_split"] = dict(split, sensor_ns_per_sample=1e9 * per_sample)
+            _sensor_split(env, report)
     report["load_end"] = load()
     print(load())
     write_report(report, REPORT)
