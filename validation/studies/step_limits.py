@@ -48,7 +48,8 @@ def levels():
     return out
 
 
-def main(argv=None) -> int:
+def _parse_args(argv):
+    """The command line: V, --quick and the dt factors to run."""
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("V", type=float)
     ap.add_argument("--quick", action="store_true", help="1/20 of the simulated time")
@@ -60,6 +61,52 @@ def main(argv=None) -> int:
         help="run only the levels at these dt / auto (default: all)",
     )
     a = ap.parse_args(argv)
+    return a
+
+
+def _level_row(out, ref, dtf, label, mult, T, N) -> dict:
+    """One level's record against the reference, printed; ``failed`` where it never slipped."""
+    r = out["result"]
+    if min(map(len, out["raw"])) == 0:  # a trajectory without any slip: the scheme has
+        # stepped over the weakening branch's instability into steady sliding
+        row = {
+            "dt_factor": dtf,
+            "label": label,
+            "multipliers": mult,
+            "failed": True,
+            "stuck_fraction": r.stuck_fraction,
+            "slips_per_trajectory": [len(x) for x in out["raw"]],
+            "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
+        }
+        print(
+            f"  dt x{dtf:<3g} {label:<9} no slip in {row['slips_per_trajectory'].count(0)} "
+            f"of {N} trajectories: steady sliding (stuck fraction {r.stuck_fraction:.2g})",
+            flush=True,
+        )
+        return row
+    e = matched_errors(out, ref)
+    row = {
+        "dt_factor": dtf,
+        "label": label,
+        "multipliers": mult,
+        "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
+        "moving_steps_per_1e5s": r.counters["moving_steps"] * 1e5 / T,
+        "sticks_per_1e5s": r.counters["sticks"] * 1e5 / T,
+        **e,
+    }
+    print(
+        f"  dt x{dtf:<3g} {label:<9} cpu/1e5 s {row['cpu_per_1e5s']:6.3f}  steps/1e5 s "
+        f"{row['moving_steps_per_1e5s']:.3g}  L1_99 bias {e['L1_99_bias']:.4f} (noise "
+        f"{e['L1_99_noise']:.4f})  stuck {100 * e['stuck_rel']:+.3f}+-"
+        f"{100 * e['stuck_rel_se']:.3f} %  max|dq| {100 * e['max_quantile']:.2f}+-"
+        f"{100 * e['max_quantile_se']:.2f} % (bias {100 * e['max_quantile_bias']:.2f})",
+        flush=True,
+    )
+    return row
+
+
+def main(argv=None) -> int:
+    a = _parse_args(argv)
     V = a.V
     T, div = MATCHED[V][0], MATCHED[V][1]
     T = T / 20 if a.quick else T
@@ -77,44 +124,7 @@ def main(argv=None) -> int:
         if a.dt_factors and dtf not in a.dt_factors:
             continue
         out = with_constants(mult, run, "ours", V, auto * dtf, T, N, seed=7101 + j)
-        r = out["result"]
-        if min(map(len, out["raw"])) == 0:  # a trajectory without any slip: the scheme has
-            # stepped over the weakening branch's instability into steady sliding
-            row = {
-                "dt_factor": dtf,
-                "label": label,
-                "multipliers": mult,
-                "failed": True,
-                "stuck_fraction": r.stuck_fraction,
-                "slips_per_trajectory": [len(x) for x in out["raw"]],
-                "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
-            }
-            rows.append(row)
-            print(
-                f"  dt x{dtf:<3g} {label:<9} no slip in {row['slips_per_trajectory'].count(0)} "
-                f"of {N} trajectories: steady sliding (stuck fraction {r.stuck_fraction:.2g})",
-                flush=True,
-            )
-            continue
-        e = matched_errors(out, ref)
-        row = {
-            "dt_factor": dtf,
-            "label": label,
-            "multipliers": mult,
-            "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
-            "moving_steps_per_1e5s": r.counters["moving_steps"] * 1e5 / T,
-            "sticks_per_1e5s": r.counters["sticks"] * 1e5 / T,
-            **e,
-        }
-        rows.append(row)
-        print(
-            f"  dt x{dtf:<3g} {label:<9} cpu/1e5 s {row['cpu_per_1e5s']:6.3f}  steps/1e5 s "
-            f"{row['moving_steps_per_1e5s']:.3g}  L1_99 bias {e['L1_99_bias']:.4f} (noise "
-            f"{e['L1_99_noise']:.4f})  stuck {100 * e['stuck_rel']:+.3f}+-"
-            f"{100 * e['stuck_rel_se']:.3f} %  max|dq| {100 * e['max_quantile']:.2f}+-"
-            f"{100 * e['max_quantile_se']:.2f} % (bias {100 * e['max_quantile_bias']:.2f})",
-            flush=True,
-        )
+        rows.append(_level_row(out, ref, dtf, label, mult, T, N))
     tag = "" if not a.dt_factors else "_dt" + "_".join(f"{f:g}" for f in a.dt_factors)
     path = REPORT.parent / f"limit_study_V{V:g}{tag}.json"
     path.write_text(
