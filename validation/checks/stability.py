@@ -287,6 +287,49 @@ def h_floor(vals, dt: float, v_peak: float) -> float:
     return h
 
 
+def _mc_record(done, T, burn, prob, cpu, wall, s0, state, stats, accs) -> dict:
+    """The record of one :func:`run_mc` trajectory: its state change, counters and probe."""
+    pr = accs[1]
+    times, below, above, moving = VelocityHistogram.times(accs[0])
+    Tm = state[0] - s0[0]
+    th = state[4] - s0[4]
+    dx = state[2] - s0[2]
+    return {
+        "finished": bool(done),
+        "T": float(T),
+        "T_reached": float(Tm),
+        "burn_in": burn,
+        "dt": prob.dt,
+        "cpu": cpu,
+        "wall": wall,
+        "state0": s0.tolist(),
+        "state": state.tolist(),
+        "mean_v": th / Tm if Tm > 0 else math.nan,
+        "dx": float(dx),
+        "stuck_fraction": (state[5] - s0[5]) / Tm if Tm > 0 else math.nan,
+        "moving_steps": int(stats[0]),
+        "sticks": int(stats[1]),
+        "located_stops": int(stats[2]),
+        "rest_steps": int(stats[3]),
+        "hist_sum": float(times.sum() + below + above),
+        "moving_time": float(moving),
+        "hist_min": float(times.min()) if len(times) else 0.0,
+        "min_h": float(pr[_MIN_H]),
+        "min_h_any": float(pr[_MIN_H_ANY]),
+        "min_v": float(pr[_MIN_V]),
+        "neg_v": int(pr[_NEG_V]),
+        "nonfinite": int(pr[_NONFINITE]),
+        "x_min": float(pr[_X_MIN]),
+        "x_max": float(pr[_X_MAX]),
+        "v_peak": float(pr[_V_MAX]),
+        "max_slip_steps": int(pr[_MAX_SLIP_STEPS]),
+        "slips": int(pr[_SLIPS]),
+        "probe_sticks": int(pr[_STICKS]),
+        "max_stick": float(pr[_MAX_STICK]),
+        "min_stick": float(pr[_STICK_MIN_DUR]),
+    }
+
+
 def run_mc(scene, cpu_budget: float, seed: int = 11, burn_fraction: float = 0.02) -> dict:
     """One trajectory of the inertial kernel with the probe; stops early past ``cpu_budget``
     CPU seconds of this thread (the run is then reported unfinished)."""
@@ -341,66 +384,11 @@ def run_mc(scene, cpu_budget: float, seed: int = 11, burn_fraction: float = 0.02
         done = drive(accs, burn + T)
     cpu = time.thread_time() - c0
     wall = time.perf_counter() - w0
-    pr = accs[1]
-    times, below, above, moving = VelocityHistogram.times(accs[0])
-    Tm = state[0] - s0[0]
-    th = state[4] - s0[4]
-    dx = state[2] - s0[2]
-    return {
-        "finished": bool(done),
-        "T": float(T),
-        "T_reached": float(Tm),
-        "burn_in": burn,
-        "dt": prob.dt,
-        "cpu": cpu,
-        "wall": wall,
-        "state0": s0.tolist(),
-        "state": state.tolist(),
-        "mean_v": th / Tm if Tm > 0 else math.nan,
-        "dx": float(dx),
-        "stuck_fraction": (state[5] - s0[5]) / Tm if Tm > 0 else math.nan,
-        "moving_steps": int(stats[0]),
-        "sticks": int(stats[1]),
-        "located_stops": int(stats[2]),
-        "rest_steps": int(stats[3]),
-        "hist_sum": float(times.sum() + below + above),
-        "moving_time": float(moving),
-        "hist_min": float(times.min()) if len(times) else 0.0,
-        "min_h": float(pr[_MIN_H]),
-        "min_h_any": float(pr[_MIN_H_ANY]),
-        "min_v": float(pr[_MIN_V]),
-        "neg_v": int(pr[_NEG_V]),
-        "nonfinite": int(pr[_NONFINITE]),
-        "x_min": float(pr[_X_MIN]),
-        "x_max": float(pr[_X_MAX]),
-        "v_peak": float(pr[_V_MAX]),
-        "max_slip_steps": int(pr[_MAX_SLIP_STEPS]),
-        "slips": int(pr[_SLIPS]),
-        "probe_sticks": int(pr[_STICKS]),
-        "max_stick": float(pr[_MAX_STICK]),
-        "min_stick": float(pr[_STICK_MIN_DUR]),
-    }
+    return _mc_record(done, T, burn, prob, cpu, wall, s0, state, stats, accs)
 
 
-def judge_mc(scene, r: dict) -> tuple[list[str], dict]:
-    """The invariants of one MC run: a list of failures (empty = pass) and derived numbers."""
-    V = scene.drives[0]
-    vals = scene.values(V)
-    fails = []
-    d: dict = {}
-    if not r["finished"]:
-        fails.append(
-            f"did not finish: {r['T_reached']:.3g} of {r['T']:.3g} s in "
-            f"{r['cpu']:.1f} CPU s ({r['moving_steps']} moving steps)"
-        )
-    if not all(math.isfinite(x) for x in r["state"]) or r["nonfinite"]:
-        fails.append(f"non-finite state/steps ({r['nonfinite']} steps)")
-    if r["neg_v"] or r["state"][1] < 0 or r["min_v"] < 0:
-        fails.append(f"v < 0 ({r['neg_v']} steps, min {r['min_v']:.3g})")
-    T = r["T_reached"]
-    if not T > 0:
-        fails.append("no simulated time")
-        return fails, d
+def _judge_sums(V, vals, r: dict, T: float, fails: list, d: dict) -> None:
+    """The running-sum identities, extension bound and histogram total of one MC run."""
     mean_v, dx = r["mean_v"], r["dx"]
     ident = abs(mean_v - (V - dx / T))
     # t, theta, x and the stuck time are running sums over the run's n events: recursive
@@ -441,6 +429,10 @@ def judge_mc(scene, r: dict) -> tuple[list[str], dict]:
             f"moving + stuck time = {moving + (r['state'][5] - r['state0'][5]):.12g} "
             f"!= T = {T:.12g} (rel tol {rel_sum:.2g})"
         )
+
+
+def _judge_steps(V, vals, r: dict, moving: float, fails: list, d: dict) -> None:
+    """The step-collapse and stick-counting invariants of one MC run."""
     # step collapse
     hf = h_floor(vals, r["dt"], max(r["v_peak"], V))
     d["h_floor"] = hf
@@ -466,6 +458,29 @@ def judge_mc(scene, r: dict) -> tuple[list[str], dict]:
         fails.append("stick counters disagree")
     if r["sticks"] > r["located_stops"] + 1:
         fails.append(f"{r['sticks']} sticks but {r['located_stops']} located stops")
+
+
+def judge_mc(scene, r: dict) -> tuple[list[str], dict]:
+    """The invariants of one MC run: a list of failures (empty = pass) and derived numbers."""
+    V = scene.drives[0]
+    vals = scene.values(V)
+    fails = []
+    d: dict = {}
+    if not r["finished"]:
+        fails.append(
+            f"did not finish: {r['T_reached']:.3g} of {r['T']:.3g} s in "
+            f"{r['cpu']:.1f} CPU s ({r['moving_steps']} moving steps)"
+        )
+    if not all(math.isfinite(x) for x in r["state"]) or r["nonfinite"]:
+        fails.append(f"non-finite state/steps ({r['nonfinite']} steps)")
+    if r["neg_v"] or r["state"][1] < 0 or r["min_v"] < 0:
+        fails.append(f"v < 0 ({r['neg_v']} steps, min {r['min_v']:.3g})")
+    T = r["T_reached"]
+    if not T > 0:
+        fails.append("no simulated time")
+        return fails, d
+    _judge_sums(V, vals, r, T, fails, d)
+    _judge_steps(V, vals, r, r["moving_time"], fails, d)
     return fails, d
 
 
