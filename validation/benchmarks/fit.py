@@ -24,13 +24,19 @@ from stickslip.analysis import FIT_PARAMETERS, fit_signal, synthetic_signal
 TARGETS = {"a": 0.10, "D": 0.10, "F0": 0.02, "gamma": 0.10}
 
 
-def main(argv=None) -> int:
+def _parse_args(argv):
+    """The command line: signal duration, threads, seed and the JSON output."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=1e5)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=21)
     ap.add_argument("--out", default=None, help="also write the result as JSON here")
     args = ap.parse_args(argv)
+    return args
+
+
+def _make_and_fit(args):
+    """A synthetic couette-2006 signal of ``--duration`` s, fitted; prints both costs."""
     scene = ss.load_scene("couette-2006", {"V": 0.01})
     p = scene.parameters
     with tempfile.TemporaryDirectory() as tmp:
@@ -68,6 +74,11 @@ def main(argv=None) -> int:
         f"{sim['evaluations']} simulations of {sim['seconds_per_evaluation']:.3g} s; "
         f"errors: {res['errors']['method']}"
     )
+    return p, res, sim, cpu, wall
+
+
+def _parameter_rows(res, p) -> dict:
+    """Each fitted parameter against its truth, printed and returned by name."""
     rows = {}
     for name in FIT_PARAMETERS:
         est, true = res["parameters"][name], p[name]
@@ -98,6 +109,13 @@ def main(argv=None) -> int:
             for m, errs in res["errors"]["ln_stderr"].items()
         )
     )
+    return rows
+
+
+def main(argv=None) -> int:
+    args = _parse_args(argv)
+    p, res, sim, cpu, wall = _make_and_fit(args)
+    rows = _parameter_rows(res, p)
     if args.out:
         Path(args.out).write_text(
             json.dumps(
