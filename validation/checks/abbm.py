@@ -221,6 +221,59 @@ def check_abbm_pdf_mc(size):
 # -------------------------------------------------------------------------------------------
 
 
+def _abbm_fp_case(solve_stationary, edges, V: float, k: float) -> CheckResult:
+    """One (V, k) case: the 1-D FP density at nv = 100, 200, 400 against the Gamma law."""
+    t0 = time.perf_counter()
+    name = f"abbm_pdf_fp_V{V:g}_k{k:g}"
+    c, vs = c_of(k, V), vstar_of(k)
+    th = np.diff(gamma_cdf(edges, c, vs)) / np.diff(edges)
+    try:
+        scene = ss.load_scene("abbm", {"V": V, "k": k})
+        errs, sols = {}, {}
+        for nv in (100, 200, 400):
+            sol = solve_stationary(scene, grid={"nv": nv})
+            dens = np.asarray(sol.velocity_pdf(edges))
+            use = th * np.diff(edges) > 1e-4  # bins holding > 1e-4 of the mass (resolved)
+            errs[nv] = float(np.max(np.abs(dens[use] / th[use] - 1)))
+            sols[nv] = (float(sol.stuck_fraction), float(sol.mean_velocity))
+    except Exception as exc:
+        return CheckResult(
+            name,
+            False,
+            None,
+            0.0,
+            None,
+            "1-D Fokker-Planck vs Gamma law",
+            f"solver raised {type(exc).__name__}: {exc}",
+            wall_time=time.perf_counter() - t0,
+        )
+    order = math.log2(errs[200] / errs[400]) if errs[400] > 0 and errs[200] > 0 else float("nan")
+    # tolerance: the observed O(h^2) error at nv=400, extrapolated from the coarser grids,
+    # i.e. the nv=200 error / 4 (second order), with a factor 2 for the pre-asymptotic range
+    tol = max(2 * errs[200] / 4.0, 1e-6)
+    passed = errs[400] <= tol and abs(sols[400][0]) < 1e-3
+    return CheckResult(
+        name,
+        passed,
+        errs[400],
+        0.0,
+        tol,
+        f"max relative error of the bin-averaged FP density (nv=400, log bins 5/decade holding "
+        f"> 1e-4 of the mass) against Gamma(c={c:.3f}, v*={vs:.4f}); errors at nv=100/200/400 "
+        f"{errs[100]:.2e}/{errs[200]:.2e}/{errs[400]:.2e}, observed order {order:.2f}",
+        "second-order scheme: the nv=400 error should be ~1/4 of the nv=200 error; tolerance "
+        "= 2x that extrapolation (pre-asymptotic margin); stuck fraction must be 0 (no stick phase)",
+        wall_time=time.perf_counter() - t0,
+        details={
+            "errors": errs,
+            "observed_order": order,
+            "stuck_fraction": sols[400][0],
+            "mean_velocity": sols[400][1],
+            "V": V,
+        },
+    )
+
+
 @check
 def check_abbm_pdf_fp(size):
     out = []
@@ -247,62 +300,7 @@ def check_abbm_pdf_fp(size):
 
     edges = log_edges(1e-6, 100.0, 5)
     for V, k in cases:
-        t0 = time.perf_counter()
-        name = f"abbm_pdf_fp_V{V:g}_k{k:g}"
-        c, vs = c_of(k, V), vstar_of(k)
-        th = np.diff(gamma_cdf(edges, c, vs)) / np.diff(edges)
-        try:
-            scene = ss.load_scene("abbm", {"V": V, "k": k})
-            errs, sols = {}, {}
-            for nv in (100, 200, 400):
-                sol = solve_stationary(scene, grid={"nv": nv})
-                dens = np.asarray(sol.velocity_pdf(edges))
-                use = th * np.diff(edges) > 1e-4  # bins holding > 1e-4 of the mass (resolved)
-                errs[nv] = float(np.max(np.abs(dens[use] / th[use] - 1)))
-                sols[nv] = (float(sol.stuck_fraction), float(sol.mean_velocity))
-        except Exception as exc:
-            out.append(
-                CheckResult(
-                    name,
-                    False,
-                    None,
-                    0.0,
-                    None,
-                    "1-D Fokker-Planck vs Gamma law",
-                    f"solver raised {type(exc).__name__}: {exc}",
-                    wall_time=time.perf_counter() - t0,
-                )
-            )
-            continue
-        order = (
-            math.log2(errs[200] / errs[400]) if errs[400] > 0 and errs[200] > 0 else float("nan")
-        )
-        # tolerance: the observed O(h^2) error at nv=400, extrapolated from the coarser grids,
-        # i.e. the nv=200 error / 4 (second order), with a factor 2 for the pre-asymptotic range
-        tol = max(2 * errs[200] / 4.0, 1e-6)
-        passed = errs[400] <= tol and abs(sols[400][0]) < 1e-3
-        out.append(
-            CheckResult(
-                name,
-                passed,
-                errs[400],
-                0.0,
-                tol,
-                f"max relative error of the bin-averaged FP density (nv=400, log bins 5/decade holding "
-                f"> 1e-4 of the mass) against Gamma(c={c:.3f}, v*={vs:.4f}); errors at nv=100/200/400 "
-                f"{errs[100]:.2e}/{errs[200]:.2e}/{errs[400]:.2e}, observed order {order:.2f}",
-                "second-order scheme: the nv=400 error should be ~1/4 of the nv=200 error; tolerance "
-                "= 2x that extrapolation (pre-asymptotic margin); stuck fraction must be 0 (no stick phase)",
-                wall_time=time.perf_counter() - t0,
-                details={
-                    "errors": errs,
-                    "observed_order": order,
-                    "stuck_fraction": sols[400][0],
-                    "mean_velocity": sols[400][1],
-                    "V": V,
-                },
-            )
-        )
+        out.append(_abbm_fp_case(solve_stationary, edges, V, k))
     return out
 
 
