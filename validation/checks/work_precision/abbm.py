@@ -102,29 +102,30 @@ def work_precision_abbm(size):
     return results, {"work_precision": SECTION}
 
 
-def abbm_mc_records(st) -> list:
-    """The Monte Carlo's three abbm records: the sampling order of P(v)'s L1, P(v)'s absent dt
-    bias and the median slip duration's resolution limit."""
-    results = []
+def _sampling_record(st) -> tuple:
+    """P(v)'s L1 against simulated time: the sampling order record, the levels' T and errors."""
     # sampling error: slope of the RMS error (vs the exact law) against simulated time
     T = [lv["T"] for lv in st["s_levels"]]
     e = [lv["errors"]["pdf_L1"] for lv in st["s_levels"]]
     s, se = slope(T, e)
     o = order_row(ABBM, "monte_carlo", "pdf_L1", "samples", s, se, SAMPLING_BAND, True)
-    results.append(
-        CheckResult(
-            "work_precision_abbm_mc_sampling_order",
-            o["passed"],
-            s,
-            -0.5,
-            list(SAMPLING_BAND),
-            f"slope of log(RMS L1 error of P(v) vs the exact Gamma law) against log(simulated time), "
-            f"{st['R']} seeds per level, T = {T} s, dt = 16 x auto",
-            "the sampling error of a time average of an ergodic process falls as N^-1/2; the band "
-            "allows for the scatter of an RMS over a few seeds",
-            details={"errors": e, "slope_se": se},
-        )
+    rec = CheckResult(
+        "work_precision_abbm_mc_sampling_order",
+        o["passed"],
+        s,
+        -0.5,
+        list(SAMPLING_BAND),
+        f"slope of log(RMS L1 error of P(v) vs the exact Gamma law) against log(simulated time), "
+        f"{st['R']} seeds per level, T = {T} s, dt = 16 x auto",
+        "the sampling error of a time average of an ergodic process falls as N^-1/2; the band "
+        "allows for the scatter of an RMS over a few seeds",
+        details={"errors": e, "slope_se": se},
     )
+    return rec, T, e
+
+
+def _dt_bias_record(st, T, e) -> CheckResult:
+    """P(v)'s L1 against dt: no bias beyond 3x the sampling noise at that simulated time."""
     # dt: P(v) shows no bias -- every level within 3 sigma of the sampling noise at that length
     noise = np.interp(math.log(st["T_dt"]), np.log(T), np.log(e))
     noise = math.exp(noise)
@@ -142,21 +143,23 @@ def abbm_mc_records(st) -> list:
         False,
         "no dt bias: the CIR transition is sampled exactly; the L1 is the sampling noise",
     )
-    results.append(
-        CheckResult(
-            "work_precision_abbm_mc_dt_bias",
-            ok,
-            max(e_dt),
-            3 * noise,
-            "<= 3 x sampling noise",
-            f"L1 error of P(v) vs the exact law at dt = auto x {list(st['dt_levels'][i]['factor'] for i in range(len(e_dt)))}"
-            f", {st['T_dt']:g} simulated s each",
-            "the overdamped abbm kernel samples the exact CIR transition (scaled non-central chi^2), "
-            "so P(v) has no time-step bias: the error at any dt is the sampling noise of that "
-            f"simulated time ({noise:.3g}, from the sampling sweep)",
-            details={"errors": e_dt, "dts": st["dts"], "slope": s_dt},
-        )
+    return CheckResult(
+        "work_precision_abbm_mc_dt_bias",
+        ok,
+        max(e_dt),
+        3 * noise,
+        "<= 3 x sampling noise",
+        f"L1 error of P(v) vs the exact law at dt = auto x {list(st['dt_levels'][i]['factor'] for i in range(len(e_dt)))}"
+        f", {st['T_dt']:g} simulated s each",
+        "the overdamped abbm kernel samples the exact CIR transition (scaled non-central chi^2), "
+        "so P(v) has no time-step bias: the error at any dt is the sampling noise of that "
+        f"simulated time ({noise:.3g}, from the sampling sweep)",
+        details={"errors": e_dt, "dts": st["dts"], "slope": s_dt},
     )
+
+
+def _median_record(st) -> CheckResult:
+    """The median slip duration against dt: resolution-limited, slope ~ 1."""
     s_med, se_med = slope(st["dts"], st["median_T"])
     om = order_row(
         ABBM,
@@ -169,21 +172,29 @@ def abbm_mc_records(st) -> list:
         True,
         "median slip duration ~ dt^p: not convergent (resolution-limited)",
     )
-    results.append(
-        CheckResult(
-            "work_precision_abbm_mc_median_T_resolution",
-            om["passed"],
-            s_med,
-            1.0,
-            [0.7, 1.3],
-            "slope of log(median slip duration) against log(dt) (threshold 1e-4 v*)",
-            "slips of the overdamped CIR velocity are excursions above a threshold far below what any "
-            "practical step resolves (P(T) ~ T^-(2-c) down to the threshold's time scale ~3e-5 s): "
-            "the median is set by the sampling step, ~ dt^1; there is no converged reference, so its "
-            "error is not part of the work-precision diagram",
-            details={"median_T": st["median_T"]},
-        )
+    return CheckResult(
+        "work_precision_abbm_mc_median_T_resolution",
+        om["passed"],
+        s_med,
+        1.0,
+        [0.7, 1.3],
+        "slope of log(median slip duration) against log(dt) (threshold 1e-4 v*)",
+        "slips of the overdamped CIR velocity are excursions above a threshold far below what any "
+        "practical step resolves (P(T) ~ T^-(2-c) down to the threshold's time scale ~3e-5 s): "
+        "the median is set by the sampling step, ~ dt^1; there is no converged reference, so its "
+        "error is not part of the work-precision diagram",
+        details={"median_T": st["median_T"]},
     )
+
+
+def abbm_mc_records(st) -> list:
+    """The Monte Carlo's three abbm records: the sampling order of P(v)'s L1, P(v)'s absent dt
+    bias and the median slip duration's resolution limit."""
+    results = []
+    rec, T, e = _sampling_record(st)
+    results.append(rec)
+    results.append(_dt_bias_record(st, T, e))
+    results.append(_median_record(st))
     return results
 
 
