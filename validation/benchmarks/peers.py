@@ -124,17 +124,8 @@ def _worst(run, ref):
     return max(e["pdf_L1"], e["stuck_fraction"] / ref["stuck"], e["median_T"]), e
 
 
-@check
-def peer_fixed_step(size):
-    from validation.benchmarks import monte_carlo as bmc
-
-    ref = couette_reference(size)
-    T = size.pick(1e5, 1e6)
-    N = size.pick(4, 8)
-    V = 0.01
-    from stickslip.monte_carlo.effects import automatic_dt
-
-    auto = automatic_dt(bmc.scene_for(V, 1e3), V)
+def _fixed_step_levels(bmc, size, V, auto, T, N, ref) -> list:
+    """Each level of ours and the plain loop: dt, wall, CPU and the errors against ``ref``."""
     rows = []
     for kind, factors in (
         ("ours", size.pick((4.0, 1.0), (4.0, 1.0, 0.25))),
@@ -158,6 +149,11 @@ def peer_fixed_step(size):
                     "errors": e,
                 }
             )
+    return rows
+
+
+def _matched_levels(rows) -> tuple:
+    """The (ours, plain, note) levels compared at matched accuracy."""
     ours = [r for r in rows if r["kind"] == "ours"]
     plain = [r for r in rows if r["kind"] == "plain"]
     # matched accuracy: the cheapest plain level at least as accurate as ours at auto dt, else
@@ -176,6 +172,22 @@ def peer_fixed_step(size):
             (r for r in ours if r["worst"] <= p["worst"]), key=lambda r: r["wall"], default=o_auto
         )
         note = "no plain level reaches our accuracy at auto dt; compared at plain's best"
+    return o, p, note
+
+
+@check
+def peer_fixed_step(size):
+    from validation.benchmarks import monte_carlo as bmc
+
+    ref = couette_reference(size)
+    T = size.pick(1e5, 1e6)
+    N = size.pick(4, 8)
+    V = 0.01
+    from stickslip.monte_carlo.effects import automatic_dt
+
+    auto = automatic_dt(bmc.scene_for(V, 1e3), V)
+    rows = _fixed_step_levels(bmc, size, V, auto, T, N, ref)
+    o, p, note = _matched_levels(rows)
     row = _row(
         name="stickslip.monte_carlo.fixed_step (semi-implicit Euler through the sticks)",
         problem=f"couette-2006, V = 0.01, {T:g} simulated s, {N} trajectories, 2 threads",
