@@ -267,53 +267,37 @@ def with_constants(mult, fn, *args, **kw):
             setattr(effects, name, value)
 
 
-def matched_study(V, quick):
-    """Work-precision curves of ours and the plain loop at one V (see :data:`MATCHED`)."""
-    T, div, ours_f, plain_f = MATCHED[V]
-    T = T * MATCHED_SCALE / (20 if quick else 1)
-    N = MATCHED_TRAJECTORIES
-    auto = automatic_dt(scene_for(V, 1e3), V)
+def _matched_level(kind, f, j, V, auto, T, N, ref) -> dict:
+    """One level of the matched study: its cost and errors against ``ref``, printed."""
+    out = run(kind, V, auto * f, T, N, seed=7001 + j)
+    r = out["result"]
+    e = matched_errors(out, ref)
+    row = {
+        "kind": kind,
+        "factor": f,
+        "dt": auto * f,
+        "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
+        "moving_steps": int(r.counters["moving_steps"]),
+        "ns_per_step": 1e9
+        * r.counters["thread_cpu"]
+        / max(r.counters["moving_steps"] + (r.counters["sticks"] if kind == "plain" else 0), 1),
+        **e,
+    }
     print(
-        f"\n[matched accuracy] V={V:g}: auto dt {auto:.4g} s, {T:g} simulated s per level, {N} "
-        f"trajectories, reference = ours at auto/{div} with C_NOISE and C_NOISE_RELEASE x "
-        f"{MATCHED_REF_C_NOISE:g}; {load()}",
+        f"  {kind:<5} dt=auto x {f:<7g} cpu/1e5 s {row['cpu_per_1e5s']:7.2f}  L1_99 "
+        f"{e['L1_99']:.4f} (noise {e['L1_99_noise']:.4f}, bias~ {e['L1_99_bias']:.4f})  "
+        f"max|dq| {100 * e['max_quantile']:.2f}+-{100 * e['max_quantile_se']:.2f} %  stuck "
+        f"{100 * e['stuck_rel']:+.3f}+-{100 * e['stuck_rel_se']:.3f} %  worst bin "
+        f"{100 * e['worst_bin_signed']:+.2f} % at {e['worst_bin_v']:.2g} (z "
+        f"{e['worst_bin_z']:+.1f}; bias~ {100 * e['worst_bin_bias']:.2f} %)  worst "
+        f"{100 * e['worst']:.2f} %",
         flush=True,
     )
-    for kind in ("ours", "plain"):
-        run(kind, V, auto, 10.0, 2)  # compile outside the timings
-    ref = with_constants(reference_constants(), run, "ours", V, auto / div, T, N, seed=7000)
-    ref_cpu = ref["result"].counters["thread_cpu"] * 1e5 / T
-    print(f"  reference: cpu {ref_cpu:.2f} s per 1e5 s", flush=True)
-    levels = []
-    for j, (kind, f) in enumerate([("ours", f) for f in ours_f] + [("plain", f) for f in plain_f]):
-        out = run(kind, V, auto * f, T, N, seed=7001 + j)
-        r = out["result"]
-        e = matched_errors(out, ref)
-        row = {
-            "kind": kind,
-            "factor": f,
-            "dt": auto * f,
-            "cpu_per_1e5s": r.counters["thread_cpu"] * 1e5 / T,
-            "moving_steps": int(r.counters["moving_steps"]),
-            "ns_per_step": 1e9
-            * r.counters["thread_cpu"]
-            / max(r.counters["moving_steps"] + (r.counters["sticks"] if kind == "plain" else 0), 1),
-            **e,
-        }
-        levels.append(row)
-        print(
-            f"  {kind:<5} dt=auto x {f:<7g} cpu/1e5 s {row['cpu_per_1e5s']:7.2f}  L1_99 "
-            f"{e['L1_99']:.4f} (noise {e['L1_99_noise']:.4f}, bias~ {e['L1_99_bias']:.4f})  "
-            f"max|dq| {100 * e['max_quantile']:.2f}+-{100 * e['max_quantile_se']:.2f} %  stuck "
-            f"{100 * e['stuck_rel']:+.3f}+-{100 * e['stuck_rel_se']:.3f} %  worst bin "
-            f"{100 * e['worst_bin_signed']:+.2f} % at {e['worst_bin_v']:.2g} (z "
-            f"{e['worst_bin_z']:+.1f}; bias~ {100 * e['worst_bin_bias']:.2f} %)  worst "
-            f"{100 * e['worst']:.2f} %",
-            flush=True,
-        )
-    st = {"levels": levels}
-    add_speedups(st)
-    add_plain_level_speedups(st)
+    return row
+
+
+def _print_matched(st) -> None:
+    """The speed-ups at the plain loop's levels and at matched accuracy, one line each."""
     for measure, rows in st["at_plain_levels"].items():
         for a in rows:
             c = a["ours_cpu"]
@@ -348,6 +332,32 @@ def matched_study(V, quick):
                 ),
                 flush=True,
             )
+
+
+def matched_study(V, quick):
+    """Work-precision curves of ours and the plain loop at one V (see :data:`MATCHED`)."""
+    T, div, ours_f, plain_f = MATCHED[V]
+    T = T * MATCHED_SCALE / (20 if quick else 1)
+    N = MATCHED_TRAJECTORIES
+    auto = automatic_dt(scene_for(V, 1e3), V)
+    print(
+        f"\n[matched accuracy] V={V:g}: auto dt {auto:.4g} s, {T:g} simulated s per level, {N} "
+        f"trajectories, reference = ours at auto/{div} with C_NOISE and C_NOISE_RELEASE x "
+        f"{MATCHED_REF_C_NOISE:g}; {load()}",
+        flush=True,
+    )
+    for kind in ("ours", "plain"):
+        run(kind, V, auto, 10.0, 2)  # compile outside the timings
+    ref = with_constants(reference_constants(), run, "ours", V, auto / div, T, N, seed=7000)
+    ref_cpu = ref["result"].counters["thread_cpu"] * 1e5 / T
+    print(f"  reference: cpu {ref_cpu:.2f} s per 1e5 s", flush=True)
+    levels = []
+    for j, (kind, f) in enumerate([("ours", f) for f in ours_f] + [("plain", f) for f in plain_f]):
+        levels.append(_matched_level(kind, f, j, V, auto, T, N, ref))
+    st = {"levels": levels}
+    add_speedups(st)
+    add_plain_level_speedups(st)
+    _print_matched(st)
     return {
         "V": V,
         "auto_dt": auto,
