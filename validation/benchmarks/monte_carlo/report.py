@@ -17,6 +17,69 @@ from validation.benchmarks.monte_carlo.matched import (
 from validation.benchmarks.monte_carlo.runs import REPORT
 
 
+def _figure_column(axes, col: int, st: dict) -> None:
+    """One V's column of :func:`matched_figure`: the three error panels against CPU."""
+    for kind, style in (("ours", "o-"), ("plain", "s--")):
+        rows = [r for r in st["levels"] if r["kind"] == kind]
+        label = "stickslip kernel" if kind == "ours" else "plain fixed-step loop"
+        cpu = [r["cpu_per_1e5s"] for r in rows]
+        ax = axes[0, col]
+        ax.loglog([max(r["L1_99_bias"], 1e-4) for r in rows], cpu, style, label=label)
+        ax = axes[1, col]
+        ax.errorbar(
+            [100 * r["max_quantile"] for r in rows],
+            cpu,
+            xerr=[100 * r["max_quantile_se"] for r in rows],
+            fmt=style,
+            label=label,
+            capsize=2,
+        )
+        ax.set_yscale("log")
+        if all("stuck_rel_se" in r for r in rows):  # the stuck fraction's relative error
+            ax = axes[2, col]
+            ax.errorbar(
+                [100 * abs(r["stuck_rel"]) for r in rows],
+                cpu,
+                xerr=[100 * r["stuck_rel_se"] for r in rows],
+                fmt=style,
+                label=label,
+                capsize=2,
+            )
+            ax.set_xscale("symlog", linthresh=0.01)
+            ax.set_yscale("log")
+        for r in rows:
+            for ax_, x in (
+                (axes[0, col], max(r["L1_99_bias"], 1e-4)),
+                (axes[1, col], 100 * r["max_quantile"]),
+            ):
+                ax_.annotate(
+                    f"{r['factor']:g}",
+                    (x, r["cpu_per_1e5s"]),
+                    fontsize=7,
+                    textcoords="offset points",
+                    xytext=(3, 3),
+                )
+    # the plain loop's errors at auto and auto/4: the ratios plain/ours are read there
+    for r in st["levels"]:
+        if r["kind"] != "plain" or r["factor"] not in (1.0, 0.25):
+            continue
+        ls = "-." if r["factor"] == 1.0 else (0, (1, 3))
+        lab = f"plain at auto x {r['factor']:g}"
+        axes[0, col].axvline(max(r["L1_99_bias"], 1e-4), ls=ls, c="C1", lw=0.8, label=lab)
+        axes[1, col].axvline(100 * r["max_quantile"], ls=ls, c="C1", lw=0.8, label=lab)
+        if "stuck_rel" in r:
+            axes[2, col].axvline(100 * abs(r["stuck_rel"]), ls=ls, c="C1", lw=0.8, label=lab)
+    noise = float(np.median([r["L1_99_noise"] for r in st["levels"]]))
+    axes[0, col].axvline(noise, ls=":", c="grey", label="L1 noise floor")
+    axes[0, col].set_title(f"couette-2006, V = {st['V']:g} rad/s")
+    axes[0, col].set_xlabel("L1 of P(v | moving), 99 % range, above noise")
+    axes[1, col].set_xlabel("max |ln q / q_ref| of slip quantiles (%), +- se")
+    axes[2, col].set_xlabel("|stuck fraction error| (%), +- se")
+    for r_ in (0, 1, 2):
+        axes[r_, col].set_ylabel("CPU s per 1e5 simulated s")
+        axes[r_, col].legend(fontsize=7)
+
+
 def matched_figure(studies, path):
     """CPU per 1e5 simulated s against the error, the kernel and the plain loop, one column per
     V: the P(v) L1 above its noise (the noise floor dotted), and the largest slip-quantile
@@ -29,65 +92,7 @@ def matched_figure(studies, path):
     n = len(studies)
     fig, axes = plt.subplots(3, n, figsize=(4.2 * n, 9.6), squeeze=False)
     for col, st in enumerate(studies):
-        for kind, style in (("ours", "o-"), ("plain", "s--")):
-            rows = [r for r in st["levels"] if r["kind"] == kind]
-            label = "stickslip kernel" if kind == "ours" else "plain fixed-step loop"
-            cpu = [r["cpu_per_1e5s"] for r in rows]
-            ax = axes[0, col]
-            ax.loglog([max(r["L1_99_bias"], 1e-4) for r in rows], cpu, style, label=label)
-            ax = axes[1, col]
-            ax.errorbar(
-                [100 * r["max_quantile"] for r in rows],
-                cpu,
-                xerr=[100 * r["max_quantile_se"] for r in rows],
-                fmt=style,
-                label=label,
-                capsize=2,
-            )
-            ax.set_yscale("log")
-            if all("stuck_rel_se" in r for r in rows):  # the stuck fraction's relative error
-                ax = axes[2, col]
-                ax.errorbar(
-                    [100 * abs(r["stuck_rel"]) for r in rows],
-                    cpu,
-                    xerr=[100 * r["stuck_rel_se"] for r in rows],
-                    fmt=style,
-                    label=label,
-                    capsize=2,
-                )
-                ax.set_xscale("symlog", linthresh=0.01)
-                ax.set_yscale("log")
-            for r in rows:
-                for ax_, x in (
-                    (axes[0, col], max(r["L1_99_bias"], 1e-4)),
-                    (axes[1, col], 100 * r["max_quantile"]),
-                ):
-                    ax_.annotate(
-                        f"{r['factor']:g}",
-                        (x, r["cpu_per_1e5s"]),
-                        fontsize=7,
-                        textcoords="offset points",
-                        xytext=(3, 3),
-                    )
-        # the plain loop's errors at auto and auto/4: the ratios plain/ours are read there
-        for r in st["levels"]:
-            if r["kind"] != "plain" or r["factor"] not in (1.0, 0.25):
-                continue
-            ls = "-." if r["factor"] == 1.0 else (0, (1, 3))
-            lab = f"plain at auto x {r['factor']:g}"
-            axes[0, col].axvline(max(r["L1_99_bias"], 1e-4), ls=ls, c="C1", lw=0.8, label=lab)
-            axes[1, col].axvline(100 * r["max_quantile"], ls=ls, c="C1", lw=0.8, label=lab)
-            if "stuck_rel" in r:
-                axes[2, col].axvline(100 * abs(r["stuck_rel"]), ls=ls, c="C1", lw=0.8, label=lab)
-        noise = float(np.median([r["L1_99_noise"] for r in st["levels"]]))
-        axes[0, col].axvline(noise, ls=":", c="grey", label="L1 noise floor")
-        axes[0, col].set_title(f"couette-2006, V = {st['V']:g} rad/s")
-        axes[0, col].set_xlabel("L1 of P(v | moving), 99 % range, above noise")
-        axes[1, col].set_xlabel("max |ln q / q_ref| of slip quantiles (%), +- se")
-        axes[2, col].set_xlabel("|stuck fraction error| (%), +- se")
-        for r_ in (0, 1, 2):
-            axes[r_, col].set_ylabel("CPU s per 1e5 simulated s")
-            axes[r_, col].legend(fontsize=7)
+        _figure_column(axes, col, st)
     ref = studies[0].get("reference", {}) if studies else {}
     fig.suptitle(
         "dt / auto dt next to each point; reference: the kernel at auto dt / 16"
