@@ -212,12 +212,15 @@ ANDERSON_DEPTH = 8
 DC_FORCING = 1e-4
 
 
-def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, maxiter: int):
+def _defect_correction(
+    solve, ho: dict, m0: np.ndarray, pin: int, tol: float, maxiter: int, *, start=None, mass=np.sum
+):
     """Solve ``G m + C(m) = 0``, sum m = 1, by the fixed point ``m = Phi(m)``,
     ``G Phi(m) = -C(m)`` (factorisation of G reused), with Anderson acceleration
     (:func:`anderson_fixed_point`).  The limited correction ``C`` makes the plain iteration a
     slow contraction (80-200 iterations on the 3-D grids); Anderson mixing cuts that to a few
-    tens.  Returns (m, iterations, last change |Phi(m) - m|_1).
+    tens.  ``start``: the first iterate (default ``m0``); ``mass``: the total mass of a vector
+    (the Hermite form's is its mode 0's).  Returns (m, iterations, last change |Phi(m) - m|_1).
     """
     from .fluxes import high_order_defect
 
@@ -230,9 +233,10 @@ def _defect_correction(solve, ho: dict, m0: np.ndarray, pin: int, tol: float, ma
         # right-hand sides differ little) and an accuracy that follows the iteration's change
         # (a direct solve ignores both)
         x = last[0] = solve(rhs, last[0], accept)
-        return x + (1.0 - x.sum()) * m0  # the null direction fixed by unit mass
+        return x + (1.0 - mass(x)) * m0  # the null direction fixed by unit mass
 
-    return anderson_fixed_point(phi, m0, tol, maxiter, getattr(solve, "iterative", False))
+    m_start = m0 if start is None else start
+    return anderson_fixed_point(phi, m_start, tol, maxiter, getattr(solve, "iterative", False))
 
 
 def anderson_fixed_point(phi, m0: np.ndarray, tol: float, maxiter: int, iterative: bool = False):

@@ -337,24 +337,19 @@ def _defect_correction_sweeps(
     """The limited v correction by defect correction (Anderson-accelerated) from ``m``: the
     direct method's way, and the Krylov method's where Newton stalled.  ``m0`` is the
     first-order null vector (unit mode-0 mass); records its counts in ``info``."""
-    from ..fluxes import high_order_defect
-    from ..stationary import DC_TOL, anderson_fixed_point
+    from ..stationary import DC_TOL, _defect_correction
 
     M = disc.modes + 1
-    mass0 = lambda y: float(y[0::M].sum())  # noqa: E731  (total mass: mode 0's)
-    ho = disc.high_order
     info.setdefault("nonlinear", "defect correction")
-    last = [None]
-    pin = disc.pin
-
-    def phi(y, accept):
-        rhs = -high_order_defect(ho, y)
-        rhs[pin] = 0.0
-        z = last[0] = solve(rhs, last[0], accept)
-        return z + (1.0 - mass0(z)) * m0  # the null direction fixed by unit mode-0 mass
-
-    m, info["dc_iterations"], info["dc_change"] = anderson_fixed_point(
-        phi, m, DC_TOL, 200, getattr(solve, "iterative", False)
+    m, info["dc_iterations"], info["dc_change"] = _defect_correction(
+        solve,
+        disc.high_order,
+        m0,
+        disc.pin,
+        DC_TOL,
+        200,
+        start=m,
+        mass=lambda y: float(y[0::M].sum()),  # total mass: mode 0's
     )
     if info["dc_change"] > 1e3 * DC_TOL:
         warnings.warn(
